@@ -1,0 +1,166 @@
+"""Pydantic models of a GPU profile data file (one TOML file per GPU configuration)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Benchmark = Literal["manhattan30", "manhattan31", "trex"]
+SourceType = Literal[
+    "review-site measurement or statement",
+    "secondary report",
+    "aggregator / third-party table",
+    "vendor claim",
+    "projection (not measured)",
+    "derived (arithmetic on the cited figures)",
+    "derived (family default)",
+]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Figure(_Strict):
+    """A number with its provenance: either a published source or a stated derivation."""
+
+    value: float
+    unit: str
+    source: str = Field(description="URL of the publication, or 'derived'")
+    source_type: SourceType
+    note: str = ""
+    derivation: str | None = Field(
+        default=None, description="How the value was derived, when it is not published as such"
+    )
+
+    @model_validator(mode="after")
+    def _provenance(self) -> Figure:
+        is_derived = self.source_type.startswith("derived") or self.source == "derived"
+        if is_derived and not self.derivation:
+            raise ValueError("a derived figure must say how it was derived ('derivation')")
+        if not is_derived and not self.source.startswith("http"):
+            raise ValueError("a published figure needs its source URL")
+        return self
+
+
+class DeviceSpec(_Strict):
+    """A typical device that ships this GPU: what it renders to and what powers it."""
+
+    name: str
+    soc: str
+    resolution: tuple[int, int] = Field(description="native display resolution, long x short side")
+    refresh_hz: int = 60
+    form_factor: Literal["phone", "tablet", "devkit"] = "phone"
+    battery_wh: Figure
+
+
+class BenchmarkResult(_Strict):
+    """A published offscreen 1080p GFXBench result, one device, one source row."""
+
+    benchmark: Benchmark
+    fps: float
+    device: str
+    source: str
+    source_type: SourceType
+    weight: float = Field(1.0, ge=0.0, le=1.0, description="trust in the fit (by source type)")
+    note: str = ""
+
+
+class SustainedFigure(_Strict):
+    """A published sustained-vs-peak performance observation."""
+
+    ratio: float = Field(gt=0.0, le=1.0, description="sustained performance / peak performance")
+    minutes: float = Field(gt=0.0, description="how long the load ran before 'sustained'")
+    device: str
+    what: str
+    source: str
+    source_type: SourceType
+    tolerance: float = Field(
+        0.08, gt=0.0, description="absolute error on the ratio the simulator must stay within"
+    )
+    note: str = ""
+
+
+class PowerSpec(_Strict):
+    """GPU power: what the silicon draws at its top DVFS step under full load."""
+
+    gpu_peak_w: Figure
+    soc_idle_w: float = Field(0.35, description="SoC + DRAM static power at idle clocks")
+    cpu_game_w: float = Field(0.9, description="CPU power of the game thread set, pre-throttle")
+    display_w: float = Field(0.8, description="display and rest of device, game running")
+
+
+class ThermalSpec(_Strict):
+    """Thermal envelope of the typical device (the simulator fits the RC network to it)."""
+
+    throttle_c: float = Field(description="SoC temperature at which the OS drops DVFS steps")
+    hysteresis_c: float = 3.0
+    family_sustained_ratio: float = Field(
+        0.75,
+        gt=0.0,
+        le=1.0,
+        description="sustained/peak GPU performance assumed when no sustained figure is listed",
+    )
+    basis: str = Field(description="where these thermal figures come from (family default or data)")
+    skin_tau_s: float = Field(240.0, description="time constant of the skin/chassis node")
+    soc_tau_s: float = Field(12.0, description="time constant of the die/package node")
+
+
+class CpuSpec(_Strict):
+    """CPU-side cost of submitting a frame."""
+
+    draw_call_us: Figure
+    frame_fixed_ms: float = Field(4.0, description="game logic and animation per frame")
+
+
+class Calibration(_Strict):
+    """Written by `fidelity calibrate`: the fitted efficiency and the resulting predictions."""
+
+    efficiency: float = Field(description="fitted architecture efficiency (ALU and texture)")
+    arch_key: str
+    predicted_fps: dict[str, float]
+    fitted_benchmarks: list[str]
+
+
+class GpuProfile(_Strict):
+    """One GPU configuration (GPU IP plus core count and clock as shipped)."""
+
+    id: str = Field(pattern=r"^[a-z0-9][a-z0-9\-]*$")
+    name: str
+    vendor: Literal["Qualcomm", "Arm", "Imagination", "Apple", "NVIDIA", "Generic"]
+    family: Literal["adreno", "mali", "powervr", "apple", "tegra", "generic"]
+    series: str = Field(description="architecture group sharing one fitted efficiency")
+    generation: int = Field(description="architecture generation within the vendor, for ordering")
+    model_key: float = Field(description="ordering key within the family: bigger = newer/faster")
+    released: int
+    renderer_strings: list[str] = Field(description="GL_RENDERER strings it reports exactly")
+    core_count: int | None = None
+    fp32_gflops: Figure
+    fp16_ratio: Figure
+    texel_rate_gtexels: Figure
+    bandwidth_gbs: Figure
+    max_clock_mhz: Figure
+    dvfs_mhz: list[int] = Field(min_length=2, description="DVFS steps, ascending, last = max")
+    dvfs_basis: str = Field(description="where the DVFS steps come from (published or derived)")
+    devices: list[DeviceSpec] = Field(min_length=1)
+    power: PowerSpec
+    thermal: ThermalSpec
+    cpu: CpuSpec
+    benchmarks: list[BenchmarkResult] = []
+    sustained: list[SustainedFigure] = []
+    notes: str = ""
+    calibration: Calibration | None = None
+
+    @model_validator(mode="after")
+    def _dvfs(self) -> GpuProfile:
+        if sorted(self.dvfs_mhz) != self.dvfs_mhz or len(set(self.dvfs_mhz)) != len(self.dvfs_mhz):
+            raise ValueError("dvfs_mhz must be strictly ascending")
+        if abs(self.dvfs_mhz[-1] - self.max_clock_mhz.value) > 1.0:
+            raise ValueError("the last DVFS step must equal max_clock_mhz")
+        return self
+
+    @property
+    def device(self) -> DeviceSpec:
+        """The reference device the simulator models."""
+        return self.devices[0]

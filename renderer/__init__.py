@@ -1,0 +1,1 @@
+"""Placeholder: the moderngl renderer arrives with its own issue; it will export tier costs."""

@@ -1,0 +1,1 @@
+"""Placeholder: the quality service (FastAPI) arrives with its own issue."""
