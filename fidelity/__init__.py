@@ -1,0 +1,1 @@
+"""The `fidelity` console script: one command, a subcommand per job."""

@@ -1,0 +1,40 @@
+"""Entry point of the `fidelity` console script; each package registers its own subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from simulator import cli as simulator_cli
+
+
+class CliError(Exception):
+    """A user error: printed as one line to stderr, exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fidelity",
+        description="Per-GPU quality settings for mobile games: device profiles, a calibrated "
+        "GPU/thermal/battery simulator and adaptive quality governors.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    simulator_cli.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except simulator_cli.UsageError as exc:
+        print(f"fidelity {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # `fidelity fleet | head`
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,308 @@
+"""Subcommands of the simulator: devices, simulate, fleet, calibrate, predict."""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from device_profiles import get_profile, load_profiles, match
+from device_profiles.model import GpuProfile
+from device_profiles.store import DEFAULT_ID
+from simulator.calibration import FitReport
+from simulator.run import RunConfig
+
+
+class UsageError(Exception):
+    """Bad input from the user: reported as one line and exit status 2."""
+
+
+BENCHMARK_NAMES = ("manhattan30", "manhattan31", "trex")
+
+
+def _governors() -> list[str]:
+    from simulator.governors import REGISTRY
+
+    return sorted(REGISTRY)
+
+
+def resolve_device(text: str) -> GpuProfile:
+    """A profile id, or a GL_RENDERER string that matches a known GPU (not the default)."""
+    ids = [p.id for p in load_profiles()]
+    if text in ids:
+        return get_profile(text)
+    m = match(text)
+    if m.kind != "default":
+        return m.profile
+    close = difflib.get_close_matches(text.lower(), ids, n=5, cutoff=0.5)
+    hint = f"; close matches: {', '.join(close)}" if close else "; see `fidelity devices`"
+    raise UsageError(f"unknown device {text!r}{hint}")
+
+
+def resolve_devices(spec: str) -> list[GpuProfile]:
+    if spec == "all":
+        return [p for p in load_profiles() if p.id != DEFAULT_ID]
+    return [resolve_device(s.strip()) for s in spec.split(",") if s.strip()]
+
+
+def check_governor(name: str) -> str:
+    names = _governors()
+    if name in names:
+        return name
+    close = difflib.get_close_matches(name, names, n=3, cutoff=0.4)
+    hint = f"; close matches: {', '.join(close)}" if close else ""
+    raise UsageError(f"unknown governor {name!r} (choose from {', '.join(names)}){hint}")
+
+
+def check_tier(name: str | None) -> str | None:
+    if name is None:
+        return None
+    from simulator.workload import game_workload
+
+    tiers = [t.name for t in game_workload().tiers]
+    if name not in tiers:
+        raise UsageError(f"unknown tier {name!r} (choose from {', '.join(tiers)})")
+    return name
+
+
+def _progress(label: str, enabled: bool) -> tuple[Callable[[float], None] | None, Any]:
+    if not enabled:
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=1000, desc=label, unit="‰", file=sys.stderr, disable=None,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining}")
+    state = {"n": 0}
+
+    def update(frac: float) -> None:
+        n = int(frac * 1000)
+        if n > state["n"]:
+            bar.update(n - state["n"])
+            state["n"] = n
+
+    return update, bar
+
+
+def _dump(obj: object) -> None:
+    sys.stdout.write(json.dumps(obj, indent=2) + "\n")
+
+
+# -- devices -----------------------------------------------------------------------------
+def cmd_devices(args: argparse.Namespace) -> int:
+    if args.match is not None:
+        m = match(args.match)
+        if args.json:
+            _dump(m.as_dict())
+        else:
+            print(f"{args.match!r} -> {m.profile.id} ({m.profile.name}), match: {m.kind}")
+        return 0
+    rows = []
+    for p in load_profiles():
+        cal = p.calibration
+        rows.append({
+            "id": p.id,
+            "name": p.name,
+            "vendor": p.vendor,
+            "series": p.series,
+            "fp32_gflops": p.fp32_gflops.value,
+            "max_clock_mhz": p.max_clock_mhz.value,
+            "device": p.device.name,
+            "renderer_strings": p.renderer_strings,
+            "predicted_manhattan31_fps": cal.predicted_fps.get("manhattan31") if cal else None,
+        })
+    if args.json:
+        _dump(rows)
+        return 0
+    print(f"{'id':22} {'GFLOPS':>7} {'MHz':>5} {'M3.1 fps':>8}  device")
+    for r in rows:
+        m31 = r["predicted_manhattan31_fps"]
+        m31s = f"{m31:8.1f}" if isinstance(m31, float) else f"{'-':>8}"
+        print(f"{r['id']:22} {r['fp32_gflops']:7.0f} {r['max_clock_mhz']:5.0f} {m31s}  {r['device']}")
+    return 0
+
+
+# -- simulate / fleet --------------------------------------------------------------------
+def _config(args: argparse.Namespace) -> RunConfig:
+    if args.minutes <= 0 or args.minutes > 24 * 60:
+        raise UsageError("--minutes must be in (0, 1440]")
+    return RunConfig(
+        governor=check_governor(args.governor),
+        minutes=args.minutes,
+        seed=args.seed,
+        ambient_c=args.ambient,
+        start_c=args.start_temp,
+        tier=check_tier(args.tier),
+        target_fps=args.target,
+    )
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from simulator.run import simulate_many, summarize
+
+    profile = resolve_device(args.device)
+    cfg = _config(args)
+    update, bar = _progress(f"{profile.id} {cfg.governor}", args.minutes >= 10)
+    runs = simulate_many([profile], cfg, progress=update)
+    if bar is not None:
+        bar.close()
+    result = summarize(runs[0], cfg)
+    if args.plot:
+        from simulator.plot import plot_run
+
+        plot_run(runs[0], result, Path(args.plot))
+    if args.json:
+        _dump(result)
+    else:
+        s = result["summary"]
+        assert isinstance(s, dict)
+        print(f"device {result['device']}  governor {result['governor']}  seed {result['seed']}")
+        print(f"stable FPS {result['stable_fps']}  target {result['target_fps']}  "
+              f"chosen tier {result['chosen_tier']}")
+        print("phases: " + ", ".join(
+            f"{p['name']} {p['start_s']}-{p['end_s']} s" for p in result["phases"]))  # type: ignore[union-attr]
+        for k, v in s.items():
+            print(f"  {k:24} {v}")
+        if args.plot:
+            print(f"plot written to {args.plot}")
+    return 0
+
+
+def cmd_fleet(args: argparse.Namespace) -> int:
+    from simulator.run import simulate_many, summarize
+
+    profiles = resolve_devices(args.devices)
+    if not profiles:
+        raise UsageError("--devices selects no device")
+    cfg = _config(args)
+    update, bar = _progress(f"fleet of {len(profiles)} ({cfg.governor})", True)
+    runs = simulate_many(profiles, cfg, progress=update)
+    if bar is not None:
+        bar.close()
+    results = [summarize(r, cfg) for r in runs]
+    if args.json:
+        _dump(results)
+        return 0
+    print(f"{'device':22} {'stable':>7} {'target':>6} {'tier':>9} {'on-target%':>10} "
+          f"{'batt %/h':>8} {'max C':>6} {'changes':>7}")
+    for r in results:
+        s = r["summary"]
+        assert isinstance(s, dict)
+        stable = r["stable_fps"]
+        stable_s = f"{stable:7.1f}" if isinstance(stable, float) else f"{'-':>7}"
+        print(f"{r['device']:22} {stable_s} {r['target_fps']:6} {r['chosen_tier']:>9} "
+              f"{s['on_target_pct']:10.1f} {s['battery_drain_pct_per_h']:8.1f} "
+              f"{s['max_temp_c']:6.1f} {s['quality_changes']:7}")
+    return 0
+
+
+# -- calibrate / predict -----------------------------------------------------------------
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from simulator.calibrate_job import calibrate_and_write
+
+    report = calibrate_and_write(write=not args.dry_run, loo=True)
+    if args.json:
+        _dump({"summary": report.as_dict(), "params": report.params.to_dict(),
+               "points": report.rows, "unfitted": report_unfitted(report)})
+        return 0
+    if args.report:
+        print(f"{'device':22} {'benchmark':12} {'published':>9} {'predicted':>9} {'err%':>6} "
+              f"{'LOO pred':>8} {'LOO err%':>8}")
+        for r in report.rows:
+            print(f"{r['device']:22} {r['benchmark']:12} {r['published_fps']:9.1f} "
+                  f"{r['predicted_fps']:9.1f} {r['error_pct']:6.1f} "
+                  f"{r['loo_predicted_fps']:8.1f} {r['loo_error_pct']:8.1f}")
+        print("\nGPUs without a published result (predicted from specs):")
+        for u in report_unfitted(report):
+            print(f"  {u['device']:22} " + "  ".join(
+                f"{b} {u[b]:.1f}" for b in BENCHMARK_NAMES))
+    s = report.as_dict()
+    print(f"\n{s['points']} published points; median |error| {s['median_abs_err_pct']:.1f} % "
+          f"fitted, {s['median_abs_err_loo_pct']:.1f} % leave-one-out")
+    p = report.params
+    print(f"global: alu_util {p.alu_util:.3f}  tex_util {p.tex_util:.3f}  bw_util {p.bw_util:.3f}  "
+          f"draw_us {p.draw_us:.2f}  scales " + ", ".join(
+              f"{k} {v:.2f}" for k, v in sorted(p.bench_scale.items())))
+    print("series efficiency: " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(p.efficiency.items())))
+    if args.dry_run:
+        print("(dry run: nothing written)")
+    return 0
+
+
+def report_unfitted(report: FitReport) -> list[dict[str, object]]:
+    from simulator.cost_model import benchmark_fps
+    from simulator.workload import reference_workloads
+
+    fitted = {r["device"] for r in report.rows}
+    refs = reference_workloads()
+    out = []
+    for p in load_profiles():
+        if p.id in fitted:
+            continue
+        row: dict[str, object] = {"device": p.id}
+        for b in BENCHMARK_NAMES:
+            row[b] = round(benchmark_fps(p, refs[b], report.params), 2)
+        out.append(row)
+    return out
+
+
+def cmd_predict(args: argparse.Namespace) -> int:
+    from simulator.cost_model import benchmark_fps
+    from simulator.run import params
+    from simulator.workload import reference_workloads
+
+    profile = resolve_device(args.device)
+    fps = benchmark_fps(profile, reference_workloads()[args.benchmark], params())
+    out = {"device": profile.id, "benchmark": args.benchmark, "predicted_fps": round(fps, 2)}
+    if args.json:
+        _dump(out)
+    else:
+        print(f"{profile.id} {args.benchmark} offscreen 1080p: {fps:.1f} fps (predicted)")
+    return 0
+
+
+def _sim_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--governor", default="fidelity",
+                   help="fidelity | talk | fixed | fixed-capped | feedback | headroom")
+    p.add_argument("--tier", default=None, help="tier for the fixed governors (default: top)")
+    p.add_argument("--target", type=int, default=30, choices=(30, 60),
+                   help="target FPS of the governors that do not choose one (default 30)")
+    p.add_argument("--minutes", type=float, default=20.0, help="session length (default 20)")
+    p.add_argument("--ambient", type=float, default=25.0, help="ambient temperature, C")
+    p.add_argument("--start-temp", type=float, default=None,
+                   help="device temperature at start, C (default: ambient)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("devices", help="list the GPU profiles, or match a GL_RENDERER string")
+    p.add_argument("--match", metavar="GL_RENDERER", help="show which profile a string gets")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_devices)
+
+    p = sub.add_parser("simulate", help="simulate one device with one governor")
+    p.add_argument("--device", required=True, help="profile id or GL_RENDERER string")
+    _sim_args(p)
+    p.add_argument("--plot", metavar="PNG", help="write FPS/clock/temperature/battery plot")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("fleet", help="simulate every device (or a list) with one governor")
+    p.add_argument("--devices", default="all", help="all, or comma-separated ids/strings")
+    _sim_args(p)
+    p.set_defaults(func=cmd_fleet)
+
+    p = sub.add_parser("calibrate", help="fit the cost model to GFXBench results")
+    p.add_argument("--report", action="store_true", help="per-GPU published vs predicted table")
+    p.add_argument("--dry-run", action="store_true", help="fit and report, write nothing")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("predict", help="predict a GFXBench offscreen result for a device")
+    p.add_argument("--device", required=True, help="profile id or GL_RENDERER string")
+    p.add_argument("--benchmark", required=True, choices=BENCHMARK_NAMES)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_predict)

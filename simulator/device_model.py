@@ -1,0 +1,87 @@
+"""Everything static about one simulated device: cost tables, power constants, thermal network."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from device_profiles.model import GpuProfile
+from simulator import power, thermal
+from simulator.cost_model import CostParams, cpu_frame_ms, tier_table_ms
+from simulator.workload import Workload
+
+
+@dataclass(frozen=True)
+class DeviceModel:
+    profile: GpuProfile
+    clocks_mhz: np.ndarray  # (S,)
+    clock_fraction: np.ndarray  # (S,)
+    volt: np.ndarray  # (S,)
+    gpu_ms: np.ndarray  # (tiers, S) GPU time of a frame of each tier at each step
+    cpu_ms: np.ndarray  # (tiers,)
+    thermal: thermal.ThermalParams
+    battery_wh: float
+    refresh_hz: int
+
+    @property
+    def id(self) -> str:
+        return self.profile.id
+
+    def uncapped_fps(self, tier: int, step: int | None = None) -> float:
+        s = len(self.clocks_mhz) - 1 if step is None else step
+        return 1000.0 / max(self.gpu_ms[tier, s], self.cpu_ms[tier])
+
+
+def _continuous_ms(gpu_ms: np.ndarray, cfrac: np.ndarray, c: float) -> float:
+    # work time between DVFS steps: interpolate in log-log space (compute-bound work ~ 1/c)
+    return float(np.exp(np.interp(np.log(c), np.log(cfrac), np.log(gpu_ms))))
+
+
+def sustained_clock(gpu_ms: np.ndarray, cpu_ms: float, cfrac: np.ndarray, ratio: float) -> float:
+    """Clock fraction at which the top tier runs at `ratio` x its peak FPS."""
+    peak = 1000.0 / max(gpu_ms[-1], cpu_ms)
+    lo, hi = float(cfrac[0]), 1.0
+    if 1000.0 / max(_continuous_ms(gpu_ms, cfrac, lo), cpu_ms) >= ratio * peak:
+        return lo
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        fps = 1000.0 / max(_continuous_ms(gpu_ms, cfrac, mid), cpu_ms)
+        lo, hi = (lo, mid) if fps >= ratio * peak else (mid, hi)
+    return hi
+
+
+def build(profile: GpuProfile, workload: Workload, params: CostParams) -> DeviceModel:
+    clocks = np.asarray(profile.dvfs_mhz, dtype=float)
+    cfrac = clocks / clocks[-1]
+    volt = power.voltage(cfrac)
+    gpu_ms = tier_table_ms(profile, workload, params)
+    cpu_ms = np.array([cpu_frame_ms(profile, t) for t in workload.tiers])
+
+    ratio, basis = thermal.sustained_target(profile)
+    top = len(workload.tiers) - 1
+    throttled = ratio < 0.999
+    c = sustained_clock(gpu_ms[top], cpu_ms[top], cfrac, ratio) if throttled else 1.0
+    v = float(np.interp(c, cfrac, volt))
+    g_ms = _continuous_ms(gpu_ms[top], cfrac, c)
+    frame_ms = max(g_ms, cpu_ms[top])
+    t = profile.thermal
+    pw = profile.power
+    p_gpu = power.gpu_power(
+        np.array(pw.gpu_peak_w.value), np.array(g_ms / frame_ms), np.array(c), np.array(v),
+        np.array(t.throttle_c),
+    )
+    p_cpu = power.cpu_power(np.array(pw.cpu_game_w), np.array(cpu_ms[top] / frame_ms))
+    p_soc = float(p_gpu + p_cpu) + pw.soc_idle_w
+    r_total = thermal.fit_resistance(t.throttle_c, t.hysteresis_c, p_soc, pw.display_w, throttled)
+    return DeviceModel(
+        profile=profile,
+        clocks_mhz=clocks,
+        clock_fraction=cfrac,
+        volt=volt,
+        gpu_ms=gpu_ms,
+        cpu_ms=cpu_ms,
+        thermal=thermal.make_params(profile, r_total, ratio, basis),
+        battery_wh=profile.device.battery_wh.value,
+        refresh_hz=profile.device.refresh_hz,
+    )

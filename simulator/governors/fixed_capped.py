@@ -1,0 +1,10 @@
+"""`fixed-capped`: one tier, frame rate capped at the target."""
+
+from __future__ import annotations
+
+from simulator.governors.fixed import Fixed
+
+
+class FixedCapped(Fixed):
+    name = "fixed-capped"
+    capped = True

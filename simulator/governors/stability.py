@@ -1,0 +1,36 @@
+"""The stable-state test shared by `talk` and `fidelity`.
+
+A device is stable when its per-second series (FPS, or work time) over the last WINDOW_S seconds
+has a least-squares slope below MAX_SLOPE_PCT_PER_MIN of its mean per minute and a coefficient of
+variation below MAX_CV. Thermal drift shows up as slope; DVFS flapping between two steps as
+variance. A device that never settles is declared stable after MAX_WAIT_S.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+WINDOW_S = 60
+MIN_WAIT_S = 90.0
+MAX_WAIT_S = 600.0
+MAX_SLOPE_PCT_PER_MIN = 1.5
+MAX_CV = 0.10
+
+
+def slope_pct_per_min(values: list[float]) -> float:
+    v = np.asarray(values[-WINDOW_S:], dtype=float)
+    if len(v) < 3 or v.mean() <= 0:
+        return float("inf")
+    x = np.arange(len(v), dtype=float)
+    slope = np.polyfit(x, v, 1)[0]  # per second
+    return float(abs(slope) * 60.0 / v.mean() * 100.0)
+
+
+def is_stable(values: list[float], waited_s: float) -> bool:
+    if waited_s >= MAX_WAIT_S:
+        return True
+    if waited_s < MIN_WAIT_S or len(values) < WINDOW_S:
+        return False
+    v = np.asarray(values[-WINDOW_S:], dtype=float)
+    cv = float(v.std() / v.mean()) if v.mean() > 0 else float("inf")
+    return slope_pct_per_min(values) < MAX_SLOPE_PCT_PER_MIN and cv < MAX_CV

@@ -1,0 +1,37 @@
+"""Counter-based random numbers: value = hash(key, counter).
+
+Every device of a run draws from its own key (seed, profile id), indexed by its own frame or tick
+counter, so a device's numbers do not depend on which other devices share the batch, and the
+whole batch is drawn with vectorised numpy (splitmix64 finaliser)."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+
+
+def stream_key(seed: int, name: str, stream: str) -> np.uint64:
+    digest = hashlib.blake2b(f"{seed}:{name}:{stream}".encode(), digest_size=8).digest()
+    return np.uint64(int.from_bytes(digest, "little"))
+
+
+def uniform(keys: np.ndarray, counters: np.ndarray) -> np.ndarray:
+    """Uniform [0, 1) floats; `keys` broadcasts against `counters` (uint64)."""
+    with np.errstate(over="ignore"):
+        z = keys + counters.astype(np.uint64) * _GOLDEN
+        z = (z ^ (z >> np.uint64(30))) * _M1
+        z = (z ^ (z >> np.uint64(27))) * _M2
+        z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+
+
+def normal(keys_a: np.ndarray, keys_b: np.ndarray, counters: np.ndarray) -> np.ndarray:
+    """Standard normals by Box-Muller from two independent uniform streams."""
+    u1 = uniform(keys_a, counters)
+    u2 = uniform(keys_b, counters)
+    return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)
