@@ -64,10 +64,10 @@ def parse(gl_renderer: object) -> Key | None:
     s = normalize(gl_renderer)
     if not s:
         return None
-    if m := re.search(r"adreno\s*-?\s*(\d{3})\b", s):
+    if m := re.search(r"adreno\s*-?\s*(\d{3})(?!\d)", s):
         n = int(m.group(1))
         return Key("adreno", str(n), float(n))
-    if m := re.search(r"(?:mali|immortalis)[\s\-]*([tg])\s*-?(\d{2,3})\b(?:[\s\-]*(?:immortalis)?)"
+    if m := re.search(r"(?:mali|immortalis)[\s\-]*([tg])\s*-?(\d{2,3})(?!\d)(?:[\s\-]*(?:immortalis)?)"
                       r"(?:[\s\-]*(?:mp|mc)\s*(\d{1,2}))?", s):
         letter, num = m.group(1), int(m.group(2))
         if letter == "t":

@@ -29,7 +29,7 @@ _GLOBAL_PRIORS = {
     "draw_us": (1.0, 1.0),
 }
 _SCALE_PRIOR_SIGMA = 0.7
-_EFF_PRIOR_SIGMA = 0.4
+_EFF_PRIOR_SIGMA = 2.0  # weak: a series with data is fitted by its data
 
 
 @dataclass(frozen=True)

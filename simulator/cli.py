@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from device_profiles import get_profile, load_profiles, match
+from device_profiles.matching import parse
 from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID
 from simulator.calibration import FitReport
@@ -36,7 +37,9 @@ def resolve_device(text: str) -> GpuProfile:
     if text in ids:
         return get_profile(text)
     m = match(text)
-    if m.kind != "default":
+    key = parse(text)
+    # a renderer string must at least name a model: "adreno-53O" is a typo, not an Adreno
+    if m.kind == "exact" or (m.kind == "family" and key is not None and key.model):
         return m.profile
     close = difflib.get_close_matches(text.lower(), ids, n=5, cutoff=0.5)
     hint = f"; close matches: {', '.join(close)}" if close else "; see `fidelity devices`"

@@ -1,0 +1,86 @@
+"""Every governor on every profile, 20 simulated minutes, 3 seeds: one row per governor.
+
+`fidelity` runs twice: as a first session (no prior) and as a returning session that starts from
+the per-GPU prior a server would hand out, learned here from a first session on another seed.
+The last lines check the fidelity governor's claims against the others on these numbers.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from device_profiles import load_profiles  # noqa: E402
+from device_profiles.store import DEFAULT_ID  # noqa: E402
+from simulator.governors import Prior  # noqa: E402
+from simulator.run import RunConfig, simulate_many, summarize  # noqa: E402
+from simulator.workload import game_workload  # noqa: E402
+
+SEEDS = (0, 1, 2)
+MINUTES = 20.0
+GOVERNORS = ("fixed", "fixed-capped", "feedback", "headroom", "talk", "fidelity", "fidelity+prior")
+METRICS = ("on_target_pct", "p99_frame_ms", "mean_quality", "battery_drain_pct_per_h",
+           "max_temp_c", "quality_changes")
+
+
+def priors_from_first_session(profiles: list, seed: int) -> dict[str, Prior]:
+    w = game_workload()
+    runs = simulate_many(profiles, RunConfig(governor="fidelity", minutes=MINUTES, seed=seed))
+    out = {}
+    for r in runs:
+        s = summarize(r, RunConfig(governor="fidelity", seed=seed))
+        out[r.device.id] = Prior(w.tier_index(str(s["chosen_tier"])), int(s["target_fps"]))
+    return out
+
+
+def main() -> None:
+    profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
+    table: dict[str, dict[str, float]] = {}
+    t0 = time.perf_counter()
+    for gov in GOVERNORS:
+        rows = []
+        for seed in SEEDS:
+            name = "fidelity" if gov == "fidelity+prior" else gov
+            priors = priors_from_first_session(profiles, 1000 + seed) if gov == "fidelity+prior" else None
+            cfg = RunConfig(governor=name, minutes=MINUTES, seed=seed)
+            rows += [summarize(r, cfg)["summary"] for r in simulate_many(profiles, cfg, priors)]
+        table[gov] = {m: float(np.mean([r[m] for r in rows])) for m in METRICS}  # type: ignore[index]
+    elapsed = time.perf_counter() - t0
+
+    print(f"{len(profiles)} profiles x {len(SEEDS)} seeds x {MINUTES:.0f} simulated minutes "
+          f"(fixed governors: top tier, target 30); {elapsed:.0f} s wall")
+    print(f"{'governor':16} {'on-target %':>11} {'p99 ms':>7} {'quality':>7} {'batt %/h':>8} "
+          f"{'max C':>6} {'changes':>7}")
+    for gov, m in table.items():
+        print(f"{gov:16} {m['on_target_pct']:11.2f} {m['p99_frame_ms']:7.1f} {m['mean_quality']:7.3f} "
+              f"{m['battery_drain_pct_per_h']:8.2f} {m['max_temp_c']:6.1f} {m['quality_changes']:7.2f}")
+
+    talk = table["talk"]
+    for fid in ("fidelity", "fidelity+prior"):
+        f = table[fid]
+        others = [g for g in GOVERNORS if not g.startswith("fidelity")]
+        best_other = max(others, key=lambda g: table[g]["on_target_pct"])
+        checks = {
+            f"on-target >= every other governor (best other: {best_other} "
+            f"{table[best_other]['on_target_pct']:.2f})":
+                f["on_target_pct"] >= table[best_other]["on_target_pct"],
+            f"battery <= talk ({f['battery_drain_pct_per_h']:.2f} vs {talk['battery_drain_pct_per_h']:.2f})":
+                f["battery_drain_pct_per_h"] <= talk["battery_drain_pct_per_h"],
+            f"quality changes <= talk ({f['quality_changes']:.2f} vs {talk['quality_changes']:.2f})":
+                f["quality_changes"] <= talk["quality_changes"],
+            "better than talk on at least one": (
+                f["on_target_pct"] > talk["on_target_pct"]
+                or f["battery_drain_pct_per_h"] < talk["battery_drain_pct_per_h"]
+                or f["quality_changes"] < talk["quality_changes"]),
+        }
+        for label, ok in checks.items():
+            print(f"{fid:16} {'OK  ' if ok else 'FAIL'} {label}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,102 @@
+"""The console script, run for real: help, JSON contracts, plots, and bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+FIDELITY = str(Path(sys.executable).with_name("fidelity"))
+
+
+def run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([FIDELITY, *args], capture_output=True, text=True, timeout=300)
+
+
+def test_help_lists_subcommands() -> None:
+    r = run("--help")
+    assert r.returncode == 0
+    for sub in ("devices", "simulate", "fleet", "calibrate", "predict"):
+        assert sub in r.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (("simulate", "--device", "adreno-53O"), "close matches: adreno-530"),
+        (("simulate", "--device", "nonsense-gpu"), "unknown device"),
+        (("simulate", "--device", "adreno-530", "--governor", "tlak"), "close matches: talk"),
+        (("simulate", "--device", "adreno-530", "--tier", "ultar"), "unknown tier"),
+        (("simulate", "--device", "adreno-530", "--minutes", "-3"), "--minutes"),
+        (("fleet", "--devices", "adreno-530,bogus"), "unknown device"),
+        (("predict", "--device", "adreno-530", "--benchmark", "3dmark"), "invalid choice"),
+        (("simulte",), "invalid choice"),
+        (("simulate",), "required"),
+    ],
+)
+def test_bad_input_is_a_usage_error_not_a_traceback(args: tuple[str, ...], needle: str) -> None:
+    r = run(*args)
+    assert r.returncode == 2
+    assert needle in r.stderr
+    assert "Traceback" not in r.stderr
+    assert "usage" in r.stderr or "error" in r.stderr
+
+
+def test_devices_match_json_contract() -> None:
+    r = run("devices", "--match", "Adreno (TM) 530", "--json")
+    assert r.returncode == 0
+    assert json.loads(r.stdout) == {"input": "Adreno (TM) 530", "profile": "adreno-530", "match": "exact"}
+    junk = json.loads(run("devices", "--match", "", "--json").stdout)
+    assert junk["match"] == "default"
+
+
+def test_devices_lists_every_profile() -> None:
+    rows = json.loads(run("devices", "--json").stdout)
+    assert len(rows) >= 31
+    assert {"id", "name", "fp32_gflops", "renderer_strings"} <= set(rows[0])
+
+
+def test_predict_json_contract_accepts_renderer_strings() -> None:
+    r = run("predict", "--device", "Adreno (TM) 630", "--benchmark", "manhattan31", "--json")
+    out = json.loads(r.stdout)
+    assert set(out) == {"device", "benchmark", "predicted_fps"}
+    assert out["device"] == "adreno-630" and out["benchmark"] == "manhattan31"
+    assert 20 < out["predicted_fps"] < 200
+
+
+def test_simulate_json_has_the_documented_fields_and_writes_a_plot(tmp_path: Path) -> None:
+    png = tmp_path / "run.png"
+    r = run("simulate", "--device", "adreno-530", "--governor", "talk", "--minutes", "6",
+            "--json", "--plot", str(png))
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    for key in ("device", "governor", "seed", "stable_fps", "target_fps", "chosen_tier", "phases",
+                "summary"):
+        assert key in out
+    for key in ("avg_fps", "p99_frame_ms", "jank_per_min", "on_target_pct", "avg_power_w",
+                "battery_drain_pct_per_h", "max_temp_c", "quality", "quality_changes"):
+        assert key in out["summary"]
+    assert {p["name"] for p in out["phases"]} >= {"stabilize", "capped"}
+    data = png.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+
+
+def test_fleet_table_and_json() -> None:
+    r = run("fleet", "--devices", "adreno-330,adreno-740", "--minutes", "3")
+    assert r.returncode == 0
+    assert "adreno-330" in r.stdout and "on-target%" in r.stdout
+    rows = json.loads(run("fleet", "--devices", "adreno-330,adreno-740", "--minutes", "3",
+                          "--json").stdout)
+    assert [x["device"] for x in rows] == ["adreno-330", "adreno-740"]
+
+
+def test_same_seed_same_bytes_other_seed_other_numbers() -> None:
+    args = ("simulate", "--device", "mali-g71mp8", "--minutes", "4", "--json")
+    a = run(*args, "--seed", "7").stdout
+    b = run(*args, "--seed", "7").stdout
+    c = run(*args, "--seed", "8").stdout
+    assert a == b
+    assert json.loads(a)["summary"] != json.loads(c)["summary"]
