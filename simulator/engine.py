@@ -1,7 +1,7 @@
 """The simulation loop, vectorised across devices.
 
-Time advances in control ticks of 0.5 s. Within a tick every frame of every device is sampled
-(numpy arrays of shape devices x frames): GPU work from the cost table at the DVFS step in force,
+Time advances in control ticks of 1 s. Within a tick every frame of every device is sampled
+(one flat numpy array of every device's frames): GPU work from the cost table at the DVFS step in force,
 CPU work, sub-frame log-normal noise and rare spikes, then presentation on 60 Hz vsync intervals
 when a cap is set. Per tick the thermal network, the OS thermal governor, DVFS, power and battery
 advance, and each device's governor sees what a real game would (frame intervals, GPU/CPU work
@@ -10,7 +10,6 @@ time, thermal headroom) and decides the tier and cap for the next tick.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -18,15 +17,16 @@ import numpy as np
 
 from simulator import power, rng
 from simulator.device_model import DeviceModel
-from simulator.governors.base import Decision, Governor, Observation
+from simulator.governors.base import CONTROL_TICK_S, Decision, Governor, Observation
 from simulator.thermal import THROTTLE_DOWN_S, THROTTLE_UP_S
 
-TICK_S = 0.5
+TICK_S = CONTROL_TICK_S
+THERMAL_SUBSTEPS = 2  # explicit Euler, dt = 0.5 s against a 12 s die time constant
+DT_THERMAL = TICK_S / THERMAL_SUBSTEPS
 NOISE_SIGMA = 0.04
 SPIKE_P = 0.003
 SPIKE_MIN, SPIKE_MAX = 1.6, 3.0
 DVFS_UTIL = 0.85  # capped: the lowest step that keeps the GPU under 85 % busy
-HEADROOM_PERIOD_S = 1.0
 HEADROOM_SIGMA = 0.02
 HEADROOM_BASE_C = 25.0
 HIST_BIN_MS = 0.25
@@ -89,7 +89,6 @@ def run_batch(
     assert n == len(governors) and n > 0
     n_ticks = int(round(minutes * 60.0 / TICK_S))
     tick_ms = TICK_S * 1000.0
-    n_sec = int(math.ceil(n_ticks * TICK_S))
     rows = np.arange(n)
 
     # static tables, DVFS padded at the low end so that the top step has one index for everyone
@@ -121,12 +120,11 @@ def run_batch(
     vsync_ms = np.array([1000.0 / d.refresh_hz for d in devices])
 
     names = [d.id for d in devices]
-    k_noise_a = np.array([rng.stream_key(seed, nm, "noise-a") for nm in names])[:, None]
-    k_noise_b = np.array([rng.stream_key(seed, nm, "noise-b") for nm in names])[:, None]
-    k_spike = np.array([rng.stream_key(seed, nm, "spike") for nm in names])[:, None]
-    k_spike_size = np.array([rng.stream_key(seed, nm, "spike-size") for nm in names])[:, None]
-    k_head_a = np.array([rng.stream_key(seed, nm, "headroom-a") for nm in names])
-    k_head_b = np.array([rng.stream_key(seed, nm, "headroom-b") for nm in names])
+    k_frame = np.array([rng.stream_key(seed, nm, "frames") for nm in names])
+    k_head = np.array([rng.stream_key(seed, nm, "headroom") for nm in names])
+    noise_table = np.exp(NOISE_SIGMA * rng.NORMAL_TABLE)
+    spike_cut = np.uint64(int(SPIKE_P * (1 << 20)))
+    low20 = np.uint64((1 << 20) - 1)
 
     # state
     t0 = ambient_c if start_c is None else start_c
@@ -138,27 +136,24 @@ def run_batch(
     frame_ctr = np.zeros(n, dtype=np.uint64)
     energy = np.zeros(n)
     headroom = np.clip((soc_c - HEADROOM_BASE_C) / (thr - HEADROOM_BASE_C), 0.0, None)
-    next_headroom = HEADROOM_PERIOD_S
 
     decisions: list[Decision] = [g.begin() for g in governors]
     tier = np.array([d.tier for d in decisions])
     cap_fps = np.array([d.cap_fps or 0 for d in decisions], dtype=float)
+    tgt_ms = np.array([1000.0 / g.target_fps for g in governors])
 
     # accumulators
     frames_tot = np.zeros(n, dtype=np.int64)
     ms_tot = np.zeros(n)
     on_ms = np.zeros(n)
-    jank = np.zeros(n, dtype=np.int64)
-    hist = np.zeros(n * HIST_BINS, dtype=np.int64)
+    jank = np.zeros(n)
+    hist_parts: list[np.ndarray] = []  # histogram bin of every frame, counted once at the end
     max_soc = soc_c.copy()
     max_skin = skin_c.copy()
-    tl = {k: np.zeros((n, n_sec)) for k in
+    tl = {k: np.zeros((n, n_ticks)) for k in
           ("fps", "gpu_ms", "clock", "soc", "skin", "batt", "power", "tier", "headroom")}
-    sec_frames = np.zeros(n)
-    sec_ms = np.zeros(n)
-    sec_gpu = np.zeros(n)
-    k_frames = 16
 
+    layout_sig = b""
     for tick in range(n_ticks):
         t_end = (tick + 1) * TICK_S
         capped = cap_fps > 0
@@ -171,41 +166,56 @@ def run_batch(
         cpu = cpu_tab[rows, tier]
         base = np.maximum(gpu, cpu)
 
-        # frames of this tick
-        est = np.where(capped, np.maximum(base, budget), base)
+        # the frames of this tick, all devices in one flat (ragged) array
         avail = tick_ms + carry
+        pace_vs = np.where(capped, vsync_ms, 1e-6)
+        pace_budget = np.where(capped, budget, 0.0)
+        shortest = np.where(capped, budget, base * 0.8)  # noise rarely shortens a frame by 20 %
+        # carry is under one frame, so this count is stable from tick to tick and the index
+        # arrays below are reused while no device changes its pace
+        n_est = (tick_ms // shortest).astype(np.int64) + 3
         while True:
-            need_k = int(np.max(np.ceil(avail / (est * 0.5)))) + 2
-            k_frames = max(k_frames, min(need_k, 4096))
-            ctr = frame_ctr[:, None] + np.arange(k_frames, dtype=np.uint64)[None, :]
-            z = rng.normal(k_noise_a, k_noise_b, ctr)
-            spike = rng.uniform(k_spike, ctr) < SPIKE_P
-            size = SPIKE_MIN + (SPIKE_MAX - SPIKE_MIN) * rng.uniform(k_spike_size, ctr)
-            mult = np.exp(NOISE_SIGMA * z) * np.where(spike, size, 1.0)
-            work = base[:, None] * mult
-            gpu_work = gpu[:, None] * mult
-            vs = vsync_ms[:, None]
-            paced = np.maximum(np.ceil(work / vs - 1e-9) * vs, budget[:, None])
-            interval = np.where(capped[:, None], paced, work)
-            cum = np.cumsum(interval, axis=1)
-            mask = cum <= avail[:, None]
-            if not mask[:, -1].any() or k_frames >= 4096:
+            sig = n_est.tobytes()
+            if sig != layout_sig:
+                layout_sig = sig
+                ends = np.cumsum(n_est)
+                starts = ends - n_est
+                dev = np.repeat(rows, n_est)
+                pos = (np.arange(int(ends[-1])) - np.repeat(starts, n_est)).astype(np.uint64)
+                keys_dev = k_frame[dev]
+            h = rng.hash64(keys_dev, frame_ctr[dev] + pos)
+            mult = noise_table[(h >> np.uint64(52)).astype(np.intp)]
+            spike = ((h >> np.uint64(20)) & low20) < spike_cut
+            if spike.any():
+                frac = (h[spike] & low20).astype(np.float64) / float(1 << 20)
+                mult[spike] *= SPIKE_MIN + (SPIKE_MAX - SPIKE_MIN) * frac
+            work = base[dev] * mult
+            # capped frames wait for the next vsync at or after the budget; uncapped ones are
+            # presented when done (a 1 ns "vsync" and no budget)
+            vs = pace_vs[dev]
+            interval = np.maximum(np.ceil(work / vs - 1e-9) * vs, pace_budget[dev])
+            cum = np.cumsum(interval)
+            before = cum[starts] - interval[starts]
+            local = cum - np.repeat(before, n_est)
+            mask = local <= avail[dev]
+            short = mask[ends - 1]  # a device that used every sampled frame needs more
+            if not short.any():
                 break
-            k_frames *= 2
-        nf = mask.sum(axis=1)
+            n_est = np.where(short, n_est * 2, n_est)
         used = np.where(mask, interval, 0.0)
-        consumed = used.sum(axis=1)
+        nf = np.bincount(dev, weights=mask, minlength=n).astype(np.int64)
+        consumed = np.bincount(dev, weights=used, minlength=n)
+        gpu_sum = gpu * np.bincount(dev, weights=np.where(mask, mult, 0.0), minlength=n)
         carry = avail - consumed
         frame_ctr = frame_ctr + nf.astype(np.uint64)
-        gpu_sum = np.where(mask, gpu_work, 0.0).sum(axis=1)
 
         # the governor's own target decides what "on target" and "jank" mean
-        tgt_ms = np.array([1000.0 / g.target_fps for g in governors])
-        on_ms += np.where(mask & (interval <= tgt_ms[:, None] * ON_TARGET_SLACK), interval, 0.0).sum(1)
-        jank += (mask & (interval > 2.0 * tgt_ms[:, None])).sum(axis=1)
-        bins = np.minimum((interval / HIST_BIN_MS).astype(np.int64), HIST_BINS - 1)
-        flat = (rows[:, None] * HIST_BINS + bins)[mask]
-        hist += np.bincount(flat, minlength=n * HIST_BINS)
+        t_dev = tgt_ms[dev]
+        on_ms += np.bincount(dev, weights=np.where(interval <= t_dev * ON_TARGET_SLACK, used, 0.0),
+                             minlength=n)
+        jank += np.bincount(dev, weights=mask & (interval > 2.0 * t_dev), minlength=n)
+        bins = np.minimum((interval[mask] / HIST_BIN_MS).astype(np.int32), HIST_BINS - 1)
+        hist_parts.append(dev[mask].astype(np.int32) * HIST_BINS + bins)
         frames_tot += nf
         ms_tot += consumed
 
@@ -217,9 +227,10 @@ def run_batch(
         p_cpu = power.cpu_power(cpu_w, np.clip(cpu * nf / tick_ms, 0.0, 1.0))
         p_soc = p_gpu + p_cpu + idle_w
         p_tot = p_soc + disp_w
-        q_sk = (soc_c - skin_c) / r_sk
-        soc_c = soc_c + TICK_S * (p_soc - q_sk) / c_s
-        skin_c = skin_c + TICK_S * (q_sk + disp_w - (skin_c - ambient_c) / r_ka) / c_k
+        for _ in range(THERMAL_SUBSTEPS):
+            q_sk = (soc_c - skin_c) / r_sk
+            soc_c = soc_c + DT_THERMAL * (p_soc - q_sk) / c_s
+            skin_c = skin_c + DT_THERMAL * (q_sk + disp_w - (skin_c - ambient_c) / r_ka) / c_k
         energy += p_tot * TICK_S
         np.maximum(max_soc, soc_c, out=max_soc)
         np.maximum(max_skin, skin_c, out=max_skin)
@@ -230,53 +241,37 @@ def run_batch(
         cap_step = cap_step - hot + cool
         last_throttle = np.where(hot | cool, t_end, last_throttle)
 
-        if t_end + 1e-9 >= next_headroom:
-            hc = np.full(n, np.uint64(int(next_headroom)))
-            noise = rng.normal(k_head_a, k_head_b, hc) * HEADROOM_SIGMA
-            headroom = np.clip((soc_c - HEADROOM_BASE_C) / (thr - HEADROOM_BASE_C) + noise, 0.0, None)
-            next_headroom += HEADROOM_PERIOD_S
+        # thermal headroom, once per tick (= once a second), noisy like the real signal
+        hbits = rng.hash64(k_head, np.uint64(tick)) >> np.uint64(52)
+        noise = rng.NORMAL_TABLE[hbits.astype(np.intp)] * HEADROOM_SIGMA
+        headroom = np.clip((soc_c - HEADROOM_BASE_C) / (thr - HEADROOM_BASE_C) + noise, 0.0, None)
 
-        # per-second timeline
-        sec_frames += nf
-        sec_ms += consumed
-        sec_gpu += gpu_sum
-        sec = int(t_end - 1e-9)
-        if abs(t_end - round(t_end)) < 1e-9:
-            fps_s = np.where(sec_ms > 0, sec_frames * 1000.0 / np.maximum(sec_ms, 1e-9), 0.0)
-            tl["fps"][:, sec] = fps_s
-            tl["gpu_ms"][:, sec] = np.where(sec_frames > 0, sec_gpu / np.maximum(sec_frames, 1), 0.0)
-            tl["clock"][:, sec] = clocks[rows, step]
-            tl["soc"][:, sec] = soc_c
-            tl["skin"][:, sec] = skin_c
-            tl["batt"][:, sec] = battery_start_pct - 100.0 * energy / batt_j
-            tl["power"][:, sec] = p_tot
-            tl["tier"][:, sec] = tier
-            tl["headroom"][:, sec] = headroom
-            sec_frames[:] = 0
-            sec_ms[:] = 0
-            sec_gpu[:] = 0
+        tl["fps"][:, tick] = np.where(consumed > 0, nf * 1000.0 / np.maximum(consumed, 1e-9), 0.0)
+        tl["gpu_ms"][:, tick] = np.where(nf > 0, gpu_sum / np.maximum(nf, 1), gpu)
+        tl["clock"][:, tick] = clocks[rows, step]
+        tl["soc"][:, tick] = soc_c
+        tl["skin"][:, tick] = skin_c
+        tl["batt"][:, tick] = battery_start_pct - 100.0 * energy / batt_j
+        tl["power"][:, tick] = p_tot
+        tl["tier"][:, tick] = tier
+        tl["headroom"][:, tick] = headroom
 
-        # governors
-        for i, g in enumerate(governors):
-            f = int(nf[i])
-            obs = Observation(
-                t_s=t_end,
-                frames=f,
-                elapsed_ms=float(consumed[i]),
-                gpu_ms=float(gpu_sum[i] / f) if f else float(gpu[i]),
-                cpu_ms=float(cpu[i]),
-                headroom=float(headroom[i]),
-                cap_fps=int(cap_fps[i]) or None,
-            )
-            d = g.decide(obs)
+        # governors (plain Python values: one conversion per array, not per element)
+        obs_lists = zip(nf.tolist(), consumed.tolist(), tl["gpu_ms"][:, tick].tolist(),
+                        cpu.tolist(), headroom.tolist(), cap_fps.tolist(), strict=True)
+        for i, (g, (f, ms, g_ms, c_ms, head, cap)) in enumerate(zip(governors, obs_lists, strict=True)):
+            d = g.decide(Observation(t_end, f, ms, g_ms, c_ms, head, int(cap) or None))
             tier[i] = d.tier
             cap_fps[i] = d.cap_fps or 0
+            tgt_ms[i] = 1000.0 / g.target_fps
         if progress is not None:
             progress((tick + 1) / n_ticks)
 
+    hist = np.bincount(np.concatenate(hist_parts), minlength=n * HIST_BINS) if hist_parts \
+        else np.zeros(n * HIST_BINS, dtype=np.int64)
     t_final = n_ticks * TICK_S
     out = []
-    secs = np.arange(1, n_sec + 1, dtype=float)
+    secs = np.arange(1, n_ticks + 1, dtype=float) * TICK_S
     for i, (d, g) in enumerate(zip(devices, governors, strict=True)):
         g.finish(t_final)
         out.append(
@@ -286,7 +281,7 @@ def run_batch(
                 frames=int(frames_tot[i]),
                 total_ms=float(ms_tot[i]),
                 on_target_ms=float(on_ms[i]),
-                jank_frames=int(jank[i]),
+                jank_frames=int(round(jank[i])),
                 hist=hist[i * HIST_BINS : (i + 1) * HIST_BINS].copy(),
                 energy_j=float(energy[i]),
                 max_soc_c=float(max_soc[i]),

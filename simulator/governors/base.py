@@ -6,9 +6,10 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 REGISTRY: dict[str, type[Governor]] = {}
+CONTROL_TICK_S = 1.0  # the engine calls `step` once per control tick
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Observation:
     """What a real device lets a game see over the last control tick."""
 
@@ -25,7 +26,7 @@ class Observation:
         return self.frames * 1000.0 / self.elapsed_ms if self.elapsed_ms > 0 else 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Decision:
     tier: int
     cap_fps: int | None  # None = uncapped (no frame limiter)
@@ -87,6 +88,7 @@ class Governor:
         self.phases: list[Phase] = []
         self.search: list[SearchStep] = []
         self.quality_changes = 0
+        self.phase = ""
         self._last: Decision | None = None
 
     # -- to implement -------------------------------------------------------------------
@@ -117,10 +119,7 @@ class Governor:
         if self.phases and self.phases[-1].end_s is None:
             self.phases[-1].end_s = t_s
         self.phases.append(Phase(phase, t_s))
-
-    @property
-    def phase(self) -> str:
-        return self.phases[-1].name if self.phases else ""
+        self.phase = phase
 
 
 @dataclass

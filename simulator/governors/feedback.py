@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from simulator.governors.base import Decision, Governor, Observation
 
-WINDOW_TICKS = 6  # 3 s
+WINDOW_TICKS = 3  # control ticks of 1 s
 FAST_OVER = 1.30
 OVER = 1.15
 UNDER = 0.65

@@ -17,17 +17,19 @@
 
 from __future__ import annotations
 
+from collections import deque
+
 from simulator.governors import stability
 from simulator.governors.base import Decision, Governor, Observation, SearchStep
 from simulator.governors.targets import MARGIN, MIN_TARGET, choose_target
 
 PROBE_S = 2.0
-PROBE_SKIP_S = 0.5  # first part of a probe is discarded (queue drains, DVFS ramps)
+PROBE_SKIP_S = 1.0  # the first tick of a probe is discarded (queue drains, DVFS ramps)
 PROBE_EVERY_S = 15.0
 COLD_TO_HOT = 0.75
 DOWN_WORK = 0.95  # mean GPU work / budget over DOWN_TICKS ticks that triggers a step down
 DOWN_MISSED = 0.95  # delivered FPS / target over DOWN_TICKS ticks that triggers a step down
-DOWN_TICKS = 6
+DOWN_TICKS = 3  # control ticks of 1 s
 DOWN_COOLDOWN_S = 4.0
 UP_PROBE_EVERY_S = 60.0
 UP_HEADROOM = 0.85
@@ -46,7 +48,8 @@ class Fidelity(Governor):
         self.probe_from: float | None = None
         self.p_frames, self.p_ms = 0, 0.0
         self.next_probe = 0.0
-        self.recent: list[tuple[float, float]] = []  # (work/budget, fps/target) per tick
+        self.recent_work: deque[float] = deque(maxlen=DOWN_TICKS)  # GPU work / budget
+        self.recent_fps: deque[float] = deque(maxlen=DOWN_TICKS)  # delivered FPS / target
         self.cooldown_until = 0.0
         self.up_block_until = 0.0
         self.up_block_s = UP_BLOCK_S
@@ -95,7 +98,11 @@ class Fidelity(Governor):
         return 0
 
     def _decision(self) -> Decision:
-        return Decision(self.tier, None if self.probe_from is not None else self.target_fps)
+        cap = None if self.probe_from is not None else self.target_fps
+        last = self._last
+        if last is not None and last.tier == self.tier and last.cap_fps == cap:
+            return last
+        return Decision(self.tier, cap)
 
     # -- the loop ----------------------------------------------------------------------
     def step(self, obs: Observation) -> Decision:
@@ -156,14 +163,12 @@ class Fidelity(Governor):
             self.tier = nxt
 
     def _fast_down(self, obs: Observation) -> bool:
-        budget = 1000.0 / self.target_fps
-        self.recent.append((obs.gpu_ms / budget, obs.fps / self.target_fps))
-        self.recent = self.recent[-DOWN_TICKS:]
-        if obs.t_s < self.cooldown_until or len(self.recent) < DOWN_TICKS:
+        self.recent_work.append(obs.gpu_ms * self.target_fps / 1000.0)
+        self.recent_fps.append(obs.fps / self.target_fps)
+        if obs.t_s < self.cooldown_until or len(self.recent_work) < DOWN_TICKS:
             return False
-        work = sum(w for w, _ in self.recent) / DOWN_TICKS
-        delivered = sum(f for _, f in self.recent) / DOWN_TICKS
-        if work < DOWN_WORK and delivered > DOWN_MISSED:
+        if (sum(self.recent_work) < DOWN_WORK * DOWN_TICKS
+                and sum(self.recent_fps) > DOWN_MISSED * DOWN_TICKS):
             return False
         if self.tier == 0:
             if self.target_fps > MIN_TARGET:
@@ -172,7 +177,8 @@ class Fidelity(Governor):
         if self.last_up_from is not None and self.tier == self.last_up_from + 1:
             self.up_block_s *= 2  # the step up did not hold: wait longer before the next one
         self.tier -= 1
-        self.recent.clear()
+        self.recent_work.clear()
+        self.recent_fps.clear()
         self.cooldown_until = obs.t_s + DOWN_COOLDOWN_S
         self.up_block_until = obs.t_s + self.up_block_s
         self.next_probe = max(self.next_probe, obs.t_s + PROBE_EVERY_S)
