@@ -6,13 +6,16 @@
   heated (cold FPS x COLD_TO_HOT), capped at the target.
 - Stabilise while capped: every PROBE_EVERY_S lift the cap for PROBE_S and measure uncapped FPS
   (a capped frame always looks like the budget, so headroom can only be seen uncapped); the
-  probe series goes through the same stability test as the talk's (stability.py).
+  probe series goes through the same stability test as the talk's (stability.py), and the
+  thermal headroom must have stopped rising too (HEADROOM_SLOPE_PER_MIN), because FPS alone is
+  flat until the first throttle step.
 - When stable: target from the probed FPS (targets.py), then the best tier predicted to hold
   FPS >= 1.3 x target, predictions scaled from measured probes by the tier cost table.
 - Capped, it keeps watching: GPU work time near the budget or missed frames step down at once
   (fast); a probe every UP_PROBE_EVERY_S, only while the thermal headroom is low, may step up
   one tier if the predicted FPS clears the margin with UP_SLACK to spare. After a step down the
-  way up is closed for UP_BLOCK_S, doubled each time the same step is undone (no flip-flop).
+  way up is closed for UP_BLOCK_S; a tier that was stepped up into and then had to be left is
+  never entered again in the session (no flip-flop).
 """
 
 from __future__ import annotations
@@ -33,9 +36,10 @@ DOWN_TICKS = 3  # control ticks of 1 s
 DOWN_COOLDOWN_S = 4.0
 UP_PROBE_EVERY_S = 60.0
 UP_HEADROOM = 0.85
-UP_SLACK = 1.08
+UP_SLACK = 1.12
 UP_BLOCK_S = 180.0
 SAFETY = 1.03
+HEADROOM_SLOPE_PER_MIN = 0.01
 
 
 class Fidelity(Governor):
@@ -52,9 +56,10 @@ class Fidelity(Governor):
         self.recent_fps: deque[float] = deque(maxlen=DOWN_TICKS)  # delivered FPS / target
         self.cooldown_until = 0.0
         self.up_block_until = 0.0
-        self.up_block_s = UP_BLOCK_S
-        self.last_up_from: int | None = None
+        self.failed_up: set[int] = set()  # tiers a step up reached but could not hold
+        self.last_up: tuple[int, float] | None = None  # (tier stepped into, when)
         self.stabilize_from = 0.0
+        self.headroom_s: list[float] = []  # per-tick headroom while stabilising
         prior = self.ctx.prior
         if prior is not None:
             self.tier = prior.tier
@@ -113,10 +118,13 @@ class Fidelity(Governor):
             return self._decision()
         if self._fast_down(obs):
             return self._decision()
+        if self.phase == "stabilize":
+            self.headroom_s.append(obs.headroom)
         if self.phase in ("stabilize", "verify") and obs.t_s >= self.next_probe:
             self._begin_probe(obs.t_s)
         elif self.phase == "capped" and obs.t_s >= self.next_probe:
-            if obs.headroom < UP_HEADROOM and obs.t_s >= self.up_block_until and self.tier < self.ctx.top:
+            can_up = self.tier < self.ctx.top and self.tier + 1 not in self.failed_up
+            if can_up and obs.headroom < UP_HEADROOM and obs.t_s >= self.up_block_until:
                 self._begin_probe(obs.t_s)
             else:
                 self.next_probe = obs.t_s + UP_PROBE_EVERY_S
@@ -145,13 +153,24 @@ class Fidelity(Governor):
             self.next_probe = t_s + PROBE_EVERY_S
             same = [f for f, k in zip(self.probes, self.probe_tier, strict=True) if k == self.tier]
             series = [v for v in same for _ in range(int(PROBE_EVERY_S))]  # one value per second
-            if stability.is_stable(series, t_s - self.stabilize_from) or t_s - self.stabilize_from >= stability.MAX_WAIT_S:
+            waited = t_s - self.stabilize_from
+            if waited >= stability.MAX_WAIT_S or (
+                stability.is_stable(series, waited) and self._headroom_settled()
+            ):
                 self.stable_fps = sum(same[-3:]) / len(same[-3:])
                 at_top = self._predict(self.ctx.top, self.stable_fps, self.tier)
                 self.target_fps = choose_target(at_top, self.ctx.refresh_hz)
                 if self.target_fps > MIN_TARGET and at_top < MARGIN * self.target_fps * SAFETY:
                     self.target_fps = MIN_TARGET
-                self.tier = self._best_tier(self.stable_fps, self.tier, self.target_fps)
+                best = self._best_tier(self.stable_fps, self.tier, self.target_fps)
+                if best > self.tier:
+                    # a step up is held to the same standard as the later up-probes
+                    up = self._best_tier(self.stable_fps, self.tier, self.target_fps, UP_SLACK)
+                    cool = self.headroom_s[-1] < UP_HEADROOM if self.headroom_s else False
+                    best = max(self.tier, up) if cool else self.tier
+                if best > self.tier:
+                    self.last_up = (best, t_s)
+                self.tier = best
                 self.enter("capped", t_s)
                 self.next_probe = t_s + UP_PROBE_EVERY_S
             return
@@ -159,8 +178,19 @@ class Fidelity(Governor):
         self.next_probe = t_s + UP_PROBE_EVERY_S
         nxt = self.tier + 1
         if self._predict(nxt, fps, self.tier) >= MARGIN * self.target_fps * UP_SLACK:
-            self.last_up_from = self.tier
+            self.last_up = (nxt, t_s)
             self.tier = nxt
+
+    def _headroom_settled(self) -> bool:
+        h = self.headroom_s[-stability.WINDOW_S :]
+        if len(h) < stability.WINDOW_S:
+            return False
+        n = len(h)
+        mean_t = (n - 1) / 2.0
+        mean_h = sum(h) / n
+        cov = sum((i - mean_t) * (v - mean_h) for i, v in enumerate(h))
+        var = sum((i - mean_t) ** 2 for i in range(n))
+        return abs(cov / var) * 60.0 < HEADROOM_SLOPE_PER_MIN
 
     def _fast_down(self, obs: Observation) -> bool:
         self.recent_work.append(obs.gpu_ms * self.target_fps / 1000.0)
@@ -174,16 +204,17 @@ class Fidelity(Governor):
             if self.target_fps > MIN_TARGET:
                 self.target_fps = MIN_TARGET
             return False
-        if self.last_up_from is not None and self.tier == self.last_up_from + 1:
-            self.up_block_s *= 2  # the step up did not hold: wait longer before the next one
+        if self.last_up is not None and self.last_up[0] == self.tier:
+            self.failed_up.add(self.tier)  # the step up did not hold: do not try it again
         self.tier -= 1
         self.recent_work.clear()
         self.recent_fps.clear()
         self.cooldown_until = obs.t_s + DOWN_COOLDOWN_S
-        self.up_block_until = obs.t_s + self.up_block_s
+        self.up_block_until = obs.t_s + UP_BLOCK_S
         self.next_probe = max(self.next_probe, obs.t_s + PROBE_EVERY_S)
         if self.phase == "stabilize":
             self.probes.clear()
             self.probe_tier.clear()
+            self.headroom_s.clear()
             self.stabilize_from = obs.t_s
         return True
