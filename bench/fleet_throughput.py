@@ -16,11 +16,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from device_profiles import load_profiles  # noqa: E402
-from device_profiles.store import DEFAULT_ID  # noqa: E402
-from simulator import power  # noqa: E402
-from simulator.engine import DVFS_UTIL, NOISE_SIGMA, SPIKE_MAX, SPIKE_MIN, SPIKE_P  # noqa: E402
-from simulator.run import RunConfig, _device, simulate_many  # noqa: E402
+from device_profiles import load_profiles
+from device_profiles.store import DEFAULT_ID
+from simulator import power
+from simulator.engine import DVFS_UTIL, NOISE_SIGMA, SPIKE_MAX, SPIKE_MIN, SPIKE_P
+from simulator.run import RunConfig, _device, simulate_many
 
 TARGET_FRAMES_PER_S = 2_000_000
 

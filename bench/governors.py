@@ -15,11 +15,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from device_profiles import load_profiles  # noqa: E402
-from device_profiles.store import DEFAULT_ID  # noqa: E402
-from simulator.governors import Prior  # noqa: E402
-from simulator.run import RunConfig, simulate_many, summarize  # noqa: E402
-from simulator.workload import game_workload  # noqa: E402
+from device_profiles import load_profiles
+from device_profiles.store import DEFAULT_ID
+from simulator.governors import Prior
+from simulator.run import RunConfig, simulate_many, summarize
+from simulator.workload import game_workload
 
 SEEDS = (0, 1, 2)
 MINUTES = 20.0

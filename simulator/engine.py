@@ -87,7 +87,7 @@ def run_batch(
 ) -> list[DeviceRun]:
     n = len(devices)
     assert n == len(governors) and n > 0
-    n_ticks = int(round(minutes * 60.0 / TICK_S))
+    n_ticks = round(minutes * 60.0 / TICK_S)
     tick_ms = TICK_S * 1000.0
     rows = np.arange(n)
 
@@ -281,7 +281,7 @@ def run_batch(
                 frames=int(frames_tot[i]),
                 total_ms=float(ms_tot[i]),
                 on_target_ms=float(on_ms[i]),
-                jank_frames=int(round(jank[i])),
+                jank_frames=round(float(jank[i])),
                 hist=hist[i * HIST_BINS : (i + 1) * HIST_BINS].copy(),
                 energy_j=float(energy[i]),
                 max_soc_c=float(max_soc[i]),

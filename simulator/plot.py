@@ -7,9 +7,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from simulator.engine import DeviceRun  # noqa: E402
+from simulator.engine import DeviceRun
 
 _PHASE_COLOURS = {
     "stabilize": "#fde2b8", "search": "#f9c0c0", "capped": "#d6ecd2", "probe": "#d8d8f0",

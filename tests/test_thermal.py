@@ -1,0 +1,85 @@
+"""Thermal and battery physics against the published sustained-performance figures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from device_profiles import get_profile, load_profiles
+from simulator.run import RunConfig, simulate_many, summarize
+
+PEAK_S = 30  # "peak" = the first 30 s of a cold run, as a single benchmark pass
+
+
+@pytest.fixture(scope="module")
+def top_tier_runs() -> dict[str, object]:
+    profiles = [p for p in load_profiles() if p.id != "generic-gles3-low"]
+    runs = simulate_many(profiles, RunConfig(governor="fixed", minutes=32, seed=0))
+    return {r.device.id: r for r in runs}
+
+
+def test_every_sustained_figure_is_reproduced_within_its_tolerance(top_tier_runs: dict) -> None:
+    checked = 0
+    for p in load_profiles():
+        for fig in p.sustained:
+            fps = top_tier_runs[p.id].timeline.fps
+            end = int(fig.minutes * 60)
+            ratio = fps[end - 60 : end].mean() / fps[:PEAK_S].mean()
+            assert abs(ratio - fig.ratio) <= fig.tolerance, (p.id, fig.what, ratio, fig.ratio)
+            checked += 1
+    assert checked >= 12
+
+
+def test_throttling_profiles_settle_below_their_first_minute(top_tier_runs: dict) -> None:
+    for p in load_profiles():
+        if p.id == "generic-gles3-low":
+            continue
+        fps = top_tier_runs[p.id].timeline.fps
+        first, last = fps[:60].mean(), fps[-300:].mean()
+        ratio = p.sustained[0].ratio if p.sustained else p.thermal.family_sustained_ratio
+        if ratio < 0.95:
+            assert last < 0.98 * first, p.id
+        else:
+            assert last > 0.95 * first, p.id  # e.g. the iPhone 6 figures: no throttling
+
+
+def test_iphone6_stays_at_peak_and_lg_g3_drops_hard(top_tier_runs: dict) -> None:
+    a8 = top_tier_runs["powervr-gx6450"].timeline.fps
+    g3 = top_tier_runs["adreno-330"].timeline.fps
+    assert a8[-300:].mean() / a8[:60].mean() > 0.97
+    assert g3[-300:].mean() / g3[:60].mean() < 0.7
+
+
+def _summary(pid: str, **kw: object) -> dict:
+    cfg = RunConfig(**kw)  # type: ignore[arg-type]
+    return summarize(simulate_many([get_profile(pid)], cfg)[0], cfg)["summary"]  # type: ignore[return-value]
+
+
+def test_battery_drain_rises_with_heat() -> None:
+    cool = _summary("mali-g71mp8", governor="fixed-capped", tier="medium", minutes=10, ambient_c=15.0)
+    hot = _summary("mali-g71mp8", governor="fixed-capped", tier="medium", minutes=10, ambient_c=38.0)
+    assert hot["battery_drain_pct_per_h"] > cool["battery_drain_pct_per_h"]
+    assert hot["max_temp_c"] > cool["max_temp_c"]
+
+
+def test_battery_drain_falls_when_fps_is_capped() -> None:
+    free = _summary("adreno-630", governor="fixed", tier="high", minutes=10)
+    capped = _summary("adreno-630", governor="fixed-capped", tier="high", minutes=10)
+    assert capped["battery_drain_pct_per_h"] < 0.8 * free["battery_drain_pct_per_h"]
+    assert capped["avg_fps"] < free["avg_fps"]
+
+
+def test_a_hot_start_throttles_sooner() -> None:
+    cold = simulate_many([get_profile("adreno-530")], RunConfig(governor="fixed", minutes=5))[0]
+    warm = simulate_many([get_profile("adreno-530")],
+                         RunConfig(governor="fixed", minutes=5, start_c=70.0))[0]
+    assert warm.timeline.fps[:120].mean() < cold.timeline.fps[:120].mean()
+    assert np.argmax(warm.timeline.clock_mhz < warm.timeline.clock_mhz.max()) < np.argmax(
+        cold.timeline.clock_mhz < cold.timeline.clock_mhz.max())
+
+
+def test_throttle_holds_the_die_near_its_threshold(top_tier_runs: dict) -> None:
+    r = top_tier_runs["adreno-530"]
+    thr = r.device.thermal.throttle_c
+    assert r.timeline.soc_c[-600:].max() < thr + 2.0
+    assert r.timeline.soc_c[-600:].mean() > thr - r.device.thermal.hysteresis_c - 2.0
