@@ -163,7 +163,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         s = result["summary"]
         assert isinstance(s, dict)
         print(f"device {result['device']}  governor {result['governor']}  seed {result['seed']}")
-        print(f"stable FPS {result['stable_fps']}  target {result['target_fps']}  "
+        print(f"stable FPS {result['stable_fps']} (at tier {result['stable_tier']})  "
+              f"target {result['target_fps']}  "
               f"chosen tier {result['chosen_tier']}")
         print("phases: " + ", ".join(
             f"{p['name']} {p['start_s']}-{p['end_s']} s" for p in result["phases"]))  # type: ignore[union-attr]
@@ -189,13 +190,14 @@ def cmd_fleet(args: argparse.Namespace) -> int:
     if args.json:
         _dump(results)
         return 0
-    print(f"{'device':22} {'stable':>7} {'target':>6} {'tier':>9} {'on-target%':>10} "
+    print(f"{'device':22} {'stable FPS @ tier':>18} {'target':>6} {'tier':>9} {'on-target%':>10} "
           f"{'batt %/h':>8} {'max C':>6} {'changes':>7}")
     for r in results:
         s = r["summary"]
         assert isinstance(s, dict)
         stable = r["stable_fps"]
-        stable_s = f"{stable:7.1f}" if isinstance(stable, float) else f"{'-':>7}"
+        stable_s = (f"{stable:7.1f} @ {r['stable_tier']:>8}" if isinstance(stable, float)
+                    else f"{'-':>18}")
         print(f"{r['device']:22} {stable_s} {r['target_fps']:6} {r['chosen_tier']:>9} "
               f"{s['on_target_pct']:10.1f} {s['battery_drain_pct_per_h']:8.1f} "
               f"{s['max_temp_c']:6.1f} {s['quality_changes']:7}")

@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from simulator.engine import DeviceRun
+from simulator.workload import game_workload
 
 _PHASE_COLOURS = {
     "stabilize": "#fde2b8", "search": "#f9c0c0", "capped": "#d6ecd2", "probe": "#d8d8f0",
@@ -34,7 +35,10 @@ def plot_run(run: DeviceRun, result: dict[str, object], path: Path) -> None:
     ax.set_ylabel("FPS")
     ax2 = ax.twinx()
     ax2.step(minutes, tl.tier, where="post", color="C3", lw=1.0, label="tier")
-    ax2.set_ylabel("tier index", color="C3")
+    names = [t.name for t in game_workload().tiers]
+    ax2.set_yticks(range(len(names)), names, fontsize=7)
+    ax2.set_ylim(-0.3, len(names) - 0.7)
+    ax2.set_ylabel("tier", color="C3")
     ax.legend(loc="upper right", fontsize=8)
     axes[1].plot(minutes, tl.clock_mhz, lw=0.8, color="C1")
     axes[1].set_ylabel("GPU clock (MHz)")

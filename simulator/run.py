@@ -105,6 +105,7 @@ def summarize(run: DeviceRun, cfg: RunConfig) -> dict[str, object]:
         "minutes": cfg.minutes,
         "ambient_c": cfg.ambient_c,
         "stable_fps": None if g.stable_fps is None else _r(g.stable_fps),
+        "stable_tier": None if g.stable_tier is None else w.tiers[g.stable_tier].name,
         "target_fps": g.target_fps,
         "chosen_tier": w.tiers[final_tier].name,
         "phases": [

@@ -84,7 +84,8 @@ class Governor:
     def __init__(self, ctx: GovernorContext) -> None:
         self.ctx = ctx
         self.target_fps: int = ctx.target_fps
-        self.stable_fps: float | None = None
+        self.stable_fps: float | None = None  # uncapped FPS once stable, at `stable_tier`
+        self.stable_tier: int | None = None
         self.phases: list[Phase] = []
         self.search: list[SearchStep] = []
         self.quality_changes = 0

@@ -12,10 +12,11 @@
 - When stable: target from the probed FPS (targets.py), then the best tier predicted to hold
   FPS >= 1.3 x target, predictions scaled from measured probes by the tier cost table.
 - Capped, it keeps watching: GPU work time near the budget or missed frames step down at once
-  (fast); a probe every UP_PROBE_EVERY_S, only while the thermal headroom is low, may step up
-  one tier if the predicted FPS clears the margin with UP_SLACK to spare. After a step down the
-  way up is closed for UP_BLOCK_S; a tier that was stepped up into and then had to be left is
-  never entered again in the session (no flip-flop).
+  (fast); a probe every UP_PROBE_EVERY_S (backing off to UP_PROBE_MAX_S while probes fall far
+  short), only while the thermal headroom is low, may step up one tier if the predicted FPS
+  clears the margin with UP_SLACK to spare. After a step down the way up is closed for
+  UP_BLOCK_S; a tier that was stepped up into and then had to be left is never entered again in
+  the session (no flip-flop).
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ DOWN_MISSED = 0.95  # delivered FPS / target over DOWN_TICKS ticks that triggers
 DOWN_TICKS = 3  # control ticks of 1 s
 DOWN_COOLDOWN_S = 4.0
 UP_PROBE_EVERY_S = 60.0
+UP_PROBE_MAX_S = 480.0
+PROBE_BACKOFF_BELOW = 0.9  # a probe predicting < 90 % of what a step up needs doubles the interval
 UP_HEADROOM = 0.85
 UP_SLACK = 1.12
 UP_BLOCK_S = 180.0
@@ -56,6 +59,7 @@ class Fidelity(Governor):
         self.recent_fps: deque[float] = deque(maxlen=DOWN_TICKS)  # delivered FPS / target
         self.cooldown_until = 0.0
         self.up_block_until = 0.0
+        self.up_probe_every = UP_PROBE_EVERY_S
         self.failed_up: set[int] = set()  # tiers a step up reached but could not hold
         self.last_up: tuple[int, float] | None = None  # (tier stepped into, when)
         self.stabilize_from = 0.0
@@ -127,7 +131,7 @@ class Fidelity(Governor):
             if can_up and obs.headroom < UP_HEADROOM and obs.t_s >= self.up_block_until:
                 self._begin_probe(obs.t_s)
             else:
-                self.next_probe = obs.t_s + UP_PROBE_EVERY_S
+                self.next_probe = obs.t_s + self.up_probe_every
         return self._decision()
 
     def _on_probe(self, fps: float, t_s: float) -> None:
@@ -158,6 +162,7 @@ class Fidelity(Governor):
                 stability.is_stable(series, waited) and self._headroom_settled()
             ):
                 self.stable_fps = sum(same[-3:]) / len(same[-3:])
+                self.stable_tier = self.tier
                 at_top = self._predict(self.ctx.top, self.stable_fps, self.tier)
                 self.target_fps = choose_target(at_top, self.ctx.refresh_hz)
                 if self.target_fps > MIN_TARGET and at_top < MARGIN * self.target_fps * SAFETY:
@@ -174,12 +179,17 @@ class Fidelity(Governor):
                 self.enter("capped", t_s)
                 self.next_probe = t_s + UP_PROBE_EVERY_S
             return
-        # capped: an up-probe
-        self.next_probe = t_s + UP_PROBE_EVERY_S
+        # capped: an up-probe; probes that fall far short back off (each one costs heat and battery)
         nxt = self.tier + 1
-        if self._predict(nxt, fps, self.tier) >= MARGIN * self.target_fps * UP_SLACK:
+        need = MARGIN * self.target_fps * UP_SLACK
+        predicted = self._predict(nxt, fps, self.tier)
+        if predicted >= need:
             self.last_up = (nxt, t_s)
             self.tier = nxt
+            self.up_probe_every = UP_PROBE_EVERY_S
+        elif predicted < PROBE_BACKOFF_BELOW * need:
+            self.up_probe_every = min(2.0 * self.up_probe_every, UP_PROBE_MAX_S)
+        self.next_probe = t_s + self.up_probe_every
 
     def _headroom_settled(self) -> bool:
         h = self.headroom_s[-stability.WINDOW_S :]

@@ -36,6 +36,7 @@ class Talk(Governor):
         if self.phase == "stabilize":
             if self.window.add(obs) and stability.is_stable(self.window.values, obs.t_s):
                 self.stable_fps = self.window.mean(30)
+                self.stable_tier = self.tier
                 self.target_fps = choose_target(self.stable_fps, self.ctx.refresh_hz)
                 self.search.append(SearchStep(obs.t_s, self.tier, self.stable_fps))
                 self._next(self.stable_fps, obs.t_s)
