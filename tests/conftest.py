@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -11,7 +12,8 @@ import pytest
 from device_profiles.store import DATA_DIR, clear_cache
 from simulator import run
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
+# ../shared beside the checkout (as CI lays it out); FIDELITY_SHARED overrides
+SHARED = Path(os.environ.get("FIDELITY_SHARED", Path(__file__).resolve().parents[2] / "shared"))
 
 
 @pytest.fixture
