@@ -6,11 +6,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from service import cli as service_cli
 from simulator import cli as simulator_cli
-
-
-class CliError(Exception):
-    """A user error: printed as one line to stderr, exit status 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,7 +17,8 @@ def build_parser() -> argparse.ArgumentParser:
         "GPU/thermal/battery simulator and adaptive quality governors.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    simulator_cli.register(sub)
+    parsers = simulator_cli.register(sub)
+    service_cli.register(sub, parsers)
     return parser
 
 

@@ -283,7 +283,8 @@ def _sim_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> dict[str, argparse.ArgumentParser]:  # type: ignore[type-arg]
+    parsers: dict[str, argparse.ArgumentParser] = {}
     p = sub.add_parser("devices", help="list the GPU profiles, or match a GL_RENDERER string")
     p.add_argument("--match", metavar="GL_RENDERER", help="show which profile a string gets")
     p.add_argument("--json", action="store_true")
@@ -295,7 +296,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--plot", metavar="PNG", help="write FPS/clock/temperature/battery plot")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("fleet", help="simulate every device (or a list) with one governor")
+    p = parsers["fleet"] = sub.add_parser(
+        "fleet", help="simulate every device (or a list) with one governor, or against a server")
     p.add_argument("--devices", default="all", help="all, or comma-separated ids/strings")
     _sim_args(p)
     p.set_defaults(func=cmd_fleet)
@@ -311,3 +313,4 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--benchmark", required=True, choices=BENCHMARK_NAMES)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_predict)
+    return parsers

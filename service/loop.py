@@ -1,0 +1,150 @@
+"""The closed loop: simulated devices as real HTTP clients of the service.
+
+Per round, every (GPU, install) fetches its settings at game start, plays a session with the
+`fidelity` governor starting from them, and posts its analytics; then the server recomputes."""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass, field
+
+import httpx
+import numpy as np
+
+from device_profiles.model import GpuProfile
+from simulator.engine import HIST_BIN_MS, DeviceRun
+from simulator.governors import Prior
+from simulator.run import RunConfig, simulate_many, summarize
+from simulator.workload import game_workload
+
+# frame-time bucket lower bounds, ms (Android Performance Tuner style: fine around the budgets)
+HIST_EDGES_MS = (0.0, 8.33, 12.5, 16.67, 20.0, 25.0, 33.33, 40.0, 50.0, 66.67, 100.0, 200.0)
+
+
+@dataclass
+class RoundRow:
+    tier: str
+    version: int
+    target_fps: int
+    on_target_pct: list[float] = field(default_factory=list)
+    drain: list[float] = field(default_factory=list)
+
+
+def renderer_string(p: GpuProfile) -> str:
+    return p.renderer_strings[0] if p.renderer_strings else p.id
+
+
+def histogram(run: DeviceRun) -> dict[str, list]:
+    edges_bins = [round(e / HIST_BIN_MS) for e in HIST_EDGES_MS] + [len(run.hist)]
+    counts = [int(run.hist[a:b].sum()) for a, b in itertools.pairwise(edges_bins)]
+    return {"edges_ms": list(HIST_EDGES_MS), "counts": counts}
+
+
+def thermal_samples(run: DeviceRun, every_s: int = 30) -> list[dict]:
+    out = []
+    for i in range(every_s - 1, len(run.timeline.t_s), every_s):
+        h = float(run.timeline.headroom[i])
+        status = 0 if h < 0.7 else 1 if h < 0.85 else 2 if h < 0.95 else 3 if h < 1.0 else 4
+        out.append({"t_s": float(run.timeline.t_s[i]), "headroom": round(h, 3), "status": status})
+    return out
+
+
+def report(run: DeviceRun, cfg: RunConfig, served: dict, install: str, rnd: int) -> dict:
+    s = summarize(run, cfg)
+    g = run.governor
+    w = game_workload()
+    served_idx = w.tier_index(served["tier"])
+    measured = getattr(g, "measured", {})
+    return {
+        "session_id": f"{install}-r{rnd}-s{cfg.seed}",
+        "install_id": install,
+        "gpu": served["gpu"],
+        "device_model": run.device.profile.device.name[:128],
+        "tier": served["tier"],
+        "settings_version": served["settings_version"],
+        "duration_s": cfg.minutes * 60.0,
+        "avg_fps": s["summary"]["avg_fps"],  # type: ignore[index]
+        "target_fps": served["target_fps"],
+        "frame_time_histogram": histogram(run),
+        "battery_start_pct": 100.0,
+        "battery_end_pct": round(max(run.battery_end_pct, 0.0), 3),
+        "charging": False,
+        "thermal": thermal_samples(run),
+        "final_tier": str(s["chosen_tier"]),
+        "probe_fps": round(float(measured[served_idx]), 2) if served_idx in measured else None,
+        "os": "simulated",
+        "app_version": "fidelity-sim",
+    }
+
+
+def _call(client: httpx.Client, method: str, url: str, **kw: object) -> httpx.Response:
+    """Requests are idempotent here (GETs, and ingest is keyed on session id): retry with back-off."""
+    delay = 0.2
+    for attempt in range(6):
+        try:
+            r = client.request(method, url, **kw)  # type: ignore[arg-type]
+            if r.status_code < 500 and r.status_code != 429:
+                return r
+        except httpx.TransportError:
+            if attempt == 5:
+                raise
+        time.sleep(delay)
+        delay *= 2
+    return r
+
+
+def run_loop(server: str, profiles: list[GpuProfile], rounds: int, installs: int, minutes: float,
+             seed: int, api_key: str, admin_token: str | None,
+             log: object = print) -> dict[str, list[RoundRow]]:
+    table: dict[str, list[RoundRow]] = {p.id: [] for p in profiles}
+    w = game_workload()
+    with httpx.Client(base_url=server.rstrip("/"), timeout=30.0) as client:
+        for rnd in range(rounds):
+            served: dict[str, dict] = {}
+            for p in profiles:
+                r = _call(client, "GET", "/v1/settings",
+                          params={"gpu": renderer_string(p), "device_model": p.device.name})
+                r.raise_for_status()
+                served[p.id] = r.json()
+                table[p.id].append(RoundRow(served[p.id]["tier"], served[p.id]["settings_version"],
+                                            served[p.id]["target_fps"]))
+            reports = []
+            for k in range(installs):
+                cfg = RunConfig(governor="fidelity", minutes=minutes, seed=seed + 1000 * rnd + k)
+                priors = {pid: Prior(w.tier_index(sv["tier"]), int(sv["target_fps"]))
+                          for pid, sv in served.items()}
+                for run in simulate_many(profiles, cfg, priors):
+                    pid = run.device.id
+                    rep = report(run, cfg, served[pid], f"{pid}-i{k}", rnd)
+                    reports.append(rep)
+                    table[pid][-1].on_target_pct.append(
+                        100.0 * run.on_target_ms / run.total_ms if run.total_ms else 0.0)
+                    table[pid][-1].drain.append(
+                        100.0 * run.energy_j / (minutes * 60.0) / run.device.battery_wh)
+            for i in range(0, len(reports), 200):
+                r = _call(client, "POST", "/v1/analytics/sessions",
+                          json={"sessions": reports[i : i + 200]}, headers={"X-Api-Key": api_key})
+                r.raise_for_status()
+            changed: list[dict] = []
+            if admin_token:
+                r = _call(client, "POST", "/v1/admin/recompute",
+                          headers={"Authorization": f"Bearer {admin_token}"})
+                r.raise_for_status()
+                changed = r.json()["changed"]
+            log(f"round {rnd + 1}/{rounds}: {len(reports)} sessions posted, "  # type: ignore[operator]
+                f"{len(changed)} settings changed"
+                + "".join(f"\n  {c['profile']}: {c['from_tier']} -> {c['to_tier']} ({c['reason']})"
+                          for c in changed))
+    return table
+
+
+def format_table(table: dict[str, list[RoundRow]]) -> str:
+    rounds = max(len(v) for v in table.values())
+    head = f"{'gpu':20}" + "".join(f" | r{i + 1} tier      on% batt%/h" for i in range(rounds))
+    lines = [head, "-" * len(head)]
+    for pid, rows in table.items():
+        cells = "".join(
+            f" | {r.tier:9} {np.mean(r.on_target_pct):5.1f} {np.mean(r.drain):7.1f}" for r in rows)
+        lines.append(f"{pid:20}{cells}")
+    return "\n".join(lines)
