@@ -12,9 +12,9 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/fidelity simulate --device "Adreno (TM) 530" --governor talk --plot out/adreno-530-talk.png
-	$(VENV)/bin/fidelity simulate --device adreno-530 --governor fidelity --plot out/adreno-530-fidelity.png
-	$(VENV)/bin/fidelity fleet
+	$(VENV)/bin/fidelity demo --out out
+	$(VENV)/bin/fidelity simulate --device "Adreno (TM) 540" --governor talk --plot out/adreno-540-talk.png
+	$(VENV)/bin/fidelity simulate --device adreno-540 --governor fidelity --plot out/adreno-540-fidelity.png
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
@@ -23,6 +23,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/fleet_throughput.py
 	$(PY) bench/governors.py
+	$(PY) bench/service_load.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache

@@ -27,3 +27,41 @@ def profiles_copy(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[P
     monkeypatch.delenv("FIDELITY_PROFILES")
     clear_cache()
     run.clear_caches()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"], scope="module")
+def database_url(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """A fresh database of each backend; PostgreSQL must be reachable (no silent skip)."""
+    from .servers import create_pg_database, drop_pg_database
+
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path_factory.mktemp('db') / 'service.sqlite3'}"
+        return
+    name, url = create_pg_database()
+    try:
+        yield url
+    finally:
+        drop_pg_database(name)
+
+
+@pytest.fixture(scope="module")
+def running_server(database_url: str) -> Iterator[object]:
+    """A real `fidelity serve` on loopback, one per backend and test module."""
+    from .servers import Server, base_env, seed_database
+
+    seed_database(database_url)
+    srv = Server(database_url, base_env())
+    srv.start()
+    try:
+        yield srv
+    finally:
+        srv.stop()
+
+
+@pytest.fixture
+def server(running_server: object) -> object:
+    """The module's server over a database reset to freshly seeded settings and no reports."""
+    from .servers import reset_database
+
+    reset_database(running_server.database_url)  # type: ignore[attr-defined]
+    return running_server

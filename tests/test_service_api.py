@@ -1,0 +1,228 @@
+"""The service end to end: a real uvicorn on loopback, real SQLite and PostgreSQL, httpx."""
+
+from __future__ import annotations
+
+import json
+
+import httpx
+import pytest
+from sqlalchemy import create_engine, func, select, text
+
+from service.tables import SessionReport
+
+from .servers import ADMIN_TOKEN, API_KEY, Server, base_env, session_report
+
+KEY = {"X-Api-Key": API_KEY}
+ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+
+
+def _count(url: str) -> int:
+    engine = create_engine(url)
+    with engine.connect() as c:
+        n = c.execute(select(func.count()).select_from(SessionReport)).scalar_one()
+    engine.dispose()
+    return int(n)
+
+
+def test_health_and_openapi(server: Server) -> None:
+    assert httpx.get(f"{server.url}/healthz").json() == {"status": "ok"}
+    assert httpx.get(f"{server.url}/readyz").status_code == 200
+    spec = httpx.get(f"{server.url}/openapi.json").json()
+    paths = set(spec["paths"])
+    assert {"/v1/settings", "/v1/analytics/sessions", "/v1/dashboard", "/v1/admin/recompute",
+            "/v1/admin/gpus/{gpu}/settings"} <= paths
+    assert httpx.get(f"{server.url}/docs").status_code == 200
+
+
+@pytest.mark.parametrize(
+    ("gpu", "profile", "kind"),
+    [
+        ("Adreno (TM) 530", "adreno-530", "exact"),
+        ("Adreno (TM) 950", "adreno-740", "family"),
+        ("Adreno (TM) 618", "adreno-540", "family"),
+        ("Mali-G78", "mali-g77mp11", "family"),
+        ("llvmpipe (LLVM 15.0.6, 256 bits)", "generic-gles3-low", "default"),
+        ("'; DROP TABLE session_reports; --", "generic-gles3-low", "default"),
+    ],
+)
+def test_settings_for_known_unknown_and_junk_gpus(server: Server, gpu: str, profile: str,
+                                                   kind: str) -> None:
+    r = httpx.get(f"{server.url}/v1/settings", params={"gpu": gpu, "device_model": "x"})
+    assert r.status_code == 200
+    body = r.json()
+    assert (body["profile"], body["match"]) == (profile, kind)
+    assert body["tier"] in {"very-low", "low", "medium", "high", "ultra"}
+    assert body["target_fps"] in (30, 60) and body["settings_version"] >= 1
+    assert "render_scale" in body["knobs"] and "shadow" in body["knobs"]
+
+
+def test_device_model_picks_the_configuration(server: Server) -> None:
+    s8 = httpx.get(f"{server.url}/v1/settings", params={
+        "gpu": "Mali-G71", "device_model": "Samsung Galaxy S8 (Exynos 8895)"}).json()
+    mate9 = httpx.get(f"{server.url}/v1/settings", params={
+        "gpu": "Mali-G71", "device_model": "Huawei Mate 9"}).json()
+    unknown = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Mali-G71"}).json()
+    assert (s8["profile"], s8["match"]) == ("mali-g71mp20", "exact")
+    assert (mate9["profile"], mate9["match"]) == ("mali-g71mp8", "exact")
+    assert unknown["match"] == "family"
+
+
+def test_etag_and_304(server: Server) -> None:
+    r = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 630"})
+    etag = r.headers["etag"]
+    assert "max-age" in r.headers["cache-control"]
+    again = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 630"},
+                      headers={"If-None-Match": etag})
+    assert again.status_code == 304 and again.content == b""
+    other = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 640"},
+                      headers={"If-None-Match": etag})
+    assert other.status_code == 200
+
+
+def test_ingest_is_idempotent_and_durable(server: Server) -> None:
+    one = httpx.post(f"{server.url}/v1/analytics/sessions", json=session_report("s-1"), headers=KEY)
+    assert one.status_code == 200 and one.json() == {"accepted": 1, "duplicates": []}
+    batch = {"sessions": [session_report("s-1"), session_report("s-2"), session_report("s-3")]}
+    r = httpx.post(f"{server.url}/v1/analytics/sessions", json=batch, headers=KEY)
+    assert r.json() == {"accepted": 2, "duplicates": ["s-1"]}
+    retry = httpx.post(f"{server.url}/v1/analytics/sessions", json=batch, headers=KEY)
+    assert retry.json() == {"accepted": 0, "duplicates": ["s-1", "s-2", "s-3"]}
+    assert _count(server.database_url) == 3
+
+
+@pytest.mark.parametrize(
+    ("headers", "status"),
+    [({}, 401), ({"X-Api-Key": "wrong"}, 403), ({"X-Api-Key": ""}, 401)],
+)
+def test_ingest_needs_a_valid_key_and_writes_nothing_without(server: Server, headers: dict,
+                                                             status: int) -> None:
+    r = httpx.post(f"{server.url}/v1/analytics/sessions", json=session_report("auth-1"),
+                   headers=headers)
+    assert r.status_code == status
+    assert _count(server.database_url) == 0
+
+
+def test_second_key_is_accepted(server: Server) -> None:
+    r = httpx.post(f"{server.url}/v1/analytics/sessions", json=session_report("k2"),
+                   headers={"X-Api-Key": "second-key"})
+    assert r.status_code == 200
+
+
+BAD = [
+    ("malformed json", b'{"session_id": "x", ', 422),
+    ("wrong types", json.dumps(session_report("t", avg_fps="fast")).encode(), 422),
+    ("negative duration", json.dumps(session_report("t", duration_s=-5)).encode(), 422),
+    ("fps of 1e9", json.dumps(session_report("t", avg_fps=1e9)).encode(), 422),
+    ("NaN fps", json.dumps(session_report("t", avg_fps=float("nan"))).encode(), 422),
+    ("unknown tier", json.dumps(session_report("t", tier="insane")).encode(), 422),
+    ("bad histogram", json.dumps(session_report("t", frame_time_histogram={
+        "edges_ms": [10, 5], "counts": [1, 2]})).encode(), 422),
+    ("sql in id", json.dumps(session_report("x'; DROP TABLE session_reports; --")).encode(), 422),
+    ("extra field", json.dumps({**session_report("t"), "admin": True}).encode(), 422),
+    ("empty batch", json.dumps({"sessions": []}).encode(), 422),
+    ("not an object", b"[1, 2, 3]", 422),
+]
+
+
+@pytest.mark.parametrize(("name", "body", "status"), BAD, ids=[b[0] for b in BAD])
+def test_bad_reports_get_4xx_with_a_message(server: Server, name: str, body: bytes,
+                                            status: int) -> None:
+    r = httpx.post(f"{server.url}/v1/analytics/sessions", content=body,
+                   headers={**KEY, "Content-Type": "application/json"})
+    assert r.status_code == status, (name, r.text)
+    assert r.json()["detail"]
+    assert "Traceback" not in r.text
+    assert _count(server.database_url) == 0
+
+
+def test_ten_megabyte_body_is_413(server: Server) -> None:
+    huge = json.dumps(session_report("big", device_model="x" * 10_000_000)).encode()
+    r = httpx.post(f"{server.url}/v1/analytics/sessions", content=huge,
+                   headers={**KEY, "Content-Type": "application/json"}, timeout=60)
+    assert r.status_code == 413
+    assert _count(server.database_url) == 0
+
+
+def test_sql_looking_gpu_strings_are_just_strings(server: Server) -> None:
+    nasty = "Adreno'); DELETE FROM gpu_settings; --"
+    r = httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+                   json=session_report("sqli-1", gpu=nasty, device_model="Robert'); DROP TABLE x;--"))
+    assert r.status_code == 200
+    engine = create_engine(server.database_url)
+    with engine.connect() as c:
+        assert c.execute(text("SELECT count(*) FROM gpu_settings")).scalar_one() > 40
+        stored = c.execute(select(SessionReport.gpu, SessionReport.profile_id)).one()
+    engine.dispose()
+    assert stored.gpu == nasty and stored.profile_id == "adreno-302"  # family fallback
+
+
+def test_overrides_pin_and_unpin(server: Server) -> None:
+    url = f"{server.url}/v1/admin/gpus/adreno-530/settings"
+    assert httpx.put(url, json={"tier": "ultra", "target_fps": 60}).status_code == 401
+    assert httpx.put(url, json={"tier": "ultra", "target_fps": 60},
+                     headers={"Authorization": "Bearer nope"}).status_code == 403
+    before = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
+    r = httpx.put(url, json={"tier": "ultra", "target_fps": 60, "reason": "launch event"},
+                  headers=ADMIN)
+    assert r.status_code == 200 and r.json()["override"] is True
+    pinned = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
+    assert (pinned["tier"], pinned["target_fps"], pinned["match"]) == ("ultra", 60, "override")
+    assert pinned["settings_version"] > before["settings_version"]
+    assert httpx.put(url, json={"tier": "bogus", "target_fps": 60}, headers=ADMIN).status_code == 422
+    assert httpx.delete(url, headers=ADMIN).status_code == 200
+    back = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
+    assert (back["tier"], back["match"]) == (before["tier"], "exact")
+    assert httpx.delete(url, headers=ADMIN).status_code == 404
+    unknown = f"{server.url}/v1/admin/gpus/llvmpipe/settings"
+    assert httpx.put(unknown, json={"tier": "low", "target_fps": 30}, headers=ADMIN).status_code == 404
+
+
+def test_dashboard_after_ingest(server: Server) -> None:
+    sessions = [session_report(f"d-{i}", install_id=f"inst-{i % 3}", avg_fps=25.0 + i)
+                for i in range(10)]
+    httpx.post(f"{server.url}/v1/analytics/sessions", json={"sessions": sessions}, headers=KEY)
+    d = httpx.get(f"{server.url}/v1/dashboard").json()
+    assert d["totals"]["sessions"] == 10 and d["totals"]["devices"] == 3
+    g = next(x for x in d["gpus"] if x["profile"] == "adreno-530")
+    assert g["sessions"] == 10 and g["fps"]["median"] == pytest.approx(29.5)
+    assert g["fps"]["p10"] < g["fps"]["median"] < 35
+    assert g["on_target_pct"] == pytest.approx(50.0)  # 30..34 of 25..34 are >= 0.97 x 30
+    assert g["battery_drain_pct_per_h"]["mean"] == pytest.approx(24.0)
+    assert g["tier"] and g["changes"] and g["changes"][0]["reason"].startswith("seed")
+    assert [t["tier"] for t in d["tiers"]] == ["high"]
+    future = httpx.get(f"{server.url}/v1/dashboard", params={"since": "2999-01-01T00:00:00Z"}).json()
+    assert future["totals"]["sessions"] == 0
+    assert httpx.get(f"{server.url}/v1/dashboard", params={"since": "yesterday"}).status_code == 422
+
+
+def test_policy_steps_down_a_gpu_that_misses_and_records_why(server: Server) -> None:
+    cur = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
+    misses = [session_report(f"m-{i}", install_id=f"i{i}", tier=cur["tier"],
+                             settings_version=cur["settings_version"], avg_fps=24.0)
+              for i in range(5)]
+    httpx.post(f"{server.url}/v1/analytics/sessions", json={"sessions": misses}, headers=KEY)
+    assert httpx.post(f"{server.url}/v1/admin/recompute").status_code == 401
+    r = httpx.post(f"{server.url}/v1/admin/recompute", headers=ADMIN).json()
+    change = next(c for c in r["changed"] if c["profile"] == "adreno-530")
+    assert change["from_tier"] == cur["tier"] and "missed" in change["reason"]
+    after = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
+    assert after["settings_version"] == cur["settings_version"] + 1
+    assert after["tier"] != cur["tier"]
+    again = httpx.post(f"{server.url}/v1/admin/recompute", headers=ADMIN).json()
+    assert all(c["profile"] != "adreno-530" for c in again["changed"])  # new version: no data yet
+
+
+def test_no_keys_means_ingest_refused_and_admin_off(database_url: str) -> None:
+    from .servers import reset_database
+
+    reset_database(database_url)
+    srv = Server(database_url, base_env(FIDELITY_API_KEYS="", FIDELITY_ADMIN_TOKEN=""))
+    srv.start()
+    try:
+        r = httpx.post(f"{srv.url}/v1/analytics/sessions", json=session_report("n-1"),
+                       headers={"X-Api-Key": "anything"})
+        assert r.status_code == 403 and "FIDELITY_API_KEYS" in r.json()["detail"]
+        assert httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN).status_code == 403
+        assert _count(database_url) == 0
+    finally:
+        srv.stop()

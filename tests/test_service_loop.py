@@ -1,0 +1,101 @@
+"""The closed loop: simulated devices as HTTP clients of a real server, and the policy learning."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import httpx
+from sqlalchemy import select
+
+from device_profiles import get_profile
+from service import store
+from service.db import make_engine, session_factory
+from service.loop import run_loop
+from service.tables import GpuSettings
+from simulator.workload import game_workload
+
+from .servers import ADMIN_TOKEN, API_KEY, FIDELITY, Server, simulated_seeds
+
+TIERS = [t.name for t in game_workload().tiers]
+
+
+def test_a_mis_seeded_gpu_converges_and_a_right_one_stays(server: Server) -> None:
+    seeds = {s.profile_id: s for s in simulated_seeds()}
+    wrong, right = "adreno-302", "adreno-530"
+    true_tier = seeds[wrong].tier
+    assert TIERS.index(true_tier) + 2 < len(TIERS)
+    engine = make_engine(server.database_url)
+    with session_factory(engine)() as s, s.begin():
+        store.change(s, wrong, TIERS[TIERS.index(true_tier) + 2], 30, "seed", "test: two too high")
+    engine.dispose()
+    rounds = 5
+    table = run_loop(server.url, [get_profile(wrong), get_profile(right)], rounds=rounds,
+                     installs=4, minutes=15, seed=0, api_key=API_KEY, admin_token=ADMIN_TOKEN,
+                     log=lambda *_: None)
+    served = [r.tier for r in table[wrong]]
+    assert served[0] == TIERS[TIERS.index(true_tier) + 2]
+    # one tier per round, never past the right one, then it stays
+    assert served[2] == true_tier and set(served[2:]) == {true_tier}, served
+    assert {r.tier for r in table[right]} == {seeds[right].tier}
+    assert len({r.version for r in table[right]}) == 1
+    hist = httpx.get(f"{server.url}/v1/dashboard").json()
+    g = next(x for x in hist["gpus"] if x["profile"] == wrong)
+    assert [c["reason"].split(":")[0] for c in g["changes"][-2:]] == ["step down", "step down"]
+
+
+def test_fleet_server_cli(server: Server) -> None:
+    r = subprocess.run(
+        [FIDELITY, "fleet", "--server", server.url, "--devices", "adreno-330,apple-a13",
+         "--rounds", "2", "--installs", "2", "--minutes", "3", "--api-key", API_KEY,
+         "--admin-token", ADMIN_TOKEN],
+        capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "adreno-330" in r.stdout and "r2 tier" in r.stdout
+    bad = subprocess.run([FIDELITY, "fleet", "--server", server.url, "--devices", "adreno-330",
+                          "--api-key", "wrong", "--rounds", "1", "--minutes", "1"],
+                         capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "403" in bad.stderr and "Traceback" not in bad.stderr
+    down = subprocess.run([FIDELITY, "fleet", "--server", "http://127.0.0.1:9", "--devices",
+                           "adreno-330", "--api-key", "k", "--rounds", "1", "--minutes", "1"],
+                          capture_output=True, text=True, timeout=300)
+    assert down.returncode == 2 and "Traceback" not in down.stderr
+
+
+def test_settings_seed_cli_keeps_learned_settings(database_url: str) -> None:
+    from .servers import reset_database
+
+    reset_database(database_url)
+    engine = make_engine(database_url)
+    with session_factory(engine)() as s, s.begin():
+        store.change(s, "adreno-530", "very-low", 30, "policy", "test: learned")
+    r = subprocess.run([FIDELITY, "settings", "seed", "--database-url", database_url,
+                        "--minutes", "2"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    with session_factory(engine)() as s:
+        row = s.scalars(select(GpuSettings).where(GpuSettings.profile_id == "adreno-530")).one()
+        assert row.tier == "very-low"
+    engine.dispose()
+
+
+def test_demo_runs_end_to_end(tmp_path: Path) -> None:
+    r = subprocess.run([FIDELITY, "demo", "--rounds", "2", "--installs", "2", "--minutes", "5",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "server stopped" in r.stdout and "mis-seeded on purpose" in r.stdout
+    dash = json.loads((tmp_path / "dashboard.json").read_text())
+    assert dash["totals"]["sessions"] == 2 * 2 * 51
+
+
+def test_serve_says_how_to_enable_ingest(tmp_path: Path) -> None:
+    srv = Server(f"sqlite:///{tmp_path / 'x.sqlite3'}", {"FIDELITY_API_KEYS": "",
+                                                         "FIDELITY_ADMIN_TOKEN": ""})
+    srv.start()
+    try:
+        assert httpx.get(f"{srv.url}/healthz").status_code == 200
+    finally:
+        srv.stop()
+    assert srv.proc is not None and srv.proc.stderr is not None
+    err = srv.proc.stderr.read().decode()
+    assert "FIDELITY_API_KEYS" in err and "FIDELITY_ADMIN_TOKEN" in err
