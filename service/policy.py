@@ -19,13 +19,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
-from sqlalchemy import select
+from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
 from service import store
 from service.config import ServiceSettings
 from service.tables import GpuSettings, SessionReport, SettingsChange
 from simulator.workload import Workload, game_workload
+
+_LOCK_KEY = 0x66696465  # advisory lock id of the policy run ("fide")
 
 
 @dataclass(frozen=True)
@@ -101,6 +103,11 @@ def recompute(
     """Run the policy over every GPU; returns (GPUs examined, changes made). Caller commits."""
     w = game_workload()
     now = now or datetime.now().astimezone()
+    if s.get_bind().dialect.name == "postgresql":
+        # several workers (or replicas) run the periodic recompute: one at a time, others skip
+        got = s.execute(text("SELECT pg_try_advisory_xact_lock(:k)"), {"k": _LOCK_KEY}).scalar()
+        if not got:
+            return 0, []
     changes = []
     rows = list(s.scalars(select(GpuSettings).order_by(GpuSettings.profile_id)))
     for row in rows:
