@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import hashlib
 import hmac
 import json
@@ -168,17 +169,8 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
         return r.profile_id, r.match
 
     # -- settings --------------------------------------------------------------------
-    @app.get("/v1/settings", response_model=SettingsOut, tags=["settings"],
-             responses={304: {"description": "not modified (If-None-Match)"}})
-    def get_settings_for_gpu(
-        request: Request,
-        gpu: Annotated[str, Query(max_length=512, description="GL_RENDERER string")],
-        device_model: Annotated[str | None, Query(max_length=128)] = None,
-        os: Annotated[str | None, Query(max_length=64)] = None,
-        app_version: Annotated[str | None, Query(max_length=64)] = None,
-    ) -> Response:
-        profile_id, kind = resolve_gpu(gpu, device_model)
-        cur = cache.get(profile_id)
+    @functools.lru_cache(maxsize=4096)  # keyed by the settings row too: a change renders anew
+    def _render_settings(gpu: str, profile_id: str, kind: str, cur: store.Current | None) -> tuple[bytes, str]:
         if cur is None:
             tier, target, version, source = FALLBACK_TIER, 30, 0, "default"
         else:
@@ -189,7 +181,40 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
         body = SettingsOut(gpu=gpu, profile=profile_id, match=kind, tier=tier, knobs=knobs,  # type: ignore[arg-type]
                            target_fps=target, settings_version=version, source=source)  # type: ignore[arg-type]
         raw = body.model_dump_json().encode()
-        etag = '"' + hashlib.sha256(raw).hexdigest()[:32] + '"'
+        return raw, '"' + hashlib.sha256(raw).hexdigest()[:32] + '"'
+
+    # The hottest endpoint (every game start) reads its query by hand: FastAPI's per-parameter
+    # validation was a third of its CPU. The parameters are still documented in the schema.
+    settings_params = [
+        ("gpu", True, 512, "GL_RENDERER string as the device reports it"),
+        ("device_model", False, 128, "device model (picks among configurations of one GPU)"),
+        ("os", False, 64, "OS version"),
+        ("app_version", False, 64, "game version"),
+    ]
+
+    @app.get("/v1/settings", response_model=SettingsOut, tags=["settings"],
+             responses={304: {"description": "not modified (If-None-Match)"},
+                        422: {"description": "missing or over-long parameter"}},
+             openapi_extra={"parameters": [
+                 {"name": n, "in": "query", "required": req, "description": d,
+                  "schema": {"type": "string", "maxLength": limit}}
+                 for n, req, limit, d in settings_params]})
+    async def get_settings_for_gpu(request: Request) -> Response:
+        q = request.query_params
+        for name, required, limit, _ in settings_params:
+            v = q.get(name)
+            if (v is None and required) or (v is not None and len(v) > limit):
+                msg = "Field required" if v is None else f"at most {limit} characters"
+                return JSONResponse({"detail": [{"loc": ["query", name], "msg": msg,
+                                                 "type": "missing" if v is None else "string_too_long"}]},
+                                    status_code=422)
+        gpu = q["gpu"]
+        # async: the hot path is CPU only and skips the thread-pool hop; the cache reload (a query,
+        # at most every settings_cache_s) still runs in the thread pool, off the event loop
+        if cache.stale():
+            await run_in_threadpool(cache.refresh)
+        profile_id, kind = resolve_gpu(gpu, q.get("device_model"))
+        raw, etag = _render_settings(gpu, profile_id, kind, cache.peek(profile_id))
         headers = {"ETag": etag, "Cache-Control": "private, max-age=60, must-revalidate"}
         inm = request.headers.get("if-none-match")
         if inm and etag in [t.strip().removeprefix("W/") for t in inm.split(",")]:
@@ -276,7 +301,7 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
             return dashboard.build(s, since)
 
     @app.get("/healthz", tags=["health"])
-    def healthz() -> dict[str, str]:
+    async def healthz() -> dict[str, str]:
         return {"status": "ok"}
 
     @app.get("/readyz", tags=["health"])

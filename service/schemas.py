@@ -12,6 +12,13 @@ ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._:\-]{0,63}$"
 MatchKind = Literal["exact", "family", "default", "override"]
 
 
+def _no_nul(v: str | None) -> str | None:
+    # PostgreSQL text cannot hold NUL (it would be a 500 there, stored as is in SQLite): refuse it
+    if v is not None and "\x00" in v:
+        raise ValueError("must not contain NUL characters")
+    return v
+
+
 class SettingsOut(BaseModel):
     gpu: str = Field(description="the GL_RENDERER string asked for")
     profile: str = Field(description="the GPU profile it resolved to")
@@ -79,6 +86,11 @@ class SessionReportIn(BaseModel):
             raise ValueError("must be finite")
         return v
 
+    @field_validator("gpu", "device_model", "tier", "final_tier", "os", "app_version")
+    @classmethod
+    def _text(cls, v: str | None) -> str | None:
+        return _no_nul(v)
+
 
 class SessionBatchIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -95,6 +107,11 @@ class OverrideIn(BaseModel):
     tier: str = Field(max_length=32)
     target_fps: Literal[30, 60]
     reason: str = Field("manual override", max_length=300)
+
+    @field_validator("tier", "reason")
+    @classmethod
+    def _text(cls, v: str) -> str:
+        return _no_nul(v) or ""
 
 
 class ChangeOut(BaseModel):

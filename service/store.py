@@ -45,12 +45,22 @@ class SettingsCache:
     def invalidate(self) -> None:
         self._loaded = -1e18
 
-    def get(self, profile_id: str) -> Current | None:
+    def stale(self) -> bool:
+        return time.monotonic() - self._loaded > self.ttl_s
+
+    def refresh(self) -> None:
         now = time.monotonic()
-        if now - self._loaded > self.ttl_s:
-            with self.factory() as s:
-                self._rows = {r.profile_id: effective(r) for r in s.scalars(select(GpuSettings))}
-            self._loaded = now
+        with self.factory() as s:
+            self._rows = {r.profile_id: effective(r) for r in s.scalars(select(GpuSettings))}
+        self._loaded = now
+
+    def peek(self, profile_id: str) -> Current | None:
+        """What is loaded, stale or not (never queries)."""
+        return self._rows.get(profile_id)
+
+    def get(self, profile_id: str) -> Current | None:
+        if self.stale():
+            self.refresh()
         return self._rows.get(profile_id)
 
 
@@ -126,8 +136,10 @@ def ingest(
         return 0, dup_in_batch
     dialect = s.get_bind().dialect.name
     ins = pg_insert if dialect == "postgresql" else sqlite_insert
-    stmt = ins(SessionReport).values(rows).on_conflict_do_nothing(index_elements=["session_id"])
-    stmt = stmt.returning(SessionReport.session_id)
-    stored = set(s.scalars(stmt).all())
+    # one statement for every batch, executed over the rows ("insertmanyvalues"): compiling a
+    # fresh multi-row VALUES per batch cost two thirds of ingest CPU
+    stmt = (ins(SessionReport).on_conflict_do_nothing(index_elements=["session_id"])
+            .returning(SessionReport.session_id))
+    stored = set(s.scalars(stmt, rows).all())
     dups = dup_in_batch + [r["session_id"] for r in rows if r["session_id"] not in stored]
     return len(stored), dups

@@ -1,0 +1,511 @@
+"""Load figures of the quality service: a real `fidelity serve --workers 2` on loopback, driven by
+a load generator in another process, on SQLite and then on a fresh PostgreSQL database.
+
+Per backend:
+  (a) GET /healthz                        the trivial baseline endpoint
+  (b) GET /v1/settings?gpu=...            the game-start call (served from the settings cache)
+  (c) the same with If-None-Match = ETag  the 304 path
+      each for a fixed duration at a fixed concurrency (closed loop, keep-alive connections);
+  (d) ingest: a fixed number of reports in batches of 100 unique session ids, then the rows in
+      the database are counted and must equal the reports acknowledged.
+Targets: settings >= 70 % of the trivial endpoint's requests/s, settings p99 < 20 ms, and
+>= 1,000 reports/s into PostgreSQL.
+
+The load generator speaks HTTP/1.1 over asyncio streams itself (default, `--client raw`): on a
+2-core machine the client shares the CPUs with the server, and a heavier client (httpx: `--client
+httpx`) spends more of them on itself than the server does on a trivial request, which flattens
+every ratio towards 1. Its own CPU use is printed ("client cpu") to show how much it took.
+
+    .venv/bin/python bench/service_load.py [--duration 5] [--concurrency 32] [--backends sqlite,postgresql]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import multiprocessing
+import os
+import platform
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+FIDELITY = str(Path(sys.executable).with_name("fidelity"))
+PG_ADMIN = os.environ.get("FIDELITY_TEST_PG", "host=127.0.0.1 port=5432 user=postgres dbname=postgres")
+API_KEY = "bench-key-0123456789"
+HOST = "127.0.0.1"
+SETTINGS_PATH = "/v1/settings?gpu=Adreno%20(TM)%20530&device_model=x"
+
+TARGET_RATIO = 0.70
+TARGET_P99_MS = 20.0
+TARGET_PG_INGEST = 1000.0
+
+
+# -- the load generator (runs in its own process) ----------------------------------------------
+
+@dataclass
+class LoadResult:
+    name: str
+    requests: int = 0
+    seconds: float = 0.0
+    latencies_s: list[float] = field(default_factory=list)
+    statuses: dict[int, int] = field(default_factory=dict)
+    errors: list[str] = field(default_factory=list)
+    client_cpu_s: float = 0.0
+    accepted: int = 0  # ingest: reports the server said it stored
+
+    @property
+    def rps(self) -> float:
+        return self.requests / self.seconds if self.seconds else 0.0
+
+    def pct_ms(self, q: float) -> float:
+        if not self.latencies_s:
+            return float("nan")
+        xs = sorted(self.latencies_s)
+        return 1000.0 * xs[min(len(xs) - 1, round(q * (len(xs) - 1)))]
+
+
+class Conn:
+    """One keep-alive HTTP/1.1 connection: write a request, read the whole response."""
+
+    def __init__(self, port: int) -> None:
+        self.port = port
+        self.reader: asyncio.StreamReader | None = None
+        self.writer: asyncio.StreamWriter | None = None
+
+    async def request(self, raw: bytes) -> tuple[int, bytes]:
+        if self.writer is None:
+            self.reader, self.writer = await asyncio.open_connection(HOST, self.port)
+        assert self.reader is not None
+        try:
+            self.writer.write(raw)
+            head = await self.reader.readuntil(b"\r\n\r\n")
+            lines = head.split(b"\r\n")
+            status = int(lines[0].split()[1])
+            length, chunked, close = 0, False, False
+            for line in lines[1:]:
+                k, _, v = line.partition(b":")
+                k, v = k.strip().lower(), v.strip().lower()
+                if k == b"content-length":
+                    length = int(v)
+                elif k == b"transfer-encoding" and b"chunked" in v:
+                    chunked = True
+                elif k == b"connection" and v == b"close":
+                    close = True
+            if chunked:
+                body = b""
+                while True:
+                    size = int((await self.reader.readuntil(b"\r\n")).strip().split(b";")[0], 16)
+                    chunk = await self.reader.readexactly(size + 2)
+                    if size == 0:
+                        break
+                    body += chunk[:-2]
+            elif status in (204, 304) or status < 200:
+                body = b""
+            else:
+                body = await self.reader.readexactly(length) if length else b""
+            if close:
+                await self.close()
+            return status, body
+        except (OSError, asyncio.IncompleteReadError, ValueError):
+            await self.close()
+            raise
+
+    async def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+            try:
+                await self.writer.wait_closed()
+            except OSError:
+                pass
+        self.reader = self.writer = None
+
+
+def _get(path: str, headers: dict[str, str] | None = None) -> bytes:
+    extra = "".join(f"{k}: {v}\r\n" for k, v in (headers or {}).items())
+    return f"GET {path} HTTP/1.1\r\nHost: {HOST}\r\nAccept: */*\r\n{extra}\r\n".encode()
+
+
+def _post(path: str, body: bytes, headers: dict[str, str]) -> bytes:
+    extra = "".join(f"{k}: {v}\r\n" for k, v in headers.items())
+    return (f"POST {path} HTTP/1.1\r\nHost: {HOST}\r\nContent-Type: application/json\r\n"
+            f"Content-Length: {len(body)}\r\n{extra}\r\n").encode() + body
+
+
+async def _timed_raw(port: int, raw: bytes, expect: int, concurrency: int, per_conn: int,
+                     warmup_s: float, duration_s: float, res: LoadResult) -> None:
+    start = time.perf_counter()
+    record_from, stop_at = start + warmup_s, start + warmup_s + duration_s
+
+    async def one() -> None:
+        conn = Conn(port)
+        done = 0
+        try:
+            while (t0 := time.perf_counter()) < stop_at:
+                if done and done % per_conn == 0:  # see --requests-per-connection
+                    await conn.close()
+                done += 1
+                try:
+                    status, _ = await conn.request(raw)
+                except (OSError, asyncio.IncompleteReadError, ValueError) as exc:
+                    res.errors.append(f"{type(exc).__name__}: {exc}")
+                    await asyncio.sleep(0.01)
+                    continue
+                t1 = time.perf_counter()
+                if t0 >= record_from:
+                    res.requests += 1
+                    res.latencies_s.append(t1 - t0)
+                    res.statuses[status] = res.statuses.get(status, 0) + 1
+                    if status != expect:
+                        res.errors.append(f"status {status}")
+        finally:
+            await conn.close()
+
+    await asyncio.gather(*(one() for _ in range(concurrency)))
+    res.seconds = duration_s
+
+
+async def _timed_httpx(port: int, path: str, headers: dict[str, str], expect: int, concurrency: int,
+                       warmup_s: float, duration_s: float, res: LoadResult) -> None:
+    import httpx
+
+    start = time.perf_counter()
+    record_from, stop_at = start + warmup_s, start + warmup_s + duration_s
+    limits = httpx.Limits(max_connections=concurrency, max_keepalive_connections=concurrency)
+    async with httpx.AsyncClient(base_url=f"http://{HOST}:{port}", limits=limits, timeout=30) as client:
+
+        async def one() -> None:
+            while (t0 := time.perf_counter()) < stop_at:
+                try:
+                    r = await client.get(path, headers=headers)
+                except httpx.HTTPError as exc:
+                    res.errors.append(f"{type(exc).__name__}: {exc}")
+                    await asyncio.sleep(0.01)
+                    continue
+                t1 = time.perf_counter()
+                if t0 >= record_from:
+                    res.requests += 1
+                    res.latencies_s.append(t1 - t0)
+                    res.statuses[r.status_code] = res.statuses.get(r.status_code, 0) + 1
+                    if r.status_code != expect:
+                        res.errors.append(f"status {r.status_code}")
+
+        await asyncio.gather(*(one() for _ in range(concurrency)))
+    res.seconds = duration_s
+
+
+def _report(session_id: str, i: int) -> dict[str, Any]:
+    return {
+        "session_id": session_id, "install_id": f"inst-{i % 997}", "gpu": "Adreno (TM) 530",
+        "device_model": "Samsung Galaxy S7 (Snapdragon 820)", "tier": "high", "settings_version": 1,
+        "duration_s": 900.0, "avg_fps": 25.0 + (i % 10), "target_fps": 30,
+        "frame_time_histogram": {"edges_ms": [0.0, 16.67, 33.33, 50.0], "counts": [0, 10, 26000, 40]},
+        "battery_start_pct": 90.0, "battery_end_pct": 84.0, "charging": False,
+        "thermal": [{"t_s": 60.0, "headroom": 0.6, "status": 0}],
+    }
+
+
+async def _ingest_raw(port: int, reports: int, batch: int, concurrency: int, res: LoadResult) -> None:
+    run = uuid.uuid4().hex[:10]
+    bodies = [json.dumps({"sessions": [_report(f"b-{run}-{n}-{i}", n * batch + i)
+                                       for i in range(min(batch, reports - n * batch))]}).encode()
+              for n in range((reports + batch - 1) // batch)]
+    raws = [_post("/v1/analytics/sessions", b, {"X-Api-Key": API_KEY}) for b in bodies]
+    next_batch = iter(range(len(raws)))
+
+    async def one() -> None:
+        conn = Conn(port)
+        try:
+            for n in next_batch:  # shared iterator: each batch is posted by exactly one task
+                t0 = time.perf_counter()
+                try:
+                    status, body = await conn.request(raws[n])
+                except (OSError, asyncio.IncompleteReadError, ValueError) as exc:
+                    res.errors.append(f"batch {n}: {type(exc).__name__}: {exc}")
+                    continue
+                res.latencies_s.append(time.perf_counter() - t0)
+                res.statuses[status] = res.statuses.get(status, 0) + 1
+                if status == 200:
+                    out = json.loads(body)
+                    res.accepted += int(out["accepted"])
+                    if out["duplicates"]:
+                        res.errors.append(f"batch {n}: duplicates {out['duplicates'][:3]}")
+                else:
+                    res.errors.append(f"batch {n}: status {status} {body[:200]!r}")
+        finally:
+            await conn.close()
+
+    t0 = time.perf_counter()
+    await asyncio.gather(*(one() for _ in range(concurrency)))
+    res.seconds = time.perf_counter() - t0
+    res.requests = sum(res.statuses.values())
+
+
+def load_process(job: dict[str, Any]) -> LoadResult:
+    """Entry point of the load-generator process."""
+    try:
+        import uvloop
+
+        uvloop.install()
+    except ImportError:
+        pass
+    res = LoadResult(job["name"])
+    cpu0 = time.process_time()
+    if job["kind"] == "ingest":
+        coro = _ingest_raw(job["port"], job["reports"], job["batch"], job["concurrency"], res)
+    elif job["client"] == "httpx":
+        coro = _timed_httpx(job["port"], job["path"], job["headers"], job["expect"], job["concurrency"],
+                            job["warmup_s"], job["duration_s"], res)
+    else:
+        coro = _timed_raw(job["port"], _get(job["path"], job["headers"]), job["expect"],
+                          job["concurrency"], job["per_conn"], job["warmup_s"], job["duration_s"], res)
+    asyncio.run(coro)
+    res.client_cpu_s = time.process_time() - cpu0
+    res.errors = res.errors[:20] + ([f"... {len(res.errors) - 20} more"] if len(res.errors) > 20 else [])
+    return res
+
+
+# -- the server, the databases -----------------------------------------------------------------
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind((HOST, 0))
+        return int(s.getsockname()[1])
+
+
+class Service:
+    """`fidelity serve` in its own process group, so that stopping it takes its workers too."""
+
+    def __init__(self, database_url: str, workers: int, log_dir: Path) -> None:
+        self.database_url = database_url
+        self.workers = workers
+        self.port = free_port()
+        self.log = (log_dir / f"serve-{self.port}.log").open("wb")
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> None:
+        import httpx
+
+        env = {**os.environ, "FIDELITY_DATABASE_URL": self.database_url, "FIDELITY_API_KEYS": API_KEY,
+               "FIDELITY_RECOMPUTE_INTERVAL_S": "0"}
+        self.proc = subprocess.Popen(
+            [FIDELITY, "serve", "--host", HOST, "--port", str(self.port), "--workers", str(self.workers),
+             "--log-level", "warning"],
+            env=env, stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"fidelity serve exited ({self.proc.returncode}); see {self.log.name}")
+            try:
+                if httpx.get(f"http://{HOST}:{self.port}/readyz", timeout=1).status_code == 200:
+                    return
+            except httpx.TransportError:
+                pass
+            time.sleep(0.1)
+        raise RuntimeError("fidelity serve did not become ready in 60 s")
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(15)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+        self.log.close()
+
+
+def create_pg_database() -> tuple[str, str]:
+    import psycopg
+
+    name = f"fidelity_bench_{uuid.uuid4().hex[:12]}"
+    with psycopg.connect(PG_ADMIN, autocommit=True, connect_timeout=5) as c:
+        c.execute(f'CREATE DATABASE "{name}"')
+    params = dict(p.split("=", 1) for p in PG_ADMIN.split())
+    url = (f"postgresql+psycopg://{params.get('user', 'postgres')}@{params.get('host', '127.0.0.1')}:"
+           f"{params.get('port', '5432')}/{name}")
+    return name, url
+
+
+def drop_pg_database(name: str) -> None:
+    import psycopg
+
+    with psycopg.connect(PG_ADMIN, autocommit=True, connect_timeout=5) as c:
+        c.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+def count_reports(url: str) -> int:
+    from sqlalchemy import create_engine, func, select
+
+    from service.tables import SessionReport
+
+    engine = create_engine(url)
+    try:
+        with engine.connect() as c:
+            return int(c.execute(select(func.count()).select_from(SessionReport)).scalar_one())
+    finally:
+        engine.dispose()
+
+
+def settings_etag(port: int) -> str:
+    import httpx
+
+    r = httpx.get(f"http://{HOST}:{port}{SETTINGS_PATH}", timeout=10)
+    r.raise_for_status()
+    return r.headers["etag"]
+
+
+# -- the run -----------------------------------------------------------------------------------
+
+@dataclass
+class BackendFigures:
+    backend: str
+    healthz: LoadResult
+    settings: LoadResult
+    not_modified: LoadResult
+    ingest: LoadResult
+    stored: int
+
+
+def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp: Path) -> BackendFigures:
+    print(f"[{backend}] seeding: fidelity settings seed --minutes 5", flush=True)
+    subprocess.run([FIDELITY, "settings", "seed", "--database-url", url, "--minutes", "5"], check=True,
+                   stdout=subprocess.DEVNULL)
+    svc = Service(url, args.workers, tmp)
+    try:
+        svc.start()
+        print(f"[{backend}] fidelity serve --workers {args.workers} on {HOST}:{svc.port}", flush=True)
+        etag = settings_etag(svc.port)
+        timed = {"kind": "timed", "port": svc.port, "client": args.client, "concurrency": args.concurrency,
+                 "per_conn": args.requests_per_connection, "warmup_s": args.warmup,
+                 "duration_s": args.duration}
+        jobs = [
+            {**timed, "name": "GET /healthz", "path": "/healthz", "headers": {}, "expect": 200},
+            {**timed, "name": "GET /v1/settings", "path": SETTINGS_PATH, "headers": {}, "expect": 200},
+            {**timed, "name": "GET /v1/settings 304", "path": SETTINGS_PATH,
+             "headers": {"If-None-Match": etag}, "expect": 304},
+            {"kind": "ingest", "name": f"POST ingest x{args.ingest_batch}", "port": svc.port,
+             "client": "raw", "reports": args.ingest_reports, "batch": args.ingest_batch,
+             "concurrency": args.ingest_concurrency},
+        ]
+        results = []
+        for job in jobs:
+            print(f"[{backend}] {job['name']} ...", flush=True)
+            results.append(pool.apply(load_process, (job,)))  # in the load-generator process
+        stored = count_reports(url)
+    finally:
+        svc.stop()
+    return BackendFigures(backend, *results, stored=stored)
+
+
+def verdict(ok: bool) -> str:
+    return "PASS" if ok else "MISS"
+
+
+def print_report(figs: list[BackendFigures], args: argparse.Namespace) -> bool:
+    print()
+    print(f"machine: {os.cpu_count()} CPUs, {platform.python_implementation()} {platform.python_version()}; "
+          f"server: fidelity serve --workers {args.workers} (uvicorn), load generator: 1 process "
+          f"({args.client} HTTP/1.1, keep-alive)")
+    print(f"GETs: {args.concurrency} connections, {args.warmup:g} s warm-up + {args.duration:g} s measured; "
+          f"ingest: {args.ingest_reports} reports in batches of {args.ingest_batch}, "
+          f"{args.ingest_concurrency} connections")
+    if args.client == "raw":
+        print(f"each GET connection is reopened after {args.requests_per_connection} requests "
+              "(spreads connections over the server's workers; the connect is in that request's latency)")
+    print()
+    head = (f"{'backend':<11} {'scenario':<24} {'req/s':>9} {'reports/s':>10} {'p50 ms':>8} {'p99 ms':>8} "
+            f"{'errors':>7} {'client cpu':>10}")
+    print(head)
+    print("-" * len(head))
+    for f in figs:
+        for r in (f.healthz, f.settings, f.not_modified, f.ingest):
+            reports = f"{r.accepted / r.seconds:,.0f}" if r is f.ingest and r.seconds else ""
+            wall = r.seconds + (args.warmup if r is not f.ingest else 0.0)
+            cpu = f"{100 * r.client_cpu_s / max(wall, 1e-9):.0f} %"
+            print(f"{f.backend:<11} {r.name:<24} {r.rps:>9,.0f} {reports:>10} {r.pct_ms(0.50):>8.2f} "
+                  f"{r.pct_ms(0.99):>8.2f} {len(r.errors):>7} {cpu:>10}")
+    print()
+    ok = True
+    print("verdicts")
+    for f in figs:
+        ratio = f.settings.rps / f.healthz.rps if f.healthz.rps else 0.0
+        ratio304 = f.not_modified.rps / f.healthz.rps if f.healthz.rps else 0.0
+        print(f"  {f.backend:<11} settings / trivial req/s  {ratio:6.2f}  (target >= {TARGET_RATIO:.2f})  "
+              f"{verdict(ratio >= TARGET_RATIO)}")
+        print(f"  {f.backend:<11} 304 / trivial req/s       {ratio304:6.2f}  (target >= {TARGET_RATIO:.2f})  "
+              f"{verdict(ratio304 >= TARGET_RATIO)}")
+        for r in (f.settings, f.not_modified):
+            p99 = r.pct_ms(0.99)
+            print(f"  {f.backend:<11} {r.name + ' p99':<24} {p99:6.2f} ms (target < {TARGET_P99_MS:g} ms) "
+                  f"{verdict(p99 < TARGET_P99_MS)}")
+        rate = f.ingest.accepted / f.ingest.seconds if f.ingest.seconds else 0.0
+        if f.backend == "postgresql":
+            print(f"  {f.backend:<11} ingest reports/s        {rate:8,.0f}  "
+                  f"(target >= {TARGET_PG_INGEST:,.0f})  {verdict(rate >= TARGET_PG_INGEST)}")
+        else:
+            print(f"  {f.backend:<11} ingest reports/s        {rate:8,.0f}  (no target)")
+        same = f.stored == f.ingest.accepted == args.ingest_reports
+        print(f"  {f.backend:<11} rows in database {f.stored:,} = acknowledged {f.ingest.accepted:,} "
+              f"= sent {args.ingest_reports:,}  {'PASS' if same else 'FAIL'}")
+        ok = ok and same
+        for r in (f.healthz, f.settings, f.not_modified, f.ingest):
+            if r.errors:
+                print(f"  {f.backend:<11} {r.name}: {len(r.errors)} errors, e.g. {r.errors[:3]}; "
+                      f"statuses {r.statuses}")
+                ok = False
+    return ok
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
+    p.add_argument("--duration", type=float, default=5.0, help="measured seconds per GET scenario")
+    p.add_argument("--warmup", type=float, default=1.0, help="unmeasured seconds before each")
+    p.add_argument("--concurrency", type=int, default=32)
+    p.add_argument("--workers", type=int, default=2, help="uvicorn workers of the server")
+    p.add_argument("--client", choices=("raw", "httpx"), default="raw", help="load generator for the GETs")
+    p.add_argument("--requests-per-connection", type=int, default=100,
+                   help="raw client: reconnect after this many requests. uvicorn's workers share one "
+                   "listening socket and keep-alive connections stay where they were accepted, so "
+                   "a fixed set of connections often lands on one worker (seen: 32 of 32) and the "
+                   "figures then measure that split; reconnecting lets an idle worker take its share")
+    p.add_argument("--ingest-reports", type=int, default=20_000)
+    p.add_argument("--ingest-batch", type=int, default=100)
+    p.add_argument("--ingest-concurrency", type=int, default=8)
+    p.add_argument("--backends", default="sqlite,postgresql")
+    args = p.parse_args(argv)
+    backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+    if not set(backends) <= {"sqlite", "postgresql"}:
+        p.error("--backends: sqlite and/or postgresql")
+
+    # a SIGTERM runs the cleanup below too (servers stopped, the PostgreSQL database dropped)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    figs: list[BackendFigures] = []
+    ctx = multiprocessing.get_context("spawn")
+    with tempfile.TemporaryDirectory(prefix="fidelity-bench-") as tmpdir, ctx.Pool(1) as pool:
+        tmp = Path(tmpdir)
+        for backend in backends:
+            if backend == "sqlite":
+                figs.append(run_backend(backend, f"sqlite:///{tmp / 'bench.sqlite3'}", args, pool, tmp))
+                continue
+            name, url = create_pg_database()
+            try:
+                figs.append(run_backend(backend, url, args, pool, tmp))
+            finally:
+                drop_pg_database(name)
+                print(f"[{backend}] dropped database {name}", flush=True)
+    return 0 if print_report(figs, args) else 1
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    sys.exit(main())
