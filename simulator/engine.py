@@ -122,6 +122,8 @@ def run_batch(
     names = [d.id for d in devices]
     k_frame = np.array([rng.stream_key(seed, nm, "frames") for nm in names])
     k_head = np.array([rng.stream_key(seed, nm, "headroom") for nm in names])
+    head_bits = rng.hash64(k_head[:, None], np.arange(max(n_ticks, 1), dtype=np.uint64)[None, :])
+    head_noise = rng.NORMAL_TABLE[(head_bits >> np.uint64(52)).astype(np.intp)] * HEADROOM_SIGMA
     noise_table = np.exp(NOISE_SIGMA * rng.NORMAL_TABLE)
     spike_cut = np.uint64(int(SPIKE_P * (1 << 20)))
     low20 = np.uint64((1 << 20) - 1)
@@ -220,11 +222,11 @@ def run_batch(
         ms_tot += consumed
 
         # power and heat
-        util = np.clip(gpu_sum / tick_ms, 0.0, 1.0)
+        util = np.minimum(gpu_sum / tick_ms, 1.0)
         c = cfrac[rows, step]
         v = volt[rows, step]
         p_gpu = power.gpu_power(peak_w, util, c, v, soc_c)
-        p_cpu = power.cpu_power(cpu_w, np.clip(cpu * nf / tick_ms, 0.0, 1.0))
+        p_cpu = power.cpu_power(cpu_w, np.minimum(cpu * nf / tick_ms, 1.0))
         p_soc = p_gpu + p_cpu + idle_w
         p_tot = p_soc + disp_w
         for _ in range(THERMAL_SUBSTEPS):
@@ -242,9 +244,8 @@ def run_batch(
         last_throttle = np.where(hot | cool, t_end, last_throttle)
 
         # thermal headroom, once per tick (= once a second), noisy like the real signal
-        hbits = rng.hash64(k_head, np.uint64(tick)) >> np.uint64(52)
-        noise = rng.NORMAL_TABLE[hbits.astype(np.intp)] * HEADROOM_SIGMA
-        headroom = np.clip((soc_c - HEADROOM_BASE_C) / (thr - HEADROOM_BASE_C) + noise, 0.0, None)
+        headroom = np.maximum((soc_c - HEADROOM_BASE_C) / (thr - HEADROOM_BASE_C)
+                              + head_noise[:, tick], 0.0)
 
         tl["fps"][:, tick] = np.where(consumed > 0, nf * 1000.0 / np.maximum(consumed, 1e-9), 0.0)
         tl["gpu_ms"][:, tick] = np.where(nf > 0, gpu_sum / np.maximum(nf, 1), gpu)
@@ -259,11 +260,11 @@ def run_batch(
         # governors (plain Python values: one conversion per array, not per element)
         obs_lists = zip(nf.tolist(), consumed.tolist(), tl["gpu_ms"][:, tick].tolist(),
                         cpu.tolist(), headroom.tolist(), cap_fps.tolist(), strict=True)
-        for i, (g, (f, ms, g_ms, c_ms, head, cap)) in enumerate(zip(governors, obs_lists, strict=True)):
-            d = g.decide(Observation(t_end, f, ms, g_ms, c_ms, head, int(cap) or None))
-            tier[i] = d.tier
-            cap_fps[i] = d.cap_fps or 0
-            tgt_ms[i] = 1000.0 / g.target_fps
+        decided = [g.decide(Observation(t_end, f, ms, g_ms, c_ms, head, int(cap) or None))
+                   for g, (f, ms, g_ms, c_ms, head, cap) in zip(governors, obs_lists, strict=True)]
+        tier = np.fromiter((d.tier for d in decided), dtype=np.int64, count=n)
+        cap_fps = np.fromiter((d.cap_fps or 0 for d in decided), dtype=float, count=n)
+        tgt_ms = 1000.0 / np.fromiter((g.target_fps for g in governors), dtype=float, count=n)
         if progress is not None:
             progress((tick + 1) / n_ticks)
 

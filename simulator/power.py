@@ -34,4 +34,4 @@ def gpu_power(
 
 
 def cpu_power(cpu_game_w: np.ndarray, cpu_busy: np.ndarray) -> np.ndarray:
-    return CPU_BASE_W + cpu_game_w * np.clip(cpu_busy, 0.0, 1.0)
+    return CPU_BASE_W + cpu_game_w * np.minimum(np.maximum(cpu_busy, 0.0), 1.0)

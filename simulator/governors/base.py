@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 REGISTRY: dict[str, type[Governor]] = {}
 CONTROL_TICK_S = 1.0  # the engine calls `step` once per control tick
 
 
-@dataclass(frozen=True, slots=True)
-class Observation:
-    """What a real device lets a game see over the last control tick."""
+class Observation(NamedTuple):
+    """What a real device lets a game see over the last control tick (a tuple: one is built
+    per device per tick, and a frozen dataclass costs four times as much to construct)."""
 
     t_s: float  # session time at the end of the tick
     frames: int  # frames presented during the tick
@@ -26,8 +26,7 @@ class Observation:
         return self.frames * 1000.0 / self.elapsed_ms if self.elapsed_ms > 0 else 0.0
 
 
-@dataclass(frozen=True, slots=True)
-class Decision:
+class Decision(NamedTuple):
     tier: int
     cap_fps: int | None  # None = uncapped (no frame limiter)
 

@@ -21,8 +21,6 @@
 
 from __future__ import annotations
 
-from collections import deque
-
 from simulator.governors import stability
 from simulator.governors.base import Decision, Governor, Observation, SearchStep
 from simulator.governors.targets import MARGIN, MIN_TARGET, choose_target
@@ -31,9 +29,9 @@ PROBE_S = 2.0
 PROBE_SKIP_S = 1.0  # the first tick of a probe is discarded (queue drains, DVFS ramps)
 PROBE_EVERY_S = 15.0
 COLD_TO_HOT = 0.75
-DOWN_WORK = 0.95  # mean GPU work / budget over DOWN_TICKS ticks that triggers a step down
-DOWN_MISSED = 0.95  # delivered FPS / target over DOWN_TICKS ticks that triggers a step down
-DOWN_TICKS = 3  # control ticks of 1 s
+DOWN_WORK = 0.95  # GPU work / budget at or over which a tick counts as over budget
+DOWN_MISSED = 0.95  # delivered FPS / target under which a tick counts as missing the target
+DOWN_TICKS = 3  # that many such ticks (of 1 s) in a row step down
 DOWN_COOLDOWN_S = 4.0
 UP_PROBE_EVERY_S = 60.0
 UP_PROBE_MAX_S = 480.0
@@ -55,8 +53,7 @@ class Fidelity(Governor):
         self.probe_from: float | None = None
         self.p_frames, self.p_ms = 0, 0.0
         self.next_probe = 0.0
-        self.recent_work: deque[float] = deque(maxlen=DOWN_TICKS)  # GPU work / budget
-        self.recent_fps: deque[float] = deque(maxlen=DOWN_TICKS)  # delivered FPS / target
+        self.bad_ticks = 0  # consecutive ticks over budget (work) or under target (delivered)
         self.cooldown_until = 0.0
         self.up_block_until = 0.0
         self.up_probe_every = UP_PROBE_EVERY_S
@@ -203,12 +200,11 @@ class Fidelity(Governor):
         return abs(cov / var) * 60.0 < HEADROOM_SLOPE_PER_MIN
 
     def _fast_down(self, obs: Observation) -> bool:
-        self.recent_work.append(obs.gpu_ms * self.target_fps / 1000.0)
-        self.recent_fps.append(obs.fps / self.target_fps)
-        if obs.t_s < self.cooldown_until or len(self.recent_work) < DOWN_TICKS:
-            return False
-        if (sum(self.recent_work) < DOWN_WORK * DOWN_TICKS
-                and sum(self.recent_fps) > DOWN_MISSED * DOWN_TICKS):
+        target = self.target_fps
+        bad = (obs.gpu_ms * target >= DOWN_WORK * 1000.0
+               or obs.frames * 1000.0 < DOWN_MISSED * target * obs.elapsed_ms)
+        self.bad_ticks = self.bad_ticks + 1 if bad else 0
+        if self.bad_ticks < DOWN_TICKS or obs.t_s < self.cooldown_until:
             return False
         if self.tier == 0:
             if self.target_fps > MIN_TARGET:
@@ -217,8 +213,7 @@ class Fidelity(Governor):
         if self.last_up is not None and self.last_up[0] == self.tier:
             self.failed_up.add(self.tier)  # the step up did not hold: do not try it again
         self.tier -= 1
-        self.recent_work.clear()
-        self.recent_fps.clear()
+        self.bad_ticks = 0
         self.cooldown_until = obs.t_s + DOWN_COOLDOWN_S
         self.up_block_until = obs.t_s + UP_BLOCK_S
         self.next_probe = max(self.next_probe, obs.t_s + PROBE_EVERY_S)
