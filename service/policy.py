@@ -25,6 +25,7 @@ from sqlalchemy.orm import Session
 from service import store
 from service.config import ServiceSettings
 from service.tables import GpuSettings, SessionReport, SettingsChange
+from simulator.run import nominal_tier_costs
 from simulator.workload import Workload, game_workload
 
 _LOCK_KEY = 0x66696465  # advisory lock id of the policy run ("fide")
@@ -35,18 +36,6 @@ class Decision:
     profile_id: str
     to_tier: str
     reason: str
-
-
-def _tier_costs(w: Workload) -> dict[str, float]:
-    """Relative GPU cost per tier: the tier table's own ALU+texture work per screen pixel."""
-    out = {}
-    for t in w.tiers:
-        work = 0.0
-        for p in t.passes:
-            px = 1.0 if p.target == "fixed" else t.render_scale**2
-            work += px * p.coverage * (p.alu_flops + 8.0 * p.tex_fetches)
-        out[t.name] = work
-    return out
 
 
 def decide(row: GpuSettings, reports: list[SessionReport], cfg: ServiceSettings,
@@ -80,8 +69,8 @@ def decide(row: GpuSettings, reports: list[SessionReport], cfg: ServiceSettings,
         return None
     if n < cfg.policy_min_sessions * cfg.policy_up_min_sessions_factor:
         return None
-    costs = _tier_costs(w)
-    ratio = costs[row.tier] / costs[names[idx + 1]]
+    costs = nominal_tier_costs()
+    ratio = costs[idx] / costs[idx + 1]
 
     def room(r: SessionReport) -> bool:
         went_up = r.final_tier is not None and r.final_tier in names and names.index(r.final_tier) > idx

@@ -44,11 +44,13 @@ def params() -> CostParams:
 def clear_caches() -> None:
     _device.cache_clear()
     params.cache_clear()
-    _nominal_cost.cache_clear()
+    nominal_tier_costs.cache_clear()
 
 
 @lru_cache(maxsize=4)
-def _nominal_cost(workload_name: str) -> tuple[float, ...]:
+def nominal_tier_costs(workload_name: str = "arena") -> tuple[float, ...]:
+    """Each tier's GPU time relative to the top tier on the studio's reference GPU: the cost
+    table a game ships and its governor (and the server's policy) scale measured FPS by."""
     w = game_workload(workload_name)
     table = tier_table_ms(get_profile(REFERENCE_GPU), w, params())
     top = table[:, -1]
@@ -59,7 +61,7 @@ def context(w: Workload, cfg: RunConfig, prior: Prior | None, refresh_hz: int) -
     return GovernorContext(
         tier_names=tuple(t.name for t in w.tiers),
         quality=tuple(t.quality for t in w.tiers),
-        nominal_cost=_nominal_cost(cfg.workload),
+        nominal_cost=nominal_tier_costs(cfg.workload),
         refresh_hz=refresh_hz,
         tier=None if cfg.tier is None else w.tier_index(cfg.tier),
         target_fps=cfg.target_fps,
