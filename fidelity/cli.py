@@ -14,7 +14,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fidelity",
         description="Per-GPU quality settings for mobile games: device profiles, a calibrated "
-        "GPU/thermal/battery simulator and adaptive quality governors.",
+        "GPU/thermal/battery simulator with adaptive quality governors, and the quality service "
+        "that serves settings and learns from analytics.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     parsers = simulator_cli.register(sub)
