@@ -15,6 +15,7 @@ from device_profiles.matching import parse
 from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID
 from simulator.calibration import FitReport
+from simulator.governors import Prior
 from simulator.run import RunConfig
 
 
@@ -148,8 +149,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     profile = resolve_device(args.device)
     cfg = _config(args)
+    priors = {profile.id: _prior(args.prior)} if args.prior else None
     update, bar = _progress(f"{profile.id} {cfg.governor}", args.minutes >= 10)
-    runs = simulate_many([profile], cfg, progress=update)
+    runs = simulate_many([profile], cfg, priors, progress=update)
     if bar is not None:
         bar.close()
     result = summarize(runs[0], cfg)
@@ -173,6 +175,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         if args.plot:
             print(f"plot written to {args.plot}")
     return 0
+
+
+def _prior(text: str) -> Prior:
+    """`TIER:TARGET`, e.g. `high:30`: the settings a server handed out for this GPU."""
+    from simulator.workload import game_workload
+
+    tier, _, target = text.partition(":")
+    check_tier(tier)
+    if target not in ("30", "60"):
+        raise UsageError(f"--prior {text!r}: expected TIER:30 or TIER:60")
+    return Prior(game_workload().tier_index(tier), int(target))
 
 
 def cmd_fleet(args: argparse.Namespace) -> int:
@@ -294,6 +307,8 @@ def register(sub: argparse._SubParsersAction) -> dict[str, argparse.ArgumentPars
     p.add_argument("--device", required=True, help="profile id or GL_RENDERER string")
     _sim_args(p)
     p.add_argument("--plot", metavar="PNG", help="write FPS/clock/temperature/battery plot")
+    p.add_argument("--prior", metavar="TIER:TARGET", default=None,
+                   help="start from these settings, as handed out by the server (fidelity governor)")
     p.set_defaults(func=cmd_simulate)
 
     p = parsers["fleet"] = sub.add_parser(

@@ -34,6 +34,8 @@ def test_help_lists_subcommands() -> None:
         (("fleet", "--devices", "adreno-530,bogus"), "unknown device"),
         (("predict", "--device", "adreno-530", "--benchmark", "3dmark"), "invalid choice"),
         (("simulte",), "invalid choice"),
+        (("simulate", "--device", "adreno-530", "--prior", "high"), "TIER:30"),
+        (("simulate", "--device", "adreno-530", "--prior", "best:30"), "unknown tier"),
         (("simulate",), "required"),
     ],
 )
@@ -100,3 +102,10 @@ def test_same_seed_same_bytes_other_seed_other_numbers() -> None:
     c = run(*args, "--seed", "8").stdout
     assert a == b
     assert json.loads(a)["summary"] != json.loads(c)["summary"]
+
+
+def test_simulate_from_a_prior_skips_the_search() -> None:
+    out = json.loads(run("simulate", "--device", "adreno-540", "--prior", "high:30", "--minutes",
+                         "5", "--json").stdout)
+    assert [p["name"] for p in out["phases"]] == ["verify", "capped"]
+    assert out["chosen_tier"] == "high" and out["target_fps"] == 30
