@@ -41,7 +41,9 @@ PROTECTED = {"POST /v1/analytics/sessions", "PUT /v1/admin/gpus/{gpu}/settings",
              "DELETE /v1/admin/gpus/{gpu}/settings", "GET /v1/admin/gpus", "POST /v1/admin/recompute"}
 TIERS = ["very-low", "low", "medium", "high", "ultra"]  # simulator.workload's tier names
 KNOWN_GPUS = ["adreno-530", "Adreno (TM) 530", "Mali-G78", "mali-g71mp8"]
-FUZZ = settings(max_examples=MAX_EXAMPLES, deadline=None, database=None,
+# derandomized: CI sees the same examples every run (a failure reproduces); widen by hand with
+# more examples when hunting
+FUZZ = settings(max_examples=MAX_EXAMPLES, deadline=None, database=None, derandomize=True,
                 suppress_health_check=list(HealthCheck), report_multiple_bugs=False)
 
 
