@@ -40,7 +40,6 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 FIDELITY = str(Path(sys.executable).with_name("fidelity"))
-PG_ADMIN = os.environ.get("FIDELITY_TEST_PG", "host=127.0.0.1 port=5432 user=postgres dbname=postgres")
 API_KEY = "bench-key-0123456789"
 HOST = "127.0.0.1"
 SETTINGS_PATH = "/v1/settings?gpu=Adreno%20(TM)%20530&device_model=x"
@@ -324,25 +323,6 @@ class Service:
         self.log.close()
 
 
-def create_pg_database() -> tuple[str, str]:
-    import psycopg
-
-    name = f"fidelity_bench_{uuid.uuid4().hex[:12]}"
-    with psycopg.connect(PG_ADMIN, autocommit=True, connect_timeout=5) as c:
-        c.execute(f'CREATE DATABASE "{name}"')
-    params = dict(p.split("=", 1) for p in PG_ADMIN.split())
-    url = (f"postgresql+psycopg://{params.get('user', 'postgres')}@{params.get('host', '127.0.0.1')}:"
-           f"{params.get('port', '5432')}/{name}")
-    return name, url
-
-
-def drop_pg_database(name: str) -> None:
-    import psycopg
-
-    with psycopg.connect(PG_ADMIN, autocommit=True, connect_timeout=5) as c:
-        c.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
-
-
 def count_reports(url: str) -> int:
     from sqlalchemy import create_engine, func, select
 
@@ -497,7 +477,9 @@ def main(argv: list[str] | None = None) -> int:
             if backend == "sqlite":
                 figs.append(run_backend(backend, f"sqlite:///{tmp / 'bench.sqlite3'}", args, pool, tmp))
                 continue
-            name, url = create_pg_database()
+            from tests.servers import create_pg_database, drop_pg_database  # the tests' own helpers
+
+            name, url = create_pg_database("fidelity_bench")
             try:
                 figs.append(run_backend(backend, url, args, pool, tmp))
             finally:

@@ -29,9 +29,9 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def create_pg_database() -> tuple[str, str]:
+def create_pg_database(prefix: str = "fidelity_test") -> tuple[str, str]:
     """A new empty database; fails loudly when PostgreSQL is not reachable (never skips)."""
-    name = f"fidelity_test_{uuid.uuid4().hex[:12]}"
+    name = f"{prefix}_{uuid.uuid4().hex[:12]}"
     with psycopg.connect(PG_ADMIN, autocommit=True, connect_timeout=5) as c:
         c.execute(f'CREATE DATABASE "{name}"')
     params = dict(p.split("=", 1) for p in PG_ADMIN.split())
