@@ -28,7 +28,6 @@ import multiprocessing
 import os
 import platform
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -39,7 +38,6 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-FIDELITY = str(Path(sys.executable).with_name("fidelity"))
 API_KEY = "bench-key-0123456789"
 HOST = "127.0.0.1"
 SETTINGS_PATH = "/v1/settings?gpu=Adreno%20(TM)%20530&device_model=x"
@@ -275,54 +273,6 @@ def load_process(job: dict[str, Any]) -> LoadResult:
 
 # -- the server, the databases -----------------------------------------------------------------
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind((HOST, 0))
-        return int(s.getsockname()[1])
-
-
-class Service:
-    """`fidelity serve` in its own process group, so that stopping it takes its workers too."""
-
-    def __init__(self, database_url: str, workers: int, log_dir: Path) -> None:
-        self.database_url = database_url
-        self.workers = workers
-        self.port = free_port()
-        self.log = (log_dir / f"serve-{self.port}.log").open("wb")
-        self.proc: subprocess.Popen[bytes] | None = None
-
-    def start(self) -> None:
-        import httpx
-
-        env = {**os.environ, "FIDELITY_DATABASE_URL": self.database_url, "FIDELITY_API_KEYS": API_KEY,
-               "FIDELITY_RECOMPUTE_INTERVAL_S": "0"}
-        self.proc = subprocess.Popen(
-            [FIDELITY, "serve", "--host", HOST, "--port", str(self.port), "--workers", str(self.workers),
-             "--log-level", "warning"],
-            env=env, stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"fidelity serve exited ({self.proc.returncode}); see {self.log.name}")
-            try:
-                if httpx.get(f"http://{HOST}:{self.port}/readyz", timeout=1).status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            time.sleep(0.1)
-        raise RuntimeError("fidelity serve did not become ready in 60 s")
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGTERM)
-            try:
-                self.proc.wait(15)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(5)
-        self.log.close()
-
-
 def count_reports(url: str) -> int:
     from sqlalchemy import create_engine, func, select
 
@@ -357,10 +307,13 @@ class BackendFigures:
 
 
 def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp: Path) -> BackendFigures:
+    from tests.servers import FIDELITY, Server  # the tests' own `fidelity serve` runner
+
     print(f"[{backend}] seeding: fidelity settings seed --minutes 5", flush=True)
     subprocess.run([FIDELITY, "settings", "seed", "--database-url", url, "--minutes", "5"], check=True,
                    stdout=subprocess.DEVNULL)
-    svc = Service(url, args.workers, tmp)
+    svc = Server(url, {"FIDELITY_API_KEYS": API_KEY, "FIDELITY_RECOMPUTE_INTERVAL_S": "0"},
+                 workers=args.workers, log_path=tmp / f"serve-{backend}.log")
     try:
         svc.start()
         print(f"[{backend}] fidelity serve --workers {args.workers} on {HOST}:{svc.port}", flush=True)

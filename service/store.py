@@ -58,11 +58,6 @@ class SettingsCache:
         """What is loaded, stale or not (never queries)."""
         return self._rows.get(profile_id)
 
-    def get(self, profile_id: str) -> Current | None:
-        if self.stale():
-            self.refresh()
-        return self._rows.get(profile_id)
-
 
 def change(
     s: Session, profile_id: str, tier: str, target_fps: int, source: str, reason: str

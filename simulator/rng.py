@@ -38,10 +38,3 @@ def uniform(keys: np.ndarray, counters: np.ndarray) -> np.ndarray:
 # 4096 standard-normal quantiles: a frame's noise is one table lookup on 12 of its hash bits
 # (the tails are cut at +-3.6 sigma, which sub-frame noise does not need).
 NORMAL_TABLE = ndtri((np.arange(4096) + 0.5) / 4096.0)
-
-
-def normal(keys_a: np.ndarray, keys_b: np.ndarray, counters: np.ndarray) -> np.ndarray:
-    """Standard normals by Box-Muller from two independent uniform streams."""
-    u1 = uniform(keys_a, counters)
-    u2 = uniform(keys_b, counters)
-    return np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2.0 * np.pi * u2)

@@ -52,6 +52,7 @@ class Server:
     port: int = field(default_factory=free_port)
     proc: subprocess.Popen[bytes] | None = None
     workers: int = 1
+    log_path: Path | None = None  # server output to this file (long runs) instead of a pipe
 
     @property
     def url(self) -> str:
@@ -59,16 +60,20 @@ class Server:
 
     def start(self) -> None:
         env = {**os.environ, **self.env, "FIDELITY_DATABASE_URL": self.database_url}
+        err_to = self.log_path.open("ab") if self.log_path else subprocess.PIPE
         self.proc = subprocess.Popen(
             [FIDELITY, "serve", "--port", str(self.port), "--workers", str(self.workers),
              "--log-level", "warning"],
-            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
+            env=env, stdout=subprocess.DEVNULL, stderr=err_to, start_new_session=True,
         )
+        if self.log_path:
+            err_to.close()  # type: ignore[union-attr]  # the child holds its own descriptor
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
-                err = self.proc.stderr.read().decode() if self.proc.stderr else ""
-                raise RuntimeError(f"server exited: {err}")
+                err = (self.log_path.read_text() if self.log_path
+                       else self.proc.stderr.read().decode() if self.proc.stderr else "")
+                raise RuntimeError(f"server exited: {err[-2000:]}")
             try:
                 if httpx.get(f"{self.url}/readyz", timeout=1).status_code == 200:
                     return

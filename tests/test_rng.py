@@ -25,7 +25,8 @@ def test_uniform_and_normal_moments() -> None:
     u = rng.uniform(ka, c)
     assert 0.0 <= u.min() and u.max() < 1.0
     assert abs(u.mean() - 0.5) < 0.005
-    z = rng.normal(ka, kb, c)
+    # frame noise as the engine draws it: a quantile table indexed by 12 bits of the hash
+    z = rng.NORMAL_TABLE[(rng.hash64(kb, c) >> np.uint64(52)).astype(np.intp)]
     assert abs(z.mean()) < 0.01
     assert abs(z.std() - 1.0) < 0.01
     assert abs(np.corrcoef(z[:-1], z[1:])[0, 1]) < 0.01

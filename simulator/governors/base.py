@@ -124,40 +124,26 @@ class Governor:
 
 @dataclass
 class Window:
-    """Per-second samples (FPS or work time) accumulated from control ticks."""
+    """Per-second FPS samples accumulated from control ticks."""
 
-    seconds: list[float] = field(default_factory=list)
     values: list[float] = field(default_factory=list)
     _acc_frames: int = 0
     _acc_ms: float = 0.0
-    _acc_work: float = 0.0
     _acc_t: float = 0.0
     _last_t: float | None = None
 
-    def add(self, obs: Observation, work: bool = False) -> bool:
+    def add(self, obs: Observation) -> bool:
         """Accumulate a tick; returns True when a new one-second sample was appended."""
         dt_s = 0.0 if self._last_t is None else obs.t_s - self._last_t
         self._last_t = obs.t_s
         self._acc_frames += obs.frames
         self._acc_ms += obs.elapsed_ms
-        self._acc_work += obs.gpu_ms * obs.frames
         self._acc_t += dt_s
         if self._acc_t + 1e-9 < 1.0:
             return False
-        if work:
-            value = self._acc_work / self._acc_frames if self._acc_frames else 0.0
-        else:
-            value = self._acc_frames * 1000.0 / self._acc_ms if self._acc_ms > 0 else 0.0
-        self.seconds.append(obs.t_s)
-        self.values.append(value)
-        self._acc_frames, self._acc_ms, self._acc_work, self._acc_t = 0, 0.0, 0.0, 0.0
+        self.values.append(self._acc_frames * 1000.0 / self._acc_ms if self._acc_ms > 0 else 0.0)
+        self._acc_frames, self._acc_ms, self._acc_t = 0, 0.0, 0.0
         return True
-
-    def clear(self) -> None:
-        self.seconds.clear()
-        self.values.clear()
-        self._last_t = None
-        self._acc_frames, self._acc_ms, self._acc_work, self._acc_t = 0, 0.0, 0.0, 0.0
 
     def mean(self, last: int) -> float:
         v = self.values[-last:]

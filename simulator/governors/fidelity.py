@@ -189,15 +189,9 @@ class Fidelity(Governor):
         self.next_probe = t_s + self.up_probe_every
 
     def _headroom_settled(self) -> bool:
-        h = self.headroom_s[-stability.WINDOW_S :]
-        if len(h) < stability.WINDOW_S:
+        if len(self.headroom_s) < stability.WINDOW_S:
             return False
-        n = len(h)
-        mean_t = (n - 1) / 2.0
-        mean_h = sum(h) / n
-        cov = sum((i - mean_t) * (v - mean_h) for i, v in enumerate(h))
-        var = sum((i - mean_t) ** 2 for i in range(n))
-        return abs(cov / var) * 60.0 < HEADROOM_SLOPE_PER_MIN
+        return stability.slope_per_min(self.headroom_s) < HEADROOM_SLOPE_PER_MIN
 
     def _fast_down(self, obs: Observation) -> bool:
         target = self.target_fps

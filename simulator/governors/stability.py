@@ -17,13 +17,17 @@ MAX_SLOPE_PCT_PER_MIN = 1.5
 MAX_CV = 0.10
 
 
-def slope_pct_per_min(values: list[float]) -> float:
+def slope_per_min(values: list[float]) -> float:
+    """Least-squares slope of the last WINDOW_S per-second samples, per minute (absolute)."""
     v = np.asarray(values[-WINDOW_S:], dtype=float)
-    if len(v) < 3 or v.mean() <= 0:
+    if len(v) < 3:
         return float("inf")
-    x = np.arange(len(v), dtype=float)
-    slope = np.polyfit(x, v, 1)[0]  # per second
-    return float(abs(slope) * 60.0 / v.mean() * 100.0)
+    return float(abs(np.polyfit(np.arange(len(v), dtype=float), v, 1)[0]) * 60.0)
+
+
+def slope_pct_per_min(values: list[float]) -> float:
+    mean = float(np.mean(values[-WINDOW_S:])) if values else 0.0
+    return slope_per_min(values) / mean * 100.0 if mean > 0 else float("inf")
 
 
 def is_stable(values: list[float], waited_s: float) -> bool:
