@@ -1,0 +1,359 @@
+"""The arena renderer: one tier's shader variants and GL state, a frame per call, with per-pass figures.
+
+Pass order is a mobile forward renderer's: sun shadow map (units only; static shadows are in the
+lightmap), then opaque geometry front to back (units, props, floor) so early depth testing rejects the
+floor under units and props, then (later issues) alpha-blended VFX. No post-processing pass: the
+render-scale upsample is the platform's scaler, done here on the read-back image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import moderngl
+import numpy as np
+from PIL import Image
+
+from renderer import geometry, textures
+from renderer.camera import BIAS, gl_bytes, look_at, orthographic, perspective
+from renderer.light_culling import cull_tiles
+from renderer.lightmap import lightmap_rgba8, lightmap_transform
+from renderer.scene import Arena, load_arena
+from renderer.shader_cost import StageCost, count_program
+from renderer.shader_source import assemble
+from renderer.tiers import TILE_SIZE, Tier
+
+GL_SRGB8_ALPHA8 = 0x8C43
+GL_FRAMEBUFFER_SRGB = 0x8DB9
+MAX_SIZE = 8192
+NEAR, FAR = 0.3, 120.0
+
+
+@dataclass
+class PassStats:
+    """What one pass cost in one frame. Fragments are occlusion-query samples: fragments that passed
+    the depth test in draw order, i.e. the fragments an early-z GPU shades (no shader discards)."""
+
+    name: str
+    target: str  # "screen" (render-scaled) or "fixed" (shadow map)
+    target_pixels: int
+    draw_calls: int
+    instances: int
+    vertices: int
+    primitives: int
+    fragments: int
+    alu_per_fragment: float
+    fp16_fraction: float
+    tex_per_fragment: float
+    alu_per_vertex: float
+    bytes_written: int  # render-target bytes stored to memory
+    bytes_read: int  # texture bytes read from memory (each texel of a bound mip chain at most once)
+
+    @property
+    def coverage(self) -> float:
+        return self.fragments / self.target_pixels if self.target_pixels else 0.0
+
+
+@dataclass
+class FrameResult:
+    image: np.ndarray  # (h, w, 3) uint8 at the output size
+    render_size: tuple[int, int]
+    passes: list[PassStats]
+    lights_per_tile: float
+    variant: dict[str, int | float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "render_size": list(self.render_size),
+            "output_size": [int(self.image.shape[1]), int(self.image.shape[0])],
+            "lights_per_tile": round(self.lights_per_tile, 4),
+            "defines": self.variant,
+            "totals": {
+                "draw_calls": sum(p.draw_calls for p in self.passes),
+                "vertices": sum(p.vertices for p in self.passes),
+                "fragments": sum(p.fragments for p in self.passes),
+                "bytes_written": sum(p.bytes_written for p in self.passes),
+                "bytes_read": sum(p.bytes_read for p in self.passes),
+            },
+            "passes": [{**asdict(p), "coverage": round(p.coverage, 4)} for p in self.passes],
+        }
+
+
+def check_size(size: tuple[int, int]) -> tuple[int, int]:
+    w, h = size
+    if not (1 <= w <= MAX_SIZE and 1 <= h <= MAX_SIZE):
+        raise ValueError(f"size {w}x{h} is out of range: each side must be 1..{MAX_SIZE} pixels")
+    return int(w), int(h)
+
+
+def _tex_bytes(tex: moderngl.Texture | moderngl.TextureCube, faces: int = 1, mips: bool = True) -> int:
+    w, h = tex.size
+    return int(w * h * 4 * faces * (4 / 3 if mips else 1))
+
+
+class ArenaRenderer:
+    """Renders the arena for one tier at one output size. Owns its GL objects; call release()."""
+
+    def __init__(self, ctx: moderngl.Context, tier: Tier, size: tuple[int, int], *, arena: Arena | None = None,
+                 shading_ggx: bool = False) -> None:
+        self.ctx, self.tier, self.arena = ctx, tier, arena or load_arena()
+        self.size = check_size(size)
+        self.shading_ggx = shading_ggx
+        scale = tier.render_scale
+        self.render_size = (max(1, round(self.size[0] * scale)), max(1, round(self.size[1] * scale)))
+        self.srgb = tier.gamma == "srgb"
+        self.defines = tier.defines(shading_ggx)
+        self._objects: list[object] = []
+        self._build_programs()
+        self._build_geometry()
+        self._build_textures()
+        self._build_targets()
+
+    # -- set-up -------------------------------------------------------------------------------
+    def _keep(self, obj):  # type: ignore[no-untyped-def]
+        self._objects.append(obj)
+        return obj
+
+    def _program(self, vs: str, fs: str, extra: dict[str, int]) -> tuple[moderngl.Program, StageCost, StageCost]:
+        d = {**self.defines, **extra}
+        vsrc, fsrc = assemble(vs, d), assemble(fs, d)
+        prog = self._keep(self.ctx.program(vertex_shader=vsrc, fragment_shader=fsrc))
+        vcost, fcost = count_program(vsrc, fsrc)
+        return prog, vcost, fcost
+
+    def _build_programs(self) -> None:
+        self.floor_prog, self.floor_vcost, self.floor_fcost = self._program(
+            "mesh.vert.glsl", "floor.frag.glsl", {"LIGHTMAP": 1, "INSTANCED": 0})
+        self.props_prog, self.props_vcost, self.props_fcost = self._program(
+            "mesh.vert.glsl", "lit.frag.glsl", {"LIGHTMAP": 0, "INSTANCED": 0})
+        self.units_prog, self.units_vcost, self.units_fcost = self._program(
+            "mesh.vert.glsl", "lit.frag.glsl", {"LIGHTMAP": 0, "INSTANCED": 1})
+        if self.tier.dynamic_shadows:
+            self.depth_prog, self.depth_vcost, self.depth_fcost = self._program(
+                "depth.vert.glsl", "depth.frag.glsl", {"INSTANCED": 1})
+
+    def _vao(self, prog: moderngl.Program, mesh: geometry.Mesh, instanced: bool, depth_only: bool = False):  # type: ignore[no-untyped-def]
+        vbo = self._keep(self.ctx.buffer(mesh.vertices.astype("f4").tobytes()))
+        ibo = self._keep(self.ctx.buffer(mesh.indices.astype("u4").tobytes()))
+        fmt = "3f 3x4 2x4" if depth_only else geometry.VERTEX_FORMAT
+        attrs = ("aPosition",) if depth_only else geometry.VERTEX_ATTRS
+        content = [(vbo, fmt, *attrs)]
+        if instanced:
+            content.append((self.inst_vbo, "4f/i", "aInstance"))
+            if not depth_only:
+                content.append((self.tint_vbo, "4f/i", "aTint"))
+        return self._keep(self.ctx.vertex_array(prog, content, ibo, index_element_size=4))
+
+    def _build_geometry(self) -> None:
+        a = self.arena
+        n = max(a.units, 1)
+        self.inst_vbo = self._keep(self.ctx.buffer(reserve=16 * n))
+        self.tint_vbo = self._keep(self.ctx.buffer(reserve=16 * n))
+        self.floor_mesh = geometry.plane(a.floor.size, a.floor.size, a.floor.uv_repeat)
+        self.props_mesh = geometry.merge([geometry.box(p.size, p.center) for p in a.props])
+        self.unit_mesh = geometry.rigid_unit()
+        self.floor_vao = self._vao(self.floor_prog, self.floor_mesh, False)
+        self.props_vao = self._vao(self.props_prog, self.props_mesh, False)
+        self.units_vao = self._vao(self.units_prog, self.unit_mesh, True)
+        if self.tier.dynamic_shadows:
+            self.depth_vao = self._vao(self.depth_prog, self.unit_mesh, True, depth_only=True)
+
+    def _texture(self, rgba: np.ndarray, srgb: bool) -> moderngl.Texture:
+        h, w = rgba.shape[:2]
+        fmt = GL_SRGB8_ALPHA8 if (srgb and self.srgb) else None
+        tex = self._keep(self.ctx.texture((w, h), 4, rgba.tobytes(), internal_format=fmt))
+        tex.build_mipmaps()
+        tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        tex.anisotropy = 4.0
+        return tex
+
+    def _build_textures(self) -> None:
+        a, seed = self.arena, self.arena.seed
+        fa, fm = textures.floor_textures(seed)
+        pa, pm = textures.prop_textures(seed)
+        ua, um = textures.unit_textures(seed)
+        self.floor_tex = (self._texture(fa, True), self._texture(fm, False))
+        self.props_tex = (self._texture(pa, True), self._texture(pm, False))
+        self.units_tex = (self._texture(ua, True), self._texture(um, False))
+        ls = a.floor.lightmap_size
+        self.lightmap = self._keep(self.ctx.texture((ls, ls), 4, lightmap_rgba8(a)))
+        self.lightmap.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self.lightmap.repeat_x = self.lightmap.repeat_y = False
+        faces = textures.environment_faces(a.sun.dir)
+        fs = faces[0].shape[0]
+        fmt = GL_SRGB8_ALPHA8 if self.srgb else None
+        self.env = self._keep(self.ctx.texture_cube((fs, fs), 4, b"".join(f.tobytes() for f in faces),
+                                                    internal_format=fmt))
+        self.env.build_mipmaps()
+        self.env.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        tiles = (-(-self.render_size[0] // TILE_SIZE), -(-self.render_size[1] // TILE_SIZE))
+        self.mask_tex = self._keep(self.ctx.texture(tiles, 1, dtype="u1"))
+        self.mask_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        if self.tier.dynamic_shadows:
+            n = self.tier.shadow_map
+            self.shadow_tex = self._keep(self.ctx.depth_texture((n, n)))
+            self.shadow_tex.compare_func = "<="
+            f = moderngl.LINEAR if self.tier.shadow_pcf else moderngl.NEAREST
+            self.shadow_tex.filter = (f, f)
+            self.shadow_tex.repeat_x = self.shadow_tex.repeat_y = False
+            self.shadow_fbo = self._keep(self.ctx.framebuffer(depth_attachment=self.shadow_tex))
+
+    def _build_targets(self) -> None:
+        fmt = GL_SRGB8_ALPHA8 if self.srgb else None
+        self.color = self._keep(self.ctx.texture(self.render_size, 4, internal_format=fmt))
+        self.depth = self._keep(self.ctx.depth_renderbuffer(self.render_size))
+        self.fbo = self._keep(self.ctx.framebuffer([self.color], self.depth))
+
+    def release(self) -> None:
+        # moderngl rebinds "the current framebuffer" when it makes the next one: never leave it ours
+        self.ctx.detect_framebuffer(0).use()
+        for obj in reversed(self._objects):
+            obj.release()  # type: ignore[attr-defined]
+        self._objects.clear()
+
+    # -- per frame ----------------------------------------------------------------------------
+    def camera_matrices(self, camera: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c = self.arena.camera(camera)
+        view = look_at(np.asarray(c.eye), np.asarray(c.target))
+        proj = perspective(c.fov_y, self.render_size[0] / self.render_size[1], NEAR, FAR)
+        return view, proj, np.asarray(c.eye, float)
+
+    def sun_matrices(self) -> np.ndarray:
+        """Orthographic sun view-projection fitted around the units' play area and height."""
+        a = self.arena
+        h = a.floor.play_radius
+        view = look_at(a.sun.dir * 60.0, np.zeros(3))
+        corners = np.array([[x, y, z, 1.0] for x in (-h, h) for y in (0.0, 3.0) for z in (-h, h)])
+        ls = (view @ corners.T).T[:, :3]
+        lo, hi = ls.min(axis=0), ls.max(axis=0)
+        proj = orthographic(lo[0], hi[0], lo[1], hi[1], -hi[2] - 1.0, -lo[2] + 1.0)
+        return proj @ view
+
+    def _set_common(self, prog: moderngl.Program, view_proj: np.ndarray, eye: np.ndarray,
+                    shadow_vp: np.ndarray | None, lights: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        a = self.arena
+        values: dict[str, object] = {
+            "uViewProj": gl_bytes(view_proj),
+            "uCameraPos": tuple(eye),
+            "uSunDir": tuple(a.sun.dir),
+            "uSunColor": a.sun.color,
+            "uShadowColor": a.sun.shadow_color,
+            "uEnvIntensity": a.look.env_intensity,
+            "uRimPower": a.look.rim_power,
+            "uRimColor": a.look.rim_color,
+            "uLightmapTransform": lightmap_transform(a),
+        }
+        if shadow_vp is not None:
+            values["uShadowMatrix"] = gl_bytes(BIAS @ shadow_vp)
+        k = self.tier.point_lights
+        if k:
+            pos, rad, col = lights
+            values["uPointLight"] = np.concatenate([pos[:k], rad[:k, None]], axis=1).astype("f4").tobytes()
+            values["uPointColor"] = col[:k].astype("f4").tobytes()
+        units = {"uAlbedo": 0, "uMaterial": 1, "uLightmap": 2, "uShadowMap": 3, "uEnvMap": 4, "uLightMask": 5}
+        for name, value in (*values.items(), *units.items()):
+            if name in prog:
+                member = prog[name]
+                if isinstance(value, bytes):
+                    member.write(value)  # type: ignore[union-attr]
+                else:
+                    member.value = value  # type: ignore[union-attr]
+
+    def _draw(self, name: str, vao: moderngl.VertexArray, mesh: geometry.Mesh, instances: int,
+              fcost: StageCost, vcost: StageCost, target: str, target_pixels: int, lights_per_tile: float,
+              bytes_read: int) -> PassStats:
+        q = self.ctx.query(samples=True, primitives=True)
+        with q:
+            vao.render(moderngl.TRIANGLES, instances=instances)
+        alu = fcost.alu_with_loop(lights_per_tile)
+        fp16 = fcost.relaxed_with_loop(lights_per_tile)
+        stats = PassStats(
+            name=name, target=target, target_pixels=target_pixels, draw_calls=1, instances=instances,
+            vertices=mesh.vertex_count * instances, primitives=int(q.primitives), fragments=int(q.samples),
+            alu_per_fragment=round(alu, 2), fp16_fraction=round(fp16 / alu, 4) if alu else 0.0,
+            tex_per_fragment=fcost.tex_with_loop(lights_per_tile), alu_per_vertex=round(vcost.alu, 2),
+            bytes_written=0, bytes_read=bytes_read,
+        )
+        return stats
+
+    def render(self, t: float = 0.0, camera: str = "battle") -> FrameResult:
+        ctx, a, tier = self.ctx, self.arena, self.tier
+        view, proj, eye = self.camera_matrices(camera)
+        view_proj = proj @ view
+        inst, tints = a.units_at(t)
+        self.inst_vbo.write(inst.tobytes())
+        self.tint_vbo.write(tints.tobytes())
+        lights = a.lights_at(t)
+        passes: list[PassStats] = []
+        lights_per_tile = 0.0
+        k = tier.point_lights
+        if k:
+            mask = cull_tiles(lights[0][:k], lights[1][:k], view, proj, self.render_size, TILE_SIZE)
+            self.mask_tex.write(np.ascontiguousarray(mask.bitmask_u8()).tobytes())
+            lights_per_tile = mask.lights_per_tile()
+        ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        ctx.disable(moderngl.BLEND)
+        shadow_vp = None
+        shadow_bytes = 0
+        if tier.dynamic_shadows:
+            shadow_vp = self.sun_matrices()
+            n = tier.shadow_map
+            self.shadow_fbo.use()
+            self.shadow_fbo.clear(depth=1.0)
+            ctx.polygon_offset = (2.0, 4.0)
+            self.depth_prog["uLightViewProj"].write(gl_bytes(shadow_vp))  # type: ignore[union-attr]
+            sp = self._draw("shadow", self.depth_vao, self.unit_mesh, a.units, self.depth_fcost, self.depth_vcost,
+                            "fixed", n * n, 0.0, 0)
+            shadow_bytes = n * n * 4
+            sp.bytes_written = shadow_bytes
+            passes.append(sp)
+            ctx.polygon_offset = (0.0, 0.0)
+        self.fbo.use()
+        if self.srgb:
+            ctx.enable_direct(GL_FRAMEBUFFER_SRGB)
+        clear = a.look.clear_color
+        if self.srgb:  # the sRGB framebuffer encodes the clear colour too
+            clear = tuple(float(c) for c in textures.srgb_to_linear(np.asarray(clear)))
+        self.fbo.clear(*clear, 1.0, depth=1.0)
+        self.lightmap.use(2)
+        self.env.use(4)
+        self.mask_tex.use(5)
+        if tier.dynamic_shadows:
+            self.shadow_tex.use(3)
+        rw, rh = self.render_size
+        screen = rw * rh
+        env_bytes = _tex_bytes(self.env, faces=6) if tier.env_reflection else 0
+        mask_bytes = self.mask_tex.size[0] * self.mask_tex.size[1] if k else 0
+        for name, vao, mesh, inst_count, prog, texs, vc, fc in (
+            ("units", self.units_vao, self.unit_mesh, a.units, self.units_prog, self.units_tex,
+             self.units_vcost, self.units_fcost),
+            ("props", self.props_vao, self.props_mesh, 1, self.props_prog, self.props_tex,
+             self.props_vcost, self.props_fcost),
+            ("floor", self.floor_vao, self.floor_mesh, 1, self.floor_prog, self.floor_tex,
+             self.floor_vcost, self.floor_fcost),
+        ):
+            texs[0].use(0)
+            texs[1].use(1)
+            self._set_common(prog, view_proj, eye, shadow_vp, lights)
+            read = _tex_bytes(texs[0]) + _tex_bytes(texs[1]) + env_bytes + mask_bytes
+            if name == "floor":
+                read += a.floor.lightmap_size ** 2 * 4
+            if tier.dynamic_shadows:
+                read += shadow_bytes
+            passes.append(self._draw(name, vao, mesh, inst_count, fc, vc, "screen", screen, lights_per_tile, 0))
+            # a texel costs memory traffic once per pass at most, and never more than the fragments fetch
+            p = passes[-1]
+            p.bytes_read = int(min(read, p.fragments * max(p.tex_per_fragment, 1.0) * 4))
+        # tile memory is stored once at the end of the frame: colour resolved, depth discarded
+        screen_passes = [p for p in passes if p.target == "screen"]
+        total_frag = sum(p.fragments for p in screen_passes) or 1
+        for p in screen_passes:
+            p.bytes_written = round(screen * 4 * p.fragments / total_frag)
+        if self.srgb:
+            ctx.disable_direct(GL_FRAMEBUFFER_SRGB)
+        ctx.finish()
+        raw = np.frombuffer(self.color.read(), np.uint8).reshape(rh, rw, 4)[::-1, :, :3]
+        if (rw, rh) != self.size:
+            raw = np.asarray(Image.fromarray(raw).resize(self.size, Image.Resampling.BILINEAR))
+        return FrameResult(image=np.ascontiguousarray(raw), render_size=self.render_size, passes=passes,
+                           lights_per_tile=lights_per_tile, variant=dict(self.defines))
