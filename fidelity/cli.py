@@ -6,6 +6,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from renderer import cli as renderer_cli
+from renderer.context import RendererUnavailable
+from renderer.vfx import cli as vfx_cli
 from service import cli as service_cli
 from simulator import cli as simulator_cli
 
@@ -20,6 +23,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     parsers = simulator_cli.register(sub)
     service_cli.register(sub, parsers)
+    renderer_cli.register(sub)
+    vfx_cli.register(sub)
     return parser
 
 
@@ -28,9 +33,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except simulator_cli.UsageError as exc:
+    except (simulator_cli.UsageError, renderer_cli.UsageError, vfx_cli.UsageError) as exc:
         print(f"fidelity {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except RendererUnavailable as exc:
+        print(f"fidelity {args.command}: {exc}", file=sys.stderr)
+        return 1
     except BrokenPipeError:  # `fidelity fleet | head`
         return 0
 

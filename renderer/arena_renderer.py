@@ -9,6 +9,7 @@ render-scale upsample is the platform's scaler, done here on the read-back image
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 
 import moderngl
 import numpy as np
@@ -22,6 +23,9 @@ from renderer.scene import Arena, load_arena
 from renderer.shader_cost import StageCost, count_program
 from renderer.shader_source import assemble
 from renderer.tiers import TILE_SIZE, Tier
+from renderer.vfx.bake import Flipbook, bake
+
+FLIPBOOK_FRAMES = 16
 
 GL_SRGB8_ALPHA8 = 0x8C43
 GL_FRAMEBUFFER_SRGB = 0x8DB9
@@ -91,6 +95,12 @@ def _tex_bytes(tex: moderngl.Texture | moderngl.TextureCube, faces: int = 1, mip
     return int(w * h * 4 * faces * (4 / 3 if mips else 1))
 
 
+@lru_cache(maxsize=4)
+def _flipbook(size: int, seed: int) -> Flipbook:
+    """The spell flipbook and its motion-vector sheet, baked once per process and sheet size."""
+    return bake(frames=FLIPBOOK_FRAMES, size=size, seed=seed)
+
+
 class ArenaRenderer:
     """Renders the arena for one tier at one output size. Owns its GL objects; call release()."""
 
@@ -108,13 +118,15 @@ class ArenaRenderer:
         self._build_geometry()
         self._build_textures()
         self._build_targets()
+        self._build_vfx()
 
     # -- set-up -------------------------------------------------------------------------------
     def _keep(self, obj):  # type: ignore[no-untyped-def]
         self._objects.append(obj)
         return obj
 
-    def _program(self, vs: str, fs: str, extra: dict[str, int]) -> tuple[moderngl.Program, StageCost, StageCost]:
+    def _program(self, vs: str, fs: str,
+                 extra: dict[str, int]) -> tuple[moderngl.Program, StageCost, StageCost]:
         d = {**self.defines, **extra}
         vsrc, fsrc = assemble(vs, d), assemble(fs, d)
         prog = self._keep(self.ctx.program(vertex_shader=vsrc, fragment_shader=fsrc))
@@ -203,6 +215,72 @@ class ArenaRenderer:
         self.color = self._keep(self.ctx.texture(self.render_size, 4, internal_format=fmt))
         self.depth = self._keep(self.ctx.depth_renderbuffer(self.render_size))
         self.fbo = self._keep(self.ctx.framebuffer([self.color], self.depth))
+
+    def _build_vfx(self) -> None:
+        a = self.arena
+        self.vfx_count = len(a.effects)
+        if not self.vfx_count:
+            return
+        d = {**self.defines, **self.tier.vfx_defines()}
+        self.vfx_prog, self.vfx_vcost, self.vfx_fcost = self._program("vfx.vert.glsl", "vfx.frag.glsl", d)
+        book = _flipbook(self.tier.vfx_sheet, a.seed)
+        self.flipbook = book
+        w, h = book.meta.cols * book.meta.size, book.meta.rows * book.meta.size
+        fmt = GL_SRGB8_ALPHA8 if self.srgb else None
+        self.vfx_color = self._keep(self.ctx.texture((w, h), 4, book.color.tobytes(), internal_format=fmt))
+        self.vfx_motion = self._keep(self.ctx.texture((w, h), 3, book.motion.tobytes()))
+        for tex in (self.vfx_color, self.vfx_motion):
+            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            tex.repeat_x = tex.repeat_y = False
+        corners = np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype="f4")
+        self.vfx_quad = self._keep(self.ctx.buffer(corners.tobytes()))
+        self.vfx_inst = self._keep(self.ctx.buffer(reserve=16 * self.vfx_count))
+        self.vfx_phase = self._keep(self.ctx.buffer(reserve=4 * self.vfx_count))
+        self.vfx_vao = self._keep(self.ctx.vertex_array(self.vfx_prog, [
+            (self.vfx_quad, "2f", "aCorner"), (self.vfx_inst, "4f/i", "aEffect"),
+            (self.vfx_phase, "1f/i", "aPhase"),
+        ]))
+
+    def _vfx_pass(self, view: np.ndarray, view_proj: np.ndarray, t: float, screen: int) -> PassStats:
+        ctx, book = self.ctx, self.flipbook
+        inst, phase = self.arena.effects_at(t)
+        self.vfx_inst.write(inst.tobytes())
+        self.vfx_phase.write(phase.tobytes())
+        prog = self.vfx_prog
+        prog["uViewProj"].write(gl_bytes(view_proj))  # type: ignore[union-attr]
+        prog["uCameraRight"].value = tuple(view[0, :3])  # type: ignore[union-attr]
+        prog["uCameraUp"].value = tuple(view[1, :3])  # type: ignore[union-attr]
+        prog["uGrid"].value = (float(book.meta.cols), float(book.meta.rows))  # type: ignore[union-attr]
+        prog["uFrames"].value = float(book.meta.frames)  # type: ignore[union-attr]
+        prog["uIntensity"].value = 1.0  # type: ignore[union-attr]
+        prog["uColorSheet"].value = 6  # type: ignore[union-attr]
+        self.vfx_color.use(6)
+        if "uMotionSheet" in prog:
+            prog["uMotionSheet"].value = 7  # type: ignore[union-attr]
+            prog["uMvScale"].value = float(book.meta.mv_scale)  # type: ignore[union-attr]
+            self.vfx_motion.use(7)
+        ctx.enable(moderngl.BLEND)
+        ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA
+        self.fbo.depth_mask = False
+        ctx.disable(moderngl.CULL_FACE)
+        q = ctx.query(samples=True, primitives=True)
+        with q:
+            self.vfx_vao.render(moderngl.TRIANGLE_STRIP, instances=self.vfx_count)
+        self.fbo.depth_mask = True
+        ctx.disable(moderngl.BLEND)
+        ctx.enable(moderngl.CULL_FACE)
+        fc = self.vfx_fcost
+        sheet_bytes = self.vfx_color.size[0] * self.vfx_color.size[1] * 4
+        if "uMotionSheet" in prog:
+            sheet_bytes *= 2  # the RGB8 motion sheet is padded to 4 bytes a texel
+        frags = int(q.samples)
+        return PassStats(
+            name="vfx", target="screen", target_pixels=screen, draw_calls=1, instances=self.vfx_count,
+            vertices=4 * self.vfx_count, primitives=int(q.primitives), fragments=frags,
+            alu_per_fragment=round(fc.alu, 2), fp16_fraction=round(fc.relaxed / fc.alu, 4) if fc.alu else 0.0,
+            tex_per_fragment=fc.tex, alu_per_vertex=round(self.vfx_vcost.alu, 2), bytes_written=0,
+            bytes_read=int(min(sheet_bytes, frags * max(fc.tex, 1.0) * 4)),
+        )
 
     def release(self) -> None:
         # moderngl rebinds "the current framebuffer" when it makes the next one: never leave it ours
@@ -302,8 +380,8 @@ class ArenaRenderer:
             self.shadow_fbo.clear(depth=1.0)
             ctx.polygon_offset = (2.0, 4.0)
             self.depth_prog["uLightViewProj"].write(gl_bytes(shadow_vp))  # type: ignore[union-attr]
-            sp = self._draw("shadow", self.depth_vao, self.unit_mesh, a.units, self.depth_fcost, self.depth_vcost,
-                            "fixed", n * n, 0.0, 0)
+            sp = self._draw("shadow", self.depth_vao, self.unit_mesh, a.units, self.depth_fcost,
+                            self.depth_vcost, "fixed", n * n, 0.0, 0)
             shadow_bytes = n * n * 4
             sp.bytes_written = shadow_bytes
             passes.append(sp)
@@ -344,6 +422,8 @@ class ArenaRenderer:
             # a texel costs memory traffic once per pass at most, and never more than the fragments fetch
             p = passes[-1]
             p.bytes_read = int(min(read, p.fragments * max(p.tex_per_fragment, 1.0) * 4))
+        if self.vfx_count:
+            passes.append(self._vfx_pass(view, view_proj, t, screen))
         # tile memory is stored once at the end of the frame: colour resolved, depth discarded
         screen_passes = [p for p in passes if p.target == "screen"]
         total_frag = sum(p.fragments for p in screen_passes) or 1

@@ -97,7 +97,8 @@ def uv_sphere(radius: float, rings: int, segments: int, center: tuple[float, flo
     return Mesh(v, tris.astype(np.uint32))
 
 
-def cylinder(radius: float, height: float, segments: int, center: tuple[float, float, float] = (0, 0, 0)) -> Mesh:
+def cylinder(radius: float, height: float, segments: int,
+             center: tuple[float, float, float] = (0, 0, 0)) -> Mesh:
     """Open-ended side wall plus a top cap (the bottom stands on the floor)."""
     a = np.linspace(0, 2 * np.pi, segments + 1)
     ring = np.stack([np.cos(a), np.zeros_like(a), -np.sin(a)], axis=-1)
@@ -113,8 +114,9 @@ def cylinder(radius: float, height: float, segments: int, center: tuple[float, f
     i1 = i0 + segments + 1
     tris = np.stack([i0, i0 + 1, i1, i1, i0 + 1, i1 + 1], axis=-1).reshape(-1)
     cap = np.zeros((segments + 2, 8), np.float32)
-    cap[0, :3] = c + [0, height / 2, 0]
-    cap[1:, :3] = ring * radius + c + [0, height / 2, 0]
+    top = c + np.array([0.0, height / 2, 0.0])
+    cap[0, :3] = top
+    cap[1:, :3] = ring * radius + top
     cap[:, 4] = 1.0
     cap[:, 6:8] = 0.5
     cap[1:, 6] += ring[:, 0] * 0.5

@@ -7,7 +7,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 SCENE_FILE = Path(__file__).with_name("arena.toml")
 
@@ -66,6 +66,14 @@ class Light(_Strict):
     speed: float
 
 
+class Effect(_Strict):
+    name: str
+    follow: str | None = None  # a light's name: the effect rides on it (center is then an offset)
+    center: Vec3
+    size: float = Field(gt=0)
+    phase: float = Field(ge=0, lt=1)
+
+
 class CameraSpec(_Strict):
     name: str
     eye: Vec3
@@ -82,6 +90,16 @@ class Arena(_Strict):
     props: list[Prop]
     lights: list[Light] = Field(max_length=4)
     cameras: list[CameraSpec] = Field(min_length=1)
+    effects: list[Effect] = []
+    effect_duration_s: float = Field(1.6, gt=0)
+
+    @model_validator(mode="after")
+    def _follow(self) -> Arena:
+        names = {light.name for light in self.lights}
+        for e in self.effects:
+            if e.follow is not None and e.follow not in names:
+                raise ValueError(f"effect {e.name}: follows unknown light {e.follow!r}")
+        return self
 
     def camera(self, name: str) -> CameraSpec:
         for c in self.cameras:
@@ -100,6 +118,19 @@ class Arena(_Strict):
             rad.append(light.radius)
             col.append(np.asarray(light.color) * flicker)
         return np.asarray(pos).reshape(-1, 3), np.asarray(rad), np.asarray(col).reshape(-1, 3)
+
+    def effects_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Per-effect (x, y, z, size) and phase in [0, 1): each loops over its flipbook."""
+        pos, _, _ = self.lights_at(t)
+        names = [light.name for light in self.lights]
+        inst, phase = [], []
+        for e in self.effects:
+            c = np.asarray(e.center, float)
+            if e.follow is not None:
+                c = c + pos[names.index(e.follow)]
+            inst.append([*c, e.size])
+            phase.append((t / self.effect_duration_s + e.phase) % 1.0)
+        return np.asarray(inst, np.float32).reshape(-1, 4), np.asarray(phase, np.float32)
 
     def units_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Per-instance (x, z, yaw, animation U) and tint (r, g, b, 1): two armies circling the altar."""

@@ -204,7 +204,8 @@ class _Counter:
         while k < len(toks) and toks[k] in ("const", *_PRECISIONS):
             prec = toks[k] if toks[k] in _PRECISIONS else prec
             k += 1
-        if k + 1 < len(toks) and (toks[k] in _TYPES or toks[k] in self.structs) and re.match(r"\w+$", toks[k + 1]):
+        is_type = k < len(toks) and (toks[k] in _TYPES or toks[k] in self.structs)
+        if is_type and k + 1 < len(toks) and re.match(r"\w+$", toks[k + 1]):
             v = self._var(prec, toks[k])
             scope[toks[k + 1]] = v
             width, relaxed = v.width, v.relaxed

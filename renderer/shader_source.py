@@ -47,7 +47,7 @@ def _evaluate(expr: str, defines: Mapping[str, str], where: str) -> bool:
     text = text.replace("&&", " and ").replace("||", " or ")
     text = re.sub(r"!(?!=)", " not ", text)
     try:
-        return bool(eval(text, {"__builtins__": {}}, {}))  # noqa: S307 - our own shader files only
+        return bool(eval(text, {"__builtins__": {}}, {}))
     except Exception as exc:
         raise ShaderSourceError(f"{where}: cannot evaluate #if {expr.strip()!r}") from exc
 

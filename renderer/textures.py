@@ -86,7 +86,9 @@ _CUBE_AXES = (
 def sky_radiance(d: np.ndarray, sun_dir: np.ndarray) -> np.ndarray:
     """Linear sky: zenith-to-horizon gradient, a warm sun glow, a dark ground below the horizon."""
     y = d[..., 1:2]
-    zenith, horizon, ground = np.array([0.18, 0.32, 0.62]), np.array([0.75, 0.72, 0.68]), np.array([0.16, 0.14, 0.12])
+    zenith = np.array([0.18, 0.32, 0.62])
+    horizon = np.array([0.75, 0.72, 0.68])
+    ground = np.array([0.16, 0.14, 0.12])
     t = np.clip(y, 0, 1) ** 0.5
     sky = horizon * (1 - t) + zenith * t
     sky = np.where(y < 0, ground + (horizon - ground) * np.exp(8 * y), sky)

@@ -32,7 +32,8 @@ class Tier(BaseModel):
     skinning: Literal["rigid", "dq", "matrix", "cpu"] = "rigid"
     anim_sample_rate: Literal[15, 30, 60] = 30
     vfx_motion_vectors: bool = False
-    vfx_sheet: int = Field(256, ge=16, le=4096)
+    vfx_mv_symmetric: bool = False
+    vfx_sheet: int = Field(128, ge=8, le=2048, description="texels per flipbook frame (sheet = 4x4 frames)")
 
     @field_validator("shadow_map", "vfx_sheet")
     @classmethod
@@ -59,6 +60,15 @@ class Tier(BaseModel):
             "TILE_SIZE": TILE_SIZE,
             "ENV_MAX_LOD": ENV_MAX_LOD,
         }
+
+    def vfx_defines(self) -> dict[str, int]:
+        """flipbook.glsl tests these with #if defined(...): present means on."""
+        d: dict[str, int] = {}
+        if self.vfx_motion_vectors:
+            d["VFX_MOTION_VECTORS"] = 1
+            if self.vfx_mv_symmetric:
+                d["VFX_MV_SYMMETRIC"] = 1
+        return d
 
     def knobs(self) -> dict[str, str | int | float | bool]:
         return self.model_dump(exclude={"name"})

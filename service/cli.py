@@ -126,12 +126,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     tiers = [t.name for t in game_workload().tiers]
     with factory() as s, s.begin():
         write_seeds(s, seeds, force=True)
-        # two GPUs deliberately seeded two tiers too high, to show the loop correcting them
-        wrong = [sd for sd in seeds if sd.profile_id != DEFAULT_ID
-                 and tiers.index(sd.tier) <= len(tiers) - 3][: args.misseed]
+        # two GPUs deliberately seeded two tiers off (too high where the ladder allows it, else too
+        # low), to show the loop correcting them
+        wrong = [sd for sd in seeds if sd.profile_id != DEFAULT_ID][: args.misseed]
         for sd in wrong:
-            store.change(s, sd.profile_id, tiers[tiers.index(sd.tier) + 2], sd.target_fps, "seed",
-                         "demo: deliberately seeded two tiers too high")
+            i = tiers.index(sd.tier)
+            off = 2 if i + 2 < len(tiers) else -2
+            store.change(s, sd.profile_id, tiers[i + off], sd.target_fps, "seed",
+                         f"demo: deliberately seeded two tiers too {'high' if off > 0 else 'low'}")
         seeded = {r.profile_id: r.tier for r in s.query(GpuSettings)}
     print(f"2. seeded {len(seeds)} GPUs from the simulator; mis-seeded on purpose: "
           + ", ".join(f"{sd.profile_id} ({sd.tier} -> {seeded[sd.profile_id]})" for sd in wrong))
@@ -213,7 +215,8 @@ def register(sub: argparse._SubParsersAction, parsers: dict[str, argparse.Argume
     p.add_argument("--rounds", type=int, default=4)
     p.add_argument("--installs", type=int, default=4, help="installs per GPU per round")
     p.add_argument("--minutes", type=float, default=15.0, help="simulated minutes per session")
-    p.add_argument("--misseed", type=int, default=2, help="GPUs seeded two tiers too high")
+    p.add_argument("--misseed", type=int, default=2,
+                   help="GPUs seeded two tiers off (too high, or too low at the top)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out", help="folder for the database and dashboard.json")
     p.set_defaults(func=cmd_demo)

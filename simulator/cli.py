@@ -62,12 +62,28 @@ def check_governor(name: str) -> str:
     raise UsageError(f"unknown governor {name!r} (choose from {', '.join(names)}){hint}")
 
 
-def check_tier(name: str | None) -> str | None:
+def check_workload(name: str) -> str:
+    """`arena`, a reference benchmark name, or a workload .toml file; UsageError when unusable."""
+    from pydantic import ValidationError
+
+    from simulator.workload import game_workload
+
+    try:
+        game_workload(name)
+    except FileNotFoundError as exc:
+        raise UsageError(f"--workload {name!r}: no such workload (give arena, a benchmark name "
+                         "or a .toml file)") from exc
+    except (ValidationError, ValueError, OSError) as exc:
+        raise UsageError(f"--workload {name!r}: not a valid workload file: {exc}") from exc
+    return name
+
+
+def check_tier(name: str | None, workload: str = "arena") -> str | None:
     if name is None:
         return None
     from simulator.workload import game_workload
 
-    tiers = [t.name for t in game_workload().tiers]
+    tiers = [t.name for t in game_workload(workload).tiers]
     if name not in tiers:
         raise UsageError(f"unknown tier {name!r} (choose from {', '.join(tiers)})")
     return name
@@ -133,13 +149,15 @@ def cmd_devices(args: argparse.Namespace) -> int:
 def _config(args: argparse.Namespace) -> RunConfig:
     if args.minutes <= 0 or args.minutes > 24 * 60:
         raise UsageError("--minutes must be in (0, 1440]")
+    workload = check_workload(args.workload)
     return RunConfig(
+        workload=workload,
         governor=check_governor(args.governor),
         minutes=args.minutes,
         seed=args.seed,
         ambient_c=args.ambient,
         start_c=args.start_temp,
-        tier=check_tier(args.tier),
+        tier=check_tier(args.tier, workload),
         target_fps=args.target,
     )
 
@@ -149,7 +167,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     profile = resolve_device(args.device)
     cfg = _config(args)
-    priors = {profile.id: _prior(args.prior)} if args.prior else None
+    priors = {profile.id: _prior(args.prior, cfg.workload)} if args.prior else None
     update, bar = _progress(f"{profile.id} {cfg.governor}", args.minutes >= 10)
     runs = simulate_many([profile], cfg, priors, progress=update)
     if bar is not None:
@@ -177,15 +195,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _prior(text: str) -> Prior:
+def _prior(text: str, workload: str = "arena") -> Prior:
     """`TIER:TARGET`, e.g. `high:30`: the settings a server handed out for this GPU."""
     from simulator.workload import game_workload
 
     tier, _, target = text.partition(":")
-    check_tier(tier)
+    check_tier(tier, workload)
     if target not in ("30", "60"):
         raise UsageError(f"--prior {text!r}: expected TIER:30 or TIER:60")
-    return Prior(game_workload().tier_index(tier), int(target))
+    return Prior(game_workload(workload).tier_index(tier), int(target))
 
 
 def cmd_fleet(args: argparse.Namespace) -> int:
@@ -293,6 +311,9 @@ def _sim_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start-temp", type=float, default=None,
                    help="device temperature at start, C (default: ambient)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workload", default="arena",
+                   help="the game: arena (measured by the renderer), a benchmark name, or a workload "
+                   ".toml file in the same format (default arena)")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 

@@ -9,7 +9,12 @@ import numpy as np
 from device_profiles.model import GpuProfile
 from simulator import power, thermal
 from simulator.cost_model import CostParams, cpu_frame_ms, tier_table_ms
-from simulator.workload import Workload
+from simulator.workload import Workload, reference_workloads
+
+# The published sustained-performance figures were measured under heavy, GPU-bound loads (GFXBench
+# long-term runs, demanding games), so the thermal network is fitted under such a load, whatever the
+# game costs: a light game then simply stays cool instead of bending the physics to its weight.
+THERMAL_REFERENCE = "manhattan31"
 
 
 @dataclass(frozen=True)
@@ -59,19 +64,21 @@ def build(profile: GpuProfile, workload: Workload, params: CostParams) -> Device
     cpu_ms = np.array([cpu_frame_ms(profile, t) for t in workload.tiers])
 
     ratio, basis = thermal.sustained_target(profile)
-    top = len(workload.tiers) - 1
+    load = reference_workloads()[THERMAL_REFERENCE]
+    load_gpu_ms = tier_table_ms(profile, load, params)[-1]
+    load_cpu_ms = cpu_frame_ms(profile, load.tiers[-1])
     throttled = ratio < 0.999
-    c = sustained_clock(gpu_ms[top], cpu_ms[top], cfrac, ratio) if throttled else 1.0
+    c = sustained_clock(load_gpu_ms, load_cpu_ms, cfrac, ratio) if throttled else 1.0
     v = float(np.interp(c, cfrac, volt))
-    g_ms = _continuous_ms(gpu_ms[top], cfrac, c)
-    frame_ms = max(g_ms, cpu_ms[top])
+    g_ms = _continuous_ms(load_gpu_ms, cfrac, c)
+    frame_ms = max(g_ms, load_cpu_ms)
     t = profile.thermal
     pw = profile.power
     p_gpu = power.gpu_power(
         np.array(pw.gpu_peak_w.value), np.array(g_ms / frame_ms), np.array(c), np.array(v),
         np.array(t.throttle_c),
     )
-    p_cpu = power.cpu_power(np.array(pw.cpu_game_w), np.array(cpu_ms[top] / frame_ms))
+    p_cpu = power.cpu_power(np.array(pw.cpu_game_w), np.array(load_cpu_ms / frame_ms))
     p_soc = float(p_gpu + p_cpu) + pw.soc_idle_w
     r_total = thermal.fit_resistance(t.throttle_c, t.hysteresis_c, p_soc, pw.display_w, throttled)
     return DeviceModel(

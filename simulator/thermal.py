@@ -5,8 +5,9 @@
 
 The OS thermal governor drops one DVFS step at most once a second while T_s is above the
 throttle threshold, and gives one back at most every two seconds once T_s is `hysteresis` below
-it. The network is fitted per profile so that, at ambient 25 C and full GPU load on the game's top
-tier, the steady state sustains the published sustained/peak ratio (or the family default).
+it. The network is fitted per profile so that, at ambient 25 C and full GPU load under a heavy
+reference load (GFXBench Manhattan 3.1, like the published figures), the steady state sustains the
+published sustained/peak ratio (or the family default). A lighter game then runs cooler.
 """
 
 from __future__ import annotations

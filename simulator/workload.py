@@ -77,10 +77,28 @@ def load_workload(path: Path) -> Workload:
         return Workload.model_validate(tomllib.load(fh))
 
 
+# The renderer measures the game's tiers and exports them here (`fidelity workload export`); the
+# simulator reads the data file only and never imports the renderer's code (or moderngl).
+RENDERER_DATA_DIR = Path(__file__).resolve().parent.parent / "renderer" / "data"
+
+
+def game_workload_path(name: str = "arena") -> Path:
+    return RENDERER_DATA_DIR / f"{name}_workload.toml"
+
+
 @lru_cache(maxsize=8)
 def game_workload(name: str = "arena") -> Workload:
-    """The game's tier table (hand-made until the renderer measures its own)."""
-    return load_workload(DATA_DIR / f"{name}_workload.toml")
+    """A game's tier table: `arena` (measured by the renderer), a reference benchmark by its name, or
+    a workload file of the same format (a path ending in .toml: a studio's own export)."""
+    refs = reference_workloads()
+    if name in refs:
+        return refs[name]
+    if name.endswith(".toml"):
+        path = Path(name)
+        if not path.is_file():
+            raise FileNotFoundError(f"workload file not found: {name}")
+        return load_workload(path)
+    return load_workload(game_workload_path(name))
 
 
 @lru_cache(maxsize=1)

@@ -104,8 +104,21 @@ def test_same_seed_same_bytes_other_seed_other_numbers() -> None:
     assert json.loads(a)["summary"] != json.loads(c)["summary"]
 
 
-def test_simulate_from_a_prior_skips_the_search() -> None:
+def test_simulate_from_a_prior_skips_the_search(tmp_path: Path) -> None:
+    from tests.workloads import write_heavier
+
+    # a game heavy enough that high:30 is this GPU's right setting (the measured arena runs ultra)
+    heavy = write_heavier(tmp_path, 8.0)
     out = json.loads(run("simulate", "--device", "adreno-540", "--prior", "high:30", "--minutes",
-                         "5", "--json").stdout)
+                         "5", "--workload", heavy, "--json").stdout)
     assert [p["name"] for p in out["phases"]] == ["verify", "capped"]
     assert out["chosen_tier"] == "high" and out["target_fps"] == 30
+
+
+def test_simulate_workload_errors_are_usage_errors(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = 'x'\n")
+    for value, needle in (("nope.toml", "no such workload"), (str(bad), "not a valid workload")):
+        r = subprocess.run([sys.executable, "-m", "fidelity.cli", "simulate", "--device", "adreno-540",
+                            "--workload", value], capture_output=True, text=True)
+        assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr

@@ -53,7 +53,7 @@ def test_settings_for_known_unknown_and_junk_gpus(server: Server, gpu: str, prof
     assert (body["profile"], body["match"]) == (profile, kind)
     assert body["tier"] in {"very-low", "low", "medium", "high", "ultra"}
     assert body["target_fps"] in (30, 60) and body["settings_version"] >= 1
-    assert "render_scale" in body["knobs"] and "shadow" in body["knobs"]
+    assert "render_scale" in body["knobs"] and "shadow_map" in body["knobs"]
 
 
 def test_device_model_picks_the_configuration(server: Server) -> None:

@@ -22,27 +22,34 @@ TIERS = [t.name for t in game_workload().tiers]
 
 
 def test_a_mis_seeded_gpu_converges_and_a_right_one_stays(server: Server) -> None:
+    """Seeded two tiers away from what the simulator gives it (too high where the ladder allows it,
+    too low for a GPU that the measured arena puts at the top), the GPU walks back one tier per round."""
     seeds = {s.profile_id: s for s in simulated_seeds()}
     wrong, right = "adreno-302", "adreno-530"
     true_tier = seeds[wrong].tier
-    assert TIERS.index(true_tier) + 2 < len(TIERS)
+    i = TIERS.index(true_tier)
+    step = 2 if i + 2 < len(TIERS) else -2
+    direction = "step down" if step > 0 else "step up"
     engine = make_engine(server.database_url)
     with session_factory(engine)() as s, s.begin():
-        store.change(s, wrong, TIERS[TIERS.index(true_tier) + 2], 30, "seed", "test: two too high")
+        store.change(s, wrong, TIERS[i + step], 30, "seed", "test: two tiers off")
     engine.dispose()
     rounds = 5
     table = run_loop(server.url, [get_profile(wrong), get_profile(right)], rounds=rounds,
                      installs=4, minutes=15, seed=0, api_key=API_KEY, admin_token=ADMIN_TOKEN,
                      log=lambda *_: None)
     served = [r.tier for r in table[wrong]]
-    assert served[0] == TIERS[TIERS.index(true_tier) + 2]
-    # one tier per round, never past the right one, then it stays
-    assert served[2] == true_tier and set(served[2:]) == {true_tier}, served
+    assert served[0] == TIERS[i + step]
+    ranks = [TIERS.index(t) for t in served]
+    if step > 0:  # too high costs frames: one tier per round, never past the right one, then it stays
+        assert served[2] == true_tier and set(served[2:]) == {true_tier}, served
+    else:  # too low costs only looks: the policy steps up more cautiously, never past the right one
+        assert ranks == sorted(ranks) and served[-1] == true_tier and max(ranks) == i, served
     assert {r.tier for r in table[right]} == {seeds[right].tier}
     assert len({r.version for r in table[right]}) == 1
     hist = httpx.get(f"{server.url}/v1/dashboard").json()
     g = next(x for x in hist["gpus"] if x["profile"] == wrong)
-    assert [c["reason"].split(":")[0] for c in g["changes"][-2:]] == ["step down", "step down"]
+    assert [c["reason"].split(":")[0] for c in g["changes"][-2:]] == [direction, direction]
 
 
 def test_fleet_server_cli(server: Server) -> None:

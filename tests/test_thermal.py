@@ -14,7 +14,8 @@ PEAK_S = 30  # "peak" = the first 30 s of a cold run, as a single benchmark pass
 @pytest.fixture(scope="module")
 def top_tier_runs() -> dict[str, object]:
     profiles = [p for p in load_profiles() if p.id != "generic-gles3-low"]
-    runs = simulate_many(profiles, RunConfig(governor="fixed", minutes=32, seed=0))
+    # the published figures were measured under heavy GPU-bound loads: reproduce them under one
+    runs = simulate_many(profiles, RunConfig(governor="fixed", minutes=32, seed=0, workload="manhattan31"))
     return {r.device.id: r for r in runs}
 
 

@@ -1,0 +1,193 @@
+"""The renderer's subcommands: `tiers`, `render` (frames, JSON figures, contact sheet), `workload export`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+import time
+from pathlib import Path
+
+from renderer.arena_renderer import MAX_SIZE
+
+
+class UsageError(Exception):
+    """Bad input: the dispatcher prints it as `fidelity CMD: error: ...` and exits 2."""
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not m:
+        raise UsageError(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x720")
+    w, h = int(m.group(1)), int(m.group(2))
+    if not (1 <= w <= MAX_SIZE and 1 <= h <= MAX_SIZE):
+        raise UsageError(f"--size {text!r}: each side must be 1..{MAX_SIZE} pixels")
+    return w, h
+
+
+def check_output(path: str, suffix: str = ".png") -> Path:
+    """Fail before rendering, not after, when the output cannot be written."""
+    p = Path(path)
+    if p.suffix.lower() != suffix:
+        raise UsageError(f"{path!r}: expected a {suffix} file name")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise UsageError(f"{path!r}: directory {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise UsageError(f"{path!r}: not writable")
+    return p
+
+
+def _tier(name: str):  # type: ignore[no-untyped-def]
+    from renderer.tiers import UnknownTier, get_tier
+
+    try:
+        return get_tier(name)
+    except UnknownTier as exc:
+        raise UsageError(str(exc)) from exc
+
+
+def _context():  # type: ignore[no-untyped-def]
+    from renderer.context import shared_context
+
+    return shared_context()
+
+
+# -- tiers ------------------------------------------------------------------------------------
+def cmd_tiers(args: argparse.Namespace) -> int:
+    from renderer.tiers import load_tiers
+
+    tiers = load_tiers().tiers
+    if args.json:
+        print(json.dumps([{"name": t.name, **t.knobs(), "defines": t.defines()} for t in tiers], indent=2))
+        return 0
+    keys = list(tiers[0].knobs())
+    width = max(len(k) for k in keys)
+    print(f"{'knob':{width}}  " + "  ".join(f"{t.name:>14}" for t in tiers))
+    for k in keys:
+        print(f"{k:{width}}  " + "  ".join(f"{t.knobs()[k]!s:>14}" for t in tiers))
+    return 0
+
+
+# -- render -----------------------------------------------------------------------------------
+def cmd_render(args: argparse.Namespace) -> int:
+    size = parse_size(args.size)
+    if args.frames < 1 or args.frames > 10_000:
+        raise UsageError("--frames must be 1..10000")
+    if args.contact_sheet:
+        out = check_output(args.contact_sheet)
+        from renderer.contact_sheet import contact_sheet
+
+        info = contact_sheet(_context(), out, size, camera=args.camera, t=args.time, progress=not args.json)
+        if args.json:
+            print(json.dumps(info, indent=2))
+        else:
+            print(f"contact sheet written to {out}")
+        return 0
+    tier = _tier(args.tier)
+    out = check_output(args.out) if args.out else None
+    from renderer.scene import load_arena
+
+    cameras = [c.name for c in load_arena().cameras]
+    if args.camera not in cameras:
+        raise UsageError(f"unknown camera {args.camera!r}; choose one of: {', '.join(cameras)}")
+    from PIL import Image
+
+    from renderer.arena_renderer import ArenaRenderer
+
+    ctx = _context()
+    r = ArenaRenderer(ctx, tier, size, shading_ggx=args.ggx)
+    try:
+        times = []
+        frame = None
+        for i in range(args.frames):
+            t0 = time.perf_counter()
+            frame = r.render(args.time + i / 30.0, args.camera)
+            times.append((time.perf_counter() - t0) * 1e3)
+    finally:
+        r.release()
+    assert frame is not None
+    if out:
+        Image.fromarray(frame.image).save(out)
+    doc = {"tier": tier.name, "camera": args.camera, "time_s": args.time, "frames": args.frames,
+           "shading": "ggx" if args.ggx else "blinn-phong",
+           "ms_per_frame_median": round(sorted(times)[len(times) // 2], 3), **frame.to_dict()}
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        tot = doc["totals"]
+        assert isinstance(tot, dict)
+        print(f"{tier.name} at {size[0]}x{size[1]} (render {frame.render_size[0]}x{frame.render_size[1]}), "
+              f"camera {args.camera}, t={args.time}s: {doc['ms_per_frame_median']} ms/frame (median of "
+              f"{args.frames}) on this machine")
+        print(f"{'pass':8} {'draws':>5} {'inst':>5} {'verts':>7} {'frags':>9} {'cover':>6} {'alu/frag':>8} "
+              f"{'fp16':>5} {'tex/frag':>8} {'written':>10} {'read':>10}")
+        for p in frame.passes:
+            print(f"{p.name:8} {p.draw_calls:5} {p.instances:5} {p.vertices:7} {p.fragments:9} "
+                  f"{p.coverage:6.3f} {p.alu_per_fragment:8.1f} {p.fp16_fraction:5.2f} "
+                  f"{p.tex_per_fragment:8.2f} {p.bytes_written:10} {p.bytes_read:10}")
+        print(f"lights per tile {frame.lights_per_tile:.2f}; totals {tot}")
+        if out:
+            print(f"frame written to {out}")
+    return 0
+
+
+# -- workload export ----------------------------------------------------------------------------
+def cmd_workload_export(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from renderer.tiers import load_tiers
+    from renderer.workload_export import WORKLOAD_FILE, export
+
+    size = parse_size(args.size)
+    out = Path(args.out) if args.out else WORKLOAD_FILE
+    if not out.parent.is_dir() or not os.access(out.parent, os.W_OK):
+        raise UsageError(f"{str(out)!r}: directory does not exist or is not writable")
+    bar = tqdm(total=len(load_tiers().tiers), desc="rendering tiers", unit="tier", file=sys.stderr)
+
+    def step(name: str) -> None:
+        bar.set_postfix_str(name)
+        bar.update(1)
+
+    doc = export(_context(), out, size, progress=step)
+    bar.close()
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        for t in doc["tiers"]:  # type: ignore[attr-defined]
+            print(f"{t['name']:9} quality {t['quality']:.4f}  " + "  ".join(
+                f"{p['name']}: cover {p['coverage']:.3f} alu {p['alu_flops']:.0f}" for p in t["passes"]))
+        print(f"written to {out}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from renderer.tiers import tier_names
+
+    p = sub.add_parser("tiers", help="the renderer's quality tiers and their knobs")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_tiers)
+
+    p = sub.add_parser("render",
+                       help="render the arena headless (EGL): a PNG, per-pass figures, a contact sheet")
+    p.add_argument("--tier", default="ultra", help=f"one of {', '.join(tier_names())} (default ultra)")
+    p.add_argument("--size", default="1280x720", help="output WIDTHxHEIGHT (default 1280x720)")
+    p.add_argument("--frames", type=int, default=1, help="frames to render, 1/30 s apart (timing)")
+    p.add_argument("--time", type=float, default=1.0, help="scene time of the first frame, s")
+    p.add_argument("--camera", default="battle", help="battle, flank or close")
+    p.add_argument("--ggx", action="store_true", help="GGX reference shading instead of Blinn-Phong")
+    p.add_argument("--out", metavar="PNG", help="write the last frame")
+    p.add_argument("--contact-sheet", metavar="PNG",
+                   help="all tiers side by side plus GGX/Blinn-Phong and gamma/sRGB crops")
+    p.add_argument("--json", action="store_true", help="print the frame's workload figures as JSON")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("workload", help="the measured tier workload the simulator reads")
+    wsub = p.add_subparsers(dest="workload_command", metavar="ACTION", required=True)
+    e = wsub.add_parser("export", help="render every tier, measure it, write the workload file")
+    e.add_argument("--out", help="output TOML (default: renderer/data/arena_workload.toml)")
+    e.add_argument("--size", default="960x540", help="output size of the measurement (default 960x540)")
+    e.add_argument("--json", action="store_true")
+    e.set_defaults(func=cmd_workload_export)

@@ -1,0 +1,81 @@
+"""The contact sheet: every tier side by side, labelled, plus GGX vs Blinn-Phong and gamma-2.0 vs sRGB crops."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import moderngl
+import numpy as np
+from PIL import Image, ImageDraw
+from tqdm import tqdm
+
+from renderer.arena_renderer import ArenaRenderer
+from renderer.image_metrics import psnr, ssim
+from renderer.tiers import Tier, get_tier, load_tiers
+
+LABEL_H = 22
+
+
+def _render(ctx: moderngl.Context, tier: Tier, size: tuple[int, int], camera: str, t: float,
+            ggx: bool = False) -> np.ndarray:
+    r = ArenaRenderer(ctx, tier, size, shading_ggx=ggx)
+    try:
+        return r.render(t, camera).image
+    finally:
+        r.release()
+
+
+def _labelled(img: np.ndarray, text: str) -> Image.Image:
+    h, w = img.shape[:2]
+    out = Image.new("RGB", (w, h + LABEL_H), (20, 20, 24))
+    out.paste(Image.fromarray(img), (0, LABEL_H))
+    ImageDraw.Draw(out).text((6, 5), text, fill=(235, 235, 235))
+    return out
+
+
+def _crop(img: np.ndarray) -> np.ndarray:
+    """The centre half of the frame, where the point lights and specular are."""
+    h, w = img.shape[:2]
+    return img[h // 4 : h // 4 + h // 2, w // 4 : w // 4 + w // 2]
+
+
+def contact_sheet(ctx: moderngl.Context, out: Path, size: tuple[int, int], camera: str = "battle",
+                  t: float = 1.0, progress: bool = True) -> dict[str, object]:
+    tiers = load_tiers().tiers
+    ultra = get_tier("ultra").model_copy(update={"render_scale": 1.0})
+    jobs = len(tiers) + 3
+    bar = tqdm(total=jobs, desc="contact sheet", unit="frame", disable=not progress)
+    frames = {}
+    for tier in tiers:
+        frames[tier.name] = _render(ctx, tier, size, camera, t)
+        bar.update(1)
+    ref = frames["ultra"]
+    ggx = _render(ctx, ultra, size, "close", 4.0, ggx=True)
+    bar.update(1)
+    bp = _render(ctx, ultra, size, "close", 4.0)
+    bar.update(1)
+    srgb = _render(ctx, ultra.model_copy(update={"gamma": "srgb"}), size, "close", 4.0)
+    bar.update(1)
+    bar.close()
+    row1 = [_labelled(frames[tr.name], f"{tr.name}  SSIM vs ultra {ssim(frames[tr.name], ref):.3f}")
+            for tr in tiers]
+    crops = [
+        _labelled(_crop(bp), "normalized Blinn-Phong"),
+        _labelled(_crop(ggx), f"GGX  (BP vs GGX: {psnr(bp, ggx):.1f} dB, SSIM {ssim(bp, ggx):.3f})"),
+        _labelled(_crop(bp), "gamma 2.0 (c*c, pow 1/2.2)"),
+        _labelled(_crop(srgb), f"true sRGB  (gamma-2.0 vs sRGB: {psnr(bp, srgb):.1f} dB)"),
+    ]
+    w1 = sum(i.width for i in row1)
+    w2 = sum(i.width for i in crops)
+    sheet = Image.new("RGB", (max(w1, w2), row1[0].height + crops[0].height), (20, 20, 24))
+    x = 0
+    for im in row1:
+        sheet.paste(im, (x, 0))
+        x += im.width
+    x = 0
+    for im in crops:
+        sheet.paste(im, (x, row1[0].height))
+        x += im.width
+    sheet.save(out)
+    return {"path": str(out), "size": list(sheet.size),
+            "ssim_vs_ultra": {tr.name: round(ssim(frames[tr.name], ref), 4) for tr in tiers}}
