@@ -105,10 +105,12 @@ class ArenaRenderer:
     """Renders the arena for one tier at one output size. Owns its GL objects; call release()."""
 
     def __init__(self, ctx: moderngl.Context, tier: Tier, size: tuple[int, int], *, arena: Arena | None = None,
-                 shading_ggx: bool = False) -> None:
+                 shading_ggx: bool = False, light_culling: bool = True) -> None:
         self.ctx, self.tier, self.arena = ctx, tier, arena or load_arena()
         self.size = check_size(size)
         self.shading_ggx = shading_ggx
+        # light_culling=False sets every tile's mask to all lights: the reference the culling must match
+        self.light_culling = light_culling
         scale = tier.render_scale
         self.render_size = (max(1, round(self.size[0] * scale)), max(1, round(self.size[1] * scale)))
         self.srgb = tier.gamma == "srgb"
@@ -354,7 +356,8 @@ class ArenaRenderer:
         )
         return stats
 
-    def render(self, t: float = 0.0, camera: str = "battle") -> FrameResult:
+    def render(self, t: float = 0.0, camera: str = "battle", read_back: bool = True) -> FrameResult:
+        """One frame at scene time t. read_back=False skips the image read-back and upsample (timing)."""
         ctx, a, tier = self.ctx, self.arena, self.tier
         view, proj, eye = self.camera_matrices(camera)
         view_proj = proj @ view
@@ -366,9 +369,15 @@ class ArenaRenderer:
         lights_per_tile = 0.0
         k = tier.point_lights
         if k:
-            mask = cull_tiles(lights[0][:k], lights[1][:k], view, proj, self.render_size, TILE_SIZE)
-            self.mask_tex.write(np.ascontiguousarray(mask.bitmask_u8()).tobytes())
-            lights_per_tile = mask.lights_per_tile()
+            if self.light_culling:
+                mask = cull_tiles(lights[0][:k], lights[1][:k], view, proj, self.render_size, TILE_SIZE)
+                bits = mask.bitmask_u8()
+                lights_per_tile = mask.lights_per_tile()
+            else:
+                tw, th = self.mask_tex.size
+                bits = np.full((th, tw), (1 << k) - 1, np.uint8)
+                lights_per_tile = float(k)
+            self.mask_tex.write(np.ascontiguousarray(bits).tobytes())
         ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         ctx.disable(moderngl.BLEND)
         shadow_vp = None
@@ -432,6 +441,9 @@ class ArenaRenderer:
         if self.srgb:
             ctx.disable_direct(GL_FRAMEBUFFER_SRGB)
         ctx.finish()
+        if not read_back:
+            return FrameResult(image=np.zeros((0, 0, 3), np.uint8), render_size=self.render_size, passes=passes,
+                               lights_per_tile=lights_per_tile, variant=dict(self.defines))
         raw = np.frombuffer(self.color.read(), np.uint8).reshape(rh, rw, 4)[::-1, :, :3]
         if (rw, rh) != self.size:
             raw = np.asarray(Image.fromarray(raw).resize(self.size, Image.Resampling.BILINEAR))

@@ -65,3 +65,13 @@ def server(running_server: object) -> object:
 
     reset_database(running_server.database_url)  # type: ignore[attr-defined]
     return running_server
+
+
+@pytest.fixture(scope="session")
+def gl():  # type: ignore[no-untyped-def]
+    """The process's real headless OpenGL context (EGL; llvmpipe here). No skip: CI has Mesa."""
+    from renderer.context import shared_context
+
+    ctx = shared_context()
+    assert ctx.error == "GL_NO_ERROR"
+    return ctx

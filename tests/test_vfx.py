@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -139,18 +138,6 @@ in highp vec2 v_uv;
 out mediump vec4 fragColor;
 void main() { fragColor = flipbookSample(colorSheet, motionSheet, v_uv, phase, grid, frames, mvScale); }
 """
-
-
-@pytest.fixture(scope="module")
-def gl() -> Iterator[Any]:
-    from renderer.context import RendererUnavailable, create_context
-
-    try:
-        ctx = create_context()
-    except RendererUnavailable as exc:
-        pytest.skip(str(exc))
-    yield ctx
-    ctx.release()
 
 
 def test_shader_matches_the_cpu_reference(gl: Any, small_book: bake.Flipbook) -> None:

@@ -1,0 +1,59 @@
+"""Regenerate the renderer's golden images: `python tests/golden/regenerate.py` (on llvmpipe only).
+
+One 320x180 frame per tier (battle camera, t = 1 s) plus the GGX reference and the true-sRGB path,
+compared by tests/test_renderer.py. Regenerate after a deliberate change to shaders, scene or tiers,
+look at the new pictures, and commit them with the change.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parents[1]))
+
+SIZE = (320, 180)
+CAMERA, TIME = "battle", 1.0
+
+
+def cases() -> list[tuple[str, str, dict[str, object], bool]]:
+    """(file stem, tier, knob overrides, GGX shading)."""
+    from renderer.tiers import tier_names
+
+    out: list[tuple[str, str, dict[str, object], bool]] = [(t, t, {}, False) for t in tier_names()]
+    out.append(("ultra-ggx", "ultra", {}, True))
+    out.append(("ultra-srgb", "ultra", {"gamma": "srgb"}, False))
+    return out
+
+
+def render_case(ctx, tier_name: str, overrides: dict[str, object], ggx: bool) -> np.ndarray:  # type: ignore[no-untyped-def]
+    from renderer.arena_renderer import ArenaRenderer
+    from renderer.tiers import get_tier
+
+    tier = get_tier(tier_name).model_copy(update=overrides)
+    r = ArenaRenderer(ctx, tier, SIZE, shading_ggx=ggx)
+    try:
+        return r.render(TIME, CAMERA).image
+    finally:
+        r.release()
+
+
+def main() -> int:
+    from renderer.context import describe, shared_context
+
+    ctx = shared_context()
+    if "llvmpipe" not in describe(ctx)["renderer"]:
+        print(f"golden images are made on llvmpipe, not {describe(ctx)['renderer']}", file=sys.stderr)
+        return 1
+    for stem, tier, overrides, ggx in cases():
+        Image.fromarray(render_case(ctx, tier, overrides, ggx)).save(HERE / f"{stem}.png")
+        print(f"wrote {HERE / f'{stem}.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

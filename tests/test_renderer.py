@@ -1,0 +1,175 @@
+"""The arena renderer end to end: golden images per tier, measured figures, the workload export, the CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import moderngl
+import numpy as np
+import pytest
+from PIL import Image
+
+from renderer.context import RendererUnavailable, describe
+from tests.golden.regenerate import CAMERA, SIZE, TIME, cases, render_case
+
+GOLDEN = Path(__file__).with_name("golden")
+FIDELITY = [sys.executable, "-m", "fidelity.cli"]
+
+
+def _llvmpipe(gl: moderngl.Context) -> None:
+    if "llvmpipe" not in describe(gl)["renderer"]:
+        pytest.skip(f"golden figures are llvmpipe's; this context is {describe(gl)['renderer']}")
+
+
+@pytest.mark.parametrize("stem,tier,overrides,ggx", cases(), ids=[c[0] for c in cases()])
+def test_golden_image(gl: moderngl.Context, tmp_path: Path, stem: str, tier: str, overrides: dict[str, object],
+                      ggx: bool) -> None:
+    """Tolerance: llvmpipe is deterministic for one Mesa/LLVM build; 99.5 % of channel values within 2
+    levels (of 255) and a mean difference under 0.5 absorb rounding differences between builds (fp16
+    mediump, polynomial exp2/log2) while any change to a technique moves far more pixels than that."""
+    _llvmpipe(gl)
+    img = render_case(gl, tier, overrides, ggx)
+    ref = np.asarray(Image.open(GOLDEN / f"{stem}.png").convert("RGB"))
+    assert img.shape == ref.shape == (SIZE[1], SIZE[0], 3)
+    diff = np.abs(img.astype(int) - ref.astype(int))
+    within = float((diff <= 2).mean())
+    if within < 0.995 or diff.mean() > 0.5:
+        Image.fromarray(np.clip(diff * 16, 0, 255).astype(np.uint8)).save(tmp_path / f"{stem}-diff.png")
+        Image.fromarray(img).save(tmp_path / f"{stem}-actual.png")
+        pytest.fail(f"{stem}: {within:.4%} of values within 2 levels, mean diff {diff.mean():.3f}; "
+                    f"see {tmp_path} (regenerate with tests/golden/regenerate.py if intended)")
+
+
+def test_tiers_differ_from_each_other_visibly(gl: moderngl.Context) -> None:
+    frames = {stem: render_case(gl, t, o, g) for stem, t, o, g in cases()}
+    names = list(frames)
+    for a, b in zip(names, names[1:], strict=False):
+        assert np.abs(frames[a].astype(int) - frames[b].astype(int)).mean() > 0.5, (a, b)
+
+
+def test_frame_figures_are_measured(gl: moderngl.Context) -> None:
+    from renderer.arena_renderer import ArenaRenderer
+    from renderer.tiers import get_tier
+
+    r = ArenaRenderer(gl, get_tier("ultra"), (320, 180))
+    try:
+        f = r.render(TIME, CAMERA)
+    finally:
+        r.release()
+    by = {p.name: p for p in f.passes}
+    assert list(by) == ["shadow", "units", "props", "floor", "vfx"]
+    assert by["units"].instances == 40 and by["units"].draw_calls == 1
+    assert by["shadow"].target == "fixed" and by["shadow"].target_pixels == 2048 ** 2
+    # occlusion queries: the battle view is mostly floor, units and props cover a little of it
+    assert 0.5 < by["floor"].coverage < 1.0 and 0 < by["units"].coverage < 0.2
+    assert by["shadow"].fragments > 0 and by["vfx"].fragments > 0
+    # primitives from the query = triangles submitted
+    assert by["units"].primitives == r.unit_mesh.index_count // 3 * 40
+    assert by["floor"].tex_per_fragment >= 6  # albedo, material, lightmap, shadow, env, light mask
+    assert 0.5 < by["floor"].fp16_fraction < 1.0  # colour math is mediump, positions highp
+    assert f.lights_per_tile > 0
+    doc = f.to_dict()
+    assert doc["totals"]["draw_calls"] == 5  # type: ignore[index]
+
+
+def test_lower_tiers_cost_less_per_fragment_and_look_further_from_ultra() -> None:
+    from simulator.workload import game_workload
+
+    w = game_workload()
+    floor = [next(p for p in t.passes if p.name == "floor") for t in w.tiers]
+    alu = [p.alu_flops for p in floor]
+    assert alu[0] < alu[1] < alu[2] < alu[3]  # ultra differs from high only in scale and map size
+    assert [t.quality for t in w.tiers] == sorted(t.quality for t in w.tiers) and w.tiers[-1].quality == 1.0
+    shadow = [next((p.fixed_pixels for p in t.passes if p.name == "shadow"), 0) for t in w.tiers]
+    assert shadow == sorted(shadow)
+
+
+def test_checked_in_workload_export_is_fresh(gl: moderngl.Context, tmp_path: Path) -> None:
+    """Re-measure and compare with renderer/data/arena_workload.toml: stale after any change to the
+    shaders, the scene or the tiers until `fidelity workload export` is run again."""
+    _llvmpipe(gl)
+    from renderer.workload_export import EXPORT_SIZE, WORKLOAD_FILE, export
+
+    fresh = export(gl, tmp_path / "w.toml", EXPORT_SIZE)
+    with WORKLOAD_FILE.open("rb") as fh:
+        stored = tomllib.load(fh)
+    hint = "renderer/data/arena_workload.toml is stale: run `fidelity workload export`"
+    assert [t["name"] for t in stored["tiers"]] == [t["name"] for t in fresh["tiers"]], hint  # type: ignore[index]
+    for s, f in zip(stored["tiers"], fresh["tiers"], strict=True):  # type: ignore[arg-type]
+        assert s["knobs"] == f["knobs"] and s["render_scale"] == f["render_scale"], (hint, s["name"])
+        assert abs(s["quality"] - f["quality"]) < 2e-3, (hint, s["name"])
+        assert [p["name"] for p in s["passes"]] == [p["name"] for p in f["passes"]], hint
+        for ps, pf in zip(s["passes"], f["passes"], strict=True):
+            for key in ("alu_flops", "tex_fetches", "vertices", "draw_calls", "vertex_flops"):
+                assert ps[key] == pytest.approx(pf[key], rel=1e-3, abs=0.05), (hint, s["name"], ps["name"], key)
+            assert ps["coverage"] == pytest.approx(pf["coverage"], rel=0.01, abs=1e-4), (hint, ps["name"])
+
+
+def test_simulator_reads_the_export() -> None:
+    from simulator.workload import game_workload, game_workload_path
+    from renderer.workload_export import WORKLOAD_FILE
+
+    assert game_workload_path().resolve() == WORKLOAD_FILE.resolve()
+    w = game_workload()
+    assert "measured by `fidelity workload export`" in w.provenance
+    assert [t.name for t in w.tiers] == ["very-low", "low", "medium", "high", "ultra"]
+
+
+def test_missing_egl_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Beside the real context: what a machine without Mesa's EGL sees (glcontext's failure)."""
+    import moderngl as mgl
+
+    from renderer import context
+
+    def fail(**_: object) -> None:
+        raise Exception("eglGetDisplay failed (0x3000)")
+
+    monkeypatch.setattr(mgl, "create_standalone_context", fail)
+    with pytest.raises(RendererUnavailable, match="libegl1, libegl-mesa0, libgl1-mesa-dri"):
+        context.create_context()
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*FIDELITY, *args], capture_output=True, text=True, timeout=300)
+
+
+def test_cli_render_json_and_png(tmp_path: Path) -> None:
+    out = tmp_path / "f.png"
+    r = _cli("render", "--tier", "medium", "--size", "320x180", "--frames", "2", "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["tier"] == "medium" and doc["render_size"] == [224, 126] and doc["output_size"] == [320, 180]
+    assert [p["name"] for p in doc["passes"]] == ["shadow", "units", "props", "floor", "vfx"]
+    assert Image.open(out).size == (320, 180)
+    tiers = json.loads(_cli("tiers", "--json").stdout)
+    assert [t["name"] for t in tiers][-1] == "ultra" and tiers[-1]["defines"]["POINT_LIGHTS"] == 4
+
+
+def test_cli_contact_sheet(tmp_path: Path) -> None:
+    out = tmp_path / "sheet.png"
+    r = _cli("render", "--contact-sheet", str(out), "--size", "160x90", "--json")
+    assert r.returncode == 0, r.stderr
+    info = json.loads(r.stdout)
+    assert Image.open(out).size == tuple(info["size"])
+    q = info["ssim_vs_ultra"]
+    assert q["ultra"] == 1.0 and min(q.values()) == q["very-low"]
+
+
+@pytest.mark.parametrize("args,needle", [
+    (("render", "--tier", "epic"), "unknown tier 'epic'"),
+    (("render", "--size", "0x100"), "each side must be"),
+    (("render", "--size", "100000x100000"), "each side must be"),
+    (("render", "--size", "big"), "expected WIDTHxHEIGHT"),
+    (("render", "--out", "/nonexistent-dir/f.png"), "does not exist"),
+    (("render", "--out", "frame.jpg"), "expected a .png"),
+    (("render", "--camera", "drone"), "unknown camera"),
+    (("render", "--frames", "0"), "--frames"),
+    (("workload", "export", "--out", "/nonexistent-dir/w.toml"), "not writable"),
+])
+def test_cli_bad_input_is_a_usage_error(args: tuple[str, ...], needle: str) -> None:
+    r = _cli(*args)
+    assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
