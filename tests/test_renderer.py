@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -47,7 +48,7 @@ def test_golden_image(gl: moderngl.Context, tmp_path: Path, stem: str, tier: str
 def test_tiers_differ_from_each_other_visibly(gl: moderngl.Context) -> None:
     frames = {stem: render_case(gl, t, o, g) for stem, t, o, g in cases()}
     names = list(frames)
-    for a, b in zip(names, names[1:], strict=False):
+    for a, b in itertools.pairwise(names):
         assert np.abs(frames[a].astype(int) - frames[b].astype(int)).mean() > 0.5, (a, b)
 
 
@@ -110,8 +111,8 @@ def test_checked_in_workload_export_is_fresh(gl: moderngl.Context, tmp_path: Pat
 
 
 def test_simulator_reads_the_export() -> None:
-    from simulator.workload import game_workload, game_workload_path
     from renderer.workload_export import WORKLOAD_FILE
+    from simulator.workload import game_workload, game_workload_path
 
     assert game_workload_path().resolve() == WORKLOAD_FILE.resolve()
     w = game_workload()
