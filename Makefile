@@ -3,9 +3,18 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test bench clean
+# Debian packages of the headless renderer (EGL + Mesa's llvmpipe); installed when missing
+SYSTEM_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
 
-$(STAMP): pyproject.toml
+.PHONY: demo test bench clean system-deps
+
+system-deps:
+	@dpkg -s $(SYSTEM_PACKAGES) >/dev/null 2>&1 || { \
+	  echo "installing $(SYSTEM_PACKAGES)"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $(SYSTEM_PACKAGES); }
+
+$(STAMP): pyproject.toml | system-deps
 	python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
@@ -15,12 +24,17 @@ demo: $(STAMP)
 	$(VENV)/bin/fidelity demo --out out
 	$(VENV)/bin/fidelity simulate --device "Adreno (TM) 540" --governor talk --plot out/adreno-540-talk.png
 	$(VENV)/bin/fidelity simulate --device adreno-540 --governor fidelity --plot out/adreno-540-fidelity.png
+	$(VENV)/bin/fidelity render --contact-sheet out/tiers.png --size 480x270
+	$(VENV)/bin/fidelity render --tier ultra --size 1280x720 --out out/arena-ultra.png
+	$(VENV)/bin/fidelity vfx compare --out out/vfx-compare.png
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/pytest -q
 
 bench: $(STAMP)
+	$(PY) bench/render_tiers.py
+	$(PY) bench/light_culling.py
 	$(PY) bench/fleet_throughput.py
 	$(PY) bench/governors.py
 	$(PY) bench/service_load.py

@@ -1,4 +1,6 @@
-"""Every governor on every profile, 20 simulated minutes, 3 seeds: one row per governor.
+"""Every governor on every profile, 20 simulated minutes, 3 seeds: one row per governor, twice:
+on the measured arena (renderer/data/arena_workload.toml) and on a what-if game with 8x its pixel
+work on the same tiers (simulator.workload.with_pixel_work), where the ladder matters across the fleet.
 
 `fidelity` runs twice: as a first session (no prior) and as a returning session that starts from
 the per-GPU prior a server would hand out, learned here from a first session on another seed.
@@ -8,10 +10,12 @@ The last lines check the fidelity governor's claims against the others on these 
 from __future__ import annotations
 
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -19,7 +23,7 @@ from device_profiles import load_profiles
 from device_profiles.store import DEFAULT_ID
 from simulator.governors import Prior
 from simulator.run import RunConfig, simulate_many, summarize
-from simulator.workload import game_workload
+from simulator.workload import game_workload, with_pixel_work
 
 SEEDS = (0, 1, 2)
 MINUTES = 20.0
@@ -28,17 +32,29 @@ METRICS = ("on_target_pct", "p99_frame_ms", "mean_quality", "battery_drain_pct_p
            "max_temp_c", "quality_changes")
 
 
-def priors_from_first_session(profiles: list, seed: int) -> dict[str, Prior]:
-    w = game_workload()
-    runs = simulate_many(profiles, RunConfig(governor="fidelity", minutes=MINUTES, seed=seed))
+def priors_from_first_session(profiles: list, seed: int, workload: str) -> dict[str, Prior]:
+    w = game_workload(workload)
+    cfg = RunConfig(governor="fidelity", minutes=MINUTES, seed=seed, workload=workload)
+    runs = simulate_many(profiles, cfg)
     out = {}
     for r in runs:
-        s = summarize(r, RunConfig(governor="fidelity", seed=seed))
+        s = summarize(r, RunConfig(governor="fidelity", seed=seed, workload=workload))
         out[r.device.id] = Prior(w.tier_index(str(s["chosen_tier"])), int(s["target_fps"]))
     return out
 
 
 def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        heavy = Path(tmp) / "arena-x8.toml"
+        heavy.write_text(tomli_w.dumps(with_pixel_work(game_workload(), 8.0).model_dump(
+            mode="json", exclude_none=True)))
+        for label, workload in (("measured arena", "arena"), ("what-if: arena x8 pixel work", str(heavy))):
+            print(f"== {label}")
+            run_bench(workload)
+            print()
+
+
+def run_bench(workload: str) -> None:
     profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
     table: dict[str, dict[str, float]] = {}
     t0 = time.perf_counter()
@@ -46,8 +62,9 @@ def main() -> None:
         rows = []
         for seed in SEEDS:
             name = "fidelity" if gov == "fidelity+prior" else gov
-            priors = priors_from_first_session(profiles, 1000 + seed) if gov == "fidelity+prior" else None
-            cfg = RunConfig(governor=name, minutes=MINUTES, seed=seed)
+            priors = (priors_from_first_session(profiles, 1000 + seed, workload)
+                      if gov == "fidelity+prior" else None)
+            cfg = RunConfig(governor=name, minutes=MINUTES, seed=seed, workload=workload)
             rows += [summarize(r, cfg)["summary"] for r in simulate_many(profiles, cfg, priors)]
         table[gov] = {m: float(np.mean([r[m] for r in rows])) for m in METRICS}  # type: ignore[index]
     elapsed = time.perf_counter() - t0

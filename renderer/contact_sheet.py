@@ -50,11 +50,13 @@ def contact_sheet(ctx: moderngl.Context, out: Path, size: tuple[int, int], camer
         frames[tier.name] = _render(ctx, tier, size, camera, t)
         bar.update(1)
     ref = frames["ultra"]
-    ggx = _render(ctx, ultra, size, "close", 4.0, ggx=True)
+    # the crops come from frames at twice the size, so a crop is as big as a tier's picture
+    big = (2 * size[0], 2 * size[1])
+    ggx = _render(ctx, ultra, big, "close", 4.0, ggx=True)
     bar.update(1)
-    bp = _render(ctx, ultra, size, "close", 4.0)
+    bp = _render(ctx, ultra, big, "close", 4.0)
     bar.update(1)
-    srgb = _render(ctx, ultra.model_copy(update={"gamma": "srgb"}), size, "close", 4.0)
+    srgb = _render(ctx, ultra.model_copy(update={"gamma": "srgb"}), big, "close", 4.0)
     bar.update(1)
     bar.close()
     row1 = [_labelled(frames[tr.name], f"{tr.name}  SSIM vs ultra {ssim(frames[tr.name], ref):.3f}")

@@ -107,3 +107,18 @@ def reference_workloads() -> dict[str, Workload]:
     with (DATA_DIR / "reference_workloads.toml").open("rb") as fh:
         data = tomllib.load(fh)
     return {name: Workload.model_validate(body) for name, body in data.items()}
+
+
+def with_pixel_work(w: Workload, factor: float) -> Workload:
+    """The same tiers with `factor` x the fragments of every screen pass: a what-if for a game with
+    more overdraw, VFX or heavier materials than the measured one, on the same tier structure."""
+    if not factor > 0:
+        raise ValueError(f"pixel-work factor must be positive, got {factor}")
+    doc = w.model_dump()
+    doc["name"] = f"{w.name}-x{factor:g}"
+    doc["provenance"] = f"{w.provenance}; screen-pass coverage x{factor:g} (what-if)"
+    for tier in doc["tiers"]:
+        for p in tier["passes"]:
+            if p["target"] == "screen":
+                p["coverage"] *= factor
+    return Workload.model_validate(doc)

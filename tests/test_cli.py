@@ -107,12 +107,16 @@ def test_same_seed_same_bytes_other_seed_other_numbers() -> None:
 def test_simulate_from_a_prior_skips_the_search(tmp_path: Path) -> None:
     from tests.workloads import write_heavier
 
-    # a game heavy enough that high:30 is this GPU's right setting (the measured arena runs ultra)
+    # a game heavy enough that this GPU needs less than the top tier (the measured arena runs ultra);
+    # the prior is what a first session chose, as the server would hand it back
     heavy = write_heavier(tmp_path, 8.0)
-    out = json.loads(run("simulate", "--device", "adreno-540", "--prior", "high:30", "--minutes",
+    first = json.loads(run("simulate", "--device", "adreno-540", "--workload", heavy, "--json").stdout)
+    tier, target = first["chosen_tier"], first["target_fps"]
+    assert tier != "ultra"
+    out = json.loads(run("simulate", "--device", "adreno-540", "--prior", f"{tier}:{target}", "--minutes",
                          "5", "--workload", heavy, "--json").stdout)
     assert [p["name"] for p in out["phases"]] == ["verify", "capped"]
-    assert out["chosen_tier"] == "high" and out["target_fps"] == 30
+    assert out["chosen_tier"] == tier and out["target_fps"] == target
 
 
 def test_simulate_workload_errors_are_usage_errors(tmp_path: Path) -> None:

@@ -61,6 +61,15 @@ def test_ggx_reference_matches_numpy(gl: moderngl.Context) -> None:
     np.testing.assert_allclose(out, np.pi * d * v * f, rtol=2e-3)
 
 
+def test_ggx_stays_finite_when_rounding_pushes_v_dot_h_above_one(gl: moderngl.Context) -> None:
+    # mediump N and V made V.H = 1.0005 on llvmpipe: pow(1 - V.H, 5) of a negative base was NaN and
+    # showed as black and white speckles in the GGX frame before the clamp
+    body = "result = vec4(ggxSpecular(x.x, 0.8, 0.7, x.y, 0.3, vec3(0.04)), 0.0);"
+    out = run_fragment(gl, body, _grid(np.array([0.999, 1.0]), np.array([1.0, 1.0005, 1.002])),
+                       includes=("ggx.glsl",))
+    assert np.isfinite(out).all() and (out[..., :3] > 0).all()
+
+
 @pytest.mark.parametrize("mode", [0, 1, 2, 3])
 def test_gamma_modes_decode_and_encode(gl: moderngl.Context, mode: int) -> None:
     c = np.linspace(0.0, 1.0, 33)

@@ -14,6 +14,7 @@ highp vec3 ggxSpecular(highp float NdotH, highp float NdotL, highp float NdotV, 
     highp float gv = NdotL * sqrt(NdotV * NdotV * (1.0 - a2) + a2);
     highp float gl = NdotV * sqrt(NdotL * NdotL * (1.0 - a2) + a2);
     highp float V = 0.5 / max(gv + gl, 1e-5);
-    highp vec3 F = f0 + (1.0 - f0) * pow(1.0 - VdotH, 5.0);
+    // clamped: mediump N and V can give V.H a hair above 1, and pow of a negative base is undefined
+    highp vec3 F = f0 + (1.0 - f0) * pow(clamp(1.0 - VdotH, 0.0, 1.0), 5.0);
     return 3.14159265 * D * V * F;
 }

@@ -24,17 +24,21 @@ Surface makeSurface(mediump vec3 albedo, mediump vec3 material, mediump vec3 N, 
     return s;
 }
 
-// Specular only (N.L applied by the caller), so the floor's shadow combine can reuse it.
-mediump vec3 specularTerm(Surface s, mediump vec3 L) {
+// Specular only (N.L applied by the caller), so the floor's shadow combine can reuse it. The GGX
+// reference stays highp until N.L multiplies it: its visibility term alone overflows fp16 at grazing
+// angles (the kind of trap the talk's "mediump where it suffices" rule is about).
 #if SHADING_GGX
+highp vec3 specularTerm(Surface s, mediump vec3 L) {
     highp vec3 H = normalize(L + s.V);
     return ggxSpecular(max(dot(s.N, H), 0.0), max(dot(s.N, L), 1e-4), max(dot(s.N, s.V), 1e-4),
                        max(dot(s.V, H), 0.0), s.roughness, s.specColor);
+}
 #else
+mediump vec3 specularTerm(Surface s, mediump vec3 L) {
     mediump vec3 H = normalize(L + s.V);
     return s.specColor * normalizedBlinnPhong(max(dot(s.N, H), 0.0), s.roughness);
-#endif
 }
+#endif
 
 mediump vec3 directLight(Surface s, mediump vec3 L, mediump vec3 color) {
     mediump float NdotL = max(dot(s.N, L), 0.0);
