@@ -76,6 +76,20 @@ def cmd_render(args: argparse.Namespace) -> int:
     size = parse_size(args.size)
     if args.frames < 1 or args.frames > 10_000:
         raise UsageError("--frames must be 1..10000")
+    if args.compare:
+        from renderer.comparisons import report
+
+        rows = [c.to_dict() for c in report(_context(), size)]
+        if args.json:
+            print(json.dumps(rows, indent=2))
+        else:
+            print(f"ultra at {size[0]}x{size[1]} (render scale 1), views battle@1s and close@4s")
+            print(f"{'comparison':34} {'PSNR dB':>8} {'SSIM':>7}  per-fragment ALU")
+            for r in rows:
+                alu = (f"{r['alu_blinn_phong']:.0f} vs {r['alu_ggx']:.0f} (ratio {r['alu_ratio']:.2f})"
+                       if "alu_ggx" in r else f"{r['alu']:.0f} vs {r['alu_srgb']:.0f}")
+                print(f"{r['name']:34} {r['psnr_db']:8.2f} {r['ssim']:7.4f}  {alu}")
+        return 0
     if args.contact_sheet:
         out = check_output(args.contact_sheet)
         from renderer.contact_sheet import contact_sheet
@@ -181,6 +195,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--out", metavar="PNG", help="write the last frame")
     p.add_argument("--contact-sheet", metavar="PNG",
                    help="all tiers side by side plus GGX/Blinn-Phong and gamma/sRGB crops")
+    p.add_argument("--compare", action="store_true",
+                   help="image error of Blinn-Phong vs GGX and of gamma 2.0 vs true sRGB, with ALU counts")
     p.add_argument("--json", action="store_true", help="print the frame's workload figures as JSON")
     p.set_defaults(func=cmd_render)
 
