@@ -17,6 +17,7 @@ from PIL import Image
 
 from renderer import geometry, textures
 from renderer.camera import BIAS, gl_bytes, look_at, orthographic, perspective
+from renderer.frame_size import check_size
 from renderer.light_culling import cull_tiles
 from renderer.lightmap import lightmap_rgba8, lightmap_transform
 from renderer.scene import Arena, load_arena
@@ -29,7 +30,6 @@ FLIPBOOK_FRAMES = 16
 
 GL_SRGB8_ALPHA8 = 0x8C43
 GL_FRAMEBUFFER_SRGB = 0x8DB9
-MAX_SIZE = 8192
 NEAR, FAR = 0.3, 120.0
 
 
@@ -81,13 +81,6 @@ class FrameResult:
             },
             "passes": [{**asdict(p), "coverage": round(p.coverage, 4)} for p in self.passes],
         }
-
-
-def check_size(size: tuple[int, int]) -> tuple[int, int]:
-    w, h = size
-    if not (1 <= w <= MAX_SIZE and 1 <= h <= MAX_SIZE):
-        raise ValueError(f"size {w}x{h} is out of range: each side must be 1..{MAX_SIZE} pixels")
-    return int(w), int(h)
 
 
 def _tex_bytes(tex: moderngl.Texture | moderngl.TextureCube, faces: int = 1, mips: bool = True) -> int:

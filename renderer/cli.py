@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from renderer.arena_renderer import MAX_SIZE
+from renderer.frame_size import MAX_SIZE
 
 
 class UsageError(Exception):

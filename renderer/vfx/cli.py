@@ -14,8 +14,6 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from renderer.vfx import bake, compare
-
 
 class UsageError(Exception):
     """Bad input from the user: reported as one line and exit status 2."""
@@ -30,6 +28,8 @@ def _progress(label: str, total: int) -> Iterator[Callable[[int], None]]:
 
 
 def _checked(frames: int, size: int) -> None:
+    from renderer.vfx import bake
+
     try:
         bake.check_params(frames, size)
     except ValueError as exc:  # its message starts with the parameter's name
@@ -48,6 +48,8 @@ def _writable_dir(path: Path, flag: str) -> Path:
 
 
 def cmd_bake(args: argparse.Namespace) -> int:
+    from renderer.vfx import bake  # scipy and the simulation load only when a command runs
+
     _checked(args.frames, args.size)
     out = _writable_dir(Path(args.out), "--out")
     with _progress(f"baking {args.frames} frames of {args.size} px", bake.bake_steps(args.frames)) as update:
@@ -66,6 +68,8 @@ def cmd_bake(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from renderer.vfx import bake, compare
+
     strip = Path(args.out) if args.out else None
     if strip is not None:
         if strip.suffix.lower() != ".png":
