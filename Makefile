@@ -3,8 +3,9 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-# Debian packages of the headless renderer (EGL + Mesa's llvmpipe); installed when missing
-SYSTEM_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
+# Debian packages: headless EGL + Mesa (the renderer), glslang + SPIRV-Tools (shader statistics);
+# installed when missing
+SYSTEM_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri glslang-tools spirv-tools
 
 .PHONY: demo test bench clean system-deps
 

@@ -24,6 +24,7 @@ from renderer.scene import Arena, load_arena
 from renderer.shader_cost import StageCost, count_program
 from renderer.shader_source import assemble
 from renderer.tiers import TILE_SIZE, Tier
+from renderer.variants import tier_programs
 from renderer.vfx.bake import Flipbook, bake
 
 FLIPBOOK_FRAMES = 16
@@ -120,24 +121,20 @@ class ArenaRenderer:
         self._objects.append(obj)
         return obj
 
-    def _program(self, vs: str, fs: str,
-                 extra: dict[str, int]) -> tuple[moderngl.Program, StageCost, StageCost]:
-        d = {**self.defines, **extra}
-        vsrc, fsrc = assemble(vs, d), assemble(fs, d)
+    def _program(self, name: str) -> tuple[moderngl.Program, StageCost, StageCost]:
+        v = self.variants[name]
+        vsrc, fsrc = assemble(v.vertex, v.defines), assemble(v.fragment, v.defines)
         prog = self._keep(self.ctx.program(vertex_shader=vsrc, fragment_shader=fsrc))
         vcost, fcost = count_program(vsrc, fsrc)
         return prog, vcost, fcost
 
     def _build_programs(self) -> None:
-        self.floor_prog, self.floor_vcost, self.floor_fcost = self._program(
-            "mesh.vert.glsl", "floor.frag.glsl", {"LIGHTMAP": 1, "INSTANCED": 0})
-        self.props_prog, self.props_vcost, self.props_fcost = self._program(
-            "mesh.vert.glsl", "lit.frag.glsl", {"LIGHTMAP": 0, "INSTANCED": 0})
-        self.units_prog, self.units_vcost, self.units_fcost = self._program(
-            "mesh.vert.glsl", "lit.frag.glsl", {"LIGHTMAP": 0, "INSTANCED": 1})
+        self.variants = {v.name: v for v in tier_programs(self.tier, self.shading_ggx)}
+        self.floor_prog, self.floor_vcost, self.floor_fcost = self._program("floor")
+        self.props_prog, self.props_vcost, self.props_fcost = self._program("props")
+        self.units_prog, self.units_vcost, self.units_fcost = self._program("units")
         if self.tier.dynamic_shadows:
-            self.depth_prog, self.depth_vcost, self.depth_fcost = self._program(
-                "depth.vert.glsl", "depth.frag.glsl", {"INSTANCED": 1})
+            self.depth_prog, self.depth_vcost, self.depth_fcost = self._program("shadow")
 
     def _vao(self, prog: moderngl.Program, mesh: geometry.Mesh, instanced: bool, depth_only: bool = False):  # type: ignore[no-untyped-def]
         vbo = self._keep(self.ctx.buffer(mesh.vertices.astype("f4").tobytes()))
@@ -216,8 +213,7 @@ class ArenaRenderer:
         self.vfx_count = len(a.effects)
         if not self.vfx_count:
             return
-        d = {**self.defines, **self.tier.vfx_defines()}
-        self.vfx_prog, self.vfx_vcost, self.vfx_fcost = self._program("vfx.vert.glsl", "vfx.frag.glsl", d)
+        self.vfx_prog, self.vfx_vcost, self.vfx_fcost = self._program("vfx")
         book = _flipbook(self.tier.vfx_sheet, a.seed)
         self.flipbook = book
         w, h = book.meta.cols * book.meta.size, book.meta.rows * book.meta.size

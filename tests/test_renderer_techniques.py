@@ -12,6 +12,7 @@ from renderer.light_culling import cull_tiles
 from renderer.shader_cost import count_stage
 from renderer.shader_source import ShaderSourceError, assemble
 from renderer.tiers import get_tier, load_tiers
+from renderer.variants import tier_programs
 
 from .gl_helpers import run_fragment
 
@@ -175,19 +176,13 @@ def test_environment_reflection_blurs_with_roughness(gl: moderngl.Context) -> No
 
 
 def test_every_tier_variant_is_an_es3_shader_within_es3(gl: moderngl.Context) -> None:
-    stages = [("mesh.vert.glsl", "floor.frag.glsl", {"LIGHTMAP": 1, "INSTANCED": 0}),
-              ("mesh.vert.glsl", "lit.frag.glsl", {"LIGHTMAP": 0, "INSTANCED": 0}),
-              ("mesh.vert.glsl", "lit.frag.glsl", {"LIGHTMAP": 0, "INSTANCED": 1}),
-              ("depth.vert.glsl", "depth.frag.glsl", {"INSTANCED": 1}),
-              ("vfx.vert.glsl", "vfx.frag.glsl", {})]
     # beyond ES 3.0: SSBOs, images, compute and geometry stages
     forbidden = re.compile(r"\bbuffer\s+\w+\s*\{|\bimage2D\b|imageStore|gl_GlobalInvocationID|EmitVertex|"
                            r"local_size_x|std430")
     for tier in load_tiers().tiers:
         for ggx in (False, True):
-            for vs, fs, extra in stages:
-                d = {**tier.defines(ggx), **tier.vfx_defines(), **extra}
-                vsrc, fsrc = assemble(vs, d), assemble(fs, d)
+            for v in tier_programs(tier, ggx):
+                vsrc, fsrc = assemble(v.vertex, v.defines), assemble(v.fragment, v.defines)
                 for src in (vsrc, fsrc):
                     assert src.startswith("#version 300 es\n")
                     code = re.sub(r"//[^\n]*", "", src)
