@@ -18,8 +18,6 @@ from pathlib import Path
 import numpy as np
 import pygltflib
 
-from renderer.skinning import dualquat
-
 INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
 PATHS = {"translation": 3, "rotation": 4, "scale": 3}
 _COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
@@ -405,10 +403,3 @@ def load_bytes(data: bytes, name: str) -> SkinnedModel:
         raise GltfError(f"{name}: not a readable .glb ({exc})") from exc
     return _model(doc, name, None)
 
-
-def rest_rotation(node: Node) -> np.ndarray:
-    """The node's rest rotation as a quaternion, for nodes given by a matrix too."""
-    if node.matrix is None:
-        return node.rotation
-    r, _ = dualquat.polar(node.matrix[:3, :3])
-    return dualquat.matrix_to_quat(r)
