@@ -110,6 +110,7 @@ class ArenaRenderer:
         self.srgb = tier.gamma == "srgb"
         self.defines = tier.defines(shading_ggx)
         self._objects: list[object] = []
+        self._queries: dict[str, moderngl.Query] = {}
         self._build_programs()
         self._build_geometry()
         self._build_textures()
@@ -254,7 +255,7 @@ class ArenaRenderer:
         ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA
         self.fbo.depth_mask = False
         ctx.disable(moderngl.CULL_FACE)
-        q = ctx.query(samples=True, primitives=True)
+        q = self._query("vfx")
         with q:
             self.vfx_vao.render(moderngl.TRIANGLE_STRIP, instances=self.vfx_count)
         self.fbo.depth_mask = True
@@ -328,10 +329,16 @@ class ArenaRenderer:
                 else:
                     member.value = value  # type: ignore[union-attr]
 
+    def _query(self, name: str) -> moderngl.Query:
+        """One occlusion + primitives query per pass, reused every frame (moderngl cannot free them)."""
+        if name not in self._queries:
+            self._queries[name] = self.ctx.query(samples=True, primitives=True)
+        return self._queries[name]
+
     def _draw(self, name: str, vao: moderngl.VertexArray, mesh: geometry.Mesh, instances: int,
-              fcost: StageCost, vcost: StageCost, target: str, target_pixels: int, lights_per_tile: float,
-              bytes_read: int) -> PassStats:
-        q = self.ctx.query(samples=True, primitives=True)
+              fcost: StageCost, vcost: StageCost, target: str, target_pixels: int,
+              lights_per_tile: float) -> PassStats:
+        q = self._query(name)
         with q:
             vao.render(moderngl.TRIANGLES, instances=instances)
         alu = fcost.alu_with_loop(lights_per_tile)
@@ -341,7 +348,7 @@ class ArenaRenderer:
             vertices=mesh.vertex_count * instances, primitives=int(q.primitives), fragments=int(q.samples),
             alu_per_fragment=round(alu, 2), fp16_fraction=round(fp16 / alu, 4) if alu else 0.0,
             tex_per_fragment=fcost.tex_with_loop(lights_per_tile), alu_per_vertex=round(vcost.alu, 2),
-            bytes_written=0, bytes_read=bytes_read,
+            bytes_written=0, bytes_read=0,
         )
         return stats
 
@@ -379,7 +386,7 @@ class ArenaRenderer:
             ctx.polygon_offset = (2.0, 4.0)
             self.depth_prog["uLightViewProj"].write(gl_bytes(shadow_vp))  # type: ignore[union-attr]
             sp = self._draw("shadow", self.depth_vao, self.unit_mesh, a.units, self.depth_fcost,
-                            self.depth_vcost, "fixed", n * n, 0.0, 0)
+                            self.depth_vcost, "fixed", n * n, 0.0)
             shadow_bytes = n * n * 4
             sp.bytes_written = shadow_bytes
             passes.append(sp)
@@ -416,7 +423,7 @@ class ArenaRenderer:
                 read += a.floor.lightmap_size ** 2 * 4
             if tier.dynamic_shadows:
                 read += shadow_bytes
-            passes.append(self._draw(name, vao, mesh, inst_count, fc, vc, "screen", screen, lights_per_tile, 0))
+            passes.append(self._draw(name, vao, mesh, inst_count, fc, vc, "screen", screen, lights_per_tile))
             # a texel costs memory traffic once per pass at most, and never more than the fragments fetch
             p = passes[-1]
             p.bytes_read = int(min(read, p.fragments * max(p.tex_per_fragment, 1.0) * 4))
