@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 from renderer import cli as renderer_cli
 from renderer.context import RendererUnavailable
+from renderer.skinning import cli as skin_cli
 from renderer.vfx import cli as vfx_cli
 from service import cli as service_cli
 from simulator import cli as simulator_cli
@@ -25,6 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     service_cli.register(sub, parsers)
     renderer_cli.register(sub)
     vfx_cli.register(sub)
+    skin_cli.register(sub)
     return parser
 
 
@@ -33,7 +35,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (simulator_cli.UsageError, renderer_cli.UsageError, vfx_cli.UsageError) as exc:
+    except (simulator_cli.UsageError, renderer_cli.UsageError, vfx_cli.UsageError, skin_cli.UsageError) as exc:
         print(f"fidelity {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except RendererUnavailable as exc:

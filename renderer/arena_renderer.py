@@ -8,8 +8,9 @@ render-scale upsample is the platform's scaler, done here on the read-back image
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from functools import lru_cache
+from functools import lru_cache, partial
 
 import moderngl
 import numpy as np
@@ -23,6 +24,8 @@ from renderer.lightmap import lightmap_rgba8, lightmap_transform
 from renderer.scene import Arena, load_arena
 from renderer.shader_cost import StageCost, count_program
 from renderer.shader_source import assemble
+from renderer.skinning import crowd
+from renderer.skinning.crowd import CrowdSetup
 from renderer.tiers import TILE_SIZE, Tier
 from renderer.variants import tier_programs
 from renderer.vfx.bake import Flipbook, bake
@@ -66,12 +69,14 @@ class FrameResult:
     passes: list[PassStats]
     lights_per_tile: float
     variant: dict[str, int | float] = field(default_factory=dict)
+    bytes_uploaded: int = 0  # CPU -> GPU data of this frame: per-instance data (and light masks)
 
     def to_dict(self) -> dict[str, object]:
         return {
             "render_size": list(self.render_size),
             "output_size": [int(self.image.shape[1]), int(self.image.shape[0])],
             "lights_per_tile": round(self.lights_per_tile, 4),
+            "bytes_uploaded": self.bytes_uploaded,
             "defines": self.variant,
             "totals": {
                 "draw_calls": sum(p.draw_calls for p in self.passes),
@@ -87,6 +92,13 @@ class FrameResult:
 def _tex_bytes(tex: moderngl.Texture | moderngl.TextureCube, faces: int = 1, mips: bool = True) -> int:
     w, h = tex.size
     return int(w * h * 4 * faces * (4 / 3 if mips else 1))
+
+
+@lru_cache(maxsize=8)
+def _crowd_setup(mode: str, rate: int) -> CrowdSetup | None:
+    """The unit model (CesiumMan where the shared assets are, else the generated unit) and its
+    animation bake for the tier's skinning knobs, once per process."""
+    return crowd.setup(mode, rate)
 
 
 @lru_cache(maxsize=4)
@@ -122,20 +134,22 @@ class ArenaRenderer:
         self._objects.append(obj)
         return obj
 
-    def _program(self, name: str) -> tuple[moderngl.Program, StageCost, StageCost]:
+    def _program(self, name: str, build: bool = True) -> tuple[moderngl.Program | None, StageCost, StageCost]:
         v = self.variants[name]
         vsrc, fsrc = assemble(v.vertex, v.defines), assemble(v.fragment, v.defines)
-        prog = self._keep(self.ctx.program(vertex_shader=vsrc, fragment_shader=fsrc))
+        prog = self._keep(self.ctx.program(vertex_shader=vsrc, fragment_shader=fsrc)) if build else None
         vcost, fcost = count_program(vsrc, fsrc)
         return prog, vcost, fcost
 
     def _build_programs(self) -> None:
         self.variants = {v.name: v for v in tier_programs(self.tier, self.shading_ggx)}
+        self.skinned = _crowd_setup(self.tier.skinning, self.tier.anim_sample_rate)
+        rigid = self.skinned is None  # skinned units: the crowd compiles the same sources itself
         self.floor_prog, self.floor_vcost, self.floor_fcost = self._program("floor")
         self.props_prog, self.props_vcost, self.props_fcost = self._program("props")
-        self.units_prog, self.units_vcost, self.units_fcost = self._program("units")
+        self.units_prog, self.units_vcost, self.units_fcost = self._program("units", rigid)
         if self.tier.dynamic_shadows:
-            self.depth_prog, self.depth_vcost, self.depth_fcost = self._program("shadow")
+            self.depth_prog, self.depth_vcost, self.depth_fcost = self._program("shadow", rigid)
 
     def _vao(self, prog: moderngl.Program, mesh: geometry.Mesh, instanced: bool, depth_only: bool = False):  # type: ignore[no-untyped-def]
         vbo = self._keep(self.ctx.buffer(mesh.vertices.astype("f4").tobytes()))
@@ -159,9 +173,27 @@ class ArenaRenderer:
         self.unit_mesh = geometry.rigid_unit()
         self.floor_vao = self._vao(self.floor_prog, self.floor_mesh, False)
         self.props_vao = self._vao(self.props_prog, self.props_mesh, False)
-        self.units_vao = self._vao(self.units_prog, self.unit_mesh, True)
+        if self.skinned is None:
+            self.unit_vertices = self.unit_mesh.vertex_count
+            self.unit_triangles = self.unit_mesh.index_count // 3
+            self.units_vao = self._vao(self.units_prog, self.unit_mesh, True)
+            if self.tier.dynamic_shadows:
+                self.depth_vao = self._vao(self.depth_prog, self.unit_mesh, True, depth_only=True)
+            return
+        # skinned units: the crowd owns its buffers and programs (the same sources as tier_programs)
+        _, tints = a.units_at(0.0)
+        mesh = self.skinned.model.mesh
+        self.unit_vertices, self.unit_triangles = int(mesh.positions.shape[0]), int(mesh.indices.shape[0] // 3)
+        self.crowd_lit = self.skinned.make_pass(self.ctx, a.units, "lit.frag.glsl",
+                                                self.variants["units"].defines, tints=tints, texture_unit=8)
+        self._keep(self.crowd_lit)
+        self.units_prog = self.crowd_lit.prog
         if self.tier.dynamic_shadows:
-            self.depth_vao = self._vao(self.depth_prog, self.unit_mesh, True, depth_only=True)
+            shadow_defines = self.variants["shadow"].defines
+            self.crowd_shadow = self.skinned.make_pass(self.ctx, a.units, "depth.frag.glsl", shadow_defines,
+                                                       share_with=self.crowd_lit)
+            self._keep(self.crowd_shadow)
+            self.depth_prog = self.crowd_shadow.prog
 
     def _texture(self, rgba: np.ndarray, srgb: bool) -> moderngl.Texture:
         h, w = rgba.shape[:2]
@@ -335,17 +367,17 @@ class ArenaRenderer:
             self._queries[name] = self.ctx.query(samples=True, primitives=True)
         return self._queries[name]
 
-    def _draw(self, name: str, vao: moderngl.VertexArray, mesh: geometry.Mesh, instances: int,
+    def _draw(self, name: str, draw: Callable[[], None], vertices: int, instances: int,
               fcost: StageCost, vcost: StageCost, target: str, target_pixels: int,
               lights_per_tile: float) -> PassStats:
         q = self._query(name)
         with q:
-            vao.render(moderngl.TRIANGLES, instances=instances)
+            draw()
         alu = fcost.alu_with_loop(lights_per_tile)
         fp16 = fcost.relaxed_with_loop(lights_per_tile)
         stats = PassStats(
             name=name, target=target, target_pixels=target_pixels, draw_calls=1, instances=instances,
-            vertices=mesh.vertex_count * instances, primitives=int(q.primitives), fragments=int(q.samples),
+            vertices=vertices * instances, primitives=int(q.primitives), fragments=int(q.samples),
             alu_per_fragment=round(alu, 2), fp16_fraction=round(fp16 / alu, 4) if alu else 0.0,
             tex_per_fragment=fcost.tex_with_loop(lights_per_tile), alu_per_vertex=round(vcost.alu, 2),
             bytes_written=0, bytes_read=0,
@@ -358,8 +390,13 @@ class ArenaRenderer:
         view, proj, eye = self.camera_matrices(camera)
         view_proj = proj @ view
         inst, tints = a.units_at(t)
-        self.inst_vbo.write(inst.tobytes())
-        self.tint_vbo.write(tints.tobytes())
+        if self.skinned is None:
+            self.inst_vbo.write(inst.tobytes())
+            self.tint_vbo.write(tints.tobytes())
+            uploaded = inst.nbytes + tints.nbytes
+        else:
+            # the frame's only upload: one vec4 per unit, its w the animation U (clip start + time)
+            uploaded = self.crowd_lit.update(self.skinned.instances(inst, t, a.unit_phases(), clip=None))
         lights = a.lights_at(t)
         passes: list[PassStats] = []
         lights_per_tile = 0.0
@@ -374,6 +411,7 @@ class ArenaRenderer:
                 bits = np.full((th, tw), (1 << k) - 1, np.uint8)
                 lights_per_tile = float(k)
             self.mask_tex.write(np.ascontiguousarray(bits).tobytes())
+            uploaded += bits.nbytes
         ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         ctx.disable(moderngl.BLEND)
         shadow_vp = None
@@ -384,8 +422,12 @@ class ArenaRenderer:
             self.shadow_fbo.use()
             self.shadow_fbo.clear(depth=1.0)
             ctx.polygon_offset = (2.0, 4.0)
-            self.depth_prog["uLightViewProj"].write(gl_bytes(shadow_vp))  # type: ignore[union-attr]
-            sp = self._draw("shadow", self.depth_vao, self.unit_mesh, a.units, self.depth_fcost,
+            if self.skinned is None:
+                self.depth_prog["uLightViewProj"].write(gl_bytes(shadow_vp))  # type: ignore[union-attr]
+                draw_shadow = partial(self.depth_vao.render, moderngl.TRIANGLES, instances=a.units)
+            else:
+                draw_shadow = partial(self.crowd_shadow.render, shadow_vp)
+            sp = self._draw("shadow", draw_shadow, self.unit_vertices, a.units, self.depth_fcost,
                             self.depth_vcost, "fixed", n * n, 0.0)
             shadow_bytes = n * n * 4
             sp.bytes_written = shadow_bytes
@@ -407,13 +449,17 @@ class ArenaRenderer:
         screen = rw * rh
         env_bytes = _tex_bytes(self.env, faces=6) if tier.env_reflection else 0
         mask_bytes = self.mask_tex.size[0] * self.mask_tex.size[1] if k else 0
-        for name, vao, mesh, inst_count, prog, texs, vc, fc in (
-            ("units", self.units_vao, self.unit_mesh, a.units, self.units_prog, self.units_tex,
+        if self.skinned is None:
+            draw_units = partial(self.units_vao.render, moderngl.TRIANGLES, instances=a.units)
+        else:
+            draw_units = partial(self.crowd_lit.render, view_proj)
+        for name, draw, verts, inst_count, prog, texs, vc, fc in (
+            ("units", draw_units, self.unit_vertices, a.units, self.units_prog, self.units_tex,
              self.units_vcost, self.units_fcost),
-            ("props", self.props_vao, self.props_mesh, 1, self.props_prog, self.props_tex,
-             self.props_vcost, self.props_fcost),
-            ("floor", self.floor_vao, self.floor_mesh, 1, self.floor_prog, self.floor_tex,
-             self.floor_vcost, self.floor_fcost),
+            ("props", partial(self.props_vao.render, moderngl.TRIANGLES), self.props_mesh.vertex_count, 1,
+             self.props_prog, self.props_tex, self.props_vcost, self.props_fcost),
+            ("floor", partial(self.floor_vao.render, moderngl.TRIANGLES), self.floor_mesh.vertex_count, 1,
+             self.floor_prog, self.floor_tex, self.floor_vcost, self.floor_fcost),
         ):
             texs[0].use(0)
             texs[1].use(1)
@@ -423,12 +469,13 @@ class ArenaRenderer:
                 read += a.floor.lightmap_size ** 2 * 4
             if tier.dynamic_shadows:
                 read += shadow_bytes
-            passes.append(self._draw(name, vao, mesh, inst_count, fc, vc, "screen", screen, lights_per_tile))
+            passes.append(self._draw(name, draw, verts, inst_count, fc, vc, "screen", screen, lights_per_tile))
             # a texel costs memory traffic once per pass at most, and never more than the fragments fetch
             p = passes[-1]
             p.bytes_read = int(min(read, p.fragments * max(p.tex_per_fragment, 1.0) * 4))
         if self.vfx_count:
             passes.append(self._vfx_pass(view, view_proj, t, screen))
+            uploaded += 20 * self.vfx_count  # centre + size and phase per effect
         # tile memory is stored once at the end of the frame: colour resolved, depth discarded
         screen_passes = [p for p in passes if p.target == "screen"]
         total_frag = sum(p.fragments for p in screen_passes) or 1
@@ -439,9 +486,11 @@ class ArenaRenderer:
         ctx.finish()
         if not read_back:
             return FrameResult(image=np.zeros((0, 0, 3), np.uint8), render_size=self.render_size, passes=passes,
-                               lights_per_tile=lights_per_tile, variant=dict(self.defines))
+                               lights_per_tile=lights_per_tile, variant=dict(self.defines),
+                               bytes_uploaded=uploaded)
         raw = np.frombuffer(self.color.read(), np.uint8).reshape(rh, rw, 4)[::-1, :, :3]
         if (rw, rh) != self.size:
             raw = np.asarray(Image.fromarray(raw).resize(self.size, Image.Resampling.BILINEAR))
         return FrameResult(image=np.ascontiguousarray(raw), render_size=self.render_size, passes=passes,
-                           lights_per_tile=lights_per_tile, variant=dict(self.defines))
+                           lights_per_tile=lights_per_tile, variant=dict(self.defines),
+                           bytes_uploaded=uploaded)

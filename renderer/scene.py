@@ -132,6 +132,10 @@ class Arena(_Strict):
             phase.append((t / self.effect_duration_s + e.phase) % 1.0)
         return np.asarray(inst, np.float32).reshape(-1, 4), np.asarray(phase, np.float32)
 
+    def unit_phases(self) -> np.ndarray:
+        """Each unit's own offset into its animation clip, seconds: no two march in step."""
+        return np.random.default_rng(self.seed + 1).uniform(0.0, 10.0, self.units)
+
     def units_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Per-instance (x, z, yaw, animation U) and tint (r, g, b, 1): two armies circling the altar."""
         rng = np.random.default_rng(self.seed)

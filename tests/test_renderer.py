@@ -22,8 +22,13 @@ FIDELITY = [sys.executable, "-m", "fidelity.cli"]
 
 
 def _llvmpipe(gl: moderngl.Context) -> None:
+    """Golden images and the checked-in export are llvmpipe's, of the arena with CesiumMan units."""
     if "llvmpipe" not in describe(gl)["renderer"]:
         pytest.skip(f"golden figures are llvmpipe's; this context is {describe(gl)['renderer']}")
+    from renderer.skinning import models
+
+    if not models.asset_path("CesiumMan").is_file():
+        pytest.skip(f"golden figures show CesiumMan units; {models.asset_path('CesiumMan')} is missing")
 
 
 @pytest.mark.parametrize("stem,tier,overrides,ggx", cases(), ids=[c[0] for c in cases()])
@@ -68,8 +73,10 @@ def test_frame_figures_are_measured(gl: moderngl.Context) -> None:
     # occlusion queries: the battle view is mostly floor, units and props cover a little of it
     assert 0.5 < by["floor"].coverage < 1.0 and 0 < by["units"].coverage < 0.2
     assert by["shadow"].fragments > 0 and by["vfx"].fragments > 0
-    # primitives from the query = triangles submitted
-    assert by["units"].primitives == r.unit_mesh.index_count // 3 * 40
+    # primitives from the query = triangles submitted: 40 skinned units, one instanced draw
+    assert by["units"].primitives == r.unit_triangles * 40 and by["shadow"].primitives == r.unit_triangles * 40
+    # the frame uploads per-instance data (one vec4 per unit), the tile masks and the effects, no mesh
+    assert f.bytes_uploaded < 2048
     assert by["floor"].tex_per_fragment >= 6  # albedo, material, lightmap, shadow, env, light mask
     assert 0.5 < by["floor"].fp16_fraction < 1.0  # colour math is mediump, positions highp
     assert f.lights_per_tile > 0
