@@ -194,3 +194,27 @@ def test_technique_comparisons(gl: moderngl.Context) -> None:
     g = {c.name.split(" ")[0]: c for c in gamma_vs_srgb(gl, (320, 180))}
     assert g["gamma-2.0-sqrt"].psnr_db > g["gamma-2.0"].psnr_db > g["gamma"].psnr_db
     assert g["gamma"].ssim < g["gamma-2.0"].ssim
+
+
+def test_arena_without_the_shared_assets_uses_the_generated_unit(gl: moderngl.Context, tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    from renderer import arena_renderer
+    from renderer.arena_renderer import ArenaRenderer
+    from renderer.skinning import models
+    from renderer.tiers import get_tier
+
+    monkeypatch.setenv("FIDELITY_ASSETS", str(tmp_path))
+    arena_renderer._crowd_setup.cache_clear()
+    try:
+        r = ArenaRenderer(gl, get_tier("medium"), (160, 90))
+        try:
+            f = r.render(1.0, "close")
+        finally:
+            r.release()
+        unit = models.resolve("unit")
+        assert r.skinned is not None and r.skinned.model.name == unit.name
+        units = next(p for p in f.passes if p.name == "units")
+        assert units.primitives == unit.mesh.indices.shape[0] // 3 * 40 and units.fragments > 0
+        assert gl.error == "GL_NO_ERROR"
+    finally:
+        arena_renderer._crowd_setup.cache_clear()
