@@ -31,6 +31,7 @@ class Tier(BaseModel):
     gamma: GammaMode
     skinning: Literal["rigid", "dq", "matrix", "cpu"] = "rigid"
     anim_sample_rate: Literal[15, 30, 60] = 30
+    skin_influences: Literal[1, 2, 4] = 4
     vfx_motion_vectors: bool = False
     vfx_mv_symmetric: bool = False
     vfx_sheet: int = Field(128, ge=8, le=2048, description="texels per flipbook frame (sheet = 4x4 frames)")

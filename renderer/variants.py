@@ -24,7 +24,7 @@ def skin_defines(tier: Tier) -> dict[str, int]:
     if tier.skinning == "cpu":
         return {"SKINNING": 0, "SKIN_DRAW": 1}
     return {"SKINNING": 2 if tier.skinning == "dq" else 1, "SKIN_MP_FILTERED": 0, "SKIN_DQ_SCALE": 0,
-            "SKIN_BLEND": 0, "SKIN_DRAW": 1}
+            "SKIN_BLEND": 0, "SKIN_DRAW": 1, "SKIN_INFLUENCES": tier.skin_influences}
 
 
 def tier_programs(tier: Tier, shading_ggx: bool = False) -> list[ProgramVariant]:

@@ -465,3 +465,31 @@ def test_tier_setup_builds_lit_and_shadow_passes(gl: moderngl.Context, unit: glt
             obj.release()
         for o in (fbo, color, depth):
             o.release()
+
+
+@pytest.mark.parametrize("method", ["dq", "matrix"])
+def test_fewer_influences_skin_with_the_strongest_bones_renormalised(gl: moderngl.Context, method: str) -> None:
+    """SKIN_INFLUENCES 2 (the low tiers' knob) = skinning with the two strongest weights renormalised."""
+    import dataclasses
+
+    m = models.resolve("CesiumMan" if HAVE_CESIUM else "unit")
+    b = bake.bake(m, method, 15, False)
+    variant = dataclasses.replace(gpu.variant_for(b), influences=2)
+    u = b.clips[0].u(np.linspace(0.1, b.clips[0].duration - 0.1, 6))
+    fb = gpu.SkinFeedback(gl, m.mesh, b, variant)
+    try:
+        gp, _ = fb.run(u)
+    finally:
+        fb.release()
+    w = m.mesh.weights.astype(np.float64).copy()
+    assert np.all(np.diff(w, axis=1) <= 1e-6)  # strongest first: the loader's order
+    w[:, 2:] = 0.0
+    w /= w.sum(axis=1, keepdims=True)
+    two = dataclasses.replace(m.mesh, weights=w.astype(np.float32))
+    cp, _ = mirror.skin(two, b, u, filtered=variant.filtered)
+    diag = m.mesh.bbox_diagonal
+    assert np.abs(gp - cp).max() < 1e-5 * diag
+    full, _ = mirror.skin(m.mesh, b, u, filtered=variant.filtered)
+    multi = (m.mesh.weights[:, 2] > 0.05)
+    if multi.any():  # where a third bone matters, dropping it moves the vertex
+        assert np.abs(gp - full)[:, multi].max() > 1e-4 * diag

@@ -29,6 +29,13 @@ uniform highp sampler2D uSkin2;
 #endif
 uniform highp vec2 uSkinSize;
 
+// SKIN_INFLUENCES (1, 2 or 4): bones read per vertex, strongest first (the loader sorts them), like
+// engines' "skin weights" quality setting; fewer cut the reads on low tiers. The weights used are
+// renormalised (the matrix palette divides by their sum; the DQ blend is normalised anyway).
+#ifndef SKIN_INFLUENCES
+#define SKIN_INFLUENCES 4
+#endif
+
 highp vec2 skinUV(highp float u, int joint) {
     return vec2((u + 0.5) / uSkinSize.x, (float(joint) + 0.5) / uSkinSize.y);
 }
@@ -58,7 +65,8 @@ void skinCore(highp vec3 pos, highp vec3 nrm, highp vec4 joints, highp vec4 weig
     highp vec4 m0 = vec4(0.0);
     highp vec4 m1 = vec4(0.0);
     highp vec4 m2 = vec4(0.0);
-    for (int k = 0; k < 4; ++k) {
+    highp float wsum = 0.0;
+    for (int k = 0; k < SKIN_INFLUENCES; ++k) {
         int j = int(joints[k] + 0.5);
         highp vec4 r0, r1, r2;
         skinRows(anim.x, j, r0, r1, r2);
@@ -72,7 +80,13 @@ void skinCore(highp vec3 pos, highp vec3 nrm, highp vec4 joints, highp vec4 weig
         m0 += weights[k] * r0;
         m1 += weights[k] * r1;
         m2 += weights[k] * r2;
+        wsum += weights[k];
     }
+#if SKIN_INFLUENCES < 4
+    m0 /= wsum;
+    m1 /= wsum;
+    m2 /= wsum;
+#endif
     highp vec4 p = vec4(pos, 1.0);
     outPos = vec3(dot(m0, p), dot(m1, p), dot(m2, p));
     outNrm = normalize(vec3(dot(m0.xyz, nrm), dot(m1.xyz, nrm), dot(m2.xyz, nrm)));
@@ -114,7 +128,8 @@ void skinCore(highp vec3 pos, highp vec3 nrm, highp vec4 joints, highp vec4 weig
     highp vec4 br = weights.x * r0;
     highp vec4 bd = weights.x * d0;
     highp vec3 bs = weights.x * s0;
-    for (int k = 1; k < 4; ++k) {
+    highp float wsum = weights.x;
+    for (int k = 1; k < SKIN_INFLUENCES; ++k) {
         highp vec4 r, d;
         highp vec3 s;
         skinPose(anim, int(joints[k] + 0.5), r, d, s);
@@ -122,7 +137,9 @@ void skinCore(highp vec3 pos, highp vec3 nrm, highp vec4 joints, highp vec4 weig
         br += w * r;
         bd += w * d;
         bs += weights[k] * s;
+        wsum += weights[k];
     }
+    bs /= wsum;
     highp float len = length(br);
     br /= len;
     bd /= len;

@@ -37,12 +37,13 @@ class Variant:
     filtered: bool = False  # matrix: 3 hardware-filtered reads instead of 6 fetches (dq is always filtered)
     scale: bool = False  # dq: the stretch texture
     blend: bool = False  # two clips per instance
+    influences: int = 4  # bones read per vertex, strongest first (SKIN_INFLUENCES)
 
     def defines(self) -> dict[str, int]:
         return {"SKINNING": 1 if self.method == "matrix" else 2,
                 "SKIN_MP_FILTERED": int(self.method == "matrix" and self.filtered),
                 "SKIN_DQ_SCALE": int(self.method == "dq" and self.scale),
-                "SKIN_BLEND": int(self.blend)}
+                "SKIN_BLEND": int(self.blend), "SKIN_INFLUENCES": self.influences}
 
     @property
     def reads_per_influence(self) -> int:
