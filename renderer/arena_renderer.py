@@ -70,6 +70,7 @@ class FrameResult:
     lights_per_tile: float
     variant: dict[str, int | float] = field(default_factory=dict)
     bytes_uploaded: int = 0  # CPU -> GPU data of this frame: per-instance data (and light masks)
+    unit_model: str = "rigid"  # what the units are: a skinned model's name, or the rigid stand-in
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -77,6 +78,7 @@ class FrameResult:
             "output_size": [int(self.image.shape[1]), int(self.image.shape[0])],
             "lights_per_tile": round(self.lights_per_tile, 4),
             "bytes_uploaded": self.bytes_uploaded,
+            "unit_model": self.unit_model,
             "defines": self.variant,
             "totals": {
                 "draw_calls": sum(p.draw_calls for p in self.passes),
@@ -173,6 +175,7 @@ class ArenaRenderer:
         self.unit_mesh = geometry.rigid_unit()
         self.floor_vao = self._vao(self.floor_prog, self.floor_mesh, False)
         self.props_vao = self._vao(self.props_prog, self.props_mesh, False)
+        self.unit_model = "rigid" if self.skinned is None else self.skinned.model.name
         if self.skinned is None:
             self.unit_vertices = self.unit_mesh.vertex_count
             self.unit_triangles = self.unit_mesh.index_count // 3
@@ -487,10 +490,10 @@ class ArenaRenderer:
         if not read_back:
             return FrameResult(image=np.zeros((0, 0, 3), np.uint8), render_size=self.render_size, passes=passes,
                                lights_per_tile=lights_per_tile, variant=dict(self.defines),
-                               bytes_uploaded=uploaded)
+                               bytes_uploaded=uploaded, unit_model=self.unit_model)
         raw = np.frombuffer(self.color.read(), np.uint8).reshape(rh, rw, 4)[::-1, :, :3]
         if (rw, rh) != self.size:
             raw = np.asarray(Image.fromarray(raw).resize(self.size, Image.Resampling.BILINEAR))
         return FrameResult(image=np.ascontiguousarray(raw), render_size=self.render_size, passes=passes,
                            lights_per_tile=lights_per_tile, variant=dict(self.defines),
-                           bytes_uploaded=uploaded)
+                           bytes_uploaded=uploaded, unit_model=self.unit_model)

@@ -107,8 +107,6 @@ def cmd_render(args: argparse.Namespace) -> int:
     cameras = [c.name for c in load_arena().cameras]
     if args.camera not in cameras:
         raise UsageError(f"unknown camera {args.camera!r}; choose one of: {', '.join(cameras)}")
-    from PIL import Image
-
     from renderer.arena_renderer import ArenaRenderer
 
     ctx = _context()
@@ -124,7 +122,9 @@ def cmd_render(args: argparse.Namespace) -> int:
         r.release()
     assert frame is not None
     if out:
-        Image.fromarray(frame.image).save(out)
+        from renderer.credits import arena_credit, save_png
+
+        save_png(frame.image, out, arena_credit(frame.unit_model))
     doc = {"tier": tier.name, "camera": args.camera, "time_s": args.time, "frames": args.frames,
            "shading": "ggx" if args.ggx else "blinn-phong",
            "ms_per_frame_median": round(sorted(times)[len(times) // 2], 3), **frame.to_dict()}

@@ -10,6 +10,7 @@ from PIL import Image, ImageDraw
 from tqdm import tqdm
 
 from renderer.arena_renderer import ArenaRenderer
+from renderer.credits import arena_credit, save_png
 from renderer.image_metrics import psnr, ssim
 from renderer.tiers import Tier, get_tier, load_tiers
 
@@ -17,10 +18,11 @@ LABEL_H = 22
 
 
 def _render(ctx: moderngl.Context, tier: Tier, size: tuple[int, int], camera: str, t: float,
-            ggx: bool = False) -> np.ndarray:
+            ggx: bool = False) -> tuple[np.ndarray, str]:
     r = ArenaRenderer(ctx, tier, size, shading_ggx=ggx)
     try:
-        return r.render(t, camera).image
+        f = r.render(t, camera)
+        return f.image, f.unit_model
     finally:
         r.release()
 
@@ -46,17 +48,19 @@ def contact_sheet(ctx: moderngl.Context, out: Path, size: tuple[int, int], camer
     jobs = len(tiers) + 3
     bar = tqdm(total=jobs, desc="contact sheet", unit="frame", disable=not progress)
     frames = {}
+    models: set[str] = set()
     for tier in tiers:
-        frames[tier.name] = _render(ctx, tier, size, camera, t)
+        frames[tier.name], model = _render(ctx, tier, size, camera, t)
+        models.add(model)
         bar.update(1)
     ref = frames["ultra"]
     # the crops come from frames at twice the size, so a crop is as big as a tier's picture
     big = (2 * size[0], 2 * size[1])
-    ggx = _render(ctx, ultra, big, "close", 4.0, ggx=True)
+    ggx, _ = _render(ctx, ultra, big, "close", 4.0, ggx=True)
     bar.update(1)
-    bp = _render(ctx, ultra, big, "close", 4.0)
+    bp, _ = _render(ctx, ultra, big, "close", 4.0)
     bar.update(1)
-    srgb = _render(ctx, ultra.model_copy(update={"gamma": "srgb"}), big, "close", 4.0)
+    srgb, _ = _render(ctx, ultra.model_copy(update={"gamma": "srgb"}), big, "close", 4.0)
     bar.update(1)
     bar.close()
     row1 = [_labelled(frames[tr.name], f"{tr.name}  SSIM vs ultra {ssim(frames[tr.name], ref):.3f}")
@@ -78,6 +82,7 @@ def contact_sheet(ctx: moderngl.Context, out: Path, size: tuple[int, int], camer
     for im in crops:
         sheet.paste(im, (x, row1[0].height))
         x += im.width
-    sheet.save(out)
+    credit = next((c for c in map(arena_credit, sorted(models)) if c), None)
+    save_png(sheet, out, credit)
     return {"path": str(out), "size": list(sheet.size),
             "ssim_vs_ultra": {tr.name: round(ssim(frames[tr.name], ref), 4) for tr in tiers}}

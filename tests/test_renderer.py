@@ -153,6 +153,12 @@ def test_cli_render_json_and_png(tmp_path: Path) -> None:
     assert doc["tier"] == "medium" and doc["render_size"] == [224, 126] and doc["output_size"] == [320, 180]
     assert [p["name"] for p in doc["passes"]] == ["shadow", "units", "props", "floor", "vfx"]
     assert Image.open(out).size == (320, 180)
+    # pictures that show the shared CC-BY character keep its credit (ATTRIBUTION.md)
+    from renderer.skinning import models
+
+    credit = Image.open(out).text.get("Credit", "")  # type: ignore[attr-defined]
+    assert doc["unit_model"] == ("CesiumMan" if models.asset_path("CesiumMan").is_file() else doc["unit_model"])
+    assert credit.startswith("CesiumMan") == (doc["unit_model"] == "CesiumMan")
     tiers = json.loads(_cli("tiers", "--json").stdout)
     assert [t["name"] for t in tiers][-1] == "ultra" and tiers[-1]["defines"]["POINT_LIGHTS"] == 4
 

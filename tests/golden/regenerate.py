@@ -11,7 +11,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1]))
@@ -44,13 +43,15 @@ def render_case(ctx, tier_name: str, overrides: dict[str, object], ggx: bool) ->
 
 def main() -> int:
     from renderer.context import describe, shared_context
+    from renderer.credits import CESIUM_MAN, save_png
 
     ctx = shared_context()
     if "llvmpipe" not in describe(ctx)["renderer"]:
         print(f"golden images are made on llvmpipe, not {describe(ctx)['renderer']}", file=sys.stderr)
         return 1
     for stem, tier, overrides, ggx in cases():
-        Image.fromarray(render_case(ctx, tier, overrides, ggx)).save(HERE / f"{stem}.png")
+        # the frames show CesiumMan: the credit travels in the PNG's text (drawn in, it would be a golden pixel)
+        save_png(render_case(ctx, tier, overrides, ggx), HERE / f"{stem}.png", CESIUM_MAN, draw=False)
         print(f"wrote {HERE / f'{stem}.png'}")
     return 0
 
