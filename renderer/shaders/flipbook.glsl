@@ -23,6 +23,14 @@ highp vec2 flipbookCellUV(highp vec2 uv, highp float frame, highp vec2 grid, hig
     return (cell + clamp(uv, inset, 1.0 - inset)) / grid;
 }
 
+// The blend weight at mediump: b is in [0, 1], where fp16 resolves 1/2048, far below the 8-bit output.
+// Mixing two mediump colours with the highp b instead ran the mix at highp, converting both colours up
+// and the result back down (the precision lint's finding).
+mediump float mediumpWeight(highp float b) {
+    mediump float w = b;
+    return w;
+}
+
 mediump vec4 flipbookSample(mediump sampler2D colorSheet, mediump sampler2D motionSheet, highp vec2 uv,
                             highp float phase, highp vec2 grid, highp float frames, highp float mvScale) {
     highp vec2 cellTexels = vec2(textureSize(colorSheet, 0)) / grid;
@@ -32,9 +40,12 @@ mediump vec4 flipbookSample(mediump sampler2D colorSheet, mediump sampler2D moti
 #if defined(VFX_STEP)
     return texture(colorSheet, flipbookCellUV(uv, f, grid, cellTexels));
 #elif defined(VFX_MOTION_VECTORS)
-    // 1) the current frame's vector (filtered, then decoded, as the CPU reference does)
+    // 1) the current frame's vector (filtered, then decoded, as the CPU reference does). The decode stays
+    // mediump (8-bit data, |dir| <= 1) and only the scaled offset joins the highp UV arithmetic: one
+    // conversion instead of two (the precision lint)
     mediump vec3 enc = texture(motionSheet, flipbookCellUV(uv, f, grid, cellTexels)).rgb;
-    highp vec2 d = (enc.rg * 2.0 - 1.0) * (enc.b * mvScale);
+    mediump vec2 dir = (enc.rg * 2.0 - 1.0) * enc.b;
+    highp vec2 d = dir * mvScale;
 #if defined(VFX_MV_SYMMETRIC)
     mediump vec4 current = texture(colorSheet, flipbookCellUV(uv - b * d, f, grid, cellTexels));
 #else
@@ -42,10 +53,10 @@ mediump vec4 flipbookSample(mediump sampler2D colorSheet, mediump sampler2D moti
 #endif
     // 2) where the content under uv at time f + b sits in the next frame; 3) blend towards it
     mediump vec4 next = texture(colorSheet, flipbookCellUV(uv + (1.0 - b) * d, f + 1.0, grid, cellTexels));
-    return mix(current, next, b);
+    return mix(current, next, mediumpWeight(b));
 #else
     mediump vec4 current = texture(colorSheet, flipbookCellUV(uv, f, grid, cellTexels));
     mediump vec4 next = texture(colorSheet, flipbookCellUV(uv, f + 1.0, grid, cellTexels));
-    return mix(current, next, b);
+    return mix(current, next, mediumpWeight(b));
 #endif
 }
