@@ -8,6 +8,8 @@ from collections.abc import Sequence
 
 from renderer import cli as renderer_cli
 from renderer.context import RendererUnavailable
+from renderer.shader_stats import cli as stats_cli
+from renderer.shader_stats.tools import ShaderToolsMissing
 from renderer.skinning import cli as skin_cli
 from renderer.vfx import cli as vfx_cli
 from service import cli as service_cli
@@ -27,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     renderer_cli.register(sub)
     vfx_cli.register(sub)
     skin_cli.register(sub)
+    stats_cli.register(sub)
     return parser
 
 
@@ -35,10 +38,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (simulator_cli.UsageError, renderer_cli.UsageError, vfx_cli.UsageError, skin_cli.UsageError) as exc:
+    except (simulator_cli.UsageError, renderer_cli.UsageError, vfx_cli.UsageError, skin_cli.UsageError,
+            stats_cli.UsageError) as exc:
         print(f"fidelity {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except RendererUnavailable as exc:
+    except (RendererUnavailable, ShaderToolsMissing) as exc:
         print(f"fidelity {args.command}: {exc}", file=sys.stderr)
         return 1
     except BrokenPipeError:  # `fidelity fleet | head`

@@ -21,8 +21,9 @@ from renderer.camera import BIAS, gl_bytes, look_at, orthographic, perspective
 from renderer.frame_size import check_size
 from renderer.light_culling import cull_tiles
 from renderer.lightmap import lightmap_rgba8, lightmap_transform
+from renderer.op_counts import count_program
 from renderer.scene import Arena, load_arena
-from renderer.shader_cost import StageCost, count_program
+from renderer.shader_cost import StageCost
 from renderer.shader_source import assemble
 from renderer.skinning import crowd
 from renderer.skinning.crowd import CrowdSetup
@@ -71,6 +72,7 @@ class FrameResult:
     variant: dict[str, int | float] = field(default_factory=dict)
     bytes_uploaded: int = 0  # CPU -> GPU data of this frame: per-instance data (and light masks)
     unit_model: str = "rigid"  # what the units are: a skinned model's name, or the rigid stand-in
+    op_counts: str = ""  # where ALU/texture counts come from (renderer/op_counts.py)
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -79,6 +81,7 @@ class FrameResult:
             "lights_per_tile": round(self.lights_per_tile, 4),
             "bytes_uploaded": self.bytes_uploaded,
             "unit_model": self.unit_model,
+            "op_counts": self.op_counts,
             "defines": self.variant,
             "totals": {
                 "draw_calls": sum(p.draw_calls for p in self.passes),
@@ -140,7 +143,7 @@ class ArenaRenderer:
         v = self.variants[name]
         vsrc, fsrc = assemble(v.vertex, v.defines), assemble(v.fragment, v.defines)
         prog = self._keep(self.ctx.program(vertex_shader=vsrc, fragment_shader=fsrc)) if build else None
-        vcost, fcost = count_program(vsrc, fsrc)
+        vcost, fcost, self.op_counts = count_program(vsrc, fsrc)
         return prog, vcost, fcost
 
     def _build_programs(self) -> None:
@@ -490,10 +493,11 @@ class ArenaRenderer:
         if not read_back:
             return FrameResult(image=np.zeros((0, 0, 3), np.uint8), render_size=self.render_size, passes=passes,
                                lights_per_tile=lights_per_tile, variant=dict(self.defines),
-                               bytes_uploaded=uploaded, unit_model=self.unit_model)
+                               bytes_uploaded=uploaded, unit_model=self.unit_model,
+                               op_counts=self.op_counts)
         raw = np.frombuffer(self.color.read(), np.uint8).reshape(rh, rw, 4)[::-1, :, :3]
         if (rw, rh) != self.size:
             raw = np.asarray(Image.fromarray(raw).resize(self.size, Image.Resampling.BILINEAR))
         return FrameResult(image=np.ascontiguousarray(raw), render_size=self.render_size, passes=passes,
                            lights_per_tile=lights_per_tile, variant=dict(self.defines),
-                           bytes_uploaded=uploaded, unit_model=self.unit_model)
+                           bytes_uploaded=uploaded, unit_model=self.unit_model, op_counts=self.op_counts)

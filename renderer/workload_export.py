@@ -4,8 +4,9 @@ The result is the workload file the simulator costs (`renderer/data/arena_worklo
 format of `simulator.workload.Workload`; the renderer writes plain TOML and does not import the
 simulator). Figures per pass, averaged over the scoring views:
 - coverage: fragments that passed the depth test (occlusion query) / target pixels
-- alu_flops, fp16_fraction, tex_fetches: `shader_cost` counts of the compiled variant, the point-light
-  loop scaled by the measured lights per tile
+- alu_flops, fp16_fraction, tex_fetches: the compiled variant's operation counts (renderer/op_counts.py:
+  spirv-opt -O statistics from glslang, or the source estimate without the tools), the point-light loop
+  scaled by the measured lights per tile; relaxed-precision (mediump) operations are the fp16 share
 - bytes: (render-target bytes stored + texture bytes read) / fragments
 - vertices, vertex_flops, draw_calls: what was submitted
 Quality: mean SSIM (luma, Wang et al. 2004) of the tier's frame against ultra's at the same output
@@ -110,8 +111,9 @@ def workload_document(ctx: moderngl.Context, measures: list[TierMeasure], size: 
         "tile-culled point lights, 40 instanced units",
         "provenance": (
             f"measured by `fidelity workload export` on {gl['renderer']} ({gl['version']}) at "
-            f"{size[0]}x{size[1]} output, views {', '.join(f'{c}@{t}s' for c, t in views)}; fragments from "
-            "occlusion queries, ALU/texture counts from renderer/shader_cost.py, quality = mean SSIM "
+            f"{size[0]}x{size[1]} output, views {', '.join(f'{c}@{t}s' for c, t in views)}, units "
+            f"{measures[0].frames[0].unit_model}; fragments from occlusion queries, ALU/texture counts from "
+            f"{measures[0].frames[0].op_counts}, mediump share at the FP16 rate; quality = mean SSIM "
             "against ultra"
         ),
         "tiers": tiers,

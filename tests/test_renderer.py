@@ -191,12 +191,12 @@ def test_cli_bad_input_is_a_usage_error(args: tuple[str, ...], needle: str) -> N
 
 def test_technique_comparisons(gl: moderngl.Context) -> None:
     """The measured trade-offs the README reports, as bounds: Blinn-Phong is close to GGX for about
-    two thirds of its ALU; of the paths without sRGB hardware, gamma 2.0 with a sqrt encode (the exact
-    inverse of c*c) is closest to true sRGB and gamma space is furthest."""
+    three quarters of its compiled ALU; of the paths without sRGB hardware, gamma 2.0 with a sqrt encode
+    (the exact inverse of c*c) is closest to true sRGB and gamma space is furthest."""
     from renderer.comparisons import blinn_phong_vs_ggx, gamma_vs_srgb
 
     bp = blinn_phong_vs_ggx(gl, (320, 180))
-    assert bp.psnr_db > 30 and bp.ssim > 0.99 and bp.detail["alu_ratio"] < 0.75
+    assert bp.psnr_db > 30 and bp.ssim > 0.99 and bp.detail["alu_ratio"] < 0.85
     g = {c.name.split(" ")[0]: c for c in gamma_vs_srgb(gl, (320, 180))}
     assert g["gamma-2.0-sqrt"].psnr_db > g["gamma-2.0"].psnr_db > g["gamma"].psnr_db
     assert g["gamma"].ssim < g["gamma-2.0"].ssim

@@ -59,29 +59,42 @@ void skinRows(highp float u, int joint, out highp vec4 r0, out highp vec4 r1, ou
 #endif
 }
 
+// One influence added to the blended matrix rows. The influences are unrolled by hand below (as
+// mobile compilers do with constant trip counts) so every counter sees the per-vertex work.
+void addRows(highp vec3 anim, highp float joint, highp float weight, inout highp vec4 m0,
+             inout highp vec4 m1, inout highp vec4 m2) {
+    int j = int(joint + 0.5);
+    highp vec4 r0, r1, r2;
+    skinRows(anim.x, j, r0, r1, r2);
+#if SKIN_BLEND
+    highp vec4 q0, q1, q2;
+    skinRows(anim.y, j, q0, q1, q2);
+    r0 = mix(r0, q0, anim.z);
+    r1 = mix(r1, q1, anim.z);
+    r2 = mix(r2, q2, anim.z);
+#endif
+    m0 += weight * r0;
+    m1 += weight * r1;
+    m2 += weight * r2;
+}
+
 // anim = (U0, U1, blend weight); U1 and the weight are read only with SKIN_BLEND.
 void skinCore(highp vec3 pos, highp vec3 nrm, highp vec4 joints, highp vec4 weights, highp vec3 anim,
               out highp vec3 outPos, out highp vec3 outNrm) {
     highp vec4 m0 = vec4(0.0);
     highp vec4 m1 = vec4(0.0);
     highp vec4 m2 = vec4(0.0);
-    highp float wsum = 0.0;
-    for (int k = 0; k < SKIN_INFLUENCES; ++k) {
-        int j = int(joints[k] + 0.5);
-        highp vec4 r0, r1, r2;
-        skinRows(anim.x, j, r0, r1, r2);
-#if SKIN_BLEND
-        highp vec4 q0, q1, q2;
-        skinRows(anim.y, j, q0, q1, q2);
-        r0 = mix(r0, q0, anim.z);
-        r1 = mix(r1, q1, anim.z);
-        r2 = mix(r2, q2, anim.z);
+    addRows(anim, joints.x, weights.x, m0, m1, m2);
+    highp float wsum = weights.x;
+#if SKIN_INFLUENCES > 1
+    addRows(anim, joints.y, weights.y, m0, m1, m2);
+    wsum += weights.y;
 #endif
-        m0 += weights[k] * r0;
-        m1 += weights[k] * r1;
-        m2 += weights[k] * r2;
-        wsum += weights[k];
-    }
+#if SKIN_INFLUENCES > 2
+    addRows(anim, joints.z, weights.z, m0, m1, m2);
+    addRows(anim, joints.w, weights.w, m0, m1, m2);
+    wsum += weights.z + weights.w;
+#endif
 #if SKIN_INFLUENCES < 4
     m0 /= wsum;
     m1 /= wsum;
@@ -120,6 +133,18 @@ void skinPose(highp vec3 anim, int joint, out highp vec4 real, out highp vec4 du
 #endif
 }
 
+// One more influence, sign-fixed against the first one's real part r0 (antipodality).
+void addDQ(highp vec3 anim, highp float joint, highp float weight, highp vec4 r0, inout highp vec4 br,
+           inout highp vec4 bd, inout highp vec3 bs) {
+    highp vec4 r, d;
+    highp vec3 s;
+    skinPose(anim, int(joint + 0.5), r, d, s);
+    highp float w = dot(r, r0) < 0.0 ? -weight : weight;
+    br += w * r;
+    bd += w * d;
+    bs += weight * s;
+}
+
 void skinCore(highp vec3 pos, highp vec3 nrm, highp vec4 joints, highp vec4 weights, highp vec3 anim,
               out highp vec3 outPos, out highp vec3 outNrm) {
     highp vec4 r0, d0;
@@ -129,16 +154,15 @@ void skinCore(highp vec3 pos, highp vec3 nrm, highp vec4 joints, highp vec4 weig
     highp vec4 bd = weights.x * d0;
     highp vec3 bs = weights.x * s0;
     highp float wsum = weights.x;
-    for (int k = 1; k < SKIN_INFLUENCES; ++k) {
-        highp vec4 r, d;
-        highp vec3 s;
-        skinPose(anim, int(joints[k] + 0.5), r, d, s);
-        highp float w = dot(r, r0) < 0.0 ? -weights[k] : weights[k];
-        br += w * r;
-        bd += w * d;
-        bs += weights[k] * s;
-        wsum += weights[k];
-    }
+#if SKIN_INFLUENCES > 1
+    addDQ(anim, joints.y, weights.y, r0, br, bd, bs);
+    wsum += weights.y;
+#endif
+#if SKIN_INFLUENCES > 2
+    addDQ(anim, joints.z, weights.z, r0, br, bd, bs);
+    addDQ(anim, joints.w, weights.w, r0, br, bd, bs);
+    wsum += weights.z + weights.w;
+#endif
     bs /= wsum;
     highp float len = length(br);
     br /= len;
