@@ -25,7 +25,7 @@ def test_a_mis_seeded_gpu_converges_and_a_right_one_stays(server: Server) -> Non
     """Seeded two tiers away from what the simulator gives it (too high where the ladder allows it,
     too low for a GPU that the measured arena puts at the top), the GPU walks back one tier per round."""
     seeds = {s.profile_id: s for s in simulated_seeds()}
-    wrong, right = "adreno-302", "adreno-530"
+    wrong, right = "adreno-320", "adreno-530"
     true_tier = seeds[wrong].tier
     i = TIERS.index(true_tier)
     step = 2 if i + 2 < len(TIERS) else -2
@@ -34,7 +34,7 @@ def test_a_mis_seeded_gpu_converges_and_a_right_one_stays(server: Server) -> Non
     with session_factory(engine)() as s, s.begin():
         store.change(s, wrong, TIERS[i + step], 30, "seed", "test: two tiers off")
     engine.dispose()
-    rounds = 5
+    rounds = 5 if step > 0 else 8  # stepping up needs twice the evidence and a cooldown per step
     table = run_loop(server.url, [get_profile(wrong), get_profile(right)], rounds=rounds,
                      installs=4, minutes=15, seed=0, api_key=API_KEY, admin_token=ADMIN_TOKEN,
                      log=lambda *_: None)
