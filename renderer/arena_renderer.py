@@ -25,7 +25,7 @@ from renderer.op_counts import count_program
 from renderer.scene import Arena, load_arena
 from renderer.shader_cost import StageCost
 from renderer.shader_source import assemble
-from renderer.skinning import crowd
+from renderer.skinning import crowd, models
 from renderer.skinning.crowd import CrowdSetup
 from renderer.tiers import TILE_SIZE, Tier
 from renderer.variants import tier_programs
@@ -100,10 +100,10 @@ def _tex_bytes(tex: moderngl.Texture | moderngl.TextureCube, faces: int = 1, mip
 
 
 @lru_cache(maxsize=8)
-def _crowd_setup(mode: str, rate: int) -> CrowdSetup | None:
-    """The unit model (CesiumMan where the shared assets are, else the generated unit) and its
-    animation bake for the tier's skinning knobs, once per process."""
-    return crowd.setup(mode, rate)
+def _crowd_setup(mode: str, rate: int, model: str | None = None) -> CrowdSetup | None:
+    """The unit model (CesiumMan where the shared assets are, else the generated unit, or the one named)
+    and its animation bake for the tier's skinning knobs, once per process."""
+    return crowd.setup(mode, rate, model=models.resolve(model) if model else None)
 
 
 @lru_cache(maxsize=4)
@@ -116,12 +116,13 @@ class ArenaRenderer:
     """Renders the arena for one tier at one output size. Owns its GL objects; call release()."""
 
     def __init__(self, ctx: moderngl.Context, tier: Tier, size: tuple[int, int], *, arena: Arena | None = None,
-                 shading_ggx: bool = False, light_culling: bool = True) -> None:
+                 shading_ggx: bool = False, light_culling: bool = True, unit_model: str | None = None) -> None:
         self.ctx, self.tier, self.arena = ctx, tier, arena or load_arena()
         self.size = check_size(size)
         self.shading_ggx = shading_ggx
         # light_culling=False sets every tile's mask to all lights: the reference the culling must match
         self.light_culling = light_culling
+        self.unit_model_name = unit_model  # None: the arena's default (renderer.skinning.models.arena_unit)
         scale = tier.render_scale
         self.render_size = (max(1, round(self.size[0] * scale)), max(1, round(self.size[1] * scale)))
         self.srgb = tier.gamma == "srgb"
@@ -148,7 +149,7 @@ class ArenaRenderer:
 
     def _build_programs(self) -> None:
         self.variants = {v.name: v for v in tier_programs(self.tier, self.shading_ggx)}
-        self.skinned = _crowd_setup(self.tier.skinning, self.tier.anim_sample_rate)
+        self.skinned = _crowd_setup(self.tier.skinning, self.tier.anim_sample_rate, self.unit_model_name)
         rigid = self.skinned is None  # skinned units: the crowd compiles the same sources itself
         self.floor_prog, self.floor_vcost, self.floor_fcost = self._program("floor")
         self.props_prog, self.props_vcost, self.props_fcost = self._program("props")

@@ -493,3 +493,25 @@ def test_fewer_influences_skin_with_the_strongest_bones_renormalised(gl: moderng
     multi = (m.mesh.weights[:, 2] > 0.05)
     if multi.any():  # where a third bone matters, dropping it moves the vertex
         assert np.abs(gp - full)[:, multi].max() > 1e-4 * diag
+
+
+@pytest.mark.parametrize("method", ["dq", "cpu"])
+def test_cli_skin_render_draws_the_crowd_in_one_call(tmp_path: Path, method: str,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    from fidelity.cli import main
+
+    out = tmp_path / "crowd.png"
+    rc = main(["skin", "render", "unit", "--units", "6", "--method", method, "--size", "160x90",
+               "--frames", "1", "--out", str(out), "--json"])
+    assert rc == 0
+    doc = json.loads(capsys.readouterr().out)
+    unit = models.resolve("unit")
+    assert doc["units_pass"]["draw_calls"] == 1 and doc["units_pass"]["instances"] == 6
+    assert doc["units_pass"]["triangles"] == unit.mesh.indices.shape[0] // 3 * 6
+    if method == "dq":  # one vec4 per unit (+ light masks and effects), never the mesh
+        assert doc["bytes_uploaded_per_frame"] < 1024
+    else:  # the baseline uploads every skinned vertex of every unit
+        assert doc["bytes_uploaded_per_frame"] >= unit.mesh.vertex_count * 6 * 24
+    assert out.is_file()
+    assert main(["skin", "render", "--units", "0"]) == 2
+    assert "--units 0" in capsys.readouterr().err
