@@ -39,6 +39,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/render_tiers.py
 	$(PY) bench/light_culling.py
+	$(PY) bench/skinning.py
 	$(PY) bench/fleet_throughput.py
 	$(PY) bench/governors.py
 	$(PY) bench/service_load.py
