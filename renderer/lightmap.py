@@ -10,7 +10,10 @@ The floor shader reads it through the shadow combine (shadow_combine.glsl).
 
 from __future__ import annotations
 
+import hashlib
+import os
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
@@ -66,14 +69,38 @@ def bake_lightmap(arena: Arena) -> np.ndarray:
 
 
 def lightmap_rgba8(arena: Arena) -> bytes:
-    """The bake as RGBA8 texture data, cached per scene (a bake takes seconds)."""
+    """The bake as RGBA8 texture data, cached per scene in memory and on disk (a bake takes seconds)."""
     return _rgba8_cached(arena.model_dump_json())
+
+
+def _cache_file(arena_json: str) -> Path | None:
+    """~/.cache/fidelity/lightmap/<hash of the scene and this module>.bin; FIDELITY_LIGHTMAP_CACHE=off
+    disables it. The module's own source is in the key, so a change to the bake invalidates it."""
+    setting = os.environ.get("FIDELITY_LIGHTMAP_CACHE", "")
+    if setting == "off":
+        return None
+    base = Path(setting) if setting else Path.home() / ".cache" / "fidelity" / "lightmap"
+    key = hashlib.sha256(arena_json.encode() + Path(__file__).read_bytes()).hexdigest()[:24]
+    return base / f"{key}.bin"
 
 
 @lru_cache(maxsize=2)
 def _rgba8_cached(arena_json: str) -> bytes:
-    lm = bake_lightmap(Arena.model_validate_json(arena_json))
-    return np.clip(np.rint(lm * 255), 0, 255).astype(np.uint8).tobytes()
+    arena = Arena.model_validate_json(arena_json)
+    size = arena.floor.lightmap_size * arena.floor.lightmap_size * 4
+    path = _cache_file(arena_json)
+    if path is not None and path.is_file() and path.stat().st_size == size:
+        return path.read_bytes()
+    data = np.clip(np.rint(bake_lightmap(arena) * 255), 0, 255).astype(np.uint8).tobytes()
+    if path is not None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_bytes(data)
+            tmp.replace(path)  # whole or not at all: a concurrent reader never sees half a file
+        except OSError:
+            pass  # a read-only home is no reason to fail: the cache only saves time
+    return data
 
 
 def lightmap_transform(arena: Arena) -> tuple[float, float, float, float]:

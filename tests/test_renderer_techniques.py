@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import moderngl
 import numpy as np
@@ -256,3 +257,29 @@ def test_cull_tiles_mask_matches_the_uploaded_bit_layout() -> None:
     assert bits.shape == (6, 10)
     assert np.array_equal((bits & 1) != 0, m.mask[..., 0]) and np.array_equal((bits & 2) != 0, m.mask[..., 1])
     assert m.mask[..., 0].any()
+
+
+def test_lightmap_bake_static_shadow_and_disk_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from renderer import lightmap
+    from renderer.scene import load_arena
+
+    arena = load_arena()
+    lm = lightmap.bake_lightmap(arena)
+    a = lm[..., 3]
+    assert a.min() == 0.0 and a.max() == 1.0 and 0.8 < a.mean() < 1.0  # props cast baked shadows
+    # the texel under the middle of a pillar is shadowed; one far from every prop is lit
+    size, extent = arena.floor.lightmap_size, arena.floor.size
+    texel = lambda x, z: (int((z / extent + 0.5) * size), int((x / extent + 0.5) * size))  # noqa: E731
+    assert a[texel(-9.0, -9.0)] == 0.0 and a[texel(25.0, -25.0)] == 1.0
+    # the shadow falls away from the sun: beside a pillar, on the side opposite the sun
+    sun = arena.sun.dir
+    away = np.array([-9.0, -9.0]) - 2.0 * sun[[0, 2]] / np.linalg.norm(sun[[0, 2]])
+    toward = np.array([-9.0, -9.0]) + 2.0 * sun[[0, 2]] / np.linalg.norm(sun[[0, 2]])
+    assert a[texel(*away)] < 0.5 < a[texel(*toward)]
+    monkeypatch.setenv("FIDELITY_LIGHTMAP_CACHE", str(tmp_path))
+    lightmap._rgba8_cached.cache_clear()
+    first = lightmap.lightmap_rgba8(arena)
+    assert len(list(tmp_path.glob("*.bin"))) == 1
+    lightmap._rgba8_cached.cache_clear()
+    assert lightmap.lightmap_rgba8(arena) == first
+    lightmap._rgba8_cached.cache_clear()
