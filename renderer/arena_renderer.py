@@ -8,6 +8,7 @@ render-scale upsample is the platform's scaler, done here on the read-back image
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache, partial
@@ -390,6 +391,18 @@ class ArenaRenderer:
             bytes_written=0, bytes_read=0,
         )
         return stats
+
+    def render_timed(self, frames: int, t: float = 0.0, camera: str = "battle") -> tuple[FrameResult, float]:
+        """`frames` frames 1/30 s apart from t: the last one and the median wall ms per frame (this machine)."""
+        if frames < 1:
+            raise ValueError(f"frames must be >= 1, got {frames}")
+        times, frame = [], None
+        for i in range(frames):
+            t0 = time.perf_counter()
+            frame = self.render(t + i / 30.0, camera)
+            times.append((time.perf_counter() - t0) * 1e3)
+        assert frame is not None
+        return frame, float(np.median(times))
 
     def render(self, t: float = 0.0, camera: str = "battle", read_back: bool = True) -> FrameResult:
         """One frame at scene time t. read_back=False skips the image read-back and upsample (timing)."""

@@ -7,7 +7,6 @@ import json
 import os
 import re
 import sys
-import time
 from pathlib import Path
 
 from renderer.frame_size import MAX_SIZE
@@ -112,22 +111,16 @@ def cmd_render(args: argparse.Namespace) -> int:
     ctx = _context()
     r = ArenaRenderer(ctx, tier, size, shading_ggx=args.ggx)
     try:
-        times = []
-        frame = None
-        for i in range(args.frames):
-            t0 = time.perf_counter()
-            frame = r.render(args.time + i / 30.0, args.camera)
-            times.append((time.perf_counter() - t0) * 1e3)
+        frame, ms = r.render_timed(args.frames, args.time, args.camera)
     finally:
         r.release()
-    assert frame is not None
     if out:
         from renderer.credits import arena_credit, save_png
 
         save_png(frame.image, out, arena_credit(frame.unit_model))
     doc = {"tier": tier.name, "camera": args.camera, "time_s": args.time, "frames": args.frames,
            "shading": "ggx" if args.ggx else "blinn-phong",
-           "ms_per_frame_median": round(sorted(times)[len(times) // 2], 3), **frame.to_dict()}
+           "ms_per_frame_median": round(ms, 3), **frame.to_dict()}
     if args.json:
         print(json.dumps(doc, indent=2))
     else:

@@ -139,7 +139,6 @@ def cmd_bake(args: argparse.Namespace) -> int:
 
 def cmd_render(args: argparse.Namespace) -> int:
     """The crowd in the arena: N units of MODEL, one instanced draw (or the CPU baseline), timed."""
-    import time
 
     from renderer.cli import UsageError as RenderUsage
     from renderer.cli import check_output, parse_size
@@ -170,20 +169,14 @@ def cmd_render(args: argparse.Namespace) -> int:
     name = args.model or args.model_opt or None
     r = ArenaRenderer(shared_context(), tier, size, arena=arena, unit_model=name)
     try:
-        times = []
-        frame = None
-        for i in range(args.frames):
-            t0 = time.perf_counter()
-            frame = r.render(1.0 + i / 30.0, args.camera)
-            times.append((time.perf_counter() - t0) * 1e3)
+        frame, ms = r.render_timed(args.frames, 1.0, args.camera)
     finally:
         r.release()
-    assert frame is not None
     if out:
         save_png(frame.image, out, arena_credit(frame.unit_model))
     units = next(p for p in frame.passes if p.name == "units")
     doc = {"model": model.name, "units": args.units, "method": args.method, "fps": rate,
-           "influences": args.influences, "ms_per_frame_median": round(sorted(times)[len(times) // 2], 3),
+           "influences": args.influences, "ms_per_frame_median": round(ms, 3),
            "bytes_uploaded_per_frame": frame.bytes_uploaded, "units_pass": {
                "draw_calls": units.draw_calls, "instances": units.instances, "vertices": units.vertices,
                "triangles": units.primitives, "fragments": units.fragments,
