@@ -15,7 +15,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import tomli_w
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -23,7 +22,7 @@ from device_profiles import load_profiles
 from device_profiles.store import DEFAULT_ID
 from simulator.governors import Prior
 from simulator.run import RunConfig, simulate_many, summarize
-from simulator.workload import game_workload, with_pixel_work
+from simulator.workload import game_workload, save_workload, with_pixel_work
 
 SEEDS = (0, 1, 2)
 MINUTES = 20.0
@@ -45,9 +44,7 @@ def priors_from_first_session(profiles: list, seed: int, workload: str) -> dict[
 
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        heavy = Path(tmp) / "arena-x8.toml"
-        heavy.write_text(tomli_w.dumps(with_pixel_work(game_workload(), 8.0).model_dump(
-            mode="json", exclude_none=True)))
+        heavy = save_workload(with_pixel_work(game_workload(), 8.0), Path(tmp) / "arena-x8.toml")
         for label, workload in (("measured arena", "arena"), ("what-if: arena x8 pixel work", str(heavy))):
             print(f"== {label}")
             run_bench(workload)

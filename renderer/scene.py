@@ -134,17 +134,12 @@ class Arena(_Strict):
 
     def unit_phases(self) -> np.ndarray:
         """Each unit's own offset into its animation clip, seconds: no two march in step."""
-        return np.random.default_rng(self.seed + 1).uniform(0.0, 10.0, self.units)
+        return _unit_paths(self.seed, self.units)[4]
 
     def units_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Per-instance (x, z, yaw, animation U) and tint (r, g, b, 1): two armies circling the altar."""
-        rng = np.random.default_rng(self.seed)
         n = self.units
-        team = np.arange(n) % 2
-        ring = rng.uniform(4.0, 15.0, n)
-        speed = rng.uniform(0.15, 0.35, n) * np.where(team == 0, 1.0, -1.0)
-        phase = rng.uniform(0, 2 * np.pi, n)
-        wobble = rng.uniform(0.5, 1.5, n)
+        ring, speed, phase, wobble, _, team = _unit_paths(self.seed, n)
         a = phase + speed * t
         r = ring + 0.8 * np.sin(wobble * t + phase)
         x, z = r * np.cos(a), r * np.sin(a)
@@ -153,6 +148,23 @@ class Arena(_Strict):
         inst = np.stack([x, z, yaw, np.full(n, t)], axis=-1)
         tints = np.where(team[:, None] == 0, [0.75, 0.18, 0.15, 1.0], [0.2, 0.35, 0.8, 1.0])
         return inst.astype(np.float32), tints.astype(np.float32)
+
+
+@lru_cache(maxsize=8)
+def _unit_paths(seed: int, n: int) -> tuple[np.ndarray, ...]:
+    """The units' fixed path parameters (ring radius, signed speed, phase, wobble, clip offset, team),
+    drawn once per scene rather than every frame. Read-only: callers share them."""
+    rng = np.random.default_rng(seed)
+    team = np.arange(n) % 2
+    ring = rng.uniform(4.0, 15.0, n)
+    speed = rng.uniform(0.15, 0.35, n) * np.where(team == 0, 1.0, -1.0)
+    phase = rng.uniform(0, 2 * np.pi, n)
+    wobble = rng.uniform(0.5, 1.5, n)
+    clip_offset = np.random.default_rng(seed + 1).uniform(0.0, 10.0, n)
+    out = (ring, speed, phase, wobble, clip_offset, team)
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
 @lru_cache(maxsize=4)

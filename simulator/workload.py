@@ -122,3 +122,11 @@ def with_pixel_work(w: Workload, factor: float) -> Workload:
             if p["target"] == "screen":
                 p["coverage"] *= factor
     return Workload.model_validate(doc)
+
+
+def save_workload(w: Workload, path: Path) -> Path:
+    """Write `w` in the format `load_workload` reads (what-if games, a studio's edited export)."""
+    import tomli_w
+
+    path.write_text(tomli_w.dumps(w.model_dump(mode="json", exclude_none=True)))
+    return path

@@ -9,13 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import tomli_w
-
-from simulator.workload import game_workload, with_pixel_work
+from simulator.workload import game_workload, save_workload, with_pixel_work
 
 
 def write_heavier(directory: Path, factor: float) -> str:
-    path = directory / f"arena-x{factor:g}.toml"
-    doc = with_pixel_work(game_workload(), factor).model_dump(mode="json", exclude_none=True)
-    path.write_text(tomli_w.dumps(doc))
-    return str(path)
+    return str(save_workload(with_pixel_work(game_workload(), factor), directory / f"arena-x{factor:g}.toml"))

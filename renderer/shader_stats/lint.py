@@ -24,6 +24,7 @@ known cases that the project keeps.
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 
@@ -75,10 +76,12 @@ class _Flow:
         return [i for i in self.defs.values()
                 if i.result and m.is_float(i.result) and not m.relaxed(i.result)]
 
-    def _origins(self) -> dict[str, bool]:
-        m = self.m
+    def _fixpoint(self, start: Callable[[Instruction], bool],
+                  keep: Callable[[Instruction, dict[str, bool]], bool]) -> dict[str, bool]:
+        """Every full-precision value starts as `start` says and is cleared while `keep` fails, until
+        nothing changes (a greatest fixpoint over the value graph, cycles through phis included)."""
         full = self._full_values()
-        state = {i.result: i.opcode in _VALUE_OPS for i in full if i.result}
+        state = {i.result: start(i) for i in full if i.result}
         changed = True
         while changed:
             changed = False
@@ -86,26 +89,23 @@ class _Flow:
                 rid = inst.result
                 if rid is None or not state[rid]:
                     continue
-                if not all(m.relaxed(o) or state.get(o, False) for o in self.operands(inst)):
+                if not keep(inst, state):
                     state[rid] = False
                     changed = True
         return state
 
-    def _sinks(self) -> dict[str, bool]:
+    def _origins(self) -> dict[str, bool]:
+        """Values computed only from relaxed values (or other such values)."""
         m = self.m
-        full = self._full_values()
-        state = {i.result: bool(m.uses.get(i.result or "")) for i in full if i.result}
-        changed = True
-        while changed:
-            changed = False
-            for inst in full:
-                rid = inst.result
-                if rid is None or not state[rid]:
-                    continue
-                if not all(self._use_relaxed(u, state) for u in m.uses.get(rid, [])):
-                    state[rid] = False
-                    changed = True
-        return state
+        return self._fixpoint(lambda i: i.opcode in _VALUE_OPS,
+                              lambda i, st: all(m.relaxed(o) or st.get(o, False) for o in self.operands(i)))
+
+    def _sinks(self) -> dict[str, bool]:
+        """Values used only by relaxed results (or other such values)."""
+        m = self.m
+        uses = lambda i: m.uses.get(i.result or "", [])  # noqa: E731
+        return self._fixpoint(lambda i: bool(uses(i)),
+                              lambda i, st: all(self._use_relaxed(u, st) for u in uses(i)))
 
     def _use_relaxed(self, use: Instruction, state: dict[str, bool]) -> bool:
         m = self.m
