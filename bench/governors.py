@@ -1,5 +1,5 @@
 """Every governor on every profile, 20 simulated minutes, 3 seeds: one row per governor, twice:
-on the measured arena (renderer/data/arena_workload.toml) and on a what-if game with 8x its pixel
+on the measured arena (contracts/data/arena_workload.toml) and on a what-if game with 8x its pixel
 work on the same tiers (simulator.workload.with_pixel_work), where the ladder matters across the fleet.
 
 `fidelity` runs twice: as a first session (no prior) and as a returning session that starts from

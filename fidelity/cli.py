@@ -1,4 +1,7 @@
-"""Entry point of the `fidelity` console script; each package registers its own subcommands."""
+"""Entry point of the `fidelity` console script; each package registers its own subcommands.
+
+The conventions every group follows (one-line errors, exit status 2 on bad input) live in
+`contracts.cli`; the dispatcher here is where they are applied."""
 
 from __future__ import annotations
 
@@ -6,7 +9,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from client import cli as client_cli
+from contracts.cli import EXIT_UNAVAILABLE, EXIT_USAGE, UsageError
 from renderer import cli as renderer_cli
+from renderer import crowd_cli
 from renderer.context import RendererUnavailable
 from renderer.shader_stats import cli as stats_cli
 from renderer.shader_stats.tools import ShaderToolsMissing
@@ -14,6 +20,18 @@ from renderer.skinning import cli as skin_cli
 from renderer.vfx import cli as vfx_cli
 from service import cli as service_cli
 from simulator import cli as simulator_cli
+
+
+def _wire_fleet(fleet: argparse.ArgumentParser) -> None:
+    """`fidelity fleet` runs the simulator's open-loop fleet, or with `--server` the closed loop of
+    simulated installs as HTTP clients of a running service (`client/`)."""
+    client_cli.add_server_options(fleet)
+    local = fleet.get_default("func")
+
+    def cmd_fleet(args: argparse.Namespace) -> int:
+        return client_cli.cmd_fleet_server(args) if args.server else int(local(args) or 0)
+
+    fleet.set_defaults(func=cmd_fleet)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -25,10 +43,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     parsers = simulator_cli.register(sub)
-    service_cli.register(sub, parsers)
+    _wire_fleet(parsers["fleet"])
+    service_cli.register(sub)
     renderer_cli.register(sub)
     vfx_cli.register(sub)
-    skin_cli.register(sub)
+    crowd_cli.register(skin_cli.register(sub))
     stats_cli.register(sub)
     return parser
 
@@ -38,13 +57,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (simulator_cli.UsageError, renderer_cli.UsageError, vfx_cli.UsageError, skin_cli.UsageError,
-            stats_cli.UsageError) as exc:
+    except UsageError as exc:
         print(f"fidelity {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     except (RendererUnavailable, ShaderToolsMissing) as exc:
         print(f"fidelity {args.command}: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_UNAVAILABLE
     except BrokenPipeError:  # `fidelity fleet | head`
         return 0
 

@@ -5,38 +5,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
-import sys
 from pathlib import Path
 
+from contracts import cli
+from contracts.cli import UsageError, check_output
 from renderer.frame_size import MAX_SIZE
 
 
-class UsageError(Exception):
-    """Bad input: the dispatcher prints it as `fidelity CMD: error: ...` and exits 2."""
-
-
 def parse_size(text: str) -> tuple[int, int]:
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
-    if not m:
-        raise UsageError(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x720")
-    w, h = int(m.group(1)), int(m.group(2))
-    if not (1 <= w <= MAX_SIZE and 1 <= h <= MAX_SIZE):
-        raise UsageError(f"--size {text!r}: each side must be 1..{MAX_SIZE} pixels")
-    return w, h
-
-
-def check_output(path: str, suffix: str = ".png") -> Path:
-    """Fail before rendering, not after, when the output cannot be written."""
-    p = Path(path)
-    if p.suffix.lower() != suffix:
-        raise UsageError(f"{path!r}: expected a {suffix} file name")
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise UsageError(f"{path!r}: directory {str(parent)!r} does not exist")
-    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise UsageError(f"{path!r}: not writable")
-    return p
+    return cli.parse_size(text, max_side=MAX_SIZE)
 
 
 def _tier(name: str):  # type: ignore[no-untyped-def]
@@ -143,8 +120,6 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 # -- workload export ----------------------------------------------------------------------------
 def cmd_workload_export(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from renderer.tiers import load_tiers
     from renderer.workload_export import WORKLOAD_FILE, export
 
@@ -152,7 +127,7 @@ def cmd_workload_export(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else WORKLOAD_FILE
     if not out.parent.is_dir() or not os.access(out.parent, os.W_OK):
         raise UsageError(f"{str(out)!r}: directory does not exist or is not writable")
-    bar = tqdm(total=len(load_tiers().tiers), desc="rendering tiers", unit="tier", file=sys.stderr)
+    bar = cli.progress_bar("rendering tiers", len(load_tiers().tiers), "tier", enabled=not args.json)
 
     def step(name: str) -> None:
         bar.set_postfix_str(name)
@@ -196,7 +171,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("workload", help="the measured tier workload the simulator reads")
     wsub = p.add_subparsers(dest="workload_command", metavar="ACTION", required=True)
     e = wsub.add_parser("export", help="render every tier, measure it, write the workload file")
-    e.add_argument("--out", help="output TOML (default: renderer/data/arena_workload.toml)")
+    e.add_argument("--out", help="output TOML (default: contracts/data/arena_workload.toml)")
     e.add_argument("--size", default="960x540", help="output size of the measurement (default 960x540)")
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=cmd_workload_export)

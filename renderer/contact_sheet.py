@@ -7,8 +7,8 @@ from pathlib import Path
 import moderngl
 import numpy as np
 from PIL import Image, ImageDraw
-from tqdm import tqdm
 
+from contracts.cli import progress_bar
 from renderer.arena_renderer import ArenaRenderer
 from renderer.credits import arena_credit, save_png
 from renderer.image_metrics import psnr, ssim
@@ -46,7 +46,7 @@ def contact_sheet(ctx: moderngl.Context, out: Path, size: tuple[int, int], camer
     tiers = load_tiers().tiers
     ultra = get_tier("ultra").model_copy(update={"render_scale": 1.0})
     jobs = len(tiers) + 3
-    bar = tqdm(total=jobs, desc="contact sheet", unit="frame", disable=not progress)
+    bar = progress_bar("contact sheet", jobs, "frame", enabled=progress)
     frames = {}
     models: set[str] = set()
     for tier in tiers:

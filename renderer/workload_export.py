@@ -1,8 +1,8 @@
 """Measured tier costs and quality: render every tier, read its per-pass figures, score it against ultra.
 
-The result is the workload file the simulator costs (`renderer/data/arena_workload.toml`, in the
-format of `simulator.workload.Workload`; the renderer writes plain TOML and does not import the
-simulator). Figures per pass, averaged over the scoring views:
+The result is the workload file the simulator costs (`contracts/data/arena_workload.toml`, validated
+against the contract `contracts.workload.Workload` before it is written; the renderer does not import
+the simulator). Figures per pass, averaged over the scoring views:
 - coverage: fragments that passed the depth test (occlusion query) / target pixels
 - alu_flops, fp16_fraction, tex_fetches: the compiled variant's operation counts (renderer/op_counts.py:
   spirv-opt -O statistics from glslang, or the source estimate without the tools), the point-light loop
@@ -21,14 +21,14 @@ from pathlib import Path
 
 import moderngl
 import numpy as np
-import tomli_w
 
+from contracts.workload import ARENA_WORKLOAD_FILE, write_workload
 from renderer.arena_renderer import ArenaRenderer, FrameResult, PassStats
 from renderer.context import describe
 from renderer.image_metrics import ssim
 from renderer.tiers import Tier, load_tiers
 
-WORKLOAD_FILE = Path(__file__).with_name("data") / "arena_workload.toml"
+WORKLOAD_FILE = ARENA_WORKLOAD_FILE
 # (camera, time): the default battle view plus a flank and a close strong-perspective view
 VIEWS: tuple[tuple[str, float], ...] = (("battle", 1.0), ("flank", 2.5), ("close", 4.0))
 EXPORT_SIZE = (960, 540)
@@ -124,10 +124,7 @@ def export(ctx: moderngl.Context, path: Path = WORKLOAD_FILE, size: tuple[int, i
            progress: Callable[[str], None] | None = None) -> dict[str, object]:
     measures = measure_tiers(ctx, size, VIEWS, progress)
     doc = workload_document(ctx, measures, size)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(
-        "# Written by `fidelity workload export` (renderer/workload_export.py): the arena's quality tiers as\n"
-        "# measured by the renderer, read by the simulator. Do not edit by hand; re-export instead.\n"
-        + tomli_w.dumps(doc)
-    )
+    write_workload(doc, path, header=(
+        "Written by `fidelity workload export` (renderer/workload_export.py): the arena's quality tiers as\n"
+        "measured by the renderer, read by the simulator. Do not edit by hand; re-export instead."))
     return doc

@@ -1,4 +1,5 @@
-"""Subcommands of the service: serve, db upgrade, settings seed, demo, and `fleet --server`."""
+"""Subcommands of the service: serve, db upgrade, settings seed, and the end-to-end demo (the service
+on SQLite driven by the client-side fleet of `client.fleet`)."""
 
 from __future__ import annotations
 
@@ -11,8 +12,6 @@ import sys
 import threading
 import time
 from pathlib import Path
-
-from simulator.cli import UsageError, resolve_devices
 
 
 def _database_url(args: argparse.Namespace) -> str:
@@ -101,13 +100,13 @@ class BackgroundServer:
 def cmd_demo(args: argparse.Namespace) -> int:
     import httpx
 
+    from client.fleet import format_table, run_loop
     from device_profiles import load_profiles
     from device_profiles.store import DEFAULT_ID
     from service import store
     from service.app import create_app
     from service.config import ServiceSettings
     from service.db import make_engine, session_factory, upgrade
-    from service.loop import format_table, run_loop
     from service.seed import simulate_seeds, write_seeds
     from service.tables import GpuSettings
     from simulator.workload import game_workload
@@ -164,30 +163,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_fleet_server(args: argparse.Namespace) -> int:
-    from service.loop import format_table, run_loop
-
-    key = args.api_key or os.environ.get("FIDELITY_API_KEY", "")
-    if not key:
-        raise UsageError("--server needs an ingest key: --api-key or FIDELITY_API_KEY")
-    token = args.admin_token or os.environ.get("FIDELITY_ADMIN_TOKEN") or None
-    profiles = resolve_devices(args.devices)
-    if args.rounds < 1 or args.installs < 1:
-        raise UsageError("--rounds and --installs must be at least 1")
-    try:
-        table = run_loop(args.server, profiles, args.rounds, args.installs, args.minutes,
-                         args.seed, key, token)
-    except Exception as exc:  # network or HTTP errors: one line, not a traceback
-        import httpx
-
-        if isinstance(exc, httpx.HTTPError):
-            raise UsageError(f"server {args.server}: {exc}") from exc
-        raise
-    print(format_table(table))
-    return 0
-
-
-def register(sub: argparse._SubParsersAction, parsers: dict[str, argparse.ArgumentParser]) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("serve", help="run the quality service (uvicorn)")
     p.add_argument("--host", default="127.0.0.1")
     p.add_argument("--port", type=int, default=8000)
@@ -220,18 +196,3 @@ def register(sub: argparse._SubParsersAction, parsers: dict[str, argparse.Argume
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out", help="folder for the database and dashboard.json")
     p.set_defaults(func=cmd_demo)
-
-    fleet = parsers["fleet"]
-    fleet.add_argument("--server", default=None,
-                       help="closed loop: devices fetch settings from and report to this server")
-    fleet.add_argument("--rounds", type=int, default=3)
-    fleet.add_argument("--installs", type=int, default=4)
-    fleet.add_argument("--api-key", default=None, help="ingest key (or FIDELITY_API_KEY)")
-    fleet.add_argument("--admin-token", default=None,
-                       help="admin token to recompute between rounds (or FIDELITY_ADMIN_TOKEN)")
-    local = fleet.get_default("func")
-
-    def dispatch(args: argparse.Namespace) -> int:
-        return cmd_fleet_server(args) if args.server else int(local(args) or 0)
-
-    fleet.set_defaults(func=dispatch)

@@ -22,11 +22,12 @@ from datetime import datetime, timedelta
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
+from contracts.workload import Workload
 from service import store
 from service.config import ServiceSettings
 from service.tables import GpuSettings, SessionReport, SettingsChange
 from simulator.run import nominal_tier_costs
-from simulator.workload import Workload, game_workload
+from simulator.workload import game_workload
 
 _LOCK_KEY = 0x66696465  # advisory lock id of the policy run ("fide")
 

@@ -6,10 +6,9 @@ import argparse
 import difflib
 import json
 import sys
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
+from contracts.cli import UsageError, fraction_progress
 from device_profiles import get_profile, load_profiles, match
 from device_profiles.matching import parse
 from device_profiles.model import GpuProfile
@@ -17,11 +16,6 @@ from device_profiles.store import DEFAULT_ID
 from simulator.calibration import FitReport
 from simulator.governors import Prior
 from simulator.run import RunConfig
-
-
-class UsageError(Exception):
-    """Bad input from the user: reported as one line and exit status 2."""
-
 
 BENCHMARK_NAMES = ("manhattan30", "manhattan31", "trex")
 
@@ -89,24 +83,6 @@ def check_tier(name: str | None, workload: str = "arena") -> str | None:
     return name
 
 
-def _progress(label: str, enabled: bool) -> tuple[Callable[[float], None] | None, Any]:
-    if not enabled:
-        return None, None
-    from tqdm import tqdm
-
-    bar = tqdm(total=1000, desc=label, unit="‰", file=sys.stderr, disable=None,
-               bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining}")
-    state = {"n": 0}
-
-    def update(frac: float) -> None:
-        n = int(frac * 1000)
-        if n > state["n"]:
-            bar.update(n - state["n"])
-            state["n"] = n
-
-    return update, bar
-
-
 def _dump(obj: object) -> None:
     sys.stdout.write(json.dumps(obj, indent=2) + "\n")
 
@@ -168,10 +144,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     profile = resolve_device(args.device)
     cfg = _config(args)
     priors = {profile.id: _prior(args.prior, cfg.workload)} if args.prior else None
-    update, bar = _progress(f"{profile.id} {cfg.governor}", args.minutes >= 10)
-    runs = simulate_many([profile], cfg, priors, progress=update)
-    if bar is not None:
-        bar.close()
+    with fraction_progress(f"{profile.id} {cfg.governor}", args.minutes >= 10 and not args.json) as update:
+        runs = simulate_many([profile], cfg, priors, progress=update)
     result = summarize(runs[0], cfg)
     if args.plot:
         from simulator.plot import plot_run
@@ -213,10 +187,8 @@ def cmd_fleet(args: argparse.Namespace) -> int:
     if not profiles:
         raise UsageError("--devices selects no device")
     cfg = _config(args)
-    update, bar = _progress(f"fleet of {len(profiles)} ({cfg.governor})", True)
-    runs = simulate_many(profiles, cfg, progress=update)
-    if bar is not None:
-        bar.close()
+    with fraction_progress(f"fleet of {len(profiles)} ({cfg.governor})", not args.json) as update:
+        runs = simulate_many(profiles, cfg, progress=update)
     results = [summarize(r, cfg) for r in runs]
     if args.json:
         _dump(results)

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
+from contracts.workload import RenderPass, TierCost, Workload
 from device_profiles.model import GpuProfile
-from simulator.workload import RenderPass, Tier, Workload
 
 CALIBRATION_FILE = Path(__file__).with_name("data") / "calibration.toml"
 
@@ -72,7 +72,7 @@ def save_params(params: CostParams, report: dict[str, object], path: Path = CALI
     )
 
 
-def _pixels(p: RenderPass, tier: Tier, resolution: tuple[int, int]) -> float:
+def _pixels(p: RenderPass, tier: TierCost, resolution: tuple[int, int]) -> float:
     if p.target == "fixed":
         return float(p.fixed_pixels)
     return resolution[0] * resolution[1] * tier.render_scale**2
@@ -80,7 +80,7 @@ def _pixels(p: RenderPass, tier: Tier, resolution: tuple[int, int]) -> float:
 
 def tier_gpu_seconds(
     profile: GpuProfile,
-    tier: Tier,
+    tier: TierCost,
     resolution: tuple[int, int],
     params: CostParams,
     clock_fraction: np.ndarray,
@@ -130,7 +130,7 @@ def tier_table_ms(
     )
 
 
-def cpu_frame_ms(profile: GpuProfile, tier: Tier) -> float:
+def cpu_frame_ms(profile: GpuProfile, tier: TierCost) -> float:
     """CPU-side time of a frame: fixed game work plus draw submission."""
     draws = sum(p.draw_calls for p in tier.passes)
     return profile.cpu.frame_fixed_ms + draws * profile.cpu.draw_call_us.value * 1e-3

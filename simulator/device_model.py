@@ -6,10 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from contracts.workload import Workload
 from device_profiles.model import GpuProfile
 from simulator import power, thermal
 from simulator.cost_model import CostParams, cpu_frame_ms, tier_table_ms
-from simulator.workload import Workload, reference_workloads
+from simulator.workload import reference_workloads
 
 # The published sustained-performance figures were measured under heavy, GPU-bound loads (GFXBench
 # long-term runs, demanding games), so the thermal network is fitted under such a load, whatever the

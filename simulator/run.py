@@ -8,13 +8,14 @@ from functools import lru_cache
 
 import numpy as np
 
+from contracts.workload import Workload
 from device_profiles import get_profile
 from device_profiles.model import GpuProfile
 from simulator import device_model
 from simulator.cost_model import CostParams, load_params, tier_table_ms
 from simulator.engine import DeviceRun, p99_frame_ms, run_batch
 from simulator.governors import REGISTRY, GovernorContext, Prior
-from simulator.workload import Workload, game_workload
+from simulator.workload import game_workload
 
 REFERENCE_GPU = "adreno-530"  # the studio's reference phone: its tier costs ship with the game
 

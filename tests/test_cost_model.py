@@ -5,19 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from contracts.workload import RenderPass, TierCost
 from device_profiles import get_profile
 from device_profiles.model import Figure
 from simulator.cost_model import CostParams, cpu_frame_ms, tier_gpu_seconds
-from simulator.workload import RenderPass, Tier
 
 PARAMS = CostParams(alu_util=0.5, tex_util=0.5, bw_util=0.5, draw_us=2.0)
 RES = (1000, 1000)
 
 
-def _tier(**kw: float) -> Tier:
+def _tier(**kw: float) -> TierCost:
     base = dict(name="p", coverage=1.0, alu_flops=0.0, tex_fetches=0.0, bytes=0.0)
     base.update(kw)
-    return Tier(name="t", quality=1.0, render_scale=1.0, passes=[RenderPass(**base)])  # type: ignore[arg-type]
+    return TierCost(name="t", quality=1.0, render_scale=1.0, passes=[RenderPass(**base)])  # type: ignore[arg-type]
 
 
 def test_alu_bound_pass_matches_the_formula_and_scales_with_clock() -> None:
@@ -73,8 +73,8 @@ def test_render_scale_scales_screen_passes_not_fixed_ones() -> None:
     screen = RenderPass(name="s", coverage=1.0, alu_flops=100.0, tex_fetches=0.0, bytes=0.0)
     fixed = RenderPass(name="f", target="fixed", fixed_pixels=1 << 20, coverage=1.0,
                        alu_flops=100.0, tex_fetches=0.0, bytes=0.0)
-    full = Tier(name="a", quality=1.0, render_scale=1.0, passes=[screen, fixed])
-    half = Tier(name="b", quality=0.5, render_scale=0.5, passes=[screen, fixed])
+    full = TierCost(name="a", quality=1.0, render_scale=1.0, passes=[screen, fixed])
+    half = TierCost(name="b", quality=0.5, render_scale=0.5, passes=[screen, fixed])
     t_full = tier_gpu_seconds(p, full, RES, PARAMS, np.ones(1), 1.0)[0]
     t_half = tier_gpu_seconds(p, half, RES, PARAMS, np.ones(1), 1.0)[0]
     rate = p.fp32_gflops.value * 1e9 * 0.5

@@ -97,7 +97,7 @@ def test_lower_tiers_cost_less_per_fragment_and_look_further_from_ultra() -> Non
 
 
 def test_checked_in_workload_export_is_fresh(gl: moderngl.Context, tmp_path: Path) -> None:
-    """Re-measure and compare with renderer/data/arena_workload.toml: stale after any change to the
+    """Re-measure and compare with contracts/data/arena_workload.toml: stale after any change to the
     shaders, the scene or the tiers until `fidelity workload export` is run again."""
     _llvmpipe(gl)
     from renderer.workload_export import EXPORT_SIZE, WORKLOAD_FILE, export
@@ -105,7 +105,7 @@ def test_checked_in_workload_export_is_fresh(gl: moderngl.Context, tmp_path: Pat
     fresh = export(gl, tmp_path / "w.toml", EXPORT_SIZE)
     with WORKLOAD_FILE.open("rb") as fh:
         stored = tomllib.load(fh)
-    hint = "renderer/data/arena_workload.toml is stale: run `fidelity workload export`"
+    hint = "contracts/data/arena_workload.toml is stale: run `fidelity workload export`"
     assert [t["name"] for t in stored["tiers"]] == [t["name"] for t in fresh["tiers"]], hint  # type: ignore[index]
     for s, f in zip(stored["tiers"], fresh["tiers"], strict=True):  # type: ignore[arg-type]
         assert s["knobs"] == f["knobs"] and s["render_scale"] == f["render_scale"], (hint, s["name"])

@@ -9,10 +9,10 @@ from pathlib import Path
 import httpx
 from sqlalchemy import select
 
+from client.fleet import run_loop
 from device_profiles import get_profile
 from service import store
 from service.db import make_engine, session_factory
-from service.loop import run_loop
 from service.tables import GpuSettings
 from simulator.workload import game_workload
 

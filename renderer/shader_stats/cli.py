@@ -15,9 +15,7 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
-
-class UsageError(Exception):
-    """Bad input from the user: reported as one line and exit status 2."""
+from contracts.cli import UsageError
 
 
 @dataclass(frozen=True)

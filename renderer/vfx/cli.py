@@ -8,23 +8,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
-
-class UsageError(Exception):
-    """Bad input from the user: reported as one line and exit status 2."""
-
-
-@contextmanager
-def _progress(label: str, total: int) -> Iterator[Callable[[int], None]]:
-    from tqdm import tqdm
-
-    with tqdm(total=total, desc=label, file=sys.stderr, unit="step", leave=False, disable=None) as bar:
-        yield bar.update
+from contracts.cli import UsageError, progress, writable_dir
 
 
 def _checked(frames: int, size: int) -> None:
@@ -36,23 +23,12 @@ def _checked(frames: int, size: int) -> None:
         raise UsageError(f"--{exc}") from exc
 
 
-def _writable_dir(path: Path, flag: str) -> Path:
-    """The directory, created if missing; UsageError if it cannot be written."""
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"{flag} {path}: cannot create the directory ({exc.strerror or exc})") from exc
-    if not path.is_dir() or not os.access(path, os.W_OK | os.X_OK):
-        raise UsageError(f"{flag} {path}: not a writable directory")
-    return path
-
-
 def cmd_bake(args: argparse.Namespace) -> int:
     from renderer.vfx import bake  # scipy and the simulation load only when a command runs
 
     _checked(args.frames, args.size)
-    out = _writable_dir(Path(args.out), "--out")
-    with _progress(f"baking {args.frames} frames of {args.size} px", bake.bake_steps(args.frames)) as update:
+    out = writable_dir(Path(args.out), "--out")
+    with progress(f"baking {args.frames} frames of {args.size} px", bake.bake_steps(args.frames)) as update:
         book = bake.bake(args.frames, args.size, args.seed, progress=update)
     try:
         paths = bake.write(book, out)
@@ -74,7 +50,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if strip is not None:
         if strip.suffix.lower() != ".png":
             raise UsageError(f"--out {strip}: the strip is a PNG, name it *.png")
-        _writable_dir(strip.parent, "--out")
+        writable_dir(strip.parent, "--out")
     book = None
     if args.sheet:
         try:
@@ -85,7 +61,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         _checked(args.frames, args.size)
     frames = book.meta.frames if book else args.frames
     total = (0 if book else bake.bake_steps(frames)) + compare.compare_steps()
-    with _progress("comparing", total) as update:
+    with progress("comparing", total) as update:
         try:
             result = compare.compare(args.frames, args.size, args.seed, book=book, progress=update)
         except ValueError as exc:

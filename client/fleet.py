@@ -1,4 +1,4 @@
-"""The closed loop: simulated devices as real HTTP clients of the service.
+"""The closed loop: simulated devices as real HTTP clients of the service (no service import).
 
 Per round, every (GPU, install) fetches its settings at game start, plays a session with the
 `fidelity` governor starting from them, and posts its analytics; then the server recomputes."""
