@@ -108,7 +108,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from service.config import ServiceSettings
     from service.db import make_engine, session_factory, upgrade
     from service.seed import simulate_seeds, write_seeds
-    from service.tables import GpuSettings
     from simulator.workload import game_workload
 
     t0 = time.monotonic()
@@ -133,7 +132,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
             off = 2 if i + 2 < len(tiers) else -2
             store.change(s, sd.profile_id, tiers[i + off], sd.target_fps, "seed",
                          f"demo: deliberately seeded two tiers too {'high' if off > 0 else 'low'}")
-        seeded = {r.profile_id: r.tier for r in s.query(GpuSettings)}
+        seeded = {pid: c.tier for pid, c in store.all_current(s).items()}
     print(f"2. seeded {len(seeds)} GPUs from the simulator; mis-seeded on purpose: "
           + ", ".join(f"{sd.profile_id} ({sd.tier} -> {seeded[sd.profile_id]})" for sd in wrong))
 

@@ -6,7 +6,6 @@ from collections import defaultdict
 from datetime import datetime
 
 import numpy as np
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from service import store
@@ -20,10 +19,6 @@ from service.schemas import (
     TierDashboard,
     Totals,
 )
-from service.tables import GpuSettings, SessionReport, SettingsChange
-
-_COLUMNS = (SessionReport.profile_id, SessionReport.tier, SessionReport.install_id,
-            SessionReport.avg_fps, SessionReport.on_target, SessionReport.drain_pct_per_h)
 
 
 def _r(x: float | None) -> float | None:
@@ -51,13 +46,10 @@ def _stats(rows: list[tuple]) -> GroupStats:
 
 
 def build(s: Session, since: datetime | None) -> DashboardOut:
-    q = select(*_COLUMNS)
-    if since is not None:
-        q = q.where(SessionReport.received_at >= since)
-    rows = [tuple(r) for r in s.execute(q)]
-    settings = {r.profile_id: store.effective(r) for r in s.scalars(select(GpuSettings))}
+    rows = store.dashboard_rows(s, since)
+    settings = store.all_current(s)
     history: dict[str, list[ChangeOut]] = defaultdict(list)
-    for c in s.scalars(select(SettingsChange).order_by(SettingsChange.id)):
+    for c in store.history(s):
         history[c.profile_id].append(ChangeOut(version=c.version, from_tier=c.from_tier,
                                                to_tier=c.to_tier, target_fps=c.target_fps,
                                                reason=c.reason, at=c.at))

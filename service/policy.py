@@ -19,33 +19,32 @@ from __future__ import annotations
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
-from sqlalchemy import select, text
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
-from contracts.workload import Workload
 from service import store
 from service.config import ServiceSettings
-from service.tables import GpuSettings, SessionReport, SettingsChange
-from simulator.run import nominal_tier_costs
-from simulator.workload import game_workload
-
-_LOCK_KEY = 0x66696465  # advisory lock id of the policy run ("fide")
+from service.ladder import TierLadder
+from service.schemas import PolicyChangeOut, RecomputeOut
+from service.tables import SessionReport, SettingsChange
 
 
 @dataclass(frozen=True)
-class Decision:
+class PolicyDecision:
+    """A step the policy takes for one GPU (not a governor's per-tick `Decision`)."""
+
     profile_id: str
     to_tier: str
     reason: str
 
 
-def decide(row: GpuSettings, reports: list[SessionReport], cfg: ServiceSettings,
-           stepped_down_from: set[str], w: Workload, last_reason: str = "") -> Decision | None:
-    names = [t.name for t in w.tiers]
-    if row.tier not in names or len(reports) < cfg.policy_min_sessions:
+def decide(cur: store.Current, reports: list[SessionReport], cfg: ServiceSettings,
+           stepped_down_from: set[str], ladder: TierLadder,
+           last_reason: str = "") -> PolicyDecision | None:
+    names = list(ladder.names)
+    if cur.tier not in names or len(reports) < cfg.policy_min_sessions:
         return None
-    idx = names.index(row.tier)
-    target = row.target_fps
+    idx = names.index(cur.tier)
+    target = cur.target_fps
     margin = cfg.policy_margin * target
     n = len(reports)
 
@@ -64,14 +63,13 @@ def decide(row: GpuSettings, reports: list[SessionReport], cfg: ServiceSettings,
         why = (f"{miss:.0%} of {n} sessions missed {cfg.policy_margin:.1f}x{target} FPS"
                if miss >= cfg.policy_miss_fraction else
                f"mean battery drain {drain:.1f} %/h over {cfg.policy_max_drain_pct_per_h:.0f} %/h")
-        return Decision(row.profile_id, names[idx - 1], f"step down: {why} on {row.tier}")
+        return PolicyDecision(cur.profile_id, names[idx - 1], f"step down: {why} on {cur.tier}")
 
     if idx + 1 >= len(names) or names[idx + 1] in stepped_down_from:
         return None
     if n < cfg.policy_min_sessions * cfg.policy_up_min_sessions_factor:
         return None
-    costs = nominal_tier_costs()
-    ratio = costs[idx] / costs[idx + 1]
+    ratio = ladder.up_ratio(idx)  # the cost table of the workload the service was given
 
     def room(r: SessionReport) -> bool:
         went_up = r.final_tier is not None and r.final_tier in names and names.index(r.final_tier) > idx
@@ -81,39 +79,45 @@ def decide(row: GpuSettings, reports: list[SessionReport], cfg: ServiceSettings,
 
     up = sum(1 for r in reports if room(r)) / n
     if up >= cfg.policy_up_fraction and drain < 0.8 * cfg.policy_max_drain_pct_per_h:
-        return Decision(row.profile_id, names[idx + 1],
+        return PolicyDecision(cur.profile_id, names[idx + 1],
                         f"step up: {up:.0%} of {n} sessions had room for {names[idx + 1]} "
                         f"(drain {drain:.1f} %/h)")
     return None
 
 
 def recompute(
-    s: Session, cfg: ServiceSettings, now: datetime | None = None
+    s: Session, cfg: ServiceSettings, ladder: TierLadder, now: datetime | None = None
 ) -> tuple[int, list[SettingsChange]]:
     """Run the policy over every GPU; returns (GPUs examined, changes made). Caller commits."""
-    w = game_workload()
     now = now or datetime.now().astimezone()
-    if s.get_bind().dialect.name == "postgresql":
-        # several workers (or replicas) run the periodic recompute: one at a time, others skip
-        got = s.execute(text("SELECT pg_try_advisory_xact_lock(:k)"), {"k": _LOCK_KEY}).scalar()
-        if not got:
-            return 0, []
+    if not store.try_policy_lock(s):  # several workers (or replicas): one at a time, others skip
+        return 0, []
     changes = []
-    rows = list(s.scalars(select(GpuSettings).order_by(GpuSettings.profile_id)))
-    for row in rows:
-        if row.override_tier is not None:
+    rows = store.all_current(s)
+    for cur in rows.values():
+        if cur.override or cur.changed_at is None:
             continue
-        changed_at = row.changed_at if row.changed_at.tzinfo else row.changed_at.astimezone()
+        changed_at = cur.changed_at if cur.changed_at.tzinfo else cur.changed_at.astimezone()
         if now - changed_at < timedelta(seconds=cfg.policy_cooldown_s):
             continue
-        reports = list(s.scalars(select(SessionReport).where(
-            SessionReport.profile_id == row.profile_id,
-            SessionReport.settings_version == row.version)))
-        history = s.scalars(select(SettingsChange).where(
-            SettingsChange.profile_id == row.profile_id).order_by(SettingsChange.id)).all()
-        down_from = {c.from_tier for c in history
-                     if c.from_tier and c.reason.startswith("step down")}
-        d = decide(row, reports, cfg, down_from, w, history[-1].reason if history else "")
+        reports = store.for_version(s, cur.profile_id, cur.version)
+        hist = store.history(s, cur.profile_id)
+        down_from = {c.from_tier for c in hist if c.from_tier and c.reason.startswith("step down")}
+        d = decide(cur, reports, cfg, down_from, ladder, hist[-1].reason if hist else "")
         if d is not None:
-            changes.append(store.change(s, row.profile_id, d.to_tier, row.target_fps, "policy", d.reason))
+            changes.append(store.change(s, cur.profile_id, d.to_tier, cur.target_fps, "policy", d.reason))
     return len(rows), changes
+
+
+def run_recompute(factory: sessionmaker[Session], cfg: ServiceSettings, ladder: TierLadder,
+                  cache: store.SettingsCache | None = None) -> RecomputeOut:
+    """One policy run in its own transaction, as the admin endpoint and the periodic task do it."""
+    with factory() as s, s.begin():
+        examined, changes = recompute(s, cfg, ladder)
+        out = RecomputeOut(examined=examined, changed=[PolicyChangeOut(
+            profile=c.profile_id, version=c.version, from_tier=c.from_tier, to_tier=c.to_tier,
+            target_fps=c.target_fps, reason=c.reason, at=c.at or datetime.now().astimezone())
+            for c in changes])
+    if cache is not None:
+        cache.invalidate()
+    return out

@@ -12,7 +12,6 @@ from sqlalchemy.orm import Session
 from device_profiles import load_profiles
 from device_profiles.store import DEFAULT_ID
 from service import store
-from service.tables import GpuSettings
 from simulator.run import RunConfig, simulate_many, summarize
 
 
@@ -42,10 +41,10 @@ def write_seeds(s: Session, seeds: list[Seed], force: bool = False) -> int:
     """Store seeds; existing GPUs keep what the policy or an admin gave them unless `force`."""
     written = 0
     for sd in seeds:
-        row = s.get(GpuSettings, sd.profile_id)
+        row = store.learned(s, sd.profile_id)
         if row is not None and not force:
             continue
-        if row is not None and row.tier == sd.tier and row.target_fps == sd.target_fps:
+        if row == (sd.tier, sd.target_fps):
             continue
         store.change(s, sd.profile_id, sd.tier, sd.target_fps, "seed", sd.reason)
         written += 1

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from contracts.on_target import ON_TARGET_SLACK  # one definition of "on target" (frame rule)
 from simulator import power, rng
 from simulator.device_model import DeviceModel
 from simulator.governors.base import CONTROL_TICK_S, Decision, Governor, Observation
@@ -31,7 +32,6 @@ HEADROOM_SIGMA = 0.02
 HEADROOM_BASE_C = 25.0
 HIST_BIN_MS = 0.25
 HIST_BINS = 1600  # 0 .. 400 ms, the last bin collects the rest
-ON_TARGET_SLACK = 1.02
 
 
 @dataclass

@@ -52,7 +52,11 @@ def clear_caches() -> None:
 def nominal_tier_costs(workload_name: str = "arena") -> tuple[float, ...]:
     """Each tier's GPU time relative to the top tier on the studio's reference GPU: the cost
     table a game ships and its governor (and the server's policy) scale measured FPS by."""
-    w = game_workload(workload_name)
+    return workload_tier_costs(game_workload(workload_name))
+
+
+def workload_tier_costs(w: Workload) -> tuple[float, ...]:
+    """`nominal_tier_costs` of a workload given as such (a studio's file, a what-if variant)."""
     table = tier_table_ms(get_profile(REFERENCE_GPU), w, params())
     top = table[:, -1]
     return tuple(float(x / top[-1]) for x in top)

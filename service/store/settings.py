@@ -1,19 +1,15 @@
-"""Reads and writes of settings and reports (the only module that speaks SQL)."""
+"""Per-GPU settings: the rows in force, their change history, the cache every worker serves from."""
 
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
 from dataclasses import dataclass
 from datetime import datetime
 
 from sqlalchemy import select
-from sqlalchemy.dialects.postgresql import insert as pg_insert
-from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session, sessionmaker
 
-from service.schemas import SessionReportIn
-from service.tables import GpuSettings, SessionReport, SettingsChange
+from service.tables import GpuSettings, SettingsChange
 
 
 @dataclass(frozen=True)
@@ -24,13 +20,38 @@ class Current:
     version: int
     source: str
     override: bool
+    changed_at: datetime | None = None
 
 
 def effective(row: GpuSettings) -> Current:
     if row.override_tier is not None:
         return Current(row.profile_id, row.override_tier, row.override_target_fps or row.target_fps,
-                       row.version, "override", True)
-    return Current(row.profile_id, row.tier, row.target_fps, row.version, row.source, False)
+                       row.version, "override", True, row.changed_at)
+    return Current(row.profile_id, row.tier, row.target_fps, row.version, row.source, False,
+                   row.changed_at)
+
+
+def current(s: Session, profile_id: str) -> Current | None:
+    row = s.get(GpuSettings, profile_id)
+    return None if row is None else effective(row)
+
+
+def learned(s: Session, profile_id: str) -> tuple[str, int] | None:
+    """(tier, target FPS) the GPU has apart from any override."""
+    row = s.get(GpuSettings, profile_id)
+    return None if row is None else (row.tier, row.target_fps)
+
+
+def all_current(s: Session) -> dict[str, Current]:
+    return {r.profile_id: effective(r) for r in s.scalars(
+        select(GpuSettings).order_by(GpuSettings.profile_id))}
+
+
+def history(s: Session, profile_id: str | None = None) -> list[SettingsChange]:
+    q = select(SettingsChange).order_by(SettingsChange.id)
+    if profile_id is not None:
+        q = q.where(SettingsChange.profile_id == profile_id)
+    return list(s.scalars(q))
 
 
 class SettingsCache:
@@ -51,7 +72,7 @@ class SettingsCache:
     def refresh(self) -> None:
         now = time.monotonic()
         with self.factory() as s:
-            self._rows = {r.profile_id: effective(r) for r in s.scalars(select(GpuSettings))}
+            self._rows = all_current(s)
         self._loaded = now
 
     def peek(self, profile_id: str) -> Current | None:
@@ -96,45 +117,3 @@ def set_override(s: Session, profile_id: str, tier: str | None, target_fps: int 
     s.add(rec)
     s.flush()
     return rec
-
-
-def _drain(r: SessionReportIn) -> float | None:
-    if r.charging:
-        return None
-    return max(r.battery_start_pct - r.battery_end_pct, 0.0) * 3600.0 / r.duration_s
-
-
-def ingest(
-    s: Session, reports: Iterable[tuple[SessionReportIn, str]], on_target_slack: float
-) -> tuple[int, list[str]]:
-    """Insert reports, ignoring session ids already stored; returns (accepted, duplicates)."""
-    rows = []
-    seen: set[str] = set()
-    dup_in_batch: list[str] = []
-    for r, profile_id in reports:
-        if r.session_id in seen:
-            dup_in_batch.append(r.session_id)
-            continue
-        seen.add(r.session_id)
-        rows.append({
-            "session_id": r.session_id, "install_id": r.install_id, "gpu": r.gpu,
-            "profile_id": profile_id, "device_model": r.device_model, "tier": r.tier,
-            "settings_version": r.settings_version, "duration_s": r.duration_s,
-            "avg_fps": r.avg_fps, "target_fps": r.target_fps,
-            "histogram": r.frame_time_histogram.model_dump(),
-            "battery_start_pct": r.battery_start_pct, "battery_end_pct": r.battery_end_pct,
-            "charging": r.charging, "thermal": [t.model_dump() for t in r.thermal],
-            "final_tier": r.final_tier, "probe_fps": r.probe_fps, "drain_pct_per_h": _drain(r),
-            "on_target": r.avg_fps >= on_target_slack * r.target_fps,
-        })
-    if not rows:
-        return 0, dup_in_batch
-    dialect = s.get_bind().dialect.name
-    ins = pg_insert if dialect == "postgresql" else sqlite_insert
-    # one statement for every batch, executed over the rows ("insertmanyvalues"): compiling a
-    # fresh multi-row VALUES per batch cost two thirds of ingest CPU
-    stmt = (ins(SessionReport).on_conflict_do_nothing(index_elements=["session_id"])
-            .returning(SessionReport.session_id))
-    stored = set(s.scalars(stmt, rows).all())
-    dups = dup_in_batch + [r["session_id"] for r in rows if r["session_id"] not in stored]
-    return len(stored), dups

@@ -1,0 +1,104 @@
+"""What the routers depend on: the service's state (settings, database, caches, tier ladder), a
+database session, credentials (ingest key, admin token) and the GPU resolver. One module, as the
+FastAPI full-stack template keeps its `deps`."""
+
+from __future__ import annotations
+
+import hmac
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Annotated, Any
+
+from fastapi import Depends, HTTPException, Request, Security
+from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy.engine import Engine
+from sqlalchemy.orm import Session, sessionmaker
+
+from device_profiles import load_profiles
+from service import store
+from service.config import ServiceSettings
+from service.db import make_engine, session_factory
+from service.gpu_rules import resolve
+from service.ladder import TierLadder
+from simulator.workload import game_workload
+
+FALLBACK_TIER = "low"  # a GPU nobody has seeded yet: conservative until it is
+
+
+@dataclass
+class ServiceState:
+    cfg: ServiceSettings
+    engine: Engine
+    factory: sessionmaker[Session]
+    cache: store.SettingsCache
+    ladder: TierLadder
+    profile_ids: frozenset[str]
+    render_cache: Any = None  # the settings router's rendered bodies (routers/settings.py)
+
+    @classmethod
+    def build(cls, cfg: ServiceSettings) -> ServiceState:
+        engine = make_engine(cfg.database_url)
+        factory = session_factory(engine)
+        return cls(cfg, engine, factory, store.SettingsCache(factory, cfg.settings_cache_s),
+                   TierLadder.from_workload(game_workload()),
+                   frozenset(p.id for p in load_profiles()))
+
+    def resolve_gpu(self, gpu: str, device_model: str | None = None) -> tuple[str, str]:
+        """(profile id, how it matched) for a GL_RENDERER string or a profile id."""
+        if gpu in self.profile_ids:
+            return gpu, "exact"
+        r = resolve(gpu, device_model or "")
+        return r.profile_id, r.match
+
+
+def get_state(request: Request) -> ServiceState:
+    return request.app.state.service  # type: ignore[no-any-return]
+
+
+State = Annotated[ServiceState, Depends(get_state)]
+
+
+def db_session(state: State) -> Iterator[Session]:
+    with state.factory() as s:
+        yield s
+
+
+DbSession = Annotated[Session, Depends(db_session)]
+
+api_key_header = APIKeyHeader(
+    name="X-Api-Key", auto_error=False, scheme_name="ApiKey",
+    description="Ingest key (one of FIDELITY_API_KEYS). It ships inside every copy of the game, so "
+    "it identifies the game, not a trusted party: reports are checked for plausibility regardless.")
+admin_bearer = HTTPBearer(
+    auto_error=False, scheme_name="AdminToken",
+    description="`Authorization: Bearer <FIDELITY_ADMIN_TOKEN>`: the admin paths.")
+
+
+def _const_eq(given: str, expected: str) -> bool:
+    return hmac.compare_digest(given.encode(), expected.encode())
+
+
+def require_api_key(state: State, key: Annotated[str | None, Security(api_key_header)]) -> str:
+    """The key the request was made with (rate limits are kept per key)."""
+    if not state.cfg.api_keys:
+        raise HTTPException(403, "ingest is disabled: no API keys are configured (set FIDELITY_API_KEYS)")
+    if not key:
+        raise HTTPException(401, "missing X-Api-Key header")
+    for k in state.cfg.api_keys:
+        if _const_eq(key, k):
+            return k
+    raise HTTPException(403, "invalid API key")
+
+
+def _bearer(creds: HTTPAuthorizationCredentials | None) -> str:
+    if creds is None or creds.scheme.lower() != "bearer" or not creds.credentials:
+        raise HTTPException(401, "missing bearer token", headers={"WWW-Authenticate": "Bearer"})
+    return creds.credentials
+
+
+def require_admin(state: State,
+                  creds: Annotated[HTTPAuthorizationCredentials | None, Security(admin_bearer)]) -> None:
+    if not state.cfg.admin_token:
+        raise HTTPException(403, "admin is disabled: set FIDELITY_ADMIN_TOKEN")
+    if not _const_eq(_bearer(creds), state.cfg.admin_token):
+        raise HTTPException(403, "invalid admin token")
