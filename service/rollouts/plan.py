@@ -1,0 +1,83 @@
+"""The pre-registered plan of a rollout: fixed when the rollout starts, stored with it, and the only
+thing its decisions are judged by (no one tunes a threshold after seeing the data).
+
+Errors it bounds (one-sided, each at most `alpha`):
+- a false revert of a harmless change: the harm family is Bonferroni-split, the primary metric
+  (on-target share of installs) gets alpha/2 and each guardrail (slow-frame share, battery drain)
+  alpha/4, every one a group-sequential test with the plan's alpha spending over the looks;
+- a false promotion of a step *down* (quality given up for nothing): it needs an improvement in
+  on-target share or in drain, alpha/2 each;
+- an early promotion of a step *up* that is worse than the margins: on-target share, slow frames
+  and drain must each be shown within their margin (an intersection-union test: each at alpha).
+A step up that shows no harm by the horizon (or the deadline) is promoted: that is the change the
+policy asked for, and the evidence had its chance to object.
+
+Information: a two-sample comparison with n_control and n_canary installs carries as much as a
+balanced one with n = 2 n_control n_canary / (n_control + n_canary) installs per arm; the fraction
+is n / `horizon_installs` (1 at the horizon). Looks are taken when the fraction passes each of
+`looks` (a fixed-horizon test is `looks = (1.0,)`) and once more at the deadline.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Literal, Self
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from service.rollouts.sequential import Spending
+
+
+class RolloutPlan(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    ramp: tuple[float, ...] = Field(
+        (0.10, 0.50, 1.0), description="canary share of each stage: the first is the canary, the last 1")
+    control_evidence_share: float = Field(
+        0.5, gt=0.0, le=0.9,
+        description="share of installs (by hash, never canary before 100 %) whose sessions are the control")
+    alpha: float = Field(0.05, gt=0.0, lt=0.5, description="error budget of each decision (one-sided)")
+    spending: Spending = Field("obrien-fleming", description="alpha spending function over the looks")
+    looks: tuple[float, ...] = Field((0.25, 0.5, 0.75, 1.0),
+                                     description="information fractions of the planned looks")
+    horizon_installs: int = Field(200, ge=2, description="balanced-equivalent installs per arm at t = 1")
+    min_installs_per_arm: int = Field(20, ge=2, description="no look before each arm has this many")
+    max_days: float = Field(14.0, gt=0.0, description="the deadline: a final look, whatever the installs")
+    on_target_margin: float = Field(
+        0.05, gt=0.0, lt=1.0, description="on-target share a step up may lose and still promote early")
+    slow_frames_tolerance: float = Field(
+        0.01, gt=0.0, lt=1.0, description="slow-frame share (of frames) a change may add")
+    drain_tolerance_pct_per_h: float = Field(
+        3.0, gt=0.0, description="battery drain (%/h) a change may add")
+    trim: float = Field(0.2, ge=0.0, lt=0.5, description="trimmed share at each end (Yuen's test)")
+    max_sessions_per_install: int = Field(
+        16, ge=1, description="sessions of one install that count (each install is one unit)")
+
+    @model_validator(mode="after")
+    def _check(self) -> Self:
+        r = self.ramp
+        if not r or any(not 0.0 < x <= 1.0 for x in r) or any(b <= a for a, b in itertools.pairwise(r)):
+            raise ValueError("ramp must be increasing shares in (0, 1]")
+        if r[-1] != 1.0 or len(r) < 2:
+            raise ValueError("ramp must start at the canary share and end at 1.0")
+        if self.control_evidence_share > 1.0 - r[-2] + 1e-12:
+            raise ValueError("control_evidence_share must not overlap the last stage before 100 % "
+                             f"(at most {1.0 - r[-2]:g})")
+        lk = self.looks
+        if not lk or any(not 0.0 < x <= 1.0 for x in lk) or any(b <= a for a, b in itertools.pairwise(lk)):
+            raise ValueError("looks must be increasing information fractions in (0, 1]")
+        if lk[-1] != 1.0:
+            raise ValueError("the last look must be at the horizon (1.0)")
+        if self.horizon_installs < self.min_installs_per_arm:
+            raise ValueError("horizon_installs must be at least min_installs_per_arm")
+        return self
+
+    @property
+    def canary_share(self) -> float:
+        return self.ramp[0]
+
+    def next_share(self, share: float) -> float:
+        return next((x for x in self.ramp if x > share + 1e-12), 1.0)
+
+
+Direction = Literal["up", "down"]  # more quality (must not hurt) / less quality (must help)

@@ -1,0 +1,230 @@
+"""The pure core of staged rollouts: arm assignment, sequential boundaries, the two-sample
+statistics, per-install evidence and the decisions (no HTTP, no database)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+from scipy.stats import ttest_ind
+
+from contracts.frame_histogram import BUCKETS, FRAME_TIME_EDGES_MS
+from service.rollouts import assign
+from service.rollouts.evaluate import evaluate, information
+from service.rollouts.evidence import ArmSample, InstallEvidence, session_outcome
+from service.rollouts.plan import RolloutPlan
+from service.rollouts.sequential import boundaries, spent
+from service.rollouts.stats import proportions, trimmed
+
+TIERS = ("very-low", "low", "medium", "high", "ultra")
+
+
+# -- arms ---------------------------------------------------------------------------------------
+def test_an_install_keeps_its_arm_and_the_share_is_the_configured_one() -> None:
+    ids = [f"install-{i}" for i in range(20000)]
+    first = [assign.arm(i, "adreno-530", 7, 0.10) for i in ids]
+    assert first == [assign.arm(i, "adreno-530", 7, 0.10) for i in ids]  # every game start
+    share = first.count("canary") / len(ids)
+    assert abs(share - 0.10) < 4 * math.sqrt(0.1 * 0.9 / len(ids))
+
+
+def test_ramping_only_adds_canaries_and_each_rollout_draws_its_own() -> None:
+    ids = [f"i{i}" for i in range(20000)]
+    at10 = {i for i in ids if assign.arm(i, "mali-g52mp1", 1, 0.10) == "canary"}
+    at50 = {i for i in ids if assign.arm(i, "mali-g52mp1", 1, 0.50) == "canary"}
+    assert at10 <= at50 and abs(len(at50) / len(ids) - 0.5) < 0.02
+    other = {i for i in ids if assign.arm(i, "mali-g52mp1", 2, 0.10) == "canary"}
+    # independent draws overlap on about 10 % x 10 % of installs, not on the whole canary
+    assert len(at10 & other) / len(ids) < 0.02
+    other_gpu = {i for i in ids if assign.arm(i, "adreno-530", 1, 0.10) == "canary"}
+    assert len(at10 & other_gpu) / len(ids) < 0.02
+
+
+def test_no_install_id_is_control_and_control_evidence_is_never_canary_before_100() -> None:
+    assert assign.arm(None, "adreno-530", 1, 0.5) == "control"
+    assert assign.arm("", "adreno-530", 1, 0.5) == "control"
+    assert assign.arm("x", "adreno-530", 1, 1.0) == "canary"
+    for i in range(3000):
+        iid = f"i{i}"
+        ev = assign.evidence_arm(iid, "g", 3, 0.10, 0.5)
+        if ev == "control":
+            assert assign.arm(iid, "g", 3, 0.50) == "control"
+        if ev == "canary":
+            assert assign.arm(iid, "g", 3, 0.10) == "canary"
+
+
+# -- sequential boundaries ----------------------------------------------------------------------
+def test_obrien_fleming_spending_matches_the_published_boundaries() -> None:
+    """Lan-DeMets O'Brien-Fleming-type spending, 4 equally spaced looks, one-sided 0.025: 4.333,
+    2.963, 2.359, 2.014 (Jennison & Turnbull 2000, table 7.6; gsDesign's sfLDOF gives the same)."""
+    b = boundaries([0.25, 0.5, 0.75, 1.0], 0.025, "obrien-fleming")
+    assert b == pytest.approx([4.333, 2.963, 2.359, 2.014], abs=2e-3)
+    assert boundaries([1.0], 0.025) == pytest.approx([1.95996], abs=1e-4)  # a fixed horizon
+
+
+def test_boundaries_hold_the_error_rate_at_irregular_looks() -> None:
+    """Monte Carlo of Brownian paths observed at uneven fractions: the crossing rate is alpha
+    within 4 standard errors, for both spending functions, and a deadline spends the rest."""
+    rng = np.random.default_rng(11)
+    ts = np.array([0.13, 0.4, 0.45, 0.9])
+    n = 400_000
+    w = (rng.standard_normal((n, len(ts))) * np.sqrt(np.diff(np.r_[0.0, ts]))).cumsum(axis=1)
+    z = w / np.sqrt(ts)
+    tol = 4 * math.sqrt(0.05 * 0.95 / n)
+    for kind in ("obrien-fleming", "pocock"):
+        b = np.array(boundaries(ts, 0.05, kind))  # type: ignore[arg-type]
+        assert abs((z >= b).any(axis=1).mean() - spent(0.9, 0.05, kind)) < tol  # type: ignore[arg-type]
+        b = np.array(boundaries(ts, 0.05, kind, final=True))  # type: ignore[arg-type]
+        assert abs((z >= b).any(axis=1).mean() - 0.05) < tol
+    assert math.isinf(boundaries([0.001, 1.0], 0.05)[0])  # O'Brien-Fleming spends ~nothing that early
+
+
+def test_boundaries_refuse_non_increasing_fractions() -> None:
+    with pytest.raises(ValueError, match="increase"):
+        boundaries([0.5, 0.5], 0.05)
+    with pytest.raises(ValueError, match="increase"):
+        boundaries([0.5, 1.2], 0.05)
+
+
+# -- statistics ---------------------------------------------------------------------------------
+def test_two_proportions() -> None:
+    d = proportions(90, 100, 60, 100)
+    assert d.effect == pytest.approx(-0.30)
+    pooled = 0.75
+    assert d.se_null == pytest.approx(math.sqrt(pooled * (1 - pooled) * 0.02))
+    assert d.z(null_se=True) == pytest.approx(-0.30 / d.se_null)
+    same = proportions(50, 50, 20, 20)  # both at 100 %: no spread, no difference, no test
+    assert same.z(null_se=True) == 0.0 and same.se > 0.0  # Agresti-Caffo keeps an interval
+
+
+def test_yuen_matches_scipy_and_shrugs_off_outliers() -> None:
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(20, 3, 60), rng.normal(22, 3, 80)
+    d = trimmed(x, y)
+    assert d.z() == pytest.approx(ttest_ind(y, x, trim=0.2, equal_var=False).statistic, rel=1e-9)
+    y_bad = y.copy()
+    y_bad[:5] = 1e6  # five absurd installs (a fabricated drain) out of 80
+    assert abs(trimmed(x, y_bad).effect - d.effect) < 1.0
+    assert abs(float(np.mean(y_bad)) - float(np.mean(y))) > 1e4  # where a mean would have gone
+    with pytest.raises(ValueError, match="fewer than 2"):
+        trimmed(np.array([1.0]), y)
+
+
+# -- evidence -----------------------------------------------------------------------------------
+def _counts(ms: float, n: int) -> list[int]:
+    c = [0] * BUCKETS
+    c[max(i for i, e in enumerate(FRAME_TIME_EDGES_MS) if e <= ms)] = n
+    return c
+
+
+def test_a_session_that_left_its_tier_is_not_on_target() -> None:
+    ok = session_outcome(30.2, 30, "high", "high", TIERS, _counts(33.0, 1000), 20.0)
+    left = session_outcome(30.2, 30, "high", "medium", TIERS, _counts(33.0, 1000), 20.0)
+    slow = session_outcome(24.0, 30, "high", "high", TIERS, _counts(40.0, 1000), 20.0)
+    assert ok.on_target and not left.on_target and not slow.on_target
+    assert ok.slow_frames == 0 and slow.slow_frames == 1000
+    with pytest.raises(ValueError, match="buckets"):
+        session_outcome(30, 30, "high", None, TIERS, [1, 2, 3], None)
+
+
+def test_an_install_is_one_unit_however_much_it_plays() -> None:
+    good = session_outcome(30.2, 30, "high", "high", TIERS, _counts(33.0, 1000), 20.0)
+    bad = session_outcome(20.0, 30, "high", "high", TIERS, _counts(50.0, 1000), 90.0)
+    inst = InstallEvidence()
+    for _ in range(3):
+        inst = inst.add(good, max_sessions=4)
+    for _ in range(10):
+        inst = inst.add(bad, max_sessions=4)  # only one more counts
+    assert inst.sessions == 4 and inst.on_target and inst.drain == 20.0
+    heavy = InstallEvidence()
+    for _ in range(16):
+        heavy = heavy.add(bad, max_sessions=16)
+    light = [InstallEvidence().add(good, 16) for _ in range(9)]
+    arm = ArmSample.of([*light, heavy])
+    assert arm.n == 10 and arm.on_target.sum() == 9
+    p90 = arm.p90_ms()
+    assert p90 is not None and p90 <= 34.0  # nine installs at 33-34 ms outweigh one heavy player at 50 ms
+
+
+# -- decisions ----------------------------------------------------------------------------------
+def _arm(rng: np.random.Generator, n: int, on: float = 0.9, slow: float = 0.004,
+         drain: float = 20.0) -> ArmSample:
+    return ArmSample(rng.random(n) < on, np.clip(rng.normal(slow, 0.002, n), 0, 1),
+                     rng.normal(drain, 2.0, n), np.ones(BUCKETS))
+
+
+def test_a_harmful_change_is_reverted_at_the_first_look_with_its_statistics() -> None:
+    rng = np.random.default_rng(1)
+    plan = RolloutPlan()
+    d = evaluate(plan, "up", 0.1, _arm(rng, 150), _arm(rng, 60, on=0.2), [], days=2)
+    assert d.action == "revert" and d.share_to == 0.0 and d.look is not None and d.look.index == 1
+    m = {x.name: x for x in d.metrics}["on_target_share"]
+    assert m.harmful and m.z_harm >= m.boundary_harm > 2.0
+    assert m.effect < -0.5 and m.ci_low is not None and m.ci_high is not None and m.ci_high < 0
+    assert m.p_harm < 1e-6 and "on_target_share" in d.reason
+    json.dumps(d.to_json())  # the history and the dashboard store it as is
+
+
+def test_a_drain_guardrail_vetoes_a_change_that_holds_its_frame_rate() -> None:
+    rng = np.random.default_rng(2)
+    d = evaluate(RolloutPlan(), "up", 0.1, _arm(rng, 300), _arm(rng, 120, drain=30.0), [], days=3)
+    assert d.action == "revert"
+    harmed = [m.name for m in d.metrics if m.harmful]
+    assert harmed == ["drain_pct_per_h"]
+
+
+def test_a_harmless_step_up_waits_for_the_horizon_then_promotes() -> None:
+    rng = np.random.default_rng(4)
+    plan = RolloutPlan(horizon_installs=400)
+    c, k = _arm(rng, 250), _arm(rng, 70)
+    t = information(c.n, k.n, plan.horizon_installs)
+    d = evaluate(plan, "up", 0.1, c, k, [], days=2)
+    assert d.look is not None and d.look.info_fraction == pytest.approx(t)
+    assert d.action == "collect"  # O'Brien-Fleming: an early promotion needs overwhelming evidence
+    d2 = evaluate(plan, "up", 0.1, c, k, [t], days=2.5)
+    assert d2.action == "collect" and d2.look is None  # no new planned fraction passed
+    d3 = evaluate(plan, "up", 0.1, _arm(rng, 1500), _arm(rng, 600), [t], days=9)
+    assert d3.action == "promote" and d3.share_to == 1.0 and d3.look is not None and d3.look.final
+
+
+def test_overwhelming_evidence_of_no_harm_ramps_to_the_next_stage() -> None:
+    rng = np.random.default_rng(5)
+    plan = RolloutPlan(horizon_installs=20000)
+    d = evaluate(plan, "up", 0.1, _arm(rng, 20000, on=0.95), _arm(rng, 6000, on=0.95), [], days=4)
+    assert d.action == "promote" and d.share_to == 0.5 and d.look is not None and not d.look.final
+    assert all(m.promotes for m in d.metrics)
+
+
+def test_a_step_down_must_show_an_improvement() -> None:
+    rng = np.random.default_rng(6)
+    plan = RolloutPlan()
+    better = evaluate(plan, "down", 0.1, _arm(rng, 200, on=0.4), _arm(rng, 80, on=0.95), [], days=2)
+    assert better.action == "promote" and better.share_to == 0.5
+    assert "on_target_share" in better.reason
+    same = evaluate(plan, "down", 0.1, _arm(rng, 400), _arm(rng, 200), [0.5], days=15)
+    assert same.action == "revert" and same.look is not None and same.look.final
+    assert "no improvement" in same.reason
+
+
+def test_too_few_installs_collect_then_give_up_at_the_deadline() -> None:
+    rng = np.random.default_rng(7)
+    plan = RolloutPlan(min_installs_per_arm=30)
+    d = evaluate(plan, "up", 0.1, _arm(rng, 200), _arm(rng, 10), [], days=3)
+    assert d.action == "collect" and d.look is None and "30 per arm" in d.reason
+    d = evaluate(plan, "up", 0.1, _arm(rng, 200), _arm(rng, 10), [], days=14)
+    assert d.action == "revert" and "inconclusive" in d.reason
+
+
+def test_the_plan_refuses_what_it_cannot_honour() -> None:
+    with pytest.raises(ValidationError, match=r"end at 1\.0"):
+        RolloutPlan(ramp=(0.1, 0.5))
+    with pytest.raises(ValidationError, match="horizon"):
+        RolloutPlan(looks=(0.5, 0.8))
+    with pytest.raises(ValidationError, match="overlap"):
+        RolloutPlan(ramp=(0.1, 0.7, 1.0), control_evidence_share=0.5)
+    with pytest.raises(ValidationError):
+        RolloutPlan(alpha=0.0)
+    assert RolloutPlan().next_share(0.1) == 0.5 and RolloutPlan().next_share(0.5) == 1.0
