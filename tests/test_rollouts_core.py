@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 from pydantic import ValidationError
-from scipy.stats import ttest_ind
+from scipy.stats import norm, ttest_ind
 
 from contracts.frame_histogram import BUCKETS, FRAME_TIME_EDGES_MS
 from service.rollouts import assign
@@ -104,7 +104,11 @@ def test_yuen_matches_scipy_and_shrugs_off_outliers() -> None:
     rng = np.random.default_rng(3)
     x, y = rng.normal(20, 3, 60), rng.normal(22, 3, 80)
     d = trimmed(x, y)
-    assert d.z() == pytest.approx(ttest_ind(y, x, trim=0.2, equal_var=False).statistic, rel=1e-9)
+    ref = ttest_ind(y, x, trim=0.2, equal_var=False)
+    assert d.effect / d.se == pytest.approx(ref.statistic, rel=1e-9)
+    assert d.df == pytest.approx(ref.df, rel=1e-9)
+    # on the normal scale: the same one-sided tail as Yuen's t
+    assert norm.sf(d.z()) == pytest.approx(ref.pvalue / 2, rel=1e-6)
     y_bad = y.copy()
     y_bad[:5] = 1e6  # five absurd installs (a fabricated drain) out of 80
     assert abs(trimmed(x, y_bad).effect - d.effect) < 1.0

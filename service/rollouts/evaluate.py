@@ -93,10 +93,13 @@ class RolloutDecision:
 
 
 def information(n_control: int, n_canary: int, horizon: int) -> float:
-    """Information fraction: balanced-equivalent installs per arm over the horizon (capped at 1)."""
+    """Information fraction: balanced-equivalent installs per arm over the horizon, capped at 1 and
+    recorded to 0.01 (install counts only approximate the information, and the boundaries of nearby
+    fractions agree to the third decimal; rounding lets one computation serve many rollouts)."""
     if n_control <= 0 or n_canary <= 0:
         return 0.0
-    return min(2.0 * n_control * n_canary / (n_control + n_canary) / horizon, 1.0)
+    t = 2.0 * n_control * n_canary / (n_control + n_canary) / horizon
+    return min(max(round(t, 2), 0.01), 1.0)
 
 
 def _due(plan: RolloutPlan, t: float, looks_taken: Sequence[float]) -> bool:
@@ -109,7 +112,7 @@ def _metric(name: str, role: Literal["primary", "guardrail"], test: str, d: Diff
             promote_label: str) -> MetricResult:
     """`worse` = +1 when a larger value is worse (slow frames, drain), -1 when smaller (on target)."""
     z_h = worse * d.z(shift=worse * tol, null_se=null_se)
-    half = b_harm * d.se
+    half = d.t_quantile(b_harm) * d.se
     lo, hi = (d.effect - half, d.effect + half) if math.isfinite(half) else (math.nan, math.nan)
     if z_h >= b_harm:
         verdict = "worse" + (f" than the tolerance {tol:g}" if tol else "")
@@ -144,7 +147,7 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
         return RolloutDecision("collect", share, share,
                                f"collecting: information {t:.2f}, next look at {upcoming:g}")
     final = deadline or t >= 1.0
-    t = min(max(t, last + 0.01), 1.0)  # a deadline without new installs still gets its own look
+    t = round(min(max(t, last + 0.01), 1.0), 2)  # a deadline without new installs still gets a look
     fr = [*looks_taken, t]
     a = plan.alpha
 

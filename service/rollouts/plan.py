@@ -12,6 +12,12 @@ Errors it bounds (one-sided, each at most `alpha`):
 A step up that shows no harm by the horizon (or the deadline) is promoted: that is the change the
 policy asked for, and the evidence had its chance to object.
 
+Spending: Pocock type by default. A rollout is a safety watch more than an efficacy trial: a
+harmful change should be reverted at the first look that can see it. O'Brien-Fleming keeps its
+power for the horizon, and a small fleet that never reaches the horizon then waits for the deadline
+(bench/rollouts.py: a tier too high for adreno-330 on 400 installs was reverted after a median of
+14 days with O'Brien-Fleming, 2 with Pocock, both within alpha on the A/A runs).
+
 Information: a two-sample comparison with n_control and n_canary installs carries as much as a
 balanced one with n = 2 n_control n_canary / (n_control + n_canary) installs per arm; the fraction
 is n / `horizon_installs` (1 at the horizon). Looks are taken when the fraction passes each of
@@ -37,7 +43,7 @@ class RolloutPlan(BaseModel):
         0.5, gt=0.0, le=0.9,
         description="share of installs (by hash, never canary before 100 %) whose sessions are the control")
     alpha: float = Field(0.05, gt=0.0, lt=0.5, description="error budget of each decision (one-sided)")
-    spending: Spending = Field("obrien-fleming", description="alpha spending function over the looks")
+    spending: Spending = Field("pocock", description="alpha spending function over the looks")
     looks: tuple[float, ...] = Field((0.25, 0.5, 0.75, 1.0),
                                      description="information fractions of the planned looks")
     horizon_installs: int = Field(200, ge=2, description="balanced-equivalent installs per arm at t = 1")

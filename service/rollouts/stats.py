@@ -7,7 +7,10 @@
 - `trimmed`: Yuen's test of the difference of 20 % trimmed means with the Welch-style standard error
   from winsorized variances (Yuen 1974; Wilcox, "Introduction to Robust Estimation", 5.3). Robust
   to outliers: the top and bottom `trim` of each arm are cut, so a few absurd installs cannot move
-  it, and it still estimates a location shift (which a rank test does not, on skewed data).
+  it, and it still estimates a location shift (which a rank test does not, on skewed data). Its
+  statistic is t-distributed with Welch-Satterthwaite degrees of freedom; `Difference.z` maps it to
+  the normal scale (the z with the same tail probability), so that a sequential boundary, which is a
+  normal quantile, is not crossed more often than planned by small arms.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import norm
+from scipy.stats import t as student_t
 
 
 @dataclass(frozen=True)
@@ -28,14 +33,26 @@ class Difference:
     effect: float
     se: float
     se_null: float
+    df: float = math.inf  # degrees of freedom of (effect - shift) / se; inf: normal
 
     def z(self, shift: float = 0.0, null_se: bool = False) -> float:
-        """(effect - shift) / se; +-inf when there is no spread and the effect is not the shift."""
+        """(effect - shift) / se on the normal scale; +-inf when there is no spread and the effect
+        is not the shift."""
         se = self.se_null if null_se else self.se
         d = self.effect - shift
-        if se > 0.0:
-            return d / se
-        return 0.0 if abs(d) < 1e-12 else math.copysign(math.inf, d)
+        if se <= 0.0:
+            return 0.0 if abs(d) < 1e-12 else math.copysign(math.inf, d)
+        t = d / se
+        if math.isinf(self.df):
+            return t
+        # the normal quantile of the same tail (the smaller tail, for precision far out)
+        return float(-norm.isf(student_t.cdf(t, self.df)) if t < 0 else norm.isf(student_t.sf(t, self.df)))
+
+    def t_quantile(self, z: float) -> float:
+        """The multiple of `se` with the tail probability of normal `z` (for intervals)."""
+        if math.isinf(self.df) or not math.isfinite(z):
+            return z
+        return float(student_t.isf(norm.sf(z), self.df))
 
 
 def proportions(k_control: int, n_control: int, k_canary: int, n_canary: int) -> Difference:
@@ -55,8 +72,8 @@ def trimmed_mean(x: np.ndarray, trim: float = 0.2) -> float:
     return float(xs[g:len(xs) - g].mean())
 
 
-def _yuen_part(x: np.ndarray, trim: float) -> tuple[float, float]:
-    """(trimmed mean, squared standard error) of one arm."""
+def _yuen_part(x: np.ndarray, trim: float) -> tuple[float, float, int]:
+    """(trimmed mean, squared standard error, values left after trimming) of one arm."""
     xs = np.sort(np.asarray(x, dtype=float))
     n = len(xs)
     g = math.floor(trim * n)
@@ -65,7 +82,7 @@ def _yuen_part(x: np.ndarray, trim: float) -> tuple[float, float]:
         raise ValueError(f"{n} values leave fewer than 2 after trimming {trim:.0%} at each end")
     tm = float(xs[g:n - g].mean())
     w = np.clip(xs, xs[g], xs[n - g - 1])  # winsorized
-    return tm, float(np.var(w, ddof=1) * (n - 1) / (h * (h - 1)))
+    return tm, float(np.var(w, ddof=1) * (n - 1) / (h * (h - 1))), h
 
 
 def trimmed(control: np.ndarray, canary: np.ndarray, trim: float = 0.2) -> Difference:
@@ -73,7 +90,9 @@ def trimmed(control: np.ndarray, canary: np.ndarray, trim: float = 0.2) -> Diffe
     c0 = np.asarray(control, dtype=float)
     c1 = np.asarray(canary, dtype=float)
     c0, c1 = c0[~np.isnan(c0)], c1[~np.isnan(c1)]
-    m0, v0 = _yuen_part(c0, trim)
-    m1, v1 = _yuen_part(c1, trim)
+    m0, v0, h0 = _yuen_part(c0, trim)
+    m1, v1, h1 = _yuen_part(c1, trim)
     se = math.sqrt(v0 + v1)
-    return Difference(m0, m1, m1 - m0, se, se)
+    den = v0 * v0 / (h0 - 1) + v1 * v1 / (h1 - 1)
+    df = (v0 + v1) ** 2 / den if den > 0 else math.inf
+    return Difference(m0, m1, m1 - m0, se, se, df)
