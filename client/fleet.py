@@ -12,14 +12,14 @@ from dataclasses import dataclass, field
 import httpx
 import numpy as np
 
+from contracts.frame_histogram import FRAME_TIME_EDGES_MS
 from device_profiles.model import GpuProfile
 from simulator.engine import HIST_BIN_MS, DeviceRun
 from simulator.governors import Prior
 from simulator.run import RunConfig, simulate_many, summarize
 from simulator.workload import game_workload
 
-# frame-time bucket lower bounds, ms (Android Performance Tuner style: fine around the budgets)
-HIST_EDGES_MS = (0.0, 8.33, 12.5, 16.67, 20.0, 25.0, 33.33, 40.0, 50.0, 66.67, 100.0, 200.0)
+APP_VERSION = "fidelity-sim"  # the release the simulated installs play (settings are per release)
 
 
 @dataclass
@@ -36,9 +36,12 @@ def renderer_string(p: GpuProfile) -> str:
 
 
 def histogram(run: DeviceRun) -> dict[str, list]:
-    edges_bins = [round(e / HIST_BIN_MS) for e in HIST_EDGES_MS] + [len(run.hist)]
+    """The session's frame times in the service's fixed layout (its edges are multiples of the
+    simulator's 0.25 ms bins, so this is exact; the simulator's last bin, 400 ms and over, lands in
+    the 250-500 ms bucket)."""
+    edges_bins = [round(e / HIST_BIN_MS) for e in FRAME_TIME_EDGES_MS] + [len(run.hist)]
     counts = [int(run.hist[a:b].sum()) for a, b in itertools.pairwise(edges_bins)]
-    return {"edges_ms": list(HIST_EDGES_MS), "counts": counts}
+    return {"edges_ms": list(FRAME_TIME_EDGES_MS), "counts": counts}
 
 
 def thermal_samples(run: DeviceRun, every_s: int = 30) -> list[dict]:
@@ -74,7 +77,7 @@ def report(run: DeviceRun, cfg: RunConfig, served: dict, install: str, rnd: int)
         "final_tier": str(s["chosen_tier"]),
         "probe_fps": round(float(measured[served_idx]), 2) if served_idx in measured else None,
         "os": "simulated",
-        "app_version": "fidelity-sim",
+        "app_version": APP_VERSION,
     }
 
 
@@ -104,7 +107,8 @@ def run_loop(server: str, profiles: list[GpuProfile], rounds: int, installs: int
             served: dict[str, dict] = {}
             for p in profiles:
                 r = _call(client, "GET", "/v1/settings",
-                          params={"gpu": renderer_string(p), "device_model": p.device.name})
+                          params={"gpu": renderer_string(p), "device_model": p.device.name,
+                                  "app_version": APP_VERSION})
                 r.raise_for_status()
                 served[p.id] = r.json()
                 table[p.id].append(RoundRow(served[p.id]["tier"], served[p.id]["settings_version"],

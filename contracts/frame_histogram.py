@@ -5,7 +5,7 @@ Performance Tuner does the same; its default is 30 buckets over 6.54-60 ms). Our
 lower bounds are `FRAME_TIME_EDGES_MS` (the last bucket is open), 0.5 ms wide around the 60 FPS
 budget, 1 ms around 30 FPS, coarser where a frame is simply late. Every on-target boundary of
 `contracts.on_target` (8.5, 17 and 34 ms: the 120, 60 and 30 FPS budgets plus 2 %) is an edge, so
-the share of slow frames is exact; percentiles are interpolated linearly inside a bucket, so they
+the share of slow frames is exact; percentiles (the service interpolates linearly inside a bucket)
 are at most one bucket's width off (0.5 ms at 16-17 ms, 1 ms at 32-34 ms).
 
 A report may use another layout only if it *refines* this one: each of its buckets must lie inside
@@ -78,21 +78,3 @@ def mean_bounds_ms(counts: Sequence[int]) -> tuple[float, float]:
     lo = sum(c * FRAME_TIME_EDGES_MS[i] for i, c in enumerate(counts))
     hi = sum(c * bucket_bounds(i)[1] for i, c in enumerate(counts) if c)
     return lo / n, hi / n
-
-
-def percentile_ms(counts: Sequence[int], q: float) -> float | None:
-    """The `q` quantile (0..1) of frame time, linear inside its bucket; None without frames. In the
-    open last bucket the answer is its lower bound (a floor: "at least 500 ms")."""
-    total = sum(counts)
-    if total <= 0:
-        return None
-    rank = q * total
-    cum = 0.0
-    for i, c in enumerate(counts):
-        if c and cum + c >= rank:
-            lo, hi = bucket_bounds(i)
-            if hi == float("inf"):
-                return lo
-            return lo + (hi - lo) * max(rank - cum, 0.0) / c
-        cum += c
-    return FRAME_TIME_EDGES_MS[-1]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -17,6 +17,7 @@ from service.config import ServiceSettings, get_settings
 from service.deps import ServiceState
 from service.middleware import BodyLimit
 from service.policy import run_recompute
+from service.retention import maintain
 from service.routers import admin, analytics, dashboard, health, settings
 
 log = logging.getLogger("fidelity.service")
@@ -26,20 +27,32 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
     state = ServiceState.build(cfg or get_settings())
     cfg = state.cfg
 
-    async def _periodic() -> None:
+    async def _every(interval_s: float, job: Callable[[], object], what: str) -> None:
         while True:
-            await asyncio.sleep(cfg.recompute_interval_s)
+            await asyncio.sleep(interval_s)
             try:
-                await run_in_threadpool(run_recompute, state.factory, cfg, state.ladder, state.cache)
+                await run_in_threadpool(job)
             except Exception:  # keep the loop alive; the next run retries
-                log.exception("periodic recompute failed")
+                log.exception("periodic %s failed", what)
+
+    def _maintain() -> None:
+        maintain(state.engine, state.factory, cfg)
 
     @contextlib.asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
-        task = asyncio.create_task(_periodic()) if cfg.recompute_interval_s > 0 else None
+        try:  # partitions ahead before the first report; a failure here must not stop serving
+            await run_in_threadpool(_maintain)
+        except Exception:
+            log.exception("maintenance at start failed")
+        tasks = []
+        if cfg.recompute_interval_s > 0:
+            tasks.append(asyncio.create_task(_every(cfg.recompute_interval_s, lambda: run_recompute(
+                state.factory, cfg, state.ladder, state.cache), "recompute")))
+        if cfg.maintenance_interval_s > 0:
+            tasks.append(asyncio.create_task(_every(cfg.maintenance_interval_s, _maintain, "maintenance")))
         yield
-        if task is not None:
-            task.cancel()
+        for t in tasks:
+            t.cancel()
         state.engine.dispose()
 
     app = FastAPI(

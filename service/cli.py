@@ -38,8 +38,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
               file=sys.stderr)
     print(f"fidelity serve: http://{args.host}:{args.port}/docs  database {cfg.database_url}",
           file=sys.stderr)
+    from service.http_protocol import IMPORT_PATH
+
     uvicorn.run("service.app:create_app", factory=True, host=args.host, port=args.port,
-                workers=args.workers, log_level=args.log_level)
+                workers=args.workers, log_level=args.log_level, http=IMPORT_PATH)
     return 0
 
 
@@ -66,6 +68,57 @@ def cmd_settings_seed(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_db_maintain(args: argparse.Namespace) -> int:
+    from service.config import ServiceSettings
+    from service.db import make_engine, session_factory, upgrade
+    from service.retention import maintain
+
+    url = _database_url(args)
+    upgrade(url)
+    cfg = ServiceSettings(database_url=url)
+    engine = make_engine(url)
+    try:
+        r = maintain(engine, session_factory(engine), cfg)
+    finally:
+        engine.dispose()
+    out = {"created_partitions": [str(d) for d in r.created], "dropped_partitions": [str(d) for d in r.dropped],
+           "deleted_rows": r.deleted_rows, "expired_installs": r.expired_installs,
+           "kept_from": str(r.cutoff)}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"raw reports kept from {r.cutoff} ({cfg.raw_retention_days} days); partitions created: "
+              f"{len(r.created)}, dropped: {len(r.dropped)}; rows deleted: {r.deleted_rows}; "
+              f"installs withdrawn from the evidence: {r.expired_installs}")
+    return 0
+
+
+def cmd_analytics_rebuild(args: argparse.Namespace) -> int:
+    from service.config import ServiceSettings
+    from service.db import make_engine, session_factory, upgrade
+    from service.ladder import TierLadder
+    from service.rollups import rebuild
+    from simulator.workload import game_workload
+
+    url = _database_url(args)
+    upgrade(url)
+    cfg = ServiceSettings(database_url=url)
+    engine = make_engine(url)
+    t0 = time.monotonic()
+    try:
+        with session_factory(engine)() as s, s.begin():
+            r = rebuild(s, TierLadder.from_workload(game_workload()), cfg, chunk=args.chunk)
+    finally:
+        engine.dispose()
+    took = time.monotonic() - t0
+    if args.json:
+        print(json.dumps({"days": r.days, "reports": r.reports, "seconds": round(took, 2)}))
+    else:
+        print(f"rollups and evidence rebuilt from {r.reports:,} raw reports over {r.days} days "
+              f"in {took:.1f} s")
+    return 0
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -78,8 +131,11 @@ class BackgroundServer:
     def __init__(self, app: object, port: int) -> None:
         import uvicorn
 
+        from service.http_protocol import GuardedHttpToolsProtocol
+
         self.server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port,  # type: ignore[arg-type]
-                                                    log_level="warning", lifespan="on"))
+                                                    log_level="warning", lifespan="on",
+                                                    http=GuardedHttpToolsProtocol))
         self.thread = threading.Thread(target=self.server.run, daemon=True)
         self.url = f"http://127.0.0.1:{port}"
 
@@ -100,7 +156,7 @@ class BackgroundServer:
 def cmd_demo(args: argparse.Namespace) -> int:
     import httpx
 
-    from client.fleet import format_table, run_loop
+    from client.fleet import APP_VERSION, format_table, run_loop
     from device_profiles import load_profiles
     from device_profiles.store import DEFAULT_ID
     from service import store
@@ -138,7 +194,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     key, token = secrets.token_urlsafe(24), secrets.token_urlsafe(24)
     cfg = ServiceSettings(database_url=url, api_keys=[key], admin_token=token,
-                          policy_min_sessions=args.installs, policy_cooldown_s=0,
+                          policy_min_installs=args.installs, policy_cooldown_s=0,
                           recompute_interval_s=0)
     profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
     with BackgroundServer(create_app(cfg), _free_port()) as srv:
@@ -146,15 +202,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
               f"{args.installs} installs x {args.rounds} rounds of {args.minutes:g} simulated min")
         table = run_loop(srv.url, profiles, args.rounds, args.installs, args.minutes, args.seed,
                          key, token)
-        dash = httpx.get(f"{srv.url}/v1/dashboard", timeout=30).json()
+        dash = httpx.get(f"{srv.url}/v1/dashboard", params={"app_version": APP_VERSION},
+                         headers={"Authorization": f"Bearer {token}"}, timeout=30).json()
     print("\n4. per GPU and round: tier served, on-target %, battery drain %/h")
     print(format_table(table))
     path = out / "dashboard.json"
     path.write_text(json.dumps(dash, indent=2))
     t = dash["totals"]
     changed = [g for g in dash["gpus"] if len(g["changes"]) > 1]
-    print(f"\n5. dashboard: {t['sessions']} sessions from {t['devices']} devices on {t['gpus']} GPUs, "
-          f"{t['on_target_pct']} % on target; written to {path}")
+    print(f"\n5. dashboard ({APP_VERSION}): {t['sessions']} sessions, {t['install_days']} install-days on "
+          f"{t['gpus']} GPUs, {t['on_target_pct']} % on target, {t['slow_frame_pct']} % slow frames; "
+          f"written to {path}")
     for g in changed:
         print(f"   {g['profile']}: now {g['tier']} (v{g['settings_version']}); "
               + "; ".join(c["reason"] for c in g["changes"][1:]))
@@ -176,6 +234,21 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     up = dbsub.add_parser("upgrade", help="apply the schema migrations (Alembic) up to head")
     up.add_argument("--database-url", default=None)
     up.set_defaults(func=cmd_db_upgrade)
+
+    mt = dbsub.add_parser("maintain", help="partitions ahead (PostgreSQL) and retention of raw reports "
+                          "(FIDELITY_RAW_RETENTION_DAYS); the server also does it hourly")
+    mt.add_argument("--database-url", default=None, help="default: FIDELITY_DATABASE_URL or SQLite")
+    mt.add_argument("--json", action="store_true", help="print the result as JSON")
+    mt.set_defaults(func=cmd_db_maintain)
+
+    p = sub.add_parser("analytics", help="analytics maintenance")
+    asub = p.add_subparsers(dest="analytics_command", metavar="ACTION", required=True)
+    rb = asub.add_parser("rebuild", help="recompute the rollups and the policy's evidence from the raw "
+                         "reports kept (the ingest code path; rollups of older days are kept)")
+    rb.add_argument("--database-url", default=None, help="default: FIDELITY_DATABASE_URL or SQLite")
+    rb.add_argument("--chunk", type=int, default=20000, help="raw rows read at a time (default 20000)")
+    rb.add_argument("--json", action="store_true", help="print the result as JSON")
+    rb.set_defaults(func=cmd_analytics_rebuild)
 
     p = sub.add_parser("settings", help="per-GPU settings")
     ssub = p.add_subparsers(dest="settings_command", metavar="ACTION", required=True)

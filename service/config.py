@@ -25,16 +25,45 @@ class ServiceSettings(BaseSettings):
     settings_cache_s: float = Field(2.0, description="how stale a worker's settings may be")
     recompute_interval_s: float = Field(600.0, description="periodic policy run; 0 = off")
 
-    # policy thresholds
-    policy_min_sessions: int = 20
-    policy_margin: float = 1.3  # FPS the tier must hold over the target (the talk's 30 %)
-    policy_miss_fraction: float = 0.4  # share of sessions missing it that steps a tier down
-    policy_max_drain_pct_per_h: float = 50.0  # mean battery drain that steps a tier down
-    policy_up_fraction: float = 0.8  # share of sessions with room for the next tier to step up
-    policy_up_slack: float = 1.12  # extra margin a step up needs (as the fidelity governor's)
-    policy_up_min_session_s: float = 900.0  # only sessions this long prove sustained headroom
-    policy_up_min_sessions_factor: float = 2.0  # stepping up needs this many times more sessions
-    policy_cooldown_s: float = 3600.0  # minimum time between two changes of one GPU
+    # ingest: plausibility and rate limits (service.ingest, service.ratelimit)
+    min_report_s: float = Field(1.0, description="shortest session a report may describe, s")
+    max_drain_pct_per_h: float = Field(150.0, description="fastest plausible battery drain, %/h")
+    drain_min_session_s: float = Field(
+        300.0, description="shortest session whose battery drain is used (whole-percent gauges)")
+    rate_install_per_h: float = Field(60.0, description="reports per hour one install may post")
+    rate_install_burst: float = Field(120.0, description="reports one install may post at once")
+    rate_key_per_s: float = Field(2000.0, description="reports per second under one ingest key")
+    rate_key_burst: float = Field(50000.0, description="reports one ingest key may post at once")
+    rollups_at_ingest: bool = Field(
+        True, description="maintain rollups at ingest; off: raw rows only, then `analytics rebuild`")
+
+    # retention (service.store.partitions)
+    raw_retention_days: int = Field(30, ge=1, description="days raw reports are kept; rollups stay")
+    partitions_ahead_days: int = Field(7, ge=1, description="PostgreSQL: daily partitions made ahead")
+    maintenance_interval_s: float = Field(3600.0, description="partitions and retention; 0 = off")
+
+    # access (service.deps, service.http_protocol)
+    dashboard_token: str = Field("", description="bearer token that may read the dashboard "
+                                 "(the admin token may too); empty = admin token only")
+    max_header_bytes: int = Field(16384, description="request line and headers; more = 431")
+    header_timeout_s: float = Field(10.0, description="time to send the request line and headers")
+
+    # policy thresholds (after changing those marked *, run `fidelity analytics rebuild`)
+    policy_min_installs: int = Field(20, description="distinct installs before a GPU is judged")
+    policy_min_session_s: float = Field(60.0, description="* shortest session the policy counts, s")
+    policy_margin: float = 1.3  # * FPS the tier must hold over the target (the talk's 30 %)
+    policy_miss_fraction: float = 0.4  # share of installs whose median session missed: step down
+    policy_max_drain_pct_per_h: float = 50.0  # * median install drain over this: step down
+    policy_up_fraction: float = 0.8  # share of installs with room for the next tier to step up
+    policy_up_slack: float = 1.12  # * extra margin a step up needs (as the fidelity governor's)
+    policy_up_min_session_s: float = 900.0  # * only sessions this long prove sustained headroom
+    policy_up_min_sessions_factor: float = 2.0  # a step up needs this x min_installs long sessions
+    policy_cooldown_s: float = 3600.0  # minimum time between two changes of one GPU and release
+    policy_hysteresis_s: float = Field(
+        7 * 86400.0, description="after a step down, stepping back up needs stronger evidence "
+        "for this long (then the ordinary thresholds again)")
+    policy_hysteresis_up_fraction: float = 0.95  # share of installs with room, within it
+    policy_hysteresis_installs_factor: float = 2.0  # x the installs a step up needs, within it
 
     @field_validator("api_keys", "cors_origins", mode="before")
     @classmethod

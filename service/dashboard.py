@@ -1,76 +1,181 @@
-"""The analytics dashboard: totals, per GPU and per tier, from the stored session reports."""
+"""The analytics dashboard, from the daily rollups only (never the raw reports): totals, per GPU,
+per GPU and tier, per tier, per day; with the settings, the evidence the policy sees, and the
+history of every GPU. Two grouped reads of `rollup_daily`, whatever the number of reports.
+
+`build` is the one place the numbers come from: the JSON endpoint serves it, and any page that
+shows the analytics must render its output rather than aggregate again.
+"""
 
 from __future__ import annotations
 
 from collections import defaultdict
-from datetime import datetime
+from dataclasses import dataclass
+from datetime import UTC, date, datetime, timedelta
 
 import numpy as np
 from sqlalchemy.orm import Session
 
+from contracts.frame_histogram import FRAME_TIME_EDGES_MS
 from service import store
+from service.bins import DRAIN_COLUMNS, DRAIN_EDGES, FPS_COLUMNS, FPS_EDGES, FRAME_COLUMNS, quantile
+from service.rollups import DAILY_COLUMNS
 from service.schemas import (
     ChangeOut,
     DashboardOut,
+    DayPoint,
     DrainStats,
+    EvidenceOut,
     FpsStats,
+    FrameTimeStats,
     GpuDashboard,
-    GroupStats,
+    ReleaseSettingsOut,
     TierDashboard,
+    TierStats,
     Totals,
 )
+from service.tables import ALL_RELEASES
+
+SUMS = (*DAILY_COLUMNS, "installs")
+_I = {c: i for i, c in enumerate(SUMS)}
+_FT = slice(_I[FRAME_COLUMNS[0]], _I[FRAME_COLUMNS[-1]] + 1)
+_FPS = slice(_I[FPS_COLUMNS[0]], _I[FPS_COLUMNS[-1]] + 1)
+_DR = slice(_I[DRAIN_COLUMNS[0]], _I[DRAIN_COLUMNS[-1]] + 1)
+TREND = ("sessions", "installs", "on_target", "fps_sum", "drain_sum", "drain_n", "frames", "slow_frames")
+
+
+@dataclass(frozen=True)
+class Query:
+    """What the dashboard shows: UTC days `since`..`until` (None: every day kept), one release or
+    all, one GPU or all."""
+
+    since: date | None = None
+    until: date | None = None
+    app_version: str | None = None
+    profile: str | None = None
+
+    @classmethod
+    def make(cls, since: datetime | None = None, days: int | None = None, app_version: str | None = None,
+             profile: str | None = None, today: date | None = None) -> Query:
+        """`since` (any offset; naive = UTC) is normalised to UTC and taken from the start of its
+        day, as the rollups are per UTC day; `days` = the last N days, today included."""
+        today = today or datetime.now(UTC).date()
+        first = None
+        if since is not None:
+            first = (since if since.tzinfo else since.replace(tzinfo=UTC)).astimezone(UTC).date()
+        if days is not None:
+            d = today - timedelta(days=days - 1)
+            first = d if first is None else max(first, d)
+        return cls(first, today, app_version, profile)
 
 
 def _r(x: float | None) -> float | None:
-    return None if x is None else round(float(x), 2)
+    return None if x is None or not np.isfinite(x) else round(float(x), 2)
 
 
-def _stats(rows: list[tuple]) -> GroupStats:
-    fps = np.array([r[3] for r in rows], dtype=float)
-    drains = np.array([r[5] for r in rows if r[5] is not None], dtype=float)
-    on = [r[4] for r in rows]
-    return GroupStats(
-        sessions=len(rows),
-        devices=len({r[2] for r in rows}),
-        fps=FpsStats(
-            mean=_r(fps.mean()) if fps.size else None,
-            median=_r(np.median(fps)) if fps.size else None,
-            p10=_r(np.percentile(fps, 10)) if fps.size else None,
-        ),
-        on_target_pct=_r(100.0 * sum(on) / len(on)) if on else None,
+def _pct(a: float, b: float) -> float | None:
+    return _r(100.0 * a / b) if b else None
+
+
+def _stats(v: np.ndarray) -> dict:
+    sessions, frames = v[_I["sessions"]], v[_I["frames"]]
+    drain_n = v[_I["drain_n"]]
+    ft = [int(x) for x in v[_FT]]
+    return dict(
+        sessions=int(sessions),
+        install_days=int(v[_I["installs"]]),
+        hours=round(float(v[_I["duration_s"]]) / 3600.0, 2),
+        fps=FpsStats(mean=_r(v[_I["fps_sum"]] / sessions) if sessions else None,
+                     median=_r(quantile(FPS_EDGES, [int(x) for x in v[_FPS]], 0.5)),
+                     p10=_r(quantile(FPS_EDGES, [int(x) for x in v[_FPS]], 0.1))),
+        on_target_pct=_pct(v[_I["on_target"]], sessions),
         battery_drain_pct_per_h=DrainStats(
-            mean=_r(drains.mean()) if drains.size else None,
-            p90=_r(np.percentile(drains, 90)) if drains.size else None,
-        ),
+            mean=_r(v[_I["drain_sum"]] / drain_n) if drain_n else None,
+            p90=_r(quantile(DRAIN_EDGES, [int(x) for x in v[_DR]], 0.9))),
+        frame_time_ms=FrameTimeStats(
+            p50=_r(quantile(FRAME_TIME_EDGES_MS, ft, 0.5)), p90=_r(quantile(FRAME_TIME_EDGES_MS, ft, 0.9)),
+            p99=_r(quantile(FRAME_TIME_EDGES_MS, ft, 0.99)),
+            slow_frame_pct=_pct(v[_I["slow_frames"]], frames)),
+        frame_time_histogram=ft,
     )
 
 
-def build(s: Session, since: datetime | None) -> DashboardOut:
-    rows = store.dashboard_rows(s, since)
-    settings = store.all_current(s)
+def _day(day: date, t: np.ndarray) -> DayPoint:
+    s = t[0]
+    return DayPoint(day=day, sessions=int(s), installs=int(t[1]), on_target_pct=_pct(t[2], s),
+                    fps_mean=_r(t[3] / s) if s else None, drain_mean=_r(t[4] / t[5]) if t[5] else None,
+                    slow_frame_pct=_pct(t[7], t[6]))
+
+
+def _evidence(rel: str, version: int, e: dict[str, int]) -> EvidenceOut:
+    return EvidenceOut(app_version=rel, settings_version=version, installs=e["installs"],
+                       missed_pct=_pct(e["missed"], e["installs"]), long_installs=e["long_installs"],
+                       room_pct=_pct(e["room"], e["long_installs"]),
+                       drain_over_pct=_pct(e["drain_over"], e["drain_installs"]))
+
+
+def build(s: Session, q: Query | None = None) -> DashboardOut:
+    q = q or Query.make()
+    until = q.until or datetime.now(UTC).date()
+    tiers_rows = store.daily_sums(s, ("profile_id", "tier"), SUMS, q.since, until, q.app_version, q.profile)
+    day_rows = store.daily_sums(s, ("profile_id", "day"), TREND, q.since, until, q.app_version, q.profile)
+    rows = store.all_rows(s)
+    evidence = store.version_evidence(s, {c.version for c in rows.values()})
     history: dict[str, list[ChangeOut]] = defaultdict(list)
-    for c in store.history(s):
-        history[c.profile_id].append(ChangeOut(version=c.version, from_tier=c.from_tier,
-                                               to_tier=c.to_tier, target_fps=c.target_fps,
-                                               reason=c.reason, at=c.at))
-    by_gpu: dict[str, list[tuple]] = defaultdict(list)
-    by_tier: dict[str, list[tuple]] = defaultdict(list)
-    for r in rows:
-        by_gpu[r[0]].append(r)
-        by_tier[r[1]].append(r)
+    for c in store.history(s, q.profile):
+        if q.app_version is None or c.app_version in (q.app_version, ALL_RELEASES):
+            history[c.profile_id].append(ChangeOut(version=c.version, app_version=c.app_version,
+                                                   from_tier=c.from_tier, to_tier=c.to_tier,
+                                                   target_fps=c.target_fps, reason=c.reason, at=c.at))
+
+    per_tier: dict[str, dict[str, np.ndarray]] = defaultdict(dict)
+    for pid, tier, *vals in tiers_rows:
+        per_tier[pid][tier] = np.array([x or 0 for x in vals], dtype=np.float64)
+    per_day: dict[str, dict[date, np.ndarray]] = defaultdict(dict)
+    for pid, day, *vals in day_rows:
+        per_day[pid][day] = np.array([x or 0 for x in vals], dtype=np.float64)
+
+    releases: dict[str, list[store.Current]] = defaultdict(list)
+    for (pid, _), c in rows.items():
+        releases[pid].append(c)
+    pids = sorted(set(per_tier) | ({q.profile} if q.profile else set(releases)))
+    zero = np.zeros(len(SUMS))
     gpus = []
-    for pid in sorted(set(by_gpu) | set(settings)):
-        cur = settings.get(pid)
+    for pid in pids:
+        tiers = per_tier.get(pid, {})
+        total = sum(tiers.values(), zero)
+        cur = store.pick(rows, pid, q.app_version or ALL_RELEASES)
+        ev = [_evidence(rel, v, e) for (p, rel, v), e in sorted(evidence.items())
+              if p == pid and (q.app_version is None or rel == q.app_version)
+              and (c := store.pick(rows, pid, rel)) is not None and c.version == v]
         gpus.append(GpuDashboard(
             profile=pid,
-            tier=cur.tier if cur else None,
-            target_fps=cur.target_fps if cur else None,
-            settings_version=cur.version if cur else None,
+            tier=cur.tier if cur else None, target_fps=cur.target_fps if cur else None,
+            settings_version=cur.version if cur else None, source=cur.source if cur else None,
+            override=bool(cur and cur.override),
+            releases=[ReleaseSettingsOut(profile=c.profile_id, app_version=c.app_version, tier=c.tier,
+                                         target_fps=c.target_fps, settings_version=c.version,
+                                         source=c.source, override=c.override) for c in releases.get(pid, [])],
+            evidence=ev,
+            tiers=[TierStats(tier=t, **_stats(v)) for t, v in sorted(tiers.items())],
+            trend=[_day(d, t) for d, t in sorted(per_day.get(pid, {}).items())],
             changes=history.get(pid, []),
-            **_stats(by_gpu.get(pid, [])).model_dump(),
+            **_stats(total),
         ))
-    tiers = [TierDashboard(tier=t, **_stats(v).model_dump()) for t, v in sorted(by_tier.items())]
-    on = [r[4] for r in rows]
-    totals = Totals(sessions=len(rows), devices=len({r[2] for r in rows}), gpus=len(by_gpu),
-                    on_target_pct=_r(100.0 * sum(on) / len(on)) if on else None)
-    return DashboardOut(since=since, totals=totals, gpus=gpus, tiers=tiers)
+    fleet_tiers: dict[str, np.ndarray] = defaultdict(lambda: zero.copy())
+    for tiers in per_tier.values():
+        for t, v in tiers.items():
+            fleet_tiers[t] = fleet_tiers[t] + v
+    fleet_days: dict[date, np.ndarray] = defaultdict(lambda: np.zeros(len(TREND)))
+    for days in per_day.values():
+        for d, t in days.items():
+            fleet_days[d] = fleet_days[d] + t
+    total = sum(fleet_tiers.values(), zero)
+    totals = Totals(sessions=int(total[_I["sessions"]]), install_days=int(total[_I["installs"]]),
+                    gpus=len(per_tier), hours=round(float(total[_I["duration_s"]]) / 3600.0, 2),
+                    on_target_pct=_pct(total[_I["on_target"]], total[_I["sessions"]]),
+                    slow_frame_pct=_pct(total[_I["slow_frames"]], total[_I["frames"]]))
+    return DashboardOut(
+        since=q.since, until=until, app_version=q.app_version, frame_time_edges_ms=list(FRAME_TIME_EDGES_MS),
+        totals=totals, days=[_day(d, t) for d, t in sorted(fleet_days.items())],
+        gpus=gpus, tiers=[TierDashboard(tier=t, **_stats(v)) for t, v in sorted(fleet_tiers.items())],
+    )

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import hmac
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from datetime import date
 from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request, Security
@@ -19,10 +20,10 @@ from service import store
 from service.config import ServiceSettings
 from service.db import make_engine, session_factory
 from service.gpu_rules import resolve
+from service.ingest import UNKNOWN_DISPLAY_HZ
 from service.ladder import TierLadder
+from service.ratelimit import RateLimiter
 from simulator.workload import game_workload
-
-FALLBACK_TIER = "low"  # a GPU nobody has seeded yet: conservative until it is
 
 
 @dataclass
@@ -33,15 +34,28 @@ class ServiceState:
     cache: store.SettingsCache
     ladder: TierLadder
     profile_ids: frozenset[str]
+    refresh_hz: dict[str, int]  # per profile: the fastest display of its devices
+    limiter: RateLimiter
+    partition_days: set[date] = field(default_factory=set)  # days this worker knows exist
     render_cache: Any = None  # the settings router's rendered bodies (routers/settings.py)
 
     @classmethod
     def build(cls, cfg: ServiceSettings) -> ServiceState:
         engine = make_engine(cfg.database_url)
         factory = session_factory(engine)
+        profiles = load_profiles()
         return cls(cfg, engine, factory, store.SettingsCache(factory, cfg.settings_cache_s),
-                   TierLadder.from_workload(game_workload()),
-                   frozenset(p.id for p in load_profiles()))
+                   TierLadder.from_workload(game_workload()), frozenset(p.id for p in profiles),
+                   {p.id: max((d.refresh_hz for d in p.devices), default=60) for p in profiles},
+                   RateLimiter(cfg.rate_install_per_h, cfg.rate_install_burst, cfg.rate_key_per_s,
+                               cfg.rate_key_burst))
+
+    def display_hz(self, profile_id: str, kind: str) -> float:
+        """The fastest display a report of this profile can come from: the profile's devices when
+        the GPU string matched it exactly, else any phone's."""
+        if kind == "exact":
+            return float(self.refresh_hz.get(profile_id, UNKNOWN_DISPLAY_HZ))
+        return float(UNKNOWN_DISPLAY_HZ)
 
     def resolve_gpu(self, gpu: str, device_model: str | None = None) -> tuple[str, str]:
         """(profile id, how it matched) for a GL_RENDERER string or a profile id."""
@@ -72,6 +86,9 @@ api_key_header = APIKeyHeader(
 admin_bearer = HTTPBearer(
     auto_error=False, scheme_name="AdminToken",
     description="`Authorization: Bearer <FIDELITY_ADMIN_TOKEN>`: the admin paths.")
+reader_bearer = HTTPBearer(
+    auto_error=False, scheme_name="DashboardToken",
+    description="`Authorization: Bearer <FIDELITY_DASHBOARD_TOKEN>` (or the admin token): the dashboard.")
 
 
 def _const_eq(given: str, expected: str) -> bool:
@@ -102,3 +119,15 @@ def require_admin(state: State,
         raise HTTPException(403, "admin is disabled: set FIDELITY_ADMIN_TOKEN")
     if not _const_eq(_bearer(creds), state.cfg.admin_token):
         raise HTTPException(403, "invalid admin token")
+
+
+def require_reader(state: State,
+                   creds: Annotated[HTTPAuthorizationCredentials | None, Security(reader_bearer)]) -> None:
+    """The dashboard shows every GPU's settings history and statistics: a read token, or admin."""
+    tokens = [t for t in (state.cfg.dashboard_token, state.cfg.admin_token) if t]
+    if not tokens:
+        raise HTTPException(403, "the dashboard is disabled: set FIDELITY_DASHBOARD_TOKEN "
+                                 "(or FIDELITY_ADMIN_TOKEN)")
+    given = _bearer(creds)
+    if not any(_const_eq(given, t) for t in tokens):
+        raise HTTPException(403, "invalid dashboard token")

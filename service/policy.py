@@ -1,112 +1,140 @@
-"""The settings policy: learn each GPU's tier from the sessions played on its current settings.
+"""The settings policy: learn each GPU's tier, per release of the game, from the installs that
+played its settings in force. No single install, and no single report, can move it.
 
-Per GPU, only the reports of the settings version in force count (what was played on it). With
-at least `min_sessions` of them:
-- step DOWN one tier when a share >= `miss_fraction` of sessions missed the margin (delivered FPS
-  under the target, a client governor that had to leave the served tier, or an uncapped probe
-  under 1.3 x target), or when mean battery drain is over `max_drain_pct_per_h` (battery alone:
-  once in a row, since drain a lower tier did not cure is not the GPU's);
-- step UP one tier, slowly, only with `up_min_sessions_factor` times as many sessions, when a
-  share >= `up_fraction` of them showed room for the next tier (a probe predicting >= 1.3 x target
-  x `up_slack` there, by the tier cost table, or a client governor that stepped up) in sessions
-  of at least `up_min_session_s` (shorter ones end before the device is hot) and drain is well under the
-  limit, and never back into a tier this GPU was stepped down from;
-- never more often than once per `cooldown_s` per GPU. Overrides are left alone.
+Evidence is `version_evidence` (`service.rollups`): for the settings version a (GPU, release) is
+served, how many distinct installs played it and how each voted (its median session missed the
+margin or not, had room for the next tier or not, its mean drain). Evidence of one release never
+decides for another; evidence of an older settings version never decides for the current one.
+With at least `min_installs` distinct installs:
+- step DOWN one tier when a share >= `miss_fraction` of the installs missed, or when the median
+  install drains over `max_drain_pct_per_h` (battery alone: once in a row, since drain that a lower
+  tier did not cure is the display's and the CPU's, not the GPU's);
+- step UP one tier, slowly: at least `min_installs` installs with long sessions
+  (`up_min_session_s`, shorter ones end before the device is hot) and `up_min_sessions_factor` x
+  `min_installs` long sessions in all, a share >= `up_fraction` of them with room for the next tier,
+  and the median install's drain well under the limit (0.8 x). Into a tier this GPU and release
+  was stepped down from within `hysteresis_s`, the step needs stronger evidence
+  (`hysteresis_up_fraction`, `hysteresis_installs_factor` x the installs); after that, the ordinary
+  thresholds: a wrong step down is undone by honest data, it is not a ban;
+- never step up the fallback profile that serves unknown GPUs: whoever reported under it says
+  nothing about the next unknown GPU;
+- never more often than once per `cooldown_s` per (GPU, release). Overrides are left alone.
 """
 
 from __future__ import annotations
 
+from collections import defaultdict
 from dataclasses import dataclass
-from datetime import datetime, timedelta
+from datetime import UTC, datetime, timedelta
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from device_profiles.store import DEFAULT_ID
 from service import store
 from service.config import ServiceSettings
 from service.ladder import TierLadder
 from service.schemas import PolicyChangeOut, RecomputeOut
-from service.tables import SessionReport, SettingsChange
+from service.tables import SettingsChange
+
+BATTERY_REASON = "step down: median install drain"
 
 
 @dataclass(frozen=True)
 class PolicyDecision:
-    """A step the policy takes for one GPU (not a governor's per-tick `Decision`)."""
+    """A step the policy takes for one GPU and release (not a governor's per-tick `Decision`)."""
 
     profile_id: str
+    app_version: str
     to_tier: str
     reason: str
 
 
-def decide(cur: store.Current, reports: list[SessionReport], cfg: ServiceSettings,
-           stepped_down_from: set[str], ladder: TierLadder,
-           last_reason: str = "") -> PolicyDecision | None:
-    names = list(ladder.names)
-    if cur.tier not in names or len(reports) < cfg.policy_min_sessions:
+@dataclass(frozen=True)
+class Evidence:
+    installs: int = 0
+    missed: int = 0
+    long_installs: int = 0
+    room: int = 0
+    drain_installs: int = 0
+    drain_over: int = 0
+    drain_high: int = 0
+    sessions: int = 0
+    long_sessions: int = 0
+
+
+def decide(cur: store.Current, app_version: str, ev: Evidence, cfg: ServiceSettings, ladder: TierLadder,
+           history: list[SettingsChange], now: datetime) -> PolicyDecision | None:
+    """What to do with (GPU, release) on its current settings `cur`; `history` is that GPU and
+    release's changes, oldest first."""
+    names = ladder.names
+    if cur.tier not in names or ev.installs < cfg.policy_min_installs:
         return None
     idx = names.index(cur.tier)
     target = cur.target_fps
-    margin = cfg.policy_margin * target
-    n = len(reports)
-
-    def missed(r: SessionReport) -> bool:
-        left = r.final_tier is not None and r.final_tier in names and names.index(r.final_tier) < idx
-        return (not r.on_target) or left or (r.probe_fps is not None and r.probe_fps < margin)
-
-    miss = sum(1 for r in reports if missed(r)) / n
-    drains = [r.drain_pct_per_h for r in reports if r.drain_pct_per_h is not None]
-    drain = sum(drains) / len(drains) if drains else 0.0
-    # battery alone steps down once in a row: drain that a lower tier did not fix is the display's
-    # and the CPU's, and chasing it would strip the GPU of quality for nothing
-    battery_ok = not last_reason.startswith("step down: mean battery drain")
-    over_drain = drain > cfg.policy_max_drain_pct_per_h and battery_ok
+    miss = ev.missed / ev.installs
+    battery_ok = not (history and history[-1].reason.startswith(BATTERY_REASON))
+    over_drain = (ev.drain_installs >= cfg.policy_min_installs and 2 * ev.drain_over > ev.drain_installs
+                  and battery_ok)
     if idx > 0 and (miss >= cfg.policy_miss_fraction or over_drain):
-        why = (f"{miss:.0%} of {n} sessions missed {cfg.policy_margin:.1f}x{target} FPS"
-               if miss >= cfg.policy_miss_fraction else
-               f"mean battery drain {drain:.1f} %/h over {cfg.policy_max_drain_pct_per_h:.0f} %/h")
-        return PolicyDecision(cur.profile_id, names[idx - 1], f"step down: {why} on {cur.tier}")
+        if miss >= cfg.policy_miss_fraction:
+            why = f"step down: {miss:.0%} of {ev.installs} installs missed {cfg.policy_margin:.1f}x{target} FPS"
+        else:
+            why = (f"{BATTERY_REASON} over {cfg.policy_max_drain_pct_per_h:.0f} %/h "
+                   f"({ev.drain_over} of {ev.drain_installs} installs)")
+        return PolicyDecision(cur.profile_id, app_version, names[idx - 1], f"{why} on {cur.tier}")
 
-    if idx + 1 >= len(names) or names[idx + 1] in stepped_down_from:
+    if idx + 1 >= len(names) or cur.profile_id == DEFAULT_ID:
         return None
-    if n < cfg.policy_min_sessions * cfg.policy_up_min_sessions_factor:
+    up_to = names[idx + 1]
+    since = now - timedelta(seconds=cfg.policy_hysteresis_s)
+    recent_down = any(c.reason.startswith("step down") and c.from_tier == up_to and _aware(c.at) >= since
+                      for c in history)
+    need_installs = cfg.policy_min_installs * (cfg.policy_hysteresis_installs_factor if recent_down else 1)
+    need_share = cfg.policy_hysteresis_up_fraction if recent_down else cfg.policy_up_fraction
+    if (ev.long_installs < need_installs
+            or ev.long_sessions < cfg.policy_min_installs * cfg.policy_up_min_sessions_factor):
         return None
-    ratio = ladder.up_ratio(idx)  # the cost table of the workload the service was given
-
-    def room(r: SessionReport) -> bool:
-        went_up = r.final_tier is not None and r.final_tier in names and names.index(r.final_tier) > idx
-        probe_ok = r.probe_fps is not None and r.probe_fps * ratio >= margin * cfg.policy_up_slack
-        # a short session ends before the device is hot: it proves nothing about sustained room
-        return r.on_target and r.duration_s >= cfg.policy_up_min_session_s and (went_up or probe_ok)
-
-    up = sum(1 for r in reports if room(r)) / n
-    if up >= cfg.policy_up_fraction and drain < 0.8 * cfg.policy_max_drain_pct_per_h:
-        return PolicyDecision(cur.profile_id, names[idx + 1],
-                        f"step up: {up:.0%} of {n} sessions had room for {names[idx + 1]} "
-                        f"(drain {drain:.1f} %/h)")
+    up = ev.room / ev.long_installs
+    drain_ok = ev.drain_installs == 0 or 2 * ev.drain_high < ev.drain_installs
+    if up >= need_share and drain_ok:
+        after = f", stronger evidence: stepped down from {up_to} within the hysteresis" if recent_down else ""
+        return PolicyDecision(cur.profile_id, app_version, up_to,
+                              f"step up: {up:.0%} of {ev.long_installs} installs had room for {up_to}{after}")
     return None
+
+
+def _aware(t: datetime) -> datetime:
+    return t if t.tzinfo is not None else t.replace(tzinfo=UTC)
 
 
 def recompute(
     s: Session, cfg: ServiceSettings, ladder: TierLadder, now: datetime | None = None
 ) -> tuple[int, list[SettingsChange]]:
-    """Run the policy over every GPU; returns (GPUs examined, changes made). Caller commits."""
-    now = now or datetime.now().astimezone()
-    if not store.try_policy_lock(s):  # several workers (or replicas): one at a time, others skip
+    """Run the policy over every (GPU, release) with evidence on its settings in force; returns
+    (pairs examined, changes made). Caller commits. Reads one evidence row per settings version."""
+    now = now or datetime.now(UTC)
+    if not store.take_policy_lock(s):  # another run holds it (PostgreSQL: skip; SQLite: waited)
         return 0, []
-    changes = []
-    rows = store.all_current(s)
-    for cur in rows.values():
+    rows = store.all_rows(s)
+    evidence = store.version_evidence(s, {c.version for c in rows.values()})
+    history: dict[tuple[str, str], list[SettingsChange]] = defaultdict(list)
+    for c in store.history(s):
+        history[(c.profile_id, c.app_version)].append(c)
+    examined, changes = 0, []
+    for (pid, rel, version), votes in sorted(evidence.items()):
+        cur = store.pick(rows, pid, rel)
+        if cur is None or cur.version != version:
+            continue  # evidence of a version no longer (or never) served to this release
+        examined += 1
         if cur.override or cur.changed_at is None:
             continue
-        changed_at = cur.changed_at if cur.changed_at.tzinfo else cur.changed_at.astimezone()
-        if now - changed_at < timedelta(seconds=cfg.policy_cooldown_s):
+        if now - cur.changed_at < timedelta(seconds=cfg.policy_cooldown_s):
             continue
-        reports = store.for_version(s, cur.profile_id, cur.version)
-        hist = store.history(s, cur.profile_id)
-        down_from = {c.from_tier for c in hist if c.from_tier and c.reason.startswith("step down")}
-        d = decide(cur, reports, cfg, down_from, ladder, hist[-1].reason if hist else "")
+        d = decide(cur, rel, Evidence(**votes), cfg, ladder, history[(pid, rel)], now)
         if d is not None:
-            changes.append(store.change(s, cur.profile_id, d.to_tier, cur.target_fps, "policy", d.reason))
-    return len(rows), changes
+            changes.append(store.change(s, pid, d.to_tier, cur.target_fps, "policy", d.reason,
+                                        app_version=rel))
+    return examined, changes
 
 
 def run_recompute(factory: sessionmaker[Session], cfg: ServiceSettings, ladder: TierLadder,
@@ -115,8 +143,8 @@ def run_recompute(factory: sessionmaker[Session], cfg: ServiceSettings, ladder: 
     with factory() as s, s.begin():
         examined, changes = recompute(s, cfg, ladder)
         out = RecomputeOut(examined=examined, changed=[PolicyChangeOut(
-            profile=c.profile_id, version=c.version, from_tier=c.from_tier, to_tier=c.to_tier,
-            target_fps=c.target_fps, reason=c.reason, at=c.at or datetime.now().astimezone())
+            profile=c.profile_id, app_version=c.app_version, version=c.version, from_tier=c.from_tier,
+            to_tier=c.to_tier, target_fps=c.target_fps, reason=c.reason, at=c.at or datetime.now(UTC))
             for c in changes])
     if cache is not None:
         cache.invalidate()

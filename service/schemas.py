@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import math
-from datetime import datetime
+from datetime import date, datetime
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from contracts.frame_histogram import FRAME_TIME_EDGES_MS
+
 ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._:\-]{0,63}$"
+# a release of the game ("1.4.2", "2024.05-rc1"); never "*", which means every release
+APP_VERSION_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._+\-]{0,63}$"
 MatchKind = Literal["exact", "family", "default", "override"]
 
 
@@ -22,19 +26,26 @@ def _no_nul(v: str | None) -> str | None:
 class SettingsOut(BaseModel):
     gpu: str = Field(description="the GL_RENDERER string asked for")
     profile: str = Field(description="the GPU profile it resolved to")
-    match: MatchKind
-    tier: str
-    knobs: dict[str, str | int | float | bool]
-    target_fps: int
-    settings_version: int
+    match: MatchKind = Field(description="how: exact, family (nearest known GPU), default (unknown "
+                             "GPU: the conservative fallback profile) or override (an admin pin)")
+    tier: str = Field(description="the quality tier to play")
+    knobs: dict[str, str | int | float | bool] = Field(description="the tier's renderer settings")
+    target_fps: int = Field(description="frame rate to cap at, FPS")
+    settings_version: int = Field(description="report it back with the session (0: nothing "
+                                  "stored for this GPU yet, the fallback tier)")
     source: Literal["seed", "policy", "override", "default"]
+    app_version: str = Field("", description="the release these settings were chosen for "
+                             "('*': every release without its own settings)")
 
 
 class Histogram(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    edges_ms: list[float] = Field(min_length=1, max_length=64,
-                                  description="bucket lower bounds, increasing; the last bucket is open")
-    counts: list[int] = Field(min_length=1, max_length=64)
+    edges_ms: list[float] = Field(
+        min_length=1, max_length=64,
+        description="bucket lower bounds in milliseconds of frame time, increasing; the last bucket "
+        "is open. The service's fixed layout (or one that refines it): "
+        + ", ".join(f"{e:g}" for e in FRAME_TIME_EDGES_MS))
+    counts: list[int] = Field(min_length=1, max_length=64, description="frames per bucket")
 
     @model_validator(mode="after")
     def _shape(self) -> Histogram:
@@ -51,33 +62,55 @@ class Histogram(BaseModel):
 
 class ThermalSample(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    t_s: float = Field(ge=0, le=86400)
-    headroom: float = Field(ge=0, le=100, description="Android getThermalHeadroom; 1.0 = severe")
+    t_s: float = Field(ge=0, le=86400, description="seconds since the session started")
+    headroom: float = Field(ge=0, le=100, description="Android getThermalHeadroom (dimensionless; "
+                            "1.0 = severe throttling)")
     status: int = Field(ge=0, le=6, description="Android thermal status 0 (none) .. 6 (shutdown)")
 
 
+REPORT_EXAMPLE = {
+    "session_id": "s-000042", "install_id": "install-7f3a", "gpu": "Adreno (TM) 530",
+    "device_model": "Samsung Galaxy S7 (Snapdragon 820)", "tier": "high", "settings_version": 3,
+    "duration_s": 900.0, "avg_fps": 30.0, "target_fps": 30,
+    "frame_time_histogram": {"edges_ms": list(FRAME_TIME_EDGES_MS),
+                             "counts": [0] * 22 + [40, 26800, 160] + [0] * 11},
+    "battery_start_pct": 90.0, "battery_end_pct": 84.0, "charging": False,
+    "thermal": [{"t_s": 60.0, "headroom": 0.6, "status": 0}],
+    "final_tier": "high", "probe_fps": 44.5, "os": "Android 13", "app_version": "1.4.2",
+}
+
+
 class SessionReportIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    session_id: str = Field(pattern=ID_PATTERN)
-    install_id: str = Field(pattern=ID_PATTERN)
+    """One played session. Checked for plausibility across fields (see the 422 answer): the tier,
+    target and settings_version must be what the server served this GPU; avg_fps must agree with
+    the histogram and the display; the battery may not rise unless charging."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [REPORT_EXAMPLE]})
+    session_id: str = Field(pattern=ID_PATTERN, description="the install's own id of the session "
+                            "(ids are scoped per install; a retry reuses it)")
+    install_id: str = Field(pattern=ID_PATTERN, description="stable id of the game installation")
     gpu: str = Field(max_length=256, description="GL_RENDERER as the device reports it")
-    device_model: str = Field(max_length=128)
+    device_model: str = Field(max_length=128, description="device model (Build.MODEL or marketing name)")
     tier: str = Field(max_length=32, description="the tier the session was served")
-    settings_version: int = Field(ge=0, le=10**9)
-    duration_s: float = Field(gt=0, le=86400)
-    avg_fps: float = Field(ge=0, le=1000)
-    target_fps: int = Field(gt=0, le=240)
-    frame_time_histogram: Histogram
-    battery_start_pct: float = Field(ge=0, le=100)
-    battery_end_pct: float = Field(ge=0, le=100)
-    charging: bool
-    thermal: list[ThermalSample] = Field(default_factory=list, max_length=10000)
+    settings_version: int = Field(ge=0, le=10**9, description="settings_version of the settings "
+                                  "answer the session started from")
+    duration_s: float = Field(gt=0, le=86400, description="session length, seconds")
+    avg_fps: float = Field(ge=0, le=1000, description="frames presented / duration, FPS")
+    target_fps: int = Field(gt=0, le=240, description="the target served (the frame cap), FPS")
+    frame_time_histogram: Histogram = Field(description="frame times of every frame of the session")
+    battery_start_pct: float = Field(ge=0, le=100, description="battery level at start, percent")
+    battery_end_pct: float = Field(ge=0, le=100, description="battery level at end, percent")
+    charging: bool = Field(description="plugged in at any time during the session")
+    thermal: list[ThermalSample] = Field(default_factory=list, max_length=10000,
+                                         description="thermal samples over the session")
     # optional extras
-    final_tier: str | None = Field(None, max_length=32, description="the tier the session ended on")
+    final_tier: str | None = Field(None, max_length=32, description="the tier the session ended on "
+                                   "(the client's governor may have left the served one)")
     probe_fps: float | None = Field(None, ge=0, le=1000,
-                                    description="uncapped FPS the client measured at the served tier")
-    os: str | None = Field(None, max_length=64)
-    app_version: str | None = Field(None, max_length=64)
+                                    description="uncapped FPS the client measured at the served tier, FPS")
+    os: str | None = Field(None, max_length=64, description="OS version")
+    app_version: str | None = Field(None, pattern=APP_VERSION_PATTERN, description="the game's release; "
+                                    "evidence of one release never decides for another (absent: '')")
 
     @field_validator("avg_fps", "duration_s", "battery_start_pct", "battery_end_pct")
     @classmethod
@@ -93,17 +126,20 @@ class SessionReportIn(BaseModel):
 
 
 class SessionBatchIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    sessions: list[SessionReportIn] = Field(min_length=1)
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"sessions": [REPORT_EXAMPLE]}]})
+    sessions: list[SessionReportIn] = Field(min_length=1, description="stored whole or not at all")
 
 
 class IngestOut(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [{"accepted": 1, "duplicates": []}]})
     accepted: int = Field(description="reports stored by this request")
-    duplicates: list[str] = Field(description="session ids already stored (nothing stored twice)")
+    duplicates: list[str] = Field(description="session ids this install already stored with the same "
+                                  "content (a retry: nothing stored twice)")
 
 
 class OverrideIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"tier": "medium", "target_fps": 30, "reason": "1.4.2 hitches on this GPU"}]})
     tier: str = Field(max_length=32)
     target_fps: Literal[30, 60]
     reason: str = Field("manual override", max_length=300)
@@ -116,6 +152,7 @@ class OverrideIn(BaseModel):
 
 class ChangeOut(BaseModel):
     version: int
+    app_version: str = Field(description="the release the change applies to ('*': every release)")
     from_tier: str | None
     to_tier: str
     target_fps: int
@@ -124,7 +161,11 @@ class ChangeOut(BaseModel):
 
 
 class GpuSettingsOut(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"profile": "adreno-530", "app_version": "*", "tier": "high", "target_fps": 30,
+         "settings_version": 4, "source": "override", "override": True}]})
     profile: str
+    app_version: str = Field(description="the release ('*': every release without its own)")
     tier: str
     target_fps: int
     settings_version: int
@@ -137,34 +178,91 @@ class PolicyChangeOut(ChangeOut):
 
 
 class RecomputeOut(BaseModel):
-    examined: int = Field(description="GPUs whose sessions were looked at")
+    model_config = ConfigDict(json_schema_extra={"examples": [{"examined": 51, "changed": [{
+        "profile": "adreno-320", "app_version": "1.4.2", "version": 5, "from_tier": "high",
+        "to_tier": "medium", "target_fps": 30, "at": "2025-01-01T12:00:00Z",
+        "reason": "step down: 75% of 24 installs missed 1.3x30 FPS on high"}]}]})
+    examined: int = Field(description="(GPU, release) pairs with evidence on their settings in force")
     changed: list[PolicyChangeOut]
 
 
+# -- the dashboard ------------------------------------------------------------------------------
+
 class FpsStats(BaseModel):
-    mean: float | None
-    median: float | None
-    p10: float | None
+    mean: float | None = Field(description="mean of the sessions' average FPS")
+    median: float | None = Field(description="median session, FPS (2-FPS bins, interpolated)")
+    p10: float | None = Field(description="10th percentile session, FPS")
 
 
 class DrainStats(BaseModel):
-    mean: float | None
-    p90: float | None
+    mean: float | None = Field(description="mean battery drain, %/h (sessions of 5 min or more)")
+    p90: float | None = Field(description="90th percentile session drain, %/h (4 %/h bins)")
+
+
+class FrameTimeStats(BaseModel):
+    p50: float | None = Field(description="median frame time over every frame, ms")
+    p90: float | None = Field(description="90th percentile frame time, ms")
+    p99: float | None = Field(description="99th percentile frame time, ms (interpolated inside the "
+                              "fixed buckets: at most one bucket's width off)")
+    slow_frame_pct: float | None = Field(description="share of frames over the target's frame time "
+                                         "(plus the on-target slack), percent")
 
 
 class GroupStats(BaseModel):
     sessions: int
-    devices: int
+    install_days: int = Field(description="distinct installs per day, summed over the days (an "
+                              "install that played on three days counts three times)")
+    hours: float = Field(description="hours played")
     fps: FpsStats
-    on_target_pct: float | None
+    on_target_pct: float | None = Field(description="sessions whose average FPS was on target, percent")
     battery_drain_pct_per_h: DrainStats
+    frame_time_ms: FrameTimeStats
+    frame_time_histogram: list[int] = Field(description="frames per bucket of the fixed layout "
+                                            "(`frame_time_edges_ms` of the dashboard)")
+
+
+class DayPoint(BaseModel):
+    day: date
+    sessions: int
+    installs: int = Field(description="distinct installs that day")
+    on_target_pct: float | None
+    fps_mean: float | None
+    drain_mean: float | None = Field(description="%/h")
+    slow_frame_pct: float | None
+
+
+class TierStats(GroupStats):
+    tier: str
+
+
+class ReleaseSettingsOut(GpuSettingsOut):
+    pass
+
+
+class EvidenceOut(BaseModel):
+    """What the policy sees of one (GPU, release) on its settings in force."""
+
+    app_version: str
+    settings_version: int
+    installs: int = Field(description="distinct installs with a session long enough to count")
+    missed_pct: float | None = Field(description="installs whose median session missed, percent")
+    long_installs: int = Field(description="installs with a session long enough to prove room")
+    room_pct: float | None = Field(description="of those, with room for the next tier, percent")
+    drain_over_pct: float | None = Field(description="installs whose mean drain is over the limit, percent")
 
 
 class GpuDashboard(GroupStats):
     profile: str
-    tier: str | None
+    tier: str | None = Field(description="settings served (to the release asked for, else to "
+                             "releases without their own)")
     target_fps: int | None
     settings_version: int | None
+    source: str | None
+    override: bool
+    releases: list[ReleaseSettingsOut] = Field(description="every settings row of this GPU")
+    evidence: list[EvidenceOut]
+    tiers: list[TierStats]
+    trend: list[DayPoint]
     changes: list[ChangeOut]
 
 
@@ -174,13 +272,38 @@ class TierDashboard(GroupStats):
 
 class Totals(BaseModel):
     sessions: int
-    devices: int
-    gpus: int
+    install_days: int
+    gpus: int = Field(description="GPUs with sessions in the window")
+    hours: float
     on_target_pct: float | None
+    slow_frame_pct: float | None
 
 
 class DashboardOut(BaseModel):
-    since: datetime | None
+    since: date | None = Field(description="first UTC day included (rollups are per UTC day)")
+    until: date = Field(description="last UTC day included")
+    app_version: str | None = Field(description="the release filtered on, if any")
+    frame_time_edges_ms: list[float] = Field(description="lower bounds of the frame-time buckets, ms")
     totals: Totals
+    days: list[DayPoint]
     gpus: list[GpuDashboard]
     tiers: list[TierDashboard]
+
+
+class ErrorOut(BaseModel):
+    detail: str | list[dict] = Field(description="what was wrong")
+
+
+class RefusalOut(BaseModel):
+    session_id: str
+    reason: str
+
+
+class ImplausibleOut(BaseModel):
+    detail: str
+    refusals: list[RefusalOut] = Field(description="every refused report and why")
+
+
+class ConflictOut(BaseModel):
+    detail: str
+    conflicts: list[str] = Field(description="session ids that already hold a different report")

@@ -3,6 +3,7 @@ on a fresh SQLite file or a fresh PostgreSQL database of the machine's server (1
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import socket
@@ -20,6 +21,7 @@ import psycopg
 PG_ADMIN = os.environ.get("FIDELITY_TEST_PG", "host=127.0.0.1 port=5432 user=postgres dbname=postgres")
 API_KEY = "test-key-0123456789"
 ADMIN_TOKEN = "test-admin-token-0123456789"
+DASHBOARD_TOKEN = "test-dashboard-token-0123456789"
 FIDELITY = str(Path(sys.executable).with_name("fidelity"))
 
 
@@ -102,10 +104,14 @@ def base_env(**extra: str) -> dict[str, str]:
     env = {
         "FIDELITY_API_KEYS": f"{API_KEY},second-key",
         "FIDELITY_ADMIN_TOKEN": ADMIN_TOKEN,
-        "FIDELITY_POLICY_MIN_SESSIONS": "4",
+        "FIDELITY_DASHBOARD_TOKEN": DASHBOARD_TOKEN,
+        "FIDELITY_POLICY_MIN_INSTALLS": "4",
         "FIDELITY_POLICY_COOLDOWN_S": "0",
         "FIDELITY_RECOMPUTE_INTERVAL_S": "0",
         "FIDELITY_SETTINGS_CACHE_S": "0",
+        # the tests post many reports from few installs; tests/test_service_ingest.py sets real limits
+        "FIDELITY_RATE_INSTALL_PER_H": "1e9",
+        "FIDELITY_RATE_INSTALL_BURST": "1e9",
     }
     env.update(extra)
     return env
@@ -129,38 +135,81 @@ def seed_database(url: str) -> None:
     engine.dispose()
 
 
-def session_report(session_id: str, **over: object) -> dict[str, object]:
+def histogram_for(avg_fps: float, duration_s: float) -> dict[str, list]:
+    """A frame-time histogram consistent with `avg_fps` over `duration_s`: every frame in the
+    bucket of the mean frame time (the service checks frames and mean against avg_fps)."""
+    from contracts.frame_histogram import BUCKETS, FRAME_TIME_EDGES_MS
+
+    counts = [0] * BUCKETS
+    if avg_fps > 0:
+        mean = 1000.0 / avg_fps
+        i = max(k for k, e in enumerate(FRAME_TIME_EDGES_MS) if e <= mean)
+        counts[i] = round(avg_fps * duration_s)
+    return {"edges_ms": list(FRAME_TIME_EDGES_MS), "counts": counts}
+
+
+def served(url: str, gpu: str = "Adreno (TM) 530", app_version: str | None = None) -> dict:
+    """What the server serves this GPU now (a report must say so)."""
+    params = {"gpu": gpu, **({"app_version": app_version} if app_version else {})}
+    r = httpx.get(f"{url}/v1/settings", params=params, timeout=10)
+    r.raise_for_status()
+    return dict(r.json())
+
+
+def session_report(session_id: str, served: dict | None = None, **over: object) -> dict[str, object]:
+    """A plausible report of a 15-minute session on `served` settings (a `GET /v1/settings`
+    answer; default: high at 30 FPS, version 1, only good for checks before plausibility), with
+    `over` replacing fields; the histogram follows avg_fps and duration_s unless given."""
+    sv = served or {"gpu": "Adreno (TM) 530", "tier": "high", "settings_version": 1, "target_fps": 30}
+    target = int(sv["target_fps"])  # type: ignore[call-overload]
     body: dict[str, object] = {
         "session_id": session_id,
         "install_id": "install-1",
-        "gpu": "Adreno (TM) 530",
+        "gpu": sv["gpu"],
         "device_model": "Samsung Galaxy S7 (Snapdragon 820)",
-        "tier": "high",
-        "settings_version": 1,
+        "tier": sv["tier"],
+        "settings_version": sv["settings_version"],
         "duration_s": 900.0,
-        "avg_fps": 29.9,
-        "target_fps": 30,
-        "frame_time_histogram": {"edges_ms": [0.0, 16.67, 33.33, 50.0], "counts": [0, 10, 26000, 40]},
+        "avg_fps": round(target * 0.997, 2),
+        "target_fps": target,
         "battery_start_pct": 90.0,
         "battery_end_pct": 84.0,
         "charging": False,
         "thermal": [{"t_s": 60.0, "headroom": 0.6, "status": 0}],
     }
     body.update(over)
+    fps, duration = body["avg_fps"], body["duration_s"]
+    if "frame_time_histogram" not in over:
+        ok = all(isinstance(x, int | float) and math.isfinite(x) and 0 <= x < 1e6 for x in (fps, duration))
+        body["frame_time_histogram"] = histogram_for(float(fps), float(duration)) if ok else {  # type: ignore[arg-type]
+            "edges_ms": [0.0, 16.5, 34.0], "counts": [0, 10, 1]}
     return body
+
+
+def set_settings(url: str, profile_id: str, tier: str, target_fps: int, app_version: str = "*",
+                 reason: str = "test: set") -> int:
+    """Give a GPU known settings (whatever the simulator seeded), as a new version; returns it."""
+    from service import store
+    from service.db import make_engine, session_factory
+
+    engine = make_engine(url)
+    with session_factory(engine)() as s, s.begin():
+        version = store.change(s, profile_id, tier, target_fps, "seed", reason, app_version=app_version).version
+    engine.dispose()
+    return version
 
 
 def reset_database(url: str) -> None:
     from sqlalchemy import delete
 
+    from service import tables
     from service.db import make_engine, session_factory
     from service.seed import write_seeds
-    from service.tables import GpuSettings, SessionReport, SettingsChange
 
     engine = make_engine(url)
     with session_factory(engine)() as s, s.begin():
-        s.execute(delete(SessionReport))
-        s.execute(delete(SettingsChange))
-        s.execute(delete(GpuSettings))
+        for t in (tables.SessionReport, tables.SessionKey, tables.RollupDaily, tables.RollupInstall,
+                  tables.InstallEvidence, tables.VersionEvidence, tables.SettingsChange, tables.GpuSettings):
+            s.execute(delete(t))
         write_seeds(s, list(simulated_seeds()), force=True)
     engine.dispose()

@@ -10,10 +10,20 @@ from sqlalchemy import create_engine, func, select, text
 
 from service.tables import SessionReport
 
-from .servers import ADMIN_TOKEN, API_KEY, Server, base_env, session_report
+from .servers import (
+    ADMIN_TOKEN,
+    API_KEY,
+    DASHBOARD_TOKEN,
+    Server,
+    base_env,
+    served,
+    session_report,
+    set_settings,
+)
 
 KEY = {"X-Api-Key": API_KEY}
 ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+DASH = {"Authorization": f"Bearer {DASHBOARD_TOKEN}"}
 
 
 def _count(url: str) -> int:
@@ -77,12 +87,16 @@ def test_etag_and_304(server: Server) -> None:
     other = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 640"},
                       headers={"If-None-Match": etag})
     assert other.status_code == 200
+    for gpu in ("Adreno (TM) 640", "llvmpipe"):  # any representation exists: even the fallback
+        star = httpx.get(f"{server.url}/v1/settings", params={"gpu": gpu}, headers={"If-None-Match": "*"})
+        assert star.status_code == 304 and star.headers["etag"]
 
 
 def test_ingest_is_idempotent_and_durable(server: Server) -> None:
-    one = httpx.post(f"{server.url}/v1/analytics/sessions", json=session_report("s-1"), headers=KEY)
+    sv = served(server.url)
+    one = httpx.post(f"{server.url}/v1/analytics/sessions", json=session_report("s-1", sv), headers=KEY)
     assert one.status_code == 200 and one.json() == {"accepted": 1, "duplicates": []}
-    batch = {"sessions": [session_report("s-1"), session_report("s-2"), session_report("s-3")]}
+    batch = {"sessions": [session_report("s-1", sv), session_report("s-2", sv), session_report("s-3", sv)]}
     r = httpx.post(f"{server.url}/v1/analytics/sessions", json=batch, headers=KEY)
     assert r.json() == {"accepted": 2, "duplicates": ["s-1"]}
     retry = httpx.post(f"{server.url}/v1/analytics/sessions", json=batch, headers=KEY)
@@ -103,7 +117,7 @@ def test_ingest_needs_a_valid_key_and_writes_nothing_without(server: Server, hea
 
 
 def test_second_key_is_accepted(server: Server) -> None:
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", json=session_report("k2"),
+    r = httpx.post(f"{server.url}/v1/analytics/sessions", json=session_report("k2", served(server.url)),
                    headers={"X-Api-Key": "second-key"})
     assert r.status_code == 200
 
@@ -146,8 +160,9 @@ def test_ten_megabyte_body_is_413(server: Server) -> None:
 def test_sql_looking_gpu_strings_are_just_strings(server: Server) -> None:
     nasty = "Adreno'); DELETE FROM gpu_settings; --"
     r = httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
-                   json=session_report("sqli-1", gpu=nasty, device_model="Robert'); DROP TABLE x;--"))
-    assert r.status_code == 200
+                   json=session_report("sqli-1", served(server.url, nasty),
+                                       device_model="Robert'); DROP TABLE x;--"))
+    assert r.status_code == 200, r.text
     engine = create_engine(server.database_url)
     with engine.connect() as c:
         assert c.execute(text("SELECT count(*) FROM gpu_settings")).scalar_one() > 40
@@ -178,29 +193,43 @@ def test_overrides_pin_and_unpin(server: Server) -> None:
 
 
 def test_dashboard_after_ingest(server: Server) -> None:
-    sessions = [session_report(f"d-{i}", install_id=f"inst-{i % 3}", avg_fps=25.0 + i)
+    set_settings(server.database_url, "adreno-530", "high", 30)
+    sv = served(server.url)
+    sessions = [session_report(f"d-{i}", sv, install_id=f"inst-{i % 3}", avg_fps=25.0 + i)
                 for i in range(10)]
-    httpx.post(f"{server.url}/v1/analytics/sessions", json={"sessions": sessions}, headers=KEY)
-    d = httpx.get(f"{server.url}/v1/dashboard").json()
-    assert d["totals"]["sessions"] == 10 and d["totals"]["devices"] == 3
+    r = httpx.post(f"{server.url}/v1/analytics/sessions", json={"sessions": sessions}, headers=KEY)
+    assert r.status_code == 200, r.text
+    assert httpx.get(f"{server.url}/v1/dashboard").status_code == 401
+    assert httpx.get(f"{server.url}/v1/dashboard", headers={"Authorization": "Bearer no"}).status_code == 403
+    d = httpx.get(f"{server.url}/v1/dashboard", headers=DASH).json()
+    assert d["totals"]["sessions"] == 10 and d["totals"]["install_days"] == 3
     g = next(x for x in d["gpus"] if x["profile"] == "adreno-530")
-    assert g["sessions"] == 10 and g["fps"]["median"] == pytest.approx(29.5)
+    # FPS statistics come from 2-FPS bins (interpolated): the median of 25..34 is 29.5, within a bin
+    assert g["sessions"] == 10 and g["fps"]["median"] == pytest.approx(29.5, abs=1.0)
+    assert g["fps"]["mean"] == pytest.approx(29.5)  # sums are exact
     assert g["fps"]["p10"] < g["fps"]["median"] < 35
-    assert g["on_target_pct"] == pytest.approx(50.0)  # 30..34 of 25..34 are >= 0.97 x 30
+    assert g["on_target_pct"] == pytest.approx(50.0)  # 30..34 of 25..34 are >= 30 / 1.02
     assert g["battery_drain_pct_per_h"]["mean"] == pytest.approx(24.0)
-    assert g["tier"] and g["changes"] and g["changes"][0]["reason"].startswith("seed")
-    assert [t["tier"] for t in d["tiers"]] == ["high"]
-    future = httpx.get(f"{server.url}/v1/dashboard", params={"since": "2999-01-01T00:00:00Z"}).json()
+    ft = g["frame_time_ms"]  # every frame in its session's mean bucket: 28.57..40 ms
+    assert 28.0 <= ft["p50"] <= ft["p90"] <= ft["p99"] <= 45.0
+    assert ft["slow_frame_pct"] == pytest.approx(100.0 * sum(round((25 + i) * 900) for i in range(5))
+                                                 / sum(round((25 + i) * 900) for i in range(10)), abs=0.01)
+    assert g["tier"] == "high" and g["changes"] and g["changes"][0]["reason"].startswith("seed")
+    assert [t["tier"] for t in d["tiers"]] == ["high"] and [t["tier"] for t in g["tiers"]] == ["high"]
+    assert len(g["trend"]) == 1 and g["trend"][0]["sessions"] == 10 and g["trend"][0]["installs"] == 3
+    future = httpx.get(f"{server.url}/v1/dashboard", params={"since": "2999-01-01T00:00:00Z"},
+                       headers=DASH).json()
     assert future["totals"]["sessions"] == 0
-    assert httpx.get(f"{server.url}/v1/dashboard", params={"since": "yesterday"}).status_code == 422
+    assert httpx.get(f"{server.url}/v1/dashboard", params={"since": "yesterday"},
+                     headers=DASH).status_code == 422
 
 
 def test_policy_steps_down_a_gpu_that_misses_and_records_why(server: Server) -> None:
-    cur = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
-    misses = [session_report(f"m-{i}", install_id=f"i{i}", tier=cur["tier"],
-                             settings_version=cur["settings_version"], avg_fps=24.0)
-              for i in range(5)]
-    httpx.post(f"{server.url}/v1/analytics/sessions", json={"sessions": misses}, headers=KEY)
+    set_settings(server.database_url, "adreno-530", "high", 30)
+    cur = served(server.url)
+    misses = [session_report(f"m-{i}", cur, install_id=f"i{i}", avg_fps=24.0) for i in range(5)]
+    r = httpx.post(f"{server.url}/v1/analytics/sessions", json={"sessions": misses}, headers=KEY)
+    assert r.status_code == 200, r.text
     assert httpx.post(f"{server.url}/v1/admin/recompute").status_code == 401
     r = httpx.post(f"{server.url}/v1/admin/recompute", headers=ADMIN).json()
     change = next(c for c in r["changed"] if c["profile"] == "adreno-530")
@@ -219,7 +248,7 @@ def test_no_keys_means_ingest_refused_and_admin_off(database_url: str) -> None:
     srv = Server(database_url, base_env(FIDELITY_API_KEYS="", FIDELITY_ADMIN_TOKEN=""))
     srv.start()
     try:
-        r = httpx.post(f"{srv.url}/v1/analytics/sessions", json=session_report("n-1"),
+        r = httpx.post(f"{srv.url}/v1/analytics/sessions", json=session_report("n-1", served(srv.url)),
                        headers={"X-Api-Key": "anything"})
         assert r.status_code == 403 and "FIDELITY_API_KEYS" in r.json()["detail"]
         assert httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN).status_code == 403

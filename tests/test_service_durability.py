@@ -20,7 +20,7 @@ from sqlalchemy import create_engine, func, select
 
 from service.tables import SessionReport
 
-from .servers import API_KEY, Server, base_env, seed_database, session_report
+from .servers import API_KEY, Server, base_env, seed_database, served, session_report
 
 THREADS = 4
 BATCH = 20
@@ -49,8 +49,8 @@ class Ledger:
             return len(self.acked)
 
 
-def _post_until_acked(client: httpx.Client, url: str, ids: list[str], ledger: Ledger) -> None:
-    body = {"sessions": [session_report(sid, install_id=f"inst-{sid[-1]}") for sid in ids]}
+def _post_until_acked(client: httpx.Client, url: str, ids: list[str], ledger: Ledger, sv: dict) -> None:
+    body = {"sessions": [session_report(sid, sv, install_id=f"inst-{sid[-1]}") for sid in ids]}
     with ledger.lock:
         ledger.sent.update(ids)
     deadline = time.monotonic() + BATCH_DEADLINE_S
@@ -86,14 +86,14 @@ def _post_until_acked(client: httpx.Client, url: str, ids: list[str], ledger: Le
     raise AssertionError(f"batch {ids[0]} not acknowledged within {BATCH_DEADLINE_S} s")
 
 
-def _client(url: str, prefix: str, stop: threading.Event, ledger: Ledger) -> None:
+def _client(url: str, prefix: str, stop: threading.Event, ledger: Ledger, sv: dict) -> None:
     try:
         with httpx.Client(timeout=10) as client:
             for n in range(MAX_BATCHES_PER_THREAD):
                 if stop.is_set():
                     return
                 ids = [f"{prefix}-b{n}-{i}" for i in range(BATCH)]
-                _post_until_acked(client, f"{url}/v1/analytics/sessions", ids, ledger)
+                _post_until_acked(client, f"{url}/v1/analytics/sessions", ids, ledger, sv)
     except Exception as exc:
         with ledger.lock:
             ledger.problems.append(f"{prefix}: {type(exc).__name__}: {exc}")
@@ -152,7 +152,8 @@ def test_acknowledged_reports_survive_sigkill(killable_server: Server) -> None:
     ledger = Ledger()
     stop = threading.Event()
     run = uuid.uuid4().hex[:8]
-    threads = [threading.Thread(target=_client, args=(srv.url, f"dur-{run}-t{t}", stop, ledger),
+    sv = served(srv.url)
+    threads = [threading.Thread(target=_client, args=(srv.url, f"dur-{run}-t{t}", stop, ledger, sv),
                                 daemon=True) for t in range(THREADS)]
     for t in threads:
         t.start()

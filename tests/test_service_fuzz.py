@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 from schemathesis import GenerationMode
 from schemathesis.checks import not_a_server_error
 
-from .servers import ADMIN_TOKEN, API_KEY, Server, session_report
+from .servers import ADMIN_TOKEN, API_KEY, Server, histogram_for, served, session_report
 
 MAX_EXAMPLES = 40
 AUTH = {"x-api-key": API_KEY, "authorization": f"Bearer {ADMIN_TOKEN}"}
@@ -38,9 +38,10 @@ EVERY_OPERATION = {
 # their schema, so negative generation is unsatisfiable for them (hypothesis says so)
 NOTHING_TO_NEGATE = {"GET /v1/admin/gpus", "POST /v1/admin/recompute", "GET /healthz", "GET /readyz"}
 PROTECTED = {"POST /v1/analytics/sessions", "PUT /v1/admin/gpus/{gpu}/settings",
-             "DELETE /v1/admin/gpus/{gpu}/settings", "GET /v1/admin/gpus", "POST /v1/admin/recompute"}
+             "DELETE /v1/admin/gpus/{gpu}/settings", "GET /v1/admin/gpus", "POST /v1/admin/recompute",
+             "GET /v1/dashboard"}
 TIERS = ["very-low", "low", "medium", "high", "ultra"]  # simulator.workload's tier names
-KNOWN_GPUS = ["adreno-530", "Adreno (TM) 530", "Mali-G78", "mali-g71mp8"]
+KNOWN_GPUS = ["adreno-530", "Adreno (TM) 530", "mali-g77mp11", "mali-g71mp8"]  # exact names
 # derandomized: CI sees the same examples every run (a failure reproduces); widen by hand with
 # more examples when hunting
 FUZZ = settings(max_examples=MAX_EXAMPLES, deadline=None, database=None, derandomize=True,
@@ -59,32 +60,52 @@ def _operations(schema: Any) -> list[Any]:
     return [result.ok() for result in schema.get_all_operations()]
 
 
-def _report_semantics(report: Any, tier: str) -> None:
-    """Satisfy in place what the schema cannot say: a known tier, a well-formed histogram."""
+def _report_semantics(report: Any, tier: str, sv: dict | None) -> None:
+    """Satisfy in place what the schema cannot say: the settings the server served (GPU, tier,
+    version, target), an average FPS that the histogram and the display allow, a battery that
+    does not rise while not charging, thermal samples within the session. The generated ids,
+    device, OS, probe, charging flag and thermal values stay as generated."""
     if not isinstance(report, dict):
         return
-    if "tier" in report:
-        report["tier"] = tier
     if report.get("final_tier") is not None:
         report["final_tier"] = tier
-    hist = report.get("frame_time_histogram")
-    if isinstance(hist, dict) and all(isinstance(hist.get(k), list) for k in ("edges_ms", "counts")):
-        edges = sorted({abs(float(e)) for e in hist["edges_ms"] if isinstance(e, int | float)}) or [0.0]
-        counts = [min(abs(int(c)), 10**9) for c in hist["counts"] if isinstance(c, int)]
-        hist["edges_ms"], hist["counts"] = edges, (counts + [0] * len(edges))[: len(edges)]
+    if sv is None or not all(k in report for k in ("duration_s", "battery_start_pct", "battery_end_pct")):
+        if "tier" in report:
+            report["tier"] = tier
+        return
+    target = int(sv["target_fps"])
+    duration = report["duration_s"] if isinstance(report["duration_s"], int | float) else 900.0
+    duration = min(max(float(duration), 60.0), 86400.0)
+    fps = target * 0.99
+    report.update(gpu=sv["gpu"], tier=sv["tier"], settings_version=sv["settings_version"],
+                  target_fps=target, duration_s=duration, avg_fps=fps,
+                  frame_time_histogram=histogram_for(fps, duration))
+    if isinstance(report.get("app_version"), str):
+        report["app_version"] = None
+    start, end = report["battery_start_pct"], report["battery_end_pct"]
+    if isinstance(start, int | float) and isinstance(end, int | float):
+        report["battery_start_pct"], report["battery_end_pct"] = max(start, end), max(start, end)
+    if isinstance(report.get("thermal"), list):
+        report["thermal"] = [t for t in report["thermal"]
+                             if isinstance(t, dict) and isinstance(t.get("t_s"), int | float)
+                             and t["t_s"] <= duration]
 
 
-def _meaningful(pair: tuple[schemathesis.Case, tuple[str, str]]) -> schemathesis.Case:
-    """A positive case made to pass the semantic checks too, so the code behind them runs
-    (ingest's insert, an override on a real GPU) instead of every request stopping at a 422."""
-    case, (tier, gpu) = pair
-    body = case.body
-    if isinstance(body, dict):
-        for report in body["sessions"] if isinstance(body.get("sessions"), list) else [body]:
-            _report_semantics(report, tier)
-    if "gpu" in (case.path_parameters or {}):
-        case.path_parameters = {**case.path_parameters, "gpu": gpu}
-    return case
+def _meaningful_for(url: str) -> Any:
+    def meaningful(pair: tuple[schemathesis.Case, tuple[str, str]]) -> schemathesis.Case:
+        """A positive case made to pass the semantic checks too, so the code behind them runs
+        (ingest's insert and rollups, an override on a real GPU) instead of stopping at a 422."""
+        case, (tier, gpu) = pair
+        body = case.body
+        if isinstance(body, dict):
+            sv = served(url)  # fresh: the fuzzed overrides change what is served
+            for report in body["sessions"] if isinstance(body.get("sessions"), list) else [body]:
+                _report_semantics(report, tier, sv)
+        if "gpu" in (case.path_parameters or {}):
+            case.path_parameters = {**case.path_parameters, "gpu": gpu}
+        return case
+
+    return meaningful
 
 
 def _drive(strategy: st.SearchStrategy[schemathesis.Case], http: requests.Session, codes: Counter[int]) -> None:
@@ -99,7 +120,8 @@ def _drive(strategy: st.SearchStrategy[schemathesis.Case], http: requests.Sessio
     run()
 
 
-def _fuzz(schema: Any, fixed_headers: dict[str, str] | None) -> tuple[dict[str, Counter[int]], list[str]]:
+def _fuzz(schema: Any, fixed_headers: dict[str, str] | None,
+          url: str) -> tuple[dict[str, Counter[int]], list[str]]:
     """Every operation x both generation modes; returns status codes seen and the 5xx found."""
     seen: dict[str, Counter[int]] = {}
     failures: list[str] = []
@@ -112,7 +134,7 @@ def _fuzz(schema: Any, fixed_headers: dict[str, str] | None) -> tuple[dict[str, 
                 strategy = operation.as_strategy(generation_mode=mode, headers=fixed_headers)
                 if mode is GenerationMode.POSITIVE:  # half as generated, half semantically valid
                     strategy = st.one_of(strategy, st.tuples(strategy, st.tuples(
-                        st.sampled_from(TIERS), st.sampled_from(KNOWN_GPUS))).map(_meaningful))
+                        st.sampled_from(TIERS), st.sampled_from(KNOWN_GPUS))).map(_meaningful_for(url)))
 
                 try:
                     _drive(strategy, http, codes)
@@ -127,8 +149,8 @@ def test_the_schema_lists_every_endpoint(api_schema: Any) -> None:
     assert {op.label for op in _operations(api_schema)} == EVERY_OPERATION
 
 
-def test_no_server_errors_authenticated(api_schema: Any) -> None:
-    seen, failures = _fuzz(api_schema, AUTH)
+def test_no_server_errors_authenticated(api_schema: Any, running_server: Server) -> None:
+    seen, failures = _fuzz(api_schema, AUTH, running_server.url)
     assert not failures, "\n\n".join(failures)
     assert set(seen) == EVERY_OPERATION
     for label in EVERY_OPERATION:  # operations with no inputs to vary are called just once
@@ -140,8 +162,8 @@ def test_no_server_errors_authenticated(api_schema: Any) -> None:
         assert seen[label][200] > 0 and seen[label][422] > 0, (label, seen[label])
 
 
-def test_no_server_errors_with_generated_auth_headers(api_schema: Any) -> None:
-    seen, failures = _fuzz(api_schema, None)
+def test_no_server_errors_with_generated_auth_headers(api_schema: Any, running_server: Server) -> None:
+    seen, failures = _fuzz(api_schema, None, running_server.url)
     assert not failures, "\n\n".join(failures)
     for label in PROTECTED:  # generated keys and tokens never get in
         ok = {code: n for code, n in seen[label].items() if 200 <= code < 300}
@@ -154,7 +176,7 @@ def test_nul_characters_are_a_422_not_a_500(running_server: Server, field: str) 
     """Found by the fuzzing above: PostgreSQL text cannot hold NUL, so a report with one in a
     string was a 500 there (and stored as is into SQLite); now both refuse it up front."""
     r = httpx.post(f"{running_server.url}/v1/analytics/sessions", headers={"X-Api-Key": API_KEY},
-                   json=session_report(f"nul-{field}", **{field: "Adreno\x00 530"}))
+                   json=session_report(f"nul-{field}", served(running_server.url), **{field: "Adreno\x00 530"}))
     assert r.status_code == 422, r.text
     assert "NUL" in r.text
     pin = httpx.put(f"{running_server.url}/v1/admin/gpus/adreno-530/settings",

@@ -7,16 +7,14 @@ import subprocess
 from pathlib import Path
 
 import httpx
-from sqlalchemy import select
 
 from client.fleet import run_loop
 from device_profiles import get_profile
 from service import store
 from service.db import make_engine, session_factory
-from service.tables import GpuSettings
 from simulator.workload import game_workload
 
-from .servers import ADMIN_TOKEN, API_KEY, FIDELITY, Server, simulated_seeds
+from .servers import ADMIN_TOKEN, API_KEY, DASHBOARD_TOKEN, FIDELITY, Server, simulated_seeds
 
 TIERS = [t.name for t in game_workload().tiers]
 
@@ -47,7 +45,8 @@ def test_a_mis_seeded_gpu_converges_and_a_right_one_stays(server: Server) -> Non
         assert ranks == sorted(ranks) and served[-1] == true_tier and max(ranks) == i, served
     assert {r.tier for r in table[right]} == {seeds[right].tier}
     assert len({r.version for r in table[right]}) == 1
-    hist = httpx.get(f"{server.url}/v1/dashboard").json()
+    hist = httpx.get(f"{server.url}/v1/dashboard",
+                     headers={"Authorization": f"Bearer {DASHBOARD_TOKEN}"}).json()
     g = next(x for x in hist["gpus"] if x["profile"] == wrong)
     assert [c["reason"].split(":")[0] for c in g["changes"][-2:]] == [direction, direction]
 
@@ -81,8 +80,7 @@ def test_settings_seed_cli_keeps_learned_settings(database_url: str) -> None:
                         "--minutes", "2"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     with session_factory(engine)() as s:
-        row = s.scalars(select(GpuSettings).where(GpuSettings.profile_id == "adreno-530")).one()
-        assert row.tier == "very-low"
+        assert store.learned(s, "adreno-530") == ("very-low", 30)
     engine.dispose()
 
 

@@ -1,65 +1,81 @@
-"""Admin: pin and unpin a GPU's settings, list them, run the policy."""
+"""Admin: pin and unpin a GPU's settings (for every release, or one), list them, run the policy."""
 
 from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Path
+from fastapi import APIRouter, Depends, HTTPException, Path, Query
 
 from service import store
 from service.deps import DbSession, ServiceState, State, require_admin
 from service.policy import run_recompute
-from service.schemas import GpuSettingsOut, OverrideIn, RecomputeOut
+from service.schemas import APP_VERSION_PATTERN, GpuSettingsOut, OverrideIn, RecomputeOut
+from service.tables import ALL_RELEASES
 
 router = APIRouter(tags=["admin"], dependencies=[Depends(require_admin)])
 
-GpuPath = Annotated[str, Path(max_length=512, description="a GPU profile id, or a GL_RENDERER string")]
+GpuPath = Annotated[str, Path(max_length=512, description="a GPU profile id, or a GL_RENDERER string "
+                                                          "that names exactly one profile")]
+Release = Annotated[str | None, Query(max_length=64, pattern=APP_VERSION_PATTERN,
+                                      description="pin for this release only (default: every release)")]
 
 
 def _profile(state: ServiceState, gpu: str) -> str:
+    """Admin paths name one GPU exactly: a family or default match (`Mali` would pin whichever
+    Mali profile the family rules pick) is a 404, never a guess."""
     pid, kind = state.resolve_gpu(gpu)
-    if kind == "default" and gpu != pid:
-        raise HTTPException(404, f"no GPU profile matches {gpu!r}")
+    if kind != "exact":
+        raise HTTPException(404, f"{gpu!r} names no GPU profile exactly ({kind} match: {pid}); "
+                                 "use a profile id (GET /v1/admin/gpus) or an exact GL_RENDERER string")
     return pid
 
 
 def gpu_out(cur: store.Current) -> GpuSettingsOut:
-    return GpuSettingsOut(profile=cur.profile_id, tier=cur.tier, target_fps=cur.target_fps,
-                          settings_version=cur.version, source=cur.source, override=cur.override)
+    return GpuSettingsOut(profile=cur.profile_id, app_version=cur.app_version, tier=cur.tier,
+                          target_fps=cur.target_fps, settings_version=cur.version, source=cur.source,
+                          override=cur.override)
 
 
 @router.put("/v1/admin/gpus/{gpu}/settings", response_model=GpuSettingsOut)
-def pin(state: State, gpu: GpuPath, body: OverrideIn) -> GpuSettingsOut:
+def pin(state: State, gpu: GpuPath, body: OverrideIn, app_version: Release = None) -> GpuSettingsOut:
     if body.tier not in state.ladder.names:
         raise HTTPException(422, f"unknown tier {body.tier!r}")
     pid = _profile(state, gpu)
+    rel = app_version or ALL_RELEASES
     with state.factory() as s, s.begin():
-        if store.current(s, pid) is None:
-            store.change(s, pid, body.tier, body.target_fps, "override", "created by override")
-        store.set_override(s, pid, body.tier, body.target_fps, f"override: {body.reason}")
-        cur = store.current(s, pid)
+        if store.row(s, pid, rel) is None:  # a row to hold the pin (a release's: dropped on unpin)
+            base = store.current(s, pid, rel)
+            tier, target = (base.tier, base.target_fps) if base else (body.tier, body.target_fps)
+            store.change(s, pid, tier, target, "override", "created by override", app_version=rel)
+        store.set_override(s, pid, body.tier, body.target_fps, f"override: {body.reason}", app_version=rel)
+        cur = store.row(s, pid, rel)
     state.cache.invalidate()
     assert cur is not None
     return gpu_out(cur)
 
 
 @router.delete("/v1/admin/gpus/{gpu}/settings", response_model=GpuSettingsOut)
-def unpin(state: State, gpu: GpuPath) -> GpuSettingsOut:
+def unpin(state: State, gpu: GpuPath, app_version: Release = None) -> GpuSettingsOut:
     pid = _profile(state, gpu)
+    rel = app_version or ALL_RELEASES
     with state.factory() as s, s.begin():
-        cur = store.current(s, pid)
+        cur = store.row(s, pid, rel)
         if cur is None or not cur.override:
-            raise HTTPException(404, f"{pid} has no override")
-        store.set_override(s, pid, None, None, "override removed")
-        cur = store.current(s, pid)
+            raise HTTPException(404, f"{pid} has no override" + (f" for release {rel}" if app_version else ""))
+        if rel != ALL_RELEASES and cur.source == "override":
+            store.delete_row(s, pid, rel, "override removed")
+        else:
+            store.set_override(s, pid, None, None, "override removed", app_version=rel)
+        after = store.current(s, pid, rel)
     state.cache.invalidate()
-    assert cur is not None
-    return gpu_out(cur)
+    if after is None:
+        raise HTTPException(404, f"{pid} has no settings")
+    return gpu_out(after)
 
 
 @router.get("/v1/admin/gpus", response_model=list[GpuSettingsOut])
 def list_gpus(s: DbSession) -> list[GpuSettingsOut]:
-    return [gpu_out(c) for c in store.all_current(s).values()]
+    return [gpu_out(c) for c in store.all_rows(s).values()]
 
 
 @router.post("/v1/admin/recompute", response_model=RecomputeOut)

@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse
 from starlette.concurrency import run_in_threadpool
 
 from service import store
-from service.deps import FALLBACK_TIER, ServiceState
+from service.deps import ServiceState
 from service.ladder import TierLadder
 from service.schemas import SettingsOut
 
@@ -19,24 +19,26 @@ router = APIRouter(tags=["settings"])
 # The parameters are read by hand: FastAPI's per-parameter validation was a third of this
 # endpoint's CPU. They are still documented in the schema.
 PARAMS = [
-    ("gpu", True, 512, "GL_RENDERER string as the device reports it"),
-    ("device_model", False, 128, "device model (picks among configurations of one GPU)"),
-    ("os", False, 64, "OS version"),
-    ("app_version", False, 64, "game version"),
+    ("gpu", True, 512, "GL_RENDERER string as the device reports it", "Adreno (TM) 530"),
+    ("device_model", False, 128, "device model (picks among configurations of one GPU)",
+     "Samsung Galaxy S7 (Snapdragon 820)"),
+    ("os", False, 64, "OS version", "Android 13"),
+    ("app_version", False, 64, "the game's release: settings pinned or learned for it, else the "
+     "GPU's settings for every release", "1.4.2"),
 ]
 
 
 def _render(ladder: TierLadder, gpu: str, profile_id: str, kind: str,
             cur: store.Current | None) -> tuple[bytes, str]:
     if cur is None:
-        tier, target, version, source = FALLBACK_TIER, 30, 0, "default"
+        tier, target, version, source, rel = store.FALLBACK_TIER, store.FALLBACK_TARGET, 0, "default", "*"
     else:
-        tier, target, version, source = cur.tier, cur.target_fps, cur.version, cur.source
+        tier, target, version, source, rel = cur.tier, cur.target_fps, cur.version, cur.source, cur.app_version
         if cur.override:
             kind = "override"
     body = SettingsOut(gpu=gpu, profile=profile_id, match=kind, tier=tier,  # type: ignore[arg-type]
                        knobs=ladder.knobs.get(tier, {}), target_fps=target,
-                       settings_version=version, source=source)  # type: ignore[arg-type]
+                       settings_version=version, source=source, app_version=rel)  # type: ignore[arg-type]
     raw = body.model_dump_json().encode()
     return raw, '"' + hashlib.sha256(raw).hexdigest()[:32] + '"'
 
@@ -48,16 +50,23 @@ def _renderer(state: ServiceState):  # type: ignore[no-untyped-def]
     return state.render_cache
 
 
+def _not_modified(inm: str, etag: str) -> bool:
+    """If-None-Match: `*` matches any current representation (there always is one: an unknown GPU
+    gets the fallback), otherwise a weak comparison of the listed tags (RFC 9110 13.1.2)."""
+    tags = [t.strip() for t in inm.split(",")]
+    return "*" in tags or etag in [t.removeprefix("W/") for t in tags]
+
+
 @router.get("/v1/settings", response_model=SettingsOut,
             responses={304: {"description": "not modified (If-None-Match)"},
                        422: {"description": "missing or over-long parameter"}},
             openapi_extra={"parameters": [
-                {"name": n, "in": "query", "required": req, "description": d,
-                 "schema": {"type": "string", "maxLength": limit}} for n, req, limit, d in PARAMS]})
+                {"name": n, "in": "query", "required": req, "description": d, "example": ex,
+                 "schema": {"type": "string", "maxLength": limit}} for n, req, limit, d, ex in PARAMS]})
 async def get_settings_for_gpu(request: Request) -> Response:
     state: ServiceState = request.app.state.service
     q = request.query_params
-    for name, required, limit, _ in PARAMS:
+    for name, required, limit, _, _ in PARAMS:
         v = q.get(name)
         if (v is None and required) or (v is not None and len(v) > limit):
             msg = "Field required" if v is None else f"at most {limit} characters"
@@ -70,9 +79,10 @@ async def get_settings_for_gpu(request: Request) -> Response:
     if state.cache.stale():
         await run_in_threadpool(state.cache.refresh)
     profile_id, kind = state.resolve_gpu(gpu, q.get("device_model"))
-    raw, etag = _renderer(state)(gpu, profile_id, kind, state.cache.peek(profile_id))
+    cur = state.cache.peek(profile_id, q.get("app_version") or "")
+    raw, etag = _renderer(state)(gpu, profile_id, kind, cur)
     headers = {"ETag": etag, "Cache-Control": "private, max-age=60, must-revalidate"}
     inm = request.headers.get("if-none-match")
-    if inm and etag in [t.strip().removeprefix("W/") for t in inm.split(",")]:
+    if inm and _not_modified(inm, etag):
         return Response(status_code=304, headers=headers)
     return Response(raw, media_type="application/json", headers=headers)

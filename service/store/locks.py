@@ -1,15 +1,33 @@
-"""One policy run at a time, across workers and replicas."""
+"""One policy run at a time, across workers and replicas; the rebuild's hold on the rollups."""
 
 from __future__ import annotations
 
-from sqlalchemy import text
+from datetime import UTC, datetime
+
+from sqlalchemy import text, update
 from sqlalchemy.orm import Session
+
+from service.tables import PolicyLock
 
 _LOCK_KEY = 0x66696465  # advisory lock id of the policy run ("fide")
 
 
-def try_policy_lock(s: Session) -> bool:
-    """Take the policy lock for the rest of the transaction; False when another run holds it."""
+def take_policy_lock(s: Session) -> bool:
+    """Hold the policy lock for the rest of the transaction. PostgreSQL: an advisory lock, False
+    (skip this run) when another run holds it. SQLite: a write to `policy_lock` as the run's first
+    statement takes the database's write lock, so an overlapping run (another worker, another
+    admin call) waits for this one to commit and then sees its changes, never the state before
+    them: no step is taken twice."""
     if s.get_bind().dialect.name == "postgresql":
         return bool(s.execute(text("SELECT pg_try_advisory_xact_lock(:k)"), {"k": _LOCK_KEY}).scalar())
+    s.execute(update(PolicyLock).where(PolicyLock.id == 1).values(at=datetime.now(UTC)))
     return True
+
+
+def lock_rollups(s: Session) -> None:
+    """Keep ingest from adding to the rollups while they are rebuilt (readers go on reading)."""
+    if s.get_bind().dialect.name == "postgresql":
+        s.execute(text("LOCK TABLE rollup_daily, rollup_installs, install_evidence, version_evidence, "
+                       "session_keys IN EXCLUSIVE MODE"))
+    else:
+        s.execute(update(PolicyLock).where(PolicyLock.id == 1).values(at=datetime.now(UTC)))

@@ -1,70 +1,107 @@
-"""Session reports: the idempotent insert of ingest, and the reads of the policy and dashboard."""
+"""Session reports: the idempotent insert of ingest (per-install session ids, duplicates and
+conflicts told apart by a content hash), the streaming read of `analytics rebuild`."""
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-from datetime import datetime
+from collections.abc import Iterator
+from datetime import date, datetime, timedelta
 
-from sqlalchemy import select
+from sqlalchemy import insert as sql_insert
+from sqlalchemy import select, tuple_
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
-from contracts.on_target import session_on_target
-from service.schemas import SessionReportIn
-from service.tables import SessionReport
+from service.tables import SessionKey, SessionReport
+
+# the raw columns the rollups are derived from (the rebuild reads only these)
+DERIVE_COLUMNS = ("install_id", "session_id", "received_at", "profile_id", "app_version", "tier",
+                  "settings_version", "target_fps", "duration_s", "avg_fps", "frames", "frame_counts",
+                  "drain_pct_per_h", "on_target", "final_tier", "probe_fps")
 
 
-def _drain(r: SessionReportIn) -> float | None:
-    if r.charging:
-        return None
-    return max(r.battery_start_pct - r.battery_end_pct, 0.0) * 3600.0 / r.duration_s
+class Conflict(Exception):
+    """Reports under session ids the install already used, with different content."""
+
+    def __init__(self, session_ids: list[str]) -> None:
+        super().__init__(f"{len(session_ids)} session ids already hold a different report")
+        self.session_ids = session_ids
 
 
-def ingest(s: Session, reports: Iterable[tuple[SessionReportIn, str]]) -> tuple[int, list[str]]:
-    """Insert reports, ignoring session ids already stored; returns (accepted, duplicates)."""
-    rows = []
-    seen: set[str] = set()
-    dup_in_batch: list[str] = []
-    for r, profile_id in reports:
-        if r.session_id in seen:
-            dup_in_batch.append(r.session_id)
-            continue
-        seen.add(r.session_id)
-        rows.append({
-            "session_id": r.session_id, "install_id": r.install_id, "gpu": r.gpu,
-            "profile_id": profile_id, "device_model": r.device_model, "tier": r.tier,
-            "settings_version": r.settings_version, "duration_s": r.duration_s,
-            "avg_fps": r.avg_fps, "target_fps": r.target_fps,
-            "histogram": r.frame_time_histogram.model_dump(),
-            "battery_start_pct": r.battery_start_pct, "battery_end_pct": r.battery_end_pct,
-            "charging": r.charging, "thermal": [t.model_dump() for t in r.thermal],
-            "final_tier": r.final_tier, "probe_fps": r.probe_fps, "drain_pct_per_h": _drain(r),
-            "on_target": session_on_target(r.avg_fps, r.target_fps),
-        })
-    if not rows:
-        return 0, dup_in_batch
-    dialect = s.get_bind().dialect.name
-    ins = pg_insert if dialect == "postgresql" else sqlite_insert
-    # one statement for every batch, executed over the rows ("insertmanyvalues"): compiling a
-    # fresh multi-row VALUES per batch cost two thirds of ingest CPU
-    stmt = (ins(SessionReport).on_conflict_do_nothing(index_elements=["session_id"])
-            .returning(SessionReport.session_id))
-    stored = set(s.scalars(stmt, rows).all())
-    dups = dup_in_batch + [r["session_id"] for r in rows if r["session_id"] not in stored]
-    return len(stored), dups
+def _insert(s: Session):  # type: ignore[no-untyped-def]
+    return pg_insert if s.get_bind().dialect.name == "postgresql" else sqlite_insert
 
 
-def for_version(s: Session, profile_id: str, version: int) -> list[SessionReport]:
-    """The reports played on one settings version of one GPU (the policy's evidence)."""
-    return list(s.scalars(select(SessionReport).where(
-        SessionReport.profile_id == profile_id, SessionReport.settings_version == version)))
+def insert(s: Session, rows: list[dict]) -> tuple[list[dict], list[str]]:
+    """Store the reports whose (install, session) is new; returns (stored rows, duplicate session
+    ids). Raises `Conflict` (the caller's transaction then stores nothing) when an id already holds
+    a different report, in the database or earlier in the same batch. Each row carries
+    `content_hash` (for the key) besides the raw columns."""
+    first: dict[tuple[str, str], dict] = {}
+    dups: list[str] = []
+    conflicts: list[str] = []
+    for r in rows:
+        k = (r["install_id"], r["session_id"])
+        seen = first.get(k)
+        if seen is None:
+            first[k] = r
+        elif seen["content_hash"] == r["content_hash"]:
+            dups.append(r["session_id"])
+        else:
+            conflicts.append(r["session_id"])
+    if conflicts:
+        raise Conflict(conflicts)
+    if not first:
+        return [], dups
+    keys = [{"install_id": i, "session_id": sid, "content_hash": r["content_hash"],
+             "day": r["received_at"].date()} for (i, sid), r in first.items()]
+    stmt = (_insert(s)(SessionKey).on_conflict_do_nothing(index_elements=["install_id", "session_id"])
+            .returning(SessionKey.install_id, SessionKey.session_id))
+    new = {tuple(k) for k in s.execute(stmt, keys)}
+    old = [k for k in first if k not in new]
+    if old:
+        held = dict(((i, sid), h) for i, sid, h in s.execute(
+            select(SessionKey.install_id, SessionKey.session_id, SessionKey.content_hash)
+            .where(tuple_(SessionKey.install_id, SessionKey.session_id).in_(old))))
+        conflicts = [sid for (i, sid) in old if held.get((i, sid)) != first[(i, sid)]["content_hash"]]
+        if conflicts:
+            raise Conflict(conflicts)
+        dups += [sid for (_, sid) in old]
+    stored = [first[k] for k in first if k in new]
+    if stored:
+        # one statement executed over the rows: the driver batches them (executemany)
+        s.execute(sql_insert(SessionReport), [{c: r[c] for c in _RAW if c in r} for r in stored])
+    return stored, dups
 
 
-def dashboard_rows(s: Session, since: datetime | None) -> list[tuple]:
-    """(profile, tier, install, avg_fps, on_target, drain) of every report since `since`."""
-    q = select(SessionReport.profile_id, SessionReport.tier, SessionReport.install_id,
-               SessionReport.avg_fps, SessionReport.on_target, SessionReport.drain_pct_per_h)
-    if since is not None:
-        q = q.where(SessionReport.received_at >= since)
-    return [tuple(r) for r in s.execute(q)]
+_RAW = tuple(c.name for c in SessionReport.__table__.columns)
+
+
+def days_with_reports(s: Session) -> list[date]:
+    """The UTC days that still have raw reports, oldest first."""
+    first = s.scalar(select(SessionReport.received_at).order_by(SessionReport.received_at).limit(1))
+    last = s.scalar(select(SessionReport.received_at).order_by(SessionReport.received_at.desc()).limit(1))
+    if first is None or last is None:
+        return []
+    d0, d1 = _utc_day(first), _utc_day(last)
+    return [d0 + timedelta(days=i) for i in range((d1 - d0).days + 1)]
+
+
+def _utc_day(t: datetime) -> date:
+    from datetime import UTC
+
+    return (t if t.tzinfo is None else t.astimezone(UTC)).date()
+
+
+def rows_of_day(s: Session, day: date, chunk: int = 20000) -> Iterator[list[dict]]:
+    """The derive columns of one UTC day's reports, `chunk` rows at a time (server-side cursor)."""
+    from datetime import UTC
+
+    start = datetime(day.year, day.month, day.day, tzinfo=UTC)
+    cols = [SessionReport.__table__.c[c] for c in DERIVE_COLUMNS]
+    q = (select(*cols).where(SessionReport.received_at >= start,
+                             SessionReport.received_at < start + timedelta(days=1))
+         .execution_options(yield_per=chunk))
+    result = s.execute(q)
+    for part in result.partitions(chunk):
+        yield [dict(zip(DERIVE_COLUMNS, r, strict=True)) for r in part]

@@ -1,0 +1,140 @@
+"""Untrusted-client ingest: the plausibility checks a report must pass before it is stored, and the
+row it is stored as. The ingest key ships inside every copy of the game, so anyone can post; the
+schema (`service.schemas`) bounds each field on its own, and these checks relate the fields to
+each other and to what the server actually served. Each refusal names the session and the reason
+(HTTP 422; a batch is stored whole or not at all)."""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime
+
+from contracts.frame_histogram import mean_bounds_ms, rebin
+from contracts.on_target import session_on_target
+from service.config import ServiceSettings
+from service.ladder import TierLadder
+from service.schemas import SessionReportIn
+from service.store import FALLBACK_TARGET, FALLBACK_TIER, Served
+
+UNKNOWN_DISPLAY_HZ = 165  # a GPU matched only by family or not at all: the fastest phone displays
+FPS_SLACK = 1.05  # frame pacing and timer error over the refresh rate
+FRAMES_SLACK = 0.10  # histogram frames vs avg_fps x duration_s
+BATTERY_STEP_PCT = 1.0  # battery gauges report whole percent: one step of noise either way
+
+
+@dataclass(frozen=True)
+class Refusal:
+    session_id: str
+    reason: str
+
+
+class Implausible(Exception):
+    def __init__(self, refusals: list[Refusal]) -> None:
+        super().__init__("; ".join(f"{r.session_id}: {r.reason}" for r in refusals[:5]))
+        self.refusals = refusals
+
+
+def content_hash(r: SessionReportIn) -> str:
+    return hashlib.sha256(r.model_dump_json().encode()).hexdigest()
+
+
+def drain_pct_per_h(r: SessionReportIn, cfg: ServiceSettings) -> float | None:
+    """Battery drain of a session long enough for whole-percent gauges to say it (else None)."""
+    if r.charging or r.duration_s < cfg.drain_min_session_s:
+        return None
+    return max(r.battery_start_pct - r.battery_end_pct, 0.0) * 3600.0 / r.duration_s
+
+
+def _problems(r: SessionReportIn, profile_id: str, display_hz: float, served: Served | None,
+              ladder: TierLadder, cfg: ServiceSettings, counts: list[int] | str) -> str | None:
+    if r.tier not in ladder.names:
+        return f"unknown tier {r.tier!r}"
+    if r.final_tier is not None and r.final_tier not in ladder.names:
+        return f"unknown final_tier {r.final_tier!r}"
+    if r.duration_s < cfg.min_report_s:
+        return f"duration_s {r.duration_s:g} under the minimum of {cfg.min_report_s:g} s"
+    if not r.charging:
+        if r.battery_end_pct > r.battery_start_pct + BATTERY_STEP_PCT:
+            return (f"battery rose from {r.battery_start_pct:g} to {r.battery_end_pct:g} % "
+                    "while not charging")
+        drop = max(r.battery_start_pct - r.battery_end_pct, 0.0)
+        if drop > cfg.max_drain_pct_per_h * r.duration_s / 3600.0 + BATTERY_STEP_PCT:
+            return (f"battery fell {drop:g} % in {r.duration_s:g} s, over "
+                    f"{cfg.max_drain_pct_per_h:g} %/h (plus one gauge step)")
+    if isinstance(counts, str):
+        return counts
+    frames = sum(counts)
+    if frames <= 0 or r.avg_fps <= 0:
+        return "a session has frames: avg_fps and the frame-time histogram must be positive"
+    expected = r.avg_fps * r.duration_s
+    if abs(frames - expected) > FRAMES_SLACK * expected + 2:
+        return (f"{frames} frames in the histogram, but avg_fps x duration_s = {expected:.0f} "
+                f"(at most {FRAMES_SLACK:.0%} apart)")
+    lo, hi = mean_bounds_ms(counts)
+    mean = 1000.0 / r.avg_fps
+    if not (lo / FPS_SLACK <= mean <= hi * FPS_SLACK):
+        return (f"avg_fps {r.avg_fps:g} (mean frame {mean:.2f} ms) outside what the histogram allows "
+                f"({lo:.2f}-{hi:.2f} ms)")
+    if r.avg_fps > display_hz * FPS_SLACK:
+        return f"avg_fps {r.avg_fps:g} over the display's {display_hz:g} Hz"
+    if any(t.t_s > r.duration_s + 60.0 for t in r.thermal):
+        return "thermal samples after the end of the session"
+    if r.settings_version == 0:
+        want = Served(FALLBACK_TIER, FALLBACK_TARGET, "*")
+    elif served is None:
+        return f"settings_version {r.settings_version} was never served to {profile_id}"
+    else:
+        want = served
+    if r.tier != want.tier:
+        return f"tier {r.tier!r} is not what settings_version {r.settings_version} serves ({want.tier!r})"
+    if r.target_fps != want.target_fps:
+        return (f"target_fps {r.target_fps} is not what settings_version {r.settings_version} serves "
+                f"({want.target_fps})")
+    if want.app_version not in ("*", r.app_version or ""):
+        return (f"settings_version {r.settings_version} was served to release {want.app_version!r}, "
+                f"not {r.app_version or ''!r}")
+    return None
+
+
+def check(
+    reports: list[SessionReportIn],
+    resolve: Callable[[str, str | None], tuple[str, str]],
+    display_hz: Callable[[str, str], float],
+    served: Callable[[str, int], Served | None],
+    ladder: TierLadder,
+    cfg: ServiceSettings,
+    received_at: datetime,
+) -> list[dict]:
+    """The rows to store for `reports`, or `Implausible` with every refusal."""
+    rows: list[dict] = []
+    refusals: list[Refusal] = []
+    for r in reports:
+        profile_id, kind = resolve(r.gpu, r.device_model)
+        try:
+            counts: list[int] | str = rebin(r.frame_time_histogram.edges_ms, r.frame_time_histogram.counts)
+        except ValueError as exc:
+            counts = str(exc)
+        why = _problems(r, profile_id, display_hz(profile_id, kind),
+                        served(profile_id, r.settings_version) if r.settings_version else None,
+                        ladder, cfg, counts)
+        if why is not None:
+            refusals.append(Refusal(r.session_id, why))
+            continue
+        assert isinstance(counts, list)
+        rows.append({
+            "install_id": r.install_id, "session_id": r.session_id, "received_at": received_at,
+            "profile_id": profile_id, "gpu": r.gpu, "device_model": r.device_model, "os": r.os or "",
+            "app_version": r.app_version or "", "tier": r.tier, "settings_version": r.settings_version,
+            "target_fps": r.target_fps, "duration_s": r.duration_s, "avg_fps": r.avg_fps,
+            "frames": sum(counts), "frame_counts": counts,
+            "battery_start_pct": r.battery_start_pct, "battery_end_pct": r.battery_end_pct,
+            "charging": r.charging, "drain_pct_per_h": drain_pct_per_h(r, cfg),
+            "on_target": session_on_target(r.avg_fps, r.target_fps), "final_tier": r.final_tier,
+            "probe_fps": r.probe_fps, "thermal": [t.model_dump() for t in r.thermal],
+            "content_hash": content_hash(r),
+        })
+    if refusals:
+        raise Implausible(refusals)
+    return rows

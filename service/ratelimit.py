@@ -1,0 +1,84 @@
+"""Per-install and per-key rate limits on ingest (token buckets, counted in reports, not requests).
+
+The per-install limit bounds what one install can post (an honest game posts a report per
+session, a few an hour, a queue of them after a time offline); the per-key limit bounds the whole
+game's traffic (the key ships with every copy). A request over either is refused whole, with 429
+and `Retry-After`, and takes no tokens.
+
+The buckets live in each worker process: with N workers (or replicas) behind a balancer an
+install can post up to N times its limit, and the key N times its own. That is a bound on cost,
+not on influence: the policy counts each install once per settings version whatever it posts. An
+exact fleet-wide limit needs a shared counter (PostgreSQL or Redis) and a round trip per request.
+Memory is bounded: the least recently seen installs' buckets are forgotten beyond `max_installs`
+(a forgotten install starts again with a full bucket).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+
+
+@dataclass
+class _Bucket:
+    tokens: float
+    at: float
+
+
+class RateLimiter:
+    def __init__(self, install_per_h: float, install_burst: float, key_per_s: float, key_burst: float,
+                 max_installs: int = 200_000, clock: Callable[[], float] = time.monotonic) -> None:
+        self.install_rate = install_per_h / 3600.0
+        self.install_burst = install_burst
+        self.key_rate = key_per_s
+        self.key_burst = key_burst
+        self.max_installs = max_installs
+        self.clock = clock
+        self._installs: OrderedDict[str, _Bucket] = OrderedDict()
+        self._keys: dict[str, _Bucket] = {}
+        self._lock = threading.Lock()
+
+    @staticmethod
+    def _fill(b: _Bucket, rate: float, burst: float, now: float) -> None:
+        b.tokens = min(burst, b.tokens + (now - b.at) * rate)
+        b.at = now
+
+    @staticmethod
+    def _wait(b: _Bucket, need: float, rate: float, burst: float) -> float | None:
+        if need <= b.tokens:
+            return None
+        if need > burst or rate <= 0:
+            return math.inf
+        return (need - b.tokens) / rate
+
+    def take(self, key: str, per_install: dict[str, int]) -> float | None:
+        """Take the tokens of one request (reports per install); None when allowed, else the
+        seconds to wait (infinite: more than a full bucket in one request)."""
+        now = self.clock()
+        with self._lock:
+            kb = self._keys.setdefault(key, _Bucket(self.key_burst, now))
+            self._fill(kb, self.key_rate, self.key_burst, now)
+            waits = [self._wait(kb, sum(per_install.values()), self.key_rate, self.key_burst)]
+            buckets = []
+            for install, n in per_install.items():
+                b = self._installs.get(install)
+                if b is None:
+                    b = self._installs[install] = _Bucket(self.install_burst, now)
+                    while len(self._installs) > self.max_installs:
+                        self._installs.popitem(last=False)
+                else:
+                    self._installs.move_to_end(install)
+                self._fill(b, self.install_rate, self.install_burst, now)
+                waits.append(self._wait(b, n, self.install_rate, self.install_burst))
+                buckets.append((b, n))
+            worst = max((w for w in waits if w is not None), default=None)
+            if worst is not None:
+                return worst
+            kb.tokens -= sum(per_install.values())
+            for b, n in buckets:
+                b.tokens -= n
+            return None

@@ -1,0 +1,223 @@
+"""From stored reports to rollups and evidence: the one code path of ingest (`record`, in the same
+transaction as the raw rows) and of `fidelity analytics rebuild` (`rebuild`, from the raw rows).
+
+Per report, what the policy reads of it (its thresholds are the `policy_*` settings in force;
+after changing them run `fidelity analytics rebuild`):
+- *counted*: long enough to say anything (`policy_min_session_s`; a 5 s session does not);
+- *missed*: counted, and its average FPS was not on target (`contracts.on_target`), or the client's
+  governor left the served tier downwards, or its uncapped probe was under `policy_margin` x target;
+- *long*: at least `policy_up_min_session_s` (shorter sessions end before the device is hot);
+- *room*: long, on target, and the governor stepped up or the probe predicts at least
+  `policy_margin` x `policy_up_slack` x target on the next tier (by the tier cost table).
+
+Per install (one vote per GPU x release x settings version, whatever its number of sessions): it
+*missed* when more than half of its counted sessions missed (its median session), it had *room*
+when more than half of its long sessions had room, and its drain is the mean of its sessions'.
+Per settings version, `version_evidence` counts the installs of each vote; it is kept current as
+each batch changes the sums of the installs it touches (old vote out, new vote in), so the policy
+reads one row per version instead of the installs behind it.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from datetime import UTC, date, datetime, timedelta
+
+from sqlalchemy.orm import Session
+
+from contracts.frame_histogram import slow_frames
+from service import store
+from service.bins import (
+    DRAIN_COLUMNS,
+    DRAIN_EDGES,
+    FPS_COLUMNS,
+    FPS_EDGES,
+    FRAME_COLUMNS,
+    bin_of,
+)
+from service.config import ServiceSettings
+from service.ladder import TierLadder
+from service.store.rollups import INSTALL_SUMS, VOTES, Key3, Key4, Key5
+
+SCALARS = ("sessions", "on_target", "counted", "duration_s", "frames", "slow_frames", "fps_sum",
+           "drain_sum", "drain_n")
+DAILY_COLUMNS = (*SCALARS, *FRAME_COLUMNS, *FPS_COLUMNS, *DRAIN_COLUMNS)
+
+
+def utc_day(t: datetime) -> date:
+    return (t if t.tzinfo is None else t.astimezone(UTC)).date()
+
+
+@dataclass(frozen=True)
+class Flags:
+    counted: bool
+    missed: bool
+    long: bool
+    room: bool
+
+
+def flags(r: dict, ladder: TierLadder, cfg: ServiceSettings) -> Flags:
+    """What one report says to the policy (module docstring)."""
+    names = ladder.names
+    idx = names.index(r["tier"]) if r["tier"] in names else -1
+    target = r["target_fps"]
+    margin = cfg.policy_margin * target
+    final = r.get("final_tier")
+    fidx = names.index(final) if final in names else idx
+    probe = r.get("probe_fps")
+    counted = r["duration_s"] >= cfg.policy_min_session_s
+    missed = counted and (not r["on_target"] or fidx < idx or (probe is not None and probe < margin))
+    long = r["duration_s"] >= cfg.policy_up_min_session_s
+    room = False
+    if long and r["on_target"] and 0 <= idx < len(names) - 1:
+        went_up = fidx > idx
+        probe_ok = probe is not None and probe * ladder.up_ratio(idx) >= margin * cfg.policy_up_slack
+        room = went_up or probe_ok
+    return Flags(counted, missed, long, room)
+
+
+@dataclass
+class Deltas:
+    """What a set of reports adds to the rollups and evidence."""
+
+    daily: dict[Key5, dict[str, float]] = field(default_factory=dict)
+    members: set[tuple[Key5, str]] = field(default_factory=set)
+    installs: dict[Key4, dict[str, float]] = field(default_factory=dict)
+    last_day: dict[Key4, date] = field(default_factory=dict)
+
+
+def accumulate(rows: Iterable[dict], ladder: TierLadder, cfg: ServiceSettings) -> Deltas:
+    d = Deltas()
+    for r in rows:
+        day = utc_day(r["received_at"])
+        k5: Key5 = (day, r["profile_id"], r["settings_version"], r["tier"], r["app_version"])
+        sums = d.daily.get(k5)
+        if sums is None:
+            sums = d.daily[k5] = dict.fromkeys(DAILY_COLUMNS, 0)
+        f = flags(r, ladder, cfg)
+        drain = r.get("drain_pct_per_h")
+        counts = r["frame_counts"]
+        sums["sessions"] += 1
+        sums["on_target"] += int(bool(r["on_target"]))
+        sums["counted"] += int(f.counted)
+        sums["duration_s"] += r["duration_s"]
+        sums["frames"] += r["frames"]
+        sums["slow_frames"] += slow_frames(counts, r["target_fps"])
+        sums["fps_sum"] += r["avg_fps"]
+        sums[FPS_COLUMNS[bin_of(FPS_EDGES, r["avg_fps"])]] += 1
+        if drain is not None:
+            sums["drain_sum"] += drain
+            sums["drain_n"] += 1
+            sums[DRAIN_COLUMNS[bin_of(DRAIN_EDGES, drain)]] += 1
+        for col, c in zip(FRAME_COLUMNS, counts, strict=True):
+            if c:
+                sums[col] += c
+        d.members.add((k5, r["install_id"]))
+
+        k4: Key4 = (r["profile_id"], r["app_version"], r["settings_version"], r["install_id"])
+        inst = d.installs.get(k4)
+        if inst is None:
+            inst = d.installs[k4] = dict.fromkeys(INSTALL_SUMS, 0)
+        inst["sessions"] += 1
+        inst["counted"] += int(f.counted)
+        inst["missed"] += int(f.missed)
+        inst["long"] += int(f.long)
+        inst["room"] += int(f.room)
+        if drain is not None and f.counted:
+            inst["drain_sum"] += drain
+            inst["drain_n"] += 1
+        d.last_day[k4] = max(day, d.last_day.get(k4, day))
+    return d
+
+
+def votes(sums: dict[str, float] | None, cfg: ServiceSettings) -> dict[str, int]:
+    """One install's vote on its settings version (zeros when it has none)."""
+    v = dict.fromkeys(VOTES, 0)
+    if not sums:
+        return v
+    counted, long, dn = int(sums["counted"]), int(sums["long"]), int(sums["drain_n"])
+    if counted:
+        v["installs"] = 1
+        v["missed"] = int(2 * sums["missed"] > counted)
+        v["sessions"] = counted
+    if long:
+        v["long_installs"] = 1
+        v["room"] = int(2 * sums["room"] > long)
+        v["long_sessions"] = long
+    if dn:
+        mean = sums["drain_sum"] / dn
+        v["drain_installs"] = 1
+        v["drain_over"] = int(mean > cfg.policy_max_drain_pct_per_h)
+        v["drain_high"] = int(mean > 0.8 * cfg.policy_max_drain_pct_per_h)
+    return v
+
+
+def vote_changes(added: dict[Key4, dict[str, float]], after: dict[Key4, dict[str, float]],
+                 cfg: ServiceSettings, sign: int = 1) -> dict[Key3, dict[str, int]]:
+    """How the installs' votes moved when `added` was added (sign 1) to reach `after`, or
+    removed (sign -1: `after` is then what is removed, down to nothing)."""
+    out: dict[Key3, dict[str, int]] = defaultdict(lambda: dict.fromkeys(VOTES, 0))
+    for k4, new in after.items():
+        if sign > 0:
+            old = {c: new[c] - added[k4][c] for c in INSTALL_SUMS}
+            before, now = votes(old, cfg), votes(new, cfg)
+        else:
+            before, now = votes(new, cfg), votes(None, cfg)
+        acc = out[k4[:3]]
+        for c in VOTES:
+            acc[c] += now[c] - before[c]
+    return dict(out)
+
+
+def record(s: Session, rows: list[dict], ladder: TierLadder, cfg: ServiceSettings,
+           seen: set[tuple[Key5, str]] | None = None) -> None:
+    """Add stored reports to the rollups and evidence (same transaction as their insert). Which
+    installs a daily row has counted is kept in the database (`rollup_installs`), or, when the
+    rebuild passes `seen` for a past day that no report can land on any more, in that set."""
+    if not rows:
+        return
+    d = accumulate(rows, ladder, cfg)
+    if seen is None:
+        added: Counter[Key5] = store.add_members(s, d.members)
+    else:
+        new = d.members - seen
+        seen |= new
+        added = Counter(k for k, _ in new)
+    store.add_daily(s, d.daily, added, DAILY_COLUMNS)
+    after = store.add_install_sums(s, d.installs, d.last_day)
+    store.add_votes(s, vote_changes(d.installs, after, cfg))
+
+
+def expire_evidence(s: Session, before: date, cfg: ServiceSettings) -> int:
+    """Installs not seen since `before` leave the evidence (their votes are withdrawn): evidence
+    is the installs active within the raw retention."""
+    gone = store.expired_installs(s, before)
+    if not gone:
+        return 0
+    store.add_votes(s, vote_changes({}, dict(gone), cfg, sign=-1))
+    store.delete_installs(s, [k for k, _ in gone])
+    return len(gone)
+
+
+@dataclass(frozen=True)
+class RebuildResult:
+    days: int
+    reports: int
+
+
+def rebuild(s: Session, ladder: TierLadder, cfg: ServiceSettings, chunk: int = 20000) -> RebuildResult:
+    """Recompute the rollups of every day that still has raw reports, and the evidence, from the
+    raw rows, through `record` (the ingest path). One transaction: the caller commits."""
+    store.lock_rollups(s)
+    days = store.days_with_reports(s)
+    store.clear_from(s, days[0] if days else None)
+    n = 0
+    recent = datetime.now(UTC).date() - timedelta(days=1)
+    for day in days:
+        seen: set[tuple[Key5, str]] | None = None if day >= recent else set()
+        for part in store.rows_of_day(s, day, chunk):
+            record(s, part, ladder, cfg, seen)
+            n += len(part)
+    return RebuildResult(len(days), n)

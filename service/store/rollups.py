@@ -1,0 +1,162 @@
+"""Rollups and evidence: additive upserts at ingest (and rebuild), and the reads of the dashboard
+and the policy. Every write adds to what is stored (`col = col + excluded.col`), so any split of
+the reports into batches gives the same tables."""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from datetime import date
+
+from sqlalchemy import delete, func, select, tuple_
+from sqlalchemy.orm import Session
+
+from service.store.reports import _insert
+from service.tables import (
+    EVIDENCE_KEY,
+    ROLLUP_KEY,
+    InstallEvidence,
+    RollupDaily,
+    RollupInstall,
+    VersionEvidence,
+)
+
+Key5 = tuple[date, str, int, str, str]  # day, profile, settings version, tier, release
+Key4 = tuple[str, str, int, str]  # profile, release, settings version, install
+Key3 = tuple[str, str, int]  # profile, release, settings version
+
+INSTALL_SUMS = ("sessions", "counted", "missed", "long", "room", "drain_sum", "drain_n")
+VOTES = ("installs", "missed", "long_installs", "room", "drain_installs", "drain_over", "drain_high",
+         "sessions", "long_sessions")
+_CHUNK = 5000
+
+
+def _chunks(xs: Sequence, n: int = _CHUNK) -> Iterable[Sequence]:
+    for i in range(0, len(xs), n):
+        yield xs[i : i + n]
+
+
+def add_members(s: Session, members: Iterable[tuple[Key5, str]]) -> Counter[Key5]:
+    """Record which installs each daily row has seen; returns, per row, how many are new."""
+    rows = [dict(zip((*ROLLUP_KEY, "install_id"), (*k, i), strict=True)) for k, i in members]
+    added: Counter[Key5] = Counter()
+    t = RollupInstall.__table__
+    stmt = (_insert(s)(t).on_conflict_do_nothing(index_elements=[*ROLLUP_KEY, "install_id"])
+            .returning(*(t.c[c] for c in ROLLUP_KEY)))
+    for part in _chunks(rows):
+        for r in s.execute(stmt, list(part)):
+            added[tuple(r)] += 1  # type: ignore[index]
+    return added
+
+
+def add_daily(s: Session, sums: dict[Key5, dict[str, float]], installs_added: Counter[Key5],
+              columns: Sequence[str]) -> None:
+    if not sums:
+        return
+    t = RollupDaily.__table__
+    rows = [{**dict(zip(ROLLUP_KEY, k, strict=True)), **v, "installs": installs_added.get(k, 0)}
+            for k, v in sums.items()]
+    ins = _insert(s)(t)
+    add = [*columns, "installs"]
+    stmt = ins.on_conflict_do_update(index_elements=list(ROLLUP_KEY),
+                                     set_={c: t.c[c] + ins.excluded[c] for c in add})
+    for part in _chunks(rows):
+        s.execute(stmt, list(part))
+
+
+def add_install_sums(s: Session, sums: dict[Key4, dict[str, float]], day: dict[Key4, date]
+                     ) -> dict[Key4, dict[str, float]]:
+    """Add to each install's sums; returns the sums after the addition."""
+    if not sums:
+        return {}
+    t = InstallEvidence.__table__
+    key = (*EVIDENCE_KEY, "install_id")
+    rows = [{**dict(zip(key, k, strict=True)), **v, "last_day": day[k]} for k, v in sums.items()]
+    ins = _insert(s)(t)
+    stmt = (ins.on_conflict_do_update(
+        index_elements=list(key),
+        set_={**{c: t.c[c] + ins.excluded[c] for c in INSTALL_SUMS},
+              "last_day": func.max(t.c.last_day, ins.excluded.last_day)
+              if s.get_bind().dialect.name == "sqlite" else func.greatest(t.c.last_day, ins.excluded.last_day)})
+            .returning(*(t.c[c] for c in (*key, *INSTALL_SUMS))))
+    out: dict[Key4, dict[str, float]] = {}
+    n = len(key)
+    for part in _chunks(rows):
+        for r in s.execute(stmt, list(part)):
+            out[tuple(r[:n])] = dict(zip(INSTALL_SUMS, r[n:], strict=True))  # type: ignore[index]
+    return out
+
+
+def add_votes(s: Session, votes: dict[Key3, dict[str, int]]) -> None:
+    votes = {k: v for k, v in votes.items() if any(v.values())}
+    if not votes:
+        return
+    t = VersionEvidence.__table__
+    rows = [{**dict(zip(EVIDENCE_KEY, k, strict=True)), **v} for k, v in votes.items()]
+    ins = _insert(s)(t)
+    stmt = ins.on_conflict_do_update(index_elements=list(EVIDENCE_KEY),
+                                     set_={c: t.c[c] + ins.excluded[c] for c in VOTES})
+    for part in _chunks(rows):
+        s.execute(stmt, list(part))
+
+
+def clear_from(s: Session, first_day: date | None) -> None:
+    """Forget what `analytics rebuild` recomputes: the daily rollups from `first_day` on (older
+    days have no raw rows left and are kept) and all evidence (rebuilt from the raw rows kept)."""
+    if first_day is not None:
+        s.execute(delete(RollupDaily).where(RollupDaily.day >= first_day))
+        s.execute(delete(RollupInstall).where(RollupInstall.day >= first_day))
+    s.execute(delete(InstallEvidence))
+    s.execute(delete(VersionEvidence))
+
+
+def prune_members(s: Session, before: date) -> int:
+    """Membership rows of days before `before`: no report lands on a past day, so nothing needs them."""
+    return s.execute(delete(RollupInstall).where(RollupInstall.day < before)).rowcount or 0
+
+
+def expired_installs(s: Session, before: date) -> list[tuple[Key4, dict[str, float]]]:
+    t = InstallEvidence.__table__
+    key = (*EVIDENCE_KEY, "install_id")
+    q = select(*(t.c[c] for c in (*key, *INSTALL_SUMS))).where(t.c.last_day < before)
+    return [(tuple(r[:4]), dict(zip(INSTALL_SUMS, r[4:], strict=True))) for r in s.execute(q)]  # type: ignore[misc]
+
+
+def delete_installs(s: Session, keys: list[Key4]) -> None:
+    t = InstallEvidence.__table__
+    cols = tuple_(*(t.c[c] for c in (*EVIDENCE_KEY, "install_id")))
+    for part in _chunks(keys, 500):
+        s.execute(delete(InstallEvidence).where(cols.in_(list(part))))
+
+
+# -- reads ----------------------------------------------------------------------------------
+
+def version_evidence(s: Session, versions: Iterable[int]) -> dict[Key3, dict[str, int]]:
+    """Votes of every (GPU, release) on the given settings versions (the policy's only read)."""
+    t = VersionEvidence.__table__
+    vs = sorted(set(versions))
+    out: dict[Key3, dict[str, int]] = {}
+    for part in _chunks(vs, 500):
+        for r in s.execute(select(t).where(t.c.settings_version.in_(list(part)))):
+            m = r._mapping
+            out[(m["profile_id"], m["app_version"], m["settings_version"])] = {c: int(m[c]) for c in VOTES}
+    return out
+
+
+def daily_sums(s: Session, group: Sequence[str], columns: Sequence[str], since: date | None,
+               until: date | None = None, app_version: str | None = None,
+               profile_id: str | None = None) -> list[tuple]:
+    """SUM of `columns` over the daily rollups, grouped by `group` (names of key columns), in a
+    day range and optionally one release or one GPU: the dashboard's reads."""
+    t = RollupDaily.__table__
+    q = select(*(t.c[g] for g in group), *(func.sum(t.c[c]) for c in columns))
+    if since is not None:
+        q = q.where(t.c.day >= since)
+    if until is not None:
+        q = q.where(t.c.day <= until)
+    if app_version is not None:
+        q = q.where(t.c.app_version == app_version)
+    if profile_id is not None:
+        q = q.where(t.c.profile_id == profile_id)
+    q = q.group_by(*(t.c[g] for g in group)).order_by(*(t.c[g] for g in group))
+    return [tuple(r) for r in s.execute(q)]
