@@ -18,7 +18,7 @@ from service.deps import ServiceState
 from service.middleware import BodyLimit
 from service.policy import run_recompute
 from service.retention import maintain
-from service.routers import admin, analytics, dashboard, health, settings
+from service.routers import admin, analytics, dashboard, health, rollouts, settings
 
 log = logging.getLogger("fidelity.service")
 
@@ -80,6 +80,7 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
         log.exception("unhandled error", exc_info=exc)
         return JSONResponse({"detail": "internal server error"}, status_code=500)
 
-    for r in (settings.router, analytics.router, admin.router, dashboard.router, health.router):
+    for r in (settings.router, analytics.router, admin.router, rollouts.router, dashboard.router,
+              health.router):
         app.include_router(r)
     return app

@@ -195,7 +195,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     key, token = secrets.token_urlsafe(24), secrets.token_urlsafe(24)
     cfg = ServiceSettings(database_url=url, api_keys=[key], admin_token=token,
                           policy_min_installs=args.installs, policy_cooldown_s=0,
-                          recompute_interval_s=0)
+                          recompute_interval_s=0, rollouts=False)
     profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
     with BackgroundServer(create_app(cfg), _free_port()) as srv:
         print(f"3. server on {srv.url} (docs at {srv.url}/docs); {len(profiles)} GPUs x "

@@ -65,6 +65,15 @@ class ServiceSettings(BaseSettings):
     policy_hysteresis_up_fraction: float = 0.95  # share of installs with room, within it
     policy_hysteresis_installs_factor: float = 2.0  # x the installs a step up needs, within it
 
+    # staged rollouts (service.rollouts)
+    rollouts: bool = Field(True, description="every policy change is a staged rollout; off: applied "
+                           "at once (the history says so)")
+    rollout_plan: str = Field("", description="JSON of the default rollout plan's fields "
+                              "(service.rollouts.plan.RolloutPlan); empty = its defaults")
+    rollout_retry_s: float = Field(
+        7 * 86400.0, description="a reverted change is not proposed again from the same settings "
+        "version for this long")
+
     @field_validator("api_keys", "cors_origins", mode="before")
     @classmethod
     def _split(cls, v: object) -> object:

@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS
 from service import store
 from service.bins import DRAIN_COLUMNS, DRAIN_EDGES, FPS_COLUMNS, FPS_EDGES, FRAME_COLUMNS, quantile
+from service.rollouts import lifecycle
 from service.rollups import DAILY_COLUMNS
 from service.schemas import (
     ChangeOut,
@@ -66,6 +67,10 @@ class Query:
             d = today - timedelta(days=days - 1)
             first = d if first is None else max(first, d)
         return cls(first, today, app_version, profile)
+
+
+def _utc(t: datetime) -> datetime:
+    return t if t.tzinfo is not None else t.replace(tzinfo=UTC)
 
 
 def _r(x: float | None) -> float | None:
@@ -134,6 +139,20 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
     for pid, day, *vals in day_rows:
         per_day[pid][day] = np.array([x or 0 for x in vals], dtype=np.float64)
 
+    # staged rollouts: running and recent ones with their evidence; their ramps, reverts and aborts
+    # join the change history (starts and promotions are settings versions, already in it)
+    window = datetime.combine(q.since, datetime.min.time(), UTC) if q.since else \
+        datetime.now(UTC) - timedelta(days=30)
+    rollouts: dict[str, list] = defaultdict(list)
+    for r in lifecycle.listing(s, None, q.profile, window, limit=1000):
+        if q.app_version is None or r.app_version in (q.app_version, ALL_RELEASES):
+            rollouts[r.profile].append(r)
+    for pid, ros in rollouts.items():
+        history[pid] = sorted([*history[pid], *(
+            ChangeOut(version=h.version, app_version=h.app_version, from_tier=h.from_tier,
+                      to_tier=h.to_tier, target_fps=h.target_fps, reason=h.reason, at=h.at)
+            for h in lifecycle.history_entries(ros))], key=lambda c: _utc(c.at))
+
     releases: dict[str, list[store.Current]] = defaultdict(list)
     for (pid, _), c in rows.items():
         releases[pid].append(c)
@@ -159,6 +178,7 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
             tiers=[TierStats(tier=t, **_stats(v)) for t, v in sorted(tiers.items())],
             trend=[_day(d, t) for d, t in sorted(per_day.get(pid, {}).items())],
             changes=history.get(pid, []),
+            rollouts=rollouts.get(pid, []),
             **_stats(total),
         ))
     fleet_tiers: dict[str, np.ndarray] = defaultdict(lambda: zero.copy())

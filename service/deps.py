@@ -23,6 +23,7 @@ from service.gpu_rules import resolve
 from service.ingest import UNKNOWN_DISPLAY_HZ
 from service.ladder import TierLadder
 from service.ratelimit import RateLimiter
+from service.rollouts.lifecycle import RolloutCache
 from simulator.workload import game_workload
 
 
@@ -38,17 +39,20 @@ class ServiceState:
     limiter: RateLimiter
     partition_days: set[date] = field(default_factory=set)  # days this worker knows exist
     render_cache: Any = None  # the settings router's rendered bodies (routers/settings.py)
+    rollouts: RolloutCache = field(default_factory=RolloutCache)  # running rollouts, with `cache`
 
     @classmethod
     def build(cls, cfg: ServiceSettings) -> ServiceState:
         engine = make_engine(cfg.database_url)
         factory = session_factory(engine)
         profiles = load_profiles()
-        return cls(cfg, engine, factory, store.SettingsCache(factory, cfg.settings_cache_s),
-                   TierLadder.from_workload(game_workload()), frozenset(p.id for p in profiles),
-                   {p.id: max((d.refresh_hz for d in p.devices), default=60) for p in profiles},
-                   RateLimiter(cfg.rate_install_per_h, cfg.rate_install_burst, cfg.rate_key_per_s,
-                               cfg.rate_key_burst))
+        state = cls(cfg, engine, factory, store.SettingsCache(factory, cfg.settings_cache_s),
+                    TierLadder.from_workload(game_workload()), frozenset(p.id for p in profiles),
+                    {p.id: max((d.refresh_hz for d in p.devices), default=60) for p in profiles},
+                    RateLimiter(cfg.rate_install_per_h, cfg.rate_install_burst, cfg.rate_key_per_s,
+                                cfg.rate_key_burst))
+        state.cache.also.append(state.rollouts.load)
+        return state
 
     def display_hz(self, profile_id: str, kind: str) -> float:
         """The fastest display a report of this profile can come from: the profile's devices when

@@ -33,6 +33,7 @@ from device_profiles.store import DEFAULT_ID
 from service import store
 from service.config import ServiceSettings
 from service.ladder import TierLadder
+from service.rollouts import lifecycle
 from service.schemas import PolicyChangeOut, RecomputeOut
 from service.tables import SettingsChange
 
@@ -108,32 +109,40 @@ def _aware(t: datetime) -> datetime:
 
 
 def recompute(
-    s: Session, cfg: ServiceSettings, ladder: TierLadder, now: datetime | None = None
+    s: Session, cfg: ServiceSettings, ladder: TierLadder, now: datetime | None = None,
+    rollout_run: lifecycle.RolloutRun | None = None,
 ) -> tuple[int, list[SettingsChange]]:
     """Run the policy over every (GPU, release) with evidence on its settings in force; returns
-    (pairs examined, changes made). Caller commits. Reads one evidence row per settings version."""
+    (pairs examined, changes made). Caller commits. Reads one evidence row per settings version.
+    Running rollouts are judged first (`rollout_run` collects what they did); a pair with one
+    running is left alone, and a step the policy takes starts a rollout (`service.rollouts`)."""
     now = now or datetime.now(UTC)
     if not store.take_policy_lock(s):  # another run holds it (PostgreSQL: skip; SQLite: waited)
         return 0, []
+    ro = lifecycle.evaluate_running(s, cfg, ladder, now)
+    if rollout_run is not None:
+        rollout_run.busy, rollout_run.changes, rollout_run.decisions = ro.busy, ro.changes, ro.decisions
     rows = store.all_rows(s)
     evidence = store.version_evidence(s, {c.version for c in rows.values()})
     history: dict[tuple[str, str], list[SettingsChange]] = defaultdict(list)
     for c in store.history(s):
         history[(c.profile_id, c.app_version)].append(c)
-    examined, changes = 0, []
+    examined, changes = 0, list(ro.changes)
     for (pid, rel, version), votes in sorted(evidence.items()):
         cur = store.pick(rows, pid, rel)
         if cur is None or cur.version != version:
             continue  # evidence of a version no longer (or never) served to this release
         examined += 1
-        if cur.override or cur.changed_at is None:
+        if cur.override or cur.changed_at is None or pid in ro.busy:
             continue
         if now - cur.changed_at < timedelta(seconds=cfg.policy_cooldown_s):
             continue
         d = decide(cur, rel, Evidence(**votes), cfg, ladder, history[(pid, rel)], now)
         if d is not None:
-            changes.append(store.change(s, pid, d.to_tier, cur.target_fps, "policy", d.reason,
-                                        app_version=rel))
+            ch = lifecycle.propose(s, cur, rel, d.to_tier, d.reason, cfg, ladder, now)
+            if ch is not None:
+                changes.append(ch)
+                ro.busy.add(pid)  # one rollout per GPU: its other releases wait
     return examined, changes
 
 
@@ -141,11 +150,13 @@ def run_recompute(factory: sessionmaker[Session], cfg: ServiceSettings, ladder: 
                   cache: store.SettingsCache | None = None) -> RecomputeOut:
     """One policy run in its own transaction, as the admin endpoint and the periodic task do it."""
     with factory() as s, s.begin():
-        examined, changes = recompute(s, cfg, ladder)
+        ro = lifecycle.RolloutRun()
+        examined, changes = recompute(s, cfg, ladder, rollout_run=ro)
         out = RecomputeOut(examined=examined, changed=[PolicyChangeOut(
             profile=c.profile_id, app_version=c.app_version, version=c.version, from_tier=c.from_tier,
             to_tier=c.to_tier, target_fps=c.target_fps, reason=c.reason, at=c.at or datetime.now(UTC))
-            for c in changes])
+            for c in changes], rollouts=[{"rollout": r.id, "profile": r.profile_id, "status": r.status,
+                                          **d.to_json()} for r, d in ro.decisions])
     if cache is not None:
         cache.invalidate()
     return out

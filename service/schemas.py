@@ -9,6 +9,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS
+from service.rollouts.schemas import RolloutOut, RolloutRef
 
 ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._:\-]{0,63}$"
 # a release of the game ("1.4.2", "2024.05-rc1"); never "*", which means every release
@@ -33,9 +34,11 @@ class SettingsOut(BaseModel):
     target_fps: int = Field(description="frame rate to cap at, FPS")
     settings_version: int = Field(description="report it back with the session (0: nothing "
                                   "stored for this GPU yet, the fallback tier)")
-    source: Literal["seed", "policy", "override", "default"]
+    source: Literal["seed", "policy", "override", "default", "rollout"]
     app_version: str = Field("", description="the release these settings were chosen for "
                              "('*': every release without its own settings)")
+    rollout: RolloutRef | None = Field(None, description="the staged rollout this GPU is in, and the "
+                                       "install's arm (by its install_id; without one: control)")
 
 
 class Histogram(BaseModel):
@@ -183,7 +186,10 @@ class RecomputeOut(BaseModel):
         "to_tier": "medium", "target_fps": 30, "at": "2025-01-01T12:00:00Z",
         "reason": "step down: 75% of 24 installs missed 1.3x30 FPS on high"}]}]})
     examined: int = Field(description="(GPU, release) pairs with evidence on their settings in force")
-    changed: list[PolicyChangeOut]
+    changed: list[PolicyChangeOut] = Field(description="settings versions made: rollouts started "
+                                           "(the canary's version), promotions, changes applied at once")
+    rollouts: list[dict] = Field(default_factory=list, description="every running rollout's "
+                                 "evaluation in this run: rollout, profile, action, reason, statistics")
 
 
 # -- the dashboard ------------------------------------------------------------------------------
@@ -263,7 +269,10 @@ class GpuDashboard(GroupStats):
     evidence: list[EvidenceOut]
     tiers: list[TierStats]
     trend: list[DayPoint]
-    changes: list[ChangeOut]
+    changes: list[ChangeOut] = Field(description="the history: settings versions, and rollout ramps, "
+                                     "reverts and aborts, oldest first")
+    rollouts: list[RolloutOut] = Field(default_factory=list, description="running rollouts and those "
+                                       "started in the window (default: 30 days), with their evidence")
 
 
 class TierDashboard(GroupStats):

@@ -232,3 +232,14 @@ def test_the_plan_refuses_what_it_cannot_honour() -> None:
     with pytest.raises(ValidationError):
         RolloutPlan(alpha=0.0)
     assert RolloutPlan().next_share(0.1) == 0.5 and RolloutPlan().next_share(0.5) == 1.0
+
+
+def test_without_drain_figures_the_battery_guardrail_waits() -> None:
+    """Charging sessions (or short ones) carry no drain: the decision goes on without that guardrail,
+    and a step up is then never promoted before the horizon."""
+    rng = np.random.default_rng(8)
+    c, k = _arm(rng, 20000, on=0.95), _arm(rng, 6000, on=0.95)
+    k = ArmSample(k.on_target, k.slow_share, np.full(k.n, np.nan), k.histogram)
+    d = evaluate(RolloutPlan(horizon_installs=20000), "up", 0.1, c, k, [], days=4)
+    assert [m.name for m in d.metrics] == ["on_target_share", "slow_frame_share"]
+    assert d.action == "collect"

@@ -19,6 +19,8 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Literal
 
+import numpy as np
+
 from service.rollouts.evidence import ArmSample
 from service.rollouts.plan import Direction, RolloutPlan
 from service.rollouts.sequential import boundaries, nominal_p
@@ -157,7 +159,9 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
     up = direction == "up"
     on = proportions(int(control.on_target.sum()), n0, int(canary.on_target.sum()), n1)
     slow = trimmed(control.slow_share, canary.slow_share, plan.trim)
-    drain = trimmed(control.drain, canary.drain, plan.trim)
+    # drain needs sessions long enough for a battery gauge, off the charger: it may be missing
+    with_drain = min(int(np.count_nonzero(~np.isnan(x.drain))) for x in (control, canary))
+    drain = trimmed(control.drain, canary.drain, plan.trim) if with_drain >= plan.min_installs_per_arm else None
     b_p = b(a)
     label = "shown within its margin" if up else "improved"
     metrics = (
@@ -168,11 +172,11 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
                 plan.slow_frames_tolerance, +1, b(a / 4),
                 -slow.z(shift=plan.slow_frames_tolerance) if up else -math.inf, b_p, null_se=False,
                 promote_label=label),
+    ) + (() if drain is None else (
         _metric("drain_pct_per_h", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", drain,
                 plan.drain_tolerance_pct_per_h, +1, b(a / 4),
                 -drain.z(shift=plan.drain_tolerance_pct_per_h) if up else -drain.z(),
-                b_p if up else b(a / 2), null_se=False, promote_label=label),
-    )
+                b_p if up else b(a / 2), null_se=False, promote_label=label),))
     look = Look(len(fr), t, final, n0, n1)
     p90 = (control.p90_ms(), canary.p90_ms())
     harm = [m for m in metrics if m.harmful]
@@ -184,7 +188,7 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
         if final:
             return RolloutDecision("promote", share, 1.0, f"promote at {at}: no harm shown by the "
                                    + ("horizon" if t >= 1.0 else "deadline"), look, metrics, p90)
-        if all(m.promotes for m in metrics):
+        if drain is not None and all(m.promotes for m in metrics):
             return RolloutDecision("promote", share, nxt, f"promote to {nxt:.0%} at {at}: every metric "
                                    "shown within its margin", look, metrics, p90)
     else:

@@ -16,8 +16,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from contracts.frame_histogram import BUCKETS, percentile_ms, slow_frames
+from contracts.frame_histogram import BUCKETS, FRAME_TIME_EDGES_MS, slow_frames
 from contracts.on_target import session_on_target
+from service.bins import quantile
 
 
 @dataclass(frozen=True)
@@ -101,4 +102,4 @@ class ArmSample:
                    np.array([i.drain for i in rows], dtype=float), hist)
 
     def p90_ms(self) -> float | None:
-        return percentile_ms(list(self.histogram), 0.9)
+        return quantile(FRAME_TIME_EDGES_MS, [float(x) for x in self.histogram], 0.9)  # type: ignore[list-item]

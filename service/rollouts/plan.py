@@ -35,29 +35,32 @@ from service.rollouts.sequential import Spending
 
 
 class RolloutPlan(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     ramp: tuple[float, ...] = Field(
-        (0.10, 0.50, 1.0), description="canary share of each stage: the first is the canary, the last 1")
+        (0.10, 0.50, 1.0), max_length=10,
+        description="canary share of each stage: the first is the canary, the last 1")
     control_evidence_share: float = Field(
         0.5, gt=0.0, le=0.9,
         description="share of installs (by hash, never canary before 100 %) whose sessions are the control")
     alpha: float = Field(0.05, gt=0.0, lt=0.5, description="error budget of each decision (one-sided)")
     spending: Spending = Field("pocock", description="alpha spending function over the looks")
-    looks: tuple[float, ...] = Field((0.25, 0.5, 0.75, 1.0),
+    looks: tuple[float, ...] = Field((0.25, 0.5, 0.75, 1.0), max_length=20,
                                      description="information fractions of the planned looks")
-    horizon_installs: int = Field(200, ge=2, description="balanced-equivalent installs per arm at t = 1")
-    min_installs_per_arm: int = Field(20, ge=2, description="no look before each arm has this many")
-    max_days: float = Field(14.0, gt=0.0, description="the deadline: a final look, whatever the installs")
+    horizon_installs: int = Field(200, ge=2, le=10**8,
+                                  description="balanced-equivalent installs per arm at t = 1")
+    min_installs_per_arm: int = Field(20, ge=2, le=10**6, description="no look before each arm has this many")
+    max_days: float = Field(14.0, gt=0.0, le=3650.0,
+                            description="the deadline: a final look, whatever the installs")
     on_target_margin: float = Field(
         0.05, gt=0.0, lt=1.0, description="on-target share a step up may lose and still promote early")
     slow_frames_tolerance: float = Field(
         0.01, gt=0.0, lt=1.0, description="slow-frame share (of frames) a change may add")
     drain_tolerance_pct_per_h: float = Field(
-        3.0, gt=0.0, description="battery drain (%/h) a change may add")
+        3.0, gt=0.0, le=1000.0, description="battery drain (%/h) a change may add")
     trim: float = Field(0.2, ge=0.0, lt=0.5, description="trimmed share at each end (Yuen's test)")
     max_sessions_per_install: int = Field(
-        16, ge=1, description="sessions of one install that count (each install is one unit)")
+        16, ge=1, le=1000, description="sessions of one install that count (each install is one unit)")
 
     @model_validator(mode="after")
     def _check(self) -> Self:

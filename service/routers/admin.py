@@ -9,6 +9,7 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Query
 from service import store
 from service.deps import DbSession, ServiceState, State, require_admin
 from service.policy import run_recompute
+from service.rollouts import lifecycle
 from service.schemas import APP_VERSION_PATTERN, GpuSettingsOut, OverrideIn, RecomputeOut
 from service.tables import ALL_RELEASES
 
@@ -47,7 +48,9 @@ def pin(state: State, gpu: GpuPath, body: OverrideIn, app_version: Release = Non
             base = store.current(s, pid, rel)
             tier, target = (base.tier, base.target_fps) if base else (body.tier, body.target_fps)
             store.change(s, pid, tier, target, "override", "created by override", app_version=rel)
-        store.set_override(s, pid, body.tier, body.target_fps, f"override: {body.reason}", app_version=rel)
+        store.set_override(s, pid, body.tier, body.target_fps,
+                           f"override: {body.reason} (forced: no rollout)", app_version=rel)
+        lifecycle.abort_pair(s, pid, rel, f"forced: an admin pinned {body.tier} ({body.reason})")
         cur = store.row(s, pid, rel)
     state.cache.invalidate()
     assert cur is not None

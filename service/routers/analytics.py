@@ -13,6 +13,7 @@ from fastapi.responses import JSONResponse
 from service import rollups, store
 from service.deps import ServiceState, State, require_api_key
 from service.ingest import Implausible, check
+from service.rollouts import lifecycle
 from service.schemas import IngestOut, SessionBatchIn, SessionReportIn
 
 router = APIRouter(tags=["analytics"])
@@ -59,6 +60,7 @@ def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
             stored, dups = store.insert(s, rows)
             if cfg.rollups_at_ingest:
                 rollups.record(s, stored, state.ladder, cfg)
+            lifecycle.record_sessions(s, stored, state.ladder, cfg)  # evidence of running rollouts
     except store.Conflict as exc:
         return JSONResponse({"detail": "a different report is already stored under these session ids "
                                        "of this install; nothing was stored",

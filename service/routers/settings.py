@@ -12,6 +12,9 @@ from starlette.concurrency import run_in_threadpool
 from service import store
 from service.deps import ServiceState
 from service.ladder import TierLadder
+from service.rollouts import assign
+from service.rollouts.lifecycle import canary_settings
+from service.rollouts.schemas import RolloutRef
 from service.schemas import SettingsOut
 
 router = APIRouter(tags=["settings"])
@@ -25,11 +28,13 @@ PARAMS = [
     ("os", False, 64, "OS version", "Android 13"),
     ("app_version", False, 64, "the game's release: settings pinned or learned for it, else the "
      "GPU's settings for every release", "1.4.2"),
+    ("install_id", False, 64, "the installation's stable id: its arm of a staged rollout (without "
+     "it: the settings in force)", "install-7f3a"),
 ]
 
 
 def _render(ladder: TierLadder, gpu: str, profile_id: str, kind: str,
-            cur: store.Current | None) -> tuple[bytes, str]:
+            cur: store.Current | None, rollout: tuple[int, str] | None = None) -> tuple[bytes, str]:
     if cur is None:
         tier, target, version, source, rel = store.FALLBACK_TIER, store.FALLBACK_TARGET, 0, "default", "*"
     else:
@@ -38,7 +43,8 @@ def _render(ladder: TierLadder, gpu: str, profile_id: str, kind: str,
             kind = "override"
     body = SettingsOut(gpu=gpu, profile=profile_id, match=kind, tier=tier,  # type: ignore[arg-type]
                        knobs=ladder.knobs.get(tier, {}), target_fps=target,
-                       settings_version=version, source=source, app_version=rel)  # type: ignore[arg-type]
+                       settings_version=version, source=source, app_version=rel,  # type: ignore[arg-type]
+                       rollout=None if rollout is None else RolloutRef(id=rollout[0], arm=rollout[1]))  # type: ignore[arg-type]
     raw = body.model_dump_json().encode()
     return raw, '"' + hashlib.sha256(raw).hexdigest()[:32] + '"'
 
@@ -79,8 +85,16 @@ async def get_settings_for_gpu(request: Request) -> Response:
     if state.cache.stale():
         await run_in_threadpool(state.cache.refresh)
     profile_id, kind = state.resolve_gpu(gpu, q.get("device_model"))
-    cur = state.cache.peek(profile_id, q.get("app_version") or "")
-    raw, etag = _renderer(state)(gpu, profile_id, kind, cur)
+    release = q.get("app_version") or ""
+    cur = state.cache.peek(profile_id, release)
+    # a staged rollout: the install's arm by a stable hash; each arm its own version, body and ETag
+    ro = state.rollouts.lookup(cur, release)
+    arm = None
+    if ro is not None and cur is not None:
+        arm = assign.arm(q.get("install_id"), profile_id, ro.id, ro.share)
+        if arm == "canary":
+            cur = canary_settings(cur, ro)
+    raw, etag = _renderer(state)(gpu, profile_id, kind, cur, None if ro is None else (ro.id, arm))
     headers = {"ETag": etag, "Cache-Control": "private, max-age=60, must-revalidate"}
     inm = request.headers.get("if-none-match")
     if inm and _not_modified(inm, etag):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
@@ -124,6 +125,7 @@ class SettingsCache:
         self._rows: dict[tuple[str, str], Current] = {}
         self._served: dict[tuple[str, int], Served] = {}
         self._lock = threading.Lock()
+        self.also: list[Callable[[Session], None]] = []  # loaded with the rows (running rollouts)
 
     def invalidate(self) -> None:
         self._loaded = -1e18
@@ -135,6 +137,8 @@ class SettingsCache:
         now = time.monotonic()
         with self.factory() as s:
             rows, served = all_rows(s), served_versions(s)
+            for load in self.also:
+                load(s)
         self._rows, self._served = rows, served
         self._loaded = now
 

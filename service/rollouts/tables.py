@@ -1,0 +1,77 @@
+"""The rollouts' tables (on the service's one metadata, `service.tables.Base`; migration 0003).
+
+- `rollouts`: one row per rollout: the (GPU, release) pair, both arms' settings and settings
+  versions, the canary share in force, the pre-registered plan (frozen at the start), the looks
+  taken, the status and the latest decision with its statistics;
+- `rollout_decisions`: every look and every action (the policy's or an admin's), with statistics;
+- `rollout_installs`: per rollout and install, the evidence of its arm (`service.rollouts.evidence`):
+  bounded by the installs of one GPU that played during the rollout, canary and control sample only.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from sqlalchemy import JSON, BigInteger, DateTime, Float, ForeignKey, Index, Integer, String
+from sqlalchemy.orm import Mapped, mapped_column
+
+from service.tables import Base
+
+RUNNING = "running"
+ENDED = ("promoted", "reverted", "aborted")
+
+
+class Rollout(Base):
+    __tablename__ = "rollouts"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    profile_id: Mapped[str] = mapped_column(String(64))
+    app_version: Mapped[str] = mapped_column(String(64))
+    direction: Mapped[str] = mapped_column(String(8))  # up | down
+    status: Mapped[str] = mapped_column(String(16))  # running | promoted | reverted | aborted
+    share: Mapped[float] = mapped_column(Float)
+    control_tier: Mapped[str] = mapped_column(String(32))
+    control_target_fps: Mapped[int] = mapped_column(Integer)
+    control_version: Mapped[int] = mapped_column(Integer)
+    canary_tier: Mapped[str] = mapped_column(String(32))
+    canary_target_fps: Mapped[int] = mapped_column(Integer)
+    canary_version: Mapped[int] = mapped_column(Integer)
+    plan: Mapped[dict] = mapped_column(JSON)
+    looks: Mapped[list] = mapped_column(JSON)
+    source: Mapped[str] = mapped_column(String(16))  # policy | admin
+    reason: Mapped[str] = mapped_column(String(500))
+    started_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    ended_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    last: Mapped[dict | None] = mapped_column(JSON, nullable=True)  # the latest decision
+
+
+Index("ix_rollouts_status", Rollout.__table__.c.status)
+Index("ix_rollouts_profile_started", Rollout.__table__.c.profile_id, Rollout.__table__.c.started_at)
+
+
+class RolloutDecisionRow(Base):
+    __tablename__ = "rollout_decisions"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    rollout_id: Mapped[int] = mapped_column(Integer, ForeignKey("rollouts.id"), index=True)
+    at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    by: Mapped[str] = mapped_column(String(16))  # policy | admin
+    action: Mapped[str] = mapped_column(String(16))  # promote | revert | collect | abort | start
+    share_from: Mapped[float] = mapped_column(Float)
+    share_to: Mapped[float] = mapped_column(Float)
+    reason: Mapped[str] = mapped_column(String(2000))
+    statistics: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+
+
+class RolloutInstall(Base):
+    __tablename__ = "rollout_installs"
+
+    rollout_id: Mapped[int] = mapped_column(Integer, ForeignKey("rollouts.id"), primary_key=True)
+    install_id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    arm: Mapped[str] = mapped_column(String(8))
+    sessions: Mapped[int] = mapped_column(Integer, default=0)
+    on_target_sessions: Mapped[int] = mapped_column(Integer, default=0)
+    slow_frames: Mapped[int] = mapped_column(BigInteger, default=0)
+    frames: Mapped[int] = mapped_column(BigInteger, default=0)
+    drains: Mapped[list] = mapped_column(JSON)
+    histogram: Mapped[list] = mapped_column(JSON)

@@ -1,0 +1,141 @@
+"""Rollouts: their rows, decisions and per-install evidence (service.rollouts.tables)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from datetime import UTC, datetime
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from contracts.frame_histogram import BUCKETS
+from service.rollouts.evidence import InstallEvidence, SessionOutcome
+from service.rollouts.tables import RUNNING, Rollout, RolloutDecisionRow, RolloutInstall
+from service.store.reports import _insert
+from service.store.settings import _next_version
+from service.tables import SettingsChange
+
+
+def aware(t: datetime | None) -> datetime | None:
+    """SQLite hands back naive UTC."""
+    return None if t is None else (t if t.tzinfo is not None else t.replace(tzinfo=UTC))
+
+
+def running(s: Session, profile_ids: Iterable[str] | None = None, lock: bool = False) -> list[Rollout]:
+    q = select(Rollout).where(Rollout.status == RUNNING).order_by(Rollout.id)
+    if profile_ids is not None:
+        q = q.where(Rollout.profile_id.in_(sorted(set(profile_ids))))
+    if lock:
+        q = q.with_for_update()
+    return list(s.scalars(q))
+
+
+def get(s: Session, rollout_id: int, lock: bool = False) -> Rollout | None:
+    return s.get(Rollout, rollout_id, with_for_update=lock)
+
+
+def listing(s: Session, status: str | None = None, profile_id: str | None = None,
+            since: datetime | None = None, limit: int = 100) -> list[Rollout]:
+    """Newest first; running ones whatever `since`."""
+    q = select(Rollout).order_by(Rollout.id.desc()).limit(limit)
+    if status is not None:
+        q = q.where(Rollout.status == status)
+    if profile_id is not None:
+        q = q.where(Rollout.profile_id == profile_id)
+    if since is not None:
+        q = q.where((Rollout.started_at >= since) | (Rollout.status == RUNNING))
+    return list(s.scalars(q))
+
+
+def ended_since(s: Session, profile_id: str, app_version: str, control_version: int, canary_tier: str,
+                since: datetime) -> bool:
+    """A rollout of this very change (same settings in force, same candidate tier) ended recently."""
+    q = select(Rollout.id).where(
+        Rollout.profile_id == profile_id, Rollout.app_version == app_version,
+        Rollout.control_version == control_version, Rollout.canary_tier == canary_tier,
+        Rollout.status != RUNNING, Rollout.ended_at >= since).limit(1)
+    return s.scalar(q) is not None
+
+
+def create(s: Session, *, profile_id: str, app_version: str, direction: str, share: float,
+           control: tuple[str, int, int], canary: tuple[str, int], plan: dict, source: str,
+           reason: str, now: datetime) -> tuple[Rollout, SettingsChange]:
+    """A running rollout and its canary's settings version (recorded in the change history, so
+    that reports of it are known as served); the settings in force are left as they are."""
+    version = _next_version(s, profile_id)
+    ro = Rollout(profile_id=profile_id, app_version=app_version, direction=direction, status=RUNNING,
+                 share=share, control_tier=control[0], control_target_fps=control[1],
+                 control_version=control[2], canary_tier=canary[0], canary_target_fps=canary[1],
+                 canary_version=version, plan=plan, looks=[], source=source, reason=reason[:500],
+                 started_at=now)
+    s.add(ro)
+    s.flush()
+    rec = SettingsChange(profile_id=profile_id, app_version=app_version, version=version,
+                         from_tier=control[0], to_tier=canary[0], target_fps=canary[1],
+                         reason=f"rollout {ro.id}: canary at {share:.0%} of installs: {reason}"[:500], at=now)
+    s.add(rec)
+    s.flush()
+    return ro, rec
+
+
+def add_decision(s: Session, ro: Rollout, *, by: str, action: str, share_from: float, share_to: float,
+                 reason: str, statistics: dict | None, now: datetime) -> RolloutDecisionRow:
+    row = RolloutDecisionRow(rollout_id=ro.id, at=now, by=by, action=action, share_from=share_from,
+                             share_to=share_to, reason=reason[:2000], statistics=statistics)
+    s.add(row)
+    s.flush()
+    return row
+
+
+def decisions(s: Session, rollout_ids: Iterable[int], actions: Iterable[str] | None = None
+              ) -> list[RolloutDecisionRow]:
+    ids = sorted(set(rollout_ids))
+    if not ids:
+        return []
+    q = select(RolloutDecisionRow).where(RolloutDecisionRow.rollout_id.in_(ids)).order_by(RolloutDecisionRow.id)
+    if actions is not None:
+        q = q.where(RolloutDecisionRow.action.in_(list(actions)))
+    return list(s.scalars(q))
+
+
+def arm_evidence(s: Session, rollout_id: int) -> dict[str, list[InstallEvidence]]:
+    """Every install's evidence of one rollout, by arm (one rollout's installs, never history)."""
+    out: dict[str, list[InstallEvidence]] = {"control": [], "canary": []}
+    for r in s.scalars(select(RolloutInstall).where(RolloutInstall.rollout_id == rollout_id)):
+        out.setdefault(r.arm, []).append(InstallEvidence(
+            r.sessions, r.on_target_sessions, int(r.slow_frames), int(r.frames),
+            tuple(float(x) for x in r.drains), tuple(int(x) for x in r.histogram)))
+    return out
+
+
+def add_sessions(s: Session, sessions: dict[tuple[int, str], tuple[str, list[SessionOutcome]]],
+                 max_sessions: dict[int, int]) -> None:
+    """Add sessions to installs' evidence: {(rollout, install): (arm, outcomes)}. Blank rows are
+    inserted first (ignoring those that exist), then every row is read for update and written
+    back: two workers adding to one install wait for each other instead of losing a session."""
+    if not sessions:
+        return
+    blank = [{"rollout_id": rid, "install_id": iid, "arm": arm, "sessions": 0, "on_target_sessions": 0,
+              "slow_frames": 0, "frames": 0, "drains": [], "histogram": [0] * BUCKETS}
+             for (rid, iid), (arm, _) in sessions.items()]
+    s.execute(_insert(s)(RolloutInstall).on_conflict_do_nothing(
+        index_elements=["rollout_id", "install_id"]), blank)
+    by_rollout: dict[int, list[str]] = {}
+    for rid, iid in sessions:
+        by_rollout.setdefault(rid, []).append(iid)
+    for rid, iids in by_rollout.items():
+        rows = s.scalars(select(RolloutInstall).where(
+            RolloutInstall.rollout_id == rid, RolloutInstall.install_id.in_(sorted(iids)))
+            .with_for_update())
+        for r in rows:
+            arm, outcomes = sessions[(rid, r.install_id)]
+            if r.arm != arm:
+                continue  # an install's arm is fixed for the rollout; a report saying otherwise is ignored
+            ev = InstallEvidence(r.sessions, r.on_target_sessions, int(r.slow_frames), int(r.frames),
+                                 tuple(r.drains), tuple(r.histogram))
+            for o in outcomes:
+                ev = ev.add(o, max_sessions[rid])
+            r.sessions, r.on_target_sessions = ev.sessions, ev.on_target_sessions
+            r.slow_frames, r.frames = ev.slow_frames, ev.frames
+            r.drains, r.histogram = list(ev.drains), list(ev.histogram)
+    s.flush()

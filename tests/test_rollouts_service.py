@@ -1,0 +1,192 @@
+"""Staged rollouts in the real service (`fidelity serve` on loopback, SQLite and PostgreSQL): arms
+in the settings answer, evidence from ingest, decisions at the policy run, the admin endpoints."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+
+import httpx
+import pytest
+
+from .servers import (
+    ADMIN_TOKEN,
+    API_KEY,
+    DASHBOARD_TOKEN,
+    Server,
+    base_env,
+    seed_database,
+    session_report,
+    set_settings,
+)
+
+ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+KEY = {"X-Api-Key": API_KEY}
+# small enough for a test to reach a decision with a few hundred installs
+PLAN = {"horizon_installs": 20, "min_installs_per_arm": 5, "looks": [1.0]}
+INSTALLS = [f"inst-{i:04d}" for i in range(160)]
+_HTTP = httpx.Client(timeout=30)  # keep-alive: hundreds of game starts per test
+
+
+@pytest.fixture(scope="module")
+def srv(database_url: str) -> Iterator[Server]:
+    seed_database(database_url)
+    s = Server(database_url, base_env(FIDELITY_ROLLOUTS="true", FIDELITY_ROLLOUT_PLAN=json.dumps(PLAN)))
+    s.start()
+    try:
+        yield s
+    finally:
+        s.stop()
+
+
+def _settings(srv: Server, gpu: str, install: str | None = None, **headers: str) -> httpx.Response:
+    params = {"gpu": gpu, **({"install_id": install} if install else {})}
+    return _HTTP.get(f"{srv.url}/v1/settings", params=params, headers=headers)
+
+
+def _start(srv: Server, gpu: str, tier: str, **extra: object) -> dict:
+    r = httpx.post(f"{srv.url}/v1/admin/gpus/{gpu}/rollouts", headers=ADMIN, timeout=30,
+                   json={"tier": tier, "reason": "test", **extra})
+    assert r.status_code == 201, r.text
+    return dict(r.json())
+
+
+def _arms(srv: Server, gpu: str) -> dict[str, dict]:
+    return {i: _settings(srv, gpu, i).json() for i in INSTALLS}
+
+
+def _post(srv: Server, reports: list[dict]) -> None:
+    for i in range(0, len(reports), 200):
+        r = httpx.post(f"{srv.url}/v1/analytics/sessions", json={"sessions": reports[i:i + 200]},
+                       headers=KEY, timeout=60)
+        assert r.status_code == 200, r.text
+
+
+def test_an_install_keeps_its_arm_and_each_arm_has_its_own_version_and_etag(srv: Server) -> None:
+    set_settings(srv.database_url, "adreno-530", "high", 30)
+    before = _settings(srv, "adreno-530", "inst-0000").json()
+    assert before["rollout"] is None and before["tier"] == "high"
+    ro = _start(srv, "adreno-530", "ultra")
+    assert ro["status"] == "running" and ro["direction"] == "up" and ro["share"] == pytest.approx(0.1)
+    assert ro["control"]["settings_version"] == before["settings_version"]
+    first = {i: _settings(srv, "adreno-530", i) for i in INSTALLS}
+    again = {i: _settings(srv, "adreno-530", i) for i in INSTALLS}  # the next game start
+    for i in INSTALLS:
+        assert first[i].json() == again[i].json() and first[i].headers["etag"] == again[i].headers["etag"]
+    canary = [i for i in INSTALLS if first[i].json()["rollout"]["arm"] == "canary"]
+    control = [i for i in INSTALLS if first[i].json()["rollout"]["arm"] == "control"]
+    assert 5 <= len(canary) <= 30 and len(canary) + len(control) == len(INSTALLS)
+    c, k = first[control[0]], first[canary[0]]
+    assert c.json()["tier"] == "high" and k.json()["tier"] == "ultra"
+    assert k.json()["settings_version"] == ro["canary"]["settings_version"] != c.json()["settings_version"]
+    assert k.json()["rollout"] == {"id": ro["id"], "arm": "canary"} and k.json()["source"] == "rollout"
+    assert c.headers["etag"] != k.headers["etag"]
+    assert {first[i].headers["etag"] for i in canary} == {k.headers["etag"]}  # one body per arm
+    # revalidation is per arm
+    assert _settings(srv, "adreno-530", canary[0], **{"If-None-Match": k.headers["etag"]}).status_code == 304
+    assert _settings(srv, "adreno-530", canary[0], **{"If-None-Match": c.headers["etag"]}).status_code == 200
+    # without an install id: control
+    anon = _settings(srv, "adreno-530").json()
+    assert anon["tier"] == "high" and anon["rollout"] == {"id": ro["id"], "arm": "control"}
+    # one rollout per GPU at a time; bad tiers and unknown GPUs are refused with a reason
+    r = httpx.post(f"{srv.url}/v1/admin/gpus/adreno-530/rollouts", headers=ADMIN,
+                   json={"tier": "medium", "reason": "second"})
+    assert r.status_code == 409 and "already running" in r.json()["detail"]
+    r = httpx.post(f"{srv.url}/v1/admin/gpus/adreno-540/rollouts", headers=ADMIN,
+                   json={"tier": "epic", "reason": "x"})
+    assert r.status_code == 422 and "unknown tier" in r.json()["detail"]
+    r = httpx.post(f"{srv.url}/v1/admin/gpus/Mali/rollouts", headers=ADMIN,
+                   json={"tier": "high", "reason": "x"})
+    assert r.status_code == 404
+    assert httpx.post(f"{srv.url}/v1/admin/gpus/adreno-540/rollouts",
+                      json={"tier": "high", "reason": "x"}).status_code == 401
+    assert httpx.get(f"{srv.url}/v1/admin/rollouts/999999", headers=ADMIN).status_code == 404
+
+
+def test_a_harmful_canary_is_reverted_and_its_installs_are_back_on_control(srv: Server) -> None:
+    """Canary sessions miss the target and leave the tier (what a tier too high does): the policy
+    run reverts the rollout with its statistics; at their next game start the canary installs get
+    the settings in force again."""
+    set_settings(srv.database_url, "adreno-540", "medium", 30)
+    ro = _start(srv, "adreno-540", "ultra")
+    arms = _arms(srv, "adreno-540")
+    reports = []
+    for i, sv in arms.items():
+        if sv["rollout"]["arm"] == "canary":
+            reports.append(session_report(f"{i}-s1", sv, install_id=i, avg_fps=21.0, final_tier="high"))
+        else:
+            reports.append(session_report(f"{i}-s1", sv, install_id=i, final_tier="medium"))
+    canary = [i for i, sv in arms.items() if sv["rollout"]["arm"] == "canary"]
+    # control installs that claim to have played the canary's version are no evidence for it
+    forged = {**arms[canary[0]], "gpu": "Adreno (TM) 540"}
+    ctrl = [i for i, sv in arms.items() if sv["rollout"]["arm"] == "control"][:10]
+    reports += [session_report(f"{i}-forged", forged, install_id=i, avg_fps=21.0) for i in ctrl]
+    _post(srv, reports)
+    r = httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
+    mine = next(x for x in r["rollouts"] if x["rollout"] == ro["id"])
+    assert mine["action"] == "revert" and mine["status"] == "reverted"
+    primary = next(m for m in mine["metrics"] if m["name"] == "on_target_share")
+    assert primary["control"] == 1.0 and primary["canary"] == 0.0 and primary["effect"] == -1.0
+    assert primary["z_harm"] >= primary["boundary_harm"] and primary["p_harm"] < 1e-3
+    assert primary["ci_high"] is not None and primary["ci_high"] < 0
+    assert mine["look"]["installs_canary"] == len(canary)
+    got = httpx.get(f"{srv.url}/v1/admin/rollouts/{ro['id']}", headers=ADMIN).json()
+    assert got["status"] == "reverted" and [d["action"] for d in got["decisions"]] == ["start", "revert"]
+    assert got["decisions"][-1]["statistics"]["metrics"][0]["name"] == "on_target_share"
+    for i in canary:
+        back = _settings(srv, "adreno-540", i).json()
+        assert back["tier"] == "medium" and back["settings_version"] == ro["control"]["settings_version"]
+        assert back["rollout"] is None
+    dash = httpx.get(f"{srv.url}/v1/dashboard", params={"profile": "adreno-540"},
+                     headers={"Authorization": f"Bearer {DASHBOARD_TOKEN}"}).json()
+    g = dash["gpus"][0]
+    assert [x["id"] for x in g["rollouts"]] == [ro["id"]] and g["rollouts"][0]["latest"]["action"] == "revert"
+    reasons = [c["reason"] for c in g["changes"]]
+    assert any(x.startswith(f"rollout {ro['id']}: canary") for x in reasons)
+    assert any(x.startswith(f"rollout {ro['id']} reverted") for x in reasons)
+    assert httpx.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/promote", headers=ADMIN,
+                      json={"reason": "too late"}).status_code == 409
+
+
+def test_the_policy_stages_its_step_and_an_admin_promotes_it(srv: Server) -> None:
+    """Control installs of adreno-630 miss: the policy's step down becomes a rollout (the settings
+    in force stay); an admin promotes it by hand, to 50 % and then to everyone."""
+    v0 = set_settings(srv.database_url, "adreno-630", "ultra", 60)
+    cur = _settings(srv, "adreno-630").json()
+    misses = [session_report(f"m{i}", cur, install_id=f"pol-{i}", avg_fps=40.0) for i in range(6)]
+    _post(srv, misses)
+    r = httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
+    started = next(c for c in r["changed"] if c["profile"] == "adreno-630")
+    assert started["reason"].startswith("rollout ") and "step down" in started["reason"]
+    assert started["to_tier"] == "high"
+    assert _settings(srv, "adreno-630").json()["settings_version"] == v0  # nothing applied yet
+    ro = next(x for x in httpx.get(f"{srv.url}/v1/admin/rollouts", params={"gpu": "adreno-630"},
+                                   headers=ADMIN).json())
+    assert ro["source"] == "policy" and ro["direction"] == "down" and ro["status"] == "running"
+    r = httpx.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/promote", headers=ADMIN, json={"reason": "ok"})
+    assert r.status_code == 200 and r.json()["share"] == pytest.approx(0.5)
+    arms = [_settings(srv, "adreno-630", i).json()["rollout"]["arm"] for i in INSTALLS]
+    assert 0.35 < arms.count("canary") / len(arms) < 0.65
+    r = httpx.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/promote", headers=ADMIN, json={"reason": "all"})
+    assert r.json()["status"] == "promoted"
+    after = _settings(srv, "adreno-630", "pol-0").json()
+    assert after["tier"] == "high" and after["rollout"] is None and after["settings_version"] > v0
+    hist = httpx.get(f"{srv.url}/v1/dashboard", params={"profile": "adreno-630"},
+                     headers={"Authorization": f"Bearer {DASHBOARD_TOKEN}"}).json()["gpus"][0]["changes"]
+    assert hist[-1]["reason"].startswith("step down") and f"rollout {ro['id']} promoted" in hist[-1]["reason"]
+
+
+def test_a_pin_is_forced_past_the_rollout(srv: Server) -> None:
+    set_settings(srv.database_url, "adreno-640", "high", 60)
+    ro = _start(srv, "adreno-640", "ultra")
+    r = httpx.put(f"{srv.url}/v1/admin/gpus/adreno-640/settings", headers=ADMIN,
+                  json={"tier": "low", "target_fps": 30, "reason": "hotfix"})
+    assert r.status_code == 200
+    got = httpx.get(f"{srv.url}/v1/admin/rollouts/{ro['id']}", headers=ADMIN).json()
+    assert got["status"] == "aborted" and "pinned" in got["decisions"][-1]["reason"]
+    for i in INSTALLS[:30]:
+        sv = _settings(srv, "adreno-640", i).json()
+        assert sv["tier"] == "low" and sv["rollout"] is None
+    hist = httpx.get(f"{srv.url}/v1/dashboard", params={"profile": "adreno-640"},
+                     headers={"Authorization": f"Bearer {DASHBOARD_TOKEN}"}).json()["gpus"][0]["changes"]
+    assert any("forced: no rollout" in c["reason"] for c in hist)
