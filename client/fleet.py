@@ -1,18 +1,21 @@
 """The closed loop: simulated devices as real HTTP clients of the service (no service import).
 
-Per round, every (GPU, install) fetches its settings at game start, plays a session with the
-`fidelity` governor starting from them, and posts its analytics; then the server recomputes."""
+Per round, every (GPU, install) fetches its settings at game start (with its install id: a staged
+rollout answers by the install's arm), plays a session with the `fidelity` governor starting from
+them, and posts its analytics; then the server recomputes."""
 
 from __future__ import annotations
 
 import itertools
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 
 import httpx
 import numpy as np
 
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS
+from contracts.workload import Workload
 from device_profiles.model import GpuProfile
 from simulator.engine import HIST_BIN_MS, DeviceRun
 from simulator.governors import Prior
@@ -24,11 +27,12 @@ APP_VERSION = "fidelity-sim"  # the release the simulated installs play (setting
 
 @dataclass
 class RoundRow:
-    tier: str
+    tier: str  # what most installs were served
     version: int
     target_fps: int
     on_target_pct: list[float] = field(default_factory=list)
     drain: list[float] = field(default_factory=list)
+    canary: int = 0  # installs served a rollout's canary
 
 
 def renderer_string(p: GpuProfile) -> str:
@@ -53,10 +57,11 @@ def thermal_samples(run: DeviceRun, every_s: int = 30) -> list[dict]:
     return out
 
 
-def report(run: DeviceRun, cfg: RunConfig, served: dict, install: str, rnd: int) -> dict:
+def report(run: DeviceRun, cfg: RunConfig, served: dict, install: str, rnd: int,
+           w: Workload | None = None) -> dict:
     s = summarize(run, cfg)
     g = run.governor
-    w = game_workload()
+    w = w or game_workload(cfg.workload)
     served_idx = w.tier_index(served["tier"])
     measured = getattr(g, "measured", {})
     return {
@@ -97,30 +102,39 @@ def _call(client: httpx.Client, method: str, url: str, **kw: object) -> httpx.Re
     return r
 
 
+def install_id(profile_id: str, k: int) -> str:
+    return f"{profile_id}-i{k}"
+
+
 def run_loop(server: str, profiles: list[GpuProfile], rounds: int, installs: int, minutes: float,
              seed: int, api_key: str, admin_token: str | None,
-             log: object = print) -> dict[str, list[RoundRow]]:
+             log: object = print, workload: str = "arena") -> dict[str, list[RoundRow]]:
     table: dict[str, list[RoundRow]] = {p.id: [] for p in profiles}
-    w = game_workload()
+    w = game_workload(workload)
     with httpx.Client(base_url=server.rstrip("/"), timeout=30.0) as client:
         for rnd in range(rounds):
-            served: dict[str, dict] = {}
+            served: dict[tuple[str, int], dict] = {}  # per install: its arm of a rollout, if any
             for p in profiles:
-                r = _call(client, "GET", "/v1/settings",
-                          params={"gpu": renderer_string(p), "device_model": p.device.name,
-                                  "app_version": APP_VERSION})
-                r.raise_for_status()
-                served[p.id] = r.json()
-                table[p.id].append(RoundRow(served[p.id]["tier"], served[p.id]["settings_version"],
-                                            served[p.id]["target_fps"]))
+                for k in range(installs):
+                    r = _call(client, "GET", "/v1/settings",
+                              params={"gpu": renderer_string(p), "device_model": p.device.name,
+                                      "app_version": APP_VERSION, "install_id": install_id(p.id, k)})
+                    r.raise_for_status()
+                    served[(p.id, k)] = r.json()
+                answers = [served[(p.id, k)] for k in range(installs)]
+                most = Counter((a["tier"], a["settings_version"], a["target_fps"]) for a in answers)
+                (tier, version, target), _ = most.most_common(1)[0]
+                table[p.id].append(RoundRow(tier, version, target, canary=sum(
+                    1 for a in answers if (a.get("rollout") or {}).get("arm") == "canary")))
             reports = []
             for k in range(installs):
-                cfg = RunConfig(governor="fidelity", minutes=minutes, seed=seed + 1000 * rnd + k)
-                priors = {pid: Prior(w.tier_index(sv["tier"]), int(sv["target_fps"]))
-                          for pid, sv in served.items()}
+                cfg = RunConfig(governor="fidelity", minutes=minutes, seed=seed + 1000 * rnd + k,
+                                workload=workload)
+                priors = {p.id: Prior(w.tier_index(served[(p.id, k)]["tier"]),
+                                      int(served[(p.id, k)]["target_fps"])) for p in profiles}
                 for run in simulate_many(profiles, cfg, priors):
                     pid = run.device.id
-                    rep = report(run, cfg, served[pid], f"{pid}-i{k}", rnd)
+                    rep = report(run, cfg, served[(pid, k)], install_id(pid, k), rnd, w)
                     reports.append(rep)
                     table[pid][-1].on_target_pct.append(
                         100.0 * run.on_target_ms / run.total_ms if run.total_ms else 0.0)
@@ -131,15 +145,18 @@ def run_loop(server: str, profiles: list[GpuProfile], rounds: int, installs: int
                           json={"sessions": reports[i : i + 200]}, headers={"X-Api-Key": api_key})
                 r.raise_for_status()
             changed: list[dict] = []
+            staged: list[dict] = []
             if admin_token:
                 r = _call(client, "POST", "/v1/admin/recompute",
                           headers={"Authorization": f"Bearer {admin_token}"})
                 r.raise_for_status()
                 changed = r.json()["changed"]
+                staged = [x for x in r.json().get("rollouts", []) if x.get("look") or x["action"] != "collect"]
             log(f"round {rnd + 1}/{rounds}: {len(reports)} sessions posted, "  # type: ignore[operator]
                 f"{len(changed)} settings changed"
                 + "".join(f"\n  {c['profile']}: {c['from_tier']} -> {c['to_tier']} ({c['reason']})"
-                          for c in changed))
+                          for c in changed)
+                + "".join(f"\n  rollout {x['rollout']} ({x['profile']}): {x['reason']}" for x in staged))
     return table
 
 
@@ -149,6 +166,7 @@ def format_table(table: dict[str, list[RoundRow]]) -> str:
     lines = [head, "-" * len(head)]
     for pid, rows in table.items():
         cells = "".join(
-            f" | {r.tier:9} {np.mean(r.on_target_pct):5.1f} {np.mean(r.drain):7.1f}" for r in rows)
+            f" | {r.tier + (f'+{r.canary}c' if r.canary else ''):9} {np.mean(r.on_target_pct):5.1f} "
+            f"{np.mean(r.drain):7.1f}" for r in rows)
         lines.append(f"{pid:20}{cells}")
     return "\n".join(lines)

@@ -6,12 +6,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import secrets
 import socket
 import sys
 import threading
 import time
-from pathlib import Path
 
 
 def _database_url(args: argparse.Namespace) -> str:
@@ -154,70 +152,9 @@ class BackgroundServer:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    import httpx
+    from service.rollouts.demo import run
 
-    from client.fleet import APP_VERSION, format_table, run_loop
-    from device_profiles import load_profiles
-    from device_profiles.store import DEFAULT_ID
-    from service import store
-    from service.app import create_app
-    from service.config import ServiceSettings
-    from service.db import make_engine, session_factory, upgrade
-    from service.seed import simulate_seeds, write_seeds
-    from simulator.workload import game_workload
-
-    t0 = time.monotonic()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    db = out / "demo.sqlite3"
-    for suffix in ("", "-wal", "-shm"):
-        Path(f"{db}{suffix}").unlink(missing_ok=True)
-    url = f"sqlite:///{db}"
-    upgrade(url)
-    print(f"1. database {db} (SQLite, migrated to head)")
-    seeds = simulate_seeds(minutes=20.0, seed=args.seed)
-    factory = session_factory(make_engine(url))
-    tiers = [t.name for t in game_workload().tiers]
-    with factory() as s, s.begin():
-        write_seeds(s, seeds, force=True)
-        # two GPUs deliberately seeded two tiers off (too high where the ladder allows it, else too
-        # low), to show the loop correcting them
-        wrong = [sd for sd in seeds if sd.profile_id != DEFAULT_ID][: args.misseed]
-        for sd in wrong:
-            i = tiers.index(sd.tier)
-            off = 2 if i + 2 < len(tiers) else -2
-            store.change(s, sd.profile_id, tiers[i + off], sd.target_fps, "seed",
-                         f"demo: deliberately seeded two tiers too {'high' if off > 0 else 'low'}")
-        seeded = {pid: c.tier for pid, c in store.all_current(s).items()}
-    print(f"2. seeded {len(seeds)} GPUs from the simulator; mis-seeded on purpose: "
-          + ", ".join(f"{sd.profile_id} ({sd.tier} -> {seeded[sd.profile_id]})" for sd in wrong))
-
-    key, token = secrets.token_urlsafe(24), secrets.token_urlsafe(24)
-    cfg = ServiceSettings(database_url=url, api_keys=[key], admin_token=token,
-                          policy_min_installs=args.installs, policy_cooldown_s=0,
-                          recompute_interval_s=0, rollouts=False)
-    profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
-    with BackgroundServer(create_app(cfg), _free_port()) as srv:
-        print(f"3. server on {srv.url} (docs at {srv.url}/docs); {len(profiles)} GPUs x "
-              f"{args.installs} installs x {args.rounds} rounds of {args.minutes:g} simulated min")
-        table = run_loop(srv.url, profiles, args.rounds, args.installs, args.minutes, args.seed,
-                         key, token)
-        dash = httpx.get(f"{srv.url}/v1/dashboard", params={"app_version": APP_VERSION},
-                         headers={"Authorization": f"Bearer {token}"}, timeout=30).json()
-    print("\n4. per GPU and round: tier served, on-target %, battery drain %/h")
-    print(format_table(table))
-    path = out / "dashboard.json"
-    path.write_text(json.dumps(dash, indent=2))
-    t = dash["totals"]
-    changed = [g for g in dash["gpus"] if len(g["changes"]) > 1]
-    print(f"\n5. dashboard ({APP_VERSION}): {t['sessions']} sessions, {t['install_days']} install-days on "
-          f"{t['gpus']} GPUs, {t['on_target_pct']} % on target, {t['slow_frame_pct']} % slow frames; "
-          f"written to {path}")
-    for g in changed:
-        print(f"   {g['profile']}: now {g['tier']} (v{g['settings_version']}); "
-              + "; ".join(c["reason"] for c in g["changes"][1:]))
-    print(f"done in {time.monotonic() - t0:.0f} s; server stopped")
-    return 0
+    return run(args)
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -259,12 +196,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     seed.add_argument("--force", action="store_true", help="overwrite what the policy learned")
     seed.set_defaults(func=cmd_settings_seed)
 
-    p = sub.add_parser("demo", help="end-to-end: server, seeding, a closed-loop fleet, dashboard")
+    p = sub.add_parser("demo", help="end-to-end: server, seeding, a closed-loop fleet, staged rollouts "
+                       "(one promoted, one reverted) with their evidence, dashboard")
     p.add_argument("--rounds", type=int, default=4)
-    p.add_argument("--installs", type=int, default=4, help="installs per GPU per round")
-    p.add_argument("--minutes", type=float, default=15.0, help="simulated minutes per session")
-    p.add_argument("--misseed", type=int, default=2,
-                   help="GPUs seeded two tiers off (too high, or too low at the top)")
+    p.add_argument("--installs", type=int, default=60, help="installs per GPU (each plays every round)")
+    p.add_argument("--minutes", type=float, default=6.0, help="simulated minutes per session")
+    p.add_argument("--pixel-work", type=float, default=3.0,
+                   help="the game: the arena with this many times its pixel work (default 3)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out", help="folder for the database and dashboard.json")
     p.set_defaults(func=cmd_demo)

@@ -24,6 +24,8 @@ class ServiceSettings(BaseSettings):
     max_batch: int = 1000
     settings_cache_s: float = Field(2.0, description="how stale a worker's settings may be")
     recompute_interval_s: float = Field(600.0, description="periodic policy run; 0 = off")
+    workload: str = Field("arena", description="the game's tier table: `arena` or a workload file "
+                          "(.toml, `fidelity workload export`); the policy costs tiers by it")
 
     # ingest: plausibility and rate limits (service.ingest, service.ratelimit)
     min_report_s: float = Field(1.0, description="shortest session a report may describe, s")

@@ -47,7 +47,7 @@ class ServiceState:
         factory = session_factory(engine)
         profiles = load_profiles()
         state = cls(cfg, engine, factory, store.SettingsCache(factory, cfg.settings_cache_s),
-                    TierLadder.from_workload(game_workload()), frozenset(p.id for p in profiles),
+                    TierLadder.from_workload(game_workload(cfg.workload)), frozenset(p.id for p in profiles),
                     {p.id: max((d.refresh_hz for d in p.devices), default=60) for p in profiles},
                     RateLimiter(cfg.rate_install_per_h, cfg.rate_install_burst, cfg.rate_key_per_s,
                                 cfg.rate_key_burst))

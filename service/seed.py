@@ -23,9 +23,9 @@ class Seed:
     reason: str
 
 
-def simulate_seeds(minutes: float = 20.0, seed: int = 0) -> list[Seed]:
+def simulate_seeds(minutes: float = 20.0, seed: int = 0, workload: str = "arena") -> list[Seed]:
     profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
-    cfg = RunConfig(governor="fidelity", minutes=minutes, seed=seed)
+    cfg = RunConfig(governor="fidelity", minutes=minutes, seed=seed, workload=workload)
     out = []
     for r in simulate_many(profiles, cfg):
         s = summarize(r, cfg)

@@ -85,12 +85,24 @@ def test_settings_seed_cli_keeps_learned_settings(database_url: str) -> None:
 
 
 def test_demo_runs_end_to_end(tmp_path: Path) -> None:
-    r = subprocess.run([FIDELITY, "demo", "--rounds", "2", "--installs", "2", "--minutes", "5",
-                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    """The demo's two stories (issue 15): the policy's step up with room is promoted, the admin's
+    rollout two tiers too high for a weak GPU is reverted; both with their statistics."""
+    r = subprocess.run([FIDELITY, "demo", "--out", str(tmp_path)], capture_output=True, text=True,
+                       timeout=300)
     assert r.returncode == 0, r.stderr
-    assert "server stopped" in r.stdout and "mis-seeded on purpose" in r.stdout
+    assert "server stopped" in r.stdout and "seeded one tier low on purpose" in r.stdout
     dash = json.loads((tmp_path / "dashboard.json").read_text())
-    assert dash["totals"]["sessions"] == 2 * 2 * 51
+    rollouts = [ro for g in dash["gpus"] for ro in g["rollouts"]]
+    admin = [ro for ro in rollouts if ro["source"] == "admin"]
+    assert len(admin) == 1 and admin[0]["status"] == "reverted"
+    assert TIERS.index(admin[0]["canary"]["tier"]) == TIERS.index(admin[0]["control"]["tier"]) + 2
+    revert = admin[0]["decisions"][-1]
+    assert revert["action"] == "revert" and any(
+        m["z_harm"] >= m["boundary_harm"] for m in revert["statistics"]["metrics"])
+    ups = [ro for ro in rollouts if ro["source"] == "policy" and ro["direction"] == "up"]
+    assert ups and all(ro["status"] == "promoted" for ro in ups)
+    assert [d["share_to"] for d in ups[0]["decisions"] if d["action"] == "promote"][-1] == 1.0
+    assert f"rollout {admin[0]['id']} on" in r.stdout and "REVERTED" in r.stdout and "PROMOTED" in r.stdout
 
 
 def test_serve_says_how_to_enable_ingest(tmp_path: Path) -> None:

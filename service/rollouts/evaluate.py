@@ -113,7 +113,7 @@ def _metric(name: str, role: Literal["primary", "guardrail"], test: str, d: Diff
             worse: int, b_harm: float, promote_z: float, b_promote: float, null_se: bool,
             promote_label: str) -> MetricResult:
     """`worse` = +1 when a larger value is worse (slow frames, drain), -1 when smaller (on target)."""
-    z_h = worse * d.z(shift=worse * tol, null_se=null_se)
+    z_h = worse * d.z(shift=worse * tol, null_se=null_se) + 0.0  # no "-0"
     half = d.t_quantile(b_harm) * d.se
     lo, hi = (d.effect - half, d.effect + half) if math.isfinite(half) else (math.nan, math.nan)
     if z_h >= b_harm:
