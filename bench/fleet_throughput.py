@@ -20,14 +20,14 @@ from device_profiles import load_profiles
 from device_profiles.store import DEFAULT_ID
 from simulator import power
 from simulator.engine import DVFS_UTIL, NOISE_SIGMA, SPIKE_MAX, SPIKE_MIN, SPIKE_P
-from simulator.run import RunConfig, _device, simulate_many
+from simulator.run import RunConfig, device_for, simulate_many
 
 TARGET_FRAMES_PER_S = 2_000_000
 
 
 def python_loop(profile_id: str, seconds: float, seed: int) -> int:
     """The same device model, one frame at a time, fixed tier capped at 30."""
-    d = _device(profile_id, "arena")
+    d = device_for(profile_id, "arena")
     r = random.Random(seed)
     tier = d.gpu_ms.shape[0] - 1
     budget = 1000.0 / 30.0

@@ -34,10 +34,6 @@ class DeviceModel:
     def id(self) -> str:
         return self.profile.id
 
-    def uncapped_fps(self, tier: int, step: int | None = None) -> float:
-        s = len(self.clocks_mhz) - 1 if step is None else step
-        return 1000.0 / max(self.gpu_ms[tier, s], self.cpu_ms[tier])
-
 
 def _continuous_ms(gpu_ms: np.ndarray, cfrac: np.ndarray, c: float) -> float:
     # work time between DVFS steps: interpolate in log-log space (compute-bound work ~ 1/c)

@@ -33,7 +33,8 @@ class RunConfig:
 
 
 @lru_cache(maxsize=256)
-def _device(profile_id: str, workload_name: str) -> device_model.DeviceModel:
+def device_for(profile_id: str, workload_name: str = "arena") -> device_model.DeviceModel:
+    """The device model of a profile running a workload (cached: building it costs the tier table)."""
     return device_model.build(get_profile(profile_id), game_workload(workload_name), params())
 
 
@@ -43,7 +44,7 @@ def params() -> CostParams:
 
 
 def clear_caches() -> None:
-    _device.cache_clear()
+    device_for.cache_clear()
     params.cache_clear()
     nominal_tier_costs.cache_clear()
 
@@ -79,7 +80,7 @@ def simulate_many(
     if cfg.governor not in REGISTRY:
         raise KeyError(cfg.governor)
     w = game_workload(cfg.workload)
-    devices = [_device(p.id, cfg.workload) for p in profiles]
+    devices = [device_for(p.id, cfg.workload) for p in profiles]
     govs = [
         REGISTRY[cfg.governor](context(w, cfg, (priors or {}).get(d.id), d.refresh_hz))
         for d in devices
