@@ -20,14 +20,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from renderer.light_culling import (
-    DEFAULT_CIRCLE_SAFETY,
-    cull_tiles,
-    false_positives,
-    loop_cull_tiles,
-    missed,
-    reference_tiles,
-)
+from bench.light_culling_loop import loop_cull_tiles
+from bench.light_culling_reference import false_positives, missed, reference_tiles
+from renderer.light_culling import DEFAULT_CIRCLE_SAFETY, cull_tiles
 
 VIEWPORT = (1920, 1080)
 COUNTS = (4, 64, 1024)

@@ -22,9 +22,8 @@ from renderer.camera import BIAS, gl_bytes, look_at, orthographic, perspective
 from renderer.frame_size import check_size
 from renderer.light_culling import cull_tiles
 from renderer.lightmap import lightmap_rgba8, lightmap_transform
-from renderer.op_counts import count_program
+from renderer.op_cost import StageCost, count_program
 from renderer.scene import Arena, load_arena
-from renderer.shader_cost import StageCost
 from renderer.shader_source import assemble
 from renderer.skinning import crowd, models
 from renderer.skinning.crowd import CrowdSetup
@@ -73,7 +72,7 @@ class FrameResult:
     variant: dict[str, int | float] = field(default_factory=dict)
     bytes_uploaded: int = 0  # CPU -> GPU data of this frame: per-instance data (and light masks)
     unit_model: str = "rigid"  # what the units are: a skinned model's name, or the rigid stand-in
-    op_counts: str = ""  # where ALU/texture counts come from (renderer/op_counts.py)
+    op_counts: str = ""  # where ALU/texture counts come from (renderer/op_cost.py)
 
     def to_dict(self) -> dict[str, object]:
         return {

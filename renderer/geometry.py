@@ -8,7 +8,6 @@ import numpy as np
 
 VERTEX_FORMAT = "3f 3f 2f"
 VERTEX_ATTRS = ("aPosition", "aNormal", "aUV")
-FLOATS_PER_VERTEX = 8
 
 
 @dataclass(frozen=True)
@@ -23,11 +22,6 @@ class Mesh:
     @property
     def index_count(self) -> int:
         return int(self.indices.shape[0])
-
-    def translated(self, offset: np.ndarray) -> Mesh:
-        v = self.vertices.copy()
-        v[:, :3] += np.asarray(offset, dtype=np.float32)
-        return Mesh(v, self.indices)
 
 
 def merge(meshes: list[Mesh]) -> Mesh:

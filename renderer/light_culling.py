@@ -5,8 +5,10 @@ given N sphere lights (world centre, radius), the camera (`view`, `proj`, OpenGL
 vectors) and the viewport, it says for every 64x64 tile (row ty, column tx, GL window coordinates,
 y up, i.e. the fragment shader's `ivec2(gl_FragCoord.xy) / 64`) which lights may reach one of its
 pixels. The answer must be conservative (a light that lights a pixel is never left out of its tile);
-extra tile-light pairs only cost shading time. `reference_tiles` is the exact per-pixel answer the
-tests hold the culling to; `loop_cull_tiles` is the plain Python baseline the benchmark beats.
+extra tile-light pairs only cost shading time. The exact per-pixel answer the tests hold the culling
+to (`bench/light_culling_reference.py`) and the plain Python baseline the benchmark beats
+(`bench/light_culling_loop.py`) live beside the benchmark; they start from `check_inputs` and its
+`CameraSetup`, so all three read the camera the same way.
 
 Per light, `cull_tiles` first runs the exact sphere-vs-frustum-plane test, then bounds what is left:
 
@@ -76,13 +78,13 @@ DEFAULT_CIRCLE_SAFETY = 1.05
 
 # Screen bounds are widened by this many pixels so that a sphere tangent to a pixel-centre ray
 # (where the reference's discriminant is 0 up to rounding) is never lost to a rounding difference.
-_EPS_PX = 1e-6
+EPS_PX = 1e-6
 # Relative slack on the circle criterion for the same reason.
-_EPS_CRITERION = 1e-9
+EPS_CRITERION = 1e-9
 
 _CIRCLE, _AABB, _FULL, _CULLED = 0, 1, 2, 3
 _LABELS = ("circle", "aabb", "fullscreen", "culled")
-_NEAR, _FAR = 4, 5  # frustum planes: left, right, bottom, top, near, far
+NEAR_PLANE, FAR_PLANE = 4, 5  # indices into CameraSetup.planes: left, right, bottom, top, near, far
 # An infinite projection's far plane: a finite stand-in, since inf * 0 in the matrix products is NaN.
 _NOWHERE = 1e300
 
@@ -121,7 +123,7 @@ class TileLightMask:
 
 
 @dataclass(frozen=True)
-class _Setup:
+class CameraSetup:
     """Everything that depends only on (proj, viewport, tile, circle_safety): computed once, cached."""
 
     ortho: bool
@@ -158,7 +160,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 
 @lru_cache(maxsize=64)
-def _setup(proj_bytes: bytes, viewport: tuple[int, int], tile: int, circle_safety: float) -> _Setup:
+def _setup(proj_bytes: bytes, viewport: tuple[int, int], tile: int, circle_safety: float) -> CameraSetup:
     # Argument checks live here, behind the cache, as they only need to run once per camera set-up.
     try:
         width, height = viewport
@@ -204,18 +206,18 @@ def _setup(proj_bytes: bytes, viewport: tuple[int, int], tile: int, circle_safet
     # Gribb-Hartmann: the frustum planes are row3 +/- row0..2 of the projection.
     planes = np.array([p[3] + p[0], p[3] - p[0], p[3] + p[1], p[3] - p[1], p[3] + p[2], p[3] - p[2]])
     if far == math.inf:
-        planes[_FAR] = (0.0, 0.0, 0.0, _NOWHERE)
+        planes[FAR_PLANE] = (0.0, 0.0, 0.0, _NOWHERE)
     else:
-        planes[_FAR] /= np.linalg.norm(planes[_FAR, :3])
-    planes[:_FAR] /= np.linalg.norm(planes[:_FAR, :3], axis=1)[:, None]
+        planes[FAR_PLANE] /= np.linalg.norm(planes[FAR_PLANE, :3])
+    planes[:FAR_PLANE] /= np.linalg.norm(planes[:FAR_PLANE, :3], axis=1)[:, None]
 
     sx, sy = float(p[0, 0]) * width / 2.0, float(p[1, 1]) * height / 2.0
     fmax = max(sx, sy)
     # The circle: radius k r / w; inside the cone of half-angle beta = acos(1 / circle_safety) about
     # the view axis iff w sin(beta) - rho cos(beta) >= r (rho: distance from the axis), margin included.
     k = fmax if ortho else circle_safety * fmax
-    cos_b = 1.0 / circle_safety / (1.0 + _EPS_CRITERION)
-    sin_b = math.sqrt(1.0 - 1.0 / circle_safety**2) / (1.0 + _EPS_CRITERION)
+    cos_b = 1.0 / circle_safety / (1.0 + EPS_CRITERION)
+    sin_b = math.sqrt(1.0 - 1.0 / circle_safety**2) / (1.0 + EPS_CRITERION)
     ex, ey, ez = np.eye(4)[:3]
     w = -ez
     q = np.zeros((_ROWS, 5))  # columns: eye-space x, y, z, 1 and the radius
@@ -233,15 +235,15 @@ def _setup(proj_bytes: bytes, viewport: tuple[int, int], tile: int, circle_safet
     q[_CX, :4] = cos_b * ex
     q[_CY, :4] = cos_b * ey
     q[_NEGR, 4] = -1.0
-    q[_F] = (*planes[_NEAR], -1.0)  # distance to the near plane less r: < 0 where the sphere crosses it
+    q[_F] = (*planes[NEAR_PLANE], -1.0)  # distance to the near plane less r: < 0 where the sphere crosses it
     q[_D, :4] = planes
 
     tiles_x, tiles_y = -(-width // tile), -(-height // tile)
     starts = np.arange(max(tiles_x, tiles_y), dtype=np.float64) * tile
     ends = starts + tile
     edges4 = np.stack([np.minimum(ends, width), np.minimum(ends, height), -starts, -starts])[:, None, :]
-    off4 = np.array([ox, oy, -ox, -oy]) - _EPS_PX
-    return _Setup(
+    off4 = np.array([ox, oy, -ox, -oy]) - EPS_PX
+    return CameraSetup(
         ortho=ortho, near=near, far=far, q_eye=_readonly(q[:, :4].copy()), q_r=_readonly(q[:, 4:].copy()),
         planes=tuple(tuple(float(x) for x in row) for row in planes),
         sx=sx, sy=sy, ox=float(ox), oy=float(oy), fmax=fmax,
@@ -258,11 +260,12 @@ def _ones(n: int) -> np.ndarray:
     return _readonly(np.ones((1, n)))
 
 
-def _check(
+def check_inputs(
     centers: np.ndarray, radii: np.ndarray, view: np.ndarray, proj: np.ndarray,
     viewport: tuple[int, int], tile: int, method: str, circle_safety: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, _Setup]:
-    """Validated (centres, radii, view, (5, N) stack of [centre; 1; radius], setup)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, CameraSetup]:
+    """Validated (centres, radii, view, (5, N) stack of [centre; 1; radius], setup): the same checks and
+    the same camera set-up for `cull_tiles` and for the reference and baseline it is measured against."""
     c = np.asarray(centers, dtype=np.float64)
     r = np.asarray(radii, dtype=np.float64)
     v = np.asarray(view, dtype=np.float64)
@@ -305,7 +308,7 @@ def cull_tiles(
 
     For fewer than 32 lights `mask` is a transposed view of an (N, tiles_y, tiles_x) array.
     """
-    _, _, v, x, g = _check(centers, radii, view, proj, viewport, tile, method, circle_safety)
+    _, _, v, x, g = check_inputs(centers, radii, view, proj, viewport, tile, method, circle_safety)
     e = np.concatenate([g.q_eye @ v, g.q_r], axis=1) @ x  # (37, N) per-light table, rows in _setup
     out = e[_D].min(axis=0) < e[_NEGR]
     # Bound rows are [lo_x, lo_y, -hi_x, -hi_y] less the pixel offsets, so that the tile test below is
@@ -356,156 +359,3 @@ def cull_tiles(
         lim = rad2 - gap[1, : g.tiles_y]
         mask = gap[0, None, : g.tiles_x] <= lim[:, None]
     return TileLightMask(mask=mask, methods=tuple(map(_LABELS.__getitem__, code.tolist())), tile=g.tile)
-
-
-def loop_cull_tiles(
-    centers: np.ndarray,
-    radii: np.ndarray,
-    view: np.ndarray,
-    proj: np.ndarray,
-    viewport: tuple[int, int],
-    tile: int = DEFAULT_TILE,
-    method: Method = "auto",
-    circle_safety: float = DEFAULT_CIRCLE_SAFETY,
-) -> TileLightMask:
-    """The same culling as `cull_tiles` written as plain per-light and per-tile Python loops (benchmark only).
-
-    Same masks as `cull_tiles` up to exact ties on a tile edge; the rectangle path is written as the
-    floor(min/tile)..floor(max/tile) range rather than the vectorised gap test, which is equivalent.
-    """
-    c, r, v, _, g = _check(centers, radii, view, proj, viewport, tile, method, circle_safety)
-    vm = v.tolist()
-    sx, sy, ox, oy = g.sx, g.sy, g.ox, g.oy
-    cos_b = 1.0 / circle_safety / (1.0 + _EPS_CRITERION)
-    sin_b = math.sqrt(1.0 - 1.0 / circle_safety**2) / (1.0 + _EPS_CRITERION)
-    lights: list[tuple[int, float, float, float, float, float]] = []  # code, x0, x1, y0, y1, circle r^2
-    codes: list[int] = []
-    for (wx, wy, wz), rad in zip(c.tolist(), r.tolist(), strict=True):
-        x, y, z = (m[0] * wx + m[1] * wy + m[2] * wz + m[3] for m in vm[:3])
-        dist = [a * x + b * y + cc * z + d for a, b, cc, d in g.planes]
-        if any(di < -rad for di in dist):
-            code = _CULLED
-        elif not g.ortho and dist[_NEAR] < rad:
-            code = _FULL
-        elif g.ortho:
-            code = _AABB if method == "aabb" else _CIRCLE
-        elif method == "auto":
-            code = _CIRCLE if -z * sin_b - math.hypot(x, y) * cos_b >= rad else _AABB
-        else:
-            code = _CIRCLE if method == "circle" else _AABB
-        codes.append(code)
-        if code == _CIRCLE:
-            if g.ortho:
-                px, py, rc = x * sx + ox, y * sy + oy, rad * g.fmax
-            else:
-                w = -z
-                px, py, rc = x / w * sx + ox, y / w * sy + oy, circle_safety * g.fmax * rad / w
-            lights.append((code, px, px, py, py, rc * rc))
-        elif code == _AABB:
-            if g.ortho:
-                x0, x1 = x * sx + ox - rad * sx - _EPS_PX, x * sx + ox + rad * sx + _EPS_PX
-                y0, y1 = y * sy + oy - rad * sy - _EPS_PX, y * sy + oy + rad * sy + _EPS_PX
-            else:
-                w = -z
-                den = w * w - rad * rad
-                bounds = []
-                for a, s, o in ((x, sx, ox), (y, sy, oy)):
-                    t = rad * math.sqrt(a * a + den)
-                    bounds += [(a * w - t) / den * s + o - _EPS_PX, (a * w + t) / den * s + o + _EPS_PX]
-                x0, x1, y0, y1 = bounds
-            lights.append((code, x0, x1, y0, y1, 0.0))
-        else:
-            lights.append((code, 0.0, 0.0, 0.0, 0.0, 0.0))
-
-    tiles_x, tiles_y, size = g.tiles_x, g.tiles_y, g.tile
-    ranges = []  # per light: tile column and row range of the rectangle lights
-    for code, x0, x1, y0, y1, _ in lights:
-        if code == _AABB:
-            ranges.append((max(math.floor(x0 / size), 0), min(math.floor(x1 / size), tiles_x - 1),
-                           max(math.floor(y0 / size), 0), min(math.floor(y1 / size), tiles_y - 1)))
-        else:
-            ranges.append((0, -1, 0, -1))
-    rows = []
-    for ty in range(tiles_y):
-        ry0, ry1 = ty * size, min(ty * size + size, g.height)
-        row = []
-        for tx in range(tiles_x):
-            rx0, rx1 = tx * size, min(tx * size + size, g.width)
-            cell = []
-            for (code, px, _, py, _, rc2), (cx0, cx1, cy0, cy1) in zip(lights, ranges, strict=True):
-                if code == _FULL:
-                    hit = True
-                elif code == _AABB:
-                    hit = cx0 <= tx <= cx1 and cy0 <= ty <= cy1
-                elif code == _CIRCLE:
-                    qx, qy = min(max(px, rx0), rx1), min(max(py, ry0), ry1)
-                    hit = (px - qx) ** 2 + (py - qy) ** 2 <= rc2
-                else:
-                    hit = False
-                cell.append(hit)
-            row.append(cell)
-        rows.append(row)
-    mask = np.array(rows, dtype=bool).reshape(tiles_y, tiles_x, len(lights))
-    return TileLightMask(mask=mask, methods=tuple(_LABELS[k] for k in codes), tile=g.tile)
-
-
-def reference_tiles(
-    centers: np.ndarray,
-    radii: np.ndarray,
-    view: np.ndarray,
-    proj: np.ndarray,
-    viewport: tuple[int, int],
-    tile: int = DEFAULT_TILE,
-) -> np.ndarray:
-    """Exact per-pixel answer, bool (tiles_y, tiles_x, N): tile has light i iff the view ray through the
-    centre of one of its pixels meets sphere i between the near and far planes. Slow: for tests."""
-    c, r, v, _, g = _check(centers, radii, view, proj, viewport, tile, "auto", DEFAULT_CIRCLE_SAFETY)
-    p = g.p
-    eye = c @ v[:3, :3].T + v[:3, 3]
-    ndc_x = (np.arange(g.width) + 0.5) * (2.0 / g.width) - 1.0
-    ndc_y = (np.arange(g.height) + 0.5) * (2.0 / g.height) - 1.0
-    pad_y, pad_x = g.tiles_y * g.tile, g.tiles_x * g.tile
-    out = np.zeros((g.tiles_y, g.tiles_x, len(r)), dtype=bool)
-    hit = np.zeros((pad_y, pad_x), dtype=bool)
-    if g.ortho:
-        x = (ndc_x - p[3]) / p[0]
-        y = ((ndc_y - p[7]) / p[5])[:, None]
-    else:
-        u = (ndc_x + p[2]) / p[0]
-        vv = ((ndc_y + p[6]) / p[5])[:, None]
-        dd = u * u + vv * vv + 1.0  # |d|^2 for the ray direction d = (u, v, -1), parametrised by depth
-    for i, ((cx, cy, cz), rad) in enumerate(zip(eye.tolist(), r.tolist(), strict=True)):
-        if g.ortho:
-            q = (x - cx) ** 2 + (y - cy) ** 2
-            inside = q <= rad * rad
-            h = np.sqrt(np.maximum(rad * rad - q, 0.0))
-            inside &= (-cz + h >= g.near) & (-cz - h <= g.far)
-        else:
-            dc = u * cx + vv * cy - cz
-            disc = dc * dc - dd * (cx * cx + cy * cy + cz * cz - rad * rad)
-            inside = disc >= 0.0
-            sq = np.sqrt(np.maximum(disc, 0.0))
-            inside &= ((dc + sq) / dd >= g.near) & ((dc - sq) / dd <= g.far)
-        hit[: g.height, : g.width] = inside
-        out[:, :, i] = hit.reshape(g.tiles_y, g.tile, g.tiles_x, g.tile).any(axis=(1, 3))
-    return out
-
-
-def _pair(mask: np.ndarray | TileLightMask, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    m = np.asarray(mask.mask if isinstance(mask, TileLightMask) else mask, dtype=bool)
-    ref = np.asarray(reference, dtype=bool)
-    if m.shape != ref.shape:
-        raise ValueError(f"mask and reference shapes differ: {m.shape} vs {ref.shape}")
-    return m, ref
-
-
-def false_positives(mask: np.ndarray | TileLightMask, reference: np.ndarray) -> int:
-    """Tile-light pairs in the mask that the exact reference does not have (wasted shading)."""
-    m, ref = _pair(mask, reference)
-    return int(np.count_nonzero(m & ~ref))
-
-
-def missed(mask: np.ndarray | TileLightMask, reference: np.ndarray) -> int:
-    """Tile-light pairs of the exact reference that the mask lacks (visible lighting errors; must be 0)."""
-    m, ref = _pair(mask, reference)
-    return int(np.count_nonzero(ref & ~m))

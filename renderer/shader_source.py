@@ -1,7 +1,7 @@
 """Shader assembly: `#include` of technique files and tier `#define`s resolved into one GLSL ES 3.00 source.
 
 Conditional blocks are resolved here rather than by the driver so that the source that is compiled is
-exactly the source whose operations `shader_cost` counts; the tier's defines are still emitted so the
+exactly the source whose operations `source_estimate` counts; the tier's defines are still emitted so the
 compiled text documents its own variant.
 """
 

@@ -4,7 +4,7 @@ The result is the workload file the simulator costs (`contracts/data/arena_workl
 against the contract `contracts.workload.Workload` before it is written; the renderer does not import
 the simulator). Figures per pass, averaged over the scoring views:
 - coverage: fragments that passed the depth test (occlusion query) / target pixels
-- alu_flops, fp16_fraction, tex_fetches: the compiled variant's operation counts (renderer/op_counts.py:
+- alu_flops, fp16_fraction, tex_fetches: the compiled variant's operation counts (renderer/op_cost.py:
   spirv-opt -O statistics from glslang, or the source estimate without the tools), the point-light loop
   scaled by the measured lights per tile; relaxed-precision (mediump) operations are the fp16 share
 - bytes: (render-target bytes stored + texture bytes read) / fragments

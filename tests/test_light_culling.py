@@ -1,4 +1,5 @@
-"""CPU tile light culling (renderer.light_culling) against the exact per-pixel reference."""
+"""CPU tile light culling (renderer.light_culling) against the exact per-pixel reference
+(bench/light_culling_reference.py), and the bench's loop baseline against it."""
 
 from __future__ import annotations
 
@@ -7,16 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from renderer.light_culling import (
-    _MANY_LIGHTS,
-    DEFAULT_CIRCLE_SAFETY,
-    TileLightMask,
-    cull_tiles,
-    false_positives,
-    loop_cull_tiles,
-    missed,
-    reference_tiles,
-)
+from bench.light_culling_loop import loop_cull_tiles
+from bench.light_culling_reference import false_positives, missed, reference_tiles
+from renderer.light_culling import _MANY_LIGHTS, DEFAULT_CIRCLE_SAFETY, TileLightMask, cull_tiles
 
 SMALL = (320, 180)  # 5 x 3 tiles, the last row partial
 MEDIUM = (640, 360)  # 10 x 6 tiles

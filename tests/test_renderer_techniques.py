@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from renderer.light_culling import cull_tiles
-from renderer.shader_cost import count_stage
 from renderer.shader_source import ShaderSourceError, assemble
+from renderer.source_estimate import estimate_stage
 from renderer.tiers import get_tier, load_tiers
 from renderer.variants import tier_programs
 
@@ -212,7 +212,7 @@ void main() {
     o = x * y + vec4(h);
 }
 """
-    c = count_stage(src)
+    c = estimate_stage(src)
     assert c.tex == 2
     # uv * 2.0 (vec4 statement: 4), x * y + ... (2 ops x 4), h = ... (2 scalar highp ops)
     assert c.alu == 4 + 8 + 2
@@ -221,9 +221,9 @@ void main() {
 
 def test_point_light_loop_is_scaled_by_lights_per_tile() -> None:
     d = get_tier("ultra").defines()
-    c = count_stage(assemble("floor.frag.glsl", {**d, "LIGHTMAP": 1}))
+    c = estimate_stage(assemble("floor.frag.glsl", {**d, "LIGHTMAP": 1}))
     assert c.loop_alu > 30 and c.alu_with_loop(4.0) == c.alu + 3 * c.loop_alu
-    none = count_stage(assemble("floor.frag.glsl", {**d, "POINT_LIGHTS": 0, "LIGHTMAP": 1}))
+    none = estimate_stage(assemble("floor.frag.glsl", {**d, "POINT_LIGHTS": 0, "LIGHTMAP": 1}))
     assert none.loop_alu == 0 and none.alu < c.alu
 
 

@@ -11,10 +11,11 @@ from pathlib import Path
 
 import pytest
 
-from renderer.shader_cost import StageCost
-from renderer.shader_stats import cli, compile, cost, counts, lint, noop_example, tools
+from renderer import op_cost
+from renderer.op_cost import StageCost
+from renderer.shader_stats import cli, compile, lint, noop_example, spirv_counts, tools
 from renderer.shader_stats.compile import ShaderCompileError, compile_source, compile_variant
-from renderer.shader_stats.counts import stage_stats
+from renderer.shader_stats.spirv_counts import stage_stats
 from renderer.tiers import get_tier, load_tiers
 from renderer.variants import all_programs, tier_programs
 
@@ -41,7 +42,7 @@ def test_two_texture_reads_count_two() -> None:
                 "void main() { o = texture(uA, vUV) + texture(uB, vUV * 2.0); }\n")
     s = stage_stats(compile_source(src, "frag"))
     assert s.before.counts.tex == s.after.counts.tex == 2
-    assert cost.source_cost(src, "frag").tex == 2.0
+    assert op_cost.spirv_cost(src, "frag").tex == 2.0
     # vUV * 2.0 is highp (vUV is), the sum of two mediump samples is mediump
     assert (s.after.counts.full, s.after.counts.relaxed) == (1, 1)
 
@@ -55,15 +56,15 @@ def test_mediump_arithmetic_is_relaxed_and_highp_is_full() -> None:
     for s in (high.before, high.after):
         assert (s.counts.full, s.counts.relaxed) == (1, 0)
     # the cost adapter: a vec4 multiply is 4 scalar operations, all of them FP16 when mediump
-    assert cost.source_cost(_frag(body.format(p="mediump")), "frag") == StageCost(alu=4.0, relaxed=4.0)
-    assert cost.source_cost(_frag(body.format(p="highp"), "highp"), "frag") == StageCost(alu=4.0)
+    assert op_cost.spirv_cost(_frag(body.format(p="mediump")), "frag") == StageCost(alu=4.0, relaxed=4.0)
+    assert op_cost.spirv_cost(_frag(body.format(p="highp"), "highp"), "frag") == StageCost(alu=4.0)
 
 
 def test_component_weights_of_the_cost_adapter() -> None:
     # vec3 multiply 3, dot of vec3 5, normalize of vec3 9, vec4 add 4
     src = _frag("uniform vec3 uA;\nuniform vec3 uB;\nout vec4 o;\n"
                 "void main() { o = vec4(uA * uB, dot(uA, uB)) + vec4(normalize(uA), 0.0); }\n", "highp")
-    assert cost.source_cost(src, "frag") == StageCost(alu=21.0)
+    assert op_cost.spirv_cost(src, "frag") == StageCost(alu=21.0)
 
 
 def test_a_point_light_loop_body_is_found_and_other_loops_are_not_it() -> None:
@@ -82,7 +83,7 @@ def test_a_point_light_loop_body_is_found_and_other_loops_are_not_it() -> None:
         assert ms.light_loop.full == 3 and ms.light_loop.tex == 0
         assert ms.light_loop.flow >= 3  # OpLoopMerge, OpBranchConditional, the back edge
         assert ms.counts.full == 6
-    c = cost.source_cost(src, "frag")
+    c = op_cost.spirv_cost(src, "frag")
     assert c.loop_alu == 6.0  # i < uCount 1, the vec4 max 4, ++i 1
     assert c.alu == 12.0 and c.alu_with_loop(3) == 12.0 + 2 * 6.0  # + the uOther loop's 6, not scaled
 
@@ -93,7 +94,7 @@ def test_implicit_precision_boundaries_are_counted() -> None:
     s = stage_stats(compile_source(src, "frag"))
     # uA converted up for the highp product, the product down into the mediump output
     assert s.after.counts.boundaries == 2 and s.after.counts.conv == 2
-    assert s.after.counts.total == sum(s.after.counts.as_dict()[k] for k in counts.COLUMNS)
+    assert s.after.counts.total == sum(s.after.counts.as_dict()[k] for k in spirv_counts.COLUMNS)
 
 
 # -- every variant of every tier -----------------------------------------------------------------------
@@ -146,12 +147,13 @@ def test_cost_adapter_matches_stage_cost_shape() -> None:
     from renderer.shader_source import assemble
 
     prog = next(p for t, p in all_programs() if t.name == "ultra" and p.name == "floor")
-    frag = cost.stage_cost(prog.fragment, prog.defines)
+    frag = op_cost.variant_cost(prog.fragment, prog.defines)
     assert isinstance(frag, StageCost) and 0 < frag.relaxed <= frag.alu and frag.tex >= 5
     assert 0 < frag.loop_alu < frag.alu and frag.loop_tex == 0  # the light loop reads no texture
-    v, f = cost.count_program(assemble(prog.vertex, prog.defines), assemble(prog.fragment, prog.defines))
-    assert f == frag and v.alu > 0
-    doc = cost.before_after(["very-low"])
+    v, f, counter = op_cost.count_program(assemble(prog.vertex, prog.defines),
+                                          assemble(prog.fragment, prog.defines))
+    assert f == frag and v.alu > 0 and counter == op_cost.COMPILER
+    doc = op_cost.before_after(["very-low"])
     stages = doc["very-low"]["floor"]
     assert set(stages) == {"vertex", "fragment"}
     assert set(stages["fragment"]) == {"source", "spirv", "spirv_opt"}

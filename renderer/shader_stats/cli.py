@@ -23,7 +23,7 @@ class _Row:
     program: str
     stage: str
     file: str
-    stats: Any  # counts.StageStats (imported lazily: the CLI starts without loading the compiler glue)
+    stats: Any  # spirv_counts.StageStats (imported lazily: the CLI starts without loading the compiler glue)
 
 
 _HEAD = ("full", "half", "tex", "conv", "flow", "moves", "other", "total", "loop")
@@ -41,7 +41,7 @@ def _tier_names(names: list[str], flag: str) -> list[str]:
 
 def _rows(tier_name: str, ggx: bool) -> list[_Row]:
     from renderer.shader_stats.compile import compile_variant
-    from renderer.shader_stats.counts import stage_stats
+    from renderer.shader_stats.spirv_counts import stage_stats
     from renderer.tiers import get_tier
     from renderer.variants import tier_programs
 

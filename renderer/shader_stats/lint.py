@@ -14,7 +14,7 @@ line assigns in the unoptimised module) of the values involved:
   result is only used at mediump: the mediump operands are converted up and the result down again;
   converting the highp operand down once (if its range allows) would keep the whole operation at FP16.
 - `conversion`: every precision conversion: an explicit OpFConvert-like instruction, or a value whose
-  precision differs from its consumer's (counts.boundaries), with the direction.
+  precision differs from its consumer's (spirv_counts.boundaries), with the direction.
 
 A finding is not automatically a bug: the GGX reference stays highp on purpose (fp16 overflows at grazing
 angles), and positions/UVs must be highp before they meet mediump data. `explain()` says why for the
@@ -30,8 +30,8 @@ from functools import lru_cache
 
 from renderer.shader_source import SHADER_DIR
 from renderer.shader_stats.compile import CompiledStage
-from renderer.shader_stats.counts import ARITHMETIC, MOVES, PRECISION_CONVERSIONS, boundaries, load
 from renderer.shader_stats.spirv import Instruction, Module
+from renderer.shader_stats.spirv_counts import ARITHMETIC, MOVES, PRECISION_CONVERSIONS, boundaries, load
 
 # full-precision sources by construction: their result is highp whatever the operands
 _NOT_FROM_OPERANDS = frozenset({"OpConvertSToF", "OpConvertUToF", "OpBitcast", "OpLoad", "OpFunctionParameter"})
@@ -295,10 +295,3 @@ def explain(finding: Finding, shading_ggx: bool = False) -> str:
         if any(w.split(":", 1)[0] == file for w in finding.where.split(", ")) and piece in finding.code:
             return why
     return GGX_KEPT if shading_ggx else ""
-
-
-def lint_counts(findings: list[Finding]) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for f in findings:
-        out[f.kind] = out.get(f.kind, 0) + 1
-    return out

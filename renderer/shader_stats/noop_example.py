@@ -17,7 +17,7 @@ from collections import Counter
 from dataclasses import dataclass
 
 from renderer.shader_stats.compile import compile_variant
-from renderer.shader_stats.counts import Counts, StageStats, load, stage_stats
+from renderer.shader_stats.spirv_counts import Counts, StageStats, load, stage_stats
 
 DIRECT = "examples/bones_direct.vert.glsl"
 LOCAL = "examples/bones_local.vert.glsl"

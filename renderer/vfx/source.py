@@ -115,10 +115,6 @@ class SwirlSource:
         return np.stack([u1 - u, v1 - v], axis=-1).astype(np.float64)
 
     # -- transport and shading ----------------------------------------------------------------
-    def native_times(self) -> F64:
-        """The times of the source's own frames: every simulation step over the duration."""
-        return np.arange(round(self.duration * self.sim_rate) + 1, dtype=np.float64) / self.sim_rate
-
     def render(self, times: Sequence[float], progress: Progress | None = None) -> F32:
         """Ground-truth frames (len(times), size, size, 4) at any times in [0, duration], in input order.
 

@@ -1,19 +1,21 @@
-"""Per-fragment and per-vertex operation counts of an assembled shader variant, read from its source.
+"""The source estimate: per-fragment and per-vertex operation counts of an assembled shader variant, read
+from its GLSL text (`renderer.op_cost` uses it where glslang and SPIRV-Tools are missing).
 
-A defensible estimate until compiler statistics replace it: each statement is typed by what it
-assigns (a declaration's type, the assigned variable or member, a swizzle's length, the function's
-return type) and every arithmetic operator in it counts one scalar operation per component of that
-type; built-ins count their scalar expansion (dot of vec3 = 5, normalize = 9, pow = 3 per component:
-log2, mul, exp2), constructors and swizzles count nothing (register moves), texture built-ins count
-one filtered fetch each, calls count the callee. Operations of mediump/lowp float statements are
-"relaxed" (the FP16 share). A `for` body is counted once and also reported as `loop_*`, so a caller
-can scale it by the iterations that run (the tile's point lights).
+Each statement is typed by what it assigns (a declaration's type, the assigned variable or member, a
+swizzle's length, the function's return type) and every arithmetic operator in it counts one scalar
+operation per component of that type; built-ins count their scalar expansion (dot of vec3 = 5,
+normalize = 9, pow = 3 per component: log2, mul, exp2), constructors and swizzles count nothing
+(register moves), texture built-ins count one filtered fetch each, calls count the callee. Operations
+of mediump/lowp float statements are "relaxed" (the FP16 share). A `for` body is counted once and also
+reported as `loop_*`, so a caller can scale it by the iterations that run (the tile's point lights).
 """
 
 from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+
+from renderer.op_cost import StageCost
 
 _TYPES = {
     "float": 1, "vec2": 2, "vec3": 3, "vec4": 4, "int": 1, "ivec2": 2, "ivec3": 3, "ivec4": 4,
@@ -35,34 +37,6 @@ _TOKEN = re.compile(r"\d+\.\d*(?:e[+-]?\d+)?u?|\.\d+(?:e[+-]?\d+)?|\d+(?:e[+-]?\
 _ASSIGN = {"=", "+=", "-=", "*=", "/="}
 _ARITH = {"+", "-", "*", "/"}
 _SCALAR_OPS = {"<", ">", "<=", ">=", "==", "!=", "&&", "||", "&", "|", "^", "<<", ">>", "!"}
-
-
-@dataclass(frozen=True)
-class StageCost:
-    alu: float = 0.0
-    relaxed: float = 0.0
-    tex: float = 0.0
-    loop_alu: float = 0.0
-    loop_relaxed: float = 0.0
-    loop_tex: float = 0.0
-
-    def __add__(self, o: StageCost) -> StageCost:
-        return StageCost(*(a + b for a, b in zip(self._t(), o._t(), strict=True)))
-
-    def _t(self) -> tuple[float, ...]:
-        return (self.alu, self.relaxed, self.tex, self.loop_alu, self.loop_relaxed, self.loop_tex)
-
-    def as_loop(self) -> StageCost:
-        return StageCost(self.alu, self.relaxed, self.tex, self.alu, self.relaxed, self.tex)
-
-    def alu_with_loop(self, iterations: float) -> float:
-        return self.alu + (iterations - 1.0) * self.loop_alu
-
-    def relaxed_with_loop(self, iterations: float) -> float:
-        return self.relaxed + (iterations - 1.0) * self.loop_relaxed
-
-    def tex_with_loop(self, iterations: float) -> float:
-        return self.tex + (iterations - 1.0) * self.loop_tex
 
 
 @dataclass(frozen=True)
@@ -254,10 +228,6 @@ class _Counter:
         return mine + called
 
 
-def count_stage(source: str) -> StageCost:
+def estimate_stage(source: str) -> StageCost:
     """Operation counts of main() of one assembled stage."""
     return _Counter(source).cost("main")
-
-
-def count_program(vertex: str, fragment: str) -> tuple[StageCost, StageCost]:
-    return count_stage(vertex), count_stage(fragment)

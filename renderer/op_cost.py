@@ -1,9 +1,18 @@
-"""The cost model's view of a compiled variant: `renderer.shader_cost.StageCost` numbers from the
-optimised SPIR-V instead of the source-level estimate, so the workload export can switch over.
+"""What the cost model reads of a shader variant, and where the numbers come from.
 
-alu counts scalar operations the way the roofline model counts FLOPs: each arithmetic instruction
-weighs its result's component count (a vec3 multiply is 3, a mat4 times a scalar 16), with these
-exceptions, chosen to match the usual lowering on a GPU:
+`StageCost` holds one stage's operations: alu (scalar operations, weighted like FLOPs), relaxed (the
+share the model runs at the profile's FP16 rate), tex (filtered fetches), and loop_* the same for the
+point-light loop, which the caller scales by the measured lights per tile (`alu_with_loop(n)`).
+
+Two counters fill it, and every figure names the one it used (`count_program` returns the name):
+- the compiler (the default where glslang + SPIRV-Tools are installed): the optimised SPIR-V of the
+  variant (`renderer.shader_stats`), its instructions weighted here (`weight`, `module_cost`);
+- the source estimate (`renderer.source_estimate`) without the tools, or with FIDELITY_OP_COUNTS=source
+  (the before/after comparison).
+
+How a SPIR-V instruction weighs: an arithmetic instruction its result's component count (a vec3
+multiply is 3, a mat4 times a scalar 16), with these exceptions, chosen to match the usual lowering on
+a GPU:
 
 - OpDot of N-vectors: 2N - 1 (N multiplies, N - 1 adds); matrix x vector: rows x (2 columns - 1);
   vector x matrix: columns x (2 rows - 1); matrix x matrix: result components x (2 k - 1).
@@ -19,21 +28,20 @@ exceptions, chosen to match the usual lowering on a GPU:
 Moves, flow control, interface loads and implicit precision boundaries weigh 0: they are not FLOPs (the
 roofline charges bandwidth and draw overhead separately, and drivers fold most boundary conversions into
 operand modifiers). relaxed = the weighted operations whose instruction counts as relaxed
-(`counts.is_relaxed`: mediump floats, and comparisons of mediump values): the share the model runs at
-the profile's FP16 rate. tex = texture samples and fetches, one each. loop_* = the same for the
-point-light loop construct (`counts.light_loops`), which the caller scales by the measured lights per
-tile with `StageCost.alu_with_loop(n)` as before.
+(`spirv_counts.is_relaxed`: mediump floats, and comparisons of mediump values). tex = texture samples
+and fetches, one each. The loop is the point-light loop construct (`spirv_counts.light_loops`).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 
-from renderer.shader_cost import StageCost
-from renderer.shader_cost import count_stage as source_estimate
 from renderer.shader_source import DefineValue, assemble
 from renderer.shader_stats.compile import Stage, compile_source, compile_variant
-from renderer.shader_stats.counts import (
+from renderer.shader_stats.spirv import Instruction, Module
+from renderer.shader_stats.spirv_counts import (
     ARITHMETIC,
     COMPARISONS,
     PRECISION_CONVERSIONS,
@@ -42,7 +50,65 @@ from renderer.shader_stats.counts import (
     light_loops,
     load,
 )
-from renderer.shader_stats.spirv import Instruction, Module
+from renderer.shader_stats.tools import ShaderToolsMissing, find_tools
+from renderer.tiers import get_tier, tier_names
+from renderer.variants import tier_programs
+
+COMPILER = "spirv-opt -O (glslang)"
+SOURCE = "source estimate"
+
+
+@dataclass(frozen=True)
+class StageCost:
+    alu: float = 0.0
+    relaxed: float = 0.0
+    tex: float = 0.0
+    loop_alu: float = 0.0
+    loop_relaxed: float = 0.0
+    loop_tex: float = 0.0
+
+    def __add__(self, o: StageCost) -> StageCost:
+        return StageCost(*(a + b for a, b in zip(self._t(), o._t(), strict=True)))
+
+    def _t(self) -> tuple[float, ...]:
+        return (self.alu, self.relaxed, self.tex, self.loop_alu, self.loop_relaxed, self.loop_tex)
+
+    def as_loop(self) -> StageCost:
+        return StageCost(self.alu, self.relaxed, self.tex, self.alu, self.relaxed, self.tex)
+
+    def alu_with_loop(self, iterations: float) -> float:
+        return self.alu + (iterations - 1.0) * self.loop_alu
+
+    def relaxed_with_loop(self, iterations: float) -> float:
+        return self.relaxed + (iterations - 1.0) * self.loop_relaxed
+
+    def tex_with_loop(self, iterations: float) -> float:
+        return self.tex + (iterations - 1.0) * self.loop_tex
+
+    def as_dict(self) -> dict[str, float]:
+        return {"alu": self.alu, "relaxed": self.relaxed, "tex": self.tex, "loop_alu": self.loop_alu,
+                "loop_relaxed": self.loop_relaxed, "loop_tex": self.loop_tex}
+
+
+def counter() -> str:
+    """FIDELITY_OP_COUNTS=source forces the estimate (the before/after comparison); default compiler."""
+    if os.environ.get("FIDELITY_OP_COUNTS", "compiler") == "source":
+        return SOURCE
+    try:
+        find_tools()
+    except ShaderToolsMissing:
+        return SOURCE
+    return COMPILER
+
+
+def count_program(vertex: str, fragment: str) -> tuple[StageCost, StageCost, str]:
+    """StageCosts of an assembled program (vertex, fragment) and the name of the counter that made them."""
+    if counter() == COMPILER:
+        return spirv_cost(vertex, "vert"), spirv_cost(fragment, "frag"), COMPILER
+    # imported here, not above: the estimate builds StageCosts, so it imports this module
+    from renderer.source_estimate import estimate_stage
+
+    return estimate_stage(vertex), estimate_stage(fragment), SOURCE
 
 _EXT_PER_COMPONENT: dict[str, float] = {
     "Fma": 2, "FMix": 2, "IMix": 2, "FClamp": 2, "UClamp": 2, "SClamp": 2, "NClamp": 2, "SmoothStep": 4,
@@ -127,35 +193,24 @@ def module_cost(m: Module) -> StageCost:
     return StageCost(total.alu, total.relaxed, total.tex, loop.alu, loop.relaxed, loop.tex)
 
 
-def source_cost(source: str, stage: Stage, optimized: bool = True) -> StageCost:
-    """StageCost of an assembled ES 3.00 source (what the arena renderer builds)."""
+def spirv_cost(source: str, stage: Stage, optimized: bool = True) -> StageCost:
+    """StageCost of an assembled ES 3.00 source (what the arena renderer builds), from its SPIR-V."""
     compiled = compile_source(source, stage)
     return module_cost(load(compiled.optimized if optimized else compiled.spirv))
 
 
-def stage_cost(stage_file: str, defines: Mapping[str, DefineValue] | None = None,
-               optimized: bool = True) -> StageCost:
+def variant_cost(stage_file: str, defines: Mapping[str, DefineValue] | None = None,
+                 optimized: bool = True) -> StageCost:
     """StageCost of one stage file with a variant's defines, from its optimised SPIR-V by default."""
     compiled = compile_variant(stage_file, defines)
     return module_cost(load(compiled.optimized if optimized else compiled.spirv))
 
 
-def count_program(vertex: str, fragment: str, optimized: bool = True) -> tuple[StageCost, StageCost]:
-    """Drop-in for `renderer.shader_cost.count_program` (assembled sources in, StageCosts out)."""
-    return source_cost(vertex, "vert", optimized), source_cost(fragment, "frag", optimized)
-
-
-def _as_dict(c: StageCost) -> dict[str, float]:
-    return {"alu": c.alu, "relaxed": c.relaxed, "tex": c.tex, "loop_alu": c.loop_alu,
-            "loop_relaxed": c.loop_relaxed, "loop_tex": c.loop_tex}
-
-
 def before_after(tiers: Iterable[str] | None = None,
                  shading_ggx: bool = False) -> dict[str, dict[str, dict[str, dict[str, dict[str, float]]]]]:
-    """Per tier, program and stage: the source-level estimate (`source`, renderer.shader_cost), the
-    unoptimised SPIR-V (`spirv`) and the optimised one (`spirv_opt`, what the export uses), as dicts."""
-    from renderer.tiers import get_tier, tier_names
-    from renderer.variants import tier_programs
+    """Per tier, program and stage: the source-level estimate (`source`), the unoptimised SPIR-V
+    (`spirv`) and the optimised one (`spirv_opt`, what the export uses), as dicts."""
+    from renderer.source_estimate import estimate_stage  # see count_program
 
     out: dict[str, dict[str, dict[str, dict[str, dict[str, float]]]]] = {}
     for name in tiers if tiers is not None else tier_names():
@@ -164,9 +219,9 @@ def before_after(tiers: Iterable[str] | None = None,
             per[prog.name] = {}
             for stage, file in (("vertex", prog.vertex), ("fragment", prog.fragment)):
                 per[prog.name][stage] = {
-                    "source": _as_dict(source_estimate(assemble(file, prog.defines))),
-                    "spirv": _as_dict(stage_cost(file, prog.defines, optimized=False)),
-                    "spirv_opt": _as_dict(stage_cost(file, prog.defines, optimized=True)),
+                    "source": estimate_stage(assemble(file, prog.defines)).as_dict(),
+                    "spirv": variant_cost(file, prog.defines, optimized=False).as_dict(),
+                    "spirv_opt": variant_cost(file, prog.defines, optimized=True).as_dict(),
                 }
         out[name] = per
     return out
