@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
+from dataclasses import asdict
 
 from contracts.cli import UsageError
 
@@ -36,5 +38,8 @@ def cmd_fleet_server(args: argparse.Namespace) -> int:
                          args.seed, key, token)
     except httpx.HTTPError as exc:  # network or HTTP errors: one line, not a traceback
         raise UsageError(f"server {args.server}: {exc}") from exc
-    print(format_table(table))
+    if args.json:
+        print(json.dumps({gpu: [asdict(r) for r in rows] for gpu, rows in table.items()}, indent=2))
+    else:
+        print(format_table(table))
     return 0

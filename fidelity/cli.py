@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from importlib import metadata
 
 from client import cli as client_cli
 from contracts.cli import EXIT_UNAVAILABLE, EXIT_USAGE, UsageError
@@ -34,6 +35,14 @@ def _wire_fleet(fleet: argparse.ArgumentParser) -> None:
     fleet.set_defaults(func=cmd_fleet)
 
 
+def version() -> str:
+    """The installed distribution's version (pyproject.toml is its one source)."""
+    try:
+        return metadata.version("fidelity")
+    except metadata.PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fidelity",
@@ -41,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
         "GPU/thermal/battery simulator with adaptive quality governors, and the quality service "
         "that serves settings and learns from analytics.",
     )
+    parser.add_argument("--version", action="version", version=f"fidelity {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     parsers = simulator_cli.register(sub)
     _wire_fleet(parsers["fleet"])

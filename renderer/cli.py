@@ -136,7 +136,7 @@ def cmd_workload_export(args: argparse.Namespace) -> int:
     doc = export(_context(), out, size, progress=step)
     bar.close()
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(json.dumps({**doc, "written_to": str(out)}, indent=2))
     else:
         for t in doc["tiers"]:  # type: ignore[attr-defined]
             print(f"{t['name']:9} quality {t['quality']:.4f}  " + "  ".join(
@@ -149,7 +149,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     from renderer.tiers import tier_names
 
     p = sub.add_parser("tiers", help="the renderer's quality tiers and their knobs")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the tiers, their knobs and #defines as JSON")
     p.set_defaults(func=cmd_tiers)
 
     p = sub.add_parser("render",
@@ -173,5 +173,5 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     e = wsub.add_parser("export", help="render every tier, measure it, write the workload file")
     e.add_argument("--out", help="output TOML (default: contracts/data/arena_workload.toml)")
     e.add_argument("--size", default="960x540", help="output size of the measurement (default 960x540)")
-    e.add_argument("--json", action="store_true")
+    e.add_argument("--json", action="store_true", help="print the exported workload as JSON")
     e.set_defaults(func=cmd_workload_export)

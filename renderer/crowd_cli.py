@@ -75,5 +75,5 @@ def register(skin_sub: argparse._SubParsersAction) -> None:  # type: ignore[type
     r.add_argument("--camera", default="close", help="battle, flank or close (default close)")
     r.add_argument("--frames", type=int, default=5, help="frames to time (default 5)")
     r.add_argument("--out", metavar="PNG", help="write the last frame")
-    r.add_argument("--json", action="store_true")
+    r.add_argument("--json", action="store_true", help="print the timing and the units pass as JSON")
     r.set_defaults(func=cmd_render)

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from contracts.cache import user_cache_dir
 from renderer.scene import Arena, Prop
 
 _SUB = 3  # sub-samples per texel axis for the sun visibility
@@ -74,12 +75,12 @@ def lightmap_rgba8(arena: Arena) -> bytes:
 
 
 def _cache_file(arena_json: str) -> Path | None:
-    """~/.cache/fidelity/lightmap/<hash of the scene and this module>.bin; FIDELITY_LIGHTMAP_CACHE=off
+    """$XDG_CACHE_HOME/fidelity/lightmap/<hash of the scene and this module>.bin; FIDELITY_LIGHTMAP_CACHE=off
     disables it. The module's own source is in the key, so a change to the bake invalidates it."""
     setting = os.environ.get("FIDELITY_LIGHTMAP_CACHE", "")
     if setting == "off":
         return None
-    base = Path(setting) if setting else Path.home() / ".cache" / "fidelity" / "lightmap"
+    base = Path(setting) if setting else user_cache_dir("lightmap")
     key = hashlib.sha256(arena_json.encode() + Path(__file__).read_bytes()).hexdigest()[:24]
     return base / f"{key}.bin"
 

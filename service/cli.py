@@ -4,6 +4,8 @@ on SQLite driven by the client-side fleet of `client.fleet`)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import os
 import secrets
@@ -11,7 +13,13 @@ import socket
 import sys
 import threading
 import time
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
+
+from contracts.cli import UsageError, writable_dir
+
+LOG_LEVELS = ("critical", "error", "warning", "info", "debug", "trace")
 
 
 def _database_url(args: argparse.Namespace) -> str:
@@ -20,12 +28,31 @@ def _database_url(args: argparse.Namespace) -> str:
     return args.database_url or ServiceSettings().database_url
 
 
+def shown_url(url: str) -> str:
+    """The URL with its password masked, for logs and terminals."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
+    try:
+        return make_url(url).render_as_string(hide_password=True)
+    except ArgumentError:
+        return url
+
+
+def _dump(doc: dict[str, Any]) -> None:
+    sys.stdout.write(json.dumps(doc, indent=2) + "\n")
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from service.config import ServiceSettings
     from service.db import upgrade
 
+    if not 0 <= args.port <= 65535:
+        raise UsageError(f"--port {args.port}: expected 0..65535")
+    if args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: expected at least 1")
     if args.database_url:
         os.environ["FIDELITY_DATABASE_URL"] = args.database_url
     cfg = ServiceSettings()
@@ -36,11 +63,24 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if not cfg.admin_token:
         print("fidelity serve: admin endpoints are disabled: export FIDELITY_ADMIN_TOKEN=...",
               file=sys.stderr)
-    print(f"fidelity serve: http://{args.host}:{args.port}/docs  database {cfg.database_url}",
+    print(f"fidelity serve: http://{args.host}:{args.port}/docs  database {shown_url(cfg.database_url)}",
           file=sys.stderr)
     uvicorn.run("service.app:create_app", factory=True, host=args.host, port=args.port,
                 workers=args.workers, log_level=args.log_level)
     return 0
+
+
+def _revision(url: str) -> str | None:
+    from alembic.runtime.migration import MigrationContext
+
+    from service.db import make_engine
+
+    engine = make_engine(url)
+    try:
+        with engine.connect() as c:
+            return MigrationContext.configure(c).get_current_revision()
+    finally:
+        engine.dispose()
 
 
 def cmd_db_upgrade(args: argparse.Namespace) -> int:
@@ -48,7 +88,10 @@ def cmd_db_upgrade(args: argparse.Namespace) -> int:
 
     url = _database_url(args)
     upgrade(url)
-    print(f"database at head: {url}")
+    if args.json:
+        _dump({"database": shown_url(url), "revision": _revision(url)})
+    else:
+        print(f"database at head ({_revision(url)}): {shown_url(url)}")
     return 0
 
 
@@ -56,13 +99,21 @@ def cmd_settings_seed(args: argparse.Namespace) -> int:
     from service.db import make_engine, session_factory, upgrade
     from service.seed import simulate_seeds, write_seeds
 
+    if not 0 < args.minutes <= 24 * 60:
+        raise UsageError("--minutes must be in (0, 1440]")
     url = _database_url(args)
     upgrade(url)
     seeds = simulate_seeds(args.minutes, args.seed)
     factory = session_factory(make_engine(url))
     with factory() as s, s.begin():
         n = write_seeds(s, seeds, force=args.force)
-    print(f"seeded {n} of {len(seeds)} GPUs ({len(seeds) - n} kept their current settings)")
+    if args.json:
+        _dump({"database": shown_url(url), "written": n, "kept": len(seeds) - n, "force": args.force,
+               "minutes": args.minutes, "seed": args.seed,
+               "seeds": [{"profile": sd.profile_id, "tier": sd.tier, "target_fps": sd.target_fps}
+                         for sd in seeds]})
+    else:
+        print(f"seeded {n} of {len(seeds)} GPUs ({len(seeds) - n} kept their current settings)")
     return 0
 
 
@@ -98,6 +149,24 @@ class BackgroundServer:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    """The demo's narrative on stdout, or with --json only its figures as one JSON document."""
+    for flag, value, low in (("--rounds", args.rounds, 1), ("--installs", args.installs, 1),
+                             ("--misseed", args.misseed, 0)):
+        if value < low:
+            raise UsageError(f"{flag} {value}: expected at least {low}")
+    if not 0 < args.minutes <= 24 * 60:
+        raise UsageError("--minutes must be in (0, 1440]")
+    writable_dir(Path(args.out), "--out")
+    if not args.json:
+        _run_demo(args)
+        return 0
+    with contextlib.redirect_stdout(io.StringIO()):
+        doc = _run_demo(args)
+    _dump(doc)
+    return 0
+
+
+def _run_demo(args: argparse.Namespace) -> dict[str, Any]:
     import httpx
 
     from client.fleet import format_table, run_loop
@@ -160,39 +229,59 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"   {g['profile']}: now {g['tier']} (v{g['settings_version']}); "
               + "; ".join(c["reason"] for c in g["changes"][1:]))
     print(f"done in {time.monotonic() - t0:.0f} s; server stopped")
-    return 0
+    return {"database": str(db), "seeded": len(seeds),
+            "misseeded": [{"profile": sd.profile_id, "simulated": sd.tier, "seeded": seeded[sd.profile_id]}
+                          for sd in wrong],
+            "gpus": len(profiles), "installs": args.installs, "rounds": args.rounds,
+            "minutes": args.minutes, "seed": args.seed,
+            "per_gpu": {gpu: [asdict(r) for r in rows] for gpu, rows in table.items()},
+            "dashboard": str(path), "totals": t,
+            "changed": [{"profile": g["profile"], "tier": g["tier"], "settings_version": g["settings_version"],
+                         "reasons": [c["reason"] for c in g["changes"][1:]]} for g in changed],
+            "seconds": round(time.monotonic() - t0, 1)}
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("serve", help="run the quality service (uvicorn)")
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=8000)
-    p.add_argument("--database-url", default=None, help="default: FIDELITY_DATABASE_URL or SQLite")
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--log-level", default="info")
+    db_help = "SQLAlchemy URL of the database (default: $FIDELITY_DATABASE_URL, else sqlite:///fidelity.sqlite3)"
+    json_help = "print the result as one JSON document"
+    p = sub.add_parser("serve", help="run the quality service (uvicorn); migrates the database first")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="interface to listen on (default 127.0.0.1; 0.0.0.0 for every interface)")
+    p.add_argument("--port", type=int, default=8000, help="TCP port (default 8000)")
+    p.add_argument("--database-url", default=None, help=db_help)
+    p.add_argument("--workers", type=int, default=1,
+                   help="uvicorn worker processes; the service is stateless, so scale with cores (default 1)")
+    p.add_argument("--log-level", default="info", choices=LOG_LEVELS, help="uvicorn's log level (default info)")
     p.set_defaults(func=cmd_serve)
 
     p = sub.add_parser("db", help="database maintenance")
     dbsub = p.add_subparsers(dest="db_command", metavar="ACTION", required=True)
     up = dbsub.add_parser("upgrade", help="apply the schema migrations (Alembic) up to head")
-    up.add_argument("--database-url", default=None)
+    up.add_argument("--database-url", default=None, help=db_help)
+    up.add_argument("--json", action="store_true", help=json_help)
     up.set_defaults(func=cmd_db_upgrade)
 
     p = sub.add_parser("settings", help="per-GPU settings")
     ssub = p.add_subparsers(dest="settings_command", metavar="ACTION", required=True)
     seed = ssub.add_parser("seed", help="initial settings for every known GPU, from the simulator")
-    seed.add_argument("--database-url", default=None)
-    seed.add_argument("--minutes", type=float, default=20.0)
-    seed.add_argument("--seed", type=int, default=0)
-    seed.add_argument("--force", action="store_true", help="overwrite what the policy learned")
+    seed.add_argument("--database-url", default=None, help=db_help)
+    seed.add_argument("--minutes", type=float, default=20.0,
+                      help="simulated minutes of the first session that picks each GPU's seed (default 20)")
+    seed.add_argument("--seed", type=int, default=0, help="seed of the simulation (default 0)")
+    seed.add_argument("--force", action="store_true",
+                      help="overwrite what the policy learned or an admin pinned (default: keep it)")
+    seed.add_argument("--json", action="store_true", help=json_help)
     seed.set_defaults(func=cmd_settings_seed)
 
     p = sub.add_parser("demo", help="end-to-end: server, seeding, a closed-loop fleet, dashboard")
-    p.add_argument("--rounds", type=int, default=4)
-    p.add_argument("--installs", type=int, default=4, help="installs per GPU per round")
-    p.add_argument("--minutes", type=float, default=15.0, help="simulated minutes per session")
+    p.add_argument("--rounds", type=int, default=4,
+                   help="rounds of sessions, the policy recomputing between them (default 4)")
+    p.add_argument("--installs", type=int, default=4, help="installs per GPU per round (default 4)")
+    p.add_argument("--minutes", type=float, default=15.0, help="simulated minutes per session (default 15)")
     p.add_argument("--misseed", type=int, default=2,
-                   help="GPUs seeded two tiers off (too high, or too low at the top)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="out", help="folder for the database and dashboard.json")
+                   help="GPUs seeded two tiers off (too high, or too low at the top) (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulated fleet (default 0)")
+    p.add_argument("--out", default="out",
+                   help="folder for demo.sqlite3 and dashboard.json, created if missing (default out)")
+    p.add_argument("--json", action="store_true", help="print only the figures, as one JSON document")
     p.set_defaults(func=cmd_demo)

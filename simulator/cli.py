@@ -8,11 +8,11 @@ import json
 import sys
 from pathlib import Path
 
-from contracts.cli import UsageError, fraction_progress
+from contracts.cli import UsageError, check_output, fraction_progress
 from device_profiles import get_profile, load_profiles, match
 from device_profiles.matching import parse
 from device_profiles.model import GpuProfile
-from device_profiles.store import DEFAULT_ID
+from device_profiles.store import DEFAULT_ID, profiles_dir
 from simulator.calibration import FitReport
 from simulator.governors import Prior
 from simulator.run import RunConfig
@@ -143,14 +143,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     profile = resolve_device(args.device)
     cfg = _config(args)
+    plot = check_output(args.plot) if args.plot else None  # before the run: a bad folder fails at once
     priors = {profile.id: _prior(args.prior, cfg.workload)} if args.prior else None
     with fraction_progress(f"{profile.id} {cfg.governor}", args.minutes >= 10 and not args.json) as update:
         runs = simulate_many([profile], cfg, priors, progress=update)
     result = summarize(runs[0], cfg)
-    if args.plot:
+    if plot:
         from simulator.plot import plot_run
 
-        plot_run(runs[0], result, Path(args.plot))
+        plot_run(runs[0], result, plot)
     if args.json:
         _dump(result)
     else:
@@ -211,10 +212,14 @@ def cmd_fleet(args: argparse.Namespace) -> int:
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from simulator.calibrate_job import calibrate_and_write
 
-    report = calibrate_and_write(write=not args.dry_run, loo=True)
+    before = _snapshot() if args.write else {}
+    report = calibrate_and_write(write=args.write, loo=True)
+    after = _snapshot() if args.write else {}
+    changed = [str(path) for path, data in after.items() if before.get(path) != data]
     if args.json:
         _dump({"summary": report.as_dict(), "params": report.params.to_dict(),
-               "points": report.rows, "unfitted": report_unfitted(report)})
+               "points": report.rows, "unfitted": report_unfitted(report),
+               "written": args.write, "files_changed": changed})
         return 0
     if args.report:
         print(f"{'device':22} {'benchmark':12} {'published':>9} {'predicted':>9} {'err%':>6} "
@@ -235,9 +240,22 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
           f"draw_us {p.draw_us:.2f}  scales " + ", ".join(
               f"{k} {v:.2f}" for k, v in sorted(p.bench_scale.items())))
     print("series efficiency: " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(p.efficiency.items())))
-    if args.dry_run:
-        print("(dry run: nothing written)")
+    if args.write:
+        from simulator.cost_model import CALIBRATION_FILE
+
+        where = f"{CALIBRATION_FILE} and the profiles in {profiles_dir()}"
+        print(f"written: {where}; {len(changed)} file(s) changed" + "".join(f"\n  {c}" for c in changed))
+    else:
+        print("nothing written (--write stores the fit in the profiles and the cost model)")
     return 0
+
+
+def _snapshot() -> dict[Path, bytes]:
+    """The bytes of every file `calibrate --write` may rewrite, to say which it changed."""
+    from simulator.cost_model import CALIBRATION_FILE
+
+    files = [CALIBRATION_FILE, *sorted(profiles_dir().glob("*.toml"))]
+    return {f: f.read_bytes() for f in files if f.is_file()}
 
 
 def report_unfitted(report: FitReport) -> list[dict[str, object]]:
@@ -282,7 +300,7 @@ def _sim_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ambient", type=float, default=25.0, help="ambient temperature, C")
     p.add_argument("--start-temp", type=float, default=None,
                    help="device temperature at start, C (default: ambient)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulation (default 0)")
     p.add_argument("--workload", default="arena",
                    help="the game: arena (measured by the renderer), a benchmark name, or a workload "
                    ".toml file in the same format (default arena)")
@@ -293,13 +311,14 @@ def register(sub: argparse._SubParsersAction) -> dict[str, argparse.ArgumentPars
     parsers: dict[str, argparse.ArgumentParser] = {}
     p = sub.add_parser("devices", help="list the GPU profiles, or match a GL_RENDERER string")
     p.add_argument("--match", metavar="GL_RENDERER", help="show which profile a string gets")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_devices)
 
     p = sub.add_parser("simulate", help="simulate one device with one governor")
     p.add_argument("--device", required=True, help="profile id or GL_RENDERER string")
     _sim_args(p)
-    p.add_argument("--plot", metavar="PNG", help="write FPS/clock/temperature/battery plot")
+    p.add_argument("--plot", metavar="PNG",
+                   help="write FPS/clock/temperature/battery plot (its folder must exist)")
     p.add_argument("--prior", metavar="TIER:TARGET", default=None,
                    help="start from these settings, as handed out by the server (fidelity governor)")
     p.set_defaults(func=cmd_simulate)
@@ -312,13 +331,15 @@ def register(sub: argparse._SubParsersAction) -> dict[str, argparse.ArgumentPars
 
     p = sub.add_parser("calibrate", help="fit the cost model to GFXBench results")
     p.add_argument("--report", action="store_true", help="per-GPU published vs predicted table")
-    p.add_argument("--dry-run", action="store_true", help="fit and report, write nothing")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--write", action="store_true",
+                   help="store the fit: rewrite every profile's calibration and the cost model's parameters "
+                   "(in the package; default: fit and report only)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("predict", help="predict a GFXBench offscreen result for a device")
     p.add_argument("--device", required=True, help="profile id or GL_RENDERER string")
-    p.add_argument("--benchmark", required=True, choices=BENCHMARK_NAMES)
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--benchmark", required=True, choices=BENCHMARK_NAMES, help="GFXBench offscreen test")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_predict)
     return parsers

@@ -52,6 +52,5 @@ def plot_run(run: DeviceRun, result: dict[str, object], path: Path) -> None:
     axes[3].set_xlabel("time (min); shading: " + ", ".join(
         sorted({str(p["name"]) for p in result["phases"]})))  # type: ignore[union-attr]
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -9,8 +9,8 @@ out decorated RelaxedPrecision. `-g` adds OpLine, which spirv-opt carries throug
 can name the GLSL line of an optimised instruction; it changes no other instruction.
 
 Cache: in memory per process, and on disk under `$FIDELITY_SHADER_CACHE` (default
-`~/.cache/fidelity/shader-stats`; `off` disables it), keyed by the source, the stage, the flags and the
-tools' versions, so an upgraded compiler recompiles.
+`$XDG_CACHE_HOME/fidelity/shader-stats`, else `~/.cache/...`: `contracts.cache`; `off` disables it),
+keyed by the source, the stage, the flags and the tools' versions, so an upgraded compiler recompiles.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
 
+from contracts.cache import user_cache_dir
 from renderer.shader_source import DefineValue, assemble
 from renderer.shader_stats import tools
 
@@ -79,7 +80,7 @@ def _cache_dir() -> Path | None:
     setting = os.environ.get("FIDELITY_SHADER_CACHE", "")
     if setting.lower() in ("off", "0", "no", "false"):
         return None
-    return Path(setting) if setting else Path.home() / ".cache" / "fidelity" / "shader-stats"
+    return Path(setting) if setting else user_cache_dir("shader-stats")
 
 
 def _key(source: str, stage: Stage) -> str:

@@ -148,6 +148,6 @@ def register(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:  # 
     b.add_argument("--out", metavar="DIR", help="write the textures (.bin) and their manifest (.json)")
     b.set_defaults(func=cmd_bake)
     m = ssub.add_parser("models", help="model names that resolve here")
-    m.add_argument("--json", action="store_true")
+    m.add_argument("--json", action="store_true", help="print the result as JSON")
     m.set_defaults(func=cmd_models)
     return ssub

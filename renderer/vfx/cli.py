@@ -11,7 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-from contracts.cli import UsageError, progress, writable_dir
+from contracts.cli import UsageError, check_output, progress, writable_dir
 
 
 def _checked(frames: int, size: int) -> None:
@@ -28,7 +28,8 @@ def cmd_bake(args: argparse.Namespace) -> int:
 
     _checked(args.frames, args.size)
     out = writable_dir(Path(args.out), "--out")
-    with progress(f"baking {args.frames} frames of {args.size} px", bake.bake_steps(args.frames)) as update:
+    with progress(f"baking {args.frames} frames of {args.size} px", bake.bake_steps(args.frames),
+                  enabled=not args.json) as update:
         book = bake.bake(args.frames, args.size, args.seed, progress=update)
     try:
         paths = bake.write(book, out)
@@ -36,6 +37,9 @@ def cmd_bake(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {out}: cannot write the sheets ({exc.strerror or exc})") from exc
     m = book.meta
     w, h = m.sheet_px
+    if args.json:
+        sys.stdout.write(json.dumps({"files": [str(p) for p in paths], **m.to_json()}, indent=2) + "\n")
+        return 0
     for p in paths:
         print(p)
     print(f"{m.frames} frames of {m.size} px in a {m.cols}x{m.rows} sheet ({w}x{h} px), seed {m.seed}, "
@@ -50,7 +54,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if strip is not None:
         if strip.suffix.lower() != ".png":
             raise UsageError(f"--out {strip}: the strip is a PNG, name it *.png")
-        writable_dir(strip.parent, "--out")
+        try:  # its folder must exist: a typo in it is an error, not a new folder
+            check_output(str(strip))
+        except UsageError as exc:
+            raise UsageError(f"--out {exc}") from None
     book = None
     if args.sheet:
         try:
@@ -61,7 +68,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         _checked(args.frames, args.size)
     frames = book.meta.frames if book else args.frames
     total = (0 if book else bake.bake_steps(frames)) + compare.compare_steps()
-    with progress("comparing", total) as update:
+    with progress("comparing", total, enabled=not args.json) as update:
         try:
             result = compare.compare(args.frames, args.size, args.seed, book=book, progress=update)
         except ValueError as exc:
@@ -97,7 +104,8 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:  # typ
 
     b = vsub.add_parser("bake", help="write color.png, motion.png and flipbook.json")
     common(b, 256)
-    b.add_argument("--out", default="out/vfx", help="output directory (default out/vfx)")
+    b.add_argument("--out", default="out/vfx", help="output directory, created if missing (default out/vfx)")
+    b.add_argument("--json", action="store_true", help="print the files and the sheet's metadata as JSON")
     b.set_defaults(func=cmd_bake)
 
     c = vsub.add_parser("compare", help="PSNR/SSIM of step, cross-fade and motion vectors vs the source")
