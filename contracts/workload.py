@@ -63,6 +63,10 @@ class Workload(_Strict):
     resolution: tuple[int, int] | None = Field(
         None, description="fixed render resolution (benchmarks); None = the device's native"
     )
+    cpu_scale: float = Field(
+        1.0, gt=0.0, description="CPU-side frame time (game logic, animation, draw submission) "
+        "relative to the profile's figure for the arena; a fitted game's own (`workload fit`)"
+    )
     tiers: list[TierCost] = Field(min_length=1, description="ordered from lowest to highest quality")
 
     @model_validator(mode="after")

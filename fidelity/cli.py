@@ -20,6 +20,7 @@ from renderer.skinning import cli as skin_cli
 from renderer.vfx import cli as vfx_cli
 from service import cli as service_cli
 from simulator import cli as simulator_cli
+from simulator.fit import cli as fit_cli
 
 
 def _wire_fleet(fleet: argparse.ArgumentParser) -> None:
@@ -45,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     parsers = simulator_cli.register(sub)
     _wire_fleet(parsers["fleet"])
     service_cli.register(sub)
-    renderer_cli.register(sub)
+    fit_cli.register(renderer_cli.register(sub))  # `workload export` and `workload fit`
     vfx_cli.register(sub)
     crowd_cli.register(skin_cli.register(sub))
     stats_cli.register(sub)

@@ -145,7 +145,8 @@ def cmd_workload_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:  # type: ignore[type-arg]
+    """Returns the `workload` group's subparsers (other packages add their actions to it)."""
     from renderer.tiers import tier_names
 
     p = sub.add_parser("tiers", help="the renderer's quality tiers and their knobs")
@@ -175,3 +176,4 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     e.add_argument("--size", default="960x540", help="output size of the measurement (default 960x540)")
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=cmd_workload_export)
+    return wsub

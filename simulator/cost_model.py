@@ -78,6 +78,48 @@ def _pixels(p: RenderPass, tier: TierCost, resolution: tuple[int, int]) -> float
     return resolution[0] * resolution[1] * tier.render_scale**2
 
 
+@dataclass(frozen=True)
+class PassTimes:
+    """Each pass of a tier costed at the top DVFS step, by the roofline's three limits (seconds per
+    frame): ALU and texture time scale as 1 / clock, DRAM time does not, and the per-draw overhead
+    scales as 1 / clock. `workload fit` scales these columns by its factors."""
+
+    alu: np.ndarray  # (passes,)
+    tex: np.ndarray
+    mem: np.ndarray
+    draw: np.ndarray
+
+    def seconds(self, clock_fraction: np.ndarray, alu: float = 1.0, tex: float = 1.0,
+                mem: float = 1.0) -> np.ndarray:
+        """GPU time of the frame at each clock fraction, with each limit scaled by a factor."""
+        c = np.asarray(clock_fraction, dtype=float)[..., None]
+        t = np.maximum(np.maximum(alu * self.alu, tex * self.tex) / c, mem * self.mem)
+        return (t + self.draw / c).sum(axis=-1)
+
+
+def pass_times(
+    profile: GpuProfile,
+    tier: TierCost,
+    resolution: tuple[int, int],
+    params: CostParams,
+    efficiency: float | None = None,
+) -> PassTimes:
+    eff = params.series_efficiency(profile.series) if efficiency is None else efficiency
+    alu_rate = profile.fp32_gflops.value * 1e9 * params.alu_util * eff
+    tex_rate = profile.texel_rate_gtexels.value * 1e9 * params.tex_util * eff
+    bw_rate = profile.bandwidth_gbs.value * 1e9 * params.bw_util
+    fp16 = profile.fp16_ratio.value
+    cols: list[tuple[float, float, float, float]] = []
+    for p in tier.passes:
+        frags = _pixels(p, tier, resolution) * p.coverage
+        alu = frags * p.alu_flops * ((1.0 - p.fp16_fraction) + p.fp16_fraction / fp16)
+        alu += p.vertices * p.vertex_flops
+        cols.append((alu / alu_rate, frags * p.tex_fetches / tex_rate, frags * p.bytes / bw_rate,
+                     p.draw_calls * params.draw_us * 1e-6))
+    a, t, m, d = (np.array(c) for c in zip(*cols, strict=True))
+    return PassTimes(a, t, m, d)
+
+
 def tier_gpu_seconds(
     profile: GpuProfile,
     tier: TierCost,
@@ -87,21 +129,7 @@ def tier_gpu_seconds(
     efficiency: float | None = None,
 ) -> np.ndarray:
     """GPU time of one frame of `tier`, in seconds, at each clock fraction (f / f_max)."""
-    eff = params.series_efficiency(profile.series) if efficiency is None else efficiency
-    c = np.asarray(clock_fraction, dtype=float)
-    alu_rate = profile.fp32_gflops.value * 1e9 * params.alu_util * eff * c
-    tex_rate = profile.texel_rate_gtexels.value * 1e9 * params.tex_util * eff * c
-    bw_rate = profile.bandwidth_gbs.value * 1e9 * params.bw_util
-    fp16 = profile.fp16_ratio.value
-    total = np.zeros_like(c)
-    for p in tier.passes:
-        frags = _pixels(p, tier, resolution) * p.coverage
-        alu = frags * p.alu_flops * ((1.0 - p.fp16_fraction) + p.fp16_fraction / fp16)
-        alu += p.vertices * p.vertex_flops
-        t = np.maximum(alu / alu_rate, frags * p.tex_fetches / tex_rate)
-        t = np.maximum(t, frags * p.bytes / bw_rate)
-        total = total + t + p.draw_calls * params.draw_us * 1e-6 / c
-    return total
+    return pass_times(profile, tier, resolution, params, efficiency).seconds(clock_fraction)
 
 
 def benchmark_fps(
@@ -130,7 +158,8 @@ def tier_table_ms(
     )
 
 
-def cpu_frame_ms(profile: GpuProfile, tier: TierCost) -> float:
-    """CPU-side time of a frame: fixed game work plus draw submission."""
+def cpu_frame_ms(profile: GpuProfile, tier: TierCost, cpu_scale: float = 1.0) -> float:
+    """CPU-side time of a frame: fixed game work plus draw submission, x the game's `cpu_scale`
+    (`Workload.cpu_scale`: 1 for the arena the profiles' CPU figures describe)."""
     draws = sum(p.draw_calls for p in tier.passes)
-    return profile.cpu.frame_fixed_ms + draws * profile.cpu.draw_call_us.value * 1e-3
+    return cpu_scale * (profile.cpu.frame_fixed_ms + draws * profile.cpu.draw_call_us.value * 1e-3)

@@ -62,12 +62,12 @@ def build(profile: GpuProfile, workload: Workload, params: CostParams) -> Device
     cfrac = clocks / clocks[-1]
     volt = power.voltage(cfrac)
     gpu_ms = tier_table_ms(profile, workload, params)
-    cpu_ms = np.array([cpu_frame_ms(profile, t) for t in workload.tiers])
+    cpu_ms = np.array([cpu_frame_ms(profile, t, workload.cpu_scale) for t in workload.tiers])
 
     ratio, basis = thermal.sustained_target(profile)
     load = reference_workloads()[THERMAL_REFERENCE]
     load_gpu_ms = tier_table_ms(profile, load, params)[-1]
-    load_cpu_ms = cpu_frame_ms(profile, load.tiers[-1])
+    load_cpu_ms = cpu_frame_ms(profile, load.tiers[-1], load.cpu_scale)
     throttled = ratio < 0.999
     c = sustained_clock(load_gpu_ms, load_cpu_ms, cfrac, ratio) if throttled else 1.0
     v = float(np.interp(c, cfrac, volt))

@@ -1,0 +1,36 @@
+"""The one place the fit asks `device_profiles` which profile a GPU string is: a measurement is
+only fitted on a profile of the same GPU (an id, or a renderer string that matches exactly), never
+on a family neighbour, whose rates would bend the factors."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from device_profiles import load_profiles, match
+from device_profiles.model import GpuProfile
+from device_profiles.store import DEFAULT_ID
+
+ACCEPTED = frozenset({"exact"})  # the resolver's match kinds that name the GPU itself
+
+
+@dataclass(frozen=True)
+class Resolved:
+    profile: GpuProfile | None
+    how: str  # "id", the match kind, or why there is no profile
+
+
+def fleet_profiles() -> list[GpuProfile]:
+    """The profiles the fleet report predicts (every GPU but the conservative default)."""
+    return [p for p in load_profiles() if p.id != DEFAULT_ID]
+
+
+def resolve_gpu(text: str) -> Resolved:
+    text = text.strip()
+    for p in fleet_profiles():
+        if p.id == text:
+            return Resolved(p, "id")
+    m = match(text)
+    if m.kind in ACCEPTED and m.profile.id != DEFAULT_ID:
+        return Resolved(m.profile, m.kind)
+    return Resolved(None, f"no profile of this GPU (the resolver gives {m.profile.id}, "
+                    f"a {m.kind} match)")

@@ -1,0 +1,141 @@
+"""The parameterisation: a game = the base workload's tier ladder x four factors.
+
+Each pass of each tier keeps the base's relative costs (what the renderer measured per tier), and
+the game scales the roofline's limits as a whole:
+
+- `alu`: FLOPs per fragment and per vertex (heavier materials, more lights),
+- `tex`: texel fetches per fragment (more layers, bigger filters),
+- `mem`: DRAM bytes per fragment (more render targets, overdraw of blended VFX, bigger textures),
+- `cpu`: CPU-side frame time (game logic, animation, submission).
+
+These are the model's own axes: on a given GPU a pass costs the largest of its ALU, texture and
+DRAM times (ALU and texture scale with the clock, DRAM does not), so phones with different balances
+of FLOPs, texels and bandwidth, and thermal throttling (which slows only the clocked limits), see
+the factors differently. A handful of phones of similar balance cannot tell them apart: the fit
+regularises the *shape* (each GPU factor's log-deviation from their geometric mean) toward the base,
+leaves their common *level* (how much heavier the game is) to the data, and holds the CPU factor
+near the base unless a CPU-bound row says otherwise (`solve`).
+
+Written out, the factors multiply `alu_flops` and `vertex_flops`, `tex_fetches`, `bytes` of every
+pass and set `Workload.cpu_scale`, so the simulator costs the fitted file exactly as the fit did.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from contracts.workload import Workload
+from simulator.cost_model import CostParams, cpu_frame_ms, pass_times
+from simulator.fit.measurements import Measurement
+
+FACTORS = ("alu", "tex", "mem", "cpu")
+GPU_FACTORS = 3  # the first three act on the GPU
+
+
+@dataclass(frozen=True)
+class Factors:
+    alu: float = 1.0
+    tex: float = 1.0
+    mem: float = 1.0
+    cpu: float = 1.0
+
+    def log(self) -> np.ndarray:
+        return np.log([self.alu, self.tex, self.mem, self.cpu])
+
+    @classmethod
+    def from_log(cls, x: np.ndarray) -> Factors:
+        a, t, m, c = (float(v) for v in np.exp(x))
+        return cls(a, t, m, c)
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in FACTORS}
+
+
+@dataclass(frozen=True)
+class Design:
+    """Every measurement's tier on its GPU, costed by the base workload at the row's resolution
+    and stacked (passes and DVFS steps padded) so a prediction is a few array operations."""
+
+    alu: np.ndarray  # (R, P) seconds at the top clock
+    tex: np.ndarray
+    mem: np.ndarray
+    draw: np.ndarray
+    cpu_ms: np.ndarray  # (R,) base CPU ms
+    cfrac: np.ndarray  # (R, S) clock fraction of each DVFS step (padded with the top step)
+    steps: np.ndarray  # (R,) real DVFS steps of each row
+    cap: np.ndarray  # (R,) frame cap, inf when none
+
+    def gpu_ms(self, x: np.ndarray) -> np.ndarray:
+        """GPU ms at each row's DVFS steps, (..., R, S), for log factors `x` (..., 4); the
+        padding repeats the top step."""
+        e = np.exp(np.asarray(x, dtype=float))[..., None, None, None]
+        a, t, m = e[..., 0, :, :, :], e[..., 1, :, :, :], e[..., 2, :, :, :]
+        cf = self.cfrac[:, :, None]
+        gpu = np.maximum(np.maximum(a * self.alu[:, None, :], t * self.tex[:, None, :]) / cf,
+                         m * self.mem[:, None, :])
+        return (gpu + self.draw[:, None, :] / cf).sum(axis=-1) * 1e3
+
+    def frame_cpu_ms(self, x: np.ndarray) -> np.ndarray:
+        """CPU ms of each row's frame, (..., R)."""
+        return np.exp(np.asarray(x, dtype=float)[..., GPU_FACTORS, None]) * self.cpu_ms
+
+    def step_fps(self, x: np.ndarray) -> np.ndarray:
+        """Uncapped FPS at each DVFS step, (..., R, S)."""
+        return 1000.0 / np.maximum(self.gpu_ms(x), self.frame_cpu_ms(x)[..., None])
+
+    def predict(self, x: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """FPS of each row, (..., R): the time at each DVFS step (`weights`, (R, S), rows sum to
+        1) x min(cap, FPS at that step)."""
+        return (weights * np.minimum(self.step_fps(x), self.cap[:, None])).sum(axis=-1)
+
+    def subset(self, keep: np.ndarray) -> Design:
+        return Design(*(getattr(self, k)[keep] for k in self.__dataclass_fields__))
+
+
+def design(rows: list[Measurement], base: Workload, params: CostParams) -> Design:
+    costed = [pass_times(m.profile, base.tiers[m.tier], m.resolution, params) for m in rows]
+    n_pass = max(len(c.alu) for c in costed)
+    n_step = max(len(m.profile.dvfs_mhz) for m in rows)
+
+    def stack(col: str) -> np.ndarray:
+        out = np.zeros((len(rows), n_pass))
+        for i, c in enumerate(costed):
+            v = getattr(c, col)
+            out[i, : len(v)] = v  # an empty pass costs nothing under max()
+        return out
+
+    cfrac = np.ones((len(rows), n_step))
+    for i, m in enumerate(rows):
+        clocks = np.asarray(m.profile.dvfs_mhz, dtype=float)
+        cfrac[i, : len(clocks)] = clocks / clocks[-1]
+    return Design(
+        alu=stack("alu"), tex=stack("tex"), mem=stack("mem"), draw=stack("draw"),
+        cpu_ms=np.array([cpu_frame_ms(m.profile, base.tiers[m.tier], base.cpu_scale) for m in rows]),
+        cfrac=cfrac,
+        steps=np.array([len(m.profile.dvfs_mhz) for m in rows]),
+        cap=np.array([np.inf if m.cap is None else m.cap for m in rows]),
+    )
+
+
+def peak_weights(d: Design) -> np.ndarray:
+    """All the time at the top DVFS step: the cold start."""
+    w = np.zeros_like(d.cfrac)
+    w[np.arange(len(w)), d.steps - 1] = 1.0
+    return w
+
+
+def scaled_workload(base: Workload, f: Factors, name: str, description: str,
+                    provenance: str) -> Workload:
+    """The base's tiers with every pass's limits scaled by `f`: an ordinary workload."""
+    doc = base.model_dump()
+    doc.update(name=name, description=description, provenance=provenance,
+               cpu_scale=base.cpu_scale * f.cpu)
+    for tier in doc["tiers"]:
+        for p in tier["passes"]:
+            p["alu_flops"] *= f.alu
+            p["vertex_flops"] *= f.alu
+            p["tex_fetches"] *= f.tex
+            p["bytes"] *= f.mem
+    return Workload.model_validate(doc)

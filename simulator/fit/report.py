@@ -1,0 +1,158 @@
+"""What `fidelity workload fit` reports: per-row measured vs fitted vs leave-one-GPU-out, the overall
+errors, the factors with their bootstrap interval, and every profile's predicted FPS and tier.
+
+A censored row (at its frame cap) has an error only when the prediction falls short of it: a
+prediction over the cap is what "at least the cap" says. Its bound *holds* when the prediction is
+within CENSOR_FPS of the measured figure or above it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from contracts.workload import Workload
+from simulator.fit import solve
+from simulator.fit.fleet import ProfilePrediction, tier_share
+from simulator.fit.job import THERMAL_PASSES, FitResult
+from simulator.fit.measurements import CENSOR_FPS, Measurement, MeasurementSet
+from simulator.fit.model import FACTORS
+
+
+def error_pct(pred: float, m: Measurement) -> float:
+    e = 100.0 * (pred / m.fps - 1.0)
+    return min(e, 0.0) if m.censored else e
+
+
+def summary(preds: np.ndarray, rows: list[Measurement]) -> dict[str, float | int | None]:
+    errs = np.array([abs(error_pct(float(p), m)) for p, m in zip(preds, rows, strict=True)
+                     if not m.censored])
+    cens = [(float(p), m) for p, m in zip(preds, rows, strict=True) if m.censored]
+    return {
+        "rows": len(errs),
+        "median_abs_pct": round(float(np.median(errs)), 2) if len(errs) else None,
+        "mean_abs_pct": round(float(np.mean(errs)), 2) if len(errs) else None,
+        "max_abs_pct": round(float(np.max(errs)), 2) if len(errs) else None,
+        "censored_rows": len(cens),
+        "censored_bounds_held": sum(p >= m.fps - CENSOR_FPS for p, m in cens),
+    }
+
+
+def _r(x: float, nd: int = 1) -> float:
+    return round(float(x), nd)
+
+
+def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload,
+          out: Path, preds: list[ProfilePrediction], seed: int) -> dict[str, object]:
+    rows = []
+    for m, fit, loo in zip(res.rows, res.fitted_fps, res.loo_fps, strict=True):
+        rows.append({
+            "line": m.line, "gpu": m.gpu, "profile": m.profile.id, "device": m.device,
+            "resolution": list(m.resolution), "resolution_basis": m.resolution_basis,
+            "tier": m.tier_name, "kind": m.kind, "minutes": m.minutes, "fps_cap": m.cap,
+            "censored": m.censored, "measured_fps": m.fps,
+            "fitted_fps": _r(fit, 2), "fitted_error_pct": _r(error_pct(fit, m), 2),
+            "loo_fps": _r(loo, 2), "loo_error_pct": _r(error_pct(loo, m), 2),
+        })
+    interval = res.interval()
+    sol = res.solution
+    factors = {}
+    for i, k in enumerate(FACTORS):
+        lo, hi = interval.get(k, (None, None))
+        factors[k] = {
+            "value": _r(getattr(res.factors, k), 4),
+            "interval_68": None if lo is None else [_r(lo, 4), _r(hi, 4)],  # type: ignore[arg-type]
+            "posterior_sd_log": _r(sol.posterior_sd[i], 4),
+            "prior_sd_log": _r(sol.prior_sd[i], 4),
+            "identified": bool(sol.identified[i]),
+        }
+    identified = {k for k, f in factors.items() if f["identified"]}
+    fleet = []
+    for p in preds:
+        d = p.as_dict(workload)
+        d["extrapolated"] = p.bound_by not in identified
+        fleet.append(d)
+    return {
+        "game": ms.game,
+        "measurements": ms.source,
+        "base": base.name,
+        "workload": {"name": workload.name, "path": str(out)},
+        "gpus": ms.gpus,
+        "rows": rows,
+        "skipped": [{"line": s.line, "gpu": s.gpu, "reason": s.reason} for s in ms.skipped],
+        "factors": factors,
+        "error": {"fitted": summary(res.fitted_fps, res.rows),
+                  "leave_one_gpu_out": summary(res.loo_fps, res.rows)},
+        "loo_factors": {g: {k: _r(v, 4) for k, v in f.as_dict().items()}
+                        for g, f in res.loo_factors.items()},
+        "fleet": fleet,
+        "tier_share": tier_share(workload, preds),
+        "model": {
+            "sigma_meas_log": solve.SIGMA_MEAS, "sigma_shape_log": solve.SIGMA_SHAPE,
+            "sigma_level_log": solve.SIGMA_LEVEL, "sigma_cpu_log": solve.SIGMA_CPU,
+            "censor_within_fps": CENSOR_FPS, "bootstrap_samples": len(res.boot),
+            "thermal_passes": THERMAL_PASSES, "seed": seed,
+        },
+    }
+
+
+def _fmt_err(e: float, censored: bool) -> str:
+    return f"{'>=' if censored and e == 0 else ''}{e:+.1f}"
+
+
+def text(rep: dict[str, object]) -> str:
+    rows: list[dict] = rep["rows"]  # type: ignore[assignment]
+    out = []
+    title = rep["game"] or Path(str(rep["measurements"])).name
+    out.append(f"{title}: {len(rows)} measurements on {len(rep['gpus'])} GPUs "  # type: ignore[arg-type]
+               f"({rep['measurements']}), base {rep['base']}")
+    skipped: list[dict] = rep["skipped"]  # type: ignore[assignment]
+    if skipped:
+        out.append(f"skipped {len(skipped)} rows: " + "; ".join(
+            f"line {s['line']} {s['gpu']} ({s['reason']})" for s in skipped))
+    out.append("")
+    out.append(f"{'line':>4} {'profile':17} {'device':26} {'kind':9} {'tier':8} {'cap':>4} "
+               f"{'meas.':>6} {'fitted':>6} {'err%':>6} {'LOO':>6} {'LOO%':>6}")
+    for r in rows:
+        kind = r["kind"] + (f" {r['minutes']:g}m" if r["minutes"] else "")
+        cap = f"{r['fps_cap']:g}" if r["fps_cap"] else "-"
+        meas = f"{r['measured_fps']:.1f}" + ("+" if r["censored"] else "")
+        out.append(f"{r['line']:>4} {r['profile']:17} {r['device'][:26]:26} {kind:9} "
+                   f"{r['tier'][:8]:8} {cap:>4} {meas:>6} {r['fitted_fps']:6.1f} "
+                   f"{_fmt_err(r['fitted_error_pct'], r['censored']):>6} {r['loo_fps']:6.1f} "
+                   f"{_fmt_err(r['loo_error_pct'], r['censored']):>6}")
+    out.append("(+ = at the frame cap: a lower bound, error counted only below it)")
+    err: dict[str, dict] = rep["error"]  # type: ignore[assignment]
+    for label, key in (("fitted", "fitted"), ("leave-one-GPU-out", "leave_one_gpu_out")):
+        e = err[key]
+        med = "-" if e["median_abs_pct"] is None else f"{e['median_abs_pct']:.1f} %"
+        mx = "-" if e["max_abs_pct"] is None else f"{e['max_abs_pct']:.1f} %"
+        out.append(f"{label:18} median |error| {med} (mean {e['mean_abs_pct']}, max {mx}) over "
+                   f"{e['rows']} rows; censored bounds held {e['censored_bounds_held']} of "
+                   f"{e['censored_rows']}")
+    out.append("")
+    out.append("factors (x the base's limits; 68 % bootstrap interval; identified = the data "
+               "narrow it to under half its prior):")
+    factors: dict[str, dict] = rep["factors"]  # type: ignore[assignment]
+    for k, f in factors.items():
+        iv = f["interval_68"]
+        ivs = f"[{iv[0]:.2f}, {iv[1]:.2f}]" if iv else "-"
+        out.append(f"  {k:4} {f['value']:8.2f} {ivs:>16}  sd(log) {f['posterior_sd_log']:.2f}  "
+                   f"{'identified' if f['identified'] else 'held by its prior'}")
+    out.append("")
+    fleet: list[dict] = rep["fleet"]  # type: ignore[assignment]
+    top = list(fleet[0]["peak_fps"])[-1] if fleet else ""
+    out.append(f"every profile: {top} FPS cold / settled, target, the talk's tier (holds 1.3 x "
+               "target once settled), what bounds it (* = a factor the data do not identify)")
+    for p in fleet:
+        flag = "" if p["holds_margin"] else " (below 1.3 x target even at the lowest tier)"
+        out.append(f"  {p['profile']:22} {p['peak_fps'][top]:7.1f} {p['settled_fps'][top]:7.1f} "
+                   f"{p['target_fps']:4} {p['tier']:>9}  {p['bound_by']}"
+                   f"{'*' if p['extrapolated'] else ''}{flag}")
+    share: dict[str, float] = rep["tier_share"]  # type: ignore[assignment]
+    out.append("fleet on each tier (per GPU model): " + ", ".join(
+        f"{k} {100 * v:.0f} %" for k, v in share.items()))
+    wl: dict[str, str] = rep["workload"]  # type: ignore[assignment]
+    out.append(f"workload {wl['name']!r} written to {wl['path']}")
+    return "\n".join(out)
