@@ -56,14 +56,30 @@ def cmd_settings_seed(args: argparse.Namespace) -> int:
     from service.db import make_engine, session_factory, upgrade
     from service.seed import simulate_seeds, write_seeds
 
+    workload = _seed_workload(args.workload)
     url = _database_url(args)
     upgrade(url)
-    seeds = simulate_seeds(args.minutes, args.seed)
+    seeds = simulate_seeds(args.minutes, args.seed, workload)
     factory = session_factory(make_engine(url))
     with factory() as s, s.begin():
         n = write_seeds(s, seeds, force=args.force)
     print(f"seeded {n} of {len(seeds)} GPUs ({len(seeds) - n} kept their current settings)")
     return 0
+
+
+def _seed_workload(name: str) -> str:
+    """A workload the simulator can play whose tiers are the ones the service hands out."""
+    from contracts.cli import UsageError
+    from simulator.cli import check_workload
+    from simulator.workload import game_workload
+
+    check_workload(name)
+    served = [t.name for t in game_workload().tiers]
+    tiers = [t.name for t in game_workload(name).tiers]
+    if tiers != served:
+        raise UsageError(f"--workload {name!r}: tiers {', '.join(tiers)} are not the service's "
+                         f"({', '.join(served)}); fit it on the arena (`workload fit --base arena`)")
+    return name
 
 
 def _free_port() -> int:
@@ -184,6 +200,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     seed.add_argument("--database-url", default=None)
     seed.add_argument("--minutes", type=float, default=20.0)
     seed.add_argument("--seed", type=int, default=0)
+    seed.add_argument("--workload", default="arena",
+                      help="the game simulated: arena (default) or a workload .toml with the "
+                      "arena's tiers (e.g. from `fidelity workload fit`)")
     seed.add_argument("--force", action="store_true", help="overwrite what the policy learned")
     seed.set_defaults(func=cmd_settings_seed)
 

@@ -24,14 +24,17 @@ class Seed:
     reason: str
 
 
-def simulate_seeds(minutes: float = 20.0, seed: int = 0) -> list[Seed]:
+def simulate_seeds(minutes: float = 20.0, seed: int = 0, workload: str = "arena") -> list[Seed]:
+    """`workload`: the game the sessions play (arena, or a workload file such as a fit's); its
+    tier names must be the service's (a fit keeps its base's)."""
     profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
-    cfg = RunConfig(governor="fidelity", minutes=minutes, seed=seed)
+    cfg = RunConfig(governor="fidelity", minutes=minutes, seed=seed, workload=workload)
     out = []
     for r in simulate_many(profiles, cfg):
         s = summarize(r, cfg)
         out.append(Seed(r.device.id, str(s["chosen_tier"]), int(s["target_fps"]),  # type: ignore[arg-type]
-                        f"seed: simulated fidelity governor, {minutes:g} min, seed {seed}: "
+                        f"seed: simulated fidelity governor, {minutes:g} min, seed {seed}, "
+                        f"workload {workload}: "
                         f"{s['chosen_tier']} at {s['target_fps']} FPS"))
     # the default profile serves unknown GPUs: seed it as conservatively as the weakest GPU
     out.append(Seed(DEFAULT_ID, "very-low", 30, "seed: conservative default for unknown GPUs"))

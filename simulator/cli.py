@@ -263,12 +263,38 @@ def cmd_predict(args: argparse.Namespace) -> int:
     from simulator.workload import reference_workloads
 
     profile = resolve_device(args.device)
+    if args.workload is not None:
+        return _predict_workload(profile, check_workload(args.workload), args)
     fps = benchmark_fps(profile, reference_workloads()[args.benchmark], params())
     out = {"device": profile.id, "benchmark": args.benchmark, "predicted_fps": round(fps, 2)}
     if args.json:
         _dump(out)
     else:
         print(f"{profile.id} {args.benchmark} offscreen 1080p: {fps:.1f} fps (predicted)")
+    return 0
+
+
+def _predict_workload(profile: GpuProfile, workload: str, args: argparse.Namespace) -> int:
+    """A game on one device: each tier's cold and settled FPS, and the talk's tier."""
+    from simulator.fit.fleet import predict_fleet
+    from simulator.run import params
+    from simulator.workload import game_workload
+
+    w = game_workload(workload)
+    pred = predict_fleet(w, [profile], params(), args.seed)[0]
+    out = {"device": profile.id, "workload": w.name, **pred.as_dict(w)}
+    out.pop("profile")
+    if args.json:
+        _dump(out)
+        return 0
+    print(f"{profile.id} ({profile.device.name}, {profile.device.resolution[0]}x"
+          f"{profile.device.resolution[1]}) playing {w.name}: predicted FPS per tier")
+    print(f"  {'tier':9} {'cold':>7} {'settled':>7}")
+    for t, cold, settled in zip(w.tiers, pred.peak_fps, pred.settled_fps, strict=True):
+        print(f"  {t.name:9} {cold:7.1f} {settled:7.1f}")
+    print(f"target {pred.target_fps} FPS, tier {w.tiers[pred.tier].name}"
+          + ("" if pred.holds else " (no tier holds 1.3 x the target once settled)")
+          + f"; bound by {pred.bound_by}")
     return 0
 
 
@@ -316,9 +342,14 @@ def register(sub: argparse._SubParsersAction) -> dict[str, argparse.ArgumentPars
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_calibrate)
 
-    p = sub.add_parser("predict", help="predict a GFXBench offscreen result for a device")
+    p = sub.add_parser("predict", help="predict a GFXBench offscreen result, or a game's FPS per "
+                       "tier and its tier, for a device")
     p.add_argument("--device", required=True, help="profile id or GL_RENDERER string")
-    p.add_argument("--benchmark", required=True, choices=BENCHMARK_NAMES)
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--benchmark", choices=BENCHMARK_NAMES)
+    what.add_argument("--workload", help="a game: arena or a workload .toml (e.g. from "
+                      "`fidelity workload fit`): cold and thermally settled FPS per tier")
+    p.add_argument("--seed", type=int, default=0, help="seed of the settling simulation")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_predict)
     return parsers

@@ -32,6 +32,8 @@ from simulator.fit.measurements import Measurement
 
 FACTORS = ("alu", "tex", "mem", "cpu")
 GPU_FACTORS = 3  # the first three act on the GPU
+BIND_MARGIN = 1.05
+BIND_SHARE = 0.2
 
 
 @dataclass(frozen=True)
@@ -89,6 +91,24 @@ class Design:
         """FPS of each row, (..., R): the time at each DVFS step (`weights`, (R, S), rows sum to
         1) x min(cap, FPS at that step)."""
         return (weights * np.minimum(self.step_fps(x), self.cap[:, None])).sum(axis=-1)
+
+    def binding_rows(self, x: np.ndarray) -> np.ndarray:
+        """(R, 4) whether each factor binds each row at the top clock: CPU time over the GPU's, or
+        passes bound by that limit (5 % over the other two: a tie at a kink says nothing) making
+        at least BIND_SHARE of the row's GPU time."""
+        e = np.exp(np.asarray(x, dtype=float))
+        lim = np.stack([e[0] * self.alu, e[1] * self.tex, e[2] * self.mem])  # (3, R, P)
+        gpu_s = lim.max(axis=0) + self.draw  # (R, P)
+        total = gpu_s.sum(axis=1)
+        out = np.zeros((len(total), len(FACTORS)), dtype=bool)
+        for k in range(GPU_FACTORS):
+            others = np.delete(lim, k, axis=0).max(axis=0)
+            bound = lim[k] >= BIND_MARGIN * others
+            out[:, k] = (np.where(bound, gpu_s, 0.0).sum(axis=1) >= BIND_SHARE * total)
+        cpu = e[GPU_FACTORS] * self.cpu_ms * 1e-3
+        out[:, GPU_FACTORS] = cpu >= BIND_MARGIN * total
+        out[:, :GPU_FACTORS] &= ~out[:, GPU_FACTORS, None]
+        return out
 
     def subset(self, keep: np.ndarray) -> Design:
         return Design(*(getattr(self, k)[keep] for k in self.__dataclass_fields__))

@@ -65,6 +65,7 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
             "interval_68": None if lo is None else [_r(lo, 4), _r(hi, 4)],  # type: ignore[arg-type]
             "posterior_sd_log": _r(sol.posterior_sd[i], 4),
             "prior_sd_log": _r(sol.prior_sd[i], 4),
+            "binds_rows": int(sol.binds[i]),
             "identified": bool(sol.identified[i]),
         }
     identified = {k for k, f in factors.items() if f["identified"]}
@@ -132,14 +133,16 @@ def text(rep: dict[str, object]) -> str:
                    f"{e['rows']} rows; censored bounds held {e['censored_bounds_held']} of "
                    f"{e['censored_rows']}")
     out.append("")
-    out.append("factors (x the base's limits; 68 % bootstrap interval; identified = the data "
-               "narrow it to under half its prior):")
+    out.append("factors (x the base's limits; 68 % bootstrap interval; identified = binds some "
+               "uncensored row and the data narrow it to under half its prior):")
     factors: dict[str, dict] = rep["factors"]  # type: ignore[assignment]
     for k, f in factors.items():
         iv = f["interval_68"]
         ivs = f"[{iv[0]:.2f}, {iv[1]:.2f}]" if iv else "-"
+        how = "identified" if f["identified"] else (
+            "binds no uncensored row: only bounded" if not f["binds_rows"] else "held by its prior")
         out.append(f"  {k:4} {f['value']:8.2f} {ivs:>16}  sd(log) {f['posterior_sd_log']:.2f}  "
-                   f"{'identified' if f['identified'] else 'held by its prior'}")
+                   f"binds {f['binds_rows']:2} rows  {how}")
     out.append("")
     fleet: list[dict] = rep["fleet"]  # type: ignore[assignment]
     top = list(fleet[0]["peak_fps"])[-1] if fleet else ""

@@ -7,8 +7,8 @@ frame cap) is a bound: only a prediction *below* it costs anything (a one-sided 
 Priors (the regularisation toward the base, see `model`): each GPU factor's log-deviation from the
 three's mean ~ N(0, SIGMA_SHAPE) (the base's balance of ALU, texture and DRAM work), their mean
 ~ N(0, SIGMA_LEVEL) (weak: how much heavier the game is, is the data's to say), log cpu ~
-N(0, SIGMA_CPU). A factor counts as *identified* when the data shrink its standard deviation under
-half its prior's (Gauss-Newton covariance at the optimum).
+N(0, SIGMA_CPU). A factor counts as *identified* when it binds some uncensored row and the data
+shrink its standard deviation under half its prior's (Gauss-Newton covariance at the optimum).
 """
 
 from __future__ import annotations
@@ -40,12 +40,14 @@ class Solution:
     cost: float
     posterior_sd: np.ndarray  # of the log factors
     prior_sd: np.ndarray
+    binds: np.ndarray  # (4,) uncensored rows each factor binds at the optimum
 
     @property
     def identified(self) -> np.ndarray:
-        """Known to better than half the prior's width (for a GPU factor: its shape prior, the
-        width it would have next to the others with no data on it)."""
-        return self.posterior_sd < IDENTIFIED_BELOW * self.prior_sd
+        """Binds at least one uncensored row and is known to better than half its prior's width
+        (for a GPU factor: the shape prior, its width next to the others with no data on it). A
+        factor that binds nowhere is only bounded: any value under its kink fits as well."""
+        return (self.binds > 0) & (self.posterior_sd < IDENTIFIED_BELOW * self.prior_sd)
 
 
 def _prior_rows(x: np.ndarray) -> np.ndarray:
@@ -102,7 +104,9 @@ def solve(d: Design, weights: np.ndarray, fps: np.ndarray, censored: np.ndarray,
         cov = np.linalg.inv(jtj)
     except np.linalg.LinAlgError:
         cov = np.linalg.pinv(jtj)
-    return Solution(out.x, float(2.0 * out.cost), np.sqrt(np.abs(np.diag(cov))), _prior_sd())
+    binds = sub.binding_rows(out.x)[~censored[keep]].sum(axis=0)
+    return Solution(out.x, float(2.0 * out.cost), np.sqrt(np.abs(np.diag(cov))), _prior_sd(),
+                    binds)
 
 
 def bootstrap(d: Design, weights: np.ndarray, fps: np.ndarray, censored: np.ndarray,

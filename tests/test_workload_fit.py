@@ -1,0 +1,304 @@
+"""`fidelity workload fit`: recovering a synthetic game, the fitted file being an ordinary workload,
+censoring, and the validation on published Genshin Impact frame rates."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from contracts.workload import load_workload, write_workload
+from device_profiles import get_profile
+from simulator import device_model
+from simulator.engine import run_batch
+from simulator.fit.job import fit_rows
+from simulator.fit.measurements import read_measurements
+from simulator.fit.model import Factors, design, peak_weights, scaled_workload
+from simulator.governors import REGISTRY, GovernorContext
+from simulator.run import params
+from simulator.workload import game_workload
+
+from .conftest import SHARED
+
+TRUE = Factors(alu=3.0, tex=4.0, mem=3.5, cpu=1.4)
+# GPUs of every balance: ALU-bound old parts, texture-bound Malis, DRAM-bound flagships
+FITTED = ("adreno-330", "mali-g52mp1", "powervr-ge8320", "mali-t760mp8", "adreno-530",
+          "adreno-640", "apple-a13", "adreno-740")
+HELD_OUT = ("adreno-630", "mali-g76mp10", "powervr-gx6450", "mali-g72mp12")
+NOISE = 0.04  # log-normal per-row measurement noise
+MINUTES = 10.0
+
+
+def _sessions(workload, pids: tuple[str, ...], tier: int, minutes: float,
+              seed: int) -> list[tuple[float, float, float]]:
+    """(cold, session average, second-half average) FPS of `tier` played uncapped, per GPU."""
+    devices = [device_model.build(get_profile(p), workload, params()) for p in pids]
+    govs = [REGISTRY["fixed"](GovernorContext(
+        tier_names=tuple(t.name for t in workload.tiers),
+        quality=tuple(t.quality for t in workload.tiers),
+        nominal_cost=(1.0,) * len(workload.tiers), refresh_hz=d.refresh_hz, tier=tier))
+        for d in devices]
+    out = []
+    for run in run_batch(devices, govs, minutes, seed):
+        fps = run.timeline.fps
+        out.append((float(fps[:5].mean()), float(fps.mean()), float(fps[len(fps) // 2:].mean())))
+    return out
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    """Measurements of the arena scaled by TRUE, simulated on FITTED with noise; the top tier is
+    played under a 60 FPS cap, so the fast phones' rows are censored."""
+    base = game_workload()
+    truth = scaled_workload(base, TRUE, "truth", "synthetic", "arena x known factors")
+    rng = np.random.default_rng(7)
+    top = len(base.tiers) - 1
+    lines = []
+    for pid, (cold, avg, late) in zip(FITTED, _sessions(truth, FITTED, top, MINUTES, seed=1),
+                                      strict=True):
+        noisy = [v * float(np.exp(rng.normal(0.0, NOISE))) for v in (cold, avg, late)]
+        capped = [min(v, 60.0) for v in noisy]
+        lines.append({"gpu": pid, "tier": "ultra", "avg_fps": f"{capped[1]:.2f}",
+                      "sustained_fps": f"{capped[2]:.2f}", "minutes": MINUTES, "fps_cap": 60})
+    fast = ("adreno-740", "apple-a13")  # the lowest tier uncapped: CPU-bound on these
+    for pid, (cold, _, _) in zip(fast, _sessions(truth, fast, 0, 1.0, seed=2), strict=True):
+        lines.append({"gpu": pid, "tier": "very-low",
+                      "avg_fps": f"{cold * float(np.exp(rng.normal(0.0, NOISE))):.2f}"})
+    path = tmp_path_factory.mktemp("fit") / "synthetic.csv"
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=["gpu", "tier", "avg_fps", "sustained_fps", "minutes",
+                                           "fps_cap"])
+        w.writeheader()
+        w.writerows(lines)
+    ms = read_measurements(path, base)
+    res = fit_rows(ms.rows, base, params(), seed=0, bootstrap=10)
+    return {"base": base, "truth": truth, "ms": ms, "res": res}
+
+
+def test_synthetic_rows_include_censored_and_cpu_bound(synthetic: dict) -> None:
+    rows = synthetic["ms"].rows
+    assert len(rows) == 2 * len(FITTED) + 2
+    assert sum(m.censored for m in rows) >= 3  # the fast phones hit the cap
+    assert sum(not m.censored for m in rows) >= 8
+
+
+def test_synthetic_factors_recovered(synthetic: dict) -> None:
+    """Each factor within 12 % of the truth (about 3 sigma of the bootstrap on 18 rows with 4 %
+    noise; one prior sd alone is x1.65). The truth is chosen so that every factor binds some of
+    these GPUs: a factor that binds none is only bounded, and the fit says so (`identified`)."""
+    res = synthetic["res"]
+    f = res.factors
+    for k in ("alu", "tex", "mem", "cpu"):
+        got, want = getattr(f, k), getattr(TRUE, k)
+        assert abs(np.log(got / want)) < np.log(1.12), (k, got, want)
+    # the data, not the priors, set them
+    assert res.solution.identified.all(), (res.solution.posterior_sd, res.solution.binds)
+
+
+def test_synthetic_fit_predicts_held_out_gpus(synthetic: dict, tmp_path: Path) -> None:
+    """The fitted file, costed by the simulator as any workload, predicts GPUs it never saw within
+    8 % (cold and settled ten-minute averages), and leave-one-GPU-out is within 10 % on median."""
+    res, base = synthetic["res"], synthetic["base"]
+    out = tmp_path / "fitted.toml"
+    write_workload(scaled_workload(base, res.factors, "fitted", "synthetic", "fit"), out)
+    fitted = load_workload(out)
+    top = len(base.tiers) - 1
+    wants = _sessions(synthetic["truth"], HELD_OUT, top, MINUTES, seed=3)
+    gots = _sessions(fitted, HELD_OUT, top, MINUTES, seed=3)
+    for pid, want, got in zip(HELD_OUT, wants, gots, strict=True):
+        for w, g in zip(want, got, strict=True):
+            assert abs(g / w - 1.0) < 0.08, (pid, want, got)
+    rows = res.rows
+    errs = [abs(p / m.fps - 1.0) for p, m in zip(res.loo_fps, rows, strict=True) if not m.censored]
+    assert np.median(errs) < 0.10, errs
+
+
+def test_fit_reproduced_by_the_simulator(synthetic: dict, tmp_path: Path) -> None:
+    """The fit's own cold-start prediction equals the simulator's cost of the written file."""
+    res, base = synthetic["res"], synthetic["base"]
+    out = tmp_path / "fitted.toml"
+    write_workload(scaled_workload(base, res.factors, "fitted", "synthetic", "fit"), out)
+    fitted = load_workload(out)
+    d = design(res.rows, base, params())
+    cold = d.predict(res.solution.x, peak_weights(d))
+    for m, fps in zip(res.rows, cold, strict=True):
+        dm = device_model.build(m.profile, fitted, params())
+        want = min(dm.uncapped_fps(m.tier), m.cap or np.inf)
+        assert fps == pytest.approx(want, rel=1e-9)
+
+
+def test_censored_rows_are_bounds(tmp_path: Path) -> None:
+    """Rows at the cap say 'at least the cap': refitting with every capped phone's figure raised
+    to exactly the cap (still censored) leaves the factors where they were, whereas the same
+    figures as values would pull the game lighter."""
+    base = game_workload()
+    rows = [("adreno-330", 20.0, ""), ("mali-t760mp8", 30.0, ""), ("adreno-530", 45.0, ""),
+            ("mali-g52mp1", 18.0, ""), ("apple-a13", 59.5, "60"), ("adreno-740", 59.6, "60")]
+
+    def fit(rs: list[tuple[str, float, str]]) -> Factors:
+        p = tmp_path / "m.csv"
+        p.write_text("gpu,avg_fps,fps_cap\n" + "".join(f"{g},{v},{c}\n" for g, v, c in rs))
+        return fit_rows(read_measurements(p, base).rows, base, params(), bootstrap=0).factors
+
+    a = fit(rows)
+    b = fit([(g, 60.0 if c else v, c) for g, v, c in rows])
+    assert a.log() == pytest.approx(b.log(), abs=1e-3)
+    uncapped = fit([(g, v * (3.0 if c else 1.0), "") for g, v, c in rows])
+    assert not np.allclose(uncapped.log(), a.log(), atol=0.05)
+
+
+# -- the real game --------------------------------------------------------------------------
+GAME_TABLE = SHARED / "data" / "game_fps.csv"
+
+
+@pytest.fixture(scope="module")
+def genshin() -> dict[str, object]:
+    base = game_workload()
+    ms = read_measurements(GAME_TABLE, base, game="Genshin Impact",
+                           setting="Highest graphics settings")
+    return {"ms": ms, "res": fit_rows(ms.rows, base, params(), bootstrap=0)}
+
+
+def test_genshin_rows_and_unprofiled_gpus(genshin: dict) -> None:
+    ms = genshin["ms"]
+    assert len(ms.rows) >= 12 and len(ms.gpus) >= 6
+    # the table's GPUs without a profile today are reported, not fitted on a neighbour
+    skipped = {s.gpu for s in ms.skipped}
+    assert {"Mali-G710 MC10", "Adreno 660", "Mali-G78 MP14"} <= skipped
+    assert all(m.profile.id != "generic-gles3-low" for m in ms.rows)
+    assert sum(m.censored for m in ms.rows) >= 3
+
+
+def test_genshin_leave_one_gpu_out(genshin: dict) -> None:
+    """The published Genshin figures (Golden Reviewer's protocol, highest settings, 60 FPS cap):
+    measured README figures are a median |error| of about 5 % fitted and leave-one-GPU-out; the
+    test holds them under 8 %. The Snapdragon 8 Gen 1 rows are the outliers (a throttling chip
+    that only its own rows reveal), so no bound is put on the maximum."""
+    res = genshin["res"]
+    rows = res.rows
+    fit_err = [abs(p / m.fps - 1) for p, m in zip(res.fitted_fps, rows, strict=True) if not m.censored]
+    loo_err = [abs(p / m.fps - 1) for p, m in zip(res.loo_fps, rows, strict=True) if not m.censored]
+    assert np.median(fit_err) < 0.08
+    assert np.median(loo_err) < 0.08
+    # the game is several times the arena's cost on every binding limit of these GPUs
+    assert res.factors.mem > 3.0
+
+
+# -- the command ----------------------------------------------------------------------------
+GOOD = ("gpu,device,tier,avg_fps,sustained_fps,minutes,fps_cap\n"
+        "adreno-330,,ultra,9.5,,,\n"
+        "Adreno (TM) 530,,ultra,31,28,10,60\n"
+        "mali-t760mp8,,ultra,20.5,,,\n"
+        "apple-a13,,ultra,59.6,,,60\n"
+        "mali-g52mp1,,high,14,,,\n")
+
+
+def _main(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    from fidelity.cli import main
+
+    rc = main(list(args))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.mark.parametrize(
+    ("csv_text", "extra", "needle"),
+    [
+        (GOOD.replace("adreno-330", "adreno-33O"), (), "unknown GPU 'adreno-33O'"),
+        (GOOD.replace("mali-g52mp1,,high", "mali-g52mp1,,hgih"), (), "unknown tier 'hgih'"),
+        (GOOD.replace(",9.5,", ",0,"), (), "must be a positive number"),
+        (GOOD.replace(",20.5,", ",-4,"), (), "must be a positive number"),
+        (GOOD.replace(",20.5,", ",fast,"), (), "is not a number"),
+        ("gpu,tier,avg_fps\nadreno-330,ultra,9\nadreno-530,ultra,30\nmali-t760mp8,ultra,20\n", (),
+         "3 usable measurement(s) for 4 factors"),
+        ("gpu,tier,avg_fps\nadreno-330,ultra,9\n", ("--tier", "best"), "unknown tier 'best'"),
+        ("device,avg_fps\nx,3\n", (), "a 'gpu' column"),
+        (GOOD, ("--game", "Genshin Impact"), "shared game table"),
+        (GOOD.replace("59.6,,,60", "75,,,60"), (), "over the frame cap"),
+    ],
+)
+def test_fit_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                          csv_text: str, extra: tuple[str, ...], needle: str) -> None:
+    m = tmp_path / "m.csv"
+    m.write_text(csv_text)
+    out = tmp_path / "game.toml"
+    rc, stdout, err = _main(capsys, "workload", "fit", "--measurements", str(m), "--out", str(out),
+                            "--bootstrap", "0", *extra)
+    assert rc == 2, (stdout, err)
+    assert needle in err
+    assert err.startswith("fidelity workload: error:") and err.count("\n") == 1
+    assert not out.exists()  # nothing written on bad input
+
+
+def test_fit_bad_paths(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    m = tmp_path / "m.csv"
+    m.write_text(GOOD)
+    for args, needle in ((("--measurements", str(tmp_path / "none.csv"), "--out", "g.toml"),
+                          "no such file"),
+                         (("--measurements", str(m), "--out", str(tmp_path / "g.json")),
+                          "expected a .toml"),
+                         (("--measurements", str(m), "--out", str(tmp_path / "no" / "g.toml")),
+                          "does not exist")):
+        rc, _, err = _main(capsys, "workload", "fit", *args)
+        assert rc == 2 and needle in err and err.count("\n") == 1
+
+
+def test_genshin_table_game_must_exist(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    rc, _, err = _main(capsys, "workload", "fit", "--measurements", str(GAME_TABLE), "--out",
+                       str(tmp_path / "g.toml"), "--game", "Genshin")
+    assert rc == 2 and "did you mean 'Genshin Impact'" in err
+
+
+def test_fitted_file_is_an_ordinary_workload(tmp_path: Path) -> None:
+    """fit -> the file every entry point takes: fleet, simulate, predict, settings seed."""
+    import json
+    import subprocess
+    import sys
+
+    fidelity = str(Path(sys.executable).with_name("fidelity"))
+
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([fidelity, *args], capture_output=True, text=True, timeout=300)
+
+    m = tmp_path / "m.csv"
+    m.write_text(GOOD)
+    game = tmp_path / "my_game.toml"
+    png = tmp_path / "fit.png"
+    r = run("workload", "fit", "--measurements", str(m), "--out", str(game), "--bootstrap", "5",
+            "--plot", str(png), "--json")
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert len(rep["rows"]) == 6 and {"fitted_fps", "loo_fps", "loo_error_pct"} <= set(rep["rows"][0])
+    assert set(rep["factors"]) == {"alu", "tex", "mem", "cpu"}
+    assert rep["factors"]["mem"]["interval_68"][0] <= rep["factors"]["mem"]["value"] * 1.0001
+    assert abs(sum(rep["tier_share"].values()) - 1.0) < 1e-6
+    assert len(rep["fleet"]) >= 40 and {"tier", "target_fps", "settled_fps"} <= set(rep["fleet"][0])
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    w = load_workload(game)
+    assert w.name == "my_game" and "fidelity workload fit" in w.provenance
+    assert w.tiers[-1].passes[0].bytes != game_workload().tiers[-1].passes[0].bytes
+
+    r = run("fleet", "--workload", str(game), "--devices", "adreno-530,mali-g52mp1", "--minutes",
+            "3", "--json")
+    assert r.returncode == 0, r.stderr
+    assert {x["device"] for x in json.loads(r.stdout)} == {"adreno-530", "mali-g52mp1"}
+    r = run("simulate", "--device", "adreno-530", "--workload", str(game), "--minutes", "3",
+            "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["chosen_tier"] in [t.name for t in w.tiers]
+    r = run("predict", "--device", "adreno-530", "--workload", str(game), "--json")
+    assert r.returncode == 0, r.stderr
+    pred = json.loads(r.stdout)
+    row = next(x for x in rep["fleet"] if x["profile"] == "adreno-530")
+    assert pred["tier"] == row["tier"] and pred["settled_fps"] == row["settled_fps"]
+    db = f"sqlite:///{tmp_path / 'seed.sqlite3'}"
+    r = run("settings", "seed", "--database-url", db, "--workload", str(game), "--minutes", "3")
+    assert r.returncode == 0, r.stderr
+    assert "seeded" in r.stdout
+    import sqlalchemy as sa
+
+    with sa.create_engine(db).connect() as c:
+        reasons = [x[0] for x in c.execute(sa.text("SELECT reason FROM settings_changes"))]
+    assert any(str(game) in x for x in reasons)
