@@ -3,9 +3,10 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-# Debian packages: headless EGL + Mesa (the renderer), glslang + SPIRV-Tools (shader statistics);
-# installed when missing
-SYSTEM_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri glslang-tools spirv-tools
+# Debian packages: headless EGL + Mesa (the renderer), glslang + SPIRV-Tools (shader statistics),
+# Chromium (the dashboard pages' browser tests and screenshots, driven by Playwright); installed
+# when missing
+SYSTEM_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri glslang-tools spirv-tools chromium
 
 .PHONY: demo test bench clean system-deps
 
@@ -26,6 +27,7 @@ $(STAMP): pyproject.toml | system-deps
 
 demo: $(STAMP)
 	$(VENV)/bin/fidelity demo --out out
+	$(VENV)/bin/fidelity dashboard screenshot --database-url sqlite:///out/demo.sqlite3 --out out
 	$(VENV)/bin/fidelity simulate --device "Adreno (TM) 540" --governor talk --plot out/adreno-540-talk.png
 	$(VENV)/bin/fidelity simulate --device adreno-540 --governor fidelity --plot out/adreno-540-fidelity.png
 	$(VENV)/bin/fidelity render --contact-sheet out/tiers.png --size 480x270

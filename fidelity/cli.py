@@ -19,6 +19,7 @@ from renderer.shader_stats.tools import ShaderToolsMissing
 from renderer.skinning import cli as skin_cli
 from renderer.vfx import cli as vfx_cli
 from service import cli as service_cli
+from service.web import cli as dashboard_cli
 from simulator import cli as simulator_cli
 
 
@@ -45,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     parsers = simulator_cli.register(sub)
     _wire_fleet(parsers["fleet"])
     service_cli.register(sub)
+    dashboard_cli.register(sub)
     renderer_cli.register(sub)
     vfx_cli.register(sub)
     crowd_cli.register(skin_cli.register(sub))

@@ -38,6 +38,7 @@ from service.schemas import (
     SettingsOut,
 )
 from service.tables import GpuSettings
+from service.web import pages
 from simulator.workload import game_workload
 
 log = logging.getLogger("fidelity.service")
@@ -299,6 +300,8 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
     def get_dashboard(since: Annotated[datetime | None, Query()] = None) -> DashboardOut:
         with factory() as s:
             return dashboard.build(s, since)
+
+    app.include_router(pages.router(cfg, factory))  # the same dashboard as web pages (service/web)
 
     @app.get("/healthz", tags=["health"])
     async def healthz() -> dict[str, str]:

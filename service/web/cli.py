@@ -1,0 +1,76 @@
+"""`fidelity dashboard screenshot`: the fleet overview, one GPU's page and the tiers page of a
+database (by default the one `fidelity demo` leaves in out/), as PNGs from headless Chromium."""
+
+from __future__ import annotations
+
+import argparse
+import secrets
+import sys
+from pathlib import Path
+
+from contracts.cli import EXIT_UNAVAILABLE, UsageError, writable_dir
+
+
+def _pick_gpu(doc: dict) -> str:
+    """The GPU whose settings changed most (the demo's mis-seeded ones), else the busiest."""
+    gpus = [g for g in doc["gpus"] if g["sessions"]] or doc["gpus"]
+    if not gpus:
+        raise UsageError("the dashboard has no GPU: seed the database or run `fidelity demo` first")
+    return max(gpus, key=lambda g: (len(g["changes"]), g["sessions"], g["profile"]))["profile"]
+
+
+def cmd_screenshot(args: argparse.Namespace) -> int:
+    import httpx
+
+    from service.app import create_app
+    from service.cli import BackgroundServer, _free_port
+    from service.config import ServiceSettings
+    from service.web.auth import PREFIX, page_token
+    from service.web.browser import VIEWPORT, BrowserUnavailable, launch, log_in
+
+    url = args.database_url
+    if url.startswith("sqlite:///") and not Path(url.removeprefix("sqlite:///")).is_file():
+        raise UsageError(f"--database-url {url}: no such database; run `fidelity demo` first")
+    out = writable_dir(Path(args.out), "--out")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        print("fidelity dashboard: needs Playwright (pip install 'fidelity[dev]')", file=sys.stderr)
+        return EXIT_UNAVAILABLE
+    cfg = ServiceSettings(database_url=url, admin_token=secrets.token_urlsafe(24), recompute_interval_s=0)
+    token = page_token(cfg)
+    written = []
+    with BackgroundServer(create_app(cfg), _free_port()) as srv:
+        doc = httpx.get(f"{srv.url}/v1/dashboard", timeout=30).json()
+        gpu = args.gpu or _pick_gpu(doc)
+        if gpu not in {g["profile"] for g in doc["gpus"]}:
+            raise UsageError(f"--gpu {gpu}: not in the dashboard")
+        try:
+            with sync_playwright() as pw:
+                browser = launch(pw)
+                page = browser.new_context(viewport=VIEWPORT).new_page()
+                log_in(page, srv.url, token)
+                for name, path in (("fleet", ""), (f"gpu-{gpu}", f"/gpus/{gpu}"), ("tiers", "/tiers")):
+                    page.goto(f"{srv.url}{PREFIX}{path}")
+                    target = out / f"dashboard-{name}.png"
+                    page.screenshot(path=str(target), full_page=True)
+                    written.append(target)
+                browser.close()
+        except BrowserUnavailable as exc:
+            print(f"fidelity dashboard: {exc}", file=sys.stderr)
+            return EXIT_UNAVAILABLE
+    for p in written:
+        print(f"wrote {p}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("dashboard", help="the dashboard's web pages")
+    dsub = p.add_subparsers(dest="dashboard_command", metavar="ACTION", required=True)
+    s = dsub.add_parser("screenshot", help="PNGs of the fleet overview, one GPU's page and the tiers page "
+                                           "(headless Chromium)")
+    s.add_argument("--database-url", default="sqlite:///out/demo.sqlite3",
+                   help="the database to show (default: the one `fidelity demo` writes)")
+    s.add_argument("--out", default="out", help="folder for dashboard-*.png")
+    s.add_argument("--gpu", default=None, help="the GPU page to take (default: the GPU changed most)")
+    s.set_defaults(func=cmd_screenshot)

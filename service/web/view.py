@@ -1,0 +1,391 @@
+"""The pages' view model, from the dashboard document: the one adapter between the JSON of
+`GET /v1/dashboard` (`service.dashboard.build`) and the templates.
+
+Every number a page shows is read here from that document; nothing here queries the database
+or aggregates reports. What the pages add is labels (a GPU's name and vendor from its profile,
+each tier's measured quality and cost from the workload the renderer exported) and ordering.
+
+Elements the document does not carry yet are read from the field named below when it is present
+and shown as "no data yet" otherwise, so when the JSON gains a field only this module changes:
+- per GPU `frame_time_ms: {p50, p90, p99}` and `slow_frame_pct` (frame-time percentiles),
+- per GPU `daily: [{day, sessions, on_target_pct, fps_median, drain_mean}]` (the 14-day sparkline,
+  FPS and drain per day),
+- per GPU `frame_time_histograms: {tier: {edges_ms, counts}}` (histogram per tier),
+- per GPU `rollouts: [{id, state, to_tier, share_pct, evidence}]` (issue 15) and `override`,
+- top level `app_versions: [str]` (the app-version filter).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime, timedelta
+from functools import lru_cache
+from typing import Any
+
+from markupsafe import Markup
+
+from device_profiles import load_profiles
+from service.schemas import DashboardOut
+from service.web import svg
+
+TREND_DAYS = 14
+WINDOWS = {"all": None, "1": 1, "7": 7, "14": 14, "30": 30}  # the time-window filter, days
+
+
+@dataclass(frozen=True)
+class Column:
+    key: str
+    header: str
+    title: str
+    numeric: bool = True
+
+
+FLEET_COLUMNS = (
+    Column("profile", "GPU", "GPU profile", numeric=False),
+    Column("vendor", "Vendor", "GPU vendor", numeric=False),
+    Column("tier", "Tier", "tier served now", numeric=False),
+    Column("target_fps", "Target FPS", "target frame rate served now"),
+    Column("on_target_pct", "On target %", "share of sessions whose average FPS held the target"),
+    Column("frame_p90_ms", "Frame p90 ms", "90th percentile frame time"),
+    Column("fps_median", "FPS median", "median of the sessions' average FPS"),
+    Column("fps_p10", "FPS p10", "10th percentile of the sessions' average FPS"),
+    Column("drain_mean", "Drain %/h", "mean battery drain, percent per hour (not charging)"),
+    Column("sessions", "Sessions", "session reports"),
+    Column("devices", "Installs", "distinct installs that reported"),
+)
+SORT_KEYS = {c.key for c in FLEET_COLUMNS}
+
+
+@dataclass(frozen=True)
+class Filters:
+    window: str = "all"
+    vendor: str = ""
+    tier: str = ""
+    app_version: str = ""
+    sort: str = "profile"
+    desc: bool = False
+
+    @classmethod
+    def from_query(cls, q: Mapping[str, str]) -> Filters:
+        """From the page's query string; a bad value is a ValueError naming it (a 400)."""
+        window = q.get("window", "all") or "all"
+        if window not in WINDOWS:
+            raise ValueError(f"window must be one of {', '.join(WINDOWS)} (days), not {window!r}")
+        sort = q.get("sort", "profile") or "profile"
+        if sort not in SORT_KEYS:
+            raise ValueError(f"sort must be one of {', '.join(sorted(SORT_KEYS))}, not {sort!r}")
+        order = q.get("dir", "asc") or "asc"
+        if order not in ("asc", "desc"):
+            raise ValueError("dir must be asc or desc")
+        vals = {k: q.get(k, "") for k in ("vendor", "tier", "app_version")}
+        for k, v in vals.items():
+            if len(v) > 64:
+                raise ValueError(f"{k} is at most 64 characters")
+        return cls(window=window, sort=sort, desc=order == "desc", **vals)
+
+    def since(self, now: datetime | None = None) -> datetime | None:
+        days = WINDOWS[self.window]
+        if days is None:
+            return None
+        return (now or datetime.now(UTC)) - timedelta(days=days)
+
+
+@dataclass(frozen=True)
+class Badge:
+    kind: str  # changed | override | rollout: the CSS class
+    text: str
+    title: str
+
+
+@dataclass(frozen=True)
+class GpuRow:
+    profile: str
+    name: str
+    vendor: str
+    tier: str | None
+    target_fps: int | None
+    settings_version: int | None
+    sessions: int
+    devices: int
+    on_target_pct: float | None
+    fps_mean: float | None
+    fps_median: float | None
+    fps_p10: float | None
+    drain_mean: float | None
+    drain_p90: float | None
+    frame_p50_ms: float | None
+    frame_p90_ms: float | None
+    frame_p99_ms: float | None
+    slow_frame_pct: float | None
+    trend: tuple[float | None, ...] | None  # on-target % per day, the last TREND_DAYS days
+    override: bool
+    badges: tuple[Badge, ...]
+
+    def sparkline(self) -> Markup | None:
+        if self.trend is None:
+            return None
+        return svg.sparkline(self.trend, f"{self.profile}: on-target % per day, last {TREND_DAYS} days")
+
+
+@dataclass(frozen=True)
+class Totals:
+    sessions: int
+    devices: int
+    gpus: int
+    on_target_pct: float | None
+
+
+@dataclass(frozen=True)
+class FleetView:
+    totals: Totals
+    rows: list[GpuRow]  # every GPU, in the requested order
+    hidden: frozenset[str]  # profiles the vendor and tier filters leave out (kept in the page, hidden)
+    vendors: list[str]
+    tiers: list[str]
+    app_versions: list[str] | None  # None: the document has none yet
+    filters: Filters
+
+
+@dataclass(frozen=True)
+class Change:
+    version: int
+    from_tier: str | None
+    to_tier: str
+    target_fps: int
+    reason: str
+    at: str
+
+
+@dataclass(frozen=True)
+class Daily:
+    days: list[str]
+    sessions: list[int | None]
+    on_target_pct: list[float | None]
+    fps_median: list[float | None]
+    drain_mean: list[float | None]
+
+
+@dataclass(frozen=True)
+class Rollout:
+    id: str
+    state: str
+    to_tier: str
+    share_pct: float | None
+    evidence: str
+
+
+@dataclass(frozen=True)
+class GpuView:
+    row: GpuRow
+    changes: list[Change]
+    histograms: dict[str, Markup] | None  # tier -> SVG; None: the document has none yet
+    daily: Daily | None
+    fps_chart: Markup | None
+    drain_chart: Markup | None
+    rollouts: list[Rollout] | None  # None: no rollouts in the document (issue 15)
+
+
+@dataclass(frozen=True)
+class TierRow:
+    name: str
+    quality: float | None
+    relative_cost: float | None
+    render_scale: float | None
+    gpus_served: int
+    sessions: int
+    devices: int
+    on_target_pct: float | None
+    fps_median: float | None
+    drain_mean: float | None
+
+
+@dataclass(frozen=True)
+class TiersView:
+    rows: list[TierRow]
+    players_chart: Markup
+    quality_cost_chart: Markup
+    provenance: str
+    cost_basis: str = field(default="")
+
+
+@dataclass(frozen=True)
+class TierTable:
+    """The game's tiers as the renderer measured them (the workload file), lowest first."""
+
+    names: tuple[str, ...]
+    quality: dict[str, float]
+    relative_cost: dict[str, float]
+    render_scale: dict[str, float]
+    provenance: str
+    cost_basis: str
+
+
+@lru_cache(maxsize=1)
+def _profiles() -> dict[str, tuple[str, str]]:
+    return {p.id: (p.name, p.vendor) for p in load_profiles()}
+
+
+def _doc(doc: DashboardOut | Mapping[str, Any]) -> Mapping[str, Any]:
+    # a mapping too, so fields the model does not declare yet reach the adapter (and its tests)
+    return doc.model_dump(mode="json") if isinstance(doc, DashboardOut) else doc
+
+
+def _get(d: Mapping[str, Any] | None, *path: str) -> Any:
+    for k in path:
+        if not isinstance(d, Mapping):
+            return None
+        d = d.get(k)
+    return d
+
+
+def _override(g: Mapping[str, Any]) -> bool:
+    if "override" in g:
+        return bool(g["override"])
+    # today's document has no override flag: the store records every pin and unpin in the history
+    # with these reasons, so the latest such entry says whether one is in force
+    for c in reversed(g.get("changes") or []):
+        reason = str(c.get("reason", ""))
+        if reason == "override removed":
+            return False
+        if reason.startswith("override: "):
+            return True
+    return False
+
+
+def _trend(g: Mapping[str, Any], today: str | None) -> tuple[float | None, ...] | None:
+    daily = g.get("daily")
+    if not daily:
+        return None
+    by_day = {d["day"]: d.get("on_target_pct") for d in daily}
+    end = datetime.fromisoformat(today or max(by_day)).date()
+    return tuple(by_day.get((end - timedelta(days=TREND_DAYS - 1 - i)).isoformat()) for i in range(TREND_DAYS))
+
+
+def _badges(g: Mapping[str, Any], override: bool) -> tuple[Badge, ...]:
+    out = []
+    changes = g.get("changes") or []
+    if override:
+        last = changes[-1] if changes else {}
+        out.append(Badge("override", "override", str(last.get("reason", "pinned by an admin"))))
+    if len(changes) > 1:  # changed since the first seeding
+        c = changes[-1]
+        out.append(Badge("changed", f"{c.get('from_tier') or '-'} → {c['to_tier']}",
+                         f"v{c['version']} at {_when(c['at'])}: {c['reason']}"))
+    for r in g.get("rollouts") or []:
+        if r.get("state") in (None, "active", "running"):
+            share = r.get("share_pct")
+            out.append(Badge("rollout", f"rollout → {r.get('to_tier', '?')}"
+                             + (f" {share:g}%" if isinstance(share, int | float) else ""),
+                             str(r.get("evidence", ""))))
+    return tuple(out)
+
+
+def _when(at: str | datetime) -> str:
+    t = at if isinstance(at, datetime) else datetime.fromisoformat(str(at))
+    if t.tzinfo is not None:
+        t = t.astimezone(UTC)
+    return t.strftime("%Y-%m-%d %H:%M UTC")
+
+
+def gpu_row(g: Mapping[str, Any], today: str | None = None) -> GpuRow:
+    name, vendor = _profiles().get(g["profile"], (g["profile"], "unknown"))
+    override = _override(g)
+    return GpuRow(
+        profile=g["profile"], name=name, vendor=vendor, tier=g.get("tier"),
+        target_fps=g.get("target_fps"), settings_version=g.get("settings_version"),
+        sessions=g["sessions"], devices=g["devices"], on_target_pct=g.get("on_target_pct"),
+        fps_mean=_get(g, "fps", "mean"), fps_median=_get(g, "fps", "median"), fps_p10=_get(g, "fps", "p10"),
+        drain_mean=_get(g, "battery_drain_pct_per_h", "mean"),
+        drain_p90=_get(g, "battery_drain_pct_per_h", "p90"),
+        frame_p50_ms=_get(g, "frame_time_ms", "p50"), frame_p90_ms=_get(g, "frame_time_ms", "p90"),
+        frame_p99_ms=_get(g, "frame_time_ms", "p99"), slow_frame_pct=g.get("slow_frame_pct"),
+        trend=_trend(g, today), override=override, badges=_badges(g, override),
+    )
+
+
+def sort_rows(rows: Sequence[GpuRow], key: str, desc: bool) -> list[GpuRow]:
+    """By `key` (text case-blind), ties by profile id; rows without a value last either way."""
+    def value(r: GpuRow) -> Any:
+        v = getattr(r, key)
+        return v.lower() if isinstance(v, str) else v
+
+    present = sorted((r for r in rows if getattr(r, key) is not None), key=lambda r: r.profile)
+    present.sort(key=value, reverse=desc)  # stable: ties keep the profile order
+    return present + sorted((r for r in rows if getattr(r, key) is None), key=lambda r: r.profile)
+
+
+def fleet(doc: DashboardOut | Mapping[str, Any], tiers: TierTable, f: Filters) -> FleetView:
+    d = _doc(doc)
+    rows = [gpu_row(g, d.get("today")) for g in d["gpus"]]
+    hidden = frozenset(r.profile for r in rows if (f.vendor and r.vendor != f.vendor)
+                       or (f.tier and r.tier != f.tier))
+    t = d["totals"]
+    seen_tiers = {r.tier for r in rows if r.tier}
+    return FleetView(
+        totals=Totals(t["sessions"], t["devices"], t["gpus"], t.get("on_target_pct")),
+        rows=sort_rows(rows, f.sort, f.desc), hidden=hidden,
+        vendors=sorted({r.vendor for r in rows}),
+        tiers=[n for n in tiers.names if n in seen_tiers] + sorted(seen_tiers - set(tiers.names)),
+        app_versions=d.get("app_versions"), filters=f,
+    )
+
+
+def gpu(doc: DashboardOut | Mapping[str, Any], profile: str) -> GpuView | None:
+    d = _doc(doc)
+    g = next((x for x in d["gpus"] if x["profile"] == profile), None)
+    if g is None:
+        return None
+    row = gpu_row(g, d.get("today"))
+    changes = [Change(c["version"], c.get("from_tier"), c["to_tier"], c["target_fps"], c["reason"],
+                      _when(c["at"])) for c in g.get("changes") or []]
+    hists = g.get("frame_time_histograms")
+    histograms = None if not hists else {
+        t: svg.histogram(h["edges_ms"], h["counts"],
+                         f"{profile}, tier {t}: share of frames per frame-time bucket")
+        for t, h in hists.items()}
+    daily = None
+    fps_chart = drain_chart = None
+    if g.get("daily"):
+        ds = sorted(g["daily"], key=lambda x: x["day"])
+        daily = Daily([x["day"] for x in ds], [x.get("sessions") for x in ds],
+                      [x.get("on_target_pct") for x in ds], [x.get("fps_median") for x in ds],
+                      [x.get("drain_mean") for x in ds])
+        fps_chart = svg.line_chart(daily.days, daily.fps_median, f"{profile}: median FPS per day", "")
+        drain_chart = svg.line_chart(daily.days, daily.drain_mean, f"{profile}: battery drain per day, %/h", "")
+    rollouts = None
+    if "rollouts" in g:
+        rollouts = [Rollout(str(r.get("id", "")), str(r.get("state", "")), str(r.get("to_tier", "")),
+                            r.get("share_pct"), str(r.get("evidence", ""))) for r in g["rollouts"] or []]
+    return GpuView(row, changes, histograms, daily, fps_chart, drain_chart, rollouts)
+
+
+def tiers_view(doc: DashboardOut | Mapping[str, Any], table: TierTable) -> TiersView:
+    d = _doc(doc)
+    by_tier = {t["tier"]: t for t in d["tiers"]}
+    served: dict[str, int] = {}
+    for g in d["gpus"]:
+        if g.get("tier"):
+            served[g["tier"]] = served.get(g["tier"], 0) + 1
+    names = list(table.names) + sorted((set(by_tier) | set(served)) - set(table.names))
+    rows = []
+    for n in names:
+        t = by_tier.get(n, {})
+        rows.append(TierRow(
+            name=n, quality=table.quality.get(n), relative_cost=table.relative_cost.get(n),
+            render_scale=table.render_scale.get(n), gpus_served=served.get(n, 0),
+            sessions=t.get("sessions", 0), devices=t.get("devices", 0), on_target_pct=t.get("on_target_pct"),
+            fps_median=_get(t, "fps", "median"), drain_mean=_get(t, "battery_drain_pct_per_h", "mean"),
+        ))
+    players = svg.bars([(r.name, float(r.devices)) for r in rows], "installs that reported, per tier played")
+    qc = svg.scatter([(r.relative_cost, r.quality, float(r.devices), r.name) for r in rows
+                      if r.relative_cost is not None and r.quality is not None],
+                     "quality (SSIM against ultra) against GPU cost relative to ultra; marker area: installs",
+                     "GPU time relative to ultra", "quality (SSIM vs ultra)")
+    return TiersView(rows, players, qc, table.provenance, table.cost_basis)
+
+
+def tier_table(names: Sequence[str], quality: Sequence[float], cost: Sequence[float],
+               scale: Sequence[float], provenance: str, cost_basis: str) -> TierTable:
+    return TierTable(tuple(names), dict(zip(names, quality, strict=True)), dict(zip(names, cost, strict=True)),
+                     dict(zip(names, scale, strict=True)), provenance, cost_basis)

@@ -1,0 +1,373 @@
+"""The dashboard pages in a real headless Chromium (Debian's, through Playwright) against a real
+`fidelity serve` on loopback with reports posted over HTTP, a policy run and an override.
+
+Each page's numbers are read from the DOM and compared with `GET /v1/dashboard`; sorting and
+filters are driven by mouse and keyboard, with and without the script; every page is checked for
+console errors, requests to any other host, labelled tables and controls, and text contrast, and
+leaves a screenshot in the test's tmp folder. One server and one browser serve the whole module
+(SQLite: the pages read `dashboard.build`, whose PostgreSQL results test_service_api checks)."""
+
+from __future__ import annotations
+
+import random
+import subprocess
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+from urllib.parse import parse_qs, urlparse
+
+import httpx
+import pytest
+from playwright.sync_api import sync_playwright
+
+from device_profiles import load_profiles
+from service.web.browser import VIEWPORT, launch, log_in
+
+from .servers import ADMIN_TOKEN, API_KEY, FIDELITY, Server, base_env, seed_database, session_report
+
+DASH_TOKEN = "dash-token-0123456789"
+VENDOR = {p.id: p.vendor for p in load_profiles()}
+# (profile, sessions, FPS as a share of the target): adreno-330 misses and is stepped down
+PLAYED = [("adreno-530", 8, (0.99, 1.03)), ("adreno-330", 8, (0.6, 0.9)), ("apple-a13", 6, (0.98, 1.02)),
+          ("mali-g71mp8", 8, (0.95, 1.01)), ("powervr-ge8320", 5, (0.9, 1.02)), ("tegra-k1", 4, (0.99, 1.0))]
+OVERRIDDEN = "mali-g71mp8"
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Server, dict]]:
+    url = f"sqlite:///{tmp_path_factory.mktemp('web') / 'pages.sqlite3'}"
+    seed_database(url)
+    srv = Server(url, base_env(FIDELITY_DASHBOARD_TOKEN=DASH_TOKEN))
+    srv.start()
+    try:
+        rng = random.Random(16)
+        admin = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+        with httpx.Client(base_url=srv.url, timeout=30) as c:
+            reports = []
+            for profile, n, (lo, hi) in PLAYED:
+                s = c.get("/v1/settings", params={"gpu": profile}).json()
+                for i in range(n):
+                    start = 95.0 - rng.uniform(0, 10)
+                    reports.append(session_report(
+                        f"{profile}-{i}", install_id=f"{profile}-inst-{i % 4}", gpu=profile, tier=s["tier"],
+                        settings_version=s["settings_version"], target_fps=s["target_fps"],
+                        avg_fps=round(s["target_fps"] * rng.uniform(lo, hi), 2),
+                        battery_start_pct=start, battery_end_pct=start - rng.uniform(3, 8),
+                        charging=profile == "tegra-k1" and i == 0))
+            assert c.post("/v1/analytics/sessions", json={"sessions": reports},
+                          headers={"X-Api-Key": API_KEY}).status_code == 200
+            assert c.post("/v1/admin/recompute", headers=admin).status_code == 200
+            pin = {"tier": "low", "target_fps": 30, "reason": "thermal complaints"}
+            assert c.put(f"/v1/admin/gpus/{OVERRIDDEN}/settings", headers=admin, json=pin).status_code == 200
+            doc = c.get("/v1/dashboard").json()
+        yield srv, doc
+    finally:
+        srv.stop()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    with sync_playwright() as pw:
+        b = launch(pw)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def logged_in(site: tuple[Server, dict], browser: Any) -> dict:
+    """The login form once per module; the storage state (its cookie) opens every later page."""
+    ctx = browser.new_context()
+    page = ctx.new_page()
+    log_in(page, site[0].url, DASH_TOKEN)
+    state = ctx.storage_state()
+    ctx.close()
+    return state
+
+
+@pytest.fixture
+def open_page(site: tuple[Server, dict], browser: Any, logged_in: dict) -> Iterator[Callable[..., Any]]:
+    """Pages of a fresh logged-in context; after the test, no console error and no request to
+    any host but the server, on every page the test opened."""
+    base = site[0].url
+    contexts, errors, foreign = [], [], []
+
+    def make(js: bool = True) -> Any:
+        ctx = browser.new_context(storage_state=logged_in, viewport=VIEWPORT, java_script_enabled=js)
+        contexts.append(ctx)
+        page = ctx.new_page()
+        page.on("console", lambda m: m.type == "error" and errors.append(f"{page.url}: {m.text}"))
+        page.on("pageerror", lambda e: errors.append(f"{page.url}: {e}"))
+        page.on("request", lambda r: None if r.url.startswith((base + "/", "data:")) else foreign.append(r.url))
+        return page
+
+    yield make
+    for ctx in contexts:
+        ctx.close()
+    assert not errors, errors
+    assert not foreign, foreign
+
+
+FIELDS = "els => els.map(e => [e.dataset.field, e.textContent.trim()])"
+
+
+def _num(text: str) -> float | None:
+    return None if "no data yet" in text else float(text.replace(",", ""))
+
+
+def _rows(page: Any) -> list[dict]:
+    return page.eval_on_selector_all("#fleet tbody tr", """rows => rows.map(r => ({
+        profile: r.dataset.profile, hidden: r.hidden,
+        cells: Object.fromEntries([...r.querySelectorAll('[data-field]')]
+                                  .map(c => [c.dataset.field, c.textContent.trim()]))}))""")
+
+
+def _visible(page: Any) -> list[str]:
+    return [r["profile"] for r in _rows(page) if not r["hidden"]]
+
+
+def _expected_order(doc: dict, key: Callable[[dict], Any], desc: bool,
+                    keep: Callable[[dict], bool]) -> list[str]:
+    """The order the pages promise: by value, ties by profile id, GPUs without a value last."""
+    gpus = [g for g in doc["gpus"] if keep(g)]
+    present = sorted((g for g in gpus if key(g) is not None), key=lambda g: g["profile"])
+    present.sort(key=key, reverse=desc)
+    return [g["profile"] for g in present] + sorted(g["profile"] for g in gpus if key(g) is None)
+
+
+def _shot(page: Any, path: Path) -> None:
+    page.screenshot(path=str(path), full_page=True)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
+
+
+def test_fleet_numbers_are_the_json(site: tuple[Server, dict], open_page: Callable[..., Any],
+                                    tmp_path: Path) -> None:
+    srv, doc = site
+    page = open_page()
+    page.goto(f"{srv.url}/dashboard")
+    rows = {r["profile"]: r["cells"] for r in _rows(page)}
+    assert set(rows) == {g["profile"] for g in doc["gpus"]} and len(rows) == len(doc["gpus"])
+    for g in doc["gpus"]:
+        c = rows[g["profile"]]
+        assert c["profile"].startswith(g["profile"])
+        assert c["vendor"] == VENDOR[g["profile"]]
+        assert c["tier"] == g["tier"]
+        assert _num(c["target_fps"]) == g["target_fps"]
+        assert _num(c["on_target_pct"]) == g["on_target_pct"]
+        assert _num(c["fps_median"]) == g["fps"]["median"]
+        assert _num(c["fps_p10"]) == g["fps"]["p10"]
+        assert _num(c["drain_mean"]) == g["battery_drain_pct_per_h"]["mean"]
+        assert _num(c["sessions"]) == g["sessions"] and _num(c["devices"]) == g["devices"]
+        assert _num(c["frame_p90_ms"]) is None  # not in today's JSON: shown as no data yet
+    kpis = page.eval_on_selector_all(".kpi-value", FIELDS)
+    assert {k: _num(v) for k, v in kpis} == {f"totals.{k}": v for k, v in doc["totals"].items()}
+    played = {g["profile"] for g in doc["gpus"] if g["sessions"]}
+    assert played == {p for p, _, _ in PLAYED}
+    badges = page.eval_on_selector_all("#fleet tbody tr", """rows => Object.fromEntries(rows.map(r =>
+        [r.dataset.profile, [...r.querySelectorAll('.badge')].map(b => b.className.split('-').pop())]))""")
+    assert "override" in badges[OVERRIDDEN]
+    assert "changed" in badges["adreno-330"]  # the policy stepped it down
+    _shot(page, tmp_path / "fleet.png")
+
+
+def test_fleet_sorts_and_filters_in_place_by_mouse_and_keyboard(site: tuple[Server, dict],
+                                                                open_page: Callable[..., Any]) -> None:
+    srv, doc = site
+    page = open_page()
+    page.goto(f"{srv.url}/dashboard")
+    page.evaluate("window.notReloaded = true")  # the script sorts in place: the page stays
+    header = page.locator('#fleet th[data-key="on_target_pct"]')
+    header.get_by_role("link").click()
+    assert header.get_attribute("aria-sort") == "ascending"
+    assert _visible(page) == _expected_order(doc, lambda g: g["on_target_pct"], False, lambda g: True)
+    header.get_by_role("link").click()
+    assert header.get_attribute("aria-sort") == "descending"
+    desc = _visible(page)
+    assert desc == _expected_order(doc, lambda g: g["on_target_pct"], True, lambda g: True)
+    assert desc[0] != _expected_order(doc, lambda g: g["on_target_pct"], False, lambda g: True)[0]
+    assert parse_qs(urlparse(page.url).query) == {"sort": ["on_target_pct"], "dir": ["desc"]}
+    assert page.evaluate("window.notReloaded") is True
+
+    # the filters by keyboard alone: Tab to each control, arrows to choose
+    def tab_to(element_id: str) -> None:
+        for _ in range(60):
+            page.keyboard.press("Tab")
+            if page.evaluate("document.activeElement.id") == element_id:
+                return
+        raise AssertionError(f"#{element_id} is not reachable with Tab")
+
+    page.goto(f"{srv.url}/dashboard")
+    page.evaluate("window.notReloaded = true")
+    tab_to("f-vendor")
+    while page.eval_on_selector("#f-vendor", "s => s.value") != "Arm":
+        page.keyboard.press("ArrowDown")
+    arm = [g["profile"] for g in doc["gpus"] if VENDOR[g["profile"]] == "Arm"]
+    assert sorted(_visible(page)) == sorted(arm) and 0 < len(arm) < len(doc["gpus"])
+    assert page.locator("[data-count]").text_content() == f"{len(arm)} of {len(doc['gpus'])}"
+    tab_to("f-tier")
+    while page.eval_on_selector("#f-tier", "s => s.value") != "low":
+        page.keyboard.press("ArrowDown")
+    assert _visible(page) == [g["profile"] for g in doc["gpus"] if VENDOR[g["profile"]] == "Arm"
+                              and g["tier"] == "low"] == [OVERRIDDEN]
+    assert parse_qs(urlparse(page.url).query) == {"vendor": ["Arm"], "tier": ["low"]}
+    assert page.evaluate("window.notReloaded") is True
+    page.reload()  # the address bar holds the filters: the server applies them
+    assert _visible(page) == [OVERRIDDEN]
+
+
+def test_fleet_without_javascript(site: tuple[Server, dict], open_page: Callable[..., Any]) -> None:
+    srv, doc = site
+    page = open_page(js=False)
+    page.goto(f"{srv.url}/dashboard?vendor=Qualcomm&sort=sessions&dir=desc")
+    qualcomm = lambda g: VENDOR[g["profile"]] == "Qualcomm"  # noqa: E731
+    assert _visible(page) == _expected_order(doc, lambda g: g["sessions"], True, qualcomm)
+    page.focus("#f-tier")
+    page.keyboard.press("ArrowDown")  # the first tier served
+    tier = page.eval_on_selector("#f-tier", "s => s.value")
+    page.keyboard.press("Tab")  # the app-version select is disabled: Tab goes to Apply
+    assert page.evaluate("document.activeElement.textContent") == "Apply"
+    with page.expect_navigation():
+        page.keyboard.press("Enter")
+    q = parse_qs(urlparse(page.url).query)
+    assert q["vendor"] == ["Qualcomm"] and q["tier"] == [tier] and q["sort"] == ["sessions"]
+    assert _visible(page) == _expected_order(doc, lambda g: g["sessions"], True,
+                                             lambda g: qualcomm(g) and g["tier"] == tier)
+    with page.expect_navigation():
+        page.locator('#fleet th[data-key="fps_p10"]').get_by_role("link").click()
+    assert _visible(page) == _expected_order(doc, lambda g: g["fps"]["p10"], False,
+                                             lambda g: qualcomm(g) and g["tier"] == tier)
+
+
+def test_gpu_page_is_the_json(site: tuple[Server, dict], open_page: Callable[..., Any], tmp_path: Path) -> None:
+    srv, doc = site
+    page = open_page()
+    page.goto(f"{srv.url}/dashboard")
+    page.locator(f'#fleet a[href="/dashboard/gpus/{OVERRIDDEN}"]').focus()
+    with page.expect_navigation():
+        page.keyboard.press("Enter")
+    for profile in (OVERRIDDEN, "adreno-330"):
+        if profile != OVERRIDDEN:
+            page.goto(f"{srv.url}/dashboard/gpus/{profile}")
+        g = next(x for x in doc["gpus"] if x["profile"] == profile)
+        facts = dict(page.eval_on_selector_all(".facts dd", FIELDS))
+        assert facts["tier"] == g["tier"]
+        for k in ("target_fps", "settings_version", "sessions", "devices", "on_target_pct"):
+            assert _num(facts[k]) == g[k], k
+        for k in ("mean", "median", "p10"):
+            assert _num(facts[f"fps.{k}"]) == g["fps"][k]
+        for k in ("mean", "p90"):
+            assert _num(facts[f"battery_drain_pct_per_h.{k}"]) == g["battery_drain_pct_per_h"][k]
+        assert facts["override"].startswith("yes") == (profile == OVERRIDDEN)
+        history = page.eval_on_selector_all("#changes tbody tr", """rows => rows.map(r => Object.fromEntries(
+            [...r.querySelectorAll('[data-field]')].map(c => [c.dataset.field, c.textContent.trim()])))""")
+        assert history == [{"version": str(c["version"]), "from_tier": c["from_tier"] or "—",
+                            "to_tier": c["to_tier"], "target_fps": str(c["target_fps"]), "reason": c["reason"]}
+                           for c in g["changes"]]
+        assert page.locator(".nodata-block").count() == 3  # histograms, per day, rollouts: not in the JSON yet
+        _shot(page, tmp_path / f"gpu-{profile}.png")
+    assert any(c["reason"].startswith("override: thermal") for c in
+               next(x for x in doc["gpus"] if x["profile"] == OVERRIDDEN)["changes"])
+
+
+def test_tiers_page_is_the_json(site: tuple[Server, dict], open_page: Callable[..., Any],
+                                tmp_path: Path) -> None:
+    srv, doc = site
+    page = open_page()
+    page.goto(f"{srv.url}/dashboard/tiers")
+    rows = page.eval_on_selector_all("#tiers tbody tr", """rows => rows.map(r => [r.dataset.tier,
+        Object.fromEntries([...r.querySelectorAll('[data-field]')]
+                           .map(c => [c.dataset.field, c.textContent.trim()]))])""")
+    assert [t for t, _ in rows] == ["very-low", "low", "medium", "high", "ultra"]  # the ladder, lowest first
+    by_tier = {t["tier"]: t for t in doc["tiers"]}
+    for tier, c in rows:
+        t = by_tier.get(tier)
+        assert _num(c["gpus_served"]) == sum(1 for g in doc["gpus"] if g["tier"] == tier)
+        assert _num(c["sessions"]) == (t["sessions"] if t else 0)
+        assert _num(c["devices"]) == (t["devices"] if t else 0)
+        assert _num(c["on_target_pct"]) == (t["on_target_pct"] if t else None)
+        assert _num(c["fps.median"]) == (t["fps"]["median"] if t else None)
+    assert sum(_num(c["sessions"]) or 0 for _, c in rows) == doc["totals"]["sessions"]
+    assert page.locator("svg.scatter circle").count() == 5
+    _shot(page, tmp_path / "tiers.png")
+
+
+AUDIT = (Path(__file__).parent / "web_audit.js").read_text()
+
+
+
+def test_accessibility_basics(site: tuple[Server, dict], open_page: Callable[..., Any], browser: Any) -> None:
+    srv, doc = site
+    page = open_page()
+    profile = next(g["profile"] for g in doc["gpus"] if len(g["changes"]) > 1)
+    for path in ("/dashboard", f"/dashboard/gpus/{profile}", "/dashboard/tiers"):
+        page.goto(f"{srv.url}{path}")
+        result = page.evaluate(AUDIT)
+        assert result["checked"] > 20, path  # the audit saw the page's text
+        assert result["problems"] == [], (path, result["problems"])
+    login = browser.new_page()  # logged out: the form
+    try:
+        login.goto(f"{srv.url}/dashboard/gpus/{profile}")
+        assert urlparse(login.url).path == "/dashboard/login"
+        result = login.evaluate(AUDIT)
+        assert result["problems"] == [], result["problems"]
+        login.get_by_label("Dashboard token").fill("wrong")
+        login.keyboard.press("Enter")
+        assert "not the dashboard token" in login.locator("[role=alert]").text_content()
+        login.get_by_label("Dashboard token").fill(DASH_TOKEN)
+        login.keyboard.press("Enter")
+        login.wait_for_url(f"{srv.url}/dashboard/gpus/{profile}")  # back where it was going
+    finally:
+        login.close()
+
+
+def test_auth_over_http(site: tuple[Server, dict]) -> None:
+    srv, _ = site
+    with httpx.Client(base_url=srv.url, timeout=30) as c:
+        r = c.get("/dashboard/tiers")
+        assert r.status_code == 303 and r.headers["location"] == "/dashboard/login?next=/dashboard/tiers"
+        assert c.get("/dashboard", headers={"Authorization": "Bearer nope"}).status_code == 403
+        # the admin token does not open the pages once a dashboard token is set
+        assert c.get("/dashboard", headers={"Authorization": f"Bearer {ADMIN_TOKEN}"}).status_code == 403
+        assert c.get("/dashboard", headers={"Authorization": "Basic eDp5"}).status_code == 401
+        ok = c.get("/dashboard", headers={"Authorization": f"Bearer {DASH_TOKEN}"})
+        assert ok.status_code == 200 and "default-src 'none'" in ok.headers["content-security-policy"]
+        assert ok.headers["cache-control"] == "no-store"
+        r = c.post("/dashboard/login", data={"token": DASH_TOKEN, "next": "https://evil.example/"})
+        assert r.status_code == 303 and r.headers["location"] == "/dashboard"
+        cookie = r.headers["set-cookie"]
+        assert DASH_TOKEN not in cookie
+        for attr in ("HttpOnly", "SameSite=strict", "Path=/dashboard", "Max-Age=43200"):
+            assert attr.lower() in cookie.lower(), attr
+        assert c.get("/dashboard").status_code == 200  # the client kept the cookie
+        value = c.cookies["fidelity_dashboard"]
+        c.cookies.clear()
+        c.cookies.set("fidelity_dashboard", value[:-2] + "00", path="/dashboard")
+        assert c.get("/dashboard").status_code == 303  # a forged cookie: the login form again
+        c.cookies.clear()
+        assert c.post("/dashboard/login", data={"token": "wrong"}).status_code == 401
+        assert c.post("/dashboard/login", json={"token": DASH_TOKEN}).status_code == 415
+        bearer = {"Authorization": f"Bearer {DASH_TOKEN}"}
+        assert c.get("/dashboard?app_version=1.0", headers=bearer).status_code == 400  # no versions yet
+        bad = c.get("/dashboard?window=bogus", headers=bearer)
+        assert bad.status_code == 400 and "window must be one of all, 1, 7, 14, 30" in bad.text
+        missing = c.get("/dashboard/gpus/no-such-gpu", headers=bearer)
+        assert missing.status_code == 404 and "no GPU &#39;no-such-gpu&#39;" in missing.text
+        js = c.get("/dashboard/static/dashboard.js")
+        assert js.status_code == 200 and js.headers["content-type"].startswith("text/javascript")
+        again = c.get("/dashboard/static/dashboard.js", headers={"If-None-Match": js.headers["etag"]})
+        assert again.status_code == 304
+        assert c.get("/dashboard/static/..%2Fpages.py").status_code == 404
+        assert not [p for p in c.get("/openapi.json").json()["paths"] if p.startswith("/dashboard")]  # not API
+
+
+def test_screenshot_command(site: tuple[Server, dict], tmp_path: Path) -> None:
+    srv, doc = site
+    out = tmp_path / "shots"
+    run = subprocess.run([FIDELITY, "dashboard", "screenshot", "--database-url", srv.database_url,
+                          "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    busiest = max(doc["gpus"], key=lambda g: (len(g["changes"]), g["sessions"], g["profile"]))["profile"]
+    for name in ("fleet", f"gpu-{busiest}", "tiers"):
+        assert (out / f"dashboard-{name}.png").read_bytes()[:4] == b"\x89PNG"
+    bad = subprocess.run([FIDELITY, "dashboard", "screenshot", "--database-url", f"sqlite:///{tmp_path}/none.db"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "fidelity demo" in bad.stderr

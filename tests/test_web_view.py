@@ -1,0 +1,144 @@
+"""The dashboard pages' adapter and token check, without a browser: fields the dashboard JSON
+does not carry yet render when present (so the JSON can grow without touching the pages), and
+the login cookie cannot be forged or outlive its token. The pages against the real server, in
+a real browser, are in test_web_pages.py."""
+
+from __future__ import annotations
+
+import re
+from datetime import UTC, datetime, timedelta
+
+import pytest
+
+from service.config import ServiceSettings
+from service.web import pages, view
+from service.web.auth import PageAuth, page_token, safe_next
+
+
+def _gpu(profile: str, tier: str | None, on: float | None, sessions: int, **extra: object) -> dict:
+    g = {
+        "profile": profile, "tier": tier, "target_fps": 30, "settings_version": 1,
+        "changes": [{"version": 1, "from_tier": None, "to_tier": tier or "low", "target_fps": 30,
+                     "reason": "seed: x", "at": "2025-03-01T08:00:00+00:00"}],
+        "sessions": sessions, "devices": sessions // 2,
+        "fps": {"mean": 29.5, "median": 29.8, "p10": 27.1}, "on_target_pct": on,
+        "battery_drain_pct_per_h": {"mean": 20.25, "p90": 31.5},
+    }
+    g.update(extra)
+    return g
+
+
+def _doc(**top: object) -> dict:
+    gpus = [
+        _gpu("adreno-540", "high", 91.5, 40),
+        _gpu("mali-g71mp8", "medium", None, 0),
+        _gpu("apple-a13", "ultra", 99.0, 12),
+        _gpu("adreno-330", "high", 91.5, 8),
+    ]
+    return {"since": None, "totals": {"sessions": 60, "devices": 30, "gpus": 3, "on_target_pct": 93.33},
+            "gpus": gpus, "tiers": [], **top}
+
+
+TIERS = view.tier_table(["low", "medium", "high", "ultra"], [0.9, 0.94, 0.97, 1.0], [0.2, 0.4, 0.6, 1.0],
+                        [0.6, 0.7, 0.85, 1.0], "test table", "test cost")
+
+
+def test_sort_puts_missing_last_both_ways_and_breaks_ties_by_profile() -> None:
+    rows = view.fleet(_doc(), TIERS, view.Filters()).rows
+    asc = [r.profile for r in view.sort_rows(rows, "on_target_pct", desc=False)]
+    desc = [r.profile for r in view.sort_rows(rows, "on_target_pct", desc=True)]
+    assert asc == ["adreno-330", "adreno-540", "apple-a13", "mali-g71mp8"]
+    assert desc == ["apple-a13", "adreno-330", "adreno-540", "mali-g71mp8"]
+    by_vendor = [r.vendor for r in view.sort_rows(rows, "vendor", desc=True)]
+    assert by_vendor == ["Qualcomm", "Qualcomm", "Arm", "Apple"]
+
+
+def test_filters_hide_rows_and_refuse_bad_values() -> None:
+    v = view.fleet(_doc(), TIERS, view.Filters.from_query({"vendor": "Qualcomm", "tier": "high"}))
+    assert v.hidden == {"mali-g71mp8", "apple-a13"}
+    assert v.tiers == ["medium", "high", "ultra"]  # the ladder's order, only tiers served
+    assert v.app_versions is None
+    for bad, word in (({"window": "3"}, "window"), ({"sort": "drop table"}, "sort"), ({"dir": "up"}, "dir"),
+                      ({"vendor": "x" * 65}, "vendor")):
+        with pytest.raises(ValueError, match=word):
+            view.Filters.from_query(bad)
+    now = datetime(2025, 3, 10, tzinfo=UTC)
+    assert view.Filters(window="7").since(now) == now - timedelta(days=7)
+    assert view.Filters().since(now) is None
+
+
+def test_override_read_from_the_history_until_the_document_carries_it() -> None:
+    def with_reasons(*reasons: str) -> dict:
+        g = _gpu("adreno-540", "low", 50.0, 10)
+        g["changes"] += [{"version": i + 2, "from_tier": "high", "to_tier": "low", "target_fps": 30,
+                          "reason": r, "at": "2025-03-02T08:00:00+00:00"} for i, r in enumerate(reasons)]
+        return g
+
+    assert view.gpu_row(with_reasons("override: too hot")).override
+    assert not view.gpu_row(with_reasons("override: too hot", "override removed")).override
+    assert not view.gpu_row(with_reasons("step down: 60% of 20 sessions missed")).override
+    assert not view.gpu_row({**with_reasons("override: too hot"), "override": False}).override
+    row = view.gpu_row(with_reasons("override: too hot"))
+    assert [b.kind for b in row.badges] == ["override", "changed"]
+    assert row.badges[1].text == "high → low"
+
+
+def test_fields_the_json_will_gain_are_rendered_when_present() -> None:
+    today = datetime(2025, 3, 14).date()
+    daily = [{"day": (today - timedelta(days=d)).isoformat(), "sessions": 10 + d, "on_target_pct": 90.0 - d,
+              "fps_median": 29.0 + d / 10, "drain_mean": 20.0 + d} for d in (0, 1, 2, 5)]
+    hist = {"high": {"edges_ms": [0.0, 16.7, 33.3, 50.0], "counts": [5, 80, 10, 5]},
+            "medium": {"edges_ms": [0.0, 16.7, 33.3], "counts": [10, 85, 5]}}
+    rollout = {"id": "r7", "state": "active", "to_tier": "ultra", "share_pct": 10, "evidence": "probe 78 FPS"}
+    doc = _doc(app_versions=["1.2.0", "1.3.0"])
+    doc["gpus"][0].update(daily=daily, frame_time_histograms=hist, rollouts=[rollout], slow_frame_pct=2.5,
+                          frame_time_ms={"p50": 33.1, "p90": 35.2, "p99": 48.9})
+
+    v = view.fleet(doc, TIERS, view.Filters())
+    row = next(r for r in v.rows if r.profile == "adreno-540")
+    assert row.frame_p90_ms == 35.2
+    assert row.trend is not None and len(row.trend) == view.TREND_DAYS
+    assert row.trend[-1] == 90.0 and row.trend[-3] == 88.0 and row.trend[-4] is None and row.trend[-6] == 85.0
+    assert any(b.kind == "rollout" and "ultra 10%" in b.text for b in row.badges)
+    html = pages.render("fleet.html", v=v, columns=view.FLEET_COLUMNS, windows=list(view.WINDOWS),
+                        sort_url=lambda k: f"?sort={k}", title="t", missing_p90=False, missing_trend=False)
+    assert html.count('class="chart sparkline"') == 1  # only the GPU that has days
+    assert re.search(r'<select id="f-app" name="app_version">', html)  # enabled: versions exist
+    assert '<option value="1.3.0">1.3.0</option>' in html
+
+    g = view.gpu(doc, "adreno-540")
+    assert g is not None and g.histograms is not None and g.daily is not None and g.rollouts
+    assert g.histograms["high"].count("<rect") == 4 and g.histograms["medium"].count("<rect") == 3
+    assert g.daily.days[0] < g.daily.days[-1]  # oldest first
+    html = pages.render("gpu.html", g=g, title="t")
+    assert "No data yet" not in html
+    assert "probe 78 FPS" in html and html.count("<polyline") >= 2
+
+    bare = view.gpu(_doc(), "adreno-540")
+    assert bare is not None and bare.histograms is None and bare.daily is None and bare.rollouts is None
+    assert pages.render("gpu.html", g=bare, title="t").count("No data yet") == 3
+    assert view.gpu(_doc(), "no-such-gpu") is None
+
+
+def test_login_cookie_is_signed_expires_and_dies_with_the_token() -> None:
+    auth = PageAuth("s3cret-token")
+    value = auth.cookie_value(now=1000.0)
+    assert "s3cret" not in value
+    assert auth.cookie_ok(value, now=1001.0)
+    assert not auth.cookie_ok(value, now=1000.0 + 13 * 3600)  # expired
+    exp, sig = value.split(".")
+    assert not auth.cookie_ok(f"{int(exp) + 86400}.{sig}", now=1001.0)  # extended by hand
+    assert not auth.cookie_ok(value[:-1] + ("0" if value[-1] != "0" else "1"), now=1001.0)
+    assert not PageAuth("rotated-token").cookie_ok(value, now=1001.0)
+    assert not PageAuth("").token_ok("")
+    assert safe_next("/dashboard/gpus/x?y=1") == "/dashboard/gpus/x?y=1"
+    for evil in ("https://evil.example/", "//evil.example", "/v1/admin", None, "/dashboard\\@evil"):
+        assert safe_next(evil) == "/dashboard"
+
+
+def test_page_token_prefers_the_dashboard_token(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("FIDELITY_DASHBOARD_TOKEN", raising=False)
+    assert page_token(ServiceSettings(admin_token="adm")) == "adm"
+    assert page_token(ServiceSettings(admin_token="")) == ""
+    monkeypatch.setenv("FIDELITY_DASHBOARD_TOKEN", "dash")
+    assert page_token(ServiceSettings(admin_token="adm")) == "dash"
