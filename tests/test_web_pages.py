@@ -12,6 +12,7 @@ from __future__ import annotations
 import random
 import subprocess
 from collections.abc import Callable, Iterator
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlparse
@@ -59,10 +60,24 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Server, dic
             assert c.post("/v1/admin/recompute", headers=admin).status_code == 200
             pin = {"tier": "low", "target_fps": 30, "reason": "thermal complaints"}
             assert c.put(f"/v1/admin/gpus/{OVERRIDDEN}/settings", headers=admin, json=pin).status_code == 200
+            _age(url, "tegra-k1", days=10)  # outside the 7-day window
             doc = c.get("/v1/dashboard").json()
         yield srv, doc
     finally:
         srv.stop()
+
+
+def _age(url: str, profile: str, days: float) -> None:
+    from sqlalchemy import update
+
+    from service.db import make_engine
+    from service.tables import SessionReport
+
+    engine = make_engine(url)
+    with engine.begin() as conn:
+        conn.execute(update(SessionReport).where(SessionReport.profile_id == profile)
+                     .values(received_at=datetime.now(UTC) - timedelta(days=days)))
+    engine.dispose()
 
 
 @pytest.fixture(scope="module")
@@ -320,7 +335,7 @@ def test_accessibility_basics(site: tuple[Server, dict], open_page: Callable[...
 
 
 def test_auth_over_http(site: tuple[Server, dict]) -> None:
-    srv, _ = site
+    srv, doc = site
     with httpx.Client(base_url=srv.url, timeout=30) as c:
         r = c.get("/dashboard/tiers")
         assert r.status_code == 303 and r.headers["location"] == "/dashboard/login?next=/dashboard/tiers"
@@ -347,6 +362,14 @@ def test_auth_over_http(site: tuple[Server, dict]) -> None:
         assert c.post("/dashboard/login", json={"token": DASH_TOKEN}).status_code == 415
         bearer = {"Authorization": f"Bearer {DASH_TOKEN}"}
         assert c.get("/dashboard?app_version=1.0", headers=bearer).status_code == 400  # no versions yet
+        # the report window reaches dashboard.build: the same totals as the JSON of that window
+        since = (datetime.now(UTC) - timedelta(days=7)).isoformat()
+        recent = c.get("/v1/dashboard", params={"since": since}).json()["totals"]
+        assert recent["sessions"] == doc["totals"]["sessions"] - dict((p, n) for p, n, _ in PLAYED)["tegra-k1"]
+        week = c.get("/dashboard?window=7", headers=bearer).text
+        assert f'data-field="totals.sessions">{recent["sessions"]:,}<' in week
+        assert f'data-field="totals.on_target_pct">{recent["on_target_pct"]:.2f}<' in week
+        assert "reports of the last 7 days" in week
         bad = c.get("/dashboard?window=bogus", headers=bearer)
         assert bad.status_code == 400 and "window must be one of all, 1, 7, 14, 30" in bad.text
         missing = c.get("/dashboard/gpus/no-such-gpu", headers=bearer)
