@@ -18,7 +18,7 @@ and shown as "no data yet" otherwise, so when the JSON gains a field only this m
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from functools import lru_cache
 from typing import Any
@@ -206,7 +206,7 @@ class TiersView:
     players_chart: Markup
     quality_cost_chart: Markup
     provenance: str
-    cost_basis: str = field(default="")
+    cost_basis: str
 
 
 @dataclass(frozen=True)
