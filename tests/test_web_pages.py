@@ -9,6 +9,7 @@ leaves a screenshot in the test's tmp folder. One server and one browser serve t
 
 from __future__ import annotations
 
+import json
 import random
 import subprocess
 from collections.abc import Callable, Iterator
@@ -386,11 +387,15 @@ def test_screenshot_command(site: tuple[Server, dict], tmp_path: Path) -> None:
     srv, doc = site
     out = tmp_path / "shots"
     run = subprocess.run([FIDELITY, "dashboard", "screenshot", "--database-url", srv.database_url,
-                          "--out", str(out)], capture_output=True, text=True, timeout=120)
+                          "--out", str(out), "--json"], capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     busiest = max(doc["gpus"], key=lambda g: (len(g["changes"]), g["sessions"], g["profile"]))["profile"]
-    for name in ("fleet", f"gpu-{busiest}", "tiers"):
-        assert (out / f"dashboard-{name}.png").read_bytes()[:4] == b"\x89PNG"
+    report = json.loads(run.stdout)
+    assert report == {"gpu": busiest, "screenshots": {
+        k: str(out / f"dashboard-{n}.png") for k, n in (("fleet", "fleet"), ("gpu", f"gpu-{busiest}"),
+                                                         ("tiers", "tiers"))}}
+    for path in report["screenshots"].values():
+        assert Path(path).read_bytes()[:4] == b"\x89PNG"
     bad = subprocess.run([FIDELITY, "dashboard", "screenshot", "--database-url", f"sqlite:///{tmp_path}/none.db"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "fidelity demo" in bad.stderr

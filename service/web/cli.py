@@ -4,6 +4,7 @@ database (by default the one `fidelity demo` leaves in out/), as PNGs from headl
 from __future__ import annotations
 
 import argparse
+import json
 import secrets
 import sys
 from pathlib import Path
@@ -59,8 +60,12 @@ def cmd_screenshot(args: argparse.Namespace) -> int:
         except BrowserUnavailable as exc:
             print(f"fidelity dashboard: {exc}", file=sys.stderr)
             return EXIT_UNAVAILABLE
-    for p in written:
-        print(f"wrote {p}")
+    if args.json:
+        shots = {name: str(path) for name, path in zip(("fleet", "gpu", "tiers"), written, strict=True)}
+        sys.stdout.write(json.dumps({"gpu": gpu, "screenshots": shots}, indent=2) + "\n")
+    else:
+        for p in written:
+            print(f"wrote {p}")
     return 0
 
 
@@ -70,7 +75,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s = dsub.add_parser("screenshot", help="PNGs of the fleet overview, one GPU's page and the tiers page "
                                            "(headless Chromium)")
     s.add_argument("--database-url", default="sqlite:///out/demo.sqlite3",
-                   help="the database to show (default: the one `fidelity demo` writes)")
-    s.add_argument("--out", default="out", help="folder for dashboard-*.png")
+                   help="the database to show (default sqlite:///out/demo.sqlite3, what `fidelity demo` "
+                        "writes)")
+    s.add_argument("--out", default="out", help="folder for dashboard-*.png (default out)")
     s.add_argument("--gpu", default=None, help="the GPU page to take (default: the GPU changed most)")
+    s.add_argument("--json", action="store_true",
+                   help="print the GPU and the files written as one JSON document")
     s.set_defaults(func=cmd_screenshot)
