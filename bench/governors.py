@@ -5,6 +5,12 @@ work on the same tiers (simulator.workload.with_pixel_work), where the ladder ma
 `fidelity` runs twice: as a first session (no prior) and as a returning session that starts from
 the per-GPU prior a server would hand out, learned here from a first session on another seed.
 The last lines check the fidelity governor's claims against the others on these numbers.
+
+`choice_of_game` (the default game, issue 13): on the measured arena and on the default game
+(simulator.workload.DEFAULT_GAME, the arena weighted as the talk's game), the share of the fleet on
+each tier (the talk's rule on the settled FPS, and what the fidelity governor chose) and the
+on-target % of `fixed` (top tier, uncapped) next to `fidelity`: a game where `fixed` is as good
+as `fidelity` leaves the governors nothing to decide.
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ from device_profiles import load_profiles
 from device_profiles.store import DEFAULT_ID
 from simulator.governors import Prior
 from simulator.run import RunConfig, simulate_many, summarize
-from simulator.workload import game_workload, save_workload, with_pixel_work
+from simulator.workload import DEFAULT_GAME, game_workload, save_workload, with_pixel_work
 
 SEEDS = (0, 1, 2)
 MINUTES = 20.0
@@ -49,6 +55,7 @@ def main() -> None:
             print(f"== {label}")
             run_bench(workload)
             print()
+    choice_of_game(("arena", DEFAULT_GAME))
 
 
 def run_bench(workload: str) -> None:
@@ -94,6 +101,38 @@ def run_bench(workload: str) -> None:
         }
         for label, ok in checks.items():
             print(f"{fid:16} {'OK  ' if ok else 'FAIL'} {label}")
+
+
+def choice_of_game(workloads: tuple[str, ...]) -> None:
+    from simulator.fit.fleet import predict_fleet, tier_share
+    from simulator.run import params
+
+    profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
+    names = [t.name for t in game_workload(workloads[0]).tiers]
+    print(f"== the choice of game: {len(profiles)} profiles (per GPU model), {len(SEEDS)} seeds x "
+          f"{MINUTES:.0f} min")
+    print(f"{'game':16} {'tiers by':9} " + " ".join(f"{n:>8}" for n in names)
+          + f" {'@60 FPS':>7} {'fixed on-target %':>17} {'fidelity on-target %':>20}")
+    for workload in workloads:
+        w = game_workload(workload)
+        rule = tier_share(w, predict_fleet(w, profiles, params()))
+        chosen = np.zeros(len(w.tiers))
+        on: dict[str, list[float]] = {"fixed": [], "fidelity": []}
+        at60 = []
+        for gov in on:
+            for seed in SEEDS:
+                cfg = RunConfig(governor=gov, minutes=MINUTES, seed=seed, workload=workload)
+                for r in simulate_many(profiles, cfg):
+                    s = summarize(r, cfg)
+                    on[gov].append(float(s["summary"]["on_target_pct"]))  # type: ignore[index]
+                    if gov == "fidelity":
+                        chosen[w.tier_index(str(s["chosen_tier"]))] += 1
+                        at60.append(s["target_fps"] == 60)
+        fixed, fid = np.mean(on["fixed"]), np.mean(on["fidelity"])
+        label = Path(workload).stem if workload.endswith(".toml") else workload
+        print(f"{label:16} {'talk rule':9} " + " ".join(f"{100 * rule[n]:7.0f}%" for n in names))
+        print(f"{'':16} {'fidelity':9} " + " ".join(f"{100 * c / chosen.sum():7.0f}%" for c in chosen)
+              + f" {100 * np.mean(at60):6.0f}% {fixed:17.2f} {fid:20.2f}")
 
 
 if __name__ == "__main__":

@@ -67,12 +67,13 @@ def cmd_settings_seed(args: argparse.Namespace) -> int:
     return 0
 
 
-def _seed_workload(name: str) -> str:
+def _seed_workload(name: str | None) -> str:
     """A workload the simulator can play whose tiers are the ones the service hands out."""
     from contracts.cli import UsageError
     from simulator.cli import check_workload
-    from simulator.workload import game_workload
+    from simulator.workload import DEFAULT_GAME, game_workload
 
+    name = name or DEFAULT_GAME
     check_workload(name)
     served = [t.name for t in game_workload().tiers]
     tiers = [t.name for t in game_workload(name).tiers]
@@ -200,9 +201,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     seed.add_argument("--database-url", default=None)
     seed.add_argument("--minutes", type=float, default=20.0)
     seed.add_argument("--seed", type=int, default=0)
-    seed.add_argument("--workload", default="arena",
-                      help="the game simulated: arena (default) or a workload .toml with the "
-                      "arena's tiers (e.g. from `fidelity workload fit`)")
+    seed.add_argument("--workload", default=None,
+                      help="the game simulated (default: the simulator's default game) or a "
+                      "workload .toml with the arena's tiers (e.g. from `fidelity workload fit`)")
     seed.add_argument("--force", action="store_true", help="overwrite what the policy learned")
     seed.set_defaults(func=cmd_settings_seed)
 

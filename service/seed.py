@@ -14,6 +14,7 @@ from device_profiles.store import DEFAULT_ID
 from service import store
 from service.tables import GpuSettings
 from simulator.run import RunConfig, simulate_many, summarize
+from simulator.workload import DEFAULT_GAME
 
 
 @dataclass(frozen=True)
@@ -24,9 +25,9 @@ class Seed:
     reason: str
 
 
-def simulate_seeds(minutes: float = 20.0, seed: int = 0, workload: str = "arena") -> list[Seed]:
-    """`workload`: the game the sessions play (arena, or a workload file such as a fit's); its
-    tier names must be the service's (a fit keeps its base's)."""
+def simulate_seeds(minutes: float = 20.0, seed: int = 0, workload: str = DEFAULT_GAME) -> list[Seed]:
+    """`workload`: the game the sessions play (the default game, or a workload file such as a
+    fit's); its tier names must be the service's (a fit keeps its base's)."""
     profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
     cfg = RunConfig(governor="fidelity", minutes=minutes, seed=seed, workload=workload)
     out = []

@@ -16,6 +16,7 @@ from device_profiles.store import DEFAULT_ID
 from simulator.calibration import FitReport
 from simulator.governors import Prior
 from simulator.run import RunConfig
+from simulator.workload import DEFAULT_GAME
 
 BENCHMARK_NAMES = ("manhattan30", "manhattan31", "trex")
 
@@ -57,7 +58,7 @@ def check_governor(name: str) -> str:
 
 
 def check_workload(name: str) -> str:
-    """`arena`, a reference benchmark name, or a workload .toml file; UsageError when unusable."""
+    """A game name, a reference benchmark name, or a workload .toml file; UsageError when unusable."""
     from pydantic import ValidationError
 
     from simulator.workload import game_workload
@@ -65,14 +66,14 @@ def check_workload(name: str) -> str:
     try:
         game_workload(name)
     except FileNotFoundError as exc:
-        raise UsageError(f"--workload {name!r}: no such workload (give arena, a benchmark name "
-                         "or a .toml file)") from exc
+        raise UsageError(f"--workload {name!r}: no such workload (give {DEFAULT_GAME}, arena, a "
+                         "benchmark name or a .toml file)") from exc
     except (ValidationError, ValueError, OSError) as exc:
         raise UsageError(f"--workload {name!r}: not a valid workload file: {exc}") from exc
     return name
 
 
-def check_tier(name: str | None, workload: str = "arena") -> str | None:
+def check_tier(name: str | None, workload: str = DEFAULT_GAME) -> str | None:
     if name is None:
         return None
     from simulator.workload import game_workload
@@ -169,7 +170,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _prior(text: str, workload: str = "arena") -> Prior:
+def _prior(text: str, workload: str = DEFAULT_GAME) -> Prior:
     """`TIER:TARGET`, e.g. `high:30`: the settings a server handed out for this GPU."""
     from simulator.workload import game_workload
 
@@ -309,9 +310,10 @@ def _sim_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start-temp", type=float, default=None,
                    help="device temperature at start, C (default: ambient)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workload", default="arena",
-                   help="the game: arena (measured by the renderer), a benchmark name, or a workload "
-                   ".toml file in the same format (default arena)")
+    p.add_argument("--workload", default=DEFAULT_GAME,
+                   help=f"the game: {DEFAULT_GAME} (default: the measured arena weighted as the "
+                   "talk's game), arena (as measured by the renderer), a benchmark name, or a "
+                   "workload .toml file in the same format (e.g. from `fidelity workload fit`)")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 

@@ -15,7 +15,7 @@ from simulator import device_model
 from simulator.cost_model import CostParams, load_params, tier_table_ms
 from simulator.engine import DeviceRun, p99_frame_ms, run_batch
 from simulator.governors import REGISTRY, GovernorContext, Prior
-from simulator.workload import game_workload
+from simulator.workload import DEFAULT_GAME, game_workload
 
 REFERENCE_GPU = "adreno-530"  # the studio's reference phone: its tier costs ship with the game
 
@@ -29,7 +29,7 @@ class RunConfig:
     start_c: float | None = None
     tier: str | None = None  # for fixed governors
     target_fps: int = 30
-    workload: str = "arena"
+    workload: str = DEFAULT_GAME
 
 
 @lru_cache(maxsize=256)
@@ -49,7 +49,7 @@ def clear_caches() -> None:
 
 
 @lru_cache(maxsize=4)
-def nominal_tier_costs(workload_name: str = "arena") -> tuple[float, ...]:
+def nominal_tier_costs(workload_name: str = DEFAULT_GAME) -> tuple[float, ...]:
     """Each tier's GPU time relative to the top tier on the studio's reference GPU: the cost
     table a game ships and its governor (and the server's policy) scale measured FPS by."""
     w = game_workload(workload_name)

@@ -11,6 +11,10 @@ from pathlib import Path
 from contracts.workload import ARENA_WORKLOAD_FILE, Workload, load_workload, write_workload
 
 DATA_DIR = Path(__file__).with_name("data")
+# What the simulator plays unless told otherwise (simulate, fleet, settings seed, the demo): the
+# measured arena's tiers weighted as the talk's game (simulator/fit/anchor.py); `arena` is the
+# renderer's measurement itself.
+DEFAULT_GAME = "arena-anchored"
 
 
 def game_workload_path(name: str = "arena") -> Path:
@@ -20,11 +24,15 @@ def game_workload_path(name: str = "arena") -> Path:
 
 @lru_cache(maxsize=8)
 def game_workload(name: str = "arena") -> Workload:
-    """A game's tier table: `arena` (measured by the renderer), a reference benchmark by its name, or
-    a workload file of the same format (a path ending in .toml: a studio's own export)."""
+    """A game's tier table: `arena` (measured by the renderer), a reference benchmark by its name, a
+    game of the simulator's own (`arena-anchored`), or a workload file of the same format (a path
+    ending in .toml: a studio's own export or fit)."""
     refs = reference_workloads()
     if name in refs:
         return refs[name]
+    own = DATA_DIR / f"{name}_workload.toml"
+    if own.is_file():
+        return load_workload(own)
     if name.endswith(".toml"):
         path = Path(name)
         if not path.is_file():

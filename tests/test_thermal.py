@@ -71,9 +71,12 @@ def test_battery_drain_falls_when_fps_is_capped() -> None:
 
 
 def test_a_hot_start_throttles_sooner() -> None:
-    cold = simulate_many([get_profile("adreno-530")], RunConfig(governor="fixed", minutes=5))[0]
+    # the measured arena: at ~200 FPS its CPU heats the die as much as the GPU, so a cold start
+    # throttles within the 5 minutes too
+    cold = simulate_many([get_profile("adreno-530")],
+                         RunConfig(governor="fixed", minutes=5, workload="arena"))[0]
     warm = simulate_many([get_profile("adreno-530")],
-                         RunConfig(governor="fixed", minutes=5, start_c=70.0))[0]
+                         RunConfig(governor="fixed", minutes=5, start_c=70.0, workload="arena"))[0]
     assert warm.timeline.fps[:120].mean() < cold.timeline.fps[:120].mean()
     assert np.argmax(warm.timeline.clock_mhz < warm.timeline.clock_mhz.max()) < np.argmax(
         cold.timeline.clock_mhz < cold.timeline.clock_mhz.max())

@@ -302,3 +302,26 @@ def test_fitted_file_is_an_ordinary_workload(tmp_path: Path) -> None:
     with sa.create_engine(db).connect() as c:
         reasons = [x[0] for x in c.execute(sa.text("SELECT reason FROM settings_changes"))]
     assert any(str(game) in x for x in reasons)
+
+
+# -- the default game -----------------------------------------------------------------------
+def test_default_game_is_the_anchored_arena() -> None:
+    """The checked-in default game is the measured arena x the factor its provenance states (stale
+    after a new arena export: `python -m simulator.fit.anchor`), and the anchor holds: the studio's
+    reference phone settles at 25 FPS at the top tier, so the talk's rule gives it a 30 FPS target
+    and a lower tier."""
+    from simulator.fit import anchor
+    from simulator.fit.fleet import predict_fleet
+    from simulator.run import REFERENCE_GPU, RunConfig
+    from simulator.workload import DEFAULT_GAME
+
+    assert DEFAULT_GAME == anchor.NAME and RunConfig().workload == DEFAULT_GAME
+    w = game_workload(DEFAULT_GAME)
+    s = anchor.stated_factor(w)
+    assert 2.0 < s < 50.0 and "25 FPS" in w.provenance and REFERENCE_GPU in w.provenance
+    want = anchor.rebuild(game_workload("arena"), REFERENCE_GPU, s)
+    assert w.model_dump() == want.model_dump(), "stale: run `python -m simulator.fit.anchor`"
+    pred = predict_fleet(w, [get_profile(REFERENCE_GPU)], params())[0]
+    assert pred.settled_fps[-1] == pytest.approx(anchor.ANCHOR_FPS, abs=0.5)
+    assert pred.target_fps == 30 and pred.tier < len(w.tiers) - 1
+    assert pred.settled_fps[pred.tier] >= 39.0  # "needs a setting that holds 40"

@@ -15,8 +15,10 @@ A studio's file has one row per phone and setting played:
 
 The shared table of published results (`../shared/data/game_fps.csv`, a `game` column) is read too:
 `game` selects its rows, a substring of `setting` filters them, the profile is `profile_id` or else
-the GPU string, rows whose GPU has no profile are skipped (and listed), and a session length is
-read from the setting text where it states one ("10-minute", "30 min").
+the GPU string, rows whose GPU has no profile are skipped (and listed), a session length is read
+from the setting text where it states one ("10-minute", "30 min"), the tier from a preset label
+that names one of the base's tiers ("NanoReview label [Ultra]"), else `--tier` (default the top),
+and the resolution from the `resolution` column where it starts with WxH.
 
 A row at its frame cap only says "at least the cap": within CENSOR_FPS of it, it is censored.
 """
@@ -40,6 +42,8 @@ CENSOR_FPS = 1.0  # the data README: "a result within about 1 FPS of its cap is 
 SETTLED_MINUTES = 30.0  # a sustained figure without a session length: minutes 20-30 of a run
 SETTLED_FROM_MINUTES = 20.0
 _MINUTES_IN_TEXT = re.compile(r"(\d+(?:\.\d+)?)\s*-?\s*min(?:ute)?s?\b", re.IGNORECASE)
+_LABEL_IN_TEXT = re.compile(r"\[([A-Za-z\- ]+)\]")  # the aggregator's preset label: "[Ultra]"
+_SIZE_IN_TEXT = re.compile(r"^\s*(\d{3,4})\s*[xX]\s*(\d{3,4})\b")
 
 
 @dataclass(frozen=True)
@@ -116,13 +120,11 @@ def _tier(text: str | None, base: Workload, default: str | None, where: str) -> 
 def _resolution(row: dict[str, str], profile: GpuProfile, default: tuple[int, int] | None,
                 where: str, strict: bool) -> tuple[tuple[int, int], str]:
     text = (row.get("resolution") or "").strip()
-    if text:
-        try:
-            return parse_size(text, flag=f"{where}: resolution"), "given"
-        except UsageError:
-            if strict:
-                raise
-            # the shared table's resolution column is free text ("2400x1080 display", "720p")
+    if text and strict:
+        return parse_size(text, flag=f"{where}: resolution"), "given"
+    if text and (m := _SIZE_IN_TEXT.match(text)):
+        # the shared table's column is free text: "2400x1080 display (notebookcheck)"
+        return (int(m.group(1)), int(m.group(2))), "given (table)"
     device = (row.get("device") or "").strip().lower()
     for d in profile.devices:
         if device and d.name.lower() == device:
@@ -200,7 +202,13 @@ def read_measurements(
             raise UsageError(f"{where}: unknown GPU {gpu!r}: {found.how}; measure on a profiled GPU "
                              "or drop the row (see `fidelity devices`)")
         profile = found.profile
-        ti = _tier(None if table else r.get("tier"), base, tier, where)
+        if table:
+            label = _LABEL_IN_TEXT.search(r.get("setting", ""))
+            named = label.group(1) if label and label.group(1).lower() in \
+                {t.name.lower() for t in base.tiers} else None
+            ti = _tier(named, base, tier, where)
+        else:
+            ti = _tier(r.get("tier"), base, tier, where)
         avg = _number(r.get("avg_fps"), "avg_fps", where)
         sus = _number(r.get("sustained_fps"), "sustained_fps", where)
         cap_text = r.get("fps_cap")
