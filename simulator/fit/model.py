@@ -92,13 +92,16 @@ class Design:
         1) x min(cap, FPS at that step)."""
         return (weights * np.minimum(self.step_fps(x), self.cap[:, None])).sum(axis=-1)
 
-    def binding_rows(self, x: np.ndarray) -> np.ndarray:
-        """(R, 4) whether each factor binds each row at the top clock: CPU time over the GPU's, or
-        passes bound by that limit (5 % over the other two: a tie at a kink says nothing) making
-        at least BIND_SHARE of the row's GPU time."""
+    def binding_rows(self, x: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+        """(R, 4) whether each factor binds each row, at the row's mean clock over its window
+        (`weights`; the top clock without): CPU time over the GPU's, or passes bound by that limit
+        (5 % over the other two: a tie at a kink says nothing) making at least BIND_SHARE of the
+        row's GPU time."""
         e = np.exp(np.asarray(x, dtype=float))
-        lim = np.stack([e[0] * self.alu, e[1] * self.tex, e[2] * self.mem])  # (3, R, P)
-        gpu_s = lim.max(axis=0) + self.draw  # (R, P)
+        c = np.ones(len(self.cpu_ms)) if weights is None else (weights * self.cfrac).sum(axis=1)
+        c = c[:, None]
+        lim = np.stack([e[0] * self.alu / c, e[1] * self.tex / c, e[2] * self.mem])  # (3, R, P)
+        gpu_s = lim.max(axis=0) + self.draw / c  # (R, P)
         total = gpu_s.sum(axis=1)
         out = np.zeros((len(total), len(FACTORS)), dtype=bool)
         for k in range(GPU_FACTORS):

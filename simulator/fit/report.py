@@ -98,8 +98,11 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
     }
 
 
-def _fmt_err(e: float, censored: bool) -> str:
-    return f"{'>=' if censored and e == 0 else ''}{e:+.1f}"
+def _fmt_err(r: dict, key: str) -> str:
+    pred = r["fitted_fps"] if key == "fitted_error_pct" else r["loo_fps"]
+    if r["censored"] and pred >= r["measured_fps"] - CENSOR_FPS:
+        return "held"  # a bound the prediction satisfies
+    return f"{r[key]:+.1f}"
 
 
 def text(rep: dict[str, object]) -> str:
@@ -121,15 +124,17 @@ def text(rep: dict[str, object]) -> str:
         meas = f"{r['measured_fps']:.1f}" + ("+" if r["censored"] else "")
         out.append(f"{r['line']:>4} {r['profile']:17} {r['device'][:26]:26} {kind:9} "
                    f"{r['tier'][:8]:8} {cap:>4} {meas:>6} {r['fitted_fps']:6.1f} "
-                   f"{_fmt_err(r['fitted_error_pct'], r['censored']):>6} {r['loo_fps']:6.1f} "
-                   f"{_fmt_err(r['loo_error_pct'], r['censored']):>6}")
-    out.append("(+ = at the frame cap: a lower bound, error counted only below it)")
+                   f"{_fmt_err(r, 'fitted_error_pct'):>6} {r['loo_fps']:6.1f} "
+                   f"{_fmt_err(r, 'loo_error_pct'):>6}")
+    out.append(f"(+ = at the frame cap: a lower bound, held when predicted within {CENSOR_FPS:g} "
+               "FPS of it or above)")
     err: dict[str, dict] = rep["error"]  # type: ignore[assignment]
     for label, key in (("fitted", "fitted"), ("leave-one-GPU-out", "leave_one_gpu_out")):
         e = err[key]
         med = "-" if e["median_abs_pct"] is None else f"{e['median_abs_pct']:.1f} %"
         mx = "-" if e["max_abs_pct"] is None else f"{e['max_abs_pct']:.1f} %"
-        out.append(f"{label:18} median |error| {med} (mean {e['mean_abs_pct']}, max {mx}) over "
+        mean = "-" if e["mean_abs_pct"] is None else f"{e['mean_abs_pct']:.1f} %"
+        out.append(f"{label:18} median |error| {med} (mean {mean}, max {mx}) over "
                    f"{e['rows']} rows; censored bounds held {e['censored_bounds_held']} of "
                    f"{e['censored_rows']}")
     out.append("")

@@ -104,7 +104,7 @@ def solve(d: Design, weights: np.ndarray, fps: np.ndarray, censored: np.ndarray,
         cov = np.linalg.inv(jtj)
     except np.linalg.LinAlgError:
         cov = np.linalg.pinv(jtj)
-    binds = sub.binding_rows(out.x)[~censored[keep]].sum(axis=0)
+    binds = sub.binding_rows(out.x, weights[keep])[~censored[keep]].sum(axis=0)
     return Solution(out.x, float(2.0 * out.cost), np.sqrt(np.abs(np.diag(cov))), _prior_sd(),
                     binds)
 
