@@ -4,6 +4,7 @@ censoring, and the validation on published Genshin Impact frame rates."""
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import numpy as np
@@ -253,7 +254,6 @@ def test_genshin_table_game_must_exist(capsys: pytest.CaptureFixture[str], tmp_p
 
 def test_fitted_file_is_an_ordinary_workload(tmp_path: Path) -> None:
     """fit -> the file every entry point takes: fleet, simulate, predict, settings seed."""
-    import json
     import subprocess
     import sys
 
@@ -325,3 +325,22 @@ def test_default_game_is_the_anchored_arena() -> None:
     assert pred.settled_fps[-1] == pytest.approx(anchor.ANCHOR_FPS, abs=0.5)
     assert pred.target_fps == 30 and pred.tier < len(w.tiers) - 1
     assert pred.settled_fps[pred.tier] >= 39.0  # "needs a setting that holds 40"
+
+
+def test_genshin_command_writes_a_workload_fleet_runs(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """The issue's 'done when': the command on the shared table's Genshin rows prints per-row
+    measured vs predicted, leave-one-GPU-out error and per-profile tiers, and `fleet --workload`
+    runs what it wrote."""
+    out = tmp_path / "genshin.toml"
+    rc, text, err = _main(capsys, "workload", "fit", "--measurements", str(GAME_TABLE), "--game",
+                          "Genshin Impact", "--setting", "Highest graphics settings", "--out",
+                          str(out), "--bootstrap", "0")
+    assert rc == 0, err
+    assert "leave-one-GPU-out  median |error|" in text and "Motorola Edge X30" in text
+    assert "skipped 5 rows" in text and "Mali-G710 MC10" in text
+    assert "adreno-530" in text and "fleet on each tier" in text
+    rc, text, err = _main(capsys, "fleet", "--workload", str(out), "--devices",
+                          "adreno-740,mali-g52mp1", "--minutes", "2", "--json")
+    assert rc == 0, err
+    assert {r["device"] for r in json.loads(text)} == {"adreno-740", "mali-g52mp1"}

@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from contracts.cli import UsageError, check_output, parse_size
+from contracts.cli import UsageError, check_output, parse_size, progress
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
@@ -17,7 +17,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     from simulator.fit import report
     from simulator.fit.fleet import predict_fleet
     from simulator.fit.gpu import fleet_profiles
-    from simulator.fit.job import fit_rows
+    from simulator.fit.job import fit_rows, steps
     from simulator.fit.measurements import read_measurements
     from simulator.fit.model import FACTORS, scaled_workload
     from simulator.run import params
@@ -38,7 +38,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
                          f"({', '.join(FACTORS)}): measure at least {len(FACTORS)} rows"
                          + (f" ({len(ms.skipped)} rows skipped: no profile or no FPS)"
                             if ms.skipped else ""))
-    fit = fit_rows(ms.rows, base, params(), seed=args.seed, bootstrap=args.bootstrap)
+    with progress("fitting", steps(ms.rows, args.bootstrap), "fit", enabled=not args.json) as bar:
+        fit = fit_rows(ms.rows, base, params(), seed=args.seed, bootstrap=args.bootstrap,
+                       progress=bar)
     f = fit.factors
     loo = report.summary(fit.loo_fps, fit.rows)
     name = args.name or out.stem

@@ -3,6 +3,7 @@ leave-one-GPU-out, the bootstrap."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,19 +44,27 @@ def _arrays(rows: list[Measurement]) -> tuple[np.ndarray, np.ndarray]:
     return np.array([m.fps for m in rows]), np.array([m.censored for m in rows])
 
 
+def steps(rows: list[Measurement], bootstrap: int) -> int:
+    """Units of work `fit_rows` reports to `progress`."""
+    return 1 + THERMAL_PASSES + len({m.profile.id for m in rows}) + bootstrap
+
+
 def fit_rows(rows: list[Measurement], base: Workload, params: CostParams, *, seed: int = 0,
-             bootstrap: int = 200) -> FitResult:
+             bootstrap: int = 200, progress: Callable[[int], None] | None = None) -> FitResult:
     d = design(rows, base, params)
     fps, cens = _arrays(rows)
 
     def weights_at(gpu: np.ndarray, cpu: np.ndarray) -> np.ndarray:
         return trajectory.step_weights(rows, d, gpu, cpu, base, params, seed)
 
+    tick = progress or (lambda n: None)
     w = peak_weights(d)
     sol = solve.solve(d, w, fps, cens)
+    tick(1)
     for _ in range(THERMAL_PASSES):
         w = weights_at(d.gpu_ms(sol.x), d.frame_cpu_ms(sol.x))
         sol = solve.solve(d, w, fps, cens, x0=sol.x)
+        tick(1)
 
     # leave one GPU out: refit without its rows, then simulate its sessions with that fit
     groups = sorted({m.profile.id for m in rows})
@@ -71,10 +80,12 @@ def fit_rows(rows: list[Measurement], base: Workload, params: CostParams, *, see
         loo_x[g] = x
         gpu_loo[held] = d.gpu_ms(x)[held]
         cpu_loo[held] = d.frame_cpu_ms(x)[held]
+        tick(1)
     w_loo = weights_at(gpu_loo, cpu_loo)
-    loo = np.array([d.predict(loo_x[m.profile.id], w_loo)[i] for i, m in enumerate(rows)])
+    by_gpu = {g: d.predict(x, w_loo) for g, x in loo_x.items()}
+    loo = np.array([by_gpu[m.profile.id][i] for i, m in enumerate(rows)])
 
-    boot = solve.bootstrap(d, w, fps, cens, sol.x, bootstrap, seed) if bootstrap else \
+    boot = solve.bootstrap(d, w, fps, cens, sol.x, bootstrap, seed, tick) if bootstrap else \
         np.zeros((0, len(FACTORS)))
     return FitResult(rows=rows, design=d, weights=w, solution=sol,
                      fitted_fps=d.predict(sol.x, w), loo_fps=loo,

@@ -110,7 +110,8 @@ def solve(d: Design, weights: np.ndarray, fps: np.ndarray, censored: np.ndarray,
 
 
 def bootstrap(d: Design, weights: np.ndarray, fps: np.ndarray, censored: np.ndarray,
-              x0: np.ndarray, samples: int, seed: int) -> np.ndarray:
+              x0: np.ndarray, samples: int, seed: int,
+              progress: Callable[[int], None] | None = None) -> np.ndarray:
     """Log factors refitted on `samples` resamplings of the rows (with replacement), (B, 4)."""
     rng = np.random.default_rng(seed)
     n = len(fps)
@@ -118,4 +119,6 @@ def bootstrap(d: Design, weights: np.ndarray, fps: np.ndarray, censored: np.ndar
     for _ in range(samples):
         counts = np.bincount(rng.integers(0, n, n), minlength=n)
         out.append(solve(d, weights, fps, censored, counts, x0=x0).x)
+        if progress is not None:
+            progress(1)
     return np.array(out).reshape(samples, len(FACTORS))
