@@ -30,7 +30,7 @@ def resolve_gpu(text: str) -> Resolved:
         if p.id == text:
             return Resolved(p, "id")
     m = match(text)
-    if m.kind in ACCEPTED and m.profile.id != DEFAULT_ID:
+    if m.kind in ACCEPTED and m.profile is not None and m.profile.id != DEFAULT_ID:
         return Resolved(m.profile, m.kind)
-    return Resolved(None, f"no profile of this GPU (the resolver gives {m.profile.id}, "
-                    f"a {m.kind} match)")
+    got = m.profile.id if m.profile is not None else "none"
+    return Resolved(None, f"no profile of this GPU (the resolver gives {got}, a {m.kind} match)")

@@ -14,7 +14,7 @@ from simulator.fit import solve, trajectory
 from simulator.fit.measurements import Measurement
 from simulator.fit.model import FACTORS, Design, Factors, design, peak_weights
 
-THERMAL_PASSES = 2  # refits after re-simulating the sessions; the steps move < 1 % after two
+THERMAL_PASSES = 2  # refits after re-simulating the sessions (Genshin: factors move < 1 % after the first)
 
 
 @dataclass(frozen=True)
