@@ -4,6 +4,7 @@ censoring, and the validation on published Genshin Impact frame rates."""
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import numpy as np
@@ -125,7 +126,9 @@ def test_fit_reproduced_by_the_simulator(synthetic: dict, tmp_path: Path) -> Non
     cold = d.predict(res.solution.x, peak_weights(d))
     for m, fps in zip(res.rows, cold, strict=True):
         dm = device_model.build(m.profile, fitted, params())
-        want = min(dm.uncapped_fps(m.tier), m.cap or np.inf)
+        # the simulator's uncapped FPS at the top DVFS step: the slower of GPU and CPU
+        uncapped = 1000.0 / max(dm.gpu_ms[m.tier, -1], dm.cpu_ms[m.tier])
+        want = min(uncapped, m.cap or np.inf)
         assert fps == pytest.approx(want, rel=1e-9)
 
 
@@ -253,7 +256,6 @@ def test_genshin_table_game_must_exist(capsys: pytest.CaptureFixture[str], tmp_p
 
 def test_fitted_file_is_an_ordinary_workload(tmp_path: Path) -> None:
     """fit -> the file every entry point takes: fleet, simulate, predict, settings seed."""
-    import json
     import subprocess
     import sys
 
@@ -302,3 +304,45 @@ def test_fitted_file_is_an_ordinary_workload(tmp_path: Path) -> None:
     with sa.create_engine(db).connect() as c:
         reasons = [x[0] for x in c.execute(sa.text("SELECT reason FROM settings_changes"))]
     assert any(str(game) in x for x in reasons)
+
+
+# -- the default game -----------------------------------------------------------------------
+def test_default_game_is_the_anchored_arena() -> None:
+    """The checked-in default game is the measured arena x the factor its provenance states (stale
+    after a new arena export: `python -m simulator.fit.anchor`), and the anchor holds: the studio's
+    reference phone settles at 25 FPS at the top tier, so the talk's rule gives it a 30 FPS target
+    and a lower tier."""
+    from simulator.fit import anchor
+    from simulator.fit.fleet import predict_fleet
+    from simulator.run import REFERENCE_GPU, RunConfig
+    from simulator.workload import DEFAULT_GAME
+
+    assert DEFAULT_GAME == anchor.NAME and RunConfig().workload == DEFAULT_GAME
+    w = game_workload(DEFAULT_GAME)
+    s = anchor.stated_factor(w)
+    assert 2.0 < s < 50.0 and "25 FPS" in w.provenance and REFERENCE_GPU in w.provenance
+    want = anchor.rebuild(game_workload("arena"), REFERENCE_GPU, s)
+    assert w.model_dump() == want.model_dump(), "stale: run `python -m simulator.fit.anchor`"
+    pred = predict_fleet(w, [get_profile(REFERENCE_GPU)], params())[0]
+    assert pred.settled_fps[-1] == pytest.approx(anchor.ANCHOR_FPS, abs=0.5)
+    assert pred.target_fps == 30 and pred.tier < len(w.tiers) - 1
+    assert pred.settled_fps[pred.tier] >= 39.0  # "needs a setting that holds 40"
+
+
+def test_genshin_command_writes_a_workload_fleet_runs(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """The issue's 'done when': the command on the shared table's Genshin rows prints per-row
+    measured vs predicted, leave-one-GPU-out error and per-profile tiers, and `fleet --workload`
+    runs what it wrote."""
+    out = tmp_path / "genshin.toml"
+    rc, text, err = _main(capsys, "workload", "fit", "--measurements", str(GAME_TABLE), "--game",
+                          "Genshin Impact", "--setting", "Highest graphics settings", "--out",
+                          str(out), "--bootstrap", "0")
+    assert rc == 0, err
+    assert "leave-one-GPU-out  median |error|" in text and "Motorola Edge X30" in text
+    assert "skipped 5 rows" in text and "Mali-G710 MC10" in text
+    assert "adreno-530" in text and "fleet on each tier" in text
+    rc, text, err = _main(capsys, "fleet", "--workload", str(out), "--devices",
+                          "adreno-740,mali-g52mp1", "--minutes", "2", "--json")
+    assert rc == 0, err
+    assert {r["device"] for r in json.loads(text)} == {"adreno-740", "mali-g52mp1"}
