@@ -11,6 +11,10 @@ Per backend:
 Targets: settings >= 70 % of the trivial endpoint's requests/s, settings p99 < 20 ms, and
 >= 1,000 reports/s into PostgreSQL.
 
+A closed loop measures throughput and counts ingest exactly, but its latencies hide queueing (a
+slow reply delays the next request instead of queueing it): bench/service_latency.py measures the
+GETs' latency under a fixed offered rate (open loop), up to saturation.
+
 The load generator speaks HTTP/1.1 over asyncio streams itself (default, `--client raw`): on a
 2-core machine the client shares the CPUs with the server, and a heavier client (httpx: `--client
 httpx`) spends more of them on itself than the server does on a trivial request, which flattens
@@ -37,9 +41,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from raw_http import HOST, Conn, get_request, post_request
+
 ROOT = Path(__file__).resolve().parents[1]
 API_KEY = "bench-key-0123456789"
-HOST = "127.0.0.1"
 SETTINGS_PATH = "/v1/settings?gpu=Adreno%20(TM)%20530&device_model=x"
 
 TARGET_RATIO = 0.70
@@ -69,73 +74,6 @@ class LoadResult:
             return float("nan")
         xs = sorted(self.latencies_s)
         return 1000.0 * xs[min(len(xs) - 1, round(q * (len(xs) - 1)))]
-
-
-class Conn:
-    """One keep-alive HTTP/1.1 connection: write a request, read the whole response."""
-
-    def __init__(self, port: int) -> None:
-        self.port = port
-        self.reader: asyncio.StreamReader | None = None
-        self.writer: asyncio.StreamWriter | None = None
-
-    async def request(self, raw: bytes) -> tuple[int, bytes]:
-        if self.writer is None:
-            self.reader, self.writer = await asyncio.open_connection(HOST, self.port)
-        assert self.reader is not None
-        try:
-            self.writer.write(raw)
-            head = await self.reader.readuntil(b"\r\n\r\n")
-            lines = head.split(b"\r\n")
-            status = int(lines[0].split()[1])
-            length, chunked, close = 0, False, False
-            for line in lines[1:]:
-                k, _, v = line.partition(b":")
-                k, v = k.strip().lower(), v.strip().lower()
-                if k == b"content-length":
-                    length = int(v)
-                elif k == b"transfer-encoding" and b"chunked" in v:
-                    chunked = True
-                elif k == b"connection" and v == b"close":
-                    close = True
-            if chunked:
-                body = b""
-                while True:
-                    size = int((await self.reader.readuntil(b"\r\n")).strip().split(b";")[0], 16)
-                    chunk = await self.reader.readexactly(size + 2)
-                    if size == 0:
-                        break
-                    body += chunk[:-2]
-            elif status in (204, 304) or status < 200:
-                body = b""
-            else:
-                body = await self.reader.readexactly(length) if length else b""
-            if close:
-                await self.close()
-            return status, body
-        except (OSError, asyncio.IncompleteReadError, ValueError):
-            await self.close()
-            raise
-
-    async def close(self) -> None:
-        if self.writer is not None:
-            self.writer.close()
-            try:
-                await self.writer.wait_closed()
-            except OSError:
-                pass
-        self.reader = self.writer = None
-
-
-def _get(path: str, headers: dict[str, str] | None = None) -> bytes:
-    extra = "".join(f"{k}: {v}\r\n" for k, v in (headers or {}).items())
-    return f"GET {path} HTTP/1.1\r\nHost: {HOST}\r\nAccept: */*\r\n{extra}\r\n".encode()
-
-
-def _post(path: str, body: bytes, headers: dict[str, str]) -> bytes:
-    extra = "".join(f"{k}: {v}\r\n" for k, v in headers.items())
-    return (f"POST {path} HTTP/1.1\r\nHost: {HOST}\r\nContent-Type: application/json\r\n"
-            f"Content-Length: {len(body)}\r\n{extra}\r\n").encode() + body
 
 
 async def _timed_raw(port: int, raw: bytes, expect: int, concurrency: int, per_conn: int,
@@ -200,7 +138,7 @@ async def _timed_httpx(port: int, path: str, headers: dict[str, str], expect: in
     res.seconds = duration_s
 
 
-def _report(session_id: str, i: int) -> dict[str, Any]:
+def report_body(session_id: str, i: int) -> dict[str, Any]:
     return {
         "session_id": session_id, "install_id": f"inst-{i % 997}", "gpu": "Adreno (TM) 530",
         "device_model": "Samsung Galaxy S7 (Snapdragon 820)", "tier": "high", "settings_version": 1,
@@ -213,10 +151,10 @@ def _report(session_id: str, i: int) -> dict[str, Any]:
 
 async def _ingest_raw(port: int, reports: int, batch: int, concurrency: int, res: LoadResult) -> None:
     run = uuid.uuid4().hex[:10]
-    bodies = [json.dumps({"sessions": [_report(f"b-{run}-{n}-{i}", n * batch + i)
+    bodies = [json.dumps({"sessions": [report_body(f"b-{run}-{n}-{i}", n * batch + i)
                                        for i in range(min(batch, reports - n * batch))]}).encode()
               for n in range((reports + batch - 1) // batch)]
-    raws = [_post("/v1/analytics/sessions", b, {"X-Api-Key": API_KEY}) for b in bodies]
+    raws = [post_request("/v1/analytics/sessions", b, {"X-Api-Key": API_KEY}) for b in bodies]
     next_batch = iter(range(len(raws)))
 
     async def one() -> None:
@@ -263,7 +201,7 @@ def load_process(job: dict[str, Any]) -> LoadResult:
         coro = _timed_httpx(job["port"], job["path"], job["headers"], job["expect"], job["concurrency"],
                             job["warmup_s"], job["duration_s"], res)
     else:
-        coro = _timed_raw(job["port"], _get(job["path"], job["headers"]), job["expect"],
+        coro = _timed_raw(job["port"], get_request(job["path"], job["headers"]), job["expect"],
                           job["concurrency"], job["per_conn"], job["warmup_s"], job["duration_s"], res)
     asyncio.run(coro)
     res.client_cpu_s = time.process_time() - cpu0
@@ -307,7 +245,7 @@ class BackendFigures:
 
 
 def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp: Path) -> BackendFigures:
-    from tests.servers import FIDELITY, Server  # the tests' own `fidelity serve` runner
+    from service.testing import FIDELITY, Server  # the `fidelity serve` runner the tests use
 
     print(f"[{backend}] seeding: fidelity settings seed --minutes 5", flush=True)
     subprocess.run([FIDELITY, "settings", "seed", "--database-url", url, "--minutes", "5"], check=True,
@@ -430,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
             if backend == "sqlite":
                 figs.append(run_backend(backend, f"sqlite:///{tmp / 'bench.sqlite3'}", args, pool, tmp))
                 continue
-            from tests.servers import create_pg_database, drop_pg_database  # the tests' own helpers
+            from service.testing import create_pg_database, drop_pg_database
 
             name, url = create_pg_database("fidelity_bench")
             try:
