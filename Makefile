@@ -1,13 +1,21 @@
-# Both targets create (or refresh, when pyproject.toml changed) the virtual environment first.
+# Both targets create (or refresh, when pyproject.toml or the lock file changed) the virtual
+# environment first, from requirements.lock: every Python dependency pinned with its hashes.
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
+LOCK := requirements.lock
+RUNTIME_LOCK := requirements-runtime.lock
+# `make lock` resolves with this uv, in a throw-away environment of its own
+LOCK_TOOL := .lock-tool
+UV_VERSION := 0.13.15
+UV_COMPILE := $(LOCK_TOOL)/bin/uv pip compile --universal --python-version 3.11 --generate-hashes \
+	--custom-compile-command "make lock" $(if $(UPGRADE),--upgrade)
 
 # Debian packages: headless EGL + Mesa (the renderer), glslang + SPIRV-Tools (shader statistics);
 # installed when missing
 SYSTEM_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri glslang-tools spirv-tools
 
-.PHONY: demo test bench clean system-deps
+.PHONY: demo test bench clean system-deps lock
 
 system-deps:
 	@missing=$$(for p in $(SYSTEM_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
@@ -18,11 +26,23 @@ system-deps:
 	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-upgrade $$missing; \
 	fi
 
-$(STAMP): pyproject.toml | system-deps
+$(STAMP): pyproject.toml $(LOCK) | system-deps
 	python3 -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet --require-hashes -r $(LOCK)
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
+
+# Refresh the lock files after a change to the dependencies in pyproject.toml: `make lock` keeps
+# every pin that still fits and resolves only what changed; `make lock UPGRADE=1` moves every
+# package to its newest release. Both files cover every platform and Python >= 3.11; the runtime
+# one (the Docker image) is the same pins less the dev tools. Then `make test`, and commit both.
+lock:
+	python3 -m venv $(LOCK_TOOL)
+	$(LOCK_TOOL)/bin/python -m pip install --quiet uv==$(UV_VERSION)
+	python3 -c 'import tomllib; print(*tomllib.load(open("pyproject.toml", "rb"))["build-system"]["requires"], sep="\n")' \
+		> $(LOCK_TOOL)/build-system.in
+	$(UV_COMPILE) pyproject.toml $(LOCK_TOOL)/build-system.in --extra dev -o $(LOCK)
+	$(UV_COMPILE) pyproject.toml $(LOCK_TOOL)/build-system.in -c $(LOCK) -o $(RUNTIME_LOCK)
 
 demo: $(STAMP)
 	$(VENV)/bin/fidelity demo --out out
@@ -43,6 +63,7 @@ bench: $(STAMP)
 	$(PY) bench/fleet_throughput.py
 	$(PY) bench/governors.py
 	$(PY) bench/service_load.py
+	$(PY) bench/service_latency.py
 
 clean:
-	rm -rf $(VENV) out .pytest_cache .ruff_cache
+	rm -rf $(VENV) $(LOCK_TOOL) out .pytest_cache .ruff_cache
