@@ -20,6 +20,10 @@ def add_server_options(fleet: argparse.ArgumentParser) -> None:
                        help="admin token to recompute between rounds (or FIDELITY_ADMIN_TOKEN)")
 
 
+def _quiet(_: str) -> None:
+    """--json: the rounds' narrative is left out, stdout carries the one document."""
+
+
 def cmd_fleet_server(args: argparse.Namespace) -> int:
     import httpx
 
@@ -35,7 +39,7 @@ def cmd_fleet_server(args: argparse.Namespace) -> int:
         raise UsageError("--rounds and --installs must be at least 1")
     try:
         table = run_loop(args.server, profiles, args.rounds, args.installs, args.minutes,
-                         args.seed, key, token)
+                         args.seed, key, token, log=_quiet if args.json else print)
     except httpx.HTTPError as exc:  # network or HTTP errors: one line, not a traceback
         raise UsageError(f"server {args.server}: {exc}") from exc
     if args.json:

@@ -60,6 +60,12 @@ def test_fleet_server_cli(server: Server) -> None:
         capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "adreno-330" in r.stdout and "r2 tier" in r.stdout
+    js = subprocess.run([FIDELITY, "fleet", "--server", server.url, "--devices", "adreno-330", "--rounds", "1",
+                         "--installs", "1", "--minutes", "2", "--api-key", API_KEY, "--json"],
+                        capture_output=True, text=True, timeout=300)
+    assert js.returncode == 0, js.stderr
+    rows = json.loads(js.stdout)["adreno-330"]  # all of stdout is the document: no round lines
+    assert len(rows) == 1 and rows[0]["tier"] and len(rows[0]["on_target_pct"]) == 1
     bad = subprocess.run([FIDELITY, "fleet", "--server", server.url, "--devices", "adreno-330",
                           "--api-key", "wrong", "--rounds", "1", "--minutes", "1"],
                          capture_output=True, text=True, timeout=300)
