@@ -279,7 +279,7 @@ def print_report(figs: list[BackendCurves], args: argparse.Namespace) -> bool:
         hot = [n for n in f.curves if n != "GET /v1/dashboard"]
         print("p50 / p90 / p99 ms by offered rate ('-': saturated at a lower rate)")
         print(f"{'offered/s':>9}  " + "".join(f"{n.removeprefix('GET '):>24}" for n in hot))
-        ladder = [r.rate for r in max(f.curves.values(), key=len)] if f.curves else []
+        ladder = [r.rate for r in max((f.curves[n] for n in hot), key=len)] if hot else []
         for rate in ladder:
             cells = []
             for n in hot:
@@ -307,7 +307,10 @@ def print_report(figs: list[BackendCurves], args: argparse.Namespace) -> bool:
             print(f"  {name:<22} {rate:>9,.0f} req/s  {ratio:5.2f} of the baseline "
                   f"(target >= {TARGET_RATIO:.2f})  {'PASS' if ratio >= TARGET_RATIO else 'MISS'}")
         for name in ("GET /readyz", "GET /v1/dashboard"):
-            print(f"  {name:<22} {sustained(f.curves[name]):>9,.0f} req/s  (no target)")
+            curve = f.curves[name]
+            kept = max((r.rate for r in curve if not r.saturated), default=0.0)
+            print(f"  {name:<22} {sustained(curve):>9,.0f} req/s  (no target; unsaturated up to {kept:,.0f} "
+                  f"req/s, p50 {curve[0].pct_ms(0.5):.1f} ms at {curve[0].rate:,.0f} req/s)")
         for name, curve in f.curves.items():
             errs = [e for r in curve for e in r.errors]
             if errs:
