@@ -7,6 +7,9 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Benchmark = Literal["manhattan30", "manhattan31", "trex"]
+Gles = Literal["2.0", "3.0", "3.1", "3.2"]
+# the game is OpenGL ES 3.0 (GLSL ES 3.00 shaders): a GPU whose drivers stop at 2.0 cannot run it
+MIN_GLES = "3.0"
 SourceType = Literal[
     "review-site measurement or statement",
     "secondary report",
@@ -64,7 +67,18 @@ class BenchmarkResult(_Strict):
     source: str
     source_type: SourceType
     weight: float = Field(1.0, ge=0.0, le=1.0, description="trust in the fit (by source type)")
+    samples: int | None = Field(
+        None,
+        ge=1,
+        description="device entries behind an aggregate median (user submissions); None for a "
+        "measurement of one device",
+    )
     note: str = ""
+
+    @property
+    def source_kind(self) -> Literal["review", "aggregate"]:
+        """Review-like measurements and aggregator medians are fitted as separate sources."""
+        return "review" if self.samples is None else "aggregate"
 
 
 class SustainedFigure(_Strict):
@@ -123,17 +137,38 @@ class Calibration(_Strict):
     fitted_benchmarks: list[str]
 
 
+class Anchor(_Strict):
+    """A profile whose throughput rates are derived from one benchmark result, because its spec
+    figures are missing or disagree: `fidelity calibrate` scales the rates (in the proportions of
+    `shape`) until the calibrated model predicts the profile's results of `benchmark`."""
+
+    benchmark: Benchmark
+    reason: str = Field(description="why the specs cannot be used as they are")
+    shape: str = Field(description="where the shape rates (their proportions) come from")
+    shape_fp32_gflops: float = Field(gt=0.0)
+    shape_texel_rate_gtexels: float = Field(gt=0.0)
+    shape_bandwidth_gbs: float = Field(gt=0.0)
+    scale: float = Field(1.0, gt=0.0, description="written by calibrate: rates = scale x shape rates")
+
+
 class GpuProfile(_Strict):
     """One GPU configuration (GPU IP plus core count and clock as shipped)."""
 
     id: str = Field(pattern=r"^[a-z0-9][a-z0-9\-]*$")
     name: str
-    vendor: Literal["Qualcomm", "Arm", "Imagination", "Apple", "NVIDIA", "Generic"]
-    family: Literal["adreno", "mali", "powervr", "apple", "tegra", "generic"]
+    vendor: Literal["Qualcomm", "Arm", "Imagination", "Apple", "NVIDIA", "Samsung", "Generic"]
+    family: Literal["adreno", "mali", "powervr", "apple", "tegra", "xclipse", "generic"]
     series: str = Field(description="architecture group sharing one fitted efficiency")
     generation: int = Field(description="architecture generation within the vendor, for ordering")
     model_key: float = Field(description="ordering key within the family: bigger = newer/faster")
     released: int
+    segment: Literal["low", "mid", "high"] = Field(
+        description="market segment in its release year: high = the vendor's flagship line, "
+        "low and mid below it"
+    )
+    segment_basis: str = Field(description="why this segment (SoC line, price class)")
+    gles: Gles = Field(description="highest OpenGL ES version its drivers expose")
+    gles_basis: str = Field(description="where the API support comes from")
     renderer_strings: list[str] = Field(description="GL_RENDERER strings it reports exactly")
     core_count: int | None = None
     fp32_gflops: Figure
@@ -149,6 +184,7 @@ class GpuProfile(_Strict):
     cpu: CpuSpec
     benchmarks: list[BenchmarkResult] = []
     sustained: list[SustainedFigure] = []
+    anchor: Anchor | None = None
     notes: str = ""
     calibration: Calibration | None = None
 
@@ -159,6 +195,18 @@ class GpuProfile(_Strict):
         if abs(self.dvfs_mhz[-1] - self.max_clock_mhz.value) > 1.0:
             raise ValueError("the last DVFS step must equal max_clock_mhz")
         return self
+
+    @property
+    def supported(self) -> bool:
+        """Whether the game (OpenGL ES 3.0) can run on it at all."""
+        return float(self.gles) >= float(MIN_GLES)
+
+    @property
+    def unsupported_reason(self) -> str | None:
+        if self.supported:
+            return None
+        return (f"{self.name} supports OpenGL ES {self.gles} only; the game needs OpenGL ES "
+                f"{MIN_GLES} ({self.gles_basis})")
 
     @property
     def device(self) -> DeviceSpec:

@@ -1,11 +1,23 @@
-"""Calibration of the cost model against published GFXBench results.
+"""Calibration of the cost model against published GFXBench results, from two kinds of source.
 
-Model: predicted FPS of benchmark b on GPU g = 1 / (s_b * T_b(g; u_alu, u_tex, u_bw, d, e_series(g))),
-where T_b is the roofline time of b's reference workload (simulator/data/reference_workloads.toml).
-Fitted by weighted least squares on log FPS: four global parameters (ALU, texture and bandwidth
-utilisation, per-draw overhead), one scale per benchmark, and one efficiency per architecture
-series. Weak log-normal priors keep unidentified parameters (a series with no benchmark) at their
-prior, so every profile with specs still gets a prediction.
+Model: predicted FPS of benchmark b on GPU g, as source k publishes it,
+    fps = f_k / (s_b * T_b(g; u_alu, u_tex, u_bw, d, e_series(g))),
+where T_b is the roofline time of b's reference workload (simulator/data/reference_workloads.toml),
+s_b a scale per benchmark and f_k a factor per kind of source: 1 for review-like measurements of one
+device, fitted for aggregator medians of user submissions (unknown clocks and thermal state: the
+shared data's README puts them at about 0.85-1.0x of review figures). Fitted by weighted least
+squares on log FPS: four global parameters (ALU, texture and bandwidth utilisation, per-draw
+overhead), the benchmark scales, the source factor, one efficiency per architecture series. A median
+of n submissions weighs tau^2 / (tau^2 + sigma^2 / n): single submissions spread about 0.6-1.5x
+around their median (sigma), on top of the model's own error (tau). Weak log-normal priors keep
+unidentified parameters (a series with no benchmark) at their prior, so every profile with specs
+still gets a prediction.
+
+Anchored profiles (rates derived from one of their results, `GpuProfile.anchor`) are not fitting
+points for that benchmark: their prediction of it is their input.
+
+The fit is vectorised over points (each point's per-pass work is precomputed), so the leave-one-out
+refit of every point stays a few seconds.
 """
 
 from __future__ import annotations
@@ -17,10 +29,11 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from device_profiles.model import GpuProfile
-from simulator.cost_model import CostParams, benchmark_fps
-from simulator.workload import reference_workloads
+from simulator.cost_model import CostParams
+from simulator.workload import Workload, reference_workloads
 
 BENCHMARKS = ("manhattan30", "manhattan31", "trex")
+SOURCES = ("review", "aggregate")
 # prior centre and log-sigma of each global parameter
 _GLOBAL_PRIORS = {
     "alu_util": (0.6, 0.5),
@@ -29,126 +42,287 @@ _GLOBAL_PRIORS = {
     "draw_us": (1.0, 1.0),
 }
 _SCALE_PRIOR_SIGMA = 0.7
-_EFF_PRIOR_SIGMA = 2.0  # weak: a series with data is fitted by its data
+_SOURCE_PRIOR = (0.9, 0.3)
+_FAMILY_PRIOR_SIGMA = 2.0  # weak: a vendor family with data is fitted by its data
+# a series' efficiency is its vendor family's times a deviation: a series with few points (or none)
+# leans on its family's other series instead of on 1.0
+_SERIES_PRIOR_SIGMA = 1.0
+_ENTRY_LOG_SIGMA = 0.25  # one user submission around its median (0.6-1.5x)
+_MODEL_LOG_SIGMA = 0.12  # the model's own error on a review figure
+# A median of fewer device entries is a cross-check, not a fitting point: with one or two entries
+# its own spread (1.25 sigma / sqrt(n): 31 % at n=1, 22 % at n=2, 18 % at n=3) puts two standard
+# deviations beyond the 40 % error any point is held to
+MIN_SAMPLES = 3
+
+
+def samples_weight(n: int) -> float:
+    """Weight of a median of n user submissions relative to one review measurement."""
+    tau2 = _MODEL_LOG_SIGMA**2
+    return tau2 / (tau2 + _ENTRY_LOG_SIGMA**2 / n)
 
 
 @dataclass(frozen=True)
 class Point:
     profile: GpuProfile
     benchmark: str
-    fps: float  # weighted geometric mean of the profile's published results
+    source: str  # "review" or "aggregate"
+    fps: float  # weighted geometric mean of the profile's results of this benchmark and source
     weight: float
     rows: int
+    samples: int | None  # device entries behind an aggregate median
 
 
 def dataset(profiles: list[GpuProfile]) -> list[Point]:
     points = []
     for p in profiles:
         for b in BENCHMARKS:
-            rows = [r for r in p.benchmarks if r.benchmark == b and r.weight > 0]
-            if not rows:
-                continue
-            w = np.array([r.weight for r in rows])
-            logs = np.log([r.fps for r in rows])
-            fps = float(np.exp(np.sum(w * logs) / np.sum(w)))
-            points.append(Point(p, b, fps, float(w.max()), len(rows)))
+            if p.anchor is not None and p.anchor.benchmark == b:
+                continue  # the profile's rates were derived from these results
+            for src in SOURCES:
+                rows = [r for r in p.benchmarks
+                        if r.benchmark == b and r.weight > 0 and r.source_kind == src]
+                if not rows:
+                    continue
+                if src == "aggregate":
+                    rows = [r for r in rows if (r.samples or 1) >= MIN_SAMPLES]
+                    if not rows:
+                        continue
+                    n = np.array([r.samples or 1 for r in rows], dtype=float)
+                    logs = np.log([r.fps for r in rows])
+                    fps = float(np.exp(np.sum(n * logs) / np.sum(n)))
+                    total = int(n.sum())
+                    weight = max(r.weight for r in rows) * samples_weight(total)
+                    points.append(Point(p, b, src, fps, weight, len(rows), total))
+                else:
+                    w = np.array([r.weight for r in rows])
+                    logs = np.log([r.fps for r in rows])
+                    fps = float(np.exp(np.sum(w * logs) / np.sum(w)))
+                    points.append(Point(p, b, src, fps, float(w.max()), len(rows), None))
     return points
 
 
+def cross_checks(profiles: list[GpuProfile]) -> list[Point]:
+    """Published results that are reported against the fit but not fitted: aggregate medians of
+    fewer than MIN_SAMPLES entries and rows of weight 0 (say, a median mixing configurations)."""
+    out = []
+    for p in profiles:
+        for r in p.benchmarks:
+            if p.anchor is not None and p.anchor.benchmark == r.benchmark:
+                continue
+            small = r.source_kind == "aggregate" and (r.samples or 1) < MIN_SAMPLES
+            if small or r.weight == 0:
+                out.append(Point(p, r.benchmark, r.source_kind, r.fps, 0.0, 1, r.samples))
+    return out
+
+
+def pass_work(profile: GpuProfile, workload: Workload) -> np.ndarray:
+    """Per pass of the workload's first tier: (FP32-equivalent FLOPs, texels, DRAM bytes, draws), at
+    the workload's fixed resolution; the same arithmetic as cost_model.tier_gpu_seconds."""
+    assert workload.resolution is not None
+    tier = workload.tiers[0]
+    fp16 = profile.fp16_ratio.value
+    out = []
+    for p in tier.passes:
+        px = (float(p.fixed_pixels) if p.target == "fixed"
+              else workload.resolution[0] * workload.resolution[1] * tier.render_scale**2)
+        frags = px * p.coverage
+        alu = frags * p.alu_flops * ((1.0 - p.fp16_fraction) + p.fp16_fraction / fp16)
+        alu += p.vertices * p.vertex_flops
+        out.append((alu, frags * p.tex_fetches, frags * p.bytes, float(p.draw_calls)))
+    return np.array(out)
+
+
+class _Design:
+    """Everything about the points that the parameters do not change, as arrays."""
+
+    def __init__(self, points: list[Point], series: list[str]) -> None:
+        refs = reference_workloads()
+        self.n_points = len(points)
+        works = [pass_work(pt.profile, refs[pt.benchmark]) for pt in points]
+        n_pass = max((len(w) for w in works), default=1)
+        self.work = np.zeros((len(points), n_pass, 4))
+        for i, w in enumerate(works):
+            self.work[i, : len(w)] = w
+        self.rates = np.array([[pt.profile.fp32_gflops.value * 1e9,
+                                pt.profile.texel_rate_gtexels.value * 1e9,
+                                pt.profile.bandwidth_gbs.value * 1e9] for pt in points]).reshape(-1, 3)
+        self.bench = np.array([BENCHMARKS.index(pt.benchmark) for pt in points], dtype=int)
+        self.source = np.array([SOURCES.index(pt.source) for pt in points], dtype=int)
+        self.series = np.array([series.index(pt.profile.series) for pt in points], dtype=int)
+        self.log_fps = np.log([pt.fps for pt in points]) if points else np.zeros(0)
+        self.sqrt_w = np.sqrt([pt.weight for pt in points]) if points else np.zeros(0)
+
+    def log_pred(self, layout: _Layout, theta: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        g, scale, src, eff = layout.split(theta)
+        idx = slice(None) if rows is None else rows
+        e = eff[self.series[idx]]
+        alu = self.rates[idx, 0] * g[0] * e
+        tex = self.rates[idx, 1] * g[1] * e
+        bw = self.rates[idx, 2] * g[2]
+        w = self.work[idx]
+        t = np.maximum(np.maximum(w[:, :, 0] / alu[:, None], w[:, :, 1] / tex[:, None]),
+                       w[:, :, 2] / bw[:, None])
+        total = t.sum(axis=1) + w[:, :, 3].sum(axis=1) * g[3] * 1e-6
+        return np.log(src[self.source[idx]]) - np.log(total * scale[self.bench[idx]])
+
+
 class _Layout:
-    def __init__(self, series: list[str]) -> None:
+    """theta = log of: globals, benchmark scales, the aggregate source factor, one efficiency per
+    vendor family, one deviation per series (series efficiency = family x deviation)."""
+
+    def __init__(self, series: list[str], family: dict[str, str]) -> None:
         self.globals = list(_GLOBAL_PRIORS)
         self.series = series
-        self.n = len(self.globals) + len(BENCHMARKS) + len(series)
+        self.families = sorted(set(family[s] for s in series))
+        self.family_of = np.array([self.families.index(family[s]) for s in series], dtype=int)
+        self.n_g, self.n_b, self.n_f = len(self.globals), len(BENCHMARKS), len(self.families)
+        self.o_f = self.n_g + self.n_b + 1
+        self.o_s = self.o_f + self.n_f
+        self.n = self.o_s + len(series)
+
+    def split(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        x = np.exp(theta[: self.o_f])
+        g = x[: self.n_g]
+        scale = x[self.n_g : self.n_g + self.n_b]
+        src = np.array([1.0, x[self.n_g + self.n_b]])
+        eff = np.exp(theta[self.o_f : self.o_s][self.family_of] + theta[self.o_s :])
+        return g, scale, src, eff
 
     def params(self, theta: np.ndarray) -> CostParams:
-        g = dict(zip(self.globals, np.exp(theta[: len(self.globals)]), strict=True))
-        o = len(self.globals)
-        scale = dict(zip(BENCHMARKS, np.exp(theta[o : o + len(BENCHMARKS)]), strict=True))
-        o += len(BENCHMARKS)
-        eff = dict(zip(self.series, np.exp(theta[o:]), strict=True))
+        g, scale, src, eff = self.split(theta)
         return CostParams(
-            alu_util=float(g["alu_util"]),
-            tex_util=float(g["tex_util"]),
-            bw_util=float(g["bw_util"]),
-            draw_us=float(g["draw_us"]),
-            efficiency={k: float(v) for k, v in eff.items()},
-            bench_scale={k: float(v) for k, v in scale.items()},
+            alu_util=float(g[0]),
+            tex_util=float(g[1]),
+            bw_util=float(g[2]),
+            draw_us=float(g[3]),
+            efficiency={k: float(v) for k, v in zip(self.series, eff, strict=True)},
+            bench_scale={k: float(v) for k, v in zip(BENCHMARKS, scale, strict=True)},
+            source_factor={k: float(v) for k, v in zip(SOURCES, src, strict=True)},
         )
 
     def theta0(self) -> np.ndarray:
         g = [math.log(c) for c, _ in _GLOBAL_PRIORS.values()]
-        return np.array(g + [0.0] * (len(BENCHMARKS) + len(self.series)))
+        return np.array(g + [0.0] * self.n_b + [math.log(_SOURCE_PRIOR[0])]
+                        + [0.0] * (self.n_f + len(self.series)))
 
-    def prior_residuals(self, theta: np.ndarray) -> np.ndarray:
+    def prior_sigma(self) -> np.ndarray:
         sig = [s for _, s in _GLOBAL_PRIORS.values()]
-        sig += [_SCALE_PRIOR_SIGMA] * len(BENCHMARKS) + [_EFF_PRIOR_SIGMA] * len(self.series)
-        return (theta - self.theta0()) / np.array(sig)
+        sig += [_SCALE_PRIOR_SIGMA] * self.n_b + [_SOURCE_PRIOR[1]]
+        sig += [_FAMILY_PRIOR_SIGMA] * self.n_f + [_SERIES_PRIOR_SIGMA] * len(self.series)
+        return np.array(sig)
 
 
-def fit(points: list[Point], series: list[str]) -> CostParams:
-    layout = _Layout(series)
-    refs = reference_workloads()
+def _solve(design: _Design, layout: _Layout, keep: np.ndarray, start: np.ndarray) -> np.ndarray:
+    centre, sigma = layout.theta0(), layout.prior_sigma()
 
     def residuals(theta: np.ndarray) -> np.ndarray:
-        params = layout.params(theta)
-        r = [
-            math.sqrt(pt.weight)
-            * (math.log(benchmark_fps(pt.profile, refs[pt.benchmark], params)) - math.log(pt.fps))
-            for pt in points
-        ]
-        return np.concatenate([np.array(r), layout.prior_residuals(theta)])
+        r = design.sqrt_w[keep] * (design.log_pred(layout, theta, keep) - design.log_fps[keep])
+        return np.concatenate([r, (theta - centre) / sigma])
 
-    sol = least_squares(residuals, layout.theta0(), method="trf", x_scale=1.0, xtol=1e-10)
-    return layout.params(sol.x)
+    return least_squares(residuals, start, method="trf", x_scale=1.0, xtol=1e-10).x
+
+
+def _families(profiles: list[GpuProfile]) -> dict[str, str]:
+    return {p.series: p.family for p in profiles}
+
+
+def family_of(profile: GpuProfile) -> str:
+    """The vendor family a point is reported under."""
+    return profile.family
+
+
+def _summary(errs: list[float]) -> dict[str, float]:
+    a = np.abs(np.array(errs))
+    return {"median_abs_err_pct": round(float(np.median(a)) * 100, 1),
+            "max_abs_err_pct": round(float(a.max()) * 100, 1)} if len(a) else {}
 
 
 @dataclass(frozen=True)
 class FitReport:
     params: CostParams
-    rows: list[dict[str, object]]  # per point: device, benchmark, published, predicted, errors
+    rows: list[dict[str, object]]  # per point: device, benchmark, source, published, predicted, errors
     median_abs_err: float
     median_abs_err_loo: float
+    max_abs_err: float = float("nan")
+    max_abs_err_loo: float = float("nan")
+    cross_checks: tuple[dict[str, object], ...] = ()  # reported against the fit, not fitted
 
     def as_dict(self) -> dict[str, object]:
         return {
             "median_abs_err_pct": round(self.median_abs_err * 100, 2),
             "median_abs_err_loo_pct": round(self.median_abs_err_loo * 100, 2),
+            "max_abs_err_pct": round(self.max_abs_err * 100, 2),
+            "max_abs_err_loo_pct": round(self.max_abs_err_loo * 100, 2),
             "points": len(self.rows),
         }
+
+    def groups(self, key: str) -> dict[str, dict[str, object]]:
+        """Fitted and leave-one-out error per value of `key` ("family", "source", "benchmark")."""
+        out: dict[str, dict[str, object]] = {}
+        for value in sorted({str(r[key]) for r in self.rows}):
+            rows = [r for r in self.rows if str(r[key]) == value]
+            fitted = _summary([float(r["error_pct"]) / 100 for r in rows])  # type: ignore[arg-type]
+            entry: dict[str, object] = {"points": len(rows), "fitted": fitted}
+            if all("loo_error_pct" in r for r in rows):
+                entry["loo"] = _summary([float(r["loo_error_pct"]) / 100 for r in rows])  # type: ignore[arg-type]
+            out[value] = entry
+        return out
 
 
 def calibrate(profiles: list[GpuProfile], loo: bool = True) -> FitReport:
     """Fit on every published point; with `loo`, refit once per point without it."""
     points = dataset(profiles)
     series = sorted({p.series for p in profiles})
-    params = fit(points, series)
-    refs = reference_workloads()
+    layout = _Layout(series, _families(profiles))
+    design = _Design(points, series)
+    every = np.arange(len(points))
+    theta = _solve(design, layout, every, layout.theta0())
+    params = layout.params(theta)
+    pred = np.exp(design.log_pred(layout, theta))
     rows: list[dict[str, object]] = []
     errs, loo_errs = [], []
     for i, pt in enumerate(points):
-        pred = benchmark_fps(pt.profile, refs[pt.benchmark], params)
-        err = pred / pt.fps - 1.0
+        err = float(pred[i] / pt.fps - 1.0)
         row: dict[str, object] = {
             "device": pt.profile.id,
+            "family": family_of(pt.profile),
+            "series": pt.profile.series,
             "benchmark": pt.benchmark,
+            "source": pt.source,
+            "samples": pt.samples,
+            "weight": round(pt.weight, 3),
             "published_fps": round(pt.fps, 2),
-            "predicted_fps": round(pred, 2),
+            "predicted_fps": round(float(pred[i]), 2),
             "error_pct": round(err * 100, 1),
             "results": pt.rows,
         }
         errs.append(abs(err))
         if loo:
-            held = fit(points[:i] + points[i + 1 :], series)
-            pred_loo = benchmark_fps(pt.profile, refs[pt.benchmark], held)
+            held = _solve(design, layout, np.delete(every, i), theta)
+            pred_loo = float(np.exp(design.log_pred(layout, held, np.array([i]))[0]))
             e_loo = pred_loo / pt.fps - 1.0
             row["loo_predicted_fps"] = round(pred_loo, 2)
             row["loo_error_pct"] = round(e_loo * 100, 1)
             loo_errs.append(abs(e_loo))
         rows.append(row)
+    checks = cross_checks(profiles)
+    check_rows: list[dict[str, object]] = []
+    if checks:
+        cd = _Design(checks, series)
+        cpred = np.exp(cd.log_pred(layout, theta))
+        for pt, pr in zip(checks, cpred, strict=True):
+            check_rows.append({
+                "device": pt.profile.id, "family": family_of(pt.profile), "benchmark": pt.benchmark,
+                "source": pt.source, "samples": pt.samples, "published_fps": round(pt.fps, 2),
+                "predicted_fps": round(float(pr), 2),
+                "error_pct": round((float(pr) / pt.fps - 1.0) * 100, 1)})
+    nan = float("nan")
     return FitReport(
+        cross_checks=tuple(check_rows),
         params=params,
         rows=rows,
-        median_abs_err=float(np.median(errs)) if errs else float("nan"),
-        median_abs_err_loo=float(np.median(loo_errs)) if loo_errs else float("nan"),
+        median_abs_err=float(np.median(errs)) if errs else nan,
+        median_abs_err_loo=float(np.median(loo_errs)) if loo_errs else nan,
+        max_abs_err=float(np.max(errs)) if errs else nan,
+        max_abs_err_loo=float(np.max(loo_errs)) if loo_errs else nan,
     )

@@ -242,26 +242,44 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     report = calibrate_and_write(write=not args.dry_run, loo=True)
     if args.json:
         _dump({"summary": report.as_dict(), "params": report.params.to_dict(),
-               "points": report.rows, "unfitted": report_unfitted(report)})
+               "points": report.rows, "cross_checks": list(report.cross_checks),
+               "by_family": report.groups("family"), "by_source": report.groups("source"),
+               "unfitted": report_unfitted(report)})
         return 0
     if args.report:
-        print(f"{'device':22} {'benchmark':12} {'published':>9} {'predicted':>9} {'err%':>6} "
-              f"{'LOO pred':>8} {'LOO err%':>8}")
+        print(f"{'device':18} {'benchmark':12} {'source':9} {'n':>4} {'weight':>6} {'published':>9} "
+              f"{'predicted':>9} {'err%':>6} {'LOO pred':>8} {'LOO err%':>8}")
         for r in report.rows:
-            print(f"{r['device']:22} {r['benchmark']:12} {r['published_fps']:9.1f} "
-                  f"{r['predicted_fps']:9.1f} {r['error_pct']:6.1f} "
+            n = "" if r["samples"] is None else str(r["samples"])
+            print(f"{r['device']:18} {r['benchmark']:12} {r['source']:9} {n:>4} {r['weight']:6.2f} "
+                  f"{r['published_fps']:9.1f} {r['predicted_fps']:9.1f} {r['error_pct']:6.1f} "
                   f"{r['loo_predicted_fps']:8.1f} {r['loo_error_pct']:8.1f}")
-        print("\nGPUs without a published result (predicted from specs):")
+        print("\ncross-checks (not fitted: medians of fewer than 3 entries, or weight 0):")
+        for r in report.cross_checks:
+            print(f"  {r['device']:18} {r['benchmark']:12} n={r['samples']!s:4} published "
+                  f"{r['published_fps']:7.1f} predicted {r['predicted_fps']:7.1f} ({r['error_pct']:+.1f} %)")
+        for key in ("family", "source"):
+            print(f"\nper {key}: points, median/max |error| % fitted, leave-one-out")
+            for name, g in report.groups(key).items():
+                f, lo = g["fitted"], g.get("loo", {})
+                print(f"  {name:12} {g['points']:3}  {f['median_abs_err_pct']:5.1f} / {f['max_abs_err_pct']:5.1f}"
+                      f"   {lo.get('median_abs_err_pct', float('nan')):5.1f} / "
+                      f"{lo.get('max_abs_err_pct', float('nan')):5.1f}")
+        print("\nGPUs without a fitted result (predicted from specs; anchored ones marked):")
+        anchored = {p.id for p in load_profiles() if p.anchor is not None}
         for u in report_unfitted(report):
+            mark = " (anchored)" if u["device"] in anchored else ""
             print(f"  {u['device']:22} " + "  ".join(
-                f"{b} {u[b]:.1f}" for b in BENCHMARK_NAMES))
+                f"{b} {u[b]:.1f}" for b in BENCHMARK_NAMES) + mark)
     s = report.as_dict()
-    print(f"\n{s['points']} published points; median |error| {s['median_abs_err_pct']:.1f} % "
-          f"fitted, {s['median_abs_err_loo_pct']:.1f} % leave-one-out")
+    print(f"\n{s['points']} published points; |error| median {s['median_abs_err_pct']:.1f} % / "
+          f"max {s['max_abs_err_pct']:.1f} % fitted, median {s['median_abs_err_loo_pct']:.1f} % / "
+          f"max {s['max_abs_err_loo_pct']:.1f} % leave-one-out")
     p = report.params
     print(f"global: alu_util {p.alu_util:.3f}  tex_util {p.tex_util:.3f}  bw_util {p.bw_util:.3f}  "
           f"draw_us {p.draw_us:.2f}  scales " + ", ".join(
-              f"{k} {v:.2f}" for k, v in sorted(p.bench_scale.items())))
+              f"{k} {v:.2f}" for k, v in sorted(p.bench_scale.items()))
+          + "  source factor " + ", ".join(f"{k} {v:.3f}" for k, v in sorted(p.source_factor.items())))
     print("series efficiency: " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(p.efficiency.items())))
     if args.dry_run:
         print("(dry run: nothing written)")

@@ -31,6 +31,10 @@ class CostParams:
     draw_us: float = 1.0  # GPU-side state/draw overhead per draw call at max clock
     efficiency: dict[str, float] = field(default_factory=dict)  # per architecture series
     bench_scale: dict[str, float] = field(default_factory=dict)  # per reference workload
+    # published result / model, per kind of source: aggregator medians of user submissions run below
+    # review measurements (unknown clocks and thermal state); the model itself predicts review-like
+    # peaks, which is what the simulator runs
+    source_factor: dict[str, float] = field(default_factory=dict)
 
     def series_efficiency(self, series: str) -> float:
         return self.efficiency.get(series, 1.0)
@@ -43,6 +47,7 @@ class CostParams:
             "draw_us": self.draw_us,
             "efficiency": dict(sorted(self.efficiency.items())),
             "bench_scale": dict(sorted(self.bench_scale.items())),
+            "source_factor": dict(sorted(self.source_factor.items())),
         }
 
     @classmethod
@@ -54,6 +59,7 @@ class CostParams:
             draw_us=float(data["draw_us"]),  # type: ignore[arg-type]
             efficiency={k: float(v) for k, v in dict(data["efficiency"]).items()},  # type: ignore[call-overload]
             bench_scale={k: float(v) for k, v in dict(data["bench_scale"]).items()},  # type: ignore[call-overload]
+            source_factor={k: float(v) for k, v in dict(data.get("source_factor", {})).items()},  # type: ignore[call-overload]
         )
 
 
