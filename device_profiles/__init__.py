@@ -1,4 +1,4 @@
-"""Device profiles: one sourced data file per mobile GPU, and GL_RENDERER matching."""
+"""Device profiles: one sourced data file per mobile GPU, and the one GL_RENDERER resolver."""
 
 from device_profiles.matching import Match, match
 from device_profiles.model import GpuProfile

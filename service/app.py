@@ -21,11 +21,10 @@ from sqlalchemy import select, text
 from starlette.concurrency import run_in_threadpool
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from device_profiles import load_profiles
+from device_profiles import Match, match
 from service import dashboard, policy, store
 from service.config import ServiceSettings, get_settings
 from service.db import make_engine, session_factory
-from service.gpu_rules import resolve
 from service.schemas import (
     DashboardOut,
     GpuSettingsOut,
@@ -100,7 +99,6 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
     cache = store.SettingsCache(factory, cfg.settings_cache_s)
     workload = game_workload()
     tiers = {t.name: t for t in workload.tiers}
-    profile_ids = {p.id for p in load_profiles()}
 
     @contextlib.asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
@@ -162,26 +160,38 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
         if not _const_eq(authorization[7:], cfg.admin_token):
             raise HTTPException(403, "invalid admin token")
 
-    def resolve_gpu(gpu: str, device_model: str | None = None) -> tuple[str, str]:
-        if gpu in profile_ids:
-            return gpu, "exact"
-        r = resolve(gpu, device_model or "")
-        return r.profile_id, r.match
+    def resolve_gpu(gpu: str, device_model: str | None = None) -> Match:
+        """device_profiles' one resolver, as the CLI and the simulator use it."""
+        return match(gpu, device_model or "")
 
     # -- settings --------------------------------------------------------------------
     @functools.lru_cache(maxsize=4096)  # keyed by the settings row too: a change renders anew
-    def _render_settings(gpu: str, profile_id: str, kind: str, cur: store.Current | None) -> tuple[bytes, str]:
-        if cur is None:
-            tier, target, version, source = FALLBACK_TIER, 30, 0, "default"
+    def _render_settings(gpu: str, profile_id: str, kind: str, via: str, reason: str | None,
+                         cur: store.Current | None) -> tuple[bytes, str]:
+        if reason is not None:  # cannot run the game: no tier, a reason (documented in the schema)
+            body = SettingsOut(gpu=gpu, profile=profile_id, match=kind, via=via,  # type: ignore[arg-type]
+                               supported=False, reason=reason, tier=None, knobs={},
+                               target_fps=None, settings_version=0, source="unsupported")
         else:
-            tier, target, version, source = cur.tier, cur.target_fps, cur.version, cur.source
-            if cur.override:
-                kind = "override"
-        knobs = tiers[tier].knobs if tier in tiers else {}
-        body = SettingsOut(gpu=gpu, profile=profile_id, match=kind, tier=tier, knobs=knobs,  # type: ignore[arg-type]
-                           target_fps=target, settings_version=version, source=source)  # type: ignore[arg-type]
+            if cur is None:
+                tier, target, version, source = FALLBACK_TIER, 30, 0, "default"
+            else:
+                tier, target, version, source = cur.tier, cur.target_fps, cur.version, cur.source
+                if cur.override:
+                    kind = "override"
+            knobs = tiers[tier].knobs if tier in tiers else {}
+            body = SettingsOut(gpu=gpu, profile=profile_id, match=kind, via=via, supported=True,  # type: ignore[arg-type]
+                               tier=tier, knobs=knobs, target_fps=target,
+                               settings_version=version, source=source)  # type: ignore[arg-type]
         raw = body.model_dump_json().encode()
         return raw, '"' + hashlib.sha256(raw).hexdigest()[:32] + '"'
+
+    def _current(m: Match) -> store.Current | None:
+        """A GPU's own settings row, else (a profile derived at match time) its proxy's."""
+        cur = cache.peek(m.profile_id)
+        if cur is None and m.settings_profile and m.settings_profile != m.profile_id:
+            cur = cache.peek(m.settings_profile)
+        return cur
 
     # The hottest endpoint (every game start) reads its query by hand: FastAPI's per-parameter
     # validation was a third of its CPU. The parameters are still documented in the schema.
@@ -213,8 +223,10 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
         # at most every settings_cache_s) still runs in the thread pool, off the event loop
         if cache.stale():
             await run_in_threadpool(cache.refresh)
-        profile_id, kind = resolve_gpu(gpu, q.get("device_model"))
-        raw, etag = _render_settings(gpu, profile_id, kind, cache.peek(profile_id))
+        m = resolve_gpu(gpu, q.get("device_model"))
+        reason = None if m.supported else m.reason
+        raw, etag = _render_settings(gpu, m.profile_id, m.kind, m.via, reason,
+                                     None if reason else _current(m))
         headers = {"ETag": etag, "Cache-Control": "private, max-age=60, must-revalidate"}
         inm = request.headers.get("if-none-match")
         if inm and etag in [t.strip().removeprefix("W/") for t in inm.split(",")]:
@@ -234,16 +246,19 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
             if r.final_tier is not None and r.final_tier not in tiers:
                 raise HTTPException(422, f"session {r.session_id}: unknown final_tier")
         with factory() as s, s.begin():  # committed before the 2xx goes out
-            accepted, dups = store.ingest(s, [(r, resolve_gpu(r.gpu, r.device_model)[0]) for r in reports],
-                                          ON_TARGET_SLACK)
+            accepted, dups = store.ingest(
+                s, [(r, resolve_gpu(r.gpu, r.device_model).profile_id) for r in reports],
+                ON_TARGET_SLACK)
         return IngestOut(accepted=accepted, duplicates=dups)
 
     # -- admin -----------------------------------------------------------------------
     def _admin_profile(gpu: str) -> str:
-        pid, kind = resolve_gpu(gpu)
-        if kind == "default" and gpu != pid:
+        m = resolve_gpu(gpu)
+        if m.kind == "default" and gpu != m.profile_id:
             raise HTTPException(404, f"no GPU profile matches {gpu!r}")
-        return pid
+        if not m.supported:
+            raise HTTPException(422, f"{m.profile_id} is unsupported: {m.reason}")
+        return m.profile_id
 
     @app.put("/v1/admin/gpus/{gpu}/settings", response_model=GpuSettingsOut, tags=["admin"],
              dependencies=[Depends(require_admin)])

@@ -9,7 +9,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._:\-]{0,63}$"
-MatchKind = Literal["exact", "family", "default", "override"]
+MatchKind = Literal["exact", "rule", "family", "scaled", "default", "override"]
 
 
 def _no_nul(v: str | None) -> str | None:
@@ -21,13 +21,20 @@ def _no_nul(v: str | None) -> str | None:
 
 class SettingsOut(BaseModel):
     gpu: str = Field(description="the GL_RENDERER string asked for")
-    profile: str = Field(description="the GPU profile it resolved to")
-    match: MatchKind
-    tier: str
+    profile: str = Field(description="the GPU profile it resolved to (device_profiles' resolver)")
+    match: MatchKind = Field(description="how: the profile's own string (exact), an ordered rule, "
+                             "the nearest not-stronger model of its series (family), a Mali core "
+                             "count scaled from a sibling (scaled), the conservative default, or an "
+                             "admin override")
+    via: str = Field("", description="which string, rule, sibling or neighbour gave the answer")
+    supported: bool = Field(True, description="false when the GPU cannot run the game (OpenGL ES "
+                            "2.0 only): then tier, knobs and target_fps are empty and `reason` says why")
+    reason: str | None = Field(None, description="why the GPU is unsupported (only when supported is false)")
+    tier: str | None
     knobs: dict[str, str | int | float | bool]
-    target_fps: int
+    target_fps: int | None
     settings_version: int
-    source: Literal["seed", "policy", "override", "default"]
+    source: Literal["seed", "policy", "override", "default", "unsupported"]
 
 
 class Histogram(BaseModel):

@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Any
 
 from device_profiles import get_profile, load_profiles, match
-from device_profiles.matching import parse
 from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID
 from simulator.calibration import FitReport
@@ -32,15 +31,23 @@ def _governors() -> list[str]:
     return sorted(REGISTRY)
 
 
-def resolve_device(text: str) -> GpuProfile:
-    """A profile id, or a GL_RENDERER string that matches a known GPU (not the default)."""
+def resolve_device(text: str, allow_unsupported: bool = False) -> GpuProfile:
+    """A profile id, or a GL_RENDERER string the one resolver (device_profiles.match) maps to a
+    supported GPU. The conservative default is not a device: an unknown string is a usage error, and
+    so is an OpenGL ES 2.0-only GPU, which cannot run the game."""
     ids = [p.id for p in load_profiles()]
     if text in ids:
-        return get_profile(text)
+        profile = get_profile(text)
+        if not profile.supported and not allow_unsupported:
+            raise UsageError(f"{text}: unsupported GPU: {profile.unsupported_reason}")
+        return profile
     m = match(text)
-    key = parse(text)
-    # a renderer string must at least name a model: "adreno-53O" is a typo, not an Adreno
-    if m.kind == "exact" or (m.kind == "family" and key is not None and key.model):
+    if m.kind != "default":
+        if m.profile is not None and allow_unsupported:
+            return m.profile
+        if not m.supported:
+            raise UsageError(f"{text!r} -> {m.profile_id}: unsupported GPU: {m.reason}")
+        assert m.profile is not None
         return m.profile
     close = difflib.get_close_matches(text.lower(), ids, n=5, cutoff=0.5)
     hint = f"; close matches: {', '.join(close)}" if close else "; see `fidelity devices`"
@@ -48,8 +55,8 @@ def resolve_device(text: str) -> GpuProfile:
 
 
 def resolve_devices(spec: str) -> list[GpuProfile]:
-    if spec == "all":
-        return [p for p in load_profiles() if p.id != DEFAULT_ID]
+    if spec == "all":  # every GPU that can run the game
+        return [p for p in load_profiles() if p.id != DEFAULT_ID and p.supported]
     return [resolve_device(s.strip()) for s in spec.split(",") if s.strip()]
 
 
@@ -112,13 +119,30 @@ def _dump(obj: object) -> None:
 
 
 # -- devices -----------------------------------------------------------------------------
+def _match_lines(args: argparse.Namespace) -> list[str]:
+    strings = list(args.match or [])
+    if args.match_file:
+        try:
+            text = sys.stdin.read() if args.match_file == "-" else Path(args.match_file).read_text()
+        except OSError as exc:
+            raise UsageError(f"--match-file {args.match_file!r}: {exc.strerror}") from exc
+        strings += [line for line in text.splitlines()  # blank lines and # comments skipped
+                    if line.strip() and not line.lstrip().startswith("#")]
+    return strings
+
+
 def cmd_devices(args: argparse.Namespace) -> int:
-    if args.match is not None:
-        m = match(args.match)
+    strings = _match_lines(args)
+    if strings:
+        matches = [match(t, args.device_model or "") for t in strings]
         if args.json:
-            _dump(m.as_dict())
-        else:
-            print(f"{args.match!r} -> {m.profile.id} ({m.profile.name}), match: {m.kind}")
+            out = [m.as_dict() for m in matches]
+            _dump(out[0] if len(out) == 1 and not args.match_file else out)
+            return 0
+        for t, m in zip(strings, matches, strict=True):
+            name = m.profile.name if m.profile is not None else m.unsupported_class.name  # type: ignore[union-attr]
+            tail = "" if m.supported else f"  UNSUPPORTED: {m.reason}"
+            print(f"{t!r} -> {m.profile_id} ({name}), match: {m.kind} ({m.via}){tail}")
         return 0
     rows = []
     for p in load_profiles():
@@ -128,20 +152,31 @@ def cmd_devices(args: argparse.Namespace) -> int:
             "name": p.name,
             "vendor": p.vendor,
             "series": p.series,
+            "segment": p.segment,
+            "gles": p.gles,
+            "supported": p.supported,
+            "anchored": p.anchor is not None,
             "fp32_gflops": p.fp32_gflops.value,
             "max_clock_mhz": p.max_clock_mhz.value,
             "device": p.device.name,
             "renderer_strings": p.renderer_strings,
+            "predicted_manhattan30_fps": cal.predicted_fps.get("manhattan30") if cal else None,
             "predicted_manhattan31_fps": cal.predicted_fps.get("manhattan31") if cal else None,
         })
     if args.json:
         _dump(rows)
         return 0
-    print(f"{'id':22} {'GFLOPS':>7} {'MHz':>5} {'M3.1 fps':>8}  device")
+    print(f"{'id':22} {'seg':4} {'GLES':4} {'GFLOPS':>7} {'MHz':>5} {'M3.0 fps':>8}  note  device")
     for r in rows:
-        m31 = r["predicted_manhattan31_fps"]
-        m31s = f"{m31:8.1f}" if isinstance(m31, float) else f"{'-':>8}"
-        print(f"{r['id']:22} {r['fp32_gflops']:7.0f} {r['max_clock_mhz']:5.0f} {m31s}  {r['device']}")
+        m30 = r["predicted_manhattan30_fps"]
+        m30s = f"{m30:8.1f}" if isinstance(m30, float) else f"{'-':>8}"
+        note = "unsup" if not r["supported"] else "anch" if r["anchored"] else ""
+        print(f"{r['id']:22} {r['segment']:4} {r['gles']:4} {r['fp32_gflops']:7.0f} "
+              f"{r['max_clock_mhz']:5.0f} {m30s}  {note:5} {r['device']}")
+    low = sum(1 for r in rows if r["segment"] != "high" and r["id"] != DEFAULT_ID)
+    print(f"{len(rows)} profiles ({low} low/mid-range, {sum(1 for r in rows if r['anchored'])} "
+          f"anchored on a benchmark result, {sum(1 for r in rows if not r['supported'])} "
+          "unsupported: OpenGL ES 2.0 only)")
     return 0
 
 
@@ -262,8 +297,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             print(f"\nper {key}: points, median/max |error| % fitted, leave-one-out")
             for name, g in report.groups(key).items():
                 f, lo = g["fitted"], g.get("loo", {})
-                print(f"  {name:12} {g['points']:3}  {f['median_abs_err_pct']:5.1f} / {f['max_abs_err_pct']:5.1f}"
-                      f"   {lo.get('median_abs_err_pct', float('nan')):5.1f} / "
+                print(f"  {name:12} {g['points']:3}  {f['median_abs_err_pct']:5.1f} / "
+                      f"{f['max_abs_err_pct']:5.1f}   {lo.get('median_abs_err_pct', float('nan')):5.1f} / "
                       f"{lo.get('max_abs_err_pct', float('nan')):5.1f}")
         print("\nGPUs without a fitted result (predicted from specs; anchored ones marked):")
         anchored = {p.id for p in load_profiles() if p.anchor is not None}
@@ -308,7 +343,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     from simulator.run import params
     from simulator.workload import reference_workloads
 
-    profile = resolve_device(args.device)
+    profile = resolve_device(args.device, allow_unsupported=True)  # a benchmark, not the game
     fps = benchmark_fps(profile, reference_workloads()[args.benchmark], params())
     out = {"device": profile.id, "benchmark": args.benchmark, "predicted_fps": round(fps, 2)}
     if args.json:
@@ -337,8 +372,13 @@ def _sim_args(p: argparse.ArgumentParser) -> None:
 
 def register(sub: argparse._SubParsersAction) -> dict[str, argparse.ArgumentParser]:  # type: ignore[type-arg]
     parsers: dict[str, argparse.ArgumentParser] = {}
-    p = sub.add_parser("devices", help="list the GPU profiles, or match a GL_RENDERER string")
-    p.add_argument("--match", metavar="GL_RENDERER", help="show which profile a string gets")
+    p = sub.add_parser("devices", help="list the GPU profiles, or match GL_RENDERER strings")
+    p.add_argument("--match", metavar="GL_RENDERER", action="append",
+                   help="show which profile a string gets, and how (repeatable)")
+    p.add_argument("--match-file", metavar="FILE",
+                   help="match every line of FILE ('-' = stdin); --json prints a list")
+    p.add_argument("--device-model", default=None,
+                   help="device model, to pick among configurations reporting one string")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_devices)
 

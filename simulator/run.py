@@ -36,6 +36,14 @@ def _device(profile_id: str, workload_name: str) -> device_model.DeviceModel:
     return device_model.build(get_profile(profile_id), game_workload(workload_name), params())
 
 
+def _stored(profile: GpuProfile) -> bool:
+    """Whether the profile is a data file (cached by id) or derived at match time (scaled)."""
+    try:
+        return get_profile(profile.id) is profile
+    except KeyError:
+        return False
+
+
 @lru_cache(maxsize=1)
 def params() -> CostParams:
     return load_params()
@@ -78,7 +86,8 @@ def simulate_many(
     if cfg.governor not in REGISTRY:
         raise KeyError(cfg.governor)
     w = game_workload(cfg.workload)
-    devices = [_device(p.id, cfg.workload) for p in profiles]
+    devices = [_device(p.id, cfg.workload) if _stored(p)
+               else device_model.build(p, w, params()) for p in profiles]
     govs = [
         REGISTRY[cfg.governor](context(w, cfg, (priors or {}).get(d.id), d.refresh_hz))
         for d in devices
