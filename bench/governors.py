@@ -1,14 +1,18 @@
-"""Every governor on every profile, 20 simulated minutes, 3 seeds: one row per governor, twice:
-on the measured arena (renderer/data/arena_workload.toml) and on a what-if game with 8x its pixel
-work on the same tiers (simulator.workload.with_pixel_work), where the ladder matters across the fleet.
+"""Every governor on the player-weighted fleet (simulator/data/fleet_default.toml: every GPU that
+can run the game), the measured arena (renderer/data/arena_workload.toml), 20 simulated minutes,
+3 seeds. Two tables of the same runs: per GPU model (every model counts once) and weighted by
+players (the fleet's weights, a proxy: GFXBench device entries), then the tier each GPU settles on.
 
 `fidelity` runs twice: as a first session (no prior) and as a returning session that starts from
 the per-GPU prior a server would hand out, learned here from a first session on another seed.
-The last lines check the fidelity governor's claims against the others on these numbers.
+The last lines check the fidelity governor's claims against the others on both tables, and print
+FAIL where they do not hold. `--what-if X` adds the same tables for a game with X times the pixel
+work (simulator.workload.with_pixel_work).
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 import time
@@ -18,8 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from device_profiles import load_profiles
-from device_profiles.store import DEFAULT_ID
+from simulator.fleet import load_fleet, tier_spread
 from simulator.governors import Prior
 from simulator.run import RunConfig, simulate_many, summarize
 from simulator.workload import game_workload, save_workload, with_pixel_work
@@ -34,46 +37,67 @@ METRICS = ("on_target_pct", "p99_frame_ms", "mean_quality", "battery_drain_pct_p
 def priors_from_first_session(profiles: list, seed: int, workload: str) -> dict[str, Prior]:
     w = game_workload(workload)
     cfg = RunConfig(governor="fidelity", minutes=MINUTES, seed=seed, workload=workload)
-    runs = simulate_many(profiles, cfg)
     out = {}
-    for r in runs:
-        s = summarize(r, RunConfig(governor="fidelity", seed=seed, workload=workload))
+    for r in simulate_many(profiles, cfg):
+        s = summarize(r, cfg)
         out[r.device.id] = Prior(w.tier_index(str(s["chosen_tier"])), int(s["target_fps"]))
     return out
 
 
-def main() -> None:
-    with tempfile.TemporaryDirectory() as tmp:
-        heavy = save_workload(with_pixel_work(game_workload(), 8.0), Path(tmp) / "arena-x8.toml")
-        for label, workload in (("measured arena", "arena"), ("what-if: arena x8 pixel work", str(heavy))):
-            print(f"== {label}")
-            run_bench(workload)
-            print()
-
-
 def run_bench(workload: str) -> None:
-    profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
-    table: dict[str, dict[str, float]] = {}
+    fleet = load_fleet("default")
+    profiles = fleet.profiles()
+    shares = fleet.shares()
+    ids = [p.id for p in profiles]
+    w = np.array([shares[i] for i in ids])
+    # per governor: metric -> per device (mean over seeds)
+    per_dev: dict[str, dict[str, np.ndarray]] = {}
+    tiers: dict[str, dict[str, str]] = {}
     t0 = time.perf_counter()
     for gov in GOVERNORS:
-        rows = []
+        acc = {m: np.zeros(len(ids)) for m in METRICS}
         for seed in SEEDS:
             name = "fidelity" if gov == "fidelity+prior" else gov
             priors = (priors_from_first_session(profiles, 1000 + seed, workload)
                       if gov == "fidelity+prior" else None)
             cfg = RunConfig(governor=name, minutes=MINUTES, seed=seed, workload=workload)
-            rows += [summarize(r, cfg)["summary"] for r in simulate_many(profiles, cfg, priors)]
-        table[gov] = {m: float(np.mean([r[m] for r in rows])) for m in METRICS}  # type: ignore[index]
+            runs = [summarize(r, cfg) for r in simulate_many(profiles, cfg, priors)]
+            for i, r in enumerate(runs):
+                for m in METRICS:
+                    acc[m][i] += float(r["summary"][m]) / len(SEEDS)  # type: ignore[index]
+            if seed == SEEDS[0]:
+                tiers[gov] = {str(r["device"]): str(r["chosen_tier"]) for r in runs}
+        per_dev[gov] = acc
     elapsed = time.perf_counter() - t0
 
-    print(f"{len(profiles)} profiles x {len(SEEDS)} seeds x {MINUTES:.0f} simulated minutes "
-          f"(fixed governors: top tier, target 30); {elapsed:.0f} s wall")
-    print(f"{'governor':16} {'on-target %':>11} {'p99 ms':>7} {'quality':>7} {'batt %/h':>8} "
-          f"{'max C':>6} {'changes':>7}")
-    for gov, m in table.items():
-        print(f"{gov:16} {m['on_target_pct']:11.2f} {m['p99_frame_ms']:7.1f} {m['mean_quality']:7.3f} "
-              f"{m['battery_drain_pct_per_h']:8.2f} {m['max_temp_c']:6.1f} {m['quality_changes']:7.2f}")
+    print(f"{len(profiles)} GPU models of fleet {fleet.name!r} (weights: {fleet.unit}"
+          f"{', a proxy for players' if fleet.proxy else ''}) x {len(SEEDS)} seeds x "
+          f"{MINUTES:.0f} simulated minutes (fixed governors: top tier, target 30); {elapsed:.0f} s wall")
+    tables = {
+        "per GPU model": {g: {m: float(v.mean()) for m, v in d.items()} for g, d in per_dev.items()},
+        "weighted by players": {g: {m: float((v * w).sum() / w.sum()) for m, v in d.items()}
+                                for g, d in per_dev.items()},
+    }
+    for label, table in tables.items():
+        print(f"\n-- {label}")
+        print(f"{'governor':16} {'on-target %':>11} {'p99 ms':>7} {'quality':>7} {'batt %/h':>8} "
+              f"{'max C':>6} {'changes':>7}")
+        for gov, m in table.items():
+            print(f"{gov:16} {m['on_target_pct']:11.2f} {m['p99_frame_ms']:7.1f} "
+                  f"{m['mean_quality']:7.3f} {m['battery_drain_pct_per_h']:8.2f} "
+                  f"{m['max_temp_c']:6.1f} {m['quality_changes']:7.2f}")
+    order = [t.name for t in game_workload(workload).tiers]
+    print("\n-- tier settled on (seed 0): GPU models / % of players")
+    for gov in ("talk", "fidelity"):
+        spread = tier_spread(tiers[gov], shares, order)
+        print(f"{gov:16} " + "  ".join(f"{t} {v['models']:3d} / {v['players_pct']:5.1f} %"
+                                       for t, v in spread.items()))
+    print()
+    for label, table in tables.items():
+        check(label, table)
 
+
+def check(label: str, table: dict[str, dict[str, float]]) -> None:
     talk = table["talk"]
     for fid in ("fidelity", "fidelity+prior"):
         f = table[fid]
@@ -81,7 +105,7 @@ def run_bench(workload: str) -> None:
         best_other = max(others, key=lambda g: table[g]["on_target_pct"])
         checks = {
             f"on-target >= every other governor (best other: {best_other} "
-            f"{table[best_other]['on_target_pct']:.2f})":
+            f"{table[best_other]['on_target_pct']:.2f}, fidelity {f['on_target_pct']:.2f})":
                 f["on_target_pct"] >= table[best_other]["on_target_pct"],
             f"battery <= talk ({f['battery_drain_pct_per_h']:.2f} vs {talk['battery_drain_pct_per_h']:.2f})":
                 f["battery_drain_pct_per_h"] <= talk["battery_drain_pct_per_h"],
@@ -92,8 +116,23 @@ def run_bench(workload: str) -> None:
                 or f["battery_drain_pct_per_h"] < talk["battery_drain_pct_per_h"]
                 or f["quality_changes"] < talk["quality_changes"]),
         }
-        for label, ok in checks.items():
-            print(f"{fid:16} {'OK  ' if ok else 'FAIL'} {label}")
+        for text, ok in checks.items():
+            print(f"{label:20} {fid:16} {'OK  ' if ok else 'FAIL'} {text}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--what-if", type=float, default=None, metavar="X",
+                    help="also run a game with X times the arena's pixel work")
+    args = ap.parse_args()
+    print("== measured arena")
+    run_bench("arena")
+    if args.what_if:
+        with tempfile.TemporaryDirectory() as tmp:
+            heavy = save_workload(with_pixel_work(game_workload(), args.what_if),
+                                  Path(tmp) / f"arena-x{args.what_if:g}.toml")
+            print(f"\n== what-if: arena x{args.what_if:g} pixel work")
+            run_bench(str(heavy))
 
 
 if __name__ == "__main__":

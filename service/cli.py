@@ -142,7 +142,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     cfg = ServiceSettings(database_url=url, api_keys=[key], admin_token=token,
                           policy_min_sessions=args.installs, policy_cooldown_s=0,
                           recompute_interval_s=0)
-    profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
+    # every GPU that can run the game, and the installs whose GPU no profile knows: they get the
+    # conservative default (seeded very-low) and show what the policy makes of it
+    profiles = [p for p in load_profiles() if p.id != DEFAULT_ID and p.supported]
+    profiles.append(next(p for p in load_profiles() if p.id == DEFAULT_ID))
     with BackgroundServer(create_app(cfg), _free_port()) as srv:
         print(f"3. server on {srv.url} (docs at {srv.url}/docs); {len(profiles)} GPUs x "
               f"{args.installs} installs x {args.rounds} rounds of {args.minutes:g} simulated min")

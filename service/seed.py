@@ -25,7 +25,8 @@ class Seed:
 
 
 def simulate_seeds(minutes: float = 20.0, seed: int = 0) -> list[Seed]:
-    profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
+    # OpenGL ES 2.0-only GPUs get no settings: the endpoint answers "supported": false for them
+    profiles = [p for p in load_profiles() if p.id != DEFAULT_ID and p.supported]
     cfg = RunConfig(governor="fidelity", minutes=minutes, seed=seed)
     out = []
     for r in simulate_many(profiles, cfg):

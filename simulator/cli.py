@@ -241,10 +241,56 @@ def _prior(text: str, workload: str = "arena") -> Prior:
     return Prior(game_workload(workload).tier_index(tier), int(target))
 
 
+def _fleet_weights(spec: str) -> Any:
+    """`default`, a fleet name, or a fleet .toml file (simulator.fleet); UsageError when unusable."""
+    from pydantic import ValidationError
+
+    from simulator.fleet import fleet_path, load_fleet
+
+    path = fleet_path(spec)
+    if not path.is_file():
+        raise UsageError(f"--weights {spec!r}: no such fleet file (give default or a .toml file)")
+    try:
+        fleet = load_fleet(spec)
+        fleet.profiles()
+    except (ValidationError, ValueError, OSError) as exc:
+        raise UsageError(f"--weights {spec!r}: not a valid fleet file: {exc}") from exc
+    return fleet
+
+
+def fleet_summary(results: list[dict[str, object]], shares: dict[str, float]) -> dict[str, object]:
+    """Fleet figures per GPU model (each model once) and weighted by players."""
+    from simulator.fleet import per_model, tier_spread, weighted
+    from simulator.workload import game_workload
+
+    def metric(name: str) -> dict[str, float]:
+        return {str(r["device"]): float(r["summary"][name]) for r in results}  # type: ignore[index]
+
+    out: dict[str, object] = {}
+    for m in ("on_target_pct", "battery_drain_pct_per_h", "mean_quality", "max_temp_c"):
+        vals = metric(m)
+        out[m] = {"per_model": round(per_model(vals.values()), 2),
+                  "player_weighted": round(weighted(vals, shares), 2)}
+    tiers = {str(r["device"]): str(r["chosen_tier"]) for r in results}
+    out["tiers"] = tier_spread(tiers, shares, [t.name for t in game_workload().tiers])
+    return out
+
+
 def cmd_fleet(args: argparse.Namespace) -> int:
     from simulator.run import simulate_many, summarize
 
-    profiles = resolve_devices(args.devices)
+    fleet = _fleet_weights(args.weights) if args.weights else None
+    if fleet is not None and args.devices == "all":
+        profiles = fleet.profiles()
+    else:
+        profiles = resolve_devices(args.devices)
+    if fleet is not None:
+        shares = fleet.shares()
+        missing = [p.id for p in profiles if p.id not in shares]
+        if missing:
+            raise UsageError(f"--weights {args.weights!r} has no weight for {', '.join(missing)}")
+    else:
+        shares = {p.id: 1.0 / len(profiles) for p in profiles} if profiles else {}
     if not profiles:
         raise UsageError("--devices selects no device")
     cfg = _config(args)
@@ -254,19 +300,40 @@ def cmd_fleet(args: argparse.Namespace) -> int:
         bar.close()
     results = [summarize(r, cfg) for r in runs]
     if args.json:
-        _dump(results)
+        if fleet is None:
+            _dump(results)
+        else:
+            _dump({"fleet": {"name": fleet.name, "unit": fleet.unit, "proxy": fleet.proxy,
+                             "provenance": fleet.provenance},
+                   "shares": {k: round(v, 5) for k, v in shares.items()},
+                   "devices": results, "summary": fleet_summary(results, shares)})
         return 0
+    share_col = f" {'players%':>8}" if fleet is not None else ""
     print(f"{'device':22} {'stable FPS @ tier':>18} {'target':>6} {'tier':>9} {'on-target%':>10} "
-          f"{'batt %/h':>8} {'max C':>6} {'changes':>7}")
+          f"{'batt %/h':>8} {'max C':>6} {'changes':>7}{share_col}")
     for r in results:
         s = r["summary"]
         assert isinstance(s, dict)
         stable = r["stable_fps"]
         stable_s = (f"{stable:7.1f} @ {r['stable_tier']:>8}" if isinstance(stable, float)
                     else f"{'-':>18}")
+        share_s = f" {100 * shares[str(r['device'])]:8.2f}" if fleet is not None else ""
         print(f"{r['device']:22} {stable_s} {r['target_fps']:6} {r['chosen_tier']:>9} "
               f"{s['on_target_pct']:10.1f} {s['battery_drain_pct_per_h']:8.1f} "
-              f"{s['max_temp_c']:6.1f} {s['quality_changes']:7}")
+              f"{s['max_temp_c']:6.1f} {s['quality_changes']:7}{share_s}")
+    if fleet is not None:
+        summary = fleet_summary(results, shares)
+        print(f"\nfleet {fleet.name!r}: {len(results)} GPU models; weights: {fleet.unit}"
+              + (" (a proxy for player shares)" if fleet.proxy else ""))
+        print(f"{'':24} {'per model':>10} {'by players':>10}")
+        for m in ("on_target_pct", "battery_drain_pct_per_h", "mean_quality", "max_temp_c"):
+            v = summary[m]
+            assert isinstance(v, dict)
+            print(f"{m:24} {v['per_model']:10.2f} {v['player_weighted']:10.2f}")
+        tiers = summary["tiers"]
+        assert isinstance(tiers, dict)
+        print("tier settled on: " + ", ".join(
+            f"{t} {v['models']} models / {v['players_pct']:.1f} % of players" for t, v in tiers.items()))
     return 0
 
 
@@ -393,6 +460,9 @@ def register(sub: argparse._SubParsersAction) -> dict[str, argparse.ArgumentPars
     p = parsers["fleet"] = sub.add_parser(
         "fleet", help="simulate every device (or a list) with one governor, or against a server")
     p.add_argument("--devices", default="all", help="all, or comma-separated ids/strings")
+    p.add_argument("--weights", default=None, metavar="FILE|default",
+                   help="player-weighted fleet (simulator/data/fleet_default.toml or a file of that "
+                   "format): its GPUs, per-model and player-weighted summaries")
     _sim_args(p)
     p.set_defaults(func=cmd_fleet)
 
