@@ -7,7 +7,8 @@ s_b a scale per benchmark and f_k a factor per kind of source: 1 for review-like
 device, fitted for aggregator medians of user submissions (unknown clocks and thermal state: the
 shared data's README puts them at about 0.85-1.0x of review figures). Fitted by weighted least
 squares on log FPS: four global parameters (ALU, texture and bandwidth utilisation, per-draw
-overhead), the benchmark scales, the source factor, one efficiency per architecture series. A median
+overhead), the benchmark scales, the source factor, one efficiency per architecture series (its
+vendor family's times a deviation). A median
 of n submissions weighs tau^2 / (tau^2 + sigma^2 / n): single submissions spread about 0.6-1.5x
 around their median (sigma), on top of the model's own error (tau). Weak log-normal priors keep
 unidentified parameters (a series with no benchmark) at their prior, so every profile with specs
@@ -44,9 +45,10 @@ _GLOBAL_PRIORS = {
 _SCALE_PRIOR_SIGMA = 0.7
 _SOURCE_PRIOR = (0.9, 0.3)
 _FAMILY_PRIOR_SIGMA = 2.0  # weak: a vendor family with data is fitted by its data
-# a series' efficiency is its vendor family's times a deviation: a series with few points (or none)
-# leans on its family's other series instead of on 1.0
-_SERIES_PRIOR_SIGMA = 1.0
+# a series' efficiency is its vendor family's times a deviation: a series without points gets its
+# family's level instead of 1.0; weak, because the series of one vendor differ up to 3x (tighter
+# priors made the leave-one-out error worse)
+_SERIES_PRIOR_SIGMA = 2.0
 _ENTRY_LOG_SIGMA = 0.25  # one user submission around its median (0.6-1.5x)
 _MODEL_LOG_SIGMA = 0.12  # the model's own error on a review figure
 # A median of fewer device entries is a cross-check, not a fitting point: with one or two entries

@@ -21,10 +21,55 @@ def report():  # type: ignore[no-untyped-def]
 
 
 def test_fit_meets_its_targets(report) -> None:  # type: ignore[no-untyped-def]
-    assert len(report.rows) >= 30
+    """Over both sources, old and new points. The median target (15 % leave-one-out) holds; the
+    max target of issue 12 (40 %) does not: four points are held out at 41-48 % (bench/calibration.py
+    names them), so this bounds the max where it stands, against regressions."""
+    assert len(report.rows) >= 55
     assert report.median_abs_err < 0.10
-    assert report.median_abs_err_loo < 0.20
+    assert report.median_abs_err_loo <= 0.15
+    assert report.max_abs_err_loo <= 0.50
     assert report.median_abs_err_loo >= report.median_abs_err  # held-out is never easier
+    over = [r for r in report.rows if abs(r["loo_error_pct"]) > 40]
+    assert len(over) <= 4, over
+
+
+def test_both_sources_are_fitted_and_reported(report) -> None:  # type: ignore[no-untyped-def]
+    sources = report.groups("source")
+    assert set(sources) == {"review", "aggregate"}
+    assert sources["aggregate"]["points"] >= 20
+    # aggregator medians of user submissions run below review peaks (shared README: 0.85-1.0x)
+    assert 0.8 < report.params.source_factor["aggregate"] < 1.0
+    families = report.groups("family")
+    assert {"adreno", "mali", "powervr", "apple", "tegra"} <= set(families)
+    for g in families.values():
+        assert g["loo"]["median_abs_err_pct"] <= 20
+    # medians of one or two entries (and a median of mixed configurations, weight 0) are
+    # reported against the fit, not fitted
+    fitted = {(r["device"], r["benchmark"], r["source"]) for r in report.rows}
+    checks = {c["device"] for c in report.cross_checks}
+    assert {"mali-g52mp1", "powervr-ge8320", "mali-t720mp2"} <= checks
+    for pid in ("mali-g52mp1", "powervr-ge8320", "mali-t720mp2"):
+        assert (pid, "manhattan30", "aggregate") not in fitted
+
+
+def test_more_entries_weigh_more() -> None:
+    from simulator.calibration import samples_weight
+
+    assert samples_weight(1) < samples_weight(3) < samples_weight(50) < 1.0
+
+
+def test_gpus_whose_results_are_withheld_are_predicted_from_their_specs() -> None:
+    """The shared data withholds some GPUs' results: their specs must place them among their
+    neighbours (a sanity check of the spec figures through the calibrated model)."""
+    params = load_params()
+    m30 = reference_workloads()["manhattan30"]
+    fps = {p.id: benchmark_fps(p, m30, params) for p in load_profiles()}
+    assert 0.8 < fps["adreno-306"] / fps["adreno-304"] < 1.25  # same 24 ALUs at 400 MHz
+    assert fps["adreno-505"] < fps["adreno-506"] < fps["adreno-512"]
+    assert fps["adreno-616"] < fps["adreno-618"] < fps["adreno-620"] * 1.1
+    assert fps["adreno-650"] < fps["adreno-660"] < fps["adreno-740"]
+    assert fps["mali-t830mp1"] < fps["mali-t830mp2"] < fps["mali-t880mp4"]
+    assert fps["powervr-ge8100"] < fps["powervr-ge8322"] < fps["powervr-gx6250"]
 
 
 def test_each_benchmark_has_its_own_reference_workload_and_scale(report) -> None:  # type: ignore[no-untyped-def]
@@ -78,8 +123,12 @@ def test_calibrate_writes_profiles_and_parameters(profiles_copy: Path, tmp_path:
     report = calibrate_and_write(write=True, loo=False)
     p = load_file(profiles_copy / "adreno-530.toml")
     assert p.calibration is not None
-    assert p.calibration.fitted_benchmarks == ["manhattan31", "trex"]
+    assert p.calibration.fitted_benchmarks == ["manhattan30", "manhattan31", "trex"]
     row = next(r for r in report.rows if r["device"] == "adreno-530" and r["benchmark"] == "trex")
+    anchored = load_file(profiles_copy / "adreno-610.toml")
+    assert anchored.anchor is not None and anchored.anchor.scale > 0
+    assert anchored.fp32_gflops.value == pytest.approx(
+        anchored.anchor.shape_fp32_gflops * anchored.anchor.scale, rel=1e-3)
     assert p.calibration.predicted_fps["trex"] == pytest.approx(row["predicted_fps"], abs=0.02)
     with out.open("rb") as fh:
         body = tomllib.load(fh)

@@ -13,6 +13,7 @@ from device_profiles.model import Figure, GpuProfile
 from .conftest import SHARED
 
 FIGURES = SHARED / "data" / "gpu_figures.csv"
+FLEET = SHARED / "data" / "gpu_figures_fleet.csv"
 
 # every GPU configuration of the figures table with a spec figure (clock, GFLOPS, cores) -> profile
 CSV_TO_PROFILE = {
@@ -60,11 +61,68 @@ CSV_TO_PROFILE = {
     "Tegra K1 (Kepler, 192 CUDA cores)": "tegra-k1",
     "Tegra X1 (Maxwell, 256 CUDA cores)": "tegra-x1",
 }
+# every GPU of the mass-market table with a benchmark result or spec figures -> profile (None: left
+# out, with the reason; a median that does not report the core count maps to no single profile)
+FLEET_TO_PROFILE: dict[str, str | None] = {
+    "Adreno 304": "adreno-304", "Adreno 305": "adreno-305", "Adreno 306": "adreno-306",
+    "Adreno 308": "adreno-308", "Adreno 405": "adreno-405", "Adreno 418": "adreno-418",
+    "Adreno 505": "adreno-505", "Adreno 506": "adreno-506", "Adreno 508": "adreno-508",
+    "Adreno 509": "adreno-509", "Adreno 512": "adreno-512", "Adreno 610": "adreno-610",
+    "Adreno 612": "adreno-612", "Adreno 615": "adreno-615", "Adreno 616": "adreno-616",
+    "Adreno 618": "adreno-618", "Adreno 619": "adreno-619", "Adreno 620": "adreno-620",
+    "Adreno 642L": "adreno-642l", "Adreno 644": "adreno-644", "Adreno 660": "adreno-660",
+    "Adreno 702": "adreno-702", "Adreno 750": "adreno-750", "Adreno 830": "adreno-830",
+    "Adreno 302 (Adreno 30x family)": "adreno-302", "Adreno 320": "adreno-320",
+    "Adreno 330": "adreno-330", "Adreno 420": "adreno-420", "Adreno 510": "adreno-510",
+    "Adreno 530": "adreno-530", "Adreno 630": "adreno-630", "Adreno 640": "adreno-640",
+    "Adreno 650": "adreno-650", "Adreno 730": "adreno-730", "Adreno 740": "adreno-740",
+    "Mali-T720MP2": "mali-t720mp2", "Mali-T720MP3": "mali-t720mp3", "Mali-T760MP2": "mali-t760mp2",
+    "Mali-T764": "mali-t764mp4", "Mali-T820 (MP count not reported)": "mali-t820",
+    "Mali-T830MP1": "mali-t830mp1", "Mali-T830MP2": "mali-t830mp2", "Mali-T860MP2": "mali-t860mp2",
+    "Mali-T880MP2": "mali-t880mp2", "Mali-T880MP4": "mali-t880mp4",
+    "Mali-T604 (MP4 in source name)": "mali-t604", "Mali-T628MP6": "mali-t628mp6",
+    "Mali-T760MP6": "mali-t760mp6", "Mali-T760MP8": "mali-t760mp8",
+    "Mali-G31 (MP count not reported)": "mali-g31mp2", "Mali-G51 (MP count not reported)": "mali-g51mp4",
+    "Mali-G52MP1": "mali-g52mp1", "Mali-G52MC2": "mali-g52mc2", "Mali-G57MC2": "mali-g57mc2",
+    "Mali-G57MC3": "mali-g57mc3", "Mali-G68MC4": "mali-g68mc4", "Mali-G71MP2": "mali-g71mp2",
+    "Mali-G72MP3": "mali-g72mp3", "Mali-G76MC4": "mali-g76mc4", "Mali-G77MC9": "mali-g77mc9",
+    "Mali-G78 (MP count not reported)": "mali-g78mp14", "Mali-G610MC6": "mali-g610mc6",
+    "Mali-G615MC6": "mali-g615mc6", "Mali-G715 Immortalis MC11": "mali-g715-mc11",
+    "Mali-G720 Immortalis MC12": "mali-g720-mc12", "Mali-G925 Immortalis MC12": "mali-g925-mc12",
+    "PowerVR GE8100": "powervr-ge8100", "PowerVR GE8300": "powervr-ge8300",
+    "PowerVR GE8320": "powervr-ge8320", "PowerVR GX6250": "powervr-gx6250",
+    "PowerVR G6110": "powervr-g6110", "PowerVR G6200": "powervr-g6200",
+    "PowerVR G6430": "powervr-g6430", "Xclipse 920": "xclipse-920", "Xclipse 940": "xclipse-940",
+    "Tegra K1 (Kepler, 192 CUDA cores)": "tegra-k1", "Tegra X1 (Maxwell, 256 CUDA cores)": "tegra-x1",
+    # left out: 1-7 device entries and no spec figure (a profile would be a guess of a device)
+    "Mali-T622": None, "Mali-T624MP2": None, "Mali-T624MP4": None, "Mali-T628MP2": None,
+    "PowerVR G6230": None, "PowerVR G6400": None, "PowerVR GX6650": None, "Mali-T628": None,
+    "Mali-G71MP1": None,  # a clock only: no rate can be derived
+    # medians mixing configurations of GPUs that have profiles (cross-checks at most)
+    "Mali-T720 (MP count not reported)": None, "Mali-T760 (MP count not reported)": None,
+    "Mali-T830 (MP count not reported)": None, "Mali-T860 (MP count not reported)": None,
+    "Mali-T880 (MP count not reported)": None, "Mali-T624 (MP count not reported)": None,
+    "Mali-G52 (MC count not reported)": None, "Mali-G57 (MC count not reported)": None,
+    "Mali-G68 (MC count not reported)": None, "Mali-G71 (MP count not reported)": None,
+    "Mali-G72 (MP count not reported)": None, "Mali-G77 (MC count not reported)": None,
+    "Mali-G76": None,
+    # OpenGL ES 2.0 only: resolved as unsupported (device_profiles/rules.toml), no profile
+    "Mali-400MP4": None, "Mali-400MP1": None, "Tegra 3 (ULP GeForce)": None,
+    "Tegra 2 (ULP GeForce)": None, "PowerVR SGX540": None,
+}
 SPEC_WORDS = ("clock", "gflops", "cores", "alu", "shader", "clusters", "shading", "fma")
 
 
 def _rows() -> list[dict[str, str]]:
-    with FIGURES.open(newline="") as fh:
+    rows = []
+    for path in (FIGURES, FLEET):
+        with path.open(newline="") as fh:
+            rows += list(csv.DictReader(fh))
+    return rows
+
+
+def _fleet_rows() -> list[dict[str, str]]:
+    with FLEET.open(newline="") as fh:
         return list(csv.DictReader(fh))
 
 
@@ -74,17 +132,72 @@ def profiles() -> dict[str, GpuProfile]:
 
 
 def test_fleet_covers_vendors_and_generations(profiles: dict[str, GpuProfile]) -> None:
-    assert len(profiles) >= 31  # 30 real GPUs and the default
+    assert len(profiles) >= 90
     series = {p.series for p in profiles.values()}
     for s in ("adreno3xx", "adreno4xx", "adreno5xx", "adreno6xx", "adreno7xx", "mali-midgard",
               "mali-bifrost", "mali-valhall", "powervr-rogue", "apple", "tegra-kepler-maxwell"):
         assert s in series, s
-    assert {p.vendor for p in profiles.values()} >= {"Qualcomm", "Arm", "Imagination", "Apple", "NVIDIA"}
+    assert {p.vendor for p in profiles.values()} >= {"Qualcomm", "Arm", "Imagination", "Apple", "NVIDIA",
+                                                      "Samsung"}
+
+
+def test_the_gpus_players_own_are_profiled(profiles: dict[str, GpuProfile]) -> None:
+    """At least 35 low- and mid-range GPUs, and every GPU of the mass-market table that has a
+    benchmark result or spec figures has its profile (or a stated reason not to)."""
+    low_mid = [p for p in profiles.values() if p.segment != "high" and p.id != "generic-gles3-low"]
+    assert len(low_mid) >= 35, len(low_mid)
+    gpus = {r["gpu"] for r in _fleet_rows()}
+    unmapped = sorted(g for g in gpus if g not in FLEET_TO_PROFILE)
+    assert not unmapped, f"mass-market GPUs with no mapping: {unmapped}"
+    for gpu, pid in FLEET_TO_PROFILE.items():
+        assert gpu in gpus, gpu
+        if pid is not None:
+            assert pid in profiles, (gpu, pid)
+    for pid in ("adreno-304", "adreno-305", "adreno-306", "adreno-308", "adreno-405", "adreno-505",
+                "adreno-506", "adreno-508", "adreno-509", "adreno-512", "adreno-610", "adreno-612",
+                "adreno-615", "adreno-616", "adreno-618", "adreno-619", "adreno-620", "adreno-642l",
+                "adreno-644", "adreno-660", "adreno-702", "adreno-750", "mali-t720mp2", "mali-t820",
+                "mali-t830mp1", "mali-t830mp2", "mali-t860mp2", "mali-t880mp2", "mali-g31mp2",
+                "mali-g51mp4", "mali-g57mc3", "mali-g68mc4", "mali-g76mc4", "mali-g78mp14",
+                "mali-g610mc6", "mali-g615mc6", "mali-g710-mc10", "powervr-ge8100", "powervr-ge8300",
+                "powervr-ge8322", "powervr-gx6250", "powervr-g6110", "xclipse-920"):
+        assert pid in profiles, pid
+
+
+def test_anchored_profiles_say_so_and_reproduce_their_result(profiles: dict[str, GpuProfile]) -> None:
+    """An anchored profile's rates come from its own result: its figures say how, and the
+    calibrated model gives that result back (within rounding)."""
+    from simulator.calibrate_job import anchor_target
+    from simulator.cost_model import benchmark_fps, load_params
+    from simulator.workload import reference_workloads
+
+    params = load_params()
+    anchored = [p for p in profiles.values() if p.anchor is not None]
+    assert len(anchored) >= 20
+    for p in anchored:
+        assert p.anchor is not None and p.anchor.reason and p.anchor.shape
+        for f in (p.fp32_gflops, p.texel_rate_gtexels, p.bandwidth_gbs):
+            assert f.derivation and f.derivation.startswith("anchored"), (p.id, f)
+        fps = benchmark_fps(p, reference_workloads()[p.anchor.benchmark], params)
+        assert fps == pytest.approx(anchor_target(p, params), rel=0.01), p.id
+    # profiles with spec figures are not anchored: the table's spec GPUs keep their specs
+    for pid in ("adreno-304", "adreno-306", "adreno-506", "adreno-618", "adreno-660", "mali-t830mp1"):
+        assert profiles[pid].anchor is None, pid
+
+
+def test_unsupported_profiles_are_the_gles2_gpus(profiles: dict[str, GpuProfile]) -> None:
+    unsupported = {p.id for p in profiles.values() if not p.supported}
+    assert unsupported == {"powervr-sgx543mp3", "powervr-sgx544mp3", "tegra-4"}
+    for pid in unsupported:
+        p = profiles[pid]
+        assert p.gles == "2.0" and "2.0" in (p.unsupported_reason or "")
 
 
 def test_every_spec_gpu_of_the_figures_table_has_a_profile(profiles: dict[str, GpuProfile]) -> None:
+    with FIGURES.open(newline="") as fh:
+        figure_rows = list(csv.DictReader(fh))
     with_spec = {
-        r["gpu"] for r in _rows()
+        r["gpu"] for r in figure_rows
         if any(w in r["metric"].lower() for w in SPEC_WORDS) and " or " not in r["gpu"]
         and "vs" not in r["metric"].lower() and r["gpu"] != "Mali-G76"  # Mali-G76 rows are IP-level
     }
@@ -113,7 +226,7 @@ def test_published_sources_come_from_the_figures_table(profiles: dict[str, GpuPr
             assert s.source in urls or s.source == "derived", (p.id, s)
 
 
-def test_benchmark_results_are_rows_of_the_figures_table(profiles: dict[str, GpuProfile]) -> None:
+def test_benchmark_results_are_rows_of_the_figures_tables(profiles: dict[str, GpuProfile]) -> None:
     rows = _rows()
     published = {(r["source_url"], round(float(r["value"].lstrip("~").split()[0]), 2))
                  for r in rows if r["unit"] == "fps" and r["value"].lstrip("~").split()[0]
@@ -121,6 +234,9 @@ def test_benchmark_results_are_rows_of_the_figures_table(profiles: dict[str, Gpu
     for p in profiles.values():
         for b in p.benchmarks:
             assert (b.source, round(b.fps, 2)) in published, (p.id, b.benchmark, b.fps)
+            if b.samples is not None:  # an aggregate median says how many entries stand behind it
+                assert any(f"n={b.samples} device entries" in r["device"] for r in rows
+                           if r["source_url"] == b.source and r["value"].startswith(f"{b.fps:g}"[:4]))
 
 
 def test_derived_figures_say_how(profiles: dict[str, GpuProfile]) -> None:
@@ -136,6 +252,9 @@ def test_profiles_with_benchmarks_exist_for_each_benchmark(profiles: dict[str, G
         n = sum(1 for p in profiles.values() if any(b.benchmark == bench for b in p.benchmarks))
         assert n >= 5, bench
     assert any(not p.benchmarks and p.id != "generic-gles3-low" for p in profiles.values())
+    # both kinds of source are fitted
+    kinds = {b.source_kind for p in profiles.values() for b in p.benchmarks}
+    assert kinds == {"review", "aggregate"}
 
 
 def test_data_files_are_one_per_profile() -> None:

@@ -32,9 +32,14 @@ def test_every_sustained_figure_is_reproduced_within_its_tolerance(top_tier_runs
 
 
 def test_throttling_profiles_settle_below_their_first_minute(top_tier_runs: dict) -> None:
+    gpu_bound = 0
     for p in load_profiles():
         if p.id == "generic-gles3-low":
             continue
+        d = top_tier_runs[p.id].device
+        if d.gpu_ms[-1, -1] < d.cpu_ms[-1]:
+            continue  # CPU-bound at full clock (the newest flagships): a GPU throttle cannot show
+        gpu_bound += 1
         fps = top_tier_runs[p.id].timeline.fps
         first, last = fps[:60].mean(), fps[-300:].mean()
         ratio = p.sustained[0].ratio if p.sustained else p.thermal.family_sustained_ratio
@@ -42,6 +47,7 @@ def test_throttling_profiles_settle_below_their_first_minute(top_tier_runs: dict
             assert last < 0.98 * first, p.id
         else:
             assert last > 0.95 * first, p.id  # e.g. the iPhone 6 figures: no throttling
+    assert gpu_bound >= 80, gpu_bound  # the skip must not hollow the test out
 
 
 def test_iphone6_stays_at_peak_and_lg_g3_drops_hard(top_tier_runs: dict) -> None:

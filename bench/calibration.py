@@ -1,0 +1,57 @@
+"""Calibration of the cost model against both sources of GFXBench results (review measurements and
+aggregator medians of user submissions): fitted and leave-one-out error over every point, per
+vendor family and per source, against the targets (leave-one-out median |error| <= 15 %, max
+<= 40 %). Nothing is written (`fidelity calibrate` writes the fit)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from device_profiles import load_profiles
+from device_profiles.store import DEFAULT_ID
+from simulator.calibration import MIN_SAMPLES, calibrate
+
+TARGET_MEDIAN, TARGET_MAX = 15.0, 40.0
+
+
+def main() -> None:
+    profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
+    t0 = time.perf_counter()
+    report = calibrate(profiles, loo=True)
+    elapsed = time.perf_counter() - t0
+    s = report.as_dict()
+    anchored = sum(1 for p in profiles if p.anchor is not None)
+    print(f"{s['points']} points from {len({r['device'] for r in report.rows})} profiles "
+          f"({anchored} anchored profiles are not fitting points for their anchor; "
+          f"{len(report.cross_checks)} cross-checks: medians of < {MIN_SAMPLES} entries or weight 0); "
+          f"fit + {s['points']} leave-one-out refits in {elapsed:.1f} s")
+    print(f"source factor (aggregate median / review): {report.params.source_factor['aggregate']:.3f}")
+    for key in ("source", "family", "benchmark"):
+        print(f"\nper {key:9}  points  fitted median/max |err| %   leave-one-out median/max |err| %")
+        for name, g in report.groups(key).items():
+            f, lo = g["fitted"], g["loo"]
+            print(f"  {name:14} {g['points']:5}   {f['median_abs_err_pct']:6.1f} / {f['max_abs_err_pct']:5.1f}"
+                  f"          {lo['median_abs_err_pct']:6.1f} / {lo['max_abs_err_pct']:5.1f}")
+    worst = sorted(report.rows, key=lambda r: -abs(float(r["loo_error_pct"])))[:6]  # type: ignore[arg-type]
+    print("\nlargest leave-one-out errors:")
+    for r in worst:
+        n = f"n={r['samples']}" if r["samples"] else "review"
+        print(f"  {r['device']:18} {r['benchmark']:12} {n:8} published {r['published_fps']:7.1f}  "
+              f"fitted {r['predicted_fps']:7.1f} ({r['error_pct']:+.1f} %)  "
+              f"held out {r['loo_predicted_fps']:7.1f} ({r['loo_error_pct']:+.1f} %)")
+    med, mx = s["median_abs_err_loo_pct"], s["max_abs_err_loo_pct"]
+    print(f"\nall points: fitted median {s['median_abs_err_pct']:.1f} % / max {s['max_abs_err_pct']:.1f} %, "
+          f"leave-one-out median {med:.1f} % / max {mx:.1f} %")
+    print(f"{'OK  ' if med <= TARGET_MEDIAN else 'FAIL'} leave-one-out median |error| <= {TARGET_MEDIAN:.0f} %")
+    over = [r for r in report.rows if abs(float(r["loo_error_pct"])) > TARGET_MAX]  # type: ignore[arg-type]
+    print(f"{'OK  ' if not over else 'FAIL'} leave-one-out max |error| <= {TARGET_MAX:.0f} %"
+          + (f" ({len(over)} points over: " + ", ".join(f"{r['device']} {r['benchmark']}" for r in over) + ")"
+             if over else ""))
+
+
+if __name__ == "__main__":
+    main()
