@@ -50,15 +50,60 @@ def test_bad_input_is_a_usage_error_not_a_traceback(args: tuple[str, ...], needl
 def test_devices_match_json_contract() -> None:
     r = run("devices", "--match", "Adreno (TM) 530", "--json")
     assert r.returncode == 0
-    assert json.loads(r.stdout) == {"input": "Adreno (TM) 530", "profile": "adreno-530", "match": "exact"}
+    assert json.loads(r.stdout) == {"input": "Adreno (TM) 530", "profile": "adreno-530", "match": "exact",
+                                    "via": "renderer string", "supported": True}
     junk = json.loads(run("devices", "--match", "", "--json").stdout)
     assert junk["match"] == "default"
+    gles2 = json.loads(run("devices", "--match", "Mali-400 MP", "--json").stdout)
+    assert gles2["supported"] is False and "OpenGL ES 2.0" in gles2["reason"]
+    two = json.loads(run("devices", "--match", "Mali-G71", "--match", "Mali-G71",
+                         "--device-model", "Huawei Mate 9", "--json").stdout)
+    assert [m["profile"] for m in two] == ["mali-g71mp8", "mali-g71mp8"]
 
 
 def test_devices_lists_every_profile() -> None:
-    rows = json.loads(run("devices", "--json").stdout)
-    assert len(rows) >= 31
-    assert {"id", "name", "fp32_gflops", "renderer_strings"} <= set(rows[0])
+    r = run("devices", "--json")
+    rows = json.loads(r.stdout)
+    assert len(rows) >= 90
+    assert {"id", "name", "fp32_gflops", "renderer_strings", "segment", "supported", "anchored"} <= set(rows[0])
+    assert sum(1 for x in rows if x["segment"] != "high" and x["id"] != "generic-gles3-low") >= 35
+    text = run("devices").stdout
+    assert "anch" in text and "unsup" in text and "low/mid-range" in text
+
+
+def test_predict_works_for_every_profile(capsys: pytest.CaptureFixture[str]) -> None:
+    from fidelity.cli import main
+
+    for p in __import__("device_profiles").load_profiles():
+        assert main(["predict", "--device", p.id, "--benchmark", "manhattan30", "--json"]) == 0
+        out = json.loads(capsys.readouterr().out)
+        assert out["device"] == p.id and out["predicted_fps"] > 0.5, p.id
+    r = run("predict", "--device", "adreno-618", "--benchmark", "manhattan30", "--json")
+    assert r.returncode == 0 and json.loads(r.stdout)["device"] == "adreno-618"
+
+
+def test_fleet_weights_per_model_and_by_players(tmp_path: Path) -> None:
+    r = run("fleet", "--weights", "default", "--minutes", "2", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["fleet"]["proxy"] is True and "device entries" in out["fleet"]["unit"]
+    assert len(out["devices"]) >= 90
+    assert sum(out["shares"].values()) == pytest.approx(1.0, abs=1e-3)
+    s = out["summary"]
+    for m in ("on_target_pct", "battery_drain_pct_per_h", "mean_quality"):
+        assert set(s[m]) == {"per_model", "player_weighted"}
+    # a player-weighted figure is not the per-model one: the weights matter
+    assert s["battery_drain_pct_per_h"]["per_model"] != s["battery_drain_pct_per_h"]["player_weighted"]
+    assert sum(v["models"] for v in s["tiers"].values()) == len(out["devices"])
+    assert sum(v["players_pct"] for v in s["tiers"].values()) == pytest.approx(100, abs=0.5)
+    text = run("fleet", "--weights", "default", "--devices", "adreno-306,adreno-530", "--minutes", "2")
+    assert text.returncode == 0 and "by players" in text.stdout and "players%" in text.stdout
+    bad = tmp_path / "fleet.toml"
+    bad.write_text('name = "x"\nunit = "u"\nproxy = false\nprovenance = "p"\n'
+                   '[[gpus]]\nprofile = "tegra-4"\nweight = 1\nbasis = "b"\n')
+    for spec, needle in (("nope.toml", "no such fleet"), (str(bad), "cannot run the game")):
+        r = run("fleet", "--weights", spec, "--minutes", "1")
+        assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr
 
 
 def test_predict_json_contract_accepts_renderer_strings() -> None:

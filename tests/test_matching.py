@@ -1,133 +1,257 @@
-"""GL_RENDERER matching on real strings, odd spellings, unknown models and junk."""
+"""The one GL_RENDERER resolver (device_profiles.match): real strings, odd spellings, unknown models,
+unsupported GPUs and junk; the corpus through the CLI and the simulator (the HTTP endpoint:
+tests/test_service_api.py); family fallback never to a stronger GPU."""
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
-from device_profiles import load_profiles, match
-from device_profiles.matching import parse
+from device_profiles import get_profile, load_profiles, match
+from device_profiles.matching import build_index, parse, strength
+
+CORPUS = Path(__file__).with_name("data") / "gl_renderer_corpus.txt"
+FIDELITY = str(Path(sys.executable).with_name("fidelity"))
+
+
+def corpus() -> list[str]:
+    return [line for line in CORPUS.read_text().splitlines()
+            if line.strip() and not line.lstrip().startswith("#")]
+
 
 # (GL_RENDERER as devices report it or as it arrives mangled, expected profile, expected kind)
-# None as the profile means "any profile of the family" (the family rule picks a neighbour).
 CASES = [
     ("Adreno (TM) 302", "adreno-302", "exact"),
-    ("Adreno (TM) 320", "adreno-320", "exact"),
-    ("Adreno (TM) 330", "adreno-330", "exact"),
-    ("Adreno (TM) 420", "adreno-420", "exact"),
-    ("Adreno (TM) 430", "adreno-430", "exact"),
-    ("Adreno (TM) 510", "adreno-510", "exact"),
-    ("Adreno (TM) 530", "adreno-530", "exact"),
+    ("Adreno (TM) 306", "adreno-306", "exact"),
     ("adreno (tm) 540", "adreno-540", "exact"),
     ("Qualcomm Adreno (TM) 630", "adreno-630", "exact"),
     ("  Adreno  (TM)   640 ", "adreno-640", "exact"),
     ("ADRENO 650", "adreno-650", "exact"),
-    ("Adreno (TM) 730", "adreno-730", "exact"),
     ("Adreno(TM) 740", "adreno-740", "exact"),
-    ("Adreno (TM) 618", "adreno-540", "family"),  # nearest lower known Adreno
-    ("Adreno (TM) 950", "adreno-740", "family"),  # a future Adreno lands on the best known
-    ("Adreno (TM) 306", "adreno-302", "family"),
-    ("Adreno (TM) 200", "adreno-302", "family"),  # older than anything known: the lowest
+    ("Adreno (TM) 642L", "adreno-642l", "exact"),
+    # the bugs of issue 12: never a stronger GPU, never across a generation upward
+    ("Adreno (TM) 610", "adreno-610", "exact"),  # was adreno-540, a flagship ~4x faster
+    ("Adreno (TM) 506", "adreno-506", "exact"),  # was adreno-430
+    ("ANGLE (Qualcomm, Adreno (TM) 640, OpenGL ES 3.2)", "adreno-640", "exact"),  # was the default
+    ("PowerVR Rogue GX6450", "powervr-gx6450", "exact"),  # was powervr-sgx543mp3
+    ("PowerVR Rogue GE8322", "powervr-ge8322", "exact"),  # was powervr-sgx543mp3
+    ("Adreno (TM) 725", "adreno-702", "family"),  # its own generation: the 7xx below it
+    ("Adreno (TM) 613", "adreno-610", "family"),
+    ("Adreno (TM) 950", "adreno-830", "family"),  # a future Adreno lands on the best known
+    ("Adreno (TM) 605", "adreno-509", "family"),  # below every 6xx: the previous generation
+    ("Adreno (TM) 200", "adreno-2xx", "rule"),  # OpenGL ES 2.0 only
     ("Mali-T604", "mali-t604", "exact"),
     ("Mali-T628", "mali-t628mp6", "exact"),
-    ("Mali-T760", "mali-t760mp6", "family"),  # MP6 and MP8 exist: the weaker one
+    ("Mali-T760", "mali-t760mp2", "family"),  # MP2, MP6 and MP8 report it: the weakest
     ("Mali-T760 MP8", "mali-t760mp8", "exact"),
     ("ARM Mali-T760MP6", "mali-t760mp6", "exact"),
-    ("Mali-T880", "mali-t880mp4", "family"),
-    ("Mali-T880 MP12", "mali-t880mp12", "exact"),
-    ("Mali-G71", "mali-g71mp8", "family"),
+    ("Mali-T830 MP3", "mali-t830-mc3-scaled", "scaled"),  # a core count without a profile
+    ("Mali-G71", "mali-g71mp2", "family"),
     ("Mali-G71 MP20", "mali-g71mp20", "exact"),
-    ("Mali-G72", "mali-g72mp12", "family"),
-    ("Mali-G72 MP18", "mali-g72mp18", "exact"),
-    ("Mali-G76", "mali-g76mp10", "family"),
-    ("Mali-G76 MC12", "mali-g76mp12", "exact"),
-    ("Mali-G77", "mali-g77mp11", "exact"),
-    ("Mali-G77 MC9", "mali-g77mp11", "family"),  # unknown core count of a known model
     ("Mali-G52", "mali-g52mp1", "family"),
     ("Mali-G52 MC2", "mali-g52mc2", "exact"),
-    ("Mali-G57 MC2", "mali-g57mc2", "exact"),
+    ("Mali-G52 MP6", "mali-g52-mc6-scaled", "scaled"),
+    ("Mali-G76 MC12", "mali-g76mp12", "exact"),
+    ("Mali-G77 MC9", "mali-g77mc9", "exact"),
     ("Mali-G715-Immortalis MC11", "mali-g715-mc11", "exact"),
     ("Immortalis-G715", "mali-g715-mc11", "exact"),
-    ("Mali-G78", "mali-g77mp11", "family"),
-    ("Mali-400 MP", None, "family"),
-    ("PowerVR Rogue GE8320", "powervr-ge8320", "exact"),
+    ("Mali-G510", "mali-g57mc2", "family"),
+    ("Mali-G310", "mali-g31mp2", "family"),
+    ("Mali-400 MP", "mali-utgard", "rule"),
     ("PowerVR Rogue G6200", "powervr-g6200", "exact"),
-    ("PowerVR Rogue G6430", "powervr-g6430", "exact"),
+    ("PowerVR Rogue IMG8322", "powervr-ge8322", "rule"),
+    ("Imagination Technologies PowerVR Rogue GM9446", "powervr-ge8322", "family"),
     ("PowerVR SGX 544MP", "powervr-sgx544mp3", "exact"),
-    ("PowerVR SGX 543", "powervr-sgx543mp3", "exact"),
-    ("PowerVR Rogue GE8100", None, "family"),
-    ("Imagination Technologies PowerVR Rogue GM9446", None, "family"),
+    ("PowerVR SGX 540", "powervr-sgx", "rule"),
     ("Apple A7 GPU", "powervr-g6430", "exact"),
-    ("Apple A8 GPU", "powervr-gx6450", "exact"),
-    ("Apple A8X GPU", "powervr-gxa6850", "exact"),
-    ("Apple A9 GPU", "powervr-gt7600", "exact"),
     ("Apple A9X GPU", "apple-a9x", "exact"),
-    ("Apple A10 GPU", "apple-a10", "exact"),
-    ("Apple A10X GPU", "apple-a10x", "exact"),
-    ("Apple A11 GPU", "apple-a11", "exact"),
-    ("Apple A12 GPU", "apple-a12", "exact"),
-    ("Apple A13 GPU", "apple-a13", "exact"),
-    ("Apple A14 GPU", "apple-a14", "exact"),
     ("Apple A15 GPU", "apple-a15-4core", "family"),
-    ("Apple A16 GPU", "apple-a16", "exact"),
     ("Apple A17 Pro GPU", "apple-a16", "family"),
+    ("Apple A12X GPU", "apple-a12", "family"),
     ("NVIDIA Tegra X1", "tegra-x1", "exact"),
-    ("NVIDIA Tegra K1", "tegra-k1", "exact"),
     ("NVIDIA Tegra 4", "tegra-4", "exact"),
-    ("NVIDIA Tegra", None, "family"),
-    ("NVIDIA Tegra 3", None, "family"),
-    ("Adreno", "adreno-302", "family"),
+    ("NVIDIA Tegra 3", "tegra-2-3", "rule"),
+    ("Samsung Xclipse 920", "xclipse-920", "exact"),
+    ("ANGLE (Samsung Xclipse 920) on Vulkan 1.1.179", "xclipse-920", "exact"),
+    ("adreno-530", "adreno-530", "exact"),  # a profile id names its profile
+    ("apple-a15-5core", "apple-a15-5core", "exact"),
+    ("Adreno", "generic-gles3-low", "default"),  # a family without a model: cannot tell
+    ("NVIDIA Tegra", "generic-gles3-low", "default"),
     ("", "generic-gles3-low", "default"),
     ("   ", "generic-gles3-low", "default"),
     ("llvmpipe (LLVM 15.0.6, 256 bits)", "generic-gles3-low", "default"),
     ("ANGLE (Intel, Intel(R) UHD Graphics 620 Direct3D11 vs_5_0 ps_5_0)", "generic-gles3-low", "default"),
-    ("Mesa DRI Intel(R) HD Graphics 4000 (IVB GT2)", "generic-gles3-low", "default"),
     ("\x00\xff\ufffd garbage \u2603", "generic-gles3-low", "default"),
-    ("NULL", "generic-gles3-low", "default"),
     ("GeForce GTX 1080/PCIe/SSE2", "generic-gles3-low", "default"),
 ]
-
-
-def test_table_is_large() -> None:
-    assert len(CASES) >= 40
-    assert sum(1 for _, _, k in CASES if k == "default") >= 5
+UNSUPPORTED = {"adreno-2xx", "mali-utgard", "powervr-sgx", "tegra-2-3", "powervr-sgx544mp3",
+               "tegra-4", "powervr-sgx543mp3"}
 
 
 @pytest.mark.parametrize(("text", "profile", "kind"), CASES)
-def test_match(text: str, profile: str | None, kind: str) -> None:
+def test_match(text: str, profile: str, kind: str) -> None:
     m = match(text)
-    assert m.kind == kind, (text, m.profile.id, m.kind)
-    if profile is not None:
-        assert m.profile.id == profile
-    if kind == "family" and profile is None:
-        family = parse(text)
-        assert family is not None
-        assert m.profile.family in (family.family, "apple", "powervr")
+    assert (m.profile_id, m.kind) == (profile, kind), m.via
+    assert m.via
+    assert m.supported == (profile not in UNSUPPORTED)
+    if not m.supported:
+        assert m.reason and "OpenGL ES 2.0" in m.reason and m.settings_profile == ""
 
 
 @pytest.mark.parametrize("junk", [None, 12345, 3.5, b"Adreno (TM) 530", ["Adreno"], {"a": 1}])
 def test_non_strings_get_the_default(junk: object) -> None:
     m = match(junk)
-    assert m.kind == "default"
-    assert m.profile.id == "generic-gles3-low"
+    assert (m.kind, m.profile_id) == ("default", "generic-gles3-low")
 
 
 def test_huge_input_is_bounded() -> None:
-    m = match("Adreno (TM) 530 " + "x" * 100_000)
-    assert m.profile.id == "adreno-530"
+    assert match("Adreno (TM) 530 " + "x" * 100_000).profile_id == "adreno-530"
 
 
-def test_every_profile_matches_its_own_strings_exactly_or_by_family() -> None:
+def test_device_model_picks_the_configuration() -> None:
+    assert match("Mali-G71", "Samsung Galaxy S8 (Exynos 8895)").profile_id == "mali-g71mp20"
+    assert match("Mali-G71", "Huawei Mate 9").profile_id == "mali-g71mp8"
+    m = match("Mali-G71", "SM-X000")
+    assert (m.kind, m.profile_id) == ("family", "mali-g71mp2")
+
+
+def test_scaled_profiles_scale_the_cores_and_keep_the_memory() -> None:
+    m = match("Mali-G76 MC6")
+    assert m.kind == "scaled" and m.profile is not None
+    sib = get_profile("mali-g76mc4")
+    assert m.profile.core_count == 6
+    assert m.profile.fp32_gflops.value == pytest.approx(sib.fp32_gflops.value * 1.5, rel=1e-3)
+    assert m.profile.bandwidth_gbs.value == sib.bandwidth_gbs.value
+    assert "mali-g76mc4" in m.via
+    # the settings it gets are never those of a stronger GPU: here its sibling's (weaker)
+    assert m.settings_profile == "mali-g76mc4"
+    down = match("Mali-G615 MC2")  # scaled down from the MC6: the MC6's settings would be too strong
+    assert down.settings_profile != "mali-g615mc6"
+    assert strength(get_profile(down.settings_profile)) <= strength(down.profile)  # type: ignore[arg-type]
+
+
+def test_every_profile_string_is_exact_or_its_configurations_weakest() -> None:
     for p in load_profiles():
         for s in p.renderer_strings:
             m = match(s)
             assert m.kind in ("exact", "family"), s
             if m.kind == "exact":
-                assert m.profile.id == p.id, (s, m.profile.id)
+                assert m.profile_id == p.id, (s, m.profile_id)
+            else:
+                assert strength(m.profile) <= strength(p)  # type: ignore[arg-type]
+            assert match(s, p.device.name).profile_id == p.id  # the device model decides
 
 
-def test_family_fallback_is_conservative_for_ambiguous_models() -> None:
-    # several configurations of one model: the weakest by FP32 GFLOPS
-    m = match("Mali-G71")
-    same = [p for p in load_profiles() if "Mali-G71" in p.renderer_strings]
-    assert len(same) >= 2
-    assert m.profile.fp32_gflops.value == min(p.fp32_gflops.value for p in same)
+def test_the_corpus_is_large_and_real() -> None:
+    strings = corpus()
+    assert len(strings) >= 150
+    assert len(set(strings)) == len(strings)
+    kinds = {match(s).kind for s in strings}
+    assert kinds == {"exact", "rule", "family", "scaled", "default"}
+    assert sum(1 for s in strings if not match(s).supported) >= 10
+
+
+def _family_checks(text: str, m: object, index: object = None) -> None:
+    key = parse(text)
+    assert key is not None and key.model
+    pick = m.profile  # type: ignore[attr-defined]
+    assert pick is not None and pick.supported, text
+    pkey = parse(pick.renderer_strings[0])
+    assert pkey is not None
+    if key.family == "adreno":  # never across a generation upward
+        assert pkey.gen <= key.gen, (text, pick.id)
+    if key.family == "powervr":  # Rogue never falls to SGX
+        assert pick.series != "powervr-sgx", (text, pick.id)
+    # no stronger than any profiled model of its family numbered above the string
+    from device_profiles.matching import _above, _index
+
+    idx = index if index is not None else _index()
+    above = [p for k, p in idx.keys if k.family == key.family and p.supported and _above(key, k)]  # type: ignore[attr-defined]
+    assert all(strength(pick) <= strength(p) for p in above), (text, pick.id)
+
+
+def test_family_fallback_on_the_corpus_is_never_stronger_than_the_numbering_allows() -> None:
+    from device_profiles.matching import _index
+
+    profiled = {(k.family, k.model) for k, _ in _index().keys}
+    fam = [(s, match(s)) for s in corpus() if match(s).kind == "family"
+           and (parse(s).family, parse(s).model) not in profiled]  # type: ignore[union-attr]
+    assert len(fam) >= 20
+    for s, m in fam:
+        _family_checks(s, m)
+
+
+# Held out, these profiles fall to a slightly stronger neighbour: the numbering inverts there
+# (data, not logic: two 1-2-entry medians, clocks below the neighbour's, a 2023 entry part below a
+# 2017 mid-range one). The list is exact: any new inversion fails the test.
+KNOWN_INVERSIONS = {
+    "adreno-702": "7xx entry part, weaker than the 5xx mid-range parts numbered below it",
+    "mali-t860mp2": "546 MHz MP2 against the T830 MP1 at 1000 MHz",
+    "adreno-612": "anchored on 2 entries, below the 610's single entry",
+    "adreno-306": "400 MHz against the 305's 450 MHz",
+    "powervr-ge8322": "550 MHz against the GE8320's 650 MHz",
+    "adreno-642l": "the 640 (a flagship) is numbered below it",
+    "powervr-g6430": "the GX6250 is numbered below it",
+}
+
+
+def test_held_out_profiles_fall_to_a_neighbour_that_is_not_stronger() -> None:
+    """Remove each GPU model from the profiles and resolve its own string: the answer must not be
+    stronger than the removed GPU, except where the numbering itself inverts (listed)."""
+    profiles = load_profiles()
+    stronger: dict[str, float] = {}
+    held = 0
+    for p in profiles:
+        if p.id == "generic-gles3-low" or not p.supported:
+            continue
+        for s in p.renderer_strings:
+            key = parse(s)
+            assert key is not None
+            rest = tuple(q for q in profiles if not any(
+                (k.family, k.model) == (key.family, key.model)
+                for k in (parse(t) for t in q.renderer_strings) if k is not None))
+            m = match(s, index=build_index(rest))
+            held += 1
+            assert m.supported and m.profile is not None
+            if m.kind == "family":  # the logic holds against the reduced set too
+                _family_checks(s, m, build_index(rest))
+            ratio = strength(m.profile) / strength(p)
+            if ratio > 1.0:
+                stronger[p.id] = ratio
+    assert held >= 100
+    assert set(stronger) == set(KNOWN_INVERSIONS), stronger
+    assert max(stronger.values()) < 2.0
+
+
+def test_entry_points_agree_on_the_corpus_cli_and_simulator() -> None:
+    """`fidelity devices --match-file` (a real process) and the simulator's resolver give the
+    in-process answer for every string; the simulator refuses unsupported and unknown GPUs."""
+    from simulator.cli import UsageError, resolve_device
+
+    strings = corpus()
+    r = subprocess.run([FIDELITY, "devices", "--match-file", str(CORPUS), "--json"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    cli = json.loads(r.stdout)
+    assert [c["input"] for c in cli] == strings
+    for s, c in zip(strings, cli, strict=True):
+        m = match(s)
+        assert c == m.as_dict(), s
+        if m.kind == "default" or not m.supported:
+            with pytest.raises(UsageError):
+                resolve_device(s)
+        else:
+            assert resolve_device(s).id == m.profile_id, s
+
+
+def test_simulator_refuses_an_unsupported_gpu_with_a_clear_message() -> None:
+    for device in ("Mali-400 MP", "tegra-4", "PowerVR SGX 543"):
+        r = subprocess.run([FIDELITY, "simulate", "--device", device, "--minutes", "1"],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2, device
+        assert "unsupported GPU" in r.stderr and "OpenGL ES 2.0" in r.stderr
+        assert "Traceback" not in r.stderr

@@ -38,9 +38,13 @@ def test_health_and_openapi(server: Server) -> None:
     ("gpu", "profile", "kind"),
     [
         ("Adreno (TM) 530", "adreno-530", "exact"),
-        ("Adreno (TM) 950", "adreno-740", "family"),
-        ("Adreno (TM) 618", "adreno-540", "family"),
-        ("Mali-G78", "mali-g77mp11", "family"),
+        ("Adreno (TM) 950", "adreno-830", "family"),
+        ("Adreno (TM) 618", "adreno-618", "exact"),
+        ("Adreno (TM) 725", "adreno-702", "family"),
+        ("ANGLE (Qualcomm, Adreno (TM) 640, OpenGL ES 3.2)", "adreno-640", "exact"),
+        ("PowerVR Rogue GE8322", "powervr-ge8322", "exact"),
+        ("Mali-G78", "mali-g78mp14", "exact"),
+        ("Mali-G76 MC6", "mali-g76-mc6-scaled", "scaled"),
         ("llvmpipe (LLVM 15.0.6, 256 bits)", "generic-gles3-low", "default"),
         ("'; DROP TABLE session_reports; --", "generic-gles3-low", "default"),
     ],
@@ -54,6 +58,62 @@ def test_settings_for_known_unknown_and_junk_gpus(server: Server, gpu: str, prof
     assert body["tier"] in {"very-low", "low", "medium", "high", "ultra"}
     assert body["target_fps"] in (30, 60) and body["settings_version"] >= 1
     assert "render_scale" in body["knobs"] and "shadow_map" in body["knobs"]
+
+
+def test_gles2_gpus_are_answered_unsupported_with_a_reason(server: Server) -> None:
+    for gpu, profile in (("Mali-400 MP", "mali-utgard"), ("PowerVR SGX 544MP", "powervr-sgx544mp3"),
+                         ("NVIDIA Tegra 4", "tegra-4"), ("Adreno (TM) 205", "adreno-2xx")):
+        r = httpx.get(f"{server.url}/v1/settings", params={"gpu": gpu})
+        assert r.status_code == 200
+        body = r.json()
+        assert body["supported"] is False and body["profile"] == profile
+        assert "OpenGL ES 2.0" in body["reason"]
+        assert body["tier"] is None and body["knobs"] == {} and body["target_fps"] is None
+        assert body["source"] == "unsupported"
+    ok = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 306"}).json()
+    assert ok["supported"] is True and ok["reason"] is None and ok["tier"]
+    # the field is part of the documented contract
+    spec = httpx.get(f"{server.url}/openapi.json").json()
+    props = spec["components"]["schemas"]["SettingsOut"]["properties"]
+    assert "OpenGL ES 2.0" in props["supported"]["description"] and "reason" in props
+    # an admin cannot pin settings on a GPU that cannot run the game
+    r = httpx.put(f"{server.url}/v1/admin/gpus/tegra-4/settings", headers=ADMIN,
+                  json={"tier": "low", "target_fps": 30})
+    assert r.status_code == 422 and "unsupported" in r.json()["detail"]
+
+
+def test_a_scaled_gpu_gets_settings_of_a_gpu_no_stronger(server: Server) -> None:
+    from device_profiles import get_profile, match
+    from device_profiles.matching import strength
+
+    for gpu in ("Mali-G76 MC6", "Mali-G615 MC2", "Mali-G52 MP6"):
+        body = httpx.get(f"{server.url}/v1/settings", params={"gpu": gpu}).json()
+        m = match(gpu)
+        assert (body["profile"], body["match"]) == (m.profile_id, "scaled")
+        proxy = httpx.get(f"{server.url}/v1/settings", params={"gpu": m.settings_profile}).json()
+        assert body["tier"] == proxy["tier"] and body["settings_version"] == proxy["settings_version"]
+        assert strength(get_profile(m.settings_profile)) <= strength(m.profile)  # type: ignore[arg-type]
+
+
+def test_settings_endpoint_agrees_with_the_resolver_on_the_corpus(server: Server) -> None:
+    """Every string of the corpus through the real server: the answer the CLI and the simulator
+    give (tests/test_matching.py checks those against the same in-process resolver)."""
+    from device_profiles import match
+
+    from .test_matching import corpus
+
+    strings = corpus()
+    assert len(strings) >= 150
+    with httpx.Client(base_url=server.url, timeout=30) as client:
+        for gpu in strings:
+            body = client.get("/v1/settings", params={"gpu": gpu}).json()
+            m = match(gpu)
+            assert (body["profile"], body["match"], body["via"], body["supported"]) == \
+                (m.profile_id, m.kind, m.via, m.supported), gpu
+            if m.supported:
+                assert body["tier"] in {"very-low", "low", "medium", "high", "ultra"}, gpu
+            else:
+                assert body["reason"] == m.reason
 
 
 def test_device_model_picks_the_configuration(server: Server) -> None:
@@ -153,7 +213,8 @@ def test_sql_looking_gpu_strings_are_just_strings(server: Server) -> None:
         assert c.execute(text("SELECT count(*) FROM gpu_settings")).scalar_one() > 40
         stored = c.execute(select(SessionReport.gpu, SessionReport.profile_id)).one()
     engine.dispose()
-    assert stored.gpu == nasty and stored.profile_id == "adreno-302"  # family fallback
+    # "adreno" without a model: the conservative default (the old resolver guessed the Adreno 302)
+    assert stored.gpu == nasty and stored.profile_id == "generic-gles3-low"
 
 
 def test_overrides_pin_and_unpin(server: Server) -> None:

@@ -92,7 +92,17 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     assert "server stopped" in r.stdout and "mis-seeded on purpose" in r.stdout
     dash = json.loads((tmp_path / "dashboard.json").read_text())
-    assert dash["totals"]["sessions"] == 2 * 2 * 51
+    # every GPU that can run the game, and the installs with an unknown GPU (the default profile)
+    from device_profiles import load_profiles
+
+    gpus = sum(1 for p in load_profiles() if p.supported)
+    assert gpus >= 95
+    assert dash["totals"]["sessions"] == 2 * 2 * gpus
+    # the new fleet spreads over the ladder: in the table, GPUs on every tier
+    table = r.stdout.split("4. per GPU and round")[1].split("5. dashboard")[0]
+    served = {cell.split()[0] for line in table.splitlines()[3:]
+              for cell in line.split("|")[1:] if cell.strip()}
+    assert served == {"very-low", "low", "medium", "high", "ultra"}, served
 
 
 def test_serve_says_how_to_enable_ingest(tmp_path: Path) -> None:
