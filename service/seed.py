@@ -27,8 +27,9 @@ class Seed:
 
 def simulate_seeds(minutes: float = 20.0, seed: int = 0, workload: str = DEFAULT_GAME) -> list[Seed]:
     """`workload`: the game the sessions play (the default game, or a workload file such as a
-    fit's); its tier names must be the service's (a fit keeps its base's)."""
-    profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
+    fit's); its tier names must be the service's (a fit keeps its base's). OpenGL ES 2.0-only GPUs
+    get no settings: the endpoint answers "supported": false for them."""
+    profiles = [p for p in load_profiles() if p.id != DEFAULT_ID and p.supported]
     cfg = RunConfig(governor="fidelity", minutes=minutes, seed=seed, workload=workload)
     out = []
     for r in simulate_many(profiles, cfg):
