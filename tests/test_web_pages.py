@@ -29,8 +29,8 @@ from .servers import ADMIN_TOKEN, API_KEY, FIDELITY, Server, base_env, seed_data
 
 DASH_TOKEN = "dash-token-0123456789"
 VENDOR = {p.id: p.vendor for p in load_profiles()}
-# (profile, sessions, FPS as a share of the target): adreno-330 misses and is stepped down
-PLAYED = [("adreno-530", 8, (0.99, 1.03)), ("adreno-330", 8, (0.6, 0.9)), ("apple-a13", 6, (0.98, 1.02)),
+# (profile, sessions, FPS as a share of the target): adreno-540 (seeded medium) misses and is stepped down
+PLAYED = [("adreno-530", 8, (0.99, 1.03)), ("adreno-540", 8, (0.6, 0.9)), ("apple-a13", 6, (0.98, 1.02)),
           ("mali-g71mp8", 8, (0.95, 1.01)), ("powervr-ge8320", 5, (0.9, 1.02)), ("tegra-k1", 4, (0.99, 1.0))]
 OVERRIDDEN = "mali-g71mp8"
 
@@ -181,7 +181,7 @@ def test_fleet_numbers_are_the_json(site: tuple[Server, dict], open_page: Callab
     badges = page.eval_on_selector_all("#fleet tbody tr", """rows => Object.fromEntries(rows.map(r =>
         [r.dataset.profile, [...r.querySelectorAll('.badge')].map(b => b.className.split('-').pop())]))""")
     assert "override" in badges[OVERRIDDEN]
-    assert "changed" in badges["adreno-330"]  # the policy stepped it down
+    assert "changed" in badges["adreno-540"]  # the policy stepped it down
     _shot(page, tmp_path / "fleet.png")
 
 
@@ -222,12 +222,13 @@ def test_fleet_sorts_and_filters_in_place_by_mouse_and_keyboard(site: tuple[Serv
     tab_to("f-tier")
     while page.eval_on_selector("#f-tier", "s => s.value") != "low":
         page.keyboard.press("ArrowDown")
-    assert _visible(page) == [g["profile"] for g in doc["gpus"] if VENDOR[g["profile"]] == "Arm"
-                              and g["tier"] == "low"] == [OVERRIDDEN]
+    arm_low = [g["profile"] for g in doc["gpus"] if VENDOR[g["profile"]] == "Arm" and g["tier"] == "low"]
+    assert OVERRIDDEN in arm_low and len(arm_low) < len(arm)  # the second filter narrows the first
+    assert sorted(_visible(page)) == sorted(arm_low)
     assert parse_qs(urlparse(page.url).query) == {"vendor": ["Arm"], "tier": ["low"]}
     assert page.evaluate("window.notReloaded") is True
     page.reload()  # the address bar holds the filters: the server applies them
-    assert _visible(page) == [OVERRIDDEN]
+    assert sorted(_visible(page)) == sorted(arm_low)
 
 
 def test_fleet_without_javascript(site: tuple[Server, dict], open_page: Callable[..., Any]) -> None:
@@ -260,7 +261,7 @@ def test_gpu_page_is_the_json(site: tuple[Server, dict], open_page: Callable[...
     page.locator(f'#fleet a[href="/dashboard/gpus/{OVERRIDDEN}"]').focus()
     with page.expect_navigation():
         page.keyboard.press("Enter")
-    for profile in (OVERRIDDEN, "adreno-330"):
+    for profile in (OVERRIDDEN, "adreno-540"):
         if profile != OVERRIDDEN:
             page.goto(f"{srv.url}/dashboard/gpus/{profile}")
         g = next(x for x in doc["gpus"] if x["profile"] == profile)

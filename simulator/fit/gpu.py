@@ -10,7 +10,9 @@ from device_profiles import load_profiles, match
 from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID
 
-ACCEPTED = frozenset({"exact"})  # the resolver's match kinds that name the GPU itself
+# the resolver's match kinds that name the GPU itself: the string, an ordered rule for that GPU, or
+# a sibling configuration of the same GPU scaled by its core count (never a family neighbour)
+ACCEPTED = frozenset({"exact", "rule", "scaled"})
 
 
 @dataclass(frozen=True)
@@ -20,8 +22,9 @@ class Resolved:
 
 
 def fleet_profiles() -> list[GpuProfile]:
-    """The profiles the fleet report predicts (every GPU but the conservative default)."""
-    return [p for p in load_profiles() if p.id != DEFAULT_ID]
+    """The profiles the fleet report predicts: every GPU that can run an ES 3.0 game, without the
+    conservative default."""
+    return [p for p in load_profiles() if p.id != DEFAULT_ID and p.supported]
 
 
 def resolve_gpu(text: str) -> Resolved:
@@ -31,6 +34,8 @@ def resolve_gpu(text: str) -> Resolved:
             return Resolved(p, "id")
     m = match(text)
     if m.kind in ACCEPTED and m.profile is not None and m.profile.id != DEFAULT_ID:
+        if not m.supported:
+            return Resolved(None, f"unsupported GPU ({m.reason})")
         return Resolved(m.profile, m.kind)
     got = m.profile.id if m.profile is not None else "none"
     return Resolved(None, f"no profile of this GPU (the resolver gives {got}, a {m.kind} match)")
