@@ -49,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     vfx_cli.register(sub)
     crowd_cli.register(skin_cli.register(sub))
     stats_cli.register(sub)
+    client_cli.register(sub)
     return parser
 
 

@@ -117,8 +117,11 @@ class ArenaRenderer:
     """Renders the arena for one tier at one output size. Owns its GL objects; call release()."""
 
     def __init__(self, ctx: moderngl.Context, tier: Tier, size: tuple[int, int], *, arena: Arena | None = None,
-                 shading_ggx: bool = False, light_culling: bool = True, unit_model: str | None = None) -> None:
+                 shading_ggx: bool = False, light_culling: bool = True, unit_model: str | None = None,
+                 anisotropy: float = 4.0) -> None:
         self.ctx, self.tier, self.arena = ctx, tier, arena or load_arena()
+        # material textures' anisotropic filtering; a driver workaround may lower it (client/play.py)
+        self.anisotropy = anisotropy
         self.size = check_size(size)
         self.shading_ggx = shading_ggx
         # light_culling=False sets every tile's mask to all lights: the reference the culling must match
@@ -209,7 +212,7 @@ class ArenaRenderer:
         tex = self._keep(self.ctx.texture((w, h), 4, rgba.tobytes(), internal_format=fmt))
         tex.build_mipmaps()
         tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
-        tex.anisotropy = 4.0
+        tex.anisotropy = self.anisotropy
         return tex
 
     def _build_textures(self) -> None:

@@ -68,8 +68,10 @@ class SessionReportIn(BaseModel):
     avg_fps: float = Field(ge=0, le=1000)
     target_fps: int = Field(gt=0, le=240)
     frame_time_histogram: Histogram
-    battery_start_pct: float = Field(ge=0, le=100)
-    battery_end_pct: float = Field(ge=0, le=100)
+    # null battery levels (both, never one) mean "unknown": no battery (a desktop, a CI runner) or
+    # an OS that does not say. Such a session counts toward FPS and never toward battery drain.
+    battery_start_pct: float | None = Field(ge=0, le=100, description="null: unknown (no battery)")
+    battery_end_pct: float | None = Field(ge=0, le=100, description="null: unknown (no battery)")
     charging: bool
     thermal: list[ThermalSample] = Field(default_factory=list, max_length=10000)
     # optional extras
@@ -81,10 +83,20 @@ class SessionReportIn(BaseModel):
 
     @field_validator("avg_fps", "duration_s", "battery_start_pct", "battery_end_pct")
     @classmethod
-    def _finite(cls, v: float) -> float:
-        if not math.isfinite(v):
+    def _finite(cls, v: float | None) -> float | None:
+        if v is not None and not math.isfinite(v):
             raise ValueError("must be finite")
         return v
+
+    @model_validator(mode="after")
+    def _battery_both_or_neither(self) -> SessionReportIn:
+        if (self.battery_start_pct is None) != (self.battery_end_pct is None):
+            raise ValueError("battery_start_pct and battery_end_pct are both known or both null")
+        return self
+
+    @property
+    def battery_known(self) -> bool:
+        return self.battery_start_pct is not None
 
     @field_validator("gpu", "device_model", "tier", "final_tier", "os", "app_version")
     @classmethod

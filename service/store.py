@@ -99,9 +99,9 @@ def set_override(s: Session, profile_id: str, tier: str | None, target_fps: int 
 
 
 def _drain(r: SessionReportIn) -> float | None:
-    if r.charging:
+    if r.charging or not r.battery_known:  # no drain to learn from: the policy skips None
         return None
-    return max(r.battery_start_pct - r.battery_end_pct, 0.0) * 3600.0 / r.duration_s
+    return max(r.battery_start_pct - r.battery_end_pct, 0.0) * 3600.0 / r.duration_s  # type: ignore[operator]
 
 
 def ingest(

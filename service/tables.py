@@ -52,8 +52,8 @@ class SessionReport(Base):
     avg_fps: Mapped[float] = mapped_column(Float)
     target_fps: Mapped[int] = mapped_column(Integer)
     histogram: Mapped[dict] = mapped_column(JSON)
-    battery_start_pct: Mapped[float] = mapped_column(Float)
-    battery_end_pct: Mapped[float] = mapped_column(Float)
+    battery_start_pct: Mapped[float | None] = mapped_column(Float, nullable=True)  # null: unknown
+    battery_end_pct: Mapped[float | None] = mapped_column(Float, nullable=True)
     charging: Mapped[bool] = mapped_column(Boolean)
     thermal: Mapped[list] = mapped_column(JSON)
     final_tier: Mapped[str | None] = mapped_column(String(32), nullable=True)

@@ -5,6 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar, NamedTuple
 
+from simulator.governors.stability import DEFAULT as DEFAULT_STABILITY
+from simulator.governors.stability import StabilityRule
+
 REGISTRY: dict[str, type[Governor]] = {}
 CONTROL_TICK_S = 1.0  # the engine calls `step` once per control tick
 
@@ -48,6 +51,8 @@ class GovernorContext:
     tier: int | None = None  # the tier for fixed governors (default: top)
     target_fps: int = 30  # target of governors that do not choose one
     prior: Prior | None = None
+    # the stability test's constants; only a live run on a short clock (`fidelity play`) changes them
+    stability: StabilityRule = DEFAULT_STABILITY
 
     @property
     def top(self) -> int:

@@ -155,8 +155,9 @@ class Fidelity(Governor):
             same = [f for f, k in zip(self.probes, self.probe_tier, strict=True) if k == self.tier]
             series = [v for v in same for _ in range(int(PROBE_EVERY_S))]  # one value per second
             waited = t_s - self.stabilize_from
-            if waited >= stability.MAX_WAIT_S or (
-                stability.is_stable(series, waited) and self._headroom_settled()
+            rule = self.ctx.stability
+            if waited >= rule.max_wait_s or (
+                stability.is_stable(series, waited, rule) and self._headroom_settled()
             ):
                 self.stable_fps = sum(same[-3:]) / len(same[-3:])
                 self.stable_tier = self.tier
@@ -189,9 +190,11 @@ class Fidelity(Governor):
         self.next_probe = t_s + self.up_probe_every
 
     def _headroom_settled(self) -> bool:
-        if len(self.headroom_s) < stability.WINDOW_S:
+        rule = self.ctx.stability
+        if len(self.headroom_s) < rule.window_s:
             return False
-        return stability.slope_per_min(self.headroom_s) < HEADROOM_SLOPE_PER_MIN
+        return (stability.slope_per_min(self.headroom_s, rule.window_s)
+                < HEADROOM_SLOPE_PER_MIN / rule.time_scale)
 
     def _fast_down(self, obs: Observation) -> bool:
         target = self.target_fps

@@ -34,7 +34,7 @@ class Talk(Governor):
 
     def step(self, obs: Observation) -> Decision:
         if self.phase == "stabilize":
-            if self.window.add(obs) and stability.is_stable(self.window.values, obs.t_s):
+            if self.window.add(obs) and stability.is_stable(self.window.values, obs.t_s, self.ctx.stability):
                 self.stable_fps = self.window.mean(30)
                 self.stable_tier = self.tier
                 self.target_fps = choose_target(self.stable_fps, self.ctx.refresh_hz)

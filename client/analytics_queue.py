@@ -1,0 +1,135 @@
+"""`AnalyticsQueue`: session reports on disk first, uploaded later, each stored exactly once.
+
+A report is written to `<dir>/pending/<session_id>.json` (atomically: whole or not at all) before
+any upload is tried, so a crash, a kill or a dead network loses nothing. `flush` uploads what is
+pending in batches and deletes a file only once the service has answered for it: stored now, or
+already stored (the service keys reports on `session_id` and lists duplicates instead of storing
+twice). A crash between the upload and the delete therefore re-sends the same session id, and
+the service stores it once.
+
+What the service refuses (4xx: a report it will never accept) moves to `<dir>/rejected/` with the
+answer beside it, so one bad report cannot block the queue and is still there to look at.
+Transport errors, 5xx and 429 leave the batch pending for the next flush.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+
+from client.state_dir import ID_RE, atomic_write_bytes, atomic_write_json, read_json
+
+BATCH = 100
+RETRYABLE = {429, 500, 502, 503, 504}
+
+
+@dataclass
+class FlushResult:
+    uploaded: list[str] = field(default_factory=list)  # stored by this flush
+    duplicates: list[str] = field(default_factory=list)  # the service had them already
+    rejected: list[str] = field(default_factory=list)  # refused (moved to rejected/)
+    pending: int = 0  # still queued after the flush
+    error: str | None = None  # why the flush stopped early
+
+    @property
+    def delivered(self) -> list[str]:
+        return self.uploaded + self.duplicates
+
+
+class AnalyticsQueue:
+    def __init__(self, directory: Path, base_url: str | None, api_key: str, *, timeout_s: float = 10.0,
+                 batch: int = BATCH, http: httpx.Client | None = None) -> None:
+        self.dir = directory
+        self.pending_dir = directory / "pending"
+        self.rejected_dir = directory / "rejected"
+        self.base_url = base_url.rstrip("/") if base_url else None
+        self.api_key = api_key
+        self.timeout_s = timeout_s
+        self.batch = max(1, batch)
+        self.http = http  # a caller's client (its transport, its event hooks); else one per flush
+
+    def enqueue(self, report: dict) -> Path:
+        """Persist one report; returns its file. The same session id twice keeps the first."""
+        sid = str(report.get("session_id", ""))
+        if not ID_RE.match(sid):
+            raise ValueError(f"session_id {sid!r} is not a valid id")
+        path = self.pending_dir / f"{sid}.json"
+        if not path.exists():
+            atomic_write_json(path, report)
+        return path
+
+    def pending(self) -> list[Path]:
+        if not self.pending_dir.is_dir():
+            return []
+        return sorted(p for p in self.pending_dir.glob("*.json") if not p.name.startswith("."))
+
+    def _reject(self, path: Path, why: str) -> None:
+        self.rejected_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(self.rejected_dir / f"{path.stem}.error.txt", why.encode())
+        path.replace(self.rejected_dir / path.name)
+
+    def flush(self) -> FlushResult:
+        out = FlushResult()
+        files = self.pending()
+        if self.base_url is None:
+            out.pending, out.error = len(files), "no server configured"
+            return out
+        http = self.http or httpx.Client(base_url=self.base_url, timeout=self.timeout_s)
+        try:
+            i = 0
+            while i < len(files):
+                chunk = files[i : i + self.batch]
+                reports = []
+                for p in chunk:
+                    doc = read_json(p)
+                    if isinstance(doc, dict):
+                        reports.append((p, doc))
+                    else:  # an unreadable file cannot have been written by enqueue (atomic)
+                        self._reject(p, "unreadable JSON")
+                        out.rejected.append(p.stem)
+                if not reports:
+                    i += len(chunk)
+                    continue
+                err = self._upload(http, reports, out)
+                if err == "too large" and len(chunk) > 1:
+                    self.batch = max(1, len(chunk) // 2)
+                    continue
+                if err:
+                    out.error = err
+                    break
+                i += len(chunk)
+        finally:
+            if self.http is None:
+                http.close()
+        out.pending = len(self.pending())
+        return out
+
+    def _upload(self, http: httpx.Client, reports: list[tuple[Path, dict]], out: FlushResult) -> str | None:
+        url = f"{self.base_url}/v1/analytics/sessions"
+        try:
+            r = http.post(url, json={"sessions": [d for _, d in reports]}, headers={"X-Api-Key": self.api_key})
+        except httpx.TransportError as exc:
+            return f"{type(exc).__name__}: {exc}"
+        if r.status_code == 200:
+            dups = set(r.json().get("duplicates", []))
+            for p, d in reports:
+                sid = str(d.get("session_id"))
+                (out.duplicates if sid in dups else out.uploaded).append(sid)
+                p.unlink(missing_ok=True)  # answered for: stored now or before
+            return None
+        if r.status_code == 413:
+            return "too large"
+        if r.status_code in RETRYABLE or r.status_code in (401, 403):
+            # a server in trouble, or a key it does not take (yet): keep everything for later
+            return f"HTTP {r.status_code}: {r.text[:200]}"
+        if len(reports) > 1:  # one bad report refuses the batch: find it, send the others
+            for one in reports:
+                if err := self._upload(http, [one], out):
+                    return err
+            return None
+        p, d = reports[0]
+        self._reject(p, f"HTTP {r.status_code}: {r.text[:2000]}")
+        out.rejected.append(str(d.get("session_id")))
+        return None

@@ -1,0 +1,254 @@
+"""`fidelity play`: the arena renderer run as a game, with the talk's algorithm live on real frames.
+
+A session, as a game would run one:
+1. upload the reports earlier sessions left in the queue (a crash or no network last time);
+2. fetch this GPU's settings (GL_RENDERER as the driver reports it), or the offline fallback;
+3. build the renderer at the tier the governor starts from and render continuously, the units
+   moving with session time; each frame's work is timed and, when capped, the loop sleeps to the
+   frame budget (`FrameClock`);
+4. once a second the governor (`talk` or `fidelity`, the simulator's own classes) gets the tick's
+   Observation and decides tier and cap (`LiveGovernor`); a new tier rebuilds the renderer's
+   shader programs there and then, and the player sees that hitch in the frame times;
+5. at the end one session report is written to the queue and the queue is flushed.
+
+There is no display: presentation is the end of the frame's work (`ctx.finish()`) and the refresh
+the governor assumes is 60 Hz, a phone's. There is no thermal headroom signal here either
+(headroom 0, no thermal samples) and, on a machine without a battery, no battery level (null).
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from client.analytics_queue import AnalyticsQueue, FlushResult
+from client.battery import read_battery
+from client.frame_clock import FrameClock, FrameTiming
+from client.live_governor import LiveGovernor, Tick, make_governor
+from client.session_report import build_report, device_model, os_version
+from client.settings_client import Settings, SettingsClient
+from simulator.governors import Prior
+from simulator.governors.stability import StabilityRule
+
+APP_VERSION = "fidelity-play 0.1"
+REFRESH_HZ = 60
+ANISOTROPY = 4.0  # the renderer's default
+# Mesa llvmpipe (22.3 here) spends seconds, up to minutes, on some frames with anisotropic filtering
+# on: deterministic at given scene times and render sizes, in the units pass (the tiny triangles'
+# derivatives), gone with it off (bench/play_ladder.py measures one such frame both ways). A game
+# would ship the same driver workaround.
+LLVMPIPE_ANISOTROPY = 1.0
+
+
+def anisotropy_for(gl_renderer: str) -> float:
+    return LLVMPIPE_ANISOTROPY if "llvmpipe" in gl_renderer.lower() else ANISOTROPY
+
+
+@dataclass(frozen=True)
+class PlayConfig:
+    server: str | None
+    seconds: float
+    size: tuple[int, int]
+    governor: str
+    state_dir: Path
+    api_key: str = ""
+    model: str | None = "unit"
+    stable_window_s: int = 60
+    stable_max_s: float | None = None  # None: the window's scaled 600 s
+    slow_ms: dict[str, float] = field(default_factory=dict)  # tier -> least work per frame (a hook)
+    camera: str = "battle"
+
+
+@dataclass(frozen=True)
+class Switch:
+    t_s: float
+    from_tier: str
+    to_tier: str
+    build_ms: float  # rebuilding the renderer (shader programs, targets) for the new tier
+
+
+@dataclass(frozen=True)
+class Span:
+    """Consecutive control ticks with the same phase, tier and cap."""
+
+    start_s: float
+    end_s: float
+    phase: str
+    tier: str
+    cap_fps: int | None
+    frames: int
+    fps: float
+    work_ms: float
+
+
+@dataclass
+class PlayResult:
+    gl: dict[str, str]
+    anisotropy: float
+    settings: Settings
+    governor: str
+    tier_names: list[str]
+    frames: list[FrameTiming]
+    ticks: list[Tick]
+    switches: list[Switch]
+    phases: list[dict[str, object]]
+    target_fps: int
+    report: dict[str, object]
+    earlier: FlushResult | None
+    flush: FlushResult
+    start_tier: str
+
+    @property
+    def spans(self) -> list[Span]:
+        out: list[Span] = []
+        start = 0.0
+        acc: list[Tick] = []
+        for k in self.ticks:
+            if acc and (acc[-1].phase, acc[-1].tier_before, acc[-1].obs.cap_fps) != \
+                    (k.phase, k.tier_before, k.obs.cap_fps):
+                out.append(self._span(start, acc))
+                start, acc = acc[-1].obs.t_s, []
+            acc.append(k)
+        if acc:
+            out.append(self._span(start, acc))
+        return out
+
+    def _span(self, start: float, ticks: list[Tick]) -> Span:
+        frames = sum(k.obs.frames for k in ticks)
+        ms = sum(k.obs.elapsed_ms for k in ticks)
+        work = sum(k.obs.gpu_ms * k.obs.frames for k in ticks)
+        return Span(start, ticks[-1].obs.t_s, ticks[-1].phase, self.tier_names[ticks[0].tier_before],
+                    ticks[0].obs.cap_fps, frames, frames * 1000.0 / ms if ms else 0.0,
+                    work / frames if frames else 0.0)
+
+    def summary(self) -> dict[str, object]:
+        iv = np.array([f.interval_ms for f in self.frames])
+        work = np.array([f.work_ms for f in self.frames])
+        return {
+            "gl": self.gl,
+            "anisotropy": self.anisotropy,
+            "settings": {"tier": self.settings.tier, "target_fps": self.settings.target_fps,
+                         "settings_version": self.settings.settings_version,
+                         "profile": self.settings.profile, "source": self.settings.source,
+                         "error": self.settings.error},
+            "governor": self.governor,
+            "start_tier": self.start_tier,
+            "final_tier": self.report["final_tier"],
+            "target_fps": self.target_fps,
+            "frames": len(self.frames),
+            "duration_s": self.report["duration_s"],
+            "avg_fps": self.report["avg_fps"],
+            "p50_frame_ms": round(float(np.median(iv)), 2) if iv.size else None,
+            "p99_frame_ms": round(float(np.percentile(iv, 99)), 2) if iv.size else None,
+            "max_frame_ms": round(float(iv.max()), 2) if iv.size else None,
+            "p50_work_ms": round(float(np.median(work)), 2) if work.size else None,
+            "phases": self.phases,
+            "switches": [s.__dict__ for s in self.switches],
+            "timeline": [s.__dict__ | {"fps": round(s.fps, 2), "work_ms": round(s.work_ms, 2),
+                                       "start_s": round(s.start_s, 2), "end_s": round(s.end_s, 2)}
+                         for s in self.spans],
+            "report": self.report,
+            "upload": {"earlier_delivered": len(self.earlier.delivered) if self.earlier else 0,
+                       "delivered": self.flush.delivered, "duplicates": self.flush.duplicates,
+                       "rejected": self.flush.rejected, "pending": self.flush.pending,
+                       "error": self.flush.error},
+        }
+
+
+def _probe_fps(result_gov: object, served_idx: int) -> float | None:
+    """The last uncapped FPS the governor measured at the served tier (the report's probe_fps)."""
+    steps = [s for s in getattr(result_gov, "search", []) if s.tier == served_idx]
+    return float(steps[-1].fps) if steps else None
+
+
+def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
+         log: Callable[[str], None] = lambda _: None) -> PlayResult:
+    from renderer.arena_renderer import ArenaRenderer
+    from renderer.context import describe, shared_context
+    from renderer.tiers import load_tiers
+
+    ctx = shared_context()
+    gl = describe(ctx)
+    tiers = load_tiers().tiers
+    names = [t.name for t in tiers]
+    queue = AnalyticsQueue(cfg.state_dir / "queue", cfg.server, cfg.api_key)
+    earlier = None
+    if cfg.server and queue.pending():
+        earlier = queue.flush()
+        log(f"queue: {len(earlier.delivered)} report(s) of earlier sessions delivered, "
+            f"{earlier.pending} still pending" + (f" ({earlier.error})" if earlier.error else ""))
+    sc = SettingsClient(cfg.server, cfg.state_dir, gl["renderer"], device_model(),
+                        os_version=os_version(), app_version=APP_VERSION)
+    settings = sc.fetch()
+    served = settings.tier
+    if served not in names:  # a tier this build does not have: the most conservative one it has
+        log(f"settings: unknown tier {served!r}, playing {names[0]}")
+        served = names[0]
+    log(f"settings: {served} at {settings.target_fps} FPS (version {settings.settings_version}, "
+        f"{settings.source}{', ' + settings.error if settings.error else ''})")
+    served_idx = names.index(served)
+    rule = StabilityRule.with_window(cfg.stable_window_s)
+    if cfg.stable_max_s is not None:
+        rule = replace(rule, max_wait_s=cfg.stable_max_s)
+    gov = make_governor(cfg.governor, Prior(served_idx, settings.target_fps), REFRESH_HZ, rule)
+    live = LiveGovernor(gov)
+    tier = live.decision.tier
+    aniso = anisotropy_for(gl["renderer"])
+    renderer = ArenaRenderer(ctx, tiers[tier], cfg.size, unit_model=cfg.model, anisotropy=aniso)
+    renderer.render(0.0, cfg.camera, read_back=False)  # the loading screen: first-use compiles
+    start_tier = names[tier]
+    log(f"start: {names[tier]} ({cfg.governor}), {cfg.size[0]}x{cfg.size[1]}, {gl['renderer']}, "
+        f"anisotropy {aniso:g}")
+    battery_start = read_battery()
+    clock = FrameClock()
+    clock.restart()
+    frames: list[FrameTiming] = []
+    switches: list[Switch] = []
+    try:
+        while True:
+            clock.begin()
+            t = clock.now_s()
+            renderer.render(t, cfg.camera, read_back=False)
+            least = cfg.slow_ms.get(names[tier], 0.0)
+            if least:
+                left_ms = least - clock.work_ms()
+                if left_ms > 0:
+                    time.sleep(left_ms / 1e3)
+            f = clock.present(live.decision.cap_fps)
+            frames.append(f)
+            d = live.frame(f)
+            if progress is not None and d is not None:
+                progress(min(f.t_s / cfg.seconds, 1.0), f"{names[tier]} {live.ticks[-1].obs.fps:.1f} FPS")
+            if f.t_s >= cfg.seconds:
+                break
+            if d is not None and d.tier != tier:
+                t0 = time.perf_counter()
+                renderer.release()
+                renderer = ArenaRenderer(ctx, tiers[d.tier], cfg.size, unit_model=cfg.model, anisotropy=aniso)
+                build_ms = (time.perf_counter() - t0) * 1e3
+                switches.append(Switch(round(f.t_s, 3), names[tier], names[d.tier], round(build_ms, 1)))
+                tier = d.tier
+    finally:
+        renderer.release()
+    duration = frames[-1].t_s
+    live.finish(duration)
+    battery_end = read_battery()
+    report = build_report(
+        session_id=uuid.uuid4().hex, install_id=sc.install_id, gpu=gl["renderer"] or "unknown",
+        served_tier=served, settings_version=settings.settings_version,
+        served_target_fps=settings.target_fps, intervals_ms=[f.interval_ms for f in frames],
+        duration_s=duration, final_tier=names[tier], probe_fps=_probe_fps(gov, served_idx),
+        battery_start=battery_start, battery_end=battery_end, app_version=APP_VERSION)
+    queue.enqueue(report)
+    flushed = queue.flush()
+    phases = [{"name": p.name, "start_s": round(p.start_s, 2), "end_s": round(p.end_s or duration, 2)}
+              for p in gov.phases]
+    return PlayResult(gl=gl, anisotropy=aniso, settings=settings, governor=cfg.governor, tier_names=names,
+                      frames=frames, ticks=live.ticks, switches=switches, phases=phases,
+                      target_fps=gov.target_fps, report=report, earlier=earlier, flush=flushed,
+                      start_tier=start_tier)

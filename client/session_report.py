@@ -1,0 +1,66 @@
+"""The session report a game posts at the end of a session (the service's SessionReportIn, built
+here from what the game measured; the HTTP API is the contract, nothing of the service imported).
+
+Battery: `battery_start_pct` and `battery_end_pct` are null when the device has no battery or does
+not say (`client.battery`); `charging` is then false. The service counts such a session toward
+FPS and never toward battery drain.
+"""
+
+from __future__ import annotations
+
+import platform
+from collections.abc import Sequence
+
+import numpy as np
+
+from client.battery import BatteryReading
+
+# frame-time bucket lower bounds, ms (Android Performance Tuner style: fine around the budgets)
+HIST_EDGES_MS = (0.0, 8.33, 12.5, 16.67, 20.0, 25.0, 33.33, 40.0, 50.0, 66.67, 100.0, 200.0)
+
+
+def histogram(intervals_ms: Sequence[float] | np.ndarray) -> dict[str, list]:
+    """Counts of frame intervals per bucket (the last bucket is open)."""
+    x = np.asarray(intervals_ms, dtype=float)
+    idx = np.searchsorted(np.asarray(HIST_EDGES_MS), x, side="right") - 1
+    counts = np.bincount(np.clip(idx, 0, len(HIST_EDGES_MS) - 1), minlength=len(HIST_EDGES_MS))
+    return {"edges_ms": list(HIST_EDGES_MS), "counts": [int(c) for c in counts]}
+
+
+def device_model() -> str:
+    """What a desktop can say about itself without identifying it: OS and architecture."""
+    return f"{platform.system()} {platform.machine()}"[:128]
+
+
+def os_version() -> str:
+    return f"{platform.system()} {platform.release()}"[:64]
+
+
+def build_report(
+    *, session_id: str, install_id: str, gpu: str, served_tier: str, settings_version: int,
+    served_target_fps: int, intervals_ms: Sequence[float] | np.ndarray, duration_s: float,
+    final_tier: str, probe_fps: float | None, battery_start: BatteryReading | None,
+    battery_end: BatteryReading | None, app_version: str, thermal: list[dict] | None = None,
+) -> dict[str, object]:
+    frames = len(intervals_ms)
+    known = battery_start is not None and battery_end is not None
+    return {
+        "session_id": session_id,
+        "install_id": install_id,
+        "gpu": gpu[:256],
+        "device_model": device_model(),
+        "tier": served_tier,
+        "settings_version": settings_version,
+        "duration_s": round(duration_s, 3),
+        "avg_fps": round(min(frames / duration_s, 1000.0), 3) if duration_s > 0 else 0.0,
+        "target_fps": served_target_fps,
+        "frame_time_histogram": histogram(intervals_ms),
+        "battery_start_pct": battery_start.percent if known else None,  # type: ignore[union-attr]
+        "battery_end_pct": battery_end.percent if known else None,  # type: ignore[union-attr]
+        "charging": bool(known and (battery_start.charging or battery_end.charging)),  # type: ignore[union-attr]
+        "thermal": thermal or [],
+        "final_tier": final_tier,
+        "probe_fps": None if probe_fps is None else round(min(probe_fps, 1000.0), 2),
+        "os": os_version(),
+        "app_version": app_version[:64],
+    }

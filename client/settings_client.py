@@ -1,0 +1,191 @@
+"""`SettingsClient`: the settings a game asks the service for at every start.
+
+- One GET /v1/settings (gpu = GL_RENDERER, device_model) with If-None-Match: a 304 costs a few
+  bytes and keeps the cached body.
+- The last answer is cached on disk with its ETag; within `min_interval_s` of it no request is
+  made at all (a game restarted ten times in a minute asks once).
+- Each attempt has a timeout; transport errors, 5xx and 429 are retried up to `max_attempts` times
+  with exponential back-off and equal jitter (half the step fixed, half random, so a fleet that
+  lost the server together does not come back together), at least any Retry-After.
+- After a failed fetch the back-off carries over to later starts (`retry_at` in the cache): a
+  game started while the service is down falls back at once instead of waiting again.
+- Offline fallback: the last settings this install received, else the bundled defaults
+  (`client/data/default_settings.json`, the lowest tier: never more than the weakest GPU gets).
+
+Clock, sleep, RNG and HTTP transport are injectable, so back-off timing is testable.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import httpx
+
+from client.state_dir import atomic_write_json, install_id, read_json
+
+BUNDLED_FILE = Path(__file__).with_name("data") / "default_settings.json"
+CACHE_FILE = "settings.json"
+RETRYABLE = {429, 500, 502, 503, 504}
+
+Source = Literal["server", "not-modified", "cache", "last-known", "bundled"]
+
+
+@dataclass(frozen=True)
+class Settings:
+    tier: str
+    target_fps: int
+    settings_version: int
+    knobs: dict[str, Any] = field(default_factory=dict)
+    profile: str | None = None
+    # where they came from: a fresh answer, a 304 on the cached one, the cache within the minimum
+    # interval, the last known answer while the service is unreachable, or the bundled defaults
+    source: Source = "bundled"
+    error: str | None = None  # why the service was not used, when it was not
+
+    @property
+    def offline(self) -> bool:
+        return self.source in ("last-known", "bundled")
+
+
+def bundled_defaults() -> Settings:
+    doc = json.loads(BUNDLED_FILE.read_text())
+    return Settings(tier=doc["tier"], target_fps=int(doc["target_fps"]),
+                    settings_version=int(doc["settings_version"]), knobs=dict(doc["knobs"]),
+                    source="bundled")
+
+
+def backoff_s(attempt: int, base_s: float, cap_s: float, rng: random.Random) -> float:
+    """Delay before retry `attempt` (0-based): min(cap, base x 2^attempt), half of it jittered."""
+    step = min(cap_s, base_s * (2.0 ** attempt))
+    return step / 2.0 + rng.uniform(0.0, step / 2.0)
+
+
+def _retry_after_s(r: httpx.Response) -> float:
+    try:
+        return max(float(r.headers.get("retry-after", "0")), 0.0)
+    except ValueError:  # an HTTP date: not worth parsing for a settings fetch
+        return 0.0
+
+
+class SettingsClient:
+    def __init__(
+        self,
+        base_url: str | None,
+        state_dir: Path,
+        gpu: str,
+        device_model: str,
+        *,
+        os_version: str | None = None,
+        app_version: str | None = None,
+        min_interval_s: float = 300.0,
+        timeout_s: float = 3.0,
+        max_attempts: int = 3,
+        backoff_base_s: float = 0.5,
+        backoff_cap_s: float = 60.0,
+        clock: Callable[[], float] = time.time,
+        sleep: Callable[[float], None] = time.sleep,
+        rng: random.Random | None = None,
+        transport: httpx.BaseTransport | None = None,
+    ) -> None:
+        self.base_url = base_url.rstrip("/") if base_url else None
+        self.state_dir = state_dir
+        self.params = {"gpu": gpu, "device_model": device_model}
+        if os_version:
+            self.params["os"] = os_version
+        if app_version:
+            self.params["app_version"] = app_version
+        self.min_interval_s = min_interval_s
+        self.timeout_s = timeout_s
+        self.max_attempts = max(1, max_attempts)
+        self.backoff_base_s, self.backoff_cap_s = backoff_base_s, backoff_cap_s
+        self.clock, self.sleep = clock, sleep
+        self.rng = rng or random.Random()
+        self.transport = transport
+        self.requests = 0  # HTTP requests made by this client (tests and the timeline read it)
+
+    @property
+    def install_id(self) -> str:
+        return install_id(self.state_dir)
+
+    # -- the cache ------------------------------------------------------------------------
+    @property
+    def cache_path(self) -> Path:
+        return self.state_dir / CACHE_FILE
+
+    def _load(self) -> dict[str, Any]:
+        doc = read_json(self.cache_path)
+        # a cache of another GPU (a restored backup, a changed driver) is not this device's
+        if not isinstance(doc, dict) or doc.get("key") != self.params:
+            return {"key": self.params}
+        return doc
+
+    def _save(self, doc: dict[str, Any]) -> None:
+        atomic_write_json(self.cache_path, doc)
+
+    @staticmethod
+    def _settings(body: dict[str, Any], source: Source, error: str | None = None) -> Settings:
+        return Settings(tier=str(body["tier"]), target_fps=int(body["target_fps"]),
+                        settings_version=int(body["settings_version"]), knobs=dict(body.get("knobs", {})),
+                        profile=body.get("profile"), source=source, error=error)
+
+    def _fallback(self, doc: dict[str, Any], error: str) -> Settings:
+        if isinstance(doc.get("body"), dict):
+            return self._settings(doc["body"], "last-known", error)
+        return replace(bundled_defaults(), error=error)
+
+    # -- the fetch ------------------------------------------------------------------------
+    def fetch(self) -> Settings:
+        """The settings for this start; never raises for network or server trouble."""
+        doc = self._load()
+        now = self.clock()
+        if self.base_url is None:
+            return self._fallback(doc, "no server configured")
+        body = doc.get("body")
+        if isinstance(body, dict) and now - float(doc.get("fetched_at", -1e18)) < self.min_interval_s:
+            return self._settings(body, "cache")
+        if now < float(doc.get("retry_at", 0.0)):
+            return self._fallback(doc, f"backing off after {doc.get('failures', 0)} failed fetches")
+        headers = {"If-None-Match": doc["etag"]} if isinstance(body, dict) and doc.get("etag") else {}
+        error = "no attempt"
+        with httpx.Client(base_url=self.base_url, timeout=self.timeout_s, transport=self.transport) as http:
+            for attempt in range(self.max_attempts):
+                wait = 0.0
+                try:
+                    self.requests += 1
+                    r = http.get("/v1/settings", params=self.params, headers=headers)
+                except httpx.TransportError as exc:
+                    error = f"{type(exc).__name__}: {exc}"
+                else:
+                    if r.status_code == 304 and isinstance(body, dict):
+                        doc.update(fetched_at=self.clock(), failures=0, retry_at=0.0)
+                        self._save(doc)
+                        return self._settings(body, "not-modified")
+                    if r.status_code == 200:
+                        try:
+                            fresh = r.json()
+                            result = self._settings(fresh, "server")
+                        except (ValueError, KeyError, TypeError) as exc:
+                            error = f"malformed settings: {exc}"
+                        else:
+                            self._save({"key": self.params, "body": fresh, "etag": r.headers.get("etag"),
+                                        "fetched_at": self.clock(), "failures": 0, "retry_at": 0.0})
+                            return result
+                    else:
+                        error = f"HTTP {r.status_code}"
+                        if r.status_code not in RETRYABLE:  # our request is wrong: retrying repeats it
+                            break
+                        wait = _retry_after_s(r)
+                if attempt + 1 < self.max_attempts:
+                    self.sleep(max(wait, backoff_s(attempt, self.backoff_base_s, self.backoff_cap_s,
+                                                   self.rng)))
+        failures = int(doc.get("failures", 0)) + 1
+        doc.update(failures=failures, retry_at=self.clock() + backoff_s(
+            failures + self.max_attempts - 1, self.backoff_base_s, self.backoff_cap_s, self.rng))
+        self._save(doc)
+        return self._fallback(doc, error)

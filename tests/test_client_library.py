@@ -1,0 +1,319 @@
+"""The client library against a real `fidelity serve` (SQLite and PostgreSQL): the settings client
+(ETag/304, on-disk cache, minimum interval, offline fallback, back-off timing on an injected
+clock), the analytics queue (a real process killed between write and upload, and between upload
+and delete; a dead network; a report the service refuses), and reports with an unknown battery."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import httpx
+import pytest
+from sqlalchemy import create_engine, select
+
+from client.analytics_queue import AnalyticsQueue
+from client.battery import read_battery
+from client.session_report import HIST_EDGES_MS, build_report, histogram
+from client.settings_client import SettingsClient, backoff_s, bundled_defaults
+from service.tables import SessionReport
+
+from .servers import ADMIN_TOKEN, API_KEY, Server, free_port, session_report
+
+REPO = Path(__file__).resolve().parents[1]
+GPU = "Adreno (TM) 530"
+MODEL = "Samsung Galaxy S7 (Snapdragon 820)"
+
+
+class FakeClock:
+    """Wall clock and sleep under the test's control (the HTTP calls stay real)."""
+
+    def __init__(self, t: float = 1_000_000.0) -> None:
+        self.t = t
+        self.sleeps: list[float] = []
+
+    def __call__(self) -> float:
+        return self.t
+
+    def sleep(self, s: float) -> None:
+        self.sleeps.append(s)
+        self.t += s
+
+
+def _client(url: str | None, state: Path, clock: FakeClock, **kw: object) -> SettingsClient:
+    return SettingsClient(url, state, GPU, MODEL, clock=clock, sleep=clock.sleep,
+                          rng=random.Random(0), **kw)  # type: ignore[arg-type]
+
+
+def _dead_url() -> str:
+    return f"http://127.0.0.1:{free_port()}"  # nothing listens there: connection refused
+
+
+def _stored(server: Server, session_id: str) -> list[SessionReport]:
+    engine = create_engine(server.database_url)
+    try:
+        with engine.connect() as c:
+            return list(c.execute(select(SessionReport).where(SessionReport.session_id == session_id)))
+    finally:
+        engine.dispose()
+
+
+# -- settings ------------------------------------------------------------------------------
+def test_settings_etag_304_cache_interval_and_change(server: Server, tmp_path: Path) -> None:
+    clock = FakeClock()
+    sc = _client(server.url, tmp_path, clock, min_interval_s=300.0)
+    first = sc.fetch()
+    assert first.source == "server" and sc.requests == 1
+    assert first.profile == "adreno-530" and first.knobs  # a known tier comes with its knobs
+    cached = json.loads((tmp_path / "settings.json").read_text())
+    assert cached["etag"] and cached["body"]["tier"] == first.tier
+
+    again = sc.fetch()  # within the minimum interval: no request at all
+    assert again.source == "cache" and sc.requests == 1 and again.tier == first.tier
+
+    clock.t += 301.0  # past it: a conditional request, answered 304 by the real server
+    nm = sc.fetch()
+    assert nm.source == "not-modified" and sc.requests == 2 and nm.tier == first.tier
+
+    # the service changes this GPU's settings: the old ETag no longer matches, a 200 brings them
+    new_tier = "very-low" if first.tier != "very-low" else "low"
+    r = httpx.put(f"{server.url}/v1/admin/gpus/adreno-530/settings",
+                  json={"tier": new_tier, "target_fps": 30, "reason": "test"},
+                  headers={"Authorization": f"Bearer {ADMIN_TOKEN}"})
+    assert r.status_code == 200, r.text
+    clock.t += 301.0
+    changed = sc.fetch()
+    assert changed.source == "server" and changed.tier == new_tier
+    assert changed.settings_version > first.settings_version
+
+
+def test_settings_offline_fallback_last_known_then_bundled(server: Server, tmp_path: Path) -> None:
+    clock = FakeClock()
+    known = _client(server.url, tmp_path / "a", clock).fetch()
+    assert known.source == "server"
+    down = _client(_dead_url(), tmp_path / "a", clock, min_interval_s=0.0).fetch()
+    assert down.source == "last-known" and down.tier == known.tier and down.offline
+    assert "ConnectError" in (down.error or "")
+
+    fresh = _client(_dead_url(), tmp_path / "b", clock).fetch()  # never reached the service
+    assert fresh.source == "bundled" and fresh.tier == bundled_defaults().tier == "very-low"
+    assert _client(None, tmp_path / "c", clock).fetch().source == "bundled"
+
+    # a cache of another GPU is not this one's
+    other = SettingsClient(_dead_url(), tmp_path / "a", "Mali-G71", "x", clock=clock, sleep=clock.sleep)
+    assert other.fetch().source == "bundled"
+
+
+def test_settings_backoff_timing_on_an_injected_clock(tmp_path: Path) -> None:
+    clock = FakeClock()
+    sc = _client(_dead_url(), tmp_path, clock, max_attempts=4, backoff_base_s=0.5, backoff_cap_s=3.0)
+    s = sc.fetch()
+    assert s.source == "bundled" and sc.requests == 4
+    # between attempts: 0.5, 1, 2 s steps (capped at 3), each half fixed and half jittered
+    assert len(clock.sleeps) == 3
+    for k, d in enumerate(clock.sleeps):
+        step = min(3.0, 0.5 * 2**k)
+        assert step / 2 <= d <= step, (k, d)
+    assert len(set(clock.sleeps)) == 3  # jittered, not a fixed schedule shared by every install
+    # the failure carries over: a start within the persisted back-off makes no request
+    retry_at = json.loads((tmp_path / "settings.json").read_text())["retry_at"]
+    assert clock.t < retry_at <= clock.t + 3.0
+    sc2 = _client(_dead_url(), tmp_path, clock, max_attempts=4, backoff_base_s=0.5, backoff_cap_s=3.0)
+    assert sc2.fetch().source == "bundled" and sc2.requests == 0
+    clock.t = retry_at + 0.01
+    sc2.fetch()
+    assert sc2.requests == 4
+
+
+def test_backoff_is_exponential_capped_and_jittered() -> None:
+    rng = random.Random(1)
+    for attempt in range(12):
+        step = min(60.0, 0.5 * 2**attempt)
+        ds = [backoff_s(attempt, 0.5, 60.0, rng) for _ in range(50)]
+        assert all(step / 2 <= d <= step for d in ds)
+        assert max(ds) - min(ds) > step / 10  # actually spread
+
+
+def test_settings_retry_after_is_honoured(tmp_path: Path) -> None:
+    """A 503 with Retry-After (a stub transport: the real server does not send one) waits that long."""
+    calls = []
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        calls.append(request)
+        return httpx.Response(503, headers={"Retry-After": "7"})
+
+    clock = FakeClock()
+    sc = _client("http://stub", tmp_path, clock, max_attempts=2, transport=httpx.MockTransport(handler))
+    assert sc.fetch().source == "bundled"
+    assert len(calls) == 2 and clock.sleeps == [7.0]
+
+
+def test_install_id_is_made_once_and_kept(tmp_path: Path) -> None:
+    a = _client(None, tmp_path, FakeClock()).install_id
+    b = _client(None, tmp_path, FakeClock()).install_id
+    assert a == b and a.startswith("inst-") and len(a) == 29
+    assert _client(None, tmp_path / "other", FakeClock()).install_id != a
+
+
+# -- the queue -----------------------------------------------------------------------------
+def _report(sid: str, **over: object) -> dict:
+    return session_report(sid, install_id="inst-queue", **over)
+
+
+def _driver(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "tests.queue_driver", *args], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(REPO)})
+
+
+def _kill_when(proc: subprocess.Popen[str], line: str) -> None:
+    assert proc.stdout is not None
+    got = proc.stdout.readline().strip()
+    assert got == line, (got, proc.stderr.read() if proc.poll() is not None and proc.stderr else "")
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(10)
+    assert proc.returncode == -signal.SIGKILL
+
+
+def _flush_in_new_process(qdir: Path, url: str) -> dict:
+    out = subprocess.run([sys.executable, "-m", "tests.queue_driver", "flush", str(qdir), url, API_KEY],
+                         cwd=REPO, capture_output=True, text=True, timeout=60, check=True,
+                         env={**os.environ, "PYTHONPATH": str(REPO)})
+    return json.loads(out.stdout)
+
+
+def test_queue_killed_between_write_and_upload_uploads_once(server: Server, tmp_path: Path) -> None:
+    sid = f"crash-{uuid.uuid4().hex[:12]}"
+    proc = _driver("write-then-hang", str(tmp_path), server.url, API_KEY, json.dumps(_report(sid)))
+    _kill_when(proc, "written")
+    assert (tmp_path / "pending" / f"{sid}.json").is_file()  # survived the kill
+    assert _stored(server, sid) == []  # never uploaded
+
+    first = _flush_in_new_process(tmp_path, server.url)  # the next start
+    assert first == {"uploaded": [sid], "duplicates": [], "pending": 0, "error": None}
+    again = _flush_in_new_process(tmp_path, server.url)
+    assert again["uploaded"] == [] and again["pending"] == 0
+    assert len(_stored(server, sid)) == 1
+
+
+def test_queue_killed_between_upload_and_delete_stores_once(server: Server, tmp_path: Path) -> None:
+    sid = f"crash-{uuid.uuid4().hex[:12]}"
+    proc = _driver("upload-then-hang", str(tmp_path), server.url, API_KEY, json.dumps(_report(sid)))
+    _kill_when(proc, "posted")
+    assert (tmp_path / "pending" / f"{sid}.json").is_file()  # the service has it; the file too
+    assert len(_stored(server, sid)) == 1
+
+    res = _flush_in_new_process(tmp_path, server.url)  # re-sent with the same session id
+    assert res == {"uploaded": [], "duplicates": [sid], "pending": 0, "error": None}
+    assert len(_stored(server, sid)) == 1
+
+
+def test_queue_dead_network_loses_nothing_then_delivers_in_batches(server: Server, tmp_path: Path) -> None:
+    sids = [f"net-{uuid.uuid4().hex[:12]}" for _ in range(5)]
+    offline = AnalyticsQueue(tmp_path, _dead_url(), API_KEY, timeout_s=2.0, batch=2)
+    for sid in sids:
+        offline.enqueue(_report(sid))
+    offline.enqueue(_report(sids[0], avg_fps=1.0))  # the same session again is the same report
+    r = offline.flush()
+    assert r.delivered == [] and r.pending == 5 and "ConnectError" in (r.error or "")
+
+    online = AnalyticsQueue(tmp_path, server.url, API_KEY, batch=2)
+    r = online.flush()
+    assert sorted(r.uploaded) == sorted(sids) and r.pending == 0 and r.error is None
+    assert all(len(_stored(server, sid)) == 1 for sid in sids)
+    assert _stored(server, sids[0])[0].avg_fps == 29.9  # the first write of that session id kept
+
+
+def test_queue_wrong_key_keeps_reports(server: Server, tmp_path: Path) -> None:
+    q = AnalyticsQueue(tmp_path, server.url, "not-a-key")
+    q.enqueue(_report(f"key-{uuid.uuid4().hex[:12]}"))
+    r = q.flush()
+    assert r.pending == 1 and r.error and r.error.startswith("HTTP 403")
+
+
+def test_queue_sets_a_refused_report_aside_and_sends_the_rest(server: Server, tmp_path: Path) -> None:
+    good, bad = f"ok-{uuid.uuid4().hex[:12]}", f"bad-{uuid.uuid4().hex[:12]}"
+    q = AnalyticsQueue(tmp_path, server.url, API_KEY)
+    q.enqueue(_report(good))
+    q.enqueue(_report(bad, tier="no-such-tier"))
+    r = q.flush()
+    assert r.uploaded == [good] and r.rejected == [bad] and r.pending == 0
+    assert (tmp_path / "rejected" / f"{bad}.json").is_file()
+    assert "422" in (tmp_path / "rejected" / f"{bad}.error.txt").read_text()
+    assert len(_stored(server, good)) == 1 and _stored(server, bad) == []
+
+
+# -- reports: histogram and unknown battery -------------------------------------------------------
+def test_histogram_buckets_and_sum() -> None:
+    iv = [5.0, 8.33, 16.0, 16.67, 33.0, 34.0, 250.0, 1e6]
+    h = histogram(iv)
+    assert h["edges_ms"] == list(HIST_EDGES_MS) and sum(h["counts"]) == len(iv)
+    c = dict(zip(h["edges_ms"], h["counts"], strict=True))
+    assert c[0.0] == 1 and c[8.33] == 1 and c[12.5] == 1 and c[16.67] == 1 and c[25.0] == 1
+    assert c[33.33] == 1 and c[200.0] == 2  # the last bucket is open
+
+
+def test_battery_reader(tmp_path: Path) -> None:
+    assert read_battery(tmp_path / "missing") is None
+    (tmp_path / "AC").mkdir()
+    (tmp_path / "AC" / "type").write_text("Mains\n")
+    assert read_battery(tmp_path) is None  # mains only: no battery
+    bat = tmp_path / "BAT0"
+    bat.mkdir()
+    (bat / "type").write_text("Battery\n")
+    (bat / "capacity").write_text("87\n")
+    (bat / "status").write_text("Discharging\n")
+    b = read_battery(tmp_path)
+    assert b is not None and b.percent == 87.0 and not b.charging
+
+
+def _unknown_battery_report(sid: str, gpu: str) -> dict:
+    return build_report(session_id=sid, install_id=f"inst-{sid[-6:]}", gpu=gpu, served_tier="high",
+                        settings_version=1, served_target_fps=30, intervals_ms=[33.4] * 27000,
+                        duration_s=900.0, final_tier="high", probe_fps=None, battery_start=None,
+                        battery_end=None, app_version="test")
+
+
+def test_unknown_battery_is_accepted_and_never_counts_as_drain(server: Server) -> None:
+    sid = f"nobat-{uuid.uuid4().hex[:12]}"
+    rep = _unknown_battery_report(sid, GPU)
+    assert rep["battery_start_pct"] is None and rep["charging"] is False
+    r = httpx.post(f"{server.url}/v1/analytics/sessions", json=rep, headers={"X-Api-Key": API_KEY})
+    assert r.status_code == 200 and r.json()["accepted"] == 1, r.text
+    row = _stored(server, sid)[0]
+    assert row.battery_start_pct is None and row.drain_pct_per_h is None
+    # one level known and the other not is not a report
+    half = {**rep, "session_id": f"half-{uuid.uuid4().hex[:12]}", "battery_end_pct": 50.0}
+    r = httpx.post(f"{server.url}/v1/analytics/sessions", json=half, headers={"X-Api-Key": API_KEY})
+    assert r.status_code == 422 and "both" in r.text
+
+
+@pytest.mark.parametrize("known", [True, False])
+def test_policy_ignores_unknown_drain(server: Server, known: bool) -> None:
+    """Sessions on target draining 80 %/h step a GPU down; the same sessions with the battery
+    unknown leave it alone (the control shows the test can fail)."""
+    gpu = "Adreno (TM) 540"
+    before = httpx.get(f"{server.url}/v1/settings", params={"gpu": gpu}).json()
+    reports = []
+    for i in range(8):
+        rep = _unknown_battery_report(f"drain-{known}-{i}-{uuid.uuid4().hex[:8]}", gpu)
+        rep.update(tier=before["tier"], settings_version=before["settings_version"],
+                   final_tier=before["tier"])
+        if known:
+            rep.update(battery_start_pct=90.0, battery_end_pct=70.0)  # 80 %/h over 15 min
+        reports.append(rep)
+    r = httpx.post(f"{server.url}/v1/analytics/sessions", json={"sessions": reports},
+                   headers={"X-Api-Key": API_KEY})
+    assert r.status_code == 200 and r.json()["accepted"] == 8, r.text
+    r = httpx.post(f"{server.url}/v1/admin/recompute", headers={"Authorization": f"Bearer {ADMIN_TOKEN}"})
+    changed = [c for c in r.json()["changed"] if c["profile"] == "adreno-540"]
+    if known:
+        assert changed and "battery drain" in changed[0]["reason"]
+    else:
+        assert changed == []

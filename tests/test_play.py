@@ -1,0 +1,168 @@
+"""`fidelity play` for real: the arena rendered on this machine's GL (llvmpipe here) as a short
+game session against a real `fidelity serve`, the governor live on the real frame times.
+
+Runs are kept to a few seconds at a small size (CI has 2 cores), so the stability test is put on a
+short clock (--stable-window 3 --stable-max 4: the governor leaves `stabilize` by about 4 s at the
+latest) and one tier is forced slow (--slow TIER:100: every frame there takes at least 100 ms of
+work, 10 FPS, far under 1.3 x 30), so the switch away from it does not depend on how fast this
+machine happens to be."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import httpx
+import pytest
+from sqlalchemy import create_engine, select
+
+from client.frame_clock import FrameClock
+from client.live_governor import LiveGovernor, make_governor
+from fidelity.cli import main
+from service.tables import SessionReport
+from simulator.governors import Prior
+
+from .servers import ADMIN_TOKEN, API_KEY, FIDELITY, Server
+
+PLAY_ARGS = ("--json", "--size", "160x90", "--stable-window", "3", "--stable-max", "4")
+
+
+def _play(tmp_path: Path, *args: str, timeout: float = 120) -> tuple[dict, Path]:
+    """`fidelity play` as a user runs it: its own process."""
+    out = tmp_path / "out"
+    cmd = [FIDELITY, "play", *PLAY_ARGS, "--state-dir", str(tmp_path / "state"), "--out", str(out), *args]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout), out
+
+
+def _play_here(tmp_path: Path, capsys: pytest.CaptureFixture[str], *args: str) -> dict:
+    """The same command in this process (its GL context and renderer caches are warm: CI has 2 cores)."""
+    capsys.readouterr()
+    rc = main(["play", *PLAY_ARGS, "--state-dir", str(tmp_path / "state"), "--out", str(tmp_path / "out"),
+               *args])
+    assert rc == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def _stored(server: Server, sid: str) -> list[SessionReport]:
+    engine = create_engine(server.database_url)
+    try:
+        with engine.connect() as c:
+            return list(c.execute(select(SessionReport).where(SessionReport.session_id == sid)))
+    finally:
+        engine.dispose()
+
+
+def test_play_talk_against_a_real_server(server: Server, tmp_path: Path) -> None:
+    s, out = _play(tmp_path, "--server", server.url, "--api-key", API_KEY, "--governor", "talk",
+                   "--seconds", "7", "--slow", "ultra:100")
+    assert s["settings"]["source"] == "server" and s["settings"]["profile"] == "generic-gles3-low"
+    assert s["report"]["gpu"] == s["gl"]["renderer"]  # GL_RENDERER as the driver reports it
+    # the talk's algorithm: stabilise at the top tier, then lower quality (uncapped) from there
+    phases = [p["name"] for p in s["phases"]]
+    assert phases[0] == "stabilize" and len(phases) >= 2 and phases[1] in ("search", "capped")
+    # declared stable at the first tick at or after --stable-max (a tick closes at a presentation)
+    longest_s = s["max_frame_ms"] / 1000.0
+    assert 4.0 <= s["phases"][0]["end_s"] <= 4.0 + longest_s + 0.01
+    assert s["start_tier"] == "ultra"
+    assert s["switches"] and s["switches"][0]["from_tier"] == "ultra" and s["switches"][0]["to_tier"] == "high"
+    assert s["target_fps"] == 30  # stable at <= 10 FPS: the talk's rule picks 30
+
+    rep = s["report"]
+    assert s["upload"]["delivered"] == [rep["session_id"]] and s["upload"]["pending"] == 0
+    row = _stored(server, rep["session_id"])
+    assert len(row) == 1
+    stored = row[0]
+    assert sum(stored.histogram["counts"]) == s["frames"] == sum(rep["frame_time_histogram"]["counts"])
+    assert stored.final_tier == rep["final_tier"] != "ultra"
+    assert stored.battery_start_pct is None and stored.drain_pct_per_h is None  # no battery here
+    assert abs(rep["avg_fps"] - s["frames"] / rep["duration_s"]) < 0.01
+    assert 7.0 <= rep["duration_s"] <= 7.0 + longest_s + 0.01
+    # the stalled tier's frames are all in the >= 100 ms buckets
+    h = dict(zip(rep["frame_time_histogram"]["edges_ms"], rep["frame_time_histogram"]["counts"], strict=True))
+    assert h[100.0] + h[200.0] >= 3
+    assert (out / "play.png").stat().st_size > 10_000
+    assert json.loads((out / "play.json").read_text())["report"]["session_id"] == rep["session_id"]
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_play_fidelity_starts_from_the_served_tier_and_steps_down(server: Server, tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """The server pins llvmpipe's profile to medium; medium is made slow; the fidelity governor
+    starts there capped (the prior) and its fast step-down leaves it within a few seconds."""
+    r = httpx.put(f"{server.url}/v1/admin/gpus/generic-gles3-low/settings",
+                  json={"tier": "medium", "target_fps": 30, "reason": "test"},
+                  headers={"Authorization": f"Bearer {ADMIN_TOKEN}"})
+    assert r.status_code == 200, r.text
+    s = _play_here(tmp_path, capsys, "--server", server.url, "--api-key", API_KEY, "--governor", "fidelity",
+                   "--seconds", "5", "--slow", "medium:100")
+    assert s["settings"]["tier"] == "medium" and s["start_tier"] == "medium"
+    assert s["phases"][0]["name"] == "verify"
+    assert s["switches"][0]["from_tier"] == "medium" and s["switches"][0]["to_tier"] == "low"
+    # three ticks over budget, then down (a tick closes at the first presentation after its end)
+    assert s["switches"][0]["t_s"] <= 3.0 + s["max_frame_ms"] / 1000.0 + 0.01
+    first = s["timeline"][0]
+    assert first["tier"] == "medium" and first["cap_fps"] == 30 and first["work_ms"] >= 99.0
+    rep = s["report"]
+    assert rep["tier"] == "medium" and rep["final_tier"] == "low"
+    assert len(_stored(server, rep["session_id"])) == 1
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_play_offline_queues_the_report_and_the_next_start_delivers_it(
+        server: Server, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    s = _play_here(tmp_path, capsys, "--seconds", "2", "--governor", "fidelity")
+    assert s["settings"]["source"] == "bundled" and s["start_tier"] == "very-low"
+    sid = s["report"]["session_id"]
+    assert s["upload"]["pending"] == 1 and (tmp_path / "state" / "queue" / "pending" / f"{sid}.json").is_file()
+    s2 = _play_here(tmp_path, capsys, "--server", server.url, "--api-key", API_KEY, "--seconds", "1")
+    assert s2["upload"]["earlier_delivered"] == 1 and s2["upload"]["pending"] == 0
+    assert len(_stored(server, sid)) == 1 and len(_stored(server, s2["report"]["session_id"])) == 1
+
+
+def test_live_governor_sees_work_not_the_capped_interval() -> None:
+    """A fake clock beside the real runs: 10 ms frames capped at 30 FPS are 33.3 ms apart; the
+    governor's Observation says 10 ms of work per frame and 30 FPS delivered, capped."""
+    now = [0.0]
+    clock = FrameClock(clock=lambda: now[0], sleep=lambda s: now.__setitem__(0, now[0] + s),
+                       cpu_clock=lambda: now[0])
+    live = LiveGovernor(make_governor("fidelity", Prior(2, 30)))  # verify, capped, until its 5 s probe
+    assert live.decision.cap_fps == 30
+    frames = []
+    while now[0] < 4.0:
+        clock.begin()
+        now[0] += 0.010
+        frames.append(clock.present(live.decision.cap_fps))
+        live.frame(frames[-1])
+    assert len(live.ticks) == 4
+    for k in live.ticks:
+        assert k.obs.cap_fps == 30 and abs(k.obs.gpu_ms - 10.0) < 1e-6 and abs(k.obs.fps - 30.0) < 0.5
+        assert k.phase == "verify" and abs(k.obs.elapsed_ms - 1000.0) < 34.0
+    f = frames[-1]
+    assert abs(f.interval_ms - 1000 / 30) < 1e-6 and abs(f.slept_ms - (1000 / 30 - 10.0)) < 1e-6
+    assert abs(f.work_ms - 10.0) < 1e-6
+
+
+def test_play_usage_errors(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                           capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.delenv("FIDELITY_API_KEY", raising=False)
+    monkeypatch.delenv("FIDELITY_CLIENT_DIR", raising=False)
+    for args, msg in [
+        (["--size", "big"], "expected WIDTHxHEIGHT"),
+        (["--seconds", "0"], "--seconds"),
+        (["--slow", "mega:10"], "unknown tier"),
+        (["--slow", "ultra"], "TIER:MS"),
+        (["--stable-window", "2"], "--stable-window"),
+        (["--stable-max", "-1"], "--stable-max"),
+        (["--server", "http://127.0.0.1:9"], "ingest key"),
+        (["--server", "ftp://x", "--api-key", "k"], "http://"),
+        (["--model", "nope"], "--model"),
+    ]:
+        assert main(["play", *args]) == 2, args
+        err = capsys.readouterr().err
+        assert err.startswith("fidelity play: error:") and msg in err, (args, err)
+    assert list(tmp_path.iterdir()) == []  # refused before anything was created
