@@ -1,10 +1,22 @@
 """The client side of the service: code that runs where the game runs and talks to the service
-only over HTTP.
+only over HTTP. A studio can read and copy it.
 
-- `fleet`: the simulated fleet as real HTTP clients (each install fetches its settings at game
-  start, plays a simulated session with a governor starting from them, posts its analytics);
-  `fidelity fleet --server URL` and the demo drive it.
-- `cli`: the `--server` options of `fidelity fleet`.
+The library (what a game links):
+- `settings_client`: `SettingsClient`, the settings at every game start (ETag and an on-disk
+  cache, a minimum fetch interval, timeouts, exponential back-off with jitter, the offline
+  fallback to the last known or the bundled settings, the install id);
+- `analytics_queue`: `AnalyticsQueue`, session reports on disk before upload, uploaded in batches,
+  each stored exactly once (the session id is the key);
+- `frame_clock`: `FrameClock`, each frame's work timed and the frame cap applied by sleeping;
+- `live_governor`: `LiveGovernor`, the simulator's governor classes (`talk`, `fidelity`) driven by
+  those real frame times, one Observation per control tick as the simulator's engine builds it;
+- `session_report`, `battery`, `state_dir`: the report's fields, the battery (or none), where the
+  client's files live and how they are written (atomically).
+
+Programs on top of it:
+- `play` (+ `play_plot`): `fidelity play`, the arena renderer run as a game with all of the above;
+- `fleet`: the simulated fleet as real HTTP clients (`fidelity fleet --server URL`, the demo);
+- `cli`: both subcommands.
 
 It imports no module of `service/`: the HTTP API is its only contract with the server.
 """

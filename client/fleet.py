@@ -12,14 +12,12 @@ from dataclasses import dataclass, field
 import httpx
 import numpy as np
 
+from client.session_report import HIST_EDGES_MS
 from device_profiles.model import GpuProfile
 from simulator.engine import HIST_BIN_MS, DeviceRun
 from simulator.governors import Prior
 from simulator.run import RunConfig, simulate_many, summarize
 from simulator.workload import game_workload
-
-# frame-time bucket lower bounds, ms (Android Performance Tuner style: fine around the budgets)
-HIST_EDGES_MS = (0.0, 8.33, 12.5, 16.67, 20.0, 25.0, 33.33, 40.0, 50.0, 66.67, 100.0, 200.0)
 
 
 @dataclass
