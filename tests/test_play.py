@@ -21,7 +21,8 @@ from client.frame_clock import FrameClock
 from client.live_governor import LiveGovernor, make_governor
 from fidelity.cli import main
 from service.tables import SessionReport
-from simulator.governors import Prior
+from simulator.governors import Prior, stability
+from simulator.governors.stability import StabilityRule
 
 from .servers import ADMIN_TOKEN, API_KEY, FIDELITY, Server
 
@@ -166,3 +167,43 @@ def test_play_usage_errors(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         err = capsys.readouterr().err
         assert err.startswith("fidelity play: error:") and msg in err, (args, err)
     assert list(tmp_path.iterdir()) == []  # refused before anything was created
+
+
+def _fake_clock(overshoot_s: float = 0.0) -> tuple[list[float], FrameClock]:
+    now = [0.0]
+
+    def sleep(s: float) -> None:
+        now[0] += s + overshoot_s
+
+    return now, FrameClock(clock=lambda: now[0], sleep=sleep, cpu_clock=lambda: now[0])
+
+
+def test_frame_cap_schedule_does_not_drift_and_late_frames_restart_it() -> None:
+    now, clock = _fake_clock(overshoot_s=0.001)  # every sleep wakes 1 ms late
+    frames = []
+    for _ in range(300):
+        clock.begin()
+        now[0] += 0.010
+        frames.append(clock.present(30))
+    mean = sum(f.interval_ms for f in frames) / len(frames)
+    assert abs(mean - 1000 / 30) < 0.01  # a naive "sleep for the rest" would average 34.3 ms
+    clock.begin()
+    now[0] += 0.050  # one frame over budget: presented at once, no burst of short frames after it
+    late = clock.present(30)
+    assert abs(late.work_ms - 50.0) < 1e-6 and late.slept_ms == 0.0
+    clock.begin()
+    now[0] += 0.010
+    nxt = clock.present(30)
+    assert abs(nxt.interval_ms - (1000 / 30 + 1.0)) < 1e-6  # a full budget after the late one
+
+
+def test_short_stability_rule_keeps_the_test_shape() -> None:
+    rule = StabilityRule.with_window(3)
+    assert (rule.window_s, rule.min_wait_s, rule.max_wait_s) == (3, 4.5, 30.0)
+    assert rule.max_slope_pct_per_min == 30.0 and rule.time_scale == 0.05
+    assert StabilityRule.with_window(60) == stability.DEFAULT
+    flat, drift = [10.0] * 3, [10.0, 10.1, 10.2]  # 2 % over the window: what 60 s would call drift
+    assert stability.is_stable(flat, 4.5, rule) and not stability.is_stable(flat, 4.0, rule)
+    assert not stability.is_stable(drift, 5.0, rule) and stability.is_stable(drift, 30.0, rule)
+    with pytest.raises(ValueError):
+        StabilityRule.with_window(2)
