@@ -66,6 +66,7 @@ bench: $(STAMP)
 	$(PY) bench/governors.py
 	$(PY) bench/service_load.py
 	$(PY) bench/service_latency.py
+	$(PY) bench/play_ladder.py
 
 clean:
 	rm -rf $(VENV) $(LOCK_TOOL) out .pytest_cache .ruff_cache
