@@ -21,12 +21,14 @@ from renderer import geometry, textures
 from renderer.camera import BIAS, gl_bytes, look_at, orthographic, perspective
 from renderer.frame_size import check_size
 from renderer.light_culling import cull_tiles
-from renderer.lightmap import lightmap_rgba8, lightmap_transform
+from renderer.lightmap import lightmap_rgba8, lightmap_transform, props_atlas, props_atlas_uv
 from renderer.op_cost import StageCost, count_program
 from renderer.scene import Arena, load_arena
 from renderer.shader_source import assemble
 from renderer.skinning import crowd, models
 from renderer.skinning.crowd import CrowdSetup
+from renderer.skinning.gpu import SkinnedCrowd
+from renderer.texture_formats import TextureUse, Usage, available_extensions, check, describe, load_table
 from renderer.tiers import TILE_SIZE, Tier
 from renderer.variants import tier_programs
 from renderer.vfx.bake import Flipbook, bake
@@ -129,6 +131,8 @@ class ArenaRenderer:
         self.defines = tier.defines(shading_ggx)
         self._objects: list[object] = []
         self._queries: dict[str, moderngl.Query] = {}
+        self.texture_uses: list[TextureUse] = []  # every texture of this renderer, checked for ES 3.0
+        self._anisotropy = load_table().anisotropy_extension in available_extensions(ctx)
         self._build_programs()
         self._build_geometry()
         self._build_textures()
@@ -139,6 +143,11 @@ class ArenaRenderer:
     def _keep(self, obj):  # type: ignore[no-untyped-def]
         self._objects.append(obj)
         return obj
+
+    def _checked(self, name: str, tex, usage: Usage, srgb: bool = False):  # type: ignore[no-untyped-def]
+        """Record a texture's format x filter x use, once it is known to be legal on ES 3.0 here."""
+        self.texture_uses.append(check(self.ctx, describe(name, tex, usage, srgb)))
+        return tex
 
     def _program(self, name: str, build: bool = True) -> tuple[moderngl.Program | None, StageCost, StageCost]:
         v = self.variants[name]
@@ -157,12 +166,16 @@ class ArenaRenderer:
         if self.tier.dynamic_shadows:
             self.depth_prog, self.depth_vcost, self.depth_fcost = self._program("shadow", rigid)
 
-    def _vao(self, prog: moderngl.Program, mesh: geometry.Mesh, instanced: bool, depth_only: bool = False):  # type: ignore[no-untyped-def]
+    def _vao(self, prog: moderngl.Program, mesh: geometry.Mesh, instanced: bool, depth_only: bool = False,
+             lightmap_uv: np.ndarray | None = None):  # type: ignore[no-untyped-def]
         vbo = self._keep(self.ctx.buffer(mesh.vertices.astype("f4").tobytes()))
         ibo = self._keep(self.ctx.buffer(mesh.indices.astype("u4").tobytes()))
         fmt = "3f 3x4 2x4" if depth_only else geometry.VERTEX_FORMAT
         attrs = ("aPosition",) if depth_only else geometry.VERTEX_ATTRS
         content = [(vbo, fmt, *attrs)]
+        if lightmap_uv is not None:
+            uv = self._keep(self.ctx.buffer(lightmap_uv.astype("f4").tobytes()))
+            content.append((uv, "2f", "aLightmapUV"))
         if instanced:
             content.append((self.inst_vbo, "4f/i", "aInstance"))
             if not depth_only:
@@ -178,7 +191,8 @@ class ArenaRenderer:
         self.props_mesh = geometry.merge([geometry.box(p.size, p.center) for p in a.props])
         self.unit_mesh = geometry.rigid_unit()
         self.floor_vao = self._vao(self.floor_prog, self.floor_mesh, False)
-        self.props_vao = self._vao(self.props_prog, self.props_mesh, False)
+        self.props_vao = self._vao(self.props_prog, self.props_mesh, False,
+                                   lightmap_uv=props_atlas_uv(a, self.props_mesh.vertices[:, 6:8]))
         self.unit_model = "rigid" if self.skinned is None else self.skinned.model.name
         if self.skinned is None:
             self.unit_vertices = self.unit_mesh.vertex_count
@@ -195,6 +209,8 @@ class ArenaRenderer:
                                                 self.variants["units"].defines, tints=tints, texture_unit=8)
         self._keep(self.crowd_lit)
         self.units_prog = self.crowd_lit.prog
+        if isinstance(self.crowd_lit, SkinnedCrowd):  # the animation textures (the CPU baseline has none)
+            self.texture_uses += self.crowd_lit.textures.uses
         if self.tier.dynamic_shadows:
             shadow_defines = self.variants["shadow"].defines
             self.crowd_shadow = self.skinned.make_pass(self.ctx, a.units, "depth.frag.glsl", shadow_defines,
@@ -202,27 +218,34 @@ class ArenaRenderer:
             self._keep(self.crowd_shadow)
             self.depth_prog = self.crowd_shadow.prog
 
-    def _texture(self, rgba: np.ndarray, srgb: bool) -> moderngl.Texture:
+    def _texture(self, name: str, rgba: np.ndarray, srgb: bool) -> moderngl.Texture:
         h, w = rgba.shape[:2]
         fmt = GL_SRGB8_ALPHA8 if (srgb and self.srgb) else None
         tex = self._keep(self.ctx.texture((w, h), 4, rgba.tobytes(), internal_format=fmt))
         tex.build_mipmaps()
         tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
-        tex.anisotropy = 4.0
-        return tex
+        if self._anisotropy:  # EXT_texture_filter_anisotropic: common on phones, not ES 3.0 core
+            tex.anisotropy = 4.0
+        return self._checked(name, tex, "sample", fmt is not None)
 
     def _build_textures(self) -> None:
         a, seed = self.arena, self.arena.seed
         fa, fm = textures.floor_textures(seed)
         pa, pm = textures.prop_textures(seed)
         ua, um = textures.unit_textures(seed)
-        self.floor_tex = (self._texture(fa, True), self._texture(fm, False))
-        self.props_tex = (self._texture(pa, True), self._texture(pm, False))
-        self.units_tex = (self._texture(ua, True), self._texture(um, False))
+        self.floor_tex = (self._texture("floor albedo", fa, True), self._texture("floor material", fm, False))
+        self.props_tex = (self._texture("props albedo", pa, True), self._texture("props material", pm, False))
+        self.units_tex = (self._texture("units albedo", ua, True), self._texture("units material", um, False))
         ls = a.floor.lightmap_size
         self.lightmap = self._keep(self.ctx.texture((ls, ls), 4, lightmap_rgba8(a)))
         self.lightmap.filter = (moderngl.LINEAR, moderngl.LINEAR)
         self.lightmap.repeat_x = self.lightmap.repeat_y = False
+        self._checked("floor lightmap", self.lightmap, "sample")
+        size, atlas = props_atlas(a)
+        self.props_lightmap = self._keep(self.ctx.texture((size, size), 4, atlas))
+        self.props_lightmap.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self.props_lightmap.repeat_x = self.props_lightmap.repeat_y = False
+        self._checked("props lightmap", self.props_lightmap, "sample")
         faces = textures.environment_faces(a.sun.dir)
         fs = faces[0].shape[0]
         fmt = GL_SRGB8_ALPHA8 if self.srgb else None
@@ -230,9 +253,11 @@ class ArenaRenderer:
                                                     internal_format=fmt))
         self.env.build_mipmaps()
         self.env.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        self._checked("environment", self.env, "sample", self.srgb)
         tiles = (-(-self.render_size[0] // TILE_SIZE), -(-self.render_size[1] // TILE_SIZE))
         self.mask_tex = self._keep(self.ctx.texture(tiles, 1, dtype="u1"))
         self.mask_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self._checked("tile light mask", self.mask_tex, "fetch")
         if self.tier.dynamic_shadows:
             n = self.tier.shadow_map
             self.shadow_tex = self._keep(self.ctx.depth_texture((n, n)))
@@ -240,13 +265,30 @@ class ArenaRenderer:
             f = moderngl.LINEAR if self.tier.shadow_pcf else moderngl.NEAREST
             self.shadow_tex.filter = (f, f)
             self.shadow_tex.repeat_x = self.shadow_tex.repeat_y = False
+            self._checked("shadow map", self.shadow_tex, "compare")
             self.shadow_fbo = self._keep(self.ctx.framebuffer(depth_attachment=self.shadow_tex))
 
     def _build_targets(self) -> None:
         fmt = GL_SRGB8_ALPHA8 if self.srgb else None
-        self.color = self._keep(self.ctx.texture(self.render_size, 4, internal_format=fmt))
-        self.depth = self._keep(self.ctx.depth_renderbuffer(self.render_size))
-        self.fbo = self._keep(self.ctx.framebuffer([self.color], self.depth))
+        self.color = self._checked("colour target", self._keep(self.ctx.texture(self.render_size, 4,
+                                                                               internal_format=fmt)),
+                                   "render", self.srgb)
+        n = self.tier.msaa
+        if n > 1:
+            # the frame is drawn into n-sample buffers and resolved into `color` at the end (on a tiler,
+            # in tile memory). ES 3.0 multisamples renderbuffers; moderngl makes them RGBA8 only, so the
+            # sRGB variant (a comparison reference) uses a multisample texture (ES 3.1, desktop GL)
+            if self.srgb:
+                ms = self._keep(self.ctx.texture(self.render_size, 4, samples=n, internal_format=fmt))
+            else:
+                ms = self._keep(self.ctx.renderbuffer(self.render_size, 4, samples=n))
+            self.depth = self._keep(self.ctx.depth_renderbuffer(self.render_size, samples=n))
+            self.fbo = self._keep(self.ctx.framebuffer([ms], self.depth))
+            self.resolve_fbo = self._keep(self.ctx.framebuffer([self.color]))
+        else:
+            self.depth = self._keep(self.ctx.depth_renderbuffer(self.render_size))
+            self.fbo = self._keep(self.ctx.framebuffer([self.color], self.depth))
+            self.resolve_fbo = self.fbo
 
     def _build_vfx(self) -> None:
         a = self.arena
@@ -260,9 +302,10 @@ class ArenaRenderer:
         fmt = GL_SRGB8_ALPHA8 if self.srgb else None
         self.vfx_color = self._keep(self.ctx.texture((w, h), 4, book.color.tobytes(), internal_format=fmt))
         self.vfx_motion = self._keep(self.ctx.texture((w, h), 3, book.motion.tobytes()))
-        for tex in (self.vfx_color, self.vfx_motion):
+        for name, tex in (("vfx colour sheet", self.vfx_color), ("vfx motion sheet", self.vfx_motion)):
             tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
             tex.repeat_x = tex.repeat_y = False
+            self._checked(name, tex, "sample", self.srgb and tex is self.vfx_color)
         corners = np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype="f4")
         self.vfx_quad = self._keep(self.ctx.buffer(corners.tobytes()))
         self.vfx_inst = self._keep(self.ctx.buffer(reserve=16 * self.vfx_count))
@@ -304,7 +347,7 @@ class ArenaRenderer:
         sheet_bytes = self.vfx_color.size[0] * self.vfx_color.size[1] * 4
         if "uMotionSheet" in prog:
             sheet_bytes *= 2  # the RGB8 motion sheet is padded to 4 bytes a texel
-        frags = int(q.samples)
+        frags = self._fragments(q, "screen")
         return PassStats(
             name="vfx", target="screen", target_pixels=screen, draw_calls=1, instances=self.vfx_count,
             vertices=4 * self.vfx_count, primitives=int(q.primitives), fragments=frags,
@@ -368,6 +411,12 @@ class ArenaRenderer:
                 else:
                     member.value = value  # type: ignore[union-attr]
 
+    def _fragments(self, q: moderngl.Query, target: str) -> int:
+        """Shaded fragments of a pass: samples that passed the depth test, per pixel of the multisampled
+        screen target (the shader runs once per pixel and primitive; a partly covered edge pixel counts
+        its share); the shadow map has one sample."""
+        return int(q.samples) // (self.tier.msaa if target == "screen" else 1)
+
     def _query(self, name: str) -> moderngl.Query:
         """One occlusion + primitives query per pass, reused every frame (moderngl cannot free them)."""
         if name not in self._queries:
@@ -384,7 +433,7 @@ class ArenaRenderer:
         fp16 = fcost.relaxed_with_loop(lights_per_tile)
         stats = PassStats(
             name=name, target=target, target_pixels=target_pixels, draw_calls=1, instances=instances,
-            vertices=vertices * instances, primitives=int(q.primitives), fragments=int(q.samples),
+            vertices=vertices * instances, primitives=int(q.primitives), fragments=self._fragments(q, target),
             alu_per_fragment=round(alu, 2), fp16_fraction=round(fp16 / alu, 4) if alu else 0.0,
             tex_per_fragment=fcost.tex_with_loop(lights_per_tile), alu_per_vertex=round(vcost.alu, 2),
             bytes_written=0, bytes_read=0,
@@ -459,7 +508,6 @@ class ArenaRenderer:
         if self.srgb:  # the sRGB framebuffer encodes the clear colour too
             clear = tuple(float(c) for c in textures.srgb_to_linear(np.asarray(clear)))
         self.fbo.clear(*clear, 1.0, depth=1.0)
-        self.lightmap.use(2)
         self.env.use(4)
         self.mask_tex.use(5)
         if tier.dynamic_shadows:
@@ -472,20 +520,20 @@ class ArenaRenderer:
             draw_units = partial(self.units_vao.render, moderngl.TRIANGLES, instances=a.units)
         else:
             draw_units = partial(self.crowd_lit.render, view_proj)
-        for name, draw, verts, inst_count, prog, texs, vc, fc in (
+        for name, draw, verts, inst_count, prog, texs, vc, fc, lm in (
             ("units", draw_units, self.unit_vertices, a.units, self.units_prog, self.units_tex,
-             self.units_vcost, self.units_fcost),
+             self.units_vcost, self.units_fcost, self.lightmap),
             ("props", partial(self.props_vao.render, moderngl.TRIANGLES), self.props_mesh.vertex_count, 1,
-             self.props_prog, self.props_tex, self.props_vcost, self.props_fcost),
+             self.props_prog, self.props_tex, self.props_vcost, self.props_fcost, self.props_lightmap),
             ("floor", partial(self.floor_vao.render, moderngl.TRIANGLES), self.floor_mesh.vertex_count, 1,
-             self.floor_prog, self.floor_tex, self.floor_vcost, self.floor_fcost),
+             self.floor_prog, self.floor_tex, self.floor_vcost, self.floor_fcost, self.lightmap),
         ):
             texs[0].use(0)
             texs[1].use(1)
+            lm.use(2)  # the static shadow: the floor's lightmap (floor, units) or the props' atlas
             self._set_common(prog, view_proj, eye, shadow_vp, lights)
             read = _tex_bytes(texs[0]) + _tex_bytes(texs[1]) + env_bytes + mask_bytes
-            if name == "floor":
-                read += a.floor.lightmap_size ** 2 * 4
+            read += lm.size[0] * lm.size[1] * 4
             if tier.dynamic_shadows:
                 read += shadow_bytes
             passes.append(self._draw(name, draw, verts, inst_count, fc, vc, "screen", screen, lights_per_tile))
@@ -500,6 +548,8 @@ class ArenaRenderer:
         total_frag = sum(p.fragments for p in screen_passes) or 1
         for p in screen_passes:
             p.bytes_written = round(screen * 4 * p.fragments / total_frag)
+        if self.resolve_fbo is not self.fbo:
+            ctx.copy_framebuffer(self.resolve_fbo, self.fbo)  # the MSAA resolve
         if self.srgb:
             ctx.disable_direct(GL_FRAMEBUFFER_SRGB)
         ctx.finish()

@@ -1,5 +1,7 @@
-"""Technique comparisons on the same frames: normalized Blinn-Phong vs the GGX reference, and the
-gamma-2.0 "linear" path (and gamma space) vs true sRGB. Metrics: PSNR (dB, RGB) and SSIM (luma)."""
+"""Technique comparisons on the same frames: normalized Blinn-Phong vs the GGX reference (same Fresnel,
+same (1.04 - roughness), same precision of the lobe's argument: the lobe's shape is the only difference),
+and the paths without sRGB hardware (gamma 2.0 with sqrt, the talk's pow 1/2.2, the exact sRGB curves in
+the shader, gamma space) vs true sRGB. Metrics: PSNR (dB, RGB) and SSIM (luma)."""
 
 from __future__ import annotations
 
@@ -62,10 +64,20 @@ def gamma_vs_srgb(ctx: moderngl.Context, size: tuple[int, int], tier: str = "ult
     base = get_tier(tier).model_copy(update={"render_scale": 1.0})
     ref, _ = _frames(ctx, base.model_copy(update={"gamma": "srgb"}), size)
     out = []
-    for mode in ("gamma-2.0", "gamma-2.0-sqrt", "gamma"):
-        frames, _ = _frames(ctx, base.model_copy(update={"gamma": mode}), size)
-        p, s = _metrics(frames, ref)
-        out.append(Comparison(f"{mode} vs sRGB", p, s, {"alu": _lit_alu(frames), "alu_srgb": _lit_alu(ref)}))
+    frames = {}
+    for mode in ("gamma-2.0", "gamma-2.0-pow", "srgb-shader", "gamma"):
+        frames[mode], _ = _frames(ctx, base.model_copy(update={"gamma": mode}), size)
+        p, s = _metrics(frames[mode], ref)
+        out.append(Comparison(f"{mode} vs sRGB", p, s,
+                              {"alu": _lit_alu(frames[mode]), "alu_srgb": _lit_alu(ref)}))
+    # without sRGB hardware the effects blend on encoded values whatever the curve, which is most of
+    # what separates any of these paths from the hardware's; against the exact curves in the shader,
+    # which blend the same way, the curve is the only difference
+    exact = frames["srgb-shader"]
+    for mode in ("gamma-2.0", "gamma-2.0-pow"):
+        p, s = _metrics(frames[mode], exact)
+        out.append(Comparison(f"{mode} vs sRGB curves in the shader", p, s,
+                              {"alu": _lit_alu(frames[mode]), "alu_srgb": _lit_alu(exact)}))
     return out
 
 

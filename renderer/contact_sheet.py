@@ -68,7 +68,7 @@ def contact_sheet(ctx: moderngl.Context, out: Path, size: tuple[int, int], camer
     crops = [
         _labelled(_crop(bp), "normalized Blinn-Phong"),
         _labelled(_crop(ggx), f"GGX  (BP vs GGX: {psnr(bp, ggx):.1f} dB, SSIM {ssim(bp, ggx):.3f})"),
-        _labelled(_crop(bp), "gamma 2.0 (c*c, pow 1/2.2)"),
+        _labelled(_crop(bp), "gamma 2.0 (c*c, sqrt)"),
         _labelled(_crop(srgb), f"true sRGB  (gamma-2.0 vs sRGB: {psnr(bp, srgb):.1f} dB)"),
     ]
     w1 = sum(i.width for i in row1)

@@ -52,7 +52,7 @@ def plane(size_x: float, size_z: float, uv_repeat: float, cells: int = 8) -> Mes
     return Mesh(v, tris.astype(np.uint32))
 
 
-_FACES = (  # normal, u axis, v axis
+BOX_FACES = (  # normal, u axis, v axis
     ((1, 0, 0), (0, 0, -1), (0, 1, 0)),
     ((-1, 0, 0), (0, 0, 1), (0, 1, 0)),
     ((0, 1, 0), (1, 0, 0), (0, 0, -1)),
@@ -65,7 +65,7 @@ _FACES = (  # normal, u axis, v axis
 def box(size: tuple[float, float, float], center: tuple[float, float, float] = (0, 0, 0)) -> Mesh:
     half = np.asarray(size, float) / 2
     verts, idx = [], []
-    for k, (n, u, w) in enumerate(_FACES):
+    for k, (n, u, w) in enumerate(BOX_FACES):
         n, u, w = (np.asarray(a, float) for a in (n, u, w))
         for su, sw, tu, tw in ((-1, -1, 0, 0), (1, -1, 1, 0), (1, 1, 1, 1), (-1, 1, 0, 1)):
             p = (n + su * u + sw * w) * half + np.asarray(center, float)

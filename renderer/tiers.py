@@ -11,8 +11,11 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 TIERS_FILE = Path(__file__).with_name("tiers.toml")
 
-GammaMode = Literal["gamma", "gamma-2.0", "gamma-2.0-sqrt", "srgb"]
-GAMMA_DEFINE: dict[str, int] = {"gamma": 0, "gamma-2.0": 1, "gamma-2.0-sqrt": 2, "srgb": 3}
+# gamma.glsl's GAMMA_MODE: "gamma-2.0" encodes with sqrt (the exact inverse of its c*c decode),
+# "gamma-2.0-pow" with the talk's literal pow(c, 1/2.2); "srgb-shader" is the exact sRGB curves in the
+# shader (the reference where a device has no sRGB formats), "srgb" the hardware's
+GammaMode = Literal["gamma", "gamma-2.0", "gamma-2.0-pow", "srgb", "srgb-shader"]
+GAMMA_DEFINE: dict[str, int] = {"gamma": 0, "gamma-2.0": 1, "gamma-2.0-pow": 2, "srgb": 3, "srgb-shader": 4}
 TILE_SIZE = 64
 ENV_MAX_LOD = 6.0
 
@@ -26,6 +29,7 @@ class Tier(BaseModel):
     shadow_pcf: bool
     point_lights: int = Field(ge=0, le=4)
     specular: bool
+    fresnel: bool = False
     rim: bool
     env_reflection: bool
     gamma: GammaMode
@@ -35,6 +39,7 @@ class Tier(BaseModel):
     vfx_motion_vectors: bool = False
     vfx_mv_symmetric: bool = False
     vfx_sheet: int = Field(128, ge=8, le=2048, description="texels per flipbook frame (sheet = 4x4 frames)")
+    msaa: Literal[1, 4] = Field(1, description="samples per pixel, resolved at the end of the frame")
 
     @field_validator("shadow_map", "vfx_sheet")
     @classmethod
@@ -54,6 +59,7 @@ class Tier(BaseModel):
             "SHADOW_PCF": int(self.shadow_pcf and self.dynamic_shadows),
             "POINT_LIGHTS": self.point_lights,
             "SPECULAR": int(self.specular or shading_ggx),
+            "FRESNEL": int(self.fresnel),
             "RIM": int(self.rim),
             "ENV_REFLECTION": int(self.env_reflection),
             "GAMMA_MODE": GAMMA_DEFINE[self.gamma],

@@ -31,10 +31,13 @@ def tier_programs(tier: Tier, shading_ggx: bool = False) -> list[ProgramVariant]
     base = tier.defines(shading_ggx)
     skin = skin_defines(tier)
     unit_vs = "skin_feedback.vert.glsl" if skin else "mesh.vert.glsl"
-    units = {**base, "LIGHTMAP": 0, "INSTANCED": 1, **skin, **({"SKIN_TINT": 1} if skin else {})}
+    # static shadow: the floor reads its lightmap (LIGHTMAP 1), props their atlas (LIGHTMAP 2), units the
+    # floor's under each vertex (STATIC_SHADOW_VERTEX)
+    units = {**base, "LIGHTMAP": 0, "STATIC_SHADOW_VERTEX": 1, "INSTANCED": 1, **skin,
+             **({"SKIN_TINT": 1} if skin else {})}
     out = [
         ProgramVariant("floor", "mesh.vert.glsl", "floor.frag.glsl", {**base, "LIGHTMAP": 1, "INSTANCED": 0}),
-        ProgramVariant("props", "mesh.vert.glsl", "lit.frag.glsl", {**base, "LIGHTMAP": 0, "INSTANCED": 0}),
+        ProgramVariant("props", "mesh.vert.glsl", "lit.frag.glsl", {**base, "LIGHTMAP": 2, "INSTANCED": 0}),
         ProgramVariant("units", unit_vs, "lit.frag.glsl", units),
         ProgramVariant("vfx", "vfx.vert.glsl", "vfx.frag.glsl", {**base, **tier.vfx_defines()}),
     ]

@@ -190,16 +190,23 @@ def test_cli_bad_input_is_a_usage_error(args: tuple[str, ...], needle: str) -> N
 
 
 def test_technique_comparisons(gl: moderngl.Context) -> None:
-    """The measured trade-offs the README reports, as bounds: Blinn-Phong is close to GGX for about
-    three quarters of its compiled ALU; of the paths without sRGB hardware, gamma 2.0 with a sqrt encode
-    (the exact inverse of c*c) is closest to true sRGB and gamma space is furthest."""
+    """The measured trade-offs the README reports, as bounds: Blinn-Phong is close to GGX for less
+    compiled ALU (with Fresnel, the (1.04 - r) factor and the lobe's argument shared, only the lobes
+    differ: one pow against D and the visibility's two square roots); of the paths without sRGB
+    hardware, the exact curves in the shader are closest to true sRGB, then gamma 2.0 with its sqrt
+    encode (the default, the exact inverse of c*c), then the talk's pow 1/2.2, and gamma space is
+    furthest."""
     from renderer.comparisons import blinn_phong_vs_ggx, gamma_vs_srgb
 
     bp = blinn_phong_vs_ggx(gl, (320, 180))
-    assert bp.psnr_db > 30 and bp.ssim > 0.99 and bp.detail["alu_ratio"] < 0.85
-    g = {c.name.split(" ")[0]: c for c in gamma_vs_srgb(gl, (320, 180))}
-    assert g["gamma-2.0-sqrt"].psnr_db > g["gamma-2.0"].psnr_db > g["gamma"].psnr_db
-    assert g["gamma"].ssim < g["gamma-2.0"].ssim
+    assert bp.psnr_db > 40 and bp.ssim > 0.99 and bp.detail["alu_ratio"] < 1.0
+    g = {c.name: c for c in gamma_vs_srgb(gl, (320, 180))}
+    hw = {name.split(" ")[0]: c.psnr_db for name, c in g.items() if name.endswith("vs sRGB")}
+    assert hw["srgb-shader"] > hw["gamma-2.0"] > hw["gamma-2.0-pow"] > hw["gamma"]
+    assert g["gamma vs sRGB"].ssim < g["gamma-2.0 vs sRGB"].ssim
+    # against the exact curves in the shader (the same encoded blending), sqrt is closer than pow
+    curves = "vs sRGB curves in the shader"
+    assert g[f"gamma-2.0 {curves}"].psnr_db > g[f"gamma-2.0-pow {curves}"].psnr_db + 3
 
 
 def test_arena_without_the_shared_assets_uses_the_generated_unit(gl: moderngl.Context, tmp_path: Path,

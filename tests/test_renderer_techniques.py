@@ -27,23 +27,21 @@ def _grid(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def test_normalized_blinn_phong_lobe_matches_numpy(gl: moderngl.Context) -> None:
     ndoth = np.linspace(0.0, 1.0, 64)
     rough = np.linspace(0.05, 1.0, 16)
-    out = run_fragment(gl, "result = vec4(normalizedBlinnPhong(x.x, x.y));", _grid(ndoth, rough),
+    # the lobe takes 1 - N.H (its caller's |N x H|^2 form keeps fp16's precision near the peak)
+    out = run_fragment(gl, "result = vec4(normalizedBlinnPhong(1.0 - x.x, x.y));", _grid(ndoth, rough),
                        includes=("blinn_phong.glsl",))[..., 0]
-    # Mesa lowers mediump to IEEE half floats here, as a phone GPU does: the oracle evaluates the
-    # formula on half-precision inputs (N.H near 1 has a 2^-11 step, which a power of n amplifies n
-    # times: the real mediump cost of a sharp lobe), then allows 3 % for pow's half-precision
-    # intermediates (log2 N.H and its product with n) and llvmpipe's polynomial exp2/log2.
-    h16 = ndoth.astype(np.float16).astype(np.float64)[None, :]
+    # Mesa lowers mediump to IEEE half floats here, as a phone GPU does: the exponent n is mediump, the
+    # lobe highp. 4 % covers n's half-precision exp2 (llvmpipe's polynomial puts n off by about 1 in
+    # 400, which the far tail, N.H^n below 1 % of the peak, raises to a few per cent)
     r16 = rough.astype(np.float16).astype(np.float64)[:, None]
     n = np.exp2(9.0 * (1.0 - r16)).astype(np.float16).astype(np.float64)
-    expect = (1.04 - r16) * (n + 8.0) * 0.125 * np.power(h16, n)
-    assert np.all(np.abs(out - expect) <= 3e-2 * np.abs(expect) + 1e-4)
-    # and the mediump error against the exact formula is what the talk's precision rule accepts:
-    # within 1 % where the lobe carries energy (above a tenth of its peak)
+    expect = (1.04 - r16) * (n + 8.0) * 0.125 * np.power(ndoth[None, :], n)
+    assert np.all(np.abs(out - expect) <= 4e-2 * np.abs(expect) + 1e-5)
+    # against the exact formula: within 1 % where the lobe carries energy (above a tenth of its peak)
     exact = (1.04 - rough[:, None]) * (np.power(512.0, 1 - rough)[:, None] + 8) / 8 * np.power(
         ndoth[None, :], np.power(512.0, 1 - rough)[:, None])
     strong = exact > 0.1 * exact[:, -1:]
-    assert np.all(np.abs(out - exact)[strong] <= 0.12 * exact[strong])
+    assert np.all(np.abs(out - exact)[strong] <= 0.01 * exact[strong])
     # the normalisation makes the peak grow with smoothness: (1.04 - r) (n + 8) / 8 at N.H = 1
     peak = out[:, -1]
     assert np.all(np.diff(peak) < 0) and peak[0] > 40 and abs(peak[-1] - 0.04 * 9 / 8) < 1e-3
@@ -52,36 +50,47 @@ def test_normalized_blinn_phong_lobe_matches_numpy(gl: moderngl.Context) -> None
 def test_ggx_reference_matches_numpy(gl: moderngl.Context) -> None:
     ndoth = np.linspace(0.5, 1.0, 32)
     rough = np.linspace(0.1, 0.9, 8)
-    body = "result = vec4(ggxSpecular(x.x, 0.8, 0.7, 0.9, x.y, vec3(0.04)), 0.0);"
+    body = "result = vec4(ggxSpecular(1.0 - x.x * x.x, 0.8, 0.7, x.y));"
     out = run_fragment(gl, body, _grid(ndoth, rough), includes=("ggx.glsl",))[..., 0]
     h, r = ndoth[None, :], rough[:, None]
     n = 2.0 ** (9 * (1 - r))
     a2 = 2.0 / (n + 2.0)
     d = a2 / (np.pi * (h * h * (a2 - 1) + 1) ** 2)
     v = 0.5 / (0.8 * np.sqrt(0.49 * (1 - a2) + a2) + 0.7 * np.sqrt(0.64 * (1 - a2) + a2))
-    f = 0.04 + 0.96 * (1 - 0.9) ** 5
-    np.testing.assert_allclose(out, np.pi * d * v * f, rtol=2e-3)
+    # the talk's (1.04 - roughness), as on the Blinn-Phong path; Fresnel is the caller's (surface.glsl)
+    np.testing.assert_allclose(out, (1.04 - r) * np.pi * d * v, rtol=2e-3)
 
 
-def test_ggx_stays_finite_when_rounding_pushes_v_dot_h_above_one(gl: moderngl.Context) -> None:
+def test_fresnel_stays_finite_when_rounding_pushes_v_dot_h_above_one(gl: moderngl.Context) -> None:
     # mediump N and V made V.H = 1.0005 on llvmpipe: pow(1 - V.H, 5) of a negative base was NaN and
     # showed as black and white speckles in the GGX frame before the clamp
-    body = "result = vec4(ggxSpecular(x.x, 0.8, 0.7, x.y, 0.3, vec3(0.04)), 0.0);"
-    out = run_fragment(gl, body, _grid(np.array([0.999, 1.0]), np.array([1.0, 1.0005, 1.002])),
-                       includes=("ggx.glsl",))
-    assert np.isfinite(out).all() and (out[..., :3] > 0).all()
+    body = "result = vec4(fresnel(vec3(0.04), x.y), 0.0);"
+    out = run_fragment(gl, body, _grid(np.array([0.0]), np.array([1.0, 1.0005, 1.002])),
+                       includes=("blinn_phong.glsl", "surface.glsl"),
+                       defines={"FRESNEL": 1, "SHADING_GGX": 0, "SPECULAR": 0})
+    assert np.isfinite(out).all()
+    np.testing.assert_allclose(out[..., :3], 0.04, atol=1e-4)
 
 
-@pytest.mark.parametrize("mode", [0, 1, 2, 3])
+def _srgb_decode(c: np.ndarray) -> np.ndarray:
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def _srgb_encode(c: np.ndarray) -> np.ndarray:
+    return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+@pytest.mark.parametrize("mode", [0, 1, 2, 3, 4])
 def test_gamma_modes_decode_and_encode(gl: moderngl.Context, mode: int) -> None:
     c = np.linspace(0.0, 1.0, 33)
     body = "result = vec4(decodeColor(x.xxx).x, encodeColor(x.xxx).x, 0.0, 0.0);"
     out = run_fragment(gl, body, _grid(c, np.zeros(1)), includes=("gamma.glsl",), defines={"GAMMA_MODE": mode})
     dec, enc = out[0, :, 0], out[0, :, 1]
-    want_dec = c * c if mode in (1, 2) else c
-    want_enc = {0: c, 1: c ** (1 / 2.2), 2: np.sqrt(c), 3: c}[mode]
-    np.testing.assert_allclose(dec, want_dec, atol=1e-5)
-    np.testing.assert_allclose(enc, want_enc, atol=2e-3)  # llvmpipe's approximate pow
+    want_dec = {1: c * c, 2: c * c, 4: _srgb_decode(c)}.get(mode, c)
+    # 1 (the default gamma-2.0): sqrt, the exact inverse of c*c; 2: the talk's literal pow(c, 1/2.2)
+    want_enc = {0: c, 1: np.sqrt(c), 2: c ** (1 / 2.2), 3: c, 4: _srgb_encode(c)}[mode]
+    np.testing.assert_allclose(dec, want_dec, atol=2e-3)  # mediump (half floats) and llvmpipe's pow
+    np.testing.assert_allclose(enc, want_enc, atol=2e-3)
 
 
 def test_rim_light_is_pow_one_minus_ndotv(gl: moderngl.Context) -> None:

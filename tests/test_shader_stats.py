@@ -206,6 +206,8 @@ def test_shipping_shaders_have_no_highp_work_on_mediump() -> None:
         if tier.endswith("+ggx"):
             continue
         for f in lint.lint_stage(compile_variant(file, defines), program, file):
+            if f.kind == "full-on-mediump" and f.where.startswith("blinn_phong.glsl") and lint.explain(f):
+                continue  # the one deliberate exception: the lobe's highp argument, against fp16 banding
             kinds.setdefault(f.kind, []).append(f"{tier}/{program} {f.where}: {f.message}")
     assert not kinds.get("full-on-mediump") and not kinds.get("promoted"), kinds
     # the flipbook fix: its conversions are the blend weight and the decoded motion vector, once each
@@ -273,7 +275,10 @@ def test_cli_json_diff_lint_and_noop(capsys: pytest.CaptureFixture[str]) -> None
     assert diff["defines_changed"]["SHADOW_DYNAMIC"] == [0, 1]
 
     lint_doc = json.loads(_run(["--lint", "--json", "--tier", "medium"], capsys))
-    assert lint_doc["summary"]["full-on-mediump"] == lint_doc["summary"]["promoted"] == 0
+    assert lint_doc["summary"]["promoted"] == lint_doc["unexplained"] == 0
+    # the only highp work on mediump data is the Blinn-Phong lobe's argument, kept against fp16 banding
+    assert {f["where"].split(":")[0] for f in lint_doc["findings"] if f["kind"] == "full-on-mediump"} == {
+        "blinn_phong.glsl"}
     assert "precision lint" in _run(["--lint", "--tier", "low"], capsys)
 
     noop = json.loads(_run(["--noop-example", "--json"], capsys))

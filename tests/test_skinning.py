@@ -408,7 +408,7 @@ def test_cli_out_must_be_a_writable_directory(tmp_path: Path) -> None:
 
 
 def test_cli_bake_json_writes_textures(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert _run_cli(["skin", "bake", "--model", "unit", "--method", "matrix", "--fps", "30", "--half",
+    assert _run_cli(["skin", "bake", "--model", "unit", "--method", "matrix", "--fps", "30",
                      "--json", "--out", str(tmp_path)]) == 0
     doc = json.loads(capsys.readouterr().out)
     bk = doc["bake"]

@@ -282,6 +282,13 @@ KEPT: tuple[tuple[str, str, str], ...] = (
     ("flipbook.glsl", "highp float b = t - f", "the frame phase must be highp for the UV warp; the blend "
      "weight is converted once (mediumpWeight) instead of both colours and the result"),
     ("flipbook.glsl", "mediump vec2 dir", "the decoded direction joins the highp UV arithmetic once"),
+    ("blinn_phong.glsl", "pow(max(1.0 - oneMinusNdotH", "the lobe's argument 1 - x and its power of n run "
+     "at highp on purpose: in fp16, N.H near 1 rounds to steps of 2^-11 that pow(N.H, n) turns into 14 % "
+     "rings at roughness 0.08 (tests/test_renderer_mobile.py counts the levels); x and n arrive mediump and "
+     "the lobe leaves as one mediump scalar"),
+    ("blinn_phong.glsl", "mediump float n = exp2", "the exponent is converted once, for the highp lobe"),
+    ("surface.glsl", "return dot(c, c) / max(1.0 + dot(N, H)", "1 - N.H from |N x H|^2 keeps its relative "
+     "precision at mediump and is converted once, for the highp lobe"),
     ("skinning.glsl", "outNrm = normalize", "the skinned normal comes from highp bone data (shared with the "
      "position) and is converted once, normalised, for the mediump rotation and varying"),
 )

@@ -41,7 +41,8 @@ void main() {
     color += uSunColor * specularTerm(s, uSunDir) * sunVisibility(lightmap, NdotL, shadow);
 #endif
 #if ENV_REFLECTION
-    color += environmentLight(reflect(-V, N), s.roughness) * s.specColor * s.reflectivity;
+    color += environmentLight(reflect(-V, N), s.roughness)
+             * fresnelEnvironment(s.specColor, max(dot(N, V), 0.0), s.roughness) * s.reflectivity;
 #endif
 #if POINT_LIGHTS > 0
     color += pointLights(s, vWorldPos);

@@ -1,5 +1,6 @@
 // Vertex stage of every lit mesh: world placement (static geometry as is, units instanced), camera
-// projection, sun shadow-map coordinates (SHADOW_DYNAMIC) and lightmap coordinates (LIGHTMAP).
+// projection, sun shadow-map coordinates (SHADOW_DYNAMIC), lightmap coordinates (LIGHTMAP 1: the floor's,
+// from world xz; LIGHTMAP 2: the props' atlas, per vertex) and the units' static shadow (STATIC_SHADOW_VERTEX).
 precision highp float;
 
 in highp vec3 aPosition;
@@ -16,9 +17,15 @@ uniform highp mat4 uViewProj;
 uniform highp mat4 uShadowMatrix;
 out highp vec4 vShadowCoord;
 #endif
-#if LIGHTMAP
+#if LIGHTMAP == 1
 uniform highp vec4 uLightmapTransform;  // world xz -> lightmap uv: xz * xy + zw
 out highp vec2 vLightmapUV;
+#elif LIGHTMAP == 2
+in highp vec2 aLightmapUV;
+out highp vec2 vLightmapUV;
+#endif
+#if STATIC_SHADOW_VERTEX
+#include "static_shadow.glsl"
 #endif
 
 out highp vec3 vWorldPos;
@@ -41,8 +48,13 @@ void main() {
 #if SHADOW_DYNAMIC
     vShadowCoord = uShadowMatrix * vec4(p, 1.0);
 #endif
-#if LIGHTMAP
+#if LIGHTMAP == 1
     vLightmapUV = p.xz * uLightmapTransform.xy + uLightmapTransform.zw;
+#elif LIGHTMAP == 2
+    vLightmapUV = aLightmapUV;
+#endif
+#if STATIC_SHADOW_VERTEX
+    vStaticSun = staticSunAt(p);
 #endif
     gl_Position = uViewProj * vec4(p, 1.0);
 }

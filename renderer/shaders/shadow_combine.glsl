@@ -1,4 +1,5 @@
-// Floor shadow combine (Spellsouls): static shadow from the lightmap, dynamic shadow from the map:
+// Shadow combine (Spellsouls), on the floor, props and units: static shadow from the lightmap, dynamic
+// shadow from the map:
 //   color = albedo.rgb * lightmap.rgb * lerp(shadowColor, lightColor, lightmap.a * min(N.L, dynamicShadow))
 // Reading chosen: lightmap.a stores the baked sun VISIBILITY (1 = lit, 0 = in a static shadow), so
 // t = 1 (lit by both) gives lightColor and t = 0 gives shadowColor; the slide's

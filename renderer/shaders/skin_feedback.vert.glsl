@@ -4,6 +4,7 @@
 // so the lit and depth fragment stages pair with it (SHADOW_DYNAMIC: vShadowCoord too). SKINNING 0 is
 // the CPU baseline's stage: the vertices arrive skinned and placed. Per instance: aInstance = (x, z,
 // yaw, U), (SKIN_BLEND) aBlend = (U1, weight), (SKIN_TINT) aTint, uploaded once, not per frame.
+// STATIC_SHADOW_VERTEX: the floor lightmap's sun visibility under the placed vertex (static_shadow.glsl).
 precision highp float;
 
 in highp vec3 aPosition;
@@ -38,6 +39,9 @@ out highp vec3 vWorldPos;
 out mediump vec3 vNormal;
 out highp vec2 vUV;
 out mediump vec3 vTint;
+#if STATIC_SHADOW_VERTEX
+#include "static_shadow.glsl"
+#endif
 #else
 out highp vec3 vSkinPos;
 out highp vec3 vSkinNrm;
@@ -71,6 +75,9 @@ void main() {
 #endif
 #if SHADOW_DYNAMIC
     vShadowCoord = uShadowMatrix * vec4(p, 1.0);
+#endif
+#if STATIC_SHADOW_VERTEX
+    vStaticSun = staticSunAt(p);
 #endif
     gl_Position = uViewProj * vec4(p, 1.0);
 #else

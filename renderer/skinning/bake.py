@@ -13,8 +13,9 @@ when the clip's duration is not a whole number of sample periods one more sample
 The U coordinate is in texels (sample units): U = start_k + tau * rate for clip time tau, mapped by
 `ClipLayout.u` (which also loops and handles the short last period), so the shader needs no rate:
 texel fetches read floor(U) and floor(U) + 1, filtered reads sample at ((U + 0.5) / width, (joint + 0.5)
-/ height). Textures are RGBA32F or RGBA16F (`half`); float32 filtering needs OES_texture_float_linear on
-GLES, RGBA16F filters everywhere.
+/ height). Textures are RGBA16F by default (`half`: filterable in GLES 3.0 core, and its error is tiny:
+`fidelity skin bake --report`) or RGBA32F, whose filtering needs OES_texture_float_linear on GLES (many
+mobile GPUs lack it; renderer/texture_formats.py checks for it before such a bake is uploaded).
 """
 
 from __future__ import annotations
@@ -182,7 +183,7 @@ def pose_matrices(model: SkinnedModel, clips: Sequence[ClipLayout]) -> np.ndarra
                            for c in clips])
 
 
-def bake(model: SkinnedModel, method: str, rate: int, half: bool = False,
+def bake(model: SkinnedModel, method: str, rate: int, half: bool = True,
          scale: bool | None = None) -> Bake:
     """Bake every clip of `model`. `scale`: the DQ stretch texture (None: only when some joint scales)."""
     check(method, rate)

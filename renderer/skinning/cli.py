@@ -83,7 +83,7 @@ def cmd_bake(args: argparse.Namespace) -> int:
     out = writable_dir(Path(args.out), "--out") if args.out else None
     model = resolve_model(args)
     try:
-        b = bakes.bake(model, method, rate, half=args.half)
+        b = bakes.bake(model, method, rate, half=not args.float32)
     except bakes.BakeError as exc:
         raise UsageError(str(exc)) from exc
     ref = accuracy.reference_at(model, args.samples, args.seed)
@@ -139,7 +139,9 @@ def register(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:  # 
     b.add_argument("--model", dest="model_opt", metavar="NAME_OR_PATH", help="the same as MODEL")
     b.add_argument("--rate", "--fps", default="15", help="samples per second: 15, 30 or 60 (default 15)")
     b.add_argument("--method", default="dq", help="dq or matrix (default dq)")
-    b.add_argument("--half", action="store_true", help="RGBA16F textures instead of RGBA32F")
+    b.add_argument("--float32", action="store_true",
+                   help="RGBA32F textures instead of RGBA16F (filtering them needs OES_texture_float_linear "
+                   "on GLES 3.0)")
     b.add_argument("--report", action="store_true",
                    help="also the accuracy table of every method, rate and format, with texture sizes")
     b.add_argument("--samples", type=int, default=24, help="random times of the error measurement (24)")

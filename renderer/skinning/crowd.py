@@ -54,7 +54,7 @@ class CrowdSetup:
                             textures, tints, texture_unit, share_with)
 
 
-def setup(skinning: str, rate: int, model: SkinnedModel | None = None, half: bool = False) -> CrowdSetup | None:
+def setup(skinning: str, rate: int, model: SkinnedModel | None = None, half: bool = True) -> CrowdSetup | None:
     """The tier's knobs -> what to bake and draw; None for "rigid". The CPU path skins from the matrix bake."""
     if skinning not in SKINNING_MODES:
         raise ValueError(f"skinning {skinning!r}: expected one of {', '.join(SKINNING_MODES)}")

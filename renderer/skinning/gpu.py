@@ -17,6 +17,7 @@ import numpy as np
 from renderer.shader_source import assemble
 from renderer.skinning.bake import Bake
 from renderer.skinning.gltf import SkinnedMesh
+from renderer.texture_formats import TextureFormatError, TextureUse, check, describe
 
 VERTEX_STAGE = "skin_feedback.vert.glsl"
 SKINNED_VERTEX_FORMAT = "3f 3f 2f 4f 4f"
@@ -72,17 +73,25 @@ def vertex_data(mesh: SkinnedMesh) -> np.ndarray:
 
 
 class BakeTextures:
-    """A bake's textures on the GPU: LINEAR filtering along U (texelFetch ignores it), clamped edges."""
+    """A bake's textures on the GPU: LINEAR filtering along U, clamped edges. LINEAR even where the shader
+    only uses texelFetch: on GLES a format that cannot be filtered is then incomplete and fetches read 0,
+    so an RGBA32F bake is checked for OES_texture_float_linear (renderer/texture_formats.py) first."""
 
     def __init__(self, ctx: moderngl.Context, b: Bake) -> None:
         self.width, self.height = b.width, b.height
         dtype = "f2" if b.half else "f4"
         self.textures: list[moderngl.Texture] = []
-        for data in b.textures:
+        self.uses: list[TextureUse] = []
+        for i, data in enumerate(b.textures):
             tex = ctx.texture((b.width, b.height), 4, np.ascontiguousarray(data).tobytes(), dtype=dtype)
             tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
             tex.repeat_x = tex.repeat_y = False
             self.textures.append(tex)
+            try:
+                self.uses.append(check(ctx, describe(f"animation {SAMPLERS[i]}", tex, "sample")))
+            except TextureFormatError:
+                self.release()
+                raise
         self.bytes = b.total_bytes
 
     def bind(self, prog: moderngl.Program, first_unit: int = 0) -> None:

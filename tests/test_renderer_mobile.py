@@ -1,0 +1,317 @@
+"""What a mobile GPU would show (issue 18): fp16 highlight banding, texture formats GLES 3.0 can filter,
+baked shadows on units and props, Fresnel, the gamma-2.0 encode. Each on a real GL context, where Mesa
+runs mediump as IEEE half floats like a phone GPU."""
+
+from __future__ import annotations
+
+import moderngl
+import numpy as np
+import pytest
+
+from .gl_helpers import run_fragment
+
+# a floor patch seen by the battle camera, lit by the arena's sun (renderer/arena.toml), that holds
+# the sun's highlight: N = +y, camera 14 m up
+_SUN = np.array([0.42, 0.78, 0.46]) / np.linalg.norm([0.42, 0.78, 0.46])
+_EYE = np.array([0.0, 14.0, 12.0])
+
+
+def _highlight_line(n: int = 1024) -> tuple[np.ndarray, np.ndarray]:
+    """Floor points along a line through the sun's mirror point, and the exact (float64) lobe there."""
+    # the mirror point: where the reflection of the sun reaches the eye (H = N)
+    r = _SUN * np.array([-1.0, 1.0, -1.0])  # reflect(-L, N) for N = +y
+    mirror = _EYE - r * (_EYE[1] / r[1])
+    t = np.linspace(-9.0, 9.0, n)  # metres: the lobe falls to a few % of its peak at either end
+    pts = np.stack([mirror[0] + t, np.zeros(n), mirror[2] + 0.3 * t], axis=-1)
+    return pts, t
+
+
+def _lobe_exact(pts: np.ndarray, roughness: float) -> np.ndarray:
+    v = _EYE - pts
+    v /= np.linalg.norm(v, axis=-1, keepdims=True)
+    h = v + _SUN
+    h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    n = 2.0 ** (9.0 * (1.0 - roughness))
+    return (1.04 - roughness) * (n + 8.0) / 8.0 * np.maximum(h[:, 1], 0.0) ** n
+
+
+def test_glossy_highlight_has_smooth_levels_in_fp16_not_bands(gl: moderngl.Context) -> None:
+    """The floor's wet patches (roughness 0.08) through the production specular path: mediump N, V
+    and H as the lit passes have them. The lobe's argument must keep its precision: in fp16 N.H rounds
+    to 1 in steps of 2^-11, which pow(N.H, 310) turns into a handful of 14 % rings."""
+    roughness = 0.08
+    pts, _ = _highlight_line()
+    inputs = np.zeros((1, len(pts), 4), "f4")
+    inputs[0, :, :3] = pts
+    body = """
+    mediump vec3 N = vec3(0.0, 1.0, 0.0);
+    mediump vec3 V = normalize(uEye - x.xyz);
+    Surface s = makeSurface(vec3(1.0), vec3(uRough, 0.0, 0.0), N, V);
+    result = vec4(specularTerm(s, uSun) / s.specColor, 0.0);
+    """
+    prelude = "uniform highp vec3 uEye; uniform mediump vec3 uSun; uniform mediump float uRough;"
+    out = run_fragment(gl, body, inputs, includes=("blinn_phong.glsl", "surface.glsl"), prelude=prelude,
+                       defines={"SPECULAR": 1, "SHADING_GGX": 0, "FRESNEL": 0},
+                       uniforms={"uEye": tuple(_EYE), "uSun": tuple(_SUN), "uRough": roughness})[0, :, 0]
+    exact = _lobe_exact(pts, roughness)
+    lit = exact > 0.02 * exact.max()  # the visible highlight
+    assert lit.sum() > 200
+    levels = len(np.unique(out[lit]))
+    exact_levels = len(np.unique(exact[lit].astype(np.float32)))
+    print(f"highlight levels: {levels} in fp16 vs {exact_levels} exact, over {int(lit.sum())} pixels")
+    assert levels >= 0.5 * exact_levels
+    # and no step between neighbouring pixels is a visible ring: within 2 % of the peak
+    assert np.abs(np.diff(out[lit])).max() <= 0.02 * exact.max()
+    np.testing.assert_allclose(out[lit], exact[lit], rtol=0.03, atol=0.005 * exact.max())
+
+
+def _frame(gl: moderngl.Context, tier, arena, lightmap_alpha: int | None = None) -> np.ndarray:
+    from renderer.arena_renderer import ArenaRenderer
+
+    r = ArenaRenderer(gl, tier, (320, 180), arena=arena)
+    try:
+        if lightmap_alpha is not None:  # every texel of both lightmaps says "in a static shadow" (or lit)
+            for tex in (r.lightmap, r.props_lightmap):
+                data = np.frombuffer(tex.read(), np.uint8).reshape(-1, 4).copy()
+                data[:, 3] = lightmap_alpha
+                tex.write(data.tobytes())
+        return r.render(2.0, "close").image.astype(int)
+    finally:
+        r.release()
+
+
+def test_units_and_props_receive_the_baked_static_shadow(gl: moderngl.Context) -> None:
+    """Before, only the floor combined the lightmap: a unit standing in a baked shadow was drawn fully
+    sunlit. Now units read the floor's sun visibility under their vertices and props their own atlas,
+    so a lightmap that says "shadow everywhere" darkens them too, to the same shadowColor."""
+    from renderer.scene import load_arena
+    from renderer.tiers import get_tier
+
+    # no dynamic shadow map (the static shadow alone), rigid units so the test is quick
+    tier = get_tier("low").model_copy(update={"skinning": "rigid", "point_lights": 0})
+    arena = load_arena()
+    lit = _frame(gl, tier, arena, lightmap_alpha=255)
+    shadowed = _frame(gl, tier, arena, lightmap_alpha=0)
+    no_units = _frame(gl, tier, arena.model_copy(update={"units": 0}), lightmap_alpha=255)
+    units = np.abs(lit - no_units).sum(axis=-1) > 30  # where units cover the floor
+    assert units.sum() > 500
+    unit_drop = (lit - shadowed).sum(axis=-1)[units]
+    assert np.median(unit_drop) > 30  # the sunlit side of a unit goes to the shadow colour
+    from renderer.lightmap import props_atlas
+
+    size, atlas = props_atlas(arena)
+    a = np.frombuffer(atlas, np.uint8).reshape(size, size, 4)[..., 3]
+    # faces toward the sun are lit unless another prop shadows them; faces away never are; some are
+    # partly shadowed (the pillars' and the crates' shadows on their neighbours)
+    assert a.min() == 0 and a.max() == 255 and ((a > 0) & (a < 255)).any()
+
+
+def test_unit_sun_term_takes_the_min_of_n_dot_l_and_the_dynamic_shadow(gl: moderngl.Context) -> None:
+    """lit.frag.glsl multiplied N.L by the dynamic shadow where the floor takes their min: with both at
+    0.5 a unit got a quarter of the sun and the floor half. Both now go through combineShadows."""
+    from renderer.shader_source import assemble
+    from renderer.tiers import get_tier
+    from renderer.variants import tier_programs
+
+    for name in ("props", "units"):
+        v = next(p for p in tier_programs(get_tier("ultra")) if p.name == name)
+        src = assemble(v.fragment, v.defines)
+        assert "combineShadows(s.diffuse, lightmap, NdotL, shadow" in src
+        assert "NdotL * dynamicShadow" not in src
+
+
+def _specular(gl: moderngl.Context, ggx: bool, fresnel: bool, v_dot_n: np.ndarray) -> np.ndarray:
+    """specularTerm at the lobe's peak (H = N) for views at the given N.V, roughness 0.3, f0 = 0.04."""
+    inputs = np.zeros((1, len(v_dot_n), 4), "f4")
+    inputs[0, :, 0] = v_dot_n
+    body = """
+    mediump vec3 N = vec3(0.0, 0.0, 1.0);
+    mediump vec3 V = vec3(sqrt(1.0 - x.x * x.x), 0.0, x.x);
+    mediump vec3 L = vec3(-V.x, 0.0, V.z);  // mirror of V about N: H = N
+    Surface s = makeSurface(vec3(0.0), vec3(0.3, 0.0, 1.0), N, V);
+    result = vec4(specularTerm(s, L), 0.0);
+    """
+    includes = ("blinn_phong.glsl", *(("ggx.glsl",) if ggx else ()), "surface.glsl")
+    return run_fragment(gl, body, inputs, includes=includes,
+                        defines={"SPECULAR": 1, "SHADING_GGX": int(ggx), "FRESNEL": int(fresnel)})[0, :, 0]
+
+
+def test_schlick_fresnel_on_specular_and_the_same_factors_on_the_ggx_reference(gl: moderngl.Context) -> None:
+    cos = np.array([1.0, 0.7, 0.4, 0.15])  # V.H = N.V here
+    schlick = 0.04 + 0.96 * (1 - cos) ** 5
+    bp_off, bp_on = _specular(gl, False, False, cos), _specular(gl, False, True, cos)
+    gg_off, gg_on = _specular(gl, True, False, cos), _specular(gl, True, True, cos)
+    # Schlick multiplies the lobe: F / f0 grows toward grazing (11x at V.H = 0.15)
+    np.testing.assert_allclose(bp_on / bp_off, schlick / 0.04, rtol=5e-3)
+    np.testing.assert_allclose(gg_on / gg_off, schlick / 0.04, rtol=5e-3)
+    # the GGX reference carries the same Fresnel and the same (1.04 - r): with the Fresnel switched
+    # either way, GGX / Blinn-Phong is the lobes' ratio alone, the same number
+    np.testing.assert_allclose(gg_on / bp_on, gg_off / bp_off, rtol=5e-3)
+
+
+def test_environment_fresnel_rises_at_grazing_and_less_when_rough(gl: moderngl.Context) -> None:
+    ndotv = np.array([1.0, 0.5, 0.1])
+    inputs = np.zeros((2, 3, 4), "f4")
+    inputs[..., 0] = ndotv
+    inputs[0, :, 1], inputs[1, :, 1] = 0.1, 0.9  # roughness
+    body = "result = vec4(fresnelEnvironment(vec3(0.04), x.x, x.y), 0.0);"
+    out = run_fragment(gl, body, inputs, includes=("blinn_phong.glsl", "surface.glsl"),
+                       defines={"FRESNEL": 1, "SHADING_GGX": 0, "SPECULAR": 1})[..., 0]
+    m5 = (1 - ndotv) ** 5
+    np.testing.assert_allclose(out[0], 0.04 + (0.9 - 0.04) * m5, atol=2e-3)
+    np.testing.assert_allclose(out[1], 0.04 + (0.1 - 0.04) * m5, atol=2e-3)
+
+
+def test_tier_knobs_of_the_mobile_review() -> None:
+    """Fresnel where the tier affords the specular and rim (medium and up); every shadow map filtered,
+    since the hardware 2x2 PCF is the same single fetch as one tap; gamma 2.0 encodes with sqrt."""
+    from renderer.tiers import GAMMA_DEFINE, load_tiers
+
+    for t in load_tiers().tiers:
+        d = t.defines()
+        assert d["FRESNEL"] == int(t.name in ("medium", "high", "ultra")), t.name
+        if t.dynamic_shadows:
+            assert t.shadow_pcf and d["SHADOW_PCF"] == 1, t.name
+        if t.gamma == "gamma-2.0":
+            assert d["GAMMA_MODE"] == GAMMA_DEFINE["gamma-2.0"] == 1  # gamma.glsl's sqrt encode
+
+
+# format x filtered x use -> the extensions ES 3.0 needs for it (None: not legal at all)
+ES3_RULES = [
+    ("RGBA8", True, "sample", ()),
+    ("SRGB8_ALPHA8", True, "sample", ()),
+    ("SRGB8_ALPHA8", False, "render", ()),
+    ("RGB8", True, "sample", ()),
+    ("R8UI", False, "fetch", ()),
+    ("R8UI", True, "fetch", None),  # an integer texture with LINEAR is incomplete: no extension helps
+    ("RGBA16F", True, "sample", ()),
+    ("RGBA16F", False, "render", ("GL_EXT_color_buffer_half_float",)),
+    ("RGBA32F", False, "fetch", ()),
+    ("RGBA32F", True, "sample", ("GL_OES_texture_float_linear",)),
+    ("RGBA32F", True, "fetch", ("GL_OES_texture_float_linear",)),  # LINEAR makes it incomplete anyway
+    ("DEPTH_COMPONENT24", True, "compare", ()),  # hardware PCF
+    ("DEPTH_COMPONENT24", True, "sample", None),
+]
+
+
+@pytest.mark.parametrize(("fmt", "filtered", "usage", "needs"), ES3_RULES)
+def test_es3_format_rules(fmt: str, filtered: bool, usage: str, needs: tuple[str, ...] | None) -> None:
+    from renderer.texture_formats import TextureFormatError, TextureUse, requirements
+
+    use = TextureUse("t", fmt, filtered, usage)  # type: ignore[arg-type]
+    if needs is None:
+        with pytest.raises(TextureFormatError):
+            requirements(use)
+    else:
+        assert requirements(use) == needs
+    assert requirements(TextureUse("t", "RGBA8", True, "sample", anisotropic=True)) == (
+        "GL_EXT_texture_filter_anisotropic",)
+
+
+# every texture the arena creates, by name: (format, filtered, use). Anything else it creates, or any
+# change of these, fails below until this table says it and ES 3.0 allows it.
+ARENA_TEXTURES = {
+    "floor albedo": ("RGBA8", True, "sample"), "floor material": ("RGBA8", True, "sample"),
+    "props albedo": ("RGBA8", True, "sample"), "props material": ("RGBA8", True, "sample"),
+    "units albedo": ("RGBA8", True, "sample"), "units material": ("RGBA8", True, "sample"),
+    "floor lightmap": ("RGBA8", True, "sample"), "props lightmap": ("RGBA8", True, "sample"),
+    "environment": ("RGBA8", True, "sample"), "tile light mask": ("R8UI", False, "fetch"),
+    "shadow map": ("DEPTH_COMPONENT24", True, "compare"), "colour target": ("RGBA8", True, "render"),
+    "vfx colour sheet": ("RGBA8", True, "sample"), "vfx motion sheet": ("RGB8", True, "sample"),
+    # the animation bake: hardware-filtered DQ reads (the talk's "bilinear filtering" along time)
+    "animation uSkin0": ("RGBA16F", True, "sample"), "animation uSkin1": ("RGBA16F", True, "sample"),
+    "animation uSkin2": ("RGBA16F", True, "sample"),
+}
+_SRGB = {"floor albedo", "props albedo", "units albedo", "environment", "colour target", "vfx colour sheet"}
+
+
+def test_every_texture_the_arena_creates_is_legal_in_es3(gl: moderngl.Context) -> None:
+    """Table-driven: each tier's textures (and the sRGB and matrix-palette variants) are in the table
+    above and legal in ES 3.0 core, save anisotropy, which names its extension and is only set where
+    the context has it. Before, the crowd baked RGBA32F and sampled it with LINEAR filtering."""
+    from renderer.arena_renderer import ArenaRenderer
+    from renderer.texture_formats import requirements
+    from renderer.tiers import load_tiers
+
+    tiers = list(load_tiers().tiers)
+    ultra = tiers[-1]
+    tiers += [ultra.model_copy(update={"gamma": "srgb", "name": "ultra-srgb"}),
+              ultra.model_copy(update={"skinning": "matrix", "name": "ultra-matrix"})]
+    seen: set[str] = set()
+    for tier in tiers:
+        r = ArenaRenderer(gl, tier, (64, 36))
+        try:
+            uses = list(r.texture_uses)
+        finally:
+            r.release()
+        for use in uses:
+            want = ARENA_TEXTURES.get(use.name)
+            assert want is not None, f"{tier.name}: {use.name} is not in the table"
+            fmt, filtered, usage = want
+            if tier.gamma == "srgb" and use.name in _SRGB:
+                fmt = "SRGB8_ALPHA8"
+            assert (use.format, use.filtered, use.usage) == (fmt, filtered, usage), (tier.name, use)
+            assert set(requirements(use)) <= {"GL_EXT_texture_filter_anisotropic"}, (tier.name, use)
+            seen.add(use.name)
+    assert seen == set(ARENA_TEXTURES)
+
+
+def test_float32_animation_textures_need_the_filtering_extension(gl: moderngl.Context,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    from renderer import texture_formats
+    from renderer.skinning import bake, gpu, models
+
+    b = bake.bake(models.resolve("unit"), "dq", 15, half=False)
+    # a context like a phone's without OES_texture_float_linear
+    monkeypatch.setattr(texture_formats, "available_extensions", lambda ctx: frozenset())
+    with pytest.raises(texture_formats.TextureFormatError, match="GL_OES_texture_float_linear"):
+        gpu.BakeTextures(gl, b)
+    monkeypatch.undo()
+    ok = gpu.BakeTextures(gl, b)  # desktop GL filters 32-bit floats in core
+    assert [u.format for u in ok.uses] == ["RGBA32F"] * len(b.textures)
+    ok.release()
+
+
+def test_animation_at_15_hz_is_what_the_tiers_can_afford_to_lose(gl: moderngl.Context) -> None:
+    """The talk found 15 samples a second enough; high and ultra sampled at 30. Measured on the top tier:
+    15 Hz against 30 Hz is far below what any tier's quality score resolves, so every tier bakes 15."""
+    from renderer.arena_renderer import ArenaRenderer
+    from renderer.image_metrics import psnr, ssim
+    from renderer.tiers import get_tier, load_tiers
+
+    assert {t.anim_sample_rate for t in load_tiers().tiers} == {15}
+    frames = []
+    for rate in (15, 30):
+        r = ArenaRenderer(gl, get_tier("ultra").model_copy(update={"anim_sample_rate": rate, "msaa": 1}),
+                          (480, 270))
+        try:
+            frames.append(r.render(4.0, "close").image)
+        finally:
+            r.release()
+    assert ssim(frames[0], frames[1]) > 0.999 and psnr(frames[0], frames[1]) > 42
+
+
+def test_msaa_on_the_top_tier_brings_edges_closer_to_supersampling(gl: moderngl.Context) -> None:
+    """4x MSAA on ultra (resolved at the end of the frame): against a 2x2 supersampled frame of the same
+    view, the thin limbs and silhouettes come closer; the fragments shaded stay per pixel."""
+    from renderer.arena_renderer import ArenaRenderer
+    from renderer.image_metrics import psnr
+    from renderer.tiers import get_tier
+
+    ultra = get_tier("ultra")
+    assert ultra.msaa == 4 and all(get_tier(n).msaa == 1 for n in ("very-low", "low", "medium", "high"))
+    out = {}
+    for msaa, size in ((1, (320, 180)), (4, (320, 180)), (1, (640, 360))):
+        r = ArenaRenderer(gl, ultra.model_copy(update={"msaa": msaa}), size)
+        try:
+            out[msaa, size] = r.render(4.0, "close")
+        finally:
+            r.release()
+    ref = out[1, (640, 360)].image.reshape(180, 2, 320, 2, 3).mean(axis=(1, 3)) / 255.0
+    one, four = out[1, (320, 180)], out[4, (320, 180)]
+    e1 = psnr(one.image / 255.0, ref)
+    e4 = psnr(four.image / 255.0, ref)
+    print(f"against 2x2 supersampling: 1x {e1:.2f} dB, 4x MSAA {e4:.2f} dB")
+    assert e4 > e1 + 1.0
+    for a, b in zip(one.passes, four.passes, strict=True):
+        assert abs(a.fragments - b.fragments) <= 0.05 * max(a.fragments, 1), a.name  # per pixel, not sample
