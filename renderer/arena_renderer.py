@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache, partial
 
@@ -65,6 +66,21 @@ class PassStats:
         return self.fragments / self.target_pixels if self.target_pixels else 0.0
 
 
+@dataclass(frozen=True)
+class FrameTiming:
+    """Medians over timed frames: GPU work from the timer query (what the frame costs the GPU), the
+    read-back and upsample (what this tool adds to get the picture), and the wall time of both."""
+
+    frames: int
+    gpu_ms: float | None
+    readback_ms: float
+    wall_ms: float
+
+    def to_dict(self) -> dict[str, object]:
+        return {"frames": self.frames, "gpu_ms_median": None if self.gpu_ms is None else round(self.gpu_ms, 3),
+                "readback_ms_median": round(self.readback_ms, 3), "wall_ms_median": round(self.wall_ms, 3)}
+
+
 @dataclass
 class FrameResult:
     image: np.ndarray  # (h, w, 3) uint8 at the output size
@@ -75,6 +91,8 @@ class FrameResult:
     bytes_uploaded: int = 0  # CPU -> GPU data of this frame: per-instance data (and light masks)
     unit_model: str = "rigid"  # what the units are: a skinned model's name, or the rigid stand-in
     op_counts: str = ""  # where ALU/texture counts come from (renderer/op_cost.py)
+    gpu_ms: float | None = None  # the frame's GPU work (timer query), None where the driver gave no time
+    readback_ms: float = 0.0  # the image's read-back (and upsample to the output size), CPU wall time
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -84,6 +102,8 @@ class FrameResult:
             "bytes_uploaded": self.bytes_uploaded,
             "unit_model": self.unit_model,
             "op_counts": self.op_counts,
+            "gpu_ms": None if self.gpu_ms is None else round(self.gpu_ms, 3),
+            "readback_ms": round(self.readback_ms, 3),
             "defines": self.variant,
             "totals": {
                 "draw_calls": sum(p.draw_calls for p in self.passes),
@@ -423,6 +443,12 @@ class ArenaRenderer:
             self._queries[name] = self.ctx.query(samples=True, primitives=True)
         return self._queries[name]
 
+    def _timer(self) -> moderngl.Query:
+        """The frame's GPU timer (GL_TIME_ELAPSED around all of its passes and the MSAA resolve)."""
+        if "frame" not in self._queries:
+            self._queries["frame"] = self.ctx.query(time=True)
+        return self._queries["frame"]
+
     def _draw(self, name: str, draw: Callable[[], None], vertices: int, instances: int,
               fcost: StageCost, vcost: StageCost, target: str, target_pixels: int,
               lights_per_tile: float) -> PassStats:
@@ -440,17 +466,25 @@ class ArenaRenderer:
         )
         return stats
 
-    def render_timed(self, frames: int, t: float = 0.0, camera: str = "battle") -> tuple[FrameResult, float]:
-        """`frames` frames 1/30 s apart from t: the last one and the median wall ms per frame (this machine)."""
+    def render_timed(self, frames: int, t: float = 0.0,
+                     camera: str = "battle") -> tuple[FrameResult, FrameTiming]:
+        """`frames` frames 1/30 s apart from t, after one untimed warm-up frame (the driver compiles and
+        uploads on first use): the last frame and the medians of its GPU time (timer query), its read-back
+        and the wall time per frame on this machine."""
         if frames < 1:
             raise ValueError(f"frames must be >= 1, got {frames}")
-        times, frame = [], None
+        self.render(t, camera)
+        walls, gpus, reads, frame = [], [], [], None
         for i in range(frames):
             t0 = time.perf_counter()
             frame = self.render(t + i / 30.0, camera)
-            times.append((time.perf_counter() - t0) * 1e3)
+            walls.append((time.perf_counter() - t0) * 1e3)
+            reads.append(frame.readback_ms)
+            if frame.gpu_ms is not None:
+                gpus.append(frame.gpu_ms)
         assert frame is not None
-        return frame, float(np.median(times))
+        gpu = float(np.median(gpus)) if len(gpus) == frames else None
+        return frame, FrameTiming(frames, gpu, float(np.median(reads)), float(np.median(walls)))
 
     def render(self, t: float = 0.0, camera: str = "battle", read_back: bool = True) -> FrameResult:
         """One frame at scene time t. read_back=False skips the image read-back and upsample (timing)."""
@@ -480,6 +514,8 @@ class ArenaRenderer:
                 lights_per_tile = float(k)
             self.mask_tex.write(np.ascontiguousarray(bits).tobytes())
             uploaded += bits.nbytes
+        gpu_time = ExitStack()  # the frame's GPU work: every pass and the MSAA resolve, closed below
+        timer = gpu_time.enter_context(self._timer())
         ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         ctx.disable(moderngl.BLEND)
         shadow_vp = None
@@ -550,17 +586,22 @@ class ArenaRenderer:
             p.bytes_written = round(screen * 4 * p.fragments / total_frag)
         if self.resolve_fbo is not self.fbo:
             ctx.copy_framebuffer(self.resolve_fbo, self.fbo)  # the MSAA resolve
+        gpu_time.close()
         if self.srgb:
             ctx.disable_direct(GL_FRAMEBUFFER_SRGB)
         ctx.finish()
+        # moderngl reads GL_TIME_ELAPSED as 32 bits of ns: all ones is no reading (or over 4.29 s)
+        gpu_ms = None if timer.elapsed >= 0xFFFFFFFF else timer.elapsed / 1e6
+        frame = FrameResult(image=np.zeros((0, 0, 3), np.uint8), render_size=self.render_size, passes=passes,
+                            lights_per_tile=lights_per_tile, variant=dict(self.defines),
+                            bytes_uploaded=uploaded, unit_model=self.unit_model, op_counts=self.op_counts,
+                            gpu_ms=gpu_ms)
         if not read_back:
-            return FrameResult(image=np.zeros((0, 0, 3), np.uint8), render_size=self.render_size, passes=passes,
-                               lights_per_tile=lights_per_tile, variant=dict(self.defines),
-                               bytes_uploaded=uploaded, unit_model=self.unit_model,
-                               op_counts=self.op_counts)
+            return frame
+        t0 = time.perf_counter()
         raw = np.frombuffer(self.color.read(), np.uint8).reshape(rh, rw, 4)[::-1, :, :3]
         if (rw, rh) != self.size:
             raw = np.asarray(Image.fromarray(raw).resize(self.size, Image.Resampling.BILINEAR))
-        return FrameResult(image=np.ascontiguousarray(raw), render_size=self.render_size, passes=passes,
-                           lights_per_tile=lights_per_tile, variant=dict(self.defines),
-                           bytes_uploaded=uploaded, unit_model=self.unit_model, op_counts=self.op_counts)
+        frame.image = np.ascontiguousarray(raw)
+        frame.readback_ms = (time.perf_counter() - t0) * 1e3
+        return frame

@@ -84,11 +84,12 @@ def cmd_render(args: argparse.Namespace) -> int:
     if args.camera not in cameras:
         raise UsageError(f"unknown camera {args.camera!r}; choose one of: {', '.join(cameras)}")
     from renderer.arena_renderer import ArenaRenderer
+    from renderer.context import describe
 
     ctx = _context()
     r = ArenaRenderer(ctx, tier, size, shading_ggx=args.ggx)
     try:
-        frame, ms = r.render_timed(args.frames, args.time, args.camera)
+        frame, timing = r.render_timed(args.frames, args.time, args.camera)
     finally:
         r.release()
     if out:
@@ -97,15 +98,17 @@ def cmd_render(args: argparse.Namespace) -> int:
         save_png(frame.image, out, arena_credit(frame.unit_model))
     doc = {"tier": tier.name, "camera": args.camera, "time_s": args.time, "frames": args.frames,
            "shading": "ggx" if args.ggx else "blinn-phong",
-           "ms_per_frame_median": round(ms, 3), **frame.to_dict()}
+           **timing.to_dict(), **frame.to_dict()}
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
         tot = doc["totals"]
         assert isinstance(tot, dict)
+        gpu = "no timer reading" if timing.gpu_ms is None else f"GPU {timing.gpu_ms:.2f} ms/frame"
         print(f"{tier.name} at {size[0]}x{size[1]} (render {frame.render_size[0]}x{frame.render_size[1]}), "
-              f"camera {args.camera}, t={args.time}s: {doc['ms_per_frame_median']} ms/frame (median of "
-              f"{args.frames}) on this machine")
+              f"camera {args.camera}, t={args.time}s, median of {args.frames} on {describe(ctx)['renderer']}: "
+              f"{gpu} (timer query: the frame's passes and resolve), read-back and upsample "
+              f"{timing.readback_ms:.2f} ms, wall {timing.wall_ms:.2f} ms")
         print(f"{'pass':8} {'draws':>5} {'inst':>5} {'verts':>7} {'frags':>9} {'cover':>6} {'alu/frag':>8} "
               f"{'fp16':>5} {'tex/frag':>8} {'written':>10} {'read':>10}")
         for p in frame.passes:
@@ -156,7 +159,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                        help="render the arena headless (EGL): a PNG, per-pass figures, a contact sheet")
     p.add_argument("--tier", default="ultra", help=f"one of {', '.join(tier_names())} (default ultra)")
     p.add_argument("--size", default="1280x720", help="output WIDTHxHEIGHT (default 1280x720)")
-    p.add_argument("--frames", type=int, default=1, help="frames to render, 1/30 s apart (timing)")
+    p.add_argument("--frames", type=int, default=1,
+                   help="frames to time, 1/30 s apart, after one untimed warm-up frame (default 1)")
     p.add_argument("--time", type=float, default=1.0, help="scene time of the first frame, s")
     p.add_argument("--camera", default="battle", help="battle, flank or close")
     p.add_argument("--ggx", action="store_true", help="GGX reference shading instead of Blinn-Phong")

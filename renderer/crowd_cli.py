@@ -38,14 +38,14 @@ def cmd_render(args: argparse.Namespace) -> int:
     name = args.model or args.model_opt or None
     r = ArenaRenderer(shared_context(), tier, size, arena=arena, unit_model=name)
     try:
-        frame, ms = r.render_timed(args.frames, 1.0, args.camera)
+        frame, timing = r.render_timed(args.frames, 1.0, args.camera)
     finally:
         r.release()
     if out:
         save_png(frame.image, out, arena_credit(frame.unit_model))
     units = next(p for p in frame.passes if p.name == "units")
     doc = {"model": model.name, "units": args.units, "method": args.method, "fps": rate,
-           "influences": args.influences, "ms_per_frame_median": round(ms, 3),
+           "influences": args.influences, **timing.to_dict(),
            "bytes_uploaded_per_frame": frame.bytes_uploaded, "units_pass": {
                "draw_calls": units.draw_calls, "instances": units.instances, "vertices": units.vertices,
                "triangles": units.primitives, "fragments": units.fragments,
@@ -54,12 +54,17 @@ def cmd_render(args: argparse.Namespace) -> int:
         print(json.dumps(doc, indent=2))
     else:
         print(f"{args.units} x {model.name} ({args.method}, {rate}/s, {args.influences} influences) at "
-              f"{size[0]}x{size[1]}: {doc['ms_per_frame_median']} ms/frame (median of {args.frames}), "
+              f"{size[0]}x{size[1]}: {_gpu(timing.gpu_ms)}, read-back {timing.readback_ms:.2f} ms (medians of "
+              f"{args.frames}), "
               f"{units.draw_calls} draw call, {units.primitives} triangles, "
               f"{frame.bytes_uploaded} bytes uploaded per frame")
         if out:
             print(f"frame written to {out}")
     return 0
+
+
+def _gpu(ms: float | None) -> str:
+    return "no GPU timer reading" if ms is None else f"GPU {ms:.2f} ms/frame (timer query)"
 
 
 def register(skin_sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

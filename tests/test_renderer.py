@@ -127,6 +127,25 @@ def test_simulator_reads_the_export() -> None:
     assert [t.name for t in w.tiers] == ["very-low", "low", "medium", "high", "ultra"]
 
 
+def test_render_times_the_gpu_work_apart_from_the_read_back(gl: moderngl.Context) -> None:
+    """`render` printed one wall time per frame that included the read-back and the PIL upsample; the
+    frame now carries its GPU time (a GL_TIME_ELAPSED query around its passes and resolve) and the
+    read-back's wall time separately, and a frame without read-back has none."""
+    from renderer.arena_renderer import ArenaRenderer
+    from renderer.tiers import get_tier
+
+    r = ArenaRenderer(gl, get_tier("low"), (320, 180))  # render scale 0.6: the upsample runs too
+    try:
+        frame, timing = r.render_timed(2, 1.0)
+        bare = r.render(1.0, read_back=False)
+    finally:
+        r.release()
+    assert timing.frames == 2 and timing.gpu_ms is not None and timing.gpu_ms > 0
+    assert timing.readback_ms > 0 and frame.readback_ms > 0 and frame.gpu_ms is not None
+    assert bare.readback_ms == 0.0 and bare.gpu_ms is not None and bare.gpu_ms > 0
+    assert frame.to_dict()["gpu_ms"] == round(frame.gpu_ms, 3)
+
+
 def test_missing_egl_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
     """Beside the real context: what a machine without Mesa's EGL sees (glcontext's failure)."""
     import moderngl as mgl
@@ -152,6 +171,9 @@ def test_cli_render_json_and_png(tmp_path: Path) -> None:
     doc = json.loads(r.stdout)
     assert doc["tier"] == "medium" and doc["render_size"] == [224, 126] and doc["output_size"] == [320, 180]
     assert [p["name"] for p in doc["passes"]] == ["shadow", "units", "props", "floor", "vfx"]
+    # the frame's GPU work from the timer query, and the read-back (with the upsample) apart from it
+    assert doc["frames"] == 2 and doc["gpu_ms_median"] > 0 and doc["readback_ms_median"] > 0
+    assert doc["wall_ms_median"] > 0 and "ms_per_frame_median" not in doc
     assert Image.open(out).size == (320, 180)
     # pictures that show the shared CC-BY character keep its credit (ATTRIBUTION.md)
     from renderer.skinning import models

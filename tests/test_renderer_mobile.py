@@ -309,8 +309,8 @@ def test_msaa_on_the_top_tier_brings_edges_closer_to_supersampling(gl: moderngl.
             r.release()
     ref = out[1, (640, 360)].image.reshape(180, 2, 320, 2, 3).mean(axis=(1, 3)) / 255.0
     one, four = out[1, (320, 180)], out[4, (320, 180)]
-    e1 = psnr(one.image / 255.0, ref)
-    e4 = psnr(four.image / 255.0, ref)
+    e1 = psnr(one.image / 255.0, ref, data_range=1.0)
+    e4 = psnr(four.image / 255.0, ref, data_range=1.0)
     print(f"against 2x2 supersampling: 1x {e1:.2f} dB, 4x MSAA {e4:.2f} dB")
     assert e4 > e1 + 1.0
     for a, b in zip(one.passes, four.passes, strict=True):

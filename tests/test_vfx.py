@@ -82,7 +82,8 @@ def test_translation_is_reconstructed_by_motion_vectors_and_blurred_by_crossfade
             truths.append(np.roll(rgba, (round(b * dy), round(b * dx)), axis=(0, 1))[inner])
             outs.append(interpolate.render(book, b / 2, method)[inner])  # 3 frames: phase b / 2 is frame 0 + b
         o, t = np.stack(outs), np.stack(truths)
-        got[method] = (psnr(o, t), float(np.mean([ssim(a, c) for a, c in zip(o, t, strict=True)])))
+        got[method] = (psnr(o, t, data_range=1.0),
+                       float(np.mean([ssim(a, c, data_range=1.0) for a, c in zip(o, t, strict=True)])))
     print("translation, PSNR dB / SSIM:", {m: (round(p, 2), round(q, 3)) for m, (p, q) in got.items()})
     # measured: symmetric 58.9 dB / SSIM 1.000 (8-bit colour is the only error), cross-fade 19.0 / 0.34 (a
     # double image), the talk's one-sided steps 23.1 / 0.76 (exact next-frame read, stale current read),

@@ -71,11 +71,13 @@ def sheet_bytes(frames: int, size: int) -> int:
 
 
 def score(outputs: NDArray[Any], truth: NDArray[Any], offsets: list[float]) -> Score:
-    """Pooled PSNR, mean SSIM, and PSNR per in-between offset, of (T, s, s, 4) images against truth."""
+    """Pooled PSNR, mean SSIM, and PSNR per in-between offset, of (T, s, s, 4) images in [0, 1] against
+    truth."""
     by = {b: psnr(outputs[[i for i, o in enumerate(offsets) if o == b]],
-                  truth[[i for i, o in enumerate(offsets) if o == b]]) for b in sorted(set(offsets))}
-    s = float(np.mean([ssim(o, t) for o, t in zip(outputs, truth, strict=True)]))
-    return Score(psnr(outputs, truth), s, by)
+                  truth[[i for i, o in enumerate(offsets) if o == b]], data_range=1.0)
+          for b in sorted(set(offsets))}
+    s = float(np.mean([ssim(o, t, data_range=1.0) for o, t in zip(outputs, truth, strict=True)]))
+    return Score(psnr(outputs, truth, data_range=1.0), s, by)
 
 
 def eval_times(frames: int, duration: float, intervals: int | None = None) -> tuple[list[float], list[float]]:
@@ -235,7 +237,8 @@ def write_strip(book: Flipbook, path: Path, interval: int | None = None, b: floa
         strip.paste(tile, (i * s, label_h))
         draw.text((i * s + 4, 3), name, fill=(235, 235, 235))
         if i:
-            scores = f"PSNR {psnr(img, truth):.1f} dB  SSIM {ssim(img, truth):.3f}"
+            p, q = psnr(img, truth, data_range=1.0), ssim(img, truth, data_range=1.0)
+            scores = f"PSNR {p:.1f} dB  SSIM {q:.3f}"
             draw.text((i * s + 4, s + label_h + 3), scores, fill=(200, 200, 200))
     draw.text((4, s + label_h + 3), f"t = {t:.3f} s (frame {k} + {b})", fill=(200, 200, 200))
     path.parent.mkdir(parents=True, exist_ok=True)
