@@ -127,6 +127,25 @@ def test_simulator_reads_the_export() -> None:
     assert [t.name for t in w.tiers] == ["very-low", "low", "medium", "high", "ultra"]
 
 
+def test_render_times_the_gpu_work_apart_from_the_read_back(gl: moderngl.Context) -> None:
+    """`render` printed one wall time per frame that included the read-back and the PIL upsample; the
+    frame now carries its GPU time (a GL_TIME_ELAPSED query around its passes and resolve) and the
+    read-back's wall time separately, and a frame without read-back has none."""
+    from renderer.arena_renderer import ArenaRenderer
+    from renderer.tiers import get_tier
+
+    r = ArenaRenderer(gl, get_tier("low"), (320, 180))  # render scale 0.6: the upsample runs too
+    try:
+        frame, timing = r.render_timed(2, 1.0)
+        bare = r.render(1.0, read_back=False)
+    finally:
+        r.release()
+    assert timing.frames == 2 and timing.gpu_ms is not None and timing.gpu_ms > 0
+    assert timing.readback_ms > 0 and frame.readback_ms > 0 and frame.gpu_ms is not None
+    assert bare.readback_ms == 0.0 and bare.gpu_ms is not None and bare.gpu_ms > 0
+    assert frame.to_dict()["gpu_ms"] == round(frame.gpu_ms, 3)
+
+
 def test_missing_egl_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
     """Beside the real context: what a machine without Mesa's EGL sees (glcontext's failure)."""
     import moderngl as mgl
@@ -152,6 +171,9 @@ def test_cli_render_json_and_png(tmp_path: Path) -> None:
     doc = json.loads(r.stdout)
     assert doc["tier"] == "medium" and doc["render_size"] == [224, 126] and doc["output_size"] == [320, 180]
     assert [p["name"] for p in doc["passes"]] == ["shadow", "units", "props", "floor", "vfx"]
+    # the frame's GPU work from the timer query, and the read-back (with the upsample) apart from it
+    assert doc["frames"] == 2 and doc["gpu_ms_median"] > 0 and doc["readback_ms_median"] > 0
+    assert doc["wall_ms_median"] > 0 and "ms_per_frame_median" not in doc
     assert Image.open(out).size == (320, 180)
     # pictures that show the shared CC-BY character keep its credit (ATTRIBUTION.md)
     from renderer.skinning import models
@@ -190,16 +212,23 @@ def test_cli_bad_input_is_a_usage_error(args: tuple[str, ...], needle: str) -> N
 
 
 def test_technique_comparisons(gl: moderngl.Context) -> None:
-    """The measured trade-offs the README reports, as bounds: Blinn-Phong is close to GGX for about
-    three quarters of its compiled ALU; of the paths without sRGB hardware, gamma 2.0 with a sqrt encode
-    (the exact inverse of c*c) is closest to true sRGB and gamma space is furthest."""
+    """The measured trade-offs the README reports, as bounds: Blinn-Phong is close to GGX for less
+    compiled ALU (with Fresnel, the (1.04 - r) factor and the lobe's argument shared, only the lobes
+    differ: one pow against D and the visibility's two square roots); of the paths without sRGB
+    hardware, the exact curves in the shader are closest to true sRGB, then gamma 2.0 with its sqrt
+    encode (the default, the exact inverse of c*c), then the talk's pow 1/2.2, and gamma space is
+    furthest."""
     from renderer.comparisons import blinn_phong_vs_ggx, gamma_vs_srgb
 
     bp = blinn_phong_vs_ggx(gl, (320, 180))
-    assert bp.psnr_db > 30 and bp.ssim > 0.99 and bp.detail["alu_ratio"] < 0.85
-    g = {c.name.split(" ")[0]: c for c in gamma_vs_srgb(gl, (320, 180))}
-    assert g["gamma-2.0-sqrt"].psnr_db > g["gamma-2.0"].psnr_db > g["gamma"].psnr_db
-    assert g["gamma"].ssim < g["gamma-2.0"].ssim
+    assert bp.psnr_db > 40 and bp.ssim > 0.99 and bp.detail["alu_ratio"] < 1.0
+    g = {c.name: c for c in gamma_vs_srgb(gl, (320, 180))}
+    hw = {name.split(" ")[0]: c.psnr_db for name, c in g.items() if name.endswith("vs sRGB")}
+    assert hw["srgb-shader"] > hw["gamma-2.0"] > hw["gamma-2.0-pow"] > hw["gamma"]
+    assert g["gamma vs sRGB"].ssim < g["gamma-2.0 vs sRGB"].ssim
+    # against the exact curves in the shader (the same encoded blending), sqrt is closer than pow
+    curves = "vs sRGB curves in the shader"
+    assert g[f"gamma-2.0 {curves}"].psnr_db > g[f"gamma-2.0-pow {curves}"].psnr_db + 3
 
 
 def test_arena_without_the_shared_assets_uses_the_generated_unit(gl: moderngl.Context, tmp_path: Path,
