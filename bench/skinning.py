@@ -99,7 +99,8 @@ def main() -> int:
     ctx = shared_context()
     model = models.arena_unit()
     mesh = model.mesh
-    mp, dq = bake.bake(model, "matrix", RATE), bake.bake(model, "dq", RATE)
+    mp, dq = bake.bake(model, "matrix", RATE), bake.bake(model, "dq", RATE)  # RGBA16F, the tiers' format
+    mp32, dq32 = bake.bake(model, "matrix", RATE, half=False), bake.bake(model, "dq", RATE, half=False)
     crowd = Crowd(mp.clip())
     color = ctx.renderbuffer(SIZE, 4)
     depth = ctx.depth_renderbuffer(SIZE)
@@ -120,6 +121,9 @@ def main() -> int:
         ("gpu mp filtered (3)", gpu_crowd(mp, Variant("matrix", filtered=True)), False),
         ("gpu dq (2 filtered)", gpu_crowd(dq, Variant("dq", True, dq.scaled)), False),
         ("gpu dq + blend (4)", gpu_crowd(dq, Variant("dq", True, dq.scaled, blend=True)), True),
+        # the same filtered reads from RGBA32F (desktop GL, or ES with OES_texture_float_linear)
+        ("gpu mp filtered, f32", gpu_crowd(mp32, Variant("matrix", filtered=True)), False),
+        ("gpu dq, f32", gpu_crowd(dq32, Variant("dq", True, dq32.scaled)), False),
     ]
     results = {}
     print(f"{'path':<24} {'frame ms':>9} {'fps':>7} {'cpu ms':>8} {'draws':>5} {'bytes/frame':>12}")
@@ -135,6 +139,8 @@ def main() -> int:
           f"mp/cpu {mpr['fps'] / cpu['fps']:.2f}x; cpu-ms cpu/dq {cpu['cpu_ms'] / dqr['cpu_ms']:.2f}x")
     print(f"bake textures: mp {mp.total_bytes} bytes ({mp.width}x{mp.height} x3), dq {dq.total_bytes} bytes "
           f"({dq.width}x{dq.height} x{len(dq.textures)}), {mp.format}")
+    dq32r = results["gpu dq, f32"]
+    print(f"filtered reads from RGBA16F cost {dq32r['fps'] / dqr['fps']:.2f}x those from RGBA32F here (dq)")
     checks = [
         ("GPU DQ >= 5x the CPU path's frame rate", dqr["fps"] >= 5 * cpu["fps"]),
         ("GPU DQ at least as fast as the matrix palette", dqr["fps"] >= mpr["fps"]),
@@ -144,7 +150,9 @@ def main() -> int:
     for label, ok in checks:
         print(f"{'PASS' if ok else 'FAIL'}  {label}")
     if "llvmpipe" in info["renderer"]:
-        print("note: llvmpipe runs the vertex stage on the same CPU cores as numpy: GPU ratios are a floor")
+        print("note: llvmpipe runs the vertex stage on the same CPU cores as numpy: GPU ratios are a floor;\n"
+              "      and it filters half floats in software, where a phone GPU filters RGBA16F at full rate\n"
+              "      with half the bytes of RGBA32F")
     ctx.detect_framebuffer(0).use()
     for obj in (fbo, color, depth):
         obj.release()

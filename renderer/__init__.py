@@ -4,7 +4,8 @@ reads, in `contracts/`). It imports only `contracts`.
 
 Top level, by role:
 - GL plumbing: `context` (the EGL context), `shader_source` (`#include`/`#define` assembly of the
-  `.glsl` files in `shaders/`), `camera` (matrices), `frame_size` (accepted output sizes).
+  `.glsl` files in `shaders/`), `texture_formats` (+ `es3_formats.toml`: what ES 3.0 allows of each
+  texture), `camera` (matrices), `frame_size` (accepted output sizes).
 - The arena and its tiers: `scene` (+ `arena.toml`), `geometry`, `textures`, `lightmap` (the static
   bake), `light_culling` (CPU tiles), `tiers` (+ `tiers.toml`), `variants` (each tier's programs) and
   `arena_renderer` (a frame per call, with per-pass figures).

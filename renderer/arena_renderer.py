@@ -2,8 +2,10 @@
 
 Pass order is a mobile forward renderer's: sun shadow map (units only; static shadows are in the
 lightmap), then opaque geometry front to back (units, props, floor) so early depth testing rejects the
-floor under units and props, then (later issues) alpha-blended VFX. No post-processing pass: the
-render-scale upsample is the platform's scaler, done here on the read-back image.
+floor under units and props, then alpha-blended VFX. A tier with `msaa` draws into multisampled
+buffers resolved at the end (on a tiler, in tile memory). No post-processing pass: the render-scale
+upsample is the platform's scaler, done here on the read-back image. A timer query measures each
+frame's GPU work (passes and resolve), apart from the read-back.
 """
 
 from __future__ import annotations

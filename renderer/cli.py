@@ -60,11 +60,11 @@ def cmd_render(args: argparse.Namespace) -> int:
             print(json.dumps(rows, indent=2))
         else:
             print(f"ultra at {size[0]}x{size[1]} (render scale 1), views battle@1s and close@4s")
-            print(f"{'comparison':34} {'PSNR dB':>8} {'SSIM':>7}  per-fragment ALU")
+            print(f"{'comparison':44} {'PSNR dB':>8} {'SSIM':>7}  per-fragment ALU")
             for r in rows:
                 alu = (f"{r['alu_blinn_phong']:.0f} vs {r['alu_ggx']:.0f} (ratio {r['alu_ratio']:.2f})"
                        if "alu_ggx" in r else f"{r['alu']:.0f} vs {r['alu_srgb']:.0f}")
-                print(f"{r['name']:34} {r['psnr_db']:8.2f} {r['ssim']:7.4f}  {alu}")
+                print(f"{r['name']:44} {r['psnr_db']:8.2f} {r['ssim']:7.4f}  {alu}")
         return 0
     if args.contact_sheet:
         out = check_output(args.contact_sheet)
