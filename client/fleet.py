@@ -20,7 +20,7 @@ from device_profiles.model import GpuProfile
 from simulator.engine import HIST_BIN_MS, DeviceRun
 from simulator.governors import Prior
 from simulator.run import RunConfig, simulate_many, summarize
-from simulator.workload import game_workload
+from simulator.workload import DEFAULT_GAME, game_workload
 
 APP_VERSION = "fidelity-sim"  # the release the simulated installs play (settings are per release)
 
@@ -108,7 +108,7 @@ def install_id(profile_id: str, k: int) -> str:
 
 def run_loop(server: str, profiles: list[GpuProfile], rounds: int, installs: int, minutes: float,
              seed: int, api_key: str, admin_token: str | None,
-             log: object = print, workload: str = "arena") -> dict[str, list[RoundRow]]:
+             log: object = print, workload: str = DEFAULT_GAME) -> dict[str, list[RoundRow]]:
     table: dict[str, list[RoundRow]] = {p.id: [] for p in profiles}
     w = game_workload(workload)
     with httpx.Client(base_url=server.rstrip("/"), timeout=30.0) as client:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from importlib import metadata
 
 from client import cli as client_cli
 from contracts.cli import EXIT_UNAVAILABLE, EXIT_USAGE, UsageError
@@ -19,7 +20,9 @@ from renderer.shader_stats.tools import ShaderToolsMissing
 from renderer.skinning import cli as skin_cli
 from renderer.vfx import cli as vfx_cli
 from service import cli as service_cli
+from service.web import cli as dashboard_cli
 from simulator import cli as simulator_cli
+from simulator.fit import cli as fit_cli
 
 
 def _wire_fleet(fleet: argparse.ArgumentParser) -> None:
@@ -34,6 +37,14 @@ def _wire_fleet(fleet: argparse.ArgumentParser) -> None:
     fleet.set_defaults(func=cmd_fleet)
 
 
+def version() -> str:
+    """The installed distribution's version (pyproject.toml is its one source)."""
+    try:
+        return metadata.version("fidelity")
+    except metadata.PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fidelity",
@@ -41,14 +52,17 @@ def build_parser() -> argparse.ArgumentParser:
         "GPU/thermal/battery simulator with adaptive quality governors, and the quality service "
         "that serves settings and learns from analytics.",
     )
+    parser.add_argument("--version", action="version", version=f"fidelity {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     parsers = simulator_cli.register(sub)
     _wire_fleet(parsers["fleet"])
     service_cli.register(sub)
-    renderer_cli.register(sub)
+    dashboard_cli.register(sub)
+    fit_cli.register(renderer_cli.register(sub))  # `workload export` and `workload fit`
     vfx_cli.register(sub)
     crowd_cli.register(skin_cli.register(sub))
     stats_cli.register(sub)
+    client_cli.register(sub)
     return parser
 
 

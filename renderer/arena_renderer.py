@@ -2,14 +2,17 @@
 
 Pass order is a mobile forward renderer's: sun shadow map (units only; static shadows are in the
 lightmap), then opaque geometry front to back (units, props, floor) so early depth testing rejects the
-floor under units and props, then (later issues) alpha-blended VFX. No post-processing pass: the
-render-scale upsample is the platform's scaler, done here on the read-back image.
+floor under units and props, then alpha-blended VFX. A tier with `msaa` draws into multisampled
+buffers resolved at the end (on a tiler, in tile memory). No post-processing pass: the render-scale
+upsample is the platform's scaler, done here on the read-back image. A timer query measures each
+frame's GPU work (passes and resolve), apart from the read-back.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache, partial
 
@@ -21,13 +24,14 @@ from renderer import geometry, textures
 from renderer.camera import BIAS, gl_bytes, look_at, orthographic, perspective
 from renderer.frame_size import check_size
 from renderer.light_culling import cull_tiles
-from renderer.lightmap import lightmap_rgba8, lightmap_transform
-from renderer.op_counts import count_program
+from renderer.lightmap import lightmap_rgba8, lightmap_transform, props_atlas, props_atlas_uv
+from renderer.op_cost import StageCost, count_program
 from renderer.scene import Arena, load_arena
-from renderer.shader_cost import StageCost
 from renderer.shader_source import assemble
 from renderer.skinning import crowd, models
 from renderer.skinning.crowd import CrowdSetup
+from renderer.skinning.gpu import SkinnedCrowd
+from renderer.texture_formats import TextureUse, Usage, available_extensions, check, describe, load_table
 from renderer.tiers import TILE_SIZE, Tier
 from renderer.variants import tier_programs
 from renderer.vfx.bake import Flipbook, bake
@@ -64,6 +68,21 @@ class PassStats:
         return self.fragments / self.target_pixels if self.target_pixels else 0.0
 
 
+@dataclass(frozen=True)
+class FrameTiming:
+    """Medians over timed frames: GPU work from the timer query (what the frame costs the GPU), the
+    read-back and upsample (what this tool adds to get the picture), and the wall time of both."""
+
+    frames: int
+    gpu_ms: float | None
+    readback_ms: float
+    wall_ms: float
+
+    def to_dict(self) -> dict[str, object]:
+        return {"frames": self.frames, "gpu_ms_median": None if self.gpu_ms is None else round(self.gpu_ms, 3),
+                "readback_ms_median": round(self.readback_ms, 3), "wall_ms_median": round(self.wall_ms, 3)}
+
+
 @dataclass
 class FrameResult:
     image: np.ndarray  # (h, w, 3) uint8 at the output size
@@ -73,7 +92,9 @@ class FrameResult:
     variant: dict[str, int | float] = field(default_factory=dict)
     bytes_uploaded: int = 0  # CPU -> GPU data of this frame: per-instance data (and light masks)
     unit_model: str = "rigid"  # what the units are: a skinned model's name, or the rigid stand-in
-    op_counts: str = ""  # where ALU/texture counts come from (renderer/op_counts.py)
+    op_counts: str = ""  # where ALU/texture counts come from (renderer/op_cost.py)
+    gpu_ms: float | None = None  # the frame's GPU work (timer query), None where the driver gave no time
+    readback_ms: float = 0.0  # the image's read-back (and upsample to the output size), CPU wall time
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -83,6 +104,8 @@ class FrameResult:
             "bytes_uploaded": self.bytes_uploaded,
             "unit_model": self.unit_model,
             "op_counts": self.op_counts,
+            "gpu_ms": None if self.gpu_ms is None else round(self.gpu_ms, 3),
+            "readback_ms": round(self.readback_ms, 3),
             "defines": self.variant,
             "totals": {
                 "draw_calls": sum(p.draw_calls for p in self.passes),
@@ -117,8 +140,11 @@ class ArenaRenderer:
     """Renders the arena for one tier at one output size. Owns its GL objects; call release()."""
 
     def __init__(self, ctx: moderngl.Context, tier: Tier, size: tuple[int, int], *, arena: Arena | None = None,
-                 shading_ggx: bool = False, light_culling: bool = True, unit_model: str | None = None) -> None:
+                 shading_ggx: bool = False, light_culling: bool = True, unit_model: str | None = None,
+                 anisotropy: float = 4.0) -> None:
         self.ctx, self.tier, self.arena = ctx, tier, arena or load_arena()
+        # material textures' anisotropic filtering; a driver workaround may lower it (client/play.py)
+        self.anisotropy = anisotropy
         self.size = check_size(size)
         self.shading_ggx = shading_ggx
         # light_culling=False sets every tile's mask to all lights: the reference the culling must match
@@ -130,6 +156,8 @@ class ArenaRenderer:
         self.defines = tier.defines(shading_ggx)
         self._objects: list[object] = []
         self._queries: dict[str, moderngl.Query] = {}
+        self.texture_uses: list[TextureUse] = []  # every texture of this renderer, checked for ES 3.0
+        self._anisotropy = load_table().anisotropy_extension in available_extensions(ctx)
         self._build_programs()
         self._build_geometry()
         self._build_textures()
@@ -140,6 +168,11 @@ class ArenaRenderer:
     def _keep(self, obj):  # type: ignore[no-untyped-def]
         self._objects.append(obj)
         return obj
+
+    def _checked(self, name: str, tex, usage: Usage, srgb: bool = False):  # type: ignore[no-untyped-def]
+        """Record a texture's format x filter x use, once it is known to be legal on ES 3.0 here."""
+        self.texture_uses.append(check(self.ctx, describe(name, tex, usage, srgb)))
+        return tex
 
     def _program(self, name: str, build: bool = True) -> tuple[moderngl.Program | None, StageCost, StageCost]:
         v = self.variants[name]
@@ -158,12 +191,16 @@ class ArenaRenderer:
         if self.tier.dynamic_shadows:
             self.depth_prog, self.depth_vcost, self.depth_fcost = self._program("shadow", rigid)
 
-    def _vao(self, prog: moderngl.Program, mesh: geometry.Mesh, instanced: bool, depth_only: bool = False):  # type: ignore[no-untyped-def]
+    def _vao(self, prog: moderngl.Program, mesh: geometry.Mesh, instanced: bool, depth_only: bool = False,
+             lightmap_uv: np.ndarray | None = None):  # type: ignore[no-untyped-def]
         vbo = self._keep(self.ctx.buffer(mesh.vertices.astype("f4").tobytes()))
         ibo = self._keep(self.ctx.buffer(mesh.indices.astype("u4").tobytes()))
         fmt = "3f 3x4 2x4" if depth_only else geometry.VERTEX_FORMAT
         attrs = ("aPosition",) if depth_only else geometry.VERTEX_ATTRS
         content = [(vbo, fmt, *attrs)]
+        if lightmap_uv is not None:
+            uv = self._keep(self.ctx.buffer(lightmap_uv.astype("f4").tobytes()))
+            content.append((uv, "2f", "aLightmapUV"))
         if instanced:
             content.append((self.inst_vbo, "4f/i", "aInstance"))
             if not depth_only:
@@ -179,7 +216,8 @@ class ArenaRenderer:
         self.props_mesh = geometry.merge([geometry.box(p.size, p.center) for p in a.props])
         self.unit_mesh = geometry.rigid_unit()
         self.floor_vao = self._vao(self.floor_prog, self.floor_mesh, False)
-        self.props_vao = self._vao(self.props_prog, self.props_mesh, False)
+        self.props_vao = self._vao(self.props_prog, self.props_mesh, False,
+                                   lightmap_uv=props_atlas_uv(a, self.props_mesh.vertices[:, 6:8]))
         self.unit_model = "rigid" if self.skinned is None else self.skinned.model.name
         if self.skinned is None:
             self.unit_vertices = self.unit_mesh.vertex_count
@@ -196,6 +234,8 @@ class ArenaRenderer:
                                                 self.variants["units"].defines, tints=tints, texture_unit=8)
         self._keep(self.crowd_lit)
         self.units_prog = self.crowd_lit.prog
+        if isinstance(self.crowd_lit, SkinnedCrowd):  # the animation textures (the CPU baseline has none)
+            self.texture_uses += self.crowd_lit.textures.uses
         if self.tier.dynamic_shadows:
             shadow_defines = self.variants["shadow"].defines
             self.crowd_shadow = self.skinned.make_pass(self.ctx, a.units, "depth.frag.glsl", shadow_defines,
@@ -203,27 +243,34 @@ class ArenaRenderer:
             self._keep(self.crowd_shadow)
             self.depth_prog = self.crowd_shadow.prog
 
-    def _texture(self, rgba: np.ndarray, srgb: bool) -> moderngl.Texture:
+    def _texture(self, name: str, rgba: np.ndarray, srgb: bool) -> moderngl.Texture:
         h, w = rgba.shape[:2]
         fmt = GL_SRGB8_ALPHA8 if (srgb and self.srgb) else None
         tex = self._keep(self.ctx.texture((w, h), 4, rgba.tobytes(), internal_format=fmt))
         tex.build_mipmaps()
         tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
-        tex.anisotropy = 4.0
-        return tex
+        if self._anisotropy:  # EXT_texture_filter_anisotropic: common on phones, not ES 3.0 core
+            tex.anisotropy = self.anisotropy  # `fidelity play` turns it off on llvmpipe (slow frames)
+        return self._checked(name, tex, "sample", fmt is not None)
 
     def _build_textures(self) -> None:
         a, seed = self.arena, self.arena.seed
         fa, fm = textures.floor_textures(seed)
         pa, pm = textures.prop_textures(seed)
         ua, um = textures.unit_textures(seed)
-        self.floor_tex = (self._texture(fa, True), self._texture(fm, False))
-        self.props_tex = (self._texture(pa, True), self._texture(pm, False))
-        self.units_tex = (self._texture(ua, True), self._texture(um, False))
+        self.floor_tex = (self._texture("floor albedo", fa, True), self._texture("floor material", fm, False))
+        self.props_tex = (self._texture("props albedo", pa, True), self._texture("props material", pm, False))
+        self.units_tex = (self._texture("units albedo", ua, True), self._texture("units material", um, False))
         ls = a.floor.lightmap_size
         self.lightmap = self._keep(self.ctx.texture((ls, ls), 4, lightmap_rgba8(a)))
         self.lightmap.filter = (moderngl.LINEAR, moderngl.LINEAR)
         self.lightmap.repeat_x = self.lightmap.repeat_y = False
+        self._checked("floor lightmap", self.lightmap, "sample")
+        size, atlas = props_atlas(a)
+        self.props_lightmap = self._keep(self.ctx.texture((size, size), 4, atlas))
+        self.props_lightmap.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self.props_lightmap.repeat_x = self.props_lightmap.repeat_y = False
+        self._checked("props lightmap", self.props_lightmap, "sample")
         faces = textures.environment_faces(a.sun.dir)
         fs = faces[0].shape[0]
         fmt = GL_SRGB8_ALPHA8 if self.srgb else None
@@ -231,9 +278,11 @@ class ArenaRenderer:
                                                     internal_format=fmt))
         self.env.build_mipmaps()
         self.env.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        self._checked("environment", self.env, "sample", self.srgb)
         tiles = (-(-self.render_size[0] // TILE_SIZE), -(-self.render_size[1] // TILE_SIZE))
         self.mask_tex = self._keep(self.ctx.texture(tiles, 1, dtype="u1"))
         self.mask_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self._checked("tile light mask", self.mask_tex, "fetch")
         if self.tier.dynamic_shadows:
             n = self.tier.shadow_map
             self.shadow_tex = self._keep(self.ctx.depth_texture((n, n)))
@@ -241,13 +290,30 @@ class ArenaRenderer:
             f = moderngl.LINEAR if self.tier.shadow_pcf else moderngl.NEAREST
             self.shadow_tex.filter = (f, f)
             self.shadow_tex.repeat_x = self.shadow_tex.repeat_y = False
+            self._checked("shadow map", self.shadow_tex, "compare")
             self.shadow_fbo = self._keep(self.ctx.framebuffer(depth_attachment=self.shadow_tex))
 
     def _build_targets(self) -> None:
         fmt = GL_SRGB8_ALPHA8 if self.srgb else None
-        self.color = self._keep(self.ctx.texture(self.render_size, 4, internal_format=fmt))
-        self.depth = self._keep(self.ctx.depth_renderbuffer(self.render_size))
-        self.fbo = self._keep(self.ctx.framebuffer([self.color], self.depth))
+        self.color = self._checked("colour target", self._keep(self.ctx.texture(self.render_size, 4,
+                                                                               internal_format=fmt)),
+                                   "render", self.srgb)
+        n = self.tier.msaa
+        if n > 1:
+            # the frame is drawn into n-sample buffers and resolved into `color` at the end (on a tiler,
+            # in tile memory). ES 3.0 multisamples renderbuffers; moderngl makes them RGBA8 only, so the
+            # sRGB variant (a comparison reference) uses a multisample texture (ES 3.1, desktop GL)
+            if self.srgb:
+                ms = self._keep(self.ctx.texture(self.render_size, 4, samples=n, internal_format=fmt))
+            else:
+                ms = self._keep(self.ctx.renderbuffer(self.render_size, 4, samples=n))
+            self.depth = self._keep(self.ctx.depth_renderbuffer(self.render_size, samples=n))
+            self.fbo = self._keep(self.ctx.framebuffer([ms], self.depth))
+            self.resolve_fbo = self._keep(self.ctx.framebuffer([self.color]))
+        else:
+            self.depth = self._keep(self.ctx.depth_renderbuffer(self.render_size))
+            self.fbo = self._keep(self.ctx.framebuffer([self.color], self.depth))
+            self.resolve_fbo = self.fbo
 
     def _build_vfx(self) -> None:
         a = self.arena
@@ -261,9 +327,10 @@ class ArenaRenderer:
         fmt = GL_SRGB8_ALPHA8 if self.srgb else None
         self.vfx_color = self._keep(self.ctx.texture((w, h), 4, book.color.tobytes(), internal_format=fmt))
         self.vfx_motion = self._keep(self.ctx.texture((w, h), 3, book.motion.tobytes()))
-        for tex in (self.vfx_color, self.vfx_motion):
+        for name, tex in (("vfx colour sheet", self.vfx_color), ("vfx motion sheet", self.vfx_motion)):
             tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
             tex.repeat_x = tex.repeat_y = False
+            self._checked(name, tex, "sample", self.srgb and tex is self.vfx_color)
         corners = np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype="f4")
         self.vfx_quad = self._keep(self.ctx.buffer(corners.tobytes()))
         self.vfx_inst = self._keep(self.ctx.buffer(reserve=16 * self.vfx_count))
@@ -305,7 +372,7 @@ class ArenaRenderer:
         sheet_bytes = self.vfx_color.size[0] * self.vfx_color.size[1] * 4
         if "uMotionSheet" in prog:
             sheet_bytes *= 2  # the RGB8 motion sheet is padded to 4 bytes a texel
-        frags = int(q.samples)
+        frags = self._fragments(q, "screen")
         return PassStats(
             name="vfx", target="screen", target_pixels=screen, draw_calls=1, instances=self.vfx_count,
             vertices=4 * self.vfx_count, primitives=int(q.primitives), fragments=frags,
@@ -369,11 +436,23 @@ class ArenaRenderer:
                 else:
                     member.value = value  # type: ignore[union-attr]
 
+    def _fragments(self, q: moderngl.Query, target: str) -> int:
+        """Shaded fragments of a pass: samples that passed the depth test, per pixel of the multisampled
+        screen target (the shader runs once per pixel and primitive; a partly covered edge pixel counts
+        its share); the shadow map has one sample."""
+        return int(q.samples) // (self.tier.msaa if target == "screen" else 1)
+
     def _query(self, name: str) -> moderngl.Query:
         """One occlusion + primitives query per pass, reused every frame (moderngl cannot free them)."""
         if name not in self._queries:
             self._queries[name] = self.ctx.query(samples=True, primitives=True)
         return self._queries[name]
+
+    def _timer(self) -> moderngl.Query:
+        """The frame's GPU timer (GL_TIME_ELAPSED around all of its passes and the MSAA resolve)."""
+        if "frame" not in self._queries:
+            self._queries["frame"] = self.ctx.query(time=True)
+        return self._queries["frame"]
 
     def _draw(self, name: str, draw: Callable[[], None], vertices: int, instances: int,
               fcost: StageCost, vcost: StageCost, target: str, target_pixels: int,
@@ -385,24 +464,32 @@ class ArenaRenderer:
         fp16 = fcost.relaxed_with_loop(lights_per_tile)
         stats = PassStats(
             name=name, target=target, target_pixels=target_pixels, draw_calls=1, instances=instances,
-            vertices=vertices * instances, primitives=int(q.primitives), fragments=int(q.samples),
+            vertices=vertices * instances, primitives=int(q.primitives), fragments=self._fragments(q, target),
             alu_per_fragment=round(alu, 2), fp16_fraction=round(fp16 / alu, 4) if alu else 0.0,
             tex_per_fragment=fcost.tex_with_loop(lights_per_tile), alu_per_vertex=round(vcost.alu, 2),
             bytes_written=0, bytes_read=0,
         )
         return stats
 
-    def render_timed(self, frames: int, t: float = 0.0, camera: str = "battle") -> tuple[FrameResult, float]:
-        """`frames` frames 1/30 s apart from t: the last one and the median wall ms per frame (this machine)."""
+    def render_timed(self, frames: int, t: float = 0.0,
+                     camera: str = "battle") -> tuple[FrameResult, FrameTiming]:
+        """`frames` frames 1/30 s apart from t, after one untimed warm-up frame (the driver compiles and
+        uploads on first use): the last frame and the medians of its GPU time (timer query), its read-back
+        and the wall time per frame on this machine."""
         if frames < 1:
             raise ValueError(f"frames must be >= 1, got {frames}")
-        times, frame = [], None
+        self.render(t, camera)
+        walls, gpus, reads, frame = [], [], [], None
         for i in range(frames):
             t0 = time.perf_counter()
             frame = self.render(t + i / 30.0, camera)
-            times.append((time.perf_counter() - t0) * 1e3)
+            walls.append((time.perf_counter() - t0) * 1e3)
+            reads.append(frame.readback_ms)
+            if frame.gpu_ms is not None:
+                gpus.append(frame.gpu_ms)
         assert frame is not None
-        return frame, float(np.median(times))
+        gpu = float(np.median(gpus)) if len(gpus) == frames else None
+        return frame, FrameTiming(frames, gpu, float(np.median(reads)), float(np.median(walls)))
 
     def render(self, t: float = 0.0, camera: str = "battle", read_back: bool = True) -> FrameResult:
         """One frame at scene time t. read_back=False skips the image read-back and upsample (timing)."""
@@ -432,6 +519,8 @@ class ArenaRenderer:
                 lights_per_tile = float(k)
             self.mask_tex.write(np.ascontiguousarray(bits).tobytes())
             uploaded += bits.nbytes
+        gpu_time = ExitStack()  # the frame's GPU work: every pass and the MSAA resolve, closed below
+        timer = gpu_time.enter_context(self._timer())
         ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         ctx.disable(moderngl.BLEND)
         shadow_vp = None
@@ -460,7 +549,6 @@ class ArenaRenderer:
         if self.srgb:  # the sRGB framebuffer encodes the clear colour too
             clear = tuple(float(c) for c in textures.srgb_to_linear(np.asarray(clear)))
         self.fbo.clear(*clear, 1.0, depth=1.0)
-        self.lightmap.use(2)
         self.env.use(4)
         self.mask_tex.use(5)
         if tier.dynamic_shadows:
@@ -473,20 +561,20 @@ class ArenaRenderer:
             draw_units = partial(self.units_vao.render, moderngl.TRIANGLES, instances=a.units)
         else:
             draw_units = partial(self.crowd_lit.render, view_proj)
-        for name, draw, verts, inst_count, prog, texs, vc, fc in (
+        for name, draw, verts, inst_count, prog, texs, vc, fc, lm in (
             ("units", draw_units, self.unit_vertices, a.units, self.units_prog, self.units_tex,
-             self.units_vcost, self.units_fcost),
+             self.units_vcost, self.units_fcost, self.lightmap),
             ("props", partial(self.props_vao.render, moderngl.TRIANGLES), self.props_mesh.vertex_count, 1,
-             self.props_prog, self.props_tex, self.props_vcost, self.props_fcost),
+             self.props_prog, self.props_tex, self.props_vcost, self.props_fcost, self.props_lightmap),
             ("floor", partial(self.floor_vao.render, moderngl.TRIANGLES), self.floor_mesh.vertex_count, 1,
-             self.floor_prog, self.floor_tex, self.floor_vcost, self.floor_fcost),
+             self.floor_prog, self.floor_tex, self.floor_vcost, self.floor_fcost, self.lightmap),
         ):
             texs[0].use(0)
             texs[1].use(1)
+            lm.use(2)  # the static shadow: the floor's lightmap (floor, units) or the props' atlas
             self._set_common(prog, view_proj, eye, shadow_vp, lights)
             read = _tex_bytes(texs[0]) + _tex_bytes(texs[1]) + env_bytes + mask_bytes
-            if name == "floor":
-                read += a.floor.lightmap_size ** 2 * 4
+            read += lm.size[0] * lm.size[1] * 4
             if tier.dynamic_shadows:
                 read += shadow_bytes
             passes.append(self._draw(name, draw, verts, inst_count, fc, vc, "screen", screen, lights_per_tile))
@@ -501,17 +589,24 @@ class ArenaRenderer:
         total_frag = sum(p.fragments for p in screen_passes) or 1
         for p in screen_passes:
             p.bytes_written = round(screen * 4 * p.fragments / total_frag)
+        if self.resolve_fbo is not self.fbo:
+            ctx.copy_framebuffer(self.resolve_fbo, self.fbo)  # the MSAA resolve
+        gpu_time.close()
         if self.srgb:
             ctx.disable_direct(GL_FRAMEBUFFER_SRGB)
         ctx.finish()
+        # moderngl reads GL_TIME_ELAPSED as 32 bits of ns: all ones is no reading (or over 4.29 s)
+        gpu_ms = None if timer.elapsed >= 0xFFFFFFFF else timer.elapsed / 1e6
+        frame = FrameResult(image=np.zeros((0, 0, 3), np.uint8), render_size=self.render_size, passes=passes,
+                            lights_per_tile=lights_per_tile, variant=dict(self.defines),
+                            bytes_uploaded=uploaded, unit_model=self.unit_model, op_counts=self.op_counts,
+                            gpu_ms=gpu_ms)
         if not read_back:
-            return FrameResult(image=np.zeros((0, 0, 3), np.uint8), render_size=self.render_size, passes=passes,
-                               lights_per_tile=lights_per_tile, variant=dict(self.defines),
-                               bytes_uploaded=uploaded, unit_model=self.unit_model,
-                               op_counts=self.op_counts)
+            return frame
+        t0 = time.perf_counter()
         raw = np.frombuffer(self.color.read(), np.uint8).reshape(rh, rw, 4)[::-1, :, :3]
         if (rw, rh) != self.size:
             raw = np.asarray(Image.fromarray(raw).resize(self.size, Image.Resampling.BILINEAR))
-        return FrameResult(image=np.ascontiguousarray(raw), render_size=self.render_size, passes=passes,
-                           lights_per_tile=lights_per_tile, variant=dict(self.defines),
-                           bytes_uploaded=uploaded, unit_model=self.unit_model, op_counts=self.op_counts)
+        frame.image = np.ascontiguousarray(raw)
+        frame.readback_ms = (time.perf_counter() - t0) * 1e3
+        return frame

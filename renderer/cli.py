@@ -60,11 +60,11 @@ def cmd_render(args: argparse.Namespace) -> int:
             print(json.dumps(rows, indent=2))
         else:
             print(f"ultra at {size[0]}x{size[1]} (render scale 1), views battle@1s and close@4s")
-            print(f"{'comparison':34} {'PSNR dB':>8} {'SSIM':>7}  per-fragment ALU")
+            print(f"{'comparison':44} {'PSNR dB':>8} {'SSIM':>7}  per-fragment ALU")
             for r in rows:
                 alu = (f"{r['alu_blinn_phong']:.0f} vs {r['alu_ggx']:.0f} (ratio {r['alu_ratio']:.2f})"
                        if "alu_ggx" in r else f"{r['alu']:.0f} vs {r['alu_srgb']:.0f}")
-                print(f"{r['name']:34} {r['psnr_db']:8.2f} {r['ssim']:7.4f}  {alu}")
+                print(f"{r['name']:44} {r['psnr_db']:8.2f} {r['ssim']:7.4f}  {alu}")
         return 0
     if args.contact_sheet:
         out = check_output(args.contact_sheet)
@@ -84,11 +84,12 @@ def cmd_render(args: argparse.Namespace) -> int:
     if args.camera not in cameras:
         raise UsageError(f"unknown camera {args.camera!r}; choose one of: {', '.join(cameras)}")
     from renderer.arena_renderer import ArenaRenderer
+    from renderer.context import describe
 
     ctx = _context()
     r = ArenaRenderer(ctx, tier, size, shading_ggx=args.ggx)
     try:
-        frame, ms = r.render_timed(args.frames, args.time, args.camera)
+        frame, timing = r.render_timed(args.frames, args.time, args.camera)
     finally:
         r.release()
     if out:
@@ -97,15 +98,17 @@ def cmd_render(args: argparse.Namespace) -> int:
         save_png(frame.image, out, arena_credit(frame.unit_model))
     doc = {"tier": tier.name, "camera": args.camera, "time_s": args.time, "frames": args.frames,
            "shading": "ggx" if args.ggx else "blinn-phong",
-           "ms_per_frame_median": round(ms, 3), **frame.to_dict()}
+           **timing.to_dict(), **frame.to_dict()}
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
         tot = doc["totals"]
         assert isinstance(tot, dict)
+        gpu = "no timer reading" if timing.gpu_ms is None else f"GPU {timing.gpu_ms:.2f} ms/frame"
         print(f"{tier.name} at {size[0]}x{size[1]} (render {frame.render_size[0]}x{frame.render_size[1]}), "
-              f"camera {args.camera}, t={args.time}s: {doc['ms_per_frame_median']} ms/frame (median of "
-              f"{args.frames}) on this machine")
+              f"camera {args.camera}, t={args.time}s, median of {args.frames} on {describe(ctx)['renderer']}: "
+              f"{gpu} (timer query: the frame's passes and resolve), read-back and upsample "
+              f"{timing.readback_ms:.2f} ms, wall {timing.wall_ms:.2f} ms")
         print(f"{'pass':8} {'draws':>5} {'inst':>5} {'verts':>7} {'frags':>9} {'cover':>6} {'alu/frag':>8} "
               f"{'fp16':>5} {'tex/frag':>8} {'written':>10} {'read':>10}")
         for p in frame.passes:
@@ -136,7 +139,7 @@ def cmd_workload_export(args: argparse.Namespace) -> int:
     doc = export(_context(), out, size, progress=step)
     bar.close()
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(json.dumps({**doc, "written_to": str(out)}, indent=2))
     else:
         for t in doc["tiers"]:  # type: ignore[attr-defined]
             print(f"{t['name']:9} quality {t['quality']:.4f}  " + "  ".join(
@@ -145,18 +148,20 @@ def cmd_workload_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:  # type: ignore[type-arg]
+    """Returns the `workload` group's subparsers (other packages add their actions to it)."""
     from renderer.tiers import tier_names
 
     p = sub.add_parser("tiers", help="the renderer's quality tiers and their knobs")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the tiers, their knobs and #defines as JSON")
     p.set_defaults(func=cmd_tiers)
 
     p = sub.add_parser("render",
                        help="render the arena headless (EGL): a PNG, per-pass figures, a contact sheet")
     p.add_argument("--tier", default="ultra", help=f"one of {', '.join(tier_names())} (default ultra)")
     p.add_argument("--size", default="1280x720", help="output WIDTHxHEIGHT (default 1280x720)")
-    p.add_argument("--frames", type=int, default=1, help="frames to render, 1/30 s apart (timing)")
+    p.add_argument("--frames", type=int, default=1,
+                   help="frames to time, 1/30 s apart, after one untimed warm-up frame (default 1)")
     p.add_argument("--time", type=float, default=1.0, help="scene time of the first frame, s")
     p.add_argument("--camera", default="battle", help="battle, flank or close")
     p.add_argument("--ggx", action="store_true", help="GGX reference shading instead of Blinn-Phong")
@@ -173,5 +178,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     e = wsub.add_parser("export", help="render every tier, measure it, write the workload file")
     e.add_argument("--out", help="output TOML (default: contracts/data/arena_workload.toml)")
     e.add_argument("--size", default="960x540", help="output size of the measurement (default 960x540)")
-    e.add_argument("--json", action="store_true")
+    e.add_argument("--json", action="store_true", help="print the exported workload as JSON")
     e.set_defaults(func=cmd_workload_export)
+    return wsub

@@ -8,7 +8,6 @@ import numpy as np
 
 VERTEX_FORMAT = "3f 3f 2f"
 VERTEX_ATTRS = ("aPosition", "aNormal", "aUV")
-FLOATS_PER_VERTEX = 8
 
 
 @dataclass(frozen=True)
@@ -23,11 +22,6 @@ class Mesh:
     @property
     def index_count(self) -> int:
         return int(self.indices.shape[0])
-
-    def translated(self, offset: np.ndarray) -> Mesh:
-        v = self.vertices.copy()
-        v[:, :3] += np.asarray(offset, dtype=np.float32)
-        return Mesh(v, self.indices)
 
 
 def merge(meshes: list[Mesh]) -> Mesh:
@@ -58,7 +52,7 @@ def plane(size_x: float, size_z: float, uv_repeat: float, cells: int = 8) -> Mes
     return Mesh(v, tris.astype(np.uint32))
 
 
-_FACES = (  # normal, u axis, v axis
+BOX_FACES = (  # normal, u axis, v axis
     ((1, 0, 0), (0, 0, -1), (0, 1, 0)),
     ((-1, 0, 0), (0, 0, 1), (0, 1, 0)),
     ((0, 1, 0), (1, 0, 0), (0, 0, -1)),
@@ -71,7 +65,7 @@ _FACES = (  # normal, u axis, v axis
 def box(size: tuple[float, float, float], center: tuple[float, float, float] = (0, 0, 0)) -> Mesh:
     half = np.asarray(size, float) / 2
     verts, idx = [], []
-    for k, (n, u, w) in enumerate(_FACES):
+    for k, (n, u, w) in enumerate(BOX_FACES):
         n, u, w = (np.asarray(a, float) for a in (n, u, w))
         for su, sw, tu, tw in ((-1, -1, 0, 0), (1, -1, 1, 0), (1, 1, 1, 1), (-1, 1, 0, 1)):
             p = (n + su * u + sw * w) * half + np.asarray(center, float)

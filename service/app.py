@@ -19,6 +19,7 @@ from service.middleware import BodyLimit
 from service.policy import run_recompute
 from service.retention import maintain
 from service.routers import admin, analytics, dashboard, health, rollouts, settings
+from service.web import pages
 
 log = logging.getLogger("fidelity.service")
 
@@ -83,4 +84,5 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
     for r in (settings.router, analytics.router, admin.router, rollouts.router, dashboard.router,
               health.router):
         app.include_router(r)
+    app.include_router(pages.router(cfg, state.factory))  # the same dashboard as web pages (service/web)
     return app

@@ -8,6 +8,8 @@ from typing import Annotated
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from simulator.workload import DEFAULT_GAME
+
 DEFAULT_DATABASE_URL = "sqlite:///fidelity.sqlite3"
 
 
@@ -24,8 +26,10 @@ class ServiceSettings(BaseSettings):
     max_batch: int = 1000
     settings_cache_s: float = Field(2.0, description="how stale a worker's settings may be")
     recompute_interval_s: float = Field(600.0, description="periodic policy run; 0 = off")
-    workload: str = Field("arena", description="the game's tier table: `arena` or a workload file "
-                          "(.toml, `fidelity workload export`); the policy costs tiers by it")
+    workload: str = Field(DEFAULT_GAME, description="the game's tier table (FIDELITY_WORKLOAD): a game "
+                          "name (`arena-anchored`, the simulator's default game; `arena`, the "
+                          "renderer's measurement) or a workload file (.toml, `fidelity workload "
+                          "export`/`fit`); the policy, seeding and the pages cost tiers by it")
 
     # ingest: plausibility and rate limits (service.ingest, service.ratelimit)
     min_report_s: float = Field(1.0, description="shortest session a report may describe, s")

@@ -15,11 +15,10 @@ from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBea
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-from device_profiles import load_profiles
+from device_profiles import Match, load_profiles, match
 from service import store
 from service.config import ServiceSettings
 from service.db import make_engine, session_factory
-from service.gpu_rules import resolve
 from service.ingest import UNKNOWN_DISPLAY_HZ
 from service.ladder import TierLadder
 from service.ratelimit import RateLimiter
@@ -61,12 +60,20 @@ class ServiceState:
             return float(self.refresh_hz.get(profile_id, UNKNOWN_DISPLAY_HZ))
         return float(UNKNOWN_DISPLAY_HZ)
 
+    def match_gpu(self, gpu: str, device_model: str | None = None) -> Match:
+        """device_profiles' one resolver (as the CLI and the simulator use it) for a GL_RENDERER
+        string or a profile id."""
+        return match(gpu, device_model or "")
+
     def resolve_gpu(self, gpu: str, device_model: str | None = None) -> tuple[str, str]:
-        """(profile id, how it matched) for a GL_RENDERER string or a profile id."""
+        """(profile id, how it matched) for a GL_RENDERER string or a profile id: the profile whose
+        stored settings are served for it (a profile derived at match time is served, and judged
+        by, the settings of the profile it was derived from), so that a report's settings_version
+        is checked against, and counts as evidence for, the settings it was actually served."""
         if gpu in self.profile_ids:
             return gpu, "exact"
-        r = resolve(gpu, device_model or "")
-        return r.profile_id, r.match
+        m = self.match_gpu(gpu, device_model)
+        return (m.settings_profile or m.profile_id), m.kind
 
 
 def get_state(request: Request) -> ServiceState:

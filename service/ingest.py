@@ -42,9 +42,9 @@ def content_hash(r: SessionReportIn) -> str:
 
 def drain_pct_per_h(r: SessionReportIn, cfg: ServiceSettings) -> float | None:
     """Battery drain of a session long enough for whole-percent gauges to say it (else None)."""
-    if r.charging or r.duration_s < cfg.drain_min_session_s:
-        return None
-    return max(r.battery_start_pct - r.battery_end_pct, 0.0) * 3600.0 / r.duration_s
+    if r.charging or not r.battery_known or r.duration_s < cfg.drain_min_session_s:
+        return None  # unknown battery (no battery, or the OS does not say): no drain to learn from
+    return max(r.battery_start_pct - r.battery_end_pct, 0.0) * 3600.0 / r.duration_s  # type: ignore[operator]
 
 
 def _problems(r: SessionReportIn, profile_id: str, display_hz: float, served: Served | None,
@@ -55,7 +55,7 @@ def _problems(r: SessionReportIn, profile_id: str, display_hz: float, served: Se
         return f"unknown final_tier {r.final_tier!r}"
     if r.duration_s < cfg.min_report_s:
         return f"duration_s {r.duration_s:g} under the minimum of {cfg.min_report_s:g} s"
-    if not r.charging:
+    if not r.charging and r.battery_start_pct is not None and r.battery_end_pct is not None:
         if r.battery_end_pct > r.battery_start_pct + BATTERY_STEP_PCT:
             return (f"battery rose from {r.battery_start_pct:g} to {r.battery_end_pct:g} % "
                     "while not charging")

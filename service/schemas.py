@@ -14,7 +14,7 @@ from service.rollouts.schemas import RolloutOut, RolloutRef
 ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._:\-]{0,63}$"
 # a release of the game ("1.4.2", "2024.05-rc1"); never "*", which means every release
 APP_VERSION_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._+\-]{0,63}$"
-MatchKind = Literal["exact", "family", "default", "override"]
+MatchKind = Literal["exact", "rule", "family", "scaled", "default", "override"]
 
 
 def _no_nul(v: str | None) -> str | None:
@@ -26,15 +26,21 @@ def _no_nul(v: str | None) -> str | None:
 
 class SettingsOut(BaseModel):
     gpu: str = Field(description="the GL_RENDERER string asked for")
-    profile: str = Field(description="the GPU profile it resolved to")
-    match: MatchKind = Field(description="how: exact, family (nearest known GPU), default (unknown "
-                             "GPU: the conservative fallback profile) or override (an admin pin)")
-    tier: str = Field(description="the quality tier to play")
+    profile: str = Field(description="the GPU profile it resolved to (device_profiles' resolver)")
+    match: MatchKind = Field(description="how: the profile's own string (exact), an ordered rule, "
+                             "the nearest not-stronger model of its series (family), a Mali core "
+                             "count scaled from a sibling (scaled), the conservative default, or an "
+                             "admin override")
+    via: str = Field("", description="which string, rule, sibling or neighbour gave the answer")
+    supported: bool = Field(True, description="false when the GPU cannot run the game (OpenGL ES "
+                            "2.0 only): then tier, knobs and target_fps are empty and `reason` says why")
+    reason: str | None = Field(None, description="why the GPU is unsupported (only when supported is false)")
+    tier: str | None = Field(description="the quality tier to play (null when unsupported)")
     knobs: dict[str, str | int | float | bool] = Field(description="the tier's renderer settings")
-    target_fps: int = Field(description="frame rate to cap at, FPS")
+    target_fps: int | None = Field(description="frame rate to cap at, FPS (null when unsupported)")
     settings_version: int = Field(description="report it back with the session (0: nothing "
                                   "stored for this GPU yet, the fallback tier)")
-    source: Literal["seed", "policy", "override", "default", "rollout"]
+    source: Literal["seed", "policy", "override", "default", "rollout", "unsupported"]
     app_version: str = Field("", description="the release these settings were chosen for "
                              "('*': every release without its own settings)")
     rollout: RolloutRef | None = Field(None, description="the staged rollout this GPU is in, and the "
@@ -101,8 +107,12 @@ class SessionReportIn(BaseModel):
     avg_fps: float = Field(ge=0, le=1000, description="frames presented / duration, FPS")
     target_fps: int = Field(gt=0, le=240, description="the target served (the frame cap), FPS")
     frame_time_histogram: Histogram = Field(description="frame times of every frame of the session")
-    battery_start_pct: float = Field(ge=0, le=100, description="battery level at start, percent")
-    battery_end_pct: float = Field(ge=0, le=100, description="battery level at end, percent")
+    # null battery levels (both, never one) mean "unknown": no battery (a desktop, a CI runner) or
+    # an OS that does not say. Such a session counts toward FPS and never toward battery drain.
+    battery_start_pct: float | None = Field(ge=0, le=100, description="battery level at start, "
+                                            "percent (null: unknown, no battery)")
+    battery_end_pct: float | None = Field(ge=0, le=100, description="battery level at end, percent "
+                                          "(null: unknown, no battery)")
     charging: bool = Field(description="plugged in at any time during the session")
     thermal: list[ThermalSample] = Field(default_factory=list, max_length=10000,
                                          description="thermal samples over the session")
@@ -117,10 +127,20 @@ class SessionReportIn(BaseModel):
 
     @field_validator("avg_fps", "duration_s", "battery_start_pct", "battery_end_pct")
     @classmethod
-    def _finite(cls, v: float) -> float:
-        if not math.isfinite(v):
+    def _finite(cls, v: float | None) -> float | None:
+        if v is not None and not math.isfinite(v):
             raise ValueError("must be finite")
         return v
+
+    @model_validator(mode="after")
+    def _battery_both_or_neither(self) -> SessionReportIn:
+        if (self.battery_start_pct is None) != (self.battery_end_pct is None):
+            raise ValueError("battery_start_pct and battery_end_pct are both known or both null")
+        return self
+
+    @property
+    def battery_known(self) -> bool:
+        return self.battery_start_pct is not None
 
     @field_validator("gpu", "device_model", "tier", "final_tier", "os", "app_version")
     @classmethod

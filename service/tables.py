@@ -96,8 +96,8 @@ class SessionReport(Base):
     avg_fps: Mapped[float] = mapped_column(Float)
     frames: Mapped[int] = mapped_column(BigInteger)
     frame_counts: Mapped[list] = mapped_column(JSON)  # in contracts.frame_histogram's layout
-    battery_start_pct: Mapped[float] = mapped_column(Float)
-    battery_end_pct: Mapped[float] = mapped_column(Float)
+    battery_start_pct: Mapped[float | None] = mapped_column(Float, nullable=True)  # null: unknown
+    battery_end_pct: Mapped[float | None] = mapped_column(Float, nullable=True)
     charging: Mapped[bool] = mapped_column(Boolean)
     drain_pct_per_h: Mapped[float | None] = mapped_column(Float, nullable=True)
     on_target: Mapped[bool] = mapped_column(Boolean)

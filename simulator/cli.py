@@ -7,15 +7,16 @@ import difflib
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
-from contracts.cli import UsageError, fraction_progress
+from contracts.cli import UsageError, check_output, fraction_progress
 from device_profiles import get_profile, load_profiles, match
-from device_profiles.matching import parse
 from device_profiles.model import GpuProfile
-from device_profiles.store import DEFAULT_ID
+from device_profiles.store import DEFAULT_ID, profiles_dir
 from simulator.calibration import FitReport
 from simulator.governors import Prior
 from simulator.run import RunConfig
+from simulator.workload import DEFAULT_GAME
 
 BENCHMARK_NAMES = ("manhattan30", "manhattan31", "trex")
 
@@ -26,15 +27,23 @@ def _governors() -> list[str]:
     return sorted(REGISTRY)
 
 
-def resolve_device(text: str) -> GpuProfile:
-    """A profile id, or a GL_RENDERER string that matches a known GPU (not the default)."""
+def resolve_device(text: str, allow_unsupported: bool = False) -> GpuProfile:
+    """A profile id, or a GL_RENDERER string the one resolver (device_profiles.match) maps to a
+    supported GPU. The conservative default is not a device: an unknown string is a usage error, and
+    so is an OpenGL ES 2.0-only GPU, which cannot run the game."""
     ids = [p.id for p in load_profiles()]
     if text in ids:
-        return get_profile(text)
+        profile = get_profile(text)
+        if not profile.supported and not allow_unsupported:
+            raise UsageError(f"{text}: unsupported GPU: {profile.unsupported_reason}")
+        return profile
     m = match(text)
-    key = parse(text)
-    # a renderer string must at least name a model: "adreno-53O" is a typo, not an Adreno
-    if m.kind == "exact" or (m.kind == "family" and key is not None and key.model):
+    if m.kind != "default":
+        if m.profile is not None and allow_unsupported:
+            return m.profile
+        if not m.supported:
+            raise UsageError(f"{text!r} -> {m.profile_id}: unsupported GPU: {m.reason}")
+        assert m.profile is not None
         return m.profile
     close = difflib.get_close_matches(text.lower(), ids, n=5, cutoff=0.5)
     hint = f"; close matches: {', '.join(close)}" if close else "; see `fidelity devices`"
@@ -42,8 +51,8 @@ def resolve_device(text: str) -> GpuProfile:
 
 
 def resolve_devices(spec: str) -> list[GpuProfile]:
-    if spec == "all":
-        return [p for p in load_profiles() if p.id != DEFAULT_ID]
+    if spec == "all":  # every GPU that can run the game
+        return [p for p in load_profiles() if p.id != DEFAULT_ID and p.supported]
     return [resolve_device(s.strip()) for s in spec.split(",") if s.strip()]
 
 
@@ -57,7 +66,7 @@ def check_governor(name: str) -> str:
 
 
 def check_workload(name: str) -> str:
-    """`arena`, a reference benchmark name, or a workload .toml file; UsageError when unusable."""
+    """A game name, a reference benchmark name, or a workload .toml file; UsageError when unusable."""
     from pydantic import ValidationError
 
     from simulator.workload import game_workload
@@ -65,14 +74,14 @@ def check_workload(name: str) -> str:
     try:
         game_workload(name)
     except FileNotFoundError as exc:
-        raise UsageError(f"--workload {name!r}: no such workload (give arena, a benchmark name "
-                         "or a .toml file)") from exc
+        raise UsageError(f"--workload {name!r}: no such workload (give {DEFAULT_GAME}, arena, a "
+                         "benchmark name or a .toml file)") from exc
     except (ValidationError, ValueError, OSError) as exc:
         raise UsageError(f"--workload {name!r}: not a valid workload file: {exc}") from exc
     return name
 
 
-def check_tier(name: str | None, workload: str = "arena") -> str | None:
+def check_tier(name: str | None, workload: str = DEFAULT_GAME) -> str | None:
     if name is None:
         return None
     from simulator.workload import game_workload
@@ -88,13 +97,30 @@ def _dump(obj: object) -> None:
 
 
 # -- devices -----------------------------------------------------------------------------
+def _match_lines(args: argparse.Namespace) -> list[str]:
+    strings = list(args.match or [])
+    if args.match_file:
+        try:
+            text = sys.stdin.read() if args.match_file == "-" else Path(args.match_file).read_text()
+        except OSError as exc:
+            raise UsageError(f"--match-file {args.match_file!r}: {exc.strerror}") from exc
+        strings += [line for line in text.splitlines()  # blank lines and # comments skipped
+                    if line.strip() and not line.lstrip().startswith("#")]
+    return strings
+
+
 def cmd_devices(args: argparse.Namespace) -> int:
-    if args.match is not None:
-        m = match(args.match)
+    strings = _match_lines(args)
+    if strings:
+        matches = [match(t, args.device_model or "") for t in strings]
         if args.json:
-            _dump(m.as_dict())
-        else:
-            print(f"{args.match!r} -> {m.profile.id} ({m.profile.name}), match: {m.kind}")
+            out = [m.as_dict() for m in matches]
+            _dump(out[0] if len(out) == 1 and not args.match_file else out)
+            return 0
+        for t, m in zip(strings, matches, strict=True):
+            name = m.profile.name if m.profile is not None else m.unsupported_class.name  # type: ignore[union-attr]
+            tail = "" if m.supported else f"  UNSUPPORTED: {m.reason}"
+            print(f"{t!r} -> {m.profile_id} ({name}), match: {m.kind} ({m.via}){tail}")
         return 0
     rows = []
     for p in load_profiles():
@@ -104,20 +130,31 @@ def cmd_devices(args: argparse.Namespace) -> int:
             "name": p.name,
             "vendor": p.vendor,
             "series": p.series,
+            "segment": p.segment,
+            "gles": p.gles,
+            "supported": p.supported,
+            "anchored": p.anchor is not None,
             "fp32_gflops": p.fp32_gflops.value,
             "max_clock_mhz": p.max_clock_mhz.value,
             "device": p.device.name,
             "renderer_strings": p.renderer_strings,
+            "predicted_manhattan30_fps": cal.predicted_fps.get("manhattan30") if cal else None,
             "predicted_manhattan31_fps": cal.predicted_fps.get("manhattan31") if cal else None,
         })
     if args.json:
         _dump(rows)
         return 0
-    print(f"{'id':22} {'GFLOPS':>7} {'MHz':>5} {'M3.1 fps':>8}  device")
+    print(f"{'id':22} {'seg':4} {'GLES':4} {'GFLOPS':>7} {'MHz':>5} {'M3.0 fps':>8}  note  device")
     for r in rows:
-        m31 = r["predicted_manhattan31_fps"]
-        m31s = f"{m31:8.1f}" if isinstance(m31, float) else f"{'-':>8}"
-        print(f"{r['id']:22} {r['fp32_gflops']:7.0f} {r['max_clock_mhz']:5.0f} {m31s}  {r['device']}")
+        m30 = r["predicted_manhattan30_fps"]
+        m30s = f"{m30:8.1f}" if isinstance(m30, float) else f"{'-':>8}"
+        note = "unsup" if not r["supported"] else "anch" if r["anchored"] else ""
+        print(f"{r['id']:22} {r['segment']:4} {r['gles']:4} {r['fp32_gflops']:7.0f} "
+              f"{r['max_clock_mhz']:5.0f} {m30s}  {note:5} {r['device']}")
+    low = sum(1 for r in rows if r["segment"] != "high" and r["id"] != DEFAULT_ID)
+    print(f"{len(rows)} profiles ({low} low/mid-range, {sum(1 for r in rows if r['anchored'])} "
+          f"anchored on a benchmark result, {sum(1 for r in rows if not r['supported'])} "
+          "unsupported: OpenGL ES 2.0 only)")
     return 0
 
 
@@ -143,14 +180,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     profile = resolve_device(args.device)
     cfg = _config(args)
+    plot = check_output(args.plot) if args.plot else None  # before the run: a bad folder fails at once
     priors = {profile.id: _prior(args.prior, cfg.workload)} if args.prior else None
     with fraction_progress(f"{profile.id} {cfg.governor}", args.minutes >= 10 and not args.json) as update:
         runs = simulate_many([profile], cfg, priors, progress=update)
     result = summarize(runs[0], cfg)
-    if args.plot:
+    if plot:
         from simulator.plot import plot_run
 
-        plot_run(runs[0], result, Path(args.plot))
+        plot_run(runs[0], result, plot)
     if args.json:
         _dump(result)
     else:
@@ -169,7 +207,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _prior(text: str, workload: str = "arena") -> Prior:
+def _prior(text: str, workload: str = DEFAULT_GAME) -> Prior:
     """`TIER:TARGET`, e.g. `high:30`: the settings a server handed out for this GPU."""
     from simulator.workload import game_workload
 
@@ -180,10 +218,56 @@ def _prior(text: str, workload: str = "arena") -> Prior:
     return Prior(game_workload(workload).tier_index(tier), int(target))
 
 
+def _fleet_weights(spec: str) -> Any:
+    """`default`, a fleet name, or a fleet .toml file (simulator.fleet); UsageError when unusable."""
+    from pydantic import ValidationError
+
+    from simulator.fleet import fleet_path, load_fleet
+
+    path = fleet_path(spec)
+    if not path.is_file():
+        raise UsageError(f"--weights {spec!r}: no such fleet file (give default or a .toml file)")
+    try:
+        fleet = load_fleet(spec)
+        fleet.profiles()
+    except (ValidationError, ValueError, OSError) as exc:
+        raise UsageError(f"--weights {spec!r}: not a valid fleet file: {exc}") from exc
+    return fleet
+
+
+def fleet_summary(results: list[dict[str, object]], shares: dict[str, float]) -> dict[str, object]:
+    """Fleet figures per GPU model (each model once) and weighted by players."""
+    from simulator.fleet import per_model, tier_spread, weighted
+    from simulator.workload import game_workload
+
+    def metric(name: str) -> dict[str, float]:
+        return {str(r["device"]): float(r["summary"][name]) for r in results}  # type: ignore[index]
+
+    out: dict[str, object] = {}
+    for m in ("on_target_pct", "battery_drain_pct_per_h", "mean_quality", "max_temp_c"):
+        vals = metric(m)
+        out[m] = {"per_model": round(per_model(vals.values()), 2),
+                  "player_weighted": round(weighted(vals, shares), 2)}
+    tiers = {str(r["device"]): str(r["chosen_tier"]) for r in results}
+    out["tiers"] = tier_spread(tiers, shares, [t.name for t in game_workload().tiers])
+    return out
+
+
 def cmd_fleet(args: argparse.Namespace) -> int:
     from simulator.run import simulate_many, summarize
 
-    profiles = resolve_devices(args.devices)
+    fleet = _fleet_weights(args.weights) if args.weights else None
+    if fleet is not None and args.devices == "all":
+        profiles = fleet.profiles()
+    else:
+        profiles = resolve_devices(args.devices)
+    if fleet is not None:
+        shares = fleet.shares()
+        missing = [p.id for p in profiles if p.id not in shares]
+        if missing:
+            raise UsageError(f"--weights {args.weights!r} has no weight for {', '.join(missing)}")
+    else:
+        shares = {p.id: 1.0 / len(profiles) for p in profiles} if profiles else {}
     if not profiles:
         raise UsageError("--devices selects no device")
     cfg = _config(args)
@@ -191,19 +275,40 @@ def cmd_fleet(args: argparse.Namespace) -> int:
         runs = simulate_many(profiles, cfg, progress=update)
     results = [summarize(r, cfg) for r in runs]
     if args.json:
-        _dump(results)
+        if fleet is None:
+            _dump(results)
+        else:
+            _dump({"fleet": {"name": fleet.name, "unit": fleet.unit, "proxy": fleet.proxy,
+                             "provenance": fleet.provenance},
+                   "shares": {k: round(v, 5) for k, v in shares.items()},
+                   "devices": results, "summary": fleet_summary(results, shares)})
         return 0
+    share_col = f" {'players%':>8}" if fleet is not None else ""
     print(f"{'device':22} {'stable FPS @ tier':>18} {'target':>6} {'tier':>9} {'on-target%':>10} "
-          f"{'batt %/h':>8} {'max C':>6} {'changes':>7}")
+          f"{'batt %/h':>8} {'max C':>6} {'changes':>7}{share_col}")
     for r in results:
         s = r["summary"]
         assert isinstance(s, dict)
         stable = r["stable_fps"]
         stable_s = (f"{stable:7.1f} @ {r['stable_tier']:>8}" if isinstance(stable, float)
                     else f"{'-':>18}")
+        share_s = f" {100 * shares[str(r['device'])]:8.2f}" if fleet is not None else ""
         print(f"{r['device']:22} {stable_s} {r['target_fps']:6} {r['chosen_tier']:>9} "
               f"{s['on_target_pct']:10.1f} {s['battery_drain_pct_per_h']:8.1f} "
-              f"{s['max_temp_c']:6.1f} {s['quality_changes']:7}")
+              f"{s['max_temp_c']:6.1f} {s['quality_changes']:7}{share_s}")
+    if fleet is not None:
+        summary = fleet_summary(results, shares)
+        print(f"\nfleet {fleet.name!r}: {len(results)} GPU models; weights: {fleet.unit}"
+              + (" (a proxy for player shares)" if fleet.proxy else ""))
+        print(f"{'':24} {'per model':>10} {'by players':>10}")
+        for m in ("on_target_pct", "battery_drain_pct_per_h", "mean_quality", "max_temp_c"):
+            v = summary[m]
+            assert isinstance(v, dict)
+            print(f"{m:24} {v['per_model']:10.2f} {v['player_weighted']:10.2f}")
+        tiers = summary["tiers"]
+        assert isinstance(tiers, dict)
+        print("tier settled on: " + ", ".join(
+            f"{t} {v['models']} models / {v['players_pct']:.1f} % of players" for t, v in tiers.items()))
     return 0
 
 
@@ -211,33 +316,67 @@ def cmd_fleet(args: argparse.Namespace) -> int:
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from simulator.calibrate_job import calibrate_and_write
 
-    report = calibrate_and_write(write=not args.dry_run, loo=True)
+    before = _snapshot() if args.write else {}
+    report = calibrate_and_write(write=args.write, loo=True)
+    after = _snapshot() if args.write else {}
+    changed = [str(path) for path, data in after.items() if before.get(path) != data]
     if args.json:
         _dump({"summary": report.as_dict(), "params": report.params.to_dict(),
-               "points": report.rows, "unfitted": report_unfitted(report)})
+               "points": report.rows, "cross_checks": list(report.cross_checks),
+               "by_family": report.groups("family"), "by_source": report.groups("source"),
+               "unfitted": report_unfitted(report), "written": args.write, "files_changed": changed})
         return 0
     if args.report:
-        print(f"{'device':22} {'benchmark':12} {'published':>9} {'predicted':>9} {'err%':>6} "
-              f"{'LOO pred':>8} {'LOO err%':>8}")
+        print(f"{'device':18} {'benchmark':12} {'source':9} {'n':>4} {'weight':>6} {'published':>9} "
+              f"{'predicted':>9} {'err%':>6} {'LOO pred':>8} {'LOO err%':>8}")
         for r in report.rows:
-            print(f"{r['device']:22} {r['benchmark']:12} {r['published_fps']:9.1f} "
-                  f"{r['predicted_fps']:9.1f} {r['error_pct']:6.1f} "
+            n = "" if r["samples"] is None else str(r["samples"])
+            print(f"{r['device']:18} {r['benchmark']:12} {r['source']:9} {n:>4} {r['weight']:6.2f} "
+                  f"{r['published_fps']:9.1f} {r['predicted_fps']:9.1f} {r['error_pct']:6.1f} "
                   f"{r['loo_predicted_fps']:8.1f} {r['loo_error_pct']:8.1f}")
-        print("\nGPUs without a published result (predicted from specs):")
+        print("\ncross-checks (not fitted: medians of fewer than 3 entries, or weight 0):")
+        for r in report.cross_checks:
+            print(f"  {r['device']:18} {r['benchmark']:12} n={r['samples']!s:4} published "
+                  f"{r['published_fps']:7.1f} predicted {r['predicted_fps']:7.1f} ({r['error_pct']:+.1f} %)")
+        for key in ("family", "source"):
+            print(f"\nper {key}: points, median/max |error| % fitted, leave-one-out")
+            for name, g in report.groups(key).items():
+                f, lo = g["fitted"], g.get("loo", {})
+                print(f"  {name:12} {g['points']:3}  {f['median_abs_err_pct']:5.1f} / "
+                      f"{f['max_abs_err_pct']:5.1f}   {lo.get('median_abs_err_pct', float('nan')):5.1f} / "
+                      f"{lo.get('max_abs_err_pct', float('nan')):5.1f}")
+        print("\nGPUs without a fitted result (predicted from specs; anchored ones marked):")
+        anchored = {p.id for p in load_profiles() if p.anchor is not None}
         for u in report_unfitted(report):
+            mark = " (anchored)" if u["device"] in anchored else ""
             print(f"  {u['device']:22} " + "  ".join(
-                f"{b} {u[b]:.1f}" for b in BENCHMARK_NAMES))
+                f"{b} {u[b]:.1f}" for b in BENCHMARK_NAMES) + mark)
     s = report.as_dict()
-    print(f"\n{s['points']} published points; median |error| {s['median_abs_err_pct']:.1f} % "
-          f"fitted, {s['median_abs_err_loo_pct']:.1f} % leave-one-out")
+    print(f"\n{s['points']} published points; |error| median {s['median_abs_err_pct']:.1f} % / "
+          f"max {s['max_abs_err_pct']:.1f} % fitted, median {s['median_abs_err_loo_pct']:.1f} % / "
+          f"max {s['max_abs_err_loo_pct']:.1f} % leave-one-out")
     p = report.params
     print(f"global: alu_util {p.alu_util:.3f}  tex_util {p.tex_util:.3f}  bw_util {p.bw_util:.3f}  "
           f"draw_us {p.draw_us:.2f}  scales " + ", ".join(
-              f"{k} {v:.2f}" for k, v in sorted(p.bench_scale.items())))
+              f"{k} {v:.2f}" for k, v in sorted(p.bench_scale.items()))
+          + "  source factor " + ", ".join(f"{k} {v:.3f}" for k, v in sorted(p.source_factor.items())))
     print("series efficiency: " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(p.efficiency.items())))
-    if args.dry_run:
-        print("(dry run: nothing written)")
+    if args.write:
+        from simulator.cost_model import CALIBRATION_FILE
+
+        where = f"{CALIBRATION_FILE} and the profiles in {profiles_dir()}"
+        print(f"written: {where}; {len(changed)} file(s) changed" + "".join(f"\n  {c}" for c in changed))
+    else:
+        print("nothing written (--write stores the fit in the profiles and the cost model)")
     return 0
+
+
+def _snapshot() -> dict[Path, bytes]:
+    """The bytes of every file `calibrate --write` may rewrite, to say which it changed."""
+    from simulator.cost_model import CALIBRATION_FILE
+
+    files = [CALIBRATION_FILE, *sorted(profiles_dir().glob("*.toml"))]
+    return {f: f.read_bytes() for f in files if f.is_file()}
 
 
 def report_unfitted(report: FitReport) -> list[dict[str, object]]:
@@ -262,13 +401,39 @@ def cmd_predict(args: argparse.Namespace) -> int:
     from simulator.run import params
     from simulator.workload import reference_workloads
 
-    profile = resolve_device(args.device)
+    if args.workload is not None:
+        return _predict_workload(resolve_device(args.device), check_workload(args.workload), args)
+    profile = resolve_device(args.device, allow_unsupported=True)  # a benchmark, not the game
     fps = benchmark_fps(profile, reference_workloads()[args.benchmark], params())
     out = {"device": profile.id, "benchmark": args.benchmark, "predicted_fps": round(fps, 2)}
     if args.json:
         _dump(out)
     else:
         print(f"{profile.id} {args.benchmark} offscreen 1080p: {fps:.1f} fps (predicted)")
+    return 0
+
+
+def _predict_workload(profile: GpuProfile, workload: str, args: argparse.Namespace) -> int:
+    """A game on one device: each tier's cold and settled FPS, and the talk's tier."""
+    from simulator.fit.fleet import predict_fleet
+    from simulator.run import params
+    from simulator.workload import game_workload
+
+    w = game_workload(workload)
+    pred = predict_fleet(w, [profile], params(), args.seed)[0]
+    out = {"device": profile.id, "workload": w.name, **pred.as_dict(w)}
+    out.pop("profile")
+    if args.json:
+        _dump(out)
+        return 0
+    print(f"{profile.id} ({profile.device.name}, {profile.device.resolution[0]}x"
+          f"{profile.device.resolution[1]}) playing {w.name}: predicted FPS per tier")
+    print(f"  {'tier':9} {'cold':>7} {'settled':>7}")
+    for t, cold, settled in zip(w.tiers, pred.peak_fps, pred.settled_fps, strict=True):
+        print(f"  {t.name:9} {cold:7.1f} {settled:7.1f}")
+    print(f"target {pred.target_fps} FPS, tier {w.tiers[pred.tier].name}"
+          + ("" if pred.holds else " (no tier holds 1.3 x the target once settled)")
+          + f"; bound by {pred.bound_by}")
     return 0
 
 
@@ -282,24 +447,31 @@ def _sim_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ambient", type=float, default=25.0, help="ambient temperature, C")
     p.add_argument("--start-temp", type=float, default=None,
                    help="device temperature at start, C (default: ambient)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workload", default="arena",
-                   help="the game: arena (measured by the renderer), a benchmark name, or a workload "
-                   ".toml file in the same format (default arena)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulation (default 0)")
+    p.add_argument("--workload", default=DEFAULT_GAME,
+                   help=f"the game: {DEFAULT_GAME} (the measured arena weighted as the talk's game), "
+                   "arena (as measured by the renderer), a benchmark name, or a workload .toml file in "
+                   f"the same format (e.g. from `fidelity workload fit`) (default {DEFAULT_GAME})")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
 def register(sub: argparse._SubParsersAction) -> dict[str, argparse.ArgumentParser]:  # type: ignore[type-arg]
     parsers: dict[str, argparse.ArgumentParser] = {}
-    p = sub.add_parser("devices", help="list the GPU profiles, or match a GL_RENDERER string")
-    p.add_argument("--match", metavar="GL_RENDERER", help="show which profile a string gets")
-    p.add_argument("--json", action="store_true")
+    p = sub.add_parser("devices", help="list the GPU profiles, or match GL_RENDERER strings")
+    p.add_argument("--match", metavar="GL_RENDERER", action="append",
+                   help="show which profile a string gets, and how (repeatable)")
+    p.add_argument("--match-file", metavar="FILE",
+                   help="match every line of FILE ('-' = stdin); --json prints a list")
+    p.add_argument("--device-model", default=None,
+                   help="device model, to pick among configurations reporting one string")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_devices)
 
     p = sub.add_parser("simulate", help="simulate one device with one governor")
     p.add_argument("--device", required=True, help="profile id or GL_RENDERER string")
     _sim_args(p)
-    p.add_argument("--plot", metavar="PNG", help="write FPS/clock/temperature/battery plot")
+    p.add_argument("--plot", metavar="PNG",
+                   help="write FPS/clock/temperature/battery plot (its folder must exist)")
     p.add_argument("--prior", metavar="TIER:TARGET", default=None,
                    help="start from these settings, as handed out by the server (fidelity governor)")
     p.set_defaults(func=cmd_simulate)
@@ -307,18 +479,28 @@ def register(sub: argparse._SubParsersAction) -> dict[str, argparse.ArgumentPars
     p = parsers["fleet"] = sub.add_parser(
         "fleet", help="simulate every device (or a list) with one governor, or against a server")
     p.add_argument("--devices", default="all", help="all, or comma-separated ids/strings")
+    p.add_argument("--weights", default=None, metavar="FILE|default",
+                   help="player-weighted fleet (simulator/data/fleet_default.toml or a file of that "
+                   "format): its GPUs, per-model and player-weighted summaries")
     _sim_args(p)
     p.set_defaults(func=cmd_fleet)
 
     p = sub.add_parser("calibrate", help="fit the cost model to GFXBench results")
     p.add_argument("--report", action="store_true", help="per-GPU published vs predicted table")
-    p.add_argument("--dry-run", action="store_true", help="fit and report, write nothing")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--write", action="store_true",
+                   help="store the fit: rewrite every profile's calibration and the cost model's parameters "
+                   "(in the package; default: fit and report only)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_calibrate)
 
-    p = sub.add_parser("predict", help="predict a GFXBench offscreen result for a device")
+    p = sub.add_parser("predict", help="predict a GFXBench offscreen result, or a game's FPS per "
+                       "tier and its tier, for a device")
     p.add_argument("--device", required=True, help="profile id or GL_RENDERER string")
-    p.add_argument("--benchmark", required=True, choices=BENCHMARK_NAMES)
-    p.add_argument("--json", action="store_true")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--benchmark", choices=BENCHMARK_NAMES, help="GFXBench offscreen test")
+    what.add_argument("--workload", help="a game: arena or a workload .toml (e.g. from "
+                      "`fidelity workload fit`): cold and thermally settled FPS per tier")
+    p.add_argument("--seed", type=int, default=0, help="seed of the settling simulation")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_predict)
     return parsers

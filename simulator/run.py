@@ -15,7 +15,7 @@ from simulator import device_model
 from simulator.cost_model import CostParams, load_params, tier_table_ms
 from simulator.engine import DeviceRun, p99_frame_ms, run_batch
 from simulator.governors import REGISTRY, GovernorContext, Prior
-from simulator.workload import game_workload
+from simulator.workload import DEFAULT_GAME, game_workload
 
 REFERENCE_GPU = "adreno-530"  # the studio's reference phone: its tier costs ship with the game
 
@@ -29,12 +29,21 @@ class RunConfig:
     start_c: float | None = None
     tier: str | None = None  # for fixed governors
     target_fps: int = 30
-    workload: str = "arena"
+    workload: str = DEFAULT_GAME
 
 
 @lru_cache(maxsize=256)
-def _device(profile_id: str, workload_name: str) -> device_model.DeviceModel:
+def device_for(profile_id: str, workload_name: str = "arena") -> device_model.DeviceModel:
+    """The device model of a profile running a workload (cached: building it costs the tier table)."""
     return device_model.build(get_profile(profile_id), game_workload(workload_name), params())
+
+
+def _stored(profile: GpuProfile) -> bool:
+    """Whether the profile is a data file (cached by id) or derived at match time (scaled)."""
+    try:
+        return get_profile(profile.id) is profile
+    except KeyError:
+        return False
 
 
 @lru_cache(maxsize=1)
@@ -43,13 +52,13 @@ def params() -> CostParams:
 
 
 def clear_caches() -> None:
-    _device.cache_clear()
+    device_for.cache_clear()
     params.cache_clear()
     nominal_tier_costs.cache_clear()
 
 
 @lru_cache(maxsize=4)
-def nominal_tier_costs(workload_name: str = "arena") -> tuple[float, ...]:
+def nominal_tier_costs(workload_name: str = DEFAULT_GAME) -> tuple[float, ...]:
     """Each tier's GPU time relative to the top tier on the studio's reference GPU: the cost
     table a game ships and its governor (and the server's policy) scale measured FPS by."""
     return workload_tier_costs(game_workload(workload_name))
@@ -83,7 +92,8 @@ def simulate_many(
     if cfg.governor not in REGISTRY:
         raise KeyError(cfg.governor)
     w = game_workload(cfg.workload)
-    devices = [_device(p.id, cfg.workload) for p in profiles]
+    devices = [device_for(p.id, cfg.workload) if _stored(p)
+               else device_model.build(p, w, params()) for p in profiles]
     govs = [
         REGISTRY[cfg.governor](context(w, cfg, (priors or {}).get(d.id), d.refresh_hz))
         for d in devices

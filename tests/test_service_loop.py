@@ -59,6 +59,13 @@ def test_fleet_server_cli(server: Server) -> None:
         capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "adreno-330" in r.stdout and "r2 tier" in r.stdout
+    # another seed: its sessions are new ones (the same session ids with other content would be 409s)
+    js = subprocess.run([FIDELITY, "fleet", "--server", server.url, "--devices", "adreno-330", "--rounds", "1",
+                         "--installs", "1", "--minutes", "2", "--seed", "7", "--api-key", API_KEY, "--json"],
+                        capture_output=True, text=True, timeout=300)
+    assert js.returncode == 0, js.stderr
+    rows = json.loads(js.stdout)["adreno-330"]  # all of stdout is the document: no round lines
+    assert len(rows) == 1 and rows[0]["tier"] and len(rows[0]["on_target_pct"]) == 1
     bad = subprocess.run([FIDELITY, "fleet", "--server", server.url, "--devices", "adreno-330",
                           "--api-key", "wrong", "--rounds", "1", "--minutes", "1"],
                          capture_output=True, text=True, timeout=300)
@@ -103,6 +110,27 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     assert ups and all(ro["status"] == "promoted" for ro in ups)
     assert [d["share_to"] for d in ups[0]["decisions"] if d["action"] == "promote"][-1] == 1.0
     assert f"rollout {admin[0]['id']} on" in r.stdout and "REVERTED" in r.stdout and "PROMOTED" in r.stdout
+
+
+def test_demo_fleet_story_runs_end_to_end(tmp_path: Path) -> None:
+    """The fleet story (issue 12 on main): every GPU that can run the game through the loop, two of
+    them seeded two tiers off on purpose; the fleet spreads over the whole ladder."""
+    r = subprocess.run([FIDELITY, "demo", "--story", "fleet", "--rounds", "2", "--installs", "2",
+                        "--minutes", "5", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "server stopped" in r.stdout and "mis-seeded on purpose" in r.stdout
+    dash = json.loads((tmp_path / "dashboard.json").read_text())
+    # every GPU that can run the game, and the installs with an unknown GPU (the default profile)
+    from device_profiles import load_profiles
+
+    gpus = sum(1 for p in load_profiles() if p.supported)
+    assert gpus >= 95
+    assert dash["totals"]["sessions"] == 2 * 2 * gpus
+    # the new fleet spreads over the ladder: in the table, GPUs on every tier
+    table = r.stdout.split("4. per GPU and round")[1].split("5. dashboard")[0]
+    served = {cell.split()[0] for line in table.splitlines()[3:]
+              for cell in line.split("|")[1:] if cell.strip()}
+    assert served == {"very-low", "low", "medium", "high", "ultra"}, served
 
 
 def test_serve_says_how_to_enable_ingest(tmp_path: Path) -> None:

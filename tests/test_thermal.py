@@ -32,9 +32,14 @@ def test_every_sustained_figure_is_reproduced_within_its_tolerance(top_tier_runs
 
 
 def test_throttling_profiles_settle_below_their_first_minute(top_tier_runs: dict) -> None:
+    gpu_bound = 0
     for p in load_profiles():
         if p.id == "generic-gles3-low":
             continue
+        d = top_tier_runs[p.id].device
+        if d.gpu_ms[-1, -1] < d.cpu_ms[-1]:
+            continue  # CPU-bound at full clock (the newest flagships): a GPU throttle cannot show
+        gpu_bound += 1
         fps = top_tier_runs[p.id].timeline.fps
         first, last = fps[:60].mean(), fps[-300:].mean()
         ratio = p.sustained[0].ratio if p.sustained else p.thermal.family_sustained_ratio
@@ -42,6 +47,7 @@ def test_throttling_profiles_settle_below_their_first_minute(top_tier_runs: dict
             assert last < 0.98 * first, p.id
         else:
             assert last > 0.95 * first, p.id  # e.g. the iPhone 6 figures: no throttling
+    assert gpu_bound >= 80, gpu_bound  # the skip must not hollow the test out
 
 
 def test_iphone6_stays_at_peak_and_lg_g3_drops_hard(top_tier_runs: dict) -> None:
@@ -71,9 +77,12 @@ def test_battery_drain_falls_when_fps_is_capped() -> None:
 
 
 def test_a_hot_start_throttles_sooner() -> None:
-    cold = simulate_many([get_profile("adreno-530")], RunConfig(governor="fixed", minutes=5))[0]
+    # the measured arena: at ~200 FPS its CPU heats the die as much as the GPU, so a cold start
+    # throttles within the 5 minutes too
+    cold = simulate_many([get_profile("adreno-530")],
+                         RunConfig(governor="fixed", minutes=5, workload="arena"))[0]
     warm = simulate_many([get_profile("adreno-530")],
-                         RunConfig(governor="fixed", minutes=5, start_c=70.0))[0]
+                         RunConfig(governor="fixed", minutes=5, start_c=70.0, workload="arena"))[0]
     assert warm.timeline.fps[:120].mean() < cold.timeline.fps[:120].mean()
     assert np.argmax(warm.timeline.clock_mhz < warm.timeline.clock_mhz.max()) < np.argmax(
         cold.timeline.clock_mhz < cold.timeline.clock_mhz.max())

@@ -14,7 +14,7 @@ line assigns in the unoptimised module) of the values involved:
   result is only used at mediump: the mediump operands are converted up and the result down again;
   converting the highp operand down once (if its range allows) would keep the whole operation at FP16.
 - `conversion`: every precision conversion: an explicit OpFConvert-like instruction, or a value whose
-  precision differs from its consumer's (counts.boundaries), with the direction.
+  precision differs from its consumer's (spirv_counts.boundaries), with the direction.
 
 A finding is not automatically a bug: the GGX reference stays highp on purpose (fp16 overflows at grazing
 angles), and positions/UVs must be highp before they meet mediump data. `explain()` says why for the
@@ -30,8 +30,8 @@ from functools import lru_cache
 
 from renderer.shader_source import SHADER_DIR
 from renderer.shader_stats.compile import CompiledStage
-from renderer.shader_stats.counts import ARITHMETIC, MOVES, PRECISION_CONVERSIONS, boundaries, load
 from renderer.shader_stats.spirv import Instruction, Module
+from renderer.shader_stats.spirv_counts import ARITHMETIC, MOVES, PRECISION_CONVERSIONS, boundaries, load
 
 # full-precision sources by construction: their result is highp whatever the operands
 _NOT_FROM_OPERANDS = frozenset({"OpConvertSToF", "OpConvertUToF", "OpBitcast", "OpLoad", "OpFunctionParameter"})
@@ -282,6 +282,13 @@ KEPT: tuple[tuple[str, str, str], ...] = (
     ("flipbook.glsl", "highp float b = t - f", "the frame phase must be highp for the UV warp; the blend "
      "weight is converted once (mediumpWeight) instead of both colours and the result"),
     ("flipbook.glsl", "mediump vec2 dir", "the decoded direction joins the highp UV arithmetic once"),
+    ("blinn_phong.glsl", "pow(max(1.0 - oneMinusNdotH", "the lobe's argument 1 - x and its power of n run "
+     "at highp on purpose: in fp16, N.H near 1 rounds to steps of 2^-11 that pow(N.H, n) turns into 14 % "
+     "rings at roughness 0.08 (tests/test_renderer_mobile.py counts the levels); x and n arrive mediump and "
+     "the lobe leaves as one mediump scalar"),
+    ("blinn_phong.glsl", "mediump float n = exp2", "the exponent is converted once, for the highp lobe"),
+    ("surface.glsl", "return dot(c, c) / max(1.0 + dot(N, H)", "1 - N.H from |N x H|^2 keeps its relative "
+     "precision at mediump and is converted once, for the highp lobe"),
     ("skinning.glsl", "outNrm = normalize", "the skinned normal comes from highp bone data (shared with the "
      "position) and is converted once, normalised, for the mediump rotation and varying"),
 )
@@ -295,10 +302,3 @@ def explain(finding: Finding, shading_ggx: bool = False) -> str:
         if any(w.split(":", 1)[0] == file for w in finding.where.split(", ")) and piece in finding.code:
             return why
     return GGX_KEPT if shading_ggx else ""
-
-
-def lint_counts(findings: list[Finding]) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for f in findings:
-        out[f.kind] = out.get(f.kind, 0) + 1
-    return out

@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Query
 
+from device_profiles import get_profile
 from service import store
 from service.deps import DbSession, ServiceState, State, require_admin
 from service.policy import run_recompute
@@ -24,10 +25,19 @@ Release = Annotated[str | None, Query(max_length=64, pattern=APP_VERSION_PATTERN
 def _profile(state: ServiceState, gpu: str) -> str:
     """Admin paths name one GPU exactly: a family or default match (`Mali` would pin whichever
     Mali profile the family rules pick) is a 404, never a guess."""
-    pid, kind = state.resolve_gpu(gpu)
-    if kind != "exact":
-        raise HTTPException(404, f"{gpu!r} names no GPU profile exactly ({kind} match: {pid}); "
-                                 "use a profile id (GET /v1/admin/gpus) or an exact GL_RENDERER string")
+    if gpu in state.profile_ids:
+        pid = gpu
+        prof = get_profile(gpu)
+        supported, reason = prof.supported, prof.unsupported_reason
+    else:
+        m = state.match_gpu(gpu)
+        pid = m.profile_id
+        if m.kind != "exact":
+            raise HTTPException(404, f"{gpu!r} names no GPU profile exactly ({m.kind} match: {pid}); "
+                                     "use a profile id (GET /v1/admin/gpus) or an exact GL_RENDERER string")
+        supported, reason = m.supported, m.reason
+    if not supported:  # no tier can be pinned for a GPU that cannot run the game
+        raise HTTPException(422, f"{pid} is unsupported: {reason}")
     return pid
 
 

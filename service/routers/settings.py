@@ -33,15 +33,21 @@ PARAMS = [
 ]
 
 
-def _render(ladder: TierLadder, gpu: str, profile_id: str, kind: str,
+def _render(ladder: TierLadder, gpu: str, profile_id: str, kind: str, via: str, reason: str | None,
             cur: store.Current | None, rollout: tuple[int, str] | None = None) -> tuple[bytes, str]:
+    if reason is not None:  # cannot run the game: no tier, a reason (documented in the schema)
+        body = SettingsOut(gpu=gpu, profile=profile_id, match=kind, via=via,  # type: ignore[arg-type]
+                           supported=False, reason=reason, tier=None, knobs={}, target_fps=None,
+                           settings_version=0, source="unsupported")
+        raw = body.model_dump_json().encode()
+        return raw, '"' + hashlib.sha256(raw).hexdigest()[:32] + '"'
     if cur is None:
         tier, target, version, source, rel = store.FALLBACK_TIER, store.FALLBACK_TARGET, 0, "default", "*"
     else:
         tier, target, version, source, rel = cur.tier, cur.target_fps, cur.version, cur.source, cur.app_version
         if cur.override:
             kind = "override"
-    body = SettingsOut(gpu=gpu, profile=profile_id, match=kind, tier=tier,  # type: ignore[arg-type]
+    body = SettingsOut(gpu=gpu, profile=profile_id, match=kind, via=via, tier=tier,  # type: ignore[arg-type]
                        knobs=ladder.knobs.get(tier, {}), target_fps=target,
                        settings_version=version, source=source, app_version=rel,  # type: ignore[arg-type]
                        rollout=None if rollout is None else RolloutRef(id=rollout[0], arm=rollout[1]))  # type: ignore[arg-type]
@@ -84,17 +90,24 @@ async def get_settings_for_gpu(request: Request) -> Response:
     # at most every settings_cache_s) still runs in the thread pool, off the event loop
     if state.cache.stale():
         await run_in_threadpool(state.cache.refresh)
-    profile_id, kind = state.resolve_gpu(gpu, q.get("device_model"))
-    release = q.get("app_version") or ""
-    cur = state.cache.peek(profile_id, release)
-    # a staged rollout: the install's arm by a stable hash; each arm its own version, body and ETag
-    ro = state.rollouts.lookup(cur, release)
-    arm = None
-    if ro is not None and cur is not None:
-        arm = assign.arm(q.get("install_id"), profile_id, ro.id, ro.share)
-        if arm == "canary":
-            cur = canary_settings(cur, ro)
-    raw, etag = _renderer(state)(gpu, profile_id, kind, cur, None if ro is None else (ro.id, arm))
+    m = state.match_gpu(gpu, q.get("device_model"))
+    profile_id = m.profile_id
+    if not m.supported:  # OpenGL ES 2.0 only: 200 with "supported": false and the reason, no tier
+        raw, etag = _renderer(state)(gpu, profile_id, m.kind, m.via, m.reason or "unsupported GPU", None)
+    else:
+        # a profile derived at match time is served the stored settings of the one it came from
+        settings_id = m.settings_profile or profile_id
+        release = q.get("app_version") or ""
+        cur = state.cache.peek(settings_id, release)
+        # a staged rollout: the install's arm by a stable hash; each arm its own version, body and ETag
+        ro = state.rollouts.lookup(cur, release)
+        arm = None
+        if ro is not None and cur is not None:
+            arm = assign.arm(q.get("install_id"), settings_id, ro.id, ro.share)
+            if arm == "canary":
+                cur = canary_settings(cur, ro)
+        raw, etag = _renderer(state)(gpu, profile_id, m.kind, m.via, None, cur,
+                                     None if ro is None else (ro.id, arm))
     headers = {"ETag": etag, "Cache-Control": "private, max-age=60, must-revalidate"}
     inm = request.headers.get("if-none-match")
     if inm and _not_modified(inm, etag):
