@@ -34,7 +34,7 @@ from service import store
 from service.config import ServiceSettings
 from service.ladder import TierLadder
 from service.schemas import PolicyChangeOut, RecomputeOut
-from service.tables import SettingsChange
+from service.tables import ALL_RELEASES, SettingsChange
 
 BATTERY_REASON = "step down: median install drain"
 
@@ -64,8 +64,8 @@ class Evidence:
 
 def decide(cur: store.Current, app_version: str, ev: Evidence, cfg: ServiceSettings, ladder: TierLadder,
            history: list[SettingsChange], now: datetime) -> PolicyDecision | None:
-    """What to do with (GPU, release) on its current settings `cur`; `history` is that GPU and
-    release's changes, oldest first."""
+    """What to do with (GPU, release) on its current settings `cur`; `history` is the changes of
+    that GPU for that release and for every release, oldest first."""
     names = ladder.names
     if cur.tier not in names or ev.installs < cfg.policy_min_installs:
         return None
@@ -118,7 +118,7 @@ def recompute(
     rows = store.all_rows(s)
     evidence = store.version_evidence(s, {c.version for c in rows.values()})
     history: dict[tuple[str, str], list[SettingsChange]] = defaultdict(list)
-    for c in store.history(s):
+    for c in store.history(s):  # a release's own changes and those made for every release
         history[(c.profile_id, c.app_version)].append(c)
     examined, changes = 0, []
     for (pid, rel, version), votes in sorted(evidence.items()):
@@ -130,7 +130,8 @@ def recompute(
             continue
         if now - cur.changed_at < timedelta(seconds=cfg.policy_cooldown_s):
             continue
-        d = decide(cur, rel, Evidence(**votes), cfg, ladder, history[(pid, rel)], now)
+        hist = sorted(history[(pid, rel)] + history[(pid, ALL_RELEASES)], key=lambda c: c.id)
+        d = decide(cur, rel, Evidence(**votes), cfg, ladder, hist, now)
         if d is not None:
             changes.append(store.change(s, pid, d.to_tier, cur.target_fps, "policy", d.reason,
                                         app_version=rel))

@@ -30,6 +30,8 @@ def maintain(engine: Engine, factory: sessionmaker[Session], cfg: ServiceSetting
     created = store.ensure_today(engine, today, cfg.partitions_ahead_days)
     cutoff = today - timedelta(days=cfg.raw_retention_days)
     with factory() as s, s.begin():
+        if not store.take_maintenance_lock(s):  # another worker is at it (PostgreSQL)
+            return MaintenanceResult(created, [], 0, 0, cutoff)
         dropped, rows = store.drop_before(s.connection(), cutoff)
         expired = rollups.expire_evidence(s, cutoff, cfg)
         store.prune_members(s, today - timedelta(days=1))

@@ -307,3 +307,7 @@ class ImplausibleOut(BaseModel):
 class ConflictOut(BaseModel):
     detail: str
     conflicts: list[str] = Field(description="session ids that already hold a different report")
+
+
+class HealthOut(BaseModel):
+    status: str = Field(description="ok / ready, or what is wrong")

@@ -32,11 +32,12 @@ AUTH = {"x-api-key": API_KEY, "authorization": f"Bearer {ADMIN_TOKEN}"}
 EVERY_OPERATION = {
     "GET /v1/settings", "POST /v1/analytics/sessions", "PUT /v1/admin/gpus/{gpu}/settings",
     "DELETE /v1/admin/gpus/{gpu}/settings", "GET /v1/admin/gpus", "POST /v1/admin/recompute",
-    "GET /v1/dashboard", "GET /healthz", "GET /readyz",
+    "GET /v1/dashboard", "GET /healthz", "GET /readyz", "HEAD /healthz", "HEAD /readyz",
 }
 # operations whose only inputs are free-form optional headers (or none): no request violates
 # their schema, so negative generation is unsatisfiable for them (hypothesis says so)
-NOTHING_TO_NEGATE = {"GET /v1/admin/gpus", "POST /v1/admin/recompute", "GET /healthz", "GET /readyz"}
+NOTHING_TO_NEGATE = {"GET /v1/admin/gpus", "POST /v1/admin/recompute", "GET /healthz", "GET /readyz",
+                     "HEAD /healthz", "HEAD /readyz"}
 PROTECTED = {"POST /v1/analytics/sessions", "PUT /v1/admin/gpus/{gpu}/settings",
              "DELETE /v1/admin/gpus/{gpu}/settings", "GET /v1/admin/gpus", "POST /v1/admin/recompute",
              "GET /v1/dashboard"}

@@ -4,20 +4,23 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Path, Query
+from fastapi import APIRouter, Body, Depends, HTTPException, Path, Query
 
 from service import store
+from service.api_docs import GPU_SETTINGS_EXAMPLE, OVERRIDE_EXAMPLES, RECOMPUTE_EXAMPLE, errors, ok
 from service.deps import DbSession, ServiceState, State, require_admin
 from service.policy import run_recompute
 from service.schemas import APP_VERSION_PATTERN, GpuSettingsOut, OverrideIn, RecomputeOut
 from service.tables import ALL_RELEASES
 
-router = APIRouter(tags=["admin"], dependencies=[Depends(require_admin)])
+router = APIRouter(tags=["admin"], dependencies=[Depends(require_admin)], responses=errors(401, 403))
 
 GpuPath = Annotated[str, Path(max_length=512, description="a GPU profile id, or a GL_RENDERER string "
-                                                          "that names exactly one profile")]
+                                                          "that names exactly one profile",
+                              openapi_examples={"a profile id": {"value": "adreno-530"}})]
 Release = Annotated[str | None, Query(max_length=64, pattern=APP_VERSION_PATTERN,
-                                      description="pin for this release only (default: every release)")]
+                                      description="pin for this release only (default: every release)",
+                                      openapi_examples={"a release": {"value": "1.4.2"}})]
 
 
 def _profile(state: ServiceState, gpu: str) -> str:
@@ -36,8 +39,12 @@ def gpu_out(cur: store.Current) -> GpuSettingsOut:
                           override=cur.override)
 
 
-@router.put("/v1/admin/gpus/{gpu}/settings", response_model=GpuSettingsOut)
-def pin(state: State, gpu: GpuPath, body: OverrideIn, app_version: Release = None) -> GpuSettingsOut:
+@router.put("/v1/admin/gpus/{gpu}/settings", response_model=GpuSettingsOut, summary="Pin a GPU's settings",
+            description="An override the policy leaves alone, for every release or one. Example request: "
+            "`PUT /v1/admin/gpus/adreno-530/settings?app_version=1.4.2` with the body below.",
+            responses={**ok(GPU_SETTINGS_EXAMPLE), **errors(404, 422)})
+def pin(state: State, gpu: GpuPath, body: Annotated[OverrideIn, Body(openapi_examples=OVERRIDE_EXAMPLES)],
+        app_version: Release = None) -> GpuSettingsOut:
     if body.tier not in state.ladder.names:
         raise HTTPException(422, f"unknown tier {body.tier!r}")
     pid = _profile(state, gpu)
@@ -54,7 +61,11 @@ def pin(state: State, gpu: GpuPath, body: OverrideIn, app_version: Release = Non
     return gpu_out(cur)
 
 
-@router.delete("/v1/admin/gpus/{gpu}/settings", response_model=GpuSettingsOut)
+@router.delete("/v1/admin/gpus/{gpu}/settings", response_model=GpuSettingsOut, summary="Remove a pin",
+               description="The GPU (and release) gets what it had before the pin. Example request: "
+               "`DELETE /v1/admin/gpus/adreno-530/settings?app_version=1.4.2`.",
+               responses={**ok({**GPU_SETTINGS_EXAMPLE, "source": "policy", "override": False}),
+                          **errors(404, 422)})
 def unpin(state: State, gpu: GpuPath, app_version: Release = None) -> GpuSettingsOut:
     pid = _profile(state, gpu)
     rel = app_version or ALL_RELEASES
@@ -73,11 +84,15 @@ def unpin(state: State, gpu: GpuPath, app_version: Release = None) -> GpuSetting
     return gpu_out(after)
 
 
-@router.get("/v1/admin/gpus", response_model=list[GpuSettingsOut])
+@router.get("/v1/admin/gpus", response_model=list[GpuSettingsOut], summary="Every settings row",
+            description="Per GPU, its settings for every release and those of single releases. "
+            "Example request: `GET /v1/admin/gpus`.", responses=ok([GPU_SETTINGS_EXAMPLE]))
 def list_gpus(s: DbSession) -> list[GpuSettingsOut]:
     return [gpu_out(c) for c in store.all_rows(s).values()]
 
 
-@router.post("/v1/admin/recompute", response_model=RecomputeOut)
+@router.post("/v1/admin/recompute", response_model=RecomputeOut, summary="Run the policy now",
+             description="What the periodic run does (one run at a time across workers). "
+             "Example request: `POST /v1/admin/recompute` (no body).", responses=ok(RECOMPUTE_EXAMPLE))
 def recompute(state: State) -> RecomputeOut:
     return run_recompute(state.factory, state.cfg, state.ladder, state.cache)

@@ -11,6 +11,7 @@ from fastapi import APIRouter, Body, Depends, HTTPException
 from fastapi.responses import JSONResponse
 
 from service import rollups, store
+from service.api_docs import INGEST_BODY_EXAMPLES, errors, ok
 from service.deps import ServiceState, State, require_api_key
 from service.ingest import Implausible, check
 from service.schemas import IngestOut, SessionBatchIn, SessionReportIn
@@ -21,14 +22,29 @@ router = APIRouter(tags=["analytics"])
 def _partition_ready(state: ServiceState, now: datetime) -> None:
     """Today's partition exists (made ahead by maintenance; checked once a day per worker)."""
     today = now.date()
-    if today not in state.partition_days:
-        store.ensure_today(state.engine, today, state.cfg.partitions_ahead_days)
-        state.partition_days.update(today + timedelta(days=i) for i in range(state.cfg.partitions_ahead_days))
+    if today in state.partition_days:
+        return
+    for attempt in (1, 2):  # two workers making the same partition at once: the loser looks again
+        try:
+            store.ensure_today(state.engine, today, state.cfg.partitions_ahead_days)
+            break
+        except Exception:
+            if attempt == 2:
+                raise
+    state.partition_days.update(today + timedelta(days=i) for i in range(state.cfg.partitions_ahead_days))
 
 
-@router.post("/v1/analytics/sessions", response_model=IngestOut)
+@router.post("/v1/analytics/sessions", response_model=IngestOut, summary="Post session reports",
+             description="One report or a batch, stored whole or not at all, committed before the 2xx. "
+             "Idempotent per install and session id: a retry answers its ids as duplicates; another "
+             "report under a used id is a 409. Every report is checked for plausibility against what "
+             "the server served (422 with the reason per report), and installs and keys are rate "
+             "limited (429). Example request: `POST /v1/analytics/sessions` with `X-Api-Key` and one "
+             "of the bodies below.",
+             responses={**ok({"accepted": 1, "duplicates": []}), **errors(401, 403, 409, 413, 422, 429)})
 def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
-           payload: Annotated[SessionReportIn | SessionBatchIn, Body()]) -> IngestOut | JSONResponse:
+           payload: Annotated[SessionReportIn | SessionBatchIn, Body(openapi_examples=INGEST_BODY_EXAMPLES)],
+           ) -> IngestOut | JSONResponse:
     cfg = state.cfg
     reports = payload.sessions if isinstance(payload, SessionBatchIn) else [payload]
     if len(reports) > cfg.max_batch:

@@ -10,6 +10,7 @@ from fastapi.responses import JSONResponse
 from starlette.concurrency import run_in_threadpool
 
 from service import store
+from service.api_docs import SETTINGS_EXAMPLE, ok
 from service.deps import ServiceState
 from service.ladder import TierLadder
 from service.schemas import SettingsOut
@@ -57,9 +58,16 @@ def _not_modified(inm: str, etag: str) -> bool:
     return "*" in tags or etag in [t.removeprefix("W/") for t in tags]
 
 
-@router.get("/v1/settings", response_model=SettingsOut,
-            responses={304: {"description": "not modified (If-None-Match)"},
-                       422: {"description": "missing or over-long parameter"}},
+@router.get("/v1/settings", response_model=SettingsOut, summary="Settings for a GPU at game start",
+            description="The tier, its knobs and the target FPS for this GPU (and release). Unknown GPUs "
+            "get a conservative fallback, never a stronger GPU's settings. Send the ETag back in "
+            "`If-None-Match` (or `*`: any current settings) for a 304. Example request: "
+            "`GET /v1/settings?gpu=Adreno%20(TM)%20530&device_model=SM-G930F&app_version=1.4.2`.",
+            responses={**ok(SETTINGS_EXAMPLE, "the settings (ETag, Cache-Control)"),
+                       304: {"description": "not modified (If-None-Match matched, or was `*`)"},
+                       422: {"description": "missing or over-long parameter", "content": {
+                           "application/json": {"example": {"detail": [
+                               {"loc": ["query", "gpu"], "msg": "Field required", "type": "missing"}]}}}}},
             openapi_extra={"parameters": [
                 {"name": n, "in": "query", "required": req, "description": d, "example": ex,
                  "schema": {"type": "string", "maxLength": limit}} for n, req, limit, d, ex in PARAMS]})

@@ -9,7 +9,7 @@ SQL (routers, policy, rollups, dashboard, seeding and the CLI call these functio
 """
 
 from service.store.health import ping
-from service.store.locks import lock_rollups, take_policy_lock
+from service.store.locks import lock_rollups, take_maintenance_lock, take_policy_lock
 from service.store.partitions import drop_before, ensure_partitions, ensure_today, partition_days
 from service.store.reports import Conflict, days_with_reports, insert, rows_of_day
 from service.store.rollups import (
@@ -50,5 +50,5 @@ __all__ = [
     "current", "daily_sums", "days_with_reports", "delete_installs", "delete_row", "drop_before",
     "effective", "ensure_partitions", "ensure_today", "expired_installs", "history", "insert",
     "learned", "lock_rollups", "partition_days", "pick", "ping", "prune_members", "row", "rows_of_day",
-    "served_versions", "set_override", "take_policy_lock", "version_evidence",
+    "served_versions", "set_override", "take_maintenance_lock", "take_policy_lock", "version_evidence",
 ]

@@ -10,6 +10,7 @@ from sqlalchemy.orm import Session
 from service.tables import PolicyLock
 
 _LOCK_KEY = 0x66696465  # advisory lock id of the policy run ("fide")
+_MAINTENANCE_KEY = 0x6D61696E  # ... of maintenance ("main")
 
 
 def take_policy_lock(s: Session) -> bool:
@@ -31,3 +32,12 @@ def lock_rollups(s: Session) -> None:
                        "session_keys IN EXCLUSIVE MODE"))
     else:
         s.execute(update(PolicyLock).where(PolicyLock.id == 1).values(at=datetime.now(UTC)))
+
+
+def take_maintenance_lock(s: Session) -> bool:
+    """As `take_policy_lock`, for maintenance: every worker runs it at start, and the withdrawal of
+    expired installs' votes must happen once."""
+    if s.get_bind().dialect.name == "postgresql":
+        return bool(s.execute(text("SELECT pg_try_advisory_xact_lock(:k)"), {"k": _MAINTENANCE_KEY}).scalar())
+    s.execute(update(PolicyLock).where(PolicyLock.id == 1).values(at=datetime.now(UTC)))
+    return True

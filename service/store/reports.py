@@ -54,7 +54,7 @@ def insert(s: Session, rows: list[dict]) -> tuple[list[dict], list[str]]:
     if not first:
         return [], dups
     keys = [{"install_id": i, "session_id": sid, "content_hash": r["content_hash"],
-             "day": r["received_at"].date()} for (i, sid), r in first.items()]
+             "day": r["received_at"].date()} for (i, sid), r in sorted(first.items())]  # lock order
     stmt = (_insert(s)(SessionKey).on_conflict_do_nothing(index_elements=["install_id", "session_id"])
             .returning(SessionKey.install_id, SessionKey.session_id))
     new = {tuple(k) for k in s.execute(stmt, keys)}

@@ -36,9 +36,13 @@ def _chunks(xs: Sequence, n: int = _CHUNK) -> Iterable[Sequence]:
         yield xs[i : i + n]
 
 
+# Every upsert runs over its rows in key order: two transactions that touch the same rows then
+# lock them in the same order, so they wait for each other instead of deadlocking.
+
+
 def add_members(s: Session, members: Iterable[tuple[Key5, str]]) -> Counter[Key5]:
     """Record which installs each daily row has seen; returns, per row, how many are new."""
-    rows = [dict(zip((*ROLLUP_KEY, "install_id"), (*k, i), strict=True)) for k, i in members]
+    rows = [dict(zip((*ROLLUP_KEY, "install_id"), (*k, i), strict=True)) for k, i in sorted(members)]
     added: Counter[Key5] = Counter()
     t = RollupInstall.__table__
     stmt = (_insert(s)(t).on_conflict_do_nothing(index_elements=[*ROLLUP_KEY, "install_id"])
@@ -55,7 +59,7 @@ def add_daily(s: Session, sums: dict[Key5, dict[str, float]], installs_added: Co
         return
     t = RollupDaily.__table__
     rows = [{**dict(zip(ROLLUP_KEY, k, strict=True)), **v, "installs": installs_added.get(k, 0)}
-            for k, v in sums.items()]
+            for k, v in sorted(sums.items())]
     ins = _insert(s)(t)
     add = [*columns, "installs"]
     stmt = ins.on_conflict_do_update(index_elements=list(ROLLUP_KEY),
@@ -71,7 +75,7 @@ def add_install_sums(s: Session, sums: dict[Key4, dict[str, float]], day: dict[K
         return {}
     t = InstallEvidence.__table__
     key = (*EVIDENCE_KEY, "install_id")
-    rows = [{**dict(zip(key, k, strict=True)), **v, "last_day": day[k]} for k, v in sums.items()]
+    rows = [{**dict(zip(key, k, strict=True)), **v, "last_day": day[k]} for k, v in sorted(sums.items())]
     ins = _insert(s)(t)
     stmt = (ins.on_conflict_do_update(
         index_elements=list(key),
@@ -92,7 +96,7 @@ def add_votes(s: Session, votes: dict[Key3, dict[str, int]]) -> None:
     if not votes:
         return
     t = VersionEvidence.__table__
-    rows = [{**dict(zip(EVIDENCE_KEY, k, strict=True)), **v} for k, v in votes.items()]
+    rows = [{**dict(zip(EVIDENCE_KEY, k, strict=True)), **v} for k, v in sorted(votes.items())]
     ins = _insert(s)(t)
     stmt = ins.on_conflict_do_update(index_elements=list(EVIDENCE_KEY),
                                      set_={c: t.c[c] + ins.excluded[c] for c in VOTES})
@@ -118,14 +122,15 @@ def prune_members(s: Session, before: date) -> int:
 def expired_installs(s: Session, before: date) -> list[tuple[Key4, dict[str, float]]]:
     t = InstallEvidence.__table__
     key = (*EVIDENCE_KEY, "install_id")
-    q = select(*(t.c[c] for c in (*key, *INSTALL_SUMS))).where(t.c.last_day < before)
+    # locked: an install posting right now waits, then starts again from nothing (not lost)
+    q = select(*(t.c[c] for c in (*key, *INSTALL_SUMS))).where(t.c.last_day < before).with_for_update()
     return [(tuple(r[:4]), dict(zip(INSTALL_SUMS, r[4:], strict=True))) for r in s.execute(q)]  # type: ignore[misc]
 
 
 def delete_installs(s: Session, keys: list[Key4]) -> None:
     t = InstallEvidence.__table__
     cols = tuple_(*(t.c[c] for c in (*EVIDENCE_KEY, "install_id")))
-    for part in _chunks(keys, 500):
+    for part in _chunks(sorted(keys), 500):
         s.execute(delete(InstallEvidence).where(cols.in_(list(part))))
 
 

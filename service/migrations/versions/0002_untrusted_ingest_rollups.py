@@ -171,9 +171,6 @@ def downgrade() -> None:
         op.drop_column("gpu_settings", "app_version")
         op.create_primary_key("gpu_settings_pkey", "gpu_settings", ["profile_id"])
     else:
-        with op.batch_alter_table("settings_changes") as b:
-            b.drop_constraint("uq_settings_changes_version", type_="unique")
-            b.drop_column("app_version")
         with op.batch_alter_table("gpu_settings", naming_convention=_NAMING, recreate="always") as b:
             b.drop_constraint("pk_gpu_settings", type_="primary")
             b.drop_column("app_version")
@@ -182,3 +179,9 @@ def downgrade() -> None:
     if pg:
         op.create_foreign_key("settings_changes_profile_id_fkey", "settings_changes", "gpu_settings",
                               ["profile_id"], ["profile_id"])
+    else:
+        with op.batch_alter_table("settings_changes", naming_convention=_NAMING) as b:
+            b.drop_constraint("uq_settings_changes_version", type_="unique")
+            b.drop_column("app_version")
+            b.create_foreign_key("fk_settings_changes_profile_id", "gpu_settings", ["profile_id"],
+                                 ["profile_id"])

@@ -1,0 +1,91 @@
+"""What the OpenAPI schema says beyond the models: the error answers each operation can give (with
+an example each) and the example answers of the operations. Game-client teams integrate against
+this schema, so every status code the code can return is listed where it can happen."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from service.schemas import REPORT_EXAMPLE, ConflictOut, ErrorOut, HealthOut, ImplausibleOut
+
+_ERRORS: dict[int, tuple[str, type, Any]] = {
+    401: ("missing credentials (the header is absent or empty)", ErrorOut,
+          {"detail": "missing bearer token"}),
+    403: ("credentials not accepted, or the feature is disabled on this server", ErrorOut,
+          {"detail": "invalid admin token"}),
+    404: ("no such GPU, or nothing to remove", ErrorOut,
+          {"detail": "'Mali' names no GPU profile exactly (family match: mali-g52mp1); use a profile id"}),
+    409: ("a session id of this install already holds a different report; nothing was stored",
+          ConflictOut, {"detail": "a different report is already stored under these session ids of "
+                                  "this install; nothing was stored", "conflicts": ["s-000042"]}),
+    413: ("body over FIDELITY_MAX_BODY_BYTES, or more sessions than FIDELITY_MAX_BATCH", ErrorOut,
+          {"detail": "at most 1000 sessions per request"}),
+    422: ("malformed or implausible input: the reason is given per field or per report; nothing "
+          "was stored", ImplausibleOut,
+          {"detail": "1 of 1 reports are implausible; nothing was stored",
+           "refusals": [{"session_id": "s-000042",
+                         "reason": "settings_version 7 was never served to adreno-530"}]}),
+    429: ("rate limit of the install or of the key: retry after `Retry-After` seconds", ErrorOut,
+          {"detail": "rate limit: too many reports from this install or under this key"}),
+    503: ("the database is unreachable", HealthOut, {"status": "database unreachable"}),
+}
+
+
+def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
+    out: dict[int | str, dict[str, Any]] = {}
+    for code in codes:
+        desc, model, example = _ERRORS[code]
+        entry: dict[str, Any] = {"description": desc, "model": model,
+                                 "content": {"application/json": {"example": example}}}
+        if code == 429:
+            entry["headers"] = {"Retry-After": {"description": "seconds to wait",
+                                                "schema": {"type": "integer"}}}
+        if code == 401:
+            entry["headers"] = {"WWW-Authenticate": {"description": "`Bearer` on the bearer-token paths",
+                                                     "schema": {"type": "string"}}}
+        out[code] = entry
+    return out
+
+
+def ok(example: Any, description: str = "success") -> dict[int | str, dict[str, Any]]:
+    return {200: {"description": description, "content": {"application/json": {"example": example}}}}
+
+
+SETTINGS_EXAMPLE = {
+    "gpu": "Adreno (TM) 530", "profile": "adreno-530", "match": "exact", "tier": "high",
+    "knobs": {"render_scale": 0.85, "shadow_map": 1024, "point_lights": 4}, "target_fps": 30,
+    "settings_version": 3, "source": "policy", "app_version": "*",
+}
+GPU_SETTINGS_EXAMPLE = {"profile": "adreno-530", "app_version": "*", "tier": "high", "target_fps": 30,
+                        "settings_version": 4, "source": "override", "override": True}
+INGEST_BODY_EXAMPLES = {
+    "one report": {"summary": "one session", "value": REPORT_EXAMPLE},
+    "a batch": {"summary": "several sessions, stored whole or not at all",
+                "value": {"sessions": [REPORT_EXAMPLE, {**REPORT_EXAMPLE, "session_id": "s-000043"}]}},
+}
+OVERRIDE_EXAMPLES = {"pin": {"summary": "pin a tier", "value": {
+    "tier": "medium", "target_fps": 30, "reason": "1.4.2 hitches on this GPU"}}}
+_STATS = {"sessions": 412, "install_days": 96, "hours": 101.5,
+          "fps": {"mean": 29.7, "median": 29.9, "p10": 28.6}, "on_target_pct": 96.4,
+          "battery_drain_pct_per_h": {"mean": 23.8, "p90": 31.2},
+          "frame_time_ms": {"p50": 33.5, "p90": 33.9, "p99": 41.2, "slow_frame_pct": 1.7},
+          "frame_time_histogram": [0] * 22 + [120, 11800, 210, 95, 12] + [0] * 9}
+DASHBOARD_EXAMPLE = {
+    "since": "2025-05-19", "until": "2025-06-01", "app_version": "1.4.2",
+    "frame_time_edges_ms": [0.0, 4.0, 6.0, "..."],
+    "totals": {"sessions": 412, "install_days": 96, "gpus": 1, "hours": 101.5, "on_target_pct": 96.4,
+               "slow_frame_pct": 1.7},
+    "days": [{"day": "2025-06-01", "sessions": 30, "installs": 7, "on_target_pct": 96.7, "fps_mean": 29.8,
+              "drain_mean": 23.1, "slow_frame_pct": 1.5}],
+    "gpus": [{"profile": "adreno-530", "tier": "high", "target_fps": 30, "settings_version": 4,
+              "source": "policy", "override": False, "releases": [GPU_SETTINGS_EXAMPLE],
+              "evidence": [{"app_version": "1.4.2", "settings_version": 4, "installs": 31,
+                            "missed_pct": 6.5, "long_installs": 22, "room_pct": 13.6,
+                            "drain_over_pct": 0.0}],
+              "tiers": [{"tier": "high", **_STATS}], "trend": [], "changes": [], **_STATS}],
+    "tiers": [{"tier": "high", **_STATS}],
+}
+RECOMPUTE_EXAMPLE = {"examined": 51, "changed": [{
+    "profile": "adreno-320", "app_version": "1.4.2", "version": 5, "from_tier": "high",
+    "to_tier": "medium", "target_fps": 30, "at": "2025-06-01T12:00:00Z",
+    "reason": "step down: 75% of 24 installs missed 1.3x30 FPS on high"}]}

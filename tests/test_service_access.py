@@ -1,0 +1,158 @@
+"""Access and releases on a real server: the dashboard's read token, admin paths that name a GPU
+exactly, settings pinned and learned per release, the header limits, `since` in UTC."""
+
+from __future__ import annotations
+
+import socket
+import time
+from collections.abc import Iterator
+from datetime import UTC, datetime, timedelta, timezone
+
+import httpx
+import pytest
+
+from .servers import (
+    ADMIN_TOKEN,
+    API_KEY,
+    DASHBOARD_TOKEN,
+    Server,
+    base_env,
+    served,
+    session_report,
+    set_settings,
+)
+
+KEY = {"X-Api-Key": API_KEY}
+ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+DASH = {"Authorization": f"Bearer {DASHBOARD_TOKEN}"}
+
+
+def test_the_dashboard_needs_a_read_token(server: Server) -> None:
+    url = f"{server.url}/v1/dashboard"
+    r = httpx.get(url)
+    assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"
+    assert httpx.get(url, headers={"Authorization": "Bearer guess"}).status_code == 403
+    assert httpx.get(url, headers=DASH).status_code == 200
+    assert httpx.get(url, headers=ADMIN).status_code == 200  # the admin token reads it too
+    # ... but the read token is no admin token
+    assert httpx.post(f"{server.url}/v1/admin/recompute", headers=DASH).status_code == 403
+
+
+@pytest.mark.parametrize(("gpu", "status"), [
+    ("Mali", 404),  # a family: it used to pin whichever Mali profile the rules picked
+    ("Adreno (TM) 950", 404),  # an unknown model of a known family
+    ("llvmpipe", 404),  # the fallback
+    ("Adreno (TM) 530", 200),  # a GL string that names a profile exactly
+    ("mali-g52mp1", 200),  # a profile id
+])
+def test_admin_paths_match_a_gpu_exactly(server: Server, gpu: str, status: int) -> None:
+    r = httpx.put(f"{server.url}/v1/admin/gpus/{gpu}/settings", headers=ADMIN,
+                  json={"tier": "low", "target_fps": 30})
+    assert r.status_code == status, r.text
+    if status == 404:
+        assert "exactly" in r.json()["detail"]
+
+
+def test_settings_pinned_per_release(server: Server) -> None:
+    gpu = "Adreno (TM) 530"
+    base = served(server.url, gpu)
+    pin = f"{server.url}/v1/admin/gpus/adreno-530/settings"
+    r = httpx.put(pin, params={"app_version": "1.4.2"}, headers=ADMIN,
+                  json={"tier": "very-low", "target_fps": 30, "reason": "1.4.2 hitches"})
+    assert r.status_code == 200 and r.json()["app_version"] == "1.4.2" and r.json()["override"]
+    pinned = served(server.url, gpu, "1.4.2")
+    assert (pinned["tier"], pinned["match"], pinned["app_version"]) == ("very-low", "override", "1.4.2")
+    other = served(server.url, gpu, "1.4.1")
+    assert (other["tier"], other["settings_version"]) == (base["tier"], base["settings_version"])
+    assert served(server.url, gpu)["tier"] == base["tier"]
+    # a report of 1.4.1 cannot claim the version pinned for 1.4.2
+    r = httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+                   json=session_report("x-1", pinned, app_version="1.4.1"))
+    assert r.status_code == 422 and "served to release '1.4.2'" in r.text
+    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+                      json=session_report("x-2", pinned, app_version="1.4.2")).status_code == 200
+    listed = httpx.get(f"{server.url}/v1/admin/gpus", headers=ADMIN).json()
+    assert {(g["profile"], g["app_version"]) for g in listed} >= {("adreno-530", "*"), ("adreno-530", "1.4.2")}
+    r = httpx.delete(pin, params={"app_version": "1.4.2"}, headers=ADMIN)
+    assert r.status_code == 200 and r.json()["tier"] == base["tier"]
+    assert served(server.url, gpu, "1.4.2")["tier"] == base["tier"]
+    assert httpx.delete(pin, params={"app_version": "1.4.2"}, headers=ADMIN).status_code == 404
+
+
+def test_evidence_of_one_release_never_decides_for_another(server: Server) -> None:
+    set_settings(server.database_url, "adreno-640", "ultra", 30)
+    gpu = "Adreno (TM) 640"
+    sv = served(server.url, gpu, "1.0")
+    misses = [session_report(f"m-{i}", sv, install_id=f"p-{i}", app_version="1.0", avg_fps=20.0)
+              for i in range(6)]
+    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+                      json={"sessions": misses}).json()["accepted"] == 6
+    changed = httpx.post(f"{server.url}/v1/admin/recompute", headers=ADMIN).json()["changed"]
+    assert [(c["profile"], c["app_version"], c["to_tier"]) for c in changed] == [("adreno-640", "1.0", "high")]
+    assert served(server.url, gpu, "1.0")["tier"] == "high"
+    assert served(server.url, gpu, "1.1")["tier"] == "ultra"
+    assert served(server.url, gpu)["tier"] == "ultra"
+    d = httpx.get(f"{server.url}/v1/dashboard", params={"app_version": "1.1"}, headers=DASH).json()
+    g = next(x for x in d["gpus"] if x["profile"] == "adreno-640")
+    assert g["sessions"] == 0 and g["tier"] == "ultra"
+    d = httpx.get(f"{server.url}/v1/dashboard", params={"app_version": "1.0"}, headers=DASH).json()
+    g = next(x for x in d["gpus"] if x["profile"] == "adreno-640")
+    assert g["sessions"] == 6 and g["tier"] == "high"
+    assert {(r["app_version"], r["tier"]) for r in g["releases"]} == {("*", "ultra"), ("1.0", "high")}
+
+
+def test_since_is_taken_in_utc_on_every_backend(server: Server) -> None:
+    sv = served(server.url)
+    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+                      json=session_report("u-1", sv)).status_code == 200
+    today = datetime.now(UTC).date()
+    # 11:00 UTC today is 01:00 tomorrow at +14:00: read without its offset it would say tomorrow
+    at = datetime(today.year, today.month, today.day, 11, tzinfo=UTC).astimezone(timezone(timedelta(hours=14)))
+    d = httpx.get(f"{server.url}/v1/dashboard", params={"since": at.isoformat()}, headers=DASH).json()
+    assert d["since"] == today.isoformat() and d["totals"]["sessions"] == 1
+    tomorrow = (at + timedelta(days=1)).isoformat()
+    d = httpx.get(f"{server.url}/v1/dashboard", params={"since": tomorrow}, headers=DASH).json()
+    assert d["totals"]["sessions"] == 0
+    d = httpx.get(f"{server.url}/v1/dashboard", params={"days": 1}, headers=DASH).json()
+    assert d["totals"]["sessions"] == 1
+
+
+@pytest.fixture(scope="module")
+def guarded(database_url: str) -> Iterator[Server]:
+    srv = Server(database_url, base_env(FIDELITY_HEADER_TIMEOUT_S="1"))
+    srv.start()
+    try:
+        yield srv
+    finally:
+        srv.stop()
+
+
+def test_request_headers_over_16_kib_are_431(guarded: Server) -> None:
+    ok = httpx.get(f"{guarded.url}/healthz", headers={"X-Pad": "a" * 12000})
+    assert ok.status_code == 200
+    r = httpx.get(f"{guarded.url}/healthz", headers={"X-Pad": "a" * 20000})
+    assert r.status_code == 431
+    r = httpx.get(f"{guarded.url}/healthz", params={"q": "b" * 20000})
+    assert r.status_code == 431
+    assert httpx.get(f"{guarded.url}/healthz").status_code == 200  # the server is fine
+
+
+def test_a_slow_header_sender_is_cut_off(guarded: Server) -> None:
+    """Slowloris: a byte now and then kept a connection (and its memory) forever."""
+    with socket.create_connection(("127.0.0.1", guarded.port), timeout=5) as s:
+        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")
+        t0 = time.monotonic()
+        got = b""
+        try:
+            for _ in range(5):
+                time.sleep(0.3)
+                s.sendall(b"X-Slow: 1\r\n")  # still sending, never finishing
+        except OSError:
+            pass
+        while chunk := s.recv(4096):
+            got += chunk
+        took = time.monotonic() - t0
+    assert got.startswith(b"HTTP/1.1 408") and took < 4.0, (got[:80], took)
+    with socket.create_connection(("127.0.0.1", guarded.port), timeout=5) as s:  # idle, no byte at all
+        t0 = time.monotonic()
+        assert s.recv(4096).startswith(b"HTTP/1.1 408") and time.monotonic() - t0 < 4.0

@@ -1,0 +1,158 @@
+"""Untrusted-client ingest on a real server: plausibility (422 with the reason, nothing stored),
+per-install session ids (duplicate vs conflict 409), re-binning, and the rate limits (429)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import httpx
+import pytest
+from sqlalchemy import create_engine, func, select
+
+from contracts.frame_histogram import FRAME_TIME_EDGES_MS
+from service.tables import SessionReport
+
+from .servers import API_KEY, Server, base_env, histogram_for, served, session_report, set_settings
+
+KEY = {"X-Api-Key": API_KEY}
+INGEST = "/v1/analytics/sessions"
+
+
+def _rows(url: str) -> list[tuple]:
+    engine = create_engine(url)
+    with engine.connect() as c:
+        rows = [tuple(r) for r in c.execute(select(SessionReport.install_id, SessionReport.session_id,
+                                                   SessionReport.frames, SessionReport.frame_counts))]
+    engine.dispose()
+    return rows
+
+
+@pytest.fixture
+def sv(server: Server) -> dict:
+    """adreno-530 at high / 30 FPS, whatever the simulator seeded (a version of its own)."""
+    set_settings(server.database_url, "adreno-530", "high", 30)
+    return served(server.url)
+
+
+IMPLAUSIBLE = [
+    ("a session of 5e-324 s", {"duration_s": 5e-324}, "duration_s"),
+    ("battery rising while not charging", {"battery_start_pct": 50.0, "battery_end_pct": 60.0},
+     "battery rose"),
+    ("drain of 360 %/h", {"duration_s": 600.0, "battery_start_pct": 100.0, "battery_end_pct": 40.0},
+     "battery fell"),
+    ("histogram of a 60 FPS session", {"frame_time_histogram": histogram_for(60.0, 900.0)},
+     "frames in the histogram"),
+    ("mean frame time outside the histogram", {"frame_time_histogram": {
+        "edges_ms": list(FRAME_TIME_EDGES_MS),
+        "counts": [0] * 4 + [26919] + [0] * (len(FRAME_TIME_EDGES_MS) - 5)}}, "outside what the histogram"),
+    ("over the display", {"avg_fps": 200.0}, "over the display"),
+    ("a tier the version did not serve", {"tier": "low"}, "is not what settings_version"),
+    ("a version never served", {"settings_version": 999}, "never served"),
+    ("another target", {"target_fps": 60}, "target_fps 60"),
+    ("version 0 is the fallback tier", {"settings_version": 0}, "is not what settings_version 0"),
+    ("APT's default layout", {"frame_time_histogram": {
+        "edges_ms": [6.54 + i * (60 - 6.54) / 29 for i in range(30)], "counts": [900] * 30}},
+     "spans the service's edge"),
+    ("thermal after the end", {"thermal": [{"t_s": 5000.0, "headroom": 0.5, "status": 0}]},
+     "after the end"),
+    ("no frames", {"frame_time_histogram": {"edges_ms": [0.0], "counts": [0]}}, "must be positive"),
+]
+
+
+@pytest.mark.parametrize(("name", "over", "reason"), IMPLAUSIBLE, ids=[c[0] for c in IMPLAUSIBLE])
+def test_implausible_reports_are_422_with_the_reason(server: Server, sv: dict, name: str, over: dict,
+                                                     reason: str) -> None:
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=session_report("bad-1", sv, **over))
+    assert r.status_code == 422, (name, r.text)
+    body = r.json()
+    assert body["refusals"][0]["session_id"] == "bad-1" and reason in body["refusals"][0]["reason"], body
+    assert _rows(server.database_url) == []
+
+
+def test_a_batch_is_stored_whole_or_not_at_all(server: Server, sv: dict) -> None:
+    batch = [session_report("ok-1", sv, install_id="a"), session_report("ok-2", sv, install_id="b"),
+             session_report("bad", sv, install_id="c", settings_version=999)]
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": batch})
+    assert r.status_code == 422 and [x["session_id"] for x in r.json()["refusals"]] == ["bad"]
+    assert _rows(server.database_url) == []
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": batch[:2]})
+    assert r.json() == {"accepted": 2, "duplicates": []}
+
+
+def test_a_refined_layout_is_rebinned_exactly(server: Server, sv: dict) -> None:
+    """The fixed layout with [33, 34) ms split in two refines it: the counts add up bucket by bucket."""
+    edges = sorted([*FRAME_TIME_EDGES_MS, 33.5])
+    counts = [0] * len(edges)
+    counts[edges.index(33.0)], counts[edges.index(33.5)], counts[edges.index(34.0)] = 20000, 6810, 100
+    rep = session_report("fine-1", sv, avg_fps=29.9, frame_time_histogram={"edges_ms": edges, "counts": counts})
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=rep)
+    assert r.status_code == 200, r.text
+    [(_, _, frames, stored)] = _rows(server.database_url)
+    assert frames == 26910 and len(stored) == len(FRAME_TIME_EDGES_MS)
+    assert stored[FRAME_TIME_EDGES_MS.index(33.0)] == 26810 and stored[FRAME_TIME_EDGES_MS.index(34.0)] == 100
+
+
+def test_session_ids_are_the_installs_own(server: Server, sv: dict) -> None:
+    mine = session_report("s-1", sv, install_id="install-a")
+    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json=mine).json()["accepted"] == 1
+    # a retry is a duplicate; the same id with other content is a conflict and stores nothing
+    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json=mine).json() == {
+        "accepted": 0, "duplicates": ["s-1"]}
+    forged = session_report("s-1", sv, install_id="install-a", avg_fps=20.0)
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY,
+                   json={"sessions": [session_report("s-2", sv, install_id="install-a"), forged]})
+    assert r.status_code == 409 and r.json()["conflicts"] == ["s-1"]
+    # another install cannot pre-empt (or be refused for) install-a's ids: ids are per install
+    theirs = session_report("s-1", sv, install_id="install-b", avg_fps=29.0)
+    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json=theirs).json()["accepted"] == 1
+    # two different reports under one id in one batch: a conflict too
+    twice = [session_report("s-9", sv, install_id="install-c"),
+             session_report("s-9", sv, install_id="install-c", avg_fps=29.5)]
+    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": twice}).status_code == 409
+    assert sorted((i, s) for i, s, _, _ in _rows(server.database_url)) == [
+        ("install-a", "s-1"), ("install-b", "s-1")]
+
+
+@pytest.fixture(scope="module")
+def limited_server(database_url: str) -> Iterator[Server]:
+    """A server with small rate limits: 5 reports at once per install (1 a minute after),
+    12 at once under a key (one every 2 s after)."""
+    from .servers import seed_database
+
+    seed_database(database_url)
+    srv = Server(database_url, base_env(FIDELITY_RATE_INSTALL_BURST="5", FIDELITY_RATE_INSTALL_PER_H="60",
+                                        FIDELITY_RATE_KEY_BURST="12", FIDELITY_RATE_KEY_PER_S="0.5"))
+    srv.start()
+    try:
+        yield srv
+    finally:
+        srv.stop()
+
+
+def test_rate_limits_per_install_and_per_key(limited_server: Server) -> None:
+    from .servers import reset_database
+
+    reset_database(limited_server.database_url)
+    url = limited_server.url
+    sv = served(url)
+    one = [session_report(f"r-{i}", sv, install_id="greedy") for i in range(6)]
+    assert httpx.post(f"{url}{INGEST}", headers=KEY, json={"sessions": one[:5]}).json()["accepted"] == 5
+    r = httpx.post(f"{url}{INGEST}", headers=KEY, json=one[5])
+    assert r.status_code == 429 and int(r.headers["retry-after"]) >= 1 and "rate limit" in r.json()["detail"]
+    # a request for more than an install may ever post at once says so
+    many = [session_report(f"m-{i}", sv, install_id="bulk") for i in range(6)]
+    r = httpx.post(f"{url}{INGEST}", headers=KEY, json={"sessions": many})
+    assert r.status_code == 429 and "smaller batches" in r.json()["detail"]
+    # other installs go on until the key's bucket (12 at once) is empty: the greedy install's 5
+    # were taken from it, so 7 more pass, and the 8th is refused
+    others = [session_report(f"o-{i}", sv, install_id=f"other-{i}") for i in range(8)]
+    codes = [httpx.post(f"{url}{INGEST}", headers=KEY, json=o).status_code for o in others]
+    assert codes == [200] * 7 + [429], codes
+    time.sleep(2.1)  # the key refills at one report every 2 s
+    r = httpx.post(f"{url}{INGEST}", headers=KEY, json=session_report("late", sv, install_id="late"))
+    assert r.status_code == 200, r.text
+    engine = create_engine(limited_server.database_url)
+    with engine.connect() as c:
+        assert c.execute(select(func.count()).select_from(SessionReport)).scalar_one() == 13
+    engine.dispose()

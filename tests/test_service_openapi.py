@@ -1,0 +1,91 @@
+"""The OpenAPI schema as game-client teams integrate against it: security schemes, every status
+code the code can answer, a summary and examples on every operation, every report field described
+with its unit; and the HTTP conventions it documents (HEAD on the probes, If-None-Match: *)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import httpx
+import pytest
+
+from .servers import Server
+
+SCHEMES = {"ApiKey": ("apiKey", "X-Api-Key"), "AdminToken": ("http", "bearer"),
+           "DashboardToken": ("http", "bearer")}
+SECURITY = {"POST /v1/analytics/sessions": "ApiKey", "GET /v1/dashboard": "DashboardToken",
+            "PUT /v1/admin/gpus/{gpu}/settings": "AdminToken",
+            "DELETE /v1/admin/gpus/{gpu}/settings": "AdminToken", "GET /v1/admin/gpus": "AdminToken",
+            "POST /v1/admin/recompute": "AdminToken"}
+CODES = {"POST /v1/analytics/sessions": {"200", "401", "403", "409", "413", "422", "429"},
+         "GET /v1/dashboard": {"200", "401", "403", "422"},
+         "PUT /v1/admin/gpus/{gpu}/settings": {"200", "401", "403", "404", "422"},
+         "DELETE /v1/admin/gpus/{gpu}/settings": {"200", "401", "403", "404", "422"},
+         "GET /v1/admin/gpus": {"200", "401", "403"}, "POST /v1/admin/recompute": {"200", "401", "403"},
+         "GET /v1/settings": {"200", "304", "422"}, "GET /readyz": {"200", "503"},
+         "HEAD /readyz": {"200", "503"}, "GET /healthz": {"200"}, "HEAD /healthz": {"200"}}
+UNITS = {"duration_s": "seconds", "avg_fps": "FPS", "target_fps": "FPS", "probe_fps": "FPS",
+         "battery_start_pct": "percent", "battery_end_pct": "percent", "t_s": "seconds",
+         "edges_ms": "milliseconds"}
+
+
+@pytest.fixture(scope="module")
+def spec(running_server: Server) -> dict[str, Any]:
+    return dict(httpx.get(f"{running_server.url}/openapi.json").json())
+
+
+def _operations(spec: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    return {f"{m.upper()} {p}": op for p, ops in spec["paths"].items() for m, op in ops.items()}
+
+
+def test_credentials_are_security_schemes_not_header_parameters(spec: dict[str, Any]) -> None:
+    schemes = spec["components"]["securitySchemes"]
+    for name, (kind, detail) in SCHEMES.items():
+        assert schemes[name]["type"] == kind, name
+        assert (schemes[name].get("name") or schemes[name].get("scheme")) == detail, name
+        assert schemes[name]["description"]
+    ops = _operations(spec)
+    for label, op in ops.items():
+        headers = [p["name"].lower() for p in op.get("parameters", []) if p["in"] == "header"]
+        assert "x-api-key" not in headers and "authorization" not in headers, label
+        want = SECURITY.get(label)
+        assert op.get("security") == ([{want: []}] if want else None), label
+
+
+def test_every_status_code_is_documented(spec: dict[str, Any]) -> None:
+    ops = _operations(spec)
+    assert set(ops) == set(CODES)
+    for label, op in ops.items():
+        assert set(op["responses"]) == CODES[label], label
+    ingest = ops["POST /v1/analytics/sessions"]["responses"]
+    assert "Retry-After" in ingest["429"]["headers"]
+    assert ingest["409"]["content"]["application/json"]["example"]["conflicts"]
+
+
+def test_every_operation_has_a_summary_and_examples(spec: dict[str, Any]) -> None:
+    for label, op in _operations(spec).items():
+        assert op.get("summary"), label
+        assert op["responses"]["200"]["content"]["application/json"]["example"], label
+        body = op.get("requestBody", {}).get("content", {}).get("application/json", {})
+        params = [p for p in op.get("parameters", []) if p.get("example") is not None or p.get("examples")]
+        assert body.get("examples") or params or "Example request" in op.get("description", ""), label
+        assert "Example request" in op.get("description", ""), label  # a ready-to-run line on each
+
+
+def test_every_report_field_is_described_with_its_unit(spec: dict[str, Any]) -> None:
+    schemas = spec["components"]["schemas"]
+    for model in ("SessionReportIn", "Histogram", "ThermalSample"):
+        for name, prop in schemas[model]["properties"].items():
+            desc = prop.get("description", "")
+            assert desc, (model, name)
+            if name in UNITS:
+                assert UNITS[name] in desc, (model, name, desc)
+
+
+def test_head_on_the_probes_and_if_none_match_star(running_server: Server) -> None:
+    for path in ("/healthz", "/readyz"):
+        r = httpx.head(f"{running_server.url}{path}")
+        assert r.status_code == 200 and r.content == b"", path
+    r = httpx.get(f"{running_server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"},
+                  headers={"If-None-Match": "*"})
+    assert r.status_code == 304 and r.headers["etag"]
