@@ -7,7 +7,8 @@ at 100,000 reports and again at the full size (default 1,000,000; the issue's fi
   POST /v1/admin/recompute  median of a few runs (the policy over every GPU and release)
   server RSS                the largest uvicorn worker after the calls
   ingest                    reports/s through HTTP with rollups at ingest vs rollups off
-                            (FIDELITY_ROLLUPS_AT_INGEST=false), same reports, same server setup
+                            (FIDELITY_ROLLUPS_AT_INGEST=false): two servers, runs alternated,
+                            the median of each (the machine is shared and noisy)
 
 On a 2-core machine the bulk of the rows is loaded by SQL (`INSERT ... SELECT generate_series`,
 from a few hundred plausible report variants made in Python), and the rollups and evidence are
@@ -161,12 +162,13 @@ def bulk_load(url: str, gpus: list[Gpu], first: int, count: int, installs: int) 
                        (ARRAY['{RELEASES[0]}', '{RELEASES[1]}'])[1 + inst % 2], v.tier, v.version, v.target,
                        v.dur, v.fps, v.frames, v.counts, 90, 90 - v.drain * v.dur / 3600, false, v.drain,
                        v.on_target, v.tier, NULL, '[]'::json
-                FROM (SELECT g, (g * 2654435761) % {installs} AS inst FROM generate_series({lo}, {hi}) g) s
+                FROM (SELECT g, (g * 2654435761) % {installs} AS inst
+                      FROM generate_series({lo}::bigint, {hi}::bigint) g) s
                 JOIN v ON v.k = (s.inst % {len(gpus)}) * {per} + (s.g % {per})""")
             c.execute(f"""INSERT INTO session_keys (install_id, session_id, content_hash, day)
                 SELECT 'i' || ((g * 2654435761) % {installs}), 's' || g, md5(g::text),
                        (date_trunc('day', now()) - ((g % {DAYS}) || ' days')::interval)::date
-                FROM generate_series({lo}, {hi}) g""")
+                FROM generate_series({lo}::bigint, {hi}::bigint) g""")
         c.execute("ANALYZE")
     return time.perf_counter() - t0
 
@@ -350,6 +352,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--installs", type=int, default=200_000, help="distinct installs (default 200000)")
     p.add_argument("--sample", type=int, default=4000, help="reports posted through HTTP per ingest run")
     p.add_argument("--calls", type=int, default=40, help="dashboard calls per size")
+    p.add_argument("--rounds", type=int, default=3, help="alternated ingest runs with and without rollups")
     args = p.parse_args(argv)
     if not 0 < args.small < args.reports:
         p.error("need 0 < --small < --reports")
@@ -368,17 +371,20 @@ def main(argv: list[str] | None = None) -> int:
         load = bulk_load(url, gpus, args.small, args.reports - args.small, args.installs)
         print(f"[{args.reports:,}] loaded {args.reports - args.small:,} more rows in {load:.1f} s", flush=True)
         big = phase(url, gpus, args.reports, load, args.calls, log)
-        print("ingest through HTTP: rollups at ingest, then rollups off ...", flush=True)
-        srv = Serve(url, log)
+        print(f"ingest through HTTP: rollups at ingest and rollups off, alternated, {args.rounds} rounds "
+              "each (the median of each) ...", flush=True)
+        with_rollups = Serve(url, log)
+        without = Serve(url, log, FIDELITY_ROLLUPS_AT_INGEST="false")
+        ons, offs = [], []
         try:
-            on = ingest_rate(srv, gpus, args.sample, "on")
+            for rnd in range(args.rounds):
+                ons.append(ingest_rate(with_rollups, gpus, args.sample, f"on{rnd}"))
+                offs.append(ingest_rate(without, gpus, args.sample, f"off{rnd}"))
+                print(f"  round {rnd + 1}: {ons[-1]:,.0f} vs {offs[-1]:,.0f} reports/s", flush=True)
         finally:
-            srv.stop()
-        srv = Serve(url, log, FIDELITY_ROLLUPS_AT_INGEST="false")
-        try:
-            off = ingest_rate(srv, gpus, args.sample, "off")
-        finally:
-            srv.stop()
+            with_rollups.stop()
+            without.stop()
+        on, off = statistics.median(ons), statistics.median(offs)
     finally:
         drop_database(name)
         print(f"dropped database {name}", flush=True)
@@ -396,8 +402,8 @@ def report(small: Figures, big: Figures, on: float, off: float, args: argparse.N
     for f in (small, big):
         print(f"{f.reports:>12,} {f.dash_p50_ms:>12.1f} {f.dash_p95_ms:>12.1f} {f.recompute_s:>12.3f} "
               f"{f.rss_mb:>8.0f} {f.rebuild_s:>10.1f}")
-    print(f"ingest ({args.sample:,} reports, batches of 100, 4 clients): rollups on {on:,.0f} reports/s, "
-          f"off {off:,.0f} reports/s")
+    print(f"ingest ({args.sample:,} reports per run, batches of 100, 4 clients, median of {args.rounds} "
+          f"alternated runs): rollups on {on:,.0f} reports/s, off {off:,.0f} reports/s")
     ok = True
     checks = [
         (f"dashboard p95 at {big.reports:,}: {big.dash_p95_ms:.1f} ms (target <= {TARGET_DASH_P95_MS:g})",

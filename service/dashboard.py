@@ -79,18 +79,18 @@ def _pct(a: float, b: float) -> float | None:
 def _stats(v: np.ndarray) -> dict:
     sessions, frames = v[_I["sessions"]], v[_I["frames"]]
     drain_n = v[_I["drain_n"]]
-    ft = [int(x) for x in v[_FT]]
+    ft = v[_FT].astype(np.int64).tolist()
+    fps = v[_FPS].astype(np.int64).tolist()
+    drain = v[_DR].astype(np.int64).tolist()
     return dict(
         sessions=int(sessions),
         install_days=int(v[_I["installs"]]),
         hours=round(float(v[_I["duration_s"]]) / 3600.0, 2),
         fps=FpsStats(mean=_r(v[_I["fps_sum"]] / sessions) if sessions else None,
-                     median=_r(quantile(FPS_EDGES, [int(x) for x in v[_FPS]], 0.5)),
-                     p10=_r(quantile(FPS_EDGES, [int(x) for x in v[_FPS]], 0.1))),
+                     median=_r(quantile(FPS_EDGES, fps, 0.5)), p10=_r(quantile(FPS_EDGES, fps, 0.1))),
         on_target_pct=_pct(v[_I["on_target"]], sessions),
-        battery_drain_pct_per_h=DrainStats(
-            mean=_r(v[_I["drain_sum"]] / drain_n) if drain_n else None,
-            p90=_r(quantile(DRAIN_EDGES, [int(x) for x in v[_DR]], 0.9))),
+        battery_drain_pct_per_h=DrainStats(mean=_r(v[_I["drain_sum"]] / drain_n) if drain_n else None,
+                                           p90=_r(quantile(DRAIN_EDGES, drain, 0.9))),
         frame_time_ms=FrameTimeStats(
             p50=_r(quantile(FRAME_TIME_EDGES_MS, ft, 0.5)), p90=_r(quantile(FRAME_TIME_EDGES_MS, ft, 0.9)),
             p99=_r(quantile(FRAME_TIME_EDGES_MS, ft, 0.99)),
@@ -137,16 +137,20 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
     releases: dict[str, list[store.Current]] = defaultdict(list)
     for (pid, _), c in rows.items():
         releases[pid].append(c)
+    in_force: dict[str, list[EvidenceOut]] = defaultdict(list)  # evidence on the settings in force
+    for (pid, rel, v), e in sorted(evidence.items()):
+        c = store.pick(rows, pid, rel)
+        if c is not None and c.version == v and (q.app_version is None or rel == q.app_version):
+            in_force[pid].append(_evidence(rel, v, e))
     pids = sorted(set(per_tier) | ({q.profile} if q.profile else set(releases)))
     zero = np.zeros(len(SUMS))
     gpus = []
     for pid in pids:
         tiers = per_tier.get(pid, {})
-        total = sum(tiers.values(), zero)
+        tier_stats = {t: _stats(v) for t, v in sorted(tiers.items())}
+        # a GPU played on one tier: its totals are that tier's (the common case: computed once)
+        total = next(iter(tier_stats.values())) if len(tiers) == 1 else _stats(sum(tiers.values(), zero))
         cur = store.pick(rows, pid, q.app_version or ALL_RELEASES)
-        ev = [_evidence(rel, v, e) for (p, rel, v), e in sorted(evidence.items())
-              if p == pid and (q.app_version is None or rel == q.app_version)
-              and (c := store.pick(rows, pid, rel)) is not None and c.version == v]
         gpus.append(GpuDashboard(
             profile=pid,
             tier=cur.tier if cur else None, target_fps=cur.target_fps if cur else None,
@@ -155,11 +159,11 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
             releases=[ReleaseSettingsOut(profile=c.profile_id, app_version=c.app_version, tier=c.tier,
                                          target_fps=c.target_fps, settings_version=c.version,
                                          source=c.source, override=c.override) for c in releases.get(pid, [])],
-            evidence=ev,
-            tiers=[TierStats(tier=t, **_stats(v)) for t, v in sorted(tiers.items())],
+            evidence=in_force.get(pid, []),
+            tiers=[TierStats(tier=t, **st) for t, st in tier_stats.items()],
             trend=[_day(d, t) for d, t in sorted(per_day.get(pid, {}).items())],
             changes=history.get(pid, []),
-            **_stats(total),
+            **total,
         ))
     fleet_tiers: dict[str, np.ndarray] = defaultdict(lambda: zero.copy())
     for tiers in per_tier.values():

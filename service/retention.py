@@ -1,5 +1,5 @@
 """Maintenance: partitions made ahead, raw reports past the retention dropped, installs no longer
-active withdrawn from the evidence, stale membership rows pruned. Run by each worker at start and
+active withdrawn from the evidence. Run by each worker at start and
 every `maintenance_interval_s`, and by `fidelity db maintain`; every step is idempotent, so
 overlapping runs of several workers are harmless."""
 
@@ -34,5 +34,4 @@ def maintain(engine: Engine, factory: sessionmaker[Session], cfg: ServiceSetting
             return MaintenanceResult(created, [], 0, 0, cutoff)
         dropped, rows = store.drop_before(s.connection(), cutoff)
         expired = rollups.expire_evidence(s, cutoff, cfg)
-        store.prune_members(s, today - timedelta(days=1))
     return MaintenanceResult(created, dropped, rows, expired, cutoff)

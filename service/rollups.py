@@ -23,11 +23,11 @@ from __future__ import annotations
 from collections import Counter, defaultdict
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from datetime import UTC, date, datetime, timedelta
+from datetime import UTC, date, datetime
 
 from sqlalchemy.orm import Session
 
-from contracts.frame_histogram import slow_frames
+from contracts.frame_histogram import slow_from
 from service import store
 from service.bins import (
     DRAIN_COLUMNS,
@@ -80,55 +80,81 @@ def flags(r: dict, ladder: TierLadder, cfg: ServiceSettings) -> Flags:
 
 @dataclass
 class Deltas:
-    """What a set of reports adds to the rollups and evidence."""
+    """What a set of reports adds to the rollups and evidence. A daily row's sums are a list in
+    `DAILY_COLUMNS` order (`columns` turns them into a row)."""
 
-    daily: dict[Key5, dict[str, float]] = field(default_factory=dict)
-    members: set[tuple[Key5, str]] = field(default_factory=set)
+    daily: dict[Key5, list[float]] = field(default_factory=dict)
+    members: dict[Key4, Key5] = field(default_factory=dict)  # each install's daily row
     installs: dict[Key4, dict[str, float]] = field(default_factory=dict)
     last_day: dict[Key4, date] = field(default_factory=dict)
+
+    def merge_installs(self, other: Deltas) -> None:
+        for k, v in other.installs.items():
+            mine = self.installs.get(k)
+            if mine is None:
+                self.installs[k] = dict(v)
+            else:
+                for c in INSTALL_SUMS:
+                    mine[c] += v[c]
+            day = other.last_day[k]
+            self.last_day[k] = max(day, self.last_day.get(k, day))
+
+
+_S = {c: i for i, c in enumerate(DAILY_COLUMNS)}
+_FT0, _FPS0, _DR0 = _S[FRAME_COLUMNS[0]], _S[FPS_COLUMNS[0]], _S[DRAIN_COLUMNS[0]]
+
+
+def columns(sums: list[float]) -> dict[str, float]:
+    return dict(zip(DAILY_COLUMNS, sums, strict=True))
 
 
 def accumulate(rows: Iterable[dict], ladder: TierLadder, cfg: ServiceSettings) -> Deltas:
     d = Deltas()
+    slow_at: dict[int, int] = {}  # target FPS -> first slow bucket
     for r in rows:
         day = utc_day(r["received_at"])
         k5: Key5 = (day, r["profile_id"], r["settings_version"], r["tier"], r["app_version"])
         sums = d.daily.get(k5)
         if sums is None:
-            sums = d.daily[k5] = dict.fromkeys(DAILY_COLUMNS, 0)
+            sums = d.daily[k5] = [0] * len(DAILY_COLUMNS)
         f = flags(r, ladder, cfg)
         drain = r.get("drain_pct_per_h")
         counts = r["frame_counts"]
-        sums["sessions"] += 1
-        sums["on_target"] += int(bool(r["on_target"]))
-        sums["counted"] += int(f.counted)
-        sums["duration_s"] += r["duration_s"]
-        sums["frames"] += r["frames"]
-        sums["slow_frames"] += slow_frames(counts, r["target_fps"])
-        sums["fps_sum"] += r["avg_fps"]
-        sums[FPS_COLUMNS[bin_of(FPS_EDGES, r["avg_fps"])]] += 1
+        target = r["target_fps"]
+        first_slow = slow_at.get(target)
+        if first_slow is None:
+            first_slow = slow_at[target] = slow_from(target)
+        sums[0] += 1  # SCALARS order: sessions, on_target, counted, duration_s, frames, slow_frames, ...
+        sums[1] += bool(r["on_target"])
+        sums[2] += f.counted
+        sums[3] += r["duration_s"]
+        sums[4] += r["frames"]
+        sums[5] += sum(counts[first_slow:])
+        sums[6] += r["avg_fps"]
+        sums[_FPS0 + bin_of(FPS_EDGES, r["avg_fps"])] += 1
         if drain is not None:
-            sums["drain_sum"] += drain
-            sums["drain_n"] += 1
-            sums[DRAIN_COLUMNS[bin_of(DRAIN_EDGES, drain)]] += 1
-        for col, c in zip(FRAME_COLUMNS, counts, strict=True):
+            sums[7] += drain
+            sums[8] += 1
+            sums[_DR0 + bin_of(DRAIN_EDGES, drain)] += 1
+        for i, c in enumerate(counts):
             if c:
-                sums[col] += c
-        d.members.add((k5, r["install_id"]))
-
+                sums[_FT0 + i] += c
         k4: Key4 = (r["profile_id"], r["app_version"], r["settings_version"], r["install_id"])
+        d.members[k4] = k5  # (a settings version serves one tier: k4 and the day give k5)
         inst = d.installs.get(k4)
         if inst is None:
             inst = d.installs[k4] = dict.fromkeys(INSTALL_SUMS, 0)
         inst["sessions"] += 1
-        inst["counted"] += int(f.counted)
-        inst["missed"] += int(f.missed)
-        inst["long"] += int(f.long)
-        inst["room"] += int(f.room)
+        inst["counted"] += f.counted
+        inst["missed"] += f.missed
+        inst["long"] += f.long
+        inst["room"] += f.room
         if drain is not None and f.counted:
             inst["drain_sum"] += drain
             inst["drain_n"] += 1
-        d.last_day[k4] = max(day, d.last_day.get(k4, day))
+        last = d.last_day.get(k4)
+        if last is None or day > last:
+            d.last_day[k4] = day
     return d
 
 
@@ -171,22 +197,22 @@ def vote_changes(added: dict[Key4, dict[str, float]], after: dict[Key4, dict[str
     return dict(out)
 
 
-def record(s: Session, rows: list[dict], ladder: TierLadder, cfg: ServiceSettings,
-           seen: set[tuple[Key5, str]] | None = None) -> None:
-    """Add stored reports to the rollups and evidence (same transaction as their insert). Which
-    installs a daily row has counted is kept in the database (`rollup_installs`), or, when the
-    rebuild passes `seen` for a past day that no report can land on any more, in that set."""
+def _daily(s: Session, d: Deltas, added: Counter[Key5]) -> None:
+    store.add_daily(s, {k: columns(v) for k, v in d.daily.items()}, added, DAILY_COLUMNS)
+
+
+def record(s: Session, rows: list[dict], ladder: TierLadder, cfg: ServiceSettings) -> None:
+    """Add stored reports to the rollups and evidence (same transaction as their insert). An
+    install is new to its daily row when the day it played before is older (or it had not played
+    this settings version). The rows every batch adds to (a GPU's daily row, its version's votes)
+    come last, just before the commit, so that concurrent batches hold their locks briefly."""
     if not rows:
         return
     d = accumulate(rows, ladder, cfg)
-    if seen is None:
-        added: Counter[Key5] = store.add_members(s, d.members)
-    else:
-        new = d.members - seen
-        seen |= new
-        added = Counter(k for k, _ in new)
-    store.add_daily(s, d.daily, added, DAILY_COLUMNS)
-    after = store.add_install_sums(s, d.installs, d.last_day)
+    after, before = store.add_install_sums(s, d.installs, d.last_day)
+    added: Counter[Key5] = Counter(
+        k5 for k4, k5 in d.members.items() if before[k4] is None or before[k4] < k5[0])
+    _daily(s, d, added)
     store.add_votes(s, vote_changes(d.installs, after, cfg))
 
 
@@ -209,15 +235,24 @@ class RebuildResult:
 
 def rebuild(s: Session, ladder: TierLadder, cfg: ServiceSettings, chunk: int = 20000) -> RebuildResult:
     """Recompute the rollups of every day that still has raw reports, and the evidence, from the
-    raw rows, through `record` (the ingest path). One transaction: the caller commits."""
+    raw rows, with the functions of `record` (the ingest path). As everything is additive, the
+    batches may be cut anyhow: the daily rows are added a chunk at a time, the installs' sums once
+    for all days (one upsert per install instead of one per install and day); who played on a day
+    is kept in memory, a day at a time. One transaction (ingest waits): the caller commits."""
     store.lock_rollups(s)
     days = store.days_with_reports(s)
     store.clear_from(s, days[0] if days else None)
+    evidence = Deltas()
     n = 0
-    recent = datetime.now(UTC).date() - timedelta(days=1)
     for day in days:
-        seen: set[tuple[Key5, str]] | None = None if day >= recent else set()
+        seen: set[tuple[Key5, str]] = set()
         for part in store.rows_of_day(s, day, chunk):
-            record(s, part, ladder, cfg, seen)
+            d = accumulate(part, ladder, cfg)
+            new = {(k5, k4[3]) for k4, k5 in d.members.items()} - seen
+            seen |= new
+            _daily(s, d, Counter(k5 for k5, _ in new))
+            evidence.merge_installs(d)
             n += len(part)
+    after, _ = store.add_install_sums(s, evidence.installs, evidence.last_day)
+    store.add_votes(s, vote_changes(evidence.installs, after, cfg))
     return RebuildResult(len(days), n)

@@ -5,12 +5,12 @@ Raw reports (`session_reports`, partitioned by day on PostgreSQL) are kept for
 `FIDELITY_RAW_RETENTION_DAYS`; everything read by the dashboard and the policy is derived from them
 in the same transaction as their insert, and kept:
 - `rollup_daily`: per UTC day x GPU x settings version x tier x release, sums and fixed-bin
-  histograms (`service.bins`, `contracts.frame_histogram`); `rollup_installs` holds which installs a
-  day's row has counted (distinct installs), and only the last two days of it are needed;
+  histograms (`service.bins`, `contracts.frame_histogram`), and the distinct installs of the day;
 - `install_evidence`: per GPU x release x settings version x install, that install's sums (one vote
-  per install, whatever its number of sessions); `version_evidence`: per GPU x release x settings
-  version, the votes of its installs, maintained as installs change their vote (the policy reads
-  only this: one row per settings version in force).
+  per install, whatever its number of sessions) and the last two days it played (an install is new
+  to a day's row when its previous day is older: no table of who played when is needed);
+  `version_evidence`: per GPU x release x settings version, the votes of its installs, maintained
+  as installs change their vote (the policy reads only this: one row per settings version in force).
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from sqlalchemy import (
     String,
     UniqueConstraint,
     func,
+    text,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
@@ -122,6 +123,9 @@ class SessionKey(Base):
 ROLLUP_KEY = ("day", "profile_id", "settings_version", "tier", "app_version")
 
 
+_ZERO = text("0")  # sums start at zero: an upsert names only the columns a batch adds to
+
+
 class RollupDaily(Base):
     __tablename__ = "rollup_daily"
 
@@ -130,34 +134,23 @@ class RollupDaily(Base):
     settings_version: Mapped[int] = mapped_column(Integer, primary_key=True)
     tier: Mapped[str] = mapped_column(String(32), primary_key=True)
     app_version: Mapped[str] = mapped_column(String(64), primary_key=True)
-    sessions: Mapped[int] = mapped_column(Integer, default=0)
-    installs: Mapped[int] = mapped_column(Integer, default=0)  # distinct on this day and key
-    on_target: Mapped[int] = mapped_column(Integer, default=0)  # sessions on target
-    counted: Mapped[int] = mapped_column(Integer, default=0)  # sessions long enough for the policy
-    duration_s: Mapped[float] = mapped_column(Float, default=0.0)
-    frames: Mapped[int] = mapped_column(BigInteger, default=0)
-    slow_frames: Mapped[int] = mapped_column(BigInteger, default=0)  # over the target's frame time
-    fps_sum: Mapped[float] = mapped_column(Float, default=0.0)
-    drain_sum: Mapped[float] = mapped_column(Float, default=0.0)
-    drain_n: Mapped[int] = mapped_column(Integer, default=0)
+    sessions: Mapped[int] = mapped_column(Integer, server_default=_ZERO)
+    installs: Mapped[int] = mapped_column(Integer, server_default=_ZERO)  # distinct on this day and key
+    on_target: Mapped[int] = mapped_column(Integer, server_default=_ZERO)  # sessions on target
+    counted: Mapped[int] = mapped_column(Integer, server_default=_ZERO)  # long enough for the policy
+    duration_s: Mapped[float] = mapped_column(Float, server_default=_ZERO)
+    frames: Mapped[int] = mapped_column(BigInteger, server_default=_ZERO)
+    slow_frames: Mapped[int] = mapped_column(BigInteger, server_default=_ZERO)  # over the target's time
+    fps_sum: Mapped[float] = mapped_column(Float, server_default=_ZERO)
+    drain_sum: Mapped[float] = mapped_column(Float, server_default=_ZERO)
+    drain_n: Mapped[int] = mapped_column(Integer, server_default=_ZERO)
 
 
 for _name in FRAME_COLUMNS:
-    RollupDaily.__table__.append_column(Column(_name, BigInteger, nullable=False, default=0))
+    RollupDaily.__table__.append_column(Column(_name, BigInteger, nullable=False, server_default=_ZERO))
 for _name in (*FPS_COLUMNS, *DRAIN_COLUMNS):
-    RollupDaily.__table__.append_column(Column(_name, Integer, nullable=False, default=0))
+    RollupDaily.__table__.append_column(Column(_name, Integer, nullable=False, server_default=_ZERO))
 Index("ix_rollup_daily_profile_day", RollupDaily.__table__.c.profile_id, RollupDaily.__table__.c.day)
-
-
-class RollupInstall(Base):
-    __tablename__ = "rollup_installs"
-
-    day: Mapped[date] = mapped_column(Date, primary_key=True)
-    profile_id: Mapped[str] = mapped_column(String(64), primary_key=True)
-    settings_version: Mapped[int] = mapped_column(Integer, primary_key=True)
-    tier: Mapped[str] = mapped_column(String(32), primary_key=True)
-    app_version: Mapped[str] = mapped_column(String(64), primary_key=True)
-    install_id: Mapped[str] = mapped_column(String(64), primary_key=True)
 
 
 EVIDENCE_KEY = ("profile_id", "app_version", "settings_version")
@@ -178,6 +171,7 @@ class InstallEvidence(Base):
     drain_sum: Mapped[float] = mapped_column(Float, default=0.0)
     drain_n: Mapped[int] = mapped_column(Integer, default=0)
     last_day: Mapped[date] = mapped_column(Date, index=True)
+    prev_day: Mapped[date | None] = mapped_column(Date, nullable=True)  # last_day before the last update
 
 
 class VersionEvidence(Base):

@@ -29,7 +29,7 @@ from .servers import (
 
 KEY = {"X-Api-Key": API_KEY}
 DASH = {"Authorization": f"Bearer {DASHBOARD_TOKEN}"}
-DERIVED = ("rollup_daily", "rollup_installs", "install_evidence", "version_evidence")
+DERIVED = ("rollup_daily", "install_evidence", "version_evidence")
 
 
 # -- the layout and the one definition of "on target" ------------------------------------------
@@ -80,7 +80,9 @@ def _snapshot(url: str) -> dict[str, list[tuple]]:
     out = {}
     with engine.connect() as c:
         for t in DERIVED:
-            rows = c.execute(text(f"SELECT * FROM {t}")).all()
+            # prev_day is bookkeeping of ingest (the day an install played before), not a sum
+            rows = c.execute(text(f"SELECT * FROM {t}")).mappings().all()
+            rows = [tuple(v for k, v in r.items() if k != "prev_day") for r in rows]
             out[t] = sorted(tuple(round(v, 6) if isinstance(v, float) else v for v in r) for r in rows)
     engine.dispose()
     return out
@@ -135,13 +137,13 @@ def _varied(server: Server) -> list[dict]:
 
 def test_rollups_at_ingest_agree_with_a_rebuild(server: Server) -> None:
     reports = _varied(server)
-    for i in range(0, len(reports), 7):  # several batches: the rollups add up across them
-        r = httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY, json={"sessions": reports[i:i + 7]})
-        assert r.status_code == 200, r.text
-    past = datetime.now(UTC) - timedelta(days=3)
+    past = datetime.now(UTC) - timedelta(days=3)  # three days ago, then today (time runs forward)
     sv = served(server.url)
     assert ingest_at(server.database_url, [session_report(f"old-{i}", sv, install_id=f"inst-{i}")
                                            for i in range(3)], past) == 3
+    for i in range(0, len(reports), 7):  # several batches: the rollups add up across them
+        r = httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY, json={"sessions": reports[i:i + 7]})
+        assert r.status_code == 200, r.text
     before = _snapshot(server.database_url)
     dash = httpx.get(f"{server.url}/v1/dashboard", headers=DASH).json()
     assert dash["totals"]["sessions"] == len(reports) + 3
@@ -149,9 +151,6 @@ def test_rollups_at_ingest_agree_with_a_rebuild(server: Server) -> None:
     _rebuild(server.database_url)
     after = _snapshot(server.database_url)
     for t in DERIVED:
-        if t == "rollup_installs":  # the rebuild keeps membership only where a report can still land
-            assert set(after[t]) <= set(before[t]) and after[t], t
-            continue
         assert after[t] == before[t], t
     assert httpx.get(f"{server.url}/v1/dashboard", headers=DASH).json() == dash
     # the day filters: the last day only, or from the past day on

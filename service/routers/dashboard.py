@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends, Query, Response
 
 from service import dashboard
 from service.api_docs import DASHBOARD_EXAMPLE, errors, ok
@@ -32,5 +32,8 @@ def get_dashboard(
                                              openapi_examples={"a release": {"value": "1.4.2"}})] = None,
     profile: Annotated[str | None, Query(max_length=64, description="one GPU profile only",
                                          openapi_examples={"a GPU": {"value": "adreno-530"}})] = None,
-) -> DashboardOut:
-    return dashboard.build(s, dashboard.Query.make(since, days, app_version, profile))
+) -> Response:
+    # serialised here: returned as a model, FastAPI would validate the whole answer again
+    # against the response model (a third of the endpoint's time on 100 GPUs x 30 days)
+    out = dashboard.build(s, dashboard.Query.make(since, days, app_version, profile))
+    return Response(out.model_dump_json(), media_type="application/json")

@@ -15,13 +15,11 @@ from service.store.reports import Conflict, days_with_reports, insert, rows_of_d
 from service.store.rollups import (
     add_daily,
     add_install_sums,
-    add_members,
     add_votes,
     clear_from,
     daily_sums,
     delete_installs,
     expired_installs,
-    prune_members,
     version_evidence,
 )
 from service.store.settings import (
@@ -46,9 +44,9 @@ from service.store.settings import (
 
 __all__ = [
     "FALLBACK_TARGET", "FALLBACK_TIER", "Conflict", "Current", "Served", "SettingsCache", "add_daily",
-    "add_install_sums", "add_members", "add_votes", "all_current", "all_rows", "change", "clear_from",
+    "add_install_sums", "add_votes", "all_current", "all_rows", "change", "clear_from",
     "current", "daily_sums", "days_with_reports", "delete_installs", "delete_row", "drop_before",
     "effective", "ensure_partitions", "ensure_today", "expired_installs", "history", "insert",
-    "learned", "lock_rollups", "partition_days", "pick", "ping", "prune_members", "row", "rows_of_day",
+    "learned", "lock_rollups", "partition_days", "pick", "ping", "row", "rows_of_day",
     "served_versions", "set_override", "take_maintenance_lock", "take_policy_lock", "version_evidence",
 ]

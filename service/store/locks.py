@@ -28,8 +28,8 @@ def take_policy_lock(s: Session) -> bool:
 def lock_rollups(s: Session) -> None:
     """Keep ingest from adding to the rollups while they are rebuilt (readers go on reading)."""
     if s.get_bind().dialect.name == "postgresql":
-        s.execute(text("LOCK TABLE rollup_daily, rollup_installs, install_evidence, version_evidence, "
-                       "session_keys IN EXCLUSIVE MODE"))
+        s.execute(text("LOCK TABLE rollup_daily, install_evidence, version_evidence, session_keys "
+                       "IN EXCLUSIVE MODE"))
     else:
         s.execute(update(PolicyLock).where(PolicyLock.id == 1).values(at=datetime.now(UTC)))
 

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from datetime import date, datetime, timedelta
+from typing import Any
 
 from sqlalchemy import insert as sql_insert
 from sqlalchemy import select, tuple_
-from sqlalchemy.dialects.postgresql import insert as pg_insert
-from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
+from service.store.batch import many
 from service.tables import SessionKey, SessionReport
 
 # the raw columns the rollups are derived from (the rebuild reads only these)
@@ -28,8 +28,9 @@ class Conflict(Exception):
         self.session_ids = session_ids
 
 
-def _insert(s: Session):  # type: ignore[no-untyped-def]
-    return pg_insert if s.get_bind().dialect.name == "postgresql" else sqlite_insert
+def _keys_stmt(ins: Any) -> Any:
+    return (ins(SessionKey).on_conflict_do_nothing(index_elements=["install_id", "session_id"])
+            .returning(SessionKey.install_id, SessionKey.session_id))
 
 
 def insert(s: Session, rows: list[dict]) -> tuple[list[dict], list[str]]:
@@ -55,9 +56,7 @@ def insert(s: Session, rows: list[dict]) -> tuple[list[dict], list[str]]:
         return [], dups
     keys = [{"install_id": i, "session_id": sid, "content_hash": r["content_hash"],
              "day": r["received_at"].date()} for (i, sid), r in sorted(first.items())]  # lock order
-    stmt = (_insert(s)(SessionKey).on_conflict_do_nothing(index_elements=["install_id", "session_id"])
-            .returning(SessionKey.install_id, SessionKey.session_id))
-    new = {tuple(k) for k in s.execute(stmt, keys)}
+    new = {tuple(k) for k in many(s, "keys", _keys_stmt, keys, returning=True)}
     old = [k for k in first if k not in new]
     if old:
         held = dict(((i, sid), h) for i, sid, h in s.execute(
@@ -70,7 +69,7 @@ def insert(s: Session, rows: list[dict]) -> tuple[list[dict], list[str]]:
     stored = [first[k] for k in first if k in new]
     if stored:
         # one statement executed over the rows: the driver batches them (executemany)
-        s.execute(sql_insert(SessionReport), [{c: r[c] for c in _RAW if c in r} for r in stored])
+        s.execute(sql_insert(SessionReport.__table__), [{c: r[c] for c in _RAW if c in r} for r in stored])
     return stored, dups
 
 

@@ -7,17 +7,18 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from datetime import date
+from typing import Any
 
 from sqlalchemy import delete, func, select, tuple_
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
-from service.store.reports import _insert
+from service.store.batch import many
 from service.tables import (
     EVIDENCE_KEY,
     ROLLUP_KEY,
     InstallEvidence,
     RollupDaily,
-    RollupInstall,
     VersionEvidence,
 )
 
@@ -40,55 +41,56 @@ def _chunks(xs: Sequence, n: int = _CHUNK) -> Iterable[Sequence]:
 # lock them in the same order, so they wait for each other instead of deadlocking.
 
 
-def add_members(s: Session, members: Iterable[tuple[Key5, str]]) -> Counter[Key5]:
-    """Record which installs each daily row has seen; returns, per row, how many are new."""
-    rows = [dict(zip((*ROLLUP_KEY, "install_id"), (*k, i), strict=True)) for k, i in sorted(members)]
-    added: Counter[Key5] = Counter()
-    t = RollupInstall.__table__
-    stmt = (_insert(s)(t).on_conflict_do_nothing(index_elements=[*ROLLUP_KEY, "install_id"])
-            .returning(*(t.c[c] for c in ROLLUP_KEY)))
-    for part in _chunks(rows):
-        for r in s.execute(stmt, list(part)):
-            added[tuple(r)] += 1  # type: ignore[index]
-    return added
+def _adding(ins: Any, table: Any, key: Sequence[str], add: Sequence[str], **more: Any) -> Any:
+    stmt = ins(table)
+    return stmt.on_conflict_do_update(index_elements=list(key),
+                                      set_={**{c: table.c[c] + stmt.excluded[c] for c in add}, **more})
 
 
 def add_daily(s: Session, sums: dict[Key5, dict[str, float]], installs_added: Counter[Key5],
               columns: Sequence[str]) -> None:
+    """Add to the daily rows; only the columns some row adds to are named (the rest stay)."""
     if not sums:
         return
     t = RollupDaily.__table__
     rows = [{**dict(zip(ROLLUP_KEY, k, strict=True)), **v, "installs": installs_added.get(k, 0)}
             for k, v in sorted(sums.items())]
-    ins = _insert(s)(t)
-    add = [*columns, "installs"]
-    stmt = ins.on_conflict_do_update(index_elements=list(ROLLUP_KEY),
-                                     set_={c: t.c[c] + ins.excluded[c] for c in add})
+    used = [c for c in (*columns, "installs") if any(r[c] for r in rows)]
+    rows = [{c: r[c] for c in (*ROLLUP_KEY, *used)} for r in rows]
     for part in _chunks(rows):
-        s.execute(stmt, list(part))
+        many(s, f"daily:{','.join(used)}", lambda ins: _adding(ins, t, ROLLUP_KEY, used), list(part))
+
+
+def _installs_stmt(ins: Any) -> Any:
+    t = InstallEvidence.__table__
+    key = (*EVIDENCE_KEY, "install_id")
+    stmt = ins(t)
+    greatest = func.max if ins is sqlite_insert else func.greatest  # SQLite's max() of two is scalar
+    # SET sees the row before the update on its right-hand side: prev_day = the last day till now
+    return (stmt.on_conflict_do_update(
+        index_elements=list(key),
+        set_={**{c: t.c[c] + stmt.excluded[c] for c in INSTALL_SUMS},
+              "last_day": greatest(t.c.last_day, stmt.excluded.last_day), "prev_day": t.c.last_day})
+            .returning(*(t.c[c] for c in (*key, *INSTALL_SUMS, "prev_day"))))
 
 
 def add_install_sums(s: Session, sums: dict[Key4, dict[str, float]], day: dict[Key4, date]
-                     ) -> dict[Key4, dict[str, float]]:
-    """Add to each install's sums; returns the sums after the addition."""
+                     ) -> tuple[dict[Key4, dict[str, float]], dict[Key4, date | None]]:
+    """Add to each install's sums; returns the sums after the addition, and for each install the
+    last day it had played before (None: its first report on this settings version)."""
     if not sums:
-        return {}
-    t = InstallEvidence.__table__
+        return {}, {}
     key = (*EVIDENCE_KEY, "install_id")
     rows = [{**dict(zip(key, k, strict=True)), **v, "last_day": day[k]} for k, v in sorted(sums.items())]
-    ins = _insert(s)(t)
-    stmt = (ins.on_conflict_do_update(
-        index_elements=list(key),
-        set_={**{c: t.c[c] + ins.excluded[c] for c in INSTALL_SUMS},
-              "last_day": func.max(t.c.last_day, ins.excluded.last_day)
-              if s.get_bind().dialect.name == "sqlite" else func.greatest(t.c.last_day, ins.excluded.last_day)})
-            .returning(*(t.c[c] for c in (*key, *INSTALL_SUMS))))
     out: dict[Key4, dict[str, float]] = {}
-    n = len(key)
+    before: dict[Key4, date | None] = {}
+    n, m = len(key), len(key) + len(INSTALL_SUMS)
     for part in _chunks(rows):
-        for r in s.execute(stmt, list(part)):
-            out[tuple(r[:n])] = dict(zip(INSTALL_SUMS, r[n:], strict=True))  # type: ignore[index]
-    return out
+        for r in many(s, "installs", _installs_stmt, list(part), returning=True):
+            k = tuple(r[:n])
+            out[k] = dict(zip(INSTALL_SUMS, r[n:m], strict=True))  # type: ignore[index]
+            before[k] = r[m]  # type: ignore[index]
+    return out, before
 
 
 def add_votes(s: Session, votes: dict[Key3, dict[str, int]]) -> None:
@@ -97,11 +99,8 @@ def add_votes(s: Session, votes: dict[Key3, dict[str, int]]) -> None:
         return
     t = VersionEvidence.__table__
     rows = [{**dict(zip(EVIDENCE_KEY, k, strict=True)), **v} for k, v in sorted(votes.items())]
-    ins = _insert(s)(t)
-    stmt = ins.on_conflict_do_update(index_elements=list(EVIDENCE_KEY),
-                                     set_={c: t.c[c] + ins.excluded[c] for c in VOTES})
     for part in _chunks(rows):
-        s.execute(stmt, list(part))
+        many(s, "votes", lambda ins: _adding(ins, t, EVIDENCE_KEY, VOTES), list(part))
 
 
 def clear_from(s: Session, first_day: date | None) -> None:
@@ -109,14 +108,8 @@ def clear_from(s: Session, first_day: date | None) -> None:
     days have no raw rows left and are kept) and all evidence (rebuilt from the raw rows kept)."""
     if first_day is not None:
         s.execute(delete(RollupDaily).where(RollupDaily.day >= first_day))
-        s.execute(delete(RollupInstall).where(RollupInstall.day >= first_day))
     s.execute(delete(InstallEvidence))
     s.execute(delete(VersionEvidence))
-
-
-def prune_members(s: Session, before: date) -> int:
-    """Membership rows of days before `before`: no report lands on a past day, so nothing needs them."""
-    return s.execute(delete(RollupInstall).where(RollupInstall.day < before)).rowcount or 0
 
 
 def expired_installs(s: Session, before: date) -> list[tuple[Key4, dict[str, float]]]:

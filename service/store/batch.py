@@ -1,0 +1,109 @@
+"""Executing one INSERT over many rows, fast, on both backends.
+
+SQLAlchemy runs an executemany with RETURNING as "insertmanyvalues": one INSERT with a VALUES row
+per parameter set. psycopg then parses that statement (hundreds of KB, never cached) every time:
+in the rebuild that parsing was half the time, and it costs ingest too. Building the upserts of
+the rollups (150 columns) anew for each batch cost as much again, and an executemany pays
+psycopg's per-row work for every row. So each statement is built once per process and dialect
+(`build`, keyed by `name`); on PostgreSQL it becomes `INSERT ... SELECT * FROM unnest(arrays)`:
+one statement, one parameter per column, one round trip, whatever the number of rows. Each array
+goes as one array literal (`{a,b,c}`, built by str.join; psycopg's list adaptation costs about a
+microsecond per element in Python). On SQLite (in-process, a fast parser) SQLAlchemy runs it as
+an executemany. The rows of one call must have distinct keys (an upsert cannot touch a row twice
+in one statement).
+"""
+
+from __future__ import annotations
+
+import re
+from collections import OrderedDict
+from collections.abc import Callable
+from datetime import date
+from typing import Any
+
+from sqlalchemy import bindparam
+from sqlalchemy.dialects.postgresql import insert as pg_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+from sqlalchemy.orm import Session
+
+_MAX_CACHED = 1024  # statements (the daily upsert has one per set of columns a batch adds to)
+_STATEMENTS: OrderedDict[tuple[str, str], Any] = OrderedDict()
+_SQL: OrderedDict[tuple[str, tuple[str, ...]], str] = OrderedDict()
+
+Builder = Callable[[Any], Any]  # (the dialect's insert()) -> the statement
+
+
+def _cached(cache: OrderedDict, key: Any, make: Callable[[], Any]) -> Any:
+    got = cache.get(key)
+    if got is None:
+        got = cache[key] = make()
+        while len(cache) > _MAX_CACHED:
+            cache.popitem(last=False)
+    else:
+        cache.move_to_end(key)
+    return got
+
+
+def many(s: Session, name: str, build: Builder, rows: list[dict], returning: bool = False) -> list[tuple]:
+    """Run the statement `build` makes once per row of `rows` (all with the same keys); returns
+    what the rows returned (`returning`), else []."""
+    if not rows:
+        return []
+    dialect = s.get_bind().dialect
+    pg = dialect.name == "postgresql"
+    stmt = _cached(_STATEMENTS, (name, dialect.name), lambda: build(pg_insert if pg else sqlite_insert))
+    if not pg:
+        result = s.execute(stmt, rows)
+        return [tuple(r) for r in result] if returning else []
+    cols = tuple(rows[0])
+    sql = _cached(_SQL, (name, cols), lambda: _unnest(stmt, cols, dialect))
+    raw = s.connection().connection.driver_connection
+    with raw.cursor() as cur:  # type: ignore[union-attr]
+        cur.execute(sql, {c: _literal([r[c] for r in rows]) for c in cols})
+        return [tuple(r) for r in cur.fetchall()] if returning else []
+
+
+def _unnest(stmt: Any, cols: tuple[str, ...], dialect: Any) -> str:
+    """The single-row form of `stmt`, its VALUES replaced by rows from arrays of each column (in
+    the order the compiled INSERT lists its columns, which is the table's, not the rows')."""
+    sql = str(stmt.values({k: bindparam(k) for k in cols}).compile(dialect=dialect))
+    table = stmt.table
+    head, sep, tail = sql.partition(" VALUES (")
+    if not sep or not head.endswith(")"):
+        raise ValueError(f"not a single-row INSERT: {sql[:200]}")
+    listed = [c.strip().strip('"') for c in head[head.rindex("(") + 1 : -1].split(",")]
+    if sorted(listed) != sorted(cols):
+        raise ValueError(f"columns {listed} are not the rows' {cols}")
+    arrays = ", ".join(f"%({c})s::{table.c[c].type.compile(dialect)}[]" for c in listed)
+    ends = [i for i in (tail.find(") ON CONFLICT"), tail.find(") RETURNING")) if i >= 0]
+    close = min(ends) if ends else tail.rindex(")")  # the ")" that closes VALUES
+    return f"{head} SELECT * FROM unnest({arrays}){tail[close + 1:]}"
+
+
+# needs no quotes inside an array literal (NULL, in any case, would be read as a null)
+_PLAIN = re.compile(r"^(?![Nn][Uu][Ll][Ll]$)[A-Za-z0-9._:+\-]+$")
+
+
+def _element(v: object) -> str:
+    if v is None:
+        return "NULL"
+    if isinstance(v, bool):
+        return "t" if v else "f"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, date):
+        return v.isoformat()
+    text = str(v)
+    if _PLAIN.match(text):
+        return text
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _literal(values: list) -> str:
+    """A PostgreSQL array literal of `values`."""
+    first = values[0]
+    if isinstance(first, str) and all(isinstance(v, str) and _PLAIN.match(v) for v in values):
+        return "{" + ",".join(values) + "}"  # ids, profile ids, tiers: the common case
+    if type(first) is int and all(type(v) is int for v in values):
+        return "{" + ",".join(map(str, values)) + "}"
+    return "{" + ",".join(_element(v) for v in values) + "}"
