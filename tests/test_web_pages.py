@@ -72,14 +72,13 @@ def _age(url: str, profile: str, days: float) -> None:
     from sqlalchemy import update
 
     from service.db import make_engine
-    from service.tables import RollupDaily, RollupInstall, SessionReport
+    from service.tables import RollupDaily, SessionReport
 
     then = datetime.now(UTC) - timedelta(days=days)
     engine = make_engine(url)
     with engine.begin() as conn:  # the raw reports and the daily rollups the dashboard reads
         conn.execute(update(SessionReport).where(SessionReport.profile_id == profile).values(received_at=then))
-        for t in (RollupDaily, RollupInstall):
-            conn.execute(update(t).where(t.profile_id == profile).values(day=then.date()))
+        conn.execute(update(RollupDaily).where(RollupDaily.profile_id == profile).values(day=then.date()))
     engine.dispose()
 
 
