@@ -6,14 +6,20 @@ from collections.abc import Iterable
 from datetime import UTC, datetime
 
 from sqlalchemy import select
+from sqlalchemy.dialects.postgresql import insert as pg_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
 from contracts.frame_histogram import BUCKETS
 from service.rollouts.evidence import InstallEvidence, SessionOutcome
 from service.rollouts.tables import RUNNING, Rollout, RolloutDecisionRow, RolloutInstall
-from service.store.reports import _insert
 from service.store.settings import _next_version
 from service.tables import SettingsChange
+
+
+def _dialect_insert(s: Session):  # type: ignore[no-untyped-def]
+    """The dialect's INSERT (ON CONFLICT): issue 14's store/reports.py no longer exports one."""
+    return pg_insert if s.get_bind().dialect.name == "postgresql" else sqlite_insert
 
 
 def aware(t: datetime | None) -> datetime | None:
@@ -118,7 +124,7 @@ def add_sessions(s: Session, sessions: dict[tuple[int, str], tuple[str, list[Ses
     blank = [{"rollout_id": rid, "install_id": iid, "arm": arm, "sessions": 0, "on_target_sessions": 0,
               "slow_frames": 0, "frames": 0, "drains": [], "histogram": [0] * BUCKETS}
              for (rid, iid), (arm, _) in sessions.items()]
-    s.execute(_insert(s)(RolloutInstall).on_conflict_do_nothing(
+    s.execute(_dialect_insert(s)(RolloutInstall).on_conflict_do_nothing(
         index_elements=["rollout_id", "install_id"]), blank)
     by_rollout: dict[int, list[str]] = {}
     for rid, iid in sessions:
