@@ -31,13 +31,10 @@ from __future__ import annotations
 import argparse
 import asyncio
 import math
-import multiprocessing
 import os
 import platform
-import signal
 import subprocess
 import sys
-import tempfile
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -45,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from raw_http import HOST, Conn, get_request
-from service_load import API_KEY, SETTINGS_PATH, LoadResult, report_body, settings_etag
+from service_load import API_KEY, SETTINGS_PATH, LoadResult, each_backend, report_body, settings_etag
 
 ROOT = Path(__file__).resolve().parents[1]
 FRACTIONS = (0.1, 0.25, 0.5, 0.75, 0.9, 1.0, 1.2, 1.5)
@@ -350,23 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= args.connections <= 1024 or args.requests_per_connection < 1:
         p.error("--connections 1..1024, --requests-per-connection >= 1")
 
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # runs the cleanup below too
-    figs: list[BackendCurves] = []
-    ctx = multiprocessing.get_context("spawn")
-    with tempfile.TemporaryDirectory(prefix="fidelity-latency-") as tmpdir, ctx.Pool(1) as pool:
-        tmp = Path(tmpdir)
-        for backend in backends:
-            if backend == "sqlite":
-                figs.append(run_backend(backend, f"sqlite:///{tmp / 'latency.sqlite3'}", args, pool, tmp))
-                continue
-            from service.testing import create_pg_database, drop_pg_database
-
-            name, url = create_pg_database("fidelity_bench")
-            try:
-                figs.append(run_backend(backend, url, args, pool, tmp))
-            finally:
-                drop_pg_database(name)
-                print(f"[{backend}] dropped database {name}", flush=True)
+    figs = each_backend(backends, run_backend, args, "fidelity-latency-")
     return 0 if print_report(figs, args) else 1
 
 

@@ -358,25 +358,32 @@ def main(argv: list[str] | None = None) -> int:
     if not set(backends) <= {"sqlite", "postgresql"}:
         p.error("--backends: sqlite and/or postgresql")
 
+    figs = each_backend(backends, run_backend, args, "fidelity-bench-")
+    return 0 if print_report(figs, args) else 1
+
+
+def each_backend(backends: list[str], run: Any, args: argparse.Namespace, prefix: str) -> list[Any]:
+    """`run(backend, url, args, pool, tmp)` on a fresh database of each backend (SQLite in a temporary
+    folder, PostgreSQL a database of its own, dropped after), with one spawned worker process."""
     # a SIGTERM runs the cleanup below too (servers stopped, the PostgreSQL database dropped)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
-    figs: list[BackendFigures] = []
+    figs: list[Any] = []
     ctx = multiprocessing.get_context("spawn")
-    with tempfile.TemporaryDirectory(prefix="fidelity-bench-") as tmpdir, ctx.Pool(1) as pool:
+    with tempfile.TemporaryDirectory(prefix=prefix) as tmpdir, ctx.Pool(1) as pool:
         tmp = Path(tmpdir)
         for backend in backends:
             if backend == "sqlite":
-                figs.append(run_backend(backend, f"sqlite:///{tmp / 'bench.sqlite3'}", args, pool, tmp))
+                figs.append(run(backend, f"sqlite:///{tmp / 'bench.sqlite3'}", args, pool, tmp))
                 continue
             from service.testing import create_pg_database, drop_pg_database
 
             name, url = create_pg_database("fidelity_bench")
             try:
-                figs.append(run_backend(backend, url, args, pool, tmp))
+                figs.append(run(backend, url, args, pool, tmp))
             finally:
                 drop_pg_database(name)
                 print(f"[{backend}] dropped database {name}", flush=True)
-    return 0 if print_report(figs, args) else 1
+    return figs
 
 
 if __name__ == "__main__":
