@@ -13,8 +13,9 @@ work (simulator.workload.with_pixel_work).
 
 `choice_of_game` (the default game, issue 13): on the measured arena and on the default game, the
 share of the fleet on each tier (the talk's rule on the settled FPS, and what the fidelity governor
-chose) and the on-target % of `fixed` (top tier, uncapped) next to `fidelity`: a game where `fixed`
-is as good as `fidelity` leaves the governors nothing to decide.
+chose) and the on-target % of `fixed` (top tier, uncapped) next to `fidelity`, per GPU model and
+by players: a game where `fixed` is as good as `fidelity` leaves the governors nothing to decide
+(`--choice-of-game` prints only this table).
 """
 
 from __future__ import annotations
@@ -131,7 +132,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--what-if", type=float, default=None, metavar="X",
                     help="also run a game with X times the arena's pixel work")
+    ap.add_argument("--choice-of-game", action="store_true",
+                    help="only the choice-of-game table (a minute or two instead of the whole bench)")
     args = ap.parse_args()
+    if args.choice_of_game:
+        choice_of_game(("arena", DEFAULT_GAME))
+        return
     print("== measured arena")
     run_bench("arena")
     print(f"\n== the default game ({DEFAULT_GAME})")
@@ -148,34 +154,52 @@ def main() -> None:
 
 def choice_of_game(workloads: tuple[str, ...]) -> None:
     from simulator.fit.fleet import predict_fleet, tier_share
+    from simulator.fit.report import player_share
     from simulator.run import params
 
-    profiles = load_fleet("default").profiles()
+    fleet = load_fleet("default")
+    profiles = fleet.profiles()
+    shares = fleet.shares()
     names = [t.name for t in game_workload(workloads[0]).tiers]
-    print(f"== the choice of game: {len(profiles)} profiles (per GPU model), {len(SEEDS)} seeds x "
-          f"{MINUTES:.0f} min")
-    print(f"{'game':16} {'tiers by':9} " + " ".join(f"{n:>8}" for n in names)
+    print(f"== the choice of game: {len(profiles)} profiles, {len(SEEDS)} seeds x {MINUTES:.0f} min; "
+          f"per GPU model, then by players (fleet {fleet.name!r}: {fleet.unit}"
+          f"{', a proxy' if fleet.proxy else ''})")
+    print(f"{'game':16} {'tiers by':9} {'count':7} " + " ".join(f"{n:>8}" for n in names)
           + f" {'@60 FPS':>7} {'fixed on-target %':>17} {'fidelity on-target %':>20}")
     for workload in workloads:
         w = game_workload(workload)
-        rule = tier_share(w, predict_fleet(w, profiles, params()))
-        chosen = np.zeros(len(w.tiers))
-        on: dict[str, list[float]] = {"fixed": [], "fidelity": []}
-        at60 = []
+        preds = predict_fleet(w, profiles, params())
+        rule = {"per model": tier_share(w, preds),
+                "by players": player_share(w, preds)["tier_share_players"]}
+        chosen = {"per model": np.zeros(len(w.tiers)), "by players": np.zeros(len(w.tiers))}
+        on: dict[str, dict[str, list[float]]] = {"fixed": {}, "fidelity": {}}
+        at60 = {"per model": 0.0, "by players": 0.0}
         for gov in on:
             for seed in SEEDS:
                 cfg = RunConfig(governor=gov, minutes=MINUTES, seed=seed, workload=workload)
                 for r in simulate_many(profiles, cfg):
                     s = summarize(r, cfg)
-                    on[gov].append(float(s["summary"]["on_target_pct"]))  # type: ignore[index]
+                    dev = str(s["device"])
+                    on[gov].setdefault(dev, []).append(
+                        float(s["summary"]["on_target_pct"]))  # type: ignore[index]
                     if gov == "fidelity":
-                        chosen[w.tier_index(str(s["chosen_tier"]))] += 1
-                        at60.append(s["target_fps"] == 60)
-        fixed, fid = np.mean(on["fixed"]), np.mean(on["fidelity"])
+                        k = w.tier_index(str(s["chosen_tier"]))
+                        for how, weight in (("per model", 1.0), ("by players", shares[dev])):
+                            chosen[how][k] += weight
+                            at60[how] += weight * (s["target_fps"] == 60)
         label = Path(workload).stem if workload.endswith(".toml") else workload
-        print(f"{label:16} {'talk rule':9} " + " ".join(f"{100 * rule[n]:7.0f}%" for n in names))
-        print(f"{'':16} {'fidelity':9} " + " ".join(f"{100 * c / chosen.sum():7.0f}%" for c in chosen)
-              + f" {100 * np.mean(at60):6.0f}% {fixed:17.2f} {fid:20.2f}")
+        for how in ("per model", "by players"):
+            weight = {d: 1.0 if how == "per model" else shares[d] for d in on["fixed"]}
+            total = sum(weight.values())
+            fixed, fid = (sum(weight[d] * float(np.mean(v)) for d, v in on[g].items()) / total
+                          for g in ("fixed", "fidelity"))
+            first = how == "per model"
+            print(f"{label if first else '':16} {'talk rule':9} {how.split()[-1]:7} "
+                  + " ".join(f"{100 * rule[how][n]:7.0f}%" for n in names))
+            c = chosen[how]
+            print(f"{'':16} {'fidelity':9} {how.split()[-1]:7} "
+                  + " ".join(f"{100 * v / c.sum():7.0f}%" for v in c)
+                  + f" {100 * at60[how] / c.sum():6.0f}% {fixed:17.2f} {fid:20.2f}")
 
 
 if __name__ == "__main__":

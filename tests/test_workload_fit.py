@@ -166,27 +166,62 @@ def genshin() -> dict[str, object]:
 
 def test_genshin_rows_and_unprofiled_gpus(genshin: dict) -> None:
     ms = genshin["ms"]
-    assert len(ms.rows) >= 12 and len(ms.gpus) >= 6
-    # the table's GPUs without a profile today are reported, not fitted on a neighbour
-    skipped = {s.gpu for s in ms.skipped}
-    assert {"Mali-G710 MC10", "Adreno 660", "Mali-G78 MP14"} <= skipped
+    assert len(ms.rows) >= 16 and len(ms.gpus) >= 9
+    # the table's GPUs without a profile are reported, not fitted on a neighbour: only the iPads'
+    # Apple M1/M2 since the mass-market profiles (issue 12)
+    assert {s.gpu for s in ms.skipped} == {"Apple M1 GPU (8-core)", "Apple M2 GPU (10-core)"}
     assert all(m.profile.id != "generic-gles3-low" for m in ms.rows)
+    # the three GPUs profiled since are fitted on their own profiles, none of them calibrated on
+    # results of its own (the report says so per row)
+    basis = {m.gpu: (m.profile.id, m.profile_basis) for m in ms.rows}
+    assert basis["Mali-G710 MC10"] == ("mali-g710-mc10", "specs")
+    assert basis["Adreno 660"] == ("adreno-660", "specs")
+    assert basis["Mali-G78 MP14"] == ("mali-g78mp14", "anchored")
+    assert basis["Adreno 740"] == ("adreno-740", "benchmarks")
     assert sum(m.censored for m in ms.rows) >= 3
 
 
+def _median_abs(preds: np.ndarray, rows: list) -> float:
+    return float(np.median([abs(p / m.fps - 1) for p, m in zip(preds, rows, strict=True)
+                            if not m.censored]))
+
+
+def _caveated_lines() -> set[int]:
+    """Lines of the Genshin rows whose own source text puts a caveat on them: the 2021 tests ("older
+    game version/protocol than the 2022-23 charts") and the figure two relays attribute to
+    different devices ("possible mix-up")."""
+    with GAME_TABLE.open(newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        return {reader.line_num for r in reader if r["game"] == "Genshin Impact"
+                and ("(2021 test)" in r["setting"] or "mix-up" in r["note"])}
+
+
 def test_genshin_leave_one_gpu_out(genshin: dict) -> None:
-    """The published Genshin figures (Golden Reviewer's protocol, highest settings, 60 FPS cap):
-    measured README figures are a median |error| of about 5 % fitted and leave-one-GPU-out; the
-    test holds them under 8 %. The Snapdragon 8 Gen 1 rows are the outliers (a throttling chip
-    that only its own rows reveal), so no bound is put on the maximum."""
+    """The published Genshin figures (Golden Reviewer's protocol, highest settings, 60 FPS cap), 14
+    uncensored rows on 9 GPUs. Measured (README): median |error| 4.8 % fitted, 18.1 % leave-one-GPU-
+    out. The fitted bound stays 8 %. The leave-one-GPU-out bound is 25 %: three of the rows, the
+    three GPUs profiled by issue 12 (Mali-G710 MC10 and Adreno 660 from their specs alone, Mali-G78
+    MP14 anchored on one aggregator median), are mispredicted by 13-42 % even by a fit that sees
+    them, and leaving the Adreno 740 or the A15 out leaves their pull to set the texture and DRAM
+    factors (the 740 then 9-16 % short, the A15 +22 %). The median of the 14 falls between rows at
+    14 % and 22 %; 25 % says half the rows are predicted within a quarter by a fit without their GPU.
+    A heavy-tailed (Cauchy) loss and a per-GPU profile-error term were tried and do not help in
+    general (README). The rows the table itself puts no caveat on are held to the old 8 %. The
+    Snapdragon 8 Gen 1 rows are the outliers (a throttling chip that only its own rows reveal), so
+    no bound is put on the maximum."""
     res = genshin["res"]
-    rows = res.rows
-    fit_err = [abs(p / m.fps - 1) for p, m in zip(res.fitted_fps, rows, strict=True) if not m.censored]
-    loo_err = [abs(p / m.fps - 1) for p, m in zip(res.loo_fps, rows, strict=True) if not m.censored]
-    assert np.median(fit_err) < 0.08
-    assert np.median(loo_err) < 0.08
+    assert _median_abs(res.fitted_fps, res.rows) < 0.08
+    assert _median_abs(res.loo_fps, res.rows) < 0.25
     # the game is several times the arena's cost on every binding limit of these GPUs
     assert res.factors.mem > 3.0
+
+    caveated = _caveated_lines()
+    assert len(caveated) == 3
+    rows = [m for m in genshin["ms"].rows if m.line not in caveated]
+    clean = fit_rows(rows, game_workload(), params(), bootstrap=0)
+    assert len({m.profile.id for m in rows}) == 6
+    assert _median_abs(clean.fitted_fps, rows) < 0.08
+    assert _median_abs(clean.loo_fps, rows) < 0.08
 
 
 # -- the command ----------------------------------------------------------------------------
@@ -276,6 +311,19 @@ def test_fitted_file_is_an_ordinary_workload(tmp_path: Path) -> None:
     assert set(rep["factors"]) == {"alu", "tex", "mem", "cpu"}
     assert rep["factors"]["mem"]["interval_68"][0] <= rep["factors"]["mem"]["value"] * 1.0001
     assert abs(sum(rep["tier_share"].values()) - 1.0) < 1e-6
+    # by players: the default fleet's weights over the profiles' tiers
+    from simulator.fleet import load_fleet
+
+    shares = load_fleet("default").shares()
+    want = dict.fromkeys(rep["tier_share_players"], 0.0)
+    for x in rep["fleet"]:
+        want[x["tier"]] += shares.get(x["profile"], 0.0)
+    assert rep["tier_share_players"] == pytest.approx(
+        {t: v / sum(want.values()) for t, v in want.items()}, abs=1e-4)
+    assert rep["player_weights"]["proxy"] is True
+    basis = rep["error"]["leave_one_gpu_out_by_profile_basis"]
+    assert {r["profile_basis"] for r in rep["rows"]} == set(basis)
+    assert sum(b["rows"] for b in basis.values()) == rep["error"]["leave_one_gpu_out"]["rows"]
     assert len(rep["fleet"]) >= 40 and {"tier", "target_fps", "settled_fps"} <= set(rep["fleet"][0])
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     w = load_workload(game)
@@ -309,9 +357,9 @@ def test_fitted_file_is_an_ordinary_workload(tmp_path: Path) -> None:
 # -- the default game -----------------------------------------------------------------------
 def test_default_game_is_the_anchored_arena() -> None:
     """The checked-in default game is the measured arena x the factor its provenance states (stale
-    after a new arena export: `python -m simulator.fit.anchor`), and the anchor holds: the studio's
-    reference phone settles at 25 FPS at the top tier, so the talk's rule gives it a 30 FPS target
-    and a lower tier."""
+    after a new arena export or a recalibration: `python -m simulator.fit.anchor`), and the anchor
+    holds: the studio's reference phone settles at 25 FPS at the top tier, within
+    ANCHOR_TOLERANCE_FPS (0.5 FPS), so the talk's rule gives it a 30 FPS target and a lower tier."""
     from simulator.fit import anchor
     from simulator.fit.fleet import predict_fleet
     from simulator.run import REFERENCE_GPU, RunConfig
@@ -324,7 +372,7 @@ def test_default_game_is_the_anchored_arena() -> None:
     want = anchor.rebuild(game_workload("arena"), REFERENCE_GPU, s)
     assert w.model_dump() == want.model_dump(), "stale: run `python -m simulator.fit.anchor`"
     pred = predict_fleet(w, [get_profile(REFERENCE_GPU)], params())[0]
-    assert pred.settled_fps[-1] == pytest.approx(anchor.ANCHOR_FPS, abs=0.5)
+    assert pred.settled_fps[-1] == pytest.approx(anchor.ANCHOR_FPS, abs=anchor.ANCHOR_TOLERANCE_FPS)
     assert pred.target_fps == 30 and pred.tier < len(w.tiers) - 1
     assert pred.settled_fps[pred.tier] >= 39.0  # "needs a setting that holds 40"
 
@@ -340,7 +388,8 @@ def test_genshin_command_writes_a_workload_fleet_runs(tmp_path: Path,
                           str(out), "--bootstrap", "0")
     assert rc == 0, err
     assert "leave-one-GPU-out  median |error|" in text and "Motorola Edge X30" in text
-    assert "skipped 5 rows" in text and "Mali-G710 MC10" in text
+    assert "skipped 2 rows" in text and "Apple M1 GPU (8-core)" in text
+    assert "by profile basis:" in text and "by players" in text
     assert "adreno-530" in text and "fleet on each tier" in text
     rc, text, err = _main(capsys, "fleet", "--workload", str(out), "--devices",
                           "adreno-740,mali-g52mp1", "--minutes", "2", "--json")

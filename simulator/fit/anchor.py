@@ -1,17 +1,19 @@
 """The default game: the arena's measured tier ladder, scaled to the talk's example on the studio's
 reference phone.
 
-The measured arena is light: the simulator puts 49 of today's 51 profiles on its top tier and 41
-of them at a 60 FPS target, so a governor has nothing to decide. Real games are heavier: Genshin
-Impact, fitted to its published frame rates (`fidelity workload fit`, README), costs 7-20x the
-arena's limits. The talk's own example fixes the weight of the game it was made for: a device
+The measured arena is light: the talk's rule puts 89 of the 102 profiles that can run it on its
+top tier and 67 at a 60 FPS target, so a governor has little to decide. Real games are heavier:
+Genshin Impact, fitted to its published frame rates (`fidelity workload fit`, README), costs 7-18x
+the arena's limits. The talk's own example fixes the weight of the game it was made for: a device
 that stabilises at 25 FPS at its starting quality gets a 30 FPS target and needs a setting that
 holds 40. The anchor puts that device at the studio's reference phone (`simulator.run.
 REFERENCE_GPU`, whose tier costs ship with the game): the arena's every GPU limit (ALU, texture,
 DRAM) times one factor, so that it settles at ANCHOR_FPS at the top tier, played uncapped.
 
-`python -m simulator.fit.anchor` rewrites the file (after a new arena export); a test checks that
-it is the arena scaled by the factor it states and that the anchor holds.
+`python -m simulator.fit.anchor` rewrites the file: run it after a new arena export
+(contracts/data/arena_workload.toml) or a recalibration of the cost model or the reference
+profile. A test checks that the file is the arena scaled by the factor it states ("stale"
+otherwise) and that the anchor holds to ANCHOR_TOLERANCE_FPS.
 """
 
 from __future__ import annotations
@@ -27,6 +29,9 @@ from simulator.fit.fleet import predict_fleet
 from simulator.fit.model import Factors, scaled_workload
 
 ANCHOR_FPS = 25.0
+# what the test allows: the bisection lands far closer (24 halvings of a x400 range, the factor then
+# rounded to 3 decimals); 0.5 FPS keeps the talk's 30 FPS target and "holds 40" unambiguous
+ANCHOR_TOLERANCE_FPS = 0.5
 NAME = "arena-anchored"
 FILE = Path(__file__).resolve().parents[1] / "data" / f"{NAME}_workload.toml"
 _FACTOR = re.compile(r"every GPU limit x([0-9.]+)")
@@ -86,7 +91,8 @@ def main() -> None:
 
     w, s = anchored(game_workload("arena"), REFERENCE_GPU, params())
     write_workload(w, FILE, header="Written by `python -m simulator.fit.anchor`: the default "
-                   "game (see simulator/fit/anchor.py). Re-run after a new arena export.")
+                   "game (see simulator/fit/anchor.py). Re-run it after a new arena export or a "
+                   "recalibration.")
     print(f"{FILE}: arena x{s}; {REFERENCE_GPU} settles at "
           f"{settled_top_fps(w, REFERENCE_GPU, params()):.1f} FPS at the top tier")
 

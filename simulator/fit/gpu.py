@@ -20,6 +20,26 @@ class Resolved:
     profile: GpuProfile | None
     how: str  # "id", the match kind, or why there is no profile
 
+    @property
+    def basis(self) -> str:
+        assert self.profile is not None
+        return profile_basis(self.profile, self.how)
+
+
+def profile_basis(p: GpuProfile, how: str) -> str:
+    """Where a profile's rates come from, which says how much a row on it can tell about the game:
+    `benchmarks` (calibrated on its own published results), `anchored` (every rate one scale of a
+    spec shape, set by one aggregator median: right for that benchmark's binding limit, a guess for
+    the others), `specs` (no result of its own: predicted from its specs), `scaled` (a sibling
+    configuration's rates times the core count, the sibling's memory system)."""
+    if how == "scaled":
+        return "scaled"
+    if p.anchor is not None:
+        return "anchored"
+    if p.calibration is not None and p.calibration.fitted_benchmarks:
+        return "benchmarks"
+    return "specs"
+
 
 def fleet_profiles() -> list[GpuProfile]:
     """The profiles the fleet report predicts: every GPU that can run an ES 3.0 game, without the

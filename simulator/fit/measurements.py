@@ -51,6 +51,7 @@ class Measurement:
     line: int  # line of the file (header = 1)
     gpu: str  # as written
     profile: GpuProfile
+    profile_basis: str  # `gpu.profile_basis`: benchmarks, anchored, specs or scaled
     device: str
     resolution: tuple[int, int]
     resolution_basis: str  # "given", "device", "reference device", "--resolution"
@@ -235,7 +236,8 @@ def read_measurements(
             if cap is not None and fps > cap + CENSOR_FPS:
                 raise UsageError(f"{where}: {fps:g} FPS is over the frame cap {cap:g}")
             rows.append(Measurement(
-                line=line, gpu=gpu, profile=profile, device=(r.get("device") or "").strip(),
+                line=line, gpu=gpu, profile=profile, profile_basis=found.basis,
+                device=(r.get("device") or "").strip(),
                 resolution=res, resolution_basis=basis, tier=ti, tier_name=base.tiers[ti].name,
                 kind=kind,  # type: ignore[arg-type]
                 fps=fps, cap=cap, minutes=minutes,

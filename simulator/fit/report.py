@@ -1,5 +1,7 @@
-"""What `fidelity workload fit` reports: per-row measured vs fitted vs leave-one-GPU-out, the overall
-errors, the factors with their bootstrap interval, and every profile's predicted FPS and tier.
+"""What `fidelity workload fit` reports: per-row measured vs fitted vs leave-one-GPU-out with the
+basis of the row's profile (`gpu.profile_basis`), the overall errors and the leave-one-GPU-out error
+by basis, the factors with their bootstrap interval, and every profile's predicted FPS and tier
+with the share on each tier per GPU model and by players (`simulator.fleet`'s default weights).
 
 A censored row (at its frame cap) has an error only when the prediction falls short of it: a
 prediction over the cap is what "at least the cap" says. Its bound *holds* when the prediction is
@@ -39,6 +41,34 @@ def summary(preds: np.ndarray, rows: list[Measurement]) -> dict[str, float | int
     }
 
 
+def by_basis(preds: np.ndarray, rows: list[Measurement]) -> dict[str, dict[str, float | int | None]]:
+    """The errors split by where the rows' profiles get their rates (`gpu.profile_basis`): a row
+    the simulator mispredicts on a profile without results of its own is the profile's error as
+    much as the game's."""
+    out = {}
+    for b in sorted({m.profile_basis for m in rows}):
+        keep = [i for i, m in enumerate(rows) if m.profile_basis == b]
+        out[b] = summary(preds[keep], [rows[i] for i in keep])
+    return out
+
+
+def player_share(w: Workload, preds: list[ProfilePrediction],
+                 fleet: str = "default") -> dict[str, object]:
+    """The share of *players* on each tier: the fleet's weights (`simulator.fleet`; the default
+    fleet's are a proxy, GFXBench device entries) over the predicted profiles it lists."""
+    from simulator.fleet import load_fleet
+
+    f = load_fleet(fleet)
+    shares = f.shares()
+    on = np.zeros(len(w.tiers))
+    for p in preds:
+        on[p.tier] += shares.get(p.profile.id, 0.0)
+    on /= max(float(on.sum()), 1e-12)
+    return {"tier_share_players": {t.name: round(float(v), 4)
+                                   for t, v in zip(w.tiers, on, strict=True)},
+            "player_weights": {"fleet": f.name, "unit": f.unit, "proxy": f.proxy}}
+
+
 def _r(x: float, nd: int = 1) -> float:
     return round(float(x), nd)
 
@@ -48,7 +78,8 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
     rows = []
     for m, fit, loo in zip(res.rows, res.fitted_fps, res.loo_fps, strict=True):
         rows.append({
-            "line": m.line, "gpu": m.gpu, "profile": m.profile.id, "device": m.device,
+            "line": m.line, "gpu": m.gpu, "profile": m.profile.id,
+            "profile_basis": m.profile_basis, "device": m.device,
             "resolution": list(m.resolution), "resolution_basis": m.resolution_basis,
             "tier": m.tier_name, "kind": m.kind, "minutes": m.minutes, "fps_cap": m.cap,
             "censored": m.censored, "measured_fps": m.fps,
@@ -84,11 +115,13 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
         "skipped": [{"line": s.line, "gpu": s.gpu, "reason": s.reason} for s in ms.skipped],
         "factors": factors,
         "error": {"fitted": summary(res.fitted_fps, res.rows),
-                  "leave_one_gpu_out": summary(res.loo_fps, res.rows)},
+                  "leave_one_gpu_out": summary(res.loo_fps, res.rows),
+                  "leave_one_gpu_out_by_profile_basis": by_basis(res.loo_fps, res.rows)},
         "loo_factors": {g: {k: _r(v, 4) for k, v in f.as_dict().items()}
                         for g, f in res.loo_factors.items()},
         "fleet": fleet,
         "tier_share": tier_share(workload, preds),
+        **player_share(workload, preds),
         "model": {
             "sigma_meas_log": solve.SIGMA_MEAS, "sigma_shape_log": solve.SIGMA_SHAPE,
             "sigma_level_log": solve.SIGMA_LEVEL, "sigma_cpu_log": solve.SIGMA_CPU,
@@ -96,6 +129,9 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
             "thermal_passes": THERMAL_PASSES, "seed": seed,
         },
     }
+
+
+_BASIS = {"benchmarks": "bench", "anchored": "anch", "specs": "specs", "scaled": "scaled"}
 
 
 def _fmt_err(r: dict, key: str) -> str:
@@ -116,18 +152,20 @@ def text(rep: dict[str, object]) -> str:
         out.append(f"skipped {len(skipped)} rows: " + "; ".join(
             f"line {s['line']} {s['gpu']} ({s['reason']})" for s in skipped))
     out.append("")
-    out.append(f"{'line':>4} {'profile':17} {'device':26} {'kind':9} {'tier':8} {'cap':>4} "
+    out.append(f"{'line':>4} {'profile':17} {'basis':6} {'device':22} {'kind':9} {'tier':8} {'cap':>4} "
                f"{'meas.':>6} {'fitted':>6} {'err%':>6} {'LOO':>6} {'LOO%':>6}")
     for r in rows:
         kind = r["kind"] + (f" {r['minutes']:g}m" if r["minutes"] else "")
         cap = f"{r['fps_cap']:g}" if r["fps_cap"] else "-"
         meas = f"{r['measured_fps']:.1f}" + ("+" if r["censored"] else "")
-        out.append(f"{r['line']:>4} {r['profile']:17} {r['device'][:26]:26} {kind:9} "
+        out.append(f"{r['line']:>4} {r['profile']:17} {_BASIS[r['profile_basis']]:6} "
+                   f"{r['device'][:22]:22} {kind:9} "
                    f"{r['tier'][:8]:8} {cap:>4} {meas:>6} {r['fitted_fps']:6.1f} "
                    f"{_fmt_err(r, 'fitted_error_pct'):>6} {r['loo_fps']:6.1f} "
                    f"{_fmt_err(r, 'loo_error_pct'):>6}")
     out.append(f"(+ = at the frame cap: a lower bound, held when predicted within {CENSOR_FPS:g} "
-               "FPS of it or above)")
+               "FPS of it or above; basis = the profile's rates: bench = its own benchmark results, "
+               "anch = one aggregator median, specs = specs alone, scaled = a sibling x cores)")
     err: dict[str, dict] = rep["error"]  # type: ignore[assignment]
     for label, key in (("fitted", "fitted"), ("leave-one-GPU-out", "leave_one_gpu_out")):
         e = err[key]
@@ -137,6 +175,10 @@ def text(rep: dict[str, object]) -> str:
         out.append(f"{label:18} median |error| {med} (mean {mean}, max {mx}) over "
                    f"{e['rows']} rows; censored bounds held {e['censored_bounds_held']} of "
                    f"{e['censored_rows']}")
+    basis: dict[str, dict] = err["leave_one_gpu_out_by_profile_basis"]
+    out.append("  by profile basis: " + "; ".join(
+        f"{_BASIS[b]} {e['median_abs_pct']:.1f} % over {e['rows']}" if e["rows"] else
+        f"{_BASIS[b]} - (censored only)" for b, e in basis.items()))
     out.append("")
     out.append("factors (x the base's limits; 68 % bootstrap interval; identified = binds some "
                "uncensored row and the data narrow it to under half its prior):")
@@ -161,6 +203,11 @@ def text(rep: dict[str, object]) -> str:
     share: dict[str, float] = rep["tier_share"]  # type: ignore[assignment]
     out.append("fleet on each tier (per GPU model): " + ", ".join(
         f"{k} {100 * v:.0f} %" for k, v in share.items()))
+    players: dict[str, float] = rep["tier_share_players"]  # type: ignore[assignment]
+    pw: dict[str, object] = rep["player_weights"]  # type: ignore[assignment]
+    out.append(f"  by players (fleet {pw['fleet']!r}, weights: {pw['unit']}"
+               f"{', a proxy' if pw['proxy'] else ''}): " + ", ".join(
+                   f"{k} {100 * v:.0f} %" for k, v in players.items()))
     wl: dict[str, str] = rep["workload"]  # type: ignore[assignment]
     out.append(f"workload {wl['name']!r} written to {wl['path']}")
     return "\n".join(out)
