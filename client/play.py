@@ -35,7 +35,7 @@ from client.settings_client import Settings, SettingsClient
 from simulator.governors import Prior
 from simulator.governors.stability import StabilityRule
 
-APP_VERSION = "fidelity-play 0.1"
+APP_VERSION = "fidelity-play-0.1"  # a release id as the service takes it (no spaces)
 REFRESH_HZ = 60
 ANISOTROPY = 4.0  # the renderer's default
 # Mesa llvmpipe (22.3 here) spends seconds, up to minutes, on some frames with anisotropic filtering

@@ -82,7 +82,10 @@ def _problems(r: SessionReportIn, profile_id: str, display_hz: float, served: Se
     if any(t.t_s > r.duration_s + 60.0 for t in r.thermal):
         return "thermal samples after the end of the session"
     if r.settings_version == 0:
-        want = Served(FALLBACK_TIER, FALLBACK_TARGET, "*")
+        # version 0: no settings from the server; the server's fallback, or the game's bundled
+        # offline default (client/data/default_settings.json: the lowest tier) -- never above the fallback
+        low = r.tier in ladder.names and ladder.names.index(r.tier) <= ladder.names.index(FALLBACK_TIER)
+        want = Served(r.tier if low else FALLBACK_TIER, FALLBACK_TARGET, "*")
     elif served is None:
         return f"settings_version {r.settings_version} was never served to {profile_id}"
     else:

@@ -76,14 +76,14 @@ def test_play_talk_against_a_real_server(server: Server, tmp_path: Path) -> None
     row = _stored(server, rep["session_id"])
     assert len(row) == 1
     stored = row[0]
-    assert sum(stored.histogram["counts"]) == s["frames"] == sum(rep["frame_time_histogram"]["counts"])
+    assert sum(stored.frame_counts) == s["frames"] == sum(rep["frame_time_histogram"]["counts"])
     assert stored.final_tier == rep["final_tier"] != "ultra"
     assert stored.battery_start_pct is None and stored.drain_pct_per_h is None  # no battery here
     assert abs(rep["avg_fps"] - s["frames"] / rep["duration_s"]) < 0.01
     assert 7.0 <= rep["duration_s"] <= 7.0 + longest_s + 0.01
     # the stalled tier's frames are all in the >= 100 ms buckets
     h = dict(zip(rep["frame_time_histogram"]["edges_ms"], rep["frame_time_histogram"]["counts"], strict=True))
-    assert h[100.0] + h[200.0] >= 3
+    assert h[100.0] + h[150.0] + h[250.0] + h[500.0] >= 3  # the service's fixed layout
     assert (out / "play.png").stat().st_size > 10_000
     assert json.loads((out / "play.json").read_text())["report"]["session_id"] == rep["session_id"]
 
