@@ -42,9 +42,19 @@ from pathlib import Path
 from typing import Any
 
 from raw_http import HOST, Conn, get_request
-from service_load import API_KEY, SETTINGS_PATH, LoadResult, each_backend, report_body, settings_etag
+from service_load import (
+    API_KEY,
+    SETTINGS_PATH,
+    LoadResult,
+    each_backend,
+    report_body,
+    served_settings,
+    settings_etag,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
+DASHBOARD_TOKEN = f"bench-dashboard-{uuid.uuid4().hex}"
+DASH_AUTH = {"Authorization": f"Bearer {DASHBOARD_TOKEN}"}
 FRACTIONS = (0.1, 0.25, 0.5, 0.75, 0.9, 1.0, 1.2, 1.5)
 TARGET_P99_MS = 20.0
 TARGET_RATIO = 0.70
@@ -173,9 +183,11 @@ def post_reports(port: int, reports: int) -> None:
 
     run = uuid.uuid4().hex[:10]
     accepted = 0
+    served = served_settings(port)
     with httpx.Client(base_url=f"http://{HOST}:{port}", timeout=60) as client:
         for n in range(0, reports, 100):
-            body = {"sessions": [report_body(f"lat-{run}-{i}", i) for i in range(n, min(reports, n + 100))]}
+            body = {"sessions": [report_body(f"lat-{run}-{i}", i, served)
+                                 for i in range(n, min(reports, n + 100))]}
             r = client.post("/v1/analytics/sessions", json=body, headers={"X-Api-Key": API_KEY})
             r.raise_for_status()
             accepted += int(r.json()["accepted"])
@@ -197,7 +209,9 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
     print(f"[{backend}] seeding: fidelity settings seed --minutes 5", flush=True)
     subprocess.run([FIDELITY, "settings", "seed", "--database-url", url, "--minutes", "5"], check=True,
                    stdout=subprocess.DEVNULL)
-    env = {"FIDELITY_API_KEYS": API_KEY, "FIDELITY_RECOMPUTE_INTERVAL_S": "0"}
+    # the dashboard needs a read token (issue 14): the bench reads it as an operator would
+    env = {"FIDELITY_API_KEYS": API_KEY, "FIDELITY_RECOMPUTE_INTERVAL_S": "0",
+           "FIDELITY_DASHBOARD_TOKEN": DASHBOARD_TOKEN}
     with Server(url, env, workers=args.workers, log_path=tmp / f"serve-{backend}.log") as svc:
         print(f"[{backend}] fidelity serve --workers {args.workers} on {HOST}:{svc.port}", flush=True)
         post_reports(svc.port, args.reports)
@@ -238,9 +252,11 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
         measure(hot, rates)
         # the dashboard aggregates the analytics: an operator's page, far below the game-start rates,
         # so it climbs its own ladder
-        dash = probe("/v1/dashboard")
+        dash = pool.apply(load_process, ({**common, "kind": "probe", "name": "probe /v1/dashboard",
+                                          "path": "/v1/dashboard", "headers": DASH_AUTH,
+                                          "duration_s": args.probe},))
         print(f"[{backend}] closed-loop capacity of GET /v1/dashboard: {dash.rps:,.0f} req/s", flush=True)
-        measure([("GET /v1/dashboard", "/v1/dashboard", {}, 200)], ladder(dash.rps))
+        measure([("GET /v1/dashboard", "/v1/dashboard", DASH_AUTH, 200)], ladder(dash.rps))
     return BackendCurves(backend, base.rps, base, curves)
 
 
