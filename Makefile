@@ -67,6 +67,9 @@ bench: $(STAMP)
 	$(PY) bench/service_load.py
 	$(PY) bench/service_latency.py
 	$(PY) bench/play_ladder.py
+	$(PY) bench/analytics_scale.py
+	$(PY) bench/rollouts.py
+	$(PY) bench/calibration.py
 
 clean:
 	rm -rf $(VENV) $(LOCK_TOOL) out .pytest_cache .ruff_cache
