@@ -43,6 +43,7 @@ bench: $(STAMP)
 	$(PY) bench/fleet_throughput.py
 	$(PY) bench/governors.py
 	$(PY) bench/service_load.py
+	$(PY) bench/analytics_scale.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache

@@ -200,20 +200,30 @@ async def _timed_httpx(port: int, path: str, headers: dict[str, str], expect: in
     res.seconds = duration_s
 
 
-def _report(session_id: str, i: int) -> dict[str, Any]:
+def _report(session_id: str, i: int, served: dict[str, Any]) -> dict[str, Any]:
+    """A report the server's plausibility checks accept: the settings it served (`served`, its
+    GET /v1/settings answer), a frame-time histogram in its fixed layout that agrees with avg_fps."""
+    from contracts.frame_histogram import BUCKETS, FRAME_TIME_EDGES_MS
+
+    target = int(served["target_fps"])
+    fps = round(target * (0.90 + 0.01 * (i % 10)), 2)
+    counts = [0] * BUCKETS
+    counts[max(k for k, e in enumerate(FRAME_TIME_EDGES_MS) if e <= 1000.0 / fps)] = round(fps * 900)
     return {
-        "session_id": session_id, "install_id": f"inst-{i % 997}", "gpu": "Adreno (TM) 530",
-        "device_model": "Samsung Galaxy S7 (Snapdragon 820)", "tier": "high", "settings_version": 1,
-        "duration_s": 900.0, "avg_fps": 25.0 + (i % 10), "target_fps": 30,
-        "frame_time_histogram": {"edges_ms": [0.0, 16.67, 33.33, 50.0], "counts": [0, 10, 26000, 40]},
+        "session_id": session_id, "install_id": f"inst-{i % 997}", "gpu": served["gpu"],
+        "device_model": "Samsung Galaxy S7 (Snapdragon 820)", "tier": served["tier"],
+        "settings_version": served["settings_version"], "duration_s": 900.0, "avg_fps": fps,
+        "target_fps": target,
+        "frame_time_histogram": {"edges_ms": list(FRAME_TIME_EDGES_MS), "counts": counts},
         "battery_start_pct": 90.0, "battery_end_pct": 84.0, "charging": False,
         "thermal": [{"t_s": 60.0, "headroom": 0.6, "status": 0}],
     }
 
 
-async def _ingest_raw(port: int, reports: int, batch: int, concurrency: int, res: LoadResult) -> None:
+async def _ingest_raw(port: int, reports: int, batch: int, concurrency: int, res: LoadResult,
+                      served: dict[str, Any]) -> None:
     run = uuid.uuid4().hex[:10]
-    bodies = [json.dumps({"sessions": [_report(f"b-{run}-{n}-{i}", n * batch + i)
+    bodies = [json.dumps({"sessions": [_report(f"b-{run}-{n}-{i}", n * batch + i, served)
                                        for i in range(min(batch, reports - n * batch))]}).encode()
               for n in range((reports + batch - 1) // batch)]
     raws = [_post("/v1/analytics/sessions", b, {"X-Api-Key": API_KEY}) for b in bodies]
@@ -258,7 +268,7 @@ def load_process(job: dict[str, Any]) -> LoadResult:
     res = LoadResult(job["name"])
     cpu0 = time.process_time()
     if job["kind"] == "ingest":
-        coro = _ingest_raw(job["port"], job["reports"], job["batch"], job["concurrency"], res)
+        coro = _ingest_raw(job["port"], job["reports"], job["batch"], job["concurrency"], res, job["served"])
     elif job["client"] == "httpx":
         coro = _timed_httpx(job["port"], job["path"], job["headers"], job["expect"], job["concurrency"],
                             job["warmup_s"], job["duration_s"], res)
@@ -292,6 +302,15 @@ def settings_etag(port: int) -> str:
     r = httpx.get(f"http://{HOST}:{port}{SETTINGS_PATH}", timeout=10)
     r.raise_for_status()
     return r.headers["etag"]
+
+
+def served_settings(port: int) -> dict[str, Any]:
+    """What the server serves the GPU of the ingest reports (a report must say so)."""
+    import httpx
+
+    r = httpx.get(f"http://{HOST}:{port}{SETTINGS_PATH}", timeout=10)
+    r.raise_for_status()
+    return dict(r.json())
 
 
 # -- the run -----------------------------------------------------------------------------------
@@ -328,7 +347,7 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
              "headers": {"If-None-Match": etag}, "expect": 304},
             {"kind": "ingest", "name": f"POST ingest x{args.ingest_batch}", "port": svc.port,
              "client": "raw", "reports": args.ingest_reports, "batch": args.ingest_batch,
-             "concurrency": args.ingest_concurrency},
+             "concurrency": args.ingest_concurrency, "served": served_settings(svc.port)},
         ]
         results = []
         for job in jobs:

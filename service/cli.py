@@ -1,5 +1,5 @@
-"""Subcommands of the service: serve, db upgrade, settings seed, and the end-to-end demo (the service
-on SQLite driven by the client-side fleet of `client.fleet`)."""
+"""Subcommands of the service: serve, db upgrade / maintain, analytics rebuild, settings seed, and
+the end-to-end demo (the service on SQLite driven by the client-side fleet of `client.fleet`)."""
 
 from __future__ import annotations
 
