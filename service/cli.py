@@ -22,6 +22,19 @@ from contracts.cli import UsageError, writable_dir
 LOG_LEVELS = ("critical", "error", "warning", "info", "debug", "trace")
 
 
+def fresh_demo_database(out: Path) -> tuple[Path, str]:
+    """The demo's SQLite file in `out`, emptied (with its WAL files) and migrated to head."""
+    from service.db import upgrade
+
+    out.mkdir(parents=True, exist_ok=True)
+    db = out / "demo.sqlite3"
+    for suffix in ("", "-wal", "-shm"):
+        Path(f"{db}{suffix}").unlink(missing_ok=True)
+    url = f"sqlite:///{db}"
+    upgrade(url)
+    return db, url
+
+
 def _database_url(args: argparse.Namespace) -> str:
     from service.config import ServiceSettings
 
@@ -281,19 +294,14 @@ def _run_demo(args: argparse.Namespace) -> dict[str, Any]:
     from service import store
     from service.app import create_app
     from service.config import ServiceSettings
-    from service.db import make_engine, session_factory, upgrade
+    from service.db import make_engine, session_factory
     from service.seed import simulate_seeds, write_seeds
     from service.tables import GpuSettings
     from simulator.workload import game_workload
 
     t0 = time.monotonic()
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    db = out / "demo.sqlite3"
-    for suffix in ("", "-wal", "-shm"):
-        Path(f"{db}{suffix}").unlink(missing_ok=True)
-    url = f"sqlite:///{db}"
-    upgrade(url)
+    db, url = fresh_demo_database(out)
     print(f"1. database {db} (SQLite, migrated to head)")
     seeds = simulate_seeds(minutes=20.0, seed=args.seed)
     factory = session_factory(make_engine(url))

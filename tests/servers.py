@@ -22,6 +22,11 @@ API_KEY = "test-key-0123456789"
 ADMIN_TOKEN = "test-admin-token-0123456789"
 DASHBOARD_TOKEN = "test-dashboard-token-0123456789"
 
+# the request headers of each credential, as the tests send them
+KEY = {"X-Api-Key": API_KEY}
+ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+DASH = {"Authorization": f"Bearer {DASHBOARD_TOKEN}"}
+
 
 def base_env(**extra: str) -> dict[str, str]:
     env = {

@@ -10,9 +10,9 @@ import httpx
 import pytest
 
 from .servers import (
-    ADMIN_TOKEN,
-    API_KEY,
+    ADMIN,
     DASHBOARD_TOKEN,
+    KEY,
     Server,
     base_env,
     seed_database,
@@ -20,8 +20,6 @@ from .servers import (
     set_settings,
 )
 
-ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
-KEY = {"X-Api-Key": API_KEY}
 # small enough for a test to reach a decision with a few hundred installs
 PLAN = {"horizon_installs": 20, "min_installs_per_arm": 5, "looks": [1.0]}
 INSTALLS = [f"inst-{i:04d}" for i in range(160)]

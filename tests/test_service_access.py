@@ -12,19 +12,15 @@ import httpx
 import pytest
 
 from .servers import (
-    ADMIN_TOKEN,
-    API_KEY,
-    DASHBOARD_TOKEN,
+    ADMIN,
+    DASH,
+    KEY,
     Server,
     base_env,
     served,
     session_report,
     set_settings,
 )
-
-KEY = {"X-Api-Key": API_KEY}
-ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
-DASH = {"Authorization": f"Bearer {DASHBOARD_TOKEN}"}
 
 
 def test_the_dashboard_needs_a_read_token(server: Server) -> None:

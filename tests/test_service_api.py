@@ -11,19 +11,15 @@ from sqlalchemy import create_engine, func, select, text
 from service.tables import SessionReport
 
 from .servers import (
-    ADMIN_TOKEN,
-    API_KEY,
-    DASHBOARD_TOKEN,
+    ADMIN,
+    DASH,
+    KEY,
     Server,
     base_env,
     served,
     session_report,
     set_settings,
 )
-
-KEY = {"X-Api-Key": API_KEY}
-ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
-DASH = {"Authorization": f"Bearer {DASHBOARD_TOKEN}"}
 
 
 def _count(url: str) -> int:

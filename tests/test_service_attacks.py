@@ -11,9 +11,9 @@ import httpx
 import pytest
 
 from .servers import (
-    ADMIN_TOKEN,
-    API_KEY,
+    ADMIN,
     DASHBOARD_TOKEN,
+    KEY,
     Server,
     base_env,
     served,
@@ -21,8 +21,6 @@ from .servers import (
     set_settings,
 )
 
-KEY = {"X-Api-Key": API_KEY}
-ADMIN = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
 INGEST = "/v1/analytics/sessions"
 A640 = "Adreno (TM) 640"
 

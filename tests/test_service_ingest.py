@@ -13,9 +13,8 @@ from sqlalchemy import create_engine, func, select
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS
 from service.tables import SessionReport
 
-from .servers import API_KEY, Server, base_env, histogram_for, served, session_report, set_settings
+from .servers import KEY, Server, base_env, histogram_for, served, session_report, set_settings
 
-KEY = {"X-Api-Key": API_KEY}
 INGEST = "/v1/analytics/sessions"
 
 

@@ -16,9 +16,9 @@ from contracts.on_target import ON_TARGET_SLACK, frame_on_target, session_on_tar
 from service.bins import FPS_EDGES, quantile
 
 from .servers import (
-    API_KEY,
-    DASHBOARD_TOKEN,
+    DASH,
     FIDELITY,
+    KEY,
     Server,
     base_env,
     histogram_for,
@@ -27,8 +27,6 @@ from .servers import (
     set_settings,
 )
 
-KEY = {"X-Api-Key": API_KEY}
-DASH = {"Authorization": f"Bearer {DASHBOARD_TOKEN}"}
 DERIVED = ("rollup_daily", "install_evidence", "version_evidence")
 
 

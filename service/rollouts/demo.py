@@ -79,20 +79,15 @@ def run(args: argparse.Namespace) -> int:
     from device_profiles.store import DEFAULT_ID
     from service import store
     from service.app import create_app
-    from service.cli import BackgroundServer, _free_port
+    from service.cli import BackgroundServer, _free_port, fresh_demo_database
     from service.config import ServiceSettings
-    from service.db import make_engine, session_factory, upgrade
+    from service.db import make_engine, session_factory
     from service.seed import simulate_seeds, write_seeds
     from simulator.workload import game_workload, save_workload, with_pixel_work
 
     t0 = time.monotonic()
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    db = out / "demo.sqlite3"
-    for suffix in ("", "-wal", "-shm"):
-        Path(f"{db}{suffix}").unlink(missing_ok=True)
-    url = f"sqlite:///{db}"
-    upgrade(url)
+    db, url = fresh_demo_database(out)
     print(f"1. database {db} (SQLite, migrated to head)")
     tmp = tempfile.TemporaryDirectory()
     workload = str(save_workload(with_pixel_work(game_workload(), args.pixel_work),
