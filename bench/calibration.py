@@ -13,7 +13,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from device_profiles import load_profiles
 from device_profiles.store import DEFAULT_ID
-from simulator.calibration import MIN_SAMPLES, calibrate
+from simulator.calibration import MIN_SAMPLES, TREND_PRIOR_SIGMA, calibrate
 
 TARGET_MEDIAN, TARGET_MAX = 15.0, 40.0
 
@@ -29,7 +29,8 @@ def main() -> None:
           f"({anchored} anchored profiles are not fitting points for their anchor; "
           f"{len(report.cross_checks)} cross-checks: medians of < {MIN_SAMPLES} entries or weight 0); "
           f"fit + {s['points']} leave-one-out refits in {elapsed:.1f} s")
-    print(f"source factor (aggregate median / review): {report.params.source_factor['aggregate']:.3f}")
+    print(f"source factor (aggregate median / review): {report.params.source_factor['aggregate']:.3f}; "
+          f"efficiency trend {100 * (report.params.year_trend - 1):+.1f} % per year of release")
     for key in ("source", "family", "benchmark"):
         print(f"\nper {key:9}  points  fitted median/max |err| %   leave-one-out median/max |err| %")
         for name, g in report.groups(key).items():
@@ -51,6 +52,14 @@ def main() -> None:
     print(f"{'OK  ' if not over else 'FAIL'} leave-one-out max |error| <= {TARGET_MAX:.0f} %"
           + (f" ({len(over)} points over: " + ", ".join(f"{r['device']} {r['benchmark']}" for r in over) + ")"
              if over else ""))
+
+    print("\nsensitivity to the per-year trend's prior (log-sigma; the shipped fit uses "
+          f"{TREND_PRIOR_SIGMA}):")
+    for sigma in (1e-6, 0.1, TREND_PRIOR_SIGMA, 0.5, 1.0):
+        alt = calibrate(profiles, loo=True, trend_sigma=sigma)
+        a = alt.as_dict()
+        print(f"  {sigma:8.2g}  trend {100 * (alt.params.year_trend - 1):+5.1f} %/year   leave-one-out "
+              f"median {a['median_abs_err_loo_pct']:5.1f} % / max {a['max_abs_err_loo_pct']:5.1f} %")
 
 
 if __name__ == "__main__":

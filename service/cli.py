@@ -285,6 +285,15 @@ def _run_rollouts_demo(args: argparse.Namespace) -> dict[str, Any] | None:
             "seconds": round(time.monotonic() - t0, 1)}
 
 
+def _played_release(gpu: dict[str, Any]) -> dict[str, Any]:
+    """The settings of the release the simulated installs play: the dashboard's per-GPU `tier` is
+    the every-release default, which the policy's per-release steps leave as it was."""
+    from client.fleet import APP_VERSION
+
+    return next((r for r in gpu["releases"] if r["app_version"] == APP_VERSION),
+                next(r for r in gpu["releases"] if r["app_version"] == "*"))
+
+
 def _run_demo(args: argparse.Namespace) -> dict[str, Any]:
     import httpx
 
@@ -342,11 +351,13 @@ def _run_demo(args: argparse.Namespace) -> dict[str, Any]:
     path.write_text(json.dumps(dash, indent=2))
     t = dash["totals"]
     changed = [g for g in dash["gpus"] if len(g["changes"]) > 1]
-    print(f"\n5. dashboard: {t['sessions']} sessions from {t['install_days']} installs on {t['gpus']} GPUs, "
+    print(f"\n5. dashboard: {t['sessions']} sessions ({t['install_days']} install-days) on {t['gpus']} GPUs, "
           f"{t['on_target_pct']} % on target; written to {path}")
+    played = {g["profile"]: _played_release(g) for g in changed}
     for g in changed:
-        print(f"   {g['profile']}: now {g['tier']} (v{g['settings_version']}); "
-              + "; ".join(c["reason"] for c in g["changes"][1:]))
+        rel = played[g["profile"]]
+        print(f"   {g['profile']}: now {rel['tier']} (v{rel['settings_version']}, release "
+              f"{rel['app_version']}); " + "; ".join(c["reason"] for c in g["changes"][1:]))
     print(f"done in {time.monotonic() - t0:.0f} s; server stopped")
     return {"story": "fleet", "database": str(db), "seeded": len(seeds),
             "misseeded": [{"profile": sd.profile_id, "simulated": sd.tier, "seeded": seeded[sd.profile_id]}
@@ -355,7 +366,9 @@ def _run_demo(args: argparse.Namespace) -> dict[str, Any]:
             "minutes": args.minutes, "seed": args.seed,
             "per_gpu": {gpu: [asdict(r) for r in rows] for gpu, rows in table.items()},
             "dashboard": str(path), "totals": t,
-            "changed": [{"profile": g["profile"], "tier": g["tier"], "settings_version": g["settings_version"],
+            "changed": [{"profile": g["profile"], "app_version": played[g["profile"]]["app_version"],
+                         "tier": played[g["profile"]]["tier"],
+                         "settings_version": played[g["profile"]]["settings_version"],
                          "reasons": [c["reason"] for c in g["changes"][1:]]} for g in changed],
             "seconds": round(time.monotonic() - t0, 1)}
 

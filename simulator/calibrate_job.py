@@ -76,7 +76,7 @@ def calibrate_and_write(write: bool = True, loo: bool = True) -> FitReport:
         if p.anchor is not None:
             p = anchor(p, report.params)
         cal = Calibration(
-            efficiency=round(report.params.series_efficiency(p.series), 4),
+            efficiency=round(report.params.efficiency_of(p), 4),
             arch_key=p.series,
             predicted_fps={
                 b: round(benchmark_fps(p, refs[b], report.params), 2) for b in BENCHMARKS

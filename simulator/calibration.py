@@ -8,7 +8,9 @@ device, fitted for aggregator medians of user submissions (unknown clocks and th
 shared data's README puts them at about 0.85-1.0x of review figures). Fitted by weighted least
 squares on log FPS: four global parameters (ALU, texture and bandwidth utilisation, per-draw
 overhead), the benchmark scales, the source factor, one efficiency per architecture series (its
-vendor family's times a deviation). A median
+vendor family's times a deviation) and one per-year trend shared by every series (a GPU's
+efficiency is its series' x trend^(release year - 2018): later parts of one architecture reach more
+of their peak rates). A median
 of n submissions weighs tau^2 / (tau^2 + sigma^2 / n): single submissions spread about 0.6-1.5x
 around their median (sigma), on top of the model's own error (tau). Weak log-normal priors keep
 unidentified parameters (a series with no benchmark) at their prior, so every profile with specs
@@ -30,7 +32,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from device_profiles.model import GpuProfile
-from simulator.cost_model import CostParams
+from simulator.cost_model import TREND_YEAR, CostParams
 from simulator.workload import Workload, reference_workloads
 
 BENCHMARKS = ("manhattan30", "manhattan31", "trex")
@@ -49,6 +51,10 @@ _FAMILY_PRIOR_SIGMA = 2.0  # weak: a vendor family with data is fitted by its da
 # family's level instead of 1.0; weak, because the series of one vendor differ up to 3x (tighter
 # priors made the leave-one-out error worse)
 _SERIES_PRIOR_SIGMA = 2.0
+# log-sigma of the per-year efficiency trend around none: a few per cent a year is expected, +-22 %
+# a year is one sigma. A modelling choice, with its sensitivity in bench/calibration.py: a flat
+# prior takes about 10 %/year from the data and the leave-one-out max rises by about 6 points
+TREND_PRIOR_SIGMA = 0.2
 _ENTRY_LOG_SIGMA = 0.25  # one user submission around its median (0.6-1.5x)
 _MODEL_LOG_SIGMA = 0.12  # the model's own error on a review figure
 # A median of fewer device entries is a cross-check, not a fitting point: with one or two entries
@@ -151,13 +157,14 @@ class _Design:
         self.bench = np.array([BENCHMARKS.index(pt.benchmark) for pt in points], dtype=int)
         self.source = np.array([SOURCES.index(pt.source) for pt in points], dtype=int)
         self.series = np.array([series.index(pt.profile.series) for pt in points], dtype=int)
+        self.years = np.array([pt.profile.released - TREND_YEAR for pt in points], dtype=float)
         self.log_fps = np.log([pt.fps for pt in points]) if points else np.zeros(0)
         self.sqrt_w = np.sqrt([pt.weight for pt in points]) if points else np.zeros(0)
 
     def log_pred(self, layout: _Layout, theta: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         g, scale, src, eff = layout.split(theta)
         idx = slice(None) if rows is None else rows
-        e = eff[self.series[idx]]
+        e = eff[self.series[idx]] * np.exp(theta[layout.o_t] * self.years[idx])
         alu = self.rates[idx, 0] * g[0] * e
         tex = self.rates[idx, 1] * g[1] * e
         bw = self.rates[idx, 2] * g[2]
@@ -170,9 +177,12 @@ class _Design:
 
 class _Layout:
     """theta = log of: globals, benchmark scales, the aggregate source factor, one efficiency per
-    vendor family, one deviation per series (series efficiency = family x deviation)."""
+    vendor family, one deviation per series (series efficiency = family x deviation), the per-year
+    efficiency trend."""
 
-    def __init__(self, series: list[str], family: dict[str, str]) -> None:
+    def __init__(self, series: list[str], family: dict[str, str],
+                 trend_sigma: float = TREND_PRIOR_SIGMA) -> None:
+        self.trend_sigma = trend_sigma
         self.globals = list(_GLOBAL_PRIORS)
         self.series = series
         self.families = sorted(set(family[s] for s in series))
@@ -180,14 +190,15 @@ class _Layout:
         self.n_g, self.n_b, self.n_f = len(self.globals), len(BENCHMARKS), len(self.families)
         self.o_f = self.n_g + self.n_b + 1
         self.o_s = self.o_f + self.n_f
-        self.n = self.o_s + len(series)
+        self.o_t = self.o_s + len(series)
+        self.n = self.o_t + 1
 
     def split(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         x = np.exp(theta[: self.o_f])
         g = x[: self.n_g]
         scale = x[self.n_g : self.n_g + self.n_b]
         src = np.array([1.0, x[self.n_g + self.n_b]])
-        eff = np.exp(theta[self.o_f : self.o_s][self.family_of] + theta[self.o_s :])
+        eff = np.exp(theta[self.o_f : self.o_s][self.family_of] + theta[self.o_s : self.o_t])
         return g, scale, src, eff
 
     def params(self, theta: np.ndarray) -> CostParams:
@@ -200,17 +211,19 @@ class _Layout:
             efficiency={k: float(v) for k, v in zip(self.series, eff, strict=True)},
             bench_scale={k: float(v) for k, v in zip(BENCHMARKS, scale, strict=True)},
             source_factor={k: float(v) for k, v in zip(SOURCES, src, strict=True)},
+            year_trend=float(np.exp(theta[self.o_t])),
         )
 
     def theta0(self) -> np.ndarray:
         g = [math.log(c) for c, _ in _GLOBAL_PRIORS.values()]
         return np.array(g + [0.0] * self.n_b + [math.log(_SOURCE_PRIOR[0])]
-                        + [0.0] * (self.n_f + len(self.series)))
+                        + [0.0] * (self.n_f + len(self.series)) + [0.0])
 
     def prior_sigma(self) -> np.ndarray:
         sig = [s for _, s in _GLOBAL_PRIORS.values()]
         sig += [_SCALE_PRIOR_SIGMA] * self.n_b + [_SOURCE_PRIOR[1]]
         sig += [_FAMILY_PRIOR_SIGMA] * self.n_f + [_SERIES_PRIOR_SIGMA] * len(self.series)
+        sig += [self.trend_sigma]
         return np.array(sig)
 
 
@@ -271,11 +284,13 @@ class FitReport:
         return out
 
 
-def calibrate(profiles: list[GpuProfile], loo: bool = True) -> FitReport:
-    """Fit on every published point; with `loo`, refit once per point without it."""
+def calibrate(profiles: list[GpuProfile], loo: bool = True,
+              trend_sigma: float = TREND_PRIOR_SIGMA) -> FitReport:
+    """Fit on every published point; with `loo`, refit once per point without it. `trend_sigma`
+    (the per-year trend's prior) is there for the sensitivity check; ~0 fits no trend."""
     points = dataset(profiles)
     series = sorted({p.series for p in profiles})
-    layout = _Layout(series, _families(profiles))
+    layout = _Layout(series, _families(profiles), trend_sigma)
     design = _Design(points, series)
     every = np.arange(len(points))
     theta = _solve(design, layout, every, layout.theta0())

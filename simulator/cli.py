@@ -315,6 +315,7 @@ def cmd_fleet(args: argparse.Namespace) -> int:
 # -- calibrate / predict -----------------------------------------------------------------
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from simulator.calibrate_job import calibrate_and_write
+    from simulator.cost_model import TREND_YEAR
 
     before = _snapshot() if args.write else {}
     report = calibrate_and_write(write=args.write, loo=True)
@@ -360,7 +361,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
           f"draw_us {p.draw_us:.2f}  scales " + ", ".join(
               f"{k} {v:.2f}" for k, v in sorted(p.bench_scale.items()))
           + "  source factor " + ", ".join(f"{k} {v:.3f}" for k, v in sorted(p.source_factor.items())))
-    print("series efficiency: " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(p.efficiency.items())))
+    print("series efficiency: " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(p.efficiency.items()))
+          + f"; x {p.year_trend:.3f} per year of release from {TREND_YEAR}")
     if args.write:
         from simulator.cost_model import CALIBRATION_FILE
 

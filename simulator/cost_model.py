@@ -19,6 +19,8 @@ from contracts.workload import RenderPass, TierCost, Workload
 from device_profiles.model import GpuProfile
 
 CALIBRATION_FILE = Path(__file__).with_name("data") / "calibration.toml"
+# the year the per-year efficiency trend is centred on: a GPU released then has its series' value
+TREND_YEAR = 2018
 
 
 @dataclass(frozen=True)
@@ -35,9 +37,17 @@ class CostParams:
     # review measurements (unknown clocks and thermal state); the model itself predicts review-like
     # peaks, which is what the simulator runs
     source_factor: dict[str, float] = field(default_factory=dict)
+    # efficiency gained per year of release, beyond the series' own: GPUs of one architecture series
+    # launched later reach more of their peak rates (revised cores, framebuffer compression,
+    # drivers written for them); fitted across all series
+    year_trend: float = 1.0
 
     def series_efficiency(self, series: str) -> float:
         return self.efficiency.get(series, 1.0)
+
+    def efficiency_of(self, profile: GpuProfile) -> float:
+        """The profile's ALU and texture efficiency: its series' value x the trend to its year."""
+        return self.series_efficiency(profile.series) * self.year_trend ** (profile.released - TREND_YEAR)
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -48,6 +58,7 @@ class CostParams:
             "efficiency": dict(sorted(self.efficiency.items())),
             "bench_scale": dict(sorted(self.bench_scale.items())),
             "source_factor": dict(sorted(self.source_factor.items())),
+            "year_trend": self.year_trend,
         }
 
     @classmethod
@@ -60,6 +71,7 @@ class CostParams:
             efficiency={k: float(v) for k, v in dict(data["efficiency"]).items()},  # type: ignore[call-overload]
             bench_scale={k: float(v) for k, v in dict(data["bench_scale"]).items()},  # type: ignore[call-overload]
             source_factor={k: float(v) for k, v in dict(data.get("source_factor", {})).items()},  # type: ignore[call-overload]
+            year_trend=float(data.get("year_trend", 1.0)),  # type: ignore[arg-type]
         )
 
 
@@ -110,7 +122,7 @@ def pass_times(
     params: CostParams,
     efficiency: float | None = None,
 ) -> PassTimes:
-    eff = params.series_efficiency(profile.series) if efficiency is None else efficiency
+    eff = params.efficiency_of(profile) if efficiency is None else efficiency
     alu_rate = profile.fp32_gflops.value * 1e9 * params.alu_util * eff
     tex_rate = profile.texel_rate_gtexels.value * 1e9 * params.tex_util * eff
     bw_rate = profile.bandwidth_gbs.value * 1e9 * params.bw_util

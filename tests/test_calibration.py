@@ -21,16 +21,29 @@ def report():  # type: ignore[no-untyped-def]
 
 
 def test_fit_meets_its_targets(report) -> None:  # type: ignore[no-untyped-def]
-    """Over both sources, old and new points. The median target (15 % leave-one-out) holds; the
-    max target of issue 12 (40 %) does not: four points are held out at 41-48 % (bench/calibration.py
-    names them), so this bounds the max where it stands, against regressions."""
+    """Issue 12's targets over both sources, old and new points: leave-one-out median |error| at
+    most 15 % and max at most 40 %."""
     assert len(report.rows) >= 55
     assert report.median_abs_err < 0.10
     assert report.median_abs_err_loo <= 0.15
-    assert report.max_abs_err_loo <= 0.50
+    assert report.max_abs_err_loo <= 0.40, sorted(
+        report.rows, key=lambda r: -abs(r["loo_error_pct"]))[:3]
     assert report.median_abs_err_loo >= report.median_abs_err  # held-out is never easier
-    over = [r for r in report.rows if abs(r["loo_error_pct"]) > 40]
-    assert len(over) <= 4, over
+
+
+def test_the_year_trend_is_fitted_and_bounded(report) -> None:  # type: ignore[no-untyped-def]
+    """Later parts of an architecture series reach more of their peaks: the fit finds a trend of a
+    few per cent a year (not a runaway one), and without it the held-out max is worse."""
+    from simulator.calibration import calibrate
+
+    assert 1.01 < report.params.year_trend < 1.15
+    flat = calibrate([p for p in load_profiles() if p.id != DEFAULT_ID], loo=True, trend_sigma=1e-6)
+    assert flat.params.year_trend == pytest.approx(1.0, abs=1e-3)
+    assert flat.max_abs_err_loo > report.max_abs_err_loo
+    p = next(p for p in load_profiles() if p.id == "adreno-640")
+    older = p.model_copy(update={"released": p.released - 2})
+    assert report.params.efficiency_of(p) / report.params.efficiency_of(older) == pytest.approx(
+        report.params.year_trend**2)
 
 
 def test_both_sources_are_fitted_and_reported(report) -> None:  # type: ignore[no-untyped-def]
@@ -85,6 +98,7 @@ def test_shipped_calibration_is_the_current_fit(report) -> None:  # type: ignore
     assert shipped.alu_util == pytest.approx(report.params.alu_util, rel=1e-6)
     for k, v in report.params.efficiency.items():
         assert shipped.efficiency[k] == pytest.approx(v, rel=1e-6), k
+    assert shipped.year_trend == pytest.approx(report.params.year_trend, rel=1e-6)
 
 
 def test_gpus_without_benchmarks_still_get_predictions() -> None:

@@ -193,7 +193,6 @@ KNOWN_INVERSIONS = {
     "mali-t860mp2": "546 MHz MP2 against the T830 MP1 at 1000 MHz",
     "adreno-612": "anchored on 2 entries, below the 610's single entry",
     "adreno-306": "400 MHz against the 305's 450 MHz",
-    "powervr-ge8322": "550 MHz against the GE8320's 650 MHz",
     "adreno-642l": "the 640 (a flagship) is numbered below it",
     "powervr-g6430": "the GX6250 is numbered below it",
 }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 from pathlib import Path
 
@@ -131,6 +132,13 @@ def test_demo_fleet_story_runs_end_to_end(tmp_path: Path) -> None:
     served = {cell.split()[0] for line in table.splitlines()[3:]
               for cell in line.split("|")[1:] if cell.strip()}
     assert served == {"very-low", "low", "medium", "high", "ultra"}, served
+    # the summary says what the installs' release now gets, not the every-release default (which
+    # per-release policy steps leave alone): the mis-seeded GPUs were stepped down from it
+    seeded = dict(re.findall(r"([\w-]+) \(very-low -> ([\w-]+)\)", r.stdout))
+    assert len(seeded) == 2, r.stdout
+    now = dict(re.findall(r"^   ([\w-]+): now ([\w-]+) \(v\d+, release fidelity-sim\)", r.stdout, re.M))
+    for gpu, wrong in seeded.items():
+        assert gpu in now and now[gpu] != wrong, (gpu, now)
 
 
 def test_serve_says_how_to_enable_ingest(tmp_path: Path) -> None:

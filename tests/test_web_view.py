@@ -83,6 +83,20 @@ def test_override_read_from_the_history_until_the_document_carries_it() -> None:
     assert row.badges[1].text == "high → low"
 
 
+def test_a_release_with_its_own_settings_is_shown_beside_the_default() -> None:
+    """Policy steps are per release: a row showing only the every-release tier would hide what
+    the release being played is served."""
+    rel = [{"profile": "adreno-302", "app_version": "*", "tier": "medium", "target_fps": 30,
+            "settings_version": 2, "source": "seed"},
+           {"profile": "adreno-302", "app_version": "1.3.0", "tier": "very-low", "target_fps": 30,
+            "settings_version": 4, "source": "policy"}]
+    row = view.gpu_row(_gpu("adreno-302", "medium", 0.0, 16, releases=rel))
+    assert [(b.kind, b.text) for b in row.badges] == [("release", "1.3.0: very-low")]
+    assert "settings v4" in row.badges[0].title
+    same = [rel[0], {**rel[1], "tier": "medium"}]
+    assert view.gpu_row(_gpu("adreno-302", "medium", 0.0, 16, releases=same)).badges == ()
+
+
 def test_fields_the_json_will_gain_are_rendered_when_present() -> None:
     today = datetime(2025, 3, 14).date()
     daily = [{"day": (today - timedelta(days=d)).isoformat(), "sessions": 10 + d, "on_target_pct": 90.0 - d,

@@ -198,13 +198,13 @@ def _caveated_lines() -> set[int]:
 
 def test_genshin_leave_one_gpu_out(genshin: dict) -> None:
     """The published Genshin figures (Golden Reviewer's protocol, highest settings, 60 FPS cap), 14
-    uncensored rows on 9 GPUs. Measured (README): median |error| 4.8 % fitted, 18.1 % leave-one-GPU-
+    uncensored rows on 9 GPUs. Measured (README): median |error| 6.8 % fitted, 17.7 % leave-one-GPU-
     out. The fitted bound stays 8 %. The leave-one-GPU-out bound is 25 %: three of the rows, the
     three GPUs profiled by issue 12 (Mali-G710 MC10 and Adreno 660 from their specs alone, Mali-G78
     MP14 anchored on one aggregator median), are mispredicted by 13-42 % even by a fit that sees
     them, and leaving the Adreno 740 or the A15 out leaves their pull to set the texture and DRAM
     factors (the 740 then 9-16 % short, the A15 +22 %). The median of the 14 falls between rows at
-    14 % and 22 %; 25 % says half the rows are predicted within a quarter by a fit without their GPU.
+    13 % and 22 %; 25 % says half the rows are predicted within a quarter by a fit without their GPU.
     A heavy-tailed (Cauchy) loss and a per-GPU profile-error term were tried and do not help in
     general (README). The rows the table itself puts no caveat on are held to the old 8 %. The
     Snapdragon 8 Gen 1 rows are the outliers (a throttling chip that only its own rows reveal), so

@@ -93,7 +93,7 @@ class Filters:
 
 @dataclass(frozen=True)
 class Badge:
-    kind: str  # changed | override | rollout: the CSS class
+    kind: str  # changed | override | release | rollout: the CSS class
     text: str
     title: str
 
@@ -329,6 +329,15 @@ def _badges(g: Mapping[str, Any], override: bool) -> tuple[Badge, ...]:
         c = changes[-1]
         out.append(Badge("changed", f"{c.get('from_tier') or '-'} → {c['to_tier']}",
                          f"v{c['version']} at {_when(c['at'])}: {c['reason']}"))
+    # a release with settings of its own: without an app-version filter the row shows the
+    # every-release settings, which a release's own (policy steps are per release) replace
+    for rel in g.get("releases") or []:
+        if rel.get("app_version") not in (None, "*") and (rel.get("tier"), rel.get("target_fps")) != (
+                g.get("tier"), g.get("target_fps")):
+            out.append(Badge("release", f"{rel['app_version']}: {rel.get('tier') or 'unsupported'}",
+                             f"release {rel['app_version']} is served {rel.get('tier')} at "
+                             f"{rel.get('target_fps')} FPS (settings v{rel.get('settings_version')}, "
+                             f"{rel.get('source')})"))
     for r in _rollouts(g):
         if r.get("state") in (None, "active", "running"):
             share = r.get("share_pct")
