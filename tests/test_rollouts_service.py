@@ -146,6 +146,25 @@ def test_a_harmful_canary_is_reverted_and_its_installs_are_back_on_control(srv: 
                       json={"reason": "too late"}).status_code == 409
 
 
+def test_an_arm_keeps_the_evidence_of_at_most_its_cap_of_installs(srv: Server) -> None:
+    """A popular GPU fills an arm far past the horizon between two policy runs, and each run reads
+    every install of the rollout: past the plan's cap, installs new to the arm are not recorded
+    (160 installs report here: about 70 in the control's evidence and 16 canary, 10 kept each)."""
+    set_settings(srv.database_url, "adreno-650", "high", 30)
+    ro = _start(srv, "adreno-650", "ultra", plan={"horizon_installs": 10, "min_installs_per_arm": 5,
+                                                  "looks": [1.0], "max_installs_per_arm": 10})
+    arms = _arms(srv, "adreno-650")
+    assert sum(sv["rollout"]["arm"] == "canary" for sv in arms.values()) > 10
+    _post(srv, [session_report(f"{i}-cap", sv, install_id=i) for i, sv in arms.items()])
+    r = httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
+    mine = next(x for x in r["rollouts"] if x["rollout"] == ro["id"])
+    assert mine["look"]["installs_control"] == 10 and mine["look"]["installs_canary"] == 10, mine["look"]
+    too_small = httpx.post(f"{srv.url}/v1/admin/gpus/adreno-660/rollouts", headers=ADMIN, timeout=30,
+                           json={"tier": "ultra", "reason": "x",
+                                 "plan": {"horizon_installs": 50, "max_installs_per_arm": 20}})
+    assert too_small.status_code == 422 and "max_installs_per_arm" in too_small.text
+
+
 def test_the_policy_stages_its_step_and_an_admin_promotes_it(srv: Server) -> None:
     """Control installs of adreno-630 miss: the policy's step down becomes a rollout (the settings
     in force stay); an admin promotes it by hand, to 50 % and then to everyone."""

@@ -155,7 +155,7 @@ def record_sessions(s: Session, rows: list[dict], ladder: TierLadder, cfg: Servi
         by_version[(ro.profile_id, ro.control_version)] = (ro, "control", plan)
         by_version[(ro.profile_id, ro.canary_version)] = (ro, "canary", plan)
     sessions: dict[tuple[int, str], tuple[str, list[SessionOutcome]]] = {}
-    caps: dict[int, int] = {}
+    caps: dict[int, tuple[int, int]] = {}
     for r in rows:
         hit = by_version.get((r["profile_id"], r["settings_version"]))
         if hit is None or r["duration_s"] < cfg.policy_min_session_s:
@@ -169,9 +169,9 @@ def record_sessions(s: Session, rows: list[dict], ladder: TierLadder, cfg: Servi
         o = session_outcome(r["avg_fps"], r["target_fps"], r["tier"], r.get("final_tier"), ladder.names,
                             r["frame_counts"], r.get("drain_pct_per_h"))
         sessions.setdefault((ro.id, r["install_id"]), (arm, []))[1].append(o)
-        caps[ro.id] = plan.max_sessions_per_install
-    rstore.add_sessions(s, sessions, caps)
-    return sum(len(v[1]) for v in sessions.values())
+        caps[ro.id] = (plan.max_sessions_per_install, plan.evidence_cap)
+    counted = rstore.add_sessions(s, sessions, caps)
+    return sum(len(sessions[k][1]) for k in counted)
 
 
 @dataclass

@@ -61,6 +61,10 @@ class RolloutPlan(BaseModel):
     trim: float = Field(0.2, ge=0.0, lt=0.5, description="trimmed share at each end (Yuen's test)")
     max_sessions_per_install: int = Field(
         16, ge=1, le=1000, description="sessions of one install that count (each install is one unit)")
+    max_installs_per_arm: int | None = Field(
+        None, ge=2, le=10**7,
+        description="installs whose evidence is kept per arm, first come (default 5 x horizon_installs): "
+                    "the decision needs no more than the horizon, and every policy run reads them all")
 
     @model_validator(mode="after")
     def _check(self) -> Self:
@@ -79,7 +83,17 @@ class RolloutPlan(BaseModel):
             raise ValueError("the last look must be at the horizon (1.0)")
         if self.horizon_installs < self.min_installs_per_arm:
             raise ValueError("horizon_installs must be at least min_installs_per_arm")
+        if self.max_installs_per_arm is not None and self.max_installs_per_arm < self.horizon_installs:
+            raise ValueError("max_installs_per_arm must be at least horizon_installs")
         return self
+
+    @property
+    def evidence_cap(self) -> int:
+        """Installs per arm whose sessions count: a GPU with a million players fills an arm in
+        minutes, and the evaluation reads every install of the rollout. First come is unbiased
+        between the arms (both fill from the same players over the same hours, the hash deciding
+        the arm); installs already in keep adding sessions up to max_sessions_per_install."""
+        return self.max_installs_per_arm or 5 * self.horizon_installs
 
     @property
     def canary_share(self) -> float:

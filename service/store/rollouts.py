@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from datetime import UTC, datetime
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
@@ -115,12 +115,19 @@ def arm_evidence(s: Session, rollout_id: int) -> dict[str, list[InstallEvidence]
 
 
 def add_sessions(s: Session, sessions: dict[tuple[int, str], tuple[str, list[SessionOutcome]]],
-                 max_sessions: dict[int, int]) -> None:
-    """Add sessions to installs' evidence: {(rollout, install): (arm, outcomes)}. Blank rows are
-    inserted first (ignoring those that exist), then every row is read for update and written
-    back: two workers adding to one install wait for each other instead of losing a session."""
+                 caps: dict[int, tuple[int, int]]) -> list[tuple[int, str]]:
+    """Add sessions to installs' evidence: {(rollout, install): (arm, outcomes)}; `caps` per
+    rollout: (sessions per install, installs per arm). An install not yet in an arm that has its
+    installs is left out (the count is read per batch, so concurrent batches may pass the cap by a
+    batch: a soft cap, which bounds what the policy run reads). Blank rows are inserted first
+    (ignoring those that exist), then every row is read for update and written back: two workers
+    adding to one install wait for each other instead of losing a session. Returns the keys kept."""
     if not sessions:
-        return
+        return []
+    sessions = _within_caps(s, sessions, {rid: c[1] for rid, c in caps.items()})
+    if not sessions:
+        return []
+    max_sessions = {rid: c[0] for rid, c in caps.items()}
     blank = [{"rollout_id": rid, "install_id": iid, "arm": arm, "sessions": 0, "on_target_sessions": 0,
               "slow_frames": 0, "frames": 0, "drains": [], "histogram": [0] * BUCKETS}
              for (rid, iid), (arm, _) in sessions.items()]
@@ -145,3 +152,28 @@ def add_sessions(s: Session, sessions: dict[tuple[int, str], tuple[str, list[Ses
             r.slow_frames, r.frames = ev.slow_frames, ev.frames
             r.drains, r.histogram = list(ev.drains), list(ev.histogram)
     s.flush()
+    return list(sessions)
+
+
+def _within_caps(s: Session, sessions: dict[tuple[int, str], tuple[str, list[SessionOutcome]]],
+                 cap: dict[int, int]) -> dict[tuple[int, str], tuple[str, list[SessionOutcome]]]:
+    """The batch less the installs new to an arm that is full. Both reads are bounded by the cap
+    (an arm's rows) and the batch, never by the rollout's traffic."""
+    by_rollout: dict[int, list[str]] = {}
+    for rid, iid in sessions:
+        by_rollout.setdefault(rid, []).append(iid)
+    keep = dict(sessions)
+    for rid, iids in by_rollout.items():
+        count = dict(s.execute(select(RolloutInstall.arm, func.count()).where(
+            RolloutInstall.rollout_id == rid).group_by(RolloutInstall.arm)).all())
+        known = set(s.scalars(select(RolloutInstall.install_id).where(
+            RolloutInstall.rollout_id == rid, RolloutInstall.install_id.in_(sorted(iids)))))
+        for iid in sorted(iids):
+            if iid in known:
+                continue
+            arm = sessions[(rid, iid)][0]
+            if count.get(arm, 0) >= cap[rid]:
+                del keep[(rid, iid)]
+            else:
+                count[arm] = count.get(arm, 0) + 1
+    return keep
