@@ -7,16 +7,18 @@ import difflib
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from contracts.cli import UsageError, check_output, fraction_progress
 from device_profiles import get_profile, load_profiles, match
 from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID, profiles_dir
-from simulator.calibration import FitReport
 from simulator.governors import Prior
 from simulator.run import RunConfig
 from simulator.workload import DEFAULT_GAME
+
+if TYPE_CHECKING:  # scipy's import costs half a second of every command's start
+    from simulator.calibration import FitReport
 
 BENCHMARK_NAMES = ("manhattan30", "manhattan31", "trex")
 

@@ -36,8 +36,9 @@ OVERRIDDEN = "mali-g71mp8"
 
 
 @pytest.fixture(scope="module")
-def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Server, dict]]:
-    url = f"sqlite:///{tmp_path_factory.mktemp('web') / 'pages.sqlite3'}"
+def site(database_url: str) -> Iterator[tuple[Server, dict]]:
+    """The real server on each backend (conftest's `database_url`), seeded and played."""
+    url = database_url
     seed_database(url)
     srv = Server(url, base_env(FIDELITY_DASHBOARD_TOKEN=DASH_TOKEN))
     srv.start()
@@ -72,11 +73,14 @@ def _age(url: str, profile: str, days: float) -> None:
     from sqlalchemy import update
 
     from service.db import make_engine
+    from service.store.partitions import ensure_partitions, is_partitioned
     from service.tables import RollupDaily, SessionReport
 
     then = datetime.now(UTC) - timedelta(days=days)
     engine = make_engine(url)
     with engine.begin() as conn:  # the raw reports and the daily rollups the dashboard reads
+        if is_partitioned(conn):  # PostgreSQL's daily partitions are made ahead, not behind
+            ensure_partitions(conn, then.date(), then.date())
         conn.execute(update(SessionReport).where(SessionReport.profile_id == profile).values(received_at=then))
         conn.execute(update(RollupDaily).where(RollupDaily.profile_id == profile).values(day=then.date()))
     engine.dispose()
