@@ -18,7 +18,8 @@ The clients: a per-install model *derived from* the simulator, not the full simu
   2-4 x their drain (charging misreported, fabricated) to exercise the robust test. These three are
   assumptions of this bench, not measurements;
 - arms by the stable hash's distribution (uniform position per install), the server's evidence rule
-  (canary below the share, control evidence above 1 - control_evidence_share), one policy run a day.
+  (canary below the share, control evidence above 1 - control_evidence_share), the server's cap
+  on installs per arm (`RolloutPlan.evidence_cap`, first come), one policy run a day.
 
 A/A runs are judged twice on the same seeds: as a step up (a revert is false) and as a step down
 (a promotion is false: quality given up for nothing). A too-high change is a step up; detecting it
@@ -154,6 +155,9 @@ def simulate_rollout(control: Pool, canary: Pool, n: int, direction: Direction, 
     drains = np.full((n, cap), np.nan)
     hist = np.zeros((n, BUCKETS))
     ctrl_ev = u >= 1.0 - plan.control_evidence_share
+    # the server's evidence cap per arm (plan.evidence_cap): first come, in random order within a day
+    joined = np.zeros(n, dtype=bool)
+    room = {"canary": plan.evidence_cap, "control": plan.evidence_cap}
     share = plan.canary_share
     looks: list[float] = []
     last: RolloutDecision | None = None
@@ -161,8 +165,14 @@ def simulate_rollout(control: Pool, canary: Pool, n: int, direction: Direction, 
         plays = (rng.random(n) < P_PLAY).astype(int) * (1 + (rng.random(n) < P_SECOND))
         can = u < share
         for j in (1, 2):
-            for arm_mask, pool in ((can, canary), (ctrl_ev, control)):
-                idx = np.flatnonzero((plays >= j) & arm_mask & (count < cap))
+            for arm, arm_mask, pool in (("canary", can, canary), ("control", ctrl_ev, control)):
+                want = (plays >= j) & arm_mask & (count < cap)
+                new = np.flatnonzero(want & ~joined)
+                if new.size > room[arm]:  # only then a draw: the stream is the same below the cap
+                    new = rng.permutation(new)[: room[arm]]
+                joined[new] = True
+                room[arm] -= new.size
+                idx = np.flatnonzero(want & joined)
                 if idx.size == 0:
                     continue
                 pick = rng.integers(sessions, size=idx.size)

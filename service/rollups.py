@@ -104,10 +104,6 @@ _S = {c: i for i, c in enumerate(DAILY_COLUMNS)}
 _FT0, _FPS0, _DR0 = _S[FRAME_COLUMNS[0]], _S[FPS_COLUMNS[0]], _S[DRAIN_COLUMNS[0]]
 
 
-def columns(sums: list[float]) -> dict[str, float]:
-    return dict(zip(DAILY_COLUMNS, sums, strict=True))
-
-
 def accumulate(rows: Iterable[dict], ladder: TierLadder, cfg: ServiceSettings) -> Deltas:
     d = Deltas()
     slow_at: dict[int, int] = {}  # target FPS -> first slow bucket
@@ -198,7 +194,7 @@ def vote_changes(added: dict[Key4, dict[str, float]], after: dict[Key4, dict[str
 
 
 def _daily(s: Session, d: Deltas, added: Counter[Key5]) -> None:
-    store.add_daily(s, {k: columns(v) for k, v in d.daily.items()}, added, DAILY_COLUMNS)
+    store.add_daily(s, d.daily, added, DAILY_COLUMNS)
 
 
 def record(s: Session, rows: list[dict], ladder: TierLadder, cfg: ServiceSettings) -> None:

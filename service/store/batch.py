@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import re
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from datetime import date
 from typing import Any
 
@@ -63,6 +63,25 @@ def many(s: Session, name: str, build: Builder, rows: list[dict], returning: boo
         return [tuple(r) for r in cur.fetchall()] if returning else []
 
 
+def many_columns(s: Session, name: str, build: Builder, columns: dict[str, Sequence]) -> None:
+    """`many` for rows given as columns (name -> one value per row, all of one length): the
+    rollups' daily rows have about 150 columns, and a dict per row only to be taken apart again
+    per column was a third of their ingest cost."""
+    if not columns:
+        return
+    dialect = s.get_bind().dialect
+    if dialect.name != "postgresql":
+        names = list(columns)
+        many(s, name, build, [dict(zip(names, r, strict=True)) for r in zip(*columns.values(), strict=True)])
+        return
+    stmt = _cached(_STATEMENTS, (name, dialect.name), lambda: build(pg_insert))
+    cols = tuple(columns)
+    sql = _cached(_SQL, (name, cols), lambda: _unnest(stmt, cols, dialect))
+    raw = s.connection().connection.driver_connection
+    with raw.cursor() as cur:  # type: ignore[union-attr]
+        cur.execute(sql, {c: _literal(v) for c, v in columns.items()})
+
+
 def _unnest(stmt: Any, cols: tuple[str, ...], dialect: Any) -> str:
     """The single-row form of `stmt`, its VALUES replaced by rows from arrays of each column (in
     the order the compiled INSERT lists its columns, which is the table's, not the rows')."""
@@ -99,11 +118,16 @@ def _element(v: object) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def _literal(values: list) -> str:
-    """A PostgreSQL array literal of `values`."""
-    first = values[0]
-    if isinstance(first, str) and all(isinstance(v, str) and _PLAIN.match(v) for v in values):
-        return "{" + ",".join(values) + "}"  # ids, profile ids, tiers: the common case
-    if type(first) is int and all(type(v) is int for v in values):
-        return "{" + ",".join(map(str, values)) + "}"
-    return "{" + ",".join(_element(v) for v in values) + "}"
+_NUMBERS = frozenset((int, float))  # by type(), so never bool
+
+
+def _literal(values: Sequence) -> str:
+    """A PostgreSQL array literal of `values` (the common cases by C-level passes: a per-element
+    Python check was a fifth of the rollups' ingest cost)."""
+    types = set(map(type, values))
+    if types == {str}:
+        if all(map(_PLAIN.match, values)):
+            return "{" + ",".join(values) + "}"  # ids, profile ids, tiers
+    elif types <= _NUMBERS:
+        return "{" + ",".join(map(repr, values)) + "}"  # counts and sums (repr: what _element writes)
+    return "{" + ",".join(map(_element, values)) + "}"

@@ -13,7 +13,7 @@ from sqlalchemy import delete, func, select, tuple_
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
-from service.store.batch import many
+from service.store.batch import many, many_columns
 from service.tables import (
     EVIDENCE_KEY,
     ROLLUP_KEY,
@@ -47,18 +47,24 @@ def _adding(ins: Any, table: Any, key: Sequence[str], add: Sequence[str], **more
                                       set_={**{c: table.c[c] + stmt.excluded[c] for c in add}, **more})
 
 
-def add_daily(s: Session, sums: dict[Key5, dict[str, float]], installs_added: Counter[Key5],
+def add_daily(s: Session, sums: dict[Key5, Sequence[float]], installs_added: Counter[Key5],
               columns: Sequence[str]) -> None:
-    """Add to the daily rows; only the columns some row adds to are named (the rest stay)."""
+    """Add to the daily rows: `sums` holds each row's values in the order of `columns`. Only the
+    columns some row adds to are named (the rest stay). Built by column, not by row."""
     if not sums:
         return
     t = RollupDaily.__table__
-    rows = [{**dict(zip(ROLLUP_KEY, k, strict=True)), **v, "installs": installs_added.get(k, 0)}
-            for k, v in sorted(sums.items())]
-    used = [c for c in (*columns, "installs") if any(r[c] for r in rows)]
-    rows = [{c: r[c] for c in (*ROLLUP_KEY, *used)} for r in rows]
-    for part in _chunks(rows):
-        many(s, f"daily:{','.join(used)}", lambda ins: _adding(ins, t, ROLLUP_KEY, used), list(part))
+    keys = sorted(sums)
+    for part in _chunks(keys):
+        values = list(zip(*(sums[k] for k in part), strict=True))
+        named = dict(zip(ROLLUP_KEY, zip(*part, strict=True), strict=True))
+        for c, v in zip((*columns, "installs"), (*values, tuple(installs_added.get(k, 0) for k in part)),
+                        strict=True):
+            if any(v):
+                named[c] = v
+        used = [c for c in named if c not in ROLLUP_KEY]
+        many_columns(s, f"daily:{','.join(used)}", lambda ins, used=used: _adding(ins, t, ROLLUP_KEY, used),
+                     named)
 
 
 def _installs_stmt(ins: Any) -> Any:
