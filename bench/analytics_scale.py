@@ -26,20 +26,20 @@ import json
 import os
 import random
 import signal
-import socket
 import statistics
 import subprocess
 import sys
 import threading
 import time
-import uuid
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-FIDELITY = str(Path(sys.executable).with_name("fidelity"))
-PG_ADMIN = os.environ.get("FIDELITY_TEST_PG", "host=127.0.0.1 port=5432 user=postgres dbname=postgres")
+sys.path.insert(0, str(ROOT))
+
+from service.testing import FIDELITY, Server, create_pg_database, drop_pg_database  # noqa: E402
+
 API_KEY, ADMIN = "bench-key-0123456789", "bench-admin-0123456789"
 DAYS, GPUS, RELEASES = 30, 100, ("1.0.0", "1.1.0")
 
@@ -49,21 +49,11 @@ TARGET_DASH_P95_MS, TARGET_RECOMPUTE_S, TARGET_GROWTH, TARGET_INGEST_RATIO = 100
 # -- the database --------------------------------------------------------------------------------
 
 def create_database() -> tuple[str, str]:
-    import psycopg
-
-    name = f"fidelity_bench_{uuid.uuid4().hex[:10]}"
-    with psycopg.connect(PG_ADMIN, autocommit=True, connect_timeout=5) as c:
-        c.execute(f'CREATE DATABASE "{name}"')
-    p = dict(kv.split("=", 1) for kv in PG_ADMIN.split())
-    host = f"{p.get('host', '127.0.0.1')}:{p.get('port', '5432')}"
-    return name, f"postgresql+psycopg://{p.get('user', 'postgres')}@{host}/{name}"
+    return create_pg_database("fidelity_bench")
 
 
 def drop_database(name: str) -> None:
-    import psycopg
-
-    with psycopg.connect(PG_ADMIN, autocommit=True, connect_timeout=5) as c:
-        c.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+    drop_pg_database(name)
 
 
 @dataclass(frozen=True)
@@ -182,37 +172,25 @@ def rebuild(url: str) -> float:
 
 # -- the server ----------------------------------------------------------------------------------
 
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+class Serve(Server):
+    """`fidelity serve --workers 2` on the bench database (service.testing's server, so what the
+    bench measures is the server the tests start), with the resident memory of its processes."""
 
-
-class Serve:
     def __init__(self, url: str, log: Path, **env: str) -> None:
-        import httpx
+        super().__init__(url, {"FIDELITY_API_KEYS": API_KEY, "FIDELITY_ADMIN_TOKEN": ADMIN,
+                               "FIDELITY_RECOMPUTE_INTERVAL_S": "0", "FIDELITY_MAINTENANCE_INTERVAL_S": "0",
+                               "FIDELITY_POLICY_COOLDOWN_S": "0",
+                               "FIDELITY_RAW_RETENTION_DAYS": str(DAYS + 5), **env},
+                         workers=2, log_path=log)
+        self.start()
 
-        self.port = _port()
-        self.base = f"http://127.0.0.1:{self.port}"
-        full = {**os.environ, "FIDELITY_DATABASE_URL": url, "FIDELITY_API_KEYS": API_KEY,
-                "FIDELITY_ADMIN_TOKEN": ADMIN, "FIDELITY_RECOMPUTE_INTERVAL_S": "0",
-                "FIDELITY_MAINTENANCE_INTERVAL_S": "0", "FIDELITY_POLICY_COOLDOWN_S": "0",
-                "FIDELITY_RAW_RETENTION_DAYS": str(DAYS + 5), **env}
-        self.proc = subprocess.Popen([FIDELITY, "serve", "--port", str(self.port), "--workers", "2",
-                                      "--log-level", "warning"], env=full, stdout=subprocess.DEVNULL,
-                                     stderr=log.open("ab"), start_new_session=True)
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{self.base}/readyz", timeout=2).status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            time.sleep(0.2)
-        raise RuntimeError(f"server did not start; see {log}")
+    @property
+    def base(self) -> str:
+        return self.url
 
     def rss_mb(self) -> float:
         """Largest resident set of the server's processes (the supervisor and its workers)."""
+        assert self.proc is not None
         best = 0.0
         for pid in os.listdir("/proc"):
             if not pid.isdigit():
@@ -227,14 +205,6 @@ class Serve:
             except (OSError, IndexError, ValueError):
                 continue
         return best
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGTERM)
-            try:
-                self.proc.wait(30)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
 
 
 @dataclass
@@ -429,5 +399,4 @@ def report(small: Figures, big: Figures, on: float, off: float, args: argparse.N
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(ROOT))
     sys.exit(main())
