@@ -8,6 +8,7 @@ shows the analytics must render its output rather than aggregate again.
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from dataclasses import dataclass
 from datetime import UTC, date, datetime, timedelta
@@ -104,11 +105,22 @@ def _stats(v: np.ndarray) -> dict:
     )
 
 
-def _day(day: date, t: np.ndarray) -> DayPoint:
-    s = t[0]
-    return DayPoint(day=day, sessions=int(s), installs=int(t[1]), on_target_pct=_pct(t[2], s),
-                    fps_mean=_r(t[3] / s) if s else None, drain_mean=_r(t[4] / t[5]) if t[5] else None,
-                    slow_frame_pct=_pct(t[7], t[6]))
+def _rounded(x: np.ndarray) -> list[float | None]:
+    """`_r` of every element (Python's round on each double, as `_r` gives)."""
+    return [round(v, 2) if math.isfinite(v) else None for v in x.tolist()]
+
+
+def _days(days: list[date], t: np.ndarray) -> list[DayPoint]:
+    """One point per row of `t` (the `TREND` sums of a day), computed for all rows at once: the
+    trend is the dashboard's largest part (a point per GPU and day). A zero denominator gives a
+    non-finite quotient, hence None, as `_pct` and `_r` give."""
+    s, installs, on, fps, drain, drain_n, frames, slow = t.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cols = (_rounded(100.0 * on / s), _rounded(fps / s), _rounded(drain / drain_n),
+                _rounded(100.0 * slow / frames))
+    return [DayPoint(day=d, sessions=n, installs=i, on_target_pct=a, fps_mean=b, drain_mean=c, slow_frame_pct=e)
+            for d, n, i, a, b, c, e in zip(days, s.astype(np.int64).tolist(),
+                                           installs.astype(np.int64).tolist(), *cols, strict=True)]
 
 
 def _evidence(rel: str, version: int, e: dict[str, int]) -> EvidenceOut:
@@ -121,8 +133,10 @@ def _evidence(rel: str, version: int, e: dict[str, int]) -> EvidenceOut:
 def build(s: Session, q: Query | None = None) -> DashboardOut:
     q = q or Query.make()
     until = q.until or datetime.now(UTC).date()
-    tiers_rows = store.daily_sums(s, ("profile_id", "tier"), SUMS, q.since, until, q.app_version, q.profile)
-    day_rows = store.daily_sums(s, ("profile_id", "day"), TREND, q.since, until, q.app_version, q.profile)
+    tier_keys, tier_sums = store.daily_sums(s, ("profile_id", "tier"), SUMS, q.since, until, q.app_version,
+                                            q.profile)
+    day_keys, day_sums = store.daily_sums(s, ("profile_id", "day"), TREND, q.since, until, q.app_version,
+                                          q.profile)
     rows = store.all_rows(s)
     evidence = store.version_evidence(s, {c.version for c in rows.values()})
     history: dict[str, list[ChangeOut]] = defaultdict(list)
@@ -133,11 +147,11 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
                                                    target_fps=c.target_fps, reason=c.reason, at=c.at))
 
     per_tier: dict[str, dict[str, np.ndarray]] = defaultdict(dict)
-    for pid, tier, *vals in tiers_rows:
-        per_tier[pid][tier] = np.array([x or 0 for x in vals], dtype=np.float64)
-    per_day: dict[str, dict[date, np.ndarray]] = defaultdict(dict)
-    for pid, day, *vals in day_rows:
-        per_day[pid][day] = np.array([x or 0 for x in vals], dtype=np.float64)
+    for (pid, tier), v in zip(tier_keys, tier_sums, strict=True):
+        per_tier[pid][tier] = v
+    per_day: dict[str, list[DayPoint]] = defaultdict(list)  # in key order: each GPU's days in order
+    for (pid, _), point in zip(day_keys, _days([d for _, d in day_keys], day_sums), strict=True):
+        per_day[pid].append(point)
 
     # staged rollouts: running and recent ones with their evidence; their ramps, reverts and aborts
     # join the change history (starts and promotions are settings versions, already in it)
@@ -180,7 +194,7 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
                                          source=c.source, override=c.override) for c in releases.get(pid, [])],
             evidence=in_force.get(pid, []),
             tiers=[TierStats(tier=t, **st) for t, st in tier_stats.items()],
-            trend=[_day(d, t) for d, t in sorted(per_day.get(pid, {}).items())],
+            trend=per_day.get(pid, []),
             changes=history.get(pid, []),
             rollouts=rollouts.get(pid, []),
             **total,
@@ -189,10 +203,11 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
     for tiers in per_tier.values():
         for t, v in tiers.items():
             fleet_tiers[t] = fleet_tiers[t] + v
-    fleet_days: dict[date, np.ndarray] = defaultdict(lambda: np.zeros(len(TREND)))
-    for days in per_day.values():
-        for d, t in days.items():
-            fleet_days[d] = fleet_days[d] + t
+    # the fleet's days: every GPU's rows of a day added, in key order (as the rows came)
+    ordinals, at = np.unique(np.array([d.toordinal() for _, d in day_keys], dtype=np.int64),
+                             return_inverse=True)
+    fleet_days = np.zeros((len(ordinals), len(TREND)))
+    np.add.at(fleet_days, at, day_sums)
     total = sum(fleet_tiers.values(), zero)
     totals = Totals(sessions=int(total[_I["sessions"]]), install_days=int(total[_I["installs"]]),
                     gpus=len(per_tier), hours=round(float(total[_I["duration_s"]]) / 3600.0, 2),
@@ -200,6 +215,6 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
                     slow_frame_pct=_pct(total[_I["slow_frames"]], total[_I["frames"]]))
     return DashboardOut(
         since=q.since, until=until, app_version=q.app_version, frame_time_edges_ms=list(FRAME_TIME_EDGES_MS),
-        totals=totals, days=[_day(d, t) for d, t in sorted(fleet_days.items())],
+        totals=totals, days=_days([date.fromordinal(o) for o in ordinals.tolist()], fleet_days),
         gpus=gpus, tiers=[TierDashboard(tier=t, **_stats(v)) for t, v in sorted(fleet_tiers.items())],
     )

@@ -7,9 +7,11 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from datetime import date
+from functools import lru_cache
 from typing import Any
 
-from sqlalchemy import delete, func, select, tuple_
+import numpy as np
+from sqlalchemy import Float, Select, bindparam, cast, delete, func, literal_column, select, tuple_
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
@@ -30,6 +32,7 @@ INSTALL_SUMS = ("sessions", "counted", "missed", "long", "room", "drain_sum", "d
 VOTES = ("installs", "missed", "long_installs", "room", "drain_installs", "drain_over", "drain_high",
          "sessions", "long_sessions")
 _CHUNK = 5000
+_ZERO = literal_column("0")  # in the SQL text, not one more bound parameter per column
 
 
 def _chunks(xs: Sequence, n: int = _CHUNK) -> Iterable[Sequence]:
@@ -147,20 +150,38 @@ def version_evidence(s: Session, versions: Iterable[int]) -> dict[Key3, dict[str
     return out
 
 
+@lru_cache(maxsize=32)
+def _sums_statement(group: tuple[str, ...], columns: tuple[str, ...], since: bool, until: bool,
+                    app_version: bool, profile_id: bool) -> Select:
+    # built once per shape (the dashboard's has 100+ SUMs: building it was a tenth of the endpoint's
+    # time); the filters' values are bound parameters
+    t = RollupDaily.__table__
+    keys = [t.c[g] for g in group]
+    # SUM of a BIGINT is NUMERIC in PostgreSQL, which the driver turns into a Decimal per value:
+    # the sums come back as doubles, which is what the dashboard computes in anyway
+    q = select(*keys, *(cast(func.coalesce(func.sum(t.c[c]), _ZERO), Float) for c in columns))
+    if since:
+        q = q.where(t.c.day >= bindparam("since"))
+    if until:
+        q = q.where(t.c.day <= bindparam("until"))
+    if app_version:
+        q = q.where(t.c.app_version == bindparam("app_version"))
+    if profile_id:
+        q = q.where(t.c.profile_id == bindparam("profile_id"))
+    return q.group_by(*keys).order_by(*keys)
+
+
 def daily_sums(s: Session, group: Sequence[str], columns: Sequence[str], since: date | None,
                until: date | None = None, app_version: str | None = None,
-               profile_id: str | None = None) -> list[tuple]:
+               profile_id: str | None = None) -> tuple[list[tuple], np.ndarray]:
     """SUM of `columns` over the daily rollups, grouped by `group` (names of key columns), in a
-    day range and optionally one release or one GPU: the dashboard's reads."""
-    t = RollupDaily.__table__
-    q = select(*(t.c[g] for g in group), *(func.sum(t.c[c]) for c in columns))
-    if since is not None:
-        q = q.where(t.c.day >= since)
-    if until is not None:
-        q = q.where(t.c.day <= until)
-    if app_version is not None:
-        q = q.where(t.c.app_version == app_version)
-    if profile_id is not None:
-        q = q.where(t.c.profile_id == profile_id)
-    q = q.group_by(*(t.c[g] for g in group)).order_by(*(t.c[g] for g in group))
-    return [tuple(r) for r in s.execute(q)]
+    day range and optionally one release or one GPU: the dashboard's reads. The group keys, in key
+    order, and the sums as one float64 matrix (a row per key, a column per name of `columns`)."""
+    params = {k: v for k, v in (("since", since), ("until", until), ("app_version", app_version),
+                                ("profile_id", profile_id)) if v is not None}
+    q = _sums_statement(tuple(group), tuple(columns), since is not None, until is not None,
+                        app_version is not None, profile_id is not None)
+    rows = s.execute(q, params).all()
+    n = len(group)
+    sums = np.array([r[n:] for r in rows], dtype=np.float64).reshape(len(rows), len(columns))
+    return [tuple(r[:n]) for r in rows], sums
