@@ -369,7 +369,10 @@ def test_auth_over_http(site: tuple[Server, dict]) -> None:
         assert c.get("/dashboard").status_code == 200  # the client kept the cookie
         value = c.cookies["fidelity_dashboard"]
         c.cookies.clear()
-        c.cookies.set("fidelity_dashboard", value[:-2] + "00", path="/dashboard")
+        # the signature's last hex digit, always changed ("...00" was the real signature
+        # once in 256 runs)
+        forged = value[:-1] + ("0" if value[-1] != "0" else "1")
+        c.cookies.set("fidelity_dashboard", forged, path="/dashboard")
         assert c.get("/dashboard").status_code == 303  # a forged cookie: the login form again
         c.cookies.clear()
         assert c.post("/dashboard/login", data={"token": "wrong"}).status_code == 401
