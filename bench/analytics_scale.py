@@ -48,14 +48,6 @@ TARGET_DASH_P95_MS, TARGET_RECOMPUTE_S, TARGET_GROWTH, TARGET_INGEST_RATIO = 100
 
 # -- the database --------------------------------------------------------------------------------
 
-def create_database() -> tuple[str, str]:
-    return create_pg_database("fidelity_bench")
-
-
-def drop_database(name: str) -> None:
-    drop_pg_database(name)
-
-
 @dataclass(frozen=True)
 class Gpu:
     profile: str
@@ -184,10 +176,6 @@ class Serve(Server):
                          workers=2, log_path=log)
         self.start()
 
-    @property
-    def base(self) -> str:
-        return self.url
-
     def rss_mb(self) -> float:
         """Largest resident set of the server's processes (the supervisor and its workers)."""
         assert self.proc is not None
@@ -223,7 +211,7 @@ def measure(srv: Serve, calls: int) -> tuple[float, float, int, float]:
     import httpx
 
     auth = {"Authorization": f"Bearer {ADMIN}"}
-    with httpx.Client(base_url=srv.base, timeout=120, headers=auth) as c:
+    with httpx.Client(base_url=srv.url, timeout=120, headers=auth) as c:
         c.get("/v1/dashboard").raise_for_status()  # warm: caches, connections
         times, size = [], 0
         for _ in range(calls):
@@ -249,7 +237,7 @@ def ingest_rate(srv: Serve, gpus: list[Gpu], n: int, tag: str, threads: int = 4,
     from contracts.frame_histogram import BUCKETS, FRAME_TIME_EDGES_MS
 
     real = [g for g in gpus if not g.profile.startswith("bench-gpu-")]
-    with httpx.Client(base_url=srv.base, timeout=60) as c:
+    with httpx.Client(base_url=srv.url, timeout=60) as c:
         served = {g.profile: c.get("/v1/settings", params={"gpu": g.gpu, "app_version": RELEASES[0]}).json()
                   for g in real}
     reports = []
@@ -273,7 +261,7 @@ def ingest_rate(srv: Serve, gpus: list[Gpu], n: int, tag: str, threads: int = 4,
     errors: list[str] = []
 
     def worker() -> None:
-        with httpx.Client(base_url=srv.base, timeout=120,
+        with httpx.Client(base_url=srv.url, timeout=120,
                           headers={"X-Api-Key": API_KEY, "Content-Type": "application/json"}) as c:
             while True:
                 with lock:
@@ -327,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
     if not 0 < args.small < args.reports:
         p.error("need 0 < --small < --reports")
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
-    name, url = create_database()
+    name, url = create_pg_database("fidelity_bench")
     log = Path(f"/tmp/{name}.log")
     print(f"database {name}; server log {log}", flush=True)
     try:
@@ -356,7 +344,7 @@ def main(argv: list[str] | None = None) -> int:
             without.stop()
         on, off = statistics.median(ons), statistics.median(offs)
     finally:
-        drop_database(name)
+        drop_pg_database(name)
         print(f"dropped database {name}", flush=True)
     return report(small, big, on, off, args)
 

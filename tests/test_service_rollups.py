@@ -71,6 +71,31 @@ def test_quantiles_interpolate_inside_a_bin() -> None:
     assert quantile(FPS_EDGES, [0] * len(FPS_EDGES), 0.5) is None
 
 
+
+def test_trend_points_follow_the_scalar_rules_row_by_row() -> None:
+    # the trend is computed for every GPU x day row at once; each point must be what `_pct` and
+    # `_r` give for its own row, a zero denominator (no sessions, no drain-counted session, no
+    # frames) None rather than inf or nan
+    import numpy as np
+
+    from service.dashboard import TREND, _days, _pct, _r
+
+    assert TREND == ("sessions", "installs", "on_target", "fps_sum", "drain_sum", "drain_n", "frames",
+                     "slow_frames")
+    rows = np.array([[3, 2, 2, 89.996, 61.0, 3, 5400, 7],
+                     [1, 1, 1, 30.0, 0.0, 0, 1800, 0],   # no session long enough for a drain figure
+                     [0, 0, 0, 0.0, 0.0, 0, 0, 0],      # an empty day
+                     [7, 4, 1, 200.123, 10.0, 6, 9000, 9000]], dtype=np.float64)
+    days = [datetime(2026, 1, d + 1, tzinfo=UTC).date() for d in range(len(rows))]
+    for p, d, (n, inst, on, fps, drain, dn, frames, slow) in zip(_days(days, rows), days, rows, strict=True):
+        assert (p.day, p.sessions, p.installs) == (d, int(n), int(inst))
+        assert p.on_target_pct == _pct(on, n)
+        assert p.fps_mean == (_r(fps / n) if n else None)
+        assert p.drain_mean == (_r(drain / dn) if dn else None)
+        assert p.slow_frame_pct == _pct(slow, frames)
+    assert _days([], np.zeros((0, len(TREND)))) == []
+    assert [p.drain_mean for p in _days(days, rows)] == [20.33, None, None, 1.67]
+
 # -- rollups at ingest == rebuilt from raw rows -------------------------------------------------
 
 def _snapshot(url: str) -> dict[str, list[tuple]]:

@@ -153,8 +153,8 @@ def version_evidence(s: Session, versions: Iterable[int]) -> dict[Key3, dict[str
 @lru_cache(maxsize=32)
 def _sums_statement(group: tuple[str, ...], columns: tuple[str, ...], since: bool, until: bool,
                     app_version: bool, profile_id: bool) -> Select:
-    # built once per shape (the dashboard's has 100+ SUMs: building it was a tenth of the endpoint's
-    # time); the filters' values are bound parameters
+    # built once per shape (the dashboard's has 100+ SUMs: building it took about 4 ms of a 70 ms
+    # request); the filters' values are bound parameters
     t = RollupDaily.__table__
     keys = [t.c[g] for g in group]
     # SUM of a BIGINT is NUMERIC in PostgreSQL, which the driver turns into a Decimal per value:
