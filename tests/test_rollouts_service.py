@@ -165,6 +165,29 @@ def test_an_arm_keeps_the_evidence_of_at_most_its_cap_of_installs(srv: Server) -
     assert too_small.status_code == 422 and "max_installs_per_arm" in too_small.text
 
 
+def test_one_batch_feeds_the_rollouts_of_several_gpus_each_within_its_own_cap(srv: Server) -> None:
+    """A batch holds many GPUs, hence many rollouts: ingest counts and caps the arms of all of
+    them at once (one statement per step), so each rollout must still get its own installs, each
+    arm capped on its own (here 6 per arm for one rollout, 10 for the other), and a retry of the
+    batch adds nothing."""
+    plans = {"adreno-618": 6, "adreno-620": 10}
+    ros, arms = {}, {}
+    for gpu, cap in plans.items():
+        set_settings(srv.database_url, gpu, "high", 30)
+        ros[gpu] = _start(srv, gpu, "ultra", plan={"horizon_installs": cap, "min_installs_per_arm": 5,
+                                                   "looks": [1.0], "max_installs_per_arm": cap})
+        arms[gpu] = _arms(srv, gpu)
+        assert sum(sv["rollout"]["arm"] == "canary" for sv in arms[gpu].values()) > cap
+    batch = [session_report(f"{gpu}-{i}-multi", sv, install_id=i)
+             for i in INSTALLS for gpu, sv in ((g, arms[g][i]) for g in plans)]  # the GPUs interleaved
+    _post(srv, batch)
+    _post(srv, batch)  # duplicates: nothing more
+    r = httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
+    for gpu, cap in plans.items():
+        look = next(x for x in r["rollouts"] if x["rollout"] == ros[gpu]["id"])["look"]
+        assert look["installs_control"] == cap and look["installs_canary"] == cap, (gpu, look)
+
+
 def test_the_policy_stages_its_step_and_an_admin_promotes_it(srv: Server) -> None:
     """Control installs of adreno-630 miss: the policy's step down becomes a rollout (the settings
     in force stay); an admin promotes it by hand, to 50 % and then to everyone."""

@@ -74,9 +74,11 @@ def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
     try:
         with state.factory() as s, s.begin():  # committed before the 2xx goes out
             stored, dups = store.insert(s, rows)
+            lifecycle.record_sessions(s, stored, state.ladder, cfg)  # evidence of running rollouts
+            # last: the rollups' rows every batch adds to (a GPU's day, its votes) stay locked
+            # from their upsert to the commit, which must follow at once
             if cfg.rollups_at_ingest:
                 rollups.record(s, stored, state.ladder, cfg)
-            lifecycle.record_sessions(s, stored, state.ladder, cfg)  # evidence of running rollouts
     except store.Conflict as exc:
         return JSONResponse({"detail": "a different report is already stored under these session ids "
                                        "of this install; nothing was stored",

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from datetime import UTC, datetime
 
-from sqlalchemy import func, select
+from sqlalchemy import func, select, tuple_
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
@@ -121,59 +121,70 @@ def add_sessions(s: Session, sessions: dict[tuple[int, str], tuple[str, list[Ses
     installs is left out (the count is read per batch, so concurrent batches may pass the cap by a
     batch: a soft cap, which bounds what the policy run reads). Blank rows are inserted first
     (ignoring those that exist), then every row is read for update and written back: two workers
-    adding to one install wait for each other instead of losing a session. Returns the keys kept."""
+    adding to one install wait for each other instead of losing a session. A batch touches many
+    rollouts (one per GPU it holds): each step is one statement for all of them, in (rollout,
+    install) order, so that concurrent batches lock rows in the same order. Returns the keys kept."""
     if not sessions:
         return []
     sessions = _within_caps(s, sessions, {rid: c[1] for rid, c in caps.items()})
     if not sessions:
         return []
     max_sessions = {rid: c[0] for rid, c in caps.items()}
-    blank = [{"rollout_id": rid, "install_id": iid, "arm": arm, "sessions": 0, "on_target_sessions": 0,
-              "slow_frames": 0, "frames": 0, "drains": [], "histogram": [0] * BUCKETS}
-             for (rid, iid), (arm, _) in sessions.items()]
+    keys = sorted(sessions)
+    blank = [{"rollout_id": rid, "install_id": iid, "arm": sessions[(rid, iid)][0], "sessions": 0,
+              "on_target_sessions": 0, "slow_frames": 0, "frames": 0, "drains": [], "histogram": [0] * BUCKETS}
+             for rid, iid in keys]
     s.execute(_dialect_insert(s)(RolloutInstall).on_conflict_do_nothing(
         index_elements=["rollout_id", "install_id"]), blank)
-    by_rollout: dict[int, list[str]] = {}
-    for rid, iid in sessions:
-        by_rollout.setdefault(rid, []).append(iid)
-    for rid, iids in by_rollout.items():
-        rows = s.scalars(select(RolloutInstall).where(
-            RolloutInstall.rollout_id == rid, RolloutInstall.install_id.in_(sorted(iids)))
-            .with_for_update())
+    for part in _chunks(keys):
+        rows = s.scalars(select(RolloutInstall).where(_PAIR.in_(part))
+                         .order_by(RolloutInstall.rollout_id, RolloutInstall.install_id).with_for_update())
         for r in rows:
-            arm, outcomes = sessions[(rid, r.install_id)]
+            arm, outcomes = sessions[(r.rollout_id, r.install_id)]
             if r.arm != arm:
                 continue  # an install's arm is fixed for the rollout; a report saying otherwise is ignored
             ev = InstallEvidence(r.sessions, r.on_target_sessions, int(r.slow_frames), int(r.frames),
                                  tuple(r.drains), tuple(r.histogram))
             for o in outcomes:
-                ev = ev.add(o, max_sessions[rid])
+                ev = ev.add(o, max_sessions[r.rollout_id])
             r.sessions, r.on_target_sessions = ev.sessions, ev.on_target_sessions
             r.slow_frames, r.frames = ev.slow_frames, ev.frames
             r.drains, r.histogram = list(ev.drains), list(ev.histogram)
     s.flush()
-    return list(sessions)
+    return keys
+
+
+_PAIR = tuple_(RolloutInstall.rollout_id, RolloutInstall.install_id)
+
+
+def _chunks(xs: list, n: int = 500) -> Iterable[list]:
+    for i in range(0, len(xs), n):
+        yield xs[i : i + n]
 
 
 def _within_caps(s: Session, sessions: dict[tuple[int, str], tuple[str, list[SessionOutcome]]],
                  cap: dict[int, int]) -> dict[tuple[int, str], tuple[str, list[SessionOutcome]]]:
-    """The batch less the installs new to an arm that is full. Both reads are bounded by the cap
-    (an arm's rows) and the batch, never by the rollout's traffic."""
-    by_rollout: dict[int, list[str]] = {}
-    for rid, iid in sessions:
-        by_rollout.setdefault(rid, []).append(iid)
+    """The batch less the installs new to an arm that is full. Both reads (one statement each, for
+    every rollout of the batch) are bounded by the caps (an arm's rows) and the batch, never by
+    the rollouts' traffic."""
+    keys = sorted(sessions)
+    rids = sorted({rid for rid, _ in keys})
+    count: dict[tuple[int, str], int] = {
+        (rid, arm): n for rid, arm, n in s.execute(
+            select(RolloutInstall.rollout_id, RolloutInstall.arm, func.count())
+            .where(RolloutInstall.rollout_id.in_(rids))
+            .group_by(RolloutInstall.rollout_id, RolloutInstall.arm)).all()}
+    known: set[tuple[int, str]] = set()
+    for part in _chunks(keys):
+        known.update((rid, iid) for rid, iid in s.execute(
+            select(RolloutInstall.rollout_id, RolloutInstall.install_id).where(_PAIR.in_(part))).all())
     keep = dict(sessions)
-    for rid, iids in by_rollout.items():
-        count = dict(s.execute(select(RolloutInstall.arm, func.count()).where(
-            RolloutInstall.rollout_id == rid).group_by(RolloutInstall.arm)).all())
-        known = set(s.scalars(select(RolloutInstall.install_id).where(
-            RolloutInstall.rollout_id == rid, RolloutInstall.install_id.in_(sorted(iids)))))
-        for iid in sorted(iids):
-            if iid in known:
-                continue
-            arm = sessions[(rid, iid)][0]
-            if count.get(arm, 0) >= cap[rid]:
-                del keep[(rid, iid)]
-            else:
-                count[arm] = count.get(arm, 0) + 1
+    for rid, iid in keys:
+        if (rid, iid) in known:
+            continue
+        arm = (rid, sessions[(rid, iid)][0])
+        if count.get(arm, 0) >= cap[rid]:
+            del keep[(rid, iid)]
+        else:
+            count[arm] = count.get(arm, 0) + 1
     return keep
