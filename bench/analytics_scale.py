@@ -3,8 +3,8 @@ over 30 days, 100 GPUs and two releases, then a real `fidelity serve --workers 2
 at 100,000 reports and again at the full size (default 1,000,000; the issue's figure is
 `--reports 10000000`), in the same run:
 
-  GET /v1/dashboard p50/p95 (sequential calls, last 30 days, all GPUs)
-  POST /v1/admin/recompute  median of a few runs (the policy over every GPU and release)
+  POST /v1/admin/recompute  median of 5 runs (the policy over every GPU and release), first
+  GET /v1/dashboard p50/p95 (200 sequential calls, last 30 days, all GPUs, the rollouts it started)
   server RSS                the largest uvicorn worker after the calls
   ingest                    reports/s through HTTP with rollups at ingest vs rollups off
                             (FIDELITY_ROLLUPS_AT_INGEST=false): two servers, runs alternated,
@@ -212,6 +212,14 @@ def measure(srv: Serve, calls: int) -> tuple[float, float, int, float]:
 
     auth = {"Authorization": f"Bearer {ADMIN}"}
     with httpx.Client(base_url=srv.url, timeout=120, headers=auth) as c:
+        # the policy first: its first run at a size starts rollouts, which the dashboard shows, so
+        # that both sizes show the same kind of document (measured the other way round, the small
+        # one had none and the large one the small one's: 189 against 283 KB)
+        rec = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            c.post("/v1/admin/recompute").raise_for_status()
+            rec.append(time.perf_counter() - t0)
         c.get("/v1/dashboard").raise_for_status()  # warm: caches, connections
         times, size = [], 0
         for _ in range(calls):
@@ -220,11 +228,6 @@ def measure(srv: Serve, calls: int) -> tuple[float, float, int, float]:
             times.append(time.perf_counter() - t0)
             r.raise_for_status()
             size = len(r.content)
-        rec = []
-        for _ in range(5):
-            t0 = time.perf_counter()
-            c.post("/v1/admin/recompute").raise_for_status()
-            rec.append(time.perf_counter() - t0)
     times.sort()
     p = lambda q: 1000.0 * times[min(len(times) - 1, round(q * (len(times) - 1)))]  # noqa: E731
     return p(0.5), p(0.95), size, statistics.median(rec)
@@ -309,7 +312,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--small", type=int, default=100_000, help="the size compared against (default 100000)")
     p.add_argument("--installs", type=int, default=200_000, help="distinct installs (default 200000)")
     p.add_argument("--sample", type=int, default=4000, help="reports posted through HTTP per ingest run")
-    p.add_argument("--calls", type=int, default=40, help="dashboard calls per size")
+    p.add_argument("--calls", type=int, default=200,
+                   help="dashboard calls per size (default 200: a p95 of 40 calls is their third slowest)")
     p.add_argument("--rounds", type=int, default=3, help="alternated ingest runs with and without rollups")
     args = p.parse_args(argv)
     if not 0 < args.small < args.reports:

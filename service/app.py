@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 from collections.abc import AsyncIterator, Callable
 
@@ -45,6 +46,12 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
             await run_in_threadpool(_maintain)
         except Exception:
             log.exception("maintenance at start failed")
+        # what start-up made (modules, profiles, the ladder, tables) lives as long as the worker: out
+        # of the collector's reach, a full collection walks only what requests made. It had walked
+        # everything: a dashboard call that met one took 90-150 ms instead of 35 (p95 at 1 M
+        # reports 89 -> 38 ms in process)
+        gc.collect()
+        gc.freeze()
         tasks = []
         if cfg.recompute_interval_s > 0:
             tasks.append(asyncio.create_task(_every(cfg.recompute_interval_s, lambda: run_recompute(
