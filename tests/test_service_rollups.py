@@ -71,7 +71,6 @@ def test_quantiles_interpolate_inside_a_bin() -> None:
     assert quantile(FPS_EDGES, [0] * len(FPS_EDGES), 0.5) is None
 
 
-
 def test_trend_points_follow_the_scalar_rules_row_by_row() -> None:
     # the trend is computed for every GPU x day row at once; each point must be what `_pct` and
     # `_r` give for its own row, a zero denominator (no sessions, no drain-counted session, no
@@ -95,6 +94,7 @@ def test_trend_points_follow_the_scalar_rules_row_by_row() -> None:
         assert p.slow_frame_pct == _pct(slow, frames)
     assert _days([], np.zeros((0, len(TREND)))) == []
     assert [p.drain_mean for p in _days(days, rows)] == [20.33, None, None, 1.67]
+
 
 # -- rollups at ingest == rebuilt from raw rows -------------------------------------------------
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import re
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from datetime import date
 from typing import Any
 
@@ -42,6 +42,12 @@ def _cached(cache: OrderedDict, key: Any, make: Callable[[], Any]) -> Any:
     else:
         cache.move_to_end(key)
     return got
+
+
+def chunks(xs: Sequence, n: int) -> Iterator[Sequence]:
+    """`xs` in consecutive slices of at most `n` (statements and parameter lists stay bounded)."""
+    for i in range(0, len(xs), n):
+        yield xs[i : i + n]
 
 
 def many(s: Session, name: str, build: Builder, rows: list[dict], returning: bool = False) -> list[tuple]:

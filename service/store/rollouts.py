@@ -13,6 +13,7 @@ from sqlalchemy.orm import Session
 from contracts.frame_histogram import BUCKETS
 from service.rollouts.evidence import InstallEvidence, SessionOutcome
 from service.rollouts.tables import RUNNING, Rollout, RolloutDecisionRow, RolloutInstall
+from service.store.batch import chunks
 from service.store.settings import _next_version
 from service.tables import SettingsChange
 
@@ -136,7 +137,7 @@ def add_sessions(s: Session, sessions: dict[tuple[int, str], tuple[str, list[Ses
              for rid, iid in keys]
     s.execute(_dialect_insert(s)(RolloutInstall).on_conflict_do_nothing(
         index_elements=["rollout_id", "install_id"]), blank)
-    for part in _chunks(keys):
+    for part in chunks(keys, 500):
         rows = s.scalars(select(RolloutInstall).where(_PAIR.in_(part))
                          .order_by(RolloutInstall.rollout_id, RolloutInstall.install_id).with_for_update())
         for r in rows:
@@ -157,11 +158,6 @@ def add_sessions(s: Session, sessions: dict[tuple[int, str], tuple[str, list[Ses
 _PAIR = tuple_(RolloutInstall.rollout_id, RolloutInstall.install_id)
 
 
-def _chunks(xs: list, n: int = 500) -> Iterable[list]:
-    for i in range(0, len(xs), n):
-        yield xs[i : i + n]
-
-
 def _within_caps(s: Session, sessions: dict[tuple[int, str], tuple[str, list[SessionOutcome]]],
                  cap: dict[int, int]) -> dict[tuple[int, str], tuple[str, list[SessionOutcome]]]:
     """The batch less the installs new to an arm that is full. Both reads (one statement each, for
@@ -175,7 +171,7 @@ def _within_caps(s: Session, sessions: dict[tuple[int, str], tuple[str, list[Ses
             .where(RolloutInstall.rollout_id.in_(rids))
             .group_by(RolloutInstall.rollout_id, RolloutInstall.arm)).all()}
     known: set[tuple[int, str]] = set()
-    for part in _chunks(keys):
+    for part in chunks(keys, 500):
         known.update((rid, iid) for rid, iid in s.execute(
             select(RolloutInstall.rollout_id, RolloutInstall.install_id).where(_PAIR.in_(part))).all())
     keep = dict(sessions)

@@ -15,7 +15,7 @@ from sqlalchemy import Float, Select, bindparam, cast, delete, func, literal_col
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
-from service.store.batch import many, many_columns
+from service.store.batch import chunks, many, many_columns
 from service.tables import (
     EVIDENCE_KEY,
     ROLLUP_KEY,
@@ -33,11 +33,6 @@ VOTES = ("installs", "missed", "long_installs", "room", "drain_installs", "drain
          "sessions", "long_sessions")
 _CHUNK = 5000
 _ZERO = literal_column("0")  # in the SQL text, not one more bound parameter per column
-
-
-def _chunks(xs: Sequence, n: int = _CHUNK) -> Iterable[Sequence]:
-    for i in range(0, len(xs), n):
-        yield xs[i : i + n]
 
 
 # Every upsert runs over its rows in key order: two transactions that touch the same rows then
@@ -58,7 +53,7 @@ def add_daily(s: Session, sums: dict[Key5, Sequence[float]], installs_added: Cou
         return
     t = RollupDaily.__table__
     keys = sorted(sums)
-    for part in _chunks(keys):
+    for part in chunks(keys, _CHUNK):
         values = list(zip(*(sums[k] for k in part), strict=True))
         named = dict(zip(ROLLUP_KEY, zip(*part, strict=True), strict=True))
         for c, v in zip((*columns, "installs"), (*values, tuple(installs_added.get(k, 0) for k in part)),
@@ -94,7 +89,7 @@ def add_install_sums(s: Session, sums: dict[Key4, dict[str, float]], day: dict[K
     out: dict[Key4, dict[str, float]] = {}
     before: dict[Key4, date | None] = {}
     n, m = len(key), len(key) + len(INSTALL_SUMS)
-    for part in _chunks(rows):
+    for part in chunks(rows, _CHUNK):
         for r in many(s, "installs", _installs_stmt, list(part), returning=True):
             k = tuple(r[:n])
             out[k] = dict(zip(INSTALL_SUMS, r[n:m], strict=True))  # type: ignore[index]
@@ -108,7 +103,7 @@ def add_votes(s: Session, votes: dict[Key3, dict[str, int]]) -> None:
         return
     t = VersionEvidence.__table__
     rows = [{**dict(zip(EVIDENCE_KEY, k, strict=True)), **v} for k, v in sorted(votes.items())]
-    for part in _chunks(rows):
+    for part in chunks(rows, _CHUNK):
         many(s, "votes", lambda ins: _adding(ins, t, EVIDENCE_KEY, VOTES), list(part))
 
 
@@ -132,7 +127,7 @@ def expired_installs(s: Session, before: date) -> list[tuple[Key4, dict[str, flo
 def delete_installs(s: Session, keys: list[Key4]) -> None:
     t = InstallEvidence.__table__
     cols = tuple_(*(t.c[c] for c in (*EVIDENCE_KEY, "install_id")))
-    for part in _chunks(sorted(keys), 500):
+    for part in chunks(sorted(keys), 500):
         s.execute(delete(InstallEvidence).where(cols.in_(list(part))))
 
 
@@ -143,7 +138,7 @@ def version_evidence(s: Session, versions: Iterable[int]) -> dict[Key3, dict[str
     t = VersionEvidence.__table__
     vs = sorted(set(versions))
     out: dict[Key3, dict[str, int]] = {}
-    for part in _chunks(vs, 500):
+    for part in chunks(vs, 500):
         for r in s.execute(select(t).where(t.c.settings_version.in_(list(part)))):
             m = r._mapping
             out[(m["profile_id"], m["app_version"], m["settings_version"])] = {c: int(m[c]) for c in VOTES}
