@@ -1,7 +1,8 @@
 """Calibration of the cost model against both sources of GFXBench results (review measurements and
-aggregator medians of user submissions): fitted and leave-one-out error over every point, per
-vendor family and per source, against the targets (leave-one-out median |error| <= 15 %, max
-<= 40 %). Nothing is written (`fidelity calibrate` writes the fit)."""
+aggregator medians of user submissions): fitted and leave-one-out error over the fitting points,
+per vendor family and per source, and held-out error over every published row (anchored rows from
+their anchor shape), against the targets (median |error| <= 15 %, max <= 40 %), OK or FAIL.
+Nothing is written (`fidelity calibrate` writes the fit)."""
 
 from __future__ import annotations
 
@@ -13,9 +14,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from device_profiles import load_profiles
 from device_profiles.store import DEFAULT_ID
-from simulator.calibration import MIN_SAMPLES, TREND_PRIOR_SIGMA, calibrate
+from simulator.calibration import (
+    MIN_SAMPLES,
+    TARGET_MAX_PCT,
+    TREND_PRIOR_SIGMA,
+    calibrate,
+    target_lines,
+)
 
-TARGET_MEDIAN, TARGET_MAX = 15.0, 40.0
+TARGET_MAX = TARGET_MAX_PCT
 
 
 def main() -> None:
@@ -44,14 +51,25 @@ def main() -> None:
         print(f"  {r['device']:18} {r['benchmark']:12} {n:8} published {r['published_fps']:7.1f}  "
               f"fitted {r['predicted_fps']:7.1f} ({r['error_pct']:+.1f} %)  "
               f"held out {r['loo_predicted_fps']:7.1f} ({r['loo_error_pct']:+.1f} %)")
-    med, mx = s["median_abs_err_loo_pct"], s["max_abs_err_loo_pct"]
-    print(f"\nall points: fitted median {s['median_abs_err_pct']:.1f} % / max {s['max_abs_err_pct']:.1f} %, "
-          f"leave-one-out median {med:.1f} % / max {mx:.1f} %")
-    print(f"{'OK  ' if med <= TARGET_MEDIAN else 'FAIL'} leave-one-out median |error| <= {TARGET_MEDIAN:.0f} %")
-    over = [r for r in report.rows if abs(float(r["loo_error_pct"])) > TARGET_MAX]  # type: ignore[arg-type]
-    print(f"{'OK  ' if not over else 'FAIL'} leave-one-out max |error| <= {TARGET_MAX:.0f} %"
-          + (f" ({len(over)} points over: " + ", ".join(f"{r['device']} {r['benchmark']}" for r in over) + ")"
-             if over else ""))
+    print(f"\nfitting points ({s['points']} of the published rows): fitted median "
+          f"{s['median_abs_err_pct']:.1f} % / max {s['max_abs_err_pct']:.1f} %, leave-one-out median "
+          f"{s['median_abs_err_loo_pct']:.1f} % / max {s['max_abs_err_loo_pct']:.1f} %")
+    e = report.every_row_summary()
+    print(f"every published row ({e['rows']}: {e['kinds']}; {len(report.mixes)} medians that name no "
+          "core count are cross-checks of the fleet mix, below): each held out, see "
+          "simulator/calibration.py")
+    for line in target_lines(report):
+        print(line)
+    over = [r for r in report.every_row if abs(float(r["held_out_error_pct"])) > TARGET_MAX]  # type: ignore[arg-type]
+    if over:
+        print(f"rows over {TARGET_MAX:.0f} % held out: " + ", ".join(
+            f"{r['device']} {r['benchmark']} {r['kind']} {float(r['held_out_error_pct']):+.0f} %"  # type: ignore[arg-type]
+            for r in sorted(over, key=lambda r: -abs(float(r["held_out_error_pct"])))))  # type: ignore[arg-type]
+    print("\nmedians that name no core count against their configurations' predictions:")
+    for m in report.mixes:
+        print(f"  {m['holder']:14} n={m['samples']!s:4} published {m['published_fps']:6.1f}  predicted "
+              f"{min(m['predicted'].values()):.1f}..{max(m['predicted'].values()):.1f}  even split "  # type: ignore[attr-defined]
+              f"{m['even_split_error_pct']:+6.1f} %  {'in range' if m['in_range'] else 'OUT OF RANGE'}")
 
     print("\nsensitivity to the per-year trend's prior (log-sigma; the shipped fit uses "
           f"{TREND_PRIOR_SIGMA}):")

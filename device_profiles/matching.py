@@ -2,16 +2,18 @@
 simulator and the service alike.
 
 Order, first answer wins:
-1. a profile's own renderer string (normalised): `exact`; when several configurations report one
-   string (Mali-G71 MP2/MP8/MP20), the device model picks one (`exact`), else the weakest (`family`);
+1. a profile's own renderer string (normalised): `exact`; when the string names no core count and
+   the model has several profiled configurations (Mali-G71 MP2/MP8/MP20, Mali-T628 MP2/MP6), the
+   device model picks one (`exact`), else the weakest (`family`), never a stronger one;
 2. the ordered rules of `rules.toml` (as Unreal's device profiles): `rule`, a profile or an
    unsupported GPU class (OpenGL ES 2.0 only);
 3. model-number logic on the parsed string: the same model and core count (`exact`); a Mali core
    count without a profile scales a sibling of the same GPU by cores (`scaled`); an unknown model of a
-   known series maps to the nearest profile that is not stronger than it (`family`): Adreno keeps to
-   its generation (3xx < 4xx < ... < 8xx, the second digit the performance class) and never crosses a
-   generation upward; Mali compares architecture generation and class; PowerVR Rogue never falls to
-   SGX; and whatever is picked is no stronger than any profiled model numbered above the string;
+   known series maps to the nearest profile that is not stronger than it (`family`): Adreno pools its
+   generation's lower numbers with the previous generations' models of its class or below (3xx < 4xx
+   < ... < 8xx, the second digit the performance class) and never crosses a generation upward;
+   Mali compares architecture generation and class; PowerVR Rogue never falls to SGX; and whatever
+   is picked is no stronger than any profiled model numbered above the string;
 4. nothing recognisable, or a family named without a model: the conservative default (`default`),
    which is weaker than every supported profile.
 
@@ -325,8 +327,8 @@ def _above(key: Key, k: Key) -> bool:
 
 
 # Adreno's numbering carries a performance class (the second digit) and one configuration per
-# model: the strongest model numbered below (in its own generation when there is one) is the
-# nearest not stronger. Elsewhere the numbering
+# model: the strongest model numbered below (its own generation's lower numbers and the previous
+# generations' models of its class or below) is the nearest not stronger. Elsewhere the numbering
 # says less about strength (Mali core counts, PowerVR lines): the nearest number below.
 _CLASS_NUMBERED = ("adreno",)
 
@@ -346,9 +348,11 @@ def _family_fallback(idx: _Index, key: Key) -> tuple[GpuProfile, str] | None:
             below.setdefault(k.model, []).append((k, p))
     # a model of several configurations counts as its weakest (the string names no core count)
     picks = {m: _weakest(_distinct([p for _, p in rows])) for m, rows in below.items()}
-    if key.family in _CLASS_NUMBERED:  # its own generation first, then the strongest model below
-        order = sorted(picks, key=lambda m: (below[m][0][0].gen == key.gen, strength(picks[m]), m),
-                       reverse=True)
+    if key.family in _CLASS_NUMBERED:
+        # one pool: lower-numbered models of its own generation and the previous generations' models
+        # of its class or below; the strongest under the bound. Its own generation first would send
+        # a 725 to the 702 (an entry part weaker than 5xx mid-range) past the nearer 620
+        order = sorted(picks, key=lambda m: (strength(picks[m]), m), reverse=True)
         how = "strongest profiled model numbered below"
     else:  # the numbering does not track strength across lines: the nearest number below
         order = sorted(picks, key=lambda m: _nearness(key, below[m][0][0]), reverse=True)
@@ -374,13 +378,18 @@ def _resolve(idx: _Index, text: str, norm: str, device_model: str) -> Match:
     if not norm:
         return answer(idx.default, "default", "empty or unreadable renderer string")
     same = _distinct(idx.by_string.get(norm, []))
+    if same and (skey := parse_normalized(norm)) is not None and skey.cores is None:
+        # no core count in the string (Mali drivers on Android report "Mali-T628"): every profiled
+        # configuration of the model could be the phone, so the string names them all
+        same = _distinct(same + [p for k, p in idx.keys
+                                 if (k.family, k.model) == (skey.family, skey.model)])
     if len(same) == 1:
         return answer(same[0], "exact", "renderer string")
     if same:
         if pick := _by_device_model(same, device_model):
             return answer(pick, "exact", f"renderer string and device model {device_model!r}")
         return answer(_weakest(same), "family",
-                      f"weakest of {len(same)} configurations reporting this string: "
+                      f"no core count in the string: weakest of {len(same)} configurations: "
                       + ", ".join(sorted(p.id for p in same)))
     for r in rules():
         if r.profile is not None and r.profile not in idx.by_id:

@@ -18,7 +18,11 @@ SourceType = Literal[
     "projection (not measured)",
     "derived (arithmetic on the cited figures)",
     "derived (family default)",
+    "assumption (not in the figures tables)",
 ]
+# a figure nobody in the shared data publishes (a commonly cited clock, a guessed anchor shape): kept
+# apart from the derived ones so that `fidelity devices` can say how much of a profile is assumed
+ASSUMPTION: SourceType = "assumption (not in the figures tables)"
 
 
 class _Strict(BaseModel):
@@ -39,9 +43,10 @@ class Figure(_Strict):
 
     @model_validator(mode="after")
     def _provenance(self) -> Figure:
-        is_derived = self.source_type.startswith("derived") or self.source == "derived"
+        is_derived = (self.source_type.startswith("derived") or self.source_type == ASSUMPTION
+                      or self.source == "derived")
         if is_derived and not self.derivation:
-            raise ValueError("a derived figure must say how it was derived ('derivation')")
+            raise ValueError("a derived or assumed figure must say where it comes from ('derivation')")
         if not is_derived and not self.source.startswith("http"):
             raise ValueError("a published figure needs its source URL")
         return self
@@ -73,7 +78,18 @@ class BenchmarkResult(_Strict):
         description="device entries behind an aggregate median (user submissions); None for a "
         "measurement of one device",
     )
+    pools: list[str] | None = Field(
+        default=None,
+        description="profile ids of the configurations a median pools when its source names no core "
+        "count; such a row is a cross-check of the fleet mix, never a fitting point or an anchor",
+    )
     note: str = ""
+
+    @model_validator(mode="after")
+    def _pooled(self) -> BenchmarkResult:
+        if self.pools and self.weight != 0.0:
+            raise ValueError("a median pooling configurations is a cross-check: weight must be 0")
+        return self
 
     @property
     def source_kind(self) -> Literal["review", "aggregate"]:
@@ -145,6 +161,11 @@ class Anchor(_Strict):
     benchmark: Benchmark
     reason: str = Field(description="why the specs cannot be used as they are")
     shape: str = Field(description="where the shape rates (their proportions) come from")
+    shape_source_type: SourceType = Field(
+        ASSUMPTION, description="how sourced the shape is: an assumption unless its figures are cited")
+    pooled: bool = Field(
+        False, description="the anchor median names no core count and may mix configurations: the "
+        "profile is anchored on a mix, stated in `fidelity devices`")
     shape_fp32_gflops: float = Field(gt=0.0)
     shape_texel_rate_gtexels: float = Field(gt=0.0)
     shape_bandwidth_gbs: float = Field(gt=0.0)

@@ -18,7 +18,8 @@ def anchor_target(profile: GpuProfile, params: CostParams) -> float:
     """The review-equivalent FPS of the anchor benchmark: the published results (weighted by
     entries) divided by their source's fitted factor."""
     assert profile.anchor is not None
-    rows = [r for r in profile.benchmarks if r.benchmark == profile.anchor.benchmark]
+    # a median pooling configurations (no core count) is the fleet mix's, not this profile's level
+    rows = [r for r in profile.benchmarks if r.benchmark == profile.anchor.benchmark and not r.pools]
     if not rows:
         raise ValueError(f"{profile.id}: anchored on {profile.anchor.benchmark} without a result of it")
     w = np.array([(r.samples or 1) * max(r.weight, 1e-3) for r in rows])

@@ -17,7 +17,13 @@ unidentified parameters (a series with no benchmark) at their prior, so every pr
 still gets a prediction.
 
 Anchored profiles (rates derived from one of their results, `GpuProfile.anchor`) are not fitting
-points for that benchmark: their prediction of it is their input.
+points for that benchmark: their prediction of it is their input. Medians that name no core count
+(`BenchmarkResult.pools`) are neither: they are cross-checks of the fleet's mix of configurations.
+
+The targets are reported twice: over the fitting points (leave-one-out), and over every published
+row (`FitReport.every_row`): a fitted row against its point's leave-one-out prediction, a
+cross-check row against the fit (it was never fitted), an anchored row against the prediction of
+its anchor shape before anchoring (scale 1: what the model says before it is told the answer).
 
 The fit is vectorised over points (each point's per-pass work is precomputed), so the leave-one-out
 refit of every point stays a few seconds.
@@ -27,11 +33,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from device_profiles.model import GpuProfile
+from device_profiles.model import BenchmarkResult, GpuProfile
 from simulator.cost_model import TREND_YEAR, CostParams
 from simulator.workload import Workload, reference_workloads
 
@@ -80,6 +87,32 @@ class Point:
     samples: int | None  # device entries behind an aggregate median
 
 
+RowKind = Literal["fitted", "cross-check", "anchored", "pooled"]
+
+
+def row_kind(profile: GpuProfile, row: BenchmarkResult) -> RowKind:
+    """What a published row is to the fit."""
+    if row.pools:
+        return "pooled"
+    if profile.anchor is not None and profile.anchor.benchmark == row.benchmark:
+        return "anchored"
+    if row.weight == 0 or (row.source_kind == "aggregate" and (row.samples or 1) < MIN_SAMPLES):
+        return "cross-check"
+    return "fitted"
+
+
+def shape_profile(profile: GpuProfile) -> GpuProfile:
+    """An anchored profile with its anchor shape's rates (scale 1), as before anchoring."""
+    a = profile.anchor
+    assert a is not None
+    return profile.model_copy(update={
+        "fp32_gflops": profile.fp32_gflops.model_copy(update={"value": a.shape_fp32_gflops}),
+        "texel_rate_gtexels": profile.texel_rate_gtexels.model_copy(
+            update={"value": a.shape_texel_rate_gtexels}),
+        "bandwidth_gbs": profile.bandwidth_gbs.model_copy(update={"value": a.shape_bandwidth_gbs}),
+    })
+
+
 def dataset(profiles: list[GpuProfile]) -> list[Point]:
     points = []
     for p in profiles:
@@ -88,7 +121,7 @@ def dataset(profiles: list[GpuProfile]) -> list[Point]:
                 continue  # the profile's rates were derived from these results
             for src in SOURCES:
                 rows = [r for r in p.benchmarks
-                        if r.benchmark == b and r.weight > 0 and r.source_kind == src]
+                        if r.benchmark == b and r.weight > 0 and r.source_kind == src and not r.pools]
                 if not rows:
                     continue
                 if src == "aggregate":
@@ -115,10 +148,7 @@ def cross_checks(profiles: list[GpuProfile]) -> list[Point]:
     out = []
     for p in profiles:
         for r in p.benchmarks:
-            if p.anchor is not None and p.anchor.benchmark == r.benchmark:
-                continue
-            small = r.source_kind == "aggregate" and (r.samples or 1) < MIN_SAMPLES
-            if small or r.weight == 0:
+            if row_kind(p, r) == "cross-check":
                 out.append(Point(p, r.benchmark, r.source_kind, r.fps, 0.0, 1, r.samples))
     return out
 
@@ -261,6 +291,18 @@ class FitReport:
     max_abs_err: float = float("nan")
     max_abs_err_loo: float = float("nan")
     cross_checks: tuple[dict[str, object], ...] = ()  # reported against the fit, not fitted
+    every_row: tuple[dict[str, object], ...] = ()  # every published row but the pooled ones
+    mixes: tuple[dict[str, object], ...] = ()  # pooled medians against their configurations
+
+    def every_row_summary(self, exclude_anchored: bool = False) -> dict[str, object]:
+        """Median and max |error| over every published row (held out: see the module doc)."""
+        rows = [r for r in self.every_row if not (exclude_anchored and r["kind"] == "anchored")]
+        errs = np.abs([float(r["held_out_error_pct"]) for r in rows])  # type: ignore[arg-type]
+        return {"rows": len(rows),
+                "kinds": {k: sum(1 for r in rows if r["kind"] == k)
+                          for k in ("fitted", "cross-check", "anchored")},
+                "median_abs_err_pct": round(float(np.median(errs)), 1) if len(errs) else None,
+                "max_abs_err_pct": round(float(errs.max()), 1) if len(errs) else None}
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -322,6 +364,9 @@ def calibrate(profiles: list[GpuProfile], loo: bool = True,
             row["loo_error_pct"] = round(e_loo * 100, 1)
             loo_errs.append(abs(e_loo))
         rows.append(row)
+    held_out = {(str(r["device"]), str(r["benchmark"]), str(r["source"])):
+                float(r.get("loo_predicted_fps", r["predicted_fps"])) for r in rows}  # type: ignore[arg-type]
+    every, mixes = _every_row(profiles, series, layout, theta, held_out)
     checks = cross_checks(profiles)
     check_rows: list[dict[str, object]] = []
     if checks:
@@ -336,6 +381,8 @@ def calibrate(profiles: list[GpuProfile], loo: bool = True,
     nan = float("nan")
     return FitReport(
         cross_checks=tuple(check_rows),
+        every_row=tuple(every),
+        mixes=tuple(mixes),
         params=params,
         rows=rows,
         median_abs_err=float(np.median(errs)) if errs else nan,
@@ -343,3 +390,108 @@ def calibrate(profiles: list[GpuProfile], loo: bool = True,
         max_abs_err=float(np.max(errs)) if errs else nan,
         max_abs_err_loo=float(np.max(loo_errs)) if loo_errs else nan,
     )
+
+
+def _every_row(profiles: list[GpuProfile], series: list[str], layout: _Layout, theta: np.ndarray,
+               held_out: dict[tuple[str, str, str], float],
+               ) -> tuple[list[dict[str, object]], list[dict[str, object]]]:
+    """Every published row with a held-out prediction, and the pooled medians' mixes."""
+    from simulator.fleet import mix_prediction, split_pooled
+
+    by_id = {p.id: p for p in profiles}
+    pending: list[tuple[GpuProfile, BenchmarkResult, RowKind]] = []
+    pooled: list[tuple[GpuProfile, BenchmarkResult]] = []
+    for p in profiles:
+        for r in p.benchmarks:
+            kind = row_kind(p, r)
+            if kind == "pooled":
+                pooled.append((p, r))
+            else:
+                pending.append((p, r, kind))
+
+    def predict(items: list[tuple[GpuProfile, str, str]]) -> np.ndarray:
+        if not items:
+            return np.zeros(0)
+        pts = [Point(prof, b, src, 1.0, 0.0, 1, None) for prof, b, src in items]
+        return np.exp(_Design(pts, series).log_pred(layout, theta))
+
+    direct = predict([(shape_profile(p) if kind == "anchored" else p, r.benchmark, r.source_kind)
+                      for p, r, kind in pending])
+    every: list[dict[str, object]] = []
+    for (p, r, kind), pr in zip(pending, direct, strict=True):
+        pred = held_out.get((p.id, r.benchmark, r.source_kind), float(pr)) if kind == "fitted" \
+            else float(pr)
+        every.append({"device": p.id, "family": p.family, "benchmark": r.benchmark,
+                      "source": r.source_kind, "samples": r.samples, "kind": kind,
+                      "published_fps": round(r.fps, 2), "held_out_fps": round(pred, 2),
+                      "held_out_error_pct": round((pred / r.fps - 1.0) * 100, 1)})
+    mixes: list[dict[str, object]] = []
+    for p, r in pooled:
+        configs = [by_id[c] for c in r.pools if c in by_id]
+        preds = predict([(c, r.benchmark, r.source_kind) for c in configs])
+        predicted = {c.id: round(float(v), 2) for c, v in zip(configs, preds, strict=True)}
+        even = mix_prediction(predicted, dict.fromkeys(predicted, 1.0))
+        shares = split_pooled(predicted, r.fps)
+        mix = mix_prediction(predicted, shares)
+        mixes.append({"holder": p.id, "benchmark": r.benchmark, "samples": r.samples,
+                      "published_fps": round(r.fps, 2), "predicted": predicted,
+                      "in_range": min(predicted.values()) <= r.fps <= max(predicted.values()),
+                      "even_split_fps": round(even, 2),
+                      "even_split_error_pct": round((even / r.fps - 1.0) * 100, 1),
+                      "fleet_shares": {k: round(v, 3) for k, v in shares.items()},
+                      "fleet_mix_fps": round(mix, 2),
+                      "fleet_mix_error_pct": round((mix / r.fps - 1.0) * 100, 1)})
+    return every, mixes
+
+
+TARGET_MEDIAN_PCT, TARGET_MAX_PCT = 15.0, 40.0  # issue 12: leave-one-out median and max |error|
+
+
+def _verdict(ok: bool) -> str:
+    return "OK  " if ok else "FAIL"
+
+
+def target_lines(report: FitReport) -> list[str]:
+    """The issue's targets, OK or FAIL, on the fitting points and on every published row."""
+    s = report.as_dict()
+    out = []
+    rows = [("fitting points (leave-one-out)", int(s["points"]),  # type: ignore[call-overload]
+             float(s["median_abs_err_loo_pct"]), float(s["max_abs_err_loo_pct"]))]  # type: ignore[arg-type]
+    for label, excl in (("every published row", False), ("every row but the anchored ones", True)):
+        e = report.every_row_summary(exclude_anchored=excl)
+        if e["rows"]:
+            rows.append((label, int(e["rows"]), float(e["median_abs_err_pct"]),  # type: ignore[arg-type]
+                         float(e["max_abs_err_pct"])))  # type: ignore[arg-type]
+    for label, n, med, mx in rows:
+        out.append(f"{_verdict(med <= TARGET_MEDIAN_PCT)} median |error| <= {TARGET_MEDIAN_PCT:.0f} % "
+                   f"and {_verdict(mx <= TARGET_MAX_PCT)} max <= {TARGET_MAX_PCT:.0f} % over {label} "
+                   f"({n}): median {med:.1f} %, max {mx:.1f} %")
+    return out
+
+
+def every_row_lines(report: FitReport) -> list[str]:
+    """Every published row (held out) and the pooled medians against their configurations."""
+    e = report.every_row_summary()
+    k = e["kinds"]
+    out = [f"every published row ({e['rows']}: {k['fitted']} in fitting points, against their "  # type: ignore[index]
+           f"point's leave-one-out prediction; {k['cross-check']} cross-checks, against the fit; "  # type: ignore[index]
+           f"{k['anchored']} anchored, against their anchor shape before anchoring; "  # type: ignore[index]
+           f"{len(report.mixes)} medians that name no core count are below, against the mix):",
+           f"  {'device':18} {'benchmark':12} {'source':9} {'n':>4} {'kind':11} {'published':>9} "
+           f"{'held out':>9} {'err%':>7}"]
+    for r in sorted(report.every_row, key=lambda r: (str(r["device"]), str(r["benchmark"]))):
+        n = "" if r["samples"] is None else str(r["samples"])
+        flag = "  FAIL" if abs(float(r["held_out_error_pct"])) > TARGET_MAX_PCT else ""  # type: ignore[arg-type]
+        out.append(f"  {r['device']:18} {r['benchmark']:12} {r['source']:9} {n:>4} {r['kind']:11} "
+                   f"{r['published_fps']:9.1f} {r['held_out_fps']:9.1f} "
+                   f"{r['held_out_error_pct']:+7.1f}{flag}")
+    out.append("\nmedians that name no core count (cross-checks of the fleet mix): the configurations' "
+               "predictions, an even split, and the default fleet's split (simulator.fleet."
+               "split_pooled, fitted to the median, so its error is 0 when the median is in range):")
+    for m in report.mixes:
+        preds = ", ".join(f"{k} {v:.1f}" for k, v in m["predicted"].items())  # type: ignore[attr-defined]
+        state = "in range" if m["in_range"] else "OUT OF RANGE of the configurations"
+        out.append(f"  {m['holder']:14} n={m['samples']!s:4} published {m['published_fps']:7.1f}  "
+                   f"[{preds}]  even split {m['even_split_fps']:.1f} ({m['even_split_error_pct']:+.1f} %)  "
+                   f"fleet mix {m['fleet_mix_fps']:.1f} ({m['fleet_mix_error_pct']:+.1f} %)  {state}")
+    return out

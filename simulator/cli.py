@@ -21,6 +21,8 @@ if TYPE_CHECKING:  # scipy's import costs half a second of every command's start
     from simulator.calibration import FitReport
 
 BENCHMARK_NAMES = ("manhattan30", "manhattan31", "trex")
+# the OpenGL ES version each GFXBench test needs (T-Rex is an ES 2.0 test, Manhattan 3.1 an ES 3.1 one)
+BENCHMARK_GLES = {"manhattan30": "3.0", "manhattan31": "3.1", "trex": "2.0"}
 
 
 def _governors() -> list[str]:
@@ -136,6 +138,8 @@ def cmd_devices(args: argparse.Namespace) -> int:
             "gles": p.gles,
             "supported": p.supported,
             "anchored": p.anchor is not None,
+            "anchored_on_pooled_median": p.anchor is not None and p.anchor.pooled,
+            "assumed_figures": assumed_figures(p),
             "fp32_gflops": p.fp32_gflops.value,
             "max_clock_mhz": p.max_clock_mhz.value,
             "device": p.device.name,
@@ -146,18 +150,37 @@ def cmd_devices(args: argparse.Namespace) -> int:
     if args.json:
         _dump(rows)
         return 0
-    print(f"{'id':22} {'seg':4} {'GLES':4} {'GFLOPS':>7} {'MHz':>5} {'M3.0 fps':>8}  note  device")
+    print(f"{'id':22} {'seg':4} {'GLES':4} {'GFLOPS':>7} {'MHz':>5} {'M3.0 fps':>8}  note  "
+          "asm  device")
     for r in rows:
         m30 = r["predicted_manhattan30_fps"]
         m30s = f"{m30:8.1f}" if isinstance(m30, float) else f"{'-':>8}"
-        note = "unsup" if not r["supported"] else "anch" if r["anchored"] else ""
+        note = ("unsup" if not r["supported"] else "anch*" if r["anchored_on_pooled_median"]
+                else "anch" if r["anchored"] else "")
+        assumed = len(r["assumed_figures"])  # type: ignore[arg-type]
         print(f"{r['id']:22} {r['segment']:4} {r['gles']:4} {r['fp32_gflops']:7.0f} "
-              f"{r['max_clock_mhz']:5.0f} {m30s}  {note:5} {r['device']}")
+              f"{r['max_clock_mhz']:5.0f} {m30s}  {note:5} {assumed or '':>3}  {r['device']}")
     low = sum(1 for r in rows if r["segment"] != "high" and r["id"] != DEFAULT_ID)
     print(f"{len(rows)} profiles ({low} low/mid-range, {sum(1 for r in rows if r['anchored'])} "
           f"anchored on a benchmark result, {sum(1 for r in rows if not r['supported'])} "
           "unsupported: OpenGL ES 2.0 only)")
+    pooled = sum(1 for r in rows if r["anchored_on_pooled_median"])
+    print(f"anch* = anchored on a median that names no core count and may mix configurations "
+          f"({pooled} profiles); asm = figures that are assumptions, not in the figures tables "
+          f"(commonly cited clocks, anchor shapes: {sum(1 for r in rows if r['assumed_figures'])} "
+          "profiles)")
     return 0
+
+
+def assumed_figures(p: GpuProfile) -> list[str]:
+    """Which figures of a profile are assumptions rather than sourced or derived from a source."""
+    from device_profiles.model import ASSUMPTION
+
+    names = ["fp32_gflops", "fp16_ratio", "texel_rate_gtexels", "bandwidth_gbs", "max_clock_mhz"]
+    out = [n for n in names if getattr(p, n).source_type == ASSUMPTION]
+    if p.anchor is not None and p.anchor.shape_source_type == ASSUMPTION:
+        out.append("anchor shape")
+    return out
 
 
 # -- simulate / fleet --------------------------------------------------------------------
@@ -232,8 +255,14 @@ def _fleet_weights(spec: str) -> Any:
     try:
         fleet = load_fleet(spec)
         fleet.profiles()
-    except (ValidationError, ValueError, OSError) as exc:
-        raise UsageError(f"--weights {spec!r}: not a valid fleet file: {exc}") from exc
+    except ValidationError as exc:  # pydantic's dump is many lines: one line per contract.cli
+        errs = exc.errors()
+        what = "; ".join(f"{'.'.join(str(x) for x in e['loc']) or 'file'}: {e['msg']}"
+                         for e in errs[:3]) + (f" (and {len(errs) - 3} more)" if len(errs) > 3 else "")
+        raise UsageError(f"--weights {spec!r}: not a valid fleet file: {what}") from exc
+    except (ValueError, OSError) as exc:
+        line = " ".join(str(exc).split())
+        raise UsageError(f"--weights {spec!r}: not a valid fleet file: {line}") from exc
     return fleet
 
 
@@ -326,10 +355,14 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     if args.json:
         _dump({"summary": report.as_dict(), "params": report.params.to_dict(),
                "points": report.rows, "cross_checks": list(report.cross_checks),
+               "every_row": list(report.every_row), "every_row_summary": report.every_row_summary(),
+               "every_row_summary_without_anchored": report.every_row_summary(exclude_anchored=True),
+               "pooled_medians": list(report.mixes),
                "by_family": report.groups("family"), "by_source": report.groups("source"),
                "unfitted": report_unfitted(report), "written": args.write, "files_changed": changed})
         return 0
     if args.report:
+        print(f"fitting points ({len(report.rows)}; every published row is further down):")
         print(f"{'device':18} {'benchmark':12} {'source':9} {'n':>4} {'weight':>6} {'published':>9} "
               f"{'predicted':>9} {'err%':>6} {'LOO pred':>8} {'LOO err%':>8}")
         for r in report.rows:
@@ -348,16 +381,23 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                 print(f"  {name:12} {g['points']:3}  {f['median_abs_err_pct']:5.1f} / "
                       f"{f['max_abs_err_pct']:5.1f}   {lo.get('median_abs_err_pct', float('nan')):5.1f} / "
                       f"{lo.get('max_abs_err_pct', float('nan')):5.1f}")
+        from simulator.calibration import every_row_lines
+
+        print("")
+        print("\n".join(every_row_lines(report)))
         print("\nGPUs without a fitted result (predicted from specs; anchored ones marked):")
         anchored = {p.id for p in load_profiles() if p.anchor is not None}
         for u in report_unfitted(report):
             mark = " (anchored)" if u["device"] in anchored else ""
             print(f"  {u['device']:22} " + "  ".join(
                 f"{b} {u[b]:.1f}" for b in BENCHMARK_NAMES) + mark)
+    from simulator.calibration import target_lines
+
     s = report.as_dict()
-    print(f"\n{s['points']} published points; |error| median {s['median_abs_err_pct']:.1f} % / "
-          f"max {s['max_abs_err_pct']:.1f} % fitted, median {s['median_abs_err_loo_pct']:.1f} % / "
-          f"max {s['max_abs_err_loo_pct']:.1f} % leave-one-out")
+    print(f"\n{s['points']} fitting points (not every published row: see --report); |error| median "
+          f"{s['median_abs_err_pct']:.1f} % / max {s['max_abs_err_pct']:.1f} % fitted, median "
+          f"{s['median_abs_err_loo_pct']:.1f} % / max {s['max_abs_err_loo_pct']:.1f} % leave-one-out")
+    print("\n".join(target_lines(report)))
     p = report.params
     print(f"global: alu_util {p.alu_util:.3f}  tex_util {p.tex_util:.3f}  bw_util {p.bw_util:.3f}  "
           f"draw_us {p.draw_us:.2f}  scales " + ", ".join(
@@ -408,6 +448,10 @@ def cmd_predict(args: argparse.Namespace) -> int:
     if args.workload is not None:
         return _predict_workload(resolve_device(args.device), check_workload(args.workload), args)
     profile = resolve_device(args.device, allow_unsupported=True)  # a benchmark, not the game
+    need = BENCHMARK_GLES[args.benchmark]
+    if float(profile.gles) < float(need):  # the test would not start on it: no number to predict
+        raise UsageError(f"{profile.id} supports OpenGL ES {profile.gles} only; {args.benchmark} "
+                         f"needs OpenGL ES {need} ({profile.gles_basis})")
     fps = benchmark_fps(profile, reference_workloads()[args.benchmark], params())
     out = {"device": profile.id, "benchmark": args.benchmark, "predicted_fps": round(fps, 2)}
     if args.json:

@@ -8,6 +8,8 @@ are a stand-in for real player shares (the default fleet is: device-entry counts
 
 from __future__ import annotations
 
+import itertools
+import math
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -100,3 +102,30 @@ def tier_spread(tiers: Mapping[str, str], shares: Mapping[str, float],
                   "players_pct": round(100.0 * sum(shares.get(k, 0.0) for k in ids) / total, 1)
                   if total else 0.0}
     return out
+
+
+def split_pooled(predicted: Mapping[str, float], median: float) -> dict[str, float]:
+    """Shares of a median's device entries over the configurations it pools (it names no core
+    count), such that the mix reproduces the median under the model: the two configurations whose
+    predictions bracket it, in the geometric proportion that puts their mix on it; a median below
+    the weakest (or above the strongest) prediction goes wholly to that configuration. `predicted`:
+    each configuration's prediction at the median's source level."""
+    order = sorted(predicted, key=lambda k: (predicted[k], k))
+    shares = dict.fromkeys(order, 0.0)
+    if median <= predicted[order[0]]:
+        shares[order[0]] = 1.0
+        return shares
+    for lo, hi in itertools.pairwise(order):
+        if median <= predicted[hi]:
+            a, b = math.log(predicted[lo]), math.log(predicted[hi])
+            w = (b - math.log(median)) / (b - a) if b > a else 1.0
+            shares[lo], shares[hi] = w, 1.0 - w
+            return shares
+    shares[order[-1]] = 1.0
+    return shares
+
+
+def mix_prediction(predicted: Mapping[str, float], shares: Mapping[str, float]) -> float:
+    """The geometric mix of configurations' predictions (what split_pooled matches to a median)."""
+    total = sum(shares.get(k, 0.0) for k in predicted)
+    return math.exp(sum(shares.get(k, 0.0) * math.log(v) for k, v in predicted.items()) / total)

@@ -60,9 +60,73 @@ def test_both_sources_are_fitted_and_reported(report) -> None:  # type: ignore[n
     # reported against the fit, not fitted
     fitted = {(r["device"], r["benchmark"], r["source"]) for r in report.rows}
     checks = {c["device"] for c in report.cross_checks}
-    assert {"mali-g52mp1", "powervr-ge8320", "mali-t720mp2"} <= checks
-    for pid in ("mali-g52mp1", "powervr-ge8320", "mali-t720mp2"):
+    assert {"mali-g52mp1", "powervr-ge8320"} <= checks
+    for pid in ("mali-g52mp1", "powervr-ge8320", "mali-t720mp1"):
         assert (pid, "manhattan30", "aggregate") not in fitted
+    assert "mali-t720mp1" in {m["holder"] for m in report.mixes}  # pooled: a cross-check of the mix
+
+
+def test_every_published_row_is_reported_held_out(report) -> None:  # type: ignore[no-untyped-def]
+    """The targets are also reported over every published row, not only the fitting points: a
+    fitted row against its point's leave-one-out prediction, an anchored row against its anchor
+    shape before anchoring (never its own input), the pooled medians against the fleet mix."""
+    from simulator.calibration import shape_profile, target_lines
+
+    profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
+    rows = [(p, r) for p in profiles for r in p.benchmarks]
+    pooled = [(p, r) for p, r in rows if r.pools]
+    assert len(report.every_row) + len(report.mixes) == len(rows)
+    assert len(report.every_row) > 2 * len(report.rows)  # more than the fitting points
+    kinds = report.every_row_summary()["kinds"]
+    assert kinds["anchored"] == sum(1 for p, r in rows if p.anchor and p.anchor.benchmark == r.benchmark
+                                    and not r.pools)
+    assert len(report.mixes) == len(pooled)
+    params = report.params
+    m30 = reference_workloads()["manhattan30"]
+    for e in report.every_row:
+        if e["kind"] == "anchored":
+            p = next(q for q in profiles if q.id == e["device"])
+            shape = benchmark_fps(shape_profile(p), m30, params) * params.source_factor[str(e["source"])]
+            assert e["held_out_fps"] == pytest.approx(shape, rel=0.02), e
+        if e["kind"] == "fitted":
+            point = next(r for r in report.rows if (r["device"], r["benchmark"], r["source"])
+                         == (e["device"], e["benchmark"], e["source"]))
+            assert e["held_out_fps"] == point["loo_predicted_fps"]
+    # OK/FAIL per target, and the honest figure fails where a row misses by more than 40 %
+    lines = target_lines(report)
+    every = report.every_row_summary()
+    assert any("every published row" in line for line in lines)
+    assert any(line.startswith("FAIL") or " FAIL " in line for line in lines) == (
+        every["max_abs_err_pct"] > 40 or every["median_abs_err_pct"] > 15)
+
+
+def test_pooled_split_reproduces_the_median() -> None:
+    from simulator.fleet import mix_prediction, split_pooled
+
+    pred = {"mp1": 2.0, "mp2": 4.0, "mp3": 5.0}
+    shares = split_pooled(pred, 2.8)
+    assert shares["mp3"] == 0.0 and shares["mp1"] > shares["mp2"] > 0
+    assert mix_prediction(pred, shares) == pytest.approx(2.8)
+    assert split_pooled(pred, 1.0) == {"mp1": 1.0, "mp2": 0.0, "mp3": 0.0}  # below: the weakest
+    assert split_pooled(pred, 9.0)["mp3"] == 1.0
+    assert mix_prediction(pred, split_pooled(pred, 4.5)) == pytest.approx(4.5)
+
+
+def test_default_fleet_splits_mixed_medians_by_the_model(report) -> None:  # type: ignore[no-untyped-def]
+    """A median without core count is split so that the mix reproduces it (an even split put a
+    third of the 139 Mali-T760 entries on the MP8, predicted at 4x the median)."""
+    from simulator.fleet import load_fleet
+
+    weights = {g.profile: g.weight for g in load_fleet("default").gpus}
+    for m in report.mixes:
+        for pid, share in m["fleet_shares"].items():
+            assert weights[pid] >= share * m["samples"] - 0.1, (m["holder"], pid)
+        if m["in_range"]:
+            assert m["fleet_mix_error_pct"] == pytest.approx(0.0, abs=0.5)
+    assert weights["mali-t760mp8"] == 13.0  # its own median only
+    assert weights["mali-t720mp1"] > weights["mali-t720mp2"] > weights["mali-t720mp3"]
+    t720 = next(m for m in report.mixes if m["holder"] == "mali-t720mp1")
+    assert t720["in_range"] and abs(t720["even_split_error_pct"]) > 20
 
 
 def test_more_entries_weigh_more() -> None:

@@ -75,6 +75,10 @@ def test_predict_works_for_every_profile(capsys: pytest.CaptureFixture[str]) -> 
     from fidelity.cli import main
 
     for p in __import__("device_profiles").load_profiles():
+        if not p.supported:  # an ES 2.0-only GPU cannot run Manhattan 3.0 (ES 3.0): exit 2
+            assert main(["predict", "--device", p.id, "--benchmark", "manhattan30", "--json"]) == 2
+            capsys.readouterr()
+            continue
         assert main(["predict", "--device", p.id, "--benchmark", "manhattan30", "--json"]) == 0
         out = json.loads(capsys.readouterr().out)
         assert out["device"] == p.id and out["predicted_fps"] > 0.5, p.id

@@ -39,13 +39,20 @@ CASES = [
     ("ANGLE (Qualcomm, Adreno (TM) 640, OpenGL ES 3.2)", "adreno-640", "exact"),  # was the default
     ("PowerVR Rogue GX6450", "powervr-gx6450", "exact"),  # was powervr-sgx543mp3
     ("PowerVR Rogue GE8322", "powervr-ge8322", "exact"),  # was powervr-sgx543mp3
-    ("Adreno (TM) 725", "adreno-702", "family"),  # its own generation: the 7xx below it
-    ("Adreno (TM) 613", "adreno-610", "family"),
+    ("Adreno (TM) 725", "adreno-620", "family"),  # pooled with the 6xx: 702 is an entry part
+    ("Adreno (TM) 710", "adreno-619", "family"),
+    ("Adreno (TM) 722", "adreno-620", "family"),
+    ("Adreno (TM) 613", "adreno-512", "family"),  # 5xx of its class is in the pool
     ("Adreno (TM) 950", "adreno-830", "family"),  # a future Adreno lands on the best known
     ("Adreno (TM) 605", "adreno-509", "family"),  # below every 6xx: the previous generation
     ("Adreno (TM) 200", "adreno-2xx", "rule"),  # OpenGL ES 2.0 only
     ("Mali-T604", "mali-t604", "exact"),
-    ("Mali-T628", "mali-t628mp6", "exact"),
+    ("Mali-T628", "mali-t628mp2", "family"),  # no core count: the weakest (was MP6)
+    ("Mali-T720", "mali-t720mp1", "family"),
+    ("Mali-T624", "mali-t624mp2", "family"),
+    ("Mali-T622", "mali-t622", "exact"),
+    ("PowerVR Rogue G6230", "powervr-g6230", "exact"),
+    ("PowerVR Rogue GX6650", "powervr-gx6650", "exact"),
     ("Mali-T760", "mali-t760mp2", "family"),  # MP2, MP6 and MP8 report it: the weakest
     ("Mali-T760 MP8", "mali-t760mp8", "exact"),
     ("ARM Mali-T760MP6", "mali-t760mp6", "exact"),
@@ -117,6 +124,31 @@ def test_device_model_picks_the_configuration() -> None:
     assert match("Mali-G71", "Huawei Mate 9").profile_id == "mali-g71mp8"
     m = match("Mali-G71", "SM-X000")
     assert (m.kind, m.profile_id) == ("family", "mali-g71mp2")
+
+
+def test_a_string_without_core_count_never_gets_a_stronger_configuration() -> None:
+    """Mali drivers on Android report "Mali-T628", no MP count: the weakest profiled configuration,
+    even for a phone of a configuration without a profile (the Honor 6 is a T628 MP4)."""
+    for text in ("Mali-T628", "Mali-T720", "Mali-T760", "Mali-G71", "Mali-G52", "Mali-T624"):
+        m = match(text, "Huawei Honor 6")
+        key = parse(text)
+        assert key is not None
+        configs = [p for p in load_profiles() for s in p.renderer_strings
+                   if (parse(s).family, parse(s).model) == (key.family, key.model)]  # type: ignore[union-attr]
+        assert len({p.id for p in configs}) >= 2, text
+        assert m.kind == "family" and strength(m.profile) == min(strength(p) for p in configs), text  # type: ignore[arg-type]
+    # a core count still picks its own configuration
+    assert match("Mali-T628 MP6").profile_id == "mali-t628mp6"
+
+
+def test_adreno_fallback_pools_the_previous_generation() -> None:
+    """An unknown 7xx takes the strongest of the 6xx of its class or below and the 7xx numbered
+    below it, never the entry 702 when a nearer, not stronger model exists; never above the 730."""
+    for text in ("Adreno (TM) 710", "Adreno (TM) 720", "Adreno (TM) 722", "Adreno (TM) 725"):
+        m = match(text)
+        assert m.kind == "family" and m.profile_id != "adreno-702", text
+        assert strength(m.profile) <= strength(get_profile("adreno-730"))  # type: ignore[arg-type]
+        assert strength(m.profile) > strength(get_profile("adreno-702"))  # type: ignore[arg-type]
 
 
 def test_scaled_profiles_scale_the_cores_and_keep_the_memory() -> None:
@@ -194,7 +226,7 @@ KNOWN_INVERSIONS = {
     "adreno-612": "anchored on 2 entries, below the 610's single entry",
     "adreno-306": "400 MHz against the 305's 450 MHz",
     "adreno-642l": "the 640 (a flagship) is numbered below it",
-    "powervr-g6430": "the GX6250 is numbered below it",
+    "mali-t720mp1": "a single-core entry part: every profiled Mali numbered below has more cores",
 }
 
 

@@ -94,9 +94,11 @@ FLEET_TO_PROFILE: dict[str, str | None] = {
     "PowerVR G6110": "powervr-g6110", "PowerVR G6200": "powervr-g6200",
     "PowerVR G6430": "powervr-g6430", "Xclipse 920": "xclipse-920", "Xclipse 940": "xclipse-940",
     "Tegra K1 (Kepler, 192 CUDA cores)": "tegra-k1", "Tegra X1 (Maxwell, 256 CUDA cores)": "tegra-x1",
-    # left out: 1-7 device entries and no spec figure (a profile would be a guess of a device)
-    "Mali-T622": None, "Mali-T624MP2": None, "Mali-T624MP4": None, "Mali-T628MP2": None,
-    "PowerVR G6230": None, "PowerVR G6400": None, "PowerVR GX6650": None, "Mali-T628": None,
+    # a result and no spec figure: anchored on the result, as the other anchored profiles
+    "Mali-T622": "mali-t622", "Mali-T624MP2": "mali-t624mp2", "Mali-T624MP4": "mali-t624mp4",
+    "Mali-T628MP2": "mali-t628mp2", "PowerVR G6230": "powervr-g6230",
+    "PowerVR G6400": "powervr-g6400", "PowerVR GX6650": "powervr-gx6650",
+    "Mali-T628": None,  # a median of n=2 mixing T628 configurations (a cross-check of the mix)
     "Mali-G71MP1": None,  # a clock only: no rate can be derived
     # medians mixing configurations of GPUs that have profiles (cross-checks at most)
     "Mali-T720 (MP count not reported)": None, "Mali-T760 (MP count not reported)": None,
@@ -160,7 +162,9 @@ def test_the_gpus_players_own_are_profiled(profiles: dict[str, GpuProfile]) -> N
                 "mali-t830mp1", "mali-t830mp2", "mali-t860mp2", "mali-t880mp2", "mali-g31mp2",
                 "mali-g51mp4", "mali-g57mc3", "mali-g68mc4", "mali-g76mc4", "mali-g78mp14",
                 "mali-g610mc6", "mali-g615mc6", "mali-g710-mc10", "powervr-ge8100", "powervr-ge8300",
-                "powervr-ge8322", "powervr-gx6250", "powervr-g6110", "xclipse-920"):
+                "powervr-ge8322", "powervr-gx6250", "powervr-g6110", "xclipse-920", "mali-t720mp1",
+                "mali-t622", "mali-t624mp2", "mali-t624mp4", "mali-t628mp2", "powervr-g6230",
+                "powervr-g6400", "powervr-gx6650"):
         assert pid in profiles, pid
 
 
@@ -262,3 +266,93 @@ def test_data_files_are_one_per_profile() -> None:
 
     files = sorted(Path(profiles_dir()).glob("*.toml"))
     assert len(files) == len(load_profiles())
+
+
+def test_medians_without_core_count_are_pooled_cross_checks(profiles: dict[str, GpuProfile]) -> None:
+    """A median that names no core count mixes configurations: it is either a pooled row (weight 0,
+    naming the profiled configurations it pools) or, where one configuration is profiled, an anchor
+    marked as a mix's (README: never mix them silently)."""
+    pooled = [(p, r) for p in profiles.values() for r in p.benchmarks if r.pools]
+    assert len(pooled) >= 12
+    for p, r in pooled:
+        assert r.weight == 0.0 and p.id in r.pools, p.id
+        keys = {(q.family, q.renderer_strings[0]) for q in (profiles[c] for c in r.pools)}
+        assert len(keys) == 1, (p.id, keys)  # configurations of one GPU model
+        # the row sits on the weakest configuration, the one a bare renderer string resolves to
+        from device_profiles.matching import strength
+
+        assert strength(p) == min(strength(profiles[c]) for c in r.pools), p.id
+    mixed = {g for g in FLEET_TO_PROFILE if "not reported" in g or g in ("Mali-T622", "Mali-G76")}
+    for gpu in mixed:
+        pid = FLEET_TO_PROFILE[gpu]
+        if pid is not None and profiles[pid].anchor is not None:
+            assert profiles[pid].anchor.pooled, (gpu, pid)  # type: ignore[union-attr]
+    with pytest.raises(ValueError, match="weight must be 0"):
+        from device_profiles.model import BenchmarkResult
+
+        BenchmarkResult(benchmark="manhattan30", fps=1.0, device="x", source="http://x",
+                        source_type="aggregator / third-party table", samples=5, pools=["a", "b"])
+
+
+def test_assumed_figures_are_labelled_and_listed(profiles: dict[str, GpuProfile]) -> None:
+    """A figure nobody in the shared data publishes ("commonly cited") is an assumption, not a
+    derivation, and `fidelity devices --json` lists a profile's assumed figures."""
+    import json
+    import subprocess
+    import sys
+
+    from device_profiles.model import ASSUMPTION
+
+    assumed = 0
+    for p in profiles.values():
+        if "commonly cited" in (p.max_clock_mhz.derivation or ""):
+            assert p.max_clock_mhz.source_type == ASSUMPTION, p.id
+            assumed += 1
+        for f in _figures(p):
+            if f.source_type == ASSUMPTION:
+                assert f.derivation, (p.id, f)
+    assert assumed >= 47
+    fidelity = str(Path(sys.executable).with_name("fidelity"))
+    out = subprocess.run([fidelity, "devices", "--json"], capture_output=True, text=True, timeout=120)
+    rows = {r["id"]: r for r in json.loads(out.stdout)}
+    assert "max_clock_mhz" in rows["adreno-610"]["assumed_figures"]
+    assert "anchor shape" in rows["adreno-610"]["assumed_figures"]
+    assert rows["adreno-630"]["assumed_figures"] == []
+    assert rows["mali-g78mp14"]["anchored_on_pooled_median"] is True
+    assert rows["adreno-610"]["anchored_on_pooled_median"] is False
+
+
+def test_predict_refuses_a_benchmark_the_gpu_cannot_run() -> None:
+    """Manhattan 3.0 is an OpenGL ES 3.0 test: an ES 2.0-only GPU gets a one-line error, exit 2;
+    T-Rex (ES 2.0) still predicts."""
+    import subprocess
+    import sys
+
+    fidelity = str(Path(sys.executable).with_name("fidelity"))
+    r = subprocess.run([fidelity, "predict", "--device", "tegra-4", "--benchmark", "manhattan30"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stdout == ""
+    assert len(r.stderr.strip().splitlines()) == 1 and "OpenGL ES 2.0" in r.stderr
+    r = subprocess.run([fidelity, "predict", "--device", "tegra-4", "--benchmark", "trex", "--json"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and json_fps(r.stdout) > 0
+
+
+def json_fps(text: str) -> float:
+    import json
+
+    return float(json.loads(text)["predicted_fps"])
+
+
+def test_an_invalid_fleet_file_is_one_line_exit_2(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    fidelity = str(Path(sys.executable).with_name("fidelity"))
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n')
+    r = subprocess.run([fidelity, "fleet", "--weights", str(bad), "--minutes", "1"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert "provenance" in r.stderr

@@ -46,7 +46,7 @@ def test_health_and_openapi(server: Server) -> None:
         ("Adreno (TM) 530", "adreno-530", "exact"),
         ("Adreno (TM) 950", "adreno-830", "family"),
         ("Adreno (TM) 618", "adreno-618", "exact"),
-        ("Adreno (TM) 725", "adreno-702", "family"),
+        ("Adreno (TM) 725", "adreno-620", "family"),
         ("ANGLE (Qualcomm, Adreno (TM) 640, OpenGL ES 3.2)", "adreno-640", "exact"),
         ("PowerVR Rogue GE8322", "powervr-ge8322", "exact"),
         ("Mali-G78", "mali-g78mp14", "exact"),
