@@ -5,7 +5,10 @@ lightmap), then opaque geometry front to back (units, props, floor) so early dep
 floor under units and props, then alpha-blended VFX. A tier with `msaa` draws into multisampled
 buffers resolved at the end (on a tiler, in tile memory). No post-processing pass: the render-scale
 upsample is the platform's scaler, done here on the read-back image. A timer query measures each
-frame's GPU work (passes and resolve), apart from the read-back.
+frame's GPU work (passes and resolve), apart from the read-back. The passes' own queries (fragments,
+primitives) are read only after the timer has closed and the frame has finished: reading one makes the
+CPU wait for the GPU, which inside the timer would time that round trip per pass (and on a tiler force
+a flush per pass) instead of the GPU's work.
 """
 
 from __future__ import annotations
@@ -31,7 +34,16 @@ from renderer.shader_source import assemble
 from renderer.skinning import crowd, models
 from renderer.skinning.crowd import CrowdSetup
 from renderer.skinning.gpu import SkinnedCrowd
-from renderer.texture_formats import TextureUse, Usage, available_extensions, check, describe, load_table
+from renderer.texture_formats import (
+    Storage,
+    TextureUse,
+    Usage,
+    available_extensions,
+    check,
+    describe,
+    describe_target,
+    load_table,
+)
 from renderer.tiers import TILE_SIZE, Tier
 from renderer.variants import tier_programs
 from renderer.vfx.bake import Flipbook, bake
@@ -156,7 +168,10 @@ class ArenaRenderer:
         self.defines = tier.defines(shading_ggx)
         self._objects: list[object] = []
         self._queries: dict[str, moderngl.Query] = {}
-        self.texture_uses: list[TextureUse] = []  # every texture of this renderer, checked for ES 3.0
+        # this frame's passes whose query results are read after the frame: (stats, query, target)
+        self._pending: list[tuple[PassStats, moderngl.Query, str]] = []
+        # every texture and render target of this renderer (renderbuffers too), checked for ES 3.0
+        self.texture_uses: list[TextureUse] = []
         self._anisotropy = load_table().anisotropy_extension in available_extensions(ctx)
         self._build_programs()
         self._build_geometry()
@@ -173,6 +188,12 @@ class ArenaRenderer:
         """Record a texture's format x filter x use, once it is known to be legal on ES 3.0 here."""
         self.texture_uses.append(check(self.ctx, describe(name, tex, usage, srgb)))
         return tex
+
+    def _checked_target(self, name: str, target, usage: Usage, storage: Storage,  # type: ignore[no-untyped-def]
+                        srgb: bool = False):
+        """Record a render target (a renderbuffer, or multisampled), once it is legal on ES 3.0 here."""
+        self.texture_uses.append(check(self.ctx, describe_target(name, target, usage, storage, srgb)))
+        return target
 
     def _program(self, name: str, build: bool = True) -> tuple[moderngl.Program | None, StageCost, StageCost]:
         v = self.variants[name]
@@ -301,17 +322,18 @@ class ArenaRenderer:
         n = self.tier.msaa
         if n > 1:
             # the frame is drawn into n-sample buffers and resolved into `color` at the end (on a tiler,
-            # in tile memory). ES 3.0 multisamples renderbuffers; moderngl makes them RGBA8 only, so the
-            # sRGB variant (a comparison reference) uses a multisample texture (ES 3.1, desktop GL)
-            if self.srgb:
-                ms = self._keep(self.ctx.texture(self.render_size, 4, samples=n, internal_format=fmt))
-            else:
-                ms = self._keep(self.ctx.renderbuffer(self.render_size, 4, samples=n))
-            self.depth = self._keep(self.ctx.depth_renderbuffer(self.render_size, samples=n))
+            # in tile memory). ES 3.0 multisamples renderbuffers only (a multisampled texture is ES 3.1):
+            # moderngl's texture(renderbuffer=True) makes one of any format, the sRGB variant's too
+            ms = self._checked_target("colour target (multisample)", self._keep(self.ctx.texture(
+                self.render_size, 4, samples=n, internal_format=fmt, renderbuffer=True)),
+                "render", "renderbuffer", self.srgb)
+            self.depth = self._checked_target("depth target (multisample)", self._keep(
+                self.ctx.depth_renderbuffer(self.render_size, samples=n)), "depth", "renderbuffer")
             self.fbo = self._keep(self.ctx.framebuffer([ms], self.depth))
             self.resolve_fbo = self._keep(self.ctx.framebuffer([self.color]))
         else:
-            self.depth = self._keep(self.ctx.depth_renderbuffer(self.render_size))
+            self.depth = self._checked_target("depth target", self._keep(
+                self.ctx.depth_renderbuffer(self.render_size)), "depth", "renderbuffer")
             self.fbo = self._keep(self.ctx.framebuffer([self.color], self.depth))
             self.resolve_fbo = self.fbo
 
@@ -372,14 +394,15 @@ class ArenaRenderer:
         sheet_bytes = self.vfx_color.size[0] * self.vfx_color.size[1] * 4
         if "uMotionSheet" in prog:
             sheet_bytes *= 2  # the RGB8 motion sheet is padded to 4 bytes a texel
-        frags = self._fragments(q, "screen")
-        return PassStats(
+        stats = PassStats(
             name="vfx", target="screen", target_pixels=screen, draw_calls=1, instances=self.vfx_count,
-            vertices=4 * self.vfx_count, primitives=int(q.primitives), fragments=frags,
+            vertices=4 * self.vfx_count, primitives=0, fragments=0,
             alu_per_fragment=round(fc.alu, 2), fp16_fraction=round(fc.relaxed / fc.alu, 4) if fc.alu else 0.0,
             tex_per_fragment=fc.tex, alu_per_vertex=round(self.vfx_vcost.alu, 2), bytes_written=0,
-            bytes_read=int(min(sheet_bytes, frags * max(fc.tex, 1.0) * 4)),
+            bytes_read=sheet_bytes,  # at most: capped by what the fragments fetch in _collect
         )
+        self._pending.append((stats, q, "screen"))
+        return stats
 
     def release(self) -> None:
         # moderngl rebinds "the current framebuffer" when it makes the next one: never leave it ours
@@ -419,6 +442,8 @@ class ArenaRenderer:
             "uRimPower": a.look.rim_power,
             "uRimColor": a.look.rim_color,
             "uLightmapTransform": lightmap_transform(a),
+            # units' static light: where the sun ray through a vertex meets the floor (static_shadow.glsl)
+            "uSunShear": (float(a.sun.dir[0] / a.sun.dir[1]), float(a.sun.dir[2] / a.sun.dir[1])),
         }
         if shadow_vp is not None:
             values["uShadowMatrix"] = gl_bytes(BIAS @ shadow_vp)
@@ -457,6 +482,7 @@ class ArenaRenderer:
     def _draw(self, name: str, draw: Callable[[], None], vertices: int, instances: int,
               fcost: StageCost, vcost: StageCost, target: str, target_pixels: int,
               lights_per_tile: float) -> PassStats:
+        """Draws one pass inside its query; the query's results are filled in by _collect after the frame."""
         q = self._query(name)
         with q:
             draw()
@@ -464,12 +490,29 @@ class ArenaRenderer:
         fp16 = fcost.relaxed_with_loop(lights_per_tile)
         stats = PassStats(
             name=name, target=target, target_pixels=target_pixels, draw_calls=1, instances=instances,
-            vertices=vertices * instances, primitives=int(q.primitives), fragments=self._fragments(q, target),
+            vertices=vertices * instances, primitives=0, fragments=0,
             alu_per_fragment=round(alu, 2), fp16_fraction=round(fp16 / alu, 4) if alu else 0.0,
             tex_per_fragment=fcost.tex_with_loop(lights_per_tile), alu_per_vertex=round(vcost.alu, 2),
             bytes_written=0, bytes_read=0,
         )
+        self._pending.append((stats, q, target))
         return stats
+
+    def _collect(self, passes: list[PassStats], screen: int) -> None:
+        """The passes' query results, once the frame has finished (so no read waits inside the timer), and
+        the byte figures that depend on them."""
+        for stats, q, target in self._pending:
+            stats.primitives = int(q.primitives)
+            stats.fragments = self._fragments(q, target)
+            # a texel costs memory traffic once per pass at most, and never more than the fragments fetch
+            fetched = stats.fragments * max(stats.tex_per_fragment, 1.0) * 4
+            stats.bytes_read = int(min(stats.bytes_read, fetched))
+        self._pending.clear()
+        # tile memory is stored once at the end of the frame: colour resolved, depth discarded
+        screen_passes = [p for p in passes if p.target == "screen"]
+        total_frag = sum(p.fragments for p in screen_passes) or 1
+        for p in screen_passes:
+            p.bytes_written = round(screen * 4 * p.fragments / total_frag)
 
     def render_timed(self, frames: int, t: float = 0.0,
                      camera: str = "battle") -> tuple[FrameResult, FrameTiming]:
@@ -506,6 +549,7 @@ class ArenaRenderer:
             uploaded = self.crowd_lit.update(self.skinned.instances(inst, t, a.unit_phases(), clip=None))
         lights = a.lights_at(t)
         passes: list[PassStats] = []
+        self._pending.clear()
         lights_per_tile = 0.0
         k = tier.point_lights
         if k:
@@ -578,23 +622,17 @@ class ArenaRenderer:
             if tier.dynamic_shadows:
                 read += shadow_bytes
             passes.append(self._draw(name, draw, verts, inst_count, fc, vc, "screen", screen, lights_per_tile))
-            # a texel costs memory traffic once per pass at most, and never more than the fragments fetch
-            p = passes[-1]
-            p.bytes_read = int(min(read, p.fragments * max(p.tex_per_fragment, 1.0) * 4))
+            passes[-1].bytes_read = read  # at most: capped by what the fragments fetch in _collect
         if self.vfx_count:
             passes.append(self._vfx_pass(view, view_proj, t, screen))
             uploaded += 20 * self.vfx_count  # centre + size and phase per effect
-        # tile memory is stored once at the end of the frame: colour resolved, depth discarded
-        screen_passes = [p for p in passes if p.target == "screen"]
-        total_frag = sum(p.fragments for p in screen_passes) or 1
-        for p in screen_passes:
-            p.bytes_written = round(screen * 4 * p.fragments / total_frag)
         if self.resolve_fbo is not self.fbo:
             ctx.copy_framebuffer(self.resolve_fbo, self.fbo)  # the MSAA resolve
         gpu_time.close()
         if self.srgb:
             ctx.disable_direct(GL_FRAMEBUFFER_SRGB)
         ctx.finish()
+        self._collect(passes, screen)  # the passes' queries, now that the timer is closed and the frame done
         # moderngl reads GL_TIME_ELAPSED as 32 bits of ns: all ones is no reading (or over 4.29 s)
         gpu_ms = None if timer.elapsed >= 0xFFFFFFFF else timer.elapsed / 1e6
         frame = FrameResult(image=np.zeros((0, 0, 3), np.uint8), render_size=self.render_size, passes=passes,

@@ -163,7 +163,8 @@ def register(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:  # 
     p.add_argument("--frames", type=int, default=1,
                    help="frames to time, 1/30 s apart, after one untimed warm-up frame (default 1)")
     p.add_argument("--time", type=float, default=1.0, help="scene time of the first frame, s")
-    p.add_argument("--camera", default="battle", help="battle, flank or close")
+    p.add_argument("--camera", default="battle",
+                   help="battle (default), flank, close, or glint (the sun's highlight on a wet patch)")
     p.add_argument("--ggx", action="store_true", help="GGX reference shading instead of Blinn-Phong")
     p.add_argument("--out", metavar="PNG", help="write the last frame")
     p.add_argument("--contact-sheet", metavar="PNG",

@@ -1,4 +1,6 @@
-"""The contact sheet: every tier side by side, labelled, plus GGX vs Blinn-Phong and gamma-2.0 vs sRGB crops."""
+"""The contact sheet: every tier side by side, labelled, plus GGX vs Blinn-Phong and gamma-2.0 vs sRGB crops,
+and the floor's glossy sun highlight (the `glint` camera: no other view holds it, so only there would
+fp16 banding of the specular lobe show)."""
 
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from renderer.image_metrics import psnr, ssim
 from renderer.tiers import Tier, get_tier, load_tiers
 
 LABEL_H = 22
+GLINT_CAMERA = "glint"
 
 
 def _render(ctx: moderngl.Context, tier: Tier, size: tuple[int, int], camera: str, t: float,
@@ -45,7 +48,7 @@ def contact_sheet(ctx: moderngl.Context, out: Path, size: tuple[int, int], camer
                   t: float = 1.0, progress: bool = True) -> dict[str, object]:
     tiers = load_tiers().tiers
     ultra = get_tier("ultra").model_copy(update={"render_scale": 1.0})
-    jobs = len(tiers) + 3
+    jobs = len(tiers) + 4
     bar = progress_bar("contact sheet", jobs, "frame", enabled=progress)
     frames = {}
     models: set[str] = set()
@@ -62,6 +65,8 @@ def contact_sheet(ctx: moderngl.Context, out: Path, size: tuple[int, int], camer
     bar.update(1)
     srgb, _ = _render(ctx, ultra.model_copy(update={"gamma": "srgb"}), big, "close", 4.0)
     bar.update(1)
+    glint, _ = _render(ctx, ultra, size, GLINT_CAMERA, t)  # the whole view: the highlight is off-centre
+    bar.update(1)
     bar.close()
     row1 = [_labelled(frames[tr.name], f"{tr.name}  SSIM vs ultra {ssim(frames[tr.name], ref):.3f}")
             for tr in tiers]
@@ -70,6 +75,7 @@ def contact_sheet(ctx: moderngl.Context, out: Path, size: tuple[int, int], camer
         _labelled(_crop(ggx), f"GGX  (BP vs GGX: {psnr(bp, ggx):.1f} dB, SSIM {ssim(bp, ggx):.3f})"),
         _labelled(_crop(bp), "gamma 2.0 (c*c, sqrt)"),
         _labelled(_crop(srgb), f"true sRGB  (gamma-2.0 vs sRGB: {psnr(bp, srgb):.1f} dB)"),
+        _labelled(glint, "sun highlight on a wet patch (ultra, glint)"),
     ]
     w1 = sum(i.width for i in row1)
     w2 = sum(i.width for i in crops)
@@ -85,4 +91,6 @@ def contact_sheet(ctx: moderngl.Context, out: Path, size: tuple[int, int], camer
     credit = next((c for c in map(arena_credit, sorted(models)) if c), None)
     save_png(sheet, out, credit)
     return {"path": str(out), "size": list(sheet.size),
-            "ssim_vs_ultra": {tr.name: round(ssim(frames[tr.name], ref), 4) for tr in tiers}}
+            "ssim_vs_ultra": {tr.name: round(ssim(frames[tr.name], ref), 4) for tr in tiers},
+            "crops": ["blinn-phong@close", "ggx@close", "gamma-2.0@close", "srgb@close",
+                      f"ultra@{GLINT_CAMERA}"]}

@@ -77,7 +77,7 @@ def register(skin_sub: argparse._SubParsersAction) -> None:  # type: ignore[type
     r.add_argument("--influences", type=int, choices=(1, 2, 4), default=4, help="bones per vertex (4)")
     r.add_argument("--tier", default="ultra", help="the rest of the arena's settings (default ultra)")
     r.add_argument("--size", default="1280x720", help="output WIDTHxHEIGHT (default 1280x720)")
-    r.add_argument("--camera", default="close", help="battle, flank or close (default close)")
+    r.add_argument("--camera", default="close", help="battle, flank, close (default) or glint")
     r.add_argument("--frames", type=int, default=5, help="frames to time (default 5)")
     r.add_argument("--out", metavar="PNG", help="write the last frame")
     r.add_argument("--json", action="store_true", help="print the timing and the units pass as JSON")

@@ -32,7 +32,7 @@ def tier_programs(tier: Tier, shading_ggx: bool = False) -> list[ProgramVariant]
     skin = skin_defines(tier)
     unit_vs = "skin_feedback.vert.glsl" if skin else "mesh.vert.glsl"
     # static shadow: the floor reads its lightmap (LIGHTMAP 1), props their atlas (LIGHTMAP 2), units the
-    # floor's under each vertex (STATIC_SHADOW_VERTEX)
+    # floor's where each vertex's sun ray meets it (STATIC_SHADOW_VERTEX)
     units = {**base, "LIGHTMAP": 0, "STATIC_SHADOW_VERTEX": 1, "INSTANCED": 1, **skin,
              **({"SKIN_TINT": 1} if skin else {})}
     out = [

@@ -146,6 +146,59 @@ def test_render_times_the_gpu_work_apart_from_the_read_back(gl: moderngl.Context
     assert frame.to_dict()["gpu_ms"] == round(frame.gpu_ms, 3)
 
 
+class _LoggedQuery:
+    """A real query that logs when it is opened, closed and read (a read waits for the GPU)."""
+
+    def __init__(self, query: moderngl.Query, name: str, log: list[tuple[str, str]]) -> None:
+        self._q, self._name, self._log = query, name, log
+
+    def __enter__(self) -> _LoggedQuery:
+        self._log.append(("open", self._name))
+        self._q.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._q.__exit__(*exc)
+        self._log.append(("close", self._name))
+
+    def _read(self, what: str) -> int:
+        self._log.append(("read", self._name))
+        return int(getattr(self._q, what))
+
+    samples = property(lambda self: self._read("samples"))
+    primitives = property(lambda self: self._read("primitives"))
+    elapsed = property(lambda self: self._read("elapsed"))
+
+
+@pytest.mark.parametrize("tier", ["low", "ultra"])
+def test_no_query_is_read_while_the_frame_timer_runs(gl: moderngl.Context, monkeypatch: pytest.MonkeyPatch,
+                                                     tier: str) -> None:
+    """Every pass read its fragments and primitives right after its draw, inside the frame's timer: each
+    read stalled the CPU on the GPU, so the GPU time included a round trip per pass (on llvmpipe, low at
+    640x360: 24.4 ms of 'GPU time' against 0.67 without the reads). Now no query result is read until
+    the timer has closed, and the passes' figures are the same as before."""
+    from renderer.arena_renderer import ArenaRenderer
+    from renderer.tiers import get_tier
+
+    log: list[tuple[str, str]] = []
+    query, timer = ArenaRenderer._query, ArenaRenderer._timer
+    monkeypatch.setattr(ArenaRenderer, "_query", lambda self, name: _LoggedQuery(query(self, name), name, log))
+    monkeypatch.setattr(ArenaRenderer, "_timer", lambda self: _LoggedQuery(timer(self), "frame", log))
+    r = ArenaRenderer(gl, get_tier(tier), (160, 90))
+    try:
+        frame = r.render(TIME, CAMERA, read_back=False)
+    finally:
+        r.release()
+    passes = [p.name for p in frame.passes]
+    assert ("open", "frame") in log and ("close", "frame") in log
+    opened, closed = log.index(("open", "frame")), log.index(("close", "frame"))
+    inside = log[opened + 1 : closed]
+    assert [n for e, n in inside if e == "open"] == passes  # every pass is drawn inside the timer
+    assert [e for e in inside if e[0] == "read"] == []
+    assert {n for e, n in log[closed:] if e == "read"} == {*passes, "frame"}
+    assert all(p.fragments > 0 and p.primitives > 0 for p in frame.passes)
+
+
 def test_missing_egl_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
     """Beside the real context: what a machine without Mesa's EGL sees (glcontext's failure)."""
     import moderngl as mgl
@@ -193,6 +246,7 @@ def test_cli_contact_sheet(tmp_path: Path) -> None:
     assert Image.open(out).size == tuple(info["size"])
     q = info["ssim_vs_ultra"]
     assert q["ultra"] == 1.0 and min(q.values()) == q["very-low"]
+    assert "ultra@glint" in info["crops"]  # the one view that holds the floor's sun highlight
 
 
 @pytest.mark.parametrize("args,needle", [

@@ -2,9 +2,10 @@
 // Blinn-Phong specular, environment reflection, rim light and the tile-culled point lights.
 // Static shadow (the baked sun visibility, lightmap.a, and the baked light, lightmap.rgb):
 //   LIGHTMAP 2 (props): per fragment, from the props' lightmap atlas (renderer/lightmap.py);
-//   STATIC_SHADOW_VERTEX 1 (units): the floor lightmap's sun visibility under each vertex, read in the
-//   vertex stage (units move, so nothing is baked for them; their light is the floor's at their feet);
-//   else lit. The sun then enters as lightmap.a * min(N.L, dynamic shadow), exactly as on the floor.
+//   STATIC_SHADOW_VERTEX 1 (units): the floor lightmap (sky light and sun visibility) where each
+//   vertex's sun ray meets the floor, read in the vertex stage (units move, so nothing is baked for
+//   them; their light is the floor's: static_shadow.glsl); else lit.
+// The sun then enters as lightmap.a * min(N.L, dynamic shadow), exactly as on the floor.
 precision mediump float;
 
 #include "lit_inputs.glsl"
@@ -12,7 +13,7 @@ precision mediump float;
 in highp vec2 vLightmapUV;
 uniform mediump sampler2D uLightmap;
 #elif STATIC_SHADOW_VERTEX
-in mediump float vStaticSun;
+in mediump vec4 vStaticLight;
 #endif
 
 #include "gamma.glsl"
@@ -41,7 +42,7 @@ void main() {
 #if LIGHTMAP
     mediump vec4 lightmap = texture(uLightmap, vLightmapUV);
 #elif STATIC_SHADOW_VERTEX
-    mediump vec4 lightmap = vec4(1.0, 1.0, 1.0, vStaticSun);
+    mediump vec4 lightmap = vStaticLight;
 #else
     mediump vec4 lightmap = vec4(1.0);
 #endif

@@ -54,7 +54,7 @@ void main() {
     vLightmapUV = aLightmapUV;
 #endif
 #if STATIC_SHADOW_VERTEX
-    vStaticSun = staticSunAt(p);
+    vStaticLight = staticLightAt(p);
 #endif
     gl_Position = uViewProj * vec4(p, 1.0);
 }

@@ -4,7 +4,8 @@
 // so the lit and depth fragment stages pair with it (SHADOW_DYNAMIC: vShadowCoord too). SKINNING 0 is
 // the CPU baseline's stage: the vertices arrive skinned and placed. Per instance: aInstance = (x, z,
 // yaw, U), (SKIN_BLEND) aBlend = (U1, weight), (SKIN_TINT) aTint, uploaded once, not per frame.
-// STATIC_SHADOW_VERTEX: the floor lightmap's sun visibility under the placed vertex (static_shadow.glsl).
+// STATIC_SHADOW_VERTEX: the floor lightmap where the placed vertex's sun ray meets the floor
+// (static_shadow.glsl).
 precision highp float;
 
 in highp vec3 aPosition;
@@ -77,7 +78,7 @@ void main() {
     vShadowCoord = uShadowMatrix * vec4(p, 1.0);
 #endif
 #if STATIC_SHADOW_VERTEX
-    vStaticSun = staticSunAt(p);
+    vStaticLight = staticLightAt(p);
 #endif
     gl_Position = uViewProj * vec4(p, 1.0);
 #else

@@ -1,8 +1,10 @@
 """Regenerate the renderer's golden images: `python tests/golden/regenerate.py` (on llvmpipe only).
 
-One 320x180 frame per tier (battle camera, t = 1 s) plus the GGX reference and the true-sRGB path,
-compared by tests/test_renderer.py. Regenerate after a deliberate change to shaders, scene or tiers,
-look at the new pictures, and commit them with the change.
+One 320x180 frame per tier (battle camera, t = 1 s) plus the GGX reference and every other colour path
+on ultra (true sRGB, the exact sRGB curves in the shader, the talk's pow 1/2.2), compared by
+tests/test_renderer.py with one tolerance for all (its test_golden_image says which and why).
+Regenerate after a deliberate change to shaders, scene or tiers, look at the new pictures, and commit
+them with the change.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ def cases() -> list[tuple[str, str, dict[str, object], bool]]:
     out: list[tuple[str, str, dict[str, object], bool]] = [(t, t, {}, False) for t in tier_names()]
     out.append(("ultra-ggx", "ultra", {}, True))
     out.append(("ultra-srgb", "ultra", {"gamma": "srgb"}, False))
+    out.append(("ultra-srgb-shader", "ultra", {"gamma": "srgb-shader"}, False))
+    out.append(("ultra-gamma-2.0-pow", "ultra", {"gamma": "gamma-2.0-pow"}, False))
     return out
 
 
