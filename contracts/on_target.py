@@ -5,6 +5,8 @@ slack absorbs the jitter of vsync-paced presentation: a frame paced to a 33.33 m
 measured at 33.3-33.9 ms by a game's timer, and counting those as misses would call every capped
 frame late. A session is on target when its *mean* frame time (1000 / average FPS) passes the same
 test, i.e. its average FPS is at least target / `ON_TARGET_SLACK` (29.41 at 30, 58.82 at 60).
+(The service used to call a session on target at 0.97 x target, 29.10 at 30: one definition moved
+its line up by 1 %, so a session at 29.1-29.4 FPS now counts as a miss, as its frames always did.)
 
 A frame is *slow* when it is not on target; `slow_frame_ms` is the boundary, and the service's
 fixed frame-time histogram layout has a bucket edge exactly there for 30, 60 and 120 FPS

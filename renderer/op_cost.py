@@ -1,8 +1,9 @@
 """What the cost model reads of a shader variant, and where the numbers come from.
 
-`StageCost` holds one stage's operations: alu (scalar operations, weighted like FLOPs), relaxed (the
-share the model runs at the profile's FP16 rate), tex (filtered fetches), and loop_* the same for the
-point-light loop, which the caller scales by the measured lights per tile (`alu_with_loop(n)`).
+`StageCost` (in `renderer.stage_cost`) holds one stage's operations: alu (scalar operations, weighted
+like FLOPs), relaxed (the share the model runs at the profile's FP16 rate), tex (filtered fetches), and
+loop_* the same for the point-light loop, which the caller scales by the measured lights per tile
+(`alu_with_loop(n)`).
 
 Two counters fill it, and every figure names the one it used (`count_program` returns the name):
 - the compiler (the default where glslang + SPIRV-Tools are installed): the optimised SPIR-V of the
@@ -36,7 +37,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 
 from renderer.shader_source import DefineValue, assemble
 from renderer.shader_stats.compile import Stage, compile_source, compile_variant
@@ -51,43 +51,13 @@ from renderer.shader_stats.spirv_counts import (
     load,
 )
 from renderer.shader_stats.tools import ShaderToolsMissing, find_tools
+from renderer.source_estimate import estimate_stage
+from renderer.stage_cost import StageCost
 from renderer.tiers import get_tier, tier_names
 from renderer.variants import tier_programs
 
 COMPILER = "spirv-opt -O (glslang)"
 SOURCE = "source estimate"
-
-
-@dataclass(frozen=True)
-class StageCost:
-    alu: float = 0.0
-    relaxed: float = 0.0
-    tex: float = 0.0
-    loop_alu: float = 0.0
-    loop_relaxed: float = 0.0
-    loop_tex: float = 0.0
-
-    def __add__(self, o: StageCost) -> StageCost:
-        return StageCost(*(a + b for a, b in zip(self._t(), o._t(), strict=True)))
-
-    def _t(self) -> tuple[float, ...]:
-        return (self.alu, self.relaxed, self.tex, self.loop_alu, self.loop_relaxed, self.loop_tex)
-
-    def as_loop(self) -> StageCost:
-        return StageCost(self.alu, self.relaxed, self.tex, self.alu, self.relaxed, self.tex)
-
-    def alu_with_loop(self, iterations: float) -> float:
-        return self.alu + (iterations - 1.0) * self.loop_alu
-
-    def relaxed_with_loop(self, iterations: float) -> float:
-        return self.relaxed + (iterations - 1.0) * self.loop_relaxed
-
-    def tex_with_loop(self, iterations: float) -> float:
-        return self.tex + (iterations - 1.0) * self.loop_tex
-
-    def as_dict(self) -> dict[str, float]:
-        return {"alu": self.alu, "relaxed": self.relaxed, "tex": self.tex, "loop_alu": self.loop_alu,
-                "loop_relaxed": self.loop_relaxed, "loop_tex": self.loop_tex}
 
 
 def counter() -> str:
@@ -105,8 +75,6 @@ def count_program(vertex: str, fragment: str) -> tuple[StageCost, StageCost, str
     """StageCosts of an assembled program (vertex, fragment) and the name of the counter that made them."""
     if counter() == COMPILER:
         return spirv_cost(vertex, "vert"), spirv_cost(fragment, "frag"), COMPILER
-    # imported here, not above: the estimate builds StageCosts, so it imports this module
-    from renderer.source_estimate import estimate_stage
 
     return estimate_stage(vertex), estimate_stage(fragment), SOURCE
 
