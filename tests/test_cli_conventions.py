@@ -206,7 +206,7 @@ def test_calibrate_writes_only_with_write_and_says_what(profiles_copy: Path, tmp
     before = _package_files(profiles_copy)
     assert main(["calibrate", "--report"]) == 0
     out = capsys.readouterr().out
-    assert "published points" in out and "nothing written" in out
+    assert "fitting points" in out and "every published row" in out and "nothing written" in out
     assert _package_files(profiles_copy) == before
 
     # --write: the global parameters and every profile, into copies; the changed files are listed

@@ -14,33 +14,54 @@ from contracts.workload import load_workload, write_workload
 from device_profiles import get_profile
 from simulator import device_model
 from simulator.engine import run_batch
-from simulator.fit.job import fit_rows
-from simulator.fit.measurements import read_measurements
-from simulator.fit.model import Factors, design, peak_weights, scaled_workload
+from simulator.fit import report, solve
+from simulator.fit.job import constant_loo, fit_rows
+from simulator.fit.measurements import Measurement, read_measurements
+from simulator.fit.model import FACTORS, Factors, design, peak_weights, scaled_workload
+from simulator.fit.presets import preset_tier
 from simulator.governors import REGISTRY, GovernorContext
 from simulator.run import params
 from simulator.workload import game_workload
 
 from .conftest import SHARED
 
-TRUE = Factors(alu=3.0, tex=4.0, mem=3.5, cpu=1.4)
-# GPUs of every balance: ALU-bound old parts, texture-bound Malis, DRAM-bound flagships
-FITTED = ("adreno-330", "mali-g52mp1", "powervr-ge8320", "mali-t760mp8", "adreno-530",
-          "adreno-640", "apple-a13", "adreno-740")
-HELD_OUT = ("adreno-630", "mali-g76mp10", "powervr-gx6450", "mali-g72mp12")
-NOISE = 0.04  # log-normal per-row measurement noise
+# The synthetic game: the arena x known factors away from the shape prior's centre (log-deviations
+# from the three GPU factors' mean -0.78, +0.31, +0.47, i.e. 1.6, 0.6 and 0.9 prior sd; CPU x3 is
+# 2.2 prior sd from the base), so that a fit the priors carried would miss them.
+TRUE = Factors(alu=4.0, tex=12.0, mem=14.0, cpu=3.0)
+# 8 GPUs, each played at two tiers chosen so that every factor binds at least 3 uncensored file
+# lines at the truth (A = ALU, T = texture, M = DRAM, C = CPU; `test_synthetic_design_binds_...`
+# checks it): a 10-minute session (average and second half, under a 60 FPS cap) and a cold start
+# (the first 5 s). Three cold starts of fast GPUs at light tiers sit at the cap: censored.
+PLAN = (
+    ("adreno-420", "ultra", "session"), ("adreno-420", "medium", "cold"),  # A, A
+    ("adreno-505", "medium", "session"), ("adreno-505", "very-low", "cold"),  # A, C
+    ("mali-g31mp2", "high", "session"), ("mali-g31mp2", "very-low", "cold"),  # A, C
+    ("adreno-330", "medium", "session"), ("adreno-330", "very-low", "cold"),  # T, T
+    ("mali-g72mp3", "ultra", "session"), ("mali-g72mp3", "low", "cold"),  # T, C
+    ("adreno-530", "ultra", "session"), ("adreno-530", "high", "cold"),  # M, T
+    ("adreno-530", "very-low", "cold"),  # at the cap
+    ("adreno-642l", "ultra", "session"), ("adreno-642l", "medium", "cold"),  # M, C
+    ("adreno-740", "ultra", "session"), ("adreno-740", "low", "cold"),  # M, at the cap
+    ("adreno-740", "medium", "cold"),  # at the cap
+)
+FITTED = tuple(dict.fromkeys(pid for pid, _, _ in PLAN))
+HELD_OUT = ("adreno-630", "mali-g76mp10", "powervr-gx6450", "mali-t760mp8")
+NOISE = 0.04  # log-normal per-figure measurement noise
+NOISE_SEEDS = (0, 1, 2, 3)
 MINUTES = 10.0
+CAP = 60.0
 
 
-def _sessions(workload, pids: tuple[str, ...], tier: int, minutes: float,
+def _sessions(workload, pids: tuple[str, ...], tiers: tuple[int, ...], minutes: float,
               seed: int) -> list[tuple[float, float, float]]:
-    """(cold, session average, second-half average) FPS of `tier` played uncapped, per GPU."""
+    """(cold, session average, second-half average) FPS of each GPU's tier played uncapped."""
     devices = [device_model.build(get_profile(p), workload, params()) for p in pids]
     govs = [REGISTRY["fixed"](GovernorContext(
         tier_names=tuple(t.name for t in workload.tiers),
         quality=tuple(t.quality for t in workload.tiers),
         nominal_cost=(1.0,) * len(workload.tiers), refresh_hz=d.refresh_hz, tier=tier))
-        for d in devices]
+        for d, tier in zip(devices, tiers, strict=True)]
     out = []
     for run in run_batch(devices, govs, minutes, seed):
         fps = run.timeline.fps
@@ -48,77 +69,92 @@ def _sessions(workload, pids: tuple[str, ...], tier: int, minutes: float,
     return out
 
 
-@pytest.fixture(scope="module")
-def synthetic(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
-    """Measurements of the arena scaled by TRUE, simulated on FITTED with noise; the top tier is
-    played under a 60 FPS cap, so the fast phones' rows are censored."""
-    base = game_workload()
-    truth = scaled_workload(base, TRUE, "truth", "synthetic", "arena x known factors")
-    rng = np.random.default_rng(7)
-    top = len(base.tiers) - 1
+def _synthetic_csv(path: Path, truth, seed: int) -> Path:
+    """The PLAN's figures of `truth` with log-normal noise of seed `seed`, capped at CAP."""
+    names = [t.name for t in truth.tiers]
+    played = _sessions(truth, tuple(pid for pid, _, _ in PLAN),
+                       tuple(names.index(t) for _, t, _ in PLAN), MINUTES, seed=1)
+    rng = np.random.default_rng(seed)
     lines = []
-    for pid, (cold, avg, late) in zip(FITTED, _sessions(truth, FITTED, top, MINUTES, seed=1),
-                                      strict=True):
-        noisy = [v * float(np.exp(rng.normal(0.0, NOISE))) for v in (cold, avg, late)]
-        capped = [min(v, 60.0) for v in noisy]
-        lines.append({"gpu": pid, "tier": "ultra", "avg_fps": f"{capped[1]:.2f}",
-                      "sustained_fps": f"{capped[2]:.2f}", "minutes": MINUTES, "fps_cap": 60})
-    fast = ("adreno-740", "apple-a13")  # the lowest tier uncapped: CPU-bound on these
-    for pid, (cold, _, _) in zip(fast, _sessions(truth, fast, 0, 1.0, seed=2), strict=True):
-        lines.append({"gpu": pid, "tier": "very-low",
-                      "avg_fps": f"{cold * float(np.exp(rng.normal(0.0, NOISE))):.2f}"})
-    path = tmp_path_factory.mktemp("fit") / "synthetic.csv"
+    for (pid, tier, kind), (cold, avg, late) in zip(PLAN, played, strict=True):
+        noisy = [min(v * float(np.exp(rng.normal(0.0, NOISE))), CAP) for v in (cold, avg, late)]
+        if kind == "session":
+            lines.append({"gpu": pid, "tier": tier, "avg_fps": f"{noisy[1]:.2f}",
+                          "sustained_fps": f"{noisy[2]:.2f}", "minutes": MINUTES, "fps_cap": CAP})
+        else:
+            lines.append({"gpu": pid, "tier": tier, "avg_fps": f"{noisy[0]:.2f}",
+                          "sustained_fps": "", "minutes": "", "fps_cap": CAP})
     with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=["gpu", "tier", "avg_fps", "sustained_fps", "minutes",
-                                           "fps_cap"])
+        w = csv.DictWriter(fh, fieldnames=list(lines[0]))
         w.writeheader()
         w.writerows(lines)
-    ms = read_measurements(path, base)
-    res = fit_rows(ms.rows, base, params(), seed=0, bootstrap=10)
-    return {"base": base, "truth": truth, "ms": ms, "res": res}
+    return path
 
 
-def test_synthetic_rows_include_censored_and_cpu_bound(synthetic: dict) -> None:
-    rows = synthetic["ms"].rows
-    assert len(rows) == 2 * len(FITTED) + 2
-    assert sum(m.censored for m in rows) >= 3  # the fast phones hit the cap
-    assert sum(not m.censored for m in rows) >= 8
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    """The PLAN's measurements of the arena scaled by TRUE, one fit per noise seed."""
+    base = game_workload()
+    truth = scaled_workload(base, TRUE, "truth", "synthetic", "arena x known factors")
+    tmp = tmp_path_factory.mktemp("fit")
+    fits = {}
+    for seed in NOISE_SEEDS:
+        ms = read_measurements(_synthetic_csv(tmp / f"synthetic-{seed}.csv", truth, seed), base)
+        fits[seed] = (ms, fit_rows(ms.rows, base, params(), seed=0, bootstrap=0))
+    return {"base": base, "truth": truth, "fits": fits}
+
+
+def test_synthetic_design_binds_every_factor(synthetic: dict) -> None:
+    """The design does what it claims: at the truth (and at every seed's fit) each factor binds at
+    least 3 uncensored rows, some rows are censored, and the cold starts at the cap are."""
+    base, truth = synthetic["base"], synthetic["truth"]
+    for ms, res in synthetic["fits"].values():
+        rows = ms.rows
+        assert len(rows) == len(PLAN) + sum(k == "session" for _, _, k in PLAN)
+        assert sum(m.censored for m in rows) >= 3
+        d = design(rows, base, params())
+        at_truth = d.binding_rows(TRUE.log(), res.weights)[[not m.censored for m in rows]]
+        assert (at_truth.sum(axis=0) >= 3).all(), at_truth.sum(axis=0)
+        assert (res.solution.binds >= 3).all(), res.solution.binds
+    assert truth.name == "truth"
 
 
 def test_synthetic_factors_recovered(synthetic: dict) -> None:
-    """Each factor within 12 % of the truth (about 3 sigma of the bootstrap on 18 rows with 4 %
-    noise; one prior sd alone is x1.65). The truth is chosen so that every factor binds some of
-    these GPUs: a factor that binds none is only bounded, and the fit says so (`identified`)."""
-    res = synthetic["res"]
-    f = res.factors
-    for k in ("alu", "tex", "mem", "cpu"):
-        got, want = getattr(f, k), getattr(TRUE, k)
-        assert abs(np.log(got / want)) < np.log(1.12), (k, got, want)
-    # the data, not the priors, set them
-    assert res.solution.identified.all(), (res.solution.posterior_sd, res.solution.binds)
+    """Every factor within 15 % of the truth at every noise seed (4 % noise per figure on 26
+    figures; measured over seeds 0-7: at most 7.1 %, ALU), identified by the data, not the priors.
+    A fit held by the shape prior would pull ALU up and DRAM down toward their geometric mean
+    (x8.8); a search that never leaves the base's CPU (x1, before the CPU grid) came out at x1.0
+    against the true x3."""
+    for seed, (_, res) in synthetic["fits"].items():
+        f = res.factors
+        for k in ("alu", "tex", "mem", "cpu"):
+            got, want = getattr(f, k), getattr(TRUE, k)
+            assert abs(np.log(got / want)) < np.log(1.15), (seed, k, got, want)
+        assert res.solution.identified.all(), (seed, res.solution.posterior_sd, res.solution.binds)
 
 
 def test_synthetic_fit_predicts_held_out_gpus(synthetic: dict, tmp_path: Path) -> None:
-    """The fitted file, costed by the simulator as any workload, predicts GPUs it never saw within
-    8 % (cold and settled ten-minute averages), and leave-one-GPU-out is within 10 % on median."""
-    res, base = synthetic["res"], synthetic["base"]
-    out = tmp_path / "fitted.toml"
-    write_workload(scaled_workload(base, res.factors, "fitted", "synthetic", "fit"), out)
-    fitted = load_workload(out)
-    top = len(base.tiers) - 1
+    """The fitted file, costed by the simulator as any workload, predicts 4 GPUs it never saw
+    within 10 % (cold and settled ten-minute averages at the top tier), and leave-one-GPU-out is
+    within 10 % on median, at every noise seed, and beats the constant predictor."""
+    base = synthetic["base"]
+    top = (len(base.tiers) - 1,) * len(HELD_OUT)
     wants = _sessions(synthetic["truth"], HELD_OUT, top, MINUTES, seed=3)
-    gots = _sessions(fitted, HELD_OUT, top, MINUTES, seed=3)
-    for pid, want, got in zip(HELD_OUT, wants, gots, strict=True):
-        for w, g in zip(want, got, strict=True):
-            assert abs(g / w - 1.0) < 0.08, (pid, want, got)
-    rows = res.rows
-    errs = [abs(p / m.fps - 1.0) for p, m in zip(res.loo_fps, rows, strict=True) if not m.censored]
-    assert np.median(errs) < 0.10, errs
+    for seed, (ms, res) in synthetic["fits"].items():
+        out = tmp_path / f"fitted-{seed}.toml"
+        write_workload(scaled_workload(base, res.factors, "fitted", "synthetic", "fit"), out)
+        gots = _sessions(load_workload(out), HELD_OUT, top, MINUTES, seed=3)
+        for pid, want, got in zip(HELD_OUT, wants, gots, strict=True):
+            for w, g in zip(want, got, strict=True):
+                assert abs(g / w - 1.0) < 0.10, (seed, pid, want, got)
+        loo = _median_abs(res.loo_fps, ms.rows)
+        assert loo < 0.10, (seed, loo)
+        assert loo < _median_abs(res.baseline_loo_fps, ms.rows)
 
 
 def test_fit_reproduced_by_the_simulator(synthetic: dict, tmp_path: Path) -> None:
     """The fit's own cold-start prediction equals the simulator's cost of the written file."""
-    res, base = synthetic["res"], synthetic["base"]
+    res, base = synthetic["fits"][NOISE_SEEDS[0]][1], synthetic["base"]
     out = tmp_path / "fitted.toml"
     write_workload(scaled_workload(base, res.factors, "fitted", "synthetic", "fit"), out)
     fitted = load_workload(out)
@@ -148,7 +184,9 @@ def test_censored_rows_are_bounds(tmp_path: Path) -> None:
     a = fit(rows)
     b = fit([(g, 60.0 if c else v, c) for g, v, c in rows])
     assert a.log() == pytest.approx(b.log(), abs=1e-3)
-    uncapped = fit([(g, v * (3.0 if c else 1.0), "") for g, v, c in rows])
+    # the capped phones' figures as values three times higher, under a cap they do not reach (no
+    # cap at all would put 180 FPS over the profiles' 60 Hz displays: an error)
+    uncapped = fit([(g, v * (3.0 if c else 1.0), "240") for g, v, c in rows])
     assert not np.allclose(uncapped.log(), a.log(), atol=0.05)
 
 
@@ -211,9 +249,17 @@ def test_genshin_leave_one_gpu_out(genshin: dict) -> None:
     no bound is put on the maximum."""
     res = genshin["res"]
     assert _median_abs(res.fitted_fps, res.rows) < 0.08
-    assert _median_abs(res.loo_fps, res.rows) < 0.25
+    loo = _median_abs(res.loo_fps, res.rows)
+    assert loo < 0.25
     # the game is several times the arena's cost on every binding limit of these GPUs
     assert res.factors.mem > 3.0
+    # On all 14 the fit does NOT beat the constant predictor (README: 17.7 against 11.7 %, and
+    # 60 FPS for every row gives 17.7 % too): the report must say so rather than claim skill
+    baseline = _median_abs(res.baseline_loo_fps, res.rows)
+    assert loo > baseline
+    assert report.skill(report.summary(res.loo_fps, res.rows),
+                        report.summary(res.baseline_loo_fps, res.rows))["beats_constant_baseline"] \
+        is False
 
     caveated = _caveated_lines()
     assert len(caveated) == 3
@@ -222,6 +268,160 @@ def test_genshin_leave_one_gpu_out(genshin: dict) -> None:
     assert len({m.profile.id for m in rows}) == 6
     assert _median_abs(clean.fitted_fps, rows) < 0.08
     assert _median_abs(clean.loo_fps, rows) < 0.08
+    # where the fit shows skill: the rows without a caveat, 4.9 against the constant's 7.5 %
+    assert _median_abs(clean.loo_fps, rows) < 0.8 * _median_abs(clean.baseline_loo_fps, rows)
+
+
+def test_constant_baseline_is_left_one_gpu_out() -> None:
+    """Each GPU's rows at min(their cap, the median of the other GPUs' figures), by hand."""
+    base = game_workload()
+
+    def row(line: int, pid: str, fps: float, cap: float | None) -> Measurement:
+        return Measurement(line, pid, get_profile(pid), "benchmarks", "", (1920, 1080), "given",
+                           4, "ultra", "peak", fps, cap, None, False)
+
+    rows = [row(2, "adreno-530", 30.0, None), row(3, "adreno-530", 34.0, None),
+            row(4, "adreno-740", 50.0, 45.0), row(5, "mali-g52mp1", 10.0, None)]
+    got = constant_loo(rows)
+    # 530: median(50, 10) = 30; 740: median(30, 34, 10) = 30 (under its cap 45); G52: median(30,
+    # 34, 50) = 34
+    assert got == pytest.approx([30.0, 30.0, 30.0, 34.0])
+    assert len(base.tiers) == 5
+
+
+def test_genshin_bootstrap_resamples_gpus(genshin: dict, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The bootstrap draws GPUs, each with all its rows (their figures share the profile's error),
+    so its intervals are as wide as one GPU's pull: the texture factor, which the Adreno 730's
+    sustained rows alone pin (x6.2 without them), spans more than x1.5 where a bootstrap over rows
+    gave [17.0, 19.0]; a factor the data do not identify gets no interval at all (not the
+    zero-width [1.00, 1.00] the CPU factor had)."""
+    ms, base = genshin["ms"], game_workload()
+    seen: list[np.ndarray] = []
+    real = solve.solve
+
+    def spy(*args, **kw):  # type: ignore[no-untyped-def]
+        counts = args[4] if len(args) > 4 else kw.get("counts")
+        if counts is not None:
+            seen.append(np.asarray(counts))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(solve, "solve", spy)
+    res = fit_rows(ms.rows, base, params(), bootstrap=30)
+    monkeypatch.undo()
+    boot = seen[-30:]
+    gpu = np.array([m.profile.id for m in ms.rows])
+    for counts in boot:
+        for g in set(gpu):
+            assert len(set(counts[gpu == g])) == 1  # a GPU's rows drawn together
+    assert any(len(set(c)) > 2 for c in boot)  # some GPUs drawn twice or more, some not at all
+    iv = res.interval()
+    assert set(iv) == {k for k, ok in zip(FACTORS, res.solution.identified, strict=True) if ok}
+    assert "cpu" not in iv and "tex" in iv
+    assert iv["tex"][1] / iv["tex"][0] > 1.5, iv
+
+
+def test_bootstrap_tiers_reproduce_the_fleet_prediction(genshin: dict) -> None:
+    """The fast path the bootstrap's tier stability uses (the fitted game's settled clocks reused,
+    `fleet.bootstrap_tiers`) gives every profile the tier `predict_fleet` simulates for it, at the
+    fitted factors, and the tier shares' interval brackets the fitted shares."""
+    from simulator.fit.fleet import (
+        bootstrap_tiers,
+        predict_fleet,
+        tier_share,
+        tier_share_interval,
+        tier_stability,
+    )
+    from simulator.fit.gpu import fleet_profiles
+
+    res, base = genshin["res"], game_workload()
+    w = scaled_workload(base, res.factors, "g", "g", "g")
+    preds = predict_fleet(w, fleet_profiles(), params())
+    tiers = bootstrap_tiers(base, preds, res.solution.x[None, :], params())
+    assert tiers[0].tolist() == [p.tier for p in preds]
+    assert (tier_stability(preds, tiers) == 1.0).all()
+    lighter = bootstrap_tiers(base, preds, (res.solution.x - np.log(3.0) * np.array(
+        [1, 1, 1, 0]))[None, :], params())
+    assert (lighter[0] >= tiers[0]).all() and (lighter[0] > tiers[0]).any()
+    iv = tier_share_interval(w, np.concatenate([tiers, lighter]), lo=0.0, hi=100.0)
+    for name, share in tier_share(w, preds).items():
+        assert iv[name][0] <= share <= iv[name][1]
+
+
+def test_presets_of_the_setting_text() -> None:
+    """The table's setting words map to the base's tiers; a text naming none, or two, has none."""
+    base = game_workload()
+    names = [t.name for t in base.tiers]
+    cases = {
+        "Smooth graphics + Extreme (60) fps, anti-aliasing off, 30 min": "very-low",
+        "recommended Medium graphics (game default); 15 min": "medium",
+        "Highest graphics settings, 60 fps limit (Golden Reviewer test protocol)": "ultra",
+        "image quality max, 60 fps unlocked; GameBench 33m31s": "ultra",
+        "NanoReview label [Low]": "low",
+        "60 fps mode (config caps quality at High in 60 fps mode)": "high",
+    }
+    for text, want in cases.items():
+        tier, why = preset_tier(text, base)
+        assert tier is not None and names[tier] == want, (text, why)
+    for text in ("setting not stated; GameBench", "game-locked 30 fps setting; 15 min",
+                 "PUBG default settings (unmodified install)", "Low and High presets compared"):
+        assert preset_tier(text, base)[0] is None, text
+
+
+def test_table_rows_without_a_preset_are_skipped_not_top_tier() -> None:
+    """PUBG Mobile's rows: 'Smooth graphics' is played at the lowest tier, 'recommended Medium' at
+    medium, and a row whose text names no preset is skipped and listed (before: every one of them
+    played at the top tier); `--tier` says what such rows played."""
+    base = game_workload()
+    ms = read_measurements(GAME_TABLE, base, game="PUBG Mobile")
+    by_line = {m.line: m.tier_name for m in ms.rows}
+    with GAME_TABLE.open(newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        text = {}
+        for r in reader:
+            if r["game"] == "PUBG Mobile":
+                text[reader.line_num] = r["setting"]
+    smooth = [n for n, t in text.items() if t.startswith("Smooth graphics")]
+    medium = [n for n, t in text.items() if "recommended Medium" in t]
+    assert smooth and all(by_line[n] == "very-low" for n in smooth)
+    assert medium and all(by_line[n] == "medium" for n in medium)
+    unnamed = {s.line for s in ms.skipped if "no graphics preset" in s.reason}
+    assert {n for n, t in text.items() if "not stated" in t} <= unnamed
+    assert not unnamed & set(by_line)
+    with_tier = read_measurements(GAME_TABLE, base, game="PUBG Mobile", tier="high")
+    assert {m.line: m.tier_name for m in with_tier.rows if m.line in unnamed} == \
+        dict.fromkeys(unnamed & {m.line for m in with_tier.rows}, "high")
+    assert by_line == {m.line: m.tier_name for m in with_tier.rows if m.line not in unnamed}
+
+
+# the shared table's other games with enough uncensored lines on profiled GPUs to fit
+OTHER_GAMES = ("PUBG Mobile", "Call of Duty: Mobile", "Fortnite", "World of Tanks Blitz",
+               "Shadowgun Legends")
+
+
+@pytest.mark.parametrize("game", OTHER_GAMES)
+def test_other_games_fit_and_face_the_constant_baseline(game: str, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """Every other game with enough rows fits from the command, its leave-one-GPU-out error is
+    finite and reported beside the constant predictor's, the verdict matches the two, and a fit
+    that does not beat it or misses its own rows by over 20 % says so in its warnings (README:
+    only Call of Duty beats the constant)."""
+    out = tmp_path / "g.toml"
+    rc, text, err = _main(capsys, "workload", "fit", "--measurements", str(GAME_TABLE), "--game",
+                          game, "--out", str(out), "--bootstrap", "0", "--json")
+    assert rc == 0, err
+    rep = json.loads(text)
+    e = rep["error"]
+    loo, base = e["leave_one_gpu_out"], e["constant_baseline_leave_one_gpu_out"]
+    assert loo["rows"] == base["rows"] >= 4
+    assert all(np.isfinite(r["loo_fps"]) and r["loo_fps"] > 0 for r in rep["rows"])
+    want = [abs(r["baseline_loo_error_pct"]) for r in rep["rows"] if not r["censored"]]
+    assert base["median_abs_pct"] == pytest.approx(float(np.median(want)), abs=0.01)
+    beats = loo["median_abs_pct"] < base["median_abs_pct"]
+    assert e["skill"]["beats_constant_baseline"] is beats
+    assert any("constant predictor" in w for w in rep["warnings"]) is not beats
+    big = e["fitted"]["median_abs_pct"] > report.WARN_FITTED_MEDIAN_PCT
+    assert any("misses its own rows" in w for w in rep["warnings"]) is big
+    assert ("constant predictor" in err) is not beats  # the warnings reach stderr under --json
 
 
 # -- the command ----------------------------------------------------------------------------
@@ -250,7 +450,21 @@ def _main(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str
         (GOOD.replace(",20.5,", ",-4,"), (), "must be a positive number"),
         (GOOD.replace(",20.5,", ",fast,"), (), "is not a number"),
         ("gpu,tier,avg_fps\nadreno-330,ultra,9\nadreno-530,ultra,30\nmali-t760mp8,ultra,20\n", (),
-         "3 usable measurement(s) for 4 factors"),
+         "3 line(s) with a figure below the cap on 3 GPU(s)"),
+        # 4 figures, but 2 lines: a line's average and sustained figures are one session
+        ("gpu,tier,avg_fps,sustained_fps,minutes\nadreno-330,ultra,9,8,10\nadreno-530,ultra,30,25,10\n",
+         (), "2 line(s) with a figure below the cap on 2 GPU(s)"),
+        # 4 lines, every one at the cap: bounds only
+        ("gpu,tier,avg_fps,fps_cap\nadreno-740,ultra,59.5,60\napple-a13,ultra,59.6,60\n"
+         "adreno-730,ultra,59.8,60\napple-a16,ultra,59.9,60\n", (), "4 line(s) only at the cap"),
+        # 4 lines on one GPU
+        ("gpu,tier,avg_fps\nadreno-330,ultra,9\nadreno-330,ultra,9.2\nadreno-330,ultra,8.9\n"
+         "adreno-330,ultra,9.1\n", (), "4 line(s) with a figure below the cap on 1 GPU(s)"),
+        # a device the profile does not list, where it would set the resolution
+        (GOOD.replace("adreno-330,,", "adreno-330,Nonexistent Phone 9000,"), (),
+         "device 'Nonexistent Phone 9000' is not one of the adreno-330 profile's devices"),
+        # over the display's refresh with no cap
+        (GOOD.replace(",9.5,", ",9000,"), (), "9000 FPS with no fps_cap is over"),
         ("gpu,tier,avg_fps\nadreno-330,ultra,9\n", ("--tier", "best"), "unknown tier 'best'"),
         ("device,avg_fps\nx,3\n", (), "a 'gpu' column"),
         (GOOD, ("--game", "Genshin Impact"), "shared game table"),
@@ -309,8 +523,13 @@ def test_fitted_file_is_an_ordinary_workload(tmp_path: Path) -> None:
     rep = json.loads(r.stdout)
     assert len(rep["rows"]) == 6 and {"fitted_fps", "loo_fps", "loo_error_pct"} <= set(rep["rows"][0])
     assert set(rep["factors"]) == {"alu", "tex", "mem", "cpu"}
-    assert rep["factors"]["mem"]["interval_68"][0] <= rep["factors"]["mem"]["value"] * 1.0001
-    assert abs(sum(rep["tier_share"].values()) - 1.0) < 1e-6
+    for f in rep["factors"].values():  # an interval for the identified factors only
+        assert (f["interval_68"] is None) is (not f["identified"])
+        assert f["interval_68"] is None or f["interval_68"][0] <= f["interval_68"][1]
+    assert rep["error"]["skill"]["beats_constant_baseline"] in (True, False)
+    assert all(0.0 <= x["tier_stability"] <= 1.0 for x in rep["fleet"])
+    assert set(rep["tier_share_interval_68"]) == set(rep["tier_share"])
+    assert abs(sum(rep["tier_share"].values()) - 1.0) <= 5 * 0.5e-4  # 5 shares rounded to 1e-4
     # by players: the default fleet's weights over the profiles' tiers
     from simulator.fleet import load_fleet
 

@@ -1,14 +1,16 @@
 """The default game: the arena's measured tier ladder, scaled to the talk's example on the studio's
 reference phone.
 
-The measured arena is light: the talk's rule puts 89 of the 102 profiles that can run it on its
-top tier and 67 at a 60 FPS target, so a governor has little to decide. Real games are heavier:
-Genshin Impact, fitted to its published frame rates (`fidelity workload fit`, README), costs 7-18x
-the arena's limits. The talk's own example fixes the weight of the game it was made for: a device
-that stabilises at 25 FPS at its starting quality gets a 30 FPS target and needs a setting that
-holds 40. The anchor puts that device at the studio's reference phone (`simulator.run.
-REFERENCE_GPU`, whose tier costs ship with the game): the arena's every GPU limit (ALU, texture,
-DRAM) times one factor, so that it settles at ANCHOR_FPS at the top tier, played uncapped.
+The measured arena is light: the talk's rule puts most of the profiles that can run it on its top
+tier (about 5 in 6; the README gives the day's count, which moves as profiles are added) and more
+than half at a 60 FPS target, so a governor has little to decide. Real games are heavier: Genshin
+Impact, fitted to its published frame rates (`fidelity workload fit`, README), costs 7-18x the
+arena's DRAM and texture limits where its data identify them. The talk's own example fixes the
+weight of the game it was made for: a device that stabilises at 25 FPS at its starting quality
+gets a 30 FPS target and needs a setting that holds 40. The anchor puts that device at the
+studio's reference phone (`simulator.run.REFERENCE_GPU`, whose tier costs ship with the game): the
+arena's every GPU limit (ALU, texture, DRAM) times one factor, so that it settles at ANCHOR_FPS at
+the top tier, played uncapped.
 
 `python -m simulator.fit.anchor` rewrites the file: run it after a new arena export
 (contracts/data/arena_workload.toml) or a recalibration of the cost model or the reference

@@ -15,10 +15,10 @@ def cmd_fit(args: argparse.Namespace) -> int:
     from contracts.workload import write_workload
     from simulator.cli import check_workload
     from simulator.fit import report
-    from simulator.fit.fleet import predict_fleet
+    from simulator.fit.fleet import bootstrap_tiers, predict_fleet
     from simulator.fit.gpu import fleet_profiles
     from simulator.fit.job import fit_rows, steps
-    from simulator.fit.measurements import read_measurements
+    from simulator.fit.measurements import check_informative, read_measurements
     from simulator.fit.model import FACTORS, scaled_workload
     from simulator.run import params
     from simulator.workload import game_workload
@@ -33,11 +33,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     res = parse_size(args.resolution, "--resolution") if args.resolution else None
     ms = read_measurements(Path(args.measurements), base, game=args.game, setting=args.setting,
                            tier=args.tier, resolution=res, session_minutes=args.session_minutes)
-    if len(ms.rows) < len(FACTORS):
-        raise UsageError(f"{len(ms.rows)} usable measurement(s) for {len(FACTORS)} factors "
-                         f"({', '.join(FACTORS)}): measure at least {len(FACTORS)} rows"
-                         + (f" ({len(ms.skipped)} rows skipped: no profile or no FPS)"
-                            if ms.skipped else ""))
+    check_informative(ms, len(FACTORS))
     with progress("fitting", steps(ms.rows, args.bootstrap), "fit", enabled=not args.json) as bar:
         fit = fit_rows(ms.rows, base, params(), seed=args.seed, bootstrap=args.bootstrap,
                        progress=bar)
@@ -57,13 +53,16 @@ def cmd_fit(args: argparse.Namespace) -> int:
     write_workload(workload, out, header="Written by `fidelity workload fit`: an ordinary "
                    "workload (simulate, fleet, predict, settings seed take it).")
     preds = predict_fleet(workload, fleet_profiles(), params(), args.seed)
-    rep = report.build(ms, base, fit, workload, out, preds, args.seed)
+    boot_tiers = bootstrap_tiers(base, preds, fit.boot.x, params())
+    rep = report.build(ms, base, fit, workload, out, preds, args.seed, boot_tiers)
     if plot is not None:
         from simulator.fit.plot import plot_fit
 
         plot_fit(rep, plot)
         rep["plot"] = str(plot)
     if args.json:
+        for w in rep["warnings"]:  # type: ignore[attr-defined]
+            print(f"fidelity workload fit: warning: {w}", file=sys.stderr)
         sys.stdout.write(json.dumps(rep, indent=2) + "\n")
     else:
         print(report.text(rep))
@@ -77,7 +76,7 @@ def register(workload_sub: argparse._SubParsersAction) -> None:  # type: ignore[
         "fit", help="fit a game's cost to FPS measured on a few phones; predict every profile",
         description="Fit a game as the base workload's tier ladder x four factors (ALU, texture, "
         "DRAM, CPU) to measured FPS; report fitted and leave-one-GPU-out errors, the factors "
-        "with a bootstrap interval, and every profile's predicted FPS and tier; write the game "
+        "with a bootstrap interval (over GPUs), and every profile's predicted FPS and tier; write the game "
         "as a workload file.")
     p.add_argument("--measurements", required=True, metavar="CSV",
                    help="rows of gpu, device, resolution, tier, avg_fps, sustained_fps, minutes, "

@@ -34,6 +34,7 @@ class ProfilePrediction:
     tier: int  # recommended
     holds: bool  # the recommended tier holds 1.3 x target once settled
     bound_by: str  # the limit that costs the top tier most: alu, tex, mem or cpu
+    settled_share: np.ndarray  # (steps,) share of minutes 20-30 at each DVFS step
 
     def as_dict(self, w: Workload) -> dict[str, object]:
         names = [t.name for t in w.tiers]
@@ -76,12 +77,61 @@ def predict_fleet(w: Workload, profiles: list[GpuProfile], params: CostParams,
         steps = np.searchsorted(d.clocks_mhz, tl.clock_mhz[sel])
         share = np.bincount(steps, minlength=len(d.clocks_mhz)) / max(int(sel.sum()), 1)
         settled = fps @ share
-        target = choose_target(float(settled[-1]), d.refresh_hz)
-        ok = np.nonzero(settled >= MARGIN * target)[0]
-        tier = int(ok[-1]) if len(ok) else 0
-        out.append(ProfilePrediction(p, fps[:, -1], settled, target, tier, bool(len(ok)),
-                                     _bound_by(p, w, params, float(d.cpu_ms[-1]))))
+        tier, target, holds = talk_tier(settled, d.refresh_hz)
+        out.append(ProfilePrediction(p, fps[:, -1], settled, target, tier, holds,
+                                     _bound_by(p, w, params, float(d.cpu_ms[-1])), share))
     return out
+
+
+def talk_tier(settled: np.ndarray, refresh_hz: int) -> tuple[int, int, bool]:
+    """(tier, target, holds) by the talk's rule from settled FPS per tier (..., tiers): the target
+    from the top tier, then the best tier holding MARGIN x it (the lowest when none does)."""
+    target = choose_target(float(settled[-1]), refresh_hz)
+    ok = np.nonzero(settled >= MARGIN * target)[0]
+    return (int(ok[-1]) if len(ok) else 0), target, bool(len(ok))
+
+
+def bootstrap_tiers(base: Workload, preds: list[ProfilePrediction], xs: np.ndarray,
+                    params: CostParams) -> np.ndarray:
+    """(B, profiles) the talk's tier of every profile under each bootstrap refit's log factors
+    `xs` (B, 4) of `base`. Each refit reuses the fitted game's settled clocks per profile
+    (`settled_share`) instead of simulating the fleet again for each (a second per refit): played
+    uncapped, a GPU-bound game keeps the GPU saturated whatever its weight, and the power model
+    charges a saturated GPU the same, so its clocks settle the same (a profile a refit turns
+    CPU-bound is the exception: its GPU idles some and runs cooler, so its tier here is, if
+    anything, conservative)."""
+    from simulator.fit.model import ladder_design
+
+    top = len(base.tiers)
+    d = ladder_design([p.profile for p in preds], base, params)
+    share = np.zeros((len(preds), d.cfrac.shape[1]))
+    for i, p in enumerate(preds):
+        share[i, : len(p.settled_share)] = p.settled_share
+    out = np.zeros((len(xs), len(preds)), dtype=int)
+    for b, x in enumerate(np.asarray(xs, dtype=float)):
+        fps = d.step_fps(x).reshape(len(preds), top, -1)  # (profiles, tiers, steps)
+        settled = np.einsum("pts,ps->pt", fps, share)
+        for i, p in enumerate(preds):
+            out[b, i] = talk_tier(settled[i], p.profile.device.refresh_hz)[0]
+    return out
+
+
+def tier_stability(preds: list[ProfilePrediction], tiers: np.ndarray) -> np.ndarray:
+    """(profiles,) share of the bootstrap refits that give each profile its fitted tier."""
+    want = np.array([p.tier for p in preds])
+    return (tiers == want[None, :]).mean(axis=0) if len(tiers) else np.full(len(preds), np.nan)
+
+
+def tier_share_interval(w: Workload, tiers: np.ndarray, lo: float = 16.0,
+                        hi: float = 84.0) -> dict[str, tuple[float, float]]:
+    """68 % bootstrap interval of the share of profiles on each tier."""
+    if not len(tiers):
+        return {}
+    n = len(w.tiers)
+    shares = np.stack([np.bincount(t, minlength=n) / tiers.shape[1] for t in tiers])  # (B, tiers)
+    q = np.percentile(shares, [lo, hi], axis=0)
+    return {t.name: (round(float(q[0, i]), 4), round(float(q[1, i]), 4))
+            for i, t in enumerate(w.tiers)}
 
 
 def tier_share(w: Workload, preds: list[ProfilePrediction]) -> dict[str, float]:

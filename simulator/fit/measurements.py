@@ -5,22 +5,37 @@ A studio's file has one row per phone and setting played:
 | column | |
 | --- | --- |
 | gpu | profile id or GL_RENDERER string (required) |
-| device | the phone: one of the profile's devices sets the resolution (optional) |
+| device | the phone: one of the profile's devices sets the resolution (optional; a name the profile
+  does not list is an error where it would set the resolution, i.e. without `resolution`) |
 | resolution | render resolution WxH (optional; default the profile's reference device) |
 | tier | the base workload's tier that was played (optional; default `--tier`, else the top) |
 | avg_fps | average FPS over the session (or the cold start when `minutes` is empty) |
 | sustained_fps | FPS once thermally settled (the second half of `minutes`, else the settled state) |
 | minutes | session length (optional) |
-| fps_cap | the game's frame cap, if any |
+| fps_cap | the game's frame cap, if any; without one, a figure over the display's refresh (the
+  device's, else the fastest of the profile's devices, + REFRESH_SLACK) is an error: under vsync
+  a game cannot present faster, so it is a typo or a faster panel than the profile lists (then
+  state the cap) |
 
 The shared table of published results (`../shared/data/game_fps.csv`, a `game` column) is read too:
 `game` selects its rows, a substring of `setting` filters them, the profile is `profile_id` or else
 the GPU string, rows whose GPU has no profile are skipped (and listed), a session length is read
-from the setting text where it states one ("10-minute", "30 min"), the tier from a preset label
-that names one of the base's tiers ("NanoReview label [Ultra]"), else `--tier` (default the top),
-and the resolution from the `resolution` column where it starts with WxH.
+from the setting text where it states one ("10-minute", "30 min"), the tier from the graphics
+preset the setting text names (`presets`: "Highest graphics settings", "Smooth graphics",
+"NanoReview label [Ultra]"), else `--tier`, else the row is skipped and listed (never played at the
+top tier by default), and the resolution from the `resolution` column where it starts with WxH. The
+table's `device` column is free text (the phone a source tested, often not one of the profile's
+devices): where it names none of them the row is rendered at the reference device's resolution and
+the set lists it in its warnings. The refresh check does not apply to the table: its phones' panels
+run at 90-144 Hz where the profiles' devices list 60, and its figures carry their sources.
 
 A row at its frame cap only says "at least the cap": within CENSOR_FPS of it, it is censored.
+
+Enough to fit (`check_informative`): at least as many distinct file lines with a figure below the
+cap as the model has factors (4), on at least 2 GPUs. Lines, not figures, because a line's average
+and sustained figures are one session of one phone; below the cap, because a figure at it only
+bounds the game; two GPUs, because one GPU cannot tell the game's cost from its profile's error
+and leaves leave-one-GPU-out nothing to fit on.
 """
 
 from __future__ import annotations
@@ -36,13 +51,15 @@ from contracts.cli import UsageError, parse_size
 from contracts.workload import Workload
 from device_profiles.model import GpuProfile
 from simulator.fit.gpu import resolve_gpu
+from simulator.fit.presets import preset_tier
 
 Kind = Literal["peak", "session", "sustained"]
 CENSOR_FPS = 1.0  # the data README: "a result within about 1 FPS of its cap is censored"
 SETTLED_MINUTES = 30.0  # a sustained figure without a session length: minutes 20-30 of a run
 SETTLED_FROM_MINUTES = 20.0
+REFRESH_SLACK = 0.05  # FPS counters over short windows overshoot the refresh by a few %
+MIN_GPUS = 2
 _MINUTES_IN_TEXT = re.compile(r"(\d+(?:\.\d+)?)\s*-?\s*min(?:ute)?s?\b", re.IGNORECASE)
-_LABEL_IN_TEXT = re.compile(r"\[([A-Za-z\- ]+)\]")  # the aggregator's preset label: "[Ultra]"
 _SIZE_IN_TEXT = re.compile(r"^\s*(\d{3,4})\s*[xX]\s*(\d{3,4})\b")
 
 
@@ -88,10 +105,15 @@ class MeasurementSet:
     rows: list[Measurement]
     skipped: list[Skipped] = field(default_factory=list)
     game: str | None = None
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def gpus(self) -> list[str]:
         return sorted({m.profile.id for m in self.rows})
+
+    @property
+    def lines_of_rows(self) -> set[int]:
+        return {m.line for m in self.rows}
 
 
 def _number(text: str | None, what: str, where: str, positive: bool = True) -> float | None:
@@ -126,13 +148,28 @@ def _resolution(row: dict[str, str], profile: GpuProfile, default: tuple[int, in
     if text and (m := _SIZE_IN_TEXT.match(text)):
         # the shared table's column is free text: "2400x1080 display (notebookcheck)"
         return (int(m.group(1)), int(m.group(2))), "given (table)"
-    device = (row.get("device") or "").strip().lower()
+    device = (row.get("device") or "").strip()
     for d in profile.devices:
-        if device and d.name.lower() == device:
+        if device and d.name.lower() == device.lower():
             return d.resolution, "device"
+    if device and strict:
+        # a studio's own file: the device was named to set the resolution, so an unknown one is a
+        # typo, and falling back to another phone's resolution would cost the game on the wrong
+        # number of pixels
+        names = "; ".join(d.name for d in profile.devices)
+        raise UsageError(f"{where}: device {device!r} is not one of the {profile.id} profile's "
+                         f"devices ({names}): name one, or give the resolution instead")
     if default is not None:
         return default, "--resolution"
     return profile.device.resolution, f"reference device ({profile.device.name})"
+
+
+def _refresh_limit(profile: GpuProfile, device: str) -> tuple[float, str]:
+    for d in profile.devices:
+        if device and d.name.lower() == device.lower():
+            return d.refresh_hz * (1.0 + REFRESH_SLACK), f"the {d.name}'s {d.refresh_hz} Hz display"
+    hz = max(d.refresh_hz for d in profile.devices)
+    return hz * (1.0 + REFRESH_SLACK), f"the {hz} Hz display of the {profile.id} profile's devices"
 
 
 def _rows(path: Path) -> tuple[list[str], list[tuple[int, dict[str, str]]]]:
@@ -188,6 +225,8 @@ def read_measurements(
 
     rows: list[Measurement] = []
     skipped: list[Skipped] = []
+    warnings: list[str] = []
+    unlisted: list[int] = []  # table rows whose phone is none of the profile's devices
     for line, r in raw:
         where = f"{path.name} line {line}"
         gpu = (r.get("gpu") or "").strip()
@@ -204,10 +243,11 @@ def read_measurements(
                              "or drop the row (see `fidelity devices`)")
         profile = found.profile
         if table:
-            label = _LABEL_IN_TEXT.search(r.get("setting", ""))
-            named = label.group(1) if label and label.group(1).lower() in \
-                {t.name.lower() for t in base.tiers} else None
-            ti = _tier(named, base, tier, where)
+            named, why = preset_tier(r.get("setting", ""), base)
+            if named is None and tier is None:
+                skipped.append(Skipped(line, gpu, f"{why}: give --tier to say what was played"))
+                continue
+            ti = named if named is not None else _tier(None, base, tier, where)
         else:
             ti = _tier(r.get("tier"), base, tier, where)
         avg = _number(r.get("avg_fps"), "avg_fps", where)
@@ -230,11 +270,19 @@ def read_measurements(
                 continue
             raise UsageError(f"{where}: give avg_fps or sustained_fps")
         res, basis = _resolution(r, profile, resolution, where, strict=not table)
+        if table and basis.startswith("reference device") and (r.get("device") or "").strip():
+            unlisted.append(line)
         for kind, fps in (("session" if minutes else "peak", avg), ("sustained", sus)):
             if fps is None:
                 continue
             if cap is not None and fps > cap + CENSOR_FPS:
                 raise UsageError(f"{where}: {fps:g} FPS is over the frame cap {cap:g}")
+            if cap is None and not table:
+                limit, panel = _refresh_limit(profile, (r.get("device") or "").strip())
+                if fps > limit:
+                    raise UsageError(f"{where}: {fps:g} FPS with no fps_cap is over {panel}: "
+                                     "check the figure, or state the game's fps_cap (a faster "
+                                     "panel than the profile lists)")
             rows.append(Measurement(
                 line=line, gpu=gpu, profile=profile, profile_basis=found.basis,
                 device=(r.get("device") or "").strip(),
@@ -243,4 +291,27 @@ def read_measurements(
                 fps=fps, cap=cap, minutes=minutes,
                 censored=cap is not None and fps >= cap - CENSOR_FPS,
             ))
-    return MeasurementSet(str(path), rows, skipped, game if table else None)
+    if unlisted:
+        warnings.append(f"{len(unlisted)} row(s) name a phone that is not one of their profile's "
+                        "devices, so they are costed at the profile's reference device's "
+                        "resolution (each row's resolution_basis): lines "
+                        + ", ".join(str(n) for n in unlisted))
+    return MeasurementSet(str(path), rows, skipped, game if table else None, warnings)
+
+
+def check_informative(ms: MeasurementSet, parameters: int) -> None:
+    """One line and exit 2 unless the set can fit `parameters` factors (module docstring): that
+    many distinct file lines with a figure below the cap, on at least MIN_GPUS GPUs."""
+    lines = {(m.line, m.profile.id) for m in ms.rows if not m.censored}
+    gpus = {g for _, g in lines}
+    if len(lines) >= parameters and len(gpus) >= MIN_GPUS:
+        return
+    capped = len({m.line for m in ms.rows if m.censored} - {n for n, _ in lines})
+    detail = [f"{len(ms.rows)} figure(s) on {len(ms.lines_of_rows)} line(s)"]
+    if capped:
+        detail.append(f"{capped} line(s) only at the cap (a bound)")
+    if ms.skipped:
+        detail.append(f"{len(ms.skipped)} row(s) skipped: no profile, no FPS or no preset")
+    raise UsageError(f"{len(lines)} line(s) with a figure below the cap on {len(gpus)} GPU(s): "
+                     f"the fit needs at least {parameters} (its free factors) on at least "
+                     f"{MIN_GPUS} GPUs ({'; '.join(detail)})")

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from contracts.workload import Workload
+from device_profiles.model import GpuProfile
 from simulator.cost_model import CostParams, cpu_frame_ms, pass_times
 from simulator.fit.measurements import Measurement
 
@@ -118,9 +119,21 @@ class Design:
 
 
 def design(rows: list[Measurement], base: Workload, params: CostParams) -> Design:
-    costed = [pass_times(m.profile, base.tiers[m.tier], m.resolution, params) for m in rows]
+    return _design([(m.profile, m.tier, m.resolution, m.cap) for m in rows], base, params)
+
+
+def ladder_design(profiles: list[GpuProfile], base: Workload, params: CostParams) -> Design:
+    """Every tier of every profile (profile-major: row p * tiers + t), uncapped, at the resolution
+    the simulator costs a workload at (`cost_model.tier_table_ms`): the fleet's side of the fit."""
+    return _design([(p, t, base.resolution or p.device.resolution, None)
+                    for p in profiles for t in range(len(base.tiers))], base, params)
+
+
+def _design(rows: list[tuple[GpuProfile, int, tuple[int, int], float | None]], base: Workload,
+            params: CostParams) -> Design:
+    costed = [pass_times(p, base.tiers[t], res, params) for p, t, res, _ in rows]
     n_pass = max(len(c.alu) for c in costed)
-    n_step = max(len(m.profile.dvfs_mhz) for m in rows)
+    n_step = max(len(p.dvfs_mhz) for p, *_ in rows)
 
     def stack(col: str) -> np.ndarray:
         out = np.zeros((len(rows), n_pass))
@@ -130,15 +143,15 @@ def design(rows: list[Measurement], base: Workload, params: CostParams) -> Desig
         return out
 
     cfrac = np.ones((len(rows), n_step))
-    for i, m in enumerate(rows):
-        clocks = np.asarray(m.profile.dvfs_mhz, dtype=float)
+    for i, (p, *_) in enumerate(rows):
+        clocks = np.asarray(p.dvfs_mhz, dtype=float)
         cfrac[i, : len(clocks)] = clocks / clocks[-1]
     return Design(
         alu=stack("alu"), tex=stack("tex"), mem=stack("mem"), draw=stack("draw"),
-        cpu_ms=np.array([cpu_frame_ms(m.profile, base.tiers[m.tier], base.cpu_scale) for m in rows]),
+        cpu_ms=np.array([cpu_frame_ms(p, base.tiers[t], base.cpu_scale) for p, t, *_ in rows]),
         cfrac=cfrac,
-        steps=np.array([len(m.profile.dvfs_mhz) for m in rows]),
-        cap=np.array([np.inf if m.cap is None else m.cap for m in rows]),
+        steps=np.array([len(p.dvfs_mhz) for p, *_ in rows]),
+        cap=np.array([np.inf if cap is None else cap for *_, cap in rows]),
     )
 
 

@@ -6,6 +6,11 @@ with the share on each tier per GPU model and by players (`simulator.fleet`'s de
 A censored row (at its frame cap) has an error only when the prediction falls short of it: a
 prediction over the cap is what "at least the cap" says. Its bound *holds* when the prediction is
 within CENSOR_FPS of the measured figure or above it.
+
+Beside the fit's leave-one-GPU-out error stands the constant predictor's (`job.constant_loo`: the
+other GPUs' median figure, capped), so that a reader sees whether the fit knows more than "about
+what the others do"; the bootstrap (over GPUs) gives each identified factor an interval, each
+profile the share of refits that give it the same tier, and the fleet's tier shares an interval.
 """
 
 from __future__ import annotations
@@ -16,11 +21,14 @@ import numpy as np
 
 from contracts.workload import Workload
 from simulator.fit import solve
-from simulator.fit.fleet import ProfilePrediction, tier_share
+from simulator.fit.fleet import ProfilePrediction, tier_share, tier_share_interval, tier_stability
 from simulator.fit.job import THERMAL_PASSES, FitResult
 from simulator.fit.measurements import CENSOR_FPS, Measurement, MeasurementSet
 from simulator.fit.model import FACTORS
 
+# a fitted median |error| over twice the per-row scatter the fit assumes (solve.SIGMA_MEAS, 10 %)
+# says the rows disagree with the model, not with each other's noise: the report warns
+WARN_FITTED_MEDIAN_PCT = 20.0
 
 def error_pct(pred: float, m: Measurement) -> float:
     e = 100.0 * (pred / m.fps - 1.0)
@@ -73,10 +81,25 @@ def _r(x: float, nd: int = 1) -> float:
     return round(float(x), nd)
 
 
+def skill(fit: dict[str, float | int | None],
+          baseline: dict[str, float | int | None]) -> dict[str, object]:
+    """The fit's leave-one-GPU-out median |error| against the constant predictor's."""
+    f, b = fit["median_abs_pct"], baseline["median_abs_pct"]
+    if f is None or b is None:
+        return {"beats_constant_baseline": None, "median_abs_pct_fit": f,
+                "median_abs_pct_baseline": b}
+    return {"beats_constant_baseline": bool(f < b), "median_abs_pct_fit": f,
+            "median_abs_pct_baseline": b}
+
+
 def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload,
-          out: Path, preds: list[ProfilePrediction], seed: int) -> dict[str, object]:
+          out: Path, preds: list[ProfilePrediction], seed: int,
+          boot_tiers: np.ndarray | None = None) -> dict[str, object]:
+    """The whole report; `boot_tiers` (B, profiles) are the profiles' tiers under the bootstrap
+    refits (`fleet.bootstrap_tiers`), None or empty without a bootstrap."""
     rows = []
-    for m, fit, loo in zip(res.rows, res.fitted_fps, res.loo_fps, strict=True):
+    for m, fit, loo, bl in zip(res.rows, res.fitted_fps, res.loo_fps, res.baseline_loo_fps,
+                               strict=True):
         rows.append({
             "line": m.line, "gpu": m.gpu, "profile": m.profile.id,
             "profile_basis": m.profile_basis, "device": m.device,
@@ -85,6 +108,7 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
             "censored": m.censored, "measured_fps": m.fps,
             "fitted_fps": _r(fit, 2), "fitted_error_pct": _r(error_pct(fit, m), 2),
             "loo_fps": _r(loo, 2), "loo_error_pct": _r(error_pct(loo, m), 2),
+            "baseline_loo_fps": _r(bl, 2), "baseline_loo_error_pct": _r(error_pct(bl, m), 2),
         })
     interval = res.interval()
     sol = res.solution
@@ -98,13 +122,34 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
             "prior_sd_log": _r(sol.prior_sd[i], 4),
             "binds_rows": int(sol.binds[i]),
             "identified": bool(sol.identified[i]),
+            # how many GPU-resampled refits identify it too: a factor one GPU alone pins is
+            # identified in the refits that draw that GPU only
+            "identified_in_bootstrap": None if not len(res.boot.x) else
+            _r(res.boot.identified[:, i].mean(), 3),
         }
     identified = {k for k, f in factors.items() if f["identified"]}
+    tiers = np.zeros((0, len(preds)), dtype=int) if boot_tiers is None else boot_tiers
+    stable = tier_stability(preds, tiers)
     fleet = []
-    for p in preds:
+    for p, st in zip(preds, stable, strict=True):
         d = p.as_dict(workload)
         d["extrapolated"] = p.bound_by not in identified
+        d["tier_stability"] = None if np.isnan(st) else _r(st, 3)
         fleet.append(d)
+    fitted_err = summary(res.fitted_fps, res.rows)
+    loo_err = summary(res.loo_fps, res.rows)
+    baseline_err = summary(res.baseline_loo_fps, res.rows)
+    warnings = list(ms.warnings)
+    if fitted_err["median_abs_pct"] is not None and \
+            float(fitted_err["median_abs_pct"]) > WARN_FITTED_MEDIAN_PCT:
+        warnings.append(f"the fit misses its own rows by {fitted_err['median_abs_pct']} % on median "
+                        f"(over {WARN_FITTED_MEDIAN_PCT:g} %, twice the scatter it assumes): the "
+                        "model does not explain these figures, so read its predictions as rough")
+    vs = skill(loo_err, baseline_err)
+    if vs["beats_constant_baseline"] is False:
+        warnings.append(f"leave one GPU out, the fit ({vs['median_abs_pct_fit']} %) does not beat "
+                        f"the constant predictor ({vs['median_abs_pct_baseline']} %: the other "
+                        "GPUs' median figure, capped)")
     return {
         "game": ms.game,
         "measurements": ms.source,
@@ -113,19 +158,27 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
         "gpus": ms.gpus,
         "rows": rows,
         "skipped": [{"line": s.line, "gpu": s.gpu, "reason": s.reason} for s in ms.skipped],
+        "warnings": warnings,
         "factors": factors,
-        "error": {"fitted": summary(res.fitted_fps, res.rows),
-                  "leave_one_gpu_out": summary(res.loo_fps, res.rows),
-                  "leave_one_gpu_out_by_profile_basis": by_basis(res.loo_fps, res.rows)},
+        "error": {"fitted": fitted_err,
+                  "leave_one_gpu_out": loo_err,
+                  "leave_one_gpu_out_by_profile_basis": by_basis(res.loo_fps, res.rows),
+                  "constant_baseline_leave_one_gpu_out": baseline_err,
+                  "skill": vs},
         "loo_factors": {g: {k: _r(v, 4) for k, v in f.as_dict().items()}
                         for g, f in res.loo_factors.items()},
         "fleet": fleet,
         "tier_share": tier_share(workload, preds),
+        "tier_share_interval_68": {k: list(v) for k, v in
+                                   tier_share_interval(workload, tiers).items()} or None,
         **player_share(workload, preds),
         "model": {
             "sigma_meas_log": solve.SIGMA_MEAS, "sigma_shape_log": solve.SIGMA_SHAPE,
             "sigma_level_log": solve.SIGMA_LEVEL, "sigma_cpu_log": solve.SIGMA_CPU,
-            "censor_within_fps": CENSOR_FPS, "bootstrap_samples": len(res.boot),
+            "censor_within_fps": CENSOR_FPS, "bootstrap_samples": len(res.boot.x),
+            "bootstrap": "over GPUs (each drawn GPU brings all its rows)",
+            "bootstrap_gpus_per_sample_median": None if not len(res.boot.x) else
+            float(np.median(res.boot.gpus)),
             "thermal_passes": THERMAL_PASSES, "seed": seed,
         },
     }
@@ -151,6 +204,9 @@ def text(rep: dict[str, object]) -> str:
     if skipped:
         out.append(f"skipped {len(skipped)} rows: " + "; ".join(
             f"line {s['line']} {s['gpu']} ({s['reason']})" for s in skipped))
+    warnings: list[str] = rep["warnings"]  # type: ignore[assignment]
+    for w in warnings:
+        out.append(f"warning: {w}")
     out.append("")
     out.append(f"{'line':>4} {'profile':17} {'basis':6} {'device':22} {'kind':9} {'tier':8} {'cap':>4} "
                f"{'meas.':>6} {'fitted':>6} {'err%':>6} {'LOO':>6} {'LOO%':>6}")
@@ -175,34 +231,51 @@ def text(rep: dict[str, object]) -> str:
         out.append(f"{label:18} median |error| {med} (mean {mean}, max {mx}) over "
                    f"{e['rows']} rows; censored bounds held {e['censored_bounds_held']} of "
                    f"{e['censored_rows']}")
+    b = err["constant_baseline_leave_one_gpu_out"]
+    if b["median_abs_pct"] is not None:
+        vs = err["skill"]
+        verdict = "the fit beats it" if vs["beats_constant_baseline"] else \
+            "the fit does NOT beat it"
+        out.append(f"{'constant baseline':18} median |error| {b['median_abs_pct']:.1f} % (max "
+                   f"{b['max_abs_pct']:.1f} %) over {b['rows']} rows, left one GPU out: each GPU "
+                   f"predicted at the others' median figure, capped; {verdict}")
     basis: dict[str, dict] = err["leave_one_gpu_out_by_profile_basis"]
     out.append("  by profile basis: " + "; ".join(
         f"{_BASIS[b]} {e['median_abs_pct']:.1f} % over {e['rows']}" if e["rows"] else
         f"{_BASIS[b]} - (censored only)" for b, e in basis.items()))
     out.append("")
-    out.append("factors (x the base's limits; 68 % bootstrap interval; identified = binds some "
-               "uncensored row and the data narrow it to under half its prior):")
+    model: dict[str, object] = rep["model"]  # type: ignore[assignment]
+    out.append(f"factors (x the base's limits; 68 % interval of {model['bootstrap_samples']} "
+               "refits on GPUs drawn with replacement, for the identified ones only; identified = "
+               "binds some uncensored row and the data narrow it to under half its prior):")
     factors: dict[str, dict] = rep["factors"]  # type: ignore[assignment]
     for k, f in factors.items():
         iv = f["interval_68"]
         ivs = f"[{iv[0]:.2f}, {iv[1]:.2f}]" if iv else "-"
         how = "identified" if f["identified"] else (
-            "binds no uncensored row: only bounded" if not f["binds_rows"] else "held by its prior")
+            "not identified, binds no uncensored row: only bounded" if not f["binds_rows"]
+            else "not identified: held by its prior")
+        if f["identified_in_bootstrap"] is not None:
+            how += f"; identified in {100 * f['identified_in_bootstrap']:.0f} % of the refits"
         out.append(f"  {k:4} {f['value']:8.2f} {ivs:>16}  sd(log) {f['posterior_sd_log']:.2f}  "
                    f"binds {f['binds_rows']:2} rows  {how}")
     out.append("")
     fleet: list[dict] = rep["fleet"]  # type: ignore[assignment]
     top = list(fleet[0]["peak_fps"])[-1] if fleet else ""
     out.append(f"every profile: {top} FPS cold / settled, target, the talk's tier (holds 1.3 x "
-               "target once settled), what bounds it (* = a factor the data do not identify)")
+               "target once settled), the share of bootstrap refits giving the same tier, what "
+               "bounds it (* = a factor the data do not identify)")
     for p in fleet:
         flag = "" if p["holds_margin"] else " (below 1.3 x target even at the lowest tier)"
+        st = "-" if p["tier_stability"] is None else f"{100 * p['tier_stability']:.0f} %"
         out.append(f"  {p['profile']:22} {p['peak_fps'][top]:7.1f} {p['settled_fps'][top]:7.1f} "
-                   f"{p['target_fps']:4} {p['tier']:>9}  {p['bound_by']}"
+                   f"{p['target_fps']:4} {p['tier']:>9} {st:>6}  {p['bound_by']}"
                    f"{'*' if p['extrapolated'] else ''}{flag}")
     share: dict[str, float] = rep["tier_share"]  # type: ignore[assignment]
-    out.append("fleet on each tier (per GPU model): " + ", ".join(
-        f"{k} {100 * v:.0f} %" for k, v in share.items()))
+    iv: dict[str, list[float]] | None = rep["tier_share_interval_68"]  # type: ignore[assignment]
+    out.append("fleet on each tier (per GPU model; 68 % bootstrap interval): " + ", ".join(
+        f"{k} {100 * v:.0f} %" + (f" [{100 * iv[k][0]:.0f}, {100 * iv[k][1]:.0f}]" if iv else "")
+        for k, v in share.items()))
     players: dict[str, float] = rep["tier_share_players"]  # type: ignore[assignment]
     pw: dict[str, object] = rep["player_weights"]  # type: ignore[assignment]
     out.append(f"  by players (fleet {pw['fleet']!r}, weights: {pw['unit']}"

@@ -31,6 +31,10 @@ _LOG_BOUNDS = (np.log(1e-3), np.log(1e4))
 # max() and the cap make the cost piecewise flat, so a local search alone stalls where it starts)
 _GRID = np.log(np.geomspace(0.03, 300.0, 11))
 _STARTS = np.array([[a, t, m, 0.0] for a in _GRID for t in _GRID for m in _GRID])
+# ... and of the CPU factor: where the CPU binds no row its residuals are flat in it, so a search
+# started at the base's CPU (x1) never finds a CPU-heavy game (a game at x3 came out x1.0, its
+# CPU-bound rows absorbed by the ALU factor)
+_CPU_GRID = np.log(np.geomspace(0.5, 8.0, 5))
 _LOCAL_SEARCHES = 3
 
 
@@ -75,20 +79,33 @@ def residuals(d: Design, weights: np.ndarray, log_fps: np.ndarray, censored: np.
     return f
 
 
-def _grid_costs(d: Design, weights: np.ndarray, log_fps: np.ndarray, censored: np.ndarray,
-                counts: np.ndarray) -> np.ndarray:
-    data = _data_residuals(d, weights, log_fps, censored, counts, _STARTS)  # (K, R)
+def _grid(d: Design, weights: np.ndarray, log_fps: np.ndarray, censored: np.ndarray,
+          counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every start of the GPU grid x the CPU grid, (K * C, 4), and its cost. The GPU times are
+    costed once for the K GPU starts; each CPU value only changes the max() with them."""
+    gpu = d.gpu_ms(_STARTS)  # (K, R, S)
     g = _STARTS[:, :GPU_FACTORS]
     level = g.mean(axis=1, keepdims=True)
     prior = (((g - level) / SIGMA_SHAPE) ** 2).sum(axis=1) + (level[:, 0] / SIGMA_LEVEL) ** 2
-    return (data**2).sum(axis=1) + prior
+    starts, costs = [], []
+    for c in _CPU_GRID:
+        fps = 1000.0 / np.maximum(gpu, (np.exp(c) * d.cpu_ms)[None, :, None])
+        pred = (weights * np.minimum(fps, d.cap[:, None])).sum(axis=-1)  # (K, R)
+        r = (np.log(pred) - log_fps) / SIGMA_MEAS
+        data = np.sqrt(counts) * np.where(censored, np.minimum(r, 0.0), r)
+        x = _STARTS.copy()
+        x[:, GPU_FACTORS] = c
+        starts.append(x)
+        costs.append((data**2).sum(axis=1) + prior + (c / SIGMA_CPU) ** 2)
+    return np.concatenate(starts), np.concatenate(costs)
 
 
-def solve(d: Design, weights: np.ndarray, fps: np.ndarray, censored: np.ndarray,
-          counts: np.ndarray | None = None, x0: np.ndarray | None = None,
-          search: bool = True) -> Solution:
-    """Fit the log factors to the rows with nonzero `counts` (bootstrap multiplicities): local
-    searches from the best grid points and from `x0`, or from `x0` alone when not `search`."""
+def local_optima(d: Design, weights: np.ndarray, fps: np.ndarray, censored: np.ndarray,
+                 counts: np.ndarray | None = None, x0: np.ndarray | None = None,
+                 search: bool = True) -> list[Solution]:
+    """Every local search's optimum on the rows with nonzero `counts` (bootstrap multiplicities),
+    the cheapest first: from the best grid points and from `x0`, or from `x0` alone when not
+    `search`."""
     counts = np.ones(len(fps)) if counts is None else np.asarray(counts, dtype=float)
     keep = counts > 0
     sub = d.subset(keep)
@@ -96,29 +113,68 @@ def solve(d: Design, weights: np.ndarray, fps: np.ndarray, censored: np.ndarray,
     res = residuals(*args)
     starts = [] if x0 is None else [np.asarray(x0, dtype=float)]
     if search or x0 is None:
-        starts += list(_STARTS[np.argsort(_grid_costs(*args))[:_LOCAL_SEARCHES]])
-    out = min((least_squares(res, s0, bounds=_LOG_BOUNDS, method="trf", diff_step=1e-4)
-               for s0 in starts), key=lambda o: o.cost)
-    jtj = out.jac.T @ out.jac
-    try:
-        cov = np.linalg.inv(jtj)
-    except np.linalg.LinAlgError:
-        cov = np.linalg.pinv(jtj)
-    binds = sub.binding_rows(out.x, weights[keep])[~censored[keep]].sum(axis=0)
-    return Solution(out.x, float(2.0 * out.cost), np.sqrt(np.abs(np.diag(cov))), _prior_sd(),
-                    binds)
+        grid, costs = _grid(*args)
+        # the best starts overall, and the best at each CPU value: the frame cap flattens the
+        # cost of a CPU-bound row wherever its CPU time clears the cap, so a coarse grid point a
+        # bit off in the GPU factors can rank a CPU value far from the optimum first
+        best = set(np.argsort(costs)[:_LOCAL_SEARCHES].tolist())
+        per_cpu = len(_STARTS)
+        best |= {c * per_cpu + int(np.argmin(costs[c * per_cpu:(c + 1) * per_cpu]))
+                 for c in range(len(_CPU_GRID))}
+        starts += [grid[i] for i in sorted(best)]
+    found = sorted((least_squares(res, s0, bounds=_LOG_BOUNDS, method="trf", diff_step=1e-4)
+                    for s0 in starts), key=lambda o: o.cost)
+    out = []
+    for o in found:
+        if any(np.allclose(o.x, s.x, atol=1e-3) for s in out):
+            continue  # two starts, one optimum
+        jtj = o.jac.T @ o.jac
+        try:
+            cov = np.linalg.inv(jtj)
+        except np.linalg.LinAlgError:
+            cov = np.linalg.pinv(jtj)
+        binds = sub.binding_rows(o.x, weights[keep])[~censored[keep]].sum(axis=0)
+        out.append(Solution(o.x, float(2.0 * o.cost), np.sqrt(np.abs(np.diag(cov))), _prior_sd(),
+                            binds))
+    return out
+
+
+def solve(d: Design, weights: np.ndarray, fps: np.ndarray, censored: np.ndarray,
+          counts: np.ndarray | None = None, x0: np.ndarray | None = None,
+          search: bool = True) -> Solution:
+    """The cheapest of `local_optima`."""
+    return local_optima(d, weights, fps, censored, counts, x0, search)[0]
+
+
+@dataclass(frozen=True)
+class Bootstrap:
+    x: np.ndarray  # (B, 4) log factors of each refit
+    identified: np.ndarray  # (B, 4) whether each refit's data identify each factor
+    gpus: np.ndarray  # (B,) distinct GPUs each resample holds
 
 
 def bootstrap(d: Design, weights: np.ndarray, fps: np.ndarray, censored: np.ndarray,
-              x0: np.ndarray, samples: int, seed: int,
-              progress: Callable[[int], None] | None = None) -> np.ndarray:
-    """Log factors refitted on `samples` resamplings of the rows (with replacement), (B, 4)."""
+              groups: np.ndarray, x0: np.ndarray, samples: int, seed: int,
+              progress: Callable[[int], None] | None = None) -> Bootstrap:
+    """Refits on `samples` resamplings of the GPUs (with replacement), each drawn GPU bringing all
+    its rows: a cluster bootstrap. A GPU's rows share its profile's error (one set of rates for
+    every phone and figure on it), so they are not independent draws; resampling rows one by one
+    would count one GPU's several figures as that many confirmations and give intervals far too
+    narrow (Genshin: texture [17.0, 19.0] by rows, where refitting without one GPU gives x6.2).
+    `groups` (R,) is each row's GPU index."""
     rng = np.random.default_rng(seed)
-    n = len(fps)
-    out = []
+    groups = np.asarray(groups)
+    n_groups = int(groups.max()) + 1 if len(groups) else 0
+    xs, ids, n_gpus = [], [], []
     for _ in range(samples):
-        counts = np.bincount(rng.integers(0, n, n), minlength=n)
-        out.append(solve(d, weights, fps, censored, counts, x0=x0).x)
+        drawn = np.bincount(rng.integers(0, n_groups, n_groups), minlength=n_groups)
+        counts = drawn[groups].astype(float)
+        s = solve(d, weights, fps, censored, counts, x0=x0)
+        xs.append(s.x)
+        ids.append(s.identified)
+        n_gpus.append(int((drawn > 0).sum()))
         if progress is not None:
             progress(1)
-    return np.array(out).reshape(samples, len(FACTORS))
+    shape = (samples, len(FACTORS))
+    return Bootstrap(np.array(xs).reshape(shape), np.array(ids, dtype=bool).reshape(shape),
+                     np.array(n_gpus, dtype=int))
