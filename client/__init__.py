@@ -4,12 +4,15 @@ only over HTTP. A studio can read and copy it.
 The library (what a game links):
 - `settings_client`: `SettingsClient`, the settings at every game start (ETag and an on-disk
   cache, a minimum fetch interval, timeouts, exponential back-off with jitter, the offline
-  fallback to the last known or the bundled settings, the install id);
+  fallback to the last known or the bundled settings, a deadline for the whole fetch, the install
+  id and its arm of a staged rollout);
 - `analytics_queue`: `AnalyticsQueue`, session reports on disk before upload, uploaded in batches,
   each stored exactly once (the session id is the key);
 - `frame_clock`: `FrameClock`, each frame's work timed and the frame cap applied by sleeping;
 - `live_governor`: `LiveGovernor`, the simulator's governor classes (`talk`, `fidelity`) driven by
   those real frame times, one Observation per control tick as the simulator's engine builds it;
+  `tier_costs`: the tier cost ladder the game ships as data (`data/tier_costs.json`), so the
+  adapter needs `simulator.governors` and not the simulator's cost model;
 - `session_report`, `battery`, `state_dir`: the report's fields, the battery (or none), where the
   client's files live and how they are written (atomically).
 

@@ -7,9 +7,11 @@ already stored (the service keys reports on `session_id` and lists duplicates in
 twice). A crash between the upload and the delete therefore re-sends the same session id, and
 the service stores it once.
 
-What the service refuses (4xx: a report it will never accept) moves to `<dir>/rejected/` with the
-answer beside it, so one bad report cannot block the queue and is still there to look at.
-Transport errors, 5xx and 429 leave the batch pending for the next flush.
+What the service refuses for the report itself moves to `<dir>/rejected/` with the answer beside
+it, so one bad report cannot block the queue and is still there to look at: invalid (422, 400), a
+different report under its id (409), or too large even alone (413; a batch refused as too large is
+split in halves first). Transport errors, 5xx, 429, a refused key (401, 403) and any other answer
+(a 404 of a wrong URL says nothing about the report) leave the batch pending for the next flush.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from client.state_dir import ID_RE, atomic_write_bytes, atomic_write_json, read_
 
 BATCH = 100
 RETRYABLE = {429, 500, 502, 503, 504}
+REFUSED = {400, 409, 413, 422}  # answers about the report: the same report will be refused again
 
 
 @dataclass
@@ -119,10 +122,10 @@ class AnalyticsQueue:
                 (out.duplicates if sid in dups else out.uploaded).append(sid)
                 p.unlink(missing_ok=True)  # answered for: stored now or before
             return None
-        if r.status_code == 413:
-            return "too large"
-        if r.status_code in RETRYABLE or r.status_code in (401, 403):
-            # a server in trouble, or a key it does not take (yet): keep everything for later
+        if r.status_code == 413 and len(reports) > 1:
+            return "too large"  # the caller halves the batch
+        if r.status_code not in REFUSED:
+            # a server in trouble, a key it does not take (yet), a wrong URL: keep everything for later
             return f"HTTP {r.status_code}: {r.text[:200]}"
         if len(reports) > 1:  # one bad report refuses the batch: find it, send the others
             for one in reports:

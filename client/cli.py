@@ -118,6 +118,7 @@ def format_timeline(summary: dict) -> str:
         f"GL: {s['gl'].get('renderer', '?')} ({s['gl'].get('version', '')})",
         f"settings: {st['tier']} at {st['target_fps']} FPS, version {st['settings_version']}, "
         f"from {st['source']}" + (f" (profile {st['profile']})" if st["profile"] else "")
+        + (f", rollout {st['rollout']['id']} arm {st['rollout']['arm']}" if st.get("rollout") else "")
         + (f"; {st['error']}" if st["error"] else ""),
         f"governor: {s['governor']}, starting at {s['start_tier']}",
         "",

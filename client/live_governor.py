@@ -7,6 +7,9 @@ per frame, the thermal headroom and the cap in force. `LiveGovernor` builds the 
 from `FrameTiming`s: a tick closes at the first presentation at or after its end, so `t_s` and
 `elapsed_ms` are the real ones. The work the governor sees is the frames' measured work, never
 the time the cap slept. Nothing of a governor is reimplemented here.
+
+The tier cost ladder comes from the data the game ships (`client.tier_costs`), not from the
+simulator's cost model: this module imports `simulator.governors` and nothing else of the simulator.
 """
 
 from __future__ import annotations
@@ -15,22 +18,21 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from client.frame_clock import FrameTiming
+from client.tier_costs import TierCostTable, load_tier_costs
 from simulator.governors import REGISTRY, GovernorContext, Prior
 from simulator.governors.base import CONTROL_TICK_S, Decision, Governor, Observation
 from simulator.governors.stability import DEFAULT, StabilityRule
-from simulator.run import nominal_tier_costs
-from simulator.workload import game_workload
 
 
 def make_governor(name: str, prior: Prior | None, refresh_hz: int = 60,
-                  stability: StabilityRule = DEFAULT, workload: str = "arena") -> Governor:
+                  stability: StabilityRule = DEFAULT, table: TierCostTable | None = None) -> Governor:
     """The registry's governor with the context the simulator gives it: the game's tiers and the
-    tier cost table the game ships (`simulator.run.nominal_tier_costs`)."""
-    w = game_workload(workload)
+    tier cost table the game ships (`client/data/tier_costs.json`, by default)."""
+    t = table or load_tier_costs()
     ctx = GovernorContext(
-        tier_names=tuple(t.name for t in w.tiers),
-        quality=tuple(t.quality for t in w.tiers),
-        nominal_cost=nominal_tier_costs(workload),
+        tier_names=t.tiers,
+        quality=t.quality,
+        nominal_cost=t.nominal_cost,
         refresh_hz=refresh_hz,
         prior=prior,
         stability=stability,

@@ -1,15 +1,17 @@
 """`fidelity play`: the arena renderer run as a game, with the talk's algorithm live on real frames.
 
 A session, as a game would run one:
-1. upload the reports earlier sessions left in the queue (a crash or no network last time);
-2. fetch this GPU's settings (GL_RENDERER as the driver reports it), or the offline fallback;
-3. build the renderer at the tier the governor starts from and render continuously, the units
+1. fetch this GPU's settings (GL_RENDERER as the driver reports it) within a short deadline
+   (`SETTINGS_DEADLINE_S`), or the offline fallback: nothing else stands between the player and
+   the first frame (an unresponsive server costs the deadline, not the queue's upload timeout too);
+2. build the renderer at the tier the governor starts from and render continuously, the units
    moving with session time; each frame's work is timed and, when capped, the loop sleeps to the
    frame budget (`FrameClock`);
-4. once a second the governor (`talk` or `fidelity`, the simulator's own classes) gets the tick's
+3. once a second the governor (`talk` or `fidelity`, the simulator's own classes) gets the tick's
    Observation and decides tier and cap (`LiveGovernor`); a new tier rebuilds the renderer's
    shader programs there and then, and the player sees that hitch in the frame times;
-5. at the end one session report is written to the queue and the queue is flushed.
+4. at the end one session report is written to the queue and the queue is flushed: this report
+   with those earlier sessions left there (a crash or no network last time), after the game.
 
 There is no display: presentation is the end of the frame's work (`ctx.finish()`) and the refresh
 the governor assumes is 60 Hz, a phone's. There is no thermal headroom signal here either
@@ -32,11 +34,14 @@ from client.frame_clock import FrameClock, FrameTiming
 from client.live_governor import LiveGovernor, Tick, make_governor
 from client.session_report import build_report, device_model, os_version
 from client.settings_client import Settings, SettingsClient
+from client.tier_costs import load_tier_costs
 from simulator.governors import Prior
 from simulator.governors.stability import StabilityRule
 
 APP_VERSION = "fidelity-play-0.1"  # a release id as the service takes it (no spaces)
 REFRESH_HZ = 60
+SETTINGS_DEADLINE_S = 5.0  # the longest a game start waits for its settings
+QUEUE_TIMEOUT_S = 5.0  # per upload at the end of the session
 ANISOTROPY = 4.0  # the renderer's default
 # Mesa llvmpipe (22.3 here) spends seconds, up to minutes, on some frames with anisotropic filtering
 # on: deterministic at given scene times and render sizes, in the units pass (the tiny triangles'
@@ -62,6 +67,7 @@ class PlayConfig:
     stable_max_s: float | None = None  # None: the window's scaled 600 s
     slow_ms: dict[str, float] = field(default_factory=dict)  # tier -> least work per frame (a hook)
     camera: str = "battle"
+    settings_deadline_s: float = SETTINGS_DEADLINE_S
 
 
 @dataclass(frozen=True)
@@ -99,9 +105,11 @@ class PlayResult:
     phases: list[dict[str, object]]
     target_fps: int
     report: dict[str, object]
-    earlier: FlushResult | None
+    earlier_pending: int  # reports of earlier sessions in the queue at the start
     flush: FlushResult
     start_tier: str
+    settings_s: float  # the settings fetch, from the start of `play`
+    first_frame_s: float  # the first frame's presentation, from the start of `play`
 
     @property
     def spans(self) -> list[Span]:
@@ -135,6 +143,7 @@ class PlayResult:
             "settings": {"tier": self.settings.tier, "target_fps": self.settings.target_fps,
                          "settings_version": self.settings.settings_version,
                          "profile": self.settings.profile, "source": self.settings.source,
+                         "rollout": self.settings.rollout.__dict__ if self.settings.rollout else None,
                          "error": self.settings.error},
             "governor": self.governor,
             "start_tier": self.start_tier,
@@ -153,7 +162,10 @@ class PlayResult:
                                        "start_s": round(s.start_s, 2), "end_s": round(s.end_s, 2)}
                          for s in self.spans],
             "report": self.report,
-            "upload": {"earlier_delivered": len(self.earlier.delivered) if self.earlier else 0,
+            "startup": {"settings_s": round(self.settings_s, 3), "first_frame_s": round(self.first_frame_s, 3)},
+            "upload": {"earlier_pending": self.earlier_pending,
+                       "earlier_delivered": len([x for x in self.flush.delivered
+                                                 if x != self.report["session_id"]]),
                        "delivered": self.flush.delivered, "duplicates": self.flush.duplicates,
                        "rejected": self.flush.rejected, "pending": self.flush.pending,
                        "error": self.flush.error},
@@ -172,19 +184,21 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
     from renderer.context import describe, shared_context
     from renderer.tiers import load_tiers
 
+    t_start = time.perf_counter()
     ctx = shared_context()
     gl = describe(ctx)
     tiers = load_tiers().tiers
     names = [t.name for t in tiers]
-    queue = AnalyticsQueue(cfg.state_dir / "queue", cfg.server, cfg.api_key)
-    earlier = None
-    if cfg.server and queue.pending():
-        earlier = queue.flush()
-        log(f"queue: {len(earlier.delivered)} report(s) of earlier sessions delivered, "
-            f"{earlier.pending} still pending" + (f" ({earlier.error})" if earlier.error else ""))
+    table = load_tier_costs()
+    if list(table.tiers) != names:  # the governor's tier indices are the renderer's
+        raise RuntimeError(f"client/data/tier_costs.json has tiers {list(table.tiers)}, the renderer {names}: "
+                           "refresh it (python -m client.tier_costs)")
+    queue = AnalyticsQueue(cfg.state_dir / "queue", cfg.server, cfg.api_key, timeout_s=QUEUE_TIMEOUT_S)
+    earlier_pending = len(queue.pending())  # uploaded after the game, with this session's report
     sc = SettingsClient(cfg.server, cfg.state_dir, gl["renderer"], device_model(),
-                        os_version=os_version(), app_version=APP_VERSION)
+                        os_version=os_version(), app_version=APP_VERSION, deadline_s=cfg.settings_deadline_s)
     settings = sc.fetch()
+    settings_s = time.perf_counter() - t_start
     served = settings.tier
     if served not in names:  # a tier this build does not have: the most conservative one it has
         log(f"settings: unknown tier {served!r}, playing {names[0]}")
@@ -195,7 +209,7 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
     rule = StabilityRule.with_window(cfg.stable_window_s)
     if cfg.stable_max_s is not None:
         rule = replace(rule, max_wait_s=cfg.stable_max_s)
-    gov = make_governor(cfg.governor, Prior(served_idx, settings.target_fps), REFRESH_HZ, rule)
+    gov = make_governor(cfg.governor, Prior(served_idx, settings.target_fps), REFRESH_HZ, rule, table)
     live = LiveGovernor(gov)
     tier = live.decision.tier
     aniso = anisotropy_for(gl["renderer"])
@@ -209,6 +223,7 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
     clock.restart()
     frames: list[FrameTiming] = []
     switches: list[Switch] = []
+    first_frame_s = 0.0
     try:
         while True:
             clock.begin()
@@ -220,6 +235,8 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
                 if left_ms > 0:
                     time.sleep(left_ms / 1e3)
             f = clock.present(live.decision.cap_fps)
+            if not frames:
+                first_frame_s = time.perf_counter() - t_start
             frames.append(f)
             d = live.frame(f)
             if progress is not None and d is not None:
@@ -245,10 +262,13 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
         duration_s=duration, final_tier=names[tier], probe_fps=_probe_fps(gov, served_idx),
         battery_start=battery_start, battery_end=battery_end, app_version=APP_VERSION)
     queue.enqueue(report)
-    flushed = queue.flush()
+    flushed = queue.flush()  # this report and any earlier ones: the game has been played by now
+    if earlier_pending:
+        log(f"queue: {earlier_pending} report(s) of earlier sessions were pending; {flushed.pending} still are"
+            + (f" ({flushed.error})" if flushed.error else ""))
     phases = [{"name": p.name, "start_s": round(p.start_s, 2), "end_s": round(p.end_s or duration, 2)}
               for p in gov.phases]
     return PlayResult(gl=gl, anisotropy=aniso, settings=settings, governor=cfg.governor, tier_names=names,
                       frames=frames, ticks=live.ticks, switches=switches, phases=phases,
-                      target_fps=gov.target_fps, report=report, earlier=earlier, flush=flushed,
-                      start_tier=start_tier)
+                      target_fps=gov.target_fps, report=report, earlier_pending=earlier_pending, flush=flushed,
+                      start_tier=start_tier, settings_s=settings_s, first_frame_s=first_frame_s)

@@ -1,14 +1,21 @@
 """`SettingsClient`: the settings a game asks the service for at every start.
 
-- One GET /v1/settings (gpu = GL_RENDERER, device_model) with If-None-Match: a 304 costs a few
-  bytes and keeps the cached body.
+- One GET /v1/settings (gpu = GL_RENDERER, device_model, the install id) with If-None-Match: a
+  304 costs a few bytes and keeps the cached body. The install id picks the install's arm of a
+  staged rollout (without it the service answers control), so it is part of the request and of
+  the cache's key: an arm's body and ETag are never served to another install.
 - The last answer is cached on disk with its ETag; within `min_interval_s` of it no request is
   made at all (a game restarted ten times in a minute asks once).
 - Each attempt has a timeout; transport errors, 5xx and 429 are retried up to `max_attempts` times
   with exponential back-off and equal jitter (half the step fixed, half random, so a fleet that
   lost the server together does not come back together), at least any Retry-After.
-- After a failed fetch the back-off carries over to later starts (`retry_at` in the cache): a
-  game started while the service is down falls back at once instead of waiting again.
+- The whole fetch has a deadline (`deadline_s`): the game start waits for settings at most that
+  long. No attempt starts, and no wait begins, that would end past it; a Retry-After longer than
+  what is left falls back at once instead of sleeping (a server saying "come back in an hour"
+  must not hold the game's first frame for an hour).
+- After a failed fetch the back-off carries over to later starts (`retry_at` in the cache, at least
+  the server's Retry-After, at most `RETRY_AFTER_MAX_S`): a game started while the service is down
+  or shedding load falls back at once instead of asking again.
 - Offline fallback: the last settings this install received, else the bundled defaults
   (`client/data/default_settings.json`, the lowest tier: never more than the weakest GPU gets).
 
@@ -32,8 +39,18 @@ from client.state_dir import atomic_write_json, install_id, read_json
 BUNDLED_FILE = Path(__file__).with_name("data") / "default_settings.json"
 CACHE_FILE = "settings.json"
 RETRYABLE = {429, 500, 502, 503, 504}
+# a Retry-After is honoured for later starts up to this (a bogus header must not disable fetching)
+RETRY_AFTER_MAX_S = 24 * 3600.0
 
 Source = Literal["server", "not-modified", "cache", "last-known", "bundled"]
+
+
+@dataclass(frozen=True)
+class RolloutArm:
+    """The staged rollout an answer belongs to and this install's arm of it."""
+
+    id: int
+    arm: str  # "canary" (the candidate settings) or "control" (the settings in force)
 
 
 @dataclass(frozen=True)
@@ -43,6 +60,7 @@ class Settings:
     settings_version: int
     knobs: dict[str, Any] = field(default_factory=dict)
     profile: str | None = None
+    rollout: RolloutArm | None = None  # None: no rollout running for this GPU (or offline bundled)
     # where they came from: a fresh answer, a 304 on the cached one, the cache within the minimum
     # interval, the last known answer while the service is unreachable, or the bundled defaults
     source: Source = "bundled"
@@ -85,6 +103,7 @@ class SettingsClient:
         app_version: str | None = None,
         min_interval_s: float = 300.0,
         timeout_s: float = 3.0,
+        deadline_s: float = 5.0,
         max_attempts: int = 3,
         backoff_base_s: float = 0.5,
         backoff_cap_s: float = 60.0,
@@ -95,13 +114,14 @@ class SettingsClient:
     ) -> None:
         self.base_url = base_url.rstrip("/") if base_url else None
         self.state_dir = state_dir
-        self.params = {"gpu": gpu, "device_model": device_model}
+        self.params = {"gpu": gpu, "device_model": device_model, "install_id": install_id(state_dir)}
         if os_version:
             self.params["os"] = os_version
         if app_version:
             self.params["app_version"] = app_version
         self.min_interval_s = min_interval_s
         self.timeout_s = timeout_s
+        self.deadline_s = deadline_s
         self.max_attempts = max(1, max_attempts)
         self.backoff_base_s, self.backoff_cap_s = backoff_base_s, backoff_cap_s
         self.clock, self.sleep = clock, sleep
@@ -111,7 +131,7 @@ class SettingsClient:
 
     @property
     def install_id(self) -> str:
-        return install_id(self.state_dir)
+        return self.params["install_id"]
 
     # -- the cache ------------------------------------------------------------------------
     @property
@@ -120,7 +140,8 @@ class SettingsClient:
 
     def _load(self) -> dict[str, Any]:
         doc = read_json(self.cache_path)
-        # a cache of another GPU (a restored backup, a changed driver) is not this device's
+        # a cache of another GPU (a restored backup, a changed driver) or of another install (a
+        # copied state folder: another arm's ETag) is not this device's
         if not isinstance(doc, dict) or doc.get("key") != self.params:
             return {"key": self.params}
         return doc
@@ -130,9 +151,11 @@ class SettingsClient:
 
     @staticmethod
     def _settings(body: dict[str, Any], source: Source, error: str | None = None) -> Settings:
+        ro = body.get("rollout")
         return Settings(tier=str(body["tier"]), target_fps=int(body["target_fps"]),
                         settings_version=int(body["settings_version"]), knobs=dict(body.get("knobs", {})),
-                        profile=body.get("profile"), source=source, error=error)
+                        profile=body.get("profile"), source=source, error=error,
+                        rollout=RolloutArm(int(ro["id"]), str(ro["arm"])) if isinstance(ro, dict) else None)
 
     def _fallback(self, doc: dict[str, Any], error: str) -> Settings:
         if isinstance(doc.get("body"), dict):
@@ -153,12 +176,21 @@ class SettingsClient:
             return self._fallback(doc, f"backing off after {doc.get('failures', 0)} failed fetches")
         headers = {"If-None-Match": doc["etag"]} if isinstance(body, dict) and doc.get("etag") else {}
         error = "no attempt"
+        retry_after = 0.0  # the longest Retry-After the server sent: kept for later starts too
+
+        def left_s() -> float:  # of the fetch's deadline
+            return self.deadline_s - (self.clock() - now)
+
         with httpx.Client(base_url=self.base_url, timeout=self.timeout_s, transport=self.transport) as http:
             for attempt in range(self.max_attempts):
+                if left_s() <= 0.0:
+                    error += f"; {self.deadline_s:g} s deadline reached"
+                    break
                 wait = 0.0
                 try:
                     self.requests += 1
-                    r = http.get("/v1/settings", params=self.params, headers=headers)
+                    r = http.get("/v1/settings", params=self.params, headers=headers,
+                                 timeout=min(self.timeout_s, left_s()))
                 except httpx.TransportError as exc:
                     error = f"{type(exc).__name__}: {exc}"
                 else:
@@ -181,11 +213,15 @@ class SettingsClient:
                         if r.status_code not in RETRYABLE:  # our request is wrong: retrying repeats it
                             break
                         wait = _retry_after_s(r)
+                        retry_after = max(retry_after, wait)
                 if attempt + 1 < self.max_attempts:
-                    self.sleep(max(wait, backoff_s(attempt, self.backoff_base_s, self.backoff_cap_s,
-                                                   self.rng)))
+                    pause = max(wait, backoff_s(attempt, self.backoff_base_s, self.backoff_cap_s, self.rng))
+                    if pause >= left_s():  # the next try would start past the deadline: fall back now
+                        error += f"; next try in {pause:.1f} s, past the {self.deadline_s:g} s deadline"
+                        break
+                    self.sleep(pause)
         failures = int(doc.get("failures", 0)) + 1
-        doc.update(failures=failures, retry_at=self.clock() + backoff_s(
-            failures + self.max_attempts - 1, self.backoff_base_s, self.backoff_cap_s, self.rng))
+        later = backoff_s(failures + self.max_attempts - 1, self.backoff_base_s, self.backoff_cap_s, self.rng)
+        doc.update(failures=failures, retry_at=self.clock() + min(max(later, retry_after), RETRY_AFTER_MAX_S))
         self._save(doc)
         return self._fallback(doc, error)

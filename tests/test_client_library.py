@@ -9,9 +9,12 @@ import json
 import os
 import random
 import signal
+import socket
 import subprocess
 import sys
+import time
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -21,10 +24,21 @@ from sqlalchemy import create_engine, select
 from client.analytics_queue import AnalyticsQueue
 from client.battery import read_battery
 from client.session_report import HIST_EDGES_MS, build_report, histogram
-from client.settings_client import SettingsClient, backoff_s, bundled_defaults
+from client.settings_client import Settings, SettingsClient, backoff_s, bundled_defaults
 from service.tables import SessionReport
 
-from .servers import ADMIN_TOKEN, API_KEY, Server, free_port, served, session_report
+from .servers import (
+    ADMIN,
+    ADMIN_TOKEN,
+    API_KEY,
+    Server,
+    base_env,
+    free_port,
+    seed_database,
+    served,
+    session_report,
+    set_settings,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 GPU = "Adreno (TM) 530"
@@ -141,7 +155,8 @@ def test_backoff_is_exponential_capped_and_jittered() -> None:
 
 
 def test_settings_retry_after_is_honoured(tmp_path: Path) -> None:
-    """A 503 with Retry-After (a stub transport: the real server does not send one) waits that long."""
+    """A 503 with Retry-After (a stub transport: the real server does not send one) waits that long
+    when it fits the fetch's deadline, and later starts wait for it too."""
     calls = []
 
     def handler(request: httpx.Request) -> httpx.Response:
@@ -149,9 +164,104 @@ def test_settings_retry_after_is_honoured(tmp_path: Path) -> None:
         return httpx.Response(503, headers={"Retry-After": "7"})
 
     clock = FakeClock()
-    sc = _client("http://stub", tmp_path, clock, max_attempts=2, transport=httpx.MockTransport(handler))
+    sc = _client("http://stub", tmp_path, clock, max_attempts=2, deadline_s=30.0,
+                 transport=httpx.MockTransport(handler))
     assert sc.fetch().source == "bundled"
     assert len(calls) == 2 and clock.sleeps == [7.0]
+    retry_at = json.loads((tmp_path / "settings.json").read_text())["retry_at"]
+    assert retry_at - clock.t >= 7.0  # the server's wish outlasts our own back-off (<= 3 s here)
+
+
+def test_settings_retry_after_past_the_deadline_falls_back_at_once(tmp_path: Path) -> None:
+    """A 429 with Retry-After: 3600 must not hold the game start for an hour: the fetch falls back
+    at once (no sleep), and the next start within the hour makes no request (the back-off on disk
+    is the server's hour, not our own seconds)."""
+    calls = []
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        calls.append(request)
+        return httpx.Response(429, headers={"Retry-After": "3600"})
+
+    clock = FakeClock()
+    stub = httpx.MockTransport(handler)
+    s = _client("http://stub", tmp_path, clock, deadline_s=5.0, transport=stub).fetch()
+    assert s.source == "bundled" and "429" in (s.error or "") and "deadline" in (s.error or "")
+    assert len(calls) == 1 and clock.sleeps == []
+    retry_at = json.loads((tmp_path / "settings.json").read_text())["retry_at"]
+    assert retry_at == pytest.approx(clock.t + 3600.0)
+    clock.t += 3500.0
+    again = _client("http://stub", tmp_path, clock, deadline_s=5.0, transport=stub)
+    assert again.fetch().source == "bundled" and again.requests == 0 and len(calls) == 1
+    clock.t += 101.0
+    assert again.fetch().source == "bundled" and again.requests == 1
+
+
+def test_settings_deadline_bounds_a_server_that_never_answers(tmp_path: Path) -> None:
+    """A server that accepts the connection and never replies (a hung process, a black-holing
+    proxy): the real clock, real sockets; the fetch falls back within its deadline, not after
+    3 attempts x 3 s of timeout plus the back-off (the slack is generous: a loaded CI machine)."""
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(16)  # the kernel completes the handshakes; nobody reads or answers
+    try:
+        url = f"http://127.0.0.1:{srv.getsockname()[1]}"
+        sc = SettingsClient(url, tmp_path, GPU, MODEL, timeout_s=3.0, max_attempts=3, deadline_s=1.5)
+        t0 = time.monotonic()
+        s = sc.fetch()
+        elapsed = time.monotonic() - t0
+    finally:
+        srv.close()
+    assert s.source == "bundled" and "Timeout" in (s.error or ""), s.error
+    assert sc.requests >= 1
+    assert elapsed < 1.5 + 1.5, elapsed  # without the deadline: over 9 s
+
+
+# -- settings of a staged rollout: the install's arm -----------------------------------------------
+@pytest.fixture(scope="module")
+def rollout_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """A real server with staged rollouts on (the shared fixtures turn them off), SQLite."""
+    url = f"sqlite:///{tmp_path_factory.mktemp('rollout-db') / 'service.sqlite3'}"
+    seed_database(url)
+    srv = Server(url, base_env(FIDELITY_ROLLOUTS="true"))
+    srv.start()
+    try:
+        yield srv
+    finally:
+        srv.stop()
+
+
+def test_settings_client_sends_its_install_id_and_gets_its_arm(rollout_server: Server, tmp_path: Path) -> None:
+    """A rollout of ultra over high to half of adreno-530's installs: each install's client gets
+    its own arm (the one the service answers for that install id) with that arm's tier and version,
+    so some installs play the canary; a later start revalidates the arm's own ETag (304)."""
+    srv = rollout_server
+    set_settings(srv.database_url, "adreno-530", "high", 30)
+    r = httpx.post(f"{srv.url}/v1/admin/gpus/adreno-530/rollouts", headers=ADMIN, timeout=30,
+                   json={"tier": "ultra", "reason": "test: client arms",
+                         "plan": {"ramp": [0.5, 1.0], "control_evidence_share": 0.5}})
+    assert r.status_code == 201, r.text
+    ro = r.json()
+    clock = FakeClock()
+    got: dict[str, Settings] = {}
+    for i in range(24):
+        sc = _client(srv.url, tmp_path / f"i{i}", clock)
+        s = sc.fetch()
+        assert s.source == "server" and s.rollout is not None and s.rollout.id == ro["id"]
+        direct = httpx.get(f"{srv.url}/v1/settings", params={"gpu": GPU, "install_id": sc.install_id}).json()
+        assert s.rollout.arm == direct["rollout"]["arm"]
+        assert (s.tier, s.settings_version) == (direct["tier"], direct["settings_version"])
+        assert s.tier == ("ultra" if s.rollout.arm == "canary" else "high")
+        got[sc.install_id] = s
+    arms = {s.rollout.arm for s in got.values() if s.rollout}
+    assert arms == {"canary", "control"}  # P(24 installs in one arm of a 50 % split) = 1.2e-7
+    assert len({s.settings_version for s in got.values()}) == 2  # each arm its own version
+
+    clock.t += 301.0
+    for i in range(4):
+        sc = _client(srv.url, tmp_path / f"i{i}", clock)
+        again = sc.fetch()
+        assert again.source == "not-modified" and again.rollout == got[sc.install_id].rollout
+        assert again.tier == got[sc.install_id].tier
 
 
 def test_install_id_is_made_once_and_kept(tmp_path: Path) -> None:
@@ -249,6 +359,31 @@ def test_queue_sets_a_refused_report_aside_and_sends_the_rest(server: Server, tm
     assert (tmp_path / "rejected" / f"{bad}.json").is_file()
     assert "422" in (tmp_path / "rejected" / f"{bad}.error.txt").read_text()
     assert len(_stored(server, good)) == 1 and _stored(server, bad) == []
+
+
+def test_queue_sets_aside_a_report_too_large_alone_and_sends_the_rest(server: Server, tmp_path: Path) -> None:
+    """A report over the service's body limit (413 even alone; files go in name order, so it is
+    first) moves to rejected/ and the queue goes on: it no longer blocks every later report."""
+    big, good = f"a-big-{uuid.uuid4().hex[:12]}", f"b-ok-{uuid.uuid4().hex[:12]}"
+    q = AnalyticsQueue(tmp_path, server.url, API_KEY)
+    # ~3 MB of thermal samples: over FIDELITY_MAX_BODY_BYTES (2 MB by default)
+    q.enqueue(_report(server.url, big, thermal=[{"t_s": float(t), "headroom": 0.5, "status": 0}
+                                                for t in range(60_000)]))
+    q.enqueue(_report(server.url, good))
+    r = q.flush()
+    assert r.rejected == [big] and r.uploaded == [good] and r.pending == 0 and r.error is None
+    assert (tmp_path / "rejected" / f"{big}.json").is_file()  # kept, not lost
+    assert "413" in (tmp_path / "rejected" / f"{big}.error.txt").read_text()
+    assert len(_stored(server, good)) == 1 and _stored(server, big) == []
+
+
+def test_queue_keeps_reports_on_answers_that_are_not_about_them(tmp_path: Path) -> None:
+    """A 404 (a wrong URL, a proxy) says nothing about the report: it stays pending."""
+    stub = httpx.Client(transport=httpx.MockTransport(lambda req: httpx.Response(404, text="no route")))
+    q = AnalyticsQueue(tmp_path, "http://stub", API_KEY, http=stub)
+    q.enqueue(session_report(f"s-{uuid.uuid4().hex[:12]}"))
+    r = q.flush()
+    assert r.rejected == [] and r.pending == 1 and (r.error or "").startswith("HTTP 404")
 
 
 # -- reports: histogram and unknown battery -------------------------------------------------------

@@ -2,29 +2,38 @@
 game session against a real `fidelity serve`, the governor live on the real frame times.
 
 Runs are kept to a few seconds at a small size (CI has 2 cores), so the stability test is put on a
-short clock (--stable-window 3 --stable-max 4: the governor leaves `stabilize` by about 4 s at the
-latest) and one tier is forced slow (--slow TIER:100: every frame there takes at least 100 ms of
-work, 10 FPS, far under 1.3 x 30), so the switch away from it does not depend on how fast this
-machine happens to be."""
+short clock (--stable-window 3 --stable-max 4: the governor leaves `stabilize` at the first tick
+after 4 s, by its timeout: that rule's minimum wait is 4.5 s; the stability test itself, on
+jittery and on load-stepped frames, is checked on a fake clock below) and one tier is forced slow
+(--slow TIER:100: every frame there takes at least 100 ms of work, 10 FPS, far under 1.3 x 30), so
+the switch away from it does not depend on how fast this machine happens to be."""
 
 from __future__ import annotations
 
 import json
+import random
+import socket
 import subprocess
+import sys
+import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import httpx
 import pytest
 from sqlalchemy import create_engine, select
 
+from client.analytics_queue import AnalyticsQueue
 from client.frame_clock import FrameClock
 from client.live_governor import LiveGovernor, make_governor
+from client.play import PlayConfig, play
+from client.tier_costs import TABLE_FILE, compute_tier_costs, load_tier_costs
 from fidelity.cli import main
 from service.tables import SessionReport
 from simulator.governors import Prior, stability
 from simulator.governors.stability import StabilityRule
 
-from .servers import ADMIN_TOKEN, API_KEY, FIDELITY, Server
+from .servers import ADMIN_TOKEN, API_KEY, FIDELITY, Server, session_report
 
 PLAY_ARGS = ("--json", "--size", "160x90", "--stable-window", "3", "--stable-max", "4")
 
@@ -64,9 +73,11 @@ def test_play_talk_against_a_real_server(server: Server, tmp_path: Path) -> None
     # the talk's algorithm: stabilise at the top tier, then lower quality (uncapped) from there
     phases = [p["name"] for p in s["phases"]]
     assert phases[0] == "stabilize" and len(phases) >= 2 and phases[1] in ("search", "capped")
-    # declared stable at the first tick at or after --stable-max (a tick closes at a presentation)
+    # declared stable at the first tick at or after --stable-max that gives the governor's window
+    # its next one-second sample: that tick or the one after (a tick closes at a presentation, so
+    # a late tick is followed by a short one, under the second and not sampled)
     longest_s = s["max_frame_ms"] / 1000.0
-    assert 4.0 <= s["phases"][0]["end_s"] <= 4.0 + longest_s + 0.01
+    assert 4.0 <= s["phases"][0]["end_s"] <= 5.0 + longest_s + 0.01
     assert s["start_tier"] == "ultra"
     assert s["switches"] and s["switches"][0]["from_tier"] == "ultra" and s["switches"][0]["to_tier"] == "high"
     assert s["target_fps"] == 30  # stable at <= 10 FPS: the talk's rule picks 30
@@ -121,6 +132,113 @@ def test_play_offline_queues_the_report_and_the_next_start_delivers_it(
     s2 = _play_here(tmp_path, capsys, "--server", server.url, "--api-key", API_KEY, "--seconds", "1")
     assert s2["upload"]["earlier_delivered"] == 1 and s2["upload"]["pending"] == 0
     assert len(_stored(server, sid)) == 1 and len(_stored(server, s2["report"]["session_id"])) == 1
+
+
+class _Silent:
+    """A server that accepts connections, reads each request's first line and never answers."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(16)
+        self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}"
+        self.requests: list[str] = []  # first lines, in arrival order
+        self._conns: list[socket.socket] = []
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self) -> None:
+        while True:
+            try:
+                c, _ = self.sock.accept()
+            except OSError:
+                return  # closed
+            self._conns.append(c)
+            self.requests.append(c.recv(4096).split(b"\r\n", 1)[0].decode(errors="replace"))
+
+    def close(self) -> None:
+        self.sock.close()
+        for c in self._conns:
+            c.close()
+
+
+def test_play_on_a_server_that_never_answers_starts_within_the_settings_deadline(
+        tmp_path: Path, gl: object) -> None:
+    """The server accepts connections and never replies, and an earlier session's report waits in
+    the queue: settings are asked for first and the game's first frame comes after the settings
+    deadline (then the bundled settings), not after the queue's upload timeout as well; the queue
+    is tried after the game and both reports stay queued. The time bound's slack is generous (a
+    loaded 2-core CI machine builds the renderer too): before, the queue's 10 s upload and 3 x 3 s
+    of settings attempts came first (about 20 s)."""
+    srv = _Silent()
+    try:
+        state = tmp_path / "state"
+        earlier = "earlier-" + "0" * 12
+        AnalyticsQueue(state / "queue", srv.url, API_KEY).enqueue(session_report(earlier))
+        deadline = 2.0
+        res = play(PlayConfig(server=srv.url, seconds=1.0, size=(160, 90), governor="fidelity",
+                              state_dir=state, api_key=API_KEY, settings_deadline_s=deadline))
+    finally:
+        srv.close()
+    assert res.settings.source == "bundled" and "Timeout" in (res.settings.error or "")
+    gets = [i for i, r in enumerate(srv.requests) if r.startswith("GET /v1/settings?")]
+    posts = [i for i, r in enumerate(srv.requests) if r.startswith("POST /v1/analytics/sessions ")]
+    assert gets and posts and max(gets) < min(posts), srv.requests  # settings first, the queue after
+    assert res.settings_s < deadline + 1.5, res.settings_s
+    assert res.first_frame_s < deadline + 8.0, res.first_frame_s
+    assert res.earlier_pending == 1 and res.flush.pending == 2 and res.flush.delivered == []
+    assert (state / "queue" / "pending" / f"{earlier}.json").is_file()
+
+
+def test_tier_cost_table_is_fresh() -> None:
+    """The cost ladder the client ships (client/data/tier_costs.json) is what the simulator computes
+    now; refresh it with `python -m client.tier_costs` when this fails."""
+    from renderer.tiers import tier_names
+
+    shipped, now = load_tier_costs(TABLE_FILE), compute_tier_costs()
+    assert shipped.tiers == now.tiers == tuple(tier_names())  # the renderer's tiers, in order
+    assert shipped.quality == now.quality and shipped.workload == now.workload
+    assert shipped.nominal_cost == pytest.approx(now.nominal_cost, abs=2e-6)
+    g = make_governor("talk", None)
+    assert g.ctx.nominal_cost == shipped.nominal_cost and g.ctx.tier_names == shipped.tiers
+
+
+def test_the_governor_adapter_does_not_load_the_simulator() -> None:
+    """A game links the adapter and the governors, not the cost model (scipy, the profiles)."""
+    code = ("import sys, client.live_governor, client.play; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'device_profiles') "
+            "or (m.startswith('simulator.') and not m.startswith('simulator.governors'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert json.loads(out.stdout.replace("'", '"')) == []
+
+
+def _stabilize_end(work_ms: Callable[[float, random.Random], float], seconds: float) -> float | None:
+    """`talk` (the default 60 s stability rule) on frames whose work is `work_ms(t, rng)`, through
+    the live adapter on a fake clock; when it left `stabilize`, or None."""
+    now = [0.0]
+    clock = FrameClock(clock=lambda: now[0], sleep=lambda s: now.__setitem__(0, now[0] + s),
+                       cpu_clock=lambda: now[0])
+    live = LiveGovernor(make_governor("talk", None))
+    rng = random.Random(7)
+    while now[0] < seconds:
+        clock.begin()
+        now[0] += work_ms(now[0], rng) / 1e3
+        live.frame(clock.present(live.decision.cap_fps))
+        if live.governor.phase != "stabilize":
+            return live.ticks[-1].obs.t_s
+    return None
+
+
+def test_stabilize_passes_on_frame_jitter_and_waits_out_load_steps() -> None:
+    """What ended `stabilize` on llvmpipe (README "fidelity play"): per-frame jitter of +-25 % (what
+    the real frames show in a steady stretch: per-second FPS within about 4 %) passes the stability
+    test within seconds of its first chance (90 s); CPU load that steps the frame time 40 <-> 160 ms
+    every 20 s (a shared machine's neighbours, as measured) is rightly not stable, and only the
+    600 s wait ends it."""
+    end = _stabilize_end(lambda t, rng: 57.0 * rng.uniform(0.75, 1.25), 120.0)
+    assert end is not None and 90.0 <= end <= 100.0, end  # the slope's noise may cost a few ticks
+    steps = _stabilize_end(lambda t, rng: (40.0 if int(t // 20) % 2 else 160.0) * rng.uniform(0.9, 1.1), 200.0)
+    assert steps is None
 
 
 def test_live_governor_sees_work_not_the_capped_interval() -> None:
