@@ -40,6 +40,9 @@ class ServiceSettings(BaseSettings):
     rate_install_burst: float = Field(120.0, description="reports one install may post at once")
     rate_key_per_s: float = Field(2000.0, description="reports per second under one ingest key")
     rate_key_burst: float = Field(50000.0, description="reports one ingest key may post at once")
+    require_started_at: bool = Field(
+        False, description="refuse reports without started_at (422); off (deprecated): accepted, but a "
+        "replay after the raw retention is then stored as new")
     rollups_at_ingest: bool = Field(
         True, description="maintain rollups at ingest; off: raw rows only, then `analytics rebuild`")
 
@@ -47,6 +50,8 @@ class ServiceSettings(BaseSettings):
     raw_retention_days: int = Field(30, ge=1, description="days raw reports are kept; rollups stay")
     partitions_ahead_days: int = Field(7, ge=1, description="PostgreSQL: daily partitions made ahead")
     maintenance_interval_s: float = Field(3600.0, description="partitions and retention; 0 = off")
+    maintenance_batch: int = Field(5000, ge=1, description="rows (keys, raw rows, expired installs) "
+                                   "per maintenance transaction: ingest waits at most for one")
 
     # access (service.deps, service.http_protocol)
     dashboard_token: str = Field("", description="bearer token that may read the dashboard "
@@ -77,8 +82,8 @@ class ServiceSettings(BaseSettings):
     rollout_plan: str = Field("", description="JSON of the default rollout plan's fields "
                               "(service.rollouts.plan.RolloutPlan); empty = its defaults")
     rollout_retry_s: float = Field(
-        7 * 86400.0, description="a reverted change is not proposed again from the same settings "
-        "version for this long")
+        7 * 86400.0, description="a reverted change is not proposed again for this long after its "
+        "revert, doubled for each earlier revert of the same change (GPU, release, tier), up to 64x")
 
     @field_validator("api_keys", "cors_origins", mode="before")
     @classmethod

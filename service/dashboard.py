@@ -1,6 +1,7 @@
 """The analytics dashboard, from the daily rollups only (never the raw reports): totals, per GPU,
 per GPU and tier, per tier, per day; with the settings, the evidence the policy sees, and the
-history of every GPU. Two grouped reads of `rollup_daily`, whatever the number of reports.
+history of every GPU, within a window of UTC days (the last 30 by default, at most 90). Two
+grouped reads of `rollup_daily`, whatever the number of reports or of days kept.
 
 `build` is the one place the numbers come from: the JSON endpoint serves it, and any page that
 shows the analytics must render its output rather than aggregate again.
@@ -45,10 +46,18 @@ _DR = slice(_I[DRAIN_COLUMNS[0]], _I[DRAIN_COLUMNS[-1]] + 1)
 TREND = ("sessions", "installs", "on_target", "fps_sum", "drain_sum", "drain_n", "frames", "slow_frames")
 
 
+DEFAULT_DAYS = 30  # the window when none is asked for
+MAX_DAYS = 90  # the longest window served: rollups are kept for ever, a year of them took 2.5 s
+
+
+class WindowTooLong(ValueError):
+    pass
+
+
 @dataclass(frozen=True)
 class Query:
-    """What the dashboard shows: UTC days `since`..`until` (None: every day kept), one release or
-    all, one GPU or all."""
+    """What the dashboard shows: UTC days `since`..`until` (at most `MAX_DAYS`; None: the last
+    `DEFAULT_DAYS`), one release or all, one GPU or all."""
 
     since: date | None = None
     until: date | None = None
@@ -59,14 +68,18 @@ class Query:
     def make(cls, since: datetime | None = None, days: int | None = None, app_version: str | None = None,
              profile: str | None = None, today: date | None = None) -> Query:
         """`since` (any offset; naive = UTC) is normalised to UTC and taken from the start of its
-        day, as the rollups are per UTC day; `days` = the last N days, today included."""
+        day, as the rollups are per UTC day; `days` = the last N days, today included; neither:
+        the last `DEFAULT_DAYS`. A window over `MAX_DAYS` is `WindowTooLong`."""
         today = today or datetime.now(UTC).date()
         first = None
         if since is not None:
             first = (since if since.tzinfo else since.replace(tzinfo=UTC)).astimezone(UTC).date()
-        if days is not None:
-            d = today - timedelta(days=days - 1)
+        if days is not None or first is None:
+            d = today - timedelta(days=(days or DEFAULT_DAYS) - 1)
             first = d if first is None else max(first, d)
+        if (today - first).days + 1 > MAX_DAYS:
+            raise WindowTooLong(f"the dashboard covers at most {MAX_DAYS} days (since {first} is "
+                                f"{(today - first).days + 1}); ask for a later since= or days=")
         return cls(first, today, app_version, profile)
 
 
@@ -133,14 +146,17 @@ def _evidence(rel: str, version: int, e: dict[str, int]) -> EvidenceOut:
 def build(s: Session, q: Query | None = None) -> DashboardOut:
     q = q or Query.make()
     until = q.until or datetime.now(UTC).date()
-    tier_keys, tier_sums = store.daily_sums(s, ("profile_id", "tier"), SUMS, q.since, until, q.app_version,
+    first = q.since or until - timedelta(days=DEFAULT_DAYS - 1)
+    tier_keys, tier_sums = store.daily_sums(s, ("profile_id", "tier"), SUMS, first, until, q.app_version,
                                             q.profile)
-    day_keys, day_sums = store.daily_sums(s, ("profile_id", "day"), TREND, q.since, until, q.app_version,
+    day_keys, day_sums = store.daily_sums(s, ("profile_id", "day"), TREND, first, until, q.app_version,
                                           q.profile)
     rows = store.all_rows(s)
     evidence = store.version_evidence(s, {c.version for c in rows.values()})
+    # the changes within the window (indexed by time: the whole history grew with every change)
+    window = datetime.combine(first, datetime.min.time(), UTC)
     history: dict[str, list[ChangeOut]] = defaultdict(list)
-    for c in store.history(s, q.profile):
+    for c in store.history(s, q.profile, since=window):
         if q.app_version is None or c.app_version in (q.app_version, ALL_RELEASES):
             history[c.profile_id].append(ChangeOut(version=c.version, app_version=c.app_version,
                                                    from_tier=c.from_tier, to_tier=c.to_tier,
@@ -155,8 +171,6 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
 
     # staged rollouts: running and recent ones with their evidence; their ramps, reverts and aborts
     # join the change history (starts and promotions are settings versions, already in it)
-    window = datetime.combine(q.since, datetime.min.time(), UTC) if q.since else \
-        datetime.now(UTC) - timedelta(days=30)
     rollouts: dict[str, list] = defaultdict(list)
     for r in lifecycle.listing(s, None, q.profile, window, limit=1000):
         if q.app_version is None or r.app_version in (q.app_version, ALL_RELEASES):
@@ -214,7 +228,7 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
                     on_target_pct=_pct(total[_I["on_target"]], total[_I["sessions"]]),
                     slow_frame_pct=_pct(total[_I["slow_frames"]], total[_I["frames"]]))
     return DashboardOut(
-        since=q.since, until=until, app_version=q.app_version, frame_time_edges_ms=list(FRAME_TIME_EDGES_MS),
+        since=first, until=until, app_version=q.app_version, frame_time_edges_ms=list(FRAME_TIME_EDGES_MS),
         totals=totals, days=_days([date.fromordinal(o) for o in ordinals.tolist()], fleet_days),
         gpus=gpus, tiers=[TierDashboard(tier=t, **_stats(v)) for t, v in sorted(fleet_tiers.items())],
     )

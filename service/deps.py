@@ -23,6 +23,7 @@ from service.ingest import UNKNOWN_DISPLAY_HZ
 from service.ladder import TierLadder
 from service.ratelimit import RateLimiter
 from service.rollouts.lifecycle import RolloutCache
+from service.web.auth import COOKIE, PageAuth
 from simulator.workload import game_workload
 
 
@@ -132,13 +133,17 @@ def require_admin(state: State,
         raise HTTPException(403, "invalid admin token")
 
 
-def require_reader(state: State,
+def require_reader(state: State, request: Request,
                    creds: Annotated[HTTPAuthorizationCredentials | None, Security(reader_bearer)]) -> None:
-    """The dashboard shows every GPU's settings history and statistics: a read token, or admin."""
+    """The dashboard shows every GPU's settings history and statistics: a read token, or admin, or
+    the dashboard pages' login cookie (signed by those tokens: `service.web.auth`), so that the
+    pages' link to this JSON works for whoever is logged in to them."""
     tokens = [t for t in (state.cfg.dashboard_token, state.cfg.admin_token) if t]
     if not tokens:
         raise HTTPException(403, "the dashboard is disabled: set FIDELITY_DASHBOARD_TOKEN "
                                  "(or FIDELITY_ADMIN_TOKEN)")
+    if creds is None and PageAuth(tuple(tokens)).cookie_ok(request.cookies.get(COOKIE)):
+        return
     given = _bearer(creds)
     if not any(_const_eq(given, t) for t in tokens):
         raise HTTPException(403, "invalid dashboard token")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import datetime
+from datetime import UTC, datetime, timedelta
 
 from contracts.frame_histogram import mean_bounds_ms, rebin
 from contracts.on_target import session_on_target
@@ -17,6 +17,7 @@ from service.config import ServiceSettings
 from service.ladder import TierLadder
 from service.schemas import SessionReportIn
 from service.store import FALLBACK_TARGET, FALLBACK_TIER, Served
+from service.store.partitions import KEYS_EXTRA_DAYS
 
 UNKNOWN_DISPLAY_HZ = 165  # a GPU matched only by family or not at all: the fastest phone displays
 FPS_SLACK = 1.05  # frame pacing and timer error over the refresh rate
@@ -37,7 +38,26 @@ class Implausible(Exception):
 
 
 def content_hash(r: SessionReportIn) -> str:
-    return hashlib.sha256(r.model_dump_json().encode()).hexdigest()
+    # a report without started_at hashes as it did before the field existed (a retry across the
+    # upgrade stays a duplicate, not a conflict)
+    return hashlib.sha256(r.model_dump_json(exclude={"started_at"} if r.started_at is None else None)
+                          .encode()).hexdigest()
+
+
+def _started(r: SessionReportIn, received_at: datetime, cfg: ServiceSettings) -> str | None:
+    """A report must have started within the raw retention: its idempotency key is kept that long
+    (and `KEYS_EXTRA_DAYS` more, the clock ahead allowed here), so an older one would be stored
+    again as new, a replay counted twice."""
+    if r.started_at is None:
+        return "started_at is required (FIDELITY_REQUIRE_STARTED_AT)" if cfg.require_started_at else None
+    at = r.started_at if r.started_at.tzinfo else r.started_at.replace(tzinfo=UTC)
+    if at > received_at + timedelta(days=KEYS_EXTRA_DAYS):
+        return f"started_at {at.isoformat()} is more than {KEYS_EXTRA_DAYS} day ahead of the server's clock"
+    first = received_at.astimezone(UTC).date() - timedelta(days=cfg.raw_retention_days)
+    if at.astimezone(UTC).date() < first:
+        return (f"started_at {at.isoformat()} is before the raw retention ({cfg.raw_retention_days} days, "
+                f"from {first}): too old to store")
+    return None
 
 
 def drain_pct_per_h(r: SessionReportIn, cfg: ServiceSettings) -> float | None:
@@ -119,9 +139,9 @@ def check(
             counts: list[int] | str = rebin(r.frame_time_histogram.edges_ms, r.frame_time_histogram.counts)
         except ValueError as exc:
             counts = str(exc)
-        why = _problems(r, profile_id, display_hz(profile_id, kind),
-                        served(profile_id, r.settings_version) if r.settings_version else None,
-                        ladder, cfg, counts)
+        why = _started(r, received_at, cfg) or _problems(
+            r, profile_id, display_hz(profile_id, kind),
+            served(profile_id, r.settings_version) if r.settings_version else None, ladder, cfg, counts)
         if why is not None:
             refusals.append(Refusal(r.session_id, why))
             continue

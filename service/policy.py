@@ -111,23 +111,24 @@ def _aware(t: datetime) -> datetime:
 def recompute(
     s: Session, cfg: ServiceSettings, ladder: TierLadder, now: datetime | None = None,
     rollout_run: lifecycle.RolloutRun | None = None,
-) -> tuple[int, list[SettingsChange]]:
+) -> tuple[int, list[SettingsChange]] | None:
     """Run the policy over every (GPU, release) with evidence on its settings in force; returns
-    (pairs examined, changes made). Caller commits. Reads one evidence row per settings version.
+    (pairs examined, changes made), or None when another run held the lock (PostgreSQL: this one
+    is skipped). Caller commits. Reads one evidence row per settings version, and of the history
+    only the window the rules look at: the changes of the GPUs judged within `hysteresis_s`, and
+    the change that made each one's settings in force (the battery rule's "in a row"), however old.
     Running rollouts are judged first (`rollout_run` collects what they did); a pair with one
     running is left alone, and a step the policy takes starts a rollout (`service.rollouts`)."""
     now = now or datetime.now(UTC)
     if not store.take_policy_lock(s):  # another run holds it (PostgreSQL: skip; SQLite: waited)
-        return 0, []
+        return None
     ro = lifecycle.evaluate_running(s, cfg, ladder, now)
     if rollout_run is not None:
         rollout_run.busy, rollout_run.changes, rollout_run.decisions = ro.busy, ro.changes, ro.decisions
     rows = store.all_rows(s)
     evidence = store.version_evidence(s, {c.version for c in rows.values()})
-    history: dict[tuple[str, str], list[SettingsChange]] = defaultdict(list)
-    for c in store.history(s):  # a release's own changes and those made for every release
-        history[(c.profile_id, c.app_version)].append(c)
     examined, changes = 0, list(ro.changes)
+    judged: list[tuple[str, str, store.Current, Evidence]] = []
     for (pid, rel, version), votes in sorted(evidence.items()):
         cur = store.pick(rows, pid, rel)
         if cur is None or cur.version != version:
@@ -137,8 +138,19 @@ def recompute(
             continue
         if now - cur.changed_at < timedelta(seconds=cfg.policy_cooldown_s):
             continue
-        hist = sorted(history[(pid, rel)] + history[(pid, ALL_RELEASES)], key=lambda c: c.id)
-        d = decide(cur, rel, Evidence(**votes), cfg, ladder, hist, now)
+        judged.append((pid, rel, cur, Evidence(**votes)))
+    since = now - timedelta(seconds=cfg.policy_hysteresis_s)
+    history: dict[tuple[str, str], list[SettingsChange]] = defaultdict(list)
+    for c in store.changes_of(s, {pid for pid, *_ in judged}, since,
+                              {(cur.profile_id, cur.version) for _, _, cur, _ in judged}):
+        history[(c.profile_id, c.app_version)].append(c)  # oldest first
+    for pid, rel, cur, ev in judged:
+        if pid in ro.busy:
+            continue  # a step this run took for another release of the GPU
+        # a release's own changes and those made for every release
+        hist = sorted({c.id: c for c in history[(pid, rel)] + history[(pid, ALL_RELEASES)]}.values(),
+                      key=lambda c: c.id)
+        d = decide(cur, rel, ev, cfg, ladder, hist, now)
         if d is not None:
             ch = lifecycle.propose(s, cur, rel, d.to_tier, d.reason, cfg, ladder, now)
             if ch is not None:
@@ -152,7 +164,10 @@ def run_recompute(factory: sessionmaker[Session], cfg: ServiceSettings, ladder: 
     """One policy run in its own transaction, as the admin endpoint and the periodic task do it."""
     with factory() as s, s.begin():
         ro = lifecycle.RolloutRun()
-        examined, changes = recompute(s, cfg, ladder, rollout_run=ro)
+        done = recompute(s, cfg, ladder, rollout_run=ro)
+        if done is None:
+            return RecomputeOut(examined=0, changed=[], skipped=True)
+        examined, changes = done
         out = RecomputeOut(examined=examined, changed=[PolicyChangeOut(
             profile=c.profile_id, app_version=c.app_version, version=c.version, from_tier=c.from_tier,
             to_tier=c.to_tier, target_fps=c.target_fps, reason=c.reason, at=c.at or datetime.now(UTC))

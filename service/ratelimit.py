@@ -9,8 +9,13 @@ The buckets live in each worker process: with N workers (or replicas) behind a b
 install can post up to N times its limit, and the key N times its own. That is a bound on cost,
 not on influence: the policy counts each install once per settings version whatever it posts. An
 exact fleet-wide limit needs a shared counter (PostgreSQL or Redis) and a round trip per request.
-Memory is bounded: the least recently seen installs' buckets are forgotten beyond `max_installs`
-(a forgotten install starts again with a full bucket).
+Memory: beyond `max_installs` buckets, the least recently seen *full* ones are forgotten (a
+forgotten install starts again with a full bucket: forgetting a full one changes nothing). A bucket
+still refilling is kept, so cycling through made-up install ids cannot flush a limited install
+back to a full bucket. The buckets still refilling are bounded by what the keys let through: every
+report takes a key token too, and a bucket refills at `install_per_h`, so at most about
+key_per_s / (install_per_h / 3600) per key are short at once (120,000 at the defaults, plus a key
+burst), beyond `max_installs`.
 """
 
 from __future__ import annotations
@@ -55,6 +60,19 @@ class RateLimiter:
             return math.inf
         return (need - b.tokens) / rate
 
+    def _forget(self, now: float, tries: int) -> None:
+        """Forget least recently seen full buckets while over `max_installs`: at most `tries`
+        looked at (8 per new install; one still refilling goes to the back, kept): O(1) per install."""
+        for _ in range(tries):
+            if len(self._installs) <= self.max_installs:
+                return
+            install, b = next(iter(self._installs.items()))
+            self._fill(b, self.install_rate, self.install_burst, now)
+            if b.tokens >= self.install_burst:
+                del self._installs[install]
+            else:
+                self._installs.move_to_end(install)
+
     def take(self, key: str, per_install: dict[str, int]) -> float | None:
         """Take the tokens of one request (reports per install); None when allowed, else the
         seconds to wait (infinite: more than a full bucket in one request)."""
@@ -64,21 +82,23 @@ class RateLimiter:
             self._fill(kb, self.key_rate, self.key_burst, now)
             waits = [self._wait(kb, sum(per_install.values()), self.key_rate, self.key_burst)]
             buckets = []
+            new = 0
             for install, n in per_install.items():
                 b = self._installs.get(install)
                 if b is None:
                     b = self._installs[install] = _Bucket(self.install_burst, now)
-                    while len(self._installs) > self.max_installs:
-                        self._installs.popitem(last=False)
+                    new += 1
                 else:
                     self._installs.move_to_end(install)
                 self._fill(b, self.install_rate, self.install_burst, now)
                 waits.append(self._wait(b, n, self.install_rate, self.install_burst))
                 buckets.append((b, n))
             worst = max((w for w in waits if w is not None), default=None)
-            if worst is not None:
-                return worst
-            kb.tokens -= sum(per_install.values())
-            for b, n in buckets:
-                b.tokens -= n
-            return None
+            if worst is None:
+                kb.tokens -= sum(per_install.values())
+                for b, n in buckets:
+                    b.tokens -= n
+            # after the tokens are taken: this request's buckets are no longer full, never forgotten
+            if new:
+                self._forget(now, 8 * new)
+            return worst

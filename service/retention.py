@@ -1,10 +1,16 @@
 """Maintenance: partitions made ahead, raw reports past the retention dropped, installs no longer
-active withdrawn from the evidence. Run by each worker at start and
-every `maintenance_interval_s`, and by `fidelity db maintain`; every step is idempotent, so
-overlapping runs of several workers are harmless."""
+active withdrawn from the evidence. Run by each worker at start and every
+`maintenance_interval_s`, and by `fidelity db maintain`; one run at a time (PostgreSQL: an advisory
+lock; SQLite: each step takes the write lock), and every step is idempotent.
+
+Ingest never waits for a whole run: each step is a short transaction of its own (a partition
+detached, then dropped; at most `maintenance_batch` idempotency keys, raw rows or expired installs)
+and commits before the next starts. A run that stops half-way leaves a consistent database, and
+the next one carries on."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, date, datetime, timedelta
 
@@ -14,6 +20,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from service import rollups, store
 from service.config import ServiceSettings
 
+Step = Callable[[str, int], None]  # (what: "partition" | "reports" | "keys" | "installs", how many)
+
 
 @dataclass(frozen=True)
 class MaintenanceResult:
@@ -22,16 +30,46 @@ class MaintenanceResult:
     deleted_rows: int
     expired_installs: int
     cutoff: date
+    deleted_keys: int = 0
+    skipped: bool = False  # another worker held the maintenance lock (PostgreSQL)
+
+
+def _batches(factory: sessionmaker[Session], work: Callable[[Session], int], limit: int, what: str,
+             on_step: Step | None) -> int:
+    """Run `work` (at most `limit` rows) in transactions of its own until a batch comes up short."""
+    total = 0
+    while True:
+        with factory() as s, s.begin():
+            store.write_lock(s)
+            n = work(s)
+        total += n
+        if on_step is not None:
+            on_step(what, n)
+        if n < limit:
+            return total
 
 
 def maintain(engine: Engine, factory: sessionmaker[Session], cfg: ServiceSettings,
-             today: date | None = None) -> MaintenanceResult:
+             today: date | None = None, on_step: Step | None = None) -> MaintenanceResult:
+    """`on_step` is called after each step has committed (progress; the tests probe ingest there)."""
     today = today or datetime.now(UTC).date()
     created = store.ensure_today(engine, today, cfg.partitions_ahead_days)
     cutoff = today - timedelta(days=cfg.raw_retention_days)
-    with factory() as s, s.begin():
-        if not store.take_maintenance_lock(s):  # another worker is at it (PostgreSQL)
-            return MaintenanceResult(created, [], 0, 0, cutoff)
-        dropped, rows = store.drop_before(s.connection(), cutoff)
-        expired = rollups.expire_evidence(s, cutoff, cfg)
-    return MaintenanceResult(created, dropped, rows, expired, cutoff)
+    n = cfg.maintenance_batch
+    with store.maintenance_lock(engine) as held:
+        if not held:
+            return MaintenanceResult(created, [], 0, 0, cutoff, skipped=True)
+        dropped = []
+        for day in store.partitions_before(engine, cutoff):
+            store.drop_partition(engine, day)
+            dropped.append(day)
+            if on_step is not None:
+                on_step("partition", 1)
+        rows = 0  # partitioned (PostgreSQL): the drops did it
+        if not store.partitioned(engine):
+            rows = _batches(factory, lambda s: store.delete_reports_before(s, cutoff, n), n, "reports",
+                            on_step)
+        keys = _batches(factory, lambda s: store.delete_keys_before(s, cutoff, n), n, "keys", on_step)
+        expired = _batches(factory, lambda s: rollups.expire_evidence(s, cutoff, cfg, n), n, "installs",
+                           on_step)
+    return MaintenanceResult(created, dropped, rows, expired, cutoff, keys)

@@ -212,15 +212,13 @@ def record(s: Session, rows: list[dict], ladder: TierLadder, cfg: ServiceSetting
     store.add_votes(s, vote_changes(d.installs, after, cfg))
 
 
-def expire_evidence(s: Session, before: date, cfg: ServiceSettings) -> int:
-    """Installs not seen since `before` leave the evidence (their votes are withdrawn): evidence
-    is the installs active within the raw retention."""
-    gone = store.expired_installs(s, before)
-    if not gone:
-        return 0
-    store.add_votes(s, vote_changes({}, dict(gone), cfg, sign=-1))
-    store.delete_installs(s, [k for k, _ in gone])
-    return len(gone)
+def expire_evidence(s: Session, before: date, cfg: ServiceSettings, limit: int) -> int:
+    """At most `limit` installs not seen since `before` leave the evidence (their votes are
+    withdrawn, in SQL: `store.expire_installs`): evidence is the installs active within the raw
+    retention. Returns how many left (fewer than `limit`: none are left to expire)."""
+    n, withdrawn = store.expire_installs(s, before, limit, cfg.policy_max_drain_pct_per_h)
+    store.add_votes(s, {k: {c: -v for c, v in w.items()} for k, w in withdrawn.items()})
+    return n
 
 
 @dataclass(frozen=True)

@@ -86,6 +86,7 @@ REPORT_EXAMPLE = {
     "battery_start_pct": 90.0, "battery_end_pct": 84.0, "charging": False,
     "thermal": [{"t_s": 60.0, "headroom": 0.6, "status": 0}],
     "final_tier": "high", "probe_fps": 44.5, "os": "Android 13", "app_version": "1.4.2",
+    "started_at": "2025-06-01T12:00:00Z",
 }
 
 
@@ -122,8 +123,15 @@ class SessionReportIn(BaseModel):
     probe_fps: float | None = Field(None, ge=0, le=1000,
                                     description="uncapped FPS the client measured at the served tier, FPS")
     os: str | None = Field(None, max_length=64, description="OS version")
-    app_version: str | None = Field(None, pattern=APP_VERSION_PATTERN, description="the game's release; "
-                                    "evidence of one release never decides for another (absent: '')")
+    app_version: str | None = Field(None, pattern=APP_VERSION_PATTERN, description="the game's release "
+                                    "(absent: ''); evidence of one release never decides for another. A "
+                                    "release no admin registered counts toward every release's ('*')")
+    # optional for now (deprecated without it: FIDELITY_REQUIRE_STARTED_AT=true refuses such reports)
+    started_at: datetime | None = Field(None, description="when the session started (any offset; none: "
+                                        "UTC). A report that started before the raw retention is refused "
+                                        "(422): the service no longer holds what it would be a retry of. "
+                                        "Without it, a replay after the retention cannot be told from a new "
+                                        "report; it will be required")
 
     @field_validator("avg_fps", "duration_s", "battery_start_pct", "battery_end_pct")
     @classmethod
@@ -196,6 +204,24 @@ class GpuSettingsOut(BaseModel):
     override: bool
 
 
+class ReleaseIn(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"note": "store build 118"}]})
+    note: str = Field("", max_length=200, description="free text kept with the registration")
+
+    @field_validator("note")
+    @classmethod
+    def _text(cls, v: str) -> str:
+        return _no_nul(v) or ""
+
+
+class ReleaseOut(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"app_version": "1.4.2", "note": "store build 118", "registered_at": "2025-06-01T12:00:00Z"}]})
+    app_version: str = Field(description="a release of the game with evidence and settings of its own")
+    note: str
+    registered_at: datetime
+
+
 class PolicyChangeOut(ChangeOut):
     profile: str
 
@@ -208,6 +234,8 @@ class RecomputeOut(BaseModel):
     examined: int = Field(description="(GPU, release) pairs with evidence on their settings in force")
     changed: list[PolicyChangeOut] = Field(description="settings versions made: rollouts started "
                                            "(the canary's version), promotions, changes applied at once")
+    skipped: bool = Field(False, description="true: another policy run held the lock (PostgreSQL, "
+                          "another worker or replica); this one examined nothing")
     rollouts: list[dict] = Field(default_factory=list, description="every running rollout's "
                                  "evaluation in this run: rollout, profile, action, reason, statistics")
 
@@ -236,8 +264,9 @@ class FrameTimeStats(BaseModel):
 
 class GroupStats(BaseModel):
     sessions: int
-    install_days: int = Field(description="distinct installs per day, summed over the days (an "
-                              "install that played on three days counts three times)")
+    install_days: int = Field(description="install-days, not distinct installs: each day's distinct "
+                              "installs per (settings version, tier, release), summed over those and the "
+                              "days (an install that played on three days counts three times)")
     hours: float = Field(description="hours played")
     fps: FpsStats
     on_target_pct: float | None = Field(description="sessions whose average FPS was on target, percent")
@@ -250,7 +279,8 @@ class GroupStats(BaseModel):
 class DayPoint(BaseModel):
     day: date
     sessions: int
-    installs: int = Field(description="distinct installs that day")
+    installs: int = Field(description="that day's distinct installs per (settings version, tier, "
+                          "release), summed: an install that played two of them that day counts twice")
     on_target_pct: float | None
     fps_mean: float | None
     drain_mean: float | None = Field(description="%/h")

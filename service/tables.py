@@ -76,6 +76,20 @@ class SettingsChange(Base):
     at: Mapped[datetime] = mapped_column(DateTime(timezone=True), server_default=func.now())
 
 
+Index("ix_settings_changes_at", SettingsChange.__table__.c.at)  # the policy's and the dashboard's window
+
+
+class Release(Base):
+    """A release of the game the admin registered: only these have evidence, settings and rollups
+    of their own; a report naming another counts toward every release's ('*')."""
+
+    __tablename__ = "releases"
+
+    app_version: Mapped[str] = mapped_column(String(64), primary_key=True)
+    note: Mapped[str] = mapped_column(String(200), default="")
+    registered_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), server_default=func.now())
+
+
 class SessionReport(Base):
     """One session as reported (checked for plausibility), keyed by install: session ids are the
     install's own. On PostgreSQL the table is partitioned by day of `received_at`."""
@@ -156,7 +170,10 @@ Index("ix_rollup_daily_profile_day", RollupDaily.__table__.c.profile_id, RollupD
 EVIDENCE_KEY = ("profile_id", "app_version", "settings_version")
 
 
-class InstallEvidence(Base):
+class InstallVote(Base):
+    """One install's vote for a GPU x release x settings version (its median session; the policy's
+    evidence); a rollout's per-install evidence is `service.rollouts.evidence.InstallEvidence`."""
+
     __tablename__ = "install_evidence"
 
     profile_id: Mapped[str] = mapped_column(String(64), primary_key=True)

@@ -139,7 +139,7 @@ def reset_database(url: str) -> None:
     engine = make_engine(url)
     with session_factory(engine)() as s, s.begin():
         for t in (tables.SessionReport, tables.SessionKey, tables.RollupDaily,
-                  tables.InstallEvidence, tables.VersionEvidence, tables.SettingsChange, tables.GpuSettings):
+                  tables.InstallVote, tables.VersionEvidence, tables.SettingsChange, tables.GpuSettings):
             s.execute(delete(t))
         write_seeds(s, list(simulated_seeds()), force=True)
     engine.dispose()

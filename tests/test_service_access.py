@@ -76,6 +76,7 @@ def test_settings_pinned_per_release(server: Server) -> None:
 
 
 def test_evidence_of_one_release_never_decides_for_another(server: Server) -> None:
+    assert httpx.put(f"{server.url}/v1/admin/releases/1.0", headers=ADMIN).status_code == 200
     set_settings(server.database_url, "adreno-640", "ultra", 30)
     gpu = "Adreno (TM) 640"
     sv = served(server.url, gpu, "1.0")
@@ -95,6 +96,73 @@ def test_evidence_of_one_release_never_decides_for_another(server: Server) -> No
     g = next(x for x in d["gpus"] if x["profile"] == "adreno-640")
     assert g["sessions"] == 6 and g["tier"] == "high"
     assert {(r["app_version"], r["tier"]) for r in g["releases"]} == {("*", "ultra"), ("1.0", "high")}
+
+
+def _rows_of(url: str, sql: str) -> list[tuple]:
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(url)
+    with engine.connect() as c:
+        rows = [tuple(r) for r in c.execute(text(sql))]
+    engine.dispose()
+    return rows
+
+
+def test_invented_releases_make_no_settings_versions_and_no_dashboard_rows(server: Server) -> None:
+    """The release string is the client's: 20 installs per invented release ("evil-N") made a
+    settings version per GPU and release in one policy run. Unregistered, they count toward every
+    release's settings ('*') and are nowhere by their own name."""
+    set_settings(server.database_url, "adreno-640", "ultra", 30)
+    sv = served(server.url, "Adreno (TM) 640", "evil-0")
+    assert sv["app_version"] == "*"
+    fakes = [session_report(f"e-{r}-{i}", sv, install_id=f"e-{r}-{i}", app_version=f"evil-{r}", avg_fps=20.0)
+             for r in range(3) for i in range(4)]  # 4 installs each: the policy's minimum here
+    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+                      json={"sessions": fakes}).json()["accepted"] == 12
+    d = httpx.get(f"{server.url}/v1/dashboard", headers=DASH).json()
+    g = next(x for x in d["gpus"] if x["profile"] == "adreno-640")
+    assert g["sessions"] == 12 and {e["app_version"] for e in g["evidence"]} == {"*"}
+    changed = httpx.post(f"{server.url}/v1/admin/recompute", headers=ADMIN).json()["changed"]
+    assert all(not c["app_version"].startswith("evil") for c in changed), changed
+    url = server.database_url
+    for table in ("gpu_settings", "settings_changes", "rollup_daily", "version_evidence", "session_reports"):
+        assert _rows_of(url, f"SELECT app_version FROM {table} WHERE app_version LIKE 'evil%'") == [], table
+    assert "evil" not in httpx.get(f"{server.url}/v1/dashboard", headers=DASH).text
+    # counted toward '*' they are ordinary evidence: 12 installs that missed step '*' down
+    mine = [(c["app_version"], c["to_tier"]) for c in changed if c["profile"] == "adreno-640"]
+    assert mine == [("*", "high")]
+
+
+def test_releases_are_registered_by_an_admin(server: Server) -> None:
+    rel = f"{server.url}/v1/admin/releases"
+    assert httpx.put(f"{rel}/3.1.0", headers=DASH).status_code == 403
+    r = httpx.put(f"{rel}/3.1.0", headers=ADMIN, json={"note": "store build 7"})
+    assert r.status_code == 200 and r.json()["note"] == "store build 7"
+    assert httpx.put(f"{rel}/3.1.0", headers=ADMIN).json()["note"] == "store build 7"  # idempotent
+    assert httpx.put(f"{rel}/bad*name", headers=ADMIN).status_code == 422
+    assert "3.1.0" in [x["app_version"] for x in httpx.get(rel, headers=ADMIN).json()]
+    # a registered release has evidence of its own
+    sv = served(server.url, "Adreno (TM) 530", "3.1.0")
+    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+                      json=session_report("r-1", sv, app_version="3.1.0")).status_code == 200
+    assert _rows_of(server.database_url, "SELECT app_version FROM version_evidence WHERE profile_id = "
+                                         "'adreno-530'") == [("3.1.0",)]
+    # a pin registers its release; a release with settings of its own cannot be forgotten
+    pin = f"{server.url}/v1/admin/gpus/adreno-530/settings"
+    assert httpx.put(pin, params={"app_version": "3.2.0"}, headers=ADMIN,
+                     json={"tier": "low", "target_fps": 30}).status_code == 200
+    assert "3.2.0" in [x["app_version"] for x in httpx.get(rel, headers=ADMIN).json()]
+    r = httpx.delete(f"{rel}/3.2.0", headers=ADMIN)
+    assert r.status_code == 409 and "unpin" in r.json()["detail"]
+    assert httpx.delete(pin, params={"app_version": "3.2.0"}, headers=ADMIN).status_code == 200
+    assert httpx.delete(f"{rel}/3.2.0", headers=ADMIN).status_code == 200
+    assert httpx.delete(f"{rel}/3.2.0", headers=ADMIN).status_code == 404
+    assert httpx.delete(f"{rel}/3.1.0", headers=ADMIN).status_code == 200
+    # forgotten: its reports count toward '*' again
+    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+                      json=session_report("r-2", sv, app_version="3.1.0")).status_code == 200
+    assert sorted(_rows_of(server.database_url, "SELECT app_version FROM version_evidence WHERE "
+                                                "profile_id = 'adreno-530'")) == [("*",), ("3.1.0",)]
 
 
 def test_since_is_taken_in_utc_on_every_backend(server: Server) -> None:

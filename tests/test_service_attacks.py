@@ -151,7 +151,7 @@ def test_a_flood_from_one_install_is_rate_limited(production_limits: Server) -> 
     url = production_limits.url
     sv = served(url)
     r = _post(url, [session_report(f"x-{i}", sv, install_id="flood") for i in range(1000)])
-    assert r.status_code == 429 and "smaller batches" in r.json()["detail"]
+    assert r.status_code == 413 and "smaller batches" in r.json()["detail"]  # waiting never helps
     t0 = time.monotonic()
     accepted, refused = 0, 0
     for b in range(20):

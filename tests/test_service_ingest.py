@@ -139,10 +139,11 @@ def test_rate_limits_per_install_and_per_key(limited_server: Server) -> None:
     assert httpx.post(f"{url}{INGEST}", headers=KEY, json={"sessions": one[:5]}).json()["accepted"] == 5
     r = httpx.post(f"{url}{INGEST}", headers=KEY, json=one[5])
     assert r.status_code == 429 and int(r.headers["retry-after"]) >= 1 and "rate limit" in r.json()["detail"]
-    # a request for more than an install may ever post at once says so
+    # a request for more than an install may ever post at once says so: a 413, as waiting never
+    # helps (it was a 429 with Retry-After: 7200)
     many = [session_report(f"m-{i}", sv, install_id="bulk") for i in range(6)]
     r = httpx.post(f"{url}{INGEST}", headers=KEY, json={"sessions": many})
-    assert r.status_code == 429 and "smaller batches" in r.json()["detail"]
+    assert r.status_code == 413 and "smaller batches" in r.json()["detail"] and "retry-after" not in r.headers
     # other installs go on until the key's bucket (12 at once) is empty: the greedy install's 5
     # were taken from it, so 7 more pass, and the 8th is refused
     others = [session_report(f"o-{i}", sv, install_id=f"other-{i}") for i in range(8)]
@@ -155,3 +156,87 @@ def test_rate_limits_per_install_and_per_key(limited_server: Server) -> None:
     with engine.connect() as c:
         assert c.execute(select(func.count()).select_from(SessionReport)).scalar_one() == 13
     engine.dispose()
+
+
+def test_cycling_install_ids_cannot_flush_a_limited_install() -> None:
+    """The buckets are an LRU of `max_installs`: posting under made-up ids pushed a limited install
+    out, and it came back with a full bucket. Only full buckets are forgotten now."""
+    from service.ratelimit import RateLimiter
+
+    now = [0.0]
+    lim = RateLimiter(install_per_h=36.0, install_burst=2, key_per_s=1e6, key_burst=1e6, max_installs=3,
+                      clock=lambda: now[0])  # an install refills a report every 100 s
+    assert lim.take("k", {"victim": 2}) is None
+    assert lim.take("k", {"victim": 1}) is not None  # limited
+    for i in range(50):  # each made-up id takes a report, 1 s apart
+        now[0] += 1.0
+        assert lim.take("k", {f"fake-{i}": 1}) is None
+    assert lim.take("k", {"victim": 1}) is not None  # still limited: 50 s refilled half a report
+    now[0] += 1000.0  # everyone full again: the next new ids push full buckets out, memory comes back
+    for i in range(4):
+        assert lim.take("k", {f"late-{i}": 1}) is None
+    assert len(lim._installs) == 51 + 4 - 4 * 8  # 8 looked at, and forgotten, per new id
+
+
+def test_a_report_says_when_it_started(server: Server, sv: dict) -> None:
+    from datetime import UTC, datetime, timedelta
+
+    now = datetime.now(UTC)
+    old = session_report("old-1", sv, started_at=(now - timedelta(days=40)).isoformat())
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=old)
+    assert r.status_code == 422 and "before the raw retention" in r.json()["refusals"][0]["reason"]
+    fresh = session_report("new-1", sv, started_at=(now - timedelta(minutes=16)).isoformat())
+    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json=fresh).json()["accepted"] == 1
+    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json=fresh).json()["duplicates"] == ["new-1"]
+    # started_at is part of what a retry must repeat
+    moved = {**fresh, "started_at": (now - timedelta(minutes=17)).isoformat()}
+    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json=moved).status_code == 409
+
+
+def test_a_report_without_started_at_hashes_as_before_the_field() -> None:
+    """Keys stored before `started_at` existed keep matching their retries (no 409 after the upgrade)."""
+    import hashlib
+
+    from service.ingest import content_hash
+    from service.schemas import SessionReportIn
+
+    r = SessionReportIn.model_validate(session_report("h-1"))
+    old_dump = r.model_dump_json(exclude={"started_at"})
+    assert '"started_at"' not in old_dump and content_hash(r) == hashlib.sha256(old_dump.encode()).hexdigest()
+
+
+def test_versions_never_served_cost_a_lookup_each_and_no_reload(database_url: str) -> None:
+    """The cache read every settings version ever served, every `settings_cache_s` and on any miss
+    (once a second): junk versions forced reloads of a history anyone can make grow. Now a version
+    is found by primary key, found or not kept (an LRU), and only a reload period ends that."""
+    from service import store
+    from service.db import make_engine, session_factory
+
+    from .servers import seed_database
+
+    seed_database(database_url)
+    version = set_settings(database_url, "adreno-530", "high", 30)
+    engine = make_engine(database_url)
+    try:
+        cache = store.SettingsCache(session_factory(engine), ttl_s=3600.0, miss_reload_s=3600.0)
+        cache.refresh()
+        assert cache.reloads == 1 and cache.lookups == 0
+        assert cache.served("adreno-530", version) == store.Served("high", 30, "*")  # in force: loaded
+        assert cache.lookups == 0
+        for v in range(10**8, 10**8 + 50):  # junk: one lookup each, then known to be junk
+            assert cache.served("adreno-530", v) is None
+            assert cache.served("adreno-530", v) is None
+        assert cache.lookups == 50 and cache.reloads == 1
+        # a version made after the load (by another worker) is found by its first lookup
+        newer = set_settings(database_url, "adreno-530", "medium", 30)
+        assert cache.served("adreno-530", newer) == store.Served("medium", 30, "*")
+        assert cache.lookups == 51 and cache.reloads == 1
+        cache.prefetch([("adreno-530", 10**9), ("adreno-530", newer), ("adreno-640", 10**9)])
+        assert cache.lookups == 53  # one query for the two not known
+        small = store.SettingsCache(session_factory(engine), ttl_s=3600.0, max_versions=8)
+        small.refresh()
+        for v in range(100):
+            small.served("adreno-530", 10**8 + v)
+        assert len(small._versions) <= 8  # bounded, whatever is asked
+    finally:
+        engine.dispose()

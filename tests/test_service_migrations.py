@@ -8,6 +8,7 @@ from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import create_engine, inspect, text
 
+import service.rollouts.tables  # noqa: F401  (the rollouts' tables join Base's metadata on import)
 from service.db import alembic_config
 from service.tables import Base
 

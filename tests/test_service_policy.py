@@ -113,3 +113,49 @@ def test_the_fallback_profile_never_steps_up(profile: str) -> None:
     miss = Evidence(installs=100, missed=100)
     d = decide(_cur("low", profile), "1.0", miss, CFG, LADDER, [], NOW)
     assert d is not None and d.to_tier == "very-low"  # down, when its players miss, it may
+
+
+def test_the_policy_reads_a_window_of_the_history_and_what_is_in_force(database_url: str) -> None:
+    """The policy read every settings change ever made (1.1 s at 50 k rows). It reads the GPUs'
+    changes within the hysteresis window, and the change that made the settings in force however
+    old: a battery step 30 days ago still counts as the last step ("once in a row")."""
+    from sqlalchemy import text
+
+    from service.db import make_engine, session_factory
+    from service.policy import BATTERY_REASON, run_recompute
+
+    from .servers import reset_database, seed_database, set_settings
+
+    seed_database(database_url)
+    reset_database(database_url)
+    old_v = set_settings(database_url, "adreno-640", "high", 30, reason="step down: old, out of the window")
+    v = set_settings(database_url, "adreno-640", "high", 30, reason=f"{BATTERY_REASON} over 50 %/h")
+    engine = make_engine(database_url)
+    month_ago = datetime.now(UTC) - timedelta(days=30)
+    try:
+        with engine.begin() as c:
+            c.execute(text("UPDATE settings_changes SET at = :at WHERE profile_id = 'adreno-640'"),
+                      {"at": month_ago})
+            c.execute(text("UPDATE gpu_settings SET changed_at = :at WHERE profile_id = 'adreno-640'"),
+                      {"at": month_ago})
+            c.execute(text("INSERT INTO version_evidence (profile_id, app_version, settings_version, installs, "
+                           "missed, long_installs, room, drain_installs, drain_over, drain_high, sessions, "
+                           "long_sessions) VALUES ('adreno-640', '*', :v, 30, 0, 0, 0, 30, 30, 30, 30, 0)"),
+                      {"v": v})
+        factory = session_factory(engine)
+        with factory() as s:
+            week = datetime.now(UTC) - timedelta(days=7)
+            got = store.changes_of(s, ["adreno-640"], week, [("adreno-640", v)])
+            assert [c.version for c in got] == [v]  # the one in force; not the older one out of the window
+            assert old_v not in [c.version for c in got]
+        cfg = ServiceSettings(database_url=database_url, rollouts=False, policy_min_installs=10,
+                              policy_cooldown_s=0)
+        out = run_recompute(factory, cfg, LADDER)
+        assert out.examined >= 1 and [c for c in out.changed if c.profile == "adreno-640"] == []
+        with engine.begin() as c:  # the same evidence after a step that was not the battery's
+            c.execute(text("UPDATE settings_changes SET reason = 'seed' WHERE profile_id = 'adreno-640' "
+                           "AND version = :v"), {"v": v})
+        out = run_recompute(factory, cfg, LADDER)
+        assert [(c.profile, c.to_tier) for c in out.changed] == [("adreno-640", "medium")]
+    finally:
+        engine.dispose()

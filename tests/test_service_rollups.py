@@ -211,3 +211,27 @@ def test_rollups_off_at_ingest_then_rebuilt(raw_only: Server) -> None:
     g = next(x for x in d["gpus"] if x["profile"] == sv["profile"])
     frames = sum(sum(histogram_for(float(r["avg_fps"]), 900.0)["counts"]) for r in reports)
     assert sum(g["frame_time_histogram"]) == frames
+
+
+def test_the_dashboard_reads_a_bounded_window(server: Server) -> None:
+    """Rollups are kept for ever: with no window asked for, the dashboard reads the last 30 days
+    (it read every day kept: 2.5 s and 4.9 MB for a year), and at most 90 are served."""
+    sv = served(server.url)
+    old = datetime.now(UTC) - timedelta(days=45)
+    assert ingest_at(server.database_url, [session_report(f"w-{i}", sv, install_id=f"w-{i}")
+                                           for i in range(3)], old) == 3
+    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+                      json=session_report("w-new", sv, install_id="w-new")).status_code == 200
+    d = httpx.get(f"{server.url}/v1/dashboard", headers=DASH).json()
+    today = datetime.now(UTC).date()
+    assert d["since"] == (today - timedelta(days=29)).isoformat() and d["totals"]["sessions"] == 1
+    d = httpx.get(f"{server.url}/v1/dashboard", params={"days": 90}, headers=DASH).json()
+    assert d["totals"]["sessions"] == 4 and len(d["days"]) == 2
+    assert httpx.get(f"{server.url}/v1/dashboard", params={"days": 91}, headers=DASH).status_code == 422
+    r = httpx.get(f"{server.url}/v1/dashboard", headers=DASH,
+                  params={"since": (datetime.now(UTC) - timedelta(days=120)).isoformat()})
+    assert r.status_code == 422 and "at most 90 days" in r.json()["detail"]
+    # a long since= with a short days= is the short window
+    r = httpx.get(f"{server.url}/v1/dashboard", headers=DASH,
+                  params={"since": (datetime.now(UTC) - timedelta(days=120)).isoformat(), "days": 7})
+    assert r.status_code == 200 and r.json()["totals"]["sessions"] == 1

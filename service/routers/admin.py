@@ -1,4 +1,5 @@
-"""Admin: pin and unpin a GPU's settings (for every release, or one), list them, run the policy."""
+"""Admin: register the game's releases, pin and unpin a GPU's settings (for every release, or one),
+list them, run the policy."""
 
 from __future__ import annotations
 
@@ -12,7 +13,15 @@ from service.api_docs import GPU_SETTINGS_EXAMPLE, OVERRIDE_EXAMPLES, RECOMPUTE_
 from service.deps import DbSession, ServiceState, State, require_admin
 from service.policy import run_recompute
 from service.rollouts import lifecycle
-from service.schemas import APP_VERSION_PATTERN, GpuSettingsOut, OverrideIn, RecomputeOut
+from service.schemas import (
+    APP_VERSION_PATTERN,
+    ErrorOut,
+    GpuSettingsOut,
+    OverrideIn,
+    RecomputeOut,
+    ReleaseIn,
+    ReleaseOut,
+)
 from service.tables import ALL_RELEASES
 
 router = APIRouter(tags=["admin"], dependencies=[Depends(require_admin)], responses=errors(401, 403))
@@ -61,6 +70,8 @@ def pin(state: State, gpu: GpuPath, body: Annotated[OverrideIn, Body(openapi_exa
     pid = _profile(state, gpu)
     rel = app_version or ALL_RELEASES
     with state.factory() as s, s.begin():
+        if rel != ALL_RELEASES:  # a pin for a release says it exists: registered with it
+            store.register_release(s, rel, "registered by a pin")
         if store.row(s, pid, rel) is None:  # a row to hold the pin (a release's: dropped on unpin)
             base = store.current(s, pid, rel)
             tier, target = (base.tier, base.target_fps) if base else (body.tier, body.target_fps)
@@ -109,3 +120,60 @@ def list_gpus(s: DbSession) -> list[GpuSettingsOut]:
              "Example request: `POST /v1/admin/recompute` (no body).", responses=ok(RECOMPUTE_EXAMPLE))
 def recompute(state: State) -> RecomputeOut:
     return run_recompute(state.factory, state.cfg, state.ladder, state.cache)
+
+
+RELEASE_EXAMPLE = {"app_version": "1.4.2", "note": "store build 118", "registered_at": "2025-06-01T12:00:00Z"}
+ReleasePath = Annotated[str, Path(max_length=64, pattern=APP_VERSION_PATTERN, description="the release, "
+                                  "as the game sends it in app_version",
+                                  openapi_examples={"a release": {"value": "1.4.2"}})]
+
+
+def _release_out(r: object) -> ReleaseOut:
+    return ReleaseOut.model_validate(r, from_attributes=True)
+
+
+@router.get("/v1/admin/releases", response_model=list[ReleaseOut], summary="The registered releases",
+            description="Only these have evidence, learned settings and dashboard rows of their own; a "
+            "report naming another counts toward every release's settings ('*'). Example request: "
+            "`GET /v1/admin/releases`.", responses=ok([RELEASE_EXAMPLE]))
+def list_releases(s: DbSession) -> list[ReleaseOut]:
+    return [_release_out(r) for r in store.releases(s)]
+
+
+@router.put("/v1/admin/releases/{app_version}", response_model=ReleaseOut, summary="Register a release",
+            description="Idempotent. From now on (every worker within FIDELITY_SETTINGS_CACHE_S) its reports "
+            "are evidence for it alone, and the policy may learn settings for it. Pinning settings for "
+            "a release registers it too. Example request: `PUT /v1/admin/releases/1.4.2` with the body "
+            "below.", responses={**ok(RELEASE_EXAMPLE), **errors(422)})
+def register_release(state: State, app_version: ReleasePath,
+                     body: Annotated[ReleaseIn | None, Body(openapi_examples={
+                         "with a note": {"value": {"note": "store build 118"}}})] = None) -> ReleaseOut:
+    with state.factory() as s, s.begin():
+        r, _ = store.register_release(s, app_version, body.note if body else "")
+        out = _release_out(r)
+    state.cache.invalidate()
+    return out
+
+
+@router.delete("/v1/admin/releases/{app_version}", response_model=ReleaseOut, summary="Forget a release",
+               description="Its later reports count toward every release's settings again. Refused "
+               "while the release has settings of its own (unpin them first). Example request: "
+               "`DELETE /v1/admin/releases/1.4.2`.",
+               responses={**ok(RELEASE_EXAMPLE), **errors(404, 422),
+                          409: {"description": "the release still has settings of its own",
+                                "model": ErrorOut, "content": {"application/json": {"example": {
+                                    "detail": "release 1.4.2 has settings of its own on 2 GPUs: "
+                                              "unpin them first"}}}}})
+def unregister_release(state: State, app_version: ReleasePath) -> ReleaseOut:
+    with state.factory() as s, s.begin():
+        have = {r.app_version: r for r in store.releases(s)}
+        if app_version not in have:
+            raise HTTPException(404, f"release {app_version} is not registered")
+        n = store.release_rows(s, app_version)
+        if n:
+            raise HTTPException(409, f"release {app_version} has settings of its own on {n} GPUs: "
+                                     "unpin them first")
+        out = _release_out(have[app_version])
+        store.unregister_release(s, app_version)
+    state.cache.invalidate()
+    return out

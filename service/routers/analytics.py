@@ -16,6 +16,7 @@ from service.deps import ServiceState, State, require_api_key
 from service.ingest import Implausible, check
 from service.rollouts import lifecycle
 from service.schemas import IngestOut, SessionBatchIn, SessionReportIn
+from service.tables import ALL_RELEASES
 
 router = APIRouter(tags=["analytics"])
 
@@ -39,9 +40,10 @@ def _partition_ready(state: ServiceState, now: datetime) -> None:
              description="One report or a batch, stored whole or not at all, committed before the 2xx. "
              "Idempotent per install and session id: a retry answers its ids as duplicates; another "
              "report under a used id is a 409. Every report is checked for plausibility against what "
-             "the server served (422 with the reason per report), and installs and keys are rate "
-             "limited (429). Example request: `POST /v1/analytics/sessions` with `X-Api-Key` and one "
-             "of the bodies below.",
+             "the server served (422 with the reason per report; one that started before the raw "
+             "retention too), and installs and keys are rate limited (429; a batch larger than a whole "
+             "bucket: 413). A release no admin registered counts toward every release's settings ('*'). "
+             "Example request: `POST /v1/analytics/sessions` with `X-Api-Key` and one of the bodies below.",
              responses={**ok({"accepted": 1, "duplicates": []}), **errors(401, 403, 409, 413, 422, 429)})
 def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
            payload: Annotated[SessionReportIn | SessionBatchIn, Body(openapi_examples=INGEST_BODY_EXAMPLES)],
@@ -52,16 +54,18 @@ def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
         raise HTTPException(413, f"at most {cfg.max_batch} sessions per request")
     wait = state.limiter.take(key, Counter(r.install_id for r in reports))
     if wait is not None:
-        if math.isinf(wait):
-            wait = cfg.rate_install_burst * 3600.0 / max(cfg.rate_install_per_h, 1e-9)
-            msg = (f"more reports for one install than it may post at once "
-                   f"({cfg.rate_install_burst:g}): send them in smaller batches")
-        else:
-            msg = "rate limit: too many reports from this install or under this key"
-        raise HTTPException(429, msg, headers={"Retry-After": str(max(1, math.ceil(wait)))})
+        if math.isinf(wait):  # waiting never helps: no Retry-After, a 413 that says what to do
+            raise HTTPException(413, f"more reports for one install than it may post at once "
+                                     f"({cfg.rate_install_burst:g}), or under one key "
+                                     f"({cfg.rate_key_burst:g}): send them in smaller batches")
+        raise HTTPException(429, "rate limit: too many reports from this install or under this key",
+                            headers={"Retry-After": str(max(1, math.ceil(wait)))})
     now = datetime.now(UTC)
     if state.cache.stale():
         state.cache.refresh()
+    # what the batch's settings versions served: one indexed query for those not cached
+    state.cache.prefetch({(state.resolve_gpu(r.gpu, r.device_model)[0], r.settings_version)
+                          for r in reports if r.settings_version})
     try:
         rows = check(reports, state.resolve_gpu, state.display_hz, state.cache.served, state.ladder,
                      cfg, now)
@@ -70,6 +74,9 @@ def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
                                        "nothing was stored",
                              "refusals": [{"session_id": r.session_id, "reason": r.reason}
                                           for r in exc.refusals]}, status_code=422)
+    for row in rows:  # an unregistered release counts toward every release's settings
+        if not state.cache.known_release(row["app_version"]):
+            row["app_version"] = ALL_RELEASES
     _partition_ready(state, now)
     try:
         with state.factory() as s, s.begin():  # committed before the 2xx goes out

@@ -1,10 +1,14 @@
-"""One policy run at a time, across workers and replicas; the rebuild's hold on the rollups."""
+"""One policy run and one maintenance run at a time, across workers and replicas; the rebuild's hold
+on the rollups."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import UTC, datetime
 
 from sqlalchemy import text, update
+from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Session
 
 from service.tables import PolicyLock
@@ -34,10 +38,27 @@ def lock_rollups(s: Session) -> None:
         s.execute(update(PolicyLock).where(PolicyLock.id == 1).values(at=datetime.now(UTC)))
 
 
-def take_maintenance_lock(s: Session) -> bool:
-    """As `take_policy_lock`, for maintenance: every worker runs it at start, and the withdrawal of
-    expired installs' votes must happen once."""
-    if s.get_bind().dialect.name == "postgresql":
-        return bool(s.execute(text("SELECT pg_try_advisory_xact_lock(:k)"), {"k": _MAINTENANCE_KEY}).scalar())
-    s.execute(update(PolicyLock).where(PolicyLock.id == 1).values(at=datetime.now(UTC)))
-    return True
+@contextmanager
+def maintenance_lock(engine: Engine) -> Iterator[bool]:
+    """Held (True) for the whole of a maintenance run, whose steps are many short transactions:
+    PostgreSQL, a session advisory lock on a connection of its own, outside any transaction
+    (False: another worker is at it, skip). SQLite: True; every step takes the write lock
+    (`write_lock`) as its first statement, so steps of overlapping runs take turns, each on what
+    the one before left."""
+    if engine.dialect.name != "postgresql":
+        yield True
+        return
+    with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as c:
+        held = bool(c.execute(text("SELECT pg_try_advisory_lock(:k)"), {"k": _MAINTENANCE_KEY}).scalar())
+        try:
+            yield held
+        finally:
+            if held:
+                c.execute(text("SELECT pg_advisory_unlock(:k)"), {"k": _MAINTENANCE_KEY})
+
+
+def write_lock(s: Session) -> None:
+    """SQLite: take the database's write lock now (a transaction's reads then see what it will
+    write over). PostgreSQL: nothing (row locks do it)."""
+    if s.get_bind().dialect.name != "postgresql":
+        s.execute(update(PolicyLock).where(PolicyLock.id == 1).values(at=datetime.now(UTC)))

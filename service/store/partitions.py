@@ -1,20 +1,31 @@
 """Retention of raw reports. PostgreSQL: `session_reports` is partitioned by UTC day of
 `received_at` (declarative range partitions named `session_reports_pYYYYMMDD`), created ahead
 and dropped a whole partition at a time once older than the retention. SQLite: the same
-retention, by deleting rows. The idempotency keys of dropped reports go with them."""
+retention, by deleting rows. The idempotency keys go one day after their raw rows
+(`service.ingest` refuses a report that started before the retention, and allows a client clock
+one day ahead: a replay is refused, never stored again, once its key is gone).
+
+Nothing here holds a lock that ingest waits for longer than one short statement: a partition is
+detached (CONCURRENTLY where the server has it: PostgreSQL 14 and later, outside a transaction)
+and then dropped on its own, and every delete runs over at most `limit` rows in its caller's
+short transaction. `DROP TABLE` of an attached partition would take ACCESS EXCLUSIVE on the parent
+until commit: every insert of ingest waited for the whole maintenance (40 s on 100 k expired
+installs and 300 k old keys, in one transaction, before)."""
 
 from __future__ import annotations
 
 import re
 from datetime import UTC, date, datetime, timedelta
 
-from sqlalchemy import delete, text
+from sqlalchemy import delete, select, text, tuple_
 from sqlalchemy.engine import Connection, Engine
+from sqlalchemy.orm import Session
 
 from service.tables import SessionKey, SessionReport
 
 PARENT = "session_reports"
 _NAME = re.compile(rf"^{PARENT}_p(\d{{8}})$")
+KEYS_EXTRA_DAYS = 1  # keys outlive their raw rows by the client clock ahead ingest allows
 
 
 def partition_name(day: date) -> str:
@@ -29,6 +40,7 @@ def is_partitioned(c: Connection) -> bool:
 
 
 def partition_days(c: Connection) -> list[date]:
+    """Days with a partition, attached or with a detach pending (an interrupted CONCURRENTLY)."""
     names = c.execute(text("SELECT c.relname FROM pg_inherits i JOIN pg_class c ON c.oid = i.inhrelid "
                            "JOIN pg_class p ON p.oid = i.inhparent WHERE p.relname = :t"), {"t": PARENT})
     out = []
@@ -57,20 +69,58 @@ def ensure_partitions(c: Connection, first: date, last: date) -> list[date]:
     return made
 
 
-def drop_before(c: Connection, cutoff: date) -> tuple[list[date], int]:
-    """Raw reports received before `cutoff` (UTC): (partitions dropped, rows deleted)."""
-    dropped: list[date] = []
-    rows = 0
+def partitioned(engine: Engine) -> bool:
+    with engine.connect() as c:
+        return is_partitioned(c)
+
+
+def partitions_before(engine: Engine, cutoff: date) -> list[date]:
+    """The days of the partitions older than `cutoff` (none on SQLite, or unpartitioned)."""
+    with engine.connect() as c:
+        return [d for d in partition_days(c) if d < cutoff] if is_partitioned(c) else []
+
+
+def drop_partition(engine: Engine, day: date) -> None:
+    """Detach one day's partition, then drop the detached table: each in its own transaction,
+    neither holding the parent in a mode that blocks inserts (but PostgreSQL < 14's plain DETACH:
+    a short one)."""
+    name = partition_name(day)
+    with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as c:
+        concurrent = _concurrent(c)
+        pending = "i.inhdetachpending" if concurrent else "false"  # the column is 14's
+        attached = c.execute(text(f"SELECT {pending} FROM pg_inherits i JOIN pg_class c ON c.oid = i.inhrelid "
+                                  "WHERE c.relname = :n"), {"n": name}).first()
+        if attached is not None:
+            if not concurrent:
+                c.execute(text(f'ALTER TABLE {PARENT} DETACH PARTITION "{name}"'))
+            elif attached[0]:  # an earlier CONCURRENTLY was interrupted: complete it
+                c.execute(text(f'ALTER TABLE {PARENT} DETACH PARTITION "{name}" FINALIZE'))
+            else:  # waits for transactions that use the parent; blocks none of them
+                c.execute(text(f'ALTER TABLE {PARENT} DETACH PARTITION "{name}" CONCURRENTLY'))
+        c.execute(text(f'DROP TABLE IF EXISTS "{name}"'))  # detached: no lock on the parent
+
+
+def _concurrent(c: Connection) -> bool:
+    return int(c.execute(text("SHOW server_version_num")).scalar_one()) >= 140000
+
+
+def delete_reports_before(s: Session, cutoff: date, limit: int) -> int:
+    """Delete at most `limit` raw reports received before `cutoff` (UTC; unpartitioned tables:
+    SQLite). Returns the rows deleted (fewer than `limit`: the last batch)."""
     start = datetime(cutoff.year, cutoff.month, cutoff.day, tzinfo=UTC)
-    if is_partitioned(c):
-        for d in partition_days(c):
-            if d < cutoff:
-                c.execute(text(f'DROP TABLE IF EXISTS "{partition_name(d)}"'))
-                dropped.append(d)
-    else:
-        rows = c.execute(delete(SessionReport).where(SessionReport.received_at < start)).rowcount or 0
-    c.execute(delete(SessionKey).where(SessionKey.day < cutoff))
-    return dropped, rows
+    t = SessionReport
+    key = (t.install_id, t.session_id, t.received_at)
+    batch = select(*key).where(t.received_at < start).limit(limit)
+    return s.execute(delete(t).where(tuple_(*key).in_(batch))).rowcount or 0
+
+
+def delete_keys_before(s: Session, cutoff: date, limit: int) -> int:
+    """Delete at most `limit` idempotency keys of reports received before `cutoff` -
+    `KEYS_EXTRA_DAYS`; returns how many."""
+    last = cutoff - timedelta(days=KEYS_EXTRA_DAYS)
+    key = (SessionKey.install_id, SessionKey.session_id)
+    batch = select(*key).where(SessionKey.day < last).limit(limit)
+    return s.execute(delete(SessionKey).where(tuple_(*key).in_(batch))).rowcount or 0
 
 
 def ensure_today(engine: Engine, today: date, ahead: int) -> list[date]:

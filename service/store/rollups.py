@@ -11,7 +11,19 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Float, Select, bindparam, cast, delete, func, literal_column, select, tuple_
+from sqlalchemy import (
+    Float,
+    Select,
+    and_,
+    bindparam,
+    case,
+    cast,
+    delete,
+    func,
+    literal_column,
+    select,
+    tuple_,
+)
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
@@ -19,7 +31,7 @@ from service.store.batch import chunks, many, many_columns
 from service.tables import (
     EVIDENCE_KEY,
     ROLLUP_KEY,
-    InstallEvidence,
+    InstallVote,
     RollupDaily,
     VersionEvidence,
 )
@@ -66,7 +78,7 @@ def add_daily(s: Session, sums: dict[Key5, Sequence[float]], installs_added: Cou
 
 
 def _installs_stmt(ins: Any) -> Any:
-    t = InstallEvidence.__table__
+    t = InstallVote.__table__
     key = (*EVIDENCE_KEY, "install_id")
     stmt = ins(t)
     greatest = func.max if ins is sqlite_insert else func.greatest  # SQLite's max() of two is scalar
@@ -112,23 +124,57 @@ def clear_from(s: Session, first_day: date | None) -> None:
     days have no raw rows left and are kept) and all evidence (rebuilt from the raw rows kept)."""
     if first_day is not None:
         s.execute(delete(RollupDaily).where(RollupDaily.day >= first_day))
-    s.execute(delete(InstallEvidence))
+    s.execute(delete(InstallVote))
     s.execute(delete(VersionEvidence))
 
 
-def expired_installs(s: Session, before: date) -> list[tuple[Key4, dict[str, float]]]:
-    t = InstallEvidence.__table__
-    key = (*EVIDENCE_KEY, "install_id")
-    # locked: an install posting right now waits, then starts again from nothing (not lost)
-    q = select(*(t.c[c] for c in (*key, *INSTALL_SUMS))).where(t.c.last_day < before).with_for_update()
-    return [(tuple(r[:4]), dict(zip(INSTALL_SUMS, r[4:], strict=True))) for r in s.execute(q)]  # type: ignore[misc]
+def _withdrawn(c: Any, max_drain: float) -> list[Any]:
+    """SUMs of the votes the installs `c` (columns of install_evidence) cast, in `VOTES` order: the
+    rules of `service.rollups.votes` in SQL (a test checks that expiring every install brings
+    `version_evidence` back to zero). `drain_high` is over 0.8 x the limit, computed in Python as
+    `votes` computes it."""
+    def n(cond: Any) -> Any:
+        return func.coalesce(func.sum(case((cond, 1), else_=0)), 0)
+
+    mean = c.drain_sum / func.nullif(c.drain_n, 0)  # NULL without drain: compares false
+    exprs = {
+        "installs": n(c.counted > 0), "missed": n(and_(c.counted > 0, 2 * c.missed > c.counted)),
+        "long_installs": n(c.long > 0), "room": n(and_(c.long > 0, 2 * c.room > c.long)),
+        "drain_installs": n(c.drain_n > 0), "drain_over": n(mean > max_drain),
+        "drain_high": n(mean > 0.8 * max_drain),
+        "sessions": func.coalesce(func.sum(c.counted), 0), "long_sessions": func.coalesce(func.sum(c.long), 0),
+    }
+    return [exprs[v] for v in VOTES]
 
 
-def delete_installs(s: Session, keys: list[Key4]) -> None:
-    t = InstallEvidence.__table__
-    cols = tuple_(*(t.c[c] for c in (*EVIDENCE_KEY, "install_id")))
-    for part in chunks(sorted(keys), 500):
-        s.execute(delete(InstallEvidence).where(cols.in_(list(part))))
+def expire_installs(s: Session, before: date, limit: int, max_drain: float
+                    ) -> tuple[int, dict[Key3, dict[str, int]]]:
+    """Delete at most `limit` installs not seen since `before`; returns how many, and per settings
+    version the votes they had cast (to withdraw from `version_evidence`). Set-based: the
+    installs never come into Python, only a row per settings version. PostgreSQL: one statement
+    (DELETE ... RETURNING under the aggregate) over installs locked FOR UPDATE SKIP LOCKED (an
+    install an ingest holds is left for the next run: ingest moves it forward anyway). SQLite: the
+    caller holds the write lock (`locks.write_lock`), so the SELECT and the DELETE see one state."""
+    t = InstallVote.__table__
+    key = [t.c[c] for c in (*EVIDENCE_KEY, "install_id")]
+    cols = [t.c[c] for c in (*EVIDENCE_KEY, *INSTALL_SUMS)]
+    pg = s.get_bind().dialect.name == "postgresql"
+    if pg:
+        batch = (select(*key).where(t.c.last_day < before).order_by(t.c.last_day).limit(limit)
+                 .with_for_update(skip_locked=True).cte("batch"))
+        src = delete(t).where(tuple_(*key).in_(select(*batch.c))).returning(*cols).cte("gone")
+    else:
+        rowid = literal_column("rowid")
+        batch_ids = select(rowid).select_from(t).where(t.c.last_day < before).order_by(t.c.last_day, rowid)
+        batch_ids = batch_ids.limit(limit)
+        src = select(*cols).where(rowid.in_(batch_ids)).subquery("gone")
+    groups = [src.c[c] for c in EVIDENCE_KEY]
+    rows = s.execute(select(*groups, func.count(), *_withdrawn(src.c, max_drain))
+                     .group_by(*groups).order_by(*groups)).all()
+    if not pg:
+        s.execute(delete(t).where(literal_column("rowid").in_(batch_ids)))
+    out = {tuple(r[:3]): dict(zip(VOTES, map(int, r[4:]), strict=True)) for r in rows}
+    return sum(int(r[3]) for r in rows), out  # type: ignore[return-value]
 
 
 # -- reads ----------------------------------------------------------------------------------

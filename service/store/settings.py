@@ -5,20 +5,31 @@ What a release R of the game gets on GPU P, first match wins: an admin pin for (
 pin for P and every release; what the policy learned for (P, R) from R's own evidence; P's settings
 for every release (the seed). Versions are numbered per GPU across releases, so a report's
 (GPU, settings_version) names exactly what it was served.
+
+Releases are registered by an admin (`PUT /v1/admin/releases/{app_version}`, or by pinning settings
+for one): a release name is any string a client sends, and 20 invented installs per invented
+release made a settings version per GPU and release in one policy run. A report naming an
+unregistered release counts toward every release's settings ('*'), so invented names create no
+settings versions and no rows of their own anywhere.
+
+Nothing here reads the whole history: what a version served is found by primary key, the
+history by GPU and time window (both indexed).
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections import OrderedDict
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
-from sqlalchemy import func, select
+from sqlalchemy import func, select, tuple_
 from sqlalchemy.orm import Session, sessionmaker
 
-from service.tables import ALL_RELEASES, GpuSettings, SettingsChange
+from service.store.batch import chunks
+from service.tables import ALL_RELEASES, GpuSettings, Release, SettingsChange
 
 # what a GPU nobody has seeded yet is served, as settings_version 0: conservative until it is
 FALLBACK_TIER = "low"
@@ -98,12 +109,21 @@ def all_current(s: Session) -> dict[str, Current]:
     return {pid: c for (pid, rel), c in all_rows(s).items() if rel == ALL_RELEASES}
 
 
-def served_versions(s: Session) -> dict[tuple[str, int], Served]:
-    return {(c.profile_id, c.version): Served(c.to_tier, c.target_fps, c.app_version)
-            for c in s.scalars(select(SettingsChange))}
+def served_at(s: Session, keys: Iterable[tuple[str, int]]) -> dict[tuple[str, int], Served]:
+    """What each (GPU, version) of `keys` served, by primary key (the unique (profile, version)
+    index); keys never served are absent."""
+    t = SettingsChange
+    out: dict[tuple[str, int], Served] = {}
+    for part in chunks(sorted(set(keys)), 500):
+        q = select(t.profile_id, t.version, t.to_tier, t.target_fps, t.app_version).where(
+            tuple_(t.profile_id, t.version).in_(list(part)))
+        for pid, v, tier, target, rel in s.execute(q):
+            out[(pid, v)] = Served(tier, target, rel)
+    return out
 
 
 def history(s: Session, profile_id: str | None = None, since: datetime | None = None) -> list[SettingsChange]:
+    """Changes oldest first, of one GPU or all, from `since` (indexed: bounded by the window)."""
     q = select(SettingsChange).order_by(SettingsChange.id)
     if profile_id is not None:
         q = q.where(SettingsChange.profile_id == profile_id)
@@ -112,20 +132,75 @@ def history(s: Session, profile_id: str | None = None, since: datetime | None = 
     return list(s.scalars(q))
 
 
-class SettingsCache:
-    """Every GPU's settings rows and served versions, reloaded at most every `ttl_s` (two queries
-    for all); a report naming a version this worker has not seen yet triggers a reload, at most
-    once per `miss_reload_s` (a version created by another worker a moment ago is then known)."""
+def changes_of(s: Session, profile_ids: Iterable[str], since: datetime,
+               versions: Iterable[tuple[str, int]] = ()) -> list[SettingsChange]:
+    """The changes of these GPUs from `since`, and those that made the given (GPU, version)s
+    whenever they were made; oldest first. The policy's read: a window, never the whole history."""
+    pids = sorted(set(profile_ids))
+    found: dict[int, SettingsChange] = {}
+    for part in chunks(pids, 500):
+        q = select(SettingsChange).where(SettingsChange.at >= since, SettingsChange.profile_id.in_(list(part)))
+        found.update((c.id, c) for c in s.scalars(q))
+    for part in chunks(sorted(set(versions)), 500):
+        key = tuple_(SettingsChange.profile_id, SettingsChange.version)
+        q = select(SettingsChange).where(key.in_(list(part)))
+        found.update((c.id, c) for c in s.scalars(q))
+    return [found[i] for i in sorted(found)]
 
-    def __init__(self, factory: sessionmaker[Session], ttl_s: float, miss_reload_s: float = 1.0) -> None:
+
+def releases(s: Session) -> list[Release]:
+    return list(s.scalars(select(Release).order_by(Release.app_version)))
+
+
+def register_release(s: Session, app_version: str, note: str = "") -> tuple[Release, bool]:
+    """Register a release (idempotent); returns it and whether it is new."""
+    r = s.get(Release, app_version)
+    if r is not None:
+        return r, False
+    r = Release(app_version=app_version, note=note[:200], registered_at=datetime.now(UTC))
+    s.add(r)
+    s.flush()
+    return r, True
+
+
+def unregister_release(s: Session, app_version: str) -> bool:
+    """Forget a release (False: it was not registered). Its own settings rows must be gone."""
+    r = s.get(Release, app_version)
+    if r is None:
+        return False
+    s.delete(r)
+    s.flush()
+    return True
+
+
+def release_rows(s: Session, app_version: str) -> int:
+    return int(s.scalar(select(func.count()).select_from(GpuSettings).where(
+        GpuSettings.app_version == app_version)) or 0)
+
+
+class SettingsCache:
+    """Every GPU's settings rows and the registered releases, reloaded at most every `ttl_s` (one
+    bounded read: a row per GPU and release with settings of its own), and what settings versions
+    served, by primary key on demand. A version is looked up once per reload period at most,
+    found or not (a bounded LRU, negative entries included), so reports naming versions that were
+    never served cost one indexed lookup each and never a reload; one created by another worker a
+    moment ago is found by its first lookup (a miss is kept for `miss_reload_s` only)."""
+
+    def __init__(self, factory: sessionmaker[Session], ttl_s: float, miss_reload_s: float = 1.0,
+                 max_versions: int = 65536) -> None:
         self.factory = factory
         self.ttl_s = ttl_s
         self.miss_reload_s = miss_reload_s
+        self.max_versions = max_versions
         self._loaded = -1e18
         self._rows: dict[tuple[str, str], Current] = {}
-        self._served: dict[tuple[str, int], Served] = {}
+        self._releases: frozenset[str] = frozenset()
+        # (GPU, version) -> (what it served or None, monotonic time looked up)
+        self._versions: OrderedDict[tuple[str, int], tuple[Served | None, float]] = OrderedDict()
         self._lock = threading.Lock()
         self.also: list[Callable[[Session], None]] = []  # loaded with the rows (running rollouts)
+        self.lookups = 0  # versions looked up by primary key (the bench and the tests read it)
+        self.reloads = 0
 
     def invalidate(self) -> None:
         self._loaded = -1e18
@@ -136,24 +211,62 @@ class SettingsCache:
     def refresh(self) -> None:
         now = time.monotonic()
         with self.factory() as s:
-            rows, served = all_rows(s), served_versions(s)
+            rows, rels = all_rows(s), frozenset(r.app_version for r in releases(s))
+            in_force = served_at(s, {(c.profile_id, c.version) for c in rows.values()})
             for load in self.also:
                 load(s)
-        self._rows, self._served = rows, served
-        self._loaded = now
+        with self._lock:
+            self._rows, self._releases = rows, rels
+            self._loaded = now  # what was looked up before counts as stale (a test resets the database)
+            for key, got in in_force.items():  # the versions most reports name: no lookup at all
+                self._remember(key, got, now)
+            self.reloads += 1
+
+    def _remember(self, key: tuple[str, int], got: Served | None, now: float) -> None:
+        self._versions[key] = (got, now)
+        self._versions.move_to_end(key)
+        while len(self._versions) > self.max_versions:
+            self._versions.popitem(last=False)
+
+    def _cached(self, key: tuple[str, int], now: float) -> tuple[bool, Served | None]:
+        hit = self._versions.get(key)
+        if hit is None or hit[1] < self._loaded or (hit[0] is None and now - hit[1] >= self.miss_reload_s):
+            return False, None
+        self._versions.move_to_end(key)
+        return True, hit[0]
+
+    def prefetch(self, keys: Iterable[tuple[str, int]]) -> dict[tuple[str, int], Served]:
+        """Look up, in one query, the versions of `keys` not cached (a batch of reports); returns
+        those of them that were served."""
+        now = time.monotonic()
+        with self._lock:
+            todo = {k for k in keys if not self._cached(k, now)[0]}
+        if not todo:
+            return {}
+        with self.factory() as s:
+            found = served_at(s, todo)
+        with self._lock:
+            self.lookups += len(todo)
+            for k in todo:
+                self._remember(k, found.get(k), now)
+        return found
 
     def peek(self, profile_id: str, app_version: str = ALL_RELEASES) -> Current | None:
         """What is loaded, stale or not (never queries)."""
         return pick(self._rows, profile_id, app_version)
 
+    def known_release(self, app_version: str) -> bool:
+        """A registered release, or '' (reports that name none)."""
+        return app_version == "" or app_version in self._releases
+
     def served(self, profile_id: str, version: int) -> Served | None:
-        """What (GPU, version) served; reloads once on a miss (rate-limited), never more."""
-        got = self._served.get((profile_id, version))
-        if got is None:
-            with self._lock:
-                if time.monotonic() - self._loaded > self.miss_reload_s:
-                    self.refresh()
-            got = self._served.get((profile_id, version))
+        """What (GPU, version) served, None if never: cached, else one primary-key lookup."""
+        key = (profile_id, version)
+        now = time.monotonic()
+        with self._lock:
+            known, got = self._cached(key, now)
+        if not known:
+            got = self.prefetch([key]).get(key)
         return got
 
 
