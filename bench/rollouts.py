@@ -1,10 +1,19 @@
-"""Staged rollouts judged by the server's own statistics (service.rollouts.evaluate), on simulated
-fleets: A/A rollouts (both arms on the same tier) and rollouts of a tier one step too high, on
-several GPUs and fleet sizes. Prints the false-revert and false-promote rates of the A/A runs, the
-detection rate of the bad changes, and the installs and simulated days to a decision.
+"""Staged rollouts judged by the server's own code, on simulated fleets: A/A rollouts (both arms on
+the same tier), rollouts of a tier one step too high, and two subtler bad changes that only a
+guardrail can see: a canary that drains the battery faster at the same frame rate, and one that
+adds slow frames (hitches) at the same average frame rate. Prints the false-revert and
+false-promote rates of the A/A runs, the detection rate of each bad kind, the effect at which
+detection reaches 90 % for the two guardrails, and the installs and simulated days to a decision.
+
+The server's functions, not a re-coding of them: the arm of each install is `assign.evidence_arm`
+and its point `assign.position` (the hash the settings answer and ingest use); each session is
+`evidence.session_outcome` and is added with `InstallEvidence.add` (the per-install cap of
+sessions); each arm's sample is the `RolloutPlan.evidence_cap` installs with the lowest points,
+as `service.store.rollouts.arm_evidence` reads them, made into an `ArmSample.of`; the decision is
+`evaluate.evaluate`, with the stage's days as `lifecycle` counts them.
 
 The clients: a per-install model *derived from* the simulator, not the full simulator per session
-(400+ rollouts x thousands of installs x 14 days would be hours of simulation):
+(1000+ rollouts x thousands of installs x 14 days would be hours of simulation):
 - per GPU and tier, a pool of real simulated sessions (simulator.run.simulate_many with the
   `fidelity` governor starting from that tier as its server prior, as client/fleet.py plays them),
   at several ambient temperatures and seeds, each reduced to what a report says
@@ -17,15 +26,16 @@ The clients: a per-install model *derived from* the simulator, not the full simu
   background load, battery age), per-session noise N(0, 1.5 %/h), and 2 % of installs that report
   2-4 x their drain (charging misreported, fabricated) to exercise the robust test. These three are
   assumptions of this bench, not measurements;
-- arms by the stable hash's distribution (uniform position per install), the server's evidence rule
-  (canary below the share, control evidence above 1 - control_evidence_share), the server's cap
-  on installs per arm (`RolloutPlan.evidence_cap`, first come), one policy run a day.
+- the guardrail cases are the right tier's pool with each session's drain raised by a shift
+  (%/h), or with a share of its frames moved to the 50 ms bucket (counted as slow frames, the
+  average frame rate left as it was): changes a frame-rate test cannot see;
+- one policy run a day.
 
 A/A runs are judged twice on the same seeds: as a step up (a revert is false) and as a step down
-(a promotion is false: quality given up for nothing). A too-high change is a step up; detecting it
+(a promotion is false: quality given up for nothing). Every bad change is a step up; detecting it
 means reverting it.
 
-    python bench/rollouts.py [--rollouts 200] [--seed 0]
+    python bench/rollouts.py [--rollouts 200] [--seed 0] [--sweep 60]
 """
 
 from __future__ import annotations
@@ -36,17 +46,18 @@ import sys
 import tempfile
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from contracts.frame_histogram import BUCKETS, rebin
+from contracts.frame_histogram import FRAME_TIME_EDGES_MS, rebin
 from device_profiles import get_profile
+from service.rollouts import assign
 from service.rollouts.evaluate import RolloutDecision, evaluate
-from service.rollouts.evidence import ArmSample, session_outcome
+from service.rollouts.evidence import ArmSample, InstallEvidence, SessionOutcome, session_outcome
 from service.rollouts.plan import Direction, RolloutPlan
 from simulator.engine import HIST_BIN_MS
 from simulator.governors import Prior
@@ -60,21 +71,54 @@ PIXEL_WORK = 3.0  # the measured arena puts nearly every GPU at its top tier: no
 P_PLAY, P_SECOND = 0.5, 0.3
 DRAIN_INSTALL_SD, DRAIN_SESSION_SD, OUTLIER_SHARE = 3.0, 1.5, 0.02
 SIM_EDGES = [i * HIST_BIN_MS for i in range(1600)]  # the simulator's 0.25 ms bins refine the layout
+DRAIN_SHIFT, SLOW_SHIFT = 6.0, 0.02  # the headline guardrail cases: twice the default tolerances
+DRAIN_SWEEP = (3.0, 4.0, 5.0, 6.0, 8.0)  # %/h more than control (tolerance 3)
+SLOW_SWEEP = (0.01, 0.015, 0.02, 0.03, 0.05)  # share of frames moved to slow (tolerance 0.01)
+HITCH_BUCKET = FRAME_TIME_EDGES_MS.index(50.0)  # a 50-60 ms frame: slow at every target
 
 
 @dataclass(frozen=True)
 class Pool:
-    """Simulated sessions of one GPU on one served tier, by ambient level: arrays (levels, sessions)."""
+    """Simulated sessions of one GPU on one served tier, by ambient level."""
 
-    on_target: np.ndarray
-    slow: np.ndarray
-    frames: np.ndarray
-    drain: np.ndarray
-    hist: np.ndarray  # (levels, sessions, BUCKETS) counts in the fixed layout
+    levels: tuple[tuple[SessionOutcome, ...], ...]
+
+    @property
+    def sessions(self) -> list[SessionOutcome]:
+        return [o for lv in self.levels for o in lv]
 
     @property
     def held(self) -> float:
-        return float(self.on_target.mean())
+        return float(np.mean([o.on_target for o in self.sessions]))
+
+    @property
+    def drain(self) -> float:
+        return float(np.mean([o.drain_pct_per_h for o in self.sessions if o.drain_pct_per_h is not None]))
+
+    @property
+    def slow_share(self) -> float:
+        return sum(o.slow_frames for o in self.sessions) / max(sum(o.frames for o in self.sessions), 1)
+
+    def map(self, f) -> Pool:  # type: ignore[no-untyped-def]
+        return Pool(tuple(tuple(f(o) for o in lv) for lv in self.levels))
+
+
+def hotter(pool: Pool, shift: float) -> Pool:
+    """The same sessions draining `shift` %/h more."""
+    return pool.map(lambda o: o if o.drain_pct_per_h is None
+                    else replace(o, drain_pct_per_h=o.drain_pct_per_h + shift))
+
+
+def hitchier(pool: Pool, share: float) -> Pool:
+    """The same sessions with `share` of their frames moved from their commonest bucket to 50 ms."""
+    def f(o: SessionOutcome) -> SessionOutcome:
+        h = list(o.histogram)
+        top = int(np.argmax(h))
+        moved = min(round(share * o.frames), h[top])
+        h[top] -= moved
+        h[HITCH_BUCKET] += moved
+        return replace(o, slow_frames=o.slow_frames + moved, histogram=tuple(h))
+    return pool.map(f)
 
 
 @dataclass(frozen=True)
@@ -97,7 +141,7 @@ def build_cases(gpus: tuple[str, ...], seeds: int, minutes: float, levels: tuple
         first = RunConfig(governor="fidelity", minutes=20.0, seed=seed, workload=workload)
         right = {r.device.id: summarize(r, first) for r in simulate_many(profiles, first)}
         cases = []
-        runs: dict[tuple[str, int], list[list]] = {}
+        runs: dict[tuple[str, int], list[list[SessionOutcome]]] = {}
         for off in (0, 1):
             for li, amb in enumerate(levels):
                 for k in range(seeds):
@@ -118,15 +162,7 @@ def build_cases(gpus: tuple[str, ...], seeds: int, minutes: float, levels: tuple
             if i + 1 >= len(tiers):
                 log(f"  {g}: already at the top tier, no tier is too high; left out")  # type: ignore[operator]
                 continue
-            pools = {}
-            for off in (0, 1):
-                rows = runs[(g, off)]
-                pools[tiers[i + off]] = Pool(
-                    np.array([[o.on_target for o in lv] for lv in rows]),
-                    np.array([[o.slow_frames for o in lv] for lv in rows]),
-                    np.array([[o.frames for o in lv] for lv in rows]),
-                    np.array([[o.drain_pct_per_h for o in lv] for lv in rows], dtype=float),
-                    np.array([[o.histogram for o in lv] for lv in rows], dtype=float))
+            pools = {tiers[i + off]: Pool(tuple(tuple(lv) for lv in runs[(g, off)])) for off in (0, 1)}
             cases.append(GpuCase(g, int(right[g]["target_fps"]), tiers[i], tiers[i + 1], pools))  # type: ignore[call-overload]
     return cases
 
@@ -141,65 +177,57 @@ class Outcome:
 
 
 def simulate_rollout(control: Pool, canary: Pool, n: int, direction: Direction, plan: RolloutPlan,
-                     rng: np.random.Generator) -> Outcome:
-    levels, sessions = control.on_target.shape
-    u = rng.random(n)  # the hash position of each install in this rollout
-    level = rng.integers(levels, size=n)
+                     rng: np.random.Generator, gpu: str = "bench-gpu", rollout_id: int = 1) -> Outcome:
+    ids = [f"install-{k}" for k in range(n)]
+    u = np.array([assign.position(i, gpu, rollout_id) for i in ids])  # the settings answer's hash
+    order = np.argsort(u, kind="stable")  # arm_evidence reads each arm's lowest points
+    level = rng.integers(len(control.levels), size=n)
     offset = rng.normal(0.0, DRAIN_INSTALL_SD, n)
     factor = np.where(rng.random(n) < OUTLIER_SHARE, rng.uniform(2.0, 4.0, n), 1.0)
-    cap = plan.max_sessions_per_install
-    count = np.zeros(n, dtype=int)
-    on = np.zeros(n, dtype=int)
-    slow = np.zeros(n)
-    frames = np.zeros(n)
-    drains = np.full((n, cap), np.nan)
-    hist = np.zeros((n, BUCKETS))
-    ctrl_ev = u >= 1.0 - plan.control_evidence_share
-    # the server's evidence cap per arm (plan.evidence_cap): first come, in random order within a day
-    joined = np.zeros(n, dtype=bool)
-    room = {"canary": plan.evidence_cap, "control": plan.evidence_cap}
-    share = plan.canary_share
+    pools = {"control": control, "canary": canary}
+    evidence: dict[str, dict[int, InstallEvidence]] = {"control": {}, "canary": {}}
+    cap, max_sessions = plan.evidence_cap, plan.max_sessions_per_install
+    share, stage_start = plan.canary_share, 0
+    arms: list[str | None] = []
+    arms_share = -1.0
     looks: list[float] = []
     last: RolloutDecision | None = None
     for day in range(1, math.ceil(plan.max_days) + 1):
+        if share != arms_share:
+            arms = [assign.evidence_arm(i, gpu, rollout_id, share, plan.control_evidence_share) for i in ids]
+            arms_share = share
         plays = (rng.random(n) < P_PLAY).astype(int) * (1 + (rng.random(n) < P_SECOND))
-        can = u < share
+        # an arm full to its cap admits a newcomer only below its highest kept point (the store's
+        # rule, service.store.rollouts): the bar of the day's start, as the store's of a batch
+        bar = {a: (math.inf if len(ev) < cap else float(np.sort(u[list(ev)])[cap - 1]))
+               for a, ev in evidence.items()}
         for j in (1, 2):
-            for arm, arm_mask, pool in (("canary", can, canary), ("control", ctrl_ev, control)):
-                want = (plays >= j) & arm_mask & (count < cap)
-                new = np.flatnonzero(want & ~joined)
-                if new.size > room[arm]:  # only then a draw: the stream is the same below the cap
-                    new = rng.permutation(new)[: room[arm]]
-                joined[new] = True
-                room[arm] -= new.size
-                idx = np.flatnonzero(want & joined)
-                if idx.size == 0:
+            for k in np.flatnonzero(plays >= j):
+                arm = arms[k]
+                if arm is None:
                     continue
-                pick = rng.integers(sessions, size=idx.size)
-                lv = level[idx]
-                on[idx] += pool.on_target[lv, pick]
-                slow[idx] += pool.slow[lv, pick]
-                frames[idx] += pool.frames[lv, pick]
-                d = (pool.drain[lv, pick] + offset[idx]
-                     + rng.normal(0.0, DRAIN_SESSION_SD, idx.size)) * factor[idx]
-                drains[idx, count[idx]] = d
-                hist[idx] += pool.hist[lv, pick]
-                count[idx] += 1
+                ev = evidence[arm]
+                if k not in ev and u[k] >= bar[arm]:
+                    continue
+                lv = pools[arm].levels[level[k]]
+                o = lv[rng.integers(len(lv))]
+                if o.drain_pct_per_h is not None:
+                    d = (o.drain_pct_per_h + offset[k] + rng.normal(0.0, DRAIN_SESSION_SD)) * factor[k]
+                    o = replace(o, drain_pct_per_h=float(d))
+                ev[k] = ev.get(k, InstallEvidence()).add(o, max_sessions)
 
-        def sample(mask: np.ndarray) -> ArmSample:
-            m = mask & (count > 0)
-            f = frames[m]
-            return ArmSample(2 * on[m] >= count[m], slow[m] / f, np.nanmedian(drains[m], axis=1),
-                             (hist[m] / f[:, None]).sum(axis=0))
+        def sample(arm: str) -> ArmSample:
+            ev = evidence[arm]
+            return ArmSample.of([ev[k] for k in order if k in ev][:cap])
 
-        c_arm, k_arm = sample(ctrl_ev), sample(can)
-        last = evaluate(plan, direction, share, c_arm, k_arm, looks, float(day))
+        c_arm, k_arm = sample("control"), sample("canary")
+        last = evaluate(plan, direction, share, c_arm, k_arm, looks, float(day), float(day - stage_start))
         if last.look is not None:
             looks.append(last.look.info_fraction)
         if last.action == "revert" or (last.action == "promote" and last.share_to >= 1.0):
             return Outcome(last.action, day, c_arm.n, k_arm.n, last)
         if last.action == "promote":
-            share = last.share_to
+            share, stage_start = last.share_to, day
     assert last is not None
     return Outcome("undecided", math.ceil(plan.max_days), 0, 0, last)
 
@@ -215,19 +243,58 @@ class Tally:
         return float(np.median([getattr(o, attr) for o in self.outcomes]))
 
 
+KINDS = ("aa_up", "aa_down", "bad", "drain", "slow")
+LABELS = {"aa_up": "A/A step up", "aa_down": "A/A step down", "bad": "too high",
+          "drain": f"drain +{DRAIN_SHIFT:g}%/h", "slow": f"slow +{SLOW_SHIFT:.0%}"}
+
+
+def _canary(case: GpuCase, kind: str, effect: float | None = None) -> tuple[Pool, Direction]:
+    right = case.pools[case.right]
+    if kind in ("aa_up", "aa_down"):
+        return right, "up" if kind == "aa_up" else "down"
+    if kind == "bad":
+        return case.pools[case.too_high], "up"
+    if kind == "drain":
+        return hotter(right, DRAIN_SHIFT if effect is None else effect), "up"
+    return hitchier(right, SLOW_SHIFT if effect is None else effect), "up"
+
+
 def run(cases: list[GpuCase], fleets: tuple[int, ...], rollouts: int, plan: RolloutPlan,
-        seed: int) -> dict[str, Tally]:
-    """`rollouts` A/A (judged as a step up and as a step down on the same seeds) and `rollouts` too-high
-    step ups, spread round-robin over the GPU x fleet scenarios."""
+        seed: int, kinds: tuple[str, ...] = KINDS) -> dict[str, Tally]:
+    """`rollouts` of each kind (the A/A ones judged as a step up and as a step down on the same
+    seeds), spread round-robin over the GPU x fleet scenarios."""
     scenarios = [(c, n) for c in cases for n in fleets]
-    out: dict[str, Tally] = {"aa_up": Tally([]), "aa_down": Tally([]), "bad": Tally([])}
+    out: dict[str, Tally] = {k: Tally([]) for k in kinds}
+    canaries = {(c.gpu, k): _canary(c, k) for c in cases for k in kinds}
     for r in range(rollouts):
         case, n = scenarios[r % len(scenarios)]
-        right, high = case.pools[case.right], case.pools[case.too_high]
-        for key, canary, direction in (("aa_up", right, "up"), ("aa_down", right, "down"), ("bad", high, "up")):
-            rng = np.random.default_rng([seed, r, 0 if key.startswith("aa") else 1])
-            out[key].outcomes.append(simulate_rollout(right, canary, n, direction, plan, rng))  # type: ignore[arg-type]
+        for key in kinds:
+            canary, direction = canaries[(case.gpu, key)]
+            rng = np.random.default_rng([seed, r, 0 if key.startswith("aa") else KINDS.index(key)])
+            out[key].outcomes.append(simulate_rollout(case.pools[case.right], canary, n, direction, plan, rng,
+                                                      case.gpu, r + 1))
     return out
+
+
+def sweep(cases: list[GpuCase], fleets: tuple[int, ...], rollouts: int, plan: RolloutPlan, seed: int,
+          kind: str, effects: tuple[float, ...]) -> dict[float, Tally]:
+    """Guardrail rollouts of `kind` (drain or slow) at each effect size."""
+    scenarios = [(c, n) for c in cases for n in fleets]
+    out: dict[float, Tally] = {}
+    for e in effects:
+        canaries = {c.gpu: _canary(c, kind, e)[0] for c in cases}
+        t = out[e] = Tally([])
+        for r in range(rollouts):
+            case, n = scenarios[r % len(scenarios)]
+            rng = np.random.default_rng([seed, r, KINDS.index(kind), round(e * 1000)])
+            t.outcomes.append(simulate_rollout(case.pools[case.right], canaries[case.gpu], n, "up", plan, rng,
+                                               case.gpu, r + 1))
+    return out
+
+
+def at_90(res: dict[float, Tally]) -> float | None:
+    """The smallest effect detected (reverted) in at least 90 % of its rollouts."""
+    return next((e for e, t in sorted(res.items()) if t.rate("revert") >= 0.9), None)
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -245,27 +312,43 @@ def report(res: dict[str, Tally], plan: RolloutPlan) -> list[str]:
         lo, hi = wilson(k, len(t.outcomes))
         return f"{100 * k / len(t.outcomes):5.1f} % (95 % CI {100 * lo:.1f}-{100 * hi:.1f})"
 
-    aa_up, aa_down, bad = res["aa_up"], res["aa_down"], res["bad"]
     a = plan.alpha
-    lines.append(f"A/A as a step up   ({len(aa_up.outcomes)}): false revert  {pct(aa_up, 'revert')}"
-                 f"   [target <= {a:.0%}: {'OK' if aa_up.rate('revert') <= a else 'FAIL'}]")
-    inconclusive = sum("inconclusive" in o.decision.reason for o in aa_up.outcomes)
-    lines.append(f"    of which inconclusive at the deadline: {inconclusive}; promoted {pct(aa_up, 'promote')}")
-    lines.append(f"A/A as a step down ({len(aa_down.outcomes)}): false promote {pct(aa_down, 'promote')}"
-                 f"   [target <= {a:.0%}: {'OK' if aa_down.rate('promote') <= a else 'FAIL'}]")
-    lines.append(f"one tier too high  ({len(bad.outcomes)}): detected      {pct(bad, 'revert')}"
-                 f"   [target >= 90%: {'OK' if bad.rate('revert') >= 0.9 else 'FAIL'}]"
-                 f"; promoted {pct(bad, 'promote')}")
-    for label, t in (("A/A step up", aa_up), ("A/A step down", aa_down), ("too high", bad)):
-        lines.append(f"to a decision, {label:13}: median {t.median('day'):4.1f} days, "
+    if "aa_up" in res:
+        aa_up = res["aa_up"]
+        lines.append(f"A/A as a step up   ({len(aa_up.outcomes)}): false revert  {pct(aa_up, 'revert')}"
+                     f"   [target <= {a:.0%}: {'OK' if aa_up.rate('revert') <= a else 'FAIL'}]")
+        inconclusive = sum("inconclusive" in o.decision.reason for o in aa_up.outcomes)
+        lines.append(f"    of which inconclusive at the deadline: {inconclusive}; "
+                     f"promoted {pct(aa_up, 'promote')}")
+    if "aa_down" in res:
+        aa_down = res["aa_down"]
+        lines.append(f"A/A as a step down ({len(aa_down.outcomes)}): false promote {pct(aa_down, 'promote')}"
+                     f"   [target <= {a:.0%}: {'OK' if aa_down.rate('promote') <= a else 'FAIL'}]")
+    for key in ("bad", "drain", "slow"):
+        if key in res:
+            t = res[key]
+            lines.append(f"{LABELS[key]:18} ({len(t.outcomes)}): detected      {pct(t, 'revert')}"
+                         f"   [target >= 90%: {'OK' if t.rate('revert') >= 0.9 else 'FAIL'}]"
+                         f"; promoted {pct(t, 'promote')}")
+    for key, t in res.items():
+        lines.append(f"to a decision, {LABELS[key]:15}: median {t.median('day'):4.1f} days, "
                      f"{t.median('installs_canary'):6.0f} canary + {t.median('installs_control'):6.0f} "
                      "control installs")
     return lines
 
 
+def sweep_report(name: str, unit: str, res: dict[float, Tally], tolerance: float) -> list[str]:
+    cells = ", ".join(f"+{e:g}{unit}: {100 * t.rate('revert'):.0f} %" for e, t in sorted(res.items()))
+    e90 = at_90(res)
+    return [f"{name} (tolerance {tolerance:g}{unit}), detected by effect: {cells}",
+            f"    detection reaches 90 % at +{e90:g}{unit}" if e90 is not None
+            else f"    detection stays under 90 % up to +{max(res):g}{unit}"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rollouts", type=int, default=200)
+    ap.add_argument("--sweep", type=int, default=60, help="rollouts per effect size of the guardrail sweeps")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--seeds-per-level", type=int, default=6)
     ap.add_argument("--spending", choices=("obrien-fleming", "pocock"), default=RolloutPlan().spending)
@@ -284,22 +367,32 @@ def main() -> None:
     for c in cases:
         r, h = c.pools[c.right], c.pools[c.too_high]
         print(f"{c.gpu:18} {c.target_fps:6} {c.right:>8} {c.too_high:>8}  {r.held:.2f} / {h.held:.2f};"
-              f" {np.nanmean(r.drain):.1f} / {np.nanmean(h.drain):.1f};"
-              f" {r.slow.sum() / r.frames.sum():.4f} / {h.slow.sum() / h.frames.sum():.4f}")
+              f" {r.drain:.1f} / {h.drain:.1f}; {r.slow_share:.4f} / {h.slow_share:.4f}")
     print(f"plan: {plan.model_dump_json()}")
     res = run(cases, FLEETS, args.rollouts, plan, args.seed)
     t2 = time.perf_counter()
-    print(f"{args.rollouts} rollouts x 3 kinds on {len(cases)} GPUs x fleets {FLEETS}: {t2 - t1:.0f} s")
+    print(f"{args.rollouts} rollouts x {len(KINDS)} kinds on {len(cases)} GPUs x fleets {FLEETS}: "
+          f"{t2 - t1:.0f} s")
     for line in report(res, plan):
         print(line)
-    print("per scenario (A/A up revert, A/A down promote, too-high revert; median days too-high):")
+    print("per scenario (A/A up revert, A/A down promote, too-high / drain / slow revert; "
+          "median days too-high):")
     scen = [(c.gpu, n) for c in cases for n in FLEETS]
     for i, (g, n) in enumerate(scen):
         picks = {k: [o for j, o in enumerate(t.outcomes) if j % len(scen) == i] for k, t in res.items()}
         cnt = {k: Counter(o.action for o in v) for k, v in picks.items()}
         m = len(picks["bad"])
         print(f"  {g:18} {n:5} installs: {cnt['aa_up']['revert']:2}/{m}  {cnt['aa_down']['promote']:2}/{m}"
-              f"  {cnt['bad']['revert']:2}/{m}  {np.median([o.day for o in picks['bad']]):4.1f} d")
+              f"  {cnt['bad']['revert']:2}/{m} {cnt['drain']['revert']:2}/{m} {cnt['slow']['revert']:2}/{m}"
+              f"  {np.median([o.day for o in picks['bad']]):4.1f} d")
+    if args.sweep:
+        drain = sweep(cases, FLEETS, args.sweep, plan, args.seed, "drain", DRAIN_SWEEP)
+        for line in sweep_report("drain, same frame rate", " %/h", drain, plan.drain_tolerance_pct_per_h):
+            print(line)
+        slow = sweep(cases, FLEETS, args.sweep, plan, args.seed, "slow", SLOW_SWEEP)
+        for line in sweep_report("slow frames, same average FPS", "", slow, plan.slow_frames_tolerance):
+            print(line)
+        print(f"sweeps ({args.sweep} rollouts per effect): {time.perf_counter() - t2:.0f} s")
 
 
 if __name__ == "__main__":

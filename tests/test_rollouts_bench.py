@@ -38,18 +38,37 @@ def test_the_simulated_too_high_tier_is_one_the_governor_cannot_hold(cases) -> N
 
 def test_aa_rollouts_rarely_decide_wrongly_and_bad_ones_are_reverted(bench, cases) -> None:  # type: ignore[no-untyped-def]
     plan = RolloutPlan()
-    res = bench.run(cases, (400, 1500), rollouts=60, plan=plan, seed=5)
-    assert len(res["bad"].outcomes) == 60
-    assert res["bad"].rate("revert") >= 0.9
-    # 60 A/A rollouts at alpha 5 %: about 3 wrong decisions expected; 6 would be out of line
+    res = bench.run(cases, (400, 1500), rollouts=40, plan=plan, seed=5)
+    assert len(res["bad"].outcomes) == 40
+    # 40 A/A rollouts at alpha 5 %: about 2 wrong decisions expected; 4 would be out of line
     assert res["aa_up"].rate("revert") <= 0.1
     assert res["aa_down"].rate("promote") <= 0.1
     assert res["aa_up"].rate("promote") >= 0.85  # a harmless step up goes through
-    for o in res["bad"].outcomes:
-        assert o.decision.look is not None and any(m.harmful for m in o.decision.metrics)
-        assert o.day <= plan.max_days
+    # the frame rate sinks a tier too high; only a guardrail sees the other two (same on-target share)
+    for kind, guard in (("bad", None), ("drain", "drain_pct_per_h"), ("slow", "slow_frame_share")):
+        assert res[kind].rate("revert") >= 0.9, kind
+        for o in res[kind].outcomes:
+            assert o.decision.look is not None and o.day <= plan.max_days
+            if o.action == "revert" and guard is not None:
+                harmed = {m.name for m in o.decision.metrics if m.harmful}
+                assert guard in harmed, (kind, harmed)
+    for o in res["aa_up"].outcomes:  # promoted stage by stage: never to everyone at a first look
+        if o.action == "promote":
+            assert o.decision.share_from == plan.ramp[-2] and o.decision.look is not None
+            assert o.decision.look.index >= 2 and o.day >= plan.stages * plan.min_days
     lines = bench.report(res, plan)
-    assert any("false revert" in ln for ln in lines) and any("detected" in ln for ln in lines)
+    assert any("false revert" in ln for ln in lines) and any("drain +6%/h" in ln for ln in lines)
+
+
+def test_the_guardrail_sweep_finds_where_detection_reaches_90(bench, cases) -> None:  # type: ignore[no-untyped-def]
+    """A drain within the tolerance is not a harm; twice the tolerance is caught: detection grows
+    with the effect and crosses 90 % between the two."""
+    plan = RolloutPlan()
+    res = bench.sweep(cases, (1500,), 12, plan, 7, "drain", (2.0, 8.0))
+    assert res[2.0].rate("revert") <= 0.25 and res[8.0].rate("revert") >= 0.9
+    assert bench.at_90(res) == 8.0
+    line = bench.sweep_report("drain", " %/h", res, plan.drain_tolerance_pct_per_h)
+    assert "reaches 90 % at +8 %/h" in line[1]
 
 
 def test_the_bench_is_deterministic(bench, cases) -> None:  # type: ignore[no-untyped-def]

@@ -180,9 +180,9 @@ def test_a_drain_guardrail_vetoes_a_change_that_holds_its_frame_rate() -> None:
     assert harmed == ["drain_pct_per_h"]
 
 
-def test_a_harmless_step_up_waits_for_the_horizon_then_promotes() -> None:
+def test_a_harmless_step_up_waits_for_the_end_of_each_stage_then_ramps() -> None:
     rng = np.random.default_rng(4)
-    plan = RolloutPlan(horizon_installs=400)
+    plan = RolloutPlan(horizon_installs=400, spending="obrien-fleming")
     c, k = _arm(rng, 250), _arm(rng, 70)
     t = information(c.n, k.n, plan.horizon_installs)
     d = evaluate(plan, "up", 0.1, c, k, [], days=2)
@@ -190,8 +190,90 @@ def test_a_harmless_step_up_waits_for_the_horizon_then_promotes() -> None:
     assert d.action == "collect"  # O'Brien-Fleming: an early promotion needs overwhelming evidence
     d2 = evaluate(plan, "up", 0.1, c, k, [t], days=2.5)
     assert d2.action == "collect" and d2.look is None  # no new planned fraction passed
+    # the horizon's information at the first stage ends that stage only: the ramp is not skipped
     d3 = evaluate(plan, "up", 0.1, _arm(rng, 1500), _arm(rng, 600), [t], days=9)
-    assert d3.action == "promote" and d3.share_to == 1.0 and d3.look is not None and d3.look.final
+    assert d3.action == "promote" and d3.share_to == 0.5 and d3.look is not None
+    assert not d3.look.final and d3.look.info_fraction == plan.stage_end(1) == 0.5
+    looks = [t, 0.5]
+    d4 = evaluate(plan, "up", 0.5, _arm(rng, 1500), _arm(rng, 1500), looks, days=9.5, stage_days=0.5)
+    assert d4.action == "collect" and d4.look is not None and d4.look.info_fraction == 0.75  # a watch
+    assert "has run 0.50 of its 1 days" in d4.reason
+    looks.append(0.75)
+    d5 = evaluate(plan, "up", 0.5, _arm(rng, 1500), _arm(rng, 1500), looks, days=10, stage_days=1.0)
+    assert d5.action == "promote" and d5.share_to == 1.0 and d5.look is not None and d5.look.final
+
+
+def test_the_ramp_is_walked_even_when_both_arms_are_full_at_the_first_run() -> None:
+    """A popular GPU fills both arms to the cap before the first look (the audit's case): the
+    default plan still takes the canary to 50 % first, and to everyone only from there."""
+    rng = np.random.default_rng(12)
+    plan = RolloutPlan()
+    c, k = _arm(rng, plan.evidence_cap, on=0.95), _arm(rng, plan.evidence_cap, on=0.95)
+    d = evaluate(plan, "up", 0.1, c, k, [], days=1.0)
+    assert d.action == "promote" and (d.share_from, d.share_to) == (0.1, 0.5)
+    assert d.look is not None and not d.look.final and d.look.stage == 1
+    d = evaluate(plan, "up", 0.5, c, k, [d.look.info_fraction], days=2.0, stage_days=1.0)
+    assert d.action == "promote" and d.share_to == 1.0 and d.look is not None and d.look.final
+    assert d.look.stage == 2
+
+
+def test_no_stage_is_promoted_before_its_min_days_but_harm_is_reverted_at_once() -> None:
+    rng = np.random.default_rng(13)
+    plan = RolloutPlan(horizon_installs=20000)
+    good = evaluate(plan, "up", 0.1, _arm(rng, 20000, on=0.95), _arm(rng, 6000, on=0.95), [], days=0.1)
+    assert good.action == "collect" and good.look is not None  # a look: it watches, it cannot ramp
+    assert all(m.promotes for m in good.metrics) and "0.10 of its 1 days" in good.reason
+    bad = evaluate(RolloutPlan(), "up", 0.1, _arm(rng, 300), _arm(rng, 120, on=0.2), [], days=0.01)
+    assert bad.action == "revert"
+    later = evaluate(plan, "up", 0.1, _arm(rng, 20000, on=0.95), _arm(rng, 6000, on=0.95), [], days=1.0)
+    assert later.action == "promote" and later.share_to == 0.5
+    with pytest.raises(ValidationError, match="min_days"):
+        RolloutPlan(min_days=8.0)  # two stages of 8 days do not fit in 14
+    assert RolloutPlan(min_days=0.0, max_days=1.0).min_days == 0.0
+
+
+def test_a_guardrail_without_evidence_holds_the_stage_and_sinks_it_at_the_deadline() -> None:
+    """No drain figures (charging or short sessions), or too few (19 canary installs report a
+    canary draining +40 %/h): the stage does not end on the other metrics; at the deadline the
+    change is reverted, its decision saying the drain had no evidence."""
+    rng = np.random.default_rng(14)
+    plan = RolloutPlan()
+    c, k = _arm(rng, 200, on=0.95), _arm(rng, 200, on=0.95)
+    none = ArmSample(k.on_target, k.slow_share, np.full(k.n, np.nan), k.histogram)
+    few = ArmSample(k.on_target, k.slow_share, np.where(np.arange(k.n) < 19, 60.0, np.nan), k.histogram)
+    for canary in (none, few):
+        d = evaluate(plan, "up", 0.1, c, canary, [], days=3.0)
+        assert d.action == "collect" and d.missing == ("drain_pct_per_h",)
+        assert [m.name for m in d.metrics] == ["on_target_share", "slow_frame_share"]
+        assert "drain: no evidence" in d.reason
+        end = evaluate(plan, "up", 0.1, c, canary, [0.25], days=plan.max_days)
+        assert end.action == "revert" and end.look is not None and end.look.final
+        assert "drain: no evidence" in end.reason and "cannot let it through" in end.reason
+    with_drain = evaluate(plan, "up", 0.1, c, k, [0.25], days=3.0)
+    assert with_drain.action == "promote" and with_drain.missing == ()
+
+
+def test_each_decision_quotes_the_statistic_behind_it() -> None:
+    rng = np.random.default_rng(15)
+    plan = RolloutPlan()
+    bad = evaluate(plan, "up", 0.1, _arm(rng, 300), _arm(rng, 120, drain=30.0), [], days=3)
+    assert bad.action == "revert"
+    drain = {m.name: m for m in bad.metrics}["drain_pct_per_h"]
+    assert f"harm z {drain.z_harm:+.2f} vs {drain.boundary_harm:.2f}" in bad.reason
+    assert "promote z" not in bad.reason
+    down = evaluate(plan, "down", 0.1, _arm(rng, 200, on=0.4), _arm(rng, 80, on=0.95), [], days=2)
+    on = {m.name: m for m in down.metrics}["on_target_share"]
+    assert down.action == "promote" and on.promotes
+    assert f"promote z {on.z_promote:+.2f} vs {on.boundary_promote:.2f}, p {on.p_promote:.3g}" in down.reason
+    assert "harm z" not in down.reason and on.p_promote < 1e-6
+    assert on.p_promote == pytest.approx(norm.sf(on.z_promote))
+    # a stage that ends with no harm shown records every metric's both tests in its reason
+    end = evaluate(plan, "up", 0.5, _arm(rng, 300, on=0.95), _arm(rng, 300, on=0.95), [0.5], days=3)
+    assert end.action == "promote" and end.share_to == 1.0 and "no harm shown" in end.reason
+    for m in end.metrics:
+        assert m.summary("both") in end.reason and "harm z" in m.summary("both")
+    js = end.to_json()
+    assert all("p_promote" in m for m in js["metrics"]) and json.dumps(js)
 
 
 def test_overwhelming_evidence_of_no_harm_ramps_to_the_next_stage() -> None:
@@ -208,9 +290,18 @@ def test_a_step_down_must_show_an_improvement() -> None:
     better = evaluate(plan, "down", 0.1, _arm(rng, 200, on=0.4), _arm(rng, 80, on=0.95), [], days=2)
     assert better.action == "promote" and better.share_to == 0.5
     assert "on_target_share" in better.reason
-    same = evaluate(plan, "down", 0.1, _arm(rng, 400), _arm(rng, 200), [0.5], days=15)
+    same = evaluate(plan, "down", 0.5, _arm(rng, 400), _arm(rng, 200), [0.5], days=15, stage_days=5)
     assert same.action == "revert" and same.look is not None and same.look.final
     assert "no improvement" in same.reason
+    # a drain saving counts from `drain_gain_pct_per_h` on: 0.2 %/h, however certain, is not worth a tier
+    tight = lambda n, d: ArmSample(np.ones(n, bool), np.full(n, 0.003), rng.normal(d, 0.05, n),  # noqa: E731
+                                   np.ones(BUCKETS))
+    tiny = evaluate(plan, "down", 0.1, tight(300, 20.0), tight(300, 19.8), [], days=2)
+    drain = {m.name: m for m in tiny.metrics}["drain_pct_per_h"]
+    assert drain.effect == pytest.approx(-0.2, abs=0.02) and drain.p_promote > 0.5
+    assert tiny.action == "revert" and "no improvement" in tiny.reason
+    real = evaluate(plan, "down", 0.1, tight(300, 20.0), tight(300, 17.0), [], days=2)
+    assert real.action == "promote" and "drain_pct_per_h" in real.reason
 
 
 def test_too_few_installs_collect_then_give_up_at_the_deadline() -> None:
@@ -243,3 +334,42 @@ def test_without_drain_figures_the_battery_guardrail_waits() -> None:
     d = evaluate(RolloutPlan(horizon_installs=20000), "up", 0.1, c, k, [], days=4)
     assert [m.name for m in d.metrics] == ["on_target_share", "slow_frame_share"]
     assert d.action == "collect"
+
+
+# -- the retry back-off (the store's reads on a migrated SQLite file) ----------------------------
+def test_each_revert_of_the_same_step_doubles_the_wait_before_it_is_proposed_again(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The policy proposes a step by its own rule, the rollout judges it by a control group: when
+    they disagree the step keeps coming back. Each revert of one (GPU, release, tier) doubles the
+    wait; other tiers, releases and aborted rollouts do not count."""
+    from datetime import UTC, datetime, timedelta
+
+    from service.db import make_engine, session_factory, upgrade
+    from service.rollouts.lifecycle import retry_after
+    from service.rollouts.tables import Rollout
+
+    url = f"sqlite:///{tmp_path}/r.sqlite3"
+    upgrade(url)
+    factory = session_factory(make_engine(url))
+    t0 = datetime(2025, 3, 1, tzinfo=UTC)
+    week = 7 * 86400.0
+
+    def ended(s, i: int, status: str = "reverted", tier: str = "low", release: str = "1.0") -> None:  # type: ignore[no-untyped-def]
+        s.add(Rollout(profile_id="adreno-305", app_version=release, direction="down", status=status, share=0.1,
+                      control_tier="medium", control_target_fps=30, control_version=1, canary_tier=tier,
+                      canary_target_fps=30, canary_version=2 + i, plan={}, looks=[], source="policy",
+                      reason="step down", started_at=t0 + timedelta(days=10 * i),
+                      ended_at=t0 + timedelta(days=10 * i + 1)))
+        s.flush()
+
+    with factory() as s, s.begin():
+        assert retry_after(s, "adreno-305", "1.0", "low", week) is None
+        ended(s, 0)
+        assert retry_after(s, "adreno-305", "1.0", "low", week) == t0 + timedelta(days=1 + 7)
+        ended(s, 1)
+        ended(s, 2, status="aborted")  # an admin's abort is no evidence against the step
+        ended(s, 3, tier="very-low")
+        ended(s, 4, release="1.1")
+        assert retry_after(s, "adreno-305", "1.0", "low", week) == t0 + timedelta(days=11 + 14)
+        ended(s, 5)
+        assert retry_after(s, "adreno-305", "1.0", "low", week) == t0 + timedelta(days=51 + 28)
+        assert retry_after(s, "adreno-305", "1.0", "very-low", week) == t0 + timedelta(days=31 + 7)

@@ -188,6 +188,49 @@ def test_one_batch_feeds_the_rollouts_of_several_gpus_each_within_its_own_cap(sr
         assert look["installs_control"] == cap and look["installs_canary"] == cap, (gpu, look)
 
 
+def test_invented_installs_buy_no_place_in_an_arms_evidence(srv: Server, database_url: str) -> None:
+    """The attack on a rollout with the public ingest key: invent installs and spray reports of
+    both arms' versions (each counts only for the arm its install is really in), the canary's on
+    target and the control's missing, to push a tier two steps too high to everyone. Before keyed
+    points and lowest-point samples, 200 invented installs posted at the rollout's start filled
+    both arms' samples first and promoted it; ids ground offline for low points would own a
+    lowest-point sample outright. Now the 200 (ground against the unkeyed hash, all an attacker
+    can compute) get about their share of the installs, a quarter, and 600 honest installs, whose
+    canary misses, decide."""
+    from sqlalchemy import create_engine, text
+
+    from service.rollouts import assign
+
+    gpu, cap = "adreno-612", 20
+    set_settings(srv.database_url, gpu, "medium", 30)
+    ro = _start(srv, gpu, "ultra", plan={"horizon_installs": cap, "min_installs_per_arm": 5,
+                                         "looks": [1.0], "max_installs_per_arm": cap})
+    honest = {f"player-{k:04d}": _settings(srv, gpu, f"player-{k:04d}").json() for k in range(600)}
+    served = {sv["rollout"]["arm"]: sv for sv in honest.values()}
+    evil = sorted((f"evil-{k}" for k in range(20_000)), key=lambda i: assign.position(i, gpu, ro["id"]))[:200]
+    attack = [r for i in evil for r in (
+        session_report(f"{i}-c", served["canary"], install_id=i, final_tier="ultra"),
+        session_report(f"{i}-k", served["control"], install_id=i, avg_fps=18.0, final_tier="low"))]
+    _post(srv, attack)  # first, as at a rollout's start
+    _post(srv, [session_report(f"{i}-h", sv, install_id=i, avg_fps=21.0, final_tier="high")
+                if sv["rollout"]["arm"] == "canary" else session_report(f"{i}-h", sv, install_id=i)
+                for i, sv in honest.items()])
+    engine = create_engine(database_url)
+    with engine.connect() as c:
+        for arm in ("canary", "control"):
+            sample = c.execute(text(
+                "SELECT install_id FROM rollout_installs WHERE rollout_id = :r AND arm = :a "
+                "ORDER BY position LIMIT :n"), {"r": ro["id"], "a": arm, "n": cap}).scalars().all()
+            assert len(sample) == cap
+            # a quarter expected: 12 or more of the 20 has odds of about 1e-4 (hypergeometric)
+            assert sum(i.startswith("evil-") for i in sample) <= 11, (arm, sample)
+    engine.dispose()
+    r = httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
+    mine = next(x for x in r["rollouts"] if x["rollout"] == ro["id"])
+    assert mine["action"] != "promote" and mine["status"] != "promoted", mine
+    assert _settings(srv, gpu).json()["tier"] == "medium"
+
+
 def test_the_policy_stages_its_step_and_an_admin_promotes_it(srv: Server) -> None:
     """Control installs of adreno-630 miss: the policy's step down becomes a rollout (the settings
     in force stay); an admin promotes it by hand, to 50 % and then to everyone."""

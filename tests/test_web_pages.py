@@ -25,7 +25,16 @@ from playwright.sync_api import sync_playwright
 from device_profiles import load_profiles
 from service.web.browser import VIEWPORT, launch, log_in
 
-from .servers import ADMIN_TOKEN, API_KEY, FIDELITY, Server, base_env, seed_database, session_report
+from .servers import (
+    ADMIN_TOKEN,
+    API_KEY,
+    FIDELITY,
+    Server,
+    base_env,
+    seed_database,
+    session_report,
+    set_settings,
+)
 
 DASH_TOKEN = "dash-token-0123456789"
 VENDOR = {p.id: p.vendor for p in load_profiles()}
@@ -33,6 +42,8 @@ VENDOR = {p.id: p.vendor for p in load_profiles()}
 PLAYED = [("adreno-530", 8, (0.99, 1.03)), ("adreno-540", 8, (0.6, 0.9)), ("apple-a13", 6, (0.98, 1.02)),
           ("mali-g71mp8", 8, (0.95, 1.01)), ("powervr-ge8320", 5, (0.9, 1.02)), ("tegra-k1", 4, (0.99, 1.0))]
 OVERRIDDEN = "mali-g71mp8"
+# an admin's rollout of a tier too high: its canary installs leave the tier, the policy run reverts it
+ROLLOUT_GPU, ROLLOUT_INSTALLS = "adreno-618", 40
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +51,7 @@ def site(database_url: str) -> Iterator[tuple[Server, dict]]:
     """The real server on each backend (conftest's `database_url`), seeded and played."""
     url = database_url
     seed_database(url)
+    set_settings(url, ROLLOUT_GPU, "medium", 30)
     srv = Server(url, base_env(FIDELITY_DASHBOARD_TOKEN=DASH_TOKEN))
     srv.start()
     try:
@@ -57,6 +69,16 @@ def site(database_url: str) -> Iterator[tuple[Server, dict]]:
                         avg_fps=round(s["target_fps"] * rng.uniform(lo, hi), 2),
                         battery_start_pct=start, battery_end_pct=start - rng.uniform(3, 8),
                         charging=profile == "tegra-k1" and i == 0))
+            plan = {"ramp": [0.5, 1.0], "horizon_installs": 10, "min_installs_per_arm": 3}  # ~20 per arm
+            assert c.post(f"/v1/admin/gpus/{ROLLOUT_GPU}/rollouts", headers=admin,
+                          json={"tier": "ultra", "reason": "two tiers up", "plan": plan}).status_code == 201
+            for i in range(ROLLOUT_INSTALLS):
+                sv = c.get("/v1/settings", params={"gpu": ROLLOUT_GPU, "install_id": f"ro-{i}"}).json()
+                canary = sv["rollout"]["arm"] == "canary"
+                reports.append(session_report(
+                    f"ro-{i}", sv, gpu=ROLLOUT_GPU, install_id=f"ro-{i}",
+                    avg_fps=round(sv["target_fps"] * (0.6 if canary else 1.0), 2),
+                    final_tier="medium"))
             assert c.post("/v1/analytics/sessions", json={"sessions": reports},
                           headers={"X-Api-Key": API_KEY}).status_code == 200
             assert c.post("/v1/admin/recompute", headers=admin).status_code == 200
@@ -185,7 +207,10 @@ def test_fleet_numbers_are_the_json(site: tuple[Server, dict], open_page: Callab
         "totals.sessions": t["sessions"], "totals.devices": t["install_days"], "totals.gpus": t["gpus"],
         "totals.on_target_pct": t["on_target_pct"]}
     played = {g["profile"] for g in doc["gpus"] if g["sessions"]}
-    assert played == {p for p, _, _ in PLAYED}
+    assert played == {p for p, _, _ in PLAYED} | {ROLLOUT_GPU}
+    # "installs" are install-days, and the page says so (not distinct installs)
+    header = page.locator('#fleet th[data-key="devices"] a')
+    assert header.text_content() == "Install-days" and "Not distinct installs" in header.get_attribute("title")
     badges = page.eval_on_selector_all("#fleet tbody tr", """rows => Object.fromEntries(rows.map(r =>
         [r.dataset.profile, [...r.querySelectorAll('.badge')].map(b => b.className.split('-').pop())]))""")
     assert "override" in badges[OVERRIDDEN]
@@ -297,6 +322,98 @@ def test_gpu_page_is_the_json(site: tuple[Server, dict], open_page: Callable[...
                next(x for x in doc["gpus"] if x["profile"] == OVERRIDDEN)["changes"])
 
 
+def _close(text: str, want: float | None) -> bool:
+    """A page's statistic (four significant digits) against the JSON's value."""
+    got = _num(text) if text not in ("", "—") and "none" not in text else None
+    if want is None or got is None:
+        return got is None and want is None
+    return got == pytest.approx(want, rel=1e-3, abs=1e-12)
+
+
+def test_gpu_page_days_histograms_and_rollouts_are_the_json(site: tuple[Server, dict],
+                                                            open_page: Callable[..., Any],
+                                                            tmp_path: Path) -> None:
+    srv, doc = site
+    page = open_page()
+    g = next(x for x in doc["gpus"] if x["profile"] == ROLLOUT_GPU)
+    page.goto(f"{srv.url}/dashboard/gpus/{ROLLOUT_GPU}")
+    # per day: the JSON's trend, row by row (its FPS is the day's mean, and the header says so)
+    days = page.eval_on_selector_all("#daily tbody tr", """rows => rows.map(r => [r.dataset.day,
+        Object.fromEntries([...r.querySelectorAll('[data-field]')]
+                           .map(c => [c.dataset.field, c.textContent.trim()]))])""")
+    assert [d for d, _ in days] == [str(t["day"]) for t in g["trend"]] and days
+    for (_, cells), t in zip(days, g["trend"], strict=True):
+        assert _num(cells["sessions"]) == t["sessions"] and _num(cells["installs"]) == t["installs"]
+        assert _num(cells["on_target_pct"]) == t["on_target_pct"] and _num(cells["fps_mean"]) == t["fps_mean"]
+        assert _num(cells["drain_mean"]) == t["drain_mean"]
+    assert "FPS mean" in page.locator("#daily thead").text_content()
+    # a histogram per tier played: every bar's share of frames is the JSON's bucket over its total
+    played = {t["tier"]: t["frame_time_histogram"] for t in g["tiers"] if sum(t["frame_time_histogram"])}
+    figures = page.eval_on_selector_all("svg.histogram", """svgs => svgs.map(s => ({
+        label: s.getAttribute('aria-label'),
+        bars: [...s.querySelectorAll('rect title')].map(t => t.textContent),
+        ticks: [...s.querySelectorAll('text.chart-label')].map(t => t.textContent),
+        target: s.querySelectorAll('line.chart-target').length}))""")
+    assert sorted(f["label"].split("tier ")[1].split(":")[0] for f in figures) == sorted(played)
+    for f in figures:
+        counts = played[f["label"].split("tier ")[1].split(":")[0]]
+        shares = [float(b.split(": ")[1].split("%")[0]) for b in f["bars"]]
+        assert shares == pytest.approx([100.0 * c / sum(counts) for c in counts], abs=0.051)
+        assert {"8.3", "16.7", "33.3", "100", "target 33.3 ms"} <= set(f["ticks"]) and f["target"] == 1
+        assert len(f["ticks"]) < 12  # a few key frame times, not a label per bucket
+    # the rollouts with every decision's statistics
+    [ro] = g["rollouts"]
+    assert ro["status"] == "reverted"
+    row = dict(page.eval_on_selector_all(f'#rollouts tr[data-rollout="{ro["id"]}"] [data-field]', FIELDS))
+    assert row["state"] == "reverted" and row["to_tier"] == "ultra"
+    assert _num(row["share_pct"]) == 100 * ro["share"]
+    table = page.locator(f"#rollout-{ro['id']}")
+    decided = ro["decisions"]
+    groups = table.locator("tbody")
+    assert groups.count() == len(decided)
+    for i, d in enumerate(decided):
+        body = groups.nth(i)
+        assert body.locator('[data-field="action"]').text_content() == d["action"]
+        assert body.locator('[data-field="reason"]').text_content() == d["reason"]
+        metrics = (d["statistics"] or {}).get("metrics") or []
+        cells = body.locator("tr[data-metric]").evaluate_all("""rows => rows.map(r => Object.fromEntries(
+            [...r.querySelectorAll('[data-field]')].map(c => [c.dataset.field, c.textContent.trim()])))""")
+        assert [c["name"] for c in cells] == [m["name"] for m in metrics]
+        for c, m in zip(cells, metrics, strict=True):
+            for k in ("control", "canary", "effect", "ci_low", "ci_high", "z_harm", "boundary_harm", "p_harm",
+                      "z_promote", "boundary_promote", "p_promote"):
+                assert _close(c[k], m[k]), (d["action"], m["name"], k, c[k], m[k])
+            assert c["verdict"] == m["verdict"]
+    assert [d["action"] for d in decided] == ["start", "revert"]
+    verdicts = table.locator('tr[data-metric="on_target_share"] [data-field="verdict"]').all_text_contents()
+    assert "worse" in verdicts
+    _shot(page, tmp_path / f"gpu-{ROLLOUT_GPU}.png")
+
+
+def test_gpu_page_keeps_the_window_and_release(site: tuple[Server, dict],
+                                               open_page: Callable[..., Any]) -> None:
+    """The GPU page reads the dashboard of its own window (and release) for its GPU only, as the
+    fleet's link to it carries them."""
+    srv, doc = site
+    page = open_page()
+    page.goto(f"{srv.url}/dashboard?window=7")
+    with page.expect_navigation():
+        page.locator('#fleet a[href="/dashboard/gpus/tegra-k1?window=7"]').click()
+    facts = dict(page.eval_on_selector_all(".facts dd", FIELDS))
+    since = (datetime.now(UTC) - timedelta(days=7)).isoformat()
+    week = httpx.get(f"{srv.url}/v1/dashboard", params={"since": since, "profile": "tegra-k1"}, timeout=30,
+                     headers={"Authorization": f"Bearer {DASH_TOKEN}"}).json()["gpus"][0]
+    every = next(x for x in doc["gpus"] if x["profile"] == "tegra-k1")
+    assert _num(facts["sessions"]) == week["sessions"] == 0 < every["sessions"]  # aged 10 days
+    assert "last 7 days" in page.locator("#scope").text_content()
+    assert page.locator(".crumbs a").get_attribute("href") == "/dashboard?window=7"
+    page.goto(f"{srv.url}/dashboard/gpus/tegra-k1")
+    assert _num(dict(page.eval_on_selector_all(".facts dd", FIELDS))["sessions"]) == every["sessions"]
+    bad = httpx.get(f"{srv.url}/dashboard/gpus/tegra-k1", params={"window": "bogus"}, timeout=30,
+                    headers={"Authorization": f"Bearer {DASH_TOKEN}"})
+    assert bad.status_code == 400 and "window must be one of" in bad.text
+
+
 def test_tiers_page_is_the_json(site: tuple[Server, dict], open_page: Callable[..., Any],
                                 tmp_path: Path) -> None:
     srv, doc = site
@@ -354,8 +471,9 @@ def test_auth_over_http(site: tuple[Server, dict]) -> None:
         r = c.get("/dashboard/tiers")
         assert r.status_code == 303 and r.headers["location"] == "/dashboard/login?next=/dashboard/tiers"
         assert c.get("/dashboard", headers={"Authorization": "Bearer nope"}).status_code == 403
-        # the admin token does not open the pages once a dashboard token is set
-        assert c.get("/dashboard", headers={"Authorization": f"Bearer {ADMIN_TOKEN}"}).status_code == 403
+        # the pages take the JSON's tokens: the dashboard token and the admin token
+        assert c.get("/dashboard", headers={"Authorization": f"Bearer {ADMIN_TOKEN}"}).status_code == 200
+        assert c.get("/v1/dashboard").status_code == 401  # no token, no cookie yet
         assert c.get("/dashboard", headers={"Authorization": "Basic eDp5"}).status_code == 401
         ok = c.get("/dashboard", headers={"Authorization": f"Bearer {DASH_TOKEN}"})
         assert ok.status_code == 200 and "default-src 'none'" in ok.headers["content-security-policy"]
@@ -364,31 +482,39 @@ def test_auth_over_http(site: tuple[Server, dict]) -> None:
         assert r.status_code == 303 and r.headers["location"] == "/dashboard"
         cookie = r.headers["set-cookie"]
         assert DASH_TOKEN not in cookie
-        for attr in ("HttpOnly", "SameSite=strict", "Path=/dashboard", "Max-Age=43200"):
+        for attr in ("HttpOnly", "SameSite=strict", "Path=/dashboard", "Path=/v1/dashboard", "Max-Age=43200"):
             assert attr.lower() in cookie.lower(), attr
         assert c.get("/dashboard").status_code == 200  # the client kept the cookie
-        value = c.cookies["fidelity_dashboard"]
+        # ... and the nav's JSON link works with it: the same reader, the same document
+        js = c.get("/v1/dashboard")
+        assert js.status_code == 200 and js.json()["totals"] == doc["totals"]
+        assert c.get("/v1/admin/rollouts").status_code == 401  # the cookie reads, it does not administer
+        value = c.cookies.get("fidelity_dashboard", path="/dashboard")
         c.cookies.clear()
         # the signature's last hex digit, always changed ("...00" was the real signature
         # once in 256 runs)
         forged = value[:-1] + ("0" if value[-1] != "0" else "1")
         c.cookies.set("fidelity_dashboard", forged, path="/dashboard")
+        c.cookies.set("fidelity_dashboard", forged, path="/v1/dashboard")
         assert c.get("/dashboard").status_code == 303  # a forged cookie: the login form again
+        assert c.get("/v1/dashboard").status_code == 401
+        c.cookies.clear()
+        admin_login = c.post("/dashboard/login", data={"token": ADMIN_TOKEN})  # either token logs in
+        assert admin_login.status_code == 303 and c.get("/v1/dashboard").status_code == 200
         c.cookies.clear()
         assert c.post("/dashboard/login", data={"token": "wrong"}).status_code == 401
         assert c.post("/dashboard/login", json={"token": DASH_TOKEN}).status_code == 415
         bearer = {"Authorization": f"Bearer {DASH_TOKEN}"}
         assert c.get("/dashboard?app_version=1.0", headers=bearer).status_code == 400  # no versions yet
         # the report window reaches dashboard.build: the same totals as the JSON of that window
-        since = (datetime.now(UTC) - timedelta(days=7)).isoformat()
-        recent = c.get("/v1/dashboard", params={"since": since}, headers=bearer).json()["totals"]
+        recent = c.get("/v1/dashboard", params={"days": 7}, headers=bearer).json()["totals"]
         assert recent["sessions"] == doc["totals"]["sessions"] - dict((p, n) for p, n, _ in PLAYED)["tegra-k1"]
         week = c.get("/dashboard?window=7", headers=bearer).text
         assert f'data-field="totals.sessions">{recent["sessions"]:,}<' in week
         assert f'data-field="totals.on_target_pct">{recent["on_target_pct"]:.2f}<' in week
         assert "reports of the last 7 days" in week
         bad = c.get("/dashboard?window=bogus", headers=bearer)
-        assert bad.status_code == 400 and "window must be one of all, 1, 7, 14, 30" in bad.text
+        assert bad.status_code == 400 and "window must be one of 1, 7, 14, 30, 90" in bad.text
         missing = c.get("/dashboard/gpus/no-such-gpu", headers=bearer)
         assert missing.status_code == 404 and "no GPU &#39;no-such-gpu&#39;" in missing.text
         js = c.get("/dashboard/static/dashboard.js")

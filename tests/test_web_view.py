@@ -11,8 +11,8 @@ from datetime import UTC, datetime, timedelta
 import pytest
 
 from service.config import ServiceSettings
-from service.web import pages, view
-from service.web.auth import PageAuth, page_token, safe_next
+from service.web import pages, svg, view
+from service.web.auth import PageAuth, page_token, reader_tokens, safe_next
 
 
 def _gpu(profile: str, tier: str | None, on: float | None, sessions: int, **extra: object) -> dict:
@@ -64,7 +64,7 @@ def test_filters_hide_rows_and_refuse_bad_values() -> None:
             view.Filters.from_query(bad)
     now = datetime(2025, 3, 10, tzinfo=UTC)
     assert view.Filters(window="7").since(now) == now - timedelta(days=7)
-    assert view.Filters().since(now) is None
+    assert view.Filters().since(now) == now - timedelta(days=30) and view.Filters().days == 30  # the default
 
 
 def test_override_read_from_the_history_until_the_document_carries_it() -> None:
@@ -124,13 +124,13 @@ def test_fields_the_json_will_gain_are_rendered_when_present() -> None:
     assert g is not None and g.histograms is not None and g.daily is not None and g.rollouts
     assert g.histograms["high"].count("<rect") == 4 and g.histograms["medium"].count("<rect") == 3
     assert g.daily.days[0] < g.daily.days[-1]  # oldest first
-    html = pages.render("gpu.html", g=g, title="t")
+    html = pages.gpu_html(g)
     assert "No data yet" not in html
     assert "probe 78 FPS" in html and html.count("<polyline") >= 2
 
     bare = view.gpu(_doc(), "adreno-540")
     assert bare is not None and bare.histograms is None and bare.daily is None and bare.rollouts is None
-    assert pages.render("gpu.html", g=bare, title="t").count("No data yet") == 3
+    assert pages.gpu_html(bare).count("No data yet") == 3
     assert view.gpu(_doc(), "no-such-gpu") is None
 
 
@@ -156,3 +156,87 @@ def test_page_token_prefers_the_dashboard_token(monkeypatch: pytest.MonkeyPatch)
     assert page_token(ServiceSettings(admin_token="")) == ""
     monkeypatch.setenv("FIDELITY_DASHBOARD_TOKEN", "dash")
     assert page_token(ServiceSettings(admin_token="adm")) == "dash"
+
+
+def test_the_histogram_labels_the_frame_budgets_and_marks_the_target() -> None:
+    from contracts.frame_histogram import BUCKETS, FRAME_TIME_EDGES_MS
+
+    counts = [0] * BUCKETS
+    counts[FRAME_TIME_EDGES_MS.index(33.0)] = 90
+    counts[FRAME_TIME_EDGES_MS.index(50.0)] = 10
+    chart = str(svg.histogram(FRAME_TIME_EDGES_MS, counts, "h", target_ms=1000 / 30))
+    labels = re.findall(r'<text class="chart-label"[^>]*>([^<]*)</text>', chart)
+    assert {"8.3", "16.7", "33.3", "100", "target 33.3 ms"} <= set(labels)
+    assert len(labels) < 12  # a few key times, not one per bucket (36 overlapping labels)
+    line = re.search(r'<line class="chart-target" x1="([\d.]+)"', chart)
+    bar = re.search(r'<rect class="chart-bar" x="([\d.]+)"[^>]*><title>33-34 ms', chart)
+    assert line and bar and float(bar.group(1)) - 2 <= float(line.group(1)) <= float(bar.group(1)) + 12
+    assert chart.count("<rect") == BUCKETS
+    assert "chart-target" not in str(svg.histogram(FRAME_TIME_EDGES_MS, counts, "h"))
+
+
+def test_install_days_and_the_days_fps_are_labelled_for_what_they_are() -> None:
+    trend = [{"day": "2025-03-13", "sessions": 10, "installs": 7, "on_target_pct": 90.0, "fps_mean": 29.1,
+              "drain_mean": 20.0}]
+    doc = _doc()
+    doc["gpus"][0].update(trend=trend)
+    g = view.gpu(doc, "adreno-540")
+    assert g is not None and g.daily is not None and g.daily.fps_stat == "mean" and g.daily.installs == [7]
+    html = pages.gpu_html(g)
+    assert "FPS mean" in html and "FPS median</th>" not in html and "Median FPS" not in html
+    assert "Install-days" in html and "not distinct installs" in html
+    assert dict((c.key, c.header) for c in view.FLEET_COLUMNS)["devices"] == "Install-days"
+
+
+def test_a_rollouts_decisions_are_rendered_with_their_statistics() -> None:
+    metric = {"name": "on_target_share", "role": "primary", "test": "two-proportion z (installs)",
+              "control": 1.0, "canary": 0.0, "effect": -1.0, "ci_low": -1.145, "ci_high": -0.8555,
+              "tolerance": 0.0,
+              "z_harm": 6.63, "boundary_harm": 2.04, "p_harm": 1.64e-11, "z_promote": -10.6,
+              "boundary_promote": 1.73, "p_promote": 1.0, "verdict": "worse"}
+    ro = {"id": 4, "profile": "adreno-540", "status": "reverted", "share": 0.1, "canary": {"tier": "ultra"},
+          "reason": "test", "latest": {"reason": "revert at look 1"}, "decisions": [
+              {"at": "2025-03-01T08:00:00+00:00", "by": "admin", "action": "start", "share_from": 0.0,
+               "share_to": 0.1, "reason": "high -> ultra", "statistics": None},
+              {"at": "2025-03-02T08:00:00+00:00", "by": "policy", "action": "revert", "share_from": 0.1,
+               "share_to": 0.0, "reason": "revert at look 1: on_target_share ...",
+               "statistics": {"look": {"index": 1, "info_fraction": 0.5, "final": False, "installs_control": 31,
+                                       "installs_canary": 13}, "metrics": [metric],
+                              "missing": ["drain_pct_per_h"]}}]}
+    doc = _doc()
+    doc["gpus"][0]["rollouts"] = [ro]
+    g = view.gpu(doc, "adreno-540")
+    assert g is not None and g.rollouts is not None
+    [r] = g.rollouts
+    assert [d.action for d in r.decisions] == ["start", "revert"] and r.decisions[0].metrics == []
+    m = r.decisions[1].metrics[0]
+    assert (m.effect, m.ci_low, m.z_harm, m.boundary_harm, m.p_harm, m.p_promote) == (
+        -1.0, -1.145, 6.63, 2.04, 1.64e-11, 1.0)
+    assert r.decisions[1].look == "look 1 (information 0.50, 31/13 installs)"
+    html = pages.gpu_html(g)
+    assert 'id="rollout-4"' in html and 'data-metric="on_target_share"' in html
+    for field, text in (("p_harm", "1.64e-11"), ("boundary_harm", "2.04"), ("ci_high", "-0.8555"),
+                        ("verdict", "worse"), ("missing", "drain_pct_per_h: no evidence")):
+        assert re.search(rf'data-field="{field}">{re.escape(text)}<', html), field
+
+
+def test_the_gpu_page_link_keeps_the_window_and_release() -> None:
+    assert view.Filters().query() == ""
+    f = view.Filters.from_query({"window": "7", "app_version": "1.3.0", "vendor": "Arm", "sort": "sessions"})
+    assert f.query() == "?window=7&app_version=1.3.0"  # the fleet's own filters stay on the fleet
+    doc = _doc()
+    html = pages.render("fleet.html", v=view.fleet(doc, TIERS, f), columns=view.FLEET_COLUMNS,
+                        windows=list(view.WINDOWS), sort_url=lambda k: "?", title="t", missing_p90=True,
+                        missing_trend=True)
+    assert 'href="/dashboard/gpus/adreno-540?window=7&amp;app_version=1.3.0"' in html
+
+
+def test_the_pages_take_both_reader_tokens() -> None:
+    auth = PageAuth(reader_tokens(ServiceSettings(admin_token="adm", dashboard_token="dash")))
+    assert auth.token_ok("adm") and auth.token_ok("dash") and not auth.token_ok("other")
+    value = auth.cookie_value(now=1000.0)
+    assert auth.cookie_ok(value, now=1001.0)
+    # rotating either token logs everyone out
+    assert not PageAuth(("dash", "adm2")).cookie_ok(value, now=1001.0)
+    assert not PageAuth(("dash2", "adm")).cookie_ok(value, now=1001.0)
+    assert reader_tokens(ServiceSettings(admin_token="", dashboard_token="")) == ()

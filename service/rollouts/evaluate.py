@@ -5,11 +5,18 @@ only applies it. Every metric compares per-install values of the two arms (`evid
 - primary, on-target share of installs: two-proportion z test (harm: the canary's share is lower);
 - guardrail, slow-frame share: Yuen's trimmed-mean test against `slow_frames_tolerance`;
 - guardrail, battery drain (%/h): Yuen's trimmed-mean test against `drain_tolerance_pct_per_h`
-  (and against 0 for the improvement a step down must show).
+  (and against a saving of `drain_gain_pct_per_h` for the improvement a step down must show).
 
 Each statistic is compared with its group-sequential boundary at this look (`sequential`); the
 interval reported is the repeated confidence interval at the same level (effect +- boundary x se),
-which holds at every look at once; the p-value is the nominal fixed-sample one, for reference.
+which holds at every look at once; the p-values (of the harm test and of the promotion test) are
+the nominal fixed-sample ones, for reference. A decision's reason quotes the statistic behind it:
+the harm test for a revert, the promotion test for a ramp on shown margins or improvement, and
+both for a stage that ends with no harm shown.
+
+A look is due when a planned fraction (`RolloutPlan.look_fractions`) up to the stage's end has
+passed; the stage's end itself (its closing look) waits until the stage has run `min_days` and
+every guardrail has evidence, except at the deadline.
 """
 
 from __future__ import annotations
@@ -49,6 +56,7 @@ class MetricResult:
     p_harm: float
     z_promote: float  # the statistic that promotes: non-inferiority (step up), improvement (down)
     boundary_promote: float
+    p_promote: float
     verdict: str
 
     @property
@@ -59,11 +67,26 @@ class MetricResult:
     def promotes(self) -> bool:
         return self.z_promote >= self.boundary_promote
 
-    def summary(self) -> str:
+    def summary(self, side: Literal["harm", "promote", "both"] | None = None) -> str:
+        """The metric with the statistic behind its verdict (`side`: which test to quote; by
+        default the one its verdict came from, both when neither boundary was crossed)."""
+        side = side or ("harm" if self.harmful else "promote" if self.promotes else "both")
         ci = ("" if self.ci_low is None or self.ci_high is None
               else f" [{self.ci_low:+.4g}, {self.ci_high:+.4g}]")
-        return (f"{self.name} {self.control:.4g} -> {self.canary:.4g} ({self.effect:+.4g}{ci}, "
-                f"z {self.z_harm:+.2f} vs {self.boundary_harm:.2f}, p {self.p_harm:.3g})")
+        tests = []
+        if side in ("harm", "both"):
+            tests.append(f"harm z {_z(self.z_harm)} vs {_z(self.boundary_harm, False)}, p {self.p_harm:.3g}")
+        if side in ("promote", "both"):
+            tests.append(f"promote z {_z(self.z_promote)} vs {_z(self.boundary_promote, False)}, "
+                         f"p {self.p_promote:.3g}")
+        return (f"{self.name} {self.control:.4g} -> {self.canary:.4g} ({self.effect:+.4g}{ci}; "
+                + "; ".join(tests) + ")")
+
+
+def _z(x: float, sign: bool = True) -> str:
+    if not math.isfinite(x):
+        return ("+" if sign else "") + "inf" if x > 0 else "-inf"
+    return f"{x:+.2f}" if sign else f"{x:.2f}"
 
 
 @dataclass(frozen=True)
@@ -73,6 +96,7 @@ class Look:
     final: bool
     installs_control: int
     installs_canary: int
+    stage: int = 1  # the ramp stage it judged (1-based)
 
 
 @dataclass(frozen=True)
@@ -84,6 +108,7 @@ class RolloutDecision:
     look: Look | None = None
     metrics: tuple[MetricResult, ...] = ()
     frame_time_p90_ms: tuple[float | None, float | None] = (None, None)  # control, canary
+    missing: tuple[str, ...] = ()  # guardrails without evidence at this look
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -104,11 +129,6 @@ def information(n_control: int, n_canary: int, horizon: int) -> float:
     return min(max(round(t, 2), 0.01), 1.0)
 
 
-def _due(plan: RolloutPlan, t: float, looks_taken: Sequence[float]) -> bool:
-    last = looks_taken[-1] if looks_taken else 0.0
-    return any(last < f <= t + 1e-12 for f in plan.looks)
-
-
 def _metric(name: str, role: Literal["primary", "guardrail"], test: str, d: Difference, tol: float,
             worse: int, b_harm: float, promote_z: float, b_promote: float, null_se: bool,
             promote_label: str) -> MetricResult:
@@ -123,33 +143,68 @@ def _metric(name: str, role: Literal["primary", "guardrail"], test: str, d: Diff
     else:
         verdict = "no decision yet"
     return MetricResult(name, role, test, d.control, d.canary, d.effect, _finite(lo), _finite(hi), tol,
-                        z_h, b_harm, nominal_p(z_h), promote_z, b_promote, verdict)
+                        z_h, b_harm, nominal_p(z_h), promote_z + 0.0, b_promote, nominal_p(promote_z), verdict)
+
+
+def _with_values(x: np.ndarray) -> int:
+    return int(np.count_nonzero(~np.isnan(x)))
 
 
 def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: ArmSample,
-             canary: ArmSample, looks_taken: Sequence[float], days: float) -> RolloutDecision:
+             canary: ArmSample, looks_taken: Sequence[float], days: float,
+             stage_days: float | None = None) -> RolloutDecision:
     """The decision now. `looks_taken`: information fractions of the looks already taken (the
-    caller appends `decision.look.info_fraction` whenever a look is returned); `days` since start."""
+    caller appends `decision.look.info_fraction` whenever a look is returned); `days` since the
+    start; `stage_days` since the canary got `share` (default `days`: the first stage)."""
     n0, n1 = control.n, canary.n
+    stage_days = days if stage_days is None else stage_days
     deadline = days >= plan.max_days
+    stage = plan.stage(share)
+    last_stage = stage == plan.stages
+    end = plan.stage_end(stage)
     nxt = plan.next_share(share)
-    if min(n0, n1) < plan.min_installs_per_arm:
+    need = plan.min_installs_per_arm
+    if min(n0, n1) < need:
         if deadline:
             return RolloutDecision("revert", share, 0.0,
                                    f"inconclusive at the deadline ({plan.max_days:g} days): {n0} control "
-                                   f"and {n1} canary installs, the plan needs {plan.min_installs_per_arm} "
+                                   f"and {n1} canary installs, the plan needs {need} "
                                    "per arm; the change is not applied")
         return RolloutDecision("collect", share, share,
                                f"collecting: {n0} control and {n1} canary installs, the first look "
-                               f"needs {plan.min_installs_per_arm} per arm")
-    t = information(n0, n1, plan.horizon_installs)
+                               f"needs {need} per arm")
+    t_obs = information(n0, n1, plan.horizon_installs)
     last = looks_taken[-1] if looks_taken else 0.0
-    if not (deadline or t >= 1.0 or _due(plan, t, looks_taken)):
-        upcoming = next(f for f in plan.looks if f > last)
-        return RolloutDecision("collect", share, share,
-                               f"collecting: information {t:.2f}, next look at {upcoming:g}")
-    final = deadline or t >= 1.0
-    t = round(min(max(t, last + 0.01), 1.0), 2)  # a deadline without new installs still gets a look
+    # guardrails need installs with a value: drain needs sessions long enough for a battery gauge,
+    # off the charger, and may be missing
+    counts = {"slow_frame_share": (_with_values(control.slow_share), _with_values(canary.slow_share)),
+              "drain_pct_per_h": (_with_values(control.drain), _with_values(canary.drain))}
+    missing = tuple(k for k, (a, b) in counts.items() if min(a, b) < need)
+    matured = stage_days >= plan.min_days - 1e-9
+    ending = t_obs >= end - 1e-12 or days >= plan.stage_deadline(stage)
+    inside = [f for f in plan.look_fractions if last + 1e-12 < f < end - 1e-12 and f <= t_obs + 1e-12]
+    if deadline:
+        kind = "deadline"
+        t = round(min(max(t_obs, last + 0.01), 1.0), 2)  # a deadline without new installs still gets a look
+    elif ending and matured and not missing and end > last + 1e-12:
+        kind = "end"  # the stage's closing look
+        t = end if t_obs >= end - 1e-12 else round(min(max(t_obs, last + 0.01), end), 2)
+    elif inside:
+        kind = "inside"  # a look within the stage: may revert, or promote on shown margins
+        t = t_obs if t_obs < end - 1e-12 else inside[-1]
+    else:
+        why = []
+        if not matured:
+            why.append(f"stage {stage} has run {stage_days:.2f} of its {plan.min_days:g} days")
+        why += [f"{m}: no evidence ({counts[m][0]} control / {counts[m][1]} canary installs with a value, "
+                f"the plan needs {need} per arm)" for m in missing]
+        upcoming = next((f for f in plan.look_fractions if f > last + 1e-12), 1.0)
+        return RolloutDecision("collect", share, share, f"collecting: information {t_obs:.2f}, next look at "
+                               f"{min(upcoming, end):g}" + (f"; {'; '.join(why)}" if why and ending else ""),
+                               missing=missing)
+    if t <= last + 1e-12:  # every fraction spent (cannot happen by the rules above: a safe stop)
+        return RolloutDecision("revert", share, 0.0, f"no information left to look at (last look at {last:g})")
+    final = kind == "deadline" or (kind == "end" and last_stage)
     fr = [*looks_taken, t]
     a = plan.alpha
 
@@ -158,47 +213,63 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
 
     up = direction == "up"
     on = proportions(int(control.on_target.sum()), n0, int(canary.on_target.sum()), n1)
-    slow = trimmed(control.slow_share, canary.slow_share, plan.trim)
-    # drain needs sessions long enough for a battery gauge, off the charger: it may be missing
-    with_drain = min(int(np.count_nonzero(~np.isnan(x.drain))) for x in (control, canary))
-    drain = trimmed(control.drain, canary.drain, plan.trim) if with_drain >= plan.min_installs_per_arm else None
     b_p = b(a)
     label = "shown within its margin" if up else "improved"
-    metrics = (
+    metrics = [
         _metric("on_target_share", "primary", "two-proportion z (installs)", on, 0.0, -1, b(a / 2),
                 on.z(shift=-plan.on_target_margin) if up else on.z(null_se=True),
-                b_p if up else b(a / 2), null_se=True, promote_label=label),
-        _metric("slow_frame_share", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", slow,
-                plan.slow_frames_tolerance, +1, b(a / 4),
-                -slow.z(shift=plan.slow_frames_tolerance) if up else -math.inf, b_p, null_se=False,
-                promote_label=label),
-    ) + (() if drain is None else (
-        _metric("drain_pct_per_h", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", drain,
-                plan.drain_tolerance_pct_per_h, +1, b(a / 4),
-                -drain.z(shift=plan.drain_tolerance_pct_per_h) if up else -drain.z(),
-                b_p if up else b(a / 2), null_se=False, promote_label=label),))
-    look = Look(len(fr), t, final, n0, n1)
+                b_p if up else b(a / 2), null_se=True, promote_label=label)]
+    if "slow_frame_share" not in missing:
+        slow = trimmed(control.slow_share, canary.slow_share, plan.trim)
+        metrics.append(_metric("slow_frame_share", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", slow,
+                               plan.slow_frames_tolerance, +1, b(a / 4),
+                               -slow.z(shift=plan.slow_frames_tolerance) if up else -math.inf, b_p,
+                               null_se=False, promote_label=label))
+    if "drain_pct_per_h" not in missing:
+        drain = trimmed(control.drain, canary.drain, plan.trim)
+        metrics.append(_metric("drain_pct_per_h", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", drain,
+                               plan.drain_tolerance_pct_per_h, +1, b(a / 4),
+                               -drain.z(shift=plan.drain_tolerance_pct_per_h) if up
+                               else -drain.z(shift=-plan.drain_gain_pct_per_h),
+                               b_p if up else b(a / 2), null_se=False, promote_label=label))
+    look = Look(len(fr), t, final, n0, n1, stage)
     p90 = (control.p90_ms(), canary.p90_ms())
+    where = {"deadline": "the deadline", "end": f"the end of stage {stage}", "inside": f"stage {stage}"}[kind]
+    at = (f"look {look.index} ({where}, information {t:.2f}{', final' if final else ''}, "
+          f"{n0}/{n1} installs)")
+    no_ev = "".join(f"; {m.split('_')[0]}: no evidence ({counts[m][0]}/{counts[m][1]} installs with a value, "
+                    f"{need} needed)" for m in missing)
+
+    def decision(action: Action, to: float, reason: str) -> RolloutDecision:
+        return RolloutDecision(action, share, to, reason + no_ev, look, tuple(metrics), p90, missing)
+
     harm = [m for m in metrics if m.harmful]
-    at = f"look {look.index} (information {t:.2f}{', final' if final else ''}, {n0}/{n1} installs)"
     if harm:
-        return RolloutDecision("revert", share, 0.0, f"revert at {at}: "
-                               + "; ".join(m.summary() for m in harm), look, metrics, p90)
+        return decision("revert", 0.0, f"revert at {at}: " + "; ".join(m.summary("harm") for m in harm))
+    # at the deadline nothing more will come: a change is applied only from the last stage, with
+    # evidence on every guardrail
+    blocked = None if kind != "deadline" else (
+        "guardrails without evidence cannot let it through" if missing
+        else None if last_stage else f"the ramp had reached only stage {stage} of {plan.stages}")
     if up:
-        if final:
-            return RolloutDecision("promote", share, 1.0, f"promote at {at}: no harm shown by the "
-                                   + ("horizon" if t >= 1.0 else "deadline"), look, metrics, p90)
-        if drain is not None and all(m.promotes for m in metrics):
-            return RolloutDecision("promote", share, nxt, f"promote to {nxt:.0%} at {at}: every metric "
-                                   "shown within its margin", look, metrics, p90)
+        if kind in ("end", "deadline"):
+            if blocked:
+                return decision("revert", 0.0, f"revert at {at}: no harm shown, but {blocked}; the "
+                                "change is not applied: " + "; ".join(m.summary("both") for m in metrics))
+            return decision("promote", nxt, f"promote to {nxt:.0%} at {at}: no harm shown: "
+                            + "; ".join(m.summary("both") for m in metrics))
+        if matured and not missing and all(m.promotes for m in metrics):
+            return decision("promote", nxt, f"promote to {nxt:.0%} at {at}: every metric shown within its "
+                            "margin: " + "; ".join(m.summary("promote") for m in metrics))
     else:
         better = [m for m in metrics if m.promotes]
-        if better:
-            return RolloutDecision("promote", share, 1.0 if final else nxt,
-                                   f"promote to {1.0 if final else nxt:.0%} at {at}: improved "
-                                   + "; ".join(m.summary() for m in better), look, metrics, p90)
-        if final:
-            return RolloutDecision("revert", share, 0.0, f"revert at {at}: the step down showed no "
-                                   "improvement, the higher quality stays", look, metrics, p90)
-    return RolloutDecision("collect", share, share, f"collecting after {at}: no boundary crossed",
-                           look, metrics, p90)
+        if better and matured and not missing and not blocked:
+            return decision("promote", nxt, f"promote to {nxt:.0%} at {at}: improved "
+                            + "; ".join(m.summary("promote") for m in better))
+        if kind in ("end", "deadline"):
+            why = (f"improved, but {blocked}" if better and blocked else
+                   f"the step down showed no improvement by {where}, the higher quality stays")
+            return decision("revert", 0.0, f"revert at {at}: {why}: "
+                            + "; ".join(m.summary("promote") for m in metrics))
+    wait = "" if matured else f"; stage {stage} has run {stage_days:.2f} of its {plan.min_days:g} days"
+    return decision("collect", share, f"collecting after {at}: no boundary crossed{wait}")

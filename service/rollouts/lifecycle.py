@@ -11,7 +11,10 @@ to know of the running ones (`RolloutCache`). All reads and writes go through `s
   release that plays the GPU's settings for every release (`*`, an admin's default); while it runs
   the policy leaves the GPU alone.
 - A reverted (or aborted) change is not proposed again from the same settings version within
-  `rollout_retry_s`: the evidence that sank it would only sink it again.
+  `rollout_retry_s`: the evidence that sank it would only sink it again. Each further revert of
+  the same step (GPU, release, tier) doubles that wait (`retry_after`).
+- A stage ends no earlier than `RolloutPlan.min_days` after the canary got its share (the latest
+  promotion in the rollout's decisions).
 - Promotion to 100 % is a settings change like any other (a new version for everyone); its reason
   begins with the policy's own, so the policy's hysteresis still sees a step down as a step down.
 """
@@ -28,7 +31,7 @@ from service.config import ServiceSettings
 from service.ladder import TierLadder
 from service.rollouts import assign
 from service.rollouts.evaluate import RolloutDecision, evaluate
-from service.rollouts.evidence import ArmSample, SessionOutcome, session_outcome
+from service.rollouts.evidence import ArmSample, session_outcome
 from service.rollouts.plan import RolloutPlan
 from service.rollouts.schemas import ArmOut, DecisionOut, RolloutOut
 from service.rollouts.tables import RUNNING, Rollout
@@ -57,6 +60,7 @@ class Running:
     canary_target_fps: int
     canary_version: int
     share: float
+    arm_key: str | None  # the arm hash's secret (`assign`): never served
 
 
 class RolloutCache:
@@ -68,7 +72,7 @@ class RolloutCache:
     def load(self, s: Session) -> None:
         self._by_gpu = {r.profile_id: Running(
             r.id, r.profile_id, r.app_version, r.control_version, r.canary_tier, r.canary_target_fps,
-            r.canary_version, r.share) for r in rstore.running(s)}
+            r.canary_version, r.share, r.arm_key) for r in rstore.running(s)}
 
     def lookup(self, cur: store.Current | None, app_version: str) -> Running | None:
         """The rollout that release `app_version` takes part in when it is served `cur` (None when
@@ -123,6 +127,24 @@ def start(s: Session, cur: store.Current, release: str, tier: str, target_fps: i
     return ro, rec
 
 
+RETRY_DOUBLINGS = 6  # the back-off stops growing at 2^6 x rollout_retry_s (about a year at 7 days)
+RETRY_LOOKBACK = 32  # reverted rollouts of one GPU read to count a change's reverts (bounded)
+
+
+def retry_after(s: Session, profile_id: str, release: str, to_tier: str, retry_s: float) -> datetime | None:
+    """When the policy may propose `to_tier` for (GPU, release) again: `retry_s` after its latest
+    revert, doubled for each earlier revert of the same change (whatever the settings version).
+    The policy and the rollout judge a step by different evidence (the policy by the share of
+    installs that missed 1.3x the target, the rollout by a control group), so a step the rollout
+    keeps reverting would otherwise come back every `retry_s`, forever."""
+    reverted = [r for r in rstore.listing(s, "reverted", profile_id, None, RETRY_LOOKBACK)
+                if r.app_version == release and r.canary_tier == to_tier and r.ended_at is not None]
+    if not reverted:
+        return None
+    latest = max(rstore.aware(r.ended_at) for r in reverted)  # type: ignore[type-var]
+    return latest + timedelta(seconds=retry_s * 2 ** min(len(reverted) - 1, RETRY_DOUBLINGS))  # type: ignore[operator]
+
+
 def propose(s: Session, cur: store.Current, release: str, to_tier: str, reason: str,
             cfg: ServiceSettings, ladder: TierLadder, now: datetime | None = None) -> SettingsChange | None:
     """The policy's step for release `release` of a GPU, served `cur`: a rollout of it (the
@@ -134,6 +156,8 @@ def propose(s: Session, cur: store.Current, release: str, to_tier: str, reason: 
                             f"{reason} (applied at once: rollouts are off)", app_version=release)
     if rstore.ended_since(s, cur.profile_id, release, cur.version, to_tier,
                           now - timedelta(seconds=cfg.rollout_retry_s)):
+        return None
+    if (until := retry_after(s, cur.profile_id, release, to_tier, cfg.rollout_retry_s)) and now < until:
         return None
     _, rec = start(s, cur, release, to_tier, cur.target_fps, ladder, source="policy", reason=reason,
                    plan=default_plan(cfg), now=now)
@@ -154,7 +178,7 @@ def record_sessions(s: Session, rows: list[dict], ladder: TierLadder, cfg: Servi
         plan = RolloutPlan.model_validate(ro.plan)
         by_version[(ro.profile_id, ro.control_version)] = (ro, "control", plan)
         by_version[(ro.profile_id, ro.canary_version)] = (ro, "canary", plan)
-    sessions: dict[tuple[int, str], tuple[str, list[SessionOutcome]]] = {}
+    sessions: rstore.Sessions = {}
     caps: dict[int, tuple[int, int]] = {}
     for r in rows:
         hit = by_version.get((r["profile_id"], r["settings_version"]))
@@ -163,15 +187,15 @@ def record_sessions(s: Session, rows: list[dict], ladder: TierLadder, cfg: Servi
         ro, arm, plan = hit
         if ro.app_version not in ("*", r["app_version"]):
             continue  # another release on the same settings: not this rollout's evidence
-        if assign.evidence_arm(r["install_id"], ro.profile_id, ro.id, ro.share,
-                               plan.control_evidence_share) != arm:
+        u = assign.position(r["install_id"], ro.profile_id, ro.id, ro.arm_key)
+        if assign.evidence_arm_at(u, ro.share, plan.control_evidence_share) != arm:
             continue
         o = session_outcome(r["avg_fps"], r["target_fps"], r["tier"], r.get("final_tier"), ladder.names,
                             r["frame_counts"], r.get("drain_pct_per_h"))
-        sessions.setdefault((ro.id, r["install_id"]), (arm, []))[1].append(o)
+        sessions.setdefault((ro.id, r["install_id"]), (arm, u, []))[2].append(o)
         caps[ro.id] = (plan.max_sessions_per_install, plan.evidence_cap)
     counted = rstore.add_sessions(s, sessions, caps)
-    return sum(len(sessions[k][1]) for k in counted)
+    return sum(len(sessions[k][2]) for k in counted)
 
 
 @dataclass
@@ -213,10 +237,11 @@ def evaluate_running(s: Session, cfg: ServiceSettings, ladder: TierLadder,
             _apply(s, ro, "abort", 0.0, why, now)
             continue
         plan = RolloutPlan.model_validate(ro.plan)
-        ev = rstore.arm_evidence(s, ro.id)
+        ev = rstore.arm_evidence(s, ro.id, plan.evidence_cap)
         started = rstore.aware(ro.started_at) or now
         d = evaluate(plan, ro.direction, ro.share, ArmSample.of(ev["control"]),  # type: ignore[arg-type]
-                     ArmSample.of(ev["canary"]), ro.looks, (now - started).total_seconds() / 86400.0)
+                     ArmSample.of(ev["canary"]), ro.looks, (now - started).total_seconds() / 86400.0,
+                     (now - _stage_started(s, ro)).total_seconds() / 86400.0)
         stats = d.to_json()
         ro.last = {**stats, "at": now.isoformat()}
         if d.look is not None:
@@ -231,6 +256,13 @@ def evaluate_running(s: Session, cfg: ServiceSettings, ladder: TierLadder,
         if ro.status == RUNNING:
             out.busy.add(ro.profile_id)
     return out
+
+
+def _stage_started(s: Session, ro: Rollout) -> datetime:
+    """When the canary got its current share: the latest promotion (the policy's or an admin's),
+    else the start. A rollout's decisions are a handful (its looks and stages), never history."""
+    ramps = rstore.decisions(s, [ro.id], actions=("promote",))
+    return rstore.aware(ramps[-1].at if ramps else ro.started_at)  # type: ignore[return-value]
 
 
 def by_hand(s: Session, rollout_id: int, action: str, reason: str, share: float | None = None,

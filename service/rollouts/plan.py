@@ -6,22 +6,38 @@ Errors it bounds (one-sided, each at most `alpha`):
   (on-target share of installs) gets alpha/2 and each guardrail (slow-frame share, battery drain)
   alpha/4, every one a group-sequential test with the plan's alpha spending over the looks;
 - a false promotion of a step *down* (quality given up for nothing): it needs an improvement in
-  on-target share or in drain, alpha/2 each;
+  on-target share, or a drain saving of more than `drain_gain_pct_per_h`, alpha/2 each;
 - an early promotion of a step *up* that is worse than the margins: on-target share, slow frames
   and drain must each be shown within their margin (an intersection-union test: each at alpha).
-A step up that shows no harm by the horizon (or the deadline) is promoted: that is the change the
-policy asked for, and the evidence had its chance to object.
+A step up that shows no harm by the end of its stage is ramped to the next one, and to everyone
+from the last: that is the change the policy asked for, and the evidence had its chance to object.
+A guardrail without evidence (too few installs report a drain: short or charging sessions) cannot
+object, so it cannot let a change through either: a stage does not end until every guardrail has
+`min_installs_per_arm` installs per arm, and at the deadline such a rollout is reverted, its
+decision saying "drain: no evidence" (reverted rather than held for an admin: a held canary keeps
+playing a setting nobody judged, and the GPU stays locked to the policy).
+
+Stages: the ramp's S stages short of 100 % share the horizon and the deadline. Stage i (1..S) ends
+at information i/S (its closing look; the last one, at 1, is the final look that spends the rest of
+alpha) or, with fewer installs, at day i x max_days / S; it never ends before it has run `min_days`
+(heat and battery effects take more than a first short session to show), and so every stage has at
+least one look of its own. Each stage's range of information also gets a look strictly inside it
+(the planned `looks` there, else its midpoint), so that a harmful change is seen before the stage's
+`min_days` are up. Information beyond the stage's end is recorded as the end: a look then claims
+less information than it has, which only makes it conservative (the looks are more correlated than
+the boundaries assume; by Slepian's inequality the chance of crossing any of them can only fall).
 
 Spending: Pocock type by default. A rollout is a safety watch more than an efficacy trial: a
 harmful change should be reverted at the first look that can see it. O'Brien-Fleming keeps its
-power for the horizon, and a small fleet that never reaches the horizon then waits for the deadline
-(bench/rollouts.py: a tier too high for adreno-330 on 400 installs was reverted after a median of
-14 days with O'Brien-Fleming, 2 with Pocock, both within alpha on the A/A runs).
+power for the horizon, and a small fleet that never reaches the horizon then waits for a stage's
+end or the deadline (with the stages' own looks, bench/rollouts.py reverts a tier too high for
+adreno-330 on 400 installs after a median of 2 days with either, 17 of 17 each).
 
 Information: a two-sample comparison with n_control and n_canary installs carries as much as a
 balanced one with n = 2 n_control n_canary / (n_control + n_canary) installs per arm; the fraction
 is n / `horizon_installs` (1 at the horizon). Looks are taken when the fraction passes each of
-`looks` (a fixed-horizon test is `looks = (1.0,)`) and once more at the deadline.
+`looks` and the stage ends (`look_fractions`; a fixed-horizon test with one stage is `looks = (1.0,)`
+and `ramp = (x, 1.0)`) and once more at the deadline.
 """
 
 from __future__ import annotations
@@ -52,12 +68,20 @@ class RolloutPlan(BaseModel):
     min_installs_per_arm: int = Field(20, ge=2, le=10**6, description="no look before each arm has this many")
     max_days: float = Field(14.0, gt=0.0, le=3650.0,
                             description="the deadline: a final look, whatever the installs")
+    min_days: float = Field(
+        1.0, ge=0.0, le=365.0,
+        description="days each stage runs at least before it is promoted (a revert needs no wait): "
+                    "heat and battery effects take longer than a first short session to show")
     on_target_margin: float = Field(
         0.05, gt=0.0, lt=1.0, description="on-target share a step up may lose and still promote early")
     slow_frames_tolerance: float = Field(
         0.01, gt=0.0, lt=1.0, description="slow-frame share (of frames) a change may add")
     drain_tolerance_pct_per_h: float = Field(
         3.0, gt=0.0, le=1000.0, description="battery drain (%/h) a change may add")
+    drain_gain_pct_per_h: float = Field(
+        1.0, ge=0.0, le=1000.0,
+        description="battery drain (%/h) a step down must save for the saving to count as an improvement: "
+                    "a smaller one (a fleet of thousands shows 0.1 %/h) is not worth the quality given up")
     trim: float = Field(0.2, ge=0.0, lt=0.5, description="trimmed share at each end (Yuen's test)")
     max_sessions_per_install: int = Field(
         16, ge=1, le=1000, description="sessions of one install that count (each install is one unit)")
@@ -85,7 +109,39 @@ class RolloutPlan(BaseModel):
             raise ValueError("horizon_installs must be at least min_installs_per_arm")
         if self.max_installs_per_arm is not None and self.max_installs_per_arm < self.horizon_installs:
             raise ValueError("max_installs_per_arm must be at least horizon_installs")
+        if self.min_days * self.stages > self.max_days + 1e-9:
+            raise ValueError(f"min_days x {self.stages} stages must fit in max_days ({self.max_days:g})")
         return self
+
+    @property
+    def stages(self) -> int:
+        """Stages short of 100 % (each judged by its own looks)."""
+        return len(self.ramp) - 1
+
+    def stage(self, share: float) -> int:
+        """The 1-based stage of canary share `share` (an admin may set a share between stages: it
+        belongs to the stage it has reached)."""
+        return max(1, min(sum(1 for x in self.ramp[:-1] if x <= share + 1e-12), self.stages))
+
+    def stage_end(self, stage: int) -> float:
+        """The information fraction at which `stage` ends (1 for the last)."""
+        return round(stage / self.stages, 2)
+
+    def stage_deadline(self, stage: int) -> float:
+        """The day (since the start) by which `stage` ends with whatever installs it has."""
+        return self.max_days * stage / self.stages
+
+    @property
+    def look_fractions(self) -> tuple[float, ...]:
+        """The planned looks: `looks`, every stage's end, and a look inside each stage's range
+        where `looks` has none there (its midpoint)."""
+        out = set(self.looks)
+        for i in range(1, self.stages + 1):
+            lo, hi = self.stage_end(i - 1), self.stage_end(i)
+            out.add(hi)
+            if not any(lo < f < hi for f in out):
+                out.add(round((lo + hi) / 2, 2))
+        return tuple(sorted(out))
 
     @property
     def evidence_cap(self) -> int:

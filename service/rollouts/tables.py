@@ -1,4 +1,4 @@
-"""The rollouts' tables (on the service's one metadata, `service.tables.Base`; migration 0003).
+"""The rollouts' tables (on the service's one metadata, `service.tables.Base`; migrations 0003, 0006).
 
 - `rollouts`: one row per rollout: the (GPU, release) pair, both arms' settings and settings
   versions, the canary share in force, the pre-registered plan (frozen at the start), the looks
@@ -43,6 +43,8 @@ class Rollout(Base):
     started_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     ended_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     last: Mapped[dict | None] = mapped_column(JSON, nullable=True)  # the latest decision
+    # the secret of its arm hash (`service.rollouts.assign`), never served; None: from before 0006
+    arm_key: Mapped[str | None] = mapped_column(String(64), nullable=True)
 
 
 Index("ix_rollouts_status", Rollout.__table__.c.status)
@@ -75,3 +77,10 @@ class RolloutInstall(Base):
     frames: Mapped[int] = mapped_column(BigInteger, default=0)
     drains: Mapped[list] = mapped_column(JSON)
     histogram: Mapped[list] = mapped_column(JSON)
+    # the install's point of the arm hash: each arm keeps the installs with the lowest (migration 0006)
+    position: Mapped[float | None] = mapped_column(Float, nullable=True)
+
+
+# the arm's evidence sample by point (the highest is the one a lower newcomer displaces)
+Index("ix_rollout_installs_arm_position", RolloutInstall.__table__.c.rollout_id,
+      RolloutInstall.__table__.c.arm, RolloutInstall.__table__.c.position)

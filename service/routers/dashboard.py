@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query, Response
+from fastapi import APIRouter, Depends, HTTPException, Query, Response
 
 from service import dashboard
 from service.api_docs import DASHBOARD_EXAMPLE, errors, ok
@@ -17,15 +17,20 @@ router = APIRouter(tags=["dashboard"], dependencies=[Depends(require_reader)])
 
 @router.get("/v1/dashboard", response_model=DashboardOut, summary="The analytics",
             description="Totals, per GPU (settings, evidence, per tier, per day, history), per tier and "
-            "per day, from the daily rollups (UTC days). Example request: "
+            f"per day, from the daily rollups (UTC days): the last {dashboard.DEFAULT_DAYS} days unless "
+            f"`days` or `since` say otherwise, at most {dashboard.MAX_DAYS} (a longer window is a 422). "
+            "Example request: "
             "`GET /v1/dashboard?days=14&app_version=1.4.2` with `Authorization: Bearer <token>`.",
             responses={**ok(DASHBOARD_EXAMPLE), **errors(401, 403, 422)})
 def get_dashboard(
     s: DbSession,
     since: Annotated[datetime | None, Query(
-        description="from the UTC day of this instant (any offset; no offset = UTC)",
-        openapi_examples={"an instant": {"value": "2025-01-01T00:00:00Z"}})] = None,
-    days: Annotated[int | None, Query(ge=1, le=3660, description="the last N UTC days, today included",
+        description=f"from the UTC day of this instant (any offset; no offset = UTC), at most "
+        f"{dashboard.MAX_DAYS} days back",
+        openapi_examples={"an instant": {"summary": "any instant of the last 90 days",
+                                            "value": "2026-12-01T00:00:00Z"}})] = None,
+    days: Annotated[int | None, Query(ge=1, le=dashboard.MAX_DAYS, description="the last N UTC days, "
+                                      f"today included (default {dashboard.DEFAULT_DAYS})",
                                       openapi_examples={"two weeks": {"value": 14}})] = None,
     app_version: Annotated[str | None, Query(max_length=64, pattern=APP_VERSION_PATTERN,
                                              description="one release only",
@@ -35,5 +40,9 @@ def get_dashboard(
 ) -> Response:
     # serialised here: returned as a model, FastAPI would validate the whole answer again
     # against the response model (a third of the endpoint's time on 100 GPUs x 30 days)
-    out = dashboard.build(s, dashboard.Query.make(since, days, app_version, profile))
+    try:
+        q = dashboard.Query.make(since, days, app_version, profile)
+    except dashboard.WindowTooLong as exc:
+        raise HTTPException(422, str(exc)) from None
+    out = dashboard.build(s, q)
     return Response(out.model_dump_json(), media_type="application/json")

@@ -81,8 +81,11 @@ def _not_modified(inm: str, etag: str) -> bool:
                            "application/json": {"example": {"detail": [
                                {"loc": ["query", "gpu"], "msg": "Field required", "type": "missing"}]}}}}},
             openapi_extra={"parameters": [
-                {"name": n, "in": "query", "required": req, "description": d, "example": ex,
-                 "schema": {"type": "string", "maxLength": limit}} for n, req, limit, d, ex in PARAMS]})
+                *({"name": n, "in": "query", "required": req, "description": d, "example": ex,
+                   "schema": {"type": "string", "maxLength": limit}} for n, req, limit, d, ex in PARAMS),
+                {"name": "If-None-Match", "in": "header", "required": False,
+                 "description": "the ETag of the settings the client holds (or `*`): 304 when current",
+                 "example": '"3f2a9c1e"', "schema": {"type": "string"}}]})
 async def get_settings_for_gpu(request: Request) -> Response:
     state: ServiceState = request.app.state.service
     q = request.query_params
@@ -111,7 +114,7 @@ async def get_settings_for_gpu(request: Request) -> Response:
         ro = state.rollouts.lookup(cur, release)
         arm = None
         if ro is not None and cur is not None:
-            arm = assign.arm(q.get("install_id"), settings_id, ro.id, ro.share)
+            arm = assign.arm(q.get("install_id"), settings_id, ro.id, ro.share, ro.arm_key)
             if arm == "canary":
                 cur = canary_settings(cur, ro)
         raw, etag = _renderer(state)(gpu, profile_id, m.kind, m.via, None, cur,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import secrets
 from collections.abc import Iterable
 from datetime import UTC, datetime
 
@@ -74,7 +75,7 @@ def create(s: Session, *, profile_id: str, app_version: str, direction: str, sha
                  share=share, control_tier=control[0], control_target_fps=control[1],
                  control_version=control[2], canary_tier=canary[0], canary_target_fps=canary[1],
                  canary_version=version, plan=plan, looks=[], source=source, reason=reason[:500],
-                 started_at=now)
+                 started_at=now, arm_key=secrets.token_hex(16))
     s.add(ro)
     s.flush()
     rec = SettingsChange(profile_id=profile_id, app_version=app_version, version=version,
@@ -105,26 +106,35 @@ def decisions(s: Session, rollout_ids: Iterable[int], actions: Iterable[str] | N
     return list(s.scalars(q))
 
 
-def arm_evidence(s: Session, rollout_id: int) -> dict[str, list[InstallEvidence]]:
-    """Every install's evidence of one rollout, by arm (one rollout's installs, never history)."""
+def arm_evidence(s: Session, rollout_id: int, cap: int) -> dict[str, list[InstallEvidence]]:
+    """Each arm's evidence sample: the `cap` installs with the lowest points of the keyed arm hash
+    (one statement per arm, bounded by the cap, never by the rollout's traffic)."""
     out: dict[str, list[InstallEvidence]] = {"control": [], "canary": []}
-    for r in s.scalars(select(RolloutInstall).where(RolloutInstall.rollout_id == rollout_id)):
-        out.setdefault(r.arm, []).append(InstallEvidence(
-            r.sessions, r.on_target_sessions, int(r.slow_frames), int(r.frames),
-            tuple(float(x) for x in r.drains), tuple(int(x) for x in r.histogram)))
+    for arm in out:
+        rows = s.scalars(select(RolloutInstall)
+                         .where(RolloutInstall.rollout_id == rollout_id, RolloutInstall.arm == arm)
+                         .order_by(RolloutInstall.position.asc().nulls_first(), RolloutInstall.install_id)
+                         .limit(cap))
+        out[arm] = [InstallEvidence(r.sessions, r.on_target_sessions, int(r.slow_frames), int(r.frames),
+                                    tuple(float(x) for x in r.drains), tuple(int(x) for x in r.histogram))
+                    for r in rows]
     return out
 
 
-def add_sessions(s: Session, sessions: dict[tuple[int, str], tuple[str, list[SessionOutcome]]],
-                 caps: dict[int, tuple[int, int]]) -> list[tuple[int, str]]:
-    """Add sessions to installs' evidence: {(rollout, install): (arm, outcomes)}; `caps` per
-    rollout: (sessions per install, installs per arm). An install not yet in an arm that has its
-    installs is left out (the count is read per batch, so concurrent batches may pass the cap by a
-    batch: a soft cap, which bounds what the policy run reads). Blank rows are inserted first
-    (ignoring those that exist), then every row is read for update and written back: two workers
-    adding to one install wait for each other instead of losing a session. A batch touches many
-    rollouts (one per GPU it holds): each step is one statement for all of them, in (rollout,
-    install) order, so that concurrent batches lock rows in the same order. Returns the keys kept."""
+Sessions = dict[tuple[int, str], tuple[str, float, list[SessionOutcome]]]
+
+
+def add_sessions(s: Session, sessions: Sessions, caps: dict[int, tuple[int, int]]) -> list[tuple[int, str]]:
+    """Add sessions to installs' evidence: {(rollout, install): (arm, point, outcomes)}, `point`
+    the install's place in the keyed arm hash; `caps` per rollout: (sessions per install, installs
+    per arm). An install new to an arm that has its installs joins only if its point is below the
+    arm's highest kept one (`_within_caps`): each arm's sample converges on the installs with the
+    lowest points, which no client can choose, rather than on the first to arrive, which a flood at
+    the rollout's start would be. Blank rows are inserted first (ignoring those that exist), then
+    every row is read for update and written back: two workers adding to one install wait for each
+    other instead of losing a session. A batch touches many rollouts (one per GPU it holds): each
+    step is one statement for all of them, in (rollout, install) order, so that concurrent batches
+    lock rows in the same order. Returns the keys kept."""
     if not sessions:
         return []
     sessions = _within_caps(s, sessions, {rid: c[1] for rid, c in caps.items()})
@@ -132,8 +142,9 @@ def add_sessions(s: Session, sessions: dict[tuple[int, str], tuple[str, list[Ses
         return []
     max_sessions = {rid: c[0] for rid, c in caps.items()}
     keys = sorted(sessions)
-    blank = [{"rollout_id": rid, "install_id": iid, "arm": sessions[(rid, iid)][0], "sessions": 0,
-              "on_target_sessions": 0, "slow_frames": 0, "frames": 0, "drains": [], "histogram": [0] * BUCKETS}
+    blank = [{"rollout_id": rid, "install_id": iid, "arm": sessions[(rid, iid)][0],
+              "position": sessions[(rid, iid)][1], "sessions": 0, "on_target_sessions": 0,
+              "slow_frames": 0, "frames": 0, "drains": [], "histogram": [0] * BUCKETS}
              for rid, iid in keys]
     s.execute(_dialect_insert(s)(RolloutInstall).on_conflict_do_nothing(
         index_elements=["rollout_id", "install_id"]), blank)
@@ -141,7 +152,7 @@ def add_sessions(s: Session, sessions: dict[tuple[int, str], tuple[str, list[Ses
         rows = s.scalars(select(RolloutInstall).where(_PAIR.in_(part))
                          .order_by(RolloutInstall.rollout_id, RolloutInstall.install_id).with_for_update())
         for r in rows:
-            arm, outcomes = sessions[(r.rollout_id, r.install_id)]
+            arm, _, outcomes = sessions[(r.rollout_id, r.install_id)]
             if r.arm != arm:
                 continue  # an install's arm is fixed for the rollout; a report saying otherwise is ignored
             ev = InstallEvidence(r.sessions, r.on_target_sessions, int(r.slow_frames), int(r.frames),
@@ -158,11 +169,13 @@ def add_sessions(s: Session, sessions: dict[tuple[int, str], tuple[str, list[Ses
 _PAIR = tuple_(RolloutInstall.rollout_id, RolloutInstall.install_id)
 
 
-def _within_caps(s: Session, sessions: dict[tuple[int, str], tuple[str, list[SessionOutcome]]],
-                 cap: dict[int, int]) -> dict[tuple[int, str], tuple[str, list[SessionOutcome]]]:
-    """The batch less the installs new to an arm that is full. Both reads (one statement each, for
-    every rollout of the batch) are bounded by the caps (an arm's rows) and the batch, never by
-    the rollouts' traffic."""
+def _within_caps(s: Session, sessions: Sessions, cap: dict[int, int]) -> Sessions:
+    """The batch less the installs new to a full arm whose point is not below the arm's
+    `cap`-th lowest. An arm's rows may so pass its cap (a newcomer is admitted without evicting:
+    a delete here would lock rows out of the batches' order), but only by installs that outrank
+    the sample, ever fewer as it fills (about cap x ln(installs seen / cap) in all); the
+    evaluation reads the `cap` lowest (`arm_evidence`). Every read is one statement per
+    (rollout, arm) of the batch or per 500 keys, bounded by the caps and the batch."""
     keys = sorted(sessions)
     rids = sorted({rid for rid, _ in keys})
     count: dict[tuple[int, str], int] = {
@@ -174,13 +187,29 @@ def _within_caps(s: Session, sessions: dict[tuple[int, str], tuple[str, list[Ses
     for part in chunks(keys, 500):
         known.update((rid, iid) for rid, iid in s.execute(
             select(RolloutInstall.rollout_id, RolloutInstall.install_id).where(_PAIR.in_(part))).all())
+    bar: dict[tuple[int, str], float] = {}
+    for key, n in count.items():
+        if n >= cap[key[0]]:
+            kth = s.scalar(select(RolloutInstall.position)
+                           .where(RolloutInstall.rollout_id == key[0], RolloutInstall.arm == key[1])
+                           .order_by(RolloutInstall.position.asc().nulls_first(), RolloutInstall.install_id)
+                           .offset(cap[key[0]] - 1).limit(1))
+            bar[key] = -1.0 if kth is None else kth  # a sample of points from before 0006: full
     keep = dict(sessions)
+    admitted: dict[tuple[int, str], float] = {}  # the highest point let in by this batch, per arm
     for rid, iid in keys:
         if (rid, iid) in known:
             continue
-        arm = (rid, sessions[(rid, iid)][0])
-        if count.get(arm, 0) >= cap[rid]:
-            del keep[(rid, iid)]
-        else:
-            count[arm] = count.get(arm, 0) + 1
+        arm, u, _ = sessions[(rid, iid)]
+        a = (rid, arm)
+        if a in bar:
+            if u >= bar[a]:
+                del keep[(rid, iid)]
+            continue
+        count[a] = count.get(a, 0) + 1
+        admitted[a] = max(admitted.get(a, u), u)
+        if count[a] >= cap[rid]:  # filled by this batch: the bar is the highest point now in it
+            stored = s.scalar(select(func.max(RolloutInstall.position))
+                              .where(RolloutInstall.rollout_id == rid, RolloutInstall.arm == arm))
+            bar[a] = max(admitted[a], stored if stored is not None else -1.0)
     return keep

@@ -1,17 +1,19 @@
-"""Who may read the dashboard pages: one token, presented as `Authorization: Bearer` (scripts,
+"""Who may read the dashboard pages: the tokens that read `GET /v1/dashboard` (the dashboard token,
+or the admin token: `service.deps.require_reader`), presented as `Authorization: Bearer` (scripts,
 screenshots) or through the login form, which sets an HttpOnly cookie (people in a browser).
 
 Why a token and not the open JSON's "nothing": the pages are what a studio bookmarks and shares,
 so they get linked into chats and wikis; per-GPU FPS and battery figures and the settings
-history are the studio's own data. One read token (`FIDELITY_DASHBOARD_TOKEN`, else the admin
-token, so a fresh install needs no extra secret) keeps it simple; a read-only token means the
-people who look every morning need not hold the admin token. The cookie carries no token: it is
-an expiry and an HMAC of it keyed by the token (rotating the token logs everyone out), HttpOnly
-(no script reads it), SameSite=Strict (no other site can ride on it, which also covers the login
-and logout forms against cross-site posts), Secure over HTTPS, and scoped to the pages' path.
+history are the studio's own data. The same tokens as the JSON, so that whoever may read one may
+read the other: a read-only token (`FIDELITY_DASHBOARD_TOKEN`) means the people who look every
+morning need not hold the admin token, and the admin token opens everything it opens in the API.
+The cookie carries no token: it is an expiry and an HMAC of it keyed by every reader token
+(rotating either logs everyone out), HttpOnly (no script reads it), SameSite=Strict (no other site
+can ride on it, which also covers the login and logout forms against cross-site posts), Secure over
+HTTPS, and scoped to the pages' path and to `/v1/dashboard`, whose JSON the pages link to (its
+reader check accepts the cookie as it accepts the tokens).
 
-`PageAuth.require` is the one dependency the pages use: a service-wide dashboard token replaces
-what `page_token` reads, and nothing else changes.
+`PageAuth.require` is the one dependency the pages use.
 """
 
 from __future__ import annotations
@@ -22,27 +24,27 @@ import time
 from urllib.parse import quote
 
 from fastapi import HTTPException, Request
-from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from service.config import ServiceSettings
 
 PREFIX = "/dashboard"
+JSON_PATH = "/v1/dashboard"  # the JSON the pages link to: the cookie opens it too
 COOKIE = "fidelity_dashboard"
+COOKIE_PATHS = (PREFIX, JSON_PATH)
 SESSION_S = 12 * 3600  # a working day; then the form again
 DISABLED = "the dashboard pages are disabled: set FIDELITY_DASHBOARD_TOKEN (or FIDELITY_ADMIN_TOKEN)"
 
 
-class _DashboardToken(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="FIDELITY_", extra="ignore")
-    dashboard_token: str = ""
+def reader_tokens(cfg: ServiceSettings) -> tuple[str, ...]:
+    """The tokens that may read the dashboard, as `service.deps.require_reader` takes them: the
+    dashboard token and the admin token (either may be unset); none = the pages are off."""
+    return tuple(t for t in (cfg.dashboard_token, cfg.admin_token) if t)
 
 
 def page_token(cfg: ServiceSettings) -> str:
-    """FIDELITY_DASHBOARD_TOKEN, else the admin token; empty = the pages are off."""
-    own = getattr(cfg, "dashboard_token", None)  # once the service's settings carry it
-    if own is None:
-        own = _DashboardToken().dashboard_token
-    return own or cfg.admin_token
+    """The token a tool of ours logs in with: the dashboard token, else the admin token."""
+    tokens = reader_tokens(cfg)
+    return tokens[0] if tokens else ""
 
 
 def _eq(a: str, b: str) -> bool:
@@ -50,16 +52,17 @@ def _eq(a: str, b: str) -> bool:
 
 
 class PageAuth:
-    def __init__(self, token: str) -> None:
-        self.token = token
+    def __init__(self, tokens: str | tuple[str, ...]) -> None:
+        self.tokens = tuple(t for t in ((tokens,) if isinstance(tokens, str) else tokens) if t)
 
     @property
     def enabled(self) -> bool:
-        return bool(self.token)
+        return bool(self.tokens)
 
     def _sign(self, expires: int) -> str:
         msg = f"fidelity-dashboard:{expires}".encode()
-        return hmac.new(self.token.encode(), msg, hashlib.sha256).hexdigest()
+        key = "\x1f".join(self.tokens).encode()
+        return hmac.new(key, msg, hashlib.sha256).hexdigest()
 
     def cookie_value(self, now: float | None = None) -> str:
         expires = int(now if now is not None else time.time()) + SESSION_S
@@ -74,7 +77,7 @@ class PageAuth:
         return _eq(sig, self._sign(int(exp)))
 
     def token_ok(self, given: str) -> bool:
-        return self.enabled and _eq(given, self.token)
+        return any(_eq(given, t) for t in self.tokens)
 
     def require(self, request: Request) -> None:
         """The pages' dependency: a valid bearer token or login cookie, else the login form

@@ -9,7 +9,7 @@ import secrets
 import sys
 from pathlib import Path
 
-from contracts.cli import EXIT_UNAVAILABLE, UsageError, writable_dir
+from contracts.cli import UsageError, writable_dir
 
 
 def _pick_gpu(doc: dict) -> str:
@@ -24,7 +24,7 @@ def cmd_screenshot(args: argparse.Namespace) -> int:
     import httpx
 
     from service.app import create_app
-    from service.cli import BackgroundServer, _free_port
+    from service.background import BackgroundServer, free_port
     from service.config import ServiceSettings
     from service.web.auth import PREFIX, page_token
     from service.web.browser import VIEWPORT, BrowserUnavailable, launch, log_in
@@ -35,32 +35,28 @@ def cmd_screenshot(args: argparse.Namespace) -> int:
     out = writable_dir(Path(args.out), "--out")
     try:
         from playwright.sync_api import sync_playwright
-    except ImportError:
-        print("fidelity dashboard: needs Playwright (pip install 'fidelity[dev]')", file=sys.stderr)
-        return EXIT_UNAVAILABLE
+    except ImportError as exc:
+        raise BrowserUnavailable("needs Playwright (pip install 'fidelity[dev]')") from exc
     cfg = ServiceSettings(database_url=url, admin_token=secrets.token_urlsafe(24), recompute_interval_s=0)
     token = page_token(cfg)
     written = []
-    with BackgroundServer(create_app(cfg), _free_port()) as srv:
+    with BackgroundServer(create_app(cfg), free_port()) as srv:
         doc = httpx.get(f"{srv.url}/v1/dashboard", timeout=30,
                         headers={"Authorization": f"Bearer {token}"}).json()
         gpu = args.gpu or _pick_gpu(doc)
         if gpu not in {g["profile"] for g in doc["gpus"]}:
             raise UsageError(f"--gpu {gpu}: not in the dashboard")
-        try:
-            with sync_playwright() as pw:
-                browser = launch(pw)
-                page = browser.new_context(viewport=VIEWPORT).new_page()
-                log_in(page, srv.url, token)
-                for name, path in (("fleet", ""), (f"gpu-{gpu}", f"/gpus/{gpu}"), ("tiers", "/tiers")):
-                    page.goto(f"{srv.url}{PREFIX}{path}")
-                    target = out / f"dashboard-{name}.png"
-                    page.screenshot(path=str(target), full_page=True)
-                    written.append(target)
-                browser.close()
-        except BrowserUnavailable as exc:
-            print(f"fidelity dashboard: {exc}", file=sys.stderr)
-            return EXIT_UNAVAILABLE
+        # no browser: BrowserUnavailable, which the console script turns into one line and exit 1
+        with sync_playwright() as pw:
+            browser = launch(pw)
+            page = browser.new_context(viewport=VIEWPORT).new_page()
+            log_in(page, srv.url, token)
+            for name, path in (("fleet", ""), (f"gpu-{gpu}", f"/gpus/{gpu}"), ("tiers", "/tiers")):
+                page.goto(f"{srv.url}{PREFIX}{path}")
+                target = out / f"dashboard-{name}.png"
+                page.screenshot(path=str(target), full_page=True)
+                written.append(target)
+            browser.close()
     if args.json:
         shots = {name: str(path) for name, path in zip(("fleet", "gpu", "tiers"), written, strict=True)}
         sys.stdout.write(json.dumps({"gpu": gpu, "screenshots": shots}, indent=2) + "\n")

@@ -21,7 +21,7 @@ from service import dashboard
 from service.config import ServiceSettings
 from service.schemas import DashboardOut
 from service.web import view
-from service.web.auth import COOKIE, PREFIX, SESSION_S, PageAuth, page_token, safe_next
+from service.web.auth import COOKIE, COOKIE_PATHS, PREFIX, SESSION_S, PageAuth, reader_tokens, safe_next
 from simulator.workload import DEFAULT_GAME
 
 HERE = Path(__file__).parent
@@ -43,11 +43,18 @@ def _int(x: int | None) -> str:
     return "" if x is None else f"{x:,}"
 
 
+def _g4(x: float | None) -> str:
+    """A statistic to four significant digits (effects of 1e-4 and z of 15 on one table)."""
+    return "" if x is None else f"{x:.4g}"
+
+
 def _environment() -> Environment:
     env = Environment(loader=FileSystemLoader(HERE / "templates"), autoescape=select_autoescape(["html"]),
                       undefined=StrictUndefined, trim_blocks=True, lstrip_blocks=True)
     env.filters["f2"] = _f2
     env.filters["int"] = _int
+    env.filters["g4"] = _g4
+    env.globals["install_days_note"] = view.INSTALL_DAYS_NOTE
     return env
 
 
@@ -60,7 +67,7 @@ def _static() -> dict[str, tuple[bytes, str, str]]:
     return out
 
 
-def tier_table(workload: str = DEFAULT_GAME) -> view.TierTable:
+def tier_table(workload: str = DEFAULT_GAME) -> view.TierLadderView:
     from simulator.run import REFERENCE_GPU, nominal_tier_costs
     from simulator.workload import game_workload
 
@@ -82,18 +89,25 @@ def render(name: str, **ctx: object) -> str:
                                          prefix=PREFIX, **{"logged_in": True, **ctx})
 
 
+def gpu_html(g: view.GpuView, f: view.Filters | None = None) -> str:
+    """One GPU's page for the filters it was asked with (window, release)."""
+    f = f or view.Filters()
+    return render("gpu.html", g=g, f=f, windows=list(view.WINDOWS), back=f"{PREFIX}{f.query()}",
+                  title=f"{g.row.name} ({g.row.profile})")
+
+
 def router(cfg: ServiceSettings, factory: sessionmaker[Session]) -> APIRouter:
-    auth = PageAuth(page_token(cfg))
+    auth = PageAuth(reader_tokens(cfg))
     static = STATIC
     tiers = tier_table(cfg.workload)
     r = APIRouter(prefix=PREFIX, include_in_schema=False)
     viewer = [Depends(auth.require)]
 
-    def document(f: view.Filters) -> DashboardOut:
-        # the pages' only read: what GET /v1/dashboard returns for the same window
+    def document(f: view.Filters, profile: str | None = None) -> DashboardOut:
+        # the pages' only read: what GET /v1/dashboard returns for the same window, release and GPU
         with factory() as s:
             release = f.app_version if f.app_version not in ("", "all") else None
-            return dashboard.build(s, dashboard.Query.make(f.since(), app_version=release))
+            return dashboard.build(s, dashboard.Query.make(days=f.days, app_version=release, profile=profile))
 
     def page(name: str, status: int = 200, **ctx: object) -> HTMLResponse:
         return HTMLResponse(render(name, **ctx), status_code=status, headers=SECURITY_HEADERS)
@@ -123,14 +137,19 @@ def router(cfg: ServiceSettings, factory: sessionmaker[Session]) -> APIRouter:
                     missing_trend=all(x.trend is None for x in v.rows))
 
     @r.get("/gpus/{profile}", response_class=HTMLResponse, dependencies=viewer)
-    def gpu_page(profile: str) -> HTMLResponse:
+    def gpu_page(profile: str, request: Request) -> HTMLResponse:
         if len(profile) > 64:
             return bad_request("profile id is at most 64 characters")
-        g = view.gpu(document(view.Filters()), profile)
-        if g is None:
+        try:
+            f = view.Filters.from_query(request.query_params)
+        except ValueError as exc:
+            return bad_request(str(exc))
+        g = view.gpu(document(f, profile), profile)
+        # the document of one GPU always has its entry: one with no settings, history or reports is unknown
+        if g is None or (g.row.tier is None and not g.row.sessions and not g.changes):
             return page("error.html", 404, title="Unknown GPU",
                         message=f"no GPU {profile!r} in the dashboard (no settings and no reports)")
-        return page("gpu.html", g=g, title=f"{g.row.name} ({g.row.profile})")
+        return HTMLResponse(gpu_html(g, f), headers=SECURITY_HEADERS)
 
     @r.get("/tiers", response_class=HTMLResponse, dependencies=viewer)
     def tiers_page() -> HTMLResponse:
@@ -155,14 +174,17 @@ def router(cfg: ServiceSettings, factory: sessionmaker[Session]) -> APIRouter:
                         error="That token is not the dashboard token." if auth.enabled else None,
                         enabled=auth.enabled, logged_in=False)
         resp = RedirectResponse(target, status_code=303, headers=SECURITY_HEADERS)
-        resp.set_cookie(COOKIE, auth.cookie_value(), max_age=SESSION_S, path=PREFIX, httponly=True,
-                        samesite="strict", secure=request.url.scheme == "https")
+        value = auth.cookie_value()
+        for path in COOKIE_PATHS:  # the pages, and the JSON their nav links to
+            resp.set_cookie(COOKIE, value, max_age=SESSION_S, path=path, httponly=True,
+                            samesite="strict", secure=request.url.scheme == "https")
         return resp
 
     @r.post("/logout")
     def logout() -> Response:
         resp = RedirectResponse(f"{PREFIX}/login", status_code=303, headers=SECURITY_HEADERS)
-        resp.delete_cookie(COOKIE, path=PREFIX, httponly=True, samesite="strict")
+        for path in COOKIE_PATHS:
+            resp.delete_cookie(COOKIE, path=path, httponly=True, samesite="strict")
         return resp
 
     @r.get("/static/{name}")

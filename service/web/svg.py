@@ -82,26 +82,50 @@ def bars(items: Sequence[tuple[str, float]], label: str, unit: str = "", width: 
     return _svg(width, height, label, "".join(body), "bars")
 
 
+KEY_FRAME_MS = (1000.0 / 120, 1000.0 / 60, 1000.0 / 30, 100.0)  # the 120/60/30 FPS budgets, and 10 FPS
+
+
 def histogram(edges_ms: Sequence[float], counts: Sequence[int], label: str, width: int = 460,
-              height: int = 170) -> Markup:
+              height: int = 170, target_ms: float | None = None,
+              ticks_ms: Sequence[float] = KEY_FRAME_MS) -> Markup:
     """Frame-time buckets as the share of frames in each (`edges_ms` are lower bounds, the last
-    bucket is open), equal-width bars because the buckets are not."""
+    bucket is open), equal-width bars because the buckets are not. The axis labels a few frame
+    times (`ticks_ms`: the frame budgets, not every bucket, whose labels would overlap), placed
+    inside their bucket by interpolation, and a dashed line marks the target's frame time."""
     total = sum(counts) or 1
     shares = [100.0 * c / total for c in counts]
     left, bottom, top_pad = 40, 34, 14
     n = max(len(counts), 1)
     bw = (width - left - 6) / n
-    y = _scale(0, max(shares, default=0.0) or 1.0, height - bottom, top_pad)
-    body = [_axis(left, height - bottom, width - 4, height - bottom),
+    base = height - bottom
+    y = _scale(0, max(shares, default=0.0) or 1.0, base, top_pad)
+
+    def x_of(ms: float) -> float | None:
+        """Where frame time `ms` falls on the axis (None: before the first edge)."""
+        if not edges_ms or ms < edges_ms[0]:
+            return None
+        i = max(k for k, e in enumerate(edges_ms) if e <= ms)
+        frac = (ms - edges_ms[i]) / (edges_ms[i + 1] - edges_ms[i]) if i + 1 < len(edges_ms) else 0.0
+        return left + (i + frac) * bw
+
+    body = [_axis(left, base, width - 4, base),
             _text(left - 4, top_pad + 4, f"{_num(max(shares, default=0.0))}%", "end"),
-            _text(left - 4, height - bottom, "0%", "end")]
-    for i, (e, s) in enumerate(zip(edges_ms, shares, strict=True)):
+            _text(left - 4, base, "0%", "end")]
+    for i, s in enumerate(shares):
         x0 = left + i * bw
         body.append(f'<rect class="chart-bar" x="{x0 + 2:.1f}" y="{y(s):.1f}" width="{bw - 4:.1f}" '
-                    f'height="{height - bottom - y(s):.1f}"><title>{escape(_bucket(edges_ms, i))}: '
+                    f'height="{base - y(s):.1f}"><title>{escape(_bucket(edges_ms, i))}: '
                     f"{_num(s)}% of frames</title></rect>")
-        body.append(_text(x0 + bw / 2, height - bottom + 14, _num(e), "middle"))
-    body.append(_text((left + width) / 2, height - 4, "frame time, ms (bucket lower bound)", "middle"))
+    for ms in ticks_ms:
+        x = x_of(ms)
+        if x is not None:
+            body.append(f'<line class="chart-tick" x1="{x:.1f}" y1="{base:.1f}" x2="{x:.1f}" '
+                        f'y2="{base + 4:.1f}"/>' + _text(x, base + 14, _num(ms), "middle"))
+    if target_ms is not None and (x := x_of(target_ms)) is not None:
+        body.append(f'<line class="chart-target" x1="{x:.1f}" y1="{top_pad:.1f}" x2="{x:.1f}" y2="{base:.1f}">'
+                    f"<title>target frame time {_num(target_ms)} ms</title></line>"
+                    + _text(x + 3, top_pad + 4, f"target {_num(target_ms)} ms"))
+    body.append(_text((left + width) / 2, height - 4, "frame time, ms", "middle"))
     return _svg(width, height, label, "".join(body), "histogram")
 
 

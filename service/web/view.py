@@ -9,19 +9,22 @@ Elements the document does not carry yet are read from the field named below whe
 and shown as "no data yet" otherwise, so when the JSON gains a field only this module changes:
 - per GPU `frame_time_ms: {p50, p90, p99}` and `slow_frame_pct` (frame-time percentiles),
 - per GPU `daily: [{day, sessions, on_target_pct, fps_median, drain_mean}]` (the 14-day sparkline,
-  FPS and drain per day),
+  FPS and drain per day; the service's `trend` carries the day's mean FPS, and the pages say so),
 - per GPU `frame_time_histograms: {tier: {edges_ms, counts}}` (histogram per tier),
-- per GPU `rollouts: [{id, state, to_tier, share_pct, evidence}]` (issue 15) and `override`,
+- per GPU `rollouts: [{id, state, to_tier, share_pct, evidence}]` or the service's `RolloutOut`
+  (status, share, decisions with their statistics per metric) and `override`,
 - top level `app_versions: [str]` (the app-version filter).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from functools import lru_cache
 from typing import Any
+from urllib.parse import urlencode
 
 from markupsafe import Markup
 
@@ -30,7 +33,10 @@ from service.schemas import DashboardOut
 from service.web import svg
 
 TREND_DAYS = 14
-WINDOWS = {"all": None, "1": 1, "7": 7, "14": 14, "30": 30}  # the time-window filter, days
+# the time-window filter, days: the dashboard serves at most 90 (`service.dashboard.MAX_DAYS`), and
+# its own default, 30, is the pages' (no "all time": rollups are kept for ever)
+WINDOWS = {"1": 1, "7": 7, "14": 14, "30": 30, "90": 90}
+DEFAULT_WINDOW = "30"
 
 
 @dataclass(frozen=True)
@@ -52,14 +58,19 @@ FLEET_COLUMNS = (
     Column("fps_p10", "FPS p10", "10th percentile of the sessions' average FPS"),
     Column("drain_mean", "Drain %/h", "mean battery drain, percent per hour (not charging)"),
     Column("sessions", "Sessions", "session reports"),
-    Column("devices", "Installs", "distinct installs that reported"),
+    Column("devices", "Install-days", "installs that reported, counted once a day for each (tier, settings "
+           "version, release) they played: an install that played on 5 days counts 5. Not distinct installs "
+           "(which would need a scan of every report)"),
 )
+INSTALL_DAYS_NOTE = ("Install-days: each day's installs summed over the days (and over the tiers, settings "
+                     "versions and releases an install played that day), not distinct installs: an install "
+                     "that played on 5 days counts 5.")
 SORT_KEYS = {c.key for c in FLEET_COLUMNS}
 
 
 @dataclass(frozen=True)
 class Filters:
-    window: str = "all"
+    window: str = DEFAULT_WINDOW
     vendor: str = ""
     tier: str = ""
     app_version: str = ""
@@ -69,7 +80,7 @@ class Filters:
     @classmethod
     def from_query(cls, q: Mapping[str, str]) -> Filters:
         """From the page's query string; a bad value is a ValueError naming it (a 400)."""
-        window = q.get("window", "all") or "all"
+        window = q.get("window", DEFAULT_WINDOW) or DEFAULT_WINDOW
         if window not in WINDOWS:
             raise ValueError(f"window must be one of {', '.join(WINDOWS)} (days), not {window!r}")
         sort = q.get("sort", "profile") or "profile"
@@ -84,11 +95,20 @@ class Filters:
                 raise ValueError(f"{k} is at most 64 characters")
         return cls(window=window, sort=sort, desc=order == "desc", **vals)
 
-    def since(self, now: datetime | None = None) -> datetime | None:
-        days = WINDOWS[self.window]
-        if days is None:
-            return None
-        return (now or datetime.now(UTC)) - timedelta(days=days)
+    def query(self) -> str:
+        """The report window and release as a query string ("" for neither): what a GPU's page and
+        the way back to the fleet keep (vendor, tier and sort are the fleet's own)."""
+        q = {k: v for k, v in (("window", self.window if self.window != DEFAULT_WINDOW else ""),
+                               ("app_version", self.app_version)) if v and v != "all"}
+        return f"?{urlencode(q)}" if q else ""
+
+    @property
+    def days(self) -> int:
+        """The window as the dashboard takes it: the last N UTC days, today included."""
+        return WINDOWS[self.window]
+
+    def since(self, now: datetime | None = None) -> datetime:
+        return (now or datetime.now(UTC)) - timedelta(days=self.days)
 
 
 @dataclass(frozen=True)
@@ -129,7 +149,7 @@ class GpuRow:
 
 
 @dataclass(frozen=True)
-class Totals:
+class FleetTotals:
     sessions: int
     devices: int
     gpus: int
@@ -138,7 +158,7 @@ class Totals:
 
 @dataclass(frozen=True)
 class FleetView:
-    totals: Totals
+    totals: FleetTotals
     rows: list[GpuRow]  # every GPU, in the requested order
     hidden: frozenset[str]  # profiles the vendor and tier filters leave out (kept in the page, hidden)
     vendors: list[str]
@@ -162,8 +182,43 @@ class Daily:
     days: list[str]
     sessions: list[int | None]
     on_target_pct: list[float | None]
-    fps_median: list[float | None]
+    fps_median: list[float | None]  # the day's FPS figure: the median where the document has one
     drain_mean: list[float | None]
+    fps_stat: str = "median"  # which one: "median" or "mean" (the service's trend has the mean)
+    installs: list[int | None] = field(default_factory=list)  # install-days of the day (see the note)
+
+
+@dataclass(frozen=True)
+class MetricRow:
+    """One metric of a decision: the statistics the plan judged it by (`RolloutDecision.metrics`)."""
+
+    name: str
+    test: str
+    control: float | None
+    canary: float | None
+    effect: float | None
+    ci_low: float | None
+    ci_high: float | None
+    z_harm: float | None
+    boundary_harm: float | None
+    p_harm: float | None
+    z_promote: float | None
+    boundary_promote: float | None
+    p_promote: float | None
+    verdict: str
+
+
+@dataclass(frozen=True)
+class RolloutDecisionRow:
+    at: str
+    by: str
+    action: str
+    share_from_pct: float | None
+    share_to_pct: float | None
+    reason: str
+    look: str  # "look 2 (information 0.50, 31/13 installs)", or "" without a look
+    metrics: list[MetricRow]
+    missing: list[str]  # guardrails without evidence at that look
 
 
 @dataclass(frozen=True)
@@ -173,6 +228,7 @@ class Rollout:
     to_tier: str
     share_pct: float | None
     evidence: str
+    decisions: list[RolloutDecisionRow] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -210,7 +266,7 @@ class TiersView:
 
 
 @dataclass(frozen=True)
-class TierTable:
+class TierLadderView:
     """The game's tiers as the renderer measured them (the workload file), lowest first."""
 
     names: tuple[str, ...]
@@ -240,8 +296,9 @@ def _get(d: Mapping[str, Any] | None, *path: str) -> Any:
 
 
 def _installs(x: Mapping[str, Any]) -> int:
-    """Installs that reported: the service's `install_days` (distinct installs per day, summed),
-    or a document's older `devices`."""
+    """Install-days: the service's `install_days` (each day's installs per rollup row, summed: an
+    install counts once per day and per tier, settings version and release it played, so this is
+    not distinct installs, and the pages say so), or a document's older `devices`."""
     return int(x.get("install_days", x.get("devices", 0)) or 0)
 
 
@@ -249,6 +306,31 @@ def _daily(g: Mapping[str, Any]) -> list[Mapping[str, Any]]:
     """Per-day points: the service's `trend` ({day, sessions, installs, on_target_pct, fps_mean,
     drain_mean, slow_frame_pct}) or a document's `daily`."""
     return list(g.get("daily") or g.get("trend") or [])
+
+
+def _float(x: Any) -> float | None:
+    return float(x) if isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) else None
+
+
+def _pct_of(share: Any) -> float | None:
+    return None if _float(share) is None else round(100.0 * float(share), 1)
+
+
+def _decision(d: Mapping[str, Any]) -> RolloutDecisionRow:
+    st = d.get("statistics") or {}
+    look = st.get("look") or {}
+    text = ""
+    if look:
+        text = (f"look {look.get('index')} (information {_float(look.get('info_fraction')) or 0:.2f}"
+                f"{', final' if look.get('final') else ''}, {look.get('installs_control')}/"
+                f"{look.get('installs_canary')} installs)")
+    metrics = [MetricRow(str(m.get("name", "")), str(m.get("test", "")), *(_float(m.get(k)) for k in (
+        "control", "canary", "effect", "ci_low", "ci_high", "z_harm", "boundary_harm", "p_harm", "z_promote",
+        "boundary_promote", "p_promote")), str(m.get("verdict", ""))) for m in st.get("metrics") or []]
+    return RolloutDecisionRow(
+        _when(d["at"]) if d.get("at") else "", str(d.get("by", "")), str(d.get("action", "")),
+        _pct_of(d.get("share_from")), _pct_of(d.get("share_to")), str(d.get("reason", "")), text, metrics,
+        [str(x) for x in st.get("missing") or []])
 
 
 def _rollouts(g: Mapping[str, Any]) -> list[Mapping[str, Any]]:
@@ -261,10 +343,9 @@ def _rollouts(g: Mapping[str, Any]) -> list[Mapping[str, Any]]:
         decisions = r.get("decisions") or []
         latest = r.get("latest") or {}
         evidence = str(latest.get("reason") or (decisions[-1]["reason"] if decisions else r.get("reason", "")))
-        share = r.get("share")
         out.append({"id": r.get("id"), "state": r["status"], "to_tier": _get(r, "canary", "tier"),
-                    "share_pct": None if share is None else round(100.0 * float(share), 1),
-                    "evidence": evidence})
+                    "share_pct": _pct_of(r.get("share")), "evidence": evidence,
+                    "decisions": [_decision(d) for d in decisions]})
     return out
 
 
@@ -382,7 +463,7 @@ def sort_rows(rows: Sequence[GpuRow], key: str, desc: bool) -> list[GpuRow]:
     return present + sorted((r for r in rows if getattr(r, key) is None), key=lambda r: r.profile)
 
 
-def fleet(doc: DashboardOut | Mapping[str, Any], tiers: TierTable, f: Filters) -> FleetView:
+def fleet(doc: DashboardOut | Mapping[str, Any], tiers: TierLadderView, f: Filters) -> FleetView:
     d = _doc(doc)
     rows = [gpu_row(g, _today(d)) for g in d["gpus"]]
     hidden = frozenset(r.profile for r in rows if (f.vendor and r.vendor != f.vendor)
@@ -390,7 +471,7 @@ def fleet(doc: DashboardOut | Mapping[str, Any], tiers: TierTable, f: Filters) -
     t = d["totals"]
     seen_tiers = {r.tier for r in rows if r.tier}
     return FleetView(
-        totals=Totals(t["sessions"], _installs(t), t["gpus"], t.get("on_target_pct")),
+        totals=FleetTotals(t["sessions"], _installs(t), t["gpus"], t.get("on_target_pct")),
         rows=sort_rows(rows, f.sort, f.desc), hidden=hidden,
         vendors=sorted({r.vendor for r in rows}),
         tiers=[n for n in tiers.names if n in seen_tiers] + sorted(seen_tiers - set(tiers.names)),
@@ -407,9 +488,11 @@ def gpu(doc: DashboardOut | Mapping[str, Any], profile: str) -> GpuView | None:
     changes = [Change(c["version"], c.get("from_tier"), c["to_tier"], c["target_fps"], c["reason"],
                       _when(c["at"])) for c in g.get("changes") or []]
     hists = _histograms(d, g)
+    target_ms = 1000.0 / row.target_fps if row.target_fps else None
     histograms = None if not hists else {
         t: svg.histogram(h["edges_ms"], h["counts"],
-                         f"{profile}, tier {t}: share of frames per frame-time bucket")
+                         f"{profile}, tier {t}: share of frames per frame-time bucket"
+                         + (f", target {target_ms:.1f} ms" if target_ms else ""), target_ms=target_ms)
         for t, h in hists.items()}
     daily = None
     fps_chart = drain_chart = None
@@ -419,18 +502,19 @@ def gpu(doc: DashboardOut | Mapping[str, Any], profile: str) -> GpuView | None:
         daily = Daily([str(x["day"]) for x in ds], [x.get("sessions") for x in ds],
                       [x.get("on_target_pct") for x in ds],
                       [x.get("fps_median") if median else x.get("fps_mean") for x in ds],
-                      [x.get("drain_mean") for x in ds])
-        fps_chart = svg.line_chart(daily.days, daily.fps_median,
-                                   f"{profile}: {'median' if median else 'mean'} FPS per day", "")
+                      [x.get("drain_mean") for x in ds], "median" if median else "mean",
+                      [x.get("installs") for x in ds])
+        fps_chart = svg.line_chart(daily.days, daily.fps_median, f"{profile}: {daily.fps_stat} FPS per day", "")
         drain_chart = svg.line_chart(daily.days, daily.drain_mean, f"{profile}: battery drain per day, %/h", "")
     rollouts = None
     if "rollouts" in g:
         rollouts = [Rollout(str(r.get("id", "")), str(r.get("state", "")), str(r.get("to_tier", "")),
-                            r.get("share_pct"), str(r.get("evidence", ""))) for r in _rollouts(g)]
+                            r.get("share_pct"), str(r.get("evidence", "")), list(r.get("decisions") or []))
+                    for r in _rollouts(g)]
     return GpuView(row, changes, histograms, daily, fps_chart, drain_chart, rollouts)
 
 
-def tiers_view(doc: DashboardOut | Mapping[str, Any], table: TierTable) -> TiersView:
+def tiers_view(doc: DashboardOut | Mapping[str, Any], table: TierLadderView) -> TiersView:
     d = _doc(doc)
     by_tier = {t["tier"]: t for t in d["tiers"]}
     served: dict[str, int] = {}
@@ -447,15 +531,17 @@ def tiers_view(doc: DashboardOut | Mapping[str, Any], table: TierTable) -> Tiers
             sessions=t.get("sessions", 0), devices=_installs(t), on_target_pct=t.get("on_target_pct"),
             fps_median=_get(t, "fps", "median"), drain_mean=_get(t, "battery_drain_pct_per_h", "mean"),
         ))
-    players = svg.bars([(r.name, float(r.devices)) for r in rows], "installs that reported, per tier played")
+    players = svg.bars([(r.name, float(r.devices)) for r in rows], "install-days per tier played")
     qc = svg.scatter([(r.relative_cost, r.quality, float(r.devices), r.name) for r in rows
                       if r.relative_cost is not None and r.quality is not None],
-                     "quality (SSIM against ultra) against GPU cost relative to ultra; marker area: installs",
+                     "quality (SSIM against ultra) against GPU cost relative to ultra; "
+                     "marker area: install-days",
                      "GPU time relative to ultra", "quality (SSIM vs ultra)")
     return TiersView(rows, players, qc, table.provenance, table.cost_basis)
 
 
 def tier_table(names: Sequence[str], quality: Sequence[float], cost: Sequence[float],
-               scale: Sequence[float], provenance: str, cost_basis: str) -> TierTable:
-    return TierTable(tuple(names), dict(zip(names, quality, strict=True)), dict(zip(names, cost, strict=True)),
-                     dict(zip(names, scale, strict=True)), provenance, cost_basis)
+               scale: Sequence[float], provenance: str, cost_basis: str) -> TierLadderView:
+    return TierLadderView(tuple(names), dict(zip(names, quality, strict=True)),
+                          dict(zip(names, cost, strict=True)), dict(zip(names, scale, strict=True)),
+                          provenance, cost_basis)
