@@ -319,6 +319,7 @@ def print_report(figs: list[BackendCurves], args: argparse.Namespace) -> bool:
             ratio = rate / base if base else 0.0
             print(f"  {name:<22} {rate:>9,.0f} req/s  {ratio:5.2f} of the baseline "
                   f"(target >= {TARGET_RATIO:.2f})  {'PASS' if ratio >= TARGET_RATIO else 'MISS'}")
+            ok = ok and ratio >= TARGET_RATIO  # a missed target is a failed run (exit 1), as in service_load
         for name in ("GET /readyz", "GET /v1/dashboard"):
             curve = f.curves[name]
             kept = max((r.rate for r in curve if not r.saturated), default=0.0)

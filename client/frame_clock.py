@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 
 @dataclass(frozen=True)
-class FrameTiming:
+class PresentedFrame:
     t_s: float  # session time at presentation
     interval_ms: float  # since the previous presentation (what the player sees)
     work_ms: float  # wall time of the frame's work (render and finish): the frame's cost
@@ -52,7 +52,7 @@ class FrameClock:
         """The current frame's work so far."""
         return (self.clock() - self._work_start) * 1e3
 
-    def present(self, cap_fps: int | None) -> FrameTiming:
+    def present(self, cap_fps: int | None) -> PresentedFrame:
         """End of the frame's work: sleep to the cap if one is set, then present."""
         end = self.clock()
         work_ms = (end - self._work_start) * 1e3
@@ -71,4 +71,4 @@ class FrameClock:
             now = self.due = end
         interval_ms = (now - self.last_present) * 1e3
         self.last_present = now
-        return FrameTiming(now - self.t0, interval_ms, work_ms, cpu_ms, slept)
+        return PresentedFrame(now - self.t0, interval_ms, work_ms, cpu_ms, slept)

@@ -4,7 +4,7 @@ registry) driven by real frames.
 The simulator's engine calls `Governor.decide(Observation)` once per control tick (1 s) with the
 frames presented in the tick, the sum of their presentation intervals, the mean GPU and CPU work
 per frame, the thermal headroom and the cap in force. `LiveGovernor` builds the same Observation
-from `FrameTiming`s: a tick closes at the first presentation at or after its end, so `t_s` and
+from `PresentedFrame`s: a tick closes at the first presentation at or after its end, so `t_s` and
 `elapsed_ms` are the real ones. The work the governor sees is the frames' measured work, never
 the time the cap slept. Nothing of a governor is reimplemented here.
 
@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from client.frame_clock import FrameTiming
+from client.frame_clock import PresentedFrame
 from client.tier_costs import TierCostTable, load_tier_costs
 from simulator.governors import REGISTRY, GovernorContext, Prior
 from simulator.governors.base import CONTROL_TICK_S, Decision, Governor, Observation
@@ -62,7 +62,7 @@ class LiveGovernor:
         self._frames = 0
         self._elapsed = self._work = self._cpu = 0.0
 
-    def frame(self, f: FrameTiming) -> Decision | None:
+    def frame(self, f: PresentedFrame) -> Decision | None:
         """Account one presented frame; at the end of a tick, the governor's new decision."""
         self._frames += 1
         self._elapsed += f.interval_ms

@@ -12,6 +12,7 @@ from importlib import metadata
 
 from client import cli as client_cli
 from contracts.cli import EXIT_UNAVAILABLE, EXIT_USAGE, UsageError
+from fidelity import demo
 from renderer import cli as renderer_cli
 from renderer import crowd_cli
 from renderer.context import RendererUnavailable
@@ -21,6 +22,7 @@ from renderer.skinning import cli as skin_cli
 from renderer.vfx import cli as vfx_cli
 from service import cli as service_cli
 from service.web import cli as dashboard_cli
+from service.web.browser import BrowserUnavailable
 from simulator import cli as simulator_cli
 from simulator.fit import cli as fit_cli
 
@@ -57,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     parsers = simulator_cli.register(sub)
     _wire_fleet(parsers["fleet"])
     service_cli.register(sub)
+    demo.register(sub)
     dashboard_cli.register(sub)
     fit_cli.register(renderer_cli.register(sub))  # `workload export` and `workload fit`
     vfx_cli.register(sub)
@@ -74,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as exc:
         print(f"fidelity {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except (RendererUnavailable, ShaderToolsMissing) as exc:
+    except (RendererUnavailable, ShaderToolsMissing, BrowserUnavailable) as exc:
         print(f"fidelity {args.command}: {exc}", file=sys.stderr)
         return EXIT_UNAVAILABLE
     except BrokenPipeError:  # `fidelity fleet | head`

@@ -81,7 +81,7 @@ class PassStats:
 
 
 @dataclass(frozen=True)
-class FrameTiming:
+class RenderTiming:
     """Medians over timed frames: GPU work from the timer query (what the frame costs the GPU), the
     read-back and upsample (what this tool adds to get the picture), and the wall time of both."""
 
@@ -515,7 +515,7 @@ class ArenaRenderer:
             p.bytes_written = round(screen * 4 * p.fragments / total_frag)
 
     def render_timed(self, frames: int, t: float = 0.0,
-                     camera: str = "battle") -> tuple[FrameResult, FrameTiming]:
+                     camera: str = "battle") -> tuple[FrameResult, RenderTiming]:
         """`frames` frames 1/30 s apart from t, after one untimed warm-up frame (the driver compiles and
         uploads on first use): the last frame and the medians of its GPU time (timer query), its read-back
         and the wall time per frame on this machine."""
@@ -532,7 +532,7 @@ class ArenaRenderer:
                 gpus.append(frame.gpu_ms)
         assert frame is not None
         gpu = float(np.median(gpus)) if len(gpus) == frames else None
-        return frame, FrameTiming(frames, gpu, float(np.median(reads)), float(np.median(walls)))
+        return frame, RenderTiming(frames, gpu, float(np.median(reads)), float(np.median(walls)))
 
     def render(self, t: float = 0.0, camera: str = "battle", read_back: bool = True) -> FrameResult:
         """One frame at scene time t. read_back=False skips the image read-back and upsample (timing)."""

@@ -89,3 +89,26 @@ RECOMPUTE_EXAMPLE = {"examined": 51, "changed": [{
     "profile": "adreno-320", "app_version": "1.4.2", "version": 5, "from_tier": "high",
     "to_tier": "medium", "target_fps": 30, "at": "2025-06-01T12:00:00Z",
     "reason": "step down: 75% of 24 installs missed 1.3x30 FPS on high"}]}
+
+
+def document_body_limit(app: Any) -> None:
+    """`BodyLimit` answers 413 to any request whose body is over FIDELITY_MAX_BODY_BYTES, whatever
+    the route: so every operation that takes a body lists that answer (added to the generated
+    schema once, so that a new route cannot forget it)."""
+    generate = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema:
+            return dict(app.openapi_schema)
+        schema: dict[str, Any] = generate()
+        for item in schema.get("paths", {}).values():
+            for op in item.values():
+                if isinstance(op, dict) and "requestBody" in op:
+                    op.setdefault("responses", {}).setdefault("413", {
+                        "description": "body over FIDELITY_MAX_BODY_BYTES",
+                        "content": {"application/json": {
+                            "schema": {"$ref": "#/components/schemas/ErrorOut"},
+                            "example": {"detail": "request body over 2000000 bytes"}}}})
+        return schema
+
+    app.openapi = openapi

@@ -14,6 +14,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 from starlette.concurrency import run_in_threadpool
 
+from service.api_docs import document_body_limit
 from service.config import ServiceSettings, get_settings
 from service.deps import ServiceState
 from service.middleware import BodyLimit
@@ -92,4 +93,5 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
               health.router):
         app.include_router(r)
     app.include_router(pages.router(cfg, state.factory))  # the same dashboard as web pages (service/web)
+    document_body_limit(app)
     return app

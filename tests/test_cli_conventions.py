@@ -188,6 +188,11 @@ def test_bad_service_options_are_usage_errors(tmp_path: Path) -> None:
                          (("settings", "seed", "--minutes", "-1"), "--minutes")):
         r = subprocess.run([FIDELITY, *args], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+    # a story that cannot be set up on this game: one line on stderr, nothing in the JSON stream
+    r = subprocess.run([FIDELITY, "demo", "--pixel-work", "0.01", "--out", str(tmp_path), "--json"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stdout == "" and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "--pixel-work 0.01" in r.stderr
 
 
 def _package_files(profiles: Path) -> dict[Path, bytes]:

@@ -17,23 +17,28 @@ SECURITY = {"POST /v1/analytics/sessions": "ApiKey", "GET /v1/dashboard": "Dashb
             "PUT /v1/admin/gpus/{gpu}/settings": "AdminToken",
             "DELETE /v1/admin/gpus/{gpu}/settings": "AdminToken", "GET /v1/admin/gpus": "AdminToken",
             "POST /v1/admin/recompute": "AdminToken",
+            **dict.fromkeys(("GET /v1/admin/releases", "PUT /v1/admin/releases/{app_version}",
+                             "DELETE /v1/admin/releases/{app_version}"), "AdminToken"),
             **dict.fromkeys(("POST /v1/admin/gpus/{gpu}/rollouts", "GET /v1/admin/rollouts",
                              "GET /v1/admin/rollouts/{rollout_id}",
                              "POST /v1/admin/rollouts/{rollout_id}/promote",
                              "POST /v1/admin/rollouts/{rollout_id}/abort"), "AdminToken")}
 CODES = {"POST /v1/analytics/sessions": {"200", "401", "403", "409", "413", "422", "429"},
          "GET /v1/dashboard": {"200", "401", "403", "422"},
-         "PUT /v1/admin/gpus/{gpu}/settings": {"200", "401", "403", "404", "422"},
+         "PUT /v1/admin/gpus/{gpu}/settings": {"200", "401", "403", "404", "413", "422"},
          "DELETE /v1/admin/gpus/{gpu}/settings": {"200", "401", "403", "404", "422"},
          "GET /v1/admin/gpus": {"200", "401", "403"}, "POST /v1/admin/recompute": {"200", "401", "403"},
+         "GET /v1/admin/releases": {"200", "401", "403"},
+         "PUT /v1/admin/releases/{app_version}": {"200", "401", "403", "413", "422"},
+         "DELETE /v1/admin/releases/{app_version}": {"200", "401", "403", "404", "409", "422"},
          "GET /v1/settings": {"200", "304", "422"}, "GET /readyz": {"200", "503"},
          "HEAD /readyz": {"200", "503"}, "GET /healthz": {"200"}, "HEAD /healthz": {"200"},
          # staged rollouts (issue 15)
-         "POST /v1/admin/gpus/{gpu}/rollouts": {"201", "401", "403", "404", "409", "422"},
+         "POST /v1/admin/gpus/{gpu}/rollouts": {"201", "401", "403", "404", "409", "413", "422"},
          "GET /v1/admin/rollouts": {"200", "401", "403", "422"},
          "GET /v1/admin/rollouts/{rollout_id}": {"200", "401", "403", "404", "422"},
-         "POST /v1/admin/rollouts/{rollout_id}/promote": {"200", "401", "403", "404", "409", "422"},
-         "POST /v1/admin/rollouts/{rollout_id}/abort": {"200", "401", "403", "404", "409", "422"}}
+         "POST /v1/admin/rollouts/{rollout_id}/promote": {"200", "401", "403", "404", "409", "413", "422"},
+         "POST /v1/admin/rollouts/{rollout_id}/abort": {"200", "401", "403", "404", "409", "413", "422"}}
 UNITS = {"duration_s": "seconds", "avg_fps": "FPS", "target_fps": "FPS", "probe_fps": "FPS",
          "battery_start_pct": "percent", "battery_end_pct": "percent", "t_s": "seconds",
          "edges_ms": "milliseconds"}
@@ -100,3 +105,18 @@ def test_head_on_the_probes_and_if_none_match_star(running_server: Server) -> No
     r = httpx.get(f"{running_server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"},
                   headers={"If-None-Match": "*"})
     assert r.status_code == 304 and r.headers["etag"]
+
+
+def test_every_body_route_answers_413_as_documented_and_settings_declare_if_none_match(
+        spec: dict[str, Any], running_server: Server) -> None:
+    """The body limit is middleware, so it answers on every route that takes a body (not only
+    ingest): the schema says so on each, and the server does answer 413 on an admin route."""
+    from .servers import ADMIN
+
+    bodies = [label for label, op in _operations(spec).items() if "requestBody" in op]
+    assert len(bodies) >= 5 and all("413" in _operations(spec)[b]["responses"] for b in bodies)
+    r = httpx.put(f"{running_server.url}/v1/admin/gpus/adreno-530/settings", headers=ADMIN,
+                  content=b'{"tier": "' + b"x" * 3_000_000 + b'"}')
+    assert r.status_code == 413 and "request body over" in r.json()["detail"]
+    headers = [p for p in _operations(spec)["GET /v1/settings"]["parameters"] if p["in"] == "header"]
+    assert [p["name"] for p in headers] == ["If-None-Match"]
