@@ -24,13 +24,14 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import numpy as np
 
 from client.analytics_queue import AnalyticsQueue, FlushResult
 from client.battery import read_battery
-from client.frame_clock import FrameClock, FrameTiming
+from client.frame_clock import FrameClock, PresentedFrame
 from client.live_governor import LiveGovernor, Tick, make_governor
 from client.session_report import build_report, device_model, os_version
 from client.settings_client import Settings, SettingsClient
@@ -99,7 +100,7 @@ class PlayResult:
     settings: Settings
     governor: str
     tier_names: list[str]
-    frames: list[FrameTiming]
+    frames: list[PresentedFrame]
     ticks: list[Tick]
     switches: list[Switch]
     phases: list[dict[str, object]]
@@ -221,7 +222,7 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
     battery_start = read_battery()
     clock = FrameClock()
     clock.restart()
-    frames: list[FrameTiming] = []
+    frames: list[PresentedFrame] = []
     switches: list[Switch] = []
     first_frame_s = 0.0
     try:
@@ -260,7 +261,8 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
         served_tier=served, settings_version=settings.settings_version,
         served_target_fps=settings.target_fps, intervals_ms=[f.interval_ms for f in frames],
         duration_s=duration, final_tier=names[tier], probe_fps=_probe_fps(gov, served_idx),
-        battery_start=battery_start, battery_end=battery_end, app_version=APP_VERSION)
+        battery_start=battery_start, battery_end=battery_end, app_version=APP_VERSION,
+        started_at=datetime.now(UTC) - timedelta(seconds=duration))
     queue.enqueue(report)
     flushed = queue.flush()  # this report and any earlier ones: the game has been played by now
     if earlier_pending:

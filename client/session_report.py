@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import platform
 from collections.abc import Sequence
+from datetime import datetime
 
 import numpy as np
 
@@ -43,6 +44,7 @@ def build_report(
     served_target_fps: int, intervals_ms: Sequence[float] | np.ndarray, duration_s: float,
     final_tier: str, probe_fps: float | None, battery_start: BatteryReading | None,
     battery_end: BatteryReading | None, app_version: str, thermal: list[dict] | None = None,
+    started_at: datetime | None = None,
 ) -> dict[str, object]:
     frames = len(intervals_ms)
     known = battery_start is not None and battery_end is not None
@@ -65,4 +67,7 @@ def build_report(
         "probe_fps": None if probe_fps is None else round(min(probe_fps, 1000.0), 2),
         "os": os_version(),
         "app_version": app_version[:64],
+        # when the session started (UTC): the service refuses a report older than its raw retention,
+        # so a replay after the retention cannot be stored as new
+        **({"started_at": started_at.isoformat()} if started_at is not None else {}),
     }

@@ -17,6 +17,7 @@ import subprocess
 import sys
 import threading
 from collections.abc import Callable
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import httpx
@@ -92,6 +93,9 @@ def test_play_talk_against_a_real_server(server: Server, tmp_path: Path) -> None
     assert stored.battery_start_pct is None and stored.drain_pct_per_h is None  # no battery here
     assert abs(rep["avg_fps"] - s["frames"] / rep["duration_s"]) < 0.01
     assert 7.0 <= rep["duration_s"] <= 7.0 + longest_s + 0.01
+    # when it started, so that the service can refuse a replay of it after the raw retention
+    started = datetime.fromisoformat(rep["started_at"])
+    assert started.tzinfo is not None and timedelta(0) < datetime.now(UTC) - started < timedelta(minutes=5)
     # the stalled tier's frames are all in the >= 100 ms buckets
     h = dict(zip(rep["frame_time_histogram"]["edges_ms"], rep["frame_time_histogram"]["counts"], strict=True))
     assert h[100.0] + h[150.0] + h[250.0] + h[500.0] >= 3  # the service's fixed layout
