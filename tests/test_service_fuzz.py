@@ -36,14 +36,16 @@ EVERY_OPERATION = {
     *(ROLLOUTS := {"POST /v1/admin/gpus/{gpu}/rollouts", "GET /v1/admin/rollouts",
                    "GET /v1/admin/rollouts/{rollout_id}", "POST /v1/admin/rollouts/{rollout_id}/promote",
                    "POST /v1/admin/rollouts/{rollout_id}/abort"}),
+    *(RELEASES := {"GET /v1/admin/releases", "PUT /v1/admin/releases/{app_version}",
+                   "DELETE /v1/admin/releases/{app_version}"}),
 }
 # operations whose only inputs are free-form optional headers (or none): no request violates
 # their schema, so negative generation is unsatisfiable for them (hypothesis says so)
 NOTHING_TO_NEGATE = {"GET /v1/admin/gpus", "POST /v1/admin/recompute", "GET /healthz", "GET /readyz",
-                     "HEAD /healthz", "HEAD /readyz"}
+                     "HEAD /healthz", "HEAD /readyz", "GET /v1/admin/releases"}
 PROTECTED = {"POST /v1/analytics/sessions", "PUT /v1/admin/gpus/{gpu}/settings",
              "DELETE /v1/admin/gpus/{gpu}/settings", "GET /v1/admin/gpus", "POST /v1/admin/recompute",
-             "GET /v1/dashboard", *ROLLOUTS}
+             "GET /v1/dashboard", *ROLLOUTS, *RELEASES}
 TIERS = ["very-low", "low", "medium", "high", "ultra"]  # simulator.workload's tier names
 KNOWN_GPUS = ["adreno-530", "Adreno (TM) 530", "mali-g77mp11", "mali-g71mp8"]  # exact names
 # derandomized: CI sees the same examples every run (a failure reproduces); widen by hand with
