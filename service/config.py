@@ -81,6 +81,10 @@ class ServiceSettings(BaseSettings):
                            "at once (the history says so)")
     rollout_plan: str = Field("", description="JSON of the default rollout plan's fields "
                               "(service.rollouts.plan.RolloutPlan); empty = its defaults")
+    arm_secret: str = Field(
+        "", description="derive each rollout's arm key from this secret (HMAC of the rollout id) "
+        "instead of drawing it at random: the same arms on a replay of the same history (tests, "
+        "an investigation); keep it secret: whoever knows it can compute every install's arm")
     rollout_retry_s: float = Field(
         7 * 86400.0, description="a reverted change is not proposed again for this long after its "
         "revert, doubled for each earlier revert of the same change (GPU, release, tier), up to 64x")

@@ -20,6 +20,15 @@ void main() { gl_Position = vec4(aPos, 0.0, 1.0); }
 """
 
 
+def _set_inputs(prog: moderngl.Program, bind: dict | None, uniforms: dict | None, first_unit: int) -> None:
+    """Textures to units from `first_unit` on, each named sampler set to its unit; then the uniforms."""
+    for unit, (name, tex) in enumerate((bind or {}).items(), start=first_unit):
+        tex.use(unit)
+        prog[name].value = unit  # type: ignore[union-attr]
+    for name, value in (uniforms or {}).items():
+        prog[name].value = value  # type: ignore[union-attr]
+
+
 def run_fragment(ctx: moderngl.Context, body: str, inputs: np.ndarray, includes: tuple[str, ...] = (),
                  defines: dict[str, int | float] | None = None, prelude: str = "",
                  bind: dict[str, moderngl.Texture] | None = None,
@@ -45,11 +54,7 @@ def run_fragment(ctx: moderngl.Context, body: str, inputs: np.ndarray, includes:
         tex.use(0)
         if "uInput" in prog:
             prog["uInput"].value = 0  # type: ignore[union-attr]
-        for unit, (name, t) in enumerate((bind or {}).items(), start=1):
-            t.use(unit)
-            prog[name].value = unit  # type: ignore[union-attr]
-        for name, value in (uniforms or {}).items():
-            prog[name].value = value  # type: ignore[union-attr]
+        _set_inputs(prog, bind, uniforms, first_unit=1)
         vao.render(moderngl.TRIANGLES)
         out = np.frombuffer(target.read(), dtype="f4").reshape(h, w, 4).copy()
         assert ctx.error == "GL_NO_ERROR"
@@ -95,11 +100,7 @@ def run_vertex(ctx: moderngl.Context, body: str, inputs: np.ndarray, includes: t
         fbo.clear(np.nan, np.nan, np.nan, np.nan)  # a point that did not land shows as NaN
         ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND | moderngl.CULL_FACE)
         ctx.enable(moderngl.PROGRAM_POINT_SIZE)
-        for unit, (name, t) in enumerate((bind or {}).items()):
-            t.use(unit)
-            prog[name].value = unit  # type: ignore[union-attr]
-        for name, value in (uniforms or {}).items():
-            prog[name].value = value  # type: ignore[union-attr]
+        _set_inputs(prog, bind, uniforms, first_unit=0)
         vao.render(moderngl.POINTS)
         out = np.frombuffer(target.read(), dtype="f4").reshape(h, w, 4).copy()
         assert ctx.error == "GL_NO_ERROR"

@@ -39,6 +39,8 @@ def base_env(**extra: str) -> dict[str, str]:
         "FIDELITY_SETTINGS_CACHE_S": "0",
         # the policy's own tests see its steps at once; tests/test_rollouts_service.py stages them
         "FIDELITY_ROLLOUTS": "false",
+        # arms drawn from a fixed secret: the same installs in the same arms at every run
+        "FIDELITY_ARM_SECRET": "test-arm-secret",
         # the tests post many reports from few installs; tests/test_service_ingest.py sets real limits
         "FIDELITY_RATE_INSTALL_PER_H": "1e9",
         "FIDELITY_RATE_INSTALL_BURST": "1e9",

@@ -149,10 +149,13 @@ def test_a_harmful_canary_is_reverted_and_its_installs_are_back_on_control(srv: 
 def test_an_arm_keeps_the_evidence_of_at_most_its_cap_of_installs(srv: Server) -> None:
     """A popular GPU fills an arm far past the horizon between two policy runs, and each run reads
     every install of the rollout: past the plan's cap, installs new to the arm are not recorded
-    (160 installs report here: about 70 in the control's evidence and 16 canary, 10 kept each)."""
+    (160 installs report here: about 80 in the control's evidence and 48 canary, 10 kept each; a
+    30 % canary, as each rollout draws its arms with a key of its own: at 10 %, 10 or fewer of 160
+    would be canary in 6 % of runs)."""
     set_settings(srv.database_url, "adreno-650", "high", 30)
     ro = _start(srv, "adreno-650", "ultra", plan={"horizon_installs": 10, "min_installs_per_arm": 5,
-                                                  "looks": [1.0], "max_installs_per_arm": 10})
+                                                  "looks": [1.0], "max_installs_per_arm": 10,
+                                                  "ramp": [0.3, 0.5, 1.0]})
     arms = _arms(srv, "adreno-650")
     assert sum(sv["rollout"]["arm"] == "canary" for sv in arms.values()) > 10
     _post(srv, [session_report(f"{i}-cap", sv, install_id=i) for i, sv in arms.items()])
@@ -175,7 +178,8 @@ def test_one_batch_feeds_the_rollouts_of_several_gpus_each_within_its_own_cap(sr
     for gpu, cap in plans.items():
         set_settings(srv.database_url, gpu, "high", 30)
         ros[gpu] = _start(srv, gpu, "ultra", plan={"horizon_installs": cap, "min_installs_per_arm": 5,
-                                                   "looks": [1.0], "max_installs_per_arm": cap})
+                                                   "looks": [1.0], "max_installs_per_arm": cap,
+                                                   "ramp": [0.3, 0.5, 1.0]})  # a canary well past the cap
         arms[gpu] = _arms(srv, gpu)
         assert sum(sv["rollout"]["arm"] == "canary" for sv in arms[gpu].values()) > cap
     batch = [session_report(f"{gpu}-{i}-multi", sv, install_id=i)

@@ -99,10 +99,11 @@ def _now(now: datetime | None) -> datetime:
 
 
 def start(s: Session, cur: store.Current, release: str, tier: str, target_fps: int, ladder: TierLadder, *,
-          source: str, reason: str, plan: RolloutPlan, now: datetime | None = None
+          source: str, reason: str, plan: RolloutPlan, now: datetime | None = None, arm_secret: str = ""
           ) -> tuple[Rollout, SettingsChange]:
     """A rollout of `tier` at `target_fps` against `cur`, the settings release `release` (or every
-    release: `*`) is served now."""
+    release: `*`) is served now. Its arm key is drawn at random, or derived from `arm_secret`
+    (`FIDELITY_ARM_SECRET`) when one is set."""
     now = _now(now)
     if tier not in ladder.names:
         raise RolloutError(422, f"unknown tier {tier!r}")
@@ -120,7 +121,8 @@ def start(s: Session, cur: store.Current, release: str, tier: str, target_fps: i
     ro, rec = rstore.create(s, profile_id=cur.profile_id, app_version=release,
                             direction="up" if up else "down", share=plan.canary_share,
                             control=(cur.tier, cur.target_fps, cur.version), canary=(tier, target_fps),
-                            plan=plan.model_dump(mode="json"), source=source, reason=reason, now=now)
+                            plan=plan.model_dump(mode="json"), source=source, reason=reason, now=now,
+                            arm_secret=arm_secret)
     rstore.add_decision(s, ro, by=source, action="start", share_from=0.0, share_to=ro.share,
                         reason=f"{cur.tier} -> {tier} at {target_fps} FPS: {reason}", statistics=None,
                         now=now)
@@ -160,7 +162,7 @@ def propose(s: Session, cur: store.Current, release: str, to_tier: str, reason: 
     if (until := retry_after(s, cur.profile_id, release, to_tier, cfg.rollout_retry_s)) and now < until:
         return None
     _, rec = start(s, cur, release, to_tier, cur.target_fps, ladder, source="policy", reason=reason,
-                   plan=default_plan(cfg), now=now)
+                   plan=default_plan(cfg), now=now, arm_secret=cfg.arm_secret)
     return rec
 
 

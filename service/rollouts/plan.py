@@ -87,8 +87,9 @@ class RolloutPlan(BaseModel):
         16, ge=1, le=1000, description="sessions of one install that count (each install is one unit)")
     max_installs_per_arm: int | None = Field(
         None, ge=2, le=10**7,
-        description="installs whose evidence is kept per arm, first come (default 5 x horizon_installs): "
-                    "the decision needs no more than the horizon, and every policy run reads them all")
+        description="installs whose evidence counts per arm, those with the lowest points of the keyed "
+                    "arm hash (default 5 x horizon_installs): the decision needs no more than the horizon, "
+                    "and every policy run reads them")
 
     @model_validator(mode="after")
     def _check(self) -> Self:

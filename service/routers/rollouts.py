@@ -76,7 +76,8 @@ def start(state: State, gpu: GpuPath, body: Annotated[RolloutIn, Body(openapi_ex
         try:
             ro, _ = lifecycle.start(s, cur, rel, body.tier, body.target_fps or cur.target_fps, state.ladder,
                                     source="admin", reason=f"admin: {body.reason}",
-                                    plan=body.plan or lifecycle.default_plan(state.cfg))
+                                    plan=body.plan or lifecycle.default_plan(state.cfg),
+                                    arm_secret=state.cfg.arm_secret)
         except lifecycle.RolloutError as exc:
             raise HTTPException(exc.status, exc.reason) from None
         result = _one(s, ro.id)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import secrets
 from collections.abc import Iterable
 from datetime import UTC, datetime
@@ -67,7 +69,7 @@ def ended_since(s: Session, profile_id: str, app_version: str, control_version: 
 
 def create(s: Session, *, profile_id: str, app_version: str, direction: str, share: float,
            control: tuple[str, int, int], canary: tuple[str, int], plan: dict, source: str,
-           reason: str, now: datetime) -> tuple[Rollout, SettingsChange]:
+           reason: str, now: datetime, arm_secret: str = "") -> tuple[Rollout, SettingsChange]:
     """A running rollout and its canary's settings version (recorded in the change history, so
     that reports of it are known as served); the settings in force are left as they are."""
     version = _next_version(s, profile_id)
@@ -75,9 +77,12 @@ def create(s: Session, *, profile_id: str, app_version: str, direction: str, sha
                  share=share, control_tier=control[0], control_target_fps=control[1],
                  control_version=control[2], canary_tier=canary[0], canary_target_fps=canary[1],
                  canary_version=version, plan=plan, looks=[], source=source, reason=reason[:500],
-                 started_at=now, arm_key=secrets.token_hex(16))
+                 started_at=now)
     s.add(ro)
     s.flush()
+    # the arm hash's secret: random, or derived from the service's secret (reproducible arms)
+    ro.arm_key = (hmac.new(arm_secret.encode(), f"rollout {ro.id}".encode(), hashlib.sha256).hexdigest()[:32]
+                  if arm_secret else secrets.token_hex(16))
     rec = SettingsChange(profile_id=profile_id, app_version=app_version, version=version,
                          from_tier=control[0], to_tier=canary[0], target_fps=canary[1],
                          reason=f"rollout {ro.id}: canary at {share:.0%} of installs: {reason}"[:500], at=now)
