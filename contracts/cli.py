@@ -27,6 +27,13 @@ class UsageError(Exception):
     """Bad input from the user: reported as one line and exit status 2."""
 
 
+def print_json(doc: object) -> None:
+    """A command's `--json` answer: one indented document on stdout, nothing else."""
+    import json
+
+    sys.stdout.write(json.dumps(doc, indent=2) + "\n")
+
+
 def parse_size(text: str, flag: str = "--size", max_side: int = MAX_FRAME_SIDE) -> tuple[int, int]:
     m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
     if not m:

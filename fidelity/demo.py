@@ -16,11 +16,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from contracts.cli import UsageError, writable_dir
-
-
-def _dump(doc: dict[str, Any]) -> None:
-    print(json.dumps(doc, indent=2))
+from contracts.cli import UsageError, print_json, writable_dir
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -48,7 +44,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         doc = story(args)
     if doc is None:
         raise UsageError("fidelity demo: the rollout story could not be set up (see the output without --json)")
-    _dump(doc)
+    print_json(doc)
     return 0
 
 

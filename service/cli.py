@@ -8,9 +8,8 @@ import json
 import os
 import sys
 import time
-from typing import Any
 
-from contracts.cli import UsageError
+from contracts.cli import UsageError, print_json
 
 LOG_LEVELS = ("critical", "error", "warning", "info", "debug", "trace")
 
@@ -30,10 +29,6 @@ def shown_url(url: str) -> str:
         return make_url(url).render_as_string(hide_password=True)
     except ArgumentError:
         return url
-
-
-def _dump(doc: dict[str, Any]) -> None:
-    sys.stdout.write(json.dumps(doc, indent=2) + "\n")
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -84,7 +79,7 @@ def cmd_db_upgrade(args: argparse.Namespace) -> int:
     url = _database_url(args)
     upgrade(url)
     if args.json:
-        _dump({"database": shown_url(url), "revision": _revision(url)})
+        print_json({"database": shown_url(url), "revision": _revision(url)})
     else:
         print(f"database at head ({_revision(url)}): {shown_url(url)}")
     return 0
@@ -104,7 +99,7 @@ def cmd_settings_seed(args: argparse.Namespace) -> int:
     with factory() as s, s.begin():
         n = write_seeds(s, seeds, force=args.force)
     if args.json:
-        _dump({"database": shown_url(url), "written": n, "kept": len(seeds) - n, "force": args.force,
+        print_json({"database": shown_url(url), "written": n, "kept": len(seeds) - n, "force": args.force,
                "minutes": args.minutes, "seed": args.seed,
                "seeds": [{"profile": sd.profile_id, "tier": sd.tier, "target_fps": sd.target_fps}
                          for sd in seeds]})

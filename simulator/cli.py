@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import argparse
 import difflib
-import json
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from contracts.cli import UsageError, check_output, fraction_progress
+from contracts.cli import UsageError, check_output, fraction_progress, print_json
 from device_profiles import get_profile, load_profiles, match
 from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID, profiles_dir
@@ -96,10 +95,6 @@ def check_tier(name: str | None, workload: str = DEFAULT_GAME) -> str | None:
     return name
 
 
-def _dump(obj: object) -> None:
-    sys.stdout.write(json.dumps(obj, indent=2) + "\n")
-
-
 # -- devices -----------------------------------------------------------------------------
 def _match_lines(args: argparse.Namespace) -> list[str]:
     strings = list(args.match or [])
@@ -119,7 +114,7 @@ def cmd_devices(args: argparse.Namespace) -> int:
         matches = [match(t, args.device_model or "") for t in strings]
         if args.json:
             out = [m.as_dict() for m in matches]
-            _dump(out[0] if len(out) == 1 and not args.match_file else out)
+            print_json(out[0] if len(out) == 1 and not args.match_file else out)
             return 0
         for t, m in zip(strings, matches, strict=True):
             name = m.profile.name if m.profile is not None else m.unsupported_class.name  # type: ignore[union-attr]
@@ -148,7 +143,7 @@ def cmd_devices(args: argparse.Namespace) -> int:
             "predicted_manhattan31_fps": cal.predicted_fps.get("manhattan31") if cal else None,
         })
     if args.json:
-        _dump(rows)
+        print_json(rows)
         return 0
     print(f"{'id':22} {'seg':4} {'GLES':4} {'GFLOPS':>7} {'MHz':>5} {'M3.0 fps':>8}  note  "
           "asm  device")
@@ -215,7 +210,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
         plot_run(runs[0], result, plot)
     if args.json:
-        _dump(result)
+        print_json(result)
     else:
         s = result["summary"]
         assert isinstance(s, dict)
@@ -307,9 +302,9 @@ def cmd_fleet(args: argparse.Namespace) -> int:
     results = [summarize(r, cfg) for r in runs]
     if args.json:
         if fleet is None:
-            _dump(results)
+            print_json(results)
         else:
-            _dump({"fleet": {"name": fleet.name, "unit": fleet.unit, "proxy": fleet.proxy,
+            print_json({"fleet": {"name": fleet.name, "unit": fleet.unit, "proxy": fleet.proxy,
                              "provenance": fleet.provenance},
                    "shares": {k: round(v, 5) for k, v in shares.items()},
                    "devices": results, "summary": fleet_summary(results, shares)})
@@ -353,7 +348,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     after = _snapshot() if args.write else {}
     changed = [str(path) for path, data in after.items() if before.get(path) != data]
     if args.json:
-        _dump({"summary": report.as_dict(), "params": report.params.to_dict(),
+        print_json({"summary": report.as_dict(), "params": report.params.to_dict(),
                "points": report.rows, "cross_checks": list(report.cross_checks),
                "every_row": list(report.every_row), "every_row_summary": report.every_row_summary(),
                "every_row_summary_without_anchored": report.every_row_summary(exclude_anchored=True),
@@ -455,7 +450,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     fps = benchmark_fps(profile, reference_workloads()[args.benchmark], params())
     out = {"device": profile.id, "benchmark": args.benchmark, "predicted_fps": round(fps, 2)}
     if args.json:
-        _dump(out)
+        print_json(out)
     else:
         print(f"{profile.id} {args.benchmark} offscreen 1080p: {fps:.1f} fps (predicted)")
     return 0
@@ -472,7 +467,7 @@ def _predict_workload(profile: GpuProfile, workload: str, args: argparse.Namespa
     out = {"device": profile.id, "workload": w.name, **pred.as_dict(w)}
     out.pop("profile")
     if args.json:
-        _dump(out)
+        print_json(out)
         return 0
     print(f"{profile.id} ({profile.device.name}, {profile.device.resolution[0]}x"
           f"{profile.device.resolution[1]}) playing {w.name}: predicted FPS per tier")
