@@ -46,10 +46,12 @@ def format_decision(d: dict) -> list[str]:
     for m in d.get("metrics", []):
         ci = f"[{_fmt(m['ci_low'])}, {_fmt(m['ci_high'])}]"
         z, b = m["z_harm"], m["boundary_harm"]
+        promote = ("no promote test" if m["z_promote"] is None else
+                   f"promote z {_fmt(m['z_promote'])} vs {_fmt(m['boundary_promote'])}, "
+                   f"p {_fmt(m.get('p_promote'), 2)}")
         lines.append(f"      {m['name']:17} control {_fmt(m['control']):>7}  canary {_fmt(m['canary']):>7}  "
                      f"effect {_fmt(m['effect']):>7} {ci:20} harm z {_fmt(z)} vs {_fmt(b)}, "
-                     f"p {_fmt(m['p_harm'], 2)}; promote z {_fmt(m['z_promote'])} vs "
-                     f"{_fmt(m['boundary_promote'])}, p {_fmt(m.get('p_promote'), 2)}: {m['verdict']}")
+                     f"p {_fmt(m['p_harm'], 2)}; {promote}: {m['verdict']}")
     for name in d.get("missing") or []:
         lines.append(f"      {name:17} no evidence: too few installs with a value in one arm")
     p90 = d.get("frame_time_p90_ms")
@@ -99,12 +101,17 @@ def run(args: argparse.Namespace) -> int:
     tiers = [t.name for t in game_workload(workload).tiers]
     seeds = {sd.profile_id: sd for sd in simulate_seeds(minutes=20.0, seed=args.seed, workload=workload)}
     ordered = [sd for pid, sd in seeds.items() if pid != DEFAULT_ID]
+    policy = ServiceSettings()
     weak = next((sd for sd in ordered if tiers.index(sd.tier) + 2 < len(tiers)), None)
-    room = next((sd for sd in ordered if sd is not weak and 0 < tiers.index(sd.tier)), None)
+    # the GPU seeded one tier low must clear the step-up bar from there: the FPS it measured on its
+    # own tier over margin x slack x target, with 5 % to spare (a GPU on the margin rightly stays)
+    room = next((sd for sd in ordered if sd is not weak and 0 < tiers.index(sd.tier)
+                 and (sd.probe_fps or 0.0) >= 1.05 * policy.policy_margin * policy.policy_up_slack
+                 * sd.target_fps), None)
     steady = next((sd for sd in ordered if sd not in (weak, room)), None)
     if weak is None or room is None or steady is None:
         raise UsageError(f"--pixel-work {args.pixel_work:g}: no GPU has two tiers above its own on this "
-                         "game; raise it")
+                         "game, or none has room on a tier above the lowest; change it")
     factory = session_factory(make_engine(url))
     low = tiers[tiers.index(room.tier) - 1]
     with factory() as s, s.begin():

@@ -7,8 +7,10 @@ after changing them run `fidelity analytics rebuild`):
 - *missed*: counted, and its average FPS was not on target (`contracts.on_target`), or the client's
   governor left the served tier downwards, or its uncapped probe was under `policy_margin` x target;
 - *long*: at least `policy_up_min_session_s` (shorter sessions end before the device is hot);
-- *room*: long, on target, and the governor stepped up or the probe predicts at least
-  `policy_margin` x `policy_up_slack` x target on the next tier (by the tier cost table).
+- *room*: long, on target, and the probe predicts at least `policy_margin` x `policy_up_slack` x
+  target on the next tier (by that GPU's own tier cost table, `TierLadder.gpu_costs`); a report
+  without a probe has room when its governor stepped up. The slack is the band between the step
+  down (under the margin) and the step up (over margin x slack) that keeps a GPU on the edge still.
 
 Per install (one vote per GPU x release x settings version, whatever its number of sessions): it
 *missed* when more than half of its counted sessions missed (its median session), it had *room*
@@ -72,9 +74,15 @@ def flags(r: dict, ladder: TierLadder, cfg: ServiceSettings) -> Flags:
     long = r["duration_s"] >= cfg.policy_up_min_session_s
     room = False
     if long and r["on_target"] and 0 <= idx < len(names) - 1:
-        went_up = fidx > idx
-        probe_ok = probe is not None and probe * ladder.up_ratio(idx) >= margin * cfg.policy_up_slack
-        room = went_up or probe_ok
+        if probe is None:
+            room = fidx > idx
+        else:
+            # a probe outranks the client's own step up: the client's governor predicts the next
+            # tier with the table the game ships (the reference GPU's), so an Adreno 304 on the
+            # arena x3 went up from `very-low` (90 FPS x 0.55 = 50 predicted), held 39.0 FPS on
+            # `low` (the margin is 1.3 x 30 = 39: half its installs missed) and was stepped down
+            # again: a flip-flop. Its own table says 90 x 0.43 = 39, under margin x slack
+            room = probe * ladder.up_ratio(idx, r.get("profile_id")) >= margin * cfg.policy_up_slack
     return Flags(counted, missed, long, room)
 
 

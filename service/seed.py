@@ -22,6 +22,8 @@ class Seed:
     tier: str
     target_fps: int
     reason: str
+    # the governor's last uncapped measurement on the chosen tier (None: it measured none there)
+    probe_fps: float | None = None
 
 
 def simulate_seeds(minutes: float = 20.0, seed: int = 0, workload: str = DEFAULT_GAME) -> list[Seed]:
@@ -33,10 +35,12 @@ def simulate_seeds(minutes: float = 20.0, seed: int = 0, workload: str = DEFAULT
     out = []
     for r in simulate_many(profiles, cfg):
         s = summarize(r, cfg)
+        probes = [float(m["fps"]) for m in s["search"] if m["tier"] == s["chosen_tier"]]  # type: ignore[attr-defined, index]
         out.append(Seed(r.device.id, str(s["chosen_tier"]), int(s["target_fps"]),  # type: ignore[arg-type]
                         f"seed: simulated fidelity governor, {minutes:g} min, seed {seed}, "
                         f"workload {workload}: "
-                        f"{s['chosen_tier']} at {s['target_fps']} FPS"))
+                        f"{s['chosen_tier']} at {s['target_fps']} FPS",
+                        probes[-1] if probes else None))
     # the default profile serves unknown GPUs: seed it as conservatively as the weakest GPU
     out.append(Seed(DEFAULT_ID, "very-low", 30, "seed: conservative default for unknown GPUs"))
     return out

@@ -12,7 +12,7 @@ from contracts.workload import Workload
 from device_profiles import get_profile
 from device_profiles.model import GpuProfile
 from simulator import device_model
-from simulator.cost_model import CostParams, load_params, tier_table_ms
+from simulator.cost_model import CostParams, cpu_frame_ms, load_params, tier_table_ms
 from simulator.engine import DeviceRun, p99_frame_ms, run_batch
 from simulator.governors import REGISTRY, GovernorContext, Prior
 from simulator.workload import DEFAULT_GAME, game_workload
@@ -69,6 +69,17 @@ def workload_tier_costs(w: Workload) -> tuple[float, ...]:
     table = tier_table_ms(get_profile(REFERENCE_GPU), w, params())
     top = table[:, -1]
     return tuple(float(x / top[-1]) for x in top)
+
+
+def device_tier_costs(w: Workload, profile: GpuProfile) -> tuple[float, ...]:
+    """Each tier's frame time on one GPU relative to its top tier: the GPU time at full clock or the
+    CPU-side time, whichever bounds the frame. Where `workload_tier_costs` (the reference GPU's
+    table, which a game ships) says every GPU gains alike from a lower tier, this says what this
+    GPU gains: a weak GPU bound by bandwidth or by the CPU gains less than the reference."""
+    gpu = tier_table_ms(profile, w, params())[:, -1]
+    cpu = np.array([cpu_frame_ms(profile, t, w.cpu_scale) for t in w.tiers])
+    frame = np.maximum(gpu, cpu)
+    return tuple(float(x / frame[-1]) for x in frame)
 
 
 def context(w: Workload, cfg: RunConfig, prior: Prior | None, refresh_hz: int) -> GovernorContext:
