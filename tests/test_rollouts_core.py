@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 from scipy.stats import norm, ttest_ind
+from scipy.stats import t as student_t
 
 from contracts.frame_histogram import BUCKETS, FRAME_TIME_EDGES_MS
 from service.rollouts import assign
@@ -109,6 +110,9 @@ def test_yuen_matches_scipy_and_shrugs_off_outliers() -> None:
     assert d.df == pytest.approx(ref.df, rel=1e-9)
     # on the normal scale: the same one-sided tail as Yuen's t
     assert norm.sf(d.z()) == pytest.approx(ref.pvalue / 2, rel=1e-6)
+    # the interval's multiple of se: Student t's quantile of the normal tail (scipy.stats as oracle)
+    assert d.t_quantile(1.96) == pytest.approx(student_t.isf(norm.sf(1.96), d.df), rel=1e-9)
+    assert trimmed(y, x).z() == pytest.approx(-d.z(), rel=1e-9)  # the other tail, as precise
     y_bad = y.copy()
     y_bad[:5] = 1e6  # five absurd installs (a fabricated drain) out of 80
     assert abs(trimmed(x, y_bad).effect - d.effect) < 1.0
@@ -293,6 +297,11 @@ def test_a_step_down_must_show_an_improvement() -> None:
     same = evaluate(plan, "down", 0.5, _arm(rng, 400), _arm(rng, 200), [0.5], days=15, stage_days=5)
     assert same.action == "revert" and same.look is not None and same.look.final
     assert "no improvement" in same.reason
+    # slow frames are a step down's guardrail, never its gain: no promote test, said so (not -inf)
+    slow = {m.name: m for m in same.metrics}["slow_frame_share"]
+    assert math.isnan(slow.z_promote) and not slow.promotes
+    assert "no promote test" in slow.summary("both") and "z -inf" not in same.reason
+    assert {m["name"]: m for m in same.to_json()["metrics"]}["slow_frame_share"]["z_promote"] is None
     # a drain saving counts from `drain_gain_pct_per_h` on: 0.2 %/h, however certain, is not worth a tier
     tight = lambda n, d: ArmSample(np.ones(n, bool), np.full(n, 0.003), rng.normal(d, 0.05, n),  # noqa: E731
                                    np.ones(BUCKETS))

@@ -54,7 +54,9 @@ class MetricResult:
     z_harm: float  # > 0: the canary is worse (beyond the tolerance)
     boundary_harm: float
     p_harm: float
-    z_promote: float  # the statistic that promotes: non-inferiority (step up), improvement (down)
+    # the statistic that promotes: non-inferiority (step up), improvement (down); NaN where the
+    # metric promotes nothing (slow frames of a step down: a guardrail, never the gain it is for)
+    z_promote: float
     boundary_promote: float
     p_promote: float
     verdict: str
@@ -76,7 +78,9 @@ class MetricResult:
         tests = []
         if side in ("harm", "both"):
             tests.append(f"harm z {_z(self.z_harm)} vs {_z(self.boundary_harm, False)}, p {self.p_harm:.3g}")
-        if side in ("promote", "both"):
+        if side in ("promote", "both") and math.isnan(self.z_promote):
+            tests.append("no promote test for this step")
+        elif side in ("promote", "both"):
             tests.append(f"promote z {_z(self.z_promote)} vs {_z(self.boundary_promote, False)}, "
                          f"p {self.p_promote:.3g}")
         return (f"{self.name} {self.control:.4g} -> {self.canary:.4g} ({self.effect:+.4g}{ci}; "
@@ -223,7 +227,7 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
         slow = trimmed(control.slow_share, canary.slow_share, plan.trim)
         metrics.append(_metric("slow_frame_share", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", slow,
                                plan.slow_frames_tolerance, +1, b(a / 4),
-                               -slow.z(shift=plan.slow_frames_tolerance) if up else -math.inf, b_p,
+                               -slow.z(shift=plan.slow_frames_tolerance) if up else math.nan, b_p,
                                null_se=False, promote_label=label))
     if "drain_pct_per_h" not in missing:
         drain = trimmed(control.drain, canary.drain, plan.trim)

@@ -28,9 +28,10 @@ from functools import lru_cache
 from typing import Literal
 
 import numpy as np
-from scipy.optimize import brentq
-from scipy.special import ndtr
-from scipy.stats import norm
+
+# scipy.special's normal functions (what scipy.stats.norm calls) and brentq imported where used:
+# scipy.stats and scipy.optimize cost every server worker and CLI call 0.8 s of import otherwise
+from scipy.special import ndtr, ndtri
 
 Spending = Literal["obrien-fleming", "pocock"]
 NO_BOUNDARY = math.inf  # a look that spends nothing cannot reject
@@ -45,7 +46,7 @@ def spent(t: float, alpha: float, kind: Spending) -> float:
     if t <= 0.0:
         return 0.0
     if kind == "obrien-fleming":
-        return float(2.0 - 2.0 * norm.cdf(norm.ppf(1.0 - alpha / 2.0) / math.sqrt(t)))
+        return float(2.0 - 2.0 * ndtr(ndtri(1.0 - alpha / 2.0) / math.sqrt(t)))
     if kind == "pocock":
         return float(alpha * math.log(1.0 + (math.e - 1.0) * t))
     raise ValueError(f"unknown spending function {kind!r}")
@@ -60,6 +61,8 @@ def boundaries(fractions: Sequence[float], alpha: float, kind: Spending = "obrie
 
 @lru_cache(maxsize=512)
 def _boundaries(ts: tuple[float, ...], alpha: float, kind: Spending, final: bool) -> tuple[float, ...]:
+    from scipy.optimize import brentq
+
     if not 0.0 < alpha < 1.0:
         raise ValueError(f"alpha must be in (0, 1), got {alpha}")
     if any(not 0.0 < t <= 1.0 for t in ts) or any(b <= a for a, b in itertools.pairwise(ts)):
@@ -76,7 +79,7 @@ def _boundaries(ts: tuple[float, ...], alpha: float, kind: Spending, final: bool
         def cross(b: float, grid: np.ndarray | None = grid, dens: np.ndarray | None = dens,
                   sd_t: float = sd_t, sd_step: float = sd_step) -> float:
             if grid is None or dens is None:
-                return float(norm.sf(b))
+                return float(ndtr(-b))
             return float(np.sum(dens * ndtr((grid - b * sd_t) / sd_step)))
 
         if step <= 1e-15:
@@ -104,4 +107,4 @@ def _pdf(x: np.ndarray) -> np.ndarray:
 
 def nominal_p(z: float) -> float:
     """One-sided fixed-sample p-value of `z` (reported beside the boundary, not used to decide)."""
-    return float(norm.sf(z))
+    return float(ndtr(-z))

@@ -19,8 +19,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import norm
-from scipy.stats import t as student_t
+
+# scipy.special's normal and Student t functions, which scipy.stats' norm and t call (the same
+# numbers): importing scipy.stats cost every server worker and CLI call 0.4 s before its first
+# rollout statistic
+from scipy.special import ndtr, ndtri, stdtr, stdtrit
 
 
 @dataclass(frozen=True)
@@ -46,13 +49,13 @@ class Difference:
         if math.isinf(self.df):
             return t
         # the normal quantile of the same tail (the smaller tail, for precision far out)
-        return float(-norm.isf(student_t.cdf(t, self.df)) if t < 0 else norm.isf(student_t.sf(t, self.df)))
+        return float(ndtri(stdtr(self.df, t)) if t < 0 else -ndtri(stdtr(self.df, -t)))
 
     def t_quantile(self, z: float) -> float:
         """The multiple of `se` with the tail probability of normal `z` (for intervals)."""
         if math.isinf(self.df) or not math.isfinite(z):
             return z
-        return float(student_t.isf(norm.sf(z), self.df))
+        return float(-stdtrit(self.df, ndtr(-z)))
 
 
 def proportions(k_control: int, n_control: int, k_canary: int, n_canary: int) -> Difference:
