@@ -10,6 +10,7 @@ import itertools
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from datetime import UTC, datetime, timedelta
 
 import httpx
 import numpy as np
@@ -58,8 +59,13 @@ def thermal_samples(run: DeviceRun, every_s: int = 30) -> list[dict]:
 
 
 def report(run: DeviceRun, cfg: RunConfig, served: dict, install: str, rnd: int,
-           w: Workload | None = None) -> dict:
+           w: Workload | None = None, ended_at: datetime | None = None) -> dict:
+    """One simulated session as the game posts it; it ended at `ended_at` (now by default), so
+    it started `cfg.minutes` before: a report that says when it started cannot be replayed after
+    the service's raw retention."""
     s = summarize(run, cfg)
+    duration = cfg.minutes * 60.0
+    started = (ended_at or datetime.now(UTC)) - timedelta(seconds=duration)
     g = run.governor
     w = w or game_workload(cfg.workload)
     served_idx = w.tier_index(served["tier"])
@@ -71,7 +77,8 @@ def report(run: DeviceRun, cfg: RunConfig, served: dict, install: str, rnd: int,
         "device_model": run.device.profile.device.name[:128],
         "tier": served["tier"],
         "settings_version": served["settings_version"],
-        "duration_s": cfg.minutes * 60.0,
+        "started_at": started.isoformat(),
+        "duration_s": duration,
         "avg_fps": s["summary"]["avg_fps"],  # type: ignore[index]
         "target_fps": served["target_fps"],
         "frame_time_histogram": histogram(run),

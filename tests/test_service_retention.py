@@ -332,6 +332,29 @@ def test_a_replay_after_the_retention_is_refused_not_stored_again(database_url: 
         _check(database_url, [bare], now, require_started_at=True)
 
 
+def test_the_simulated_fleet_says_when_its_sessions_started(database_url: str) -> None:
+    """`fidelity fleet --server` and the demos post what the game posts, started_at included: a
+    service that requires it takes their reports, and a replay of one after the retention is
+    refused as any other."""
+    from client.fleet import report
+    from device_profiles import get_profile
+    from service.ingest import Implausible
+    from simulator.run import RunConfig, simulate_many
+
+    seed_database(database_url)
+    reset_database(database_url)
+    sv = {"gpu": "Adreno (TM) 530", "tier": "high", "target_fps": 30,
+          "settings_version": set_settings(database_url, "adreno-530", "high", 30)}
+    cfg = RunConfig(governor="fidelity", minutes=2.0, seed=3)
+    run = simulate_many([get_profile("adreno-530")], cfg)[0]
+    now = datetime.now(UTC)
+    rep = report(run, cfg, sv, "i-fleet", 1, ended_at=now)
+    assert datetime.fromisoformat(rep["started_at"]) == now - timedelta(minutes=2)
+    assert len(_check(database_url, [rep], now, require_started_at=True)) == 1
+    with pytest.raises(Implausible, match="before the raw retention"):
+        _check(database_url, [rep], now + timedelta(days=32))
+
+
 def test_a_skipped_policy_run_says_so() -> None:
     """PostgreSQL: a run that finds another holding the lock skips; it answered 200 with
     examined 0 like a run with nothing to do."""
