@@ -3,7 +3,7 @@ knobs, and each tier's cost, relative to the top tier: the reference GPU's table
 the service is given, costed on the studio's reference GPU: the table a game ships and scales its
 measured FPS by) and, where the GPU has a profile, that GPU's own table from the same cost model.
 The policy predicts a GPU's FPS on the next tier with its own table: the reference table promised an
-Adreno 304 53 FPS on `low` where it measures 39, and the policy stepped it up only to step it down
+Adreno 304 50 FPS on `low` where it measures 39, and the policy stepped it up only to step it down
 again at the next look."""
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from simulator.run import device_tier_costs, workload_tier_costs
 class TierLadder:
     names: tuple[str, ...]
     knobs: dict[str, dict[str, str | int | float | bool]]
-    costs: tuple[float, ...]  # relative frame time per tier on the reference GPU, top tier = 1
+    costs: tuple[float, ...]  # relative GPU time per tier on the reference GPU, top tier = 1
     workload: Workload | None = field(default=None, compare=False, repr=False)
     # per profile id, its own table (None: no stored profile, the reference table serves); bounded
     # by the number of profiles, filled on first use
