@@ -16,6 +16,19 @@ def parse_size(text: str) -> tuple[int, int]:
     return cli.parse_size(text, max_side=MAX_SIZE)
 
 
+def measured_size(text: str) -> tuple[int, int]:
+    """A size for commands that score frames by SSIM (the contact sheet, --compare, the export):
+    scikit-image's definition crops the window's border, so a side of 2 x BORDER px or less has
+    nothing left to score; refused up front, not after rendering every tier."""
+    from renderer.image_metrics import BORDER
+
+    size = parse_size(text)
+    if min(size) <= 2 * BORDER:
+        raise UsageError(f"--size {text}: each side must be over {2 * BORDER} px "
+                         f"(SSIM crops {BORDER} px at each border)")
+    return size
+
+
 def _tier(name: str):  # type: ignore[no-untyped-def]
     from renderer.tiers import UnknownTier, get_tier
 
@@ -49,7 +62,7 @@ def cmd_tiers(args: argparse.Namespace) -> int:
 
 # -- render -----------------------------------------------------------------------------------
 def cmd_render(args: argparse.Namespace) -> int:
-    size = parse_size(args.size)
+    size = measured_size(args.size) if args.compare or args.contact_sheet else parse_size(args.size)
     if args.frames < 1 or args.frames > 10_000:
         raise UsageError("--frames must be 1..10000")
     if args.compare:
@@ -126,7 +139,7 @@ def cmd_workload_export(args: argparse.Namespace) -> int:
     from renderer.tiers import load_tiers
     from renderer.workload_export import WORKLOAD_FILE, export
 
-    size = parse_size(args.size)
+    size = measured_size(args.size)
     out = Path(args.out) if args.out else WORKLOAD_FILE
     if not out.parent.is_dir() or not os.access(out.parent, os.W_OK):
         raise UsageError(f"{str(out)!r}: directory does not exist or is not writable")

@@ -259,6 +259,10 @@ def test_cli_contact_sheet(tmp_path: Path) -> None:
     (("render", "--camera", "drone"), "unknown camera"),
     (("render", "--frames", "0"), "--frames"),
     (("workload", "export", "--out", "/nonexistent-dir/w.toml"), "not writable"),
+    # frames scored by SSIM need more than its cropped border (a traceback after rendering, before)
+    (("render", "--size", "16x8", "--contact-sheet", "sheet.png"), "each side must be over 10 px"),
+    (("render", "--size", "16x8", "--compare"), "each side must be over 10 px"),
+    (("workload", "export", "--size", "16x8", "--out", "w.toml"), "each side must be over 10 px"),
 ])
 def test_cli_bad_input_is_a_usage_error(args: tuple[str, ...], needle: str) -> None:
     r = _cli(*args)
