@@ -312,14 +312,23 @@ def print_report(figs: list[BackendCurves], args: argparse.Namespace) -> bool:
                       f"{fmt(r.pct_ms(0.9))} {fmt(r.pct_ms(0.99))} {fmt(r.pct_ms(1.0))} {len(r.errors):>6} "
                       f"{cpu:>10}{'  saturated' if r.saturated else ''}")
         base = sustained(f.curves["GET /healthz"])
+        # a baseline that held its highest offered rate was never pushed to its limit: the ratios
+        # against it are only lower bounds (the default ladder, 0.1-1.5x the probed capacity, gets
+        # there; hand-picked --rates may not)
+        unpushed = bool(f.curves["GET /healthz"]) and base >= max(r.rate for r in f.curves["GET /healthz"])
         print(f"\n{f.backend} verdicts (highest offered rate with p99 < {TARGET_P99_MS:g} ms, all answered)")
-        print(f"  {'GET /healthz':<22} {base:>9,.0f} req/s  (the baseline)")
+        print(f"  {'GET /healthz':<22} {base:>9,.0f} req/s  (the baseline"
+              + (": it held the highest rate offered, so it was never saturated; no verdict below)"
+                 if unpushed else ")"))
         for name in ("GET /v1/settings", "GET /v1/settings 304"):
             rate = sustained(f.curves[name])
             ratio = rate / base if base else 0.0
+            mark = ("NO VERDICT (baseline not saturated)" if unpushed
+                    else "PASS" if ratio >= TARGET_RATIO else "MISS")
             print(f"  {name:<22} {rate:>9,.0f} req/s  {ratio:5.2f} of the baseline "
-                  f"(target >= {TARGET_RATIO:.2f})  {'PASS' if ratio >= TARGET_RATIO else 'MISS'}")
-            ok = ok and ratio >= TARGET_RATIO  # a missed target is a failed run (exit 1), as in service_load
+                  f"(target >= {TARGET_RATIO:.2f})  {mark}")
+            # a missed target is a failed run (exit 1), as in service_load
+            ok = ok and (unpushed or ratio >= TARGET_RATIO)
         for name in ("GET /readyz", "GET /v1/dashboard"):
             curve = f.curves[name]
             kept = max((r.rate for r in curve if not r.saturated), default=0.0)

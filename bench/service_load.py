@@ -8,12 +8,12 @@ Per backend:
       each for a fixed duration at a fixed concurrency (closed loop, keep-alive connections);
   (d) ingest: a fixed number of reports in batches of 100 unique session ids, then the rows in
       the database are counted and must equal the reports acknowledged.
-Targets: settings >= 70 % of the trivial endpoint's requests/s, settings p99 < 20 ms, and
->= 1,000 reports/s into PostgreSQL.
-
-A closed loop measures throughput and counts ingest exactly, but its latencies hide queueing (a
-slow reply delays the next request instead of queueing it): bench/service_latency.py measures the
-GETs' latency under a fixed offered rate (open loop), up to saturation.
+Targets: settings >= 70 % of the trivial endpoint's requests/s and >= 1,000 reports/s into
+PostgreSQL. Its p99 latencies are printed for information only, with no verdict: a closed loop
+measures throughput and counts ingest exactly, but its latencies hide queueing (a slow reply delays
+the next request instead of queueing it). The p99 target (< 20 ms) is judged by
+bench/service_latency.py, which measures the GETs' latency under a fixed offered rate (open loop),
+up to saturation.
 
 The load generator speaks HTTP/1.1 over asyncio streams itself (default, `--client raw`): on a
 2-core machine the client shares the CPUs with the server, and a heavier client (httpx: `--client
@@ -48,7 +48,6 @@ API_KEY = "bench-key-0123456789"
 SETTINGS_PATH = "/v1/settings?gpu=Adreno%20(TM)%20530&device_model=x"
 
 TARGET_RATIO = 0.70
-TARGET_P99_MS = 20.0
 TARGET_PG_INGEST = 1000.0
 
 
@@ -335,9 +334,8 @@ def print_report(figs: list[BackendFigures], args: argparse.Namespace) -> bool:
         print(f"  {f.backend:<11} 304 / trivial req/s       {ratio304:6.2f}  (target >= {TARGET_RATIO:.2f})  "
               f"{verdict(ratio304 >= TARGET_RATIO)}")
         for r in (f.settings, f.not_modified):
-            p99 = r.pct_ms(0.99)
-            print(f"  {f.backend:<11} {r.name + ' p99':<24} {p99:6.2f} ms (target < {TARGET_P99_MS:g} ms) "
-                  f"{verdict(p99 < TARGET_P99_MS)}")
+            print(f"  {f.backend:<11} {r.name + ' p99':<24} {r.pct_ms(0.99):6.2f} ms (closed loop, for "
+                  "information: the p99 target is judged open loop by bench/service_latency.py)")
         rate = f.ingest.accepted / f.ingest.seconds if f.ingest.seconds else 0.0
         if f.backend == "postgresql":
             print(f"  {f.backend:<11} ingest reports/s        {rate:8,.0f}  "
