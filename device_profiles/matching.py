@@ -4,16 +4,20 @@ simulator and the service alike.
 Order, first answer wins:
 1. a profile's own renderer string (normalised): `exact`; when the string names no core count and
    the model has several profiled configurations (Mali-G71 MP2/MP8/MP20, Mali-T628 MP2/MP6), the
-   device model picks one (`exact`), else the weakest (`family`), never a stronger one;
+   device model picks one (`exact`), else the weakest (`family`), never a stronger one; where a
+   configuration with fewer cores ships without a profile, the weakest scaled down to it (`scaled`);
 2. the ordered rules of `rules.toml` (as Unreal's device profiles): `rule`, a profile or an
    unsupported GPU class (OpenGL ES 2.0 only);
 3. model-number logic on the parsed string: the same model and core count (`exact`); a Mali core
-   count without a profile scales a sibling of the same GPU by cores (`scaled`); an unknown model of a
-   known series maps to the nearest profile that is not stronger than it (`family`): Adreno pools its
-   generation's lower numbers with the previous generations' models of its class or below (3xx < 4xx
-   < ... < 8xx, the second digit the performance class) and never crosses a generation upward;
-   Mali compares architecture generation and class; PowerVR Rogue never falls to SGX; and whatever
-   is picked is no stronger than any profiled model numbered above the string;
+   count without a profile scales a sibling of the same GPU by cores (`scaled`), and so does a Mali
+   string without core count whose smallest shipping configuration (rules.toml `mali_min_cores`,
+   from the shared data) has no profile; an unknown model of a known series maps to the nearest
+   profile that is not stronger than it (`family`): Adreno pools its generation's lower numbers with
+   the previous generations' models of its class or below (3xx < 4xx < ... < 8xx, the second digit
+   the performance class), nearest class first, and never crosses a generation upward; Mali compares
+   architecture generation and class, and takes no more cores than the smallest that ships; PowerVR
+   Rogue never falls to SGX; and whatever is picked is no stronger than any profiled model numbered
+   above the string;
 4. nothing recognisable, or a family named without a model: the conservative default (`default`),
    which is weaker than every supported profile.
 
@@ -28,7 +32,7 @@ import tomllib
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from device_profiles.model import Calibration, Figure, GpuProfile
 from device_profiles.store import DEFAULT_ID, load_profiles
@@ -169,9 +173,14 @@ class Rule:
 
 
 @lru_cache(maxsize=1)
-def rules() -> tuple[Rule, ...]:
+def _rules_file() -> dict[str, Any]:
     with RULES_FILE.open("rb") as fh:
-        data = tomllib.load(fh)
+        return tomllib.load(fh)
+
+
+@lru_cache(maxsize=1)
+def rules() -> tuple[Rule, ...]:
+    data = _rules_file()
     out = []
     for r in data["rules"]:
         if ("profile" in r) == ("unsupported" in r):
@@ -179,6 +188,22 @@ def rules() -> tuple[Rule, ...]:
         un = (Unsupported(r["unsupported"], r["name"], r["reason"]) if "unsupported" in r else None)
         out.append(Rule(re.compile(r["pattern"]), r.get("profile"), un, r["note"]))
     return tuple(out)
+
+
+@lru_cache(maxsize=1)
+def mali_min_cores() -> dict[str, tuple[int, str]]:
+    """Mali model -> (the smallest core count that ships, where the shared data names it), for the
+    models whose smallest configuration has no profile (`[[mali_min_cores]]` of rules.toml)."""
+    out: dict[str, tuple[int, str]] = {}
+    for r in _rules_file().get("mali_min_cores", []):
+        model, cores, source = r.get("model"), r.get("cores"), r.get("source")
+        if not (isinstance(model, str) and isinstance(cores, int) and cores >= 1
+                and isinstance(source, str) and source.strip()):
+            raise ValueError(f"mali_min_cores {r!r}: give model (str), cores (int >= 1), source")
+        if model in out:
+            raise ValueError(f"mali_min_cores: {model} listed twice")
+        out[model] = (cores, source)
+    return out
 
 
 # -- the profile index --------------------------------------------------------------------------
@@ -307,6 +332,26 @@ def _settings_proxy(idx: _Index, derived: GpuProfile, sibling: GpuProfile) -> st
     return max(weaker, key=lambda p: (strength(p), p.id)).id if weaker else idx.default.id
 
 
+def _smallest_shipping(idx: _Index, family: str, model: str) -> tuple[GpuProfile, str, str] | None:
+    """For a string without core count: the model's smallest profiled configuration scaled down to
+    the smallest one that ships, where the data names a smaller one (else None: the profiles stand).
+    Returns the derived profile, how, and whose settings it gets."""
+    if family != "mali" or (row := mali_min_cores().get(model)) is None:
+        return None
+    configs = _distinct([p for k, p in idx.keys
+                         if (k.family, k.model) == (family, model) and p.core_count])
+    if not configs:
+        return None
+    sib = min(configs, key=lambda p: (p.core_count, strength(p)))
+    cores, source = row
+    if cores >= sib.core_count:  # type: ignore[operator]
+        return None
+    derived = scale_by_cores(sib, model, cores)
+    how = (f"no core count in the string: the smallest {model.upper()} that ships, MC{cores} "
+           f"({source}), scaled from {sib.id} ({sib.core_count} cores)")
+    return derived, how, _settings_proxy(idx, derived, sib)
+
+
 # -- family fallback ----------------------------------------------------------------------------
 def _below(key: Key, k: Key) -> bool:
     """Whether a profiled key k is numbered below the string's key (not stronger by numbering)."""
@@ -327,19 +372,26 @@ def _above(key: Key, k: Key) -> bool:
 
 
 # Adreno's numbering carries a performance class (the second digit) and one configuration per
-# model: the strongest model numbered below (its own generation's lower numbers and the previous
-# generations' models of its class or below) is the nearest not stronger. Elsewhere the numbering
-# says less about strength (Mali core counts, PowerVR lines): the nearest number below.
+# model: the nearest model numbered below is the nearest class, its own generation and the one before
+# it first (a 725 is a class-2 part: the 620, not the entry 702 of its own generation), then the newer
+# generation, then the higher number (a 613 takes the 612, not the stronger 512 of an older line).
+# Elsewhere the numbering says less about strength (Mali core counts, PowerVR lines): the nearest
+# number below.
 _CLASS_NUMBERED = ("adreno",)
 
 
 def _nearness(key: Key, k: Key) -> tuple[float, ...]:
+    """Sort key of a profiled model below the string, nearest first (ascending)."""
+    if key.family in _CLASS_NUMBERED:
+        return (max(key.gen - k.gen, 1), -k.cls, -k.gen, -k.number)
     if key.family == "mali":
-        return (k.gen, k.cls)
-    return (k.gen == key.gen, k.number)
+        return (-k.gen, -k.cls)
+    return (k.gen != key.gen, -k.number)
 
 
-def _family_fallback(idx: _Index, key: Key) -> tuple[GpuProfile, str] | None:
+def _family_fallback(idx: _Index, key: Key) -> tuple[GpuProfile, str, Key] | None:
+    """The nearest profiled model numbered below the string and not stronger than any numbered above
+    it: its weakest configuration, how, and that model's key."""
     fam = [(k, p) for k, p in idx.keys if k.family == key.family and p.supported]
     upper = min((strength(p) for k, p in fam if _above(key, k)), default=math.inf)
     below: dict[str, list[tuple[Key, GpuProfile]]] = {}
@@ -348,20 +400,13 @@ def _family_fallback(idx: _Index, key: Key) -> tuple[GpuProfile, str] | None:
             below.setdefault(k.model, []).append((k, p))
     # a model of several configurations counts as its weakest (the string names no core count)
     picks = {m: _weakest(_distinct([p for _, p in rows])) for m, rows in below.items()}
-    if key.family in _CLASS_NUMBERED:
-        # one pool: lower-numbered models of its own generation and the previous generations' models
-        # of its class or below; the strongest under the bound. Its own generation first would send
-        # a 725 to the 702 (an entry part weaker than 5xx mid-range) past the nearer 620
-        order = sorted(picks, key=lambda m: (strength(picks[m]), m), reverse=True)
-        how = "strongest profiled model numbered below"
-    else:  # the numbering does not track strength across lines: the nearest number below
-        order = sorted(picks, key=lambda m: _nearness(key, below[m][0][0]), reverse=True)
-        how = "nearest profiled model numbered below"
+    order = sorted(picks, key=lambda m: (_nearness(key, below[m][0][0]), m))
     for model in order:
         if strength(picks[model]) <= upper:
             bound = ("" if math.isinf(upper) else
                      f", no stronger than the profiled models numbered above ({upper:.1f} fps)")
-            return picks[model], f"{how} {key.model}: {model}{bound}"
+            return (picks[model], f"nearest profiled model numbered below {key.model}: {model}{bound}",
+                    below[model][0][0])
     return None
 
 
@@ -378,16 +423,21 @@ def _resolve(idx: _Index, text: str, norm: str, device_model: str) -> Match:
     if not norm:
         return answer(idx.default, "default", "empty or unreadable renderer string")
     same = _distinct(idx.by_string.get(norm, []))
+    smallest = None
     if same and (skey := parse_normalized(norm)) is not None and skey.cores is None:
         # no core count in the string (Mali drivers on Android report "Mali-T628"): every profiled
-        # configuration of the model could be the phone, so the string names them all
+        # configuration of the model could be the phone, so the string names them all, and so does
+        # a smaller configuration that ships without a profile
         same = _distinct(same + [p for k, p in idx.keys
                                  if (k.family, k.model) == (skey.family, skey.model)])
-    if len(same) == 1:
+        smallest = _smallest_shipping(idx, skey.family, skey.model)
+    if len(same) == 1 and smallest is None:
         return answer(same[0], "exact", "renderer string")
     if same:
         if pick := _by_device_model(same, device_model):
             return answer(pick, "exact", f"renderer string and device model {device_model!r}")
+        if smallest is not None:
+            return answer(smallest[0], "scaled", smallest[1], settings=smallest[2])
         return answer(_weakest(same), "family",
                       f"no core count in the string: weakest of {len(same)} configurations: "
                       + ", ".join(sorted(p.id for p in same)))
@@ -420,14 +470,21 @@ def _resolve(idx: _Index, text: str, norm: str, device_model: str) -> Match:
                               f"{key.cores} cores scaled from {sib.id} ({sib.core_count} cores)",
                               settings=_settings_proxy(idx, derived, sib))
         distinct = _distinct([p for _, p in models])
-        if len(distinct) == 1:
+        smallest = _smallest_shipping(idx, key.family, key.model) if key.cores is None else None
+        if len(distinct) == 1 and smallest is None:
             return answer(distinct[0], "exact", "model")
         if pick := _by_device_model(distinct, device_model):
             return answer(pick, "exact", f"model and device model {device_model!r}")
+        if smallest is not None:
+            return answer(smallest[0], "scaled", smallest[1], settings=smallest[2])
         return answer(_weakest(distinct), "family",
                       f"weakest of {len(distinct)} configurations of this model: "
                       + ", ".join(sorted(p.id for p in distinct)))
     if fb := _family_fallback(idx, key):
+        # the neighbour's configurations are not the only ones that ship: no core count in the
+        # string, no more cores than its smallest
+        if key.cores is None and (small := _smallest_shipping(idx, fb[2].family, fb[2].model)):
+            return answer(small[0], "family", f"{fb[1]}; {small[1]}", settings=small[2])
         return answer(fb[0], "family", fb[1])
     return answer(idx.default, "default",
                   f"{key.family} {key.model}: no profiled model below it (conservative default)")

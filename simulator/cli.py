@@ -53,6 +53,13 @@ def resolve_device(text: str, allow_unsupported: bool = False) -> GpuProfile:
     raise UsageError(f"unknown device {text!r}{hint}")
 
 
+def how_matched(text: str) -> dict[str, str]:
+    """How the one resolver matched a --device (a profile id is an `exact` match by id): every
+    entry point says it, so a derived or neighbouring profile is never read as the GPU itself."""
+    m = match(text)
+    return {"match": m.kind, "via": m.via}
+
+
 def resolve_devices(spec: str) -> list[GpuProfile]:
     if spec == "all":  # every GPU that can run the game
         return [p for p in load_profiles() if p.id != DEFAULT_ID and p.supported]
@@ -204,7 +211,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     priors = {profile.id: _prior(args.prior, cfg.workload)} if args.prior else None
     with fraction_progress(f"{profile.id} {cfg.governor}", args.minutes >= 10 and not args.json) as update:
         runs = simulate_many([profile], cfg, priors, progress=update)
-    result = summarize(runs[0], cfg)
+    result = {**summarize(runs[0], cfg), **how_matched(args.device)}
     if plot:
         from simulator.plot import plot_run
 
@@ -214,7 +221,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     else:
         s = result["summary"]
         assert isinstance(s, dict)
-        print(f"device {result['device']}  governor {result['governor']}  seed {result['seed']}")
+        print(f"device {result['device']} (match: {result['match']}, {result['via']})  "
+              f"governor {result['governor']}  seed {result['seed']}")
         print(f"stable FPS {result['stable_fps']} (at tier {result['stable_tier']})  "
               f"target {result['target_fps']}  "
               f"chosen tier {result['chosen_tier']}")
@@ -443,16 +451,18 @@ def cmd_predict(args: argparse.Namespace) -> int:
     if args.workload is not None:
         return _predict_workload(resolve_device(args.device), check_workload(args.workload), args)
     profile = resolve_device(args.device, allow_unsupported=True)  # a benchmark, not the game
+    how = how_matched(args.device)
     need = BENCHMARK_GLES[args.benchmark]
     if float(profile.gles) < float(need):  # the test would not start on it: no number to predict
         raise UsageError(f"{profile.id} supports OpenGL ES {profile.gles} only; {args.benchmark} "
                          f"needs OpenGL ES {need} ({profile.gles_basis})")
     fps = benchmark_fps(profile, reference_workloads()[args.benchmark], params())
-    out = {"device": profile.id, "benchmark": args.benchmark, "predicted_fps": round(fps, 2)}
+    out = {"device": profile.id, **how, "benchmark": args.benchmark, "predicted_fps": round(fps, 2)}
     if args.json:
         print_json(out)
     else:
-        print(f"{profile.id} {args.benchmark} offscreen 1080p: {fps:.1f} fps (predicted)")
+        print(f"{profile.id} {args.benchmark} offscreen 1080p: {fps:.1f} fps (predicted); "
+              f"match: {how['match']} ({how['via']})")
     return 0
 
 
@@ -464,13 +474,15 @@ def _predict_workload(profile: GpuProfile, workload: str, args: argparse.Namespa
 
     w = game_workload(workload)
     pred = predict_fleet(w, [profile], params(), args.seed)[0]
-    out = {"device": profile.id, "workload": w.name, **pred.as_dict(w)}
+    how = how_matched(args.device)
+    out = {"device": profile.id, **how, "workload": w.name, **pred.as_dict(w)}
     out.pop("profile")
     if args.json:
         print_json(out)
         return 0
     print(f"{profile.id} ({profile.device.name}, {profile.device.resolution[0]}x"
-          f"{profile.device.resolution[1]}) playing {w.name}: predicted FPS per tier")
+          f"{profile.device.resolution[1]}) playing {w.name}: predicted FPS per tier; "
+          f"match: {how['match']} ({how['via']})")
     print(f"  {'tier':9} {'cold':>7} {'settled':>7}")
     for t, cold, settled in zip(w.tiers, pred.peak_fps, pred.settled_fps, strict=True):
         print(f"  {t.name:9} {cold:7.1f} {settled:7.1f}")

@@ -113,9 +113,38 @@ def test_fleet_weights_per_model_and_by_players(tmp_path: Path) -> None:
 def test_predict_json_contract_accepts_renderer_strings() -> None:
     r = run("predict", "--device", "Adreno (TM) 630", "--benchmark", "manhattan31", "--json")
     out = json.loads(r.stdout)
-    assert set(out) == {"device", "benchmark", "predicted_fps"}
+    assert set(out) == {"device", "match", "via", "benchmark", "predicted_fps"}
     assert out["device"] == "adreno-630" and out["benchmark"] == "manhattan31"
     assert 20 < out["predicted_fps"] < 200
+
+
+def test_predict_and_simulate_say_how_the_device_matched(capsys: pytest.CaptureFixture[str]) -> None:
+    """A derived or neighbouring profile is never shown as the GPU itself: predict (text, --json,
+    --workload) and simulate print the match kind and `via` of the one resolver."""
+    from device_profiles import match
+    from fidelity.cli import main
+
+    scaled = match("Mali-G76 MC6")
+    assert main(["predict", "--device", "Mali-G76 MC6", "--benchmark", "manhattan30", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (out["device"], out["match"], out["via"]) == (scaled.profile_id, "scaled", scaled.via)
+    assert "mali-g76mc4" in out["via"]
+    assert main(["predict", "--device", "Adreno (TM) 725", "--benchmark", "manhattan30"]) == 0
+    line = capsys.readouterr().out.strip()
+    assert line.startswith("adreno-620 manhattan30 offscreen 1080p: ")
+    assert line.endswith(f"match: family ({match('Adreno (TM) 725').via})")
+    assert main(["predict", "--device", "adreno-530", "--benchmark", "trex", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["match"] == "exact"
+    assert main(["predict", "--device", "Adreno (TM) 725", "--workload", "arena", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (out["device"], out["match"]) == ("adreno-620", "family") and "725" in out["via"]
+    r = run("simulate", "--device", "Mali-G76 MC6", "--minutes", "1", "--json")
+    assert r.returncode == 0, r.stderr
+    sim = json.loads(r.stdout)
+    assert (sim["device"], sim["match"], sim["via"]) == (scaled.profile_id, "scaled", scaled.via)
+    r = run("simulate", "--device", "Adreno (TM) 725", "--minutes", "1")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("device adreno-620 (match: family, nearest profiled model")
 
 
 def test_simulate_json_has_the_documented_fields_and_writes_a_plot(tmp_path: Path) -> None:

@@ -5,6 +5,7 @@ tests/test_service_api.py); family fallback never to a stronger GPU."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -12,7 +13,9 @@ from pathlib import Path
 import pytest
 
 from device_profiles import get_profile, load_profiles, match
-from device_profiles.matching import build_index, parse, strength
+from device_profiles.matching import build_index, mali_min_cores, parse, strength
+
+from .conftest import SHARED
 
 CORPUS = Path(__file__).with_name("data") / "gl_renderer_corpus.txt"
 FIDELITY = str(Path(sys.executable).with_name("fidelity"))
@@ -42,7 +45,8 @@ CASES = [
     ("Adreno (TM) 725", "adreno-620", "family"),  # pooled with the 6xx: 702 is an entry part
     ("Adreno (TM) 710", "adreno-619", "family"),
     ("Adreno (TM) 722", "adreno-620", "family"),
-    ("Adreno (TM) 613", "adreno-512", "family"),  # 5xx of its class is in the pool
+    ("Adreno (TM) 613", "adreno-612", "family"),  # the nearest number below (was the 512)
+    ("Adreno (TM) 643", "adreno-642l", "family"),  # not the 640 flagship numbered further below
     ("Adreno (TM) 950", "adreno-830", "family"),  # a future Adreno lands on the best known
     ("Adreno (TM) 605", "adreno-509", "family"),  # below every 6xx: the previous generation
     ("Adreno (TM) 200", "adreno-2xx", "rule"),  # OpenGL ES 2.0 only
@@ -57,6 +61,7 @@ CASES = [
     ("Mali-T760 MP8", "mali-t760mp8", "exact"),
     ("ARM Mali-T760MP6", "mali-t760mp6", "exact"),
     ("Mali-T830 MP3", "mali-t830-mc3-scaled", "scaled"),  # a core count without a profile
+    ("Mali-G68", "mali-g68-mc2-scaled", "scaled"),  # the MP2 ships: not the profiled MC4
     ("Mali-G71", "mali-g71mp2", "family"),
     ("Mali-G71 MP20", "mali-g71mp20", "exact"),
     ("Mali-G52", "mali-g52mp1", "family"),
@@ -142,13 +147,110 @@ def test_a_string_without_core_count_never_gets_a_stronger_configuration() -> No
 
 
 def test_adreno_fallback_pools_the_previous_generation() -> None:
-    """An unknown 7xx takes the strongest of the 6xx of its class or below and the 7xx numbered
-    below it, never the entry 702 when a nearer, not stronger model exists; never above the 730."""
+    """An unknown 7xx takes the nearest class among the 6xx of its class or below and the 7xx
+    numbered below it, never the entry 702 when a nearer, not stronger model exists; never above the
+    730."""
     for text in ("Adreno (TM) 710", "Adreno (TM) 720", "Adreno (TM) 722", "Adreno (TM) 725"):
         m = match(text)
         assert m.kind == "family" and m.profile_id != "adreno-702", text
         assert strength(m.profile) <= strength(get_profile("adreno-730"))  # type: ignore[arg-type]
         assert strength(m.profile) > strength(get_profile("adreno-702"))  # type: ignore[arg-type]
+
+
+def test_adreno_fallback_takes_the_nearest_number_not_the_strongest() -> None:
+    """Within the pool the nearest class and number below wins (a 613 is a 612/610 class part, a
+    643 sits by the 642L), the cap above still bounds it; the answer is never stronger than the
+    strongest-in-pool pick it replaced."""
+    for text, want, was in (("Adreno (TM) 613", "adreno-612", "adreno-512"),
+                            ("Adreno (TM) 643", "adreno-642l", "adreno-640")):
+        m = match(text)
+        assert (m.kind, m.profile_id) == ("family", want), m.via
+        assert strength(m.profile) <= strength(get_profile(was))  # type: ignore[arg-type]
+        assert f": {want.removeprefix('adreno-')}," in m.via
+
+
+_MALI_CONFIG = re.compile(r"(?:mali|immortalis)[\s\-]*([gt]\d{2,3})[\s\-]*(?:immortalis)?[\s\-]*"
+                          r"(?:mp|mc)\s*(\d{1,2})(?!\d)", re.IGNORECASE)
+_FIGURES = ("gpu_figures.csv", "gpu_figures_fleet.csv")
+
+
+def _shared_smallest_configs() -> dict[str, tuple[int, str]]:
+    """Mali model -> the fewest cores any line of the shared figures names, and where (file line)."""
+    out: dict[str, tuple[int, str]] = {}
+    for name in _FIGURES:
+        lines = (SHARED / "data" / name).read_text().splitlines()
+        for no, line in enumerate(lines, start=1):
+            for m in _MALI_CONFIG.finditer(line):
+                model, cores = m.group(1).lower(), int(m.group(2))
+                if model not in out or cores < out[model][0]:
+                    out[model] = (cores, f"{name} line {no}")
+    return out
+
+
+def _smallest_profiled(model: str) -> object:
+    configs = [p for p in load_profiles() for s in p.renderer_strings
+               if p.core_count and (parse(s).family, parse(s).model) == ("mali", model)]  # type: ignore[union-attr]
+    return min(configs, key=lambda p: (p.core_count, strength(p)))
+
+
+# Mali models the shared data names with fewer cores than their smallest profile, that still resolve
+# to the profile: the G71 MP1 (Exynos 7872) would move the pinned "Mali-G71 -> mali-g71mp2" answers.
+PENDING_MIN_CORES = {"g71"}
+
+
+def test_bare_mali_strings_are_no_stronger_than_the_smallest_configuration_in_the_data() -> None:
+    """A Mali string without core count (as Android drivers report it) resolves no stronger than
+    the smallest configuration of that model the shared figures name: the profile itself where it
+    is the smallest, else its smallest profile scaled down by cores, with the source in `via`."""
+    data = _shared_smallest_configs()
+    for model in ("g715", "g615", "g610", "g720", "g68"):
+        sib = _smallest_profiled(model)
+        fewest, where = data[model]
+        cores = min(fewest, sib.core_count)  # type: ignore[attr-defined]
+        m = match(f"Mali-{model.upper()}")
+        assert m.profile is not None and m.profile.core_count == cores, (model, m.profile_id, m.via)
+        bound = strength(sib) * cores / sib.core_count  # type: ignore[arg-type, attr-defined]
+        assert strength(m.profile) <= bound + 1e-6, (model, m.profile_id)
+        if cores < sib.core_count:  # type: ignore[attr-defined]
+            assert m.kind == "scaled" and where in m.via, m.via
+            assert strength(get_profile(m.settings_profile)) <= strength(m.profile)
+        else:
+            assert (m.kind, m.profile_id) == ("exact", sib.id)  # type: ignore[attr-defined]
+    # a device model naming the profiled phone still picks it; a core count picks its own
+    assert match("Mali-G68", "Samsung Galaxy A53 5G").profile_id == "mali-g68mc4"
+    assert match("Mali-G68 MC4").profile_id == "mali-g68mc4"
+
+
+def test_the_smallest_shipping_configurations_are_the_shared_data_s() -> None:
+    """Every `mali_min_cores` row of rules.toml is named on the line its source cites, and every
+    Mali model the shared data names below its smallest profile is listed (or pending, named)."""
+    table = mali_min_cores()
+    for model, (cores, source) in table.items():
+        m = re.match(r"(\S+\.csv) line (\d+)", source)
+        assert m and m.group(1) in _FIGURES, source
+        line = (SHARED / "data" / m.group(1)).read_text().splitlines()[int(m.group(2)) - 1]
+        named = {(g.group(1).lower(), int(g.group(2))) for g in _MALI_CONFIG.finditer(line)}
+        assert (model, cores) in named, (source, named)
+        assert cores < _smallest_profiled(model).core_count  # type: ignore[attr-defined]
+    below = {model for model, (cores, _) in _shared_smallest_configs().items()
+             if any(parse(s) is not None and (parse(s).family, parse(s).model) == ("mali", model)  # type: ignore[union-attr]
+                    for p in load_profiles() for s in p.renderer_strings)
+             and cores < _smallest_profiled(model).core_count}  # type: ignore[attr-defined]
+    assert below - PENDING_MIN_CORES == set(table), below
+
+
+def test_mali_family_fallback_takes_no_more_cores_than_ship() -> None:
+    """Held out, the Mali-G78 falls to the nearest model below, the G68: at its smallest shipping
+    configuration (MP2), not the profiled MC4."""
+    profiles = load_profiles()
+    rest = tuple(p for p in profiles if p.id != "mali-g78mp14")
+    m = match("Mali-G78", index=build_index(rest))
+    assert m.kind == "family" and m.profile is not None, m.via
+    assert m.profile.core_count == 2 and m.profile_id == "mali-g68-mc2-scaled", m.via
+    assert "g68" in m.via and "gpu_figures.csv line 444" in m.via
+    assert strength(m.profile) < strength(get_profile("mali-g68mc4"))
+    assert m.settings_profile and strength(get_profile(m.settings_profile)) <= strength(m.profile)
+    _family_checks("Mali-G78", m, build_index(rest))
 
 
 def test_scaled_profiles_scale_the_cores_and_keep_the_memory() -> None:
@@ -170,7 +272,7 @@ def test_every_profile_string_is_exact_or_its_configurations_weakest() -> None:
     for p in load_profiles():
         for s in p.renderer_strings:
             m = match(s)
-            assert m.kind in ("exact", "family"), s
+            assert m.kind in ("exact", "family", "scaled"), s
             if m.kind == "exact":
                 assert m.profile_id == p.id, (s, m.profile_id)
             else:
@@ -192,7 +294,8 @@ def _family_checks(text: str, m: object, index: object = None) -> None:
     assert key is not None and key.model
     pick = m.profile  # type: ignore[attr-defined]
     assert pick is not None and pick.supported, text
-    pkey = parse(pick.renderer_strings[0])
+    # a configuration scaled at match time reports no string of its own: its name names the model
+    pkey = parse(pick.renderer_strings[0] if pick.renderer_strings else pick.name)
     assert pkey is not None
     if key.family == "adreno":  # never across a generation upward
         assert pkey.gen <= key.gen, (text, pick.id)
