@@ -7,6 +7,7 @@ them, and posts its analytics; then the server recomputes."""
 from __future__ import annotations
 
 import itertools
+import re
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -23,6 +24,7 @@ from simulator.governors import Prior
 from simulator.run import RunConfig, simulate_many, summarize
 from simulator.workload import DEFAULT_GAME, game_workload
 
+_ROLLOUT_START = re.compile(r"rollout \d+: canary at ")
 APP_VERSION = "fidelity-sim"  # the release the simulated installs play (settings are per release)
 
 
@@ -115,7 +117,9 @@ def install_id(profile_id: str, k: int) -> str:
 
 def run_loop(server: str, profiles: list[GpuProfile], rounds: int, installs: int, minutes: float,
              seed: int, api_key: str, admin_token: str | None,
-             log: object = print, workload: str = DEFAULT_GAME) -> dict[str, list[RoundRow]]:
+             log: object = print, workload: str = DEFAULT_GAME,
+             rollouts: bool = False) -> dict[str, list[RoundRow]]:
+    """`rollouts`: each round line counts the rollouts started (as it does anyway when one starts)."""
     table: dict[str, list[RoundRow]] = {p.id: [] for p in profiles}
     w = game_workload(workload)
     with httpx.Client(base_url=server.rstrip("/"), timeout=30.0) as client:
@@ -159,8 +163,13 @@ def run_loop(server: str, profiles: list[GpuProfile], rounds: int, installs: int
                 r.raise_for_status()
                 changed = r.json()["changed"]
                 staged = [x for x in r.json().get("rollouts", []) if x.get("look") or x["action"] != "collect"]
+            # a started rollout's canary version is in `changed` too, but it is served to the canary
+            # alone: what everyone gets did not change (its reason is the service's, see
+            # service.store.rollouts.create)
+            started = sum(1 for c in changed if _ROLLOUT_START.match(c["reason"]))
             log(f"round {rnd + 1}/{rounds}: {len(reports)} sessions posted, "  # type: ignore[operator]
-                f"{len(changed)} settings changed"
+                + (f"{started} rollouts started, " if rollouts or started else "")
+                + f"{len(changed) - started} settings changed"
                 + "".join(f"\n  {c['profile']}: {c['from_tier']} -> {c['to_tier']} ({c['reason']})"
                           for c in changed)
                 + "".join(f"\n  rollout {x['rollout']} ({x['profile']}): {x['reason']}" for x in staged))

@@ -145,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"5. {len(profiles)} GPUs x {args.installs} installs x {args.rounds} rounds of "
               f"{args.minutes:g} simulated min, each install asking for its own settings")
         table = run_loop(srv.url, profiles, args.rounds, args.installs, args.minutes, args.seed,
-                         key, token, workload=workload)
+                         key, token, workload=workload, rollouts=True)
         rollouts = httpx.get(f"{srv.url}/v1/admin/rollouts", headers=admin, timeout=30).json()
         dash = httpx.get(f"{srv.url}/v1/dashboard", params={"app_version": APP_VERSION},
                          headers=admin, timeout=30).json()

@@ -89,6 +89,23 @@ class ServiceSettings(BaseSettings):
         7 * 86400.0, description="a reverted change is not proposed again for this long after its "
         "revert, doubled for each earlier revert of the same change (GPU, release, tier), up to 64x")
 
+    @field_validator("rollout_plan")
+    @classmethod
+    def _plan(cls, v: str) -> str:
+        # parsed here, not only when the policy first wants a change: a typo would otherwise start
+        # a server whose every rollout (and policy run) fails later with a 500
+        if v:
+            from pydantic import ValidationError
+
+            from service.rollouts.plan import RolloutPlan  # lazily: numpy and scipy behind it
+
+            try:
+                RolloutPlan.model_validate_json(v)
+            except ValidationError as exc:
+                raise ValueError("FIDELITY_ROLLOUT_PLAN is not a rollout plan: " + "; ".join(
+                    f"{'.'.join(map(str, e['loc'])) or 'plan'}: {e['msg']}" for e in exc.errors())) from None
+        return v
+
     @field_validator("api_keys", "cors_origins", mode="before")
     @classmethod
     def _split(cls, v: object) -> object:

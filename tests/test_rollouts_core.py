@@ -176,6 +176,24 @@ def test_a_harmful_change_is_reverted_at_the_first_look_with_its_statistics() ->
     json.dumps(d.to_json())  # the history and the dashboard store it as is
 
 
+def test_the_on_target_interval_stays_within_what_a_difference_of_shares_can_be() -> None:
+    """Control nearly all on target, canary none (the demo's tier two steps too high): the normal
+    interval of the difference reached below -1; it is clamped to [-p_control, 1 - p_control]."""
+    rng = np.random.default_rng(3)
+    control, canary = _arm(rng, 32, on=1.0), _arm(rng, 14, on=0.0)
+    control.on_target[0] = False  # 31/32 on target, as in the demo
+    d = evaluate(RolloutPlan(horizon_installs=24, min_installs_per_arm=4, looks=(0.5, 1.0)), "up", 0.2,
+                 control, canary, [], days=2)
+    m = {x.name: x for x in d.metrics}["on_target_share"]
+    assert m.control == pytest.approx(31 / 32) and m.canary == 0.0 and d.action == "revert"
+    assert m.ci_low == pytest.approx(-31 / 32) and m.ci_high is not None and -31 / 32 < m.ci_high < 0
+    # and on the other side: a canary all on target against a control at 0.1
+    up = evaluate(RolloutPlan(horizon_installs=24, min_installs_per_arm=4, looks=(0.5, 1.0)), "up", 0.2,
+                  _arm(rng, 30, on=0.0), _arm(rng, 14, on=1.0), [], days=2)
+    mu = {x.name: x for x in up.metrics}["on_target_share"]
+    assert mu.control == 0.0 and mu.ci_high == pytest.approx(1.0) and 0 < mu.ci_low < 1  # type: ignore[operator]
+
+
 def test_a_drain_guardrail_vetoes_a_change_that_holds_its_frame_rate() -> None:
     rng = np.random.default_rng(2)
     d = evaluate(RolloutPlan(), "up", 0.1, _arm(rng, 300), _arm(rng, 120, drain=30.0), [], days=3)

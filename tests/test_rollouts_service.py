@@ -130,6 +130,10 @@ def test_a_harmful_canary_is_reverted_and_its_installs_are_back_on_control(srv: 
     assert mine["look"]["installs_canary"] == len(canary)
     got = httpx.get(f"{srv.url}/v1/admin/rollouts/{ro['id']}", headers=ADMIN).json()
     assert got["status"] == "reverted" and [d["action"] for d in got["decisions"]] == ["start", "revert"]
+    # the share is the canary's now (nobody); the one it had is in the decisions
+    assert got["share"] == 0.0 and got["decisions"][-1]["share_from"] == pytest.approx(0.1)
+    listed = httpx.get(f"{srv.url}/v1/admin/rollouts", params={"gpu": "adreno-540"}, headers=ADMIN).json()
+    assert [x["share"] for x in listed if x["id"] == ro["id"]] == [0.0]
     assert got["decisions"][-1]["statistics"]["metrics"][0]["name"] == "on_target_share"
     for i in canary:
         back = _settings(srv, "adreno-540", i).json()
@@ -255,7 +259,7 @@ def test_the_policy_stages_its_step_and_an_admin_promotes_it(srv: Server) -> Non
     arms = [_settings(srv, "adreno-630", i).json()["rollout"]["arm"] for i in INSTALLS]
     assert 0.35 < arms.count("canary") / len(arms) < 0.65
     r = httpx.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/promote", headers=ADMIN, json={"reason": "all"})
-    assert r.json()["status"] == "promoted"
+    assert r.json()["status"] == "promoted" and r.json()["share"] == 1.0
     after = _settings(srv, "adreno-630", "pol-0").json()
     assert after["tier"] == "high" and after["rollout"] is None and after["settings_version"] > v0
     hist = httpx.get(f"{srv.url}/v1/dashboard", params={"profile": "adreno-630"},
@@ -271,6 +275,7 @@ def test_a_pin_is_forced_past_the_rollout(srv: Server) -> None:
     assert r.status_code == 200
     got = httpx.get(f"{srv.url}/v1/admin/rollouts/{ro['id']}", headers=ADMIN).json()
     assert got["status"] == "aborted" and "pinned" in got["decisions"][-1]["reason"]
+    assert got["share"] == 0.0 and got["decisions"][-1]["share_from"] == pytest.approx(0.1)
     for i in INSTALLS[:30]:
         sv = _settings(srv, "adreno-640", i).json()
         assert sv["tier"] == "low" and sv["rollout"] is None

@@ -111,6 +111,13 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     assert ups and all(ro["status"] == "promoted" for ro in ups)
     assert [d["share_to"] for d in ups[0]["decisions"] if d["action"] == "promote"][-1] == 1.0
     assert f"rollout {admin[0]['id']} on" in r.stdout and "REVERTED" in r.stdout and "PROMOTED" in r.stdout
+    # a round line counts the rollouts the policy started apart from the changes everyone got (the
+    # promotions to 100 %): a canary at 20 % is not a settings change
+    rounds = re.findall(r"^round \d+/\d+: \d+ sessions posted, (\d+) rollouts started, (\d+) settings changed$",
+                        r.stdout, re.M)
+    assert len(rounds) == 4, r.stdout
+    assert sum(int(a) for a, _ in rounds) == sum(1 for ro in rollouts if ro["source"] == "policy")
+    assert sum(int(b) for _, b in rounds) == sum(1 for ro in rollouts if ro["status"] == "promoted")
 
 
 def test_demo_fleet_story_runs_end_to_end(tmp_path: Path) -> None:
@@ -120,6 +127,9 @@ def test_demo_fleet_story_runs_end_to_end(tmp_path: Path) -> None:
                         "--minutes", "5", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "server stopped" in r.stdout and "mis-seeded on purpose" in r.stdout
+    # rollouts are off: every change is applied to everyone, and the round lines say only that
+    assert len(re.findall(r"^round \d+/2: \d+ sessions posted, \d+ settings changed$", r.stdout, re.M)) == 2
+    assert "rollouts started" not in r.stdout
     dash = json.loads((tmp_path / "dashboard.json").read_text())
     # every GPU that can run the game, and the installs with an unknown GPU (the default profile)
     from device_profiles import load_profiles

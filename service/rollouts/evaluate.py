@@ -135,11 +135,14 @@ def information(n_control: int, n_canary: int, horizon: int) -> float:
 
 def _metric(name: str, role: Literal["primary", "guardrail"], test: str, d: Difference, tol: float,
             worse: int, b_harm: float, promote_z: float, b_promote: float, null_se: bool,
-            promote_label: str) -> MetricResult:
-    """`worse` = +1 when a larger value is worse (slow frames, drain), -1 when smaller (on target)."""
+            promote_label: str, feasible: tuple[float, float] | None = None) -> MetricResult:
+    """`worse` = +1 when a larger value is worse (slow frames, drain), -1 when smaller (on target).
+    `feasible`: the range the effect can take, which the interval is clamped to."""
     z_h = worse * d.z(shift=worse * tol, null_se=null_se) + 0.0  # no "-0"
     half = d.t_quantile(b_harm) * d.se
     lo, hi = (d.effect - half, d.effect + half) if math.isfinite(half) else (math.nan, math.nan)
+    if feasible is not None and math.isfinite(half):
+        lo, hi = max(lo, feasible[0]), min(hi, feasible[1])
     if z_h >= b_harm:
         verdict = "worse" + (f" than the tolerance {tol:g}" if tol else "")
     elif promote_z >= b_promote:
@@ -222,7 +225,10 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
     metrics = [
         _metric("on_target_share", "primary", "two-proportion z (installs)", on, 0.0, -1, b(a / 2),
                 on.z(shift=-plan.on_target_margin) if up else on.z(null_se=True),
-                b_p if up else b(a / 2), null_se=True, promote_label=label)]
+                b_p if up else b(a / 2), null_se=True, promote_label=label,
+                # a normal interval of a difference of shares can reach past what the canary's share
+                # (0 to 1) allows; the control's is observed: the difference lies in [-p0, 1 - p0]
+                feasible=(-on.control, 1.0 - on.control))]
     if "slow_frame_share" not in missing:
         slow = trimmed(control.slow_share, canary.slow_share, plan.trim)
         metrics.append(_metric("slow_frame_share", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", slow,

@@ -218,7 +218,9 @@ def _apply(s: Session, ro: Rollout, action: str, share_to: float, reason: str, n
     if action == "promote":
         ro.share = share_to
     elif action in ("revert", "abort"):
-        ro.status, ro.ended_at = ("reverted" if action == "revert" else "aborted"), now
+        # `share` is what the canary has now: nobody, once it is back on control (the shares it
+        # had are in the decisions)
+        ro.status, ro.share, ro.ended_at = ("reverted" if action == "revert" else "aborted"), 0.0, now
     return None
 
 
@@ -303,7 +305,9 @@ def abort_pair(s: Session, profile_id: str, app_version: str, reason: str,
 def out(ro: Rollout, decisions: list | None = None) -> RolloutOut:
     return RolloutOut(
         id=ro.id, profile=ro.profile_id, app_version=ro.app_version, direction=ro.direction,  # type: ignore[arg-type]
-        status=ro.status, share=ro.share,  # type: ignore[arg-type]
+        status=ro.status,  # type: ignore[arg-type]
+        # rows that ended before `_apply` zeroed the share still hold the last stage's
+        share=0.0 if ro.status in ("reverted", "aborted") else ro.share,
         control=ArmOut(tier=ro.control_tier, target_fps=ro.control_target_fps,
                        settings_version=ro.control_version),
         canary=ArmOut(tier=ro.canary_tier, target_fps=ro.canary_target_fps,
