@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import random
+import sqlite3
 import subprocess
 from collections.abc import Callable, Iterator
 from datetime import UTC, datetime, timedelta
@@ -23,6 +24,7 @@ import pytest
 from playwright.sync_api import sync_playwright
 
 from device_profiles import load_profiles
+from service.db import upgrade
 from service.web.browser import VIEWPORT, launch, log_in
 
 from .servers import (
@@ -44,6 +46,9 @@ PLAYED = [("adreno-530", 8, (0.99, 1.03)), ("adreno-540", 8, (0.6, 0.9)), ("appl
 OVERRIDDEN = "mali-g71mp8"
 # an admin's rollout of a tier too high: its canary installs leave the tier, the policy run reverts it
 ROLLOUT_GPU, ROLLOUT_INSTALLS = "adreno-618", 40
+# a registered release with reports of its own: (profile, sessions), too few installs for a policy step
+RELEASE, RELEASE_PLAYED = "2.0.0", [("adreno-530", 3), ("apple-a13", 2)]
+LADDER = ["very-low", "low", "medium", "high", "ultra"]  # the game's tiers, lowest first
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +63,15 @@ def site(database_url: str) -> Iterator[tuple[Server, dict]]:
         rng = random.Random(16)
         admin = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
         with httpx.Client(base_url=srv.url, timeout=30) as c:
-            reports = []
+            # registered first: its reports are then its own (not every release's), as in the demo
+            assert c.put(f"/v1/admin/releases/{RELEASE}", headers=admin, json={"note": "test"}).is_success
+            reports, rel_rng = [], random.Random(20)
+            for profile, n in RELEASE_PLAYED:
+                s = c.get("/v1/settings", params={"gpu": profile, "app_version": RELEASE}).json()
+                reports += [session_report(f"rel-{profile}-{i}", s, gpu=profile, app_version=RELEASE,
+                                           install_id=f"rel-{profile}-{i % 2}",
+                                           avg_fps=round(s["target_fps"] * rel_rng.uniform(0.97, 1.01), 2))
+                            for i in range(n)]
             for profile, n, (lo, hi) in PLAYED:
                 s = c.get("/v1/settings", params={"gpu": profile}).json()
                 for i in range(n):
@@ -177,6 +190,14 @@ def _expected_order(doc: dict, key: Callable[[dict], Any], desc: bool,
     return [g["profile"] for g in present] + sorted(g["profile"] for g in gpus if key(g) is None)
 
 
+def _tab_to(page: Any, element_id: str) -> None:
+    for _ in range(60):
+        page.keyboard.press("Tab")
+        if page.evaluate("document.activeElement.id") == element_id:
+            return
+    raise AssertionError(f"#{element_id} is not reachable with Tab")
+
+
 def _shot(page: Any, path: Path) -> None:
     page.screenshot(path=str(path), full_page=True)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
@@ -235,14 +256,21 @@ def test_fleet_sorts_and_filters_in_place_by_mouse_and_keyboard(site: tuple[Serv
     assert desc[0] != _expected_order(doc, lambda g: g["on_target_pct"], False, lambda g: True)[0]
     assert parse_qs(urlparse(page.url).query) == {"sort": ["on_target_pct"], "dir": ["desc"]}
     assert page.evaluate("window.notReloaded") is True
+    # tiers in the ladder's order, not the alphabet's (high, low, medium, ultra, very-low)
+    tiers = page.locator('#fleet th[data-key="tier"]')
+    rank = lambda g: None if g["tier"] is None else LADDER.index(g["tier"])  # noqa: E731
+    tiers.get_by_role("link").click()
+    by_ladder = _expected_order(doc, rank, False, lambda g: True)
+    assert _visible(page) == by_ladder
+    shown = [g["tier"] for p in by_ladder for g in doc["gpus"] if g["profile"] == p and g["tier"]]
+    assert shown == sorted(shown, key=LADDER.index) != sorted(shown)
+    tiers.get_by_role("link").click()
+    assert _visible(page) == _expected_order(doc, rank, True, lambda g: True)
+    assert page.evaluate("window.notReloaded") is True
 
     # the filters by keyboard alone: Tab to each control, arrows to choose
     def tab_to(element_id: str) -> None:
-        for _ in range(60):
-            page.keyboard.press("Tab")
-            if page.evaluate("document.activeElement.id") == element_id:
-                return
-        raise AssertionError(f"#{element_id} is not reachable with Tab")
+        _tab_to(page, element_id)
 
     page.goto(f"{srv.url}/dashboard")
     page.evaluate("window.notReloaded = true")
@@ -273,7 +301,9 @@ def test_fleet_without_javascript(site: tuple[Server, dict], open_page: Callable
     page.focus("#f-tier")
     page.keyboard.press("ArrowDown")  # the first tier served
     tier = page.eval_on_selector("#f-tier", "s => s.value")
-    page.keyboard.press("Tab")  # the app-version select is disabled: Tab goes to Apply
+    page.keyboard.press("Tab")  # the app-version select (a release is registered), then Apply
+    assert page.evaluate("document.activeElement.id") == "f-app"
+    page.keyboard.press("Tab")
     assert page.evaluate("document.activeElement.textContent") == "Apply"
     with page.expect_navigation():
         page.keyboard.press("Enter")
@@ -285,6 +315,40 @@ def test_fleet_without_javascript(site: tuple[Server, dict], open_page: Callable
         page.locator('#fleet th[data-key="fps_p10"]').get_by_role("link").click()
     assert _visible(page) == _expected_order(doc, lambda g: g["fps"]["p10"], False,
                                              lambda g: qualcomm(g) and g["tier"] == tier)
+
+
+def test_fleet_filtered_on_a_release_is_the_json_of_that_release(site: tuple[Server, dict],
+                                                                  open_page: Callable[..., Any]) -> None:
+    srv, doc = site
+    rel = httpx.get(f"{srv.url}/v1/dashboard", params={"app_version": RELEASE}, timeout=30,
+                    headers={"Authorization": f"Bearer {DASH_TOKEN}"}).json()
+    assert rel["totals"]["sessions"] == sum(n for _, n in RELEASE_PLAYED) < doc["totals"]["sessions"]
+    page = open_page()
+    page.goto(f"{srv.url}/dashboard")
+    _tab_to(page, "f-app")
+    while page.eval_on_selector("#f-app", "s => s.value") != RELEASE:
+        page.keyboard.press("ArrowDown")
+    page.keyboard.press("Tab")
+    assert page.evaluate("document.activeElement.textContent") == "Apply"
+    with page.expect_navigation():
+        page.keyboard.press("Enter")
+    assert parse_qs(urlparse(page.url).query)["app_version"] == [RELEASE]
+    assert page.eval_on_selector("#f-app", "s => s.value") == RELEASE  # the choice stays shown
+    assert f"release {RELEASE}" in page.locator("#scope").text_content()
+    t = rel["totals"]
+    kpis = {k: _num(v) for k, v in page.eval_on_selector_all(".kpi-value", FIELDS)}
+    assert kpis == {"totals.sessions": t["sessions"], "totals.devices": t["install_days"],
+                    "totals.gpus": t["gpus"], "totals.on_target_pct": t["on_target_pct"]}
+    assert kpis["totals.sessions"] != doc["totals"]["sessions"] and t["gpus"] == len(RELEASE_PLAYED)
+    rows = {r["profile"]: r["cells"] for r in _rows(page)}
+    assert set(rows) == {g["profile"] for g in rel["gpus"]}
+    for g in rel["gpus"]:
+        c = rows[g["profile"]]
+        assert c["tier"] == (g["tier"] or "—") and _num(c["sessions"]) == g["sessions"]
+        assert _num(c["devices"]) == g["install_days"] and _num(c["on_target_pct"]) == g["on_target_pct"]
+    every = {g["profile"]: g["sessions"] for g in doc["gpus"]}
+    assert {p for p, c in rows.items() if _num(c["sessions"])} == {p for p, _ in RELEASE_PLAYED}
+    assert any(_num(c["sessions"]) != every[p] for p, c in rows.items())
 
 
 def test_gpu_page_is_the_json(site: tuple[Server, dict], open_page: Callable[..., Any], tmp_path: Path) -> None:
@@ -505,14 +569,25 @@ def test_auth_over_http(site: tuple[Server, dict]) -> None:
         assert c.post("/dashboard/login", data={"token": "wrong"}).status_code == 401
         assert c.post("/dashboard/login", json={"token": DASH_TOKEN}).status_code == 415
         bearer = {"Authorization": f"Bearer {DASH_TOKEN}"}
-        assert c.get("/dashboard?app_version=1.0", headers=bearer).status_code == 400  # no versions yet
+        # a release the service does not know would show all zeros: refused, naming the known ones
+        for path in ("/dashboard", "/dashboard/gpus/adreno-530"):
+            unknown = c.get(path, params={"app_version": "1.0"}, headers=bearer)
+            assert unknown.status_code == 400, path
+            assert f"app_version must be one of {RELEASE}, not &#39;1.0&#39;" in unknown.text, path
+        gpu_rel = c.get("/dashboard/gpus/tegra-k1", params={"app_version": RELEASE}, headers=bearer)
+        assert gpu_rel.status_code == 200 and f"release {RELEASE}" in gpu_rel.text
+        # tegra-k1 has no report of that release: the page says so, not "no data yet"
+        assert f"No reports in the last 30 days for release {RELEASE}." in gpu_rel.text
+        assert "does not carry frame-time histograms" not in gpu_rel.text
+        assert f"reports of the last 30 days, release {RELEASE}." in c.get(
+            "/dashboard", params={"app_version": RELEASE}, headers=bearer).text
         # the report window reaches dashboard.build: the same totals as the JSON of that window
         recent = c.get("/v1/dashboard", params={"days": 7}, headers=bearer).json()["totals"]
         assert recent["sessions"] == doc["totals"]["sessions"] - dict((p, n) for p, n, _ in PLAYED)["tegra-k1"]
         week = c.get("/dashboard?window=7", headers=bearer).text
         assert f'data-field="totals.sessions">{recent["sessions"]:,}<' in week
         assert f'data-field="totals.on_target_pct">{recent["on_target_pct"]:.2f}<' in week
-        assert "reports of the last 7 days" in week
+        assert "reports of the last 7 days, every release." in week
         bad = c.get("/dashboard?window=bogus", headers=bearer)
         assert bad.status_code == 400 and "window must be one of 1, 7, 14, 30, 90" in bad.text
         missing = c.get("/dashboard/gpus/no-such-gpu", headers=bearer)
@@ -541,3 +616,19 @@ def test_screenshot_command(site: tuple[Server, dict], tmp_path: Path) -> None:
     bad = subprocess.run([FIDELITY, "dashboard", "screenshot", "--database-url", f"sqlite:///{tmp_path}/none.db"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "fidelity demo" in bad.stderr
+    empty = tmp_path / "empty.db"
+    empty.touch()
+    broken = tmp_path / "broken.db"  # migrated, then a table lost: the service answers 500
+    upgrade(f"sqlite:///{broken}")
+    with sqlite3.connect(broken) as conn:
+        conn.execute("DROP TABLE rollup_daily")
+    for url, words in ((f"sqlite:///{empty}", "not a migrated fidelity database"),
+                       ("postgresql+psycopg://nobody@127.0.0.1:1/none", "cannot read the database"),
+                       (f"sqlite:///{broken}", "the service answered 500")):
+        run = subprocess.run([FIDELITY, "dashboard", "screenshot", "--database-url", url, "--out", str(out)],
+                             capture_output=True, text=True, timeout=120)
+        assert run.returncode == 2, (url, run.stderr)
+        last = run.stderr.strip().splitlines()[-1]
+        assert last.startswith("fidelity dashboard: error: --database-url") and words in last, run.stderr
+        if url != f"sqlite:///{broken}":  # checked before the server starts (whose log has the 500's trace)
+            assert len(run.stderr.strip().splitlines()) == 1 and "Traceback" not in run.stderr, run.stderr

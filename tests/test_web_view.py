@@ -240,3 +240,49 @@ def test_the_pages_take_both_reader_tokens() -> None:
     assert not PageAuth(("dash", "adm2")).cookie_ok(value, now=1001.0)
     assert not PageAuth(("dash2", "adm")).cookie_ok(value, now=1001.0)
     assert reader_tokens(ServiceSettings(admin_token="", dashboard_token="")) == ()
+
+
+def test_the_tier_column_sorts_by_the_ladder_not_the_alphabet() -> None:
+    doc = _doc()
+    doc["gpus"].append(_gpu("adreno-306", "low", 50.0, 4))
+    doc["gpus"].append(_gpu("adreno-305", "custom", 50.0, 4))  # not on the ladder: after it
+    doc["gpus"].append(_gpu("adreno-304", None, None, 0))
+    f = view.Filters.from_query({"sort": "tier"})
+    v = view.fleet(doc, TIERS, f)
+    assert [r.tier for r in v.rows] == ["low", "medium", "high", "high", "ultra", "custom", None]
+    desc = view.fleet(doc, TIERS, view.Filters.from_query({"sort": "tier", "dir": "desc"})).rows
+    assert [r.tier for r in desc] == ["custom", "ultra", "high", "high", "medium", "low", None]
+    html = pages.render("fleet.html", v=v, columns=view.FLEET_COLUMNS, windows=list(view.WINDOWS),
+                        sort_url=lambda k: "?", title="t", missing_p90=True, missing_trend=True)
+    keys = re.findall(r'data-field="tier" data-sort="([^"]*)"', html)
+    # the script sorts the cells' text (a GPU without a tier has none: last): its order is the server's
+    assert keys[:-1] == sorted(keys[:-1]) and keys[0] == "000:low" and keys[-2:] == ["004:custom", ""]
+
+
+def test_a_gpu_without_reports_in_the_window_says_so() -> None:
+    """The service's document carries histograms and days (empty for a GPU without reports): the
+    page says there were no reports, not that the dashboard lacks the figures."""
+    doc = _doc(frame_time_edges_ms=[0.0, 16.7, 33.3])
+    for g in doc["gpus"]:
+        g.update(tiers=[], trend=[])
+    g = view.gpu(doc, "mali-g71mp8")
+    assert g is not None and g.histograms is None and g.daily is None and not g.missing
+    html = pages.gpu_html(g, view.Filters(window="7", app_version="1.3.0"))
+    assert "No data yet" not in html.replace("No data yet: the dashboard does not carry rollouts", "")
+    assert html.count("No reports in the last 7 days for release 1.3.0.") == 2
+    assert "every release" not in html and "release 1.3.0" in html
+    busy = view.gpu(doc, "adreno-540")  # reports without histograms: not "no reports"
+    assert busy is not None and "No frame-time histograms in these reports." in pages.gpu_html(busy)
+    assert view.gpu(_doc(), "mali-g71mp8").missing == {"histograms", "daily"}  # type: ignore[union-attr]
+
+
+def test_the_release_filter_lists_registered_releases_and_the_scope_names_it() -> None:
+    doc = _doc()
+    f = view.Filters.from_query({"app_version": "1.3.0"})
+    v = view.fleet(doc, TIERS, f, ["1.3.0"])
+    assert v.app_versions == ["1.3.0"]
+    html = pages.render("fleet.html", v=v, columns=view.FLEET_COLUMNS, windows=list(view.WINDOWS),
+                        sort_url=lambda k: "?", title="t", missing_p90=True, missing_trend=True)
+    assert '<option value="1.3.0" selected>1.3.0</option>' in html
+    assert re.search(r'id="scope">[^<]*reports of the last 30 days, release 1\.3\.0\.', html)
+    assert view.Filters.from_query({"app_version": "all"}).app_version == ""  # an old link: every release

@@ -20,11 +20,35 @@ def _pick_gpu(doc: dict) -> str:
     return max(gpus, key=lambda g: (len(g["changes"]), g["sessions"], g["profile"]))["profile"]
 
 
+def _check_database(url: str) -> None:
+    """A database the pages can read, or one line saying why not: checked before the server starts,
+    whose own logs would otherwise fill the terminal with tracebacks."""
+    from alembic.runtime.migration import MigrationContext
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from service.cli import shown_url
+    from service.db import make_engine
+
+    engine = make_engine(url)
+    try:
+        with engine.connect() as c:
+            revision = MigrationContext.configure(c).get_current_revision()
+    except SQLAlchemyError as exc:
+        reason = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
+        raise UsageError(f"--database-url {shown_url(url)}: cannot read the database ({reason})") from None
+    finally:
+        engine.dispose()
+    if revision is None:
+        raise UsageError(f"--database-url {shown_url(url)}: not a migrated fidelity database (no schema); "
+                         f"run `fidelity db upgrade` or `fidelity demo` first")
+
+
 def cmd_screenshot(args: argparse.Namespace) -> int:
     import httpx
 
     from service.app import create_app
     from service.background import BackgroundServer, free_port
+    from service.cli import shown_url
     from service.config import ServiceSettings
     from service.web.auth import PREFIX, page_token
     from service.web.browser import VIEWPORT, BrowserUnavailable, launch, log_in
@@ -33,6 +57,7 @@ def cmd_screenshot(args: argparse.Namespace) -> int:
     if url.startswith("sqlite:///") and not Path(url.removeprefix("sqlite:///")).is_file():
         raise UsageError(f"--database-url {url}: no such database; run `fidelity demo` first")
     out = writable_dir(Path(args.out), "--out")
+    _check_database(url)
     try:
         from playwright.sync_api import sync_playwright
     except ImportError as exc:
@@ -41,8 +66,11 @@ def cmd_screenshot(args: argparse.Namespace) -> int:
     token = page_token(cfg)
     written = []
     with BackgroundServer(create_app(cfg), free_port()) as srv:
-        doc = httpx.get(f"{srv.url}/v1/dashboard", timeout=30,
-                        headers={"Authorization": f"Bearer {token}"}).json()
+        answer = httpx.get(f"{srv.url}/v1/dashboard", timeout=30, headers={"Authorization": f"Bearer {token}"})
+        if answer.status_code != 200:  # e.g. a schema older than the service's
+            raise UsageError(f"--database-url {shown_url(url)}: the service answered {answer.status_code} to "
+                             f"GET /v1/dashboard; is it a migrated fidelity database (`fidelity db upgrade`)?")
+        doc = answer.json()
         gpu = args.gpu or _pick_gpu(doc)
         if gpu not in {g["profile"] for g in doc["gpus"]}:
             raise UsageError(f"--gpu {gpu}: not in the dashboard")

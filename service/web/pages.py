@@ -1,7 +1,9 @@
 """The pages' router: fleet overview, one page per GPU, tiers, the login form, two static files.
 
 Each page reads the dashboard document once, through `document` (the same
-`service.dashboard.build` as `GET /v1/dashboard`), and renders `view.py`'s model of it.
+`service.dashboard.build` as `GET /v1/dashboard`), and renders `view.py`'s model of it; the fleet
+and GPU pages also read the releases known (registered, or with settings of their own), so that a
+release filter on one they do not know is a 400, not a page of zeros.
 Responses carry a Content-Security-Policy that allows this server only: a page cannot load
 anything from another host, even by mistake.
 """
@@ -17,9 +19,10 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from jinja2 import Environment, FileSystemLoader, StrictUndefined, select_autoescape
 from sqlalchemy.orm import Session, sessionmaker
 
-from service import dashboard
+from service import dashboard, store
 from service.config import ServiceSettings
 from service.schemas import DashboardOut
+from service.tables import ALL_RELEASES
 from service.web import view
 from service.web.auth import COOKIE, COOKIE_PATHS, PREFIX, SESSION_S, PageAuth, reader_tokens, safe_next
 from simulator.workload import DEFAULT_GAME
@@ -106,8 +109,22 @@ def router(cfg: ServiceSettings, factory: sessionmaker[Session]) -> APIRouter:
     def document(f: view.Filters, profile: str | None = None) -> DashboardOut:
         # the pages' only read: what GET /v1/dashboard returns for the same window, release and GPU
         with factory() as s:
-            release = f.app_version if f.app_version not in ("", "all") else None
+            release = f.app_version or None
             return dashboard.build(s, dashboard.Query.make(days=f.days, app_version=release, profile=profile))
+
+    def known_releases() -> list[str]:
+        """The releases a page can be filtered on: the registered ones and any with settings of its
+        own (a release nobody registered counts toward every release: filtered on, it is all zeros)."""
+        with factory() as s:
+            own = {rel for _, rel in store.all_rows(s)}
+            return sorted(({r.app_version for r in store.releases(s)} | own) - {ALL_RELEASES, ""})
+
+    def unknown_release(f: view.Filters, known: list[str]) -> HTMLResponse | None:
+        if not f.app_version or f.app_version in known:
+            return None
+        if not known:
+            return bad_request("app_version: the dashboard has no app versions yet")
+        return bad_request(f"app_version must be one of {', '.join(known)}, not {f.app_version!r}")
 
     def page(name: str, status: int = 200, **ctx: object) -> HTMLResponse:
         return HTMLResponse(render(name, **ctx), status_code=status, headers=SECURITY_HEADERS)
@@ -121,9 +138,10 @@ def router(cfg: ServiceSettings, factory: sessionmaker[Session]) -> APIRouter:
             f = view.Filters.from_query(request.query_params)
         except ValueError as exc:
             return bad_request(str(exc))
-        v = view.fleet(document(f), tiers, f)
-        if f.app_version and v.app_versions is None:
-            return bad_request("app_version: the dashboard has no app versions yet")
+        known = known_releases()
+        if (refused := unknown_release(f, known)) is not None:
+            return refused
+        v = view.fleet(document(f), tiers, f, known)
 
         def sort_url(key: str) -> str:
             desc = f.sort == key and not f.desc
@@ -144,6 +162,8 @@ def router(cfg: ServiceSettings, factory: sessionmaker[Session]) -> APIRouter:
             f = view.Filters.from_query(request.query_params)
         except ValueError as exc:
             return bad_request(str(exc))
+        if (refused := unknown_release(f, known_releases())) is not None:
+            return refused
         g = view.gpu(document(f, profile), profile)
         # the document of one GPU always has its entry: one with no settings, history or reports is unknown
         if g is None or (g.row.tier is None and not g.row.sessions and not g.changes):

@@ -93,6 +93,8 @@ class Filters:
         for k, v in vals.items():
             if len(v) > 64:
                 raise ValueError(f"{k} is at most 64 characters")
+        if vals["app_version"] == "all":  # an old link's spelling of every release
+            vals["app_version"] = ""
         return cls(window=window, sort=sort, desc=order == "desc", **vals)
 
     def query(self) -> str:
@@ -165,6 +167,7 @@ class FleetView:
     tiers: list[str]
     app_versions: list[str] | None  # None: the document has none yet
     filters: Filters
+    tier_rank: dict[str, int] = field(default_factory=dict)  # the ladder, lowest first: the tier column's order
 
 
 @dataclass(frozen=True)
@@ -240,6 +243,9 @@ class GpuView:
     fps_chart: Markup | None
     drain_chart: Markup | None
     rollouts: list[Rollout] | None  # None: no rollouts in the document (issue 15)
+    # of "histograms" and "daily", those the document does not carry at all (not merely empty:
+    # a GPU without reports in the window has empty ones)
+    missing: frozenset[str] = frozenset()
 
 
 @dataclass(frozen=True)
@@ -452,10 +458,15 @@ def gpu_row(g: Mapping[str, Any], today: str | None = None) -> GpuRow:
     )
 
 
-def sort_rows(rows: Sequence[GpuRow], key: str, desc: bool) -> list[GpuRow]:
-    """By `key` (text case-blind), ties by profile id; rows without a value last either way."""
+def sort_rows(rows: Sequence[GpuRow], key: str, desc: bool, ladder: Sequence[str] = ()) -> list[GpuRow]:
+    """By `key` (text case-blind; tiers by their place in `ladder`, lowest first, tiers not on it
+    after it by name), ties by profile id; rows without a value last either way."""
+    rank = {n: i for i, n in enumerate(ladder)}
+
     def value(r: GpuRow) -> Any:
         v = getattr(r, key)
+        if key == "tier":
+            return (rank.get(v, len(rank)), v.lower())
         return v.lower() if isinstance(v, str) else v
 
     present = sorted((r for r in rows if getattr(r, key) is not None), key=lambda r: r.profile)
@@ -463,7 +474,9 @@ def sort_rows(rows: Sequence[GpuRow], key: str, desc: bool) -> list[GpuRow]:
     return present + sorted((r for r in rows if getattr(r, key) is None), key=lambda r: r.profile)
 
 
-def fleet(doc: DashboardOut | Mapping[str, Any], tiers: TierLadderView, f: Filters) -> FleetView:
+def fleet(doc: DashboardOut | Mapping[str, Any], tiers: TierLadderView, f: Filters,
+          releases: Sequence[str] = ()) -> FleetView:
+    """The fleet page's model; `releases` adds the registered releases to the document's own."""
     d = _doc(doc)
     rows = [gpu_row(g, _today(d)) for g in d["gpus"]]
     hidden = frozenset(r.profile for r in rows if (f.vendor and r.vendor != f.vendor)
@@ -472,10 +485,11 @@ def fleet(doc: DashboardOut | Mapping[str, Any], tiers: TierLadderView, f: Filte
     seen_tiers = {r.tier for r in rows if r.tier}
     return FleetView(
         totals=FleetTotals(t["sessions"], _installs(t), t["gpus"], t.get("on_target_pct")),
-        rows=sort_rows(rows, f.sort, f.desc), hidden=hidden,
+        rows=sort_rows(rows, f.sort, f.desc, tiers.names), hidden=hidden,
         vendors=sorted({r.vendor for r in rows}),
         tiers=[n for n in tiers.names if n in seen_tiers] + sorted(seen_tiers - set(tiers.names)),
-        app_versions=_app_versions(d), filters=f,
+        app_versions=sorted(set(_app_versions(d) or ()) | set(releases)) or None, filters=f,
+        tier_rank={n: i for i, n in enumerate(tiers.names)},
     )
 
 
@@ -511,7 +525,10 @@ def gpu(doc: DashboardOut | Mapping[str, Any], profile: str) -> GpuView | None:
         rollouts = [Rollout(str(r.get("id", "")), str(r.get("state", "")), str(r.get("to_tier", "")),
                             r.get("share_pct"), str(r.get("evidence", "")), list(r.get("decisions") or []))
                     for r in _rollouts(g)]
-    return GpuView(row, changes, histograms, daily, fps_chart, drain_chart, rollouts)
+    missing = frozenset(k for k, carried in (
+        ("histograms", "frame_time_histograms" in g or "frame_time_edges_ms" in d),
+        ("daily", "daily" in g or "trend" in g)) if not carried)
+    return GpuView(row, changes, histograms, daily, fps_chart, drain_chart, rollouts, missing)
 
 
 def tiers_view(doc: DashboardOut | Mapping[str, Any], table: TierLadderView) -> TiersView:

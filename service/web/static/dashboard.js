@@ -18,7 +18,8 @@
     return numeric ? parseFloat(raw) : raw.toLowerCase();
   }
 
-  // same order as the server: by value, ties by profile id, rows without a value last
+  // same order as the server: by value (a tier cell's data-sort is its place on the ladder, zero-padded),
+  // ties by profile id, rows without a value last
   function sortTable(table, th, desc) {
     var index = th.cellIndex, numeric = th.hasAttribute("data-numeric");
     var body = table.tBodies[0];
