@@ -12,10 +12,16 @@ it, so one bad report cannot block the queue and is still there to look at: inva
 different report under its id (409), or too large even alone (413; a batch refused as too large is
 split in halves first). Transport errors, 5xx, 429, a refused key (401, 403) and any other answer
 (a 404 of a wrong URL says nothing about the report) leave the batch pending for the next flush.
+
+Both folders are bounded, so an install that never reaches the service (or a service that refuses
+everything) does not fill the phone: at most `max_pending` reports wait (`MAX_PENDING`; past it the
+oldest, by file time, are dropped and logged) and the last `max_rejected` refused ones are kept
+(`MAX_REJECTED`, each with its answer).
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,6 +32,21 @@ from client.state_dir import ID_RE, atomic_write_bytes, atomic_write_json, read_
 BATCH = 100
 RETRYABLE = {429, 500, 502, 503, 504}
 REFUSED = {400, 409, 413, 422}  # answers about the report: the same report will be refused again
+# a few kB each: 1,000 is months of daily sessions offline and a few MB of storage
+MAX_PENDING = 1000
+MAX_REJECTED = 50  # enough to diagnose what the service refuses; they are never sent again
+
+log = logging.getLogger(__name__)
+
+
+def _oldest_first(paths: list[Path]) -> list[Path]:
+    def mtime(p: Path) -> int:
+        try:
+            return p.stat().st_mtime_ns
+        except OSError:  # gone meanwhile (another flush): first to go, harmlessly
+            return 0
+
+    return sorted(paths, key=lambda p: (mtime(p), p.name))
 
 
 @dataclass
@@ -43,7 +64,8 @@ class FlushResult:
 
 class AnalyticsQueue:
     def __init__(self, directory: Path, base_url: str | None, api_key: str, *, timeout_s: float = 10.0,
-                 batch: int = BATCH, http: httpx.Client | None = None) -> None:
+                 batch: int = BATCH, http: httpx.Client | None = None, max_pending: int = MAX_PENDING,
+                 max_rejected: int = MAX_REJECTED) -> None:
         self.dir = directory
         self.pending_dir = directory / "pending"
         self.rejected_dir = directory / "rejected"
@@ -52,6 +74,8 @@ class AnalyticsQueue:
         self.timeout_s = timeout_s
         self.batch = max(1, batch)
         self.http = http  # a caller's client (its transport, its event hooks); else one per flush
+        self.max_pending = max(1, max_pending)
+        self.max_rejected = max(0, max_rejected)
 
     def enqueue(self, report: dict) -> Path:
         """Persist one report; returns its file. The same session id twice keeps the first."""
@@ -61,7 +85,18 @@ class AnalyticsQueue:
         path = self.pending_dir / f"{sid}.json"
         if not path.exists():
             atomic_write_json(path, report)
+            self._cap_pending()
         return path
+
+    def _cap_pending(self) -> None:
+        files = self.pending()
+        if len(files) <= self.max_pending:
+            return
+        drop = _oldest_first(files)[: len(files) - self.max_pending]
+        for p in drop:
+            p.unlink(missing_ok=True)
+        log.warning("analytics queue: over %d pending reports, dropped the %d oldest (%s)",
+                    self.max_pending, len(drop), ", ".join(p.stem for p in drop[:5]))
 
     def pending(self) -> list[Path]:
         if not self.pending_dir.is_dir():
@@ -72,6 +107,10 @@ class AnalyticsQueue:
         self.rejected_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(self.rejected_dir / f"{path.stem}.error.txt", why.encode())
         path.replace(self.rejected_dir / path.name)
+        kept = _oldest_first(list(self.rejected_dir.glob("*.json")))
+        for old in kept[: max(0, len(kept) - self.max_rejected)]:
+            old.unlink(missing_ok=True)
+            (self.rejected_dir / f"{old.stem}.error.txt").unlink(missing_ok=True)
 
     def flush(self) -> FlushResult:
         out = FlushResult()

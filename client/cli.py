@@ -7,6 +7,7 @@ import argparse
 import json
 import os
 import re
+import sys
 from dataclasses import asdict
 from pathlib import Path
 
@@ -18,6 +19,7 @@ PLAY_SIZE = "320x180"
 PLAY_SECONDS = 150.0
 PLAY_MODEL = "unit"
 PLAY_GOVERNORS = ("fidelity", "talk")
+EXIT_INTERRUPTED = 130  # the shell's 128 + SIGINT: the player quit with Ctrl-C
 
 
 def add_server_options(fleet: argparse.ArgumentParser) -> None:
@@ -134,7 +136,8 @@ def format_timeline(summary: dict) -> str:
                      f"(renderer rebuilt in {w['build_ms']:.0f} ms)")
     ph = ", ".join(f"{p['name']} {p['start_s']:.1f}-{p['end_s']:.1f} s" for p in s["phases"])
     lines.append(f"phases: {ph}")
-    lines.append(f"session: {s['frames']} frames in {s['duration_s']:.1f} s, {s['avg_fps']:.1f} FPS, "
+    ended = " (interrupted)" if s.get("interrupted") else ""
+    lines.append(f"session{ended}: {s['frames']} frames in {s['duration_s']:.1f} s, {s['avg_fps']:.1f} FPS, "
                  f"frame p50 {s['p50_frame_ms']} ms, p99 {s['p99_frame_ms']} ms, work p50 "
                  f"{s['p50_work_ms']} ms; target {s['target_fps']} FPS, final tier {s['final_tier']}")
     up = s["upload"]
@@ -179,7 +182,7 @@ def cmd_play(args: argparse.Namespace) -> int:
     out = writable_dir(Path(args.out), "--out")
     state = writable_dir(Path(args.state_dir) if args.state_dir else default_state_dir(), "--state-dir")
 
-    from client.play import PlayConfig, play
+    from client.play import PlayConfig, UnsupportedGPU, play
     from client.play_plot import plot_play
 
     cfg = PlayConfig(server=args.server, seconds=args.seconds, size=size, governor=args.governor,
@@ -192,13 +195,23 @@ def cmd_play(args: argparse.Namespace) -> int:
             bar.set_postfix_str(status)
 
         log = (lambda _m: None) if args.json else bar.write
-        res = play(cfg, progress=update, log=log)
+        try:
+            res = play(cfg, progress=update, log=log)
+        except UnsupportedGPU as exc:
+            raise UsageError(f"this GPU cannot run the game: {exc}") from exc
+        except KeyboardInterrupt:
+            print("fidelity play: interrupted before the first frame: no session to report", file=sys.stderr)
+            return EXIT_INTERRUPTED
     summary = res.summary()
-    (out / "play.json").write_text(json.dumps(summary, indent=2))
-    plot_play(res, out / "play.png")
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        print(format_timeline(summary))
-        print(f"wrote {out / 'play.png'} and {out / 'play.json'}")
-    return 0
+    try:
+        (out / "play.json").write_text(json.dumps(summary, indent=2))
+        if args.json:
+            print(json.dumps(summary, indent=2))
+        else:
+            print(format_timeline(summary))
+        plot_play(res, out / "play.png")
+        if not args.json:
+            print(f"wrote {out / 'play.png'} and {out / 'play.json'}")
+    except KeyboardInterrupt:  # the report is queued already; only the plot is lost
+        return EXIT_INTERRUPTED
+    return EXIT_INTERRUPTED if res.interrupted else 0

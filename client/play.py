@@ -13,6 +13,11 @@ A session, as a game would run one:
 4. at the end one session report is written to the queue and the queue is flushed: this report
    with those earlier sessions left there (a crash or no network last time), after the game.
 
+The player quitting (Ctrl-C, KeyboardInterrupt) ends the session early, not the report: once a
+frame was shown the session is reported as played so far (`PlayResult.interrupted`); the report is
+on disk before the upload is tried, so a second Ctrl-C during the upload leaves it queued. A GPU
+the service does not support (OpenGL ES 2.0 only) does not start at all (`UnsupportedGPU`).
+
 There is no display: presentation is the end of the frame's work (`ctx.finish()`) and the refresh
 the governor assumes is 60 Hz, a phone's. There is no thermal headroom signal here either
 (headroom 0, no thermal samples) and, on a machine without a battery, no battery level (null).
@@ -20,9 +25,12 @@ the governor assumes is 60 Hz, a phone's. There is no thermal headroom signal he
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -49,6 +57,10 @@ ANISOTROPY = 4.0  # the renderer's default
 # derivatives), gone with it off (bench/play_ladder.py measures one such frame both ways). A game
 # would ship the same driver workaround.
 LLVMPIPE_ANISOTROPY = 1.0
+
+
+class UnsupportedGPU(Exception):
+    """The service says this GPU cannot run the game (its `reason`): no session is played."""
 
 
 def anisotropy_for(gl_renderer: str) -> float:
@@ -111,6 +123,7 @@ class PlayResult:
     start_tier: str
     settings_s: float  # the settings fetch, from the start of `play`
     first_frame_s: float  # the first frame's presentation, from the start of `play`
+    interrupted: bool = False  # the player quit (Ctrl-C) before `seconds`
 
     @property
     def spans(self) -> list[Span]:
@@ -147,6 +160,7 @@ class PlayResult:
                          "rollout": self.settings.rollout.__dict__ if self.settings.rollout else None,
                          "error": self.settings.error},
             "governor": self.governor,
+            "interrupted": self.interrupted,
             "start_tier": self.start_tier,
             "final_tier": self.report["final_tier"],
             "target_fps": self.target_fps,
@@ -179,6 +193,21 @@ def _probe_fps(result_gov: object, served_idx: int) -> float | None:
     return float(steps[-1].fps) if steps else None
 
 
+@contextmanager
+def _sigint_deferred() -> Iterator[list[int]]:
+    """Ctrl-C noted, not raised, within the block (the signals caught): the report is built and
+    written whole even when the player presses it again. Only the main thread can set handlers."""
+    caught: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield caught
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, _frame: caught.append(signum))
+    try:
+        yield caught
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
          log: Callable[[str], None] = lambda _: None) -> PlayResult:
     from renderer.arena_renderer import ArenaRenderer
@@ -200,7 +229,9 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
                         os_version=os_version(), app_version=APP_VERSION, deadline_s=cfg.settings_deadline_s)
     settings = sc.fetch()
     settings_s = time.perf_counter() - t_start
-    served = settings.tier
+    if not settings.supported:
+        raise UnsupportedGPU(f"{gl['renderer']}: {settings.reason}")
+    served = settings.tier or names[0]
     if served not in names:  # a tier this build does not have: the most conservative one it has
         log(f"settings: unknown tier {served!r}, playing {names[0]}")
         served = names[0]
@@ -225,6 +256,7 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
     frames: list[PresentedFrame] = []
     switches: list[Switch] = []
     first_frame_s = 0.0
+    interrupted = False
     try:
         while True:
             clock.begin()
@@ -251,20 +283,32 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
                 build_ms = (time.perf_counter() - t0) * 1e3
                 switches.append(Switch(round(f.t_s, 3), names[tier], names[d.tier], round(build_ms, 1)))
                 tier = d.tier
+    except KeyboardInterrupt:  # the player quit: the normal end of a game session, reported as such
+        if not frames:
+            raise  # nothing was played: no session to report
+        interrupted = True
+        log(f"interrupted at {frames[-1].t_s:.1f} s: reporting the session so far")
     finally:
         renderer.release()
-    duration = frames[-1].t_s
-    live.finish(duration)
-    battery_end = read_battery()
-    report = build_report(
-        session_id=uuid.uuid4().hex, install_id=sc.install_id, gpu=gl["renderer"] or "unknown",
-        served_tier=served, settings_version=settings.settings_version,
-        served_target_fps=settings.target_fps, intervals_ms=[f.interval_ms for f in frames],
-        duration_s=duration, final_tier=names[tier], probe_fps=_probe_fps(gov, served_idx),
-        battery_start=battery_start, battery_end=battery_end, app_version=APP_VERSION,
-        started_at=datetime.now(UTC) - timedelta(seconds=duration))
-    queue.enqueue(report)
-    flushed = queue.flush()  # this report and any earlier ones: the game has been played by now
+    with _sigint_deferred() as again:
+        duration = frames[-1].t_s
+        live.finish(duration)
+        battery_end = read_battery()
+        report = build_report(
+            session_id=uuid.uuid4().hex, install_id=sc.install_id, gpu=gl["renderer"] or "unknown",
+            served_tier=served, settings_version=settings.settings_version,
+            served_target_fps=settings.target_fps, intervals_ms=[f.interval_ms for f in frames],
+            duration_s=duration, final_tier=names[tier], probe_fps=_probe_fps(gov, served_idx),
+            battery_start=battery_start, battery_end=battery_end, app_version=APP_VERSION,
+            started_at=datetime.now(UTC) - timedelta(seconds=duration))
+        queue.enqueue(report)
+    try:
+        if again:  # quit again while the report was written: no upload, it waits for the next start
+            raise KeyboardInterrupt
+        flushed = queue.flush()  # this report and any earlier ones: the game has been played by now
+    except KeyboardInterrupt:  # files go only once the service has answered for them: the rest stays queued
+        interrupted = True
+        flushed = FlushResult(pending=len(queue.pending()), error="upload interrupted")
     if earlier_pending:
         log(f"queue: {earlier_pending} report(s) of earlier sessions were pending; {flushed.pending} still are"
             + (f" ({flushed.error})" if flushed.error else ""))
@@ -273,4 +317,5 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
     return PlayResult(gl=gl, anisotropy=aniso, settings=settings, governor=cfg.governor, tier_names=names,
                       frames=frames, ticks=live.ticks, switches=switches, phases=phases,
                       target_fps=gov.target_fps, report=report, earlier_pending=earlier_pending, flush=flushed,
-                      start_tier=start_tier, settings_s=settings_s, first_frame_s=first_frame_s)
+                      start_tier=start_tier, settings_s=settings_s, first_frame_s=first_frame_s,
+                      interrupted=interrupted)

@@ -1,5 +1,9 @@
 """PNG of a `fidelity play` session: every frame's interval and work time, the budget, and the tier
-over time with the governor's phases shaded."""
+over time with the governor's phases shaded.
+
+The frame-time axis stops a little above the 99.5th percentile (so the steady frames stay
+readable); each frame above it, a tier switch's rebuild hitch say, is drawn as a marker on the top
+edge with its time in ms (the `LABELS` longest labelled), so no spike disappears."""
 
 from __future__ import annotations
 
@@ -17,9 +21,24 @@ if TYPE_CHECKING:
 
 _PHASE_COLOURS = {"stabilize": "#fde2b8", "search": "#f9c0c0", "capped": "#d6ecd2", "probe": "#d8d8f0",
                   "verify": "#e0d0f0"}
+LABELS = 12  # clipped frames labelled with their ms (the longest ones): every one gets a marker
 
 
-def plot_play(res: PlayResult, path: Path) -> None:
+def y_top(intervals_ms: np.ndarray, budget_ms: float) -> float:
+    """The frame-time axis' upper limit."""
+    top = float(np.percentile(intervals_ms, 99.5)) * 1.15 if intervals_ms.size else 100.0
+    return max(top, budget_ms * 1.5)
+
+
+def clipped_frames(t_s: np.ndarray, intervals_ms: np.ndarray, top_ms: float) -> list[tuple[float, float]]:
+    """(session time, interval ms) of the frames above the axis. A frame's work is part of its
+    interval, so no work spike is clipped without its interval being marked."""
+    over = intervals_ms > top_ms
+    return [(float(a), float(b)) for a, b in zip(t_s[over], intervals_ms[over], strict=True)]
+
+
+def plot_play(res: PlayResult, path: Path) -> list[tuple[float, float]]:
+    """Write the PNG; returns the clipped frames it marked on the top edge."""
     t = np.array([f.t_s for f in res.frames])
     iv = np.array([f.interval_ms for f in res.frames])
     work = np.array([f.work_ms for f in res.frames])
@@ -36,8 +55,15 @@ def plot_play(res: PlayResult, path: Path) -> None:
     budget = 1000.0 / res.target_fps
     ax.axhline(budget, color="k", ls="--", lw=0.8, label=f"{res.target_fps} FPS budget")
     ax.axhline(budget / 1.3, color="k", ls=":", lw=0.8, label="budget / 1.3 (the 30 % headroom)")
-    top = float(np.percentile(iv, 99.5)) * 1.15 if iv.size else 100.0
-    ax.set_ylim(0, max(top, budget * 1.5))
+    top = y_top(iv, budget)
+    ax.set_ylim(0, top)
+    clipped = clipped_frames(t, iv, top)
+    if clipped:
+        ax.plot([c[0] for c in clipped], [top] * len(clipped), ls="", marker="v", ms=6, color="C3",
+                clip_on=False, label=f"frame over {top:.0f} ms (its ms)")
+        for ct, ms in sorted(clipped, key=lambda c: -c[1])[:LABELS]:
+            ax.annotate(f"{ms:.0f}", (ct, top), fontsize=7, color="C3", xytext=(0, 4),
+                        textcoords="offset points", ha="center", annotation_clip=False)
     ax.set_ylabel("ms")
     ax.legend(loc="upper right", fontsize=8)
     ticks = res.ticks
@@ -56,3 +82,4 @@ def plot_play(res: PlayResult, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+    return clipped

@@ -18,6 +18,10 @@
   or shedding load falls back at once instead of asking again.
 - Offline fallback: the last settings this install received, else the bundled defaults
   (`client/data/default_settings.json`, the lowest tier: never more than the weakest GPU gets).
+- An OpenGL ES 2.0-only GPU gets a 200 with `"supported": false`, a `reason` and no tier: that is
+  the service's answer, cached like any other (`Settings.supported` false), not a failure. A 200
+  whose body cannot be read is not retried either (the same request gets the same body): the fetch
+  falls back at once.
 
 Clock, sleep, RNG and HTTP transport are injectable, so back-off timing is testable.
 """
@@ -55,8 +59,8 @@ class RolloutArm:
 
 @dataclass(frozen=True)
 class Settings:
-    tier: str
-    target_fps: int
+    tier: str | None  # None only when not `supported`
+    target_fps: int | None  # None only when not `supported`
     settings_version: int
     knobs: dict[str, Any] = field(default_factory=dict)
     profile: str | None = None
@@ -65,6 +69,8 @@ class Settings:
     # interval, the last known answer while the service is unreachable, or the bundled defaults
     source: Source = "bundled"
     error: str | None = None  # why the service was not used, when it was not
+    supported: bool = True  # false: the game cannot run on this GPU (OpenGL ES 2.0 only)
+    reason: str | None = None  # why it is not supported
 
     @property
     def offline(self) -> bool:
@@ -152,6 +158,10 @@ class SettingsClient:
     @staticmethod
     def _settings(body: dict[str, Any], source: Source, error: str | None = None) -> Settings:
         ro = body.get("rollout")
+        if body.get("supported", True) is False:  # no tier to parse: the service says so in words
+            return Settings(tier=None, target_fps=None, settings_version=int(body.get("settings_version", 0)),
+                            profile=body.get("profile"), source=source, error=error, supported=False,
+                            reason=str(body.get("reason") or "this GPU is not supported"))
         return Settings(tier=str(body["tier"]), target_fps=int(body["target_fps"]),
                         settings_version=int(body["settings_version"]), knobs=dict(body.get("knobs", {})),
                         profile=body.get("profile"), source=source, error=error,
@@ -202,8 +212,9 @@ class SettingsClient:
                         try:
                             fresh = r.json()
                             result = self._settings(fresh, "server")
-                        except (ValueError, KeyError, TypeError) as exc:
-                            error = f"malformed settings: {exc}"
+                        except (ValueError, KeyError, TypeError, AttributeError) as exc:
+                            error = f"malformed settings: {exc!r}"
+                            break  # the same request would get the same body
                         else:
                             self._save({"key": self.params, "body": fresh, "etag": r.headers.get("etag"),
                                         "fetched_at": self.clock(), "failures": 0, "retry_at": 0.0})

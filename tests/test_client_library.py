@@ -124,6 +124,41 @@ def test_settings_offline_fallback_last_known_then_bundled(server: Server, tmp_p
     assert other.fetch().source == "bundled"
 
 
+@pytest.mark.parametrize("gpu", ["Mali-400 MP", "PowerVR SGX 543MP3"])
+def test_settings_unsupported_gpu_is_an_answer_not_a_failure(server: Server, tmp_path: Path, gpu: str) -> None:
+    """An OpenGL ES 2.0-only GPU: the real service answers 200, "supported": false, no tier. That is
+    cached like any answer (no failure, no back-off, no retry) and read back the same from the
+    cache and from a 304; before, int(None) made it "malformed", three tries, the bundled tier."""
+    clock = FakeClock()
+    sc = SettingsClient(server.url, tmp_path, gpu, MODEL, clock=clock, sleep=clock.sleep, rng=random.Random(0))
+    s = sc.fetch()
+    assert s.source == "server" and s.error is None and sc.requests == 1 and clock.sleeps == []
+    assert not s.supported and s.tier is None and s.target_fps is None
+    assert "OpenGL ES 2.0 only" in (s.reason or "") and s.profile in ("mali-utgard", "powervr-sgx")
+    cached = json.loads((tmp_path / "settings.json").read_text())
+    assert cached["failures"] == 0 and cached["retry_at"] == 0.0 and cached["body"]["supported"] is False
+    again = sc.fetch()  # within the minimum interval
+    assert again.source == "cache" and not again.supported and again.reason == s.reason and sc.requests == 1
+    clock.t += 301.0
+    nm = sc.fetch()
+    assert nm.source == "not-modified" and not nm.supported and nm.reason == s.reason and sc.requests == 2
+
+
+def test_settings_malformed_200_is_not_retried(tmp_path: Path) -> None:
+    """A 200 whose body lacks the tier's target: asking again gets the same body, so one request,
+    then the fallback (the bundled tier), no sleep."""
+    calls = []
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        calls.append(request)
+        return httpx.Response(200, json={"tier": "ultra", "settings_version": 3})
+
+    clock = FakeClock()
+    s = _client("http://stub", tmp_path, clock, max_attempts=3, transport=httpx.MockTransport(handler)).fetch()
+    assert s.source == "bundled" and s.tier == bundled_defaults().tier and "malformed" in (s.error or "")
+    assert len(calls) == 1 and clock.sleeps == []
+
+
 def test_settings_backoff_timing_on_an_injected_clock(tmp_path: Path) -> None:
     clock = FakeClock()
     sc = _client(_dead_url(), tmp_path, clock, max_attempts=4, backoff_base_s=0.5, backoff_cap_s=3.0)
@@ -375,6 +410,33 @@ def test_queue_sets_aside_a_report_too_large_alone_and_sends_the_rest(server: Se
     assert (tmp_path / "rejected" / f"{big}.json").is_file()  # kept, not lost
     assert "413" in (tmp_path / "rejected" / f"{big}.error.txt").read_text()
     assert len(_stored(server, good)) == 1 and _stored(server, big) == []
+
+
+def test_queue_pending_is_capped_dropping_the_oldest(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """An install that never reaches the service keeps at most `max_pending` reports: the newest
+    (file time, not name order: the names are random ids), the drop logged."""
+    q = AnalyticsQueue(tmp_path, None, API_KEY, max_pending=3)
+    sids = [f"{c}-{uuid.uuid4().hex[:12]}" for c in "zyxwv"]  # names sort opposite to the order written
+    with caplog.at_level("WARNING", logger="client.analytics_queue"):
+        for sid in sids:
+            q.enqueue(session_report(sid))
+            time.sleep(0.02)  # distinct file times (the kernel's are coarse)
+    assert sorted(p.stem for p in q.pending()) == sorted(sids[2:])
+    assert "dropped" in caplog.text and sids[0] in caplog.text and sids[1] in caplog.text
+    assert q.flush().pending == 3
+
+
+def test_queue_keeps_only_the_last_rejected(server: Server, tmp_path: Path) -> None:
+    """Reports the real service refuses (422) are kept to look at, the last `max_rejected` of them."""
+    q = AnalyticsQueue(tmp_path, server.url, API_KEY, max_rejected=2)
+    bad = [f"{c}-bad-{uuid.uuid4().hex[:12]}" for c in "zyxw"]
+    for sid in bad:
+        q.enqueue(_report(server.url, sid, tier="no-such-tier"))
+        time.sleep(0.02)
+    r = q.flush()
+    assert sorted(r.rejected) == sorted(bad) and r.pending == 0
+    kept = sorted(p.name for p in (tmp_path / "rejected").iterdir())
+    assert kept == sorted([f"{s}.json" for s in bad[2:]] + [f"{s}.error.txt" for s in bad[2:]])
 
 
 def test_queue_keeps_reports_on_answers_that_are_not_about_them(tmp_path: Path) -> None:

@@ -11,23 +11,29 @@ the switch away from it does not depend on how fast this machine happens to be."
 from __future__ import annotations
 
 import json
+import os
 import random
+import signal
 import socket
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import httpx
+import numpy as np
 import pytest
 from sqlalchemy import create_engine, select
 
-from client.analytics_queue import AnalyticsQueue
-from client.frame_clock import FrameClock
+from client.analytics_queue import AnalyticsQueue, FlushResult
+from client.frame_clock import FrameClock, PresentedFrame
 from client.live_governor import LiveGovernor, make_governor
-from client.play import PlayConfig, play
+from client.play import PlayConfig, PlayResult, Switch, play
+from client.play_plot import plot_play, y_top
+from client.settings_client import bundled_defaults
 from client.tier_costs import TABLE_FILE, compute_tier_costs, load_tier_costs
 from fidelity.cli import main
 from service.tables import SessionReport
@@ -191,6 +197,115 @@ def test_play_on_a_server_that_never_answers_starts_within_the_settings_deadline
     assert res.first_frame_s < deadline + 8.0, res.first_frame_s
     assert res.earlier_pending == 1 and res.flush.pending == 2 and res.flush.delivered == []
     assert (state / "queue" / "pending" / f"{earlier}.json").is_file()
+
+
+def _play_then_sigint(tmp_path: Path, *args: str, second_when: Callable[[], bool] | None = None
+                      ) -> tuple[int, str, str]:
+    """`fidelity play` as its own process, Ctrl-C (SIGINT) once it has rendered for 2 s; with
+    `second_when`, a second Ctrl-C once that holds. Returns exit status, stdout, stderr."""
+    out_path, err_path = tmp_path / "stdout.txt", tmp_path / "stderr.txt"
+    cmd = [FIDELITY, "play", "--size", "160x90", "--seconds", "120", "--state-dir", str(tmp_path / "state"),
+           "--out", str(tmp_path / "out"), *args]
+    with out_path.open("w") as out, err_path.open("w") as err:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=err, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        try:
+            deadline = time.monotonic() + 90
+            while "\nstart: " not in "\n" + out_path.read_text():  # logged right before the first frame
+                assert proc.poll() is None and time.monotonic() < deadline, err_path.read_text()[-3000:]
+                time.sleep(0.2)
+            time.sleep(2.0)
+            proc.send_signal(signal.SIGINT)
+            if second_when is not None:
+                while not second_when():
+                    assert proc.poll() is None and time.monotonic() < deadline, out_path.read_text()
+                    time.sleep(0.05)
+                proc.send_signal(signal.SIGINT)
+            rc = proc.wait(60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    return rc, out_path.read_text(), err_path.read_text()
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_play_quit_with_ctrl_c_reports_the_session(server: Server, tmp_path: Path) -> None:
+    """The player quitting is the normal end of a session: Ctrl-C after a few seconds of a 120 s
+    session ends it with the shell's 130, no traceback, the timeline marked interrupted, and the
+    session's one report stored (before: a traceback and no report anywhere)."""
+    rc, out, err = _play_then_sigint(tmp_path, "--server", server.url, "--api-key", API_KEY)
+    assert rc == 130, err[-3000:]
+    assert "Traceback" not in out + err, err[-3000:]
+    assert "session (interrupted):" in out
+    s = json.loads((tmp_path / "out" / "play.json").read_text())
+    assert s["interrupted"] is True and 2.0 <= s["duration_s"] < 120.0 and s["frames"] > 0
+    sid = s["report"]["session_id"]
+    assert f"report {sid}: delivered" in out
+    assert len(_stored(server, sid)) == 1
+    assert list((tmp_path / "state" / "queue" / "pending").glob("*.json")) == []
+
+
+def test_play_second_ctrl_c_during_the_upload_keeps_the_report_queued(tmp_path: Path) -> None:
+    """Ctrl-C, then Ctrl-C again while the report's upload hangs (a server that never answers):
+    exit 130, no traceback, and the report is in the queue for the next start."""
+    srv = _Silent()
+    try:
+        rc, out, err = _play_then_sigint(
+            tmp_path, "--server", srv.url, "--api-key", API_KEY,
+            second_when=lambda: any(r.startswith("POST /v1/analytics/sessions ") for r in srv.requests))
+    finally:
+        srv.close()
+    assert rc == 130 and "Traceback" not in out + err, err[-3000:]
+    s = json.loads((tmp_path / "out" / "play.json").read_text())
+    sid = s["report"]["session_id"]
+    assert s["interrupted"] is True and s["upload"]["error"] == "upload interrupted"
+    pending = list((tmp_path / "state" / "queue" / "pending").glob("*.json"))
+    assert [p.name for p in pending] == [f"{sid}.json"]
+    assert json.loads(pending[0].read_text())["session_id"] == sid
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_play_refuses_an_unsupported_gpu(server: Server, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    """GL_RENDERER says Mali-400 (a fake beside the real context: llvmpipe is supported; the
+    settings come from the real server): one line, exit 2, nothing played or queued."""
+    import renderer.context
+
+    real = renderer.context.describe
+    monkeypatch.setattr(renderer.context, "describe", lambda ctx: {**real(ctx), "renderer": "Mali-400 MP"})
+    capsys.readouterr()
+    rc = main(["play", "--size", "160x90", "--seconds", "2", "--state-dir", str(tmp_path / "state"),
+               "--out", str(tmp_path / "out"), "--server", server.url, "--api-key", API_KEY])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert err.startswith("fidelity play: error: this GPU cannot run the game: Mali-400 MP:"), err
+    assert "OpenGL ES 2.0 only" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "state" / "queue" / "pending").exists()
+    assert not (tmp_path / "out" / "play.json").exists()
+
+
+def test_play_plot_marks_the_frames_above_its_axis(tmp_path: Path) -> None:
+    """A 900 ms tier-switch hitch among 30 FPS frames: the axis stops near the 99.5th percentile
+    (about 50 ms here), and the hitch is drawn on its top edge with its value, not cut off; a 45 ms
+    frame under the axis is drawn as a line like the rest. Synthetic frames: the plot is a function
+    of the session's data, and no renderer makes a hitch of a chosen size on demand."""
+    frames, t = [], 0.0
+    for i in range(600):
+        iv = 900.0 if i == 300 else 45.0 if i == 200 else 1000 / 30
+        t += iv / 1000
+        frames.append(PresentedFrame(t, iv, min(iv, 10.0) if i != 300 else 880.0, 5.0, 0.0))
+    res = PlayResult(gl={"renderer": "test"}, anisotropy=1.0, settings=bundled_defaults(), governor="fidelity",
+                     tier_names=["very-low", "low"], frames=frames, ticks=[],
+                     switches=[Switch(round(frames[300].t_s, 3), "very-low", "low", 880.0)],
+                     phases=[{"name": "verify", "start_s": 0.0, "end_s": t}], target_fps=30,
+                     report={"final_tier": "low"}, earlier_pending=0, flush=FlushResult(),
+                     start_tier="very-low", settings_s=0.0, first_frame_s=0.0)
+    png = tmp_path / "play.png"
+    marked = plot_play(res, png)
+    top = y_top(np.array([f.interval_ms for f in frames]), 1000 / 30)
+    assert 45.0 < top < 900.0
+    assert marked == [(frames[300].t_s, 900.0)]
+    assert png.stat().st_size > 10_000
 
 
 def test_tier_cost_table_is_fresh() -> None:
