@@ -47,14 +47,29 @@ def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
     return out
 
 
-def ok(example: Any, description: str = "success") -> dict[int | str, dict[str, Any]]:
-    return {200: {"description": description, "content": {"application/json": {"example": example}}}}
+def ok(example: Any, description: str = "success", named: bool = False) -> dict[int | str, dict[str, Any]]:
+    """The 200 answer's example, or (`named`) its examples by name (OpenAPI allows one or the other)."""
+    return {200: {"description": description,
+                  "content": {"application/json": {"examples" if named else "example": example}}}}
 
 
 SETTINGS_EXAMPLE = {
-    "gpu": "Adreno (TM) 530", "profile": "adreno-530", "match": "exact", "tier": "high",
+    "gpu": "Adreno (TM) 530", "profile": "adreno-530", "match": "exact", "via": "renderer string",
+    "supported": True, "reason": None, "tier": "high",
     "knobs": {"render_scale": 0.85, "shadow_map": 1024, "point_lights": 4}, "target_fps": 30,
-    "settings_version": 3, "source": "policy", "app_version": "*",
+    "settings_version": 3, "source": "policy", "app_version": "*", "rollout": None,
+}
+_UTGARD = "Arm Mali Utgard GPUs (Mali-200/300/400/450) support OpenGL ES 2.0 only; the game needs OpenGL ES 3.0"
+# both answers a client must handle: a game that reads only `tier` breaks on the unsupported one
+SETTINGS_EXAMPLES = {
+    "supported": {"summary": "a supported GPU: its tier, knobs and target", "value": SETTINGS_EXAMPLE},
+    "unsupported": {"summary": "a GPU that cannot run the game (OpenGL ES 2.0 only): no tier, a reason",
+                    "value": {"gpu": "Mali-400 MP", "profile": "mali-utgard", "match": "rule",
+                              "via": "rule '\\\\bmali[\\\\s\\\\-]*[234]\\\\d\\\\d\\\\b': Utgard: "
+                                     "the shared data lists Mali-400 MP1/MP4 with ES 2.0 tests only",
+                              "supported": False, "reason": _UTGARD, "tier": None, "knobs": {},
+                              "target_fps": None, "settings_version": 0, "source": "unsupported",
+                              "app_version": "", "rollout": None}},
 }
 GPU_SETTINGS_EXAMPLE = {"profile": "adreno-530", "app_version": "*", "tier": "high", "target_fps": 30,
                         "settings_version": 4, "source": "override", "override": True}
@@ -90,17 +105,24 @@ RECOMPUTE_EXAMPLE = {"examined": 51, "changed": [{
     "to_tier": "medium", "target_fps": 30, "at": "2025-06-01T12:00:00Z",
     "reason": "step down: 75% of 24 installs missed 1.3x30 FPS on high"}]}
 
+# FastAPI drops every null from the schema it generates, examples included: the unsupported
+# answer without `"tier": null` is not the answer a client gets, so these go back in as written
+_VERBATIM = {("/v1/settings", "get"): SETTINGS_EXAMPLES}
+
 
 def document_body_limit(app: Any) -> None:
     """`BodyLimit` answers 413 to any request whose body is over FIDELITY_MAX_BODY_BYTES, whatever
     the route: so every operation that takes a body lists that answer (added to the generated
-    schema once, so that a new route cannot forget it)."""
+    schema once, so that a new route cannot forget it); and the examples of `_VERBATIM` as written."""
     generate = app.openapi
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema:
             return dict(app.openapi_schema)
         schema: dict[str, Any] = generate()
+        for (path, method), examples in _VERBATIM.items():
+            answer = schema["paths"][path][method]["responses"]["200"]
+            answer["content"]["application/json"]["examples"] = examples
         for item in schema.get("paths", {}).values():
             for op in item.values():
                 if isinstance(op, dict) and "requestBody" in op:

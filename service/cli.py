@@ -8,16 +8,35 @@ import json
 import os
 import sys
 import time
+from typing import TYPE_CHECKING, Any
 
 from contracts.cli import UsageError, print_json
+
+if TYPE_CHECKING:
+    from service.config import ServiceSettings
 
 LOG_LEVELS = ("critical", "error", "warning", "info", "debug", "trace")
 
 
-def _database_url(args: argparse.Namespace) -> str:
+def service_settings() -> ServiceSettings:
+    """The service's settings from the environment; a bad value is one line naming its variable
+    (exit 2), not a pydantic traceback: `FIDELITY_MAX_BATCH=abc fidelity serve`."""
+    from pydantic import ValidationError
+
     from service.config import ServiceSettings
 
-    return args.database_url or ServiceSettings().database_url
+    def line(e: Any) -> str:
+        var, msg = f"FIDELITY_{'_'.join(map(str, e['loc'])).upper()}", e["msg"].removeprefix("Value error, ")
+        return msg if msg.startswith(var) else f"{var}: {msg}"
+
+    try:
+        return ServiceSettings()
+    except ValidationError as exc:
+        raise UsageError("; ".join(line(e) for e in exc.errors())) from None
+
+
+def _database_url(args: argparse.Namespace) -> str:
+    return args.database_url or service_settings().database_url
 
 
 def shown_url(url: str) -> str:
@@ -34,7 +53,6 @@ def shown_url(url: str) -> str:
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from service.config import ServiceSettings
     from service.db import upgrade
 
     if not 0 <= args.port <= 65535:
@@ -43,7 +61,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"--workers {args.workers}: expected at least 1")
     if args.database_url:
         os.environ["FIDELITY_DATABASE_URL"] = args.database_url
-    cfg = ServiceSettings()
+    cfg = service_settings()
     upgrade(cfg.database_url)
     if not cfg.api_keys:
         print("fidelity serve: ingest is disabled until keys are configured: "
@@ -162,13 +180,12 @@ def cmd_analytics_rebuild(args: argparse.Namespace) -> int:
 def _seed_workload(name: str | None) -> str:
     """A workload the simulator can play whose tiers are the ones the service hands out."""
     from contracts.cli import UsageError
-    from service.config import ServiceSettings
     from simulator.cli import check_workload
     from simulator.workload import game_workload
 
     # one way to choose the game: --workload, else the service's (FIDELITY_WORKLOAD, whose default
     # is the simulator's default game); the seeds must use the tiers the service hands out
-    service_game = ServiceSettings().workload
+    service_game = service_settings().workload
     name = name or service_game
     check_workload(name)
     served = [t.name for t in game_workload(service_game).tiers]
@@ -207,8 +224,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
     p = sub.add_parser("analytics", help="analytics maintenance")
     asub = p.add_subparsers(dest="analytics_command", metavar="ACTION", required=True)
-    rb = asub.add_parser("rebuild", help="recompute the rollups and the policy's evidence from the raw "
-                         "reports kept (the ingest code path; rollups of older days are kept)")
+    rebuild_help = ("recompute the rollups and the policy's evidence from the raw reports kept (the "
+                    "ingest code path; rollups of older days are kept)")
+    rb = asub.add_parser("rebuild", help=rebuild_help, description=(
+        f"{rebuild_help[0].upper()}{rebuild_help[1:]}. One transaction that locks the rollup tables: "
+        "ingest waits until the rebuild ends (requests queue or time out), so run it when ingest is "
+        "quiet. It takes about 45 s per million raw reports (428 s for 10 million on the "
+        "benchmark's machine, bench/analytics_scale.py; twice that on a loaded one)."))
     rb.add_argument("--database-url", default=None, help=db_help)
     rb.add_argument("--chunk", type=int, default=20000, help="raw rows read at a time (default 20000)")
     rb.add_argument("--json", action="store_true", help=json_help)

@@ -15,7 +15,7 @@ from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBea
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-from device_profiles import Match, load_profiles, match
+from device_profiles import Match, get_profile, load_profiles, match
 from service import store
 from service.config import ServiceSettings
 from service.db import make_engine, session_factory
@@ -65,6 +65,19 @@ class ServiceState:
         """device_profiles' one resolver (as the CLI and the simulator use it) for a GL_RENDERER
         string or a profile id."""
         return match(gpu, device_model or "")
+
+    def exact_gpu(self, gpu: str) -> tuple[str, bool, str | None]:
+        """(profile id, supported, why not) of a GPU named exactly, as the admin paths and the
+        dashboard's `profile` name one: a profile id or a GL_RENDERER string that matches exactly. A
+        family or default match would act on (or show) a GPU other than the one asked for: a 404."""
+        if gpu in self.profile_ids:
+            prof = get_profile(gpu)
+            return gpu, prof.supported, prof.unsupported_reason
+        m = self.match_gpu(gpu)
+        if m.kind != "exact":
+            raise HTTPException(404, f"{gpu!r} names no GPU profile exactly ({m.kind} match: {m.profile_id}); "
+                                     "use a profile id (GET /v1/admin/gpus) or an exact GL_RENDERER string")
+        return m.profile_id, m.supported, m.reason
 
     def resolve_gpu(self, gpu: str, device_model: str | None = None) -> tuple[str, str]:
         """(profile id, how it matched) for a GL_RENDERER string or a profile id: the profile whose

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 from datetime import date, datetime
-from typing import Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, field_validator, model_validator
 
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS
 from service.rollouts.schemas import RolloutOut, RolloutRef
@@ -159,6 +159,16 @@ class SessionReportIn(BaseModel):
 class SessionBatchIn(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"sessions": [REPORT_EXAMPLE]}]})
     sessions: list[SessionReportIn] = Field(min_length=1, description="stored whole or not at all")
+
+
+def _ingest_shape(v: Any) -> str:
+    return "batch" if isinstance(v, SessionBatchIn) or (isinstance(v, dict) and "sessions" in v) else "report"
+
+
+# a `sessions` key makes a batch: a malformed body is checked against its own shape only (as a
+# plain union, a batch's one bad field came back among every "Field required" of a single report)
+IngestBody = Annotated[Annotated[SessionReportIn, Tag("report")] | Annotated[SessionBatchIn, Tag("batch")],
+                       Discriminator(_ingest_shape)]
 
 
 class IngestOut(BaseModel):

@@ -27,3 +27,23 @@ def test_a_good_rollout_plan_is_the_default_plan(monkeypatch: pytest.MonkeyPatch
     plan = default_plan(ServiceSettings())
     assert plan.alpha == 0.1 and plan.ramp == (0.2, 1.0)
     assert default_plan(ServiceSettings(rollout_plan="")).alpha == 0.05
+
+
+@pytest.mark.parametrize("var,value,needle", [
+    ("FIDELITY_ROLLOUT_PLAN", '{"alpah": 0.05}', "FIDELITY_ROLLOUT_PLAN is not a rollout plan: alpah"),
+    ("FIDELITY_MAX_BATCH", "abc", "FIDELITY_MAX_BATCH: Input should be a valid integer"),
+])
+def test_serve_refuses_a_bad_setting_in_one_line(tmp_path, var: str, value: str, needle: str) -> None:  # type: ignore[no-untyped-def]
+    """`fidelity serve` with a bad setting: one line naming the variable and exit 2 (it was a
+    pydantic traceback and exit 1), before it touches the database."""
+    import os
+    import subprocess
+
+    from service.testing import FIDELITY
+
+    env = {**os.environ, var: value, "FIDELITY_DATABASE_URL": f"sqlite:///{tmp_path / 'db.sqlite3'}"}
+    r = subprocess.run([FIDELITY, "serve", "--port", "0"], env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"fidelity serve: error: {needle}"), r.stderr
+    assert not (tmp_path / "db.sqlite3").exists()

@@ -3,8 +3,11 @@ per-install session ids (duplicate vs conflict 409), re-binning, and the rate li
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import httpx
 import pytest
@@ -69,6 +72,21 @@ def test_implausible_reports_are_422_with_the_reason(server: Server, sv: dict, n
     assert _rows(server.database_url) == []
 
 
+def test_a_probe_under_the_capped_average_is_honest(server: Server, sv: dict) -> None:
+    """The probe is the last uncapped measure on the served tier, the average the whole session's:
+    a device that heats up probes slower than it averaged. The simulated fleet does (PowerVR
+    GE8320 served low at 60: avg 48.53 FPS, probe 43.77, ending on low), so no lower bound holds;
+    one after a move even less. Above, the schema's 1000 FPS (the client's clamp) is the bound."""
+    hot = session_report("hot-1", sv, install_id="a", probe_fps=round(sv["target_fps"] * 0.997 * 0.9, 2),
+                         final_tier=sv["tier"])
+    moved = session_report("moved-1", sv, install_id="b", probe_fps=20.0, final_tier="medium")
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": [hot, moved]})
+    assert r.status_code == 200 and r.json()["accepted"] == 2, r.text
+    too_fast = session_report("fast-1", sv, install_id="c", probe_fps=1000.5)  # the client's clamp
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=too_fast)
+    assert r.status_code == 422 and "probe_fps" in r.text, r.text
+
+
 def test_a_batch_is_stored_whole_or_not_at_all(server: Server, sv: dict) -> None:
     batch = [session_report("ok-1", sv, install_id="a"), session_report("ok-2", sv, install_id="b"),
              session_report("bad", sv, install_id="c", settings_version=999)]
@@ -77,6 +95,22 @@ def test_a_batch_is_stored_whole_or_not_at_all(server: Server, sv: dict) -> None
     assert _rows(server.database_url) == []
     r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": batch[:2]})
     assert r.json() == {"accepted": 2, "duplicates": []}
+
+
+def test_a_malformed_report_names_only_its_own_shape(server: Server, sv: dict) -> None:
+    """A `sessions` key makes the body a batch: its errors are the batch's, not those of a single
+    report missing every field."""
+    batch = [session_report("ok-1", sv, install_id="a"),
+             session_report("bad", sv, install_id="b", avg_fps="fast")]
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": batch})
+    assert r.status_code == 422, r.text
+    [err] = r.json()["detail"]
+    assert err["loc"][:4] == ["body", "batch", "sessions", 1] and err["loc"][-1] == "avg_fps", err
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json={**batch[0], "duration_s": "long"})
+    assert r.status_code == 422, r.text
+    [err] = r.json()["detail"]
+    assert err["loc"] == ["body", "report", "duration_s"], err
+    assert _rows(server.database_url) == []
 
 
 def test_a_refined_layout_is_rebinned_exactly(server: Server, sv: dict) -> None:
@@ -240,3 +274,12 @@ def test_versions_never_served_cost_a_lookup_each_and_no_reload(database_url: st
         assert len(small._versions) <= 8  # bounded, whatever is asked
     finally:
         engine.dispose()
+
+
+def test_rebuild_help_says_that_ingest_waits_and_for_how_long() -> None:
+    """`analytics rebuild` locks the tables ingest writes for the whole run: its help says so."""
+    fidelity = str(Path(sys.executable).with_name("fidelity"))
+    r = subprocess.run([fidelity, "analytics", "rebuild", "--help"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    text = " ".join(r.stdout.split())
+    assert "ingest waits until the rebuild ends" in text and "per million raw reports" in text, text

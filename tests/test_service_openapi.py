@@ -24,7 +24,7 @@ SECURITY = {"POST /v1/analytics/sessions": "ApiKey", "GET /v1/dashboard": "Dashb
                              "POST /v1/admin/rollouts/{rollout_id}/promote",
                              "POST /v1/admin/rollouts/{rollout_id}/abort"), "AdminToken")}
 CODES = {"POST /v1/analytics/sessions": {"200", "401", "403", "409", "413", "422", "429"},
-         "GET /v1/dashboard": {"200", "401", "403", "422"},
+         "GET /v1/dashboard": {"200", "401", "403", "404", "422"},
          "PUT /v1/admin/gpus/{gpu}/settings": {"200", "401", "403", "404", "413", "422"},
          "DELETE /v1/admin/gpus/{gpu}/settings": {"200", "401", "403", "404", "422"},
          "GET /v1/admin/gpus": {"200", "401", "403"}, "POST /v1/admin/recompute": {"200", "401", "403"},
@@ -81,7 +81,9 @@ def test_every_operation_has_a_summary_and_examples(spec: dict[str, Any]) -> Non
     for label, op in _operations(spec).items():
         assert op.get("summary"), label
         answer = op["responses"].get("200") or op["responses"]["201"]  # 201: a rollout started
-        assert answer["content"]["application/json"]["example"], label
+        content = answer["content"]["application/json"]
+        assert content.get("example") or content["examples"], label  # one or the other, never both
+        assert not ("example" in content and "examples" in content), label
         body = op.get("requestBody", {}).get("content", {}).get("application/json", {})
         params = [p for p in op.get("parameters", []) if p.get("example") is not None or p.get("examples")]
         assert body.get("examples") or params or "Example request" in op.get("description", ""), label
@@ -120,3 +122,30 @@ def test_every_body_route_answers_413_as_documented_and_settings_declare_if_none
     assert r.status_code == 413 and "request body over" in r.json()["detail"]
     headers = [p for p in _operations(spec)["GET /v1/settings"]["parameters"] if p["in"] == "header"]
     assert [p["name"] for p in headers] == ["If-None-Match"]
+
+
+def test_settings_examples_show_a_supported_and_an_unsupported_answer(spec: dict[str, Any],
+                                                                       running_server: Server) -> None:
+    """Both answers a game must handle, each as the server gives it (every field, and valid)."""
+    from service.schemas import SettingsOut
+
+    answer = _operations(spec)["GET /v1/settings"]["responses"]["200"]
+    examples = answer["content"]["application/json"]["examples"]
+    assert set(examples) == {"supported", "unsupported"}
+    for name, gpu in (("supported", "Adreno (TM) 530"), ("unsupported", "Mali-400 MP")):
+        example = examples[name]["value"]
+        assert SettingsOut.model_validate(example).model_dump(mode="json") == example, name
+        real = httpx.get(f"{running_server.url}/v1/settings", params={"gpu": gpu}).json()
+        assert set(example) == set(real) and example["supported"] is real["supported"], (name, real)
+        assert (example["profile"], example["match"], example["via"]) == (real["profile"], real["match"],
+                                                                           real["via"]), (name, real)
+    unsupported = examples["unsupported"]["value"]
+    assert unsupported["tier"] is None and unsupported["reason"] == real["reason"]
+
+
+def test_ingest_documents_both_body_shapes_and_the_dashboard_its_window(spec: dict[str, Any]) -> None:
+    ops = _operations(spec)
+    body = ops["POST /v1/analytics/sessions"]["requestBody"]["content"]["application/json"]
+    refs = {s["$ref"].rsplit("/", 1)[-1] for s in body["schema"]["oneOf"]}
+    assert refs == {"SessionReportIn", "SessionBatchIn"} and set(body["examples"]) == {"one report", "a batch"}
+    assert "both: the later start" in ops["GET /v1/dashboard"]["description"]

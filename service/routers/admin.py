@@ -7,7 +7,6 @@ from typing import Annotated
 
 from fastapi import APIRouter, Body, Depends, HTTPException, Path, Query
 
-from device_profiles import get_profile
 from service import store
 from service.api_docs import GPU_SETTINGS_EXAMPLE, OVERRIDE_EXAMPLES, RECOMPUTE_EXAMPLE, errors, ok
 from service.deps import DbSession, ServiceState, State, require_admin
@@ -35,19 +34,9 @@ Release = Annotated[str | None, Query(max_length=64, pattern=APP_VERSION_PATTERN
 
 
 def _profile(state: ServiceState, gpu: str) -> str:
-    """Admin paths name one GPU exactly: a family or default match (`Mali` would pin whichever
-    Mali profile the family rules pick) is a 404, never a guess."""
-    if gpu in state.profile_ids:
-        pid = gpu
-        prof = get_profile(gpu)
-        supported, reason = prof.supported, prof.unsupported_reason
-    else:
-        m = state.match_gpu(gpu)
-        pid = m.profile_id
-        if m.kind != "exact":
-            raise HTTPException(404, f"{gpu!r} names no GPU profile exactly ({m.kind} match: {pid}); "
-                                     "use a profile id (GET /v1/admin/gpus) or an exact GL_RENDERER string")
-        supported, reason = m.supported, m.reason
+    """Admin paths name one GPU exactly (`ServiceState.exact_gpu`: `Mali` would pin whichever Mali
+    profile the family rules pick), and one that can run the game."""
+    pid, supported, reason = state.exact_gpu(gpu)
     if not supported:  # no tier can be pinned for a GPU that cannot run the game
         raise HTTPException(422, f"{pid} is unsupported: {reason}")
     return pid

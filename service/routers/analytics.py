@@ -15,7 +15,7 @@ from service.api_docs import INGEST_BODY_EXAMPLES, errors, ok
 from service.deps import ServiceState, State, require_api_key
 from service.ingest import Implausible, check
 from service.rollouts import lifecycle
-from service.schemas import IngestOut, SessionBatchIn, SessionReportIn
+from service.schemas import IngestBody, IngestOut, SessionBatchIn
 from service.tables import ALL_RELEASES
 
 router = APIRouter(tags=["analytics"])
@@ -46,7 +46,7 @@ def _partition_ready(state: ServiceState, now: datetime) -> None:
              "Example request: `POST /v1/analytics/sessions` with `X-Api-Key` and one of the bodies below.",
              responses={**ok({"accepted": 1, "duplicates": []}), **errors(401, 403, 409, 413, 422, 429)})
 def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
-           payload: Annotated[SessionReportIn | SessionBatchIn, Body(openapi_examples=INGEST_BODY_EXAMPLES)],
+           payload: Annotated[IngestBody, Body(openapi_examples=INGEST_BODY_EXAMPLES)],
            ) -> IngestOut | JSONResponse:
     cfg = state.cfg
     reports = payload.sessions if isinstance(payload, SessionBatchIn) else [payload]

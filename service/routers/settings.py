@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse
 from starlette.concurrency import run_in_threadpool
 
 from service import store
-from service.api_docs import SETTINGS_EXAMPLE, ok
+from service.api_docs import SETTINGS_EXAMPLES, ok
 from service.deps import ServiceState
 from service.ladder import TierLadder
 from service.rollouts import assign
@@ -75,7 +75,8 @@ def _not_modified(inm: str, etag: str) -> bool:
             "get a conservative fallback, never a stronger GPU's settings. Send the ETag back in "
             "`If-None-Match` (or `*`: any current settings) for a 304. Example request: "
             "`GET /v1/settings?gpu=Adreno%20(TM)%20530&device_model=SM-G930F&app_version=1.4.2`.",
-            responses={**ok(SETTINGS_EXAMPLE, "the settings (ETag, Cache-Control)"),
+            responses={**ok(SETTINGS_EXAMPLES, "the settings (ETag, Cache-Control), or that the GPU "
+                                         "cannot run the game", named=True),
                        304: {"description": "not modified (If-None-Match matched, or was `*`)"},
                        422: {"description": "missing or over-long parameter", "content": {
                            "application/json": {"example": {"detail": [
