@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from contracts.frame_histogram import FRAME_TIME_EDGES_MS
 from service.schemas import REPORT_EXAMPLE, ConflictOut, ErrorOut, HealthOut, ImplausibleOut
 
 _ERRORS: dict[int, tuple[str, type, Any]] = {
@@ -87,7 +88,7 @@ _STATS = {"sessions": 412, "install_days": 96, "hours": 101.5,
           "frame_time_histogram": [0] * 22 + [120, 11800, 210, 95, 12] + [0] * 9}
 DASHBOARD_EXAMPLE = {
     "since": "2025-05-19", "until": "2025-06-01", "app_version": "1.4.2",
-    "frame_time_edges_ms": [0.0, 4.0, 6.0, "..."],
+    "frame_time_edges_ms": list(FRAME_TIME_EDGES_MS),
     "totals": {"sessions": 412, "install_days": 96, "gpus": 1, "hours": 101.5, "on_target_pct": 96.4,
                "slow_frame_pct": 1.7},
     "days": [{"day": "2025-06-01", "sessions": 30, "installs": 7, "on_target_pct": 96.7, "fps_mean": 29.8,
@@ -105,24 +106,41 @@ RECOMPUTE_EXAMPLE = {"examined": 51, "changed": [{
     "to_tier": "medium", "target_fps": 30, "at": "2025-06-01T12:00:00Z",
     "reason": "step down: 75% of 24 installs missed 1.3x30 FPS on high"}]}
 
-# FastAPI drops every null from the schema it generates, examples included: the unsupported
-# answer without `"tier": null` is not the answer a client gets, so these go back in as written
-_VERBATIM = {("/v1/settings", "get"): SETTINGS_EXAMPLES}
+
+
+def _routes(routes: Any) -> Any:
+    """Every route, those of included routers too (FastAPI keeps an included router whole, as
+    `original_router`)."""
+    for r in routes:
+        inner = getattr(r, "original_router", None)
+        if inner is not None:
+            yield from _routes(inner.routes)
+        else:
+            yield r
 
 
 def document_body_limit(app: Any) -> None:
     """`BodyLimit` answers 413 to any request whose body is over FIDELITY_MAX_BODY_BYTES, whatever
     the route: so every operation that takes a body lists that answer (added to the generated
-    schema once, so that a new route cannot forget it); and the examples of `_VERBATIM` as written."""
+    schema once, so that a new route cannot forget it). And every answer's examples as the routes
+    declare them: FastAPI drops every null from the schema it generates, examples included, so the
+    unsupported settings answer lost its `"tier": null` and a started rollout its `"ended_at": null`,
+    and neither was the answer a client gets (nor valid against its own schema)."""
     generate = app.openapi
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema:
             return dict(app.openapi_schema)
         schema: dict[str, Any] = generate()
-        for (path, method), examples in _VERBATIM.items():
-            answer = schema["paths"][path][method]["responses"]["200"]
-            answer["content"]["application/json"]["examples"] = examples
+        for route in _routes(app.routes):
+            for status, declared in (getattr(route, "responses", None) or {}).items():
+                content = (declared.get("content") or {}).get("application/json") or {}
+                for method in getattr(route, "methods", ()):
+                    answer = schema["paths"].get(route.path, {}).get(method.lower(), {}) \
+                        .get("responses", {}).get(str(status), {}).get("content", {}).get("application/json")
+                    for key in ("example", "examples"):
+                        if key in content and answer is not None:
+                            answer[key] = content[key]
         for item in schema.get("paths", {}).values():
             for op in item.values():
                 if isinstance(op, dict) and "requestBody" in op:

@@ -149,3 +149,30 @@ def test_ingest_documents_both_body_shapes_and_the_dashboard_its_window(spec: di
     refs = {s["$ref"].rsplit("/", 1)[-1] for s in body["schema"]["oneOf"]}
     assert refs == {"SessionReportIn", "SessionBatchIn"} and set(body["examples"]) == {"one report", "a batch"}
     assert "both: the later start" in ops["GET /v1/dashboard"]["description"]
+
+
+def test_every_example_is_valid_against_its_own_schema(spec: dict[str, Any]) -> None:
+    """Mock servers and contract tools take the examples at their word: each answer's and each
+    body's example must be an instance of the schema beside it (FastAPI dropped every null from
+    them, so a started rollout's example lacked its required `ended_at`; the dashboard's edges held
+    a "..."), checked as JSON Schema 2020-12 against the document's own components."""
+    import jsonschema_rs  # schemathesis' validator
+
+    checked = 0
+    for label, op in _operations(spec).items():
+        contents = [(f"{label} {status}", r.get("content", {}).get("application/json"))
+                    for status, r in op.get("responses", {}).items()]
+        contents.append((f"{label} body", op.get("requestBody", {}).get("content", {}).get("application/json")))
+        for where, content in contents:
+            if not content or "schema" not in content:
+                continue
+            schema = {**content["schema"], "components": spec["components"]}
+            validator = jsonschema_rs.Draft202012Validator(schema)
+            values = ([content["example"]] if "example" in content else
+                      [e["value"] for e in content.get("examples", {}).values()])
+            for value in values:
+                errors = [f"{'/'.join(map(str, e.instance_path))}: {e.message}"
+                          for e in validator.iter_errors(value)]
+                assert not errors, (where, errors[:3])
+                checked += 1
+    assert checked >= 25  # every operation's success answer at least, and the bodies
