@@ -5,7 +5,8 @@
   staged rollout (without it the service answers control), so it is part of the request and of
   the cache's key: an arm's body and ETag are never served to another install.
 - The last answer is cached on disk with its ETag; within `min_interval_s` of it no request is
-  made at all (a game restarted ten times in a minute asks once).
+  made at all (a game restarted ten times in a minute asks once), unless it is a rollout's canary
+  arm: a reverted canary is back on control at its next start.
 - Each attempt has a timeout; transport errors, 5xx and 429 are retried up to `max_attempts` times
   with exponential back-off and equal jitter (half the step fixed, half random, so a fleet that
   lost the server together does not come back together), at least any Retry-After.
@@ -55,6 +56,14 @@ class RolloutArm:
 
     id: int
     arm: str  # "canary" (the candidate settings) or "control" (the settings in force)
+
+
+def _canary(body: dict[str, Any]) -> bool:
+    """Whether a cached answer is a rollout's canary arm: an experiment the service may revert at
+    any look, after which its installs must be back on control at their next game start, so it is
+    asked about every start (a 304 while it runs), not kept for `min_interval_s`."""
+    ro = body.get("rollout")
+    return isinstance(ro, dict) and ro.get("arm") == "canary"
 
 
 @dataclass(frozen=True)
@@ -180,7 +189,8 @@ class SettingsClient:
         if self.base_url is None:
             return self._fallback(doc, "no server configured")
         body = doc.get("body")
-        if isinstance(body, dict) and now - float(doc.get("fetched_at", -1e18)) < self.min_interval_s:
+        if (isinstance(body, dict) and now - float(doc.get("fetched_at", -1e18)) < self.min_interval_s
+                and not _canary(body)):
             return self._settings(body, "cache")
         if now < float(doc.get("retry_at", 0.0)):
             return self._fallback(doc, f"backing off after {doc.get('failures', 0)} failed fetches")

@@ -298,6 +298,25 @@ def test_settings_client_sends_its_install_id_and_gets_its_arm(rollout_server: S
         assert again.source == "not-modified" and again.rollout == got[sc.install_id].rollout
         assert again.tier == got[sc.install_id].tier
 
+    # aborted (or reverted): its canary installs are back on control at their next game start,
+    # even one within min_interval_s of the last fetch (a canary answer is asked about every start);
+    # a control install keeps its cached answer for the interval, as before
+    for i in range(4, 24):  # every install fetched at this time: all within the interval below
+        _client(srv.url, tmp_path / f"i{i}", clock).fetch()
+    r = httpx.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/abort", headers=ADMIN, timeout=30,
+                   json={"reason": "test: back to control"})
+    assert r.status_code == 200, r.text
+    clock.t += 10.0
+    for i in range(24):
+        sc = _client(srv.url, tmp_path / f"i{i}", clock)
+        was = got[sc.install_id]
+        now = sc.fetch()
+        assert now.tier == "high", (was.rollout, now)
+        if was.rollout and was.rollout.arm == "canary":
+            assert now.source == "server" and now.rollout is None, now
+        else:  # the cached control answer (the same settings) until the interval is over
+            assert now.source == "cache" and now.settings_version == was.settings_version, now
+
 
 def test_install_id_is_made_once_and_kept(tmp_path: Path) -> None:
     a = _client(None, tmp_path, FakeClock()).install_id
