@@ -7,7 +7,6 @@ them, and posts its analytics; then the server recomputes."""
 from __future__ import annotations
 
 import itertools
-import re
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -24,7 +23,6 @@ from simulator.governors import Prior
 from simulator.run import RunConfig, simulate_many, summarize
 from simulator.workload import DEFAULT_GAME, game_workload
 
-_ROLLOUT_START = re.compile(r"rollout \d+: canary at ")
 APP_VERSION = "fidelity-sim"  # the release the simulated installs play (settings are per release)
 
 
@@ -164,9 +162,8 @@ def run_loop(server: str, profiles: list[GpuProfile], rounds: int, installs: int
                 changed = r.json()["changed"]
                 staged = [x for x in r.json().get("rollouts", []) if x.get("look") or x["action"] != "collect"]
             # a started rollout's canary version is in `changed` too, but it is served to the canary
-            # alone: what everyone gets did not change (its reason is the service's, see
-            # service.store.rollouts.create)
-            started = sum(1 for c in changed if _ROLLOUT_START.match(c["reason"]))
+            # alone: what everyone gets did not change
+            started = sum(1 for c in changed if c.get("rollout") is not None)
             log(f"round {rnd + 1}/{rounds}: {len(reports)} sessions posted, "  # type: ignore[operator]
                 + (f"{started} rollouts started, " if rollouts or started else "")
                 + f"{len(changed) - started} settings changed"

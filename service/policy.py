@@ -35,6 +35,7 @@ from service.config import ServiceSettings
 from service.ladder import TierLadder
 from service.rollouts import lifecycle
 from service.schemas import PolicyChangeOut, RecomputeOut
+from service.store import rollouts as rollout_store
 from service.tables import ALL_RELEASES, SettingsChange
 
 BATTERY_REASON = "step down: median install drain"
@@ -168,11 +169,15 @@ def run_recompute(factory: sessionmaker[Session], cfg: ServiceSettings, ladder: 
         if done is None:
             return RecomputeOut(examined=0, changed=[], skipped=True)
         examined, changes = done
+        # a change whose version is a running rollout's canary started that rollout
+        starts = {(r.profile_id, r.canary_version): r.id
+                  for r in (rollout_store.running(s, {c.profile_id for c in changes}) if changes else [])}
         out = RecomputeOut(examined=examined, changed=[PolicyChangeOut(
             profile=c.profile_id, app_version=c.app_version, version=c.version, from_tier=c.from_tier,
-            to_tier=c.to_tier, target_fps=c.target_fps, reason=c.reason, at=c.at or datetime.now(UTC))
-            for c in changes], rollouts=[{"rollout": r.id, "profile": r.profile_id, "status": r.status,
-                                          **d.to_json()} for r, d in ro.decisions])
+            to_tier=c.to_tier, target_fps=c.target_fps, reason=c.reason, at=c.at or datetime.now(UTC),
+            rollout=starts.get((c.profile_id, c.version))) for c in changes],
+            rollouts=[{"rollout": r.id, "profile": r.profile_id, "status": r.status, **d.to_json()}
+                      for r, d in ro.decisions])
     if cache is not None:
         cache.invalidate()
     return out

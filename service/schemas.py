@@ -234,6 +234,8 @@ class ReleaseOut(BaseModel):
 
 class PolicyChangeOut(ChangeOut):
     profile: str
+    rollout: int | None = Field(None, description="the rollout this change started (the version is its "
+                                "canary's, served to the canary share only); null: everyone gets it")
 
 
 class RecomputeOut(BaseModel):

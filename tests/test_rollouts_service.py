@@ -254,6 +254,8 @@ def test_the_policy_stages_its_step_and_an_admin_promotes_it(srv: Server) -> Non
     ro = next(x for x in httpx.get(f"{srv.url}/v1/admin/rollouts", params={"gpu": "adreno-630"},
                                    headers=ADMIN).json())
     assert ro["source"] == "policy" and ro["direction"] == "down" and ro["status"] == "running"
+    # the recompute answer says which change started which rollout (its canary's version)
+    assert started["rollout"] == ro["id"] and started["version"] == ro["canary"]["settings_version"]
     r = httpx.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/promote", headers=ADMIN, json={"reason": "ok"})
     assert r.status_code == 200 and r.json()["share"] == pytest.approx(0.5)
     arms = [_settings(srv, "adreno-630", i).json()["rollout"]["arm"] for i in INSTALLS]
