@@ -2,25 +2,30 @@
 simulator and the service alike.
 
 Order, first answer wins:
-1. a profile's own renderer string (normalised): `exact`; when the string names no core count and
-   the model has several profiled configurations (Mali-G71 MP2/MP8/MP20, Mali-T628 MP2/MP6), the
-   device model picks one (`exact`), else the weakest (`family`), never a stronger one; where a
-   configuration with fewer cores ships without a profile, the weakest scaled down to it (`scaled`);
-2. the ordered rules of `rules.toml` (as Unreal's device profiles): `rule`, a profile or an
+1. a name that names no model (a driver code name such as "PowerVR Rogue Han", a bare "tegra";
+   shipping.toml `code_names`): the part a device model ties it to where a source says so (`rule`),
+   else the conservative default (`default`);
+2. a profile's own renderer string (normalised): `exact`; a Mali string without a core count
+   ("Mali-G51", as Android drivers report it) is never `exact` by itself: the device model picks a
+   profiled configuration when it names one (`exact`), else the answer is the smallest configuration
+   that ships (shipping.toml, from the shared data and the profiles): its profile (`family`), or the
+   nearest profiled configuration scaled to it by cores (`scaled`);
+3. the ordered rules of `rules.toml` (as Unreal's device profiles): `rule`, a profile or an
    unsupported GPU class (OpenGL ES 2.0 only);
-3. model-number logic on the parsed string: the same model and core count (`exact`); a Mali core
-   count without a profile scales a sibling of the same GPU by cores (`scaled`), and so does a Mali
-   string without core count whose smallest shipping configuration (rules.toml `mali_min_cores`,
-   from the shared data) has no profile; an unknown model of a known series maps to the nearest
+4. model-number logic on the parsed string: the same model and core count (`exact`); a Mali core
+   count without a profile scales a sibling of the same GPU by cores (`scaled`), and a Mali model
+   without one is assumed at its smallest shipping configuration as in 2; an unknown model of a known
+   series maps to the nearest
    profile that is not stronger than it (`family`): Adreno pools its generation's lower numbers with
    the previous generations' models of its class or below (3xx < 4xx < ... < 8xx, the second digit
    the performance class), nearest class first, and never crosses a generation upward; Mali compares
    architecture generation and class, and takes no more cores than the smallest that ships; PowerVR
    Rogue never falls to SGX; and whatever is picked is no stronger than any profiled model numbered
    above the string;
-4. nothing recognisable, or a family named without a model: the conservative default (`default`),
+5. nothing recognisable, or a family named without a model: the conservative default (`default`),
    which is weaker than every supported profile.
 
+Every answer says which configuration it assumed and why (`Match.configuration`).
 Strength is the calibrated prediction of GFXBench Manhattan 3.0 (review level). Junk never raises.
 """
 
@@ -35,6 +40,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from device_profiles.model import Calibration, Figure, GpuProfile
+from device_profiles.shipping import code_names, shipping
 from device_profiles.store import DEFAULT_ID, load_profiles
 
 MatchKind = Literal["exact", "rule", "family", "scaled", "default"]
@@ -76,6 +82,7 @@ class Match:
     via: str  # which rule, sibling or neighbour gave the answer
     unsupported_class: Unsupported | None = None
     settings_profile: str = ""  # whose stored settings a server hands out ("" when unsupported)
+    configuration: str = ""  # which configuration (core count) the answer assumed, and why
 
     @property
     def profile_id(self) -> str:
@@ -96,7 +103,8 @@ class Match:
 
     def as_dict(self) -> dict[str, object]:
         out: dict[str, object] = {"input": self.input, "profile": self.profile_id,
-                                  "match": self.kind, "via": self.via, "supported": self.supported}
+                                  "match": self.kind, "via": self.via, "supported": self.supported,
+                                  "configuration": self.configuration}
         if not self.supported:
             out["reason"] = self.reason
         return out
@@ -188,22 +196,6 @@ def rules() -> tuple[Rule, ...]:
         un = (Unsupported(r["unsupported"], r["name"], r["reason"]) if "unsupported" in r else None)
         out.append(Rule(re.compile(r["pattern"]), r.get("profile"), un, r["note"]))
     return tuple(out)
-
-
-@lru_cache(maxsize=1)
-def mali_min_cores() -> dict[str, tuple[int, str]]:
-    """Mali model -> (the smallest core count that ships, where the shared data names it), for the
-    models whose smallest configuration has no profile (`[[mali_min_cores]]` of rules.toml)."""
-    out: dict[str, tuple[int, str]] = {}
-    for r in _rules_file().get("mali_min_cores", []):
-        model, cores, source = r.get("model"), r.get("cores"), r.get("source")
-        if not (isinstance(model, str) and isinstance(cores, int) and cores >= 1
-                and isinstance(source, str) and source.strip()):
-            raise ValueError(f"mali_min_cores {r!r}: give model (str), cores (int >= 1), source")
-        if model in out:
-            raise ValueError(f"mali_min_cores: {model} listed twice")
-        out[model] = (cores, source)
-    return out
 
 
 # -- the profile index --------------------------------------------------------------------------
@@ -332,24 +324,49 @@ def _settings_proxy(idx: _Index, derived: GpuProfile, sibling: GpuProfile) -> st
     return max(weaker, key=lambda p: (strength(p), p.id)).id if weaker else idx.default.id
 
 
-def _smallest_shipping(idx: _Index, family: str, model: str) -> tuple[GpuProfile, str, str] | None:
-    """For a string without core count: the model's smallest profiled configuration scaled down to
-    the smallest one that ships, where the data names a smaller one (else None: the profiles stand).
-    Returns the derived profile, how, and whose settings it gets."""
-    if family != "mali" or (row := mali_min_cores().get(model)) is None:
-        return None
-    configs = _distinct([p for k, p in idx.keys
-                         if (k.family, k.model) == (family, model) and p.core_count])
+def _config_name(family: str, model: str, cores: int) -> str:
+    return f"{family.capitalize()}-{model.upper()} MC{cores}"
+
+
+def _assume_bare(idx: _Index, model: str, immortalis: bool,
+                 ) -> tuple[GpuProfile, MatchKind, str, str, str] | None:
+    """A Mali string naming model `model` and no core count: every configuration of the model that
+    ships could be the phone, so the answer is the smallest that ships (shipping.toml), its profile
+    when it has one, else the nearest profiled configuration scaled to it; never `exact`. Returns
+    the profile, kind, how, whose settings it gets and the configuration assumed; None when the
+    model has no profile."""
+    every = _distinct([p for k, p in idx.keys if (k.family, k.model) == ("mali", model)])
+    configs = [p for p in every if p.core_count]
     if not configs:
-        return None
-    sib = min(configs, key=lambda p: (p.core_count, strength(p)))
-    cores, source = row
-    if cores >= sib.core_count:  # type: ignore[operator]
-        return None
-    derived = scale_by_cores(sib, model, cores)
-    how = (f"no core count in the string: the smallest {model.upper()} that ships, MC{cores} "
-           f"({source}), scaled from {sib.id} ({sib.core_count} cores)")
-    return derived, how, _settings_proxy(idx, derived, sib)
+        if not every:
+            return None
+        pick = _weakest(every)
+        why = (f"no core count in the string, in the data (shipping.toml) or in the profile: "
+               f"{pick.id}, anchored on results that name none")
+        return pick, "family", why, pick.id, f"not known ({why})"
+    row = shipping().mali_model(model)
+    ship = row.smallest(immortalis) if row is not None else None
+    fewest = min(p.core_count for p in configs)  # type: ignore[type-var]
+    name = ("Immortalis-" if immortalis else "Mali-") + model.upper()
+    if ship is None or ship.cores >= fewest:
+        pick = _weakest([p for p in configs if p.core_count == fewest])
+        if ship is None:
+            why = (f"no core count in the string and none in the data (shipping.toml): the fewest "
+                   f"cores profiled, {pick.id}")
+        elif ship.cores == fewest:
+            why = (f"no core count in the string: the smallest {name} that ships, MC{fewest} "
+                   f"({ship.source}: {ship.named}), profiled as {pick.id}")
+        else:  # the data names only larger ones than a profile: the profile is the smallest known
+            why = (f"no core count in the string: the fewest cores known to ship, MC{fewest}, "
+                   f"profiled as {pick.id}")
+        return pick, "family", why, pick.id, f"MC{fewest} assumed ({why})"
+    # the nearest profiled core count, the smaller one on a tie: the scaled figures move least
+    sib = min(configs, key=lambda p: (abs(p.core_count - ship.cores), p.core_count, strength(p)))  # type: ignore[operator]
+    derived = scale_by_cores(sib, model, ship.cores)
+    how = (f"no core count in the string: the smallest {name} that ships, MC{ship.cores} "
+           f"({ship.source}: {ship.named}), scaled from {sib.id} ({sib.core_count} cores)")
+    return (derived, "scaled", how, _settings_proxy(idx, derived, sib),
+            f"{_config_name('mali', model, ship.cores)} assumed ({how})")
 
 
 # -- family fallback ----------------------------------------------------------------------------
@@ -411,35 +428,83 @@ def _family_fallback(idx: _Index, key: Key) -> tuple[GpuProfile, str, Key] | Non
 
 
 # -- the resolver -------------------------------------------------------------------------------
+def _named_configuration(p: GpuProfile | None, key: Key | None) -> str:
+    """What an answer says about the configuration when nothing had to be assumed."""
+    if p is None or key is None or not key.model:
+        return ""
+    if key.family == "mali" and key.cores is not None:
+        return f"MC{key.cores}: named in the string"
+    if key.family == "powervr" and (row := shipping().powervr_model(key.model)) is not None:
+        return (f"{row.clusters} cluster{'s' if row.clusters > 1 else ''}: the model number names "
+                f"{'them' if row.clusters > 1 else 'it'} ({row.source})")
+    if key.family in ("adreno", "powervr", "apple", "tegra", "xclipse"):
+        return "the model names its configuration"
+    return ""
+
+
+def _code_name(idx: _Index, norm: str, device_model: str) -> tuple[GpuProfile, MatchKind, str] | None:
+    """A name that names no model (a driver code name, a bare 'tegra'): the part a device model ties
+    it to where a source says so, else the conservative default."""
+    for pattern, c in code_names():
+        if not pattern.search(norm):
+            continue
+        want = _words(device_model)
+        for d in c.devices:
+            if want and _words(d.device_model) in want and d.profile in idx.by_id:
+                return (idx.by_id[d.profile], "rule",
+                        f"{c.name} on device model {device_model!r}: {d.profile} ({d.source})")
+        return idx.default, "default", f"{c.name}: {c.reason} (conservative default)"
+    return None
+
+
 def _resolve(idx: _Index, text: str, norm: str, device_model: str) -> Match:
+    key = parse_normalized(norm)
+
     def answer(p: GpuProfile | None, kind: MatchKind, via: str, un: Unsupported | None = None,
-               settings: str | None = None) -> Match:
+               settings: str | None = None, config: str | None = None) -> Match:
         if settings is None:
             settings = p.id if p is not None and p.supported else ""
-        return Match(text, norm, p, kind, via, un, settings)
+        if config is None:
+            config = ("none assumed: the conservative default" if kind == "default"
+                      else _named_configuration(p, key) if p is not None and p.supported else "")
+        return Match(text, norm, p, kind, via, un, settings, config)
+
+    def bare_mali(candidates: list[GpuProfile]) -> Match | None:
+        """A Mali model without a core count: the device model, else the smallest that ships."""
+        assert key is not None
+        if pick := _by_device_model(candidates, device_model):
+            return answer(pick, "exact", f"renderer string and device model {device_model!r}",
+                          config=f"MC{pick.core_count}: the configuration of device model "
+                          f"{device_model!r}" if pick.core_count else None)
+        if got := _assume_bare(idx, key.model, "immortalis" in norm):
+            p, kind, how, settings, config = got
+            return answer(p, kind, how, settings=settings, config=config)
+        return None
 
     if text in idx.by_id:  # a profile id names its profile, at every entry point alike
-        return answer(idx.by_id[text], "exact", "profile id")
+        p = idx.by_id[text]
+        return answer(p, "exact", "profile id",
+                      config=f"MC{p.core_count}: the profile's" if p.core_count else "the profile's")
     if not norm:
         return answer(idx.default, "default", "empty or unreadable renderer string")
+    if code := _code_name(idx, norm, device_model):
+        return answer(*code)
     same = _distinct(idx.by_string.get(norm, []))
-    smallest = None
-    if same and (skey := parse_normalized(norm)) is not None and skey.cores is None:
+    bare = key is not None and key.family == "mali" and bool(key.model) and key.cores is None
+    if same and key is not None and key.cores is None:
         # no core count in the string (Mali drivers on Android report "Mali-T628"): every profiled
-        # configuration of the model could be the phone, so the string names them all, and so does
-        # a smaller configuration that ships without a profile
+        # configuration of the model could be the phone, so the string names them all
         same = _distinct(same + [p for k, p in idx.keys
-                                 if (k.family, k.model) == (skey.family, skey.model)])
-        smallest = _smallest_shipping(idx, skey.family, skey.model)
-    if len(same) == 1 and smallest is None:
+                                 if (k.family, k.model) == (key.family, key.model)])
+    if same and bare and (m := bare_mali(same)):
+        return m
+    if len(same) == 1:
         return answer(same[0], "exact", "renderer string")
     if same:
         if pick := _by_device_model(same, device_model):
             return answer(pick, "exact", f"renderer string and device model {device_model!r}")
-        if smallest is not None:
-            return answer(smallest[0], "scaled", smallest[1], settings=smallest[2])
-        return answer(_weakest(same), "family",
-                      f"no core count in the string: weakest of {len(same)} configurations: "
+        return answer(_weakest(same), "family", config=f"the weakest configuration, {_weakest(same).id}",
+                      via=f"no core count in the string: weakest of {len(same)} configurations: "
                       + ", ".join(sorted(p.id for p in same)))
     for r in rules():
         if r.profile is not None and r.profile not in idx.by_id:
@@ -449,7 +514,6 @@ def _resolve(idx: _Index, text: str, norm: str, device_model: str) -> Match:
                 return answer(None, "rule", f"rule {r.pattern.pattern!r}: {r.note}", r.unsupported)
             return answer(idx.by_id[r.profile], "rule",
                           f"rule {r.pattern.pattern!r}: {r.note}")
-    key = parse_normalized(norm)
     if key is None:
         return answer(idx.default, "default", "no known GPU family in the string")
     if not key.model:
@@ -470,22 +534,26 @@ def _resolve(idx: _Index, text: str, norm: str, device_model: str) -> Match:
                               f"{key.cores} cores scaled from {sib.id} ({sib.core_count} cores)",
                               settings=_settings_proxy(idx, derived, sib))
         distinct = _distinct([p for _, p in models])
-        smallest = _smallest_shipping(idx, key.family, key.model) if key.cores is None else None
-        if len(distinct) == 1 and smallest is None:
+        if bare and (m := bare_mali(distinct)):
+            return m
+        if len(distinct) == 1:
             return answer(distinct[0], "exact", "model")
         if pick := _by_device_model(distinct, device_model):
             return answer(pick, "exact", f"model and device model {device_model!r}")
-        if smallest is not None:
-            return answer(smallest[0], "scaled", smallest[1], settings=smallest[2])
-        return answer(_weakest(distinct), "family",
-                      f"weakest of {len(distinct)} configurations of this model: "
+        return answer(_weakest(distinct), "family", config=f"the weakest configuration, "
+                      f"{_weakest(distinct).id}",
+                      via=f"weakest of {len(distinct)} configurations of this model: "
                       + ", ".join(sorted(p.id for p in distinct)))
     if fb := _family_fallback(idx, key):
         # the neighbour's configurations are not the only ones that ship: no core count in the
         # string, no more cores than its smallest
-        if key.cores is None and (small := _smallest_shipping(idx, fb[2].family, fb[2].model)):
-            return answer(small[0], "family", f"{fb[1]}; {small[1]}", settings=small[2])
-        return answer(fb[0], "family", fb[1])
+        if bare and (small := _assume_bare(idx, fb[2].model, False)):
+            p, _, how, settings, config = small
+            return answer(p, "family", f"{fb[1]}; {how}", settings=settings, config=config)
+        return answer(fb[0], "family", fb[1],
+                      config=f"none named: the nearest profiled model below, {fb[0].id}"
+                      + (f" (MC{fb[0].core_count}, its weakest configuration)"
+                         if key.family == "mali" and fb[0].core_count else ""))
     return answer(idx.default, "default",
                   f"{key.family} {key.model}: no profiled model below it (conservative default)")
 

@@ -126,7 +126,8 @@ def cmd_devices(args: argparse.Namespace) -> int:
         for t, m in zip(strings, matches, strict=True):
             name = m.profile.name if m.profile is not None else m.unsupported_class.name  # type: ignore[union-attr]
             tail = "" if m.supported else f"  UNSUPPORTED: {m.reason}"
-            print(f"{t!r} -> {m.profile_id} ({name}), match: {m.kind} ({m.via}){tail}")
+            config = f"; configuration: {m.configuration}" if m.configuration else ""
+            print(f"{t!r} -> {m.profile_id} ({name}), match: {m.kind} ({m.via}){config}{tail}")
         return 0
     rows = []
     for p in load_profiles():

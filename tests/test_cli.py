@@ -51,7 +51,10 @@ def test_devices_match_json_contract() -> None:
     r = run("devices", "--match", "Adreno (TM) 530", "--json")
     assert r.returncode == 0
     assert json.loads(r.stdout) == {"input": "Adreno (TM) 530", "profile": "adreno-530", "match": "exact",
-                                    "via": "renderer string", "supported": True}
+                                    "via": "renderer string", "supported": True,
+                                    "configuration": "the model names its configuration"}
+    bare = json.loads(run("devices", "--match", "Mali-G68", "--json").stdout)
+    assert bare["match"] == "scaled" and bare["configuration"].startswith("Mali-G68 MC2 assumed")
     junk = json.loads(run("devices", "--match", "", "--json").stdout)
     assert junk["match"] == "default"
     gles2 = json.loads(run("devices", "--match", "Mali-400 MP", "--json").stdout)

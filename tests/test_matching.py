@@ -5,7 +5,6 @@ tests/test_service_api.py); family fallback never to a stronger GPU."""
 from __future__ import annotations
 
 import json
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -13,9 +12,8 @@ from pathlib import Path
 import pytest
 
 from device_profiles import get_profile, load_profiles, match
-from device_profiles.matching import build_index, mali_min_cores, parse, strength
-
-from .conftest import SHARED
+from device_profiles.matching import build_index, parse, strength
+from device_profiles.shipping import shipping
 
 CORPUS = Path(__file__).with_name("data") / "gl_renderer_corpus.txt"
 FIDELITY = str(Path(sys.executable).with_name("fidelity"))
@@ -50,11 +48,12 @@ CASES = [
     ("Adreno (TM) 950", "adreno-830", "family"),  # a future Adreno lands on the best known
     ("Adreno (TM) 605", "adreno-509", "family"),  # below every 6xx: the previous generation
     ("Adreno (TM) 200", "adreno-2xx", "rule"),  # OpenGL ES 2.0 only
-    ("Mali-T604", "mali-t604", "exact"),
+    ("Mali-T604", "mali-t604", "family"),  # the model alone names no configuration
+    ("Mali-T604 MP4", "mali-t604", "exact"),
     ("Mali-T628", "mali-t628mp2", "family"),  # no core count: the weakest (was MP6)
     ("Mali-T720", "mali-t720mp1", "family"),
     ("Mali-T624", "mali-t624mp2", "family"),
-    ("Mali-T622", "mali-t622", "exact"),
+    ("Mali-T622", "mali-t622", "family"),
     ("PowerVR Rogue G6230", "powervr-g6230", "exact"),
     ("PowerVR Rogue GX6650", "powervr-gx6650", "exact"),
     ("Mali-T760", "mali-t760mp2", "family"),  # MP2, MP6 and MP8 report it: the weakest
@@ -62,7 +61,8 @@ CASES = [
     ("ARM Mali-T760MP6", "mali-t760mp6", "exact"),
     ("Mali-T830 MP3", "mali-t830-mc3-scaled", "scaled"),  # a core count without a profile
     ("Mali-G68", "mali-g68-mc2-scaled", "scaled"),  # the MP2 ships: not the profiled MC4
-    ("Mali-G71", "mali-g71mp2", "family"),
+    ("Mali-G71", "mali-g71-mc1-scaled", "scaled"),  # the MP1 ships (Exynos 7872)
+    ("Mali-G51", "mali-g51mp4", "family"),  # no core count: not exact, MP4 the only one known
     ("Mali-G71 MP20", "mali-g71mp20", "exact"),
     ("Mali-G52", "mali-g52mp1", "family"),
     ("Mali-G52 MC2", "mali-g52mc2", "exact"),
@@ -70,8 +70,11 @@ CASES = [
     ("Mali-G76 MC12", "mali-g76mp12", "exact"),
     ("Mali-G77 MC9", "mali-g77mc9", "exact"),
     ("Mali-G715-Immortalis MC11", "mali-g715-mc11", "exact"),
-    ("Immortalis-G715", "mali-g715-mc11", "exact"),
-    ("Mali-G510", "mali-g57mc2", "family"),
+    ("Immortalis-G715", "mali-g715-mc11", "family"),  # the smallest Immortalis G715
+    ("Mali-G715", "mali-g715-mc7-scaled", "scaled"),  # the Pixel 8's MC7
+    ("PowerVR Rogue Han", "generic-gles3-low", "default"),  # a code name without a source
+    ("tegra", "generic-gles3-low", "default"),
+    ("Mali-G510", "mali-g57-mc1-scaled", "family"),  # the G57 at its smallest (MP1)
     ("Mali-G310", "mali-g31mp2", "family"),
     ("Mali-400 MP", "mali-utgard", "rule"),
     ("PowerVR Rogue G6200", "powervr-g6200", "exact"),
@@ -128,12 +131,14 @@ def test_device_model_picks_the_configuration() -> None:
     assert match("Mali-G71", "Samsung Galaxy S8 (Exynos 8895)").profile_id == "mali-g71mp20"
     assert match("Mali-G71", "Huawei Mate 9").profile_id == "mali-g71mp8"
     m = match("Mali-G71", "SM-X000")
-    assert (m.kind, m.profile_id) == ("family", "mali-g71mp2")
+    assert (m.kind, m.profile_id) == ("scaled", "mali-g71-mc1-scaled")
+    assert "MC1 assumed" in m.configuration and "soc_table.csv line 65" in m.configuration
 
 
 def test_a_string_without_core_count_never_gets_a_stronger_configuration() -> None:
-    """Mali drivers on Android report "Mali-T628", no MP count: the weakest profiled configuration,
-    even for a phone of a configuration without a profile (the Honor 6 is a T628 MP4)."""
+    """Mali drivers on Android report "Mali-T628", no MP count: never stronger than the weakest
+    profiled configuration, even for a phone of a configuration without a profile (the Honor 6 is a
+    T628 MP4), and never `exact` without a device model that names the configuration."""
     for text in ("Mali-T628", "Mali-T720", "Mali-T760", "Mali-G71", "Mali-G52", "Mali-T624"):
         m = match(text, "Huawei Honor 6")
         key = parse(text)
@@ -141,9 +146,12 @@ def test_a_string_without_core_count_never_gets_a_stronger_configuration() -> No
         configs = [p for p in load_profiles() for s in p.renderer_strings
                    if (parse(s).family, parse(s).model) == (key.family, key.model)]  # type: ignore[union-attr]
         assert len({p.id for p in configs}) >= 2, text
-        assert m.kind == "family" and strength(m.profile) == min(strength(p) for p in configs), text  # type: ignore[arg-type]
+        assert m.kind in ("family", "scaled"), text
+        assert strength(m.profile) <= min(strength(p) for p in configs), text  # type: ignore[arg-type]
+        assert "assumed" in m.configuration and "smallest" in m.configuration, m.configuration
     # a core count still picks its own configuration
     assert match("Mali-T628 MP6").profile_id == "mali-t628mp6"
+    assert match("Mali-T628 MP6").configuration == "MC6: named in the string"
 
 
 def test_adreno_fallback_pools_the_previous_generation() -> None:
@@ -169,74 +177,50 @@ def test_adreno_fallback_takes_the_nearest_number_not_the_strongest() -> None:
         assert f": {want.removeprefix('adreno-')}," in m.via
 
 
-_MALI_CONFIG = re.compile(r"(?:mali|immortalis)[\s\-]*([gt]\d{2,3})[\s\-]*(?:immortalis)?[\s\-]*"
-                          r"(?:mp|mc)\s*(\d{1,2})(?!\d)", re.IGNORECASE)
-_FIGURES = ("gpu_figures.csv", "gpu_figures_fleet.csv")
-
-
-def _shared_smallest_configs() -> dict[str, tuple[int, str]]:
-    """Mali model -> the fewest cores any line of the shared figures names, and where (file line)."""
-    out: dict[str, tuple[int, str]] = {}
-    for name in _FIGURES:
-        lines = (SHARED / "data" / name).read_text().splitlines()
-        for no, line in enumerate(lines, start=1):
-            for m in _MALI_CONFIG.finditer(line):
-                model, cores = m.group(1).lower(), int(m.group(2))
-                if model not in out or cores < out[model][0]:
-                    out[model] = (cores, f"{name} line {no}")
-    return out
-
-
-def _smallest_profiled(model: str) -> object:
-    configs = [p for p in load_profiles() for s in p.renderer_strings
-               if p.core_count and (parse(s).family, parse(s).model) == ("mali", model)]  # type: ignore[union-attr]
-    return min(configs, key=lambda p: (p.core_count, strength(p)))
-
-
-# Mali models the shared data names with fewer cores than their smallest profile, that still resolve
-# to the profile: the G71 MP1 (Exynos 7872) would move the pinned "Mali-G71 -> mali-g71mp2" answers.
-PENDING_MIN_CORES = {"g71"}
-
-
-def test_bare_mali_strings_are_no_stronger_than_the_smallest_configuration_in_the_data() -> None:
-    """A Mali string without core count (as Android drivers report it) resolves no stronger than
-    the smallest configuration of that model the shared figures name: the profile itself where it
-    is the smallest, else its smallest profile scaled down by cores, with the source in `via`."""
-    data = _shared_smallest_configs()
-    for model in ("g715", "g615", "g610", "g720", "g68"):
-        sib = _smallest_profiled(model)
-        fewest, where = data[model]
-        cores = min(fewest, sib.core_count)  # type: ignore[attr-defined]
-        m = match(f"Mali-{model.upper()}")
-        assert m.profile is not None and m.profile.core_count == cores, (model, m.profile_id, m.via)
-        bound = strength(sib) * cores / sib.core_count  # type: ignore[arg-type, attr-defined]
-        assert strength(m.profile) <= bound + 1e-6, (model, m.profile_id)
-        if cores < sib.core_count:  # type: ignore[attr-defined]
-            assert m.kind == "scaled" and where in m.via, m.via
-            assert strength(get_profile(m.settings_profile)) <= strength(m.profile)
+def test_bare_mali_strings_are_the_smallest_shipping_configuration() -> None:
+    """A Mali string without core count (as Android drivers report it) resolves to the smallest
+    configuration of shipping.toml: its profile where it has one (`family`), else the nearest profiled
+    configuration scaled down to it (`scaled`), the source in `via` and in `configuration`; the
+    settings it gets are never a stronger GPU's."""
+    table = shipping()
+    checked = 0
+    for row in table.mali:
+        ship = row.smallest()
+        profiled = [p for p in load_profiles() if p.family == "mali" and p.core_count
+                    and any((parse(s).family, parse(s).model) == ("mali", row.model)  # type: ignore[union-attr]
+                            for s in p.renderer_strings)]
+        if ship is None or not profiled:
+            continue
+        checked += 1
+        m = match(f"Mali-{row.model.upper()}")
+        assert m.profile is not None and m.profile.core_count == ship.cores, (row.model, m.via)
+        assert ship.source in m.via and ship.source in m.configuration, m.via
+        assert m.kind != "exact"
+        weakest = min(strength(p) for p in profiled)
+        assert strength(m.profile) <= weakest + 1e-6, (row.model, m.profile_id)
+        if any(p.core_count == ship.cores for p in profiled):
+            assert m.kind == "family" and m.settings_profile == m.profile_id
         else:
-            assert (m.kind, m.profile_id) == ("exact", sib.id)  # type: ignore[attr-defined]
+            assert m.kind == "scaled" and m.profile_id == f"mali-{row.model}-mc{ship.cores}-scaled"
+            assert strength(get_profile(m.settings_profile)) <= strength(m.profile)
+    assert checked >= 20
+    # the ones the data names below every profile
+    assert match("Mali-G68").profile_id == "mali-g68-mc2-scaled"
+    assert match("Mali-G71").profile_id == "mali-g71-mc1-scaled"
+    assert match("Mali-G57").profile_id == "mali-g57-mc1-scaled"
     # a device model naming the profiled phone still picks it; a core count picks its own
     assert match("Mali-G68", "Samsung Galaxy A53 5G").profile_id == "mali-g68mc4"
     assert match("Mali-G68 MC4").profile_id == "mali-g68mc4"
 
 
-def test_the_smallest_shipping_configurations_are_the_shared_data_s() -> None:
-    """Every `mali_min_cores` row of rules.toml is named on the line its source cites, and every
-    Mali model the shared data names below its smallest profile is listed (or pending, named)."""
-    table = mali_min_cores()
-    for model, (cores, source) in table.items():
-        m = re.match(r"(\S+\.csv) line (\d+)", source)
-        assert m and m.group(1) in _FIGURES, source
-        line = (SHARED / "data" / m.group(1)).read_text().splitlines()[int(m.group(2)) - 1]
-        named = {(g.group(1).lower(), int(g.group(2))) for g in _MALI_CONFIG.finditer(line)}
-        assert (model, cores) in named, (source, named)
-        assert cores < _smallest_profiled(model).core_count  # type: ignore[attr-defined]
-    below = {model for model, (cores, _) in _shared_smallest_configs().items()
-             if any(parse(s) is not None and (parse(s).family, parse(s).model) == ("mali", model)  # type: ignore[union-attr]
-                    for p in load_profiles() for s in p.renderer_strings)
-             and cores < _smallest_profiled(model).core_count}  # type: ignore[attr-defined]
-    assert below - PENDING_MIN_CORES == set(table), below
+def test_an_immortalis_string_is_the_smallest_immortalis_configuration() -> None:
+    """Immortalis is the name of the large configurations: "Immortalis-G715" is the MC11 the data
+    names Immortalis, "Mali-G715" the Pixel 8's MC7."""
+    m = match("Immortalis-G715")
+    assert (m.kind, m.profile_id) == ("family", "mali-g715-mc11") and "Immortalis-G715 MC11" in m.via
+    m = match("Mali-G715")
+    assert (m.kind, m.profile_id) == ("scaled", "mali-g715-mc7-scaled")
+    assert m.profile is not None and m.profile.core_count == 7
 
 
 def test_mali_family_fallback_takes_no_more_cores_than_ship() -> None:

@@ -130,7 +130,8 @@ def test_device_model_picks_the_configuration(server: Server) -> None:
     unknown = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Mali-G71"}).json()
     assert (s8["profile"], s8["match"]) == ("mali-g71mp20", "exact")
     assert (mate9["profile"], mate9["match"]) == ("mali-g71mp8", "exact")
-    assert unknown["match"] == "family"
+    # no core count and no device model: the smallest G71 that ships (the Exynos 7872's MP1)
+    assert (unknown["profile"], unknown["match"]) == ("mali-g71-mc1-scaled", "scaled")
 
 
 def test_etag_and_304(server: Server) -> None:
