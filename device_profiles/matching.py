@@ -255,6 +255,15 @@ def _words(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", " ", text.lower()).strip()
 
 
+def _names_one_device(a: str, b: str) -> bool:
+    """Whether two device names (as _words) name one device: every word of the shorter is a word of
+    the longer, and it has two or more ("huawei mate 9" in "huawei mate 9 mha xxx"; a lone "x" or
+    "galaxy" names no one device)."""
+    wa, wb = a.split(), b.split()
+    short, long_ = (wa, wb) if len(wa) <= len(wb) else (wb, wa)
+    return len(short) >= 2 and set(short) <= set(long_)
+
+
 def _by_device_model(candidates: list[GpuProfile], device_model: str) -> GpuProfile | None:
     """Several configurations report one string: the device model decides, when it names one."""
     want = _words(device_model)
@@ -265,7 +274,7 @@ def _by_device_model(candidates: list[GpuProfile], device_model: str) -> GpuProf
         names = [_words(d.name) for d in p.devices]
         if want in names:
             exact.append(p)
-        elif any(want in n or n in want for n in names if n):
+        elif any(_names_one_device(want, n) for n in names if n):
             partial.append(p)
     hits = exact or partial
     return hits[0] if len(hits) == 1 else None
@@ -450,7 +459,7 @@ def _code_name(idx: _Index, norm: str, device_model: str) -> tuple[GpuProfile, M
             continue
         want = _words(device_model)
         for d in c.devices:
-            if want and _words(d.device_model) in want and d.profile in idx.by_id:
+            if want and _names_one_device(_words(d.device_model), want) and d.profile in idx.by_id:
                 return (idx.by_id[d.profile], "rule",
                         f"{c.name} on device model {device_model!r}: {d.profile} ({d.source})")
         return idx.default, "default", f"{c.name}: {c.reason} (conservative default)"

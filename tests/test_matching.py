@@ -133,6 +133,10 @@ def test_device_model_picks_the_configuration() -> None:
     m = match("Mali-G71", "SM-X000")
     assert (m.kind, m.profile_id) == ("scaled", "mali-g71-mc1-scaled")
     assert "MC1 assumed" in m.configuration and "soc_table.csv line 65" in m.configuration
+    # a device model must name one device: a letter or one word of a device's name picks nothing
+    for junk in ("x", "Galaxy", "S21"):
+        assert match("Mali-G78", junk).kind == "family", junk
+    assert match("Mali-G78", "Samsung Galaxy S21 5G").profile_id == "mali-g78mp14"
 
 
 def test_a_string_without_core_count_never_gets_a_stronger_configuration() -> None:

@@ -49,7 +49,7 @@ def test_health_and_openapi(server: Server) -> None:
         ("Adreno (TM) 725", "adreno-620", "family"),
         ("ANGLE (Qualcomm, Adreno (TM) 640, OpenGL ES 3.2)", "adreno-640", "exact"),
         ("PowerVR Rogue GE8322", "powervr-ge8322", "exact"),
-        ("Mali-G78", "mali-g78mp14", "exact"),
+        ("Mali-G78", "mali-g78mp14", "family"),  # no core count: the smallest that ships (MP14)
         ("Mali-G76 MC6", "mali-g76-mc6-scaled", "scaled"),
         ("llvmpipe (LLVM 15.0.6, 256 bits)", "generic-gles3-low", "default"),
         ("'; DROP TABLE session_reports; --", "generic-gles3-low", "default"),
