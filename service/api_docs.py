@@ -48,6 +48,15 @@ def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
     return out
 
 
+# a write whose lock was not had in time (FIDELITY_DB_LOCK_TIMEOUT_S): nothing was stored
+BUSY: dict[int | str, dict[str, Any]] = {503: {
+    "description": "the database is busy (a rebuild or another writer holds a lock): nothing was "
+                   "stored, try again after Retry-After",
+    "content": {"application/json": {"example": {
+        "detail": "the database is busy (another writer holds a lock): nothing was stored; try again"}}},
+    "headers": {"Retry-After": {"description": "seconds to wait", "schema": {"type": "integer"}}}}}
+
+
 def ok(example: Any, description: str = "success", named: bool = False) -> dict[int | str, dict[str, Any]]:
     """The 200 answer's example, or (`named`) its examples by name (OpenAPI allows one or the other)."""
     return {200: {"description": description,

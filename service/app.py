@@ -6,14 +6,19 @@ import asyncio
 import contextlib
 import gc
 import logging
+import math
+import sqlite3
 from collections.abc import AsyncIterator, Callable
 
+import psycopg
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import OperationalError
 from starlette.concurrency import run_in_threadpool
 
+from service import store
 from service.api_docs import document_body_limit
 from service.config import ServiceSettings, get_settings
 from service.deps import ServiceState
@@ -84,6 +89,21 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
                    "type": str(e.get("type", ""))} for e in exc.errors()]
         return JSONResponse({"detail": detail}, status_code=422)
 
+    async def _busy(_: Request, exc: Exception) -> JSONResponse:
+        # a lock not had in time (SQLite's busy write lock during a rebuild, a PostgreSQL lock
+        # timeout or deadlock): nothing was written; the client tries again
+        if store.lock_failure(exc):
+            log.warning("database busy: %s", str(getattr(exc, "orig", exc))[:200])
+            return JSONResponse({"detail": "the database is busy (another writer holds a lock): "
+                                           "nothing was stored; try again"}, status_code=503,
+                                headers={"Retry-After": str(max(1, math.ceil(cfg.db_lock_timeout_s / 10)))})
+        log.exception("database error", exc_info=exc)
+        return JSONResponse({"detail": "internal server error"}, status_code=500)
+
+    # SQLAlchemy's errors, and the drivers' own where the store speaks to the driver (store.batch)
+    for cls in (OperationalError, psycopg.OperationalError, sqlite3.OperationalError):
+        app.add_exception_handler(cls, _busy)
+
     @app.exception_handler(Exception)
     async def _internal(_: Request, exc: Exception) -> JSONResponse:
         log.exception("unhandled error", exc_info=exc)
@@ -92,6 +112,6 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
     for r in (settings.router, analytics.router, admin.router, rollouts.router, dashboard.router,
               health.router):
         app.include_router(r)
-    app.include_router(pages.router(cfg, state.factory))  # the same dashboard as web pages (service/web)
+    app.include_router(pages.router(cfg, state.reader or state.factory))  # the dashboard's pages (web/)
     document_body_limit(app)
     return app

@@ -24,6 +24,9 @@ class ServiceSettings(BaseSettings):
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
     max_body_bytes: int = 2_000_000
     max_batch: int = 1000
+    db_lock_timeout_s: float = Field(
+        30.0, gt=0, description="longest a write waits for a lock (SQLite: the database's write lock; "
+        "PostgreSQL: ingest's row and table locks); then 503 with Retry-After")
     settings_cache_s: float = Field(2.0, description="how stale a worker's settings may be")
     recompute_interval_s: float = Field(600.0, description="periodic policy run; 0 = off")
     workload: str = Field(DEFAULT_GAME, description="the game's tier table (FIDELITY_WORKLOAD): a game "

@@ -18,7 +18,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from device_profiles import Match, get_profile, load_profiles, match
 from service import store
 from service.config import ServiceSettings
-from service.db import make_engine, session_factory
+from service.db import make_engine, read_only, session_factory
 from service.ingest import UNKNOWN_DISPLAY_HZ
 from service.ladder import TierLadder
 from service.ratelimit import RateLimiter
@@ -40,17 +40,19 @@ class ServiceState:
     partition_days: set[date] = field(default_factory=set)  # days this worker knows exist
     render_cache: Any = None  # the settings router's rendered bodies (routers/settings.py)
     rollouts: RolloutCache = field(default_factory=RolloutCache)  # running rollouts, with `cache`
+    reader: sessionmaker[Session] | None = None  # read-only sessions (SQLite: never wait for a writer)
 
     @classmethod
     def build(cls, cfg: ServiceSettings) -> ServiceState:
-        engine = make_engine(cfg.database_url)
+        engine = make_engine(cfg.database_url, cfg.db_lock_timeout_s)
         factory = session_factory(engine)
+        reader = session_factory(read_only(engine))
         profiles = load_profiles()
-        state = cls(cfg, engine, factory, store.SettingsCache(factory, cfg.settings_cache_s),
+        state = cls(cfg, engine, factory, store.SettingsCache(reader, cfg.settings_cache_s),
                     TierLadder.from_workload(game_workload(cfg.workload)), frozenset(p.id for p in profiles),
                     {p.id: max((d.refresh_hz for d in p.devices), default=60) for p in profiles},
                     RateLimiter(cfg.rate_install_per_h, cfg.rate_install_burst, cfg.rate_key_per_s,
-                                cfg.rate_key_burst))
+                                cfg.rate_key_burst), reader=reader)
         state.cache.also.append(state.rollouts.load)
         return state
 
@@ -98,7 +100,8 @@ State = Annotated[ServiceState, Depends(get_state)]
 
 
 def db_session(state: State) -> Iterator[Session]:
-    with state.factory() as s:
+    """A read-only session (the GET routes')."""
+    with (state.reader or state.factory)() as s:
         yield s
 
 

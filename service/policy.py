@@ -23,10 +23,12 @@ With at least `min_installs` distinct installs:
 
 from __future__ import annotations
 
+import logging
 from collections import defaultdict
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 
+from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from device_profiles.store import DEFAULT_ID
@@ -39,6 +41,7 @@ from service.store import rollouts as rollout_store
 from service.tables import ALL_RELEASES, SettingsChange
 
 BATTERY_REASON = "step down: median install drain"
+log = logging.getLogger("fidelity.policy")
 
 
 @dataclass(frozen=True)
@@ -153,7 +156,14 @@ def recompute(
                       key=lambda c: c.id)
         d = decide(cur, rel, ev, cfg, ladder, hist, now)
         if d is not None:
-            ch = lifecycle.propose(s, cur, rel, d.to_tier, d.reason, cfg, ladder, now)
+            try:  # one GPU's conflict (an admin's start, a lock it could not get) costs that GPU only
+                with s.begin_nested():
+                    ch = lifecycle.propose(s, cur, rel, d.to_tier, d.reason, cfg, ladder, now)
+            except (OperationalError, IntegrityError) as exc:
+                if isinstance(exc, OperationalError) and not store.lock_failure(exc):
+                    raise
+                log.warning("policy: %s (%s) left for the next run: %s", pid, rel, exc.__class__.__name__)
+                continue
             if ch is not None:
                 changes.append(ch)
                 ro.busy.add(pid)  # one rollout per GPU: its other releases wait

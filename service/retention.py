@@ -53,12 +53,13 @@ def maintain(engine: Engine, factory: sessionmaker[Session], cfg: ServiceSetting
              today: date | None = None, on_step: Step | None = None) -> MaintenanceResult:
     """`on_step` is called after each step has committed (progress; the tests probe ingest there)."""
     today = today or datetime.now(UTC).date()
-    created = store.ensure_today(engine, today, cfg.partitions_ahead_days)
     cutoff = today - timedelta(days=cfg.raw_retention_days)
     n = cfg.maintenance_batch
     with store.maintenance_lock(engine) as held:
-        if not held:
-            return MaintenanceResult(created, [], 0, 0, cutoff, skipped=True)
+        if not held:  # another worker (or replica) is at it, partitions first
+            return MaintenanceResult([], [], 0, 0, cutoff, skipped=True)
+        # under the lock: N workers starting on a fresh database made the same partitions at once
+        created = store.ensure_today(engine, today, cfg.partitions_ahead_days)
         dropped = []
         for day in store.partitions_before(engine, cutoff):
             store.drop_partition(engine, day)

@@ -23,7 +23,7 @@ SECURITY = {"POST /v1/analytics/sessions": "ApiKey", "GET /v1/dashboard": "Dashb
                              "GET /v1/admin/rollouts/{rollout_id}",
                              "POST /v1/admin/rollouts/{rollout_id}/promote",
                              "POST /v1/admin/rollouts/{rollout_id}/abort"), "AdminToken")}
-CODES = {"POST /v1/analytics/sessions": {"200", "401", "403", "409", "413", "422", "429"},
+CODES = {"POST /v1/analytics/sessions": {"200", "401", "403", "409", "413", "422", "429", "503"},
          "GET /v1/dashboard": {"200", "401", "403", "404", "422"},
          "PUT /v1/admin/gpus/{gpu}/settings": {"200", "401", "403", "404", "413", "422"},
          "DELETE /v1/admin/gpus/{gpu}/settings": {"200", "401", "403", "404", "422"},
@@ -73,7 +73,7 @@ def test_every_status_code_is_documented(spec: dict[str, Any]) -> None:
     for label, op in ops.items():
         assert set(op["responses"]) == CODES[label], label
     ingest = ops["POST /v1/analytics/sessions"]["responses"]
-    assert "Retry-After" in ingest["429"]["headers"]
+    assert "Retry-After" in ingest["429"]["headers"] and "Retry-After" in ingest["503"]["headers"]
     assert ingest["409"]["content"]["application/json"]["example"]["conflicts"]
 
 

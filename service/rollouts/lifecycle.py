@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from service import store
@@ -118,14 +119,23 @@ def start(s: Session, cur: store.Current, release: str, tier: str, target_fps: i
         raise RolloutError(409, f"rollout {busy[0].id} is already running for {cur.profile_id} "
                                 "(one at a time per GPU)")
     up = (ladder.index(tier), target_fps) > (ladder.index(cur.tier), cur.target_fps)
-    ro, rec = rstore.create(s, profile_id=cur.profile_id, app_version=release,
-                            direction="up" if up else "down", share=plan.canary_share,
-                            control=(cur.tier, cur.target_fps, cur.version), canary=(tier, target_fps),
-                            plan=plan.model_dump(mode="json"), source=source, reason=reason, now=now,
-                            arm_secret=arm_secret)
-    rstore.add_decision(s, ro, by=source, action="start", share_from=0.0, share_to=ro.share,
-                        reason=f"{cur.tier} -> {tier} at {target_fps} FPS: {reason}", statistics=None,
-                        now=now)
+    try:
+        # a savepoint: a start that loses the race below leaves its caller's transaction usable
+        # (the policy run goes on with the other GPUs)
+        with s.begin_nested():
+            ro, rec = rstore.create(s, profile_id=cur.profile_id, app_version=release,
+                                    direction="up" if up else "down", share=plan.canary_share,
+                                    control=(cur.tier, cur.target_fps, cur.version), canary=(tier, target_fps),
+                                    plan=plan.model_dump(mode="json"), source=source, reason=reason, now=now,
+                                    arm_secret=arm_secret)
+            rstore.add_decision(s, ro, by=source, action="start", share_from=0.0, share_to=ro.share,
+                                reason=f"{cur.tier} -> {tier} at {target_fps} FPS: {reason}",
+                                statistics=None, now=now)
+    except IntegrityError:
+        # the database's one running rollout per GPU (migration 0008): another start committed
+        # between the check above and this insert (PostgreSQL; SQLite's BEGIN IMMEDIATE serialises)
+        raise RolloutError(409, f"another rollout was started for {cur.profile_id} at the same time "
+                                "(one at a time per GPU)") from None
     return ro, rec
 
 
@@ -161,8 +171,11 @@ def propose(s: Session, cur: store.Current, release: str, to_tier: str, reason: 
         return None
     if (until := retry_after(s, cur.profile_id, release, to_tier, cfg.rollout_retry_s)) and now < until:
         return None
-    _, rec = start(s, cur, release, to_tier, cur.target_fps, ladder, source="policy", reason=reason,
-                   plan=default_plan(cfg), now=now, arm_secret=cfg.arm_secret)
+    try:
+        _, rec = start(s, cur, release, to_tier, cur.target_fps, ladder, source="policy", reason=reason,
+                       plan=default_plan(cfg), now=now, arm_secret=cfg.arm_secret)
+    except RolloutError:
+        return None  # an admin started (or pinned) this GPU meanwhile: theirs stands, the run goes on
     return rec
 
 
@@ -229,8 +242,9 @@ def evaluate_running(s: Session, cfg: ServiceSettings, ladder: TierLadder,
     """Judge every running rollout by its plan (the policy run's lock held)."""
     now = _now(now)
     out = RolloutRun()
-    rows = store.all_rows(s)
-    for ro in rstore.running(s, lock=True):
+    running = rstore.running(s, lock=True)  # the rollouts first, then the settings (the lock order)
+    rows = store.all_rows(s)  # read after the locks: a pin that committed meanwhile is seen
+    for ro in running:
         cur = store.pick(rows, ro.profile_id, ro.app_version)
         if cur is None or cur.override or cur.version != ro.control_version:
             why = ("an admin pinned the settings" if cur is not None and cur.override else

@@ -1,4 +1,4 @@
-"""The rollouts' tables (on the service's one metadata, `service.tables.Base`; migrations 0003, 0006).
+"""The rollouts' tables (on the service's one metadata, `service.tables.Base`; migrations 0003, 0006, 0008).
 
 - `rollouts`: one row per rollout: the (GPU, release) pair, both arms' settings and settings
   versions, the canary share in force, the pre-registered plan (frozen at the start), the looks
@@ -48,6 +48,11 @@ class Rollout(Base):
 
 
 Index("ix_rollouts_status", Rollout.__table__.c.status)
+# one running rollout per GPU (whatever its release), held by the database itself: two admin starts
+# (or an admin's and the policy's) at once cannot both find "none running" and both insert (0008)
+Index("uq_rollouts_running_gpu", Rollout.__table__.c.profile_id, unique=True,
+      postgresql_where=Rollout.__table__.c.status == RUNNING,
+      sqlite_where=Rollout.__table__.c.status == RUNNING)
 Index("ix_rollouts_profile_started", Rollout.__table__.c.profile_id, Rollout.__table__.c.started_at)
 
 

@@ -59,6 +59,9 @@ def pin(state: State, gpu: GpuPath, body: Annotated[OverrideIn, Body(openapi_exa
     pid = _profile(state, gpu)
     rel = app_version or ALL_RELEASES
     with state.factory() as s, s.begin():
+        # the lock order (service.store.locks): the GPU's running rollouts before its settings rows,
+        # as the policy run takes them (the other way round, a pin and a run deadlocked)
+        lifecycle.abort_pair(s, pid, rel, f"forced: an admin pinned {body.tier} ({body.reason})")
         if rel != ALL_RELEASES:  # a pin for a release says it exists: registered with it
             store.register_release(s, rel, "registered by a pin")
         if store.row(s, pid, rel) is None:  # a row to hold the pin (a release's: dropped on unpin)
@@ -67,7 +70,6 @@ def pin(state: State, gpu: GpuPath, body: Annotated[OverrideIn, Body(openapi_exa
             store.change(s, pid, tier, target, "override", "created by override", app_version=rel)
         store.set_override(s, pid, body.tier, body.target_fps,
                            f"override: {body.reason} (forced: no rollout)", app_version=rel)
-        lifecycle.abort_pair(s, pid, rel, f"forced: an admin pinned {body.tier} ({body.reason})")
         cur = store.row(s, pid, rel)
     state.cache.invalidate()
     assert cur is not None

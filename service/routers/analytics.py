@@ -11,7 +11,7 @@ from fastapi import APIRouter, Body, Depends, HTTPException
 from fastapi.responses import JSONResponse
 
 from service import rollups, store
-from service.api_docs import INGEST_BODY_EXAMPLES, errors, ok
+from service.api_docs import BUSY, INGEST_BODY_EXAMPLES, errors, ok
 from service.deps import ServiceState, State, require_api_key
 from service.ingest import Implausible, check
 from service.rollouts import lifecycle
@@ -44,7 +44,8 @@ def _partition_ready(state: ServiceState, now: datetime) -> None:
              "retention too), and installs and keys are rate limited (429; a batch larger than a whole "
              "bucket: 413). A release no admin registered counts toward every release's settings ('*'). "
              "Example request: `POST /v1/analytics/sessions` with `X-Api-Key` and one of the bodies below.",
-             responses={**ok({"accepted": 1, "duplicates": []}), **errors(401, 403, 409, 413, 422, 429)})
+             responses={**ok({"accepted": 1, "duplicates": []}), **errors(401, 403, 409, 413, 422, 429),
+                        **BUSY})
 def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
            payload: Annotated[IngestBody, Body(openapi_examples=INGEST_BODY_EXAMPLES)],
            ) -> IngestOut | JSONResponse:
@@ -80,6 +81,7 @@ def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
     _partition_ready(state, now)
     try:
         with state.factory() as s, s.begin():  # committed before the 2xx goes out
+            store.bound_waits(s, cfg.db_lock_timeout_s)  # a lock not had in time: 503, Retry-After
             stored, dups = store.insert(s, rows)
             lifecycle.record_sessions(s, stored, state.ladder, cfg)  # evidence of running rollouts
             # last: the rollups' rows every batch adds to (a GPU's day, its votes) stay locked

@@ -6,12 +6,19 @@ SQL (routers, policy, rollups, dashboard, seeding and the CLI call these functio
 - `reports`: the idempotent insert of session reports (per-install ids, conflicts), the rebuild's read;
 - `rollups`: additive upserts of the rollups and evidence, the dashboard's and the policy's reads;
 - `partitions`: PostgreSQL daily partitions, retention of raw reports on both backends;
-- `locks`: one policy run and one maintenance run at a time, the rebuild's hold; `health`: the
-  readiness ping.
+- `locks`: one policy run and one maintenance run at a time, the rebuild's hold, the one lock order
+  of every writer, lock failures (503); `health`: the readiness ping.
 """
 
 from service.store.health import ping
-from service.store.locks import lock_rollups, maintenance_lock, take_policy_lock, write_lock
+from service.store.locks import (
+    bound_waits,
+    lock_failure,
+    lock_rollups,
+    maintenance_lock,
+    take_policy_lock,
+    write_lock,
+)
 from service.store.partitions import (
     delete_keys_before,
     delete_reports_before,
@@ -59,11 +66,12 @@ from service.store.settings import (
 
 __all__ = [
     "FALLBACK_TARGET", "FALLBACK_TIER", "Conflict", "Current", "Served", "SettingsCache", "add_daily",
-    "add_install_sums", "add_votes", "all_current", "all_rows", "change", "changes_of", "clear_from",
+    "add_install_sums", "add_votes", "all_current", "all_rows", "bound_waits", "change", "changes_of",
+    "clear_from",
     "current", "daily_sums", "days_with_reports", "delete_keys_before", "delete_reports_before",
     "delete_row", "drop_partition", "effective", "ensure_partitions", "ensure_today", "expire_installs",
-    "history", "insert", "learned", "lock_rollups", "maintenance_lock", "partition_days", "partitioned",
-    "partitions_before", "pick", "ping", "register_release", "release_rows", "releases", "row",
+    "history", "insert", "learned", "lock_failure", "lock_rollups", "maintenance_lock", "partition_days",
+    "partitioned", "partitions_before", "pick", "ping", "register_release", "release_rows", "releases", "row",
     "rows_of_day", "served_at", "set_override", "take_policy_lock", "unregister_release",
     "version_evidence", "write_lock",
 ]

@@ -1,5 +1,24 @@
 """One policy run and one maintenance run at a time, across workers and replicas; the rebuild's hold
-on the rollups."""
+on the rollups; the one order in which every writer takes its locks.
+
+The lock order (a writer takes what it needs of these in this order, never back up it, so two
+writers can wait for each other but never both at once; PostgreSQL would kill one as a deadlock):
+
+1. the advisory locks: the policy run's (transaction), maintenance's (session), the partitions'
+   (`ensure_today`, transaction);
+2. `rollouts` rows, by id (the policy run locks every running one in one statement; an admin's
+   start, promote, abort or pin locks the GPU's);
+3. `gpu_settings` rows: the GPU's row for every release first (`_next_version`), then a release's;
+4. rows inserted under a unique key: `rollouts` (one running per GPU), `settings_changes`;
+5. ingest's tables, in ingest's order: `session_keys`, `session_reports`, `rollout_installs`,
+   `install_evidence`, `rollup_daily`, `version_evidence` (`analytics rebuild` locks the rollups'
+   tables in this order too).
+
+SQLite has one lock, the database's: every transaction that may write begins with BEGIN IMMEDIATE
+(`service.db.make_engine`), so writers take turns and each reads what the one before committed.
+A writer that waits longer than `FIDELITY_DB_LOCK_TIMEOUT_S` fails with a lock error
+(`lock_failure`): the API answers 503 with Retry-After, never 500.
+"""
 
 from __future__ import annotations
 
@@ -30,9 +49,11 @@ def take_policy_lock(s: Session) -> bool:
 
 
 def lock_rollups(s: Session) -> None:
-    """Keep ingest from adding to the rollups while they are rebuilt (readers go on reading)."""
+    """Keep ingest from adding to the rollups while they are rebuilt (readers go on reading). In
+    ingest's order (the module's lock order): the other way round, an ingest that held
+    `session_keys` and a rebuild that held `rollup_daily` each waited for the other."""
     if s.get_bind().dialect.name == "postgresql":
-        s.execute(text("LOCK TABLE rollup_daily, install_evidence, version_evidence, session_keys "
+        s.execute(text("LOCK TABLE session_keys, install_evidence, rollup_daily, version_evidence "
                        "IN EXCLUSIVE MODE"))
     else:
         s.execute(update(PolicyLock).where(PolicyLock.id == 1).values(at=datetime.now(UTC)))
@@ -62,3 +83,26 @@ def write_lock(s: Session) -> None:
     write over). PostgreSQL: nothing (row locks do it)."""
     if s.get_bind().dialect.name != "postgresql":
         s.execute(update(PolicyLock).where(PolicyLock.id == 1).values(at=datetime.now(UTC)))
+
+
+def bound_waits(s: Session, seconds: float) -> None:
+    """PostgreSQL: a lock this transaction waits for longer than `seconds` fails it (a lock error,
+    503) instead of holding the request for as long as another writer (a rebuild) holds it.
+    SQLite: the connection's busy timeout does the same."""
+    if s.get_bind().dialect.name == "postgresql":
+        s.execute(text(f"SET LOCAL lock_timeout = '{max(1, int(seconds * 1000))}ms'"))
+
+
+# PostgreSQL SQLSTATEs of a lock that could not be had: deadlock, lock timeout, serialisation
+_LOCK_STATES = {"40P01", "55P03", "40001"}
+
+
+def lock_failure(exc: BaseException) -> bool:
+    """Whether a database error says only that a lock could not be had in time (try again later):
+    SQLite's "database is locked" (busy), PostgreSQL's deadlock or lock timeout."""
+    orig = getattr(exc, "orig", None) or exc  # SQLAlchemy's wrapper, or the driver's own (store.batch)
+    state = getattr(orig, "sqlstate", None) or getattr(orig, "pgcode", None)
+    if state in _LOCK_STATES:
+        return True
+    msg = str(orig).lower()
+    return "database is locked" in msg or "database table is locked" in msg or "database is busy" in msg

@@ -123,7 +123,14 @@ def delete_keys_before(s: Session, cutoff: date, limit: int) -> int:
     return s.execute(delete(SessionKey).where(tuple_(*key).in_(batch))).rowcount or 0
 
 
+_PARTITIONS_KEY = 0x70617274  # advisory lock id of partition making ("part")
+
+
 def ensure_today(engine: Engine, today: date, ahead: int) -> list[date]:
-    """Partitions from yesterday to `ahead` days on, in their own transaction (DDL)."""
+    """Partitions from yesterday to `ahead` days on, in their own transaction (DDL), one maker at a
+    time (a transaction advisory lock, waited for): two workers creating the same partition at once
+    had one fail (CREATE TABLE IF NOT EXISTS checks before it creates)."""
     with engine.begin() as c:
+        if c.dialect.name == "postgresql":
+            c.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": _PARTITIONS_KEY})
         return ensure_partitions(c, today - timedelta(days=1), today + timedelta(days=ahead))
