@@ -1,26 +1,37 @@
 """Calibration of the cost model against both sources of GFXBench results (review measurements and
 aggregator medians of user submissions): fitted and leave-one-out error over the fitting points,
 per vendor family and per source, and held-out error over every published row (anchored rows from
-their anchor shape), against the targets (median |error| <= 15 %, max <= 40 %), OK or FAIL.
+their anchor shape), against the targets (median |error| <= 15 %, max <= 40 %), OK or FAIL; every
+published row as the resolver answers its GPU string, per match kind (exact, family, scaled,
+default), the largest over-predictions first; the shared data's onscreen results against
+`predict --onscreen`.
 Nothing is written (`fidelity calibrate` writes the fit)."""
 
 from __future__ import annotations
 
+import csv
+import os
+import re
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from device_profiles import load_profiles
+from device_profiles import load_profiles, match
+from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID
 from simulator.calibration import (
     MIN_SAMPLES,
     TARGET_MAX_PCT,
     TREND_PRIOR_SIGMA,
+    FitReport,
     calibrate,
     target_lines,
 )
+from simulator.resolved_rows import over_predictions, per_kind, resolved_rows
+
+SHARED = Path(os.environ.get("FIDELITY_SHARED", Path(__file__).resolve().parents[2] / "shared"))
 
 TARGET_MAX = TARGET_MAX_PCT
 
@@ -78,6 +89,69 @@ def main() -> None:
         a = alt.as_dict()
         print(f"  {sigma:8.2g}  trend {100 * (alt.params.year_trend - 1):+5.1f} %/year   leave-one-out "
               f"median {a['median_abs_err_loo_pct']:5.1f} % / max {a['max_abs_err_loo_pct']:5.1f} %")
+
+    resolved_lines(report, profiles)
+    onscreen_lines()
+
+
+def resolved_lines(report: FitReport, profiles: list[GpuProfile]) -> None:
+    """Every published row as a phone reporting its GPU string would get it (the resolver, no device
+    model), per match kind, and the largest over-predictions first."""
+    rows = resolved_rows(report, profiles)
+    print(f"\nevery published row through the resolver ({len(rows)} rows, the GPU string of the "
+          "row's profile, no device model; held out where the string is the row's own profile, the "
+          "fit's prediction of the answer otherwise; aggregate medians at the aggregate level):")
+    print(f"  {'kind':8} {'rows':>4}  {'median |err| %':>14}  {'median err %':>12}  "
+          f"{'max over %':>10}  {'max under %':>11}  {'within 30 %':>11}")
+    for kind, g in per_kind(rows).items():
+        if not g["rows"]:
+            print(f"  {kind:8} {0:4}  (no published row resolves {kind})")
+            continue
+        print(f"  {kind:8} {g['rows']:4}  {g['median_abs_err_pct']:14.1f}  {g['median_err_pct']:+12.1f}  "
+              f"{g['max_over_pct']:+10.1f}  {g['max_under_pct']:+11.1f}  {g['within_30_pct']:10.1f}%")
+    print("largest over-predictions (a tier too high on every such phone):")
+    for r in over_predictions(rows):
+        n = f"n={r['samples']}" if r["samples"] else "review"
+        pooled = " pooled" if r["pooled"] else ""
+        print(f"  {r['error_pct']:+7.1f} %  {r['string']!r:24} -> {r['answer']:22} {r['kind']:7} "
+              f"row of {r['profile']:16} {r['benchmark']:12} {n}{pooled}: published "
+              f"{r['published_fps']:.1f}, predicted {r['predicted_fps']:.1f}")
+
+
+# onscreen results in the shared data, with the resolution their metric names
+_ONSCREEN = re.compile(r"GFXBench 3\.0 (Manhattan|T-Rex) onscreen \((\d+)p\)")
+_BENCH = {"Manhattan": "manhattan30", "T-Rex": "trex"}
+_SIZES = {1440: (2560, 1440), 1080: (1920, 1080), 720: (1280, 720)}
+
+
+def onscreen_lines() -> None:
+    """The shared data's onscreen results against `predict --onscreen` (native resolution, 60 Hz,
+    both swap chains, GPU composition)."""
+    from simulator.present import Display, benchmark_onscreen
+    from simulator.run import params
+    from simulator.workload import reference_workloads
+
+    path = SHARED / "data" / "gpu_figures.csv"
+    if not path.is_file():
+        print(f"\nonscreen rows: skipped ({path} is not there)")
+        return
+    refs = reference_workloads()
+    print("\nonscreen rows of the shared data against predict --onscreen (60 Hz, GPU composition):")
+    with path.open(newline="") as fh:
+        for no, row in enumerate(csv.DictReader(fh), start=2):
+            m = _ONSCREEN.fullmatch(row["metric"])
+            if not m or int(m.group(2)) not in _SIZES:
+                continue
+            hit = match(row["gpu"], row["device"])
+            if hit.profile is None or not hit.supported:
+                continue
+            b, res = _BENCH[m.group(1)], _SIZES[int(m.group(2))]
+            fps = float(row["value"].lstrip("~"))
+            got = {buf: benchmark_onscreen(hit.profile, refs[b], params(), Display(res, 60.0, buf, "gpu")).fps
+                   for buf in ("triple", "double")}
+            print(f"  line {no:3} {row['device'][:34]:34} {b:11} {res[0]}x{res[1]}: published {fps:5.1f}  "
+                  f"triple {got['triple']:5.1f} ({(got['triple'] / fps - 1) * 100:+5.1f} %)  double "
+                  f"{got['double']:5.1f} ({(got['double'] / fps - 1) * 100:+5.1f} %)  [{hit.profile.id}]")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from contracts.cli import UsageError, check_output, fraction_progress, print_json
+from contracts.cli import UsageError, check_output, fraction_progress, parse_size, print_json
 from device_profiles import get_profile, load_profiles, match
 from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID, profiles_dir
@@ -200,6 +200,9 @@ def _config(args: argparse.Namespace) -> RunConfig:
         start_c=args.start_temp,
         tier=check_tier(args.tier, workload),
         target_fps=args.target,
+        onscreen=args.onscreen,
+        buffering=args.buffering,
+        composition=args.composition,
     )
 
 
@@ -449,6 +452,15 @@ def cmd_predict(args: argparse.Namespace) -> int:
     from simulator.run import params
     from simulator.workload import reference_workloads
 
+    display_flags = [f for f, v in (("--resolution", args.resolution), ("--refresh", args.refresh),
+                                    ("--buffering", args.buffering),
+                                    ("--composition", args.composition)) if v is not None]
+    if display_flags and not args.onscreen:
+        verb = "describes" if len(display_flags) == 1 else "describe"
+        raise UsageError(f"{', '.join(display_flags)} {verb} the display: give --onscreen too")
+    if args.onscreen and args.benchmark is None:
+        raise UsageError("--onscreen presents a benchmark: give --benchmark (a game's FPS per tier "
+                         "is already on the device's display)")
     if args.workload is not None:
         return _predict_workload(resolve_device(args.device), check_workload(args.workload), args)
     profile = resolve_device(args.device, allow_unsupported=True)  # a benchmark, not the game
@@ -458,12 +470,29 @@ def cmd_predict(args: argparse.Namespace) -> int:
         raise UsageError(f"{profile.id} supports OpenGL ES {profile.gles} only; {args.benchmark} "
                          f"needs OpenGL ES {need} ({profile.gles_basis})")
     fps = benchmark_fps(profile, reference_workloads()[args.benchmark], params())
-    out = {"device": profile.id, **how, "benchmark": args.benchmark, "predicted_fps": round(fps, 2)}
+    out: dict[str, object] = {"device": profile.id, **how, "benchmark": args.benchmark,
+                              "predicted_fps": round(fps, 2)}
+    if args.onscreen:
+        from simulator.present import Display, benchmark_onscreen
+
+        res = (parse_size(args.resolution, "--resolution") if args.resolution
+               else profile.device.resolution)
+        hz = profile.device.refresh_hz if args.refresh is None else args.refresh
+        if not 1 <= hz <= 1000:
+            raise UsageError(f"--refresh {hz:g}: expected a display refresh rate in Hz, 1..1000")
+        display = Display(res, float(hz), args.buffering or "triple", args.composition or "gpu")
+        on = benchmark_onscreen(profile, reference_workloads()[args.benchmark], params(), display)
+        out["onscreen"] = on.as_dict()
     if args.json:
         print_json(out)
-    else:
-        print(f"{profile.id} {args.benchmark} offscreen 1080p: {fps:.1f} fps (predicted); "
-              f"match: {how['match']} ({how['via']})")
+        return 0
+    print(f"{profile.id} {args.benchmark} offscreen 1080p: {fps:.1f} fps (predicted); "
+          f"match: {how['match']} ({how['via']})")
+    if args.onscreen:
+        d = on.display
+        print(f"onscreen {d.resolution[0]}x{d.resolution[1]} at {d.refresh_hz:g} Hz, {d.buffering} "
+              f"buffered, {d.composition} composition: {on.fps:.1f} fps (render {on.render_ms:.2f} ms "
+              f"+ composition {on.composition_ms:.2f} ms a frame, presented on vsync)")
     return 0
 
 
@@ -508,6 +537,14 @@ def _sim_args(p: argparse.ArgumentParser) -> None:
                    help=f"the game: {DEFAULT_GAME} (the measured arena weighted as the talk's game), "
                    "arena (as measured by the renderer), a benchmark name, or a workload .toml file in "
                    f"the same format (e.g. from `fidelity workload fit`) (default {DEFAULT_GAME})")
+    p.add_argument("--onscreen", action="store_true",
+                   help="present every frame to the device's display: each waits for a vsync (with "
+                   "--buffering) and the GPU composes it (--composition); default: frames the "
+                   "governor does not cap are presented when done, as offscreen")
+    p.add_argument("--buffering", choices=("triple", "double"), default="triple",
+                   help="--onscreen swap chain (default triple, Android's BufferQueue)")
+    p.add_argument("--composition", choices=("gpu", "overlay"), default="gpu",
+                   help="--onscreen composition: by the GPU (default) or a free overlay")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -557,6 +594,19 @@ def register(sub: argparse._SubParsersAction) -> dict[str, argparse.ArgumentPars
     what.add_argument("--workload", help="a game: arena or a workload .toml (e.g. from "
                       "`fidelity workload fit`): cold and thermally settled FPS per tier")
     p.add_argument("--seed", type=int, default=0, help="seed of the settling simulation")
+    p.add_argument("--onscreen", action="store_true",
+                   help="also the benchmark's onscreen result: rendered at the display's resolution, "
+                   "presented on its vsync, composed by the GPU (see --buffering, --composition)")
+    p.add_argument("--resolution", metavar="WxH", default=None,
+                   help="display resolution for --onscreen (default: the profile's reference device)")
+    p.add_argument("--refresh", metavar="HZ", type=float, default=None,
+                   help="display refresh rate for --onscreen (default: the reference device's)")
+    p.add_argument("--buffering", choices=("triple", "double"), default=None,
+                   help="--onscreen swap chain (default triple: Android's BufferQueue queues a frame "
+                   "ahead; double: each frame waits for the flip, whole vsyncs only)")
+    p.add_argument("--composition", choices=("gpu", "overlay"), default=None,
+                   help="--onscreen: the GPU composes the frame to the display (default; one read and "
+                   "one write of it through memory) or the display controller scans it out (free)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_predict)
     return parsers

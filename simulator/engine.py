@@ -2,8 +2,9 @@
 
 Time advances in control ticks of 1 s. Within a tick every frame of every device is sampled
 (one flat numpy array of every device's frames): GPU work from the cost table at the DVFS step in force,
-CPU work, sub-frame log-normal noise and rare spikes, then presentation on 60 Hz vsync intervals
-when a cap is set. Per tick the thermal network, the OS thermal governor, DVFS, power and battery
+CPU work, sub-frame log-normal noise and rare spikes, then presentation on vsync intervals when a
+cap is set, or for every frame onscreen (a `simulator.present.Presentation`: buffering and
+composition). Per tick the thermal network, the OS thermal governor, DVFS, power and battery
 advance, and each device's governor sees what a real game would (frame intervals, GPU/CPU work
 time, thermal headroom) and decides the tier and cap for the next tick.
 """
@@ -16,9 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from contracts.on_target import ON_TARGET_SLACK  # one definition of "on target" (frame rule)
-from simulator import power, rng
+from simulator import power, present, rng
 from simulator.device_model import DeviceModel
 from simulator.governors.base import CONTROL_TICK_S, Decision, Governor, Observation
+from simulator.present import Presentation
 from simulator.thermal import THROTTLE_DOWN_S, THROTTLE_UP_S
 
 TICK_S = CONTROL_TICK_S
@@ -84,9 +86,14 @@ def run_batch(
     start_c: float | None = None,
     battery_start_pct: float = 100.0,
     progress: Callable[[float], None] | None = None,
+    presentation: Presentation | None = None,
 ) -> list[DeviceRun]:
+    """Without a `presentation`, capped frames wait for a vsync at or after their budget (double
+    buffered) and uncapped ones are presented when done, as offscreen; with one, every frame is
+    presented to the device's display (simulator.present: vsync, buffering, composition)."""
     n = len(devices)
     assert n == len(governors) and n > 0
+    assert presentation is None or len(presentation.compose_ms) == n
     n_ticks = round(minutes * 60.0 / TICK_S)
     tick_ms = TICK_S * 1000.0
     rows = np.arange(n)
@@ -118,6 +125,8 @@ def run_batch(
     disp_w = np.array([d.profile.power.display_w for d in devices])
     batt_j = np.array([d.battery_wh * 3600.0 for d in devices])
     vsync_ms = np.array([1000.0 / d.refresh_hz for d in devices])
+    compose = np.zeros(n) if presentation is None else np.array(presentation.compose_ms)
+    onscreen = presentation is not None
 
     names = [d.id for d in devices]
     k_frame = np.array([rng.stream_key(seed, nm, "frames") for nm in names])
@@ -160,7 +169,7 @@ def run_batch(
         t_end = (tick + 1) * TICK_S
         capped = cap_fps > 0
         budget = np.where(capped, 1000.0 / np.where(capped, cap_fps, 1.0), np.inf)
-        w_tier = gpu_tab[rows, tier]  # (N, S)
+        w_tier = gpu_tab[rows, tier] + compose[:, None]  # (N, S); composition runs on the GPU too
         ok = w_tier <= DVFS_UTIL * budget[:, None]
         need = np.where(ok.any(axis=1), ok.argmax(axis=1), s_max - 1)
         step = np.where(capped, np.minimum(need, cap_step), cap_step)
@@ -170,7 +179,7 @@ def run_batch(
 
         # the frames of this tick, all devices in one flat (ragged) array
         avail = tick_ms + carry
-        pace_vs = np.where(capped, vsync_ms, 1e-6)
+        pace_vs = vsync_ms if onscreen else np.where(capped, vsync_ms, 1e-6)
         pace_budget = np.where(capped, budget, 0.0)
         shortest = np.where(capped, budget, base * 0.8)  # noise rarely shortens a frame by 20 %
         # carry is under one frame, so this count is stable from tick to tick and the index
@@ -195,7 +204,10 @@ def run_batch(
             # capped frames wait for the next vsync at or after the budget; uncapped ones are
             # presented when done (a 1 ns "vsync" and no budget)
             vs = pace_vs[dev]
-            interval = np.maximum(np.ceil(work / vs - 1e-9) * vs, pace_budget[dev])
+            if presentation is not None:
+                interval = present.intervals(work, vs, pace_budget[dev], presentation.buffering, dev)
+            else:
+                interval = np.maximum(np.ceil(work / vs - 1e-9) * vs, pace_budget[dev])
             cum = np.cumsum(interval)
             before = cum[starts] - interval[starts]
             local = cum - np.repeat(before, n_est)

@@ -15,6 +15,7 @@ from simulator import device_model
 from simulator.cost_model import CostParams, cpu_frame_ms, load_params, tier_table_ms
 from simulator.engine import DeviceRun, p99_frame_ms, run_batch
 from simulator.governors import REGISTRY, GovernorContext, Prior
+from simulator.present import Buffering, Composition, presentation_for
 from simulator.workload import DEFAULT_GAME, game_workload
 
 REFERENCE_GPU = "adreno-530"  # the studio's reference phone: its tier costs ship with the game
@@ -30,6 +31,11 @@ class RunConfig:
     tier: str | None = None  # for fixed governors
     target_fps: int = 30
     workload: str = DEFAULT_GAME
+    # present every frame to the device's display (simulator.present): off, frames uncapped by the
+    # governor are presented when done, as offscreen
+    onscreen: bool = False
+    buffering: Buffering = "triple"
+    composition: Composition = "gpu"
 
 
 @lru_cache(maxsize=256)
@@ -109,8 +115,10 @@ def simulate_many(
         REGISTRY[cfg.governor](context(w, cfg, (priors or {}).get(d.id), d.refresh_hz))
         for d in devices
     ]
+    shown = (presentation_for([d.profile for d in devices], params(), cfg.buffering, cfg.composition)
+             if cfg.onscreen else None)
     return run_batch(devices, govs, cfg.minutes, cfg.seed, cfg.ambient_c, cfg.start_c,
-                     progress=progress)
+                     progress=progress, presentation=shown)
 
 
 def _r(x: float, nd: int = 2) -> float:
