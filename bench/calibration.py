@@ -29,7 +29,7 @@ from simulator.calibration import (
     calibrate,
     target_lines,
 )
-from simulator.resolved_rows import over_predictions, per_kind, resolved_rows
+from simulator.resolved_rows import over_predictions, per_kind, profile_spread, resolved_rows
 
 SHARED = Path(os.environ.get("FIDELITY_SHARED", Path(__file__).resolve().parents[2] / "shared"))
 
@@ -91,7 +91,17 @@ def main() -> None:
               f"median {a['median_abs_err_loo_pct']:5.1f} % / max {a['max_abs_err_loo_pct']:5.1f} %")
 
     resolved_lines(report, profiles)
+    spread_lines(report)
     onscreen_lines()
+
+
+def spread_lines(report: FitReport) -> None:
+    """Profiles far off their own published rows (held out), or whose benchmarks disagree."""
+    print("\nprofiles far off their own rows or whose benchmarks disagree (held out, median error "
+          "per benchmark, > 25 % or > 25 points apart):")
+    for s in profile_spread(report):
+        errs = ", ".join(f"{b} {e:+.1f} %" for b, e in s["median_error_pct"].items())  # type: ignore[attr-defined]
+        print(f"  {s['profile']:18} {errs}: {s['diagnosis']}")
 
 
 def resolved_lines(report: FitReport, profiles: list[GpuProfile]) -> None:
@@ -100,15 +110,17 @@ def resolved_lines(report: FitReport, profiles: list[GpuProfile]) -> None:
     rows = resolved_rows(report, profiles)
     print(f"\nevery published row through the resolver ({len(rows)} rows, the GPU string of the "
           "row's profile, no device model; held out where the string is the row's own profile, the "
-          "fit's prediction of the answer otherwise; aggregate medians at the aggregate level):")
+          "fit's prediction of the answer otherwise; aggregate medians at the aggregate level; an "
+          "anchored profile's own anchor rows left out, the profile is scaled to them):")
     print(f"  {'kind':8} {'rows':>4}  {'median |err| %':>14}  {'median err %':>12}  "
           f"{'max over %':>10}  {'max under %':>11}  {'within 30 %':>11}")
     for kind, g in per_kind(rows).items():
+        left = f"  ({g['anchored_left_out']} anchor rows left out)" if g["anchored_left_out"] else ""
         if not g["rows"]:
-            print(f"  {kind:8} {0:4}  (no published row resolves {kind})")
+            print(f"  {kind:8} {0:4}  (no published row resolves {kind}){left}")
             continue
         print(f"  {kind:8} {g['rows']:4}  {g['median_abs_err_pct']:14.1f}  {g['median_err_pct']:+12.1f}  "
-              f"{g['max_over_pct']:+10.1f}  {g['max_under_pct']:+11.1f}  {g['within_30_pct']:10.1f}%")
+              f"{g['max_over_pct']:+10.1f}  {g['max_under_pct']:+11.1f}  {g['within_30_pct']:10.1f}%{left}")
     print("largest over-predictions (a tier too high on every such phone):")
     for r in over_predictions(rows):
         n = f"n={r['samples']}" if r["samples"] else "review"

@@ -84,11 +84,18 @@ class BenchmarkResult(_Strict):
         "count; such a row is a cross-check of the fleet mix, never a fitting point or an anchor",
     )
     note: str = ""
+    derivation: str | None = Field(
+        default=None,
+        description="for a result derived from published rows (a published ratio to another "
+        "device's result): the arithmetic and the rows it uses",
+    )
 
     @model_validator(mode="after")
     def _pooled(self) -> BenchmarkResult:
         if self.pools and self.weight != 0.0:
             raise ValueError("a median pooling configurations is a cross-check: weight must be 0")
+        if self.source_type.startswith("derived") and not (self.derivation or self.note):
+            raise ValueError("a derived result must say how ('derivation', or the conversion in 'note')")
         return self
 
     @property

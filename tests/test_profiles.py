@@ -237,10 +237,40 @@ def test_benchmark_results_are_rows_of_the_figures_tables(profiles: dict[str, Gp
                  .replace(".", "", 1).isdigit()}
     for p in profiles.values():
         for b in p.benchmarks:
+            if b.derivation:  # a published ratio applied to a published result: checked below
+                continue
             assert (b.source, round(b.fps, 2)) in published, (p.id, b.benchmark, b.fps)
             if b.samples is not None:  # an aggregate median says how many entries stand behind it
                 assert any(f"n={b.samples} device entries" in r["device"] for r in rows
                            if r["source_url"] == b.source and r["value"].startswith(f"{b.fps:g}"[:4]))
+
+
+def test_a_derived_result_is_the_arithmetic_it_states(profiles: dict[str, GpuProfile]) -> None:
+    """A result derived from a published comparison ("A / B = C"): A is the fps of a row it cites,
+    B the lead (1 + N %) a comparison row it cites states for that benchmark, C the result, and its
+    source the comparison's URL; never pooled; an anchor on it says where it comes from."""
+    import re
+
+    lines = FIGURES.read_text().splitlines()
+    derived = [(p, b) for p in profiles.values() for b in p.benchmarks if b.derivation]
+    assert derived, "the Adreno 430's derived Manhattan result"
+    for p, b in derived:
+        assert b.derivation is not None and b.source_type.startswith("derived") and not b.pools
+        cited = [next(csv.reader([lines[int(n) - 1]]))
+                 for n in re.findall(r"gpu_figures\.csv line (\d+)", b.derivation)]
+        num = r"(\d+(?:\.\d+)?)"
+        got = re.search(f"{num} / {num} = {num}", b.derivation)
+        assert got, b.derivation
+        a, lead, c = (float(x) for x in got.groups())
+        assert c == pytest.approx(b.fps, abs=0.005) and c == pytest.approx(a / lead, abs=0.01)
+        # columns: gpu, soc, device, metric, value, unit, source_url, ...
+        assert any(r[5] == "fps" and float(r[4].lstrip("~")) == a for r in cited), (p.id, a)
+        name = {"manhattan30": "Manhattan", "manhattan31": "Manhattan", "trex": "T-Rex"}[b.benchmark]
+        lead_text = f"{name} +{round((lead - 1) * 100)}%"
+        comparisons = [r for r in cited if lead_text in r[4]]
+        assert comparisons and b.source in {r[6] for r in comparisons}, (p.id, lead_text, b.source)
+        if p.anchor is not None and p.anchor.benchmark == b.benchmark:
+            assert "gpu_figures.csv line" in p.anchor.reason, p.id
 
 
 def test_derived_figures_say_how(profiles: dict[str, GpuProfile]) -> None:
