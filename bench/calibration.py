@@ -29,7 +29,13 @@ from simulator.calibration import (
     calibrate,
     target_lines,
 )
-from simulator.resolved_rows import over_predictions, per_kind, profile_spread, resolved_rows
+from simulator.resolved_rows import (
+    over_predictions,
+    per_kind,
+    profile_spread,
+    resolved_rows,
+    sibling_spread,
+)
 
 SHARED = Path(os.environ.get("FIDELITY_SHARED", Path(__file__).resolve().parents[2] / "shared"))
 
@@ -92,7 +98,19 @@ def main() -> None:
 
     resolved_lines(report, profiles)
     spread_lines(report)
+    sibling_lines(report, profiles)
     onscreen_lines()
+
+
+def sibling_lines(report: FitReport, profiles: list[GpuProfile]) -> None:
+    """Configurations of one model against their own rows (held out): does scaling by cores hold?"""
+    print("\nconfigurations of one model against their own rows (held out, median error; - = no row):")
+    for s in sibling_spread(report, profiles):
+        cfg = ", ".join(f"{pid} ({c['cores'] or '?'} cores) "  # type: ignore[index]
+                        + ("-" if c["median_error_pct"] is None else f"{c['median_error_pct']:+.1f} %")  # type: ignore[index]
+                        for pid, c in s["configurations"].items())  # type: ignore[attr-defined]
+        spread = "" if s["spread_pts"] is None else f"; {s['spread_pts']:.0f} points apart"
+        print(f"  {s['model']:14} {cfg}{spread}")
 
 
 def spread_lines(report: FitReport) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from device_profiles import match
+from device_profiles.matching import parse
 from device_profiles.model import GpuProfile
 from simulator.calibration import FitReport, row_kind
 from simulator.cost_model import benchmark_fps
@@ -109,4 +110,29 @@ def profile_spread(report: FitReport, threshold_pct: float = 25.0) -> list[dict[
                    f"efficiency are too {'high' if worst > 0 else 'low'}")
         out.append({"profile": pid, "median_error_pct": {b: round(v, 1) for b, v in sorted(med.items())},
                     "spread_pts": round(spread, 1), "diagnosis": why})
+    return out
+
+
+def sibling_spread(report: FitReport, profiles: list[GpuProfile]) -> list[dict[str, object]]:
+    """For each model with several profiled configurations (Mali-G71 MP2/MP8/MP20): each
+    configuration's cores and median held-out error over its own rows, and the spread between them
+    (a per-core scaling that does not hold shows as configurations off in opposite directions)."""
+    errs: dict[str, list[float]] = {}
+    for r in report.every_row:
+        errs.setdefault(str(r["device"]), []).append(float(r["held_out_error_pct"]))  # type: ignore[arg-type]
+    models: dict[tuple[str, str], list[GpuProfile]] = {}
+    for p in profiles:
+        keys = {(k.family, k.model) for k in (parse(s) for s in p.renderer_strings) if k and k.model}
+        for key in keys:
+            models.setdefault(key, []).append(p)
+    out: list[dict[str, object]] = []
+    for (family, model), ps in sorted(models.items()):
+        if len(ps) < 2:
+            continue
+        configs = {p.id: {"cores": p.core_count,
+                          "median_error_pct": round(float(np.median(errs[p.id])), 1) if p.id in errs else None}
+                   for p in sorted(ps, key=lambda q: (q.core_count or 0, q.id))}
+        known = [c["median_error_pct"] for c in configs.values() if c["median_error_pct"] is not None]
+        out.append({"model": f"{family} {model}", "configurations": configs,
+                    "spread_pts": round(max(known) - min(known), 1) if len(known) >= 2 else None})  # type: ignore[type-var, operator]
     return out

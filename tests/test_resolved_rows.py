@@ -75,3 +75,16 @@ def test_profiles_far_off_their_rows_say_what_it_points_at(report: FitReport) ->
     for s in spread.values():
         errs = s["median_error_pct"].values()  # type: ignore[attr-defined]
         assert max(abs(e) for e in errs) > 25 or float(s["spread_pts"]) > 25  # type: ignore[arg-type]
+
+
+def test_configurations_of_one_model_are_set_side_by_side(report: FitReport) -> None:
+    from simulator.resolved_rows import sibling_spread
+
+    sib = {s["model"]: s for s in sibling_spread(report, list(load_profiles()))}
+    g71 = sib["mali g71"]["configurations"]
+    assert list(g71) == ["mali-g71mp2", "mali-g71mp8", "mali-g71mp20"]  # by cores
+    assert g71["mali-g71mp2"]["median_error_pct"] is None  # type: ignore[index]  (no row of its own)
+    t628 = sib["mali t628"]
+    errs = [c["median_error_pct"] for c in t628["configurations"].values()]  # type: ignore[attr-defined]
+    assert t628["spread_pts"] == pytest.approx(max(errs) - min(errs), abs=0.05)
+    assert all(len(s["configurations"]) >= 2 for s in sib.values())  # type: ignore[arg-type]
