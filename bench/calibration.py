@@ -156,7 +156,7 @@ _SIZES = {1440: (2560, 1440), 1080: (1920, 1080), 720: (1280, 720)}
 
 def onscreen_lines() -> None:
     """The shared data's onscreen results against `predict --onscreen` (native resolution, 60 Hz,
-    both swap chains, GPU composition)."""
+    both swap chains, GPU composition) and the naive baseline (offscreen x pixel ratio, capped)."""
     from simulator.present import Display, benchmark_onscreen
     from simulator.run import params
     from simulator.workload import reference_workloads
@@ -166,7 +166,8 @@ def onscreen_lines() -> None:
         print(f"\nonscreen rows: skipped ({path} is not there)")
         return
     refs = reference_workloads()
-    print("\nonscreen rows of the shared data against predict --onscreen (60 Hz, GPU composition):")
+    print("\nonscreen rows of the shared data against predict --onscreen (60 Hz, GPU composition) and "
+          "the naive baseline (the offscreen prediction x the pixel ratio, capped at the refresh):")
     with path.open(newline="") as fh:
         for no, row in enumerate(csv.DictReader(fh), start=2):
             m = _ONSCREEN.fullmatch(row["metric"])
@@ -177,11 +178,12 @@ def onscreen_lines() -> None:
                 continue
             b, res = _BENCH[m.group(1)], _SIZES[int(m.group(2))]
             fps = float(row["value"].lstrip("~"))
-            got = {buf: benchmark_onscreen(hit.profile, refs[b], params(), Display(res, 60.0, buf, "gpu")).fps
-                   for buf in ("triple", "double")}
+            on = {buf: benchmark_onscreen(hit.profile, refs[b], params(), Display(res, 60.0, buf, "gpu"))
+                  for buf in ("triple", "double")}
+            got = {buf: o.fps for buf, o in on.items()} | {"naive": on["triple"].naive_fps}
             print(f"  line {no:3} {row['device'][:34]:34} {b:11} {res[0]}x{res[1]}: published {fps:5.1f}  "
-                  f"triple {got['triple']:5.1f} ({(got['triple'] / fps - 1) * 100:+5.1f} %)  double "
-                  f"{got['double']:5.1f} ({(got['double'] / fps - 1) * 100:+5.1f} %)  [{hit.profile.id}]")
+                  + "  ".join(f"{k} {v:5.1f} ({(v / fps - 1) * 100:+5.1f} %)" for k, v in got.items())
+                  + f"  [{hit.profile.id}]")
 
 
 if __name__ == "__main__":

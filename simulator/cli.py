@@ -492,7 +492,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
         d = on.display
         print(f"onscreen {d.resolution[0]}x{d.resolution[1]} at {d.refresh_hz:g} Hz, {d.buffering} "
               f"buffered, {d.composition} composition: {on.fps:.1f} fps (render {on.render_ms:.2f} ms "
-              f"+ composition {on.composition_ms:.2f} ms a frame, presented on vsync)")
+              f"+ composition {on.composition_ms:.2f} ms a frame, presented on vsync); naive baseline "
+              f"(offscreen x pixel ratio, capped at the refresh) {on.naive_fps:.1f} fps")
     return 0
 
 

@@ -34,7 +34,7 @@ from typing import Literal
 import numpy as np
 
 from device_profiles.model import GpuProfile
-from simulator.cost_model import CostParams, tier_gpu_seconds
+from simulator.cost_model import CostParams, benchmark_fps, tier_gpu_seconds
 from simulator.workload import Workload
 
 Buffering = Literal["double", "triple"]
@@ -133,6 +133,16 @@ def steady_fps(gpu_ms: float, display: Display, budget_ms: float = 0.0, frames: 
     return float(1000.0 / out.mean())
 
 
+OFFSCREEN_PIXELS = 1920 * 1080  # GFXBench's offscreen tests
+
+
+def naive_onscreen_fps(offscreen_fps: float, display: Display) -> float:
+    """The baseline a user would try first: the offscreen result scaled by the pixel count, capped
+    at the refresh rate (no vsync steps, no composition)."""
+    w, h = display.resolution
+    return min(display.refresh_hz, offscreen_fps * OFFSCREEN_PIXELS / (w * h))
+
+
 @dataclass(frozen=True)
 class Onscreen:
     """A benchmark presented to a display: what `fidelity predict --onscreen` prints."""
@@ -141,12 +151,14 @@ class Onscreen:
     render_ms: float  # the GPU's frame at the display's resolution
     composition_ms: float
     fps: float
+    naive_fps: float  # naive_onscreen_fps of the same prediction's offscreen figure
 
     def as_dict(self) -> dict[str, object]:
         d = self.display
         return {"resolution": list(d.resolution), "refresh_hz": d.refresh_hz, "buffering": d.buffering,
                 "composition": d.composition, "render_ms": round(self.render_ms, 3),
-                "composition_ms": round(self.composition_ms, 3), "predicted_fps": round(self.fps, 2)}
+                "composition_ms": round(self.composition_ms, 3), "predicted_fps": round(self.fps, 2),
+                "naive_fps": round(self.naive_fps, 2)}
 
 
 def benchmark_onscreen(profile: GpuProfile, workload: Workload, params: CostParams,
@@ -157,7 +169,8 @@ def benchmark_onscreen(profile: GpuProfile, workload: Workload, params: CostPara
     render = float(tier_gpu_seconds(profile, workload.tiers[0], display.resolution, params,
                                     np.ones(1))[0]) * scale * 1e3
     comp = composition_ms(profile, display, params)
-    return Onscreen(display, render, comp, steady_fps(render + comp, display))
+    naive = naive_onscreen_fps(benchmark_fps(profile, workload, params), display)
+    return Onscreen(display, render, comp, steady_fps(render + comp, display), naive)
 
 
 @dataclass(frozen=True)

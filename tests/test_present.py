@@ -130,6 +130,9 @@ def test_predict_onscreen_on_the_command_line() -> None:
     assert (on["buffering"], on["composition"]) == ("triple", "gpu")  # the stated defaults
     assert on["predicted_fps"] < out["predicted_fps"]  # more pixels than 1080p, composition, vsync
     assert on["predicted_fps"] == pytest.approx(1000 / (on["render_ms"] + on["composition_ms"]), rel=0.01)
+    # beside it the naive baseline: the offscreen figure scaled by the pixels, capped at the refresh
+    assert on["naive_fps"] == pytest.approx(min(60.0, out["predicted_fps"] * 1920 * 1080 / (2560 * 1440)),
+                                            abs=0.02)
     double = json.loads(_predict("--device", "adreno-420", "--benchmark", "trex", "--onscreen",
                                  "--resolution", "2560x1440", "--buffering", "double", "--json").stdout)
     k = 60 / double["onscreen"]["predicted_fps"]
@@ -138,7 +141,7 @@ def test_predict_onscreen_on_the_command_line() -> None:
     human = _predict("--device", "adreno-420", "--benchmark", "trex", "--onscreen")
     dev = get_profile("adreno-420").device
     assert human.returncode == 0 and f"onscreen {dev.resolution[0]}x{dev.resolution[1]} at " \
-        f"{dev.refresh_hz} Hz, triple buffered" in human.stdout
+        f"{dev.refresh_hz} Hz, triple buffered" in human.stdout and "naive baseline" in human.stdout
 
 
 @pytest.mark.parametrize(("args", "needle"), [
@@ -192,3 +195,21 @@ def test_the_frame_loop_presents_like_the_hand_made_cases() -> None:
     assert composed == pytest.approx(1000 / 21.5, rel=0.03)
     fast = _hand_made(8.0)
     assert _fps(fast, None) > 100 and _fps(fast, Presentation("triple", (0.0,))) == pytest.approx(60, rel=0.01)
+
+
+def test_simulate_onscreen_on_the_command_line() -> None:
+    """`fidelity simulate --onscreen`: a real process; never above the display's refresh, the same
+    seed the same numbers, and double buffering no faster than triple."""
+    def sim(*extra: str) -> dict[str, object]:
+        r = subprocess.run([FIDELITY, "simulate", "--device", "adreno-540", "--governor", "fixed",
+                            "--tier", "very-low", "--minutes", "1", "--json", *extra],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout)["summary"]  # type: ignore[no-any-return]
+
+    off, triple, again = sim(), sim("--onscreen"), sim("--onscreen")
+    double = sim("--onscreen", "--buffering", "double")
+    assert triple == again
+    hz = get_profile("adreno-540").device.refresh_hz
+    assert float(triple["avg_fps"]) <= hz + 0.5 and float(double["avg_fps"]) <= float(triple["avg_fps"]) + 0.5  # type: ignore[arg-type]
+    assert float(off["avg_fps"]) > hz  # offscreen semantics without --onscreen: above the refresh  # type: ignore[arg-type]
