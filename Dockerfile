@@ -12,6 +12,7 @@ COPY pyproject.toml README.md ./
 COPY fidelity ./fidelity
 COPY contracts ./contracts
 COPY device_profiles ./device_profiles
+COPY governors ./governors
 COPY simulator ./simulator
 COPY renderer ./renderer
 COPY service ./service

@@ -30,8 +30,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from governors import Prior
 from simulator.fleet import load_fleet, tier_spread
-from simulator.governors import Prior
 from simulator.run import RunConfig, simulate_many, summarize
 from simulator.workload import DEFAULT_GAME, game_workload, save_workload, with_pixel_work
 

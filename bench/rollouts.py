@@ -55,12 +55,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS, rebin
 from device_profiles import get_profile
+from governors import Prior
 from service.rollouts import assign
 from service.rollouts.evaluate import RolloutDecision, evaluate
 from service.rollouts.evidence import ArmSample, InstallEvidence, SessionOutcome, session_outcome
 from service.rollouts.plan import Direction, RolloutPlan
 from simulator.engine import HIST_BIN_MS
-from simulator.governors import Prior
 from simulator.run import RunConfig, simulate_many, summarize
 from simulator.workload import game_workload, save_workload, with_pixel_work
 

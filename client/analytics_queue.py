@@ -63,12 +63,12 @@ class FlushResult:
 
 
 class AnalyticsQueue:
-    def __init__(self, directory: Path, base_url: str | None, api_key: str, *, timeout_s: float = 10.0,
+    def __init__(self, directory: str | Path, base_url: str | None, api_key: str, *, timeout_s: float = 10.0,
                  batch: int = BATCH, http: httpx.Client | None = None, max_pending: int = MAX_PENDING,
                  max_rejected: int = MAX_REJECTED) -> None:
-        self.dir = directory
-        self.pending_dir = directory / "pending"
-        self.rejected_dir = directory / "rejected"
+        self.dir = Path(directory)
+        self.pending_dir = self.dir / "pending"
+        self.rejected_dir = self.dir / "rejected"
         self.base_url = base_url.rstrip("/") if base_url else None
         self.api_key = api_key
         self.timeout_s = timeout_s

@@ -66,10 +66,14 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:  # typ
     p = sub.add_parser(
         "play", help="the arena as a game on this machine's GL, the quality governor live",
         description="Render the arena continuously as a game would: fetch this GPU's settings at start "
-        "(or the offline fallback), run the governor on the real frame times (stabilise, target, 30 %% "
+        "(or the offline fallback), run the governor on the real frame times (stabilise, target, 30 % "
         "headroom, cap), switch tiers live, post one session report at the end through the on-disk "
         "queue. Prints a timeline and writes a plot of frame time and tier.")
     p.add_argument("--server", default=None, help="the quality service (default: offline, bundled settings)")
+    p.add_argument("--gpu", default=None, metavar="STRING",
+                   help="ask the service as this GL_RENDERER string (e.g. \"Adreno (TM) 640\"); the frames "
+                   "are still this machine's, so this shows what that GPU is served and how the governor "
+                   "reacts here, not that GPU's frame rate (default: this machine's renderer)")
     p.add_argument("--seconds", type=float, default=PLAY_SECONDS,
                    help=f"session length (default {PLAY_SECONDS:g}: the talk's stabilisation alone takes 90 s)")
     p.add_argument("--size", default=PLAY_SIZE,
@@ -117,7 +121,9 @@ def format_timeline(summary: dict) -> str:
     s = summary
     st = s["settings"]
     lines = [
-        f"GL: {s['gl'].get('renderer', '?')} ({s['gl'].get('version', '')})",
+        f"GL: {s['gl'].get('renderer', '?')} ({s['gl'].get('version', '')})"
+        + (f"; asked the service as {s['asked_as']!r} (the frames are this machine's)"
+           if s.get("asked_as") else ""),
         f"settings: {st['tier']} at {st['target_fps']} FPS, version {st['settings_version']}, "
         f"from {st['source']}" + (f" (profile {st['profile']})" if st["profile"] else "")
         + (f", rollout {st['rollout']['id']} arm {st['rollout']['arm']}" if st.get("rollout") else "")
@@ -137,8 +143,11 @@ def format_timeline(summary: dict) -> str:
     ph = ", ".join(f"{p['name']} {p['start_s']:.1f}-{p['end_s']:.1f} s" for p in s["phases"])
     lines.append(f"phases: {ph}")
     ended = " (interrupted)" if s.get("interrupted") else ""
-    lines.append(f"session{ended}: {s['frames']} frames in {s['duration_s']:.1f} s, {s['avg_fps']:.1f} FPS, "
-                 f"frame p50 {s['p50_frame_ms']} ms, p99 {s['p99_frame_ms']} ms, work p50 "
+    un = s["uncapped"]
+    apart = (f" ({un['frames']} frames uncapped while the governor measured, {un['seconds']:.1f} s at "
+             f"{un['fps']:.1f} FPS, apart)" if un["frames"] and un["frames"] < s["frames"] else "")
+    lines.append(f"session{ended}: {s['frames']} frames in {s['duration_s']:.1f} s, {s['avg_fps'] or 0:.1f} FPS"
+                 f"{apart}, frame p50 {s['p50_frame_ms']} ms, p99 {s['p99_frame_ms']} ms, work p50 "
                  f"{s['p50_work_ms']} ms; target {s['target_fps']} FPS, final tier {s['final_tier']}")
     up = s["upload"]
     sid = s["report"]["session_id"]
@@ -169,6 +178,8 @@ def cmd_play(args: argparse.Namespace) -> int:
         raise UsageError("--server needs an ingest key to post the report: --api-key or FIDELITY_API_KEY")
     if args.server and not re.match(r"^https?://", args.server):
         raise UsageError(f"--server {args.server!r}: expected an http:// or https:// URL")
+    if args.gpu is not None and not args.gpu.strip():
+        raise UsageError("--gpu: give a GL_RENDERER string, e.g. \"Adreno (TM) 640\"")
     if args.model != PLAY_MODEL:
         from renderer.skinning.gltf import GltfError
         from renderer.skinning.models import resolve
@@ -187,7 +198,7 @@ def cmd_play(args: argparse.Namespace) -> int:
 
     cfg = PlayConfig(server=args.server, seconds=args.seconds, size=size, governor=args.governor,
                      state_dir=state, api_key=key, model=args.model, stable_window_s=args.stable_window,
-                     stable_max_s=args.stable_max, slow_ms=slow)
+                     stable_max_s=args.stable_max, slow_ms=slow, gpu=args.gpu)
     with progress_bar("play", args.seconds, unit="s", enabled=not args.json,
                       bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}") as bar:
         def update(frac: float, status: str) -> None:

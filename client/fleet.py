@@ -18,8 +18,8 @@ import numpy as np
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS
 from contracts.workload import Workload
 from device_profiles.model import GpuProfile
+from governors import Prior
 from simulator.engine import HIST_BIN_MS, DeviceRun
-from simulator.governors import Prior
 from simulator.run import RunConfig, simulate_many, summarize
 from simulator.workload import DEFAULT_GAME, game_workload
 

@@ -1,5 +1,5 @@
-"""The governor adapter: the simulator's governor classes (`talk`, `fidelity`, any in the
-registry) driven by real frames.
+"""The governor adapter: the governor classes of `governors` (`talk`, `fidelity`, any in the
+registry), the ones the simulator runs, driven by real frames.
 
 The simulator's engine calls `Governor.decide(Observation)` once per control tick (1 s) with the
 frames presented in the tick, the sum of their presentation intervals, the mean GPU and CPU work
@@ -9,7 +9,7 @@ from `PresentedFrame`s: a tick closes at the first presentation at or after its 
 the time the cap slept. Nothing of a governor is reimplemented here.
 
 The tier cost ladder comes from the data the game ships (`client.tier_costs`), not from the
-simulator's cost model: this module imports `simulator.governors` and nothing else of the simulator.
+simulator's cost model: this module imports `governors` (numpy) and nothing of the simulator.
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 from client.frame_clock import PresentedFrame
 from client.tier_costs import TierCostTable, load_tier_costs
-from simulator.governors import REGISTRY, GovernorContext, Prior
-from simulator.governors.base import CONTROL_TICK_S, Decision, Governor, Observation
-from simulator.governors.stability import DEFAULT, StabilityRule
+from governors import REGISTRY, GovernorContext, Prior
+from governors.base import CONTROL_TICK_S, Decision, Governor, Observation
+from governors.stability import DEFAULT, StabilityRule
 
 
 def make_governor(name: str, prior: Prior | None, refresh_hz: int = 60,

@@ -18,6 +18,15 @@ frame was shown the session is reported as played so far (`PlayResult.interrupte
 on disk before the upload is tried, so a second Ctrl-C during the upload leaves it queued. A GPU
 the service does not support (OpenGL ES 2.0 only) does not start at all (`UnsupportedGPU`).
 
+Asked as another GPU (`PlayConfig.gpu`, `fidelity play --gpu`), the settings and the report are
+that GPU's string while the frames stay this machine's: a way to see what the service serves a
+phone, and how the governor reacts, not that phone's frame rate.
+
+The session's average is the frames played under a cap; the frames the governor presented
+uncapped (its probes and, for `talk`, the wait for stability: measuring, not playing at the target)
+are reported apart (`PlayResult.uncapped`). The session report the service gets holds every frame
+(its histogram is the whole session's) and the probe's FPS in `probe_fps`.
+
 There is no display: presentation is the end of the frame's work (`ctx.finish()`) and the refresh
 the governor assumes is 60 Hz, a phone's. There is no thermal headroom signal here either
 (headroom 0, no thermal samples) and, on a machine without a battery, no battery level (null).
@@ -44,8 +53,8 @@ from client.live_governor import LiveGovernor, Tick, make_governor
 from client.session_report import build_report, device_model, os_version
 from client.settings_client import Settings, SettingsClient
 from client.tier_costs import load_tier_costs
-from simulator.governors import Prior
-from simulator.governors.stability import StabilityRule
+from governors import Prior
+from governors.stability import StabilityRule
 
 APP_VERSION = "fidelity-play-0.1"  # a release id as the service takes it (no spaces)
 REFRESH_HZ = 60
@@ -81,6 +90,7 @@ class PlayConfig:
     slow_ms: dict[str, float] = field(default_factory=dict)  # tier -> least work per frame (a hook)
     camera: str = "battle"
     settings_deadline_s: float = SETTINGS_DEADLINE_S
+    gpu: str | None = None  # ask the service as this GL_RENDERER (default: this machine's)
 
 
 @dataclass(frozen=True)
@@ -124,6 +134,25 @@ class PlayResult:
     settings_s: float  # the settings fetch, from the start of `play`
     first_frame_s: float  # the first frame's presentation, from the start of `play`
     interrupted: bool = False  # the player quit (Ctrl-C) before `seconds`
+    capped: list[bool] = field(default_factory=list)  # per frame: presented under a cap
+    asked_as: str | None = None  # the GPU string the service was asked as, when not this machine's
+
+    def _fps(self, capped: bool) -> dict[str, float | int | None]:
+        iv = [f.interval_ms for f, c in zip(self.frames, self.capped, strict=True) if c == capped]
+        ms = sum(iv)
+        return {"frames": len(iv), "seconds": round(ms / 1e3, 2),
+                "fps": round(len(iv) * 1e3 / ms, 2) if ms > 0 else None}
+
+    @property
+    def uncapped(self) -> dict[str, float | int | None]:
+        """The frames the governor presented without a cap (measuring), apart from the session's."""
+        return self._fps(False)
+
+    @property
+    def avg_fps(self) -> float | None:
+        """The session's average: the frames played under a cap (all of them when none was)."""
+        played = self._fps(True)
+        return played["fps"] if played["frames"] else self._fps(False)["fps"]  # type: ignore[return-value]
 
     @property
     def spans(self) -> list[Span]:
@@ -153,6 +182,7 @@ class PlayResult:
         work = np.array([f.work_ms for f in self.frames])
         return {
             "gl": self.gl,
+            "asked_as": self.asked_as,
             "anisotropy": self.anisotropy,
             "settings": {"tier": self.settings.tier, "target_fps": self.settings.target_fps,
                          "settings_version": self.settings.settings_version,
@@ -166,7 +196,8 @@ class PlayResult:
             "target_fps": self.target_fps,
             "frames": len(self.frames),
             "duration_s": self.report["duration_s"],
-            "avg_fps": self.report["avg_fps"],
+            "avg_fps": self.avg_fps,
+            "uncapped": self.uncapped,
             "p50_frame_ms": round(float(np.median(iv)), 2) if iv.size else None,
             "p99_frame_ms": round(float(np.percentile(iv, 99)), 2) if iv.size else None,
             "max_frame_ms": round(float(iv.max()), 2) if iv.size else None,
@@ -222,21 +253,20 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
     table = load_tier_costs()
     if list(table.tiers) != names:  # the governor's tier indices are the renderer's
         raise RuntimeError(f"client/data/tier_costs.json has tiers {list(table.tiers)}, the renderer {names}: "
-                           "refresh it (python -m client.tier_costs)")
+                           "refresh it (python -m client.tier_costs_refresh)")
     queue = AnalyticsQueue(cfg.state_dir / "queue", cfg.server, cfg.api_key, timeout_s=QUEUE_TIMEOUT_S)
     earlier_pending = len(queue.pending())  # uploaded after the game, with this session's report
-    sc = SettingsClient(cfg.server, cfg.state_dir, gl["renderer"], device_model(),
+    gpu = cfg.gpu or gl["renderer"] or "unknown"
+    sc = SettingsClient(cfg.server, cfg.state_dir, gpu, device_model(),
                         os_version=os_version(), app_version=APP_VERSION, deadline_s=cfg.settings_deadline_s)
     settings = sc.fetch()
     settings_s = time.perf_counter() - t_start
     if not settings.supported:
-        raise UnsupportedGPU(f"{gl['renderer']}: {settings.reason}")
+        raise UnsupportedGPU(f"{gpu}: {settings.reason}")
     served = settings.tier or names[0]
     if served not in names:  # a tier this build does not have: the most conservative one it has
         log(f"settings: unknown tier {served!r}, playing {names[0]}")
         served = names[0]
-    log(f"settings: {served} at {settings.target_fps} FPS (version {settings.settings_version}, "
-        f"{settings.source}{', ' + settings.error if settings.error else ''})")
     served_idx = names.index(served)
     rule = StabilityRule.with_window(cfg.stable_window_s)
     if cfg.stable_max_s is not None:
@@ -248,12 +278,14 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
     renderer = ArenaRenderer(ctx, tiers[tier], cfg.size, unit_model=cfg.model, anisotropy=aniso)
     renderer.render(0.0, cfg.camera, read_back=False)  # the loading screen: first-use compiles
     start_tier = names[tier]
-    log(f"start: {names[tier]} ({cfg.governor}), {cfg.size[0]}x{cfg.size[1]}, {gl['renderer']}, "
+    asked = f" (asked the service as {gpu!r}; the frames are this machine's)" if cfg.gpu else ""
+    log(f"start: {names[tier]} ({cfg.governor}), {cfg.size[0]}x{cfg.size[1]}, {gl['renderer']}{asked}, "
         f"anisotropy {aniso:g}")
     battery_start = read_battery()
     clock = FrameClock()
     clock.restart()
     frames: list[PresentedFrame] = []
+    capped: list[bool] = []
     switches: list[Switch] = []
     first_frame_s = 0.0
     interrupted = False
@@ -267,10 +299,12 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
                 left_ms = least - clock.work_ms()
                 if left_ms > 0:
                     time.sleep(left_ms / 1e3)
-            f = clock.present(live.decision.cap_fps)
+            cap = live.decision.cap_fps
+            f = clock.present(cap)
             if not frames:
                 first_frame_s = time.perf_counter() - t_start
             frames.append(f)
+            capped.append(bool(cap))
             d = live.frame(f)
             if progress is not None and d is not None:
                 progress(min(f.t_s / cfg.seconds, 1.0), f"{names[tier]} {live.ticks[-1].obs.fps:.1f} FPS")
@@ -295,7 +329,7 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
         live.finish(duration)
         battery_end = read_battery()
         report = build_report(
-            session_id=uuid.uuid4().hex, install_id=sc.install_id, gpu=gl["renderer"] or "unknown",
+            session_id=uuid.uuid4().hex, install_id=sc.install_id, gpu=gpu,
             served_tier=served, settings_version=settings.settings_version,
             served_target_fps=settings.target_fps, intervals_ms=[f.interval_ms for f in frames],
             duration_s=duration, final_tier=names[tier], probe_fps=_probe_fps(gov, served_idx),
@@ -318,4 +352,4 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
                       frames=frames, ticks=live.ticks, switches=switches, phases=phases,
                       target_fps=gov.target_fps, report=report, earlier_pending=earlier_pending, flush=flushed,
                       start_tier=start_tier, settings_s=settings_s, first_frame_s=first_frame_s,
-                      interrupted=interrupted)
+                      interrupted=interrupted, capped=capped, asked_as=cfg.gpu)

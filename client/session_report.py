@@ -8,11 +8,10 @@ FPS and never toward battery drain.
 
 from __future__ import annotations
 
+import bisect
 import platform
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from datetime import datetime
-
-import numpy as np
 
 from client.battery import BatteryReading
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS
@@ -22,12 +21,18 @@ from contracts.frame_histogram import FRAME_TIME_EDGES_MS
 HIST_EDGES_MS = FRAME_TIME_EDGES_MS
 
 
-def histogram(intervals_ms: Sequence[float] | np.ndarray) -> dict[str, list]:
+def bucket(interval_ms: float) -> int:
+    """The bucket of a frame interval: the last lower bound at or below it (a frame of exactly an
+    edge belongs to the bucket that edge opens; the last bucket is open; below 0 is bucket 0)."""
+    return max(bisect.bisect_right(HIST_EDGES_MS, interval_ms) - 1, 0)
+
+
+def histogram(intervals_ms: Iterable[float]) -> dict[str, list]:
     """Counts of frame intervals per bucket (the last bucket is open)."""
-    x = np.asarray(intervals_ms, dtype=float)
-    idx = np.searchsorted(np.asarray(HIST_EDGES_MS), x, side="right") - 1
-    counts = np.bincount(np.clip(idx, 0, len(HIST_EDGES_MS) - 1), minlength=len(HIST_EDGES_MS))
-    return {"edges_ms": list(HIST_EDGES_MS), "counts": [int(c) for c in counts]}
+    counts = [0] * len(HIST_EDGES_MS)
+    for x in intervals_ms:
+        counts[bucket(float(x))] += 1
+    return {"edges_ms": list(HIST_EDGES_MS), "counts": counts}
 
 
 def device_model() -> str:
@@ -41,10 +46,10 @@ def os_version() -> str:
 
 def build_report(
     *, session_id: str, install_id: str, gpu: str, served_tier: str, settings_version: int,
-    served_target_fps: int, intervals_ms: Sequence[float] | np.ndarray, duration_s: float,
+    served_target_fps: int, intervals_ms: Sequence[float], duration_s: float,
     final_tier: str, probe_fps: float | None, battery_start: BatteryReading | None,
     battery_end: BatteryReading | None, app_version: str, thermal: list[dict] | None = None,
-    started_at: datetime | None = None,
+    started_at: datetime | None = None, model: str | None = None, os: str | None = None,
 ) -> dict[str, object]:
     frames = len(intervals_ms)
     known = battery_start is not None and battery_end is not None
@@ -52,7 +57,7 @@ def build_report(
         "session_id": session_id,
         "install_id": install_id,
         "gpu": gpu[:256],
-        "device_model": device_model(),
+        "device_model": (model or device_model())[:128],
         "tier": served_tier,
         "settings_version": settings_version,
         "duration_s": round(duration_s, 3),
@@ -65,8 +70,8 @@ def build_report(
         "thermal": thermal or [],
         "final_tier": final_tier,
         "probe_fps": None if probe_fps is None else round(min(probe_fps, 1000.0), 2),
-        "os": os_version(),
-        "app_version": app_version[:64],
+        "os": (os or os_version())[:64],
+        **({"app_version": app_version[:64]} if app_version else {}),  # absent: the service's ''
         # when the session started (UTC): the service refuses a report older than its raw retention,
         # so a replay after the retention cannot be stored as new
         **({"started_at": started_at.isoformat()} if started_at is not None else {}),

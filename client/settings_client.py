@@ -24,7 +24,9 @@
   whose body cannot be read is not retried either (the same request gets the same body): the fetch
   falls back at once.
 
-Clock, sleep, RNG and HTTP transport are injectable, so back-off timing is testable.
+Clock, sleep, RNG and HTTP transport are injectable, so back-off timing is testable. The
+language-neutral rules, with test vectors any port can run, are the docs' Client protocol page
+(`docs/client-protocol.md`, `docs/protocol/vectors.json`).
 """
 
 from __future__ import annotations
@@ -110,7 +112,7 @@ class SettingsClient:
     def __init__(
         self,
         base_url: str | None,
-        state_dir: Path,
+        state_dir: str | Path,
         gpu: str,
         device_model: str,
         *,
@@ -128,8 +130,8 @@ class SettingsClient:
         transport: httpx.BaseTransport | None = None,
     ) -> None:
         self.base_url = base_url.rstrip("/") if base_url else None
-        self.state_dir = state_dir
-        self.params = {"gpu": gpu, "device_model": device_model, "install_id": install_id(state_dir)}
+        self.state_dir = Path(state_dir)
+        self.params = {"gpu": gpu, "device_model": device_model, "install_id": install_id(self.state_dir)}
         if os_version:
             self.params["os"] = os_version
         if app_version:

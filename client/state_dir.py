@@ -56,9 +56,9 @@ def read_json(path: Path) -> object | None:
         return None
 
 
-def install_id(state_dir: Path) -> str:
+def install_id(state_dir: str | Path) -> str:
     """This install's id: random, made once, kept in the state directory (no hardware id)."""
-    path = state_dir / INSTALL_ID_FILE
+    path = Path(state_dir) / INSTALL_ID_FILE
     try:
         text = path.read_text().strip()
         if ID_RE.match(text):

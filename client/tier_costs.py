@@ -5,10 +5,10 @@ A game does not run a cost model at start-up: it ships the five numbers. They ar
 (`client/data/tier_costs.json`, validated by `TierCostTable`), written by `write_tier_costs` from
 the simulator's own `simulator.run.nominal_tier_costs` (the cost model on the reference profile);
 `tests/test_play.py` recomputes them and fails when the file is stale. Refresh it with
-`python -m client.tier_costs` after a change to the workload, the cost model or its calibration.
+`python -m client.tier_costs_refresh` after a change to the workload, the cost model or its calibration.
 
 Loading the table imports pydantic and nothing of the simulator: `client.live_governor` needs only
-`simulator.governors` (the governor classes), not the cost model, scipy or the device profiles.
+`governors` (the governor classes), not the cost model, scipy or the device profiles.
 """
 
 from __future__ import annotations
@@ -21,8 +21,6 @@ from typing import Self
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 TABLE_FILE = Path(__file__).with_name("data") / "tier_costs.json"
-WORKLOAD = "arena"  # the game `fidelity play` renders: the renderer's measured arena
-DIGITS = 6  # relative costs; the governors use them as ratios of FPS, far coarser than this
 
 
 class TierCostTable(BaseModel):
@@ -50,28 +48,3 @@ class TierCostTable(BaseModel):
 @lru_cache(maxsize=4)
 def load_tier_costs(path: Path = TABLE_FILE) -> TierCostTable:
     return TierCostTable.model_validate(json.loads(path.read_text()))
-
-
-def compute_tier_costs(workload: str = WORKLOAD) -> TierCostTable:
-    """The table from the simulator (the cost model: scipy, the profiles); build time only."""
-    from simulator.run import REFERENCE_GPU, nominal_tier_costs
-    from simulator.workload import game_workload
-
-    w = game_workload(workload)
-    return TierCostTable(
-        source=f"simulator.run.nominal_tier_costs({workload!r}): the calibrated cost model on "
-        f"{REFERENCE_GPU}, each tier's GPU time over the top tier's (python -m client.tier_costs)",
-        workload=workload, reference_gpu=REFERENCE_GPU, tiers=tuple(t.name for t in w.tiers),
-        quality=tuple(t.quality for t in w.tiers),
-        nominal_cost=tuple(round(c, DIGITS) for c in nominal_tier_costs(workload)))
-
-
-def write_tier_costs(path: Path = TABLE_FILE, workload: str = WORKLOAD) -> TierCostTable:
-    table = compute_tier_costs(workload)
-    path.write_text(json.dumps(table.model_dump(mode="json"), indent=2) + "\n")
-    load_tier_costs.cache_clear()
-    return table
-
-
-if __name__ == "__main__":
-    print(f"wrote {TABLE_FILE}: {write_tier_costs().nominal_cost}")

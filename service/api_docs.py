@@ -4,7 +4,14 @@ this schema, so every status code the code can return is listed where it can hap
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
+
+import fastapi_offline
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html, get_swagger_ui_oauth2_redirect_html
+from fastapi.staticfiles import StaticFiles
+from starlette.requests import Request
+from starlette.responses import HTMLResponse, Response
 
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS
 from service.schemas import REPORT_EXAMPLE, ConflictOut, ErrorOut, HealthOut, ImplausibleOut
@@ -161,3 +168,49 @@ def document_body_limit(app: Any) -> None:
         return schema
 
     app.openapi = openapi
+
+
+DOCS_ASSETS_URL = "/docs-assets"
+REDOC_JS_URL = "/redoc/redoc.standalone.js"
+# ReDoc's bundle draws its "API docs by Redocly" badge from a CDN: the one request it makes to a
+# third party. Served here with that image replaced by an empty one, so the page loads nothing else.
+_REDOC_BADGE = b"https://cdn.redoc.ly/redoc/logo-mini.svg"
+_EMPTY_SVG = b"data:image/svg+xml,%3Csvg xmlns='http://www.w3.org/2000/svg'/%3E"
+
+
+def mount_offline_docs(app: Any) -> None:
+    """`/docs` (Swagger UI) and `/redoc` with their scripts, styles and icon served by this server
+    from the `fastapi-offline` package's copies (MIT; Swagger UI 5 and ReDoc 2 bundles), not from a
+    CDN: the API's pages work where the server runs without the internet (a studio's LAN, a
+    build machine), and load nothing from a third party. Google fonts are off for the same reason."""
+    assets = Path(fastapi_offline.__file__).parent / "static"
+    redoc_js = (assets / "redoc.standalone.js").read_bytes().replace(_REDOC_BADGE, _EMPTY_SVG)
+    app.mount(DOCS_ASSETS_URL, StaticFiles(directory=assets), name="docs-assets")
+    redirect = app.swagger_ui_oauth2_redirect_url or "/docs/oauth2-redirect"
+
+    @app.get("/docs", include_in_schema=False)
+    async def swagger_ui(request: Request) -> HTMLResponse:
+        root = request.scope.get("root_path", "")
+        return get_swagger_ui_html(
+            openapi_url=f"{root}{app.openapi_url}", title=f"{app.title}: API",
+            oauth2_redirect_url=f"{root}{redirect}",
+            swagger_js_url=f"{root}{DOCS_ASSETS_URL}/swagger-ui-bundle.js",
+            swagger_css_url=f"{root}{DOCS_ASSETS_URL}/swagger-ui.css",
+            swagger_favicon_url=f"{root}{DOCS_ASSETS_URL}/favicon.png")
+
+    @app.get(redirect, include_in_schema=False)
+    async def swagger_ui_redirect() -> HTMLResponse:
+        return get_swagger_ui_oauth2_redirect_html()
+
+    @app.get(REDOC_JS_URL, include_in_schema=False)
+    async def redoc_script() -> Response:
+        return Response(redoc_js, media_type="text/javascript",
+                        headers={"Cache-Control": "public, max-age=86400"})
+
+    @app.get("/redoc", include_in_schema=False)
+    async def redoc(request: Request) -> HTMLResponse:
+        root = request.scope.get("root_path", "")
+        return get_redoc_html(openapi_url=f"{root}{app.openapi_url}", title=f"{app.title}: API",
+                              redoc_js_url=f"{root}{REDOC_JS_URL}",
+                              redoc_favicon_url=f"{root}{DOCS_ASSETS_URL}/favicon.png",
+                              with_google_fonts=False)

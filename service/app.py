@@ -19,7 +19,7 @@ from sqlalchemy.exc import OperationalError
 from starlette.concurrency import run_in_threadpool
 
 from service import store
-from service.api_docs import document_body_limit
+from service.api_docs import document_body_limit, mount_offline_docs
 from service.config import ServiceSettings, get_settings
 from service.deps import ServiceState
 from service.middleware import BodyLimit
@@ -75,6 +75,8 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
         description="Per-GPU quality settings at game start; FPS and battery analytics in; "
         "a policy that learns better settings; the analytics dashboard.",
         lifespan=lifespan,
+        docs_url=None,  # mount_offline_docs: the same pages, their assets served from here
+        redoc_url=None,
     )
     app.state.service = state
     if cfg.cors_origins:
@@ -114,4 +116,5 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
         app.include_router(r)
     app.include_router(pages.router(cfg, state.reader or state.factory))  # the dashboard's pages (web/)
     document_body_limit(app)
+    mount_offline_docs(app)
     return app

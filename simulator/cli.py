@@ -12,7 +12,7 @@ from contracts.cli import UsageError, check_output, fraction_progress, parse_siz
 from device_profiles import get_profile, load_profiles, match
 from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID, profiles_dir
-from simulator.governors import Prior
+from governors import Prior
 from simulator.run import RunConfig
 from simulator.workload import DEFAULT_GAME
 
@@ -25,7 +25,7 @@ BENCHMARK_GLES = {"manhattan30": "3.0", "manhattan31": "3.1", "trex": "2.0"}
 
 
 def _governors() -> list[str]:
-    from simulator.governors import REGISTRY
+    from governors import REGISTRY
 
     return sorted(REGISTRY)
 

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from contracts.on_target import ON_TARGET_SLACK  # one definition of "on target" (frame rule)
+from governors.base import CONTROL_TICK_S, Decision, Governor, Observation
 from simulator import power, present, rng
 from simulator.device_model import DeviceModel
-from simulator.governors.base import CONTROL_TICK_S, Decision, Governor, Observation
 from simulator.present import Presentation
 from simulator.thermal import THROTTLE_DOWN_S, THROTTLE_UP_S
 

@@ -11,10 +11,10 @@ import numpy as np
 from contracts.workload import Workload
 from device_profiles import get_profile
 from device_profiles.model import GpuProfile
+from governors import REGISTRY, GovernorContext, Prior
 from simulator import device_model
 from simulator.cost_model import CostParams, cpu_frame_ms, load_params, tier_table_ms
 from simulator.engine import DeviceRun, p99_frame_ms, run_batch
-from simulator.governors import REGISTRY, GovernorContext, Prior
 from simulator.present import Buffering, Composition, presentation_for
 from simulator.workload import DEFAULT_GAME, game_workload
 

@@ -10,7 +10,7 @@ from functools import lru_cache
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-ROOMS = ("contracts", "renderer", "device_profiles", "simulator", "service", "client", "fidelity")
+ROOMS = ("contracts", "renderer", "device_profiles", "governors", "simulator", "service", "client", "fidelity")
 
 
 def _may_import() -> dict[str, set[str]]:

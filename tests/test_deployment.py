@@ -200,8 +200,11 @@ def test_lock_files_pin_every_dependency_with_hashes() -> None:
         assert name in here_rt and req.specifier.contains(here_rt[name], prereleases=True), req
     assert not {"pytest", "ruff", "schemathesis"} & set(here_rt)  # (pyyaml is uvicorn[standard]'s too)
     # one resolution: every runtime pin is the venv's pin (what the tests ran is what ships)
+    # (a pin the venv needs everywhere, e.g. colorama for mkdocs-material, may be the image's on one
+    # platform only: same version, a narrower marker)
     full_pins = {(n, v, str(mk)) for n, v, mk, _ in full}
-    assert {(n, v, str(mk)) for n, v, mk, _ in rt} <= full_pins
+    everywhere = {(n, v) for n, v, mk, _ in full if mk is None}
+    assert {(n, v, str(mk)) for n, v, mk, _ in rt if (n, v) not in everywhere} <= full_pins
 
 
 def test_the_environment_was_installed_from_the_lock() -> None:

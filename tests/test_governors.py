@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from device_profiles import get_profile, load_profiles
+from governors import REGISTRY, Prior
+from governors.targets import MARGIN, candidates, choose_target
 from simulator.engine import DeviceRun
-from simulator.governors import REGISTRY, Prior
-from simulator.governors.targets import MARGIN, candidates, choose_target
 from simulator.run import RunConfig, simulate_many, summarize
 from simulator.workload import game_workload
 from tests.workloads import write_heavier

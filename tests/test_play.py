@@ -34,11 +34,12 @@ from client.live_governor import LiveGovernor, make_governor
 from client.play import PlayConfig, PlayResult, Switch, play
 from client.play_plot import plot_play, y_top
 from client.settings_client import bundled_defaults
-from client.tier_costs import TABLE_FILE, compute_tier_costs, load_tier_costs
+from client.tier_costs import TABLE_FILE, load_tier_costs
+from client.tier_costs_refresh import compute_tier_costs
 from fidelity.cli import main
+from governors import Prior, stability
+from governors.stability import StabilityRule
 from service.tables import SessionReport
-from simulator.governors import Prior, stability
-from simulator.governors.stability import StabilityRule
 
 from .servers import ADMIN_TOKEN, API_KEY, FIDELITY, Server, session_report
 
@@ -284,6 +285,47 @@ def test_play_refuses_an_unsupported_gpu(server: Server, tmp_path: Path, monkeyp
     assert not (tmp_path / "out" / "play.json").exists()
 
 
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_play_asked_as_another_gpu_prints_the_settings_once_and_the_probe_apart(
+        server: Server, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`--gpu`: the service is asked as an Adreno 640 and the report is that GPU's (the service
+    stores it against what it served that GPU) while the frames are llvmpipe's; the settings line
+    is printed once; the fidelity governor's 2 s uncapped probe (at 5 s) is kept out of the
+    session's average and reported apart. The Adreno 640 is pinned to the lowest tier, which
+    llvmpipe holds at 30 FPS here, so the governor keeps it and probes at 5 s."""
+    r = httpx.put(f"{server.url}/v1/admin/gpus/adreno-640/settings",
+                  json={"tier": "very-low", "target_fps": 30, "reason": "test"},
+                  headers={"Authorization": f"Bearer {ADMIN_TOKEN}"})
+    assert r.status_code == 200, r.text
+    capsys.readouterr()
+    rc = main(["play", "--size", "160x90", "--stable-window", "3", "--stable-max", "4", "--seconds", "8",
+               "--governor", "fidelity", "--gpu", "Adreno (TM) 640", "--server", server.url,
+               "--api-key", API_KEY, "--state-dir", str(tmp_path / "state"), "--out", str(tmp_path / "out")])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert sum(line.startswith("settings:") for line in out.splitlines()) == 1, out
+    assert "asked the service as 'Adreno (TM) 640' (the frames are this machine's)" in out
+    s = json.loads((tmp_path / "out" / "play.json").read_text())
+    assert s["asked_as"] == "Adreno (TM) 640" and s["settings"]["profile"] == "adreno-640"
+    assert s["gl"]["renderer"] != "Adreno (TM) 640"  # the frames: this machine's
+    rep = s["report"]
+    assert rep["gpu"] == "Adreno (TM) 640" and len(_stored(server, rep["session_id"])) == 1
+    un = s["uncapped"]
+    assert un["frames"] > 0 and 1.5 <= un["seconds"] <= 3.5  # the probe, apart
+    assert s["avg_fps"] <= s["target_fps"] * 1.05 < un["fps"]  # the session at its cap, the probe above
+    assert f"frames uncapped while the governor measured, {un['seconds']:.1f} s" in out
+    # the report keeps every frame (its histogram is the whole session's)
+    assert sum(rep["frame_time_histogram"]["counts"]) == s["frames"]
+
+
+def test_play_help_reads_as_written(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["play", "--help"])
+    out = capsys.readouterr().out
+    assert "30 % headroom" in " ".join(out.split()) and "%%" not in out
+    assert "--gpu STRING" in out
+
+
 def test_play_plot_marks_the_frames_above_its_axis(tmp_path: Path) -> None:
     """A 900 ms tier-switch hitch among 30 FPS frames: the axis stops near the 99.5th percentile
     (about 50 ms here), and the hitch is drawn on its top edge with its value, not cut off; a 45 ms
@@ -310,7 +352,7 @@ def test_play_plot_marks_the_frames_above_its_axis(tmp_path: Path) -> None:
 
 def test_tier_cost_table_is_fresh() -> None:
     """The cost ladder the client ships (client/data/tier_costs.json) is what the simulator computes
-    now; refresh it with `python -m client.tier_costs` when this fails."""
+    now; refresh it with `python -m client.tier_costs_refresh` when this fails."""
     from renderer.tiers import tier_names
 
     shipped, now = load_tier_costs(TABLE_FILE), compute_tier_costs()
@@ -322,10 +364,10 @@ def test_tier_cost_table_is_fresh() -> None:
 
 
 def test_the_governor_adapter_does_not_load_the_simulator() -> None:
-    """A game links the adapter and the governors, not the cost model (scipy, the profiles)."""
+    """A game links the adapter and the governors, nothing of the simulator (nor scipy, the profiles)."""
     code = ("import sys, client.live_governor, client.play; "
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'device_profiles') "
-            "or (m.startswith('simulator.') and not m.startswith('simulator.governors'))))")
+            "print(sorted(m for m in sys.modules "
+            "if m.split('.')[0] in ('scipy', 'device_profiles', 'simulator')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60,
                          cwd=Path(__file__).resolve().parents[1])
     assert json.loads(out.stdout.replace("'", '"')) == []
@@ -399,6 +441,7 @@ def test_play_usage_errors(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         (["--server", "http://127.0.0.1:9"], "ingest key"),
         (["--server", "ftp://x", "--api-key", "k"], "http://"),
         (["--model", "nope"], "--model"),
+        (["--gpu", " "], "--gpu"),
     ]:
         assert main(["play", *args]) == 2, args
         err = capsys.readouterr().err

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from device_profiles import get_profile
+from governors import REGISTRY
 from simulator.cost_model import benchmark_fps
 from simulator.engine import run_batch
-from simulator.governors import REGISTRY
 from simulator.present import (
     COMPOSE_BYTES_PER_PIXEL,
     Display,

@@ -12,6 +12,7 @@ import pytest
 
 from contracts.workload import load_workload, write_workload
 from device_profiles import get_profile
+from governors import REGISTRY, GovernorContext
 from simulator import device_model
 from simulator.engine import run_batch
 from simulator.fit import report, solve
@@ -19,7 +20,6 @@ from simulator.fit.job import constant_loo, fit_rows
 from simulator.fit.measurements import Measurement, read_measurements
 from simulator.fit.model import FACTORS, Factors, design, peak_weights, scaled_workload
 from simulator.fit.presets import preset_tier
-from simulator.governors import REGISTRY, GovernorContext
 from simulator.run import params
 from simulator.workload import game_workload
 

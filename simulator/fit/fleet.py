@@ -15,12 +15,12 @@ import numpy as np
 
 from contracts.workload import Workload
 from device_profiles.model import GpuProfile
+from governors import REGISTRY, GovernorContext
+from governors.targets import MARGIN, choose_target
 from simulator import device_model
 from simulator.cost_model import CostParams, pass_times
 from simulator.engine import run_batch
 from simulator.fit.measurements import SETTLED_FROM_MINUTES, SETTLED_MINUTES
-from simulator.governors import REGISTRY, GovernorContext
-from simulator.governors.targets import MARGIN, choose_target
 
 LIMITS = ("alu", "tex", "mem", "cpu")
 

@@ -17,12 +17,12 @@ import dataclasses
 import numpy as np
 
 from contracts.workload import Workload
+from governors import REGISTRY, GovernorContext
 from simulator import device_model
 from simulator.cost_model import CostParams
 from simulator.engine import run_batch
 from simulator.fit.measurements import Measurement
 from simulator.fit.model import Design, peak_weights
-from simulator.governors import REGISTRY, GovernorContext
 
 
 def _governor(m: Measurement, refresh_hz: int):  # type: ignore[no-untyped-def]

@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar, NamedTuple
 
-from simulator.governors.stability import DEFAULT as DEFAULT_STABILITY
-from simulator.governors.stability import StabilityRule
+from governors.stability import DEFAULT as DEFAULT_STABILITY
+from governors.stability import StabilityRule
 
 REGISTRY: dict[str, type[Governor]] = {}
 CONTROL_TICK_S = 1.0  # the engine calls `step` once per control tick

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from simulator.governors.fixed import Fixed
+from governors.fixed import Fixed
 
 
 class FixedCapped(Fixed):

@@ -3,7 +3,7 @@
 import importlib
 import pkgutil
 
-from simulator.governors.base import REGISTRY, Governor, GovernorContext, Prior
+from governors.base import REGISTRY, Governor, GovernorContext, Prior
 
 for _mod in pkgutil.iter_modules(__path__):
     importlib.import_module(f"{__name__}.{_mod.name}")

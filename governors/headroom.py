@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from simulator.governors.base import Decision, Governor, Observation
+from governors.base import Decision, Governor, Observation
 
 BANDS = (0.75, 0.85, 0.95, 1.0)  # headroom upper bounds for top, top-1, top-2, top-3
 

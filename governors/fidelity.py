@@ -21,9 +21,9 @@
 
 from __future__ import annotations
 
-from simulator.governors import stability
-from simulator.governors.base import Decision, Governor, Observation, SearchStep
-from simulator.governors.targets import MARGIN, MIN_TARGET, choose_target
+from governors import stability
+from governors.base import Decision, Governor, Observation, SearchStep
+from governors.targets import MARGIN, MIN_TARGET, choose_target
 
 PROBE_S = 2.0
 PROBE_SKIP_S = 1.0  # the first tick of a probe is discarded (queue drains, DVFS ramps)

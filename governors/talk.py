@@ -9,9 +9,9 @@
 
 from __future__ import annotations
 
-from simulator.governors import stability
-from simulator.governors.base import Decision, Governor, Observation, SearchStep, Window
-from simulator.governors.targets import MARGIN, choose_target
+from governors import stability
+from governors.base import Decision, Governor, Observation, SearchStep, Window
+from governors.targets import MARGIN, choose_target
 
 SETTLE_S = 3.0
 MEASURE_S = 5.0

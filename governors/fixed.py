@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from simulator.governors.base import Decision, Governor, Observation
+from governors.base import Decision, Governor, Observation
 
 
 class Fixed(Governor):

@@ -4,7 +4,7 @@ only after a long calm window; every action is followed by a delay (hysteresis).
 
 from __future__ import annotations
 
-from simulator.governors.base import Decision, Governor, Observation
+from governors.base import Decision, Governor, Observation
 
 WINDOW_TICKS = 3  # control ticks of 1 s
 FAST_OVER = 1.30
