@@ -476,6 +476,8 @@ def _resolve(idx: _Index, text: str, norm: str, device_model: str) -> Match:
         if config is None:
             config = ("none assumed: the conservative default" if kind == "default"
                       else _named_configuration(p, key) if p is not None and p.supported else "")
+            if not config and p is not None and p.supported:  # a rule's or an id's profile
+                config = f"the profile's own, {p.id}" + (f" ({p.core_count} cores)" if p.core_count else "")
         return Match(text, norm, p, kind, via, un, settings, config)
 
     def bare_mali(candidates: list[GpuProfile]) -> Match | None:

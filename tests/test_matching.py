@@ -113,6 +113,7 @@ def test_match(text: str, profile: str, kind: str) -> None:
     assert (m.profile_id, m.kind) == (profile, kind), m.via
     assert m.via
     assert m.supported == (profile not in UNSUPPORTED)
+    assert bool(m.configuration) == m.supported  # every answer says which configuration it assumed
     if not m.supported:
         assert m.reason and "OpenGL ES 2.0" in m.reason and m.settings_profile == ""
 
