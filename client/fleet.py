@@ -40,12 +40,14 @@ def renderer_string(p: GpuProfile) -> str:
     return p.renderer_strings[0] if p.renderer_strings else p.id
 
 
-def histogram(run: DeviceRun) -> dict[str, list]:
-    """The session's frame times in the service's fixed layout (its edges are multiples of the
-    simulator's 0.25 ms bins, so this is exact; the simulator's last bin, 400 ms and over, lands in
-    the 250-500 ms bucket)."""
-    edges_bins = [round(e / HIST_BIN_MS) for e in FRAME_TIME_EDGES_MS] + [len(run.hist)]
-    counts = [int(run.hist[a:b].sum()) for a, b in itertools.pairwise(edges_bins)]
+def histogram(run: DeviceRun, first_minute: bool = False) -> dict[str, list]:
+    """The session's frame times (`first_minute`: those of its first minute only) in the service's
+    fixed layout (its edges are multiples of the simulator's 0.25 ms bins, so this is exact; the
+    simulator's last bin, 400 ms and over, lands in the 250-500 ms bucket)."""
+    hist = run.hist_first_minute if first_minute else run.hist
+    assert hist is not None
+    edges_bins = [round(e / HIST_BIN_MS) for e in FRAME_TIME_EDGES_MS] + [len(hist)]
+    counts = [int(hist[a:b].sum()) for a, b in itertools.pairwise(edges_bins)]
     return {"edges_ms": list(FRAME_TIME_EDGES_MS), "counts": counts}
 
 
@@ -82,6 +84,8 @@ def report(run: DeviceRun, cfg: RunConfig, served: dict, install: str, rnd: int,
         "avg_fps": s["summary"]["avg_fps"],  # type: ignore[index]
         "target_fps": served["target_fps"],
         "frame_time_histogram": histogram(run),
+        **({"first_minute_histogram": histogram(run, first_minute=True)}
+           if run.hist_first_minute is not None else {}),
         "battery_start_pct": 100.0,
         "battery_end_pct": round(max(run.battery_end_pct, 0.0), 3),
         "charging": False,

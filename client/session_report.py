@@ -15,6 +15,7 @@ from datetime import datetime
 
 from client.battery import BatteryReading
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS
+from contracts.session_metrics import first_minute_frames
 
 # frame-time bucket lower bounds, ms: the service's one fixed layout (contracts.frame_histogram), so
 # a report's histogram adds up with every other session's and is never refused for its layout
@@ -64,6 +65,8 @@ def build_report(
         "avg_fps": round(min(frames / duration_s, 1000.0), 3) if duration_s > 0 else 0.0,
         "target_fps": served_target_fps,
         "frame_time_histogram": histogram(intervals_ms),
+        # the frames of the first minute apart (Android vitals' slow sessions judge the rest)
+        "first_minute_histogram": histogram(intervals_ms[:first_minute_frames(intervals_ms)]),
         "battery_start_pct": battery_start.percent if known else None,  # type: ignore[union-attr]
         "battery_end_pct": battery_end.percent if known else None,  # type: ignore[union-attr]
         "charging": bool(known and (battery_start.charging or battery_end.charging)),  # type: ignore[union-attr]

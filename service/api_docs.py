@@ -99,6 +99,7 @@ OVERRIDE_EXAMPLES = {"pin": {"summary": "pin a tier", "value": {
     "tier": "medium", "target_fps": 30, "reason": "1.4.2 hitches on this GPU"}}}
 _STATS = {"sessions": 412, "install_days": 96, "hours": 101.5,
           "fps": {"mean": 29.7, "median": 29.9, "p10": 28.6}, "on_target_pct": 96.4,
+          "held_tier_pct": 98.1, "slow_session_pct": 0.5, "vitals_sessions": 398,
           "battery_drain_pct_per_h": {"mean": 23.8, "p90": 31.2},
           "frame_time_ms": {"p50": 33.5, "p90": 33.9, "p99": 41.2, "slow_frame_pct": 1.7},
           "frame_time_histogram": [0] * 22 + [120, 11800, 210, 95, 12] + [0] * 9}
@@ -106,9 +107,9 @@ DASHBOARD_EXAMPLE = {
     "since": "2025-05-19", "until": "2025-06-01", "app_version": "1.4.2",
     "frame_time_edges_ms": list(FRAME_TIME_EDGES_MS),
     "totals": {"sessions": 412, "install_days": 96, "gpus": 1, "hours": 101.5, "on_target_pct": 96.4,
-               "slow_frame_pct": 1.7},
+               "slow_frame_pct": 1.7, "held_tier_pct": 98.1, "slow_session_pct": 0.5},
     "days": [{"day": "2025-06-01", "sessions": 30, "installs": 7, "on_target_pct": 96.7, "fps_mean": 29.8,
-              "drain_mean": 23.1, "slow_frame_pct": 1.5}],
+              "drain_mean": 23.1, "slow_frame_pct": 1.5, "held_tier_pct": 100.0, "slow_session_pct": 0.0}],
     "gpus": [{"profile": "adreno-530", "tier": "high", "target_fps": 30, "settings_version": 4,
               "source": "policy", "override": False, "releases": [GPU_SETTINGS_EXAMPLE],
               "evidence": [{"app_version": "1.4.2", "settings_version": 4, "installs": 31,

@@ -23,6 +23,7 @@ from service.bins import DRAIN_COLUMNS, DRAIN_EDGES, FPS_COLUMNS, FPS_EDGES, FRA
 from service.rollouts import lifecycle
 from service.rollups import DAILY_COLUMNS
 from service.schemas import (
+    CanaryOut,
     ChangeOut,
     DashboardOut,
     DayPoint,
@@ -32,6 +33,7 @@ from service.schemas import (
     FrameTimeStats,
     GpuDashboard,
     ReleaseSettingsOut,
+    ServedOut,
     TierDashboard,
     TierStats,
     Totals,
@@ -43,7 +45,8 @@ _I = {c: i for i, c in enumerate(SUMS)}
 _FT = slice(_I[FRAME_COLUMNS[0]], _I[FRAME_COLUMNS[-1]] + 1)
 _FPS = slice(_I[FPS_COLUMNS[0]], _I[FPS_COLUMNS[-1]] + 1)
 _DR = slice(_I[DRAIN_COLUMNS[0]], _I[DRAIN_COLUMNS[-1]] + 1)
-TREND = ("sessions", "installs", "on_target", "fps_sum", "drain_sum", "drain_n", "frames", "slow_frames")
+TREND = ("sessions", "installs", "on_target", "fps_sum", "drain_sum", "drain_n", "frames", "slow_frames",
+         "held_tier", "held_known", "slow_sessions", "vitals_sessions")
 
 
 DEFAULT_DAYS = 30  # the window when none is asked for
@@ -108,6 +111,9 @@ def _stats(v: np.ndarray) -> dict:
         fps=FpsStats(mean=_r(v[_I["fps_sum"]] / sessions) if sessions else None,
                      median=_r(quantile(FPS_EDGES, fps, 0.5)), p10=_r(quantile(FPS_EDGES, fps, 0.1))),
         on_target_pct=_pct(v[_I["on_target"]], sessions),
+        held_tier_pct=_pct(v[_I["held_tier"]], v[_I["held_known"]]),
+        slow_session_pct=_pct(v[_I["slow_sessions"]], v[_I["vitals_sessions"]]),
+        vitals_sessions=int(v[_I["vitals_sessions"]]),
         battery_drain_pct_per_h=DrainStats(mean=_r(v[_I["drain_sum"]] / drain_n) if drain_n else None,
                                            p90=_r(quantile(DRAIN_EDGES, drain, 0.9))),
         frame_time_ms=FrameTimeStats(
@@ -127,13 +133,15 @@ def _days(days: list[date], t: np.ndarray) -> list[DayPoint]:
     """One point per row of `t` (the `TREND` sums of a day), computed for all rows at once: the
     trend is the dashboard's largest part (a point per GPU and day). A zero denominator gives a
     non-finite quotient, hence None, as `_pct` and `_r` give."""
-    s, installs, on, fps, drain, drain_n, frames, slow = t.T
+    s, installs, on, fps, drain, drain_n, frames, slow, held, held_n, slow_s, judged = t.T
     with np.errstate(divide="ignore", invalid="ignore"):
         cols = (_rounded(100.0 * on / s), _rounded(fps / s), _rounded(drain / drain_n),
-                _rounded(100.0 * slow / frames))
-    return [DayPoint(day=d, sessions=n, installs=i, on_target_pct=a, fps_mean=b, drain_mean=c, slow_frame_pct=e)
-            for d, n, i, a, b, c, e in zip(days, s.astype(np.int64).tolist(),
-                                           installs.astype(np.int64).tolist(), *cols, strict=True)]
+                _rounded(100.0 * slow / frames), _rounded(100.0 * held / held_n),
+                _rounded(100.0 * slow_s / judged))
+    return [DayPoint(day=d, sessions=n, installs=i, on_target_pct=a, fps_mean=b, drain_mean=c, slow_frame_pct=e,
+                     held_tier_pct=h, slow_session_pct=v)
+            for d, n, i, a, b, c, e, h, v in zip(days, s.astype(np.int64).tolist(),
+                                                 installs.astype(np.int64).tolist(), *cols, strict=True)]
 
 
 def _evidence(rel: str, version: int, e: dict[str, int]) -> EvidenceOut:
@@ -141,6 +149,20 @@ def _evidence(rel: str, version: int, e: dict[str, int]) -> EvidenceOut:
                        missed_pct=_pct(e["missed"], e["installs"]), long_installs=e["long_installs"],
                        room_pct=_pct(e["room"], e["long_installs"]),
                        drain_over_pct=_pct(e["drain_over"], e["drain_installs"]))
+
+
+def _served(rows: dict[tuple[str, str], store.Current], running: lifecycle.RolloutCache, pid: str,
+            rel: str) -> ServedOut:
+    cur = store.pick(rows, pid, rel)
+    if cur is None:
+        return ServedOut(app_version=rel, tier=None, target_fps=None, settings_version=None, source=None,
+                         own=False, override=False)
+    ro = running.lookup(cur, rel)
+    canary = None if ro is None else CanaryOut(rollout=ro.id, tier=ro.canary_tier,
+                                               target_fps=ro.canary_target_fps,
+                                               settings_version=ro.canary_version, share=ro.share)
+    return ServedOut(app_version=rel, tier=cur.tier, target_fps=cur.target_fps, settings_version=cur.version,
+                     source=cur.source, own=cur.app_version == rel, override=cur.override, canary=canary)
 
 
 def build(s: Session, q: Query | None = None) -> DashboardOut:
@@ -176,10 +198,19 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
         if q.app_version is None or r.app_version in (q.app_version, ALL_RELEASES):
             rollouts[r.profile].append(r)
     for pid, ros in rollouts.items():
-        history[pid] = sorted([*history[pid], *(
-            ChangeOut(version=h.version, app_version=h.app_version, from_tier=h.from_tier,
-                      to_tier=h.to_tier, target_fps=h.target_fps, reason=h.reason, at=h.at)
-            for h in lifecycle.history_entries(ros))], key=lambda c: _utc(c.at))
+        # a canary's start is a settings version of its own (its canary's): rollout history too
+        starts = {r.canary.settings_version: r.id for r in ros}
+        history[pid] = sorted([*(c.model_copy(update={"rollout": starts.get(c.version)}) for c in history[pid]),
+                               *(ChangeOut(version=h.version, app_version=h.app_version, from_tier=h.from_tier,
+                                           to_tier=h.to_tier, target_fps=h.target_fps, reason=h.reason,
+                                           at=h.at, rollout=r.id)
+                                 for r in ros for h in lifecycle.history_entries([r]))],
+                              key=lambda c: _utc(c.at))
+    # what each release gets now: the settings answer's own choice (`store.pick`, and the running
+    # rollout it would take part in: `RolloutCache.lookup`)
+    running = lifecycle.RolloutCache()
+    running.load(s)
+    shown = [q.app_version] if q.app_version else [*(r.app_version for r in store.releases(s)), ALL_RELEASES]
 
     releases: dict[str, list[store.Current]] = defaultdict(list)
     for (pid, _), c in rows.items():
@@ -203,6 +234,7 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
             tier=cur.tier if cur else None, target_fps=cur.target_fps if cur else None,
             settings_version=cur.version if cur else None, source=cur.source if cur else None,
             override=bool(cur and cur.override),
+            served=[_served(rows, running, pid, rel) for rel in shown],
             releases=[ReleaseSettingsOut(profile=c.profile_id, app_version=c.app_version, tier=c.tier,
                                          target_fps=c.target_fps, settings_version=c.version,
                                          source=c.source, override=c.override) for c in releases.get(pid, [])],
@@ -226,7 +258,9 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
     totals = Totals(sessions=int(total[_I["sessions"]]), install_days=int(total[_I["installs"]]),
                     gpus=len(per_tier), hours=round(float(total[_I["duration_s"]]) / 3600.0, 2),
                     on_target_pct=_pct(total[_I["on_target"]], total[_I["sessions"]]),
-                    slow_frame_pct=_pct(total[_I["slow_frames"]], total[_I["frames"]]))
+                    slow_frame_pct=_pct(total[_I["slow_frames"]], total[_I["frames"]]),
+                    held_tier_pct=_pct(total[_I["held_tier"]], total[_I["held_known"]]),
+                    slow_session_pct=_pct(total[_I["slow_sessions"]], total[_I["vitals_sessions"]]))
     return DashboardOut(
         since=first, until=until, app_version=q.app_version, frame_time_edges_ms=list(FRAME_TIME_EDGES_MS),
         totals=totals, days=_days([date.fromordinal(o) for o in ordinals.tolist()], fleet_days),

@@ -40,8 +40,9 @@ class Implausible(Exception):
 def content_hash(r: SessionReportIn) -> str:
     # a report without started_at hashes as it did before the field existed (a retry across the
     # upgrade stays a duplicate, not a conflict)
-    return hashlib.sha256(r.model_dump_json(exclude={"started_at"} if r.started_at is None else None)
-                          .encode()).hexdigest()
+    # (and so does one without first_minute_histogram)
+    absent = {f for f in ("started_at", "first_minute_histogram") if getattr(r, f) is None}
+    return hashlib.sha256(r.model_dump_json(exclude=absent or None).encode()).hexdigest()
 
 
 def _started(r: SessionReportIn, received_at: datetime, cfg: ServiceSettings) -> str | None:
@@ -65,6 +66,21 @@ def drain_pct_per_h(r: SessionReportIn, cfg: ServiceSettings) -> float | None:
     if r.charging or not r.battery_known or r.duration_s < cfg.drain_min_session_s:
         return None  # unknown battery (no battery, or the OS does not say): no drain to learn from
     return max(r.battery_start_pct - r.battery_end_pct, 0.0) * 3600.0 / r.duration_s  # type: ignore[operator]
+
+
+def first_minute(r: SessionReportIn, counts: list[int] | str) -> list[int] | str | None:
+    """The report's first-minute counts in the fixed layout (None: not carried), or why they cannot
+    be: they are a part of the session's frames, so no bucket may hold more than the whole's."""
+    h = r.first_minute_histogram
+    if h is None or isinstance(counts, str):
+        return None
+    try:
+        fm = rebin(h.edges_ms, h.counts)
+    except ValueError as exc:
+        return f"first_minute_histogram: {exc}"
+    if any(a > b for a, b in zip(fm, counts, strict=True)):
+        return "first_minute_histogram holds more frames in a bucket than frame_time_histogram"
+    return fm
 
 
 def _problems(r: SessionReportIn, profile_id: str, display_hz: float, served: Served | None,
@@ -139,9 +155,11 @@ def check(
             counts: list[int] | str = rebin(r.frame_time_histogram.edges_ms, r.frame_time_histogram.counts)
         except ValueError as exc:
             counts = str(exc)
+        fm = first_minute(r, counts)
         why = _started(r, received_at, cfg) or _problems(
             r, profile_id, display_hz(profile_id, kind),
-            served(profile_id, r.settings_version) if r.settings_version else None, ladder, cfg, counts)
+            served(profile_id, r.settings_version) if r.settings_version else None, ladder, cfg, counts) or (
+            fm if isinstance(fm, str) else None)
         if why is not None:
             refusals.append(Refusal(r.session_id, why))
             continue
@@ -151,7 +169,7 @@ def check(
             "profile_id": profile_id, "gpu": r.gpu, "device_model": r.device_model, "os": r.os or "",
             "app_version": r.app_version or "", "tier": r.tier, "settings_version": r.settings_version,
             "target_fps": r.target_fps, "duration_s": r.duration_s, "avg_fps": r.avg_fps,
-            "frames": sum(counts), "frame_counts": counts,
+            "frames": sum(counts), "frame_counts": counts, "first_minute_counts": fm,
             "battery_start_pct": r.battery_start_pct, "battery_end_pct": r.battery_end_pct,
             "charging": r.charging, "drain_pct_per_h": drain_pct_per_h(r, cfg),
             "on_target": session_on_target(r.avg_fps, r.target_fps), "final_tier": r.final_tier,

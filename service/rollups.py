@@ -1,6 +1,10 @@
 """From stored reports to rollups and evidence: the one code path of ingest (`record`, in the same
 transaction as the raw rows) and of `fidelity analytics rebuild` (`rebuild`, from the raw rows).
 
+Per report, the dashboard's named session metrics (`contracts.session_metrics`), summed per GPU x
+tier x release x settings version x day: *on target*, *held the tier served*, and Android vitals'
+*slow session* (of the sessions judged: those that carried their first minute apart).
+
 Per report, what the policy reads of it (its thresholds are the `policy_*` settings in force;
 after changing them run `fidelity analytics rebuild`):
 - *counted*: long enough to say anything (`policy_min_session_s`; a 5 s session does not);
@@ -30,6 +34,7 @@ from datetime import UTC, date, datetime
 from sqlalchemy.orm import Session
 
 from contracts.frame_histogram import slow_from
+from contracts.session_metrics import held_tier, slow_session
 from service import store
 from service.bins import (
     DRAIN_COLUMNS,
@@ -44,7 +49,7 @@ from service.ladder import TierLadder
 from service.store.rollups import INSTALL_SUMS, VOTES, Key3, Key4, Key5
 
 SCALARS = ("sessions", "on_target", "counted", "duration_s", "frames", "slow_frames", "fps_sum",
-           "drain_sum", "drain_n")
+           "drain_sum", "drain_n", "held_tier", "held_known", "slow_sessions", "vitals_sessions")
 DAILY_COLUMNS = (*SCALARS, *FRAME_COLUMNS, *FPS_COLUMNS, *DRAIN_COLUMNS)
 
 
@@ -140,6 +145,13 @@ def accumulate(rows: Iterable[dict], ladder: TierLadder, cfg: ServiceSettings) -
             sums[7] += drain
             sums[8] += 1
             sums[_DR0 + bin_of(DRAIN_EDGES, drain)] += 1
+        # the named session metrics (contracts.session_metrics), computed here once for every page
+        sums[9] += held_tier(r["tier"], r.get("final_tier"), ladder.names)
+        sums[10] += 1
+        slow = slow_session(counts, r.get("first_minute_counts"), target)
+        if slow is not None:
+            sums[11] += slow
+            sums[12] += 1
         for i, c in enumerate(counts):
             if c:
                 sums[_FT0 + i] += c

@@ -83,6 +83,8 @@ REPORT_EXAMPLE = {
     "duration_s": 900.0, "avg_fps": 30.0, "target_fps": 30,
     "frame_time_histogram": {"edges_ms": list(FRAME_TIME_EDGES_MS),
                              "counts": [0] * 22 + [40, 26800, 160] + [0] * 11},
+    "first_minute_histogram": {"edges_ms": list(FRAME_TIME_EDGES_MS),
+                               "counts": [0] * 22 + [30, 1740, 30] + [0] * 11},
     "battery_start_pct": 90.0, "battery_end_pct": 84.0, "charging": False,
     "thermal": [{"t_s": 60.0, "headroom": 0.6, "status": 0}],
     "final_tier": "high", "probe_fps": 44.5, "os": "Android 13", "app_version": "1.4.2",
@@ -108,6 +110,11 @@ class SessionReportIn(BaseModel):
     avg_fps: float = Field(ge=0, le=1000, description="frames presented / duration, FPS")
     target_fps: int = Field(gt=0, le=240, description="the target served (the frame cap), FPS")
     frame_time_histogram: Histogram = Field(description="frame times of every frame of the session")
+    first_minute_histogram: Histogram | None = Field(
+        None, description="frame times of the frames presented in the session's first 60 s (they are in "
+        "frame_time_histogram too), in the same layout: Android vitals' slow sessions judge the frames "
+        "after the first minute (more than 25 % over 50 ms, or over 34 ms at a target of 30 FPS). "
+        "Absent: the session is not judged for slow sessions")
     # null battery levels (both, never one) mean "unknown": no battery (a desktop, a CI runner) or
     # an OS that does not say. Such a session counts toward FPS and never toward battery drain.
     battery_start_pct: float | None = Field(ge=0, le=100, description="battery level at start, "
@@ -199,6 +206,9 @@ class ChangeOut(BaseModel):
     target_fps: int
     reason: str
     at: datetime
+    rollout: int | None = Field(None, description="the rollout this entry belongs to (its canary's start, "
+                                "ramps, revert or abort: history of a canary share, not a change of what "
+                                "everyone gets); null: a change of the settings in force")
 
 
 class GpuSettingsOut(BaseModel):
@@ -254,6 +264,17 @@ class RecomputeOut(BaseModel):
 
 # -- the dashboard ------------------------------------------------------------------------------
 
+# the named session metrics (contracts.session_metrics): one name and one description wherever shown
+ON_TARGET_DOC = ("on target: sessions whose average FPS met the target served (contracts.on_target: "
+                 "the mean frame time within 2 % of the target's), percent")
+HELD_TIER_DOC = ("held the tier served: sessions the client did not end below the tier it was served "
+                 "(its governor steps down when it cannot hold one), percent; null: not known (rollups "
+                 "from before it was counted)")
+SLOW_SESSION_DOC = ("slow sessions (Android vitals): judged sessions with more than 25 % of the frames after "
+                    "their first minute slow (over 50 ms; over 34 ms at a target of 30 FPS), percent; null: "
+                    "none judged")
+
+
 class FpsStats(BaseModel):
     mean: float | None = Field(description="mean of the sessions' average FPS")
     median: float | None = Field(description="median session, FPS (2-FPS bins, interpolated)")
@@ -281,7 +302,11 @@ class GroupStats(BaseModel):
                               "days (an install that played on three days counts three times)")
     hours: float = Field(description="hours played")
     fps: FpsStats
-    on_target_pct: float | None = Field(description="sessions whose average FPS was on target, percent")
+    on_target_pct: float | None = Field(description=ON_TARGET_DOC)
+    held_tier_pct: float | None = Field(None, description=HELD_TIER_DOC)
+    slow_session_pct: float | None = Field(None, description=SLOW_SESSION_DOC)
+    vitals_sessions: int = Field(0, description="sessions judged for slow sessions (those that reported "
+                                 "their first minute apart and played past it)")
     battery_drain_pct_per_h: DrainStats
     frame_time_ms: FrameTimeStats
     frame_time_histogram: list[int] = Field(description="frames per bucket of the fixed layout "
@@ -293,10 +318,12 @@ class DayPoint(BaseModel):
     sessions: int
     installs: int = Field(description="that day's distinct installs per (settings version, tier, "
                           "release), summed: an install that played two of them that day counts twice")
-    on_target_pct: float | None
+    on_target_pct: float | None = Field(description=ON_TARGET_DOC)
     fps_mean: float | None
     drain_mean: float | None = Field(description="%/h")
     slow_frame_pct: float | None
+    held_tier_pct: float | None = Field(None, description=HELD_TIER_DOC)
+    slow_session_pct: float | None = Field(None, description=SLOW_SESSION_DOC)
 
 
 class TierStats(GroupStats):
@@ -305,6 +332,29 @@ class TierStats(GroupStats):
 
 class ReleaseSettingsOut(GpuSettingsOut):
     pass
+
+
+class CanaryOut(BaseModel):
+    rollout: int
+    tier: str
+    target_fps: int
+    settings_version: int
+    share: float = Field(description="share of the release's installs on the canary (0-1)")
+
+
+class ServedOut(BaseModel):
+    """What a player of one release gets now on this GPU (the answer of GET /v1/settings)."""
+
+    app_version: str = Field(description="a registered release, or '*': every release without settings "
+                             "of its own")
+    tier: str | None = Field(description="the tier served (null: nothing stored, the fallback)")
+    target_fps: int | None
+    settings_version: int | None
+    source: str | None
+    own: bool = Field(description="the release's own settings row (false: it gets every release's)")
+    override: bool
+    canary: CanaryOut | None = Field(None, description="a running rollout's canary, served to its share "
+                                     "of the installs instead")
 
 
 class EvidenceOut(BaseModel):
@@ -328,6 +378,9 @@ class GpuDashboard(GroupStats):
     source: str | None
     override: bool
     releases: list[ReleaseSettingsOut] = Field(description="every settings row of this GPU")
+    served: list[ServedOut] = Field(default_factory=list, description="what a player gets now: one entry "
+                                    "per registered release (its own settings, else every release's) and "
+                                    "one for every other release ('*'); with a release filter, that one")
     evidence: list[EvidenceOut]
     tiers: list[TierStats]
     trend: list[DayPoint]
@@ -346,8 +399,10 @@ class Totals(BaseModel):
     install_days: int
     gpus: int = Field(description="GPUs with sessions in the window")
     hours: float
-    on_target_pct: float | None
+    on_target_pct: float | None = Field(description=ON_TARGET_DOC)
     slow_frame_pct: float | None
+    held_tier_pct: float | None = Field(None, description=HELD_TIER_DOC)
+    slow_session_pct: float | None = Field(None, description=SLOW_SESSION_DOC)
 
 
 class DashboardOut(BaseModel):

@@ -111,6 +111,8 @@ class SessionReport(Base):
     avg_fps: Mapped[float] = mapped_column(Float)
     frames: Mapped[int] = mapped_column(BigInteger)
     frame_counts: Mapped[list] = mapped_column(JSON)  # in contracts.frame_histogram's layout
+    # the first minute's part of frame_counts (null: not reported; contracts.session_metrics)
+    first_minute_counts: Mapped[list | None] = mapped_column(JSON, nullable=True)
     battery_start_pct: Mapped[float | None] = mapped_column(Float, nullable=True)  # null: unknown
     battery_end_pct: Mapped[float | None] = mapped_column(Float, nullable=True)
     charging: Mapped[bool] = mapped_column(Boolean)
@@ -155,6 +157,12 @@ class RollupDaily(Base):
     duration_s: Mapped[float] = mapped_column(Float, server_default=_ZERO)
     frames: Mapped[int] = mapped_column(BigInteger, server_default=_ZERO)
     slow_frames: Mapped[int] = mapped_column(BigInteger, server_default=_ZERO)  # over the target's time
+    # the named session metrics (contracts.session_metrics); each with the sessions it was known of
+    # (rows from before migration 0008 know neither until `analytics rebuild`)
+    held_tier: Mapped[int] = mapped_column(Integer, server_default=_ZERO)  # held the tier served
+    held_known: Mapped[int] = mapped_column(Integer, server_default=_ZERO)
+    slow_sessions: Mapped[int] = mapped_column(Integer, server_default=_ZERO)  # Android vitals
+    vitals_sessions: Mapped[int] = mapped_column(Integer, server_default=_ZERO)  # judged for it
     fps_sum: Mapped[float] = mapped_column(Float, server_default=_ZERO)
     drain_sum: Mapped[float] = mapped_column(Float, server_default=_ZERO)
     drain_n: Mapped[int] = mapped_column(Integer, server_default=_ZERO)

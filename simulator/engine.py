@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from contracts.on_target import ON_TARGET_SLACK  # one definition of "on target" (frame rule)
+from contracts.session_metrics import FIRST_MINUTE_S
 from governors.base import CONTROL_TICK_S, Decision, Governor, Observation
 from simulator import power, present, rng
 from simulator.device_model import DeviceModel
@@ -67,6 +68,9 @@ class DeviceRun:
     battery_end_pct: float
     timeline: Timeline
     minutes: float
+    # the frames presented in the session's first minute, in `hist`'s bins (Android vitals judges
+    # the frames after it: `contracts.session_metrics`); None where a run was made without it
+    hist_first_minute: np.ndarray | None = None
 
 
 def _p99(hist: np.ndarray) -> float:
@@ -159,6 +163,7 @@ def run_batch(
     on_ms = np.zeros(n)
     jank = np.zeros(n)
     hist_parts: list[np.ndarray] = []  # histogram bin of every frame, counted once at the end
+    first_minute_parts = 0  # hist_parts[:first_minute_parts]: the ticks that ended by the first minute
     max_soc = soc_c.copy()
     max_skin = skin_c.copy()
     tl = {k: np.zeros((n, n_ticks)) for k in
@@ -230,6 +235,8 @@ def run_batch(
         jank += np.bincount(dev, weights=mask & (interval > 2.0 * t_dev), minlength=n)
         bins = np.minimum((interval[mask] / HIST_BIN_MS).astype(np.int32), HIST_BINS - 1)
         hist_parts.append(dev[mask].astype(np.int32) * HIST_BINS + bins)
+        if t_end <= FIRST_MINUTE_S + 1e-9:
+            first_minute_parts = len(hist_parts)
         frames_tot += nf
         ms_tot += consumed
 
@@ -282,6 +289,8 @@ def run_batch(
 
     hist = np.bincount(np.concatenate(hist_parts), minlength=n * HIST_BINS) if hist_parts \
         else np.zeros(n * HIST_BINS, dtype=np.int64)
+    first = np.bincount(np.concatenate(hist_parts[:first_minute_parts]), minlength=n * HIST_BINS) \
+        if first_minute_parts else np.zeros(n * HIST_BINS, dtype=np.int64)
     t_final = n_ticks * TICK_S
     out = []
     secs = np.arange(1, n_ticks + 1, dtype=float) * TICK_S
@@ -313,6 +322,7 @@ def run_batch(
                     headroom=tl["headroom"][i],
                 ),
                 minutes=minutes,
+                hist_first_minute=first[i * HIST_BINS : (i + 1) * HIST_BINS].copy(),
             )
         )
     return out

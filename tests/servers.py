@@ -80,6 +80,30 @@ def histogram_for(avg_fps: float, duration_s: float) -> dict[str, list]:
     return {"edges_ms": list(FRAME_TIME_EDGES_MS), "counts": counts}
 
 
+def vitals_fields(target_fps: int, duration_s: float, slow_share: float) -> dict[str, object]:
+    """The frame fields of a report whose sessions are known slow or not (Android vitals): a first
+    minute on target (every frame in the target's bucket, carried apart), then `slow_share` of the
+    later frames at 45 ms (slow at a 30 FPS target: over 34 ms) or 55 ms (at 60: over 50 ms) and
+    the rest on target. avg_fps follows the frames."""
+    from contracts.frame_histogram import BUCKETS, FRAME_TIME_EDGES_MS
+
+    def bucket(ms: float) -> int:
+        return max(k for k, e in enumerate(FRAME_TIME_EDGES_MS) if e <= ms)
+
+    ok_ms, slow_ms = 1000.0 / target_fps, 45.0 if target_fps <= 30 else 55.0
+    first_n = round(60_000 / ok_ms)
+    after_n = round((duration_s - 60.0) * 1000.0 / (ok_ms * (1 - slow_share) + slow_ms * slow_share))
+    slow_n = round(after_n * slow_share)
+    first, whole = [0] * BUCKETS, [0] * BUCKETS
+    first[bucket(ok_ms)] = first_n
+    whole[bucket(ok_ms)] = first_n + after_n - slow_n
+    whole[bucket(slow_ms)] += slow_n
+    edges = list(FRAME_TIME_EDGES_MS)
+    return {"avg_fps": round((first_n + after_n) / duration_s, 3), "duration_s": duration_s,
+            "frame_time_histogram": {"edges_ms": edges, "counts": whole},
+            "first_minute_histogram": {"edges_ms": edges, "counts": first}}
+
+
 def served(url: str, gpu: str = "Adreno (TM) 530", app_version: str | None = None) -> dict:
     """What the server serves this GPU now (a report must say so)."""
     params = {"gpu": gpu, **({"app_version": app_version} if app_version else {})}

@@ -16,7 +16,17 @@ from sqlalchemy import create_engine, func, select
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS
 from service.tables import SessionReport
 
-from .servers import KEY, Server, base_env, histogram_for, served, session_report, set_settings
+from .servers import (
+    ADMIN_TOKEN,
+    KEY,
+    Server,
+    base_env,
+    histogram_for,
+    served,
+    session_report,
+    set_settings,
+    vitals_fields,
+)
 
 INGEST = "/v1/analytics/sessions"
 
@@ -59,6 +69,9 @@ IMPLAUSIBLE = [
     ("thermal after the end", {"thermal": [{"t_s": 5000.0, "headroom": 0.5, "status": 0}]},
      "after the end"),
     ("no frames", {"frame_time_histogram": {"edges_ms": [0.0], "counts": [0]}}, "must be positive"),
+    ("a first minute of more frames than the session", {"first_minute_histogram": {
+        "edges_ms": list(FRAME_TIME_EDGES_MS), "counts": [0] * 23 + [30000] + [0] * 12}},
+     "first_minute_histogram holds more frames"),
 ]
 
 
@@ -235,8 +248,38 @@ def test_a_report_without_started_at_hashes_as_before_the_field() -> None:
     from service.schemas import SessionReportIn
 
     r = SessionReportIn.model_validate(session_report("h-1"))
-    old_dump = r.model_dump_json(exclude={"started_at"})
+    old_dump = r.model_dump_json(exclude={"started_at", "first_minute_histogram"})  # (neither existed)
     assert '"started_at"' not in old_dump and content_hash(r) == hashlib.sha256(old_dump.encode()).hexdigest()
+
+
+def test_slow_sessions_are_counted_at_ingest_and_shown_per_gpu(server: Server, sv: dict) -> None:
+    """Android vitals' slow sessions: judged on the frames after the first minute, which the report
+    carries apart; a report without it is not judged (nor counted in the rate's denominator)."""
+    reports = [session_report(f"v-{i}", sv, install_id=f"v-{i}", **vitals_fields(30, 600.0, share))
+               for i, share in enumerate((0.4, 0.4, 0.1, 0.2))]
+    reports.append(session_report("v-old", sv, install_id="v-old"))  # an older client's report
+    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": reports}).status_code == 200
+    engine = create_engine(server.database_url)
+    with engine.connect() as c:
+        stored = dict(c.execute(select(SessionReport.session_id, SessionReport.first_minute_counts)).all())
+    engine.dispose()
+    assert stored["v-old"] is None and sum(stored["v-0"]) == 1800
+    g = httpx.get(f"{server.url}/v1/dashboard", params={"profile": "adreno-530"},
+                  headers={"Authorization": f"Bearer {ADMIN_TOKEN}"}).json()["gpus"][0]
+    assert g["vitals_sessions"] == 4 and g["sessions"] >= 5  # (other tests' reports are not judged)
+    assert g["slow_session_pct"] == 50.0  # 2 of the 4 judged
+    assert g["held_tier_pct"] is not None and g["trend"][-1]["slow_session_pct"] == 50.0
+
+
+def test_a_report_without_a_first_minute_hashes_as_before_the_field() -> None:
+    import hashlib
+
+    from service.ingest import content_hash
+    from service.schemas import SessionReportIn
+
+    r = SessionReportIn.model_validate({**session_report("h-2"), "started_at": "2026-01-01T00:00:00Z"})
+    old_dump = r.model_dump_json(exclude={"first_minute_histogram"})
+    assert content_hash(r) == hashlib.sha256(old_dump.encode()).hexdigest()
 
 
 def test_versions_never_served_cost_a_lookup_each_and_no_reload(database_url: str) -> None:

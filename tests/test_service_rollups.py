@@ -80,18 +80,20 @@ def test_trend_points_follow_the_scalar_rules_row_by_row() -> None:
     from service.dashboard import TREND, _days, _pct, _r
 
     assert TREND == ("sessions", "installs", "on_target", "fps_sum", "drain_sum", "drain_n", "frames",
-                     "slow_frames")
-    rows = np.array([[3, 2, 2, 89.996, 61.0, 3, 5400, 7],
-                     [1, 1, 1, 30.0, 0.0, 0, 1800, 0],   # no session long enough for a drain figure
-                     [0, 0, 0, 0.0, 0.0, 0, 0, 0],      # an empty day
-                     [7, 4, 1, 200.123, 10.0, 6, 9000, 9000]], dtype=np.float64)
+                     "slow_frames", "held_tier", "held_known", "slow_sessions", "vitals_sessions")
+    rows = np.array([[3, 2, 2, 89.996, 61.0, 3, 5400, 7, 2, 3, 1, 3],
+                     [1, 1, 1, 30.0, 0.0, 0, 1800, 0, 1, 1, 0, 0],   # no drain figure, none judged slow
+                     [0, 0, 0, 0.0, 0.0, 0, 0, 0, 0, 0, 0, 0],      # an empty day
+                     [7, 4, 1, 200.123, 10.0, 6, 9000, 9000, 0, 0, 5, 6]], dtype=np.float64)  # held unknown
     days = [datetime(2026, 1, d + 1, tzinfo=UTC).date() for d in range(len(rows))]
-    for p, d, (n, inst, on, fps, drain, dn, frames, slow) in zip(_days(days, rows), days, rows, strict=True):
+    for p, d, (n, inst, on, fps, drain, dn, frames, slow, held, hn, ss, judged) in zip(
+            _days(days, rows), days, rows, strict=True):
         assert (p.day, p.sessions, p.installs) == (d, int(n), int(inst))
         assert p.on_target_pct == _pct(on, n)
         assert p.fps_mean == (_r(fps / n) if n else None)
         assert p.drain_mean == (_r(drain / dn) if dn else None)
         assert p.slow_frame_pct == _pct(slow, frames)
+        assert p.held_tier_pct == _pct(held, hn) and p.slow_session_pct == _pct(ss, judged)
     assert _days([], np.zeros((0, len(TREND)))) == []
     assert [p.drain_mean for p in _days(days, rows)] == [20.33, None, None, 1.67]
 

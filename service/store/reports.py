@@ -17,7 +17,7 @@ from service.tables import SessionKey, SessionReport
 # the raw columns the rollups are derived from (the rebuild reads only these)
 DERIVE_COLUMNS = ("install_id", "session_id", "received_at", "profile_id", "app_version", "tier",
                   "settings_version", "target_fps", "duration_s", "avg_fps", "frames", "frame_counts",
-                  "drain_pct_per_h", "on_target", "final_tier", "probe_fps")
+                  "drain_pct_per_h", "on_target", "final_tier", "probe_fps", "first_minute_counts")
 
 
 class Conflict(Exception):

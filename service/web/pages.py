@@ -58,6 +58,7 @@ def _environment() -> Environment:
     env.filters["int"] = _int
     env.filters["g4"] = _g4
     env.globals["install_days_note"] = view.INSTALL_DAYS_NOTE
+    env.globals["docs"] = view.METRIC_DOCS
     return env
 
 

@@ -29,7 +29,7 @@ from urllib.parse import urlencode
 from markupsafe import Markup
 
 from device_profiles import load_profiles
-from service.schemas import DashboardOut
+from service.schemas import HELD_TIER_DOC, ON_TARGET_DOC, SLOW_SESSION_DOC, DashboardOut
 from service.web import svg
 
 TREND_DAYS = 14
@@ -52,7 +52,9 @@ FLEET_COLUMNS = (
     Column("vendor", "Vendor", "GPU vendor", numeric=False),
     Column("tier", "Tier", "tier served now", numeric=False),
     Column("target_fps", "Target FPS", "target frame rate served now"),
-    Column("on_target_pct", "On target %", "share of sessions whose average FPS held the target"),
+    Column("on_target_pct", "On target %", ON_TARGET_DOC),
+    Column("held_tier_pct", "Held the tier served %", HELD_TIER_DOC),
+    Column("slow_session_pct", "Slow sessions %", SLOW_SESSION_DOC),
     Column("frame_p90_ms", "Frame p90 ms", "90th percentile frame time"),
     Column("fps_median", "FPS median", "median of the sessions' average FPS"),
     Column("fps_p10", "FPS p10", "10th percentile of the sessions' average FPS"),
@@ -66,6 +68,8 @@ INSTALL_DAYS_NOTE = ("Install-days: each day's installs summed over the days (an
                      "versions and releases an install played that day), not distinct installs: an install "
                      "that played on 5 days counts 5.")
 SORT_KEYS = {c.key for c in FLEET_COLUMNS}
+# the named session metrics' descriptions, as the JSON documents them (one name, one meaning)
+METRIC_DOCS = {"on_target": ON_TARGET_DOC, "held_tier": HELD_TIER_DOC, "slow_session": SLOW_SESSION_DOC}
 
 
 @dataclass(frozen=True)
@@ -131,6 +135,9 @@ class GpuRow:
     sessions: int
     devices: int
     on_target_pct: float | None
+    held_tier_pct: float | None
+    slow_session_pct: float | None
+    vitals_sessions: int
     fps_mean: float | None
     fps_median: float | None
     fps_p10: float | None
@@ -156,6 +163,8 @@ class FleetTotals:
     devices: int
     gpus: int
     on_target_pct: float | None
+    held_tier_pct: float | None = None
+    slow_session_pct: float | None = None
 
 
 @dataclass(frozen=True)
@@ -260,6 +269,8 @@ class TierRow:
     on_target_pct: float | None
     fps_median: float | None
     drain_mean: float | None
+    held_tier_pct: float | None = None
+    slow_session_pct: float | None = None
 
 
 @dataclass(frozen=True)
@@ -448,6 +459,8 @@ def gpu_row(g: Mapping[str, Any], today: str | None = None) -> GpuRow:
         profile=g["profile"], name=name, vendor=vendor, tier=g.get("tier"),
         target_fps=g.get("target_fps"), settings_version=g.get("settings_version"),
         sessions=g["sessions"], devices=_installs(g), on_target_pct=g.get("on_target_pct"),
+        held_tier_pct=g.get("held_tier_pct"), slow_session_pct=g.get("slow_session_pct"),
+        vitals_sessions=int(g.get("vitals_sessions") or 0),
         fps_mean=_get(g, "fps", "mean"), fps_median=_get(g, "fps", "median"), fps_p10=_get(g, "fps", "p10"),
         drain_mean=_get(g, "battery_drain_pct_per_h", "mean"),
         drain_p90=_get(g, "battery_drain_pct_per_h", "p90"),
@@ -484,7 +497,8 @@ def fleet(doc: DashboardOut | Mapping[str, Any], tiers: TierLadderView, f: Filte
     t = d["totals"]
     seen_tiers = {r.tier for r in rows if r.tier}
     return FleetView(
-        totals=FleetTotals(t["sessions"], _installs(t), t["gpus"], t.get("on_target_pct")),
+        totals=FleetTotals(t["sessions"], _installs(t), t["gpus"], t.get("on_target_pct"),
+                           t.get("held_tier_pct"), t.get("slow_session_pct")),
         rows=sort_rows(rows, f.sort, f.desc, tiers.names), hidden=hidden,
         vendors=sorted({r.vendor for r in rows}),
         tiers=[n for n in tiers.names if n in seen_tiers] + sorted(seen_tiers - set(tiers.names)),
@@ -547,6 +561,7 @@ def tiers_view(doc: DashboardOut | Mapping[str, Any], table: TierLadderView) -> 
             render_scale=table.render_scale.get(n), gpus_served=served.get(n, 0),
             sessions=t.get("sessions", 0), devices=_installs(t), on_target_pct=t.get("on_target_pct"),
             fps_median=_get(t, "fps", "median"), drain_mean=_get(t, "battery_drain_pct_per_h", "mean"),
+            held_tier_pct=t.get("held_tier_pct"), slow_session_pct=t.get("slow_session_pct"),
         ))
     players = svg.bars([(r.name, float(r.devices)) for r in rows], "install-days per tier played")
     qc = svg.scatter([(r.relative_cost, r.quality, float(r.devices), r.name) for r in rows

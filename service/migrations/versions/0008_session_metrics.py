@@ -1,0 +1,35 @@
+"""The named session metrics in the rollups: per daily row, the sessions that held the tier served
+(and of how many that is known) and Android vitals' slow sessions (and how many were judged); the
+raw reports keep the first minute's frame counts apart (`first_minute_counts`, null for reports
+without it). Rows from before know neither (their `held_known` and `vitals_sessions` are 0, so the
+dashboard shows no figure rather than a zero): `fidelity analytics rebuild` fills them for the days
+that still have raw reports.
+
+Revision ID: 0008
+Revises: 0007
+"""
+
+import sqlalchemy as sa
+from alembic import op
+
+revision = "0008"
+down_revision = "0007"
+branch_labels = None
+depends_on = None
+
+COLUMNS = ("held_tier", "held_known", "slow_sessions", "vitals_sessions")
+
+
+def upgrade() -> None:
+    with op.batch_alter_table("rollup_daily") as b:
+        for c in COLUMNS:
+            b.add_column(sa.Column(c, sa.Integer, nullable=False, server_default=sa.text("0")))
+    op.add_column("session_reports", sa.Column("first_minute_counts", sa.JSON, nullable=True))
+
+
+def downgrade() -> None:
+    with op.batch_alter_table("session_reports") as b:
+        b.drop_column("first_minute_counts")
+    with op.batch_alter_table("rollup_daily") as b:
+        for c in COLUMNS:
+            b.drop_column(c)
