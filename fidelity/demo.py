@@ -67,12 +67,30 @@ def _run_rollouts_demo(args: argparse.Namespace) -> dict[str, Any] | None:
 
 
 def _played_release(gpu: dict[str, Any]) -> dict[str, Any]:
-    """The settings of the release the simulated installs play: the dashboard's per-GPU `tier` is
-    the every-release default, which the policy's per-release steps leave as it was."""
+    """What a player of the release the simulated installs play gets now: the dashboard's `served`
+    entry of that release (its own settings, else every release's; the per-GPU `tier` is the
+    every-release default, which the policy's per-release steps leave as it was)."""
     from client.fleet import APP_VERSION
 
-    return next((r for r in gpu["releases"] if r["app_version"] == APP_VERSION),
-                next(r for r in gpu["releases"] if r["app_version"] == "*"))
+    return next(r for r in gpu["served"] if r["app_version"] == APP_VERSION)
+
+
+def served_text(entry: dict[str, Any]) -> str:
+    """A served entry as the demos print it: "low (v4)", "low (v4, canary high to 20 %)"."""
+    c = entry.get("canary")
+    canary = "" if not c else f", canary {c['tier']} to {100 * c['share']:.0f} %"
+    return f"{entry['tier']} (v{entry['settings_version']}{canary})"
+
+
+def format_final_state(gpus: list[dict[str, Any]], release: str) -> list[str]:
+    """Every GPU's final state for `release`, one line per tier and target: what the dashboard JSON
+    and each GPU's page say a player of that release gets now."""
+    by: dict[tuple[str, int], list[str]] = {}
+    for g in gpus:
+        e = next(r for r in g["served"] if r["app_version"] == release)
+        by.setdefault((e["tier"], e["target_fps"]), []).append(f"{g['profile']} {served_text(e)}")
+    return [f"   {tier} at {fps} FPS: " + ", ".join(names)
+            for (tier, fps), names in sorted(by.items(), key=lambda kv: (str(kv[0][0]), kv[0][1] or 0))]
 
 
 def _run_demo(args: argparse.Namespace) -> dict[str, Any]:
@@ -141,6 +159,8 @@ def _run_demo(args: argparse.Namespace) -> dict[str, Any]:
         rel = played[g["profile"]]
         print(f"   {g['profile']}: now {rel['tier']} (v{rel['settings_version']}, release "
               f"{rel['app_version']}); " + "; ".join(c["reason"] for c in g["changes"][1:]))
+    print(f"6. final state: what a player of {APP_VERSION} gets now, every GPU")
+    print("\n".join(format_final_state(dash["gpus"], APP_VERSION)))
     print(f"done in {time.monotonic() - t0:.0f} s; server stopped")
     return {"story": "fleet", "database": str(db), "seeded": len(seeds),
             "misseeded": [{"profile": sd.profile_id, "simulated": sd.tier, "seeded": seeded[sd.profile_id]}
@@ -149,6 +169,7 @@ def _run_demo(args: argparse.Namespace) -> dict[str, Any]:
             "minutes": args.minutes, "seed": args.seed,
             "per_gpu": {gpu: [asdict(r) for r in rows] for gpu, rows in table.items()},
             "dashboard": str(path), "totals": t,
+            "final": {g["profile"]: _played_release(g) for g in dash["gpus"]},
             "changed": [{"profile": g["profile"], "app_version": played[g["profile"]]["app_version"],
                          "tier": played[g["profile"]]["tier"],
                          "settings_version": played[g["profile"]]["settings_version"],

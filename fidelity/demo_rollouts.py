@@ -80,7 +80,7 @@ def format_rollout(ro: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     import httpx
 
-    from client.fleet import APP_VERSION, format_table, renderer_string, run_loop
+    from client.fleet import APP_VERSION, format_table, run_loop
     from device_profiles import get_profile
     from device_profiles.store import DEFAULT_ID
     from service import store
@@ -149,9 +149,6 @@ def run(args: argparse.Namespace) -> int:
         rollouts = httpx.get(f"{srv.url}/v1/admin/rollouts", headers=admin, timeout=30).json()
         dash = httpx.get(f"{srv.url}/v1/dashboard", params={"app_version": APP_VERSION},
                          headers=admin, timeout=30).json()
-        after = {p.id: httpx.get(f"{srv.url}/v1/settings", timeout=30, params={
-            "gpu": renderer_string(p), "app_version": APP_VERSION, "install_id": f"{p.id}-i0"}).json()
-            for p in profiles}
     tmp.cleanup()
     print("\n6. per GPU and round: tier most installs were served (+n canary installs), on-target %, "
           "drain %/h")
@@ -162,8 +159,11 @@ def run(args: argparse.Namespace) -> int:
         print(format_rollout(ro))
     path = out / "dashboard.json"
     path.write_text(json.dumps(dash, indent=2))
-    print("\n8. now served: " + "; ".join(f"{pid} {a['tier']} (v{a['settings_version']})"
-                                         for pid, a in after.items()))
+    from fidelity.demo import format_final_state
+
+    shown = [g for g in dash["gpus"] if g["profile"] in {p.id for p in profiles}]
+    print(f"\n8. final state: what a player of {APP_VERSION} gets now")
+    print("\n".join(format_final_state(shown, APP_VERSION)))
     t = dash["totals"]
     print(f"   dashboard ({APP_VERSION}): {t['sessions']} sessions on {t['gpus']} GPUs, "
           f"{t['on_target_pct']} % on target; rollouts and history written to {path}")

@@ -28,6 +28,7 @@ from sqlalchemy import (
     Index,
     Integer,
     String,
+    Text,
     UniqueConstraint,
     func,
     text,
@@ -72,7 +73,7 @@ class SettingsChange(Base):
     from_tier: Mapped[str | None] = mapped_column(String(32), nullable=True)
     to_tier: Mapped[str] = mapped_column(String(32))
     target_fps: Mapped[int] = mapped_column(Integer)
-    reason: Mapped[str] = mapped_column(String(500))
+    reason: Mapped[str] = mapped_column(Text)  # whole: the pages shorten, never the store
     at: Mapped[datetime] = mapped_column(DateTime(timezone=True), server_default=func.now())
 
 

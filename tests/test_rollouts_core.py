@@ -128,11 +128,14 @@ def _counts(ms: float, n: int) -> list[int]:
     return c
 
 
-def test_a_session_that_left_its_tier_is_not_on_target() -> None:
+def test_a_session_that_left_its_tier_did_not_hold_it() -> None:
+    """The dashboard's two names, one meaning each: on target is the frame rate alone; a session
+    whose client stepped below the tier served is on target but did not hold the tier."""
     ok = session_outcome(30.2, 30, "high", "high", TIERS, _counts(33.0, 1000), 20.0)
     left = session_outcome(30.2, 30, "high", "medium", TIERS, _counts(33.0, 1000), 20.0)
     slow = session_outcome(24.0, 30, "high", "high", TIERS, _counts(40.0, 1000), 20.0)
-    assert ok.on_target and not left.on_target and not slow.on_target
+    assert ok.on_target and ok.held_tier and left.on_target and not left.held_tier
+    assert not slow.on_target and slow.held_tier
     assert ok.slow_frames == 0 and slow.slow_frames == 1000
     with pytest.raises(ValueError, match="buckets"):
         session_outcome(30, 30, "high", None, TIERS, [1, 2, 3], None)
@@ -266,7 +269,7 @@ def test_a_guardrail_without_evidence_holds_the_stage_and_sinks_it_at_the_deadli
     for canary in (none, few):
         d = evaluate(plan, "up", 0.1, c, canary, [], days=3.0)
         assert d.action == "collect" and d.missing == ("drain_pct_per_h",)
-        assert [m.name for m in d.metrics] == ["on_target_share", "slow_frame_share"]
+        assert [m.name for m in d.metrics] == ["held_tier_share", "on_target_share", "slow_frame_share"]
         assert "drain: no evidence" in d.reason
         end = evaluate(plan, "up", 0.1, c, canary, [0.25], days=plan.max_days)
         assert end.action == "revert" and end.look is not None and end.look.final
@@ -359,7 +362,7 @@ def test_without_drain_figures_the_battery_guardrail_waits() -> None:
     c, k = _arm(rng, 20000, on=0.95), _arm(rng, 6000, on=0.95)
     k = ArmSample(k.on_target, k.slow_share, np.full(k.n, np.nan), k.histogram)
     d = evaluate(RolloutPlan(horizon_installs=20000), "up", 0.1, c, k, [], days=4)
-    assert [m.name for m in d.metrics] == ["on_target_share", "slow_frame_share"]
+    assert [m.name for m in d.metrics] == ["held_tier_share", "on_target_share", "slow_frame_share"]
     assert d.action == "collect"
 
 

@@ -134,7 +134,9 @@ def test_a_harmful_canary_is_reverted_and_its_installs_are_back_on_control(srv: 
     assert got["share"] == 0.0 and got["decisions"][-1]["share_from"] == pytest.approx(0.1)
     listed = httpx.get(f"{srv.url}/v1/admin/rollouts", params={"gpu": "adreno-540"}, headers=ADMIN).json()
     assert [x["share"] for x in listed if x["id"] == ro["id"]] == [0.0]
-    assert got["decisions"][-1]["statistics"]["metrics"][0]["name"] == "on_target_share"
+    # the primary is held the tier served (the canary held it, at 21 FPS): on target is the
+    # guardrail that reverted it, by the dashboard's name
+    assert got["decisions"][-1]["statistics"]["metrics"][0]["name"] == "held_tier_share"
     for i in canary:
         back = _settings(srv, "adreno-540", i).json()
         assert back["tier"] == "medium" and back["settings_version"] == ro["control"]["settings_version"]

@@ -36,6 +36,7 @@ from .servers import (
     seed_database,
     session_report,
     set_settings,
+    vitals_fields,
 )
 
 DASH_TOKEN = "dash-token-0123456789"
@@ -49,6 +50,9 @@ ROLLOUT_GPU, ROLLOUT_INSTALLS = "adreno-618", 40
 # a registered release with reports of its own: (profile, sessions), too few installs for a policy step
 RELEASE, RELEASE_PLAYED = "2.0.0", [("adreno-530", 3), ("apple-a13", 2)]
 LADDER = ["very-low", "low", "medium", "high", "ultra"]  # the game's tiers, lowest first
+# a GPU whose sessions are known slow (Android vitals): 3 of its 4 judged sessions have 40 % of the
+# frames after their first minute slow, one 10 %; one more report carries no first minute (not judged)
+SLOW_GPU, SLOW_SHARES = "adreno-506", (0.4, 0.4, 0.1, 0.4)
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +61,7 @@ def site(database_url: str) -> Iterator[tuple[Server, dict]]:
     url = database_url
     seed_database(url)
     set_settings(url, ROLLOUT_GPU, "medium", 30)
+    set_settings(url, SLOW_GPU, "low", 30)
     srv = Server(url, base_env(FIDELITY_DASHBOARD_TOKEN=DASH_TOKEN))
     srv.start()
     try:
@@ -82,6 +87,11 @@ def site(database_url: str) -> Iterator[tuple[Server, dict]]:
                         avg_fps=round(s["target_fps"] * rng.uniform(lo, hi), 2),
                         battery_start_pct=start, battery_end_pct=start - rng.uniform(3, 8),
                         charging=profile == "tegra-k1" and i == 0))
+            s = c.get("/v1/settings", params={"gpu": SLOW_GPU}).json()
+            reports += [session_report(f"slow-{i}", s, gpu=SLOW_GPU, install_id=f"slow-{i}",
+                                       **vitals_fields(s["target_fps"], 600.0, share))
+                        for i, share in enumerate(SLOW_SHARES)]
+            reports.append(session_report("slow-old", s, gpu=SLOW_GPU, install_id="slow-old"))
             plan = {"ramp": [0.5, 1.0], "horizon_installs": 10, "min_installs_per_arm": 3}  # ~20 per arm
             assert c.post(f"/v1/admin/gpus/{ROLLOUT_GPU}/rollouts", headers=admin,
                           json={"tier": "ultra", "reason": "two tiers up", "plan": plan}).status_code == 201
@@ -190,6 +200,11 @@ def _expected_order(doc: dict, key: Callable[[dict], Any], desc: bool,
     return [g["profile"] for g in present] + sorted(g["profile"] for g in gpus if key(g) is None)
 
 
+def _reported(g: dict) -> bool:
+    """A GPU the fleet lists by default: one with reports in the window (the others wait behind a link)."""
+    return g["sessions"] > 0
+
+
 def _tab_to(page: Any, element_id: str) -> None:
     for _ in range(60):
         page.keyboard.press("Tab")
@@ -226,9 +241,10 @@ def test_fleet_numbers_are_the_json(site: tuple[Server, dict], open_page: Callab
     t = doc["totals"]  # the page's "installs" are the JSON's install_days
     assert {k: _num(v) for k, v in kpis} == {
         "totals.sessions": t["sessions"], "totals.devices": t["install_days"], "totals.gpus": t["gpus"],
-        "totals.on_target_pct": t["on_target_pct"]}
+        "totals.on_target_pct": t["on_target_pct"], "totals.held_tier_pct": t["held_tier_pct"],
+        "totals.slow_session_pct": t["slow_session_pct"]}
     played = {g["profile"] for g in doc["gpus"] if g["sessions"]}
-    assert played == {p for p, _, _ in PLAYED} | {ROLLOUT_GPU}
+    assert played == {p for p, _, _ in PLAYED} | {ROLLOUT_GPU, SLOW_GPU}
     # "installs" are install-days, and the page says so (not distinct installs)
     header = page.locator('#fleet th[data-key="devices"] a')
     assert header.text_content() == "Install-days" and "Not distinct installs" in header.get_attribute("title")
@@ -243,36 +259,38 @@ def test_fleet_sorts_and_filters_in_place_by_mouse_and_keyboard(site: tuple[Serv
                                                                 open_page: Callable[..., Any]) -> None:
     srv, doc = site
     page = open_page()
-    page.goto(f"{srv.url}/dashboard")
+    page.goto(f"{srv.url}/dashboard?sort=profile&reports=all")  # every GPU, those without reports too
     page.evaluate("window.notReloaded = true")  # the script sorts in place: the page stays
     header = page.locator('#fleet th[data-key="on_target_pct"]')
     header.get_by_role("link").click()
     assert header.get_attribute("aria-sort") == "ascending"
-    assert _visible(page) == _expected_order(doc, lambda g: g["on_target_pct"], False, lambda g: True)
+    every = lambda g: True  # noqa: E731
+    assert _visible(page) == _expected_order(doc, lambda g: g["on_target_pct"], False, every)
     header.get_by_role("link").click()
     assert header.get_attribute("aria-sort") == "descending"
     desc = _visible(page)
-    assert desc == _expected_order(doc, lambda g: g["on_target_pct"], True, lambda g: True)
-    assert desc[0] != _expected_order(doc, lambda g: g["on_target_pct"], False, lambda g: True)[0]
-    assert parse_qs(urlparse(page.url).query) == {"sort": ["on_target_pct"], "dir": ["desc"]}
+    assert desc == _expected_order(doc, lambda g: g["on_target_pct"], True, every)
+    assert desc[0] != _expected_order(doc, lambda g: g["on_target_pct"], False, every)[0]
+    assert parse_qs(urlparse(page.url).query) == {"sort": ["on_target_pct"], "dir": ["desc"],
+                                                  "reports": ["all"]}
     assert page.evaluate("window.notReloaded") is True
     # tiers in the ladder's order, not the alphabet's (high, low, medium, ultra, very-low)
     tiers = page.locator('#fleet th[data-key="tier"]')
     rank = lambda g: None if g["tier"] is None else LADDER.index(g["tier"])  # noqa: E731
     tiers.get_by_role("link").click()
-    by_ladder = _expected_order(doc, rank, False, lambda g: True)
+    by_ladder = _expected_order(doc, rank, False, every)
     assert _visible(page) == by_ladder
     shown = [g["tier"] for p in by_ladder for g in doc["gpus"] if g["profile"] == p and g["tier"]]
     assert shown == sorted(shown, key=LADDER.index) != sorted(shown)
     tiers.get_by_role("link").click()
-    assert _visible(page) == _expected_order(doc, rank, True, lambda g: True)
+    assert _visible(page) == _expected_order(doc, rank, True, every)
     assert page.evaluate("window.notReloaded") is True
 
     # the filters by keyboard alone: Tab to each control, arrows to choose
     def tab_to(element_id: str) -> None:
         _tab_to(page, element_id)
 
-    page.goto(f"{srv.url}/dashboard")
+    page.goto(f"{srv.url}/dashboard?reports=all")
     page.evaluate("window.notReloaded = true")
     tab_to("f-vendor")
     while page.eval_on_selector("#f-vendor", "s => s.value") != "Arm":
@@ -286,7 +304,7 @@ def test_fleet_sorts_and_filters_in_place_by_mouse_and_keyboard(site: tuple[Serv
     arm_low = [g["profile"] for g in doc["gpus"] if VENDOR[g["profile"]] == "Arm" and g["tier"] == "low"]
     assert OVERRIDDEN in arm_low and len(arm_low) < len(arm)  # the second filter narrows the first
     assert sorted(_visible(page)) == sorted(arm_low)
-    assert parse_qs(urlparse(page.url).query) == {"vendor": ["Arm"], "tier": ["low"]}
+    assert parse_qs(urlparse(page.url).query) == {"vendor": ["Arm"], "tier": ["low"], "reports": ["all"]}
     assert page.evaluate("window.notReloaded") is True
     page.reload()  # the address bar holds the filters: the server applies them
     assert sorted(_visible(page)) == sorted(arm_low)
@@ -296,7 +314,7 @@ def test_fleet_without_javascript(site: tuple[Server, dict], open_page: Callable
     srv, doc = site
     page = open_page(js=False)
     page.goto(f"{srv.url}/dashboard?vendor=Qualcomm&sort=sessions&dir=desc")
-    qualcomm = lambda g: VENDOR[g["profile"]] == "Qualcomm"  # noqa: E731
+    qualcomm = lambda g: VENDOR[g["profile"]] == "Qualcomm" and _reported(g)  # noqa: E731
     assert _visible(page) == _expected_order(doc, lambda g: g["sessions"], True, qualcomm)
     page.focus("#f-tier")
     page.keyboard.press("ArrowDown")  # the first tier served
@@ -338,7 +356,9 @@ def test_fleet_filtered_on_a_release_is_the_json_of_that_release(site: tuple[Ser
     t = rel["totals"]
     kpis = {k: _num(v) for k, v in page.eval_on_selector_all(".kpi-value", FIELDS)}
     assert kpis == {"totals.sessions": t["sessions"], "totals.devices": t["install_days"],
-                    "totals.gpus": t["gpus"], "totals.on_target_pct": t["on_target_pct"]}
+                    "totals.gpus": t["gpus"], "totals.on_target_pct": t["on_target_pct"],
+                    "totals.held_tier_pct": t["held_tier_pct"],
+                    "totals.slow_session_pct": t["slow_session_pct"]}
     assert kpis["totals.sessions"] != doc["totals"]["sessions"] and t["gpus"] == len(RELEASE_PLAYED)
     rows = {r["profile"]: r["cells"] for r in _rows(page)}
     assert set(rows) == {g["profile"] for g in rel["gpus"]}
@@ -460,7 +480,7 @@ def test_gpu_page_keeps_the_window_and_release(site: tuple[Server, dict],
     fleet's link to it carries them."""
     srv, doc = site
     page = open_page()
-    page.goto(f"{srv.url}/dashboard?window=7")
+    page.goto(f"{srv.url}/dashboard?window=7&reports=all")  # tegra-k1 has none in 7 days: shown when asked
     with page.expect_navigation():
         page.locator('#fleet a[href="/dashboard/gpus/tegra-k1?window=7"]').click()
     facts = dict(page.eval_on_selector_all(".facts dd", FIELDS))
@@ -527,6 +547,90 @@ def test_accessibility_basics(site: tuple[Server, dict], open_page: Callable[...
         login.wait_for_url(f"{srv.url}/dashboard/gpus/{profile}")  # back where it was going
     finally:
         login.close()
+
+
+def test_the_fleet_opens_on_what_needs_attention(site: tuple[Server, dict], open_page: Callable[..., Any],
+                                                tmp_path: Path) -> None:
+    """A lead's page: the GPUs under target first (worst first), above the table; the GPUs
+    without reports in the window hidden until asked, by one click."""
+    srv, doc = site
+    page = open_page()
+    page.goto(f"{srv.url}/dashboard")
+    under = sorted((g for g in doc["gpus"] if g["sessions"] and g["on_target_pct"] is not None
+                    and g["on_target_pct"] < 90.0), key=lambda g: (g["on_target_pct"], g["profile"]))
+    assert under and "adreno-540" in [g["profile"] for g in under]  # seeded too high: it misses
+    listed = page.eval_on_selector_all("#attention-table tbody tr", "rows => rows.map(r => r.dataset.profile)")
+    assert listed[:len(under)] == [g["profile"] for g in under]
+    first = page.locator("#attention-table tbody tr").first
+    assert _num(first.locator('[data-field="on_target_pct"]').text_content()) == under[0]["on_target_pct"]
+    attention_y = page.locator("#attention").bounding_box()["y"]
+    assert attention_y < page.locator("#fleet").bounding_box()["y"]  # it opens on them
+    assert page.locator("#running-rollouts, #running-none").count() == 1
+    # the table, by default, lists the GPUs with reports, the worst on target first
+    reported = [g for g in doc["gpus"] if g["sessions"]]
+    assert _visible(page) == _expected_order(doc, lambda g: g["on_target_pct"], False, _reported)
+    assert _visible(page)[0] == under[0]["profile"]
+    silent = [g["profile"] for g in doc["gpus"] if not g["sessions"]]
+    assert silent and len(_rows(page)) == len(doc["gpus"])
+    hidden = {r["profile"] for r in _rows(page) if r["hidden"]}
+    assert hidden == set(silent)
+    assert f"{len(silent)} GPUs without reports" in page.locator("#no-reports").text_content()
+    _shot(page, tmp_path / "fleet-attention.png")
+    with page.expect_navigation():
+        page.get_by_role("link", name="Show the GPUs without reports").click()
+    assert sorted(_visible(page)) == sorted(g["profile"] for g in doc["gpus"])
+    assert len(reported) < len(doc["gpus"])
+
+
+def test_a_reverted_canary_is_history_only(site: tuple[Server, dict], open_page: Callable[..., Any]) -> None:
+    srv, doc = site
+    g = next(x for x in doc["gpus"] if x["profile"] == ROLLOUT_GPU)
+    (ro,) = g["rollouts"]
+    assert ro["status"] == "reverted" and all(e["canary"] is None for e in g["served"])
+    page = open_page()
+    page.goto(f"{srv.url}/dashboard")
+    # not running, not a change of the last day, not the row's change badge
+    assert page.locator(f'#running-rollouts li[data-rollout="{ro["id"]}"]').count() == 0
+    recent = page.locator("#recent-changes li").all_text_contents()
+    assert not any(f"rollout {ro['id']}" in t for t in recent), recent
+    titles = page.eval_on_selector_all(f'#fleet tr[data-profile="{ROLLOUT_GPU}"] .badge-changed',
+                                       "bs => bs.map(b => b.title)")
+    assert not any("rollout" in t for t in titles), titles
+    served = page.locator(f'#fleet tr[data-profile="{ROLLOUT_GPU}"] [data-field="served"]').text_content()
+    assert "canary" not in served
+    page.goto(f"{srv.url}/dashboard/gpus/{ROLLOUT_GPU}")
+    assert page.locator('#served [data-field="canary"]').all_text_contents() == ["none"] * len(g["served"])
+    assert page.locator("#served [data-field=tier]").first.text_content() == g["served"][0]["tier"]
+    marked = page.eval_on_selector_all("#changes tbody tr", "rows => rows.map(r => r.dataset.rollout || '')")
+    assert [str(c["rollout"] or "") for c in g["changes"]] == marked and str(ro["id"]) in marked
+    sentence = page.locator(f'#rollout-sentences li[data-rollout="{ro["id"]}"]').text_content()
+    assert f"canary of `{ro['canary']['tier']}` on " in sentence and ": reverted after " in sentence
+    assert "on the canary" in sentence or "% of canary installs" in sentence
+    # the statistics are one click away, collapsed
+    details = page.locator("#rollout-statistics")
+    assert details.get_attribute("open") is None and not page.locator(f"#rollout-{ro['id']}").is_visible()
+    details.locator("summary").click()
+    assert page.locator(f"#rollout-{ro['id']}").is_visible()
+
+
+def test_the_slow_session_rate_is_shown_for_a_gpu_whose_sessions_are_slow(
+        site: tuple[Server, dict], open_page: Callable[..., Any]) -> None:
+    srv, doc = site
+    g = next(x for x in doc["gpus"] if x["profile"] == SLOW_GPU)
+    assert g["vitals_sessions"] == len(SLOW_SHARES) and g["sessions"] == len(SLOW_SHARES) + 1
+    assert g["slow_session_pct"] == 75.0  # 3 of the 4 judged sessions
+    assert doc["totals"]["slow_session_pct"] == 75.0  # the only GPU whose reports carry a first minute
+    page = open_page()
+    page.goto(f"{srv.url}/dashboard")
+    row = page.locator(f'#fleet tr[data-profile="{SLOW_GPU}"]')
+    assert _num(row.locator('[data-field="slow_session_pct"]').text_content()) == 75.0
+    kpi = page.locator('.kpi-value[data-field="totals.slow_session_pct"]').text_content()
+    assert _num(kpi) == 75.0
+    page.goto(f"{srv.url}/dashboard/gpus/{SLOW_GPU}")
+    dd = page.locator('.facts dd[data-field="slow_session_pct"]').text_content()
+    assert dd.startswith("75.00") and f"of {len(SLOW_SHARES)} sessions judged" in dd
+    others = next(x for x in doc["gpus"] if x["profile"] == "adreno-530")
+    assert others["slow_session_pct"] is None  # no report of it carried a first minute: no figure
 
 
 def test_auth_over_http(site: tuple[Server, dict]) -> None:

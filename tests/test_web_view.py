@@ -286,3 +286,81 @@ def test_the_release_filter_lists_registered_releases_and_the_scope_names_it() -
     assert '<option value="1.3.0" selected>1.3.0</option>' in html
     assert re.search(r'id="scope">[^<]*reports of the last 30 days, release 1\.3\.0\.', html)
     assert view.Filters.from_query({"app_version": "all"}).app_version == ""  # an old link: every release
+
+
+# -- a lead's page: attention first, rollouts in a sentence, the tier each release gets ----------------------
+
+def _reverted(profile: str = "adreno-302") -> dict:
+    """A 20 % canary of `high` reverted after a day (the service's RolloutOut as JSON)."""
+    metric = {"name": "held_tier_share", "role": "primary", "control": 0.96, "canary": 0.0,
+              "verdict": "worse"}
+    return {"id": 7, "profile": profile, "app_version": "1.4.2", "direction": "up", "status": "reverted",
+            "share": 0.0, "control": {"tier": "low", "target_fps": 30, "settings_version": 3},
+            "canary": {"tier": "high", "target_fps": 30, "settings_version": 4}, "plan": {}, "source": "admin",
+            "reason": "try", "started_at": "2025-03-08T08:00:00+00:00", "ended_at": "2025-03-09T08:00:00+00:00",
+            "latest": None, "decisions": [
+                {"at": "2025-03-08T08:00:00+00:00", "by": "admin", "action": "start", "share_from": 0.0,
+                 "share_to": 0.2, "reason": "try", "statistics": None},
+                {"at": "2025-03-09T08:00:00+00:00", "by": "policy", "action": "revert", "share_from": 0.2,
+                 "share_to": 0.0, "reason": "revert at look 1: held_tier_share ...",
+                 "statistics": {"metrics": [metric]}}]}
+
+
+def test_a_rollout_is_one_plain_sentence() -> None:
+    assert view.rollout_sentence(_reverted(), "Adreno 302") == (
+        "canary of `high` on Adreno 302 (release 1.4.2), 20 % of installs: reverted after 1 day: "
+        "0 % of canary installs held the tier served against 96 % of control")
+    running = {**_reverted(), "status": "running", "share": 0.5, "ended_at": None, "decisions": []}
+    now = datetime(2025, 3, 8, 11, tzinfo=UTC)
+    assert view.rollout_sentence(running, "Adreno 302", now).startswith(
+        "canary of `high` on Adreno 302 (release 1.4.2), 50 % of installs: running for 3 hours: no look yet")
+
+
+def test_the_fleet_opens_on_what_needs_attention_and_a_reverted_canary_is_history() -> None:
+    now = datetime(2025, 3, 9, 12, tzinfo=UTC)
+    doc = _doc()
+    doc["gpus"][0]["battery_drain_pct_per_h"] = {"mean": 41.0, "p90": 50.0}  # adreno-540: over the limit
+    doc["gpus"].append(_gpu("adreno-302", "low", 40.0, 20, rollouts=[_reverted()]))
+    start = {"version": 4, "from_tier": "low", "to_tier": "high", "target_fps": 30, "rollout": 7,
+             "reason": "rollout 7: canary at 20 % of installs: try", "at": "2025-03-09T08:00:00+00:00"}
+    revert = {**start, "from_tier": "high", "to_tier": "low", "reason": "rollout 7 reverted: " + "x" * 300}
+    step = {"version": 5, "from_tier": "low", "to_tier": "very-low", "target_fps": 30, "rollout": None,
+            "reason": "step down: " + "why " * 60, "at": "2025-03-09T09:00:00+00:00"}
+    doc["gpus"][-1]["changes"] += [start, revert]
+    doc["gpus"][2]["changes"].append(step)  # apple-a13 changed for everyone
+    v = view.fleet(doc, TIERS, view.Filters(), drain_limit=30.0, now=now)
+    assert [a.row.profile for a in v.attention] == ["adreno-302", "adreno-540"]  # the worst first
+    assert "on target" in v.attention[0].why[0] and "over the limit of 30" in v.attention[1].why[0]
+    assert v.running == []  # reverted: not running
+    # the changes of the last day: apple-a13's step, never the canary's start or revert
+    assert [x.profile for x in v.recent] == ["apple-a13"]
+    assert v.recent[0].title.endswith("why ") and len(v.recent[0].text) <= view.REASON_CHARS
+    assert [b.kind for b in view.gpu_row(doc["gpus"][-1]).badges] == []  # no change badge for a canary
+    assert v.no_reports == {"mali-g71mp8"} and "mali-g71mp8" in v.hidden
+    assert "mali-g71mp8" not in view.fleet(doc, TIERS, view.Filters(reports="all"), now=now).hidden
+    html = pages.render("fleet.html", v=v, columns=view.FLEET_COLUMNS, windows=list(view.WINDOWS),
+                        sort_url=lambda k: "?", title="t", missing_p90=True, missing_trend=True)
+    assert html.index('id="attention"') < html.index('id="fleet"')
+    assert 'title="' + step["reason"].strip() in html or step["reason"].strip() in html  # whole, on hover
+    assert "1 GPU without reports in this window is hidden" in html and "?reports=all" in html
+    g = view.gpu(doc, "adreno-302")
+    assert g is not None and g.rollouts is not None
+    assert g.rollouts[0].sentence.endswith(
+        "0 % of canary installs held the tier served against 96 % of control")
+    assert [c.rollout for c in g.changes] == [None, 7, 7]
+
+
+def test_each_release_is_shown_what_it_gets() -> None:
+    canary = {"rollout": 9, "tier": "medium", "target_fps": 30, "settings_version": 5, "share": 0.2}
+    served = [{"app_version": "1.4.2", "tier": "low", "target_fps": 30, "settings_version": 4,
+               "source": "policy", "own": True, "override": False, "canary": canary},
+              {"app_version": "*", "tier": "very-low", "target_fps": 30, "settings_version": 2,
+               "source": "seed", "own": True, "override": False, "canary": None}]
+    row = view.gpu_row(_gpu("adreno-308", "very-low", 80.0, 10, served=served))
+    assert [x.label for x in row.others] == ["1.4.2"]
+    assert row.others[0].text() == ("low at 30 FPS (v4); canary medium at 30 FPS to 20 % of installs "
+                                    "(rollout 9)")
+    g = view.gpu({"gpus": [_gpu("adreno-308", "very-low", 80.0, 10, served=served)]}, "adreno-308")
+    assert g is not None
+    html = pages.gpu_html(g)
+    assert 'id="served"' in html and 'data-release="1.4.2"' in html and "every other release" in html

@@ -365,9 +365,9 @@ def history_entries(rollouts: list[RolloutOut]) -> list[HistoryEntry]:
                 outl.append(HistoryEntry(r.profile, r.control.settings_version, r.app_version,
                                          r.canary.tier, r.control.tier, r.control.target_fps,
                                          f"rollout {r.id} {d.action}ed ({d.by}): canary back on "
-                                         f"{r.control.tier}: {d.reason}"[:500], d.at))
+                                         f"{r.control.tier}: {d.reason}", d.at))
             elif d.action == "promote" and d.share_to < 1.0:
                 why = f"rollout {r.id} ramped to {d.share_to:.0%} ({d.by}): {d.reason}"
                 outl.append(HistoryEntry(r.profile, r.canary.settings_version, r.app_version,
-                                         r.control.tier, r.canary.tier, r.canary.target_fps, why[:500], d.at))
+                                         r.control.tier, r.canary.tier, r.canary.target_fps, why, d.at))
     return outl

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import JSON, BigInteger, DateTime, Float, ForeignKey, Index, Integer, String
+from sqlalchemy import JSON, BigInteger, DateTime, Float, ForeignKey, Index, Integer, String, Text
 from sqlalchemy.orm import Mapped, mapped_column
 
 from service.tables import Base
@@ -39,7 +39,7 @@ class Rollout(Base):
     plan: Mapped[dict] = mapped_column(JSON)
     looks: Mapped[list] = mapped_column(JSON)
     source: Mapped[str] = mapped_column(String(16))  # policy | admin
-    reason: Mapped[str] = mapped_column(String(500))
+    reason: Mapped[str] = mapped_column(Text)  # whole (migration 0008)
     started_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     ended_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     last: Mapped[dict | None] = mapped_column(JSON, nullable=True)  # the latest decision
@@ -66,7 +66,7 @@ class RolloutDecisionRow(Base):
     action: Mapped[str] = mapped_column(String(16))  # promote | revert | collect | abort | start
     share_from: Mapped[float] = mapped_column(Float)
     share_to: Mapped[float] = mapped_column(Float)
-    reason: Mapped[str] = mapped_column(String(2000))
+    reason: Mapped[str] = mapped_column(Text)
     statistics: Mapped[dict | None] = mapped_column(JSON, nullable=True)
 
 

@@ -20,7 +20,7 @@ router = APIRouter(tags=["rollouts"], dependencies=[Depends(require_admin)], res
 RolloutId = Annotated[int, Path(ge=1, le=2**31 - 1, description="the rollout's id",
                                 openapi_examples={"a rollout": {"value": 3}})]
 
-_METRIC = {"name": "on_target_share", "role": "primary", "test": "two-proportion z (installs)",
+_METRIC = {"name": "held_tier_share", "role": "primary", "test": "two-proportion z (installs)",
            "control": 0.95, "canary": 0.2, "effect": -0.75, "ci_low": -0.93, "ci_high": -0.57,
            "tolerance": 0.0, "z_harm": 7.1, "boundary_harm": 2.04, "p_harm": 6e-13, "z_promote": -6.3,
            "boundary_promote": 1.73, "verdict": "worse"}
@@ -31,7 +31,7 @@ ROLLOUT_EXAMPLE = {
     "source": "admin", "reason": "admin: new shaders", "started_at": "2025-06-01T12:00:00Z",
     "ended_at": "2025-06-02T12:00:00Z",
     "latest": {"action": "revert", "share_from": 0.1, "share_to": 0.0,
-               "reason": "revert at look 1 (information 0.31, 180/22 installs): on_target_share ...",
+               "reason": "revert at look 1 (information 0.31, 180/22 installs): held_tier_share ...",
                "look": {"index": 1, "info_fraction": 0.31, "final": False, "installs_control": 180,
                         "installs_canary": 22}, "metrics": [_METRIC], "frame_time_p90_ms": [33.9, 41.0]},
     "decisions": [{"at": "2025-06-02T12:00:00Z", "by": "policy", "action": "revert", "share_from": 0.1,

@@ -76,7 +76,7 @@ def create(s: Session, *, profile_id: str, app_version: str, direction: str, sha
     ro = Rollout(profile_id=profile_id, app_version=app_version, direction=direction, status=RUNNING,
                  share=share, control_tier=control[0], control_target_fps=control[1],
                  control_version=control[2], canary_tier=canary[0], canary_target_fps=canary[1],
-                 canary_version=version, plan=plan, looks=[], source=source, reason=reason[:500],
+                 canary_version=version, plan=plan, looks=[], source=source, reason=reason,
                  started_at=now)
     s.add(ro)
     s.flush()
@@ -85,7 +85,7 @@ def create(s: Session, *, profile_id: str, app_version: str, direction: str, sha
                   if arm_secret else secrets.token_hex(16))
     rec = SettingsChange(profile_id=profile_id, app_version=app_version, version=version,
                          from_tier=control[0], to_tier=canary[0], target_fps=canary[1],
-                         reason=f"rollout {ro.id}: canary at {share:.0%} of installs: {reason}"[:500], at=now)
+                         reason=f"rollout {ro.id}: canary at {share:.0%} of installs: {reason}", at=now)
     s.add(rec)
     s.flush()
     return ro, rec
@@ -94,7 +94,7 @@ def create(s: Session, *, profile_id: str, app_version: str, direction: str, sha
 def add_decision(s: Session, ro: Rollout, *, by: str, action: str, share_from: float, share_to: float,
                  reason: str, statistics: dict | None, now: datetime) -> RolloutDecisionRow:
     row = RolloutDecisionRow(rollout_id=ro.id, at=now, by=by, action=action, share_from=share_from,
-                             share_to=share_to, reason=reason[:2000], statistics=statistics)
+                             share_to=share_to, reason=reason, statistics=statistics)
     s.add(row)
     s.flush()
     return row

@@ -298,7 +298,7 @@ def change(
     r.tier, r.target_fps, r.source = tier, target_fps, source
     r.changed_at = datetime.now(UTC)
     rec = SettingsChange(profile_id=profile_id, app_version=app_version, version=version,
-                         from_tier=from_tier, to_tier=tier, target_fps=target_fps, reason=reason[:500],
+                         from_tier=from_tier, to_tier=tier, target_fps=target_fps, reason=reason,
                          at=r.changed_at)
     s.add(rec)
     s.flush()
@@ -321,7 +321,7 @@ def set_override(s: Session, profile_id: str, tier: str | None, target_fps: int 
     now = effective(r)
     rec = SettingsChange(profile_id=profile_id, app_version=app_version, version=version,
                          from_tier=before.tier if before else None, to_tier=now.tier,
-                         target_fps=now.target_fps, reason=reason[:500], at=r.changed_at)
+                         target_fps=now.target_fps, reason=reason, at=r.changed_at)
     s.add(rec)
     s.flush()
     return rec
@@ -340,7 +340,7 @@ def delete_row(s: Session, profile_id: str, app_version: str, reason: str) -> Se
     version = _next_version(s, profile_id)
     rec = SettingsChange(profile_id=profile_id, app_version=app_version, version=version,
                          from_tier=before.tier, to_tier=now.tier if now else FALLBACK_TIER,
-                         target_fps=now.target_fps if now else FALLBACK_TARGET, reason=reason[:500],
+                         target_fps=now.target_fps if now else FALLBACK_TARGET, reason=reason,
                          at=datetime.now(UTC))
     s.add(rec)
     s.flush()

@@ -59,6 +59,9 @@ def _environment() -> Environment:
     env.filters["g4"] = _g4
     env.globals["install_days_note"] = view.INSTALL_DAYS_NOTE
     env.globals["docs"] = view.METRIC_DOCS
+    env.globals["under_target"] = view.UNDER_TARGET_PCT
+    # the fleet's link to the GPUs without reports (the router passes one that keeps the filters)
+    env.globals["all_url"] = lambda show: "?reports=all" if show else "?"
     return env
 
 
@@ -142,16 +145,23 @@ def router(cfg: ServiceSettings, factory: sessionmaker[Session]) -> APIRouter:
         known = known_releases()
         if (refused := unknown_release(f, known)) is not None:
             return refused
-        v = view.fleet(document(f), tiers, f, known)
+        v = view.fleet(document(f), tiers, f, known, drain_limit=cfg.policy_max_drain_pct_per_h)
+
+        def kept(reports: str = f.reports) -> dict[str, str]:
+            return {k: val for k, val in (("window", f.window), ("vendor", f.vendor), ("tier", f.tier),
+                                          ("app_version", f.app_version), ("reports", reports)) if val}
 
         def sort_url(key: str) -> str:
             desc = f.sort == key and not f.desc
-            q = {k: val for k, val in (("window", f.window), ("vendor", f.vendor), ("tier", f.tier),
-                                       ("app_version", f.app_version)) if val and val != "all"}
-            return f"{PREFIX}?" + urlencode({**q, "sort": key, "dir": "desc" if desc else "asc"})
+            return f"{PREFIX}?" + urlencode({**kept(), "sort": key, "dir": "desc" if desc else "asc"})
+
+        def all_url(show: bool) -> str:
+            """The same page with the GPUs without reports shown (or hidden again)."""
+            q = {**kept("all" if show else ""), "sort": f.sort, "dir": "desc" if f.desc else "asc"}
+            return f"{PREFIX}?" + urlencode(q)
 
         return page("fleet.html", v=v, columns=view.FLEET_COLUMNS, windows=list(view.WINDOWS),
-                    sort_url=sort_url, title="Fleet overview",
+                    sort_url=sort_url, all_url=all_url, title="Fleet overview",
                     missing_p90=all(x.frame_p90_ms is None for x in v.rows),
                     missing_trend=all(x.trend is None for x in v.rows))
 

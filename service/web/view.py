@@ -37,6 +37,12 @@ TREND_DAYS = 14
 # its own default, 30, is the pages' (no "all time": rollups are kept for ever)
 WINDOWS = {"1": 1, "7": 7, "14": 14, "30": 30, "90": 90}
 DEFAULT_WINDOW = "30"
+DEFAULT_SORT = "on_target_pct"  # ascending: the GPUs that miss most come first
+# what needs a lead's attention: a GPU with fewer of its sessions on target than this (percent), or
+# whose mean drain is over the policy's limit (`policy_max_drain_pct_per_h`)
+UNDER_TARGET_PCT = 90.0
+RECENT_H = 24  # "the changes of the last day"
+REASON_CHARS = 160  # a reason shown shortened (the full text on hover)
 
 
 @dataclass(frozen=True)
@@ -78,8 +84,9 @@ class Filters:
     vendor: str = ""
     tier: str = ""
     app_version: str = ""
-    sort: str = "profile"
+    sort: str = DEFAULT_SORT
     desc: bool = False
+    reports: str = ""  # "all": the GPUs without reports in the window too (hidden by default)
 
     @classmethod
     def from_query(cls, q: Mapping[str, str]) -> Filters:
@@ -87,7 +94,7 @@ class Filters:
         window = q.get("window", DEFAULT_WINDOW) or DEFAULT_WINDOW
         if window not in WINDOWS:
             raise ValueError(f"window must be one of {', '.join(WINDOWS)} (days), not {window!r}")
-        sort = q.get("sort", "profile") or "profile"
+        sort = q.get("sort", DEFAULT_SORT) or DEFAULT_SORT
         if sort not in SORT_KEYS:
             raise ValueError(f"sort must be one of {', '.join(sorted(SORT_KEYS))}, not {sort!r}")
         order = q.get("dir", "asc") or "asc"
@@ -99,7 +106,10 @@ class Filters:
                 raise ValueError(f"{k} is at most 64 characters")
         if vals["app_version"] == "all":  # an old link's spelling of every release
             vals["app_version"] = ""
-        return cls(window=window, sort=sort, desc=order == "desc", **vals)
+        reports = q.get("reports", "") or ""
+        if reports not in ("", "all"):
+            raise ValueError(f"reports must be all (every GPU) or absent (those with reports), not {reports!r}")
+        return cls(window=window, sort=sort, desc=order == "desc", reports=reports, **vals)
 
     def query(self) -> str:
         """The report window and release as a query string ("" for neither): what a GPU's page and
@@ -122,6 +132,46 @@ class Badge:
     kind: str  # changed | override | release | rollout: the CSS class
     text: str
     title: str
+
+
+@dataclass(frozen=True)
+class Served:
+    """What a player of one release gets now (the JSON's `served`)."""
+
+    app_version: str
+    tier: str | None
+    target_fps: int | None
+    settings_version: int | None
+    source: str | None
+    own: bool
+    override: bool
+    canary_rollout: int | None = None
+    canary_tier: str | None = None
+    canary_target_fps: int | None = None
+    canary_share_pct: float | None = None
+
+    @property
+    def label(self) -> str:
+        return "every other release" if self.app_version == "*" else self.app_version
+
+    def text(self) -> str:
+        """"low at 30 FPS (v4)", with the canary where one runs."""
+        base = "the fallback (nothing stored)" if self.tier is None else (
+            f"{self.tier} at {self.target_fps} FPS (v{self.settings_version})")
+        if self.canary_tier is None:
+            return base
+        return (f"{base}; canary {self.canary_tier} at {self.canary_target_fps} FPS to "
+                f"{self.canary_share_pct:g} % of installs (rollout {self.canary_rollout})")
+
+
+def _served(g: Mapping[str, Any]) -> tuple[Served, ...]:
+    out = []
+    for x in g.get("served") or []:
+        c = x.get("canary") or {}
+        out.append(Served(str(x["app_version"]), x.get("tier"), x.get("target_fps"), x.get("settings_version"),
+                          x.get("source"), bool(x.get("own")), bool(x.get("override")), c.get("rollout"),
+                          c.get("tier"), c.get("target_fps"), _pct_of(c.get("share")) if c else None))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -150,6 +200,13 @@ class GpuRow:
     trend: tuple[float | None, ...] | None  # on-target % per day, the last TREND_DAYS days
     override: bool
     badges: tuple[Badge, ...]
+    served: tuple[Served, ...] = ()  # what a player of each release gets now
+
+    @property
+    def others(self) -> tuple[Served, ...]:
+        """The releases served otherwise than the row's headline tier and target."""
+        return tuple(x for x in self.served if (x.tier, x.target_fps) != (self.tier, self.target_fps)
+                     or x.canary_tier is not None)
 
     def sparkline(self) -> Markup | None:
         if self.trend is None:
@@ -168,6 +225,24 @@ class FleetTotals:
 
 
 @dataclass(frozen=True)
+class Attention:
+    """A GPU that needs a lead's attention, and why."""
+
+    row: GpuRow
+    why: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Line:
+    """One plain sentence of the fleet page's summary, about one GPU (its full text on hover)."""
+
+    profile: str
+    text: str
+    title: str
+    rollout: int | None = None
+
+
+@dataclass(frozen=True)
 class FleetView:
     totals: FleetTotals
     rows: list[GpuRow]  # every GPU, in the requested order
@@ -177,6 +252,11 @@ class FleetView:
     app_versions: list[str] | None  # None: the document has none yet
     filters: Filters
     tier_rank: dict[str, int] = field(default_factory=dict)  # the ladder, lowest first: the tier column's order
+    attention: list[Attention] = field(default_factory=list)  # worst first
+    running: list[Line] = field(default_factory=list)  # running rollouts, one sentence each
+    recent: list[Line] = field(default_factory=list)  # changes of the settings in force, last RECENT_H hours
+    no_reports: frozenset[str] = frozenset()  # GPUs without reports in the window (hidden until asked)
+    drain_limit: float | None = None
 
 
 @dataclass(frozen=True)
@@ -187,6 +267,11 @@ class Change:
     target_fps: int
     reason: str
     at: str
+    rollout: int | None = None  # a canary's history (start, ramp, revert, abort), not a change
+
+    @property
+    def short_reason(self) -> str:
+        return _short(self.reason)
 
 
 @dataclass(frozen=True)
@@ -241,6 +326,7 @@ class Rollout:
     share_pct: float | None
     evidence: str
     decisions: list[RolloutDecisionRow] = field(default_factory=list)
+    sentence: str = ""  # the rollout in one plain sentence (`rollout_sentence`)
 
 
 @dataclass(frozen=True)
@@ -423,6 +509,7 @@ def _badges(g: Mapping[str, Any], override: bool) -> tuple[Badge, ...]:
     if override:
         last = changes[-1] if changes else {}
         out.append(Badge("override", "override", str(last.get("reason", "pinned by an admin"))))
+    changes = [c for c in changes if c.get("rollout") is None]  # a canary's history is not a change
     if len(changes) > 1:  # changed since the first seeding
         c = changes[-1]
         out.append(Badge("changed", f"{c.get('from_tier') or '-'} → {c['to_tier']}",
@@ -467,7 +554,7 @@ def gpu_row(g: Mapping[str, Any], today: str | None = None) -> GpuRow:
         frame_p50_ms=_get(g, "frame_time_ms", "p50"), frame_p90_ms=_get(g, "frame_time_ms", "p90"),
         frame_p99_ms=_get(g, "frame_time_ms", "p99"),
         slow_frame_pct=g.get("slow_frame_pct", _get(g, "frame_time_ms", "slow_frame_pct")),
-        trend=_trend(g, today), override=override, badges=_badges(g, override),
+        trend=_trend(g, today), override=override, badges=_badges(g, override), served=_served(g),
     )
 
 
@@ -487,15 +574,123 @@ def sort_rows(rows: Sequence[GpuRow], key: str, desc: bool, ladder: Sequence[str
     return present + sorted((r for r in rows if getattr(r, key) is None), key=lambda r: r.profile)
 
 
+_METRIC_WORDS = {  # a rollout metric in the vocabulary of the pages (share metrics: of installs)
+    "on_target_share": "on target", "held_tier_share": "held the tier served",
+    "slow_frame_share": "slow frames", "slow_session_share": "slow sessions", "drain_pct_per_h": "drain (%/h)",
+}
+
+
+def _duration(seconds: float) -> str:
+    """A plain duration: "1 day", "3 hours", "12 minutes"."""
+    for unit, n in (("day", 86400), ("hour", 3600), ("minute", 60)):
+        if seconds >= n:
+            k = round(seconds / n)
+            return f"{k} {unit}{'s' if k != 1 else ''}"
+    return "under a minute"
+
+
+def _aware(at: Any) -> datetime | None:
+    if at is None:
+        return None
+    t = at if isinstance(at, datetime) else datetime.fromisoformat(str(at))
+    return t if t.tzinfo is not None else t.replace(tzinfo=UTC)
+
+
+def _figure(m: Mapping[str, Any]) -> str:
+    """A metric's two arms in a plain clause."""
+    name, c, k = str(m.get("name", "")), _float(m.get("control")), _float(m.get("canary"))
+    words = _METRIC_WORDS.get(name, name)
+    if c is None or k is None:
+        return f"{words}: no figure"
+    if name in ("on_target_share", "held_tier_share"):
+        return f"{100 * k:.0f} % of canary installs {words} against {100 * c:.0f} % of control"
+    if name.endswith("_share"):
+        return f"{words} {100 * k:.1f} % on the canary against {100 * c:.1f} % on control"
+    return f"{words} {k:.1f} on the canary against {c:.1f} on control"
+
+
+def rollout_sentence(r: Mapping[str, Any], name: str, now: datetime | None = None) -> str:
+    """One rollout (the service's `RolloutOut` as JSON) in one plain sentence, e.g. "canary of
+    `high` on Adreno 302, 20 % of installs: reverted after 1 day: 0 % of canary installs held the
+    tier served against 96 % of control"."""
+    decisions = r.get("decisions") or []
+    status = str(r.get("status", ""))
+    ending = next((d for d in reversed(decisions) if d.get("action") in ("revert", "abort")), None)
+    if status == "running":
+        share = _float(r.get("share"))
+    elif status == "promoted":
+        share = 1.0
+    else:
+        share = _float(ending.get("share_from")) if ending else _float(r.get("share"))
+    rel = r.get("app_version")
+    where = f"{name}" + (f" (release {rel})" if rel not in (None, "", "*") else "")
+    head = (f"canary of `{_get(r, 'canary', 'tier')}` on {where}, "
+            f"{100 * (share or 0.0):.0f} % of installs")
+    start = _aware(r.get("started_at"))
+    end = _aware(r.get("ended_at")) or now or datetime.now(UTC)
+    took = _duration((end - start).total_seconds()) if start else ""
+    state = f"running for {took}" if status == "running" else f"{status} after {took}"
+    judged = next((d for d in reversed(decisions) if _get(d, "statistics", "metrics")), None)
+    if judged is None:
+        latest = r.get("latest") or {}
+        return f"{head}: {state}: no look yet" + (
+            f" ({latest.get('reason')!s})" if status == "running" and latest.get("reason") else "")
+    metrics = judged["statistics"]["metrics"]
+    worse = [m for m in metrics if str(m.get("verdict", "")).startswith("worse")]
+    m = worse[0] if worse and judged.get("action") == "revert" else metrics[0]
+    return f"{head}: {state}: {_figure(m)}"
+
+
+def _short(text: str) -> str:
+    return text if len(text) <= REASON_CHARS else text[: REASON_CHARS - 1].rstrip() + "…"
+
+
+def _recent(d: Mapping[str, Any], names: Mapping[str, str], now: datetime) -> list[Line]:
+    """Changes of the settings in force in the last `RECENT_H` hours (a first seeding changes
+    nothing a player had; a canary's start, ramps, revert and abort are rollout history), newest first."""
+    out = []
+    since = now - timedelta(hours=RECENT_H)
+    for g in d["gpus"]:
+        for c in g.get("changes") or []:
+            at = _aware(c.get("at"))
+            if c.get("rollout") is not None or c.get("from_tier") is None or at is None or at < since:
+                continue
+            rel = c.get("app_version")
+            text = (f"{names.get(g['profile'], g['profile'])}"
+                    + (f" (release {rel})" if rel not in (None, "", "*") else "")
+                    + f": {c['from_tier']} → {c['to_tier']} at {c['target_fps']} FPS, v{c['version']}, "
+                    f"{_when(at)}: {c['reason']}")
+            out.append((at, Line(g["profile"], _short(text), text)))
+    return [x for _, x in sorted(out, key=lambda p: p[0], reverse=True)]
+
+
 def fleet(doc: DashboardOut | Mapping[str, Any], tiers: TierLadderView, f: Filters,
-          releases: Sequence[str] = ()) -> FleetView:
-    """The fleet page's model; `releases` adds the registered releases to the document's own."""
+          releases: Sequence[str] = (), drain_limit: float | None = None,
+          now: datetime | None = None) -> FleetView:
+    """The fleet page's model; `releases` adds the registered releases to the document's own;
+    `drain_limit` (%/h, the policy's) marks the GPUs that drain over it."""
     d = _doc(doc)
+    now = now or datetime.now(UTC)
     rows = [gpu_row(g, _today(d)) for g in d["gpus"]]
+    no_reports = frozenset(r.profile for r in rows if not r.sessions)
     hidden = frozenset(r.profile for r in rows if (f.vendor and r.vendor != f.vendor)
-                       or (f.tier and r.tier != f.tier))
+                       or (f.tier and r.tier != f.tier) or (r.profile in no_reports and f.reports != "all"))
     t = d["totals"]
     seen_tiers = {r.tier for r in rows if r.tier}
+    attention = []
+    for r in rows:
+        why = []
+        if r.sessions and r.on_target_pct is not None and r.on_target_pct < UNDER_TARGET_PCT:
+            why.append(f"{r.on_target_pct:g} % of sessions on target (under {UNDER_TARGET_PCT:g} %)")
+        if drain_limit is not None and r.drain_mean is not None and r.drain_mean > drain_limit:
+            why.append(f"drains {r.drain_mean:g} %/h, over the limit of {drain_limit:g} %/h")
+        if why:
+            attention.append(Attention(r, tuple(why)))
+    attention.sort(key=lambda a: (a.row.on_target_pct if a.row.on_target_pct is not None else 101.0,
+                                  -(a.row.drain_mean or 0.0), a.row.profile))
+    names = {r.profile: r.name for r in rows}
+    running = [Line(g["profile"], text := rollout_sentence(ro, names[g["profile"]], now), text, ro.get("id"))
+               for g in d["gpus"] for ro in g.get("rollouts") or [] if ro.get("status") == "running"]
     return FleetView(
         totals=FleetTotals(t["sessions"], _installs(t), t["gpus"], t.get("on_target_pct"),
                            t.get("held_tier_pct"), t.get("slow_session_pct")),
@@ -504,6 +699,8 @@ def fleet(doc: DashboardOut | Mapping[str, Any], tiers: TierLadderView, f: Filte
         tiers=[n for n in tiers.names if n in seen_tiers] + sorted(seen_tiers - set(tiers.names)),
         app_versions=sorted(set(_app_versions(d) or ()) | set(releases)) or None, filters=f,
         tier_rank={n: i for i, n in enumerate(tiers.names)},
+        attention=attention, running=running, recent=_recent(d, names, now), no_reports=no_reports,
+        drain_limit=drain_limit,
     )
 
 
@@ -514,7 +711,7 @@ def gpu(doc: DashboardOut | Mapping[str, Any], profile: str) -> GpuView | None:
         return None
     row = gpu_row(g, _today(d))
     changes = [Change(c["version"], c.get("from_tier"), c["to_tier"], c["target_fps"], c["reason"],
-                      _when(c["at"])) for c in g.get("changes") or []]
+                      _when(c["at"]), c.get("rollout")) for c in g.get("changes") or []]
     hists = _histograms(d, g)
     target_ms = 1000.0 / row.target_fps if row.target_fps else None
     histograms = None if not hists else {
@@ -536,9 +733,12 @@ def gpu(doc: DashboardOut | Mapping[str, Any], profile: str) -> GpuView | None:
         drain_chart = svg.line_chart(daily.days, daily.drain_mean, f"{profile}: battery drain per day, %/h", "")
     rollouts = None
     if "rollouts" in g:
+        sentences = [rollout_sentence(r, row.name) if "status" in r else str(r.get("evidence", ""))
+                     for r in g.get("rollouts") or []]
         rollouts = [Rollout(str(r.get("id", "")), str(r.get("state", "")), str(r.get("to_tier", "")),
-                            r.get("share_pct"), str(r.get("evidence", "")), list(r.get("decisions") or []))
-                    for r in _rollouts(g)]
+                            r.get("share_pct"), str(r.get("evidence", "")), list(r.get("decisions") or []),
+                            text)
+                    for r, text in zip(_rollouts(g), sentences, strict=True)]
     missing = frozenset(k for k, carried in (
         ("histograms", "frame_time_histograms" in g or "frame_time_edges_ms" in d),
         ("daily", "daily" in g or "trend" in g)) if not carried)

@@ -3,7 +3,8 @@
 raw reports keep the first minute's frame counts apart (`first_minute_counts`, null for reports
 without it). Rows from before know neither (their `held_known` and `vitals_sessions` are 0, so the
 dashboard shows no figure rather than a zero): `fidelity analytics rebuild` fills them for the days
-that still have raw reports.
+that still have raw reports. Reasons are stored whole (text: the pages shorten them, with the
+full text on hover; a history cut at 500 characters lost the end of the statistics it quoted).
 
 Revision ID: 0008
 Revises: 0007
@@ -18,6 +19,7 @@ branch_labels = None
 depends_on = None
 
 COLUMNS = ("held_tier", "held_known", "slow_sessions", "vitals_sessions")
+REASONS = (("settings_changes", 500), ("rollouts", 500), ("rollout_decisions", 2000))
 
 
 def upgrade() -> None:
@@ -25,9 +27,16 @@ def upgrade() -> None:
         for c in COLUMNS:
             b.add_column(sa.Column(c, sa.Integer, nullable=False, server_default=sa.text("0")))
     op.add_column("session_reports", sa.Column("first_minute_counts", sa.JSON, nullable=True))
+    for table, n in REASONS:
+        with op.batch_alter_table(table) as b:
+            b.alter_column("reason", type_=sa.Text, existing_type=sa.String(n), existing_nullable=False)
 
 
 def downgrade() -> None:
+    for table, n in REASONS:  # (a reason longer than the old column is cut to fit)
+        op.execute(f"UPDATE {table} SET reason = substr(reason, 1, {n}) WHERE length(reason) > {n}")
+        with op.batch_alter_table(table) as b:
+            b.alter_column("reason", type_=sa.String(n), existing_type=sa.Text, existing_nullable=False)
     with op.batch_alter_table("session_reports") as b:
         b.drop_column("first_minute_counts")
     with op.batch_alter_table("rollup_daily") as b:

@@ -55,10 +55,12 @@
   var table = document.getElementById("fleet");
   if (form && table) {
     var selects = form.querySelectorAll("select[data-filter]");
+    // GPUs without reports stay hidden unless the page was asked for them (reports=all)
+    var everyGpu = new URL(window.location.href).searchParams.get("reports") === "all";
     var apply = function () {
       var shown = 0, total = 0;
       Array.prototype.forEach.call(table.tBodies[0].rows, function (row) {
-        var ok = true;
+        var ok = everyGpu || !row.hasAttribute("data-noreports");
         selects.forEach(function (s) { if (s.value && row.dataset[s.dataset.filter] !== s.value) { ok = false; } });
         row.hidden = !ok;
         total += 1;
