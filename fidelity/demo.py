@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from contracts.cli import UsageError, print_json, writable_dir
+from fidelity.final_state import format_final_state
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -73,24 +74,6 @@ def _played_release(gpu: dict[str, Any]) -> dict[str, Any]:
     from client.fleet import APP_VERSION
 
     return next(r for r in gpu["served"] if r["app_version"] == APP_VERSION)
-
-
-def served_text(entry: dict[str, Any]) -> str:
-    """A served entry as the demos print it: "low (v4)", "low (v4, canary high to 20 %)"."""
-    c = entry.get("canary")
-    canary = "" if not c else f", canary {c['tier']} to {100 * c['share']:.0f} %"
-    return f"{entry['tier']} (v{entry['settings_version']}{canary})"
-
-
-def format_final_state(gpus: list[dict[str, Any]], release: str) -> list[str]:
-    """Every GPU's final state for `release`, one line per tier and target: what the dashboard JSON
-    and each GPU's page say a player of that release gets now."""
-    by: dict[tuple[str, int], list[str]] = {}
-    for g in gpus:
-        e = next(r for r in g["served"] if r["app_version"] == release)
-        by.setdefault((e["tier"], e["target_fps"]), []).append(f"{g['profile']} {served_text(e)}")
-    return [f"   {tier} at {fps} FPS: " + ", ".join(names)
-            for (tier, fps), names in sorted(by.items(), key=lambda kv: (str(kv[0][0]), kv[0][1] or 0))]
 
 
 def _run_demo(args: argparse.Namespace) -> dict[str, Any]:

@@ -159,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         print(format_rollout(ro))
     path = out / "dashboard.json"
     path.write_text(json.dumps(dash, indent=2))
-    from fidelity.demo import format_final_state
+    from fidelity.final_state import format_final_state
 
     shown = [g for g in dash["gpus"] if g["profile"] in {p.id for p in profiles}]
     print(f"\n8. final state: what a player of {APP_VERSION} gets now")
