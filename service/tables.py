@@ -159,7 +159,7 @@ class RollupDaily(Base):
     frames: Mapped[int] = mapped_column(BigInteger, server_default=_ZERO)
     slow_frames: Mapped[int] = mapped_column(BigInteger, server_default=_ZERO)  # over the target's time
     # the named session metrics (contracts.session_metrics); each with the sessions it was known of
-    # (rows from before migration 0008 know neither until `analytics rebuild`)
+    # (rows from before migration 0009 know neither until `analytics rebuild`)
     held_tier: Mapped[int] = mapped_column(Integer, server_default=_ZERO)  # held the tier served
     held_known: Mapped[int] = mapped_column(Integer, server_default=_ZERO)
     slow_sessions: Mapped[int] = mapped_column(Integer, server_default=_ZERO)  # Android vitals

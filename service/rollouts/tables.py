@@ -39,7 +39,7 @@ class Rollout(Base):
     plan: Mapped[dict] = mapped_column(JSON)
     looks: Mapped[list] = mapped_column(JSON)
     source: Mapped[str] = mapped_column(String(16))  # policy | admin
-    reason: Mapped[str] = mapped_column(Text)  # whole (migration 0008)
+    reason: Mapped[str] = mapped_column(Text)  # whole (migration 0009)
     started_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     ended_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     last: Mapped[dict | None] = mapped_column(JSON, nullable=True)  # the latest decision

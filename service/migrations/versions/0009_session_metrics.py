@@ -6,15 +6,15 @@ dashboard shows no figure rather than a zero): `fidelity analytics rebuild` fill
 that still have raw reports. Reasons are stored whole (text: the pages shorten them, with the
 full text on hover; a history cut at 500 characters lost the end of the statistics it quoted).
 
-Revision ID: 0008
-Revises: 0007
+Revision ID: 0009
+Revises: 0008
 """
 
 import sqlalchemy as sa
 from alembic import op
 
-revision = "0008"
-down_revision = "0007"
+revision = "0009"
+down_revision = "0008"
 branch_labels = None
 depends_on = None
 
