@@ -403,3 +403,40 @@ def test_each_revert_of_the_same_step_doubles_the_wait_before_it_is_proposed_aga
         ended(s, 5)
         assert retry_after(s, "adreno-305", "1.0", "low", week) == t0 + timedelta(days=51 + 28)
         assert retry_after(s, "adreno-305", "1.0", "very-low", week) == t0 + timedelta(days=31 + 7)
+
+
+def test_slow_sessions_are_a_guardrail_where_the_clients_report_them() -> None:
+    """Android vitals' slow sessions (each install's share of them) veto a change that holds its
+    tier and its frame rate on average; a fleet whose clients never carry their first minute apart
+    has no value in either arm: the guardrail is left out, said in the reason, not missing."""
+    rng = np.random.default_rng(21)
+
+    def arm(n: int, slow_sessions: float | None) -> ArmSample:
+        base = _arm(rng, n, on=0.95)
+        vit = None if slow_sessions is None else np.clip(rng.normal(slow_sessions, 0.02, n), 0, 1)
+        return ArmSample(base.on_target, base.slow_share, base.drain, base.histogram, base.on_target.copy(),
+                         vit)
+
+    bad = evaluate(RolloutPlan(), "up", 0.1, arm(300, 0.01), arm(120, 0.3), [], days=3)
+    vit = {m.name: m for m in bad.metrics}["slow_session_share"]
+    assert bad.action == "revert" and vit.harmful and "slow_session_share" in bad.reason
+    assert vit.boundary_harm > {m.name: m for m in bad.metrics}["held_tier_share"].boundary_harm  # alpha/8 < /2
+    old = evaluate(RolloutPlan(), "up", 0.1, arm(300, None), arm(120, None), [], days=3)
+    assert "slow_session_share" not in [m.name for m in old.metrics] and old.missing == ()
+    assert "slow sessions: not reported" in old.reason
+
+
+def test_an_installs_held_tier_and_slow_sessions_come_from_its_sessions() -> None:
+    first = [0] * BUCKETS
+    first[max(i for i, e in enumerate(FRAME_TIME_EDGES_MS) if e <= 33.0)] = 1800
+    whole = list(first)
+    whole[max(i for i, e in enumerate(FRAME_TIME_EDGES_MS) if e <= 45.0)] = 4000  # after the minute: slow
+    slow = session_outcome(25.0, 30, "high", "high", TIERS, whole, 20.0, first)
+    left = session_outcome(30.2, 30, "high", "medium", TIERS, _counts(33.0, 1000), 20.0)  # no first minute
+    assert slow.slow_session is True and left.slow_session is None and not left.held_tier
+    inst = InstallEvidence().add(slow, 4).add(left, 4).add(left, 4)
+    assert (inst.held_sessions, inst.slow_sessions, inst.judged_sessions) == (1, 1, 1)
+    assert not inst.held_tier and inst.slow_session_share == 1.0
+    a = ArmSample.of([inst])
+    assert a.held_tier is not None and a.slow_session is not None
+    assert not a.held_tier[0] and a.slow_session[0] == 1.0

@@ -2,10 +2,16 @@
 statistics behind it. The plan (`service.rollouts.plan`) says what each error costs; this module
 only applies it. Every metric compares per-install values of the two arms (`evidence`):
 
-- primary, on-target share of installs: two-proportion z test (harm: the canary's share is lower);
+- primary, share of installs that held the tier served (`held_tier_share`): two-proportion z test
+  (harm: the canary's share is lower);
+- guardrail, share of installs on target (`on_target_share`): the same test;
 - guardrail, slow-frame share: Yuen's trimmed-mean test against `slow_frames_tolerance`;
+- guardrail, Android vitals' slow sessions (each install's share of slow sessions): Yuen's test
+  against `slow_sessions_tolerance`; clients that do not report their first minute apart give it
+  no value in either arm, and it is then left out (said in the reason) rather than missing;
 - guardrail, battery drain (%/h): Yuen's trimmed-mean test against `drain_tolerance_pct_per_h`
   (and against a saving of `drain_gain_pct_per_h` for the improvement a step down must show).
+The names are the dashboard's (`contracts.session_metrics`): the same words for the same sessions.
 
 Each statistic is compared with its group-sequential boundary at this look (`sequential`); the
 interval reported is the repeated confidence interval at the same level (effect +- boundary x se),
@@ -153,6 +159,10 @@ def _metric(name: str, role: Literal["primary", "guardrail"], test: str, d: Diff
                         z_h, b_harm, nominal_p(z_h), promote_z + 0.0, b_promote, nominal_p(promote_z), verdict)
 
 
+GUARDRAILS = 4  # on target, slow frames, slow sessions, drain: they share half the harm budget evenly
+IMPROVEMENTS = 3  # a step down's improvement: held the tier, on target, or a drain saving
+
+
 def _with_values(x: np.ndarray) -> int:
     return int(np.count_nonzero(~np.isnan(x)))
 
@@ -185,8 +195,13 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
     # guardrails need installs with a value: drain needs sessions long enough for a battery gauge,
     # off the charger, and may be missing
     counts = {"slow_frame_share": (_with_values(control.slow_share), _with_values(canary.slow_share)),
+              "slow_session_share": (_with_values(control.slow_session), _with_values(canary.slow_session)),
               "drain_pct_per_h": (_with_values(control.drain), _with_values(canary.drain))}
-    missing = tuple(k for k, (a, b) in counts.items() if min(a, b) < need)
+    # slow sessions need clients that report their first minute apart: none in either arm is a
+    # fleet of older clients, left out (not missing, which would hold every rollout to its deadline)
+    unreported = counts["slow_session_share"] == (0, 0)
+    missing = tuple(k for k, (a, b) in counts.items() if min(a, b) < need
+                    and not (k == "slow_session_share" and unreported))
     matured = stage_days >= plan.min_days - 1e-9
     ending = t_obs >= end - 1e-12 or days >= plan.stage_deadline(stage)
     inside = [f for f in plan.look_fractions if last + 1e-12 < f < end - 1e-12 and f <= t_obs + 1e-12]
@@ -219,29 +234,45 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
         return boundaries(fr, level, plan.spending, final=final)[-1]
 
     up = direction == "up"
+    assert control.held_tier is not None and canary.held_tier is not None
+    held = proportions(int(control.held_tier.sum()), n0, int(canary.held_tier.sum()), n1)
     on = proportions(int(control.on_target.sum()), n0, int(canary.on_target.sum()), n1)
     b_p = b(a)
+    b_guard = b(a / (2 * GUARDRAILS))
+    b_better = b(a / IMPROVEMENTS)
     label = "shown within its margin" if up else "improved"
-    metrics = [
-        _metric("on_target_share", "primary", "two-proportion z (installs)", on, 0.0, -1, b(a / 2),
-                on.z(shift=-plan.on_target_margin) if up else on.z(null_se=True),
-                b_p if up else b(a / 2), null_se=True, promote_label=label,
-                # a normal interval of a difference of shares can reach past what the canary's share
-                # (0 to 1) allows; the control's is observed: the difference lies in [-p0, 1 - p0]
-                feasible=(-on.control, 1.0 - on.control))]
+
+    def of_installs(name: str, role: Literal["primary", "guardrail"], d: Difference,
+                    b_harm: float) -> MetricResult:
+        return _metric(name, role, "two-proportion z (installs)", d, 0.0, -1, b_harm,
+                       d.z(shift=-plan.on_target_margin) if up else d.z(null_se=True),
+                       b_p if up else b_better, null_se=True, promote_label=label,
+                       # a normal interval of a difference of shares can reach past what the canary's
+                       # share (0 to 1) allows; the control's is observed: it lies in [-p0, 1 - p0]
+                       feasible=(-d.control, 1.0 - d.control))
+
+    metrics = [of_installs("held_tier_share", "primary", held, b(a / 2)),
+               of_installs("on_target_share", "guardrail", on, b_guard)]
     if "slow_frame_share" not in missing:
         slow = trimmed(control.slow_share, canary.slow_share, plan.trim)
         metrics.append(_metric("slow_frame_share", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", slow,
-                               plan.slow_frames_tolerance, +1, b(a / 4),
+                               plan.slow_frames_tolerance, +1, b_guard,
                                -slow.z(shift=plan.slow_frames_tolerance) if up else math.nan, b_p,
+                               null_se=False, promote_label=label))
+    if "slow_session_share" not in missing and not unreported:
+        assert control.slow_session is not None and canary.slow_session is not None
+        vit = trimmed(control.slow_session, canary.slow_session, plan.trim)
+        metrics.append(_metric("slow_session_share", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", vit,
+                               plan.slow_sessions_tolerance, +1, b_guard,
+                               -vit.z(shift=plan.slow_sessions_tolerance) if up else math.nan, b_p,
                                null_se=False, promote_label=label))
     if "drain_pct_per_h" not in missing:
         drain = trimmed(control.drain, canary.drain, plan.trim)
         metrics.append(_metric("drain_pct_per_h", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", drain,
-                               plan.drain_tolerance_pct_per_h, +1, b(a / 4),
+                               plan.drain_tolerance_pct_per_h, +1, b_guard,
                                -drain.z(shift=plan.drain_tolerance_pct_per_h) if up
                                else -drain.z(shift=-plan.drain_gain_pct_per_h),
-                               b_p if up else b(a / 2), null_se=False, promote_label=label))
+                               b_p if up else b_better, null_se=False, promote_label=label))
     look = Look(len(fr), t, final, n0, n1, stage)
     p90 = (control.p90_ms(), canary.p90_ms())
     where = {"deadline": "the deadline", "end": f"the end of stage {stage}", "inside": f"stage {stage}"}[kind]
@@ -249,6 +280,8 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
           f"{n0}/{n1} installs)")
     no_ev = "".join(f"; {m.split('_')[0]}: no evidence ({counts[m][0]}/{counts[m][1]} installs with a value, "
                     f"{need} needed)" for m in missing)
+    if unreported:
+        no_ev += "; slow sessions: not reported (no install's client carries its first minute apart)"
 
     def decision(action: Action, to: float, reason: str) -> RolloutDecision:
         return RolloutDecision(action, share, to, reason + no_ev, look, tuple(metrics), p90, missing)

@@ -1,11 +1,15 @@
 """Per-install evidence of a rollout arm: what one session says, what one install says (all its
 counted sessions together), and an arm as arrays of installs for the statistics.
 
-A session is *on target* for a rollout when its mean frame rate met the target
-(`contracts.on_target`) **on the tier it was served**: the client governor restores the frame rate
-by leaving a tier it cannot hold, so frame rate alone would call a tier that is too high a success.
-An install is on target when at least half of its counted sessions are; its slow-frame share is
-over all its frames; its drain is the median of its sessions' (charging sessions say nothing).
+A session is judged by the named session metrics of the dashboard (`contracts.session_metrics`),
+computed by the same functions: *on target* (its mean frame rate met the target,
+`contracts.on_target`), *held the tier served* (the client did not end it below the tier served:
+its governor restores the frame rate by leaving a tier it cannot hold, so frame rate alone would
+call a tier that is too high a success; hence held-the-tier is the rollout's primary metric) and
+Android vitals' *slow session* (only sessions that carried their first minute apart are judged).
+An install is on target (held the tier) when at least half of its counted sessions are (did); its
+slow-session share is over its judged sessions; its slow-frame share is over all its frames; its
+drain is the median of its sessions' (charging sessions say nothing).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import numpy as np
 
 from contracts.frame_histogram import BUCKETS, FRAME_TIME_EDGES_MS, slow_frames
 from contracts.on_target import session_on_target
+from contracts.session_metrics import held_tier, slow_session
 from service.bins import quantile
 
 
@@ -28,19 +33,21 @@ class SessionOutcome:
     frames: int
     drain_pct_per_h: float | None
     histogram: tuple[int, ...]
+    held_tier: bool = True
+    slow_session: bool | None = None  # None: not judged (no first minute apart, or none after it)
 
 
 def session_outcome(avg_fps: float, target_fps: float, tier: str, final_tier: str | None,
                     tiers: Sequence[str], counts: Sequence[int],
-                    drain_pct_per_h: float | None) -> SessionOutcome:
-    """`counts` in the fixed layout of `contracts.frame_histogram`."""
+                    drain_pct_per_h: float | None, first_minute: Sequence[int] | None = None) -> SessionOutcome:
+    """`counts` (and `first_minute`, the first minute's part of them) in the fixed layout of
+    `contracts.frame_histogram`."""
     if len(counts) != BUCKETS:
         raise ValueError(f"histogram must have {BUCKETS} buckets (contracts.frame_histogram)")
-    held = final_tier is None or final_tier not in tiers or tier not in tiers or (
-        tiers.index(final_tier) >= tiers.index(tier))
-    return SessionOutcome(session_on_target(avg_fps, target_fps) and held,
+    return SessionOutcome(session_on_target(avg_fps, target_fps),
                           slow_frames(counts, target_fps), int(sum(counts)), drain_pct_per_h,
-                          tuple(int(c) for c in counts))
+                          tuple(int(c) for c in counts), held_tier(tier, final_tier, tiers),
+                          slow_session(counts, first_minute, target_fps))
 
 
 @dataclass(frozen=True)
@@ -51,6 +58,9 @@ class InstallEvidence:
     frames: int = 0
     drains: tuple[float, ...] = ()
     histogram: tuple[int, ...] = field(default=(0,) * BUCKETS)
+    held_sessions: int = 0
+    slow_sessions: int = 0
+    judged_sessions: int = 0  # judged for slow sessions
 
     def add(self, s: SessionOutcome, max_sessions: int) -> InstallEvidence:
         """This install with one more session (unchanged once it has `max_sessions`)."""
@@ -61,11 +71,22 @@ class InstallEvidence:
                        on_target_sessions=self.on_target_sessions + int(s.on_target),
                        slow_frames=self.slow_frames + s.slow_frames, frames=self.frames + s.frames,
                        drains=drains,
-                       histogram=tuple(a + b for a, b in zip(self.histogram, s.histogram, strict=True)))
+                       histogram=tuple(a + b for a, b in zip(self.histogram, s.histogram, strict=True)),
+                       held_sessions=self.held_sessions + int(s.held_tier),
+                       slow_sessions=self.slow_sessions + int(bool(s.slow_session)),
+                       judged_sessions=self.judged_sessions + int(s.slow_session is not None))
 
     @property
     def on_target(self) -> bool:
         return 2 * self.on_target_sessions >= self.sessions
+
+    @property
+    def held_tier(self) -> bool:
+        return 2 * self.held_sessions >= self.sessions
+
+    @property
+    def slow_session_share(self) -> float:
+        return self.slow_sessions / self.judged_sessions if self.judged_sessions else math.nan
 
     @property
     def slow_share(self) -> float:
@@ -85,6 +106,14 @@ class ArmSample:
     slow_share: np.ndarray
     drain: np.ndarray
     histogram: np.ndarray
+    held_tier: np.ndarray | None = None  # None: as on_target (a sample made before it was counted)
+    slow_session: np.ndarray | None = None  # per install, its share of slow sessions; None: none judged
+
+    def __post_init__(self) -> None:
+        if self.held_tier is None:
+            object.__setattr__(self, "held_tier", np.asarray(self.on_target, dtype=bool).copy())
+        if self.slow_session is None:
+            object.__setattr__(self, "slow_session", np.full(len(self.on_target), np.nan))
 
     @property
     def n(self) -> int:
@@ -99,7 +128,9 @@ class ArmSample:
                 hist += np.asarray(i.histogram, dtype=float) / i.frames
         return cls(np.array([i.on_target for i in rows], dtype=bool),
                    np.array([i.slow_share for i in rows], dtype=float),
-                   np.array([i.drain for i in rows], dtype=float), hist)
+                   np.array([i.drain for i in rows], dtype=float), hist,
+                   np.array([i.held_tier for i in rows], dtype=bool),
+                   np.array([i.slow_session_share for i in rows], dtype=float))
 
     def p90_ms(self) -> float | None:
         return quantile(FRAME_TIME_EDGES_MS, [float(x) for x in self.histogram], 0.9)  # type: ignore[list-item]

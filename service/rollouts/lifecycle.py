@@ -206,7 +206,7 @@ def record_sessions(s: Session, rows: list[dict], ladder: TierLadder, cfg: Servi
         if assign.evidence_arm_at(u, ro.share, plan.control_evidence_share) != arm:
             continue
         o = session_outcome(r["avg_fps"], r["target_fps"], r["tier"], r.get("final_tier"), ladder.names,
-                            r["frame_counts"], r.get("drain_pct_per_h"))
+                            r["frame_counts"], r.get("drain_pct_per_h"), r.get("first_minute_counts"))
         sessions.setdefault((ro.id, r["install_id"]), (arm, u, []))[2].append(o)
         caps[ro.id] = (plan.max_sessions_per_install, plan.evidence_cap)
     counted = rstore.add_sessions(s, sessions, caps)

@@ -3,12 +3,14 @@ thing its decisions are judged by (no one tunes a threshold after seeing the dat
 
 Errors it bounds (one-sided, each at most `alpha`):
 - a false revert of a harmless change: the harm family is Bonferroni-split, the primary metric
-  (on-target share of installs) gets alpha/2 and each guardrail (slow-frame share, battery drain)
-  alpha/4, every one a group-sequential test with the plan's alpha spending over the looks;
+  (share of installs that held the tier served) gets alpha/2 and each of the four guardrails
+  (on-target share of installs, slow-frame share, slow-session share, battery drain) alpha/8, every
+  one a group-sequential test with the plan's alpha spending over the looks;
 - a false promotion of a step *down* (quality given up for nothing): it needs an improvement in
-  on-target share, or a drain saving of more than `drain_gain_pct_per_h`, alpha/2 each;
-- an early promotion of a step *up* that is worse than the margins: on-target share, slow frames
-  and drain must each be shown within their margin (an intersection-union test: each at alpha).
+  held-the-tier or on-target share, or a drain saving of more than `drain_gain_pct_per_h`,
+  alpha/3 each;
+- an early promotion of a step *up* that is worse than the margins: every metric must be shown
+  within its margin (an intersection-union test: each at alpha).
 A step up that shows no harm by the end of its stage is ramped to the next one, and to everyone
 from the last: that is the change the policy asked for, and the evidence had its chance to object.
 A guardrail without evidence (too few installs report a drain: short or charging sessions) cannot
@@ -73,9 +75,13 @@ class RolloutPlan(BaseModel):
         description="days each stage runs at least before it is promoted (a revert needs no wait): "
                     "heat and battery effects take longer than a first short session to show")
     on_target_margin: float = Field(
-        0.05, gt=0.0, lt=1.0, description="on-target share a step up may lose and still promote early")
+        0.05, gt=0.0, lt=1.0, description="share of installs (that held the tier served, or on target) a step "
+        "up may lose and still promote early")
     slow_frames_tolerance: float = Field(
         0.01, gt=0.0, lt=1.0, description="slow-frame share (of frames) a change may add")
+    slow_sessions_tolerance: float = Field(
+        0.02, gt=0.0, lt=1.0,
+        description="share of an install's sessions slow (Android vitals) a change may add")
     drain_tolerance_pct_per_h: float = Field(
         3.0, gt=0.0, le=1000.0, description="battery drain (%/h) a change may add")
     drain_gain_pct_per_h: float = Field(

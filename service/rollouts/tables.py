@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import JSON, BigInteger, DateTime, Float, ForeignKey, Index, Integer, String, Text
+from sqlalchemy import JSON, BigInteger, DateTime, Float, ForeignKey, Index, Integer, String, Text, text
 from sqlalchemy.orm import Mapped, mapped_column
 
 from service.tables import Base
@@ -84,6 +84,11 @@ class RolloutInstall(Base):
     histogram: Mapped[list] = mapped_column(JSON)
     # the install's point of the arm hash: each arm keeps the installs with the lowest (migration 0006)
     position: Mapped[float | None] = mapped_column(Float, nullable=True)
+    # the named session metrics (migration 0008): sessions that held the tier served, and Android
+    # vitals' slow sessions of those judged (on_target_sessions counts on target alone from 0008 on)
+    held_sessions: Mapped[int] = mapped_column(Integer, default=0, server_default=text("0"))
+    slow_sessions: Mapped[int] = mapped_column(Integer, default=0, server_default=text("0"))
+    judged_sessions: Mapped[int] = mapped_column(Integer, default=0, server_default=text("0"))
 
 
 # the arm's evidence sample by point (the highest is the one a lower newcomer displaces)

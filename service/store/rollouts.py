@@ -121,7 +121,8 @@ def arm_evidence(s: Session, rollout_id: int, cap: int) -> dict[str, list[Instal
                          .order_by(RolloutInstall.position.asc().nulls_first(), RolloutInstall.install_id)
                          .limit(cap))
         out[arm] = [InstallEvidence(r.sessions, r.on_target_sessions, int(r.slow_frames), int(r.frames),
-                                    tuple(float(x) for x in r.drains), tuple(int(x) for x in r.histogram))
+                                    tuple(float(x) for x in r.drains), tuple(int(x) for x in r.histogram),
+                                    r.held_sessions, r.slow_sessions, r.judged_sessions)
                     for r in rows]
     return out
 
@@ -149,7 +150,8 @@ def add_sessions(s: Session, sessions: Sessions, caps: dict[int, tuple[int, int]
     keys = sorted(sessions)
     blank = [{"rollout_id": rid, "install_id": iid, "arm": sessions[(rid, iid)][0],
               "position": sessions[(rid, iid)][1], "sessions": 0, "on_target_sessions": 0,
-              "slow_frames": 0, "frames": 0, "drains": [], "histogram": [0] * BUCKETS}
+              "slow_frames": 0, "frames": 0, "drains": [], "histogram": [0] * BUCKETS,
+              "held_sessions": 0, "slow_sessions": 0, "judged_sessions": 0}
              for rid, iid in keys]
     s.execute(_dialect_insert(s)(RolloutInstall).on_conflict_do_nothing(
         index_elements=["rollout_id", "install_id"]), blank)
@@ -161,12 +163,15 @@ def add_sessions(s: Session, sessions: Sessions, caps: dict[int, tuple[int, int]
             if r.arm != arm:
                 continue  # an install's arm is fixed for the rollout; a report saying otherwise is ignored
             ev = InstallEvidence(r.sessions, r.on_target_sessions, int(r.slow_frames), int(r.frames),
-                                 tuple(r.drains), tuple(r.histogram))
+                                 tuple(r.drains), tuple(r.histogram), r.held_sessions, r.slow_sessions,
+                                 r.judged_sessions)
             for o in outcomes:
                 ev = ev.add(o, max_sessions[r.rollout_id])
             r.sessions, r.on_target_sessions = ev.sessions, ev.on_target_sessions
             r.slow_frames, r.frames = ev.slow_frames, ev.frames
             r.drains, r.histogram = list(ev.drains), list(ev.histogram)
+            r.held_sessions, r.slow_sessions, r.judged_sessions = (ev.held_sessions, ev.slow_sessions,
+                                                                   ev.judged_sessions)
     s.flush()
     return keys
 
