@@ -89,7 +89,8 @@ class Pool:
 
     @property
     def held(self) -> float:
-        return float(np.mean([o.on_target for o in self.sessions]))
+        """Share of the sessions that held the tier served (the rollouts' primary metric)."""
+        return float(np.mean([o.held_tier for o in self.sessions]))
 
     @property
     def drain(self) -> float:
