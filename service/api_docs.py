@@ -72,7 +72,7 @@ def ok(example: Any, description: str = "success", named: bool = False) -> dict[
 
 SETTINGS_EXAMPLE = {
     "gpu": "Adreno (TM) 530", "profile": "adreno-530", "match": "exact", "via": "renderer string",
-    "supported": True, "reason": None, "tier": "high",
+    "configuration": "the model names its configuration", "supported": True, "reason": None, "tier": "high",
     "knobs": {"render_scale": 0.85, "shadow_map": 1024, "point_lights": 4}, "target_fps": 30,
     "settings_version": 3, "source": "policy", "app_version": "*", "rollout": None,
 }
@@ -84,8 +84,8 @@ SETTINGS_EXAMPLES = {
                     "value": {"gpu": "Mali-400 MP", "profile": "mali-utgard", "match": "rule",
                               "via": "rule '\\\\bmali[\\\\s\\\\-]*[234]\\\\d\\\\d\\\\b': Utgard: "
                                      "the shared data lists Mali-400 MP1/MP4 with ES 2.0 tests only",
-                              "supported": False, "reason": _UTGARD, "tier": None, "knobs": {},
-                              "target_fps": None, "settings_version": 0, "source": "unsupported",
+                              "configuration": "", "supported": False, "reason": _UTGARD, "tier": None,
+                              "knobs": {}, "target_fps": None, "settings_version": 0, "source": "unsupported",
                               "app_version": "", "rollout": None}},
 }
 GPU_SETTINGS_EXAMPLE = {"profile": "adreno-530", "app_version": "*", "tier": "high", "target_fps": 30,

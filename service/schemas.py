@@ -32,6 +32,9 @@ class SettingsOut(BaseModel):
                              "count scaled from a sibling (scaled), the conservative default, or an "
                              "admin override")
     via: str = Field("", description="which string, rule, sibling or neighbour gave the answer")
+    configuration: str = Field("", description="which configuration (core count) the answer assumed "
+                               "and why: named in the string, the device model's, or, for a string "
+                               "without a core count, the smallest that ships (empty when unsupported)")
     supported: bool = Field(True, description="false when the GPU cannot run the game (OpenGL ES "
                             "2.0 only): then tier, knobs and target_fps are empty and `reason` says why")
     reason: str | None = Field(None, description="why the GPU is unsupported (only when supported is false)")

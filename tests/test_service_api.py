@@ -114,8 +114,9 @@ def test_settings_endpoint_agrees_with_the_resolver_on_the_corpus(server: Server
         for gpu in strings:
             body = client.get("/v1/settings", params={"gpu": gpu}).json()
             m = match(gpu)
-            assert (body["profile"], body["match"], body["via"], body["supported"]) == \
-                (m.profile_id, m.kind, m.via, m.supported), gpu
+            assert (body["profile"], body["match"], body["via"], body["supported"],
+                    body["configuration"]) == \
+                (m.profile_id, m.kind, m.via, m.supported, m.configuration), gpu
             if m.supported:
                 assert body["tier"] in {"very-low", "low", "medium", "high", "ultra"}, gpu
             else:

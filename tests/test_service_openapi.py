@@ -137,8 +137,8 @@ def test_settings_examples_show_a_supported_and_an_unsupported_answer(spec: dict
         assert SettingsOut.model_validate(example).model_dump(mode="json") == example, name
         real = httpx.get(f"{running_server.url}/v1/settings", params={"gpu": gpu}).json()
         assert set(example) == set(real) and example["supported"] is real["supported"], (name, real)
-        assert (example["profile"], example["match"], example["via"]) == (real["profile"], real["match"],
-                                                                           real["via"]), (name, real)
+        assert (example["profile"], example["match"], example["via"], example["configuration"]) == (
+            real["profile"], real["match"], real["via"], real["configuration"]), (name, real)
     unsupported = examples["unsupported"]["value"]
     assert unsupported["tier"] is None and unsupported["reason"] == real["reason"]
 

@@ -34,12 +34,13 @@ PARAMS = [
 ]
 
 
-def _render(ladder: TierLadder, gpu: str, profile_id: str, kind: str, via: str, reason: str | None,
-            cur: store.Current | None, rollout: tuple[int, str] | None = None) -> tuple[bytes, str]:
+def _render(ladder: TierLadder, gpu: str, profile_id: str, kind: str, via: str, configuration: str,
+            reason: str | None, cur: store.Current | None,
+            rollout: tuple[int, str] | None = None) -> tuple[bytes, str]:
     if reason is not None:  # cannot run the game: no tier, a reason (documented in the schema)
         body = SettingsOut(gpu=gpu, profile=profile_id, match=kind, via=via,  # type: ignore[arg-type]
-                           supported=False, reason=reason, tier=None, knobs={}, target_fps=None,
-                           settings_version=0, source="unsupported")
+                           configuration=configuration, supported=False, reason=reason, tier=None,
+                           knobs={}, target_fps=None, settings_version=0, source="unsupported")
         raw = body.model_dump_json().encode()
         return raw, '"' + hashlib.sha256(raw).hexdigest()[:32] + '"'
     if cur is None:
@@ -49,6 +50,7 @@ def _render(ladder: TierLadder, gpu: str, profile_id: str, kind: str, via: str, 
         if cur.override:
             kind = "override"
     body = SettingsOut(gpu=gpu, profile=profile_id, match=kind, via=via, tier=tier,  # type: ignore[arg-type]
+                       configuration=configuration,
                        knobs=ladder.knobs.get(tier, {}), target_fps=target,
                        settings_version=version, source=source, app_version=rel,  # type: ignore[arg-type]
                        rollout=None if rollout is None else RolloutRef(id=rollout[0], arm=rollout[1]))  # type: ignore[arg-type]
@@ -105,7 +107,8 @@ async def get_settings_for_gpu(request: Request) -> Response:
     m = state.match_gpu(gpu, q.get("device_model"))
     profile_id = m.profile_id
     if not m.supported:  # OpenGL ES 2.0 only: 200 with "supported": false and the reason, no tier
-        raw, etag = _renderer(state)(gpu, profile_id, m.kind, m.via, m.reason or "unsupported GPU", None)
+        raw, etag = _renderer(state)(gpu, profile_id, m.kind, m.via, m.configuration,
+                                     m.reason or "unsupported GPU", None)
     else:
         # a profile derived at match time is served the stored settings of the one it came from
         settings_id = m.settings_profile or profile_id
@@ -118,7 +121,7 @@ async def get_settings_for_gpu(request: Request) -> Response:
             arm = assign.arm(q.get("install_id"), settings_id, ro.id, ro.share, ro.arm_key)
             if arm == "canary":
                 cur = canary_settings(cur, ro)
-        raw, etag = _renderer(state)(gpu, profile_id, m.kind, m.via, None, cur,
+        raw, etag = _renderer(state)(gpu, profile_id, m.kind, m.via, m.configuration, None, cur,
                                      None if ro is None else (ro.id, arm))
     headers = {"ETag": etag, "Cache-Control": "private, max-age=60, must-revalidate"}
     inm = request.headers.get("if-none-match")
