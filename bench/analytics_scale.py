@@ -84,7 +84,7 @@ def prepare(url: str) -> list[Gpu]:
     from service.seed import simulate_seeds, write_seeds
 
     upgrade(url)
-    seeds = simulate_seeds(minutes=2.0, seed=0)
+    seeds = simulate_seeds(seed=0)
     engine = make_engine(url)
     real = {p.id: p for p in load_profiles() if p.id != DEFAULT_ID}
     with session_factory(engine)() as s, s.begin():

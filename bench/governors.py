@@ -153,9 +153,10 @@ def main() -> None:
 
 
 def choice_of_game(workloads: tuple[str, ...]) -> None:
-    from simulator.fit.fleet import predict_fleet, tier_share
+    from simulator.fit.fleet import tier_share
     from simulator.fit.report import player_share
     from simulator.run import params
+    from simulator.tier_rule import choose_tiers
 
     fleet = load_fleet("default")
     profiles = fleet.profiles()
@@ -168,7 +169,7 @@ def choice_of_game(workloads: tuple[str, ...]) -> None:
           + f" {'@60 FPS':>7} {'fixed on-target %':>17} {'fidelity on-target %':>20}")
     for workload in workloads:
         w = game_workload(workload)
-        preds = predict_fleet(w, profiles, params())
+        preds = choose_tiers(w, profiles, params())
         rule = {"per model": tier_share(w, preds),
                 "by players": player_share(w, preds)["tier_share_players"]}
         chosen = {"per model": np.zeros(len(w.tiers)), "by players": np.zeros(len(w.tiers))}

@@ -95,7 +95,7 @@ def _run_demo(args: argparse.Namespace) -> dict[str, Any]:
     out = Path(args.out)
     db, url = fresh_demo_database(out)
     print(f"1. database {db} (SQLite, migrated to head)")
-    seeds = simulate_seeds(minutes=20.0, seed=args.seed)
+    seeds = simulate_seeds(seed=args.seed)
     factory = session_factory(make_engine(url))
     tiers = [t.name for t in game_workload().tiers]
     with factory() as s, s.begin():
@@ -110,7 +110,7 @@ def _run_demo(args: argparse.Namespace) -> dict[str, Any]:
             store.change(s, sd.profile_id, tiers[i + off], sd.target_fps, "seed",
                          f"demo: deliberately seeded two tiers too {'high' if off > 0 else 'low'}")
         seeded = {r.profile_id: r.tier for r in s.query(GpuSettings)}
-    print(f"2. seeded {len(seeds)} GPUs from the simulator; mis-seeded on purpose: "
+    print(f"2. seeded {len(seeds)} GPUs by the tier rule; mis-seeded on purpose: "
           + ", ".join(f"{sd.profile_id} ({sd.tier} -> {seeded[sd.profile_id]})" for sd in wrong))
 
     key, token = secrets.token_urlsafe(24), secrets.token_urlsafe(24)

@@ -99,14 +99,15 @@ def run(args: argparse.Namespace) -> int:
     workload = str(save_workload(with_pixel_work(game_workload(), args.pixel_work),
                                  Path(tmp.name) / f"arena-x{args.pixel_work:g}.toml"))
     tiers = [t.name for t in game_workload(workload).tiers]
-    seeds = {sd.profile_id: sd for sd in simulate_seeds(minutes=20.0, seed=args.seed, workload=workload)}
+    seeds = {sd.profile_id: sd for sd in simulate_seeds(seed=args.seed, workload=workload)}
     ordered = [sd for pid, sd in seeds.items() if pid != DEFAULT_ID]
     policy = ServiceSettings()
     weak = next((sd for sd in ordered if tiers.index(sd.tier) + 2 < len(tiers)), None)
-    # the GPU seeded one tier low must clear the step-up bar from there: the FPS it measured on its
-    # own tier over margin x slack x target, with 5 % to spare (a GPU on the margin rightly stays)
+    # the GPU seeded one tier low must clear the step-up bar from there: the tier rule's settled
+    # FPS on its own tier over margin x slack x target, with 5 % to spare (a GPU on the margin
+    # rightly stays)
     room = next((sd for sd in ordered if sd is not weak and 0 < tiers.index(sd.tier)
-                 and (sd.probe_fps or 0.0) >= 1.05 * policy.policy_margin * policy.policy_up_slack
+                 and (sd.settled_fps or 0.0) >= 1.05 * policy.policy_margin * policy.policy_up_slack
                  * sd.target_fps), None)
     steady = next((sd for sd in ordered if sd not in (weak, room)), None)
     if weak is None or room is None or steady is None:
@@ -118,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         write_seeds(s, list(seeds.values()), force=True)
         store.change(s, room.profile_id, low, room.target_fps, "seed",
                      "demo: deliberately seeded one tier below what it holds")
-    print(f"2. seeded {len(seeds)} GPUs from the simulator on the arena x{args.pixel_work:g} pixel work; "
+    print(f"2. seeded {len(seeds)} GPUs by the tier rule on the arena x{args.pixel_work:g} pixel work; "
           f"{room.profile_id} seeded one tier low on purpose ({room.tier} -> {low})")
 
     key, token = secrets.token_urlsafe(24), secrets.token_urlsafe(24)

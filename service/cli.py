@@ -106,23 +106,41 @@ def cmd_db_upgrade(args: argparse.Namespace) -> int:
 def cmd_settings_seed(args: argparse.Namespace) -> int:
     from service.db import make_engine, session_factory, upgrade
     from service.seed import simulate_seeds, write_seeds
+    from simulator.workload import game_workload, workload_label
 
-    if not 0 < args.minutes <= 24 * 60:
-        raise UsageError("--minutes must be in (0, 1440]")
     workload = _seed_workload(args.workload)
     url = _database_url(args)
     upgrade(url)
-    seeds = simulate_seeds(args.minutes, args.seed, workload)
+    seeds = simulate_seeds(args.seed, workload)
+    by_id = {sd.profile_id: sd for sd in seeds}
+    label = workload_label(game_workload(workload))
     factory = session_factory(make_engine(url))
     with factory() as s, s.begin():
-        n = write_seeds(s, seeds, force=args.force)
+        rep = write_seeds(s, seeds, force=args.force)
     if args.json:
-        print_json({"database": shown_url(url), "written": n, "kept": len(seeds) - n, "force": args.force,
-               "minutes": args.minutes, "seed": args.seed,
-               "seeds": [{"profile": sd.profile_id, "tier": sd.tier, "target_fps": sd.target_fps}
-                         for sd in seeds]})
-    else:
-        print(f"seeded {n} of {len(seeds)} GPUs ({len(seeds) - n} kept their current settings)")
+        print_json({"database": shown_url(url), "workload": label, "written": rep.written,
+                    "kept": len(seeds) - rep.written, "force": args.force, "seed": args.seed,
+                    "new": rep.new,
+                    "replaced": [{"profile": r.profile_id, "from": {"tier": r.from_tier,
+                                  "target_fps": r.from_target_fps, "workload": r.from_workload},
+                                  "to": {"tier": r.to_tier, "target_fps": r.to_target_fps}}
+                                 for r in rep.replaced],
+                    "unchanged": rep.unchanged,
+                    "kept_learned": [{"profile": p, "why": why} for p, why in rep.kept],
+                    "seeds": [{"profile": sd.profile_id, "tier": sd.tier, "target_fps": sd.target_fps}
+                              for sd in seeds]})
+        return 0
+    print(f"seeded {rep.written} of {len(seeds)} GPUs from {label} ({len(rep.new)} new, "
+          f"{len(rep.replaced)} replaced; {len(rep.unchanged)} already on these settings, "
+          f"{len(rep.kept)} kept what the policy learned or an admin pinned"
+          + (": --force replaces them" if rep.kept else "") + ")")
+    for r in rep.replaced:
+        was = f"seeded from {r.from_workload}" if r.from_workload else "no workload named"
+        print(f"  replaced {r.profile_id}: {r.from_tier} at {r.from_target_fps} FPS ({was}) -> "
+              f"{r.to_tier} at {r.to_target_fps} FPS")
+    for pid, why in rep.kept:
+        sd = by_id[pid]
+        print(f"  kept {pid}: {why} (the seed would be {sd.tier} at {sd.target_fps} FPS)")
     return 0
 
 
@@ -238,16 +256,22 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
     p = sub.add_parser("settings", help="per-GPU settings")
     ssub = p.add_subparsers(dest="settings_command", metavar="ACTION", required=True)
-    seed = ssub.add_parser("seed", help="initial settings for every known GPU, from the simulator")
+    seed = ssub.add_parser(
+        "seed", help="initial settings for every known GPU, from the tier rule",
+        description="Give every GPU that can run the game the tier and target the tier rule gives it "
+        "(`fidelity predict --device all --workload GAME` prints the same table): the talk's 30 % "
+        "margin on the FPS the simulator settles at once the device is hot. Seeds already stored are "
+        "replaced where the rule now says otherwise (seeded from another game, or an older model), and "
+        "each one replaced is printed; what the policy learned, a running rollout and an admin's pin "
+        "are kept unless --force. A seed's history names the game by name and content hash.")
     seed.add_argument("--database-url", default=None, help=db_help)
-    seed.add_argument("--minutes", type=float, default=20.0,
-                      help="simulated minutes of the first session that picks each GPU's seed (default 20)")
-    seed.add_argument("--seed", type=int, default=0, help="seed of the simulation (default 0)")
+    seed.add_argument("--seed", type=int, default=0, help="seed of the settling simulation (default 0)")
     seed.add_argument("--workload", default=None,
-                      help="the game simulated, or a workload .toml with the arena's tiers (e.g. from "
+                      help="the game, or a workload .toml with the arena's tiers (e.g. from "
                       "`fidelity workload fit`) (default: $FIDELITY_WORKLOAD, else the simulator's "
                       "default game)")
     seed.add_argument("--force", action="store_true",
-                      help="overwrite what the policy learned or an admin pinned (default: keep it)")
+                      help="also replace what the policy learned or a rollout is testing (aborted) and "
+                      "an admin's pin (removed); without it they are kept and listed")
     seed.add_argument("--json", action="store_true", help=json_help)
     seed.set_defaults(func=cmd_settings_seed)

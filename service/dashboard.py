@@ -18,6 +18,7 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS
+from contracts.workload import Workload
 from service import store
 from service.bins import DRAIN_COLUMNS, DRAIN_EDGES, FPS_COLUMNS, FPS_EDGES, FRAME_COLUMNS, quantile
 from service.rollouts import lifecycle
@@ -32,6 +33,7 @@ from service.schemas import (
     FpsStats,
     FrameTimeStats,
     GpuDashboard,
+    PredictedOut,
     ReleaseSettingsOut,
     ServedOut,
     TierDashboard,
@@ -39,6 +41,7 @@ from service.schemas import (
     Totals,
 )
 from service.tables import ALL_RELEASES
+from simulator.tier_rule import TierChoice, game_tiers
 
 SUMS = (*DAILY_COLUMNS, "installs")
 _I = {c: i for i, c in enumerate(SUMS)}
@@ -165,8 +168,22 @@ def _served(rows: dict[tuple[str, str], store.Current], running: lifecycle.Rollo
                      source=cur.source, own=cur.app_version == rel, override=cur.override, canary=canary)
 
 
-def build(s: Session, q: Query | None = None) -> DashboardOut:
+def predicted_tiers(workload: Workload | None) -> dict[str, TierChoice]:
+    """The tier rule's answer for every GPU on the service's game (`tier_rule.game_tiers`: kept in
+    the process and the user cache), for the dashboard's `predicted`; none without a workload (a
+    ladder of names alone)."""
+    return {} if workload is None else game_tiers(workload)
+
+
+def _predicted(c: TierChoice | None) -> PredictedOut | None:
+    return None if c is None else PredictedOut(tier=c.tier, target_fps=c.target_fps, holds_margin=c.holds,
+                                               settled_fps=c.settled_fps)
+
+
+def build(s: Session, q: Query | None = None, predicted: dict[str, TierChoice] | None = None) -> DashboardOut:
+    """The dashboard; `predicted` (`predicted_tiers`) gives each GPU the tier rule's answer."""
     q = q or Query.make()
+    predicted = predicted or {}
     until = q.until or datetime.now(UTC).date()
     first = q.since or until - timedelta(days=DEFAULT_DAYS - 1)
     tier_keys, tier_sums = store.daily_sums(s, ("profile_id", "tier"), SUMS, first, until, q.app_version,
@@ -243,6 +260,7 @@ def build(s: Session, q: Query | None = None) -> DashboardOut:
             trend=per_day.get(pid, []),
             changes=history.get(pid, []),
             rollouts=rollouts.get(pid, []),
+            predicted=_predicted(predicted.get(pid)),
             **total,
         ))
     fleet_tiers: dict[str, np.ndarray] = defaultdict(lambda: zero.copy())

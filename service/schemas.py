@@ -372,6 +372,18 @@ class EvidenceOut(BaseModel):
     drain_over_pct: float | None = Field(description="installs whose mean drain is over the limit, percent")
 
 
+class PredictedOut(BaseModel):
+    """What the tier rule (`simulator.tier_rule`, the rule `fidelity settings seed` seeds by) gives
+    a GPU for the service's game: the served settings beside it show what the policy made of it."""
+
+    tier: str
+    target_fps: int = Field(description="FPS")
+    holds_margin: bool = Field(description="the tier holds 1.3 x the target once the device has "
+                               "heated (false: even the lowest tier does not, or the fallback profile)")
+    settled_fps: float | None = Field(description="FPS on that tier once heated, as simulated (none "
+                                      "for the fallback profile: GPUs no profile knows)")
+
+
 class GpuDashboard(GroupStats):
     profile: str
     tier: str | None = Field(description="settings served (to the release asked for, else to "
@@ -391,6 +403,8 @@ class GpuDashboard(GroupStats):
                                      "reverts and aborts, oldest first")
     rollouts: list[RolloutOut] = Field(default_factory=list, description="running rollouts and those "
                                        "started in the window (default: 30 days), with their evidence")
+    predicted: PredictedOut | None = Field(None, description="what the tier rule gives this GPU for "
+                                           "the service's game (what a seed would be)")
 
 
 class TierDashboard(GroupStats):

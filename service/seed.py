@@ -1,19 +1,35 @@
-"""`fidelity settings seed`: initial settings for every known GPU, from the simulator.
+"""`fidelity settings seed`: initial settings for every known GPU, from the one tier rule.
 
-Each profile's seed is the tier and target the `fidelity` governor settles on in a simulated
-first session (no prior), so the first session of a new player already starts right."""
+Each profile's seed is what `simulator.tier_rule` gives it for the game (the tier and target that
+hold the talk's 30 % margin once the device has heated), so the first session of a new player
+starts where `fidelity predict --workload` and the fit report say it should.
+
+A seed's reason names the game by name and content hash (`simulator.workload.workload_label`),
+never by the path of the file it was read from. Seeding again replaces the seeds already stored
+where the rule now says otherwise (seeds of another game, or of an older model), and never what
+the policy learned, a rollout is testing or an admin pinned, unless forced."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import re
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
 
 from sqlalchemy.orm import Session
 
-from device_profiles import load_profiles
-from device_profiles.store import DEFAULT_ID
+from contracts.workload import Workload
 from service import store
-from simulator.run import RunConfig, simulate_many, summarize
-from simulator.workload import DEFAULT_GAME
+from service.rollouts import lifecycle
+from service.store import rollouts as rollout_store
+from service.tables import ALL_RELEASES, SettingsChange
+from simulator.tier_rule import RULE, game_tiers
+from simulator.workload import DEFAULT_GAME, game_workload, workload_label
+
+SEED_SOURCE = "seed"
+_KEPT = {"policy": "learned by the policy", "rollout": "promoted by a rollout",
+         "override": "set by an admin"}
+# the workload part of a seed reason (`_reason`): what `SeedReport.replaced` says a seed came from
+_WORKLOAD_IN_REASON = re.compile(r"workload (.+? \(sha256 [0-9a-f]{12}\))")
 
 
 @dataclass(frozen=True)
@@ -22,39 +38,94 @@ class Seed:
     tier: str
     target_fps: int
     reason: str
-    # the governor's last uncapped measurement on the chosen tier (None: it measured none there)
-    probe_fps: float | None = None
+    # the rule's settled FPS on the chosen tier (None: the fallback profile, not simulated)
+    settled_fps: float | None = None
 
 
-def simulate_seeds(minutes: float = 20.0, seed: int = 0, workload: str = DEFAULT_GAME) -> list[Seed]:
-    """`workload`: the game the sessions play (the default game, or a workload file such as a
-    fit's); its tier names must be the service's (a fit keeps its base's). OpenGL ES 2.0-only GPUs
-    get no settings: the endpoint answers "supported": false for them."""
-    profiles = [p for p in load_profiles() if p.id != DEFAULT_ID and p.supported]
-    cfg = RunConfig(governor="fidelity", minutes=minutes, seed=seed, workload=workload)
-    out = []
-    for r in simulate_many(profiles, cfg):
-        s = summarize(r, cfg)
-        probes = [float(m["fps"]) for m in s["search"] if m["tier"] == s["chosen_tier"]]  # type: ignore[attr-defined, index]
-        out.append(Seed(r.device.id, str(s["chosen_tier"]), int(s["target_fps"]),  # type: ignore[arg-type]
-                        f"seed: simulated fidelity governor, {minutes:g} min, seed {seed}, "
-                        f"workload {workload}: "
-                        f"{s['chosen_tier']} at {s['target_fps']} FPS",
-                        probes[-1] if probes else None))
-    # the default profile serves unknown GPUs: seed it as conservatively as the weakest GPU
-    out.append(Seed(DEFAULT_ID, "very-low", 30, "seed: conservative default for unknown GPUs"))
+def _reason(tier: str, target: int, label: str, seed: int, settled: float | None) -> str:
+    basis = f"settled {settled:.1f} FPS on it" if settled is not None else \
+        "the conservative default for GPUs no profile knows"
+    return f"seed: {RULE}, workload {label}, seed {seed}: {tier} at {target} FPS ({basis})"
+
+
+def simulate_seeds(seed: int = 0, workload: str | Workload = DEFAULT_GAME) -> list[Seed]:
+    """`workload`: the game (the default game, a workload file such as a fit's, or one in hand);
+    its tier names must be the service's (a fit keeps its base's). OpenGL ES 2.0-only GPUs get
+    no settings: the endpoint answers "supported": false for them."""
+    w = game_workload(workload) if isinstance(workload, str) else workload
+    label = workload_label(w)
+    answers = game_tiers(w, seed)
+    # the profiles' order, the fallback last (`game_tiers` keeps it)
+    return [Seed(pid, a.tier, a.target_fps, _reason(a.tier, a.target_fps, label, seed, a.settled_fps),
+                 a.settled_fps) for pid, a in answers.items()]
+
+
+@dataclass(frozen=True)
+class Replaced:
+    profile_id: str
+    from_tier: str
+    from_target_fps: int
+    from_workload: str | None  # the workload its reason names (None: a seed written otherwise)
+    to_tier: str
+    to_target_fps: int
+
+
+@dataclass
+class SeedReport:
+    """What `write_seeds` did, GPU by GPU."""
+
+    new: list[str] = field(default_factory=list)  # GPUs without settings before
+    replaced: list[Replaced] = field(default_factory=list)  # seeds (or, forced, anything) replaced
+    unchanged: list[str] = field(default_factory=list)  # already on the seed's tier and target
+    kept: list[tuple[str, str]] = field(default_factory=list)  # (GPU, why): learned, pinned, testing
+
+    @property
+    def written(self) -> int:
+        return len(self.new) + len(self.replaced)
+
+
+def seeded_from(reason: str) -> str | None:
+    """The workload a seed's reason names (`workload_label`), or None."""
+    m = _WORKLOAD_IN_REASON.search(reason)
+    return m.group(1) if m else None
+
+
+def write_seeds(s: Session, seeds: list[Seed], force: bool = False) -> SeedReport:
+    """Store seeds as every release's settings. A GPU whose settings are a seed gets the new one
+    where it differs (a seed of another game, or of an older model); what the policy learned (or
+    a rollout promoted), an admin's pin, and a GPU with a rollout running are kept unless `force`
+    (which aborts the rollout and removes the pin)."""
+    out = SeedReport()
+    rows = store.all_current(s)
+    testing = {r.profile_id for r in rollout_store.running(s, [sd.profile_id for sd in seeds])}
+    for sd in seeds:
+        cur = rows.get(sd.profile_id)
+        if cur is None:
+            store.change(s, sd.profile_id, sd.tier, sd.target_fps, SEED_SOURCE, sd.reason)
+            out.new.append(sd.profile_id)
+            continue
+        why = ("pinned by an admin" if cur.override else
+               "a rollout is running" if sd.profile_id in testing else
+               None if cur.source == SEED_SOURCE else _KEPT.get(cur.source, f"set by {cur.source}"))
+        if why is not None and not force:
+            out.kept.append((sd.profile_id, why))
+            continue
+        if not cur.override and (cur.tier, cur.target_fps) == (sd.tier, sd.target_fps):
+            out.unchanged.append(sd.profile_id)
+            continue
+        made = _seed_change(s, cur)
+        if sd.profile_id in testing:
+            lifecycle.abort_pair(s, sd.profile_id, ALL_RELEASES, "forced: settings seed --force")
+        if cur.override:
+            store.set_override(s, sd.profile_id, None, None, "override removed by settings seed --force")
+        store.change(s, sd.profile_id, sd.tier, sd.target_fps, SEED_SOURCE, sd.reason)
+        out.replaced.append(Replaced(sd.profile_id, cur.tier, cur.target_fps,
+                                     seeded_from(made.reason) if made is not None else None,
+                                     sd.tier, sd.target_fps))
     return out
 
 
-def write_seeds(s: Session, seeds: list[Seed], force: bool = False) -> int:
-    """Store seeds; existing GPUs keep what the policy or an admin gave them unless `force`."""
-    written = 0
-    for sd in seeds:
-        row = store.learned(s, sd.profile_id)
-        if row is not None and not force:
-            continue
-        if row == (sd.tier, sd.target_fps):
-            continue
-        store.change(s, sd.profile_id, sd.tier, sd.target_fps, "seed", sd.reason)
-        written += 1
-    return written
+def _seed_change(s: Session, cur: store.Current) -> SettingsChange | None:
+    """The change that made the settings in force (its reason names the seed's workload)."""
+    found = store.changes_of(s, [], datetime.now(UTC), [(cur.profile_id, cur.version)])
+    return found[-1] if found else None

@@ -462,7 +462,12 @@ def cmd_predict(args: argparse.Namespace) -> int:
         raise UsageError("--onscreen presents a benchmark: give --benchmark (a game's FPS per tier "
                          "is already on the device's display)")
     if args.workload is not None:
-        return _predict_workload(resolve_device(args.device), check_workload(args.workload), args)
+        workload = check_workload(args.workload)
+        if args.device == "all":
+            return _predict_fleet(resolve_devices("all"), workload, args)
+        return _predict_workload(resolve_device(args.device), workload, args)
+    if args.device == "all":
+        raise UsageError("--device all: give one device for --benchmark (all is for --workload)")
     profile = resolve_device(args.device, allow_unsupported=True)  # a benchmark, not the game
     how = how_matched(args.device)
     need = BENCHMARK_GLES[args.benchmark]
@@ -497,17 +502,35 @@ def cmd_predict(args: argparse.Namespace) -> int:
     return 0
 
 
-def _predict_workload(profile: GpuProfile, workload: str, args: argparse.Namespace) -> int:
-    """A game on one device: each tier's cold and settled FPS, and the talk's tier."""
-    from simulator.fit.fleet import predict_fleet
+def _predictions(profiles: list[GpuProfile], workload: str, seed: int) -> list[dict[str, Any]]:
+    """Per profile: the tier rule's answer with its figures (`simulator.tier_rule`) and, beside
+    it, the talk's algorithm as played once (labelled `talk`)."""
     from simulator.run import params
+    from simulator.tier_rule import RULE, choose_tiers, talk_played
     from simulator.workload import game_workload
 
     w = game_workload(workload)
-    pred = predict_fleet(w, [profile], params(), args.seed)[0]
+    preds = choose_tiers(w, profiles, params(), seed)
+    talk = talk_played(workload, profiles, seed)
+    out = []
+    for pred, t in zip(preds, talk, strict=True):
+        d: dict[str, Any] = {"device": pred.profile.id, "workload": w.name, **pred.as_dict(w),
+                             "rule": RULE, "talk": t.as_dict()}
+        d.pop("profile")
+        out.append(d)
+    return out
+
+
+def _predict_workload(profile: GpuProfile, workload: str, args: argparse.Namespace) -> int:
+    """A game on one device: each tier's cold and settled FPS, the tier rule's tier and target,
+    and the talk's algorithm as played beside it."""
+    from governors.targets import MARGIN
+    from simulator.workload import game_workload
+
+    w = game_workload(workload)
+    d = _predictions([profile], workload, args.seed)[0]
     how = how_matched(args.device)
-    out = {"device": profile.id, **how, "workload": w.name, **pred.as_dict(w)}
-    out.pop("profile")
+    out = {"device": profile.id, **how, **{k: v for k, v in d.items() if k != "device"}}
     if args.json:
         print_json(out)
         return 0
@@ -515,11 +538,44 @@ def _predict_workload(profile: GpuProfile, workload: str, args: argparse.Namespa
           f"{profile.device.resolution[1]}) playing {w.name}: predicted FPS per tier; "
           f"match: {how['match']} ({how['via']})")
     print(f"  {'tier':9} {'cold':>7} {'settled':>7}")
-    for t, cold, settled in zip(w.tiers, pred.peak_fps, pred.settled_fps, strict=True):
-        print(f"  {t.name:9} {cold:7.1f} {settled:7.1f}")
-    print(f"target {pred.target_fps} FPS, tier {w.tiers[pred.tier].name}"
-          + ("" if pred.holds else " (no tier holds 1.3 x the target once settled)")
-          + f"; bound by {pred.bound_by}")
+    for t in w.tiers:
+        print(f"  {t.name:9} {d['peak_fps'][t.name]:7.1f} {d['settled_fps'][t.name]:7.1f}")
+    print(f"tier rule: {d['tier']} at {d['target_fps']} FPS"
+          + ("" if d["holds_margin"] else f" (no tier holds {MARGIN:g} x the target once settled)")
+          + f"; bound by {d['bound_by']} (what `fidelity settings seed` serves this GPU)")
+    print(_talk_line(d["talk"]))
+    return 0
+
+
+def _talk_line(t: dict[str, Any]) -> str:
+    if t["stable_fps"] is None:
+        return (f"the talk's algorithm, played once ({t['minutes']:g} simulated min): never stable, "
+                f"still on {t['tier']}")
+    return (f"the talk's algorithm, played once ({t['minutes']:g} simulated min): stable at "
+            f"{t['stable_fps']:.1f} FPS after {t['stable_at_s']:.0f} s, target {t['target_fps']}, "
+            f"capped on {t['tier']} (measured before the device settled: not served)")
+
+
+def _predict_fleet(profiles: list[GpuProfile], workload: str, args: argparse.Namespace) -> int:
+    """A game on every profile that can run it: the tier rule's table, the talk's beside it."""
+    from simulator.workload import game_workload
+
+    w = game_workload(workload)
+    rows = _predictions(profiles, workload, args.seed)
+    if args.json:
+        print_json(rows)
+        return 0
+    top = w.tiers[-1].name
+    print(f"{len(rows)} profiles playing {w.name}: {top} FPS cold / settled, the tier rule's target "
+          "and tier (what `fidelity settings seed` serves), and the talk's algorithm played once")
+    print(f"  {'device':22} {'cold':>7} {'settled':>7} {'target':>6} {'tier':>9}   "
+          f"{'talk':>14}")
+    for d in rows:
+        t = d["talk"]
+        talk = f"{t['tier']}@{t['target_fps']}" if t["stable_fps"] is not None else f"{t['tier']}@-"
+        print(f"  {d['device']:22} {d['peak_fps'][top]:7.1f} {d['settled_fps'][top]:7.1f} "
+              f"{d['target_fps']:6} {d['tier']:>9}{'' if d['holds_margin'] else '!'}  {talk:>14}")
+    print("(! = no tier holds 1.3 x the target once settled: the lowest is given)")
     return 0
 
 
@@ -589,11 +645,15 @@ def register(sub: argparse._SubParsersAction) -> dict[str, argparse.ArgumentPars
 
     p = sub.add_parser("predict", help="predict a GFXBench offscreen result, or a game's FPS per "
                        "tier and its tier, for a device")
-    p.add_argument("--device", required=True, help="profile id or GL_RENDERER string")
+    p.add_argument("--device", required=True,
+                   help="profile id or GL_RENDERER string; with --workload also `all` (every GPU "
+                   "that can run the game)")
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument("--benchmark", choices=BENCHMARK_NAMES, help="GFXBench offscreen test")
     what.add_argument("--workload", help="a game: arena or a workload .toml (e.g. from "
-                      "`fidelity workload fit`): cold and thermally settled FPS per tier")
+                      "`fidelity workload fit`): cold and thermally settled FPS per tier, the tier "
+                      "and target the tier rule gives (what `fidelity settings seed` serves), and "
+                      "the talk's algorithm played once beside it")
     p.add_argument("--seed", type=int, default=0, help="seed of the settling simulation")
     p.add_argument("--onscreen", action="store_true",
                    help="also the benchmark's onscreen result: rendered at the display's resolution, "

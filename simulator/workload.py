@@ -4,6 +4,8 @@ contract in `contracts.workload`."""
 
 from __future__ import annotations
 
+import hashlib
+import json
 import tomllib
 from functools import lru_cache
 from pathlib import Path
@@ -47,6 +49,18 @@ def reference_workloads() -> dict[str, Workload]:
     with (DATA_DIR / "reference_workloads.toml").open("rb") as fh:
         data = tomllib.load(fh)
     return {name: Workload.model_validate(body) for name, body in data.items()}
+
+
+def content_hash(w: Workload) -> str:
+    """12 hex digits of the SHA-256 of the workload's content (its validated fields as canonical
+    JSON): the same game under two file names, or written twice to temporary files, has one hash."""
+    doc = json.dumps(w.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(doc.encode()).hexdigest()[:12]
+
+
+def workload_label(w: Workload) -> str:
+    """How a seed or a report names a workload: its name and content hash, never a path."""
+    return f"{w.name} (sha256 {content_hash(w)})"
 
 
 def with_pixel_work(w: Workload, factor: float) -> Workload:

@@ -53,7 +53,7 @@ def base_env(**extra: str) -> dict[str, str]:
 def simulated_seeds() -> tuple:
     from service.seed import simulate_seeds
 
-    return tuple(simulate_seeds(minutes=20.0, seed=0))
+    return tuple(simulate_seeds(seed=0))
 
 
 def seed_database(url: str) -> None:

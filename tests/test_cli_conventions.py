@@ -85,7 +85,7 @@ def _json_commands(tmp: Path) -> list[list[str]]:
         ["vfx", "bake", "--frames", "3", "--size", "16", "--out", str(tmp / "vfx"), "--json"],  # progress
         ["skin", "bake", "--report", "--json"],  # progress_bar
         ["db", "upgrade", "--database-url", db, "--json"],
-        ["settings", "seed", "--database-url", db, "--minutes", "2", "--json"],
+        ["settings", "seed", "--database-url", db, "--json"],
     ]
 
 
@@ -151,10 +151,10 @@ def test_service_commands_report_as_json(tmp_path: Path) -> None:
     up = fidelity("db", "upgrade", "--database-url", db, "--json")
     head = ScriptDirectory.from_config(alembic_config(db)).get_current_head()
     assert up == {"database": db, "revision": head} and head
-    first = fidelity("settings", "seed", "--database-url", db, "--minutes", "2", "--json")
+    first = fidelity("settings", "seed", "--database-url", db, "--json")
     assert first["written"] == len(first["seeds"]) >= 30 and first["kept"] == 0
     assert {"profile": "generic-gles3-low", "tier": "very-low", "target_fps": 30} in first["seeds"]
-    again = fidelity("settings", "seed", "--database-url", db, "--minutes", "2", "--json")
+    again = fidelity("settings", "seed", "--database-url", db, "--json")
     assert again["written"] == 0 and again["kept"] == len(first["seeds"])
     demo = fidelity("demo", "--story", "fleet", "--rounds", "1", "--installs", "1", "--minutes", "2",
                     "--out", str(tmp_path / "d"), "--json")
@@ -185,7 +185,7 @@ def test_bad_service_options_are_usage_errors(tmp_path: Path) -> None:
     for args, needle in ((("serve", "--log-level", "loud"), "invalid choice"),
                          (("serve", "--workers", "0"), "--workers"),
                          (("demo", "--rounds", "0", "--out", str(tmp_path)), "--rounds"),
-                         (("settings", "seed", "--minutes", "-1"), "--minutes")):
+                         (("settings", "seed", "--seed", "x"), "--seed")):
         r = subprocess.run([FIDELITY, *args], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
     # a story that cannot be set up on this game: one line on stderr, nothing in the JSON stream

@@ -93,8 +93,8 @@ def test_settings_seed_cli_keeps_learned_settings(database_url: str) -> None:
     engine = make_engine(database_url)
     with session_factory(engine)() as s, s.begin():
         store.change(s, "adreno-530", "very-low", 30, "policy", "test: learned")
-    r = subprocess.run([FIDELITY, "settings", "seed", "--database-url", database_url,
-                        "--minutes", "2"], capture_output=True, text=True, timeout=300)
+    r = subprocess.run([FIDELITY, "settings", "seed", "--database-url", database_url],
+                       capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     with session_factory(engine)() as s:
         assert store.learned(s, "adreno-530") == ("very-low", 30)

@@ -322,20 +322,20 @@ def test_genshin_bootstrap_resamples_gpus(genshin: dict, monkeypatch: pytest.Mon
 
 def test_bootstrap_tiers_reproduce_the_fleet_prediction(genshin: dict) -> None:
     """The fast path the bootstrap's tier stability uses (the fitted game's settled clocks reused,
-    `fleet.bootstrap_tiers`) gives every profile the tier `predict_fleet` simulates for it, at the
-    fitted factors, and the tier shares' interval brackets the fitted shares."""
+    `fleet.bootstrap_tiers`) gives every profile the tier `tier_rule.choose_tiers` simulates for it, at
+    the fitted factors, and the tier shares' interval brackets the fitted shares."""
     from simulator.fit.fleet import (
         bootstrap_tiers,
-        predict_fleet,
         tier_share,
         tier_share_interval,
         tier_stability,
     )
     from simulator.fit.gpu import fleet_profiles
+    from simulator.tier_rule import choose_tiers
 
     res, base = genshin["res"], game_workload()
     w = scaled_workload(base, res.factors, "g", "g", "g")
-    preds = predict_fleet(w, fleet_profiles(), params())
+    preds = choose_tiers(w, fleet_profiles(), params())
     tiers = bootstrap_tiers(base, preds, res.solution.x[None, :], params())
     assert tiers[0].tolist() == [p.tier for p in preds]
     assert (tier_stability(preds, tiers) == 1.0).all()
@@ -563,14 +563,17 @@ def test_fitted_file_is_an_ordinary_workload(tmp_path: Path) -> None:
     row = next(x for x in rep["fleet"] if x["profile"] == "adreno-530")
     assert pred["tier"] == row["tier"] and pred["settled_fps"] == row["settled_fps"]
     db = f"sqlite:///{tmp_path / 'seed.sqlite3'}"
-    r = run("settings", "seed", "--database-url", db, "--workload", str(game), "--minutes", "3")
+    r = run("settings", "seed", "--database-url", db, "--workload", str(game))
     assert r.returncode == 0, r.stderr
     assert "seeded" in r.stdout
     import sqlalchemy as sa
 
+    from simulator.workload import workload_label
+
     with sa.create_engine(db).connect() as c:
         reasons = [x[0] for x in c.execute(sa.text("SELECT reason FROM settings_changes"))]
-    assert any(str(game) in x for x in reasons)
+    # the game by name and content hash, never by the path it was read from
+    assert any(workload_label(w) in x for x in reasons) and not any(str(game) in x for x in reasons)
 
 
 # -- the default game -----------------------------------------------------------------------
@@ -580,8 +583,8 @@ def test_default_game_is_the_anchored_arena() -> None:
     holds: the studio's reference phone settles at 25 FPS at the top tier, within
     ANCHOR_TOLERANCE_FPS (0.5 FPS), so the talk's rule gives it a 30 FPS target and a lower tier."""
     from simulator.fit import anchor
-    from simulator.fit.fleet import predict_fleet
     from simulator.run import REFERENCE_GPU, RunConfig
+    from simulator.tier_rule import choose_tiers
     from simulator.workload import DEFAULT_GAME
 
     assert DEFAULT_GAME == anchor.NAME and RunConfig().workload == DEFAULT_GAME
@@ -590,7 +593,7 @@ def test_default_game_is_the_anchored_arena() -> None:
     assert 2.0 < s < 50.0 and "25 FPS" in w.provenance and REFERENCE_GPU in w.provenance
     want = anchor.rebuild(game_workload("arena"), REFERENCE_GPU, s)
     assert w.model_dump() == want.model_dump(), "stale: run `python -m simulator.fit.anchor`"
-    pred = predict_fleet(w, [get_profile(REFERENCE_GPU)], params())[0]
+    pred = choose_tiers(w, [get_profile(REFERENCE_GPU)], params())[0]
     assert pred.settled_fps[-1] == pytest.approx(anchor.ANCHOR_FPS, abs=anchor.ANCHOR_TOLERANCE_FPS)
     assert pred.target_fps == 30 and pred.tier < len(w.tiers) - 1
     assert pred.settled_fps[pred.tier] >= 39.0  # "needs a setting that holds 40"

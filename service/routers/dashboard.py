@@ -48,5 +48,5 @@ def get_dashboard(
         q = dashboard.Query.make(since, days, app_version, pid)
     except dashboard.WindowTooLong as exc:
         raise HTTPException(422, str(exc)) from None
-    out = dashboard.build(s, q)
+    out = dashboard.build(s, q, dashboard.predicted_tiers(state.ladder.workload))
     return Response(out.model_dump_json(), media_type="application/json")

@@ -25,7 +25,7 @@ from service.schemas import DashboardOut
 from service.tables import ALL_RELEASES
 from service.web import view
 from service.web.auth import COOKIE, COOKIE_PATHS, PREFIX, SESSION_S, PageAuth, reader_tokens, safe_next
-from simulator.workload import DEFAULT_GAME
+from simulator.workload import DEFAULT_GAME, game_workload
 
 HERE = Path(__file__).parent
 STATIC_TYPES = {".css": "text/css; charset=utf-8", ".js": "text/javascript; charset=utf-8"}
@@ -114,7 +114,8 @@ def router(cfg: ServiceSettings, factory: sessionmaker[Session]) -> APIRouter:
         # the pages' only read: what GET /v1/dashboard returns for the same window, release and GPU
         with factory() as s:
             release = f.app_version or None
-            return dashboard.build(s, dashboard.Query.make(days=f.days, app_version=release, profile=profile))
+            return dashboard.build(s, dashboard.Query.make(days=f.days, app_version=release, profile=profile),
+                                   dashboard.predicted_tiers(game_workload(cfg.workload)))
 
     def known_releases() -> list[str]:
         """The releases a page can be filtered on: the registered ones and any with settings of its

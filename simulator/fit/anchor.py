@@ -27,8 +27,8 @@ from pathlib import Path
 from contracts.workload import Workload, write_workload
 from device_profiles import get_profile
 from simulator.cost_model import CostParams
-from simulator.fit.fleet import predict_fleet
 from simulator.fit.model import Factors, scaled_workload
+from simulator.tier_rule import choose_tiers
 
 ANCHOR_FPS = 25.0
 # what the test allows: the bisection lands far closer (24 halvings of a x400 range, the factor then
@@ -40,7 +40,7 @@ _FACTOR = re.compile(r"every GPU limit x([0-9.]+)")
 
 
 def settled_top_fps(w: Workload, profile_id: str, params: CostParams, seed: int = 0) -> float:
-    return float(predict_fleet(w, [get_profile(profile_id)], params, seed)[0].settled_fps[-1])
+    return float(choose_tiers(w, [get_profile(profile_id)], params, seed)[0].settled_fps[-1])
 
 
 def anchored(base: Workload, profile_id: str, params: CostParams,

@@ -15,12 +15,13 @@ def cmd_fit(args: argparse.Namespace) -> int:
     from contracts.workload import write_workload
     from simulator.cli import check_workload
     from simulator.fit import report
-    from simulator.fit.fleet import bootstrap_tiers, predict_fleet
+    from simulator.fit.fleet import bootstrap_tiers
     from simulator.fit.gpu import fleet_profiles
     from simulator.fit.job import fit_rows, steps
     from simulator.fit.measurements import check_informative, read_measurements
     from simulator.fit.model import FACTORS, scaled_workload
     from simulator.run import params
+    from simulator.tier_rule import choose_tiers
     from simulator.workload import game_workload
 
     out = check_output(args.out, ".toml")
@@ -52,7 +53,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
                                provenance)
     write_workload(workload, out, header="Written by `fidelity workload fit`: an ordinary "
                    "workload (simulate, fleet, predict, settings seed take it).")
-    preds = predict_fleet(workload, fleet_profiles(), params(), args.seed)
+    preds = choose_tiers(workload, fleet_profiles(), params(), args.seed)
     boot_tiers = bootstrap_tiers(base, preds, fit.boot.x, params())
     rep = report.build(ms, base, fit, workload, out, preds, args.seed, boot_tiers)
     if plot is not None:

@@ -1,7 +1,9 @@
 """What `fidelity workload fit` reports: per-row measured vs fitted vs leave-one-GPU-out with the
 basis of the row's profile (`gpu.profile_basis`), the overall errors and the leave-one-GPU-out error
 by basis, the factors with their bootstrap interval, and every profile's predicted FPS and tier
-with the share on each tier per GPU model and by players (`simulator.fleet`'s default weights).
+with the share on each tier per GPU model and by players (`simulator.fleet`'s default weights); the
+tiers are the one tier rule's (`simulator.tier_rule.choose_tiers`, which `settings seed` and
+`predict --workload` call too).
 
 A censored row (at its frame cap) has an error only when the prediction falls short of it: a
 prediction over the cap is what "at least the cap" says. Its bound *holds* when the prediction is
@@ -21,10 +23,11 @@ import numpy as np
 
 from contracts.workload import Workload
 from simulator.fit import solve
-from simulator.fit.fleet import ProfilePrediction, tier_share, tier_share_interval, tier_stability
+from simulator.fit.fleet import tier_share, tier_share_interval, tier_stability
 from simulator.fit.job import THERMAL_PASSES, FitResult
 from simulator.fit.measurements import CENSOR_FPS, Measurement, MeasurementSet
 from simulator.fit.model import FACTORS
+from simulator.tier_rule import RULE, ProfilePrediction
 
 # a fitted median |error| over twice the per-row scatter the fit assumes (solve.SIGMA_MEAS, 10 %)
 # says the rows disagree with the model, not with each other's noise: the report warns
@@ -168,6 +171,7 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
         "loo_factors": {g: {k: _r(v, 4) for k, v in f.as_dict().items()}
                         for g, f in res.loo_factors.items()},
         "fleet": fleet,
+        "tier_rule": RULE,
         "tier_share": tier_share(workload, preds),
         "tier_share_interval_68": {k: list(v) for k, v in
                                    tier_share_interval(workload, tiers).items()} or None,
@@ -262,9 +266,10 @@ def text(rep: dict[str, object]) -> str:
     out.append("")
     fleet: list[dict] = rep["fleet"]  # type: ignore[assignment]
     top = list(fleet[0]["peak_fps"])[-1] if fleet else ""
-    out.append(f"every profile: {top} FPS cold / settled, target, the talk's tier (holds 1.3 x "
-               "target once settled), the share of bootstrap refits giving the same tier, what "
-               "bounds it (* = a factor the data do not identify)")
+    out.append(f"every profile: {top} FPS cold / settled, the tier rule's target and tier (the "
+               "talk's 1.3 x target margin on settled FPS: what `fidelity settings seed` serves), the "
+               "share of bootstrap refits giving the same tier, what bounds it (* = a factor the "
+               "data do not identify)")
     for p in fleet:
         flag = "" if p["holds_margin"] else " (below 1.3 x target even at the lowest tier)"
         st = "-" if p["tier_stability"] is None else f"{100 * p['tier_stability']:.0f} %"
