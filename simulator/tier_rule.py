@@ -24,14 +24,13 @@ Why this rule and not another:
   shortcuts: it scales probes by the reference GPU's cost table, so a GPU whose own table differs
   lands a tier off (Adreno 505 on `very-low` where its settled `low` holds 46 FPS over the 39 it
   needs), and it probes while capped and cool, so it picks 60 FPS targets the top tier does not
-  clear by the margin once hot (Apple A11, Mali-G615 MC6) and that the policy then steps down.
+  clear by the margin once hot (Apple A11, Mali-G615 MC6).
 - *Deterministic per seed*: the only randomness is the engine's seeded frame noise; no governor
-  path (when a probe lands against a throttle step) decides the outcome. Over seeds 0-2 the rule
-  gave all 110 supported profiles the same answer on the default game, the governor-played seed
-  flipped one.
-- *Cost*: one batched run of every profile (about 1.5 s for the 110 on one core, as much as a
-  20-minute governor session of each), and `game_tiers` keeps the answer per workload content and
-  seed, so the dashboard computes it once per process.
+  path (when a probe lands against a throttle step) decides the outcome (`bench/tier_rule.py`
+  counts the GPUs whose answer changes with the seed, for the rule and for a played session).
+- *Cost*: one batched run of every profile (`bench/tier_rule.py` prints it against a 20-minute
+  session of each), and `game_tiers` keeps the answer per workload content and seed, in the
+  process and in the user cache, so a server's dashboard does not simulate the fleet.
 
 The talk's own algorithm, played once (`talk_played`: the `talk` governor measures at the moment
 its FPS looks stable, often before the device has heated, so it can pick a tier that does not
@@ -40,11 +39,16 @@ hold) is shown beside the rule where it explains something, labelled as the talk
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 from dataclasses import dataclass
+from pathlib import Path
 from threading import Lock
 
 import numpy as np
 
+from contracts.cache import user_cache_dir
 from contracts.workload import Workload
 from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID
@@ -163,18 +167,64 @@ _LOCK = Lock()
 
 def game_tiers(w: Workload, seed: int = 0) -> dict[str, TierChoice]:
     """The rule's answer for every profile id that gets settings (`fit.gpu.fleet_profiles`:
-    every GPU that can run the game; and the fallback), kept per workload content and seed for
-    the life of the process."""
+    every GPU that can run the game; and the fallback), in the profiles' order with the fallback
+    last; kept per workload content and seed for the life of the process and in the user cache
+    (`cache_file`), so that a server answers its first dashboard without a fleet simulation."""
     key = (content_hash(w), seed)
     with _LOCK:
         hit = _CACHE.get(key)
         if hit is None:
-            hit = {p.profile.id: p.choice(w) for p in choose_tiers(w, fleet_profiles(), seed=seed)}
-            hit[DEFAULT_ID] = fallback(w)
+            profiles = fleet_profiles()
+            path = cache_file(w, seed, profiles)
+            hit = _read_cache(path)
+            if hit is None:
+                hit = {p.profile.id: p.choice(w) for p in choose_tiers(w, profiles, seed=seed)}
+                hit[DEFAULT_ID] = fallback(w)
+                _write_cache(path, hit)
             if len(_CACHE) >= 8:
                 _CACHE.pop(next(iter(_CACHE)))
             _CACHE[key] = hit
         return hit
+
+
+def cache_file(w: Workload, seed: int, profiles: list[GpuProfile]) -> Path | None:
+    """$XDG_CACHE_HOME/fidelity/tier-rule/<hash>.json, the hash of everything the answer depends
+    on: the workload's content, the seed, every profile's figures, the calibrated cost model and
+    the simulator's own source; FIDELITY_TIER_RULE_CACHE=off disables it, or names another folder."""
+    setting = os.environ.get("FIDELITY_TIER_RULE_CACHE", "")
+    if setting == "off":
+        return None
+    from simulator.run import params
+
+    h = hashlib.sha256(f"{content_hash(w)}:{seed}:".encode())
+    h.update(json.dumps([p.model_dump(mode="json") for p in profiles], sort_keys=True).encode())
+    h.update(json.dumps(params().to_dict(), sort_keys=True, default=str).encode())
+    for src in sorted(Path(__file__).resolve().parent.rglob("*.py")):
+        h.update(src.read_bytes())
+    base = Path(setting) if setting else user_cache_dir("tier-rule")
+    return base / f"{h.hexdigest()[:32]}.json"
+
+
+def _read_cache(path: Path | None) -> dict[str, TierChoice] | None:
+    if path is None or not path.is_file():
+        return None
+    try:
+        return {pid: TierChoice(pid, *row) for pid, row in json.loads(path.read_text()).items()}
+    except (OSError, ValueError, TypeError):
+        return None  # a damaged cache file is recomputed
+
+
+def _write_cache(path: Path | None, answers: dict[str, TierChoice]) -> None:
+    if path is None:
+        return
+    doc = {pid: [a.tier, a.target_fps, a.holds, a.settled_fps] for pid, a in answers.items()}
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(doc))
+        os.replace(tmp, path)  # whole or not at all: servers and tests read it concurrently
+    except OSError:
+        pass  # a read-only home: only slower
 
 
 @dataclass(frozen=True)

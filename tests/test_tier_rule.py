@@ -118,16 +118,33 @@ def test_the_policy_finds_nothing_to_correct_in_a_gpu_that_measures_the_rule(pix
     assert held >= 50  # most GPUs hold a tier: the check is not vacuous
 
 
-def test_the_rule_is_cached_and_one_gpu_gets_what_the_fleet_gives_it() -> None:
-    """`game_tiers` keeps its answer per workload content and seed; a GPU predicted alone (as
-    `predict --device X` does) gets what it gets in the whole fleet's batch."""
-    from simulator.tier_rule import choose_tiers
+def test_one_gpu_gets_what_the_fleet_gives_it_and_the_answer_is_cached(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A GPU predicted alone (as `predict --device X` does) gets what it gets in the whole fleet's
+    batch; `game_tiers` keeps the fleet's answer in the user cache, keyed by what it depends on,
+    and a process that finds it there gets the same answer without simulating."""
+    from simulator import tier_rule
 
+    monkeypatch.setenv("FIDELITY_TIER_RULE_CACHE", str(tmp_path))
     w = game_workload(DEFAULT_GAME)
+    path = tier_rule.cache_file(w, 0, fleet_profiles())
+    assert path is not None and path.parent == tmp_path and not path.exists()
+    monkeypatch.setattr(tier_rule, "_CACHE", {})
     fleet = game_tiers(w)
-    assert game_tiers(game_workload(DEFAULT_GAME).model_copy()) is fleet
+    assert path.is_file() and game_tiers(game_workload(DEFAULT_GAME).model_copy()) is fleet
     for pid in ("adreno-530", "mali-g72mp3", "apple-a11"):
-        assert choose_tiers(w, [get_profile(pid)])[0].choice(w) == fleet[pid]
+        assert tier_rule.choose_tiers(w, [get_profile(pid)])[0].choice(w) == fleet[pid]
+    monkeypatch.setattr(tier_rule, "_CACHE", {})
+
+    def no_simulation(*_: object, **__: object) -> None:
+        raise AssertionError("simulated although the answer was cached")
+
+    monkeypatch.setattr(tier_rule, "choose_tiers", no_simulation)
+    assert game_tiers(w) == fleet and list(game_tiers(w)) == list(fleet)
+    assert tier_rule.cache_file(with_pixel_work(w, 0.9), 0, fleet_profiles()) != path
+    assert tier_rule.cache_file(w, 1, fleet_profiles()) != path
+    monkeypatch.setenv("FIDELITY_TIER_RULE_CACHE", "off")
+    assert tier_rule.cache_file(w, 0, fleet_profiles()) is None
 
 
 # -- seeding a new game ------------------------------------------------------------------------
