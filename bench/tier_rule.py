@@ -22,8 +22,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from governors import Prior
 from simulator.fit.gpu import fleet_profiles
-from simulator.governors import Prior
 from simulator.run import RunConfig, params, simulate_many, summarize
 from simulator.tier_rule import choose_tiers
 from simulator.workload import DEFAULT_GAME, game_workload
