@@ -12,10 +12,10 @@ FAIL where they do not hold. `--what-if X` adds the same tables for a game with 
 work (simulator.workload.with_pixel_work).
 
 `choice_of_game` (the default game, issue 13): on the measured arena and on the default game, the
-share of the fleet on each tier (the talk's rule on the settled FPS, and what the fidelity governor
-chose) and the on-target % of `fixed` (top tier, uncapped) next to `fidelity`, per GPU model and
-by players: a game where `fixed` is as good as `fidelity` leaves the governors nothing to decide
-(`--choice-of-game` prints only this table).
+share of the fleet on each tier (the tier rule, `simulator.tier_rule`: the talk's margin on the
+settled FPS; and what the fidelity governor chose) and the on-target % of `fixed` (top tier,
+uncapped) next to `fidelity`, per GPU model and by players: a game where `fixed` is as good as
+`fidelity` leaves the governors nothing to decide (`--choice-of-game` prints only this table).
 """
 
 from __future__ import annotations
@@ -195,7 +195,7 @@ def choice_of_game(workloads: tuple[str, ...]) -> None:
             fixed, fid = (sum(weight[d] * float(np.mean(v)) for d, v in on[g].items()) / total
                           for g in ("fixed", "fidelity"))
             first = how == "per model"
-            print(f"{label if first else '':16} {'talk rule':9} {how.split()[-1]:7} "
+            print(f"{label if first else '':16} {'tier rule':9} {how.split()[-1]:7} "
                   + " ".join(f"{100 * rule[how][n]:7.0f}%" for n in names))
             c = chosen[how]
             print(f"{'':16} {'fidelity':9} {how.split()[-1]:7} "
