@@ -16,7 +16,7 @@ UV_COMPILE := $(LOCK_TOOL)/bin/uv pip compile --universal --python-version 3.11 
 # when missing
 SYSTEM_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri glslang-tools spirv-tools chromium
 
-.PHONY: demo test bench clean system-deps lock
+.PHONY: demo test bench docs clean system-deps lock
 
 system-deps:
 	@missing=$$(for p in $(SYSTEM_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
@@ -57,6 +57,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/pytest -q
+
+# the docs site (mkdocs.yml) into out/site; the CLI and API references and the Measured page are
+# generated as it builds (fidelity/docs_hooks.py); --strict: a broken link or anchor fails it
+docs: $(STAMP)
+	$(VENV)/bin/mkdocs build --strict
 
 bench: $(STAMP)
 	$(PY) bench/render_tiers.py

@@ -674,4 +674,8 @@ def report(small: Figures, big: Figures, on: float, off: float, window: Window, 
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    import sys
+
+    import results  # bench/results.py: the same run, and its figures as JSON with --json PATH
+
+    sys.exit(results.run(main, __file__))

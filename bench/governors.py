@@ -204,4 +204,8 @@ def choice_of_game(workloads: tuple[str, ...]) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    import results  # bench/results.py: the same run, and its figures as JSON with --json PATH
+
+    sys.exit(results.run(main, __file__))

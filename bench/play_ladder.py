@@ -86,4 +86,8 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    import sys
+
+    import results  # bench/results.py: the same run, and its figures as JSON with --json PATH
+
+    sys.exit(results.run(main, __file__, takes_argv=True))

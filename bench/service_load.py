@@ -404,5 +404,9 @@ def each_backend(backends: list[str], run: Any, args: argparse.Namespace, prefix
 
 
 if __name__ == "__main__":
+    import sys
+
     sys.path.insert(0, str(ROOT))
-    sys.exit(main())
+    import results  # bench/results.py: the same run, and its figures as JSON with --json PATH
+
+    sys.exit(results.run(main, __file__))

@@ -22,7 +22,7 @@ from fidelity.final_state import format_final_state
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """The demo's narrative on stdout, or with --json only its figures as one JSON document.
-    `--story rollouts` (issue 15): staged rollouts, one promoted, one reverted; `--story fleet`: every
+    `--story rollouts`: staged rollouts, one promoted, one reverted; `--story fleet`: every
     GPU through the closed loop, two mis-seeded ones corrected."""
     fleet = args.story == "fleet"
     if args.installs is None:
@@ -165,7 +165,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                        "rollouts story (staged rollouts, one promoted, one reverted, with their evidence) "
                        "or the fleet story (every GPU, two mis-seeded ones corrected)")
     p.add_argument("--story", choices=("rollouts", "fleet"), default="rollouts",
-                   help="which story: rollouts (issue 15) or fleet (every GPU) (default rollouts)")
+                   help="which story: rollouts (staged rollouts: one promoted, one reverted) or fleet "
+                   "(every GPU) (default rollouts)")
     p.add_argument("--rounds", type=int, default=4,
                    help="rounds of sessions, the policy recomputing between them (default 4)")
     p.add_argument("--installs", type=int, default=None,

@@ -23,23 +23,30 @@ def _subparsers(p: argparse.ArgumentParser) -> list[tuple[str, argparse.Argument
 
 
 def _walk(p: argparse.ArgumentParser, path: list[str], out: list[str], depth: int) -> None:
-    subs = _subparsers(p)
-    if path:
-        out.append(f"{'#' * min(depth + 1, 6)} `{' '.join(path)}`\n")
-        if p.description:
-            out.append(p.description.replace("%%", "%") + "\n")
-        text = p.format_help()
-        out.append(f"{FENCE}text\n{text.rstrip()}\n{FENCE}\n")
-    for name, sub, _ in subs:
+    out.append(f"{'#' * min(depth + 1, 6)} `{' '.join(path)}`\n")
+    out.append(f"{FENCE}text\n{p.format_help().rstrip()}\n{FENCE}\n")
+    for name, sub, _ in _subparsers(p):
         _walk(sub, [*path, name], out, depth + 1)
 
 
 def cli_markdown() -> str:
     """Every subcommand's `--help`, as argparse prints it, one section each."""
+    import os
+
     from fidelity.cli import build_parser
 
-    parser = build_parser()
-    parser.formatter_class = argparse.HelpFormatter
+    columns = os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = "100"  # argparse wraps to the terminal: the page must not depend on one
+    try:
+        return _cli_markdown(build_parser())
+    finally:
+        if columns is None:
+            os.environ.pop("COLUMNS", None)
+        else:
+            os.environ["COLUMNS"] = columns
+
+
+def _cli_markdown(parser: argparse.ArgumentParser) -> str:
     lines = ["# CLI reference\n",
              "Generated from the `fidelity` console script's parser when the docs are built: each "
              "section is exactly what `--help` prints.\n",
@@ -48,7 +55,6 @@ def cli_markdown() -> str:
     for name, _sub, help_ in _subparsers(parser):
         rows.append(f"| [`fidelity {name}`](#fidelity-{name}) | {help_.replace('|', '/')} |")
     lines.append("\n".join(rows) + "\n")
-    _walk(parser, ["fidelity"], [], 0)  # the root's own help is above
     body: list[str] = []
     for name, sub, _ in _subparsers(parser):
         _walk(sub, ["fidelity", name], body, 1)
@@ -72,18 +78,20 @@ def openapi() -> dict[str, Any]:
             os.environ.update(env)
 
 
-def _schema_name(s: dict[str, Any]) -> str:
+def _schema_name(s: dict[str, Any], base: str = "") -> str:
+    """A schema's type in words; another schema is a link to its section of the API page (`base`:
+    that page's path from the linking page, empty on the page itself)."""
     if "$ref" in s:
         name = s["$ref"].rsplit("/", 1)[-1]
-        return f"[`{name}`](#{name.lower()})"
+        return f"[`{name}`]({base}#{name.lower()})"
     if "anyOf" in s:
-        return " or ".join(_schema_name(x) for x in s["anyOf"])
+        return " or ".join(_schema_name(x, base) for x in s["anyOf"])
     if s.get("type") == "array":
-        return f"array of {_schema_name(s.get('items', {}))}"
+        return f"array of {_schema_name(s.get('items', {}), base)}"
     return f"`{s.get('type', 'any')}`"
 
 
-def _fields(schema: dict[str, Any]) -> list[str]:
+def _fields(schema: dict[str, Any], base: str = "") -> list[str]:
     req = set(schema.get("required", []))
     rows = ["| field | type | required | description |", "| --- | --- | --- | --- |"]
     for name, prop in schema.get("properties", {}).items():
@@ -92,14 +100,15 @@ def _fields(schema: dict[str, Any]) -> list[str]:
                                                "pattern") if k in prop]
         if bounds:
             desc += f" ({'; '.join(str(b).replace('|', '/') for b in bounds)})"
-        rows.append(f"| `{name}` | {_schema_name(prop)} | {'yes' if name in req else ''} | {desc} |")
+        rows.append(f"| `{name}` | {_schema_name(prop, base)} | {'yes' if name in req else ''} | {desc} |")
     return rows
 
 
-def schema_table(name: str, doc: dict[str, Any] | None = None) -> str:
-    """One component schema's fields as a Markdown table (the Client protocol page's report)."""
+def schema_table(name: str, doc: dict[str, Any] | None = None, base: str = "reference/api.md") -> str:
+    """One component schema's fields as a Markdown table (the Client protocol page's report), its
+    types linked to the API reference."""
     doc = doc or openapi()
-    return "\n".join(_fields(doc["components"]["schemas"][name])) + "\n"
+    return "\n".join(_fields(doc["components"]["schemas"][name], base)) + "\n"
 
 
 def api_markdown(doc: dict[str, Any] | None = None) -> str:
@@ -151,3 +160,31 @@ def api_markdown(doc: dict[str, Any] | None = None) -> str:
 
 def openapi_json(doc: dict[str, Any] | None = None) -> str:
     return json.dumps(doc or openapi(), indent=2, sort_keys=False) + "\n"
+
+
+def responses_table(method: str, path: str, doc: dict[str, Any] | None = None) -> str:
+    """One operation's answers (status, what it means, the headers it carries)."""
+    doc = doc or openapi()
+    op = doc["paths"][path][method.lower()]
+    rows = [f"`{method.upper()} {path}`:\n", "| status | meaning | headers |", "| --- | --- | --- |"]
+    for status, ans in op.get("responses", {}).items():
+        hdrs = ", ".join(f"`{h}`" for h in ans.get("headers", {}))
+        rows.append(f"| {status} | {str(ans.get('description', '')).replace('|', '/')} | {hdrs} |")
+    return "\n".join(rows) + "\n"
+
+
+def histogram_edges() -> str:
+    from contracts.frame_histogram import FRAME_TIME_EDGES_MS
+
+    return "    " + ", ".join(f"{e:g}" for e in FRAME_TIME_EDGES_MS) + "\n"
+
+
+def expand_markers(markdown: str, doc: dict[str, Any]) -> str:
+    """The generated parts of a hand-written page: `<!-- schema NAME -->`, `<!-- responses METHOD
+    PATH -->`, `<!-- histogram edges -->`."""
+    import re
+
+    markdown = re.sub(r"<!-- schema (\w+) -->", lambda m: schema_table(m.group(1), doc), markdown)
+    markdown = re.sub(r"<!-- responses (\w+) (\S+) -->", lambda m: responses_table(m.group(1), m.group(2), doc),
+                      markdown)
+    return markdown.replace("<!-- histogram edges -->", histogram_edges())

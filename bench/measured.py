@@ -1,0 +1,106 @@
+"""The docs' Measured page from the latest run's JSON (`bench/latest/*.json`, written by each
+bench's `--json PATH`, see bench/results.py): per bench, the date, the machine, the commit and the
+command of its run, its headline figures and everything it printed. `mkdocs build` calls
+`measured_markdown()` (fidelity/docs_hooks.py); run as a script it prints the page, or with
+`--readme` rewrites README.md's headline block (between `<!-- measured:begin -->` and
+`<!-- measured:end -->`) from the same files. Nothing here is a figure of its own.
+
+    python bench/measured.py [--results DIR] [--readme]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "bench" / "latest"
+# the figures the README quotes: (bench, figure name)
+README_FIGURES: list[tuple[str, str]] = []
+BEGIN, END = "<!-- measured:begin -->", "<!-- measured:end -->"
+
+
+def load(results: Path = RESULTS) -> list[dict[str, Any]]:
+    return [json.loads(p.read_text()) for p in sorted(results.glob("*.json"))]
+
+
+def _value(f: dict[str, Any]) -> str:
+    v = f["value"]
+    return f"{v:,}" if isinstance(v, int) and not isinstance(v, bool) else str(v)
+
+
+def measured_markdown(results: Path = RESULTS) -> str:
+    runs = load(results)
+    out = ["# Measured\n",
+           "Every figure on this page comes from a benchmark's own JSON (`bench/<name>.py --json PATH`), "
+           "the latest committed run of each (`bench/latest/`), turned into this page by "
+           "`bench/measured.py` when the docs are built. Each bench measures against a baseline in the same "
+           "run (the machines are shared and noisy), so the ratios travel better than the absolute figures. "
+           "A bench run in a quick mode says so in its command.\n"]
+    if not runs:
+        return "\n".join([*out, "No bench results are committed yet.\n"])
+    out.append("| bench | date (UTC) | machine | commit | command | exit |")
+    out.append("| --- | --- | --- | --- | --- | --- |")
+    for r in runs:
+        m = r["machine"]
+        out.append(f"| [{r['bench']}](#{r['bench'].replace('_', '-')}) | {r['date'][:16].replace('T', ' ')} | "
+                   f"{m['cpu']}, {m['cores']} cores | `{r['commit']}` | `{' '.join(r['argv'])}` | "
+                   f"{r['exit_status']} |")
+    out.append("")
+    for r in runs:
+        out.append(f"## {r['bench']}\n")
+        out.append(f"{r['title']}\n")
+        m = r["machine"]
+        out.append(f"`{' '.join(r['argv'])}` on {r['date'].replace('T', ' ')}, {m['cpu']} "
+                   f"({m['cores']} cores), {m['system']}, Python {m['python']}; commit `{r['commit']}`; "
+                   f"{r['seconds']} s; exit status {r['exit_status']}.\n")
+        if r["figures"]:
+            out.append("| figure | value | note |\n| --- | --- | --- |")
+            out += [f"| {f['name']} | {_value(f)} {f['unit']} | {f['note']} |" for f in r["figures"]]
+            out.append("")
+        out.append("??? note \"everything it printed\"\n")
+        out.append("    ```text")
+        out += [f"    {line}" for line in r["output"]]
+        out.append("    ```\n")
+    return "\n".join(out)
+
+
+def readme_block(results: Path = RESULTS) -> str:
+    runs = {r["bench"]: r for r in load(results)}
+    lines = [BEGIN]
+    for bench, name in README_FIGURES:
+        r = runs.get(bench)
+        f = next((f for f in (r or {}).get("figures", []) if f["name"] == name), None)
+        if r is None or f is None:
+            raise SystemExit(f"bench/latest has no figure {name!r} of {bench}")
+        lines.append(f"- {name}: **{_value(f)} {f['unit']}**".rstrip() + f" ({bench}, {r['date'][:10]})")
+    lines.append(END)
+    return "\n".join(lines)
+
+
+def rewrite_readme(readme: Path = ROOT / "README.md", results: Path = RESULTS) -> bool:
+    text = readme.read_text()
+    new = re.sub(re.escape(BEGIN) + r".*?" + re.escape(END), lambda _m: readme_block(results), text, flags=re.S)
+    if new != text:
+        readme.write_text(new)
+    return new != text
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--results", type=Path, default=RESULTS)
+    ap.add_argument("--readme", action="store_true", help="rewrite README.md's headline figures")
+    args = ap.parse_args(argv)
+    if args.readme:
+        print("README.md", "rewritten" if rewrite_readme(results=args.results) else "unchanged")
+    else:
+        print(measured_markdown(args.results))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

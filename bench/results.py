@@ -1,0 +1,125 @@
+"""Every benchmark's figures as JSON: `python bench/X.py ... --json PATH` runs the bench as it always
+runs (same arguments, same printed tables, same exit status) and also writes PATH:
+
+    {"bench": "governors", "title": <the docstring's first line>, "argv": [...],
+     "date": <UTC, ISO 8601>, "machine": {...}, "commit": <git HEAD, "+dirty" when changed>,
+     "exit_status": 0, "seconds": <wall time>, "figures": [{"name", "value", "unit", "note"}],
+     "output": [<every line the bench printed>]}
+
+`figures` are the headline figures a bench names with `figure(...)` where it prints them; `output`
+is everything it printed, so no figure exists only on a terminal. `bench/measured.py` turns the
+latest run's files (`bench/latest/*.json`, committed) into the docs' Measured page.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "bench" / "latest"
+_FIGURES: list[dict[str, Any]] = []
+
+
+def figure(name: str, value: float | int | str | None, unit: str = "", note: str = "") -> None:
+    """A headline figure of this run (printed by the bench as well): kept for the JSON."""
+    if isinstance(value, float):
+        value = float(f"{value:.4g}")
+    _FIGURES.append({"name": name, "value": value, "unit": unit, "note": note})
+
+
+def machine() -> dict[str, Any]:
+    cpu = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu or platform.processor(), "cores": os.cpu_count(), "system": platform.platform(),
+            "python": platform.python_version()}
+
+
+def commit() -> str:
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
+
+
+class _Tee(io.TextIOBase):
+    def __init__(self, out: Any) -> None:
+        self.out, self.buf = out, io.StringIO()
+
+    def write(self, s: str) -> int:
+        self.buf.write(s)
+        return self.out.write(s)
+
+    def flush(self) -> None:
+        self.out.flush()
+
+    def isatty(self) -> bool:
+        return False
+
+
+def pop_json_arg(argv: list[str]) -> tuple[Path | None, list[str]]:
+    """`--json PATH` (or `--json=PATH`) taken out of argv; the rest is the bench's own."""
+    out: Path | None = None
+    rest: list[str] = []
+    it = iter(argv)
+    for a in it:
+        if a == "--json":
+            nxt = next(it, None)
+            if nxt is None:
+                raise SystemExit("--json needs a PATH")
+            out = Path(nxt)
+        elif a.startswith("--json="):
+            out = Path(a.split("=", 1)[1])
+        else:
+            rest.append(a)
+    return out, rest
+
+
+def run(main: Callable[..., Any], file: str, *, takes_argv: bool = False) -> int:
+    """Run a bench's `main` as its `if __name__ == "__main__"` did, writing `--json PATH` too."""
+    path, rest = pop_json_arg(sys.argv[1:])
+    sys.argv[1:] = rest
+    if path is None:
+        rc = main(rest) if takes_argv else main()
+        return int(rc or 0)
+    tee = _Tee(sys.stdout)
+    t0 = time.perf_counter()
+    rc_: Any = 0
+    sys.stdout = tee  # type: ignore[assignment]
+    try:
+        rc_ = main(rest) if takes_argv else main()
+    except SystemExit as exc:
+        rc_ = exc.code
+    finally:
+        sys.stdout = tee.out
+    rc = rc_ if isinstance(rc_, int) else (0 if rc_ is None else 1)
+    doc_ = sys.modules["__main__"].__doc__ or ""
+    name = Path(file).stem
+    doc = {"bench": name, "title": doc_.strip().split("\n\n")[0].replace("\n", " "),
+           "argv": [f"bench/{name}.py", *rest], "date": datetime.now(UTC).isoformat(timespec="seconds"),
+           "machine": machine(), "commit": commit(), "exit_status": rc,
+           "seconds": round(time.perf_counter() - t0, 1), "figures": list(_FIGURES),
+           "output": tee.buf.getvalue().rstrip("\n").split("\n")}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"wrote {path}", file=sys.stderr)
+    return rc
