@@ -18,6 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.results import figure
 from device_profiles import load_profiles, match
 from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID
@@ -71,6 +72,9 @@ def main() -> None:
     print(f"\nfitting points ({s['points']} of the published rows): fitted median "
           f"{s['median_abs_err_pct']:.1f} % / max {s['max_abs_err_pct']:.1f} %, leave-one-out median "
           f"{s['median_abs_err_loo_pct']:.1f} % / max {s['max_abs_err_loo_pct']:.1f} %")
+    figure("cost model, leave-one-out median |error|", s["median_abs_err_loo_pct"], "%",
+           f"{s['points']} GFXBench fitting points, each held out")
+    figure("cost model, leave-one-out max |error|", s["max_abs_err_loo_pct"], "%", "the same points")
     e = report.every_row_summary()
     print(f"every published row ({e['rows']}: {e['kinds']}; {len(report.mixes)} medians that name no "
           "core count are cross-checks of the fleet mix, below): each held out, see "
@@ -188,7 +192,9 @@ def onscreen_lines() -> None:
 
 if __name__ == "__main__":
     import sys
+    from pathlib import Path
 
-    import results  # bench/results.py: the same run, and its figures as JSON with --json PATH
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from bench import results  # the same run, and its figures as JSON with --json PATH
 
     sys.exit(results.run(main, __file__))

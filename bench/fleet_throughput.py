@@ -16,6 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.results import figure
 from device_profiles import load_profiles
 from device_profiles.store import DEFAULT_ID
 from simulator import power
@@ -87,13 +88,17 @@ def main() -> None:
     print(f"pure-Python loop  : {py_frames:>10,} frames in {py_s:6.2f} s = {py_rate / 1e6:6.3f} M frames/s"
           " (one device, fixed tier, no governor)")
     print(f"speed-up          : {vec_rate / py_rate:6.1f} x")
+    figure("simulator speed-up over a per-frame Python loop", vec_rate / py_rate, "x", "same model, same run")
+    figure("simulated device-frames per second", vec_rate / 1e6, "M/s", f"{len(profiles)} devices, vectorised")
     verdict = "meets" if vec_rate >= TARGET_FRAMES_PER_S else "MISSES"
     print(f"target {TARGET_FRAMES_PER_S / 1e6:.0f} M frames/s: {verdict} ({vec_rate / 1e6:.2f} M)")
 
 
 if __name__ == "__main__":
     import sys
+    from pathlib import Path
 
-    import results  # bench/results.py: the same run, and its figures as JSON with --json PATH
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from bench import results  # the same run, and its figures as JSON with --json PATH
 
     sys.exit(results.run(main, __file__))

@@ -20,7 +20,11 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "latest"
 # the figures the README quotes: (bench, figure name)
-README_FIGURES: list[tuple[str, str]] = []
+README_FIGURES: list[tuple[str, str]] = [
+    ("calibration", "cost model, leave-one-out median |error|"),
+    ("calibration", "cost model, leave-one-out max |error|"),
+    ("fleet_throughput", "simulator speed-up over a per-frame Python loop"),
+]
 BEGIN, END = "<!-- measured:begin -->", "<!-- measured:end -->"
 
 
@@ -47,7 +51,7 @@ def measured_markdown(results: Path = RESULTS) -> str:
     out.append("| --- | --- | --- | --- | --- | --- |")
     for r in runs:
         m = r["machine"]
-        out.append(f"| [{r['bench']}](#{r['bench'].replace('_', '-')}) | {r['date'][:16].replace('T', ' ')} | "
+        out.append(f"| [{r['bench']}](#{r['bench']}) | {r['date'][:16].replace('T', ' ')} | "
                    f"{m['cpu']}, {m['cores']} cores | `{r['commit']}` | `{' '.join(r['argv'])}` | "
                    f"{r['exit_status']} |")
     out.append("")

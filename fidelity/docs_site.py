@@ -181,10 +181,25 @@ def histogram_edges() -> str:
 
 def expand_markers(markdown: str, doc: dict[str, Any]) -> str:
     """The generated parts of a hand-written page: `<!-- schema NAME -->`, `<!-- responses METHOD
-    PATH -->`, `<!-- histogram edges -->`."""
+    PATH -->`, `<!-- histogram edges -->`, `<!-- service settings -->`."""
     import re
 
     markdown = re.sub(r"<!-- schema (\w+) -->", lambda m: schema_table(m.group(1), doc), markdown)
     markdown = re.sub(r"<!-- responses (\w+) (\S+) -->", lambda m: responses_table(m.group(1), m.group(2), doc),
                       markdown)
+    if "<!-- service settings -->" in markdown:
+        markdown = markdown.replace("<!-- service settings -->", settings_table())
     return markdown.replace("<!-- histogram edges -->", histogram_edges())
+
+
+def settings_table() -> str:
+    """Every `FIDELITY_*` setting of the service: its default and what it does (service.config)."""
+    from service.config import ServiceSettings
+
+    rows = ["| variable | default | what |", "| --- | --- | --- |"]
+    for name, f in ServiceSettings.model_fields.items():
+        default = f.default_factory() if f.default_factory is not None else f.default  # type: ignore[call-arg]
+        shown = "(empty)" if default in ("", []) else f"`{default}`"
+        desc = (f.description or "").replace("|", "/").replace("\n", " ")
+        rows.append(f"| `FIDELITY_{name.upper()}` | {shown} | {desc} |")
+    return "\n".join(rows) + "\n"
