@@ -7,7 +7,7 @@
 - The last answer is cached on disk with its ETag; within `min_interval_s` of it no request is
   made at all (a game restarted ten times in a minute asks once), unless it is a rollout's canary
   arm: a reverted canary is back on control at its next start.
-- Each attempt has a timeout; transport errors, 5xx and 429 are retried up to `max_attempts` times
+- Each attempt has a timeout; transport errors, 5xx, 408 and 429 are retried up to `max_attempts` times
   with exponential back-off and equal jitter (half the step fixed, half random, so a fleet that
   lost the server together does not come back together), at least any Retry-After.
 - The whole fetch has a deadline (`deadline_s`): the game start waits for settings at most that
@@ -45,7 +45,7 @@ from client.state_dir import atomic_write_json, install_id, read_json
 
 BUNDLED_FILE = Path(__file__).with_name("data") / "default_settings.json"
 CACHE_FILE = "settings.json"
-RETRYABLE = {429, 500, 502, 503, 504}
+RETRYABLE = {408, 429, 500, 502, 503, 504}  # 408: the headers came too slowly (a slow link)
 # a Retry-After is honoured for later starts up to this (a bogus header must not disable fetching)
 RETRY_AFTER_MAX_S = 24 * 3600.0
 
