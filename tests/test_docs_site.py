@@ -101,6 +101,15 @@ def test_every_bench_has_its_latest_run_as_json_and_the_measured_page_shows_it()
         assert all(f"    {line}" in page for line in run["output"][:5])
 
 
+def test_every_bench_script_takes_json() -> None:
+    """A bench added later writes JSON too: every script of bench/ runs its main through
+    `results.run` (bench/measured.py, which reads them, is the one script that is no bench)."""
+    scripts = [p for p in sorted((ROOT / "bench").glob("*.py"))
+               if 'if __name__ == "__main__":' in p.read_text() and p.name != "measured.py"]
+    assert len(scripts) >= 10
+    assert [p.name for p in scripts if "results.run(main, __file__" not in p.read_text()] == []
+
+
 def test_a_bench_run_with_json_writes_what_it_printed(tmp_path: Path) -> None:
     script = tmp_path / "tiny.py"
     script.write_text(
