@@ -104,11 +104,17 @@ def run(main: Callable[..., Any], file: str, *, takes_argv: bool = False) -> int
     tee = _Tee(sys.stdout)
     t0 = time.perf_counter()
     rc_: Any = 0
+    failure: BaseException | None = None
     sys.stdout = tee  # type: ignore[assignment]
     try:
         rc_ = main(rest) if takes_argv else main()
     except SystemExit as exc:
         rc_ = exc.code
+    except Exception as exc:  # a run that failed is a run too: its JSON says how, then it raises
+        import traceback
+
+        tee.buf.write("".join(traceback.format_exception(exc)))
+        rc_, failure = 1, exc
     finally:
         sys.stdout = tee.out
     rc = rc_ if isinstance(rc_, int) else (0 if rc_ is None else 1)
@@ -122,4 +128,6 @@ def run(main: Callable[..., Any], file: str, *, takes_argv: bool = False) -> int
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {path}", file=sys.stderr)
+    if failure is not None:
+        raise failure
     return rc
