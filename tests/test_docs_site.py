@@ -99,6 +99,9 @@ def test_every_bench_has_its_latest_run_as_json_and_the_measured_page_shows_it()
         assert run["date"] and run["commit"] and run["machine"]["cores"] and run["output"]
         assert f"## {name}\n" in page and f"`{run['commit']}`" in page
         assert all(f"    {line}" in page for line in run["output"][:5])
+    # the README's headline figures are these files' (python bench/measured.py --readme), not typed
+    block = measured.readme_block()  # type: ignore[attr-defined]
+    assert block in (ROOT / "README.md").read_text() and block.count("\n- ") >= 2
 
 
 def test_every_bench_script_takes_json() -> None:
