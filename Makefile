@@ -75,6 +75,7 @@ bench: $(STAMP)
 	$(PY) bench/analytics_scale.py
 	$(PY) bench/rollouts.py
 	$(PY) bench/calibration.py
+	$(PY) bench/tier_rule.py
 
 clean:
 	rm -rf $(VENV) $(LOCK_TOOL) out .pytest_cache .ruff_cache

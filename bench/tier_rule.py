@@ -87,4 +87,10 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from bench import results  # the same run, and its figures as JSON with --json PATH
+
+    sys.exit(results.run(main, __file__))
