@@ -18,7 +18,7 @@ from simulator.fit.gpu import fleet_profiles
 from simulator.tier_rule import game_tiers
 from simulator.workload import DEFAULT_GAME, game_workload, save_workload, with_pixel_work, workload_label
 
-from .servers import ADMIN, FIDELITY, Server, base_env
+from .servers import ADMIN, DASH, FIDELITY, Server, base_env
 
 # measured on five phones (as tests/test_workload_fit.py's): enough for a fit with a fleet table
 MEASURED = ("gpu,device,tier,avg_fps,sustained_fps,minutes,fps_cap\n"
@@ -66,6 +66,8 @@ def test_predict_fit_report_seed_and_server_agree_on_every_gpu(tmp_path: Path) -
         unknown = httpx.get(f"{srv.url}/v1/settings", params={"gpu": "Acme Quantum GPU 9000"},
                             timeout=10).json()
         dash = httpx.get(f"{srv.url}/v1/dashboard", headers=ADMIN, timeout=60).json()
+        page = httpx.get(f"{srv.url}/dashboard/gpus/adreno-530", headers=DASH, timeout=60)
+        page.raise_for_status()
 
     disagree = []
     for pid in ids:
@@ -87,6 +89,10 @@ def test_predict_fit_report_seed_and_server_agree_on_every_gpu(tmp_path: Path) -
     assert {pid: (dash_pred[pid]["tier"], dash_pred[pid]["target_fps"]) for pid in ids} == {
         pid: (predicted[pid]["tier"], predicted[pid]["target_fps"]) for pid in ids}
     assert dash_pred[DEFAULT_ID]["settled_fps"] is None
+    # and the GPU's page says it, beside the tier served
+    a530 = predicted["adreno-530"]
+    want = f'data-field="predicted">{a530["tier"]} at {a530["target_fps"]} FPS'
+    assert want in page.text
     # the talk's algorithm as played is shown beside the rule, labelled, and is not what is served
     assert all(set(v["talk"]) >= {"tier", "target_fps", "stable_fps"} for v in predicted.values())
 

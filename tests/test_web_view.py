@@ -364,3 +364,20 @@ def test_each_release_is_shown_what_it_gets() -> None:
     assert g is not None
     html = pages.gpu_html(g)
     assert 'id="served"' in html and 'data-release="1.4.2"' in html and "every other release" in html
+
+
+def test_the_gpu_page_shows_the_tier_rules_prediction_beside_what_is_served() -> None:
+    pred = {"tier": "medium", "target_fps": 30, "holds_margin": True, "settled_fps": 58.04}
+    g = view.gpu({"gpus": [_gpu("adreno-530", "low", 95.0, 10, predicted=pred)]}, "adreno-530")
+    assert g is not None and g.row.predicted == "medium at 30 FPS (settled 58.0 FPS on it)"
+    html = pages.gpu_html(g)
+    assert re.search(r'data-field="predicted">medium at 30 FPS \(settled 58.0 FPS on it\)<', html)
+    weak = view.gpu_row(_gpu("adreno-302", "very-low", 10.0, 4, predicted={
+        "tier": "very-low", "target_fps": 30, "holds_margin": False, "settled_fps": 21.9}))
+    assert weak.predicted == ("very-low at 30 FPS (settled 21.9 FPS on it, the lowest tier: none holds "
+                              "1.3 x the target)")
+    fallback = view.gpu_row(_gpu("generic-gles3-low", "very-low", None, 0, predicted={
+        "tier": "very-low", "target_fps": 30, "holds_margin": False, "settled_fps": None}))
+    assert fallback.predicted == "very-low at 30 FPS (the default for GPUs no profile knows)"
+    bare = view.gpu({"gpus": [_gpu("adreno-530", "low", 95.0, 10)]}, "adreno-530")
+    assert bare is not None and 'data-field="predicted"' not in pages.gpu_html(bare)

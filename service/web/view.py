@@ -201,6 +201,7 @@ class GpuRow:
     override: bool
     badges: tuple[Badge, ...]
     served: tuple[Served, ...] = ()  # what a player of each release gets now
+    predicted: str | None = None  # the tier rule's tier and target for the service's game
 
     @property
     def others(self) -> tuple[Served, ...]:
@@ -555,7 +556,19 @@ def gpu_row(g: Mapping[str, Any], today: str | None = None) -> GpuRow:
         frame_p99_ms=_get(g, "frame_time_ms", "p99"),
         slow_frame_pct=g.get("slow_frame_pct", _get(g, "frame_time_ms", "slow_frame_pct")),
         trend=_trend(g, today), override=override, badges=_badges(g, override), served=_served(g),
+        predicted=_predicted(g.get("predicted")),
     )
+
+
+def _predicted(p: Mapping[str, Any] | None) -> str | None:
+    """The JSON's `predicted` (the tier rule's answer) in words."""
+    if not p:
+        return None
+    why = (f"settled {p['settled_fps']:.1f} FPS on it" if p.get("settled_fps") is not None
+           else "the default for GPUs no profile knows")
+    held = "" if p.get("holds_margin", True) or p.get("settled_fps") is None else \
+        ", the lowest tier: none holds 1.3 x the target"
+    return f"{p['tier']} at {p['target_fps']} FPS ({why}{held})"
 
 
 def sort_rows(rows: Sequence[GpuRow], key: str, desc: bool, ladder: Sequence[str] = ()) -> list[GpuRow]:
