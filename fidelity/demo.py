@@ -136,7 +136,8 @@ def _run_demo(args: argparse.Namespace) -> dict[str, Any]:
     t = dash["totals"]
     changed = [g for g in dash["gpus"] if len(g["changes"]) > 1]
     print(f"\n5. dashboard: {t['sessions']} sessions ({t['install_days']} install-days) on {t['gpus']} GPUs, "
-          f"{t['on_target_pct']} % on target; written to {path}")
+          f"{t['on_target_pct']} % on target, {t['held_tier_pct']} % held the tier served, "
+          f"{t['slow_session_pct']} % slow sessions; written to {path}")
     played = {g["profile"]: _played_release(g) for g in changed}
     for g in changed:
         rel = played[g["profile"]]

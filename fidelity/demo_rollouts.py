@@ -167,7 +167,8 @@ def run(args: argparse.Namespace) -> int:
     print("\n".join(format_final_state(shown, APP_VERSION)))
     t = dash["totals"]
     print(f"   dashboard ({APP_VERSION}): {t['sessions']} sessions on {t['gpus']} GPUs, "
-          f"{t['on_target_pct']} % on target; rollouts and history written to {path}")
+          f"{t['on_target_pct']} % on target, {t['held_tier_pct']} % held the tier served, "
+          f"{t['slow_session_pct']} % slow sessions; rollouts and history written to {path}")
     promoted = sum(1 for r in rollouts if r["status"] == "promoted")
     reverted = sum(1 for r in rollouts if r["status"] == "reverted")
     print(f"done in {time.monotonic() - t0:.0f} s: {promoted} rollout(s) promoted, {reverted} reverted; "
