@@ -363,7 +363,7 @@ def main() -> None:
     cases = build_cases(GPUS, args.seeds_per_level, 10.0, AMBIENT_C, args.seed)
     t1 = time.perf_counter()
     print(f"  {t1 - t0:.0f} s")
-    print(f"{'gpu':18} {'target':>6} {'right':>8} {'too high':>8}  on target at served tier: right / too high;"
+    print(f"{'gpu':18} {'target':>6} {'right':>8} {'too high':>8}  held the tier served: right / too high;"
           " drain %/h; slow frames")
     for c in cases:
         r, h = c.pools[c.right], c.pools[c.too_high]
