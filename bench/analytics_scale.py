@@ -1,6 +1,6 @@
 """The analytics at scale on PostgreSQL: a fresh database is filled with session reports spread
 over 30 days, 100 GPUs and two releases, then a real `fidelity serve --workers 2` is measured on it,
-at 100,000 reports and again at the full size (default 1,000,000; the issue's figure is
+at 100,000 reports and again at the full size (default 1,000,000; the targets' size is
 `--reports 10000000`), in the same run:
 
   POST /v1/admin/recompute  median of 5 runs (the policy over every GPU and release), first
@@ -25,7 +25,7 @@ and three phases of what grows with time rather than with reports, each a ratio 
 On a 2-core machine the bulk of the rows is loaded by SQL (`INSERT ... SELECT generate_series`,
 from a few hundred plausible report variants made in Python), and the rollups and evidence are
 then built by `fidelity analytics rebuild` (the ingest code path); the HTTP sample goes through
-every check of ingest. Targets (issue 14): dashboard p95 <= 100 ms and recompute <= 2 s at 10 M
+every check of ingest. Targets: dashboard p95 <= 100 ms and recompute <= 2 s at 10 M
 reports, each at most 2x its figure at 100 k; ingest with rollups >= 70 % of without; RSS flat;
 the default dashboard, the settings reload, recompute and /v1/settings p99 at most 2x as history
 grows; ingest p95 during maintenance at most 3x without, and no request waiting a second (it
@@ -563,7 +563,7 @@ def maintenance_phase(url: str, log: Path, gpus: list[Gpu]) -> Maintenance:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
-    p.add_argument("--reports", type=int, default=1_000_000, help="full size (the issue's: 10000000)")
+    p.add_argument("--reports", type=int, default=1_000_000, help="full size (the targets': 10000000)")
     p.add_argument("--small", type=int, default=100_000, help="the size compared against (default 100000)")
     p.add_argument("--installs", type=int, default=200_000, help="distinct installs (default 200000)")
     p.add_argument("--sample", type=int, default=4000, help="reports posted through HTTP per ingest run")
@@ -669,7 +669,7 @@ def report(small: Figures, big: Figures, on: float, off: float, window: Window, 
         print(f"  {'PASS' if passed else 'MISS'}  {text}")
         ok = ok and passed
     if big.reports < 10_000_000:
-        print(f"  (the issue's targets are stated at 10,000,000 reports; this run: {big.reports:,})")
+        print(f"  (the targets are stated at 10,000,000 reports; this run: {big.reports:,})")
     return 0 if ok else 1
 
 

@@ -11,7 +11,7 @@ The last lines check the fidelity governor's claims against the others on both t
 FAIL where they do not hold. `--what-if X` adds the same tables for a game with X times the pixel
 work (simulator.workload.with_pixel_work).
 
-`choice_of_game` (the default game, issue 13): on the measured arena and on the default game, the
+`choice_of_game` (the default game): on the measured arena and on the default game, the
 share of the fleet on each tier (the tier rule, `simulator.tier_rule`: the talk's margin on the
 settled FPS; and what the fidelity governor chose) and the on-target % of `fixed` (top tier,
 uncapped) next to `fidelity`, per GPU model and by players: a game where `fixed` is as good as

@@ -47,13 +47,14 @@ def measured_markdown(results: Path = RESULTS) -> str:
            "A bench run in a quick mode says so in its command.\n"]
     if not runs:
         return "\n".join([*out, "No bench results are committed yet.\n"])
-    out.append("| bench | date (UTC) | machine | commit | command | exit |")
-    out.append("| --- | --- | --- | --- | --- | --- |")
+    machines = sorted({f"{r['machine']['cpu']}, {r['machine']['cores']} cores" for r in runs})
+    out.append(f"Machine{'s' if len(machines) > 1 else ''}: {'; '.join(machines)}.\n")
+    out.append("| bench | date (UTC) | commit | options | exit |")
+    out.append("| --- | --- | --- | --- | --- |")
     for r in runs:
-        m = r["machine"]
-        out.append(f"| [{r['bench']}](#{r['bench']}) | {r['date'][:16].replace('T', ' ')} | "
-                   f"{m['cpu']}, {m['cores']} cores | `{r['commit']}` | `{' '.join(r['argv'])}` | "
-                   f"{r['exit_status']} |")
+        opts = " ".join(r["argv"][1:])
+        out.append(f"| [{r['bench']}](#{r['bench']}) | {r['date'][:16].replace('T', ' ')} | `{r['commit']}` | "
+                   f"{f'`{opts}`' if opts else 'defaults'} | {r['exit_status']} |")
     out.append("")
     for r in runs:
         out.append(f"## {r['bench']}\n")

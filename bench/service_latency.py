@@ -209,7 +209,7 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
     print(f"[{backend}] seeding: fidelity settings seed --minutes 5", flush=True)
     subprocess.run([FIDELITY, "settings", "seed", "--database-url", url, "--minutes", "5"], check=True,
                    stdout=subprocess.DEVNULL)
-    # the dashboard needs a read token (issue 14): the bench reads it as an operator would
+    # the dashboard needs a read token: the bench reads it as an operator would
     env = {"FIDELITY_API_KEYS": API_KEY, "FIDELITY_RECOMPUTE_INTERVAL_S": "0",
            "FIDELITY_DASHBOARD_TOKEN": DASHBOARD_TOKEN}
     with Server(url, env, workers=args.workers, log_path=tmp / f"serve-{backend}.log") as svc:

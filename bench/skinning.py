@@ -5,7 +5,7 @@ buffer upload, then the GPU paths (matrix palette with 6 fetches and with 3 filt
 quaternions with 2 filtered reads, and DQ blending two animations), each one instanced draw call of
 the 40 units. A frame = per-frame upload + draw into a 1280x720 depth target, timed to ctx.finish();
 "CPU ms" is the time until the draw call returned. Medians of FRAMES frames after WARMUP. Prints ms
-per frame, FPS, ratios and the bytes uploaded per frame; checks the issue's targets and exits 0.
+per frame, FPS, ratios and the bytes uploaded per frame; checks the targets and exits 0.
 
 On llvmpipe the "GPU" is these same CPU cores (its vertex stage runs inside the draw call), so the
 ratios here understate what a phone's GPU gives.

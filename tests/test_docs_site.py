@@ -18,7 +18,7 @@ import pytest
 from fidelity.docs_site import api_markdown, cli_markdown, expand_markers, openapi
 
 ROOT = Path(__file__).resolve().parents[1]
-HISTORY = re.compile(r"\bissues? #?\d+|\bthis round\b|\bthe audit\b|\blast round\b|\bround \d+ of the", re.I)
+HISTORY = re.compile(r"\bissues? #?\d+|\bthe issue\b|\bthis round\b|\bthe audit\b|\blast round\b", re.I)
 
 
 def _bench_module(name: str) -> object:
@@ -56,6 +56,8 @@ def test_the_cli_reference_is_every_subcommand_s_help() -> None:
 def test_no_development_history_where_users_read() -> None:
     texts = {"--help (every subcommand)": cli_markdown(), "README.md": (ROOT / "README.md").read_text()}
     texts |= {str(p.relative_to(ROOT)): p.read_text() for p in (ROOT / "docs").rglob("*.md")}
+    texts["the generated HTTP API page"] = api_markdown()
+    texts["the generated Measured page"] = _bench_module("measured").measured_markdown()  # type: ignore[attr-defined]
     found = {name: HISTORY.findall(t) for name, t in texts.items()}
     assert {k: v for k, v in found.items() if v} == {}
     assert "%%" not in texts["--help (every subcommand)"]
