@@ -206,8 +206,8 @@ class BackendCurves:
 def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp: Path) -> BackendCurves:
     from service.testing import FIDELITY, Server
 
-    print(f"[{backend}] seeding: fidelity settings seed --minutes 5", flush=True)
-    subprocess.run([FIDELITY, "settings", "seed", "--database-url", url, "--minutes", "5"], check=True,
+    print(f"[{backend}] seeding: fidelity settings seed", flush=True)
+    subprocess.run([FIDELITY, "settings", "seed", "--database-url", url], check=True,
                    stdout=subprocess.DEVNULL)
     # the dashboard needs a read token: the bench reads it as an operator would
     env = {"FIDELITY_API_KEYS": API_KEY, "FIDELITY_RECOMPUTE_INTERVAL_S": "0",

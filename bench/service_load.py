@@ -265,8 +265,8 @@ class BackendFigures:
 def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp: Path) -> BackendFigures:
     from service.testing import FIDELITY, Server  # the `fidelity serve` runner the tests use
 
-    print(f"[{backend}] seeding: fidelity settings seed --minutes 5", flush=True)
-    subprocess.run([FIDELITY, "settings", "seed", "--database-url", url, "--minutes", "5"], check=True,
+    print(f"[{backend}] seeding: fidelity settings seed", flush=True)
+    subprocess.run([FIDELITY, "settings", "seed", "--database-url", url], check=True,
                    stdout=subprocess.DEVNULL)
     svc = Server(url, {"FIDELITY_API_KEYS": API_KEY, "FIDELITY_RECOMPUTE_INTERVAL_S": "0"},
                  workers=args.workers, log_path=tmp / f"serve-{backend}.log")
