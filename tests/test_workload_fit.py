@@ -12,6 +12,7 @@ import pytest
 
 from contracts.workload import load_workload, write_workload
 from device_profiles import get_profile
+from device_profiles.socs import costed
 from governors import REGISTRY, GovernorContext
 from simulator import device_model
 from simulator.engine import run_batch
@@ -56,7 +57,8 @@ CAP = 60.0
 def _sessions(workload, pids: tuple[str, ...], tiers: tuple[int, ...], minutes: float,
               seed: int) -> list[tuple[float, float, float]]:
     """(cold, session average, second-half average) FPS of each GPU's tier played uncapped."""
-    devices = [device_model.build(get_profile(p), workload, params()) for p in pids]
+    # each GPU at its reference device's SoC, as the fit costs a row that names no phone
+    devices = [device_model.build(costed(get_profile(p))[0], workload, params()) for p in pids]
     govs = [REGISTRY["fixed"](GovernorContext(
         tier_names=tuple(t.name for t in workload.tiers),
         quality=tuple(t.quality for t in workload.tiers),
@@ -466,7 +468,8 @@ def _main(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str
         # over the display's refresh with no cap
         (GOOD.replace(",9.5,", ",9000,"), (), "9000 FPS with no fps_cap is over"),
         ("gpu,tier,avg_fps\nadreno-330,ultra,9\n", ("--tier", "best"), "unknown tier 'best'"),
-        ("device,avg_fps\nx,3\n", (), "a 'gpu' column"),
+        ("tier,avg_fps\nmax,3\n", (), "a 'gpu' column"),
+        ("device,avg_fps\nx,3\n", (), "no gpu (and no device or soc that names a profiled GPU)"),
         (GOOD, ("--game", "Genshin Impact"), "shared game table"),
         (GOOD.replace("59.6,,,60", "75,,,60"), (), "over the frame cap"),
     ],

@@ -15,9 +15,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
     from contracts.workload import write_workload
     from simulator.cli import check_workload
     from simulator.fit import report
-    from simulator.fit.fleet import bootstrap_tiers
+    from simulator.fit.fleet import bootstrap_tiers, predict_socs
     from simulator.fit.gpu import fleet_profiles
-    from simulator.fit.job import fit_rows, steps
+    from simulator.fit.job import select, steps
     from simulator.fit.measurements import check_informative, read_measurements
     from simulator.fit.model import FACTORS, scaled_workload
     from simulator.run import params
@@ -36,26 +36,31 @@ def cmd_fit(args: argparse.Namespace) -> int:
                            tier=args.tier, resolution=res, session_minutes=args.session_minutes)
     check_informative(ms, len(FACTORS))
     with progress("fitting", steps(ms.rows, args.bootstrap), "fit", enabled=not args.json) as bar:
-        fit = fit_rows(ms.rows, base, params(), seed=args.seed, bootstrap=args.bootstrap,
-                       progress=bar)
+        sel = select(ms.rows, base, params(), seed=args.seed, bootstrap=args.bootstrap,
+                     progress=bar)
+    fit = sel.fit
+    ladder = sel.base  # the base's ladder, or the benchmark's costed as it
     f = fit.factors
     loo = report.summary(fit.loo_fps, fit.rows)
     name = args.name or out.stem
     what = ms.game or Path(args.measurements).name
     provenance = (
         f"fitted by `fidelity workload fit` to {len(ms.rows)} measured FPS figures on "
-        f"{len(ms.gpus)} GPUs ({what}, {args.measurements}): the {base.name} tier ladder with its "
+        f"{len(ms.gpus)} GPUs ({what}, {args.measurements}): model {sel.chosen!r} "
+        f"({fit.model.description}), the {ladder.name} tier ladder with its "
         f"limits scaled by alu x{f.alu:.3g}, tex x{f.tex:.3g}, mem x{f.mem:.3g}, cpu x{f.cpu:.3g}; "
         f"leave-one-GPU-out median |error| {loo['median_abs_pct']} % (max {loo['max_abs_pct']} %) "
-        f"over {loo['rows']} uncensored rows. Base: {base.provenance}"
+        f"over {loo['rows']} uncensored rows. Base: {ladder.provenance}"
     )
-    workload = scaled_workload(base, f, name, f"{what}, costed as {base.description}",
+    workload = scaled_workload(ladder, f, name, f"{what}, costed as {ladder.description}",
                                provenance)
     write_workload(workload, out, header="Written by `fidelity workload fit`: an ordinary "
                    "workload (simulate, fleet, predict, settings seed take it).")
     preds = choose_tiers(workload, fleet_profiles(), params(), args.seed)
-    boot_tiers = bootstrap_tiers(base, preds, fit.boot.x, params())
-    rep = report.build(ms, base, fit, workload, out, preds, args.seed, boot_tiers)
+    boot_tiers = bootstrap_tiers(ladder, preds, fit.boot.x, params())
+    soc_preds = predict_socs(workload, preds, params(), args.seed)
+    rep = report.build(ms, base, fit, workload, out, preds, args.seed, boot_tiers,
+                       selection=sel, soc_preds=soc_preds)
     if plot is not None:
         from simulator.fit.plot import plot_fit
 
@@ -75,13 +80,17 @@ def cmd_fit(args: argparse.Namespace) -> int:
 def register(workload_sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = workload_sub.add_parser(
         "fit", help="fit a game's cost to FPS measured on a few phones; predict every profile",
-        description="Fit a game as the base workload's tier ladder x four factors (ALU, texture, "
-        "DRAM, CPU) to measured FPS; report fitted and leave-one-GPU-out errors, the factors "
-        "with a bootstrap interval (over GPUs), and every profile's predicted FPS and tier; write the game "
-        "as a workload file.")
+        description="Fit a game as the base workload's tier ladder x factors to measured FPS: "
+        "nested models (one level on every GPU limit; that and the CPU; ALU, texture, DRAM and "
+        "CPU apart), chosen by leave-one-GPU-out error with a parsimony rule and ranked beside "
+        "the naive baselines (the constant, the nearest measured phone and the mean over the "
+        "phones scaled by the reference benchmark); report the factors with a bootstrap interval "
+        "(over GPUs) and every profile's (and SoC's) predicted FPS and tier; write the chosen "
+        "model as a workload file.")
     p.add_argument("--measurements", required=True, metavar="CSV",
-                   help="rows of gpu, device, resolution, tier, avg_fps, sustained_fps, minutes, "
-                   "fps_cap; or the shared table of published results (with --game)")
+                   help="rows of gpu, device (a phone, a SoC or WxH), soc, resolution, tier, "
+                   "avg_fps, sustained_fps, minutes, fps_cap; or the shared table of published "
+                   "results (with --game)")
     p.add_argument("--out", required=True, metavar="TOML", help="the fitted workload file")
     p.add_argument("--base", default="arena", help="base workload: arena (default), a "
                    "benchmark name or a workload .toml")

@@ -5,9 +5,13 @@ each profile's tier is, and the share of the fleet on each tier.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from contracts.workload import Workload
+from device_profiles.model import GpuProfile
+from device_profiles.socs import SocLevel, soc_level, socs_of, with_soc
 from simulator.cost_model import CostParams
 from simulator.tier_rule import ProfilePrediction, tier_from_settled
 
@@ -60,3 +64,42 @@ def tier_share(w: Workload, preds: list[ProfilePrediction]) -> dict[str, float]:
     counts = np.bincount([p.tier for p in preds], minlength=len(w.tiers))
     n = max(len(preds), 1)
     return {t.name: round(float(c) / n, 4) for t, c in zip(w.tiers, counts, strict=True)}
+
+
+@dataclass(frozen=True)
+class SocPrediction:
+    """A profile as it ships in one SoC (`device_profiles.socs`: that SoC's GPU clock and CPU
+    single-core score), the tier rule's answer there, and whether its tier or target differs from
+    the profile's own."""
+
+    soc: str
+    level: SocLevel
+    prediction: ProfilePrediction
+    differs: bool
+
+    def as_dict(self, w: Workload) -> dict[str, object]:
+        d = self.prediction.as_dict(w)
+        d.update(soc=self.soc, soc_level=self.level.as_dict(), differs_from_profile=self.differs)
+        return d
+
+
+def predict_socs(w: Workload, preds: list[ProfilePrediction], params: CostParams,
+                 seed: int = 0) -> list[SocPrediction]:
+    """Every predicted profile at each SoC it ships in (the tier rule, `choose_tiers`, on the
+    profile costed at that SoC; one batch of simulations)."""
+    from simulator.tier_rule import choose_tiers
+
+    todo: list[tuple[ProfilePrediction, SocLevel, GpuProfile]] = []
+    for p in preds:
+        for soc in socs_of(p.profile.id):
+            level = soc_level(p.profile, soc)
+            if level is None:
+                continue
+            costed = with_soc(p.profile, level)
+            if costed is not p.profile:
+                todo.append((p, level, costed))
+    if not todo:
+        return []
+    runs = choose_tiers(w, [c for *_, c in todo], params, seed)
+    return [SocPrediction(level.soc, level, r, (r.tier, r.target_fps) != (p.tier, p.target_fps))
+            for (p, level, _), r in zip(todo, runs, strict=True)]

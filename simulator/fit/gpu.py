@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 from device_profiles import load_profiles, match
 from device_profiles.model import GpuProfile
+from device_profiles.socs import SocLevel, costed, find_soc
 from device_profiles.store import DEFAULT_ID
 
 # the resolver's match kinds that name the GPU itself: the string, an ordered rule for that GPU, or
@@ -59,3 +60,11 @@ def resolve_gpu(text: str) -> Resolved:
         return Resolved(m.profile, m.kind)
     got = m.profile.id if m.profile is not None else "none"
     return Resolved(None, f"no profile of this GPU (the resolver gives {got}, a {m.kind} match)")
+
+
+def at_soc(profile: GpuProfile, soc_name: str | None) -> tuple[GpuProfile, SocLevel | None]:
+    """The profile as it ships in the named SoC (`device_profiles.socs`: GPU clock and CPU single-
+    core score); without one (or one the table lacks), at its reference device's SoC, as the
+    fleet predictions cost it."""
+    soc = find_soc(soc_name) if soc_name else None
+    return costed(profile, soc)

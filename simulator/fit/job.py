@@ -1,8 +1,10 @@
 """One fit from start to end: the rows' design, the fit alternating with the thermal simulation,
-leave-one-GPU-out (with the constant predictor it must beat), the bootstrap over GPUs."""
+leave-one-GPU-out (with the baselines it must beat, `baselines`), the bootstrap over GPUs; and the
+choice among the nested models (`select`)."""
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -10,9 +12,19 @@ import numpy as np
 
 from contracts.workload import Workload
 from simulator.cost_model import CostParams
-from simulator.fit import solve, trajectory
+from simulator.fit import baselines, solve, trajectory
 from simulator.fit.measurements import Measurement
-from simulator.fit.model import FACTORS, Design, Factors, design, peak_weights
+from simulator.fit.model import (
+    FACTORS,
+    FULL,
+    MODELS,
+    Design,
+    Factors,
+    Model,
+    benchmark_ladder,
+    design,
+    peak_weights,
+)
 
 THERMAL_PASSES = 2  # refits after re-simulating the sessions (Genshin: factors move < 1 % after the first)
 CANDIDATES = 3  # cold-start optima followed through the thermal alternation
@@ -29,6 +41,7 @@ class FitResult:
     loo_factors: dict[str, Factors]  # per held-out profile id
     boot: solve.Bootstrap  # refits on resampled GPUs
     baseline_loo_fps: np.ndarray  # (R,) the constant predictor, left one GPU out (`constant_loo`)
+    model: Model = FULL
 
     @property
     def factors(self) -> Factors:
@@ -55,15 +68,7 @@ def constant_loo(rows: list[Measurement]) -> np.ndarray:
     predicted as min(their cap, the median of the other GPUs' figures), whatever the GPU. On a
     capped game where most phones sit near the cap this is hard to beat (Genshin: 60 FPS for every
     row is within 18 % on median)."""
-    fps = np.array([m.fps for m in rows])
-    gpu = np.array([m.profile.id for m in rows])
-    cap = np.array([np.inf if m.cap is None else m.cap for m in rows])
-    out = np.empty(len(rows))
-    for g in set(gpu):
-        held = gpu == g
-        level = float(np.median(fps[~held])) if (~held).any() else float(np.median(fps))
-        out[held] = np.minimum(cap[held], level)
-    return out
+    return baselines.constant(rows)
 
 
 def steps(rows: list[Measurement], bootstrap: int) -> int:
@@ -72,7 +77,8 @@ def steps(rows: list[Measurement], bootstrap: int) -> int:
 
 
 def fit_rows(rows: list[Measurement], base: Workload, params: CostParams, *, seed: int = 0,
-             bootstrap: int = 200, progress: Callable[[int], None] | None = None) -> FitResult:
+             bootstrap: int = 200, progress: Callable[[int], None] | None = None,
+             model: Model = FULL) -> FitResult:
     d = design(rows, base, params)
     fps, cens = _arrays(rows)
 
@@ -87,14 +93,14 @@ def fit_rows(rows: list[Measurement], base: Workload, params: CostParams, *, see
     # own thermal trajectory). Each of the CANDIDATES cheapest cold optima is followed through the
     # alternation (searching again on the sessions it simulates), and the cheapest at the end,
     # each costed on its own trajectory, wins.
-    cold = solve.local_optima(d, peak_weights(d), fps, cens)[:CANDIDATES]
+    cold = solve.local_optima(d, peak_weights(d), fps, cens, model=model)[:CANDIDATES]
     tick(1)
     best: tuple[solve.Solution, np.ndarray] | None = None
     for k, sol in enumerate(cold):
         w = peak_weights(d)
         for _ in range(THERMAL_PASSES):
             w = weights_at(d.gpu_ms(sol.x), d.frame_cpu_ms(sol.x))
-            sol = solve.solve(d, w, fps, cens, x0=sol.x)
+            sol = solve.solve(d, w, fps, cens, x0=sol.x, model=model)
             if k == 0:
                 tick(1)
         if best is None or sol.cost < best[0].cost:
@@ -112,7 +118,7 @@ def fit_rows(rows: list[Measurement], base: Workload, params: CostParams, *, see
         if held.all():
             x = np.zeros(len(FACTORS))  # nothing left to fit on: the base itself
         else:
-            x = solve.solve(d, w, fps, cens, counts=(~held).astype(float)).x
+            x = solve.solve(d, w, fps, cens, counts=(~held).astype(float), model=model).x
         loo_x[g] = x
         gpu_loo[held] = d.gpu_ms(x)[held]
         cpu_loo[held] = d.frame_cpu_ms(x)[held]
@@ -121,9 +127,135 @@ def fit_rows(rows: list[Measurement], base: Workload, params: CostParams, *, see
     by_gpu = {g: d.predict(x, w_loo) for g, x in loo_x.items()}
     loo = np.array([by_gpu[m.profile.id][i] for i, m in enumerate(rows)])
 
-    group_of = np.array([groups.index(m.profile.id) for m in rows])
-    boot = solve.bootstrap(d, w, fps, cens, group_of, sol.x, bootstrap, seed, tick)
-    return FitResult(rows=rows, design=d, weights=w, solution=sol,
-                     fitted_fps=d.predict(sol.x, w), loo_fps=loo,
-                     loo_factors={g: Factors.from_log(x) for g, x in loo_x.items()}, boot=boot,
-                     baseline_loo_fps=constant_loo(rows))
+    res = FitResult(rows=rows, design=d, weights=w, solution=sol,
+                    fitted_fps=d.predict(sol.x, w), loo_fps=loo,
+                    loo_factors={g: Factors.from_log(x) for g, x in loo_x.items()},
+                    boot=solve.bootstrap(d, w, fps, cens, np.zeros(0, dtype=int), sol.x, 0, seed,
+                                         model=model),
+                    baseline_loo_fps=constant_loo(rows), model=model)
+    return with_bootstrap(res, bootstrap, seed, tick) if bootstrap else res
+
+
+def with_bootstrap(res: FitResult, samples: int, seed: int,
+                   progress: Callable[[int], None] | None = None) -> FitResult:
+    """The fit with `samples` bootstrap refits of its model (over GPUs) at its thermal weights."""
+    fps, cens = _arrays(res.rows)
+    groups = sorted({m.profile.id for m in res.rows})
+    group_of = np.array([groups.index(m.profile.id) for m in res.rows])
+    boot = solve.bootstrap(res.design, res.weights, fps, cens, group_of, res.solution.x, samples,
+                           seed, progress, model=res.model)
+    return dataclasses.replace(res, boot=boot)
+
+
+# -- choosing among the nested models --------------------------------------------------------
+SELECTION_BOOTSTRAP = 1000  # GPU resamples of the LOO errors for the standard error of a difference
+
+
+def loo_abs_errors(preds: np.ndarray, rows: list[Measurement]) -> np.ndarray:
+    """|error| % of each uncensored row's prediction (NaN for censored rows, which the medians
+    leave out, as the report's do)."""
+    return np.array([np.nan if m.censored else abs(100.0 * (float(p) / m.fps - 1.0))
+                     for p, m in zip(preds, rows, strict=True)])
+
+
+def _median(e: np.ndarray) -> float:
+    v = e[~np.isnan(e)]
+    return float(np.median(v)) if len(v) else float("nan")
+
+
+def median_difference_se(a: np.ndarray, b: np.ndarray, rows: list[Measurement],
+                         seed: int = 0, samples: int = SELECTION_BOOTSTRAP) -> float:
+    """Standard error of median(a) - median(b) (paired |errors| of two predictors of the same
+    rows) under resampling the GPUs with replacement, each bringing all its rows, as the fit's own
+    bootstrap draws them: a GPU's rows share its profile's error."""
+    gpus = sorted({m.profile.id for m in rows})
+    of = np.array([gpus.index(m.profile.id) for m in rows])
+    rng = np.random.default_rng(seed)
+    diffs = []
+    for _ in range(samples):
+        drawn = rng.integers(0, len(gpus), len(gpus))
+        idx = np.concatenate([np.nonzero(of == g)[0] for g in drawn])
+        d = _median(a[idx]) - _median(b[idx])
+        if np.isfinite(d):
+            diffs.append(d)
+    return float(np.std(diffs, ddof=1)) if len(diffs) > 1 else float("inf")
+
+
+@dataclass(frozen=True)
+class Selection:
+    fits: dict[str, FitResult]  # every model's fit, by name (MODELS order)
+    chosen: str
+    reason: str
+    scores: dict[str, float]  # leave-one-GPU-out median |error| %, per model
+    se: dict[str, float]  # each richer model's SE of its difference with the one it challenged
+    baselines: dict[str, np.ndarray]  # every baseline's leave-one-GPU-out prediction, by name
+    baseline_scores: dict[str, float]
+    bases: dict[str, Workload]  # the ladder each model scales, by name
+
+    @property
+    def fit(self) -> FitResult:
+        return self.fits[self.chosen]
+
+    @property
+    def base(self) -> Workload:
+        return self.bases[self.chosen]
+
+
+def choose(errs: dict[str, np.ndarray], rows: list[Measurement], base_scores: dict[str, float],
+           seed: int = 0) -> tuple[str, str, dict[str, float]]:
+    """The parsimony rule on each model's leave-one-GPU-out |errors| (`errs`, simplest first):
+    (chosen, why, each challenger's standard error). See `select`."""
+    names = list(errs)
+    scores = {k: _median(e) for k, e in errs.items()}
+    chosen = names[0]
+    se: dict[str, float] = {}
+    steps = [f"{chosen} {scores[chosen]:.1f} %"]
+    for name in names[1:]:
+        s = median_difference_se(errs[chosen], errs[name], rows, seed)
+        se[name] = s
+        gain = scores[chosen] - scores[name]
+        if gain > s:
+            steps.append(f"{name} {scores[name]:.1f} % wins by {gain:.1f} points, over its "
+                         f"standard error {s:.1f}")
+            chosen = name
+        else:
+            steps.append(f"{name} {scores[name]:.1f} % does not win by more than its "
+                         f"standard error ({gain:+.1f} against {s:.1f} points)")
+    reason = "parsimony: " + "; ".join(steps)
+    best_base = min(base_scores.values()) if base_scores else float("inf")
+    best_model = min(names, key=lambda k: (scores[k], names.index(k)))
+    if scores[chosen] > best_base and scores[best_model] < scores[chosen]:
+        reason += (f"; but {chosen} is worse than the best baseline ({best_base:.1f} %), so the "
+                   f"model with the lowest error, {best_model}, is taken")
+        chosen = best_model
+    return chosen, reason, se
+
+
+def select(rows: list[Measurement], base: Workload, params: CostParams, *, seed: int = 0,
+           bootstrap: int = 100, progress: Callable[[int], None] | None = None,
+           models: tuple[Model, ...] = MODELS) -> Selection:
+    """Fit every nested model, judge each by its leave-one-GPU-out median |error|, and choose by
+    parsimony: walking from the simplest, a richer model replaces the current choice only when it
+    wins by more than the standard error of the difference (`median_difference_se`). The choice
+    is never worse than the best baseline on these rows when some model is not: if the parsimony
+    choice is, the model with the lowest error is taken instead (the reason says so). The chosen
+    model alone gets the bootstrap."""
+    from simulator.run import REFERENCE_GPU
+
+    bases = {m.name: benchmark_ladder(base, params, REFERENCE_GPU) if m.ladder == "benchmark"
+             else base for m in models}
+    fits = {m.name: fit_rows(rows, bases[m.name], params, seed=seed, bootstrap=0, model=m,
+                             progress=progress if m is models[0] else None) for m in models}
+    errs = {k: loo_abs_errors(f.loo_fps, rows) for k, f in fits.items()}
+    scores = {k: _median(e) for k, e in errs.items()}
+    base_preds = baselines.all_baselines(rows, params)
+    base_scores = {k: _median(loo_abs_errors(v, rows)) for k, v in base_preds.items()}
+    chosen, reason, se = choose(errs, rows, base_scores, seed)
+    fits[chosen] = with_bootstrap(fits[chosen], bootstrap, seed, progress) if bootstrap \
+        else fits[chosen]
+    return Selection(fits, chosen, reason, scores, se, base_preds, base_scores, bases)
+
+
+def select_steps(rows: list[Measurement], bootstrap: int) -> int:
+    """Units of work `select` reports to `progress` (the first model's fit and the bootstrap)."""
+    return steps(rows, bootstrap)

@@ -4,11 +4,16 @@ A studio's file has one row per phone and setting played:
 
 | column | |
 | --- | --- |
-| gpu | profile id or GL_RENDERER string (required) |
-| device | the phone: one of the profile's devices sets the resolution (optional; a name the profile
-  does not list is an error where it would set the resolution, i.e. without `resolution`) |
+| gpu | profile id or GL_RENDERER string (optional where `device` or `soc` names a SoC whose GPU
+  has a profile) |
+| device | the phone, as studios write it: one of the profile's devices (sets the resolution and
+  the SoC), a phone model the SoC table lists (`device_profiles.socs`: sets the SoC), a SoC name
+  ("Snapdragon 8 Gen 2"), or a resolution ("2400x1080"); a name none of these know is an error
+  where it would set the resolution, i.e. without `resolution` |
+| soc | the SoC, where `device` does not say it (optional) |
 | resolution | render resolution WxH (optional; default the profile's reference device) |
-| tier | the base workload's tier that was played (optional; default `--tier`, else the top) |
+| tier | the base workload's tier that was played, or an alias as the table's presets read it
+  (`max`, `highest`, `lowest`; optional; default `--tier`, else the top) |
 | avg_fps | average FPS over the session (or the cold start when `minutes` is empty) |
 | sustained_fps | FPS once thermally settled (the second half of `minutes`, else the settled state) |
 | minutes | session length (optional) |
@@ -28,6 +33,12 @@ table's `device` column is free text (the phone a source tested, often not one o
 devices): where it names none of them the row is rendered at the reference device's resolution and
 the set lists it in its warnings. The refresh check does not apply to the table: its phones' panels
 run at 90-144 Hz where the profiles' devices list 60, and its figures carry their sources.
+
+A row whose phone or SoC is known is costed on its SoC (`gpu.at_soc`: the SoC's GPU clock and CPU
+single-core score); a row naming none, or a SoC the table lacks a figure for, keeps the profile's
+default (each row's `soc_level` says which). Columns the reader does not know are named in a
+warning (they are ignored, so a typo of `sustained_fps` would otherwise vanish), and a file with
+neither FPS column is refused naming the columns it has.
 
 A row at its frame cap only says "at least the cap": within CENSOR_FPS of it, it is censored.
 
@@ -50,8 +61,9 @@ from typing import Literal
 from contracts.cli import UsageError, parse_size
 from contracts.workload import Workload
 from device_profiles.model import GpuProfile
-from simulator.fit.gpu import resolve_gpu
-from simulator.fit.presets import preset_tier
+from device_profiles.socs import SocLevel, find_soc, soc_of_device
+from simulator.fit.gpu import at_soc, resolve_gpu
+from simulator.fit.presets import preset_tier, tier_alias
 
 Kind = Literal["peak", "session", "sustained"]
 CENSOR_FPS = 1.0  # the data README: "a result within about 1 FPS of its cap is censored"
@@ -61,6 +73,12 @@ REFRESH_SLACK = 0.05  # FPS counters over short windows overshoot the refresh by
 MIN_GPUS = 2
 _MINUTES_IN_TEXT = re.compile(r"(\d+(?:\.\d+)?)\s*-?\s*min(?:ute)?s?\b", re.IGNORECASE)
 _SIZE_IN_TEXT = re.compile(r"^\s*(\d{3,4})\s*[xX]\s*(\d{3,4})\b")
+_SIZE_ONLY = re.compile(r"^\s*(\d{3,4})\s*[xX]\s*(\d{3,4})\s*$")
+FILE_COLUMNS = ("gpu", "device", "soc", "resolution", "tier", "avg_fps", "sustained_fps", "minutes",
+                "fps_cap", "note", "notes", "source", "source_url")
+TABLE_COLUMNS = ("game", "setting", "device", "soc", "gpu", "profile_id", "resolution", "avg_fps",
+                 "sustained_fps", "fps_cap", "source_url", "note")
+FPS_COLUMNS = ("avg_fps", "sustained_fps")
 
 
 @dataclass(frozen=True)
@@ -79,6 +97,7 @@ class Measurement:
     cap: float | None
     minutes: float | None
     censored: bool
+    soc: SocLevel | None = None  # the SoC it was costed on (None: the profile's default)
 
     def window_s(self) -> tuple[float, float] | None:
         """The stretch of a simulated session this figure is compared with (None: cold start)."""
@@ -136,8 +155,11 @@ def _tier(text: str | None, base: Workload, default: str | None, where: str) -> 
     for i, n in enumerate(names):
         if n.lower() == name.lower():
             return i
+    alias = tier_alias(name, base)
+    if alias is not None:
+        return alias
     raise UsageError(f"{where}: unknown tier {name!r} (the {base.name} ladder has "
-                     f"{', '.join(names)})")
+                     f"{', '.join(names)}, or an alias such as max, highest, lowest)")
 
 
 def _resolution(row: dict[str, str], profile: GpuProfile, default: tuple[int, int] | None,
@@ -149,16 +171,19 @@ def _resolution(row: dict[str, str], profile: GpuProfile, default: tuple[int, in
         # the shared table's column is free text: "2400x1080 display (notebookcheck)"
         return (int(m.group(1)), int(m.group(2))), "given (table)"
     device = (row.get("device") or "").strip()
+    if (m := _SIZE_ONLY.match(device)):
+        return (int(m.group(1)), int(m.group(2))), "given (device)"
     for d in profile.devices:
         if device and d.name.lower() == device.lower():
             return d.resolution, "device"
-    if device and strict:
+    if device and strict and soc_of_device(device) is None:
         # a studio's own file: the device was named to set the resolution, so an unknown one is a
         # typo, and falling back to another phone's resolution would cost the game on the wrong
         # number of pixels
         names = "; ".join(d.name for d in profile.devices)
         raise UsageError(f"{where}: device {device!r} is not one of the {profile.id} profile's "
-                         f"devices ({names}): name one, or give the resolution instead")
+                         f"devices ({names}) nor a phone or SoC of the SoC table: name one, or "
+                         "give the resolution instead")
     if default is not None:
         return default, "--resolution"
     return profile.device.resolution, f"reference device ({profile.device.name})"
@@ -182,10 +207,29 @@ def _rows(path: Path) -> tuple[list[str], list[tuple[int, dict[str, str]]]]:
         raise UsageError(f"--measurements {str(path)!r}: no such file") from None
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise UsageError(f"--measurements {str(path)!r}: not a readable CSV file ({exc})") from None
-    if "gpu" not in header:
+    if not {"gpu", "device", "soc"} & set(header):
         raise UsageError(f"--measurements {str(path)!r}: expected a CSV header with a 'gpu' column "
-                         "(and tier, avg_fps, sustained_fps, minutes, fps_cap, device, resolution)")
+                         "(or a 'device' naming the phone or SoC; and tier, avg_fps, sustained_fps, "
+                         f"minutes, fps_cap, resolution); it has {', '.join(map(repr, header))}")
+    if not set(FPS_COLUMNS) & set(header):
+        raise UsageError(f"--measurements {str(path)!r}: no FPS column: give avg_fps or "
+                         f"sustained_fps (the file's columns: {', '.join(map(repr, header))})")
     return header, rows
+
+
+def _device_soc(row: dict[str, str], table: bool) -> str | None:
+    """The SoC a row names: its `soc` column, else its `device` (a SoC name, a phone of the SoC
+    table or of a profile)."""
+    for col in ("soc", "device"):
+        text = (row.get(col) or "").strip()
+        if not text:
+            continue
+        s = find_soc(text) if col == "soc" else soc_of_device(text)
+        if s is not None:
+            return s.soc
+        if col == "soc" and table:
+            return None  # the table's own SoC names: one the SoC table lacks means no SoC level
+    return None
 
 
 def read_measurements(
@@ -200,6 +244,8 @@ def read_measurements(
 ) -> MeasurementSet:
     header, raw = _rows(path)
     table = "game" in header
+    known = TABLE_COLUMNS if table else FILE_COLUMNS
+    unknown = [c for c in header if c not in known]
     if tier is not None:
         _tier(tier, base, None, "--tier")
     if table:
@@ -226,14 +272,22 @@ def read_measurements(
     rows: list[Measurement] = []
     skipped: list[Skipped] = []
     warnings: list[str] = []
+    if unknown:
+        warnings.append(f"{path.name}: column(s) {', '.join(map(repr, unknown))} not read (known: "
+                        f"{', '.join(known)})")
     unlisted: list[int] = []  # table rows whose phone is none of the profile's devices
+    no_soc_figure: set[str] = set()
     for line, r in raw:
         where = f"{path.name} line {line}"
         gpu = (r.get("gpu") or "").strip()
         pid = (r.get("profile_id") or "").strip()
         key = pid if table and pid and pid != "none" else gpu
+        soc_name = _device_soc(r, table)
+        soc_row = find_soc(soc_name) if soc_name else None
+        if not key and soc_row is not None and soc_row.profile_id:
+            key = gpu = soc_row.profile_id  # the SoC names its GPU
         if not key:
-            raise UsageError(f"{where}: no gpu")
+            raise UsageError(f"{where}: no gpu (and no device or soc that names a profiled GPU)")
         found = resolve_gpu(key)
         if found.profile is None:
             if table:
@@ -242,6 +296,17 @@ def read_measurements(
             raise UsageError(f"{where}: unknown GPU {gpu!r}: {found.how}; measure on a profiled GPU "
                              "or drop the row (see `fidelity devices`)")
         profile = found.profile
+        if soc_row is not None:
+            ships = soc_row.profile_id or resolve_gpu(soc_row.gpu).profile
+            ships_id = ships if isinstance(ships, str) else (ships.id if ships else None)
+            if ships_id != profile.id:
+                if not table:
+                    raise UsageError(f"{where}: the {soc_row.soc} ships the {soc_row.gpu or '?'} "
+                                     f"({ships_id or 'no profile'}), not {profile.id} ({gpu!r})")
+                soc_name = None  # the table's phone and GPU disagree: cost the GPU's profile
+        profile, level = at_soc(profile, soc_name)
+        if level is not None and level.notes:
+            no_soc_figure.add(f"{level.soc}: " + "; ".join(level.notes))
         if table:
             named, why = preset_tier(r.get("setting", ""), base)
             if named is None and tier is None:
@@ -268,9 +333,9 @@ def read_measurements(
             if table:
                 skipped.append(Skipped(line, gpu, "no average or sustained FPS"))
                 continue
-            raise UsageError(f"{where}: give avg_fps or sustained_fps")
+            raise UsageError(f"{where}: no figure: give avg_fps or sustained_fps")
         res, basis = _resolution(r, profile, resolution, where, strict=not table)
-        if table and basis.startswith("reference device") and (r.get("device") or "").strip():
+        if basis.startswith("reference device") and (r.get("device") or "").strip():
             unlisted.append(line)
         for kind, fps in (("session" if minutes else "peak", avg), ("sustained", sus)):
             if fps is None:
@@ -289,13 +354,15 @@ def read_measurements(
                 resolution=res, resolution_basis=basis, tier=ti, tier_name=base.tiers[ti].name,
                 kind=kind,  # type: ignore[arg-type]
                 fps=fps, cap=cap, minutes=minutes,
-                censored=cap is not None and fps >= cap - CENSOR_FPS,
+                censored=cap is not None and fps >= cap - CENSOR_FPS, soc=level,
             ))
     if unlisted:
         warnings.append(f"{len(unlisted)} row(s) name a phone that is not one of their profile's "
                         "devices, so they are costed at the profile's reference device's "
                         "resolution (each row's resolution_basis): lines "
                         + ", ".join(str(n) for n in unlisted))
+    for note in sorted(no_soc_figure):
+        warnings.append(f"the SoC table lacks a figure, so the profile's default stays: {note}")
     return MeasurementSet(str(path), rows, skipped, game if table else None, warnings)
 
 

@@ -57,6 +57,50 @@ class Factors:
 
 
 @dataclass(frozen=True)
+class Model:
+    """One of the nested models the fit chooses among: the four log factors are `expand` @ the
+    model's free parameters, so a simpler model is a richer one with factors tied or fixed."""
+
+    name: str
+    description: str
+    expand: np.ndarray  # (4, k)
+    ladder: str = "base"  # "base": the base workload's tiers; "benchmark": `benchmark_ladder`
+
+    @property
+    def parameters(self) -> int:
+        return int(self.expand.shape[1])
+
+    @property
+    def free(self) -> np.ndarray:
+        """(4,) whether each factor moves in this model."""
+        return np.abs(self.expand).sum(axis=1) > 0
+
+
+# simplest first: one level on the reference benchmark's ladder (scaling a benchmark ratio, in
+# workload form), then nested on the base's ladder: one level on every GPU limit, that level and
+# the CPU-side time, the four roofline factors
+MODELS = (
+    Model("benchmark", "the reference benchmark's passes (GFXBench Manhattan 3.1 offscreen 1080p) "
+          "at each tier's cost relative to the top tier on the reference GPU, x one factor: the "
+          "benchmark-ratio guess in workload form", np.array([[1.0], [1.0], [1.0], [0.0]]),
+          "benchmark"),
+    Model("level", "the base's tier ladder x one factor on every GPU limit (ALU, texture, DRAM); "
+          "CPU as the base", np.array([[1.0], [1.0], [1.0], [0.0]])),
+    Model("level+cpu", "one factor on every GPU limit and one on the CPU-side frame time",
+          np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0]])),
+    Model("full", "four factors: ALU, texture, DRAM and CPU-side frame time", np.eye(4)),
+)
+FULL = MODELS[-1]
+
+
+def model_named(name: str) -> Model:
+    for m in MODELS:
+        if m.name == name:
+            return m
+    raise KeyError(name)
+
+
+@dataclass(frozen=True)
 class Design:
     """Every measurement's tier on its GPU, costed by the base workload at the row's resolution
     and stacked (passes and DVFS steps padded) so a prediction is a few array operations."""
@@ -119,7 +163,11 @@ class Design:
 
 
 def design(rows: list[Measurement], base: Workload, params: CostParams) -> Design:
-    return _design([(m.profile, m.tier, m.resolution, m.cap) for m in rows], base, params)
+    """The rows costed by the base at each row's resolution, or at the base's own where it fixes
+    one (a benchmark renders offscreen at 1080p whatever the phone's screen, as the simulator
+    costs it)."""
+    return _design([(m.profile, m.tier, base.resolution or m.resolution, m.cap) for m in rows],
+                   base, params)
 
 
 def ladder_design(profiles: list[GpuProfile], base: Workload, params: CostParams) -> Design:
@@ -174,4 +222,41 @@ def scaled_workload(base: Workload, f: Factors, name: str, description: str,
             p["vertex_flops"] *= f.alu
             p["tex_fetches"] *= f.tex
             p["bytes"] *= f.mem
+    return Workload.model_validate(doc)
+
+
+BENCHMARK = "manhattan31"
+
+
+def benchmark_ladder(base: Workload, params: CostParams, reference_gpu: str) -> Workload:
+    """The base's tiers costed as the reference benchmark: each tier is the benchmark's passes with
+    their work x the tier's GPU time over the top tier's on the reference GPU (at its reference
+    device, top clock), at the benchmark's fixed resolution; the tier keeps its name, quality and
+    knobs (render_scale 1: the ratio already holds the tier's pixels) and its draw calls (spread
+    over the benchmark's passes as they draw), so the CPU side is the base's. Scaled by one factor,
+    it predicts every GPU at (its predicted benchmark FPS) x (the measured level): the ratio
+    baselines' guess as a workload the simulator plays."""
+    from device_profiles import get_profile
+    from simulator.workload import reference_workloads
+
+    ref = get_profile(reference_gpu)
+    bench = reference_workloads()[BENCHMARK]
+    res = base.resolution or ref.device.resolution
+    secs = [float(pass_times(ref, t, res, params).seconds(np.ones(1))[0]) for t in base.tiers]
+    passes = bench.tiers[0].passes
+    bench_draws = max(sum(p.draw_calls for p in passes), 1)
+    doc = base.model_dump()
+    doc.update(name=f"{base.name}-as-{BENCHMARK}", resolution=list(bench.resolution or (1920, 1080)),
+               description=f"{base.description}; costed as {BENCHMARK}",
+               provenance=f"the {base.name} ladder's relative tier costs on {reference_gpu}, "
+               f"each tier the {BENCHMARK} passes scaled by it. Base: {base.provenance}")
+    for tier, s, t in zip(doc["tiers"], secs, base.tiers, strict=True):
+        r = s / secs[-1]
+        draws = sum(p.draw_calls for p in t.passes)
+        tier["render_scale"] = 1.0
+        tier["passes"] = [dict(p.model_dump(), alu_flops=p.alu_flops * r,
+                               vertex_flops=p.vertex_flops * r, tex_fetches=p.tex_fetches * r,
+                               bytes=p.bytes * r,
+                               draw_calls=round(draws * p.draw_calls / bench_draws))
+                          for p in passes]
     return Workload.model_validate(doc)

@@ -74,3 +74,9 @@ def preset_tier(text: str, base: Workload) -> tuple[int | None, str]:
         named = ", ".join(f"{w!r} = {base.tiers[words[w]].name}" for w in sorted(found))
         return None, f"the setting text names several presets ({named})"
     return tiers.pop(), ", ".join(sorted(found))
+
+
+def tier_alias(name: str, base: Workload) -> int | None:
+    """The tier a studio's `tier` cell means when it is a preset word rather than a tier name
+    ("max", "highest", "lowest"): the same vocabulary as the table's setting text, whole cell only."""
+    return _words(base).get(name.strip().lower())

@@ -9,10 +9,13 @@ A censored row (at its frame cap) has an error only when the prediction falls sh
 prediction over the cap is what "at least the cap" says. Its bound *holds* when the prediction is
 within CENSOR_FPS of the measured figure or above it.
 
-Beside the fit's leave-one-GPU-out error stands the constant predictor's (`job.constant_loo`: the
-other GPUs' median figure, capped), so that a reader sees whether the fit knows more than "about
-what the others do"; the bootstrap (over GPUs) gives each identified factor an interval, each
-profile the share of refits that give it the same tier, and the fleet's tier shares an interval.
+Beside the fit's leave-one-GPU-out error stand the naive baselines' (`baselines`: the other GPUs'
+median figure, the nearest measured phone and the mean over the phones scaled by the reference
+benchmark), ranked with every nested model (`ranking`), so that a reader sees whether the fit knows
+more than a guess a studio could make by hand: it "beats" them only when it beats every one. The
+model selection (`job.select`) says which model was chosen and why; the bootstrap (over GPUs)
+gives each identified factor an interval, each profile the share of refits that give it the same
+tier, and the fleet's tier shares an interval.
 """
 
 from __future__ import annotations
@@ -22,9 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from contracts.workload import Workload
-from simulator.fit import solve
-from simulator.fit.fleet import tier_share, tier_share_interval, tier_stability
-from simulator.fit.job import THERMAL_PASSES, FitResult
+from simulator.fit import baselines, solve
+from simulator.fit.fleet import SocPrediction, tier_share, tier_share_interval, tier_stability
+from simulator.fit.job import THERMAL_PASSES, FitResult, Selection
 from simulator.fit.measurements import CENSOR_FPS, Measurement, MeasurementSet
 from simulator.fit.model import FACTORS
 from simulator.tier_rule import RULE, ProfilePrediction
@@ -95,24 +98,65 @@ def skill(fit: dict[str, float | int | None],
             "median_abs_pct_baseline": b}
 
 
+def ranking(selection: Selection) -> list[dict[str, object]]:
+    """Every nested model and every baseline by leave-one-GPU-out median |error| (ties: simpler
+    first), with the chosen model marked."""
+    rows = selection.fits[selection.chosen].rows
+    entries = []
+    for i, (name, f) in enumerate(selection.fits.items()):
+        entries.append(({"name": name, "kind": "model", "chosen": name == selection.chosen,
+                         **summary(f.loo_fps, rows)}, i))
+    for j, (name, v) in enumerate(selection.baselines.items()):
+        entries.append(({"name": name, "kind": "baseline", "chosen": False,
+                         "description": baselines.LABELS[name], **summary(v, rows)}, 10 + j))
+
+    def key(e: tuple[dict[str, object], int]) -> tuple[float, int]:
+        m = e[0]["median_abs_pct"]
+        return (float("inf") if m is None else float(m), e[1])  # type: ignore[arg-type]
+
+    return [e for e, _ in sorted(entries, key=key)]
+
+
+def versus_baselines(selection: Selection) -> dict[str, object]:
+    """The chosen model against every baseline: it beats them only when it beats every one."""
+    rows = selection.fit.rows
+    fit = summary(selection.fit.loo_fps, rows)["median_abs_pct"]
+    per = {k: summary(v, rows)["median_abs_pct"] for k, v in selection.baselines.items()}
+    known = {k: v for k, v in per.items() if v is not None}
+    best = min(known, key=lambda k: known[k]) if known else None
+    beats = None if fit is None or not known else all(float(fit) < float(v) for v in known.values())
+    return {"beats_every_baseline": beats, "median_abs_pct_fit": fit,
+            "best_baseline": best, "median_abs_pct_best_baseline": None if best is None else known[best],
+            "beaten": sorted(k for k, v in known.items() if fit is not None and float(fit) < float(v)),
+            "not_beaten": sorted(k for k, v in known.items() if fit is None or float(fit) >= float(v))}
+
+
 def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload,
           out: Path, preds: list[ProfilePrediction], seed: int,
-          boot_tiers: np.ndarray | None = None) -> dict[str, object]:
+          boot_tiers: np.ndarray | None = None, selection: Selection | None = None,
+          soc_preds: list[SocPrediction] | None = None) -> dict[str, object]:
     """The whole report; `boot_tiers` (B, profiles) are the profiles' tiers under the bootstrap
-    refits (`fleet.bootstrap_tiers`), None or empty without a bootstrap."""
+    refits (`fleet.bootstrap_tiers`), None or empty without a bootstrap; `selection` the nested
+    models and baselines `res` was chosen among (None: `res` alone, against the constant)."""
     rows = []
-    for m, fit, loo, bl in zip(res.rows, res.fitted_fps, res.loo_fps, res.baseline_loo_fps,
-                               strict=True):
-        rows.append({
+    base_preds = selection.baselines if selection is not None else {"constant": res.baseline_loo_fps}
+    for i, (m, fit, loo, bl) in enumerate(zip(res.rows, res.fitted_fps, res.loo_fps,
+                                              res.baseline_loo_fps, strict=True)):
+        row = {
             "line": m.line, "gpu": m.gpu, "profile": m.profile.id,
             "profile_basis": m.profile_basis, "device": m.device,
+            "soc": None if m.soc is None else m.soc.as_dict(),
             "resolution": list(m.resolution), "resolution_basis": m.resolution_basis,
             "tier": m.tier_name, "kind": m.kind, "minutes": m.minutes, "fps_cap": m.cap,
             "censored": m.censored, "measured_fps": m.fps,
             "fitted_fps": _r(fit, 2), "fitted_error_pct": _r(error_pct(fit, m), 2),
             "loo_fps": _r(loo, 2), "loo_error_pct": _r(error_pct(loo, m), 2),
             "baseline_loo_fps": _r(bl, 2), "baseline_loo_error_pct": _r(error_pct(bl, m), 2),
-        })
+            "baselines_loo_fps": {k: _r(v[i], 2) for k, v in base_preds.items()},
+        }
+        if selection is not None:
+            row["models_loo_fps"] = {k: _r(f.loo_fps[i], 2) for k, f in selection.fits.items()}
+        rows.append(row)
     interval = res.interval()
     sol = res.solution
     factors = {}
@@ -149,10 +193,24 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
                         f"(over {WARN_FITTED_MEDIAN_PCT:g} %, twice the scatter it assumes): the "
                         "model does not explain these figures, so read its predictions as rough")
     vs = skill(loo_err, baseline_err)
-    if vs["beats_constant_baseline"] is False:
+    if selection is not None:
+        every = versus_baselines(selection)
+        vs.update(every)
+        if every["beats_every_baseline"] is False:
+            warnings.append(
+                f"leave one GPU out, the fit ({every['median_abs_pct_fit']} %) does not beat every "
+                f"baseline: not {', '.join(every['not_beaten'])} (best: {every['best_baseline']}, "
+                f"{every['median_abs_pct_best_baseline']} %)"
+                + ("; nor the constant predictor (the other GPUs' median figure, capped)"
+                   if vs["beats_constant_baseline"] is False else ""))
+    elif vs["beats_constant_baseline"] is False:
         warnings.append(f"leave one GPU out, the fit ({vs['median_abs_pct_fit']} %) does not beat "
                         f"the constant predictor ({vs['median_abs_pct_baseline']} %: the other "
                         "GPUs' median figure, capped)")
+    no_soc = sorted({m.gpu for m in res.rows if m.soc is None})
+    if no_soc:
+        warnings.append("no SoC the SoC table knows, for the row or its profile's reference "
+                        "device, so costed on the profile's own CPU and clock: " + ", ".join(no_soc))
     return {
         "game": ms.game,
         "measurements": ms.source,
@@ -167,7 +225,24 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
                   "leave_one_gpu_out": loo_err,
                   "leave_one_gpu_out_by_profile_basis": by_basis(res.loo_fps, res.rows),
                   "constant_baseline_leave_one_gpu_out": baseline_err,
+                  "baselines_leave_one_gpu_out": {k: summary(v, res.rows)
+                                                  for k, v in base_preds.items()},
                   "skill": vs},
+        "ranking": None if selection is None else ranking(selection),
+        "model_selection": None if selection is None else {
+            "chosen": selection.chosen, "description": res.model.description,
+            "reason": selection.reason,
+            "rule": "the simpler model unless the richer one's leave-one-GPU-out median |error| "
+                    "is lower by more than the standard error of the difference (GPUs resampled); "
+                    "never worse than the best baseline when some model is not",
+            "models": {k: {"description": f.model.description, "parameters": f.model.parameters,
+                           "leave_one_gpu_out": summary(f.loo_fps, res.rows),
+                           "fitted": summary(f.fitted_fps, res.rows),
+                           "factors": {n: _r(v, 4) for n, v in f.factors.as_dict().items()},
+                           "standard_error_vs_previous": None if k not in selection.se
+                           else _r(selection.se[k], 2)}
+                       for k, f in selection.fits.items()}},
+        "fleet_socs": [p.as_dict(workload) for p in (soc_preds or [])],
         "loo_factors": {g: {k: _r(v, 4) for k, v in f.as_dict().items()}
                         for g, f in res.loo_factors.items()},
         "fleet": fleet,
@@ -236,7 +311,24 @@ def text(rep: dict[str, object]) -> str:
                    f"{e['rows']} rows; censored bounds held {e['censored_bounds_held']} of "
                    f"{e['censored_rows']}")
     b = err["constant_baseline_leave_one_gpu_out"]
-    if b["median_abs_pct"] is not None:
+    ranked: list[dict] | None = rep.get("ranking")  # type: ignore[assignment]
+    if ranked:
+        vs = err["skill"]
+        sel: dict = rep["model_selection"]  # type: ignore[assignment]
+        out.append(f"model chosen: {sel['chosen']} ({sel['description']}); {sel['reason']}")
+        out.append("ranked by leave-one-GPU-out median |error| (every model and baseline left one "
+                   "GPU out the same way; baselines capped at each row's cap):")
+        for e in ranked:
+            med = "-" if e["median_abs_pct"] is None else f"{e['median_abs_pct']:5.1f} %"
+            mx = "-" if e["max_abs_pct"] is None else f"{e['max_abs_pct']:.1f} %"
+            what = e.get("description") or f"model, {sel['models'][e['name']]['parameters']} " \
+                "parameter(s)"
+            mark = "  <- chosen" if e["chosen"] else ""
+            out.append(f"  {e['name']:14} {med} (max {mx:>8})  {what}{mark}")
+        if vs["beats_every_baseline"] is not None:
+            out.append("the fit beats every baseline" if vs["beats_every_baseline"] else
+                       f"the fit does NOT beat every baseline (not {', '.join(vs['not_beaten'])})")
+    elif b["median_abs_pct"] is not None:
         vs = err["skill"]
         verdict = "the fit beats it" if vs["beats_constant_baseline"] else \
             "the fit does NOT beat it"
@@ -276,6 +368,18 @@ def text(rep: dict[str, object]) -> str:
         out.append(f"  {p['profile']:22} {p['peak_fps'][top]:7.1f} {p['settled_fps'][top]:7.1f} "
                    f"{p['target_fps']:4} {p['tier']:>9} {st:>6}  {p['bound_by']}"
                    f"{'*' if p['extrapolated'] else ''}{flag}")
+    socs: list[dict] = rep.get("fleet_socs") or []  # type: ignore[assignment]
+    apart = [p for p in socs if p["differs_from_profile"]]
+    if socs:
+        out.append(f"per SoC ({len(socs)} SoCs with a clock or CPU figure; {len(apart)} get another "
+                   "tier or target than their GPU's profile, listed; the rest are in --json):")
+        for p in apart:
+            lvl = p["soc_level"]
+            kept = f"; kept: {'; '.join(lvl['defaults_kept'])}" if lvl["defaults_kept"] else ""
+            out.append(f"  {p['profile']:22} {p['soc'][:22]:22} {p['peak_fps'][top]:7.1f} "
+                       f"{p['settled_fps'][top]:7.1f} {p['target_fps']:4} {p['tier']:>9}  "
+                       f"{p['bound_by']} (GPU clock x{lvl['gpu_clock_ratio']:.2f}, CPU time "
+                       f"x{lvl['cpu_time_ratio']:.2f}{kept})")
     share: dict[str, float] = rep["tier_share"]  # type: ignore[assignment]
     iv: dict[str, list[float]] | None = rep["tier_share_interval_68"]  # type: ignore[assignment]
     out.append("fleet on each tier (per GPU model; 68 % bootstrap interval): " + ", ".join(

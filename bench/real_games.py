@@ -1,0 +1,109 @@
+"""The fit on real games: every game of the shared table of published frame rates
+(`../shared/data/game_fps.csv`) with uncensored rows on at least 4 profiled GPUs, fitted as
+`fidelity workload fit --game NAME` does (every nested model, leave one GPU out), beside the naive
+baselines left out the same way (the constant, the nearest measured phone and the geometric mean
+over the phones, both scaled by the predicted reference-benchmark ratio). Prints one table; exits
+1 unless, for every game, the chosen model's leave-one-GPU-out median |error| is within
+TOLERANCE_POINTS of the best baseline's or better.
+
+    python bench/real_games.py [--json] [--games "Genshin Impact,PUBG Mobile"]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from contracts.cli import UsageError
+from simulator.fit.job import select
+from simulator.fit.measurements import read_measurements
+from simulator.fit.report import summary
+from simulator.run import params
+from simulator.workload import game_workload
+
+TABLE = Path(__file__).resolve().parents[2] / "shared" / "data" / "game_fps.csv"
+MIN_GPUS = 4
+TOLERANCE_POINTS = 1.0
+# the table's most consistent set, fitted on its own as the README's first real example is
+SETS = (("Genshin Impact", "Highest graphics settings"),)
+
+
+def games(table: Path) -> list[tuple[str, str | None]]:
+    with table.open(newline="", encoding="utf-8") as fh:
+        names = sorted({r["game"] for r in csv.DictReader(fh)})
+    return list(SETS) + [(g, None) for g in names]
+
+
+def run_one(table: Path, game: str, setting: str | None) -> dict[str, object] | None:
+    base = game_workload()
+    try:
+        ms = read_measurements(table, base, game=game, setting=setting)
+    except UsageError:
+        return None
+    gpus = {m.profile.id for m in ms.rows if not m.censored}
+    if len(gpus) < MIN_GPUS:
+        return None
+    t0 = time.perf_counter()
+    sel = select(ms.rows, base, params(), bootstrap=0)
+    rows = sel.fit.rows
+    base_med = {k: summary(v, rows)["median_abs_pct"] for k, v in sel.baselines.items()}
+    chosen = summary(sel.fit.loo_fps, rows)
+    best = min(base_med, key=lambda k: float(base_med[k]))  # type: ignore[arg-type]
+    ok = float(chosen["median_abs_pct"]) <= float(base_med[best]) + TOLERANCE_POINTS  # type: ignore[arg-type]
+    return {
+        "game": game, "setting": setting, "figures": len(rows),
+        "uncensored": int(chosen["rows"]), "gpus": len(ms.gpus), "skipped": len(ms.skipped),  # type: ignore[call-overload]
+        "baselines": base_med, "best_baseline": best,
+        "models": {k: summary(f.loo_fps, rows)["median_abs_pct"] for k, f in sel.fits.items()},
+        "chosen": sel.chosen, "chosen_median_abs_pct": chosen["median_abs_pct"],
+        "chosen_max_abs_pct": chosen["max_abs_pct"], "reason": sel.reason, "ok": ok,
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--games", help="comma-separated game names (default: every game that qualifies)")
+    ap.add_argument("--table", type=Path, default=TABLE)
+    args = ap.parse_args(argv)
+    todo = games(args.table)
+    if args.games:
+        want = {g.strip() for g in args.games.split(",")}
+        todo = [(g, s) for g, s in todo if g in want]
+    results = [r for g, s in todo if (r := run_one(args.table, g, s)) is not None]
+    if args.json:
+        print(json.dumps(results, indent=2))
+    else:
+        print(f"leave-one-GPU-out median |error| %, every game of {args.table.name} with uncensored "
+              f"rows on >= {MIN_GPUS} profiled GPUs (OK: the chosen model within "
+              f"{TOLERANCE_POINTS:g} point of the best baseline, or better)")
+        print("| game | figures (uncensored) | GPUs | constant | nearest x ratio | mean x ratio | "
+              "benchmark | level | level+cpu | full | chosen | chosen, median / max | verdict |")
+        print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | --- |")
+        for r in results:
+            b, m = r["baselines"], r["models"]
+            name = r["game"] + (f" ({r['setting']})" if r["setting"] else "")
+            print(f"| {name} | {r['figures']} ({r['uncensored']}) | {r['gpus']} | "
+                  f"{b['constant']:.1f} | {b['nearest_ratio']:.1f} | {b['mean_ratio']:.1f} | "  # type: ignore[index]
+                  + " | ".join(f"{m[k]:.1f}" for k in ("benchmark", "level", "level+cpu", "full"))  # type: ignore[index]
+                  + f" | {r['chosen']} | {r['chosen_median_abs_pct']:.1f} / "
+                  f"{r['chosen_max_abs_pct']:.1f} | {'OK' if r['ok'] else 'FAIL'} |")
+        for r in results:
+            print(f"{r['game']}: {r['reason']}")
+    bad = [r["game"] for r in results if not r["ok"]]
+    if bad:
+        print(f"FAIL: the chosen model is more than {TOLERANCE_POINTS:g} point worse than the best "
+              f"baseline on {', '.join(map(str, bad))}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
