@@ -1,7 +1,10 @@
 """Calibration of the cost model against both sources of GFXBench results (review measurements and
 aggregator medians of user submissions): fitted and leave-one-out error over the fitting points,
 per vendor family and per source, and held-out error over every published row (anchored rows from
-their anchor shape), against the targets (median |error| <= 15 %, max <= 40 %), OK or FAIL; every
+their anchor shape), against the targets (median |error| <= 15 %, max <= 40 %), OK or FAIL; the
+two naive baselines on the same points (FPS proportional to GFLOPS, log-linear on the three peak
+rates), and the per-year trend's prior as a rule chooses it without the judging points, with the
+nested leave-one-out error of that rule (`--quick` skips it); every
 published row as the resolver answers its GPU string, per match kind (exact, family, scaled,
 default), the largest over-predictions first; the shared data's onscreen results against
 `predict --onscreen`.
@@ -22,14 +25,17 @@ from bench.results import figure
 from device_profiles import load_profiles, match
 from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID
+from simulator import calibration_baselines as naive
 from simulator.calibration import (
     MIN_SAMPLES,
     TARGET_MAX_PCT,
     TREND_PRIOR_SIGMA,
     FitReport,
     calibrate,
+    dataset,
     target_lines,
 )
+from simulator.calibration_prior import INNER_FOLDS, choose_trend_sigma, nested_loo
 from simulator.resolved_rows import (
     over_predictions,
     per_kind,
@@ -44,6 +50,7 @@ TARGET_MAX = TARGET_MAX_PCT
 
 
 def main() -> None:
+    quick = "--quick" in sys.argv[1:]  # without the nested cross-validation (a few minutes)
     profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
     t0 = time.perf_counter()
     report = calibrate(profiles, loo=True)
@@ -75,6 +82,12 @@ def main() -> None:
     figure("cost model, leave-one-out median |error|", s["median_abs_err_loo_pct"], "%",
            f"{s['points']} GFXBench fitting points, each held out")
     figure("cost model, leave-one-out max |error|", s["max_abs_err_loo_pct"], "%", "the same points")
+    points = dataset(profiles)
+    print("naive baselines on the same points, left one point out the same way:")
+    for name in naive.NAMES:
+        b = naive.summary(points, naive.leave_one_out(points, name))
+        print(f"  {name:10} median {b['median_abs_err_pct']:5.1f} % / max {b['max_abs_err_pct']:5.1f} %"
+              f"  {naive.LABELS[name]}")
     e = report.every_row_summary()
     print(f"every published row ({e['rows']}: {e['kinds']}; {len(report.mixes)} medians that name no "
           "core count are cross-checks of the fleet mix, below): each held out, see "
@@ -92,6 +105,20 @@ def main() -> None:
               f"{min(m['predicted'].values()):.1f}..{max(m['predicted'].values()):.1f}  even split "  # type: ignore[attr-defined]
               f"{m['even_split_error_pct']:+6.1f} %  {'in range' if m['in_range'] else 'OUT OF RANGE'}")
 
+    if not quick:
+        t1 = time.perf_counter()
+        chosen, scores = choose_trend_sigma(profiles)
+        nested = nested_loo(profiles).summary()
+        print(f"\nthe per-year trend's prior chosen without the points that judge it "
+              f"(simulator/calibration_prior.py): {INNER_FOLDS}-fold cross-validation on every point "
+              f"picks log-sigma {chosen:g} (median |error| % by sigma: "
+              + ", ".join(f"{k:g} {v:.1f}" for k, v in scores.items())
+              + f"); the shipped fit uses {TREND_PRIOR_SIGMA:g}"
+              + (" (the rule's choice)" if chosen == TREND_PRIOR_SIGMA else " (NOT the rule's choice)"))
+        print(f"nested leave-one-out of that rule (each point held out, the sigma chosen on the others "
+              f"alone): median {nested['median_abs_err_pct']:.1f} % / max {nested['max_abs_err_pct']:.1f} % "
+              f"over {nested['points']} points; sigmas chosen {nested['chosen_sigma']} "
+              f"({time.perf_counter() - t1:.0f} s)")
     print("\nsensitivity to the per-year trend's prior (log-sigma; the shipped fit uses "
           f"{TREND_PRIOR_SIGMA}):")
     for sigma in (1e-6, 0.1, TREND_PRIOR_SIGMA, 0.5, 1.0):

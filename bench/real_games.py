@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from contracts.cli import UsageError
 from simulator.fit.job import select
 from simulator.fit.measurements import read_measurements
+from simulator.fit.model import MODELS
 from simulator.fit.report import summary
 from simulator.run import params
 from simulator.workload import game_workload
@@ -84,15 +85,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"leave-one-GPU-out median |error| %, every game of {args.table.name} with uncensored "
               f"rows on >= {MIN_GPUS} profiled GPUs (OK: the chosen model within "
               f"{TOLERANCE_POINTS:g} point of the best baseline, or better)")
+        models = [m.name for m in MODELS]
         print("| game | figures (uncensored) | GPUs | constant | nearest x ratio | mean x ratio | "
-              "benchmark | level | level+cpu | full | chosen | chosen, median / max | verdict |")
-        print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | --- |")
+              + " | ".join(models) + " | chosen | chosen, median / max | verdict |")
+        print("| --- | ---: | ---: | ---: | ---: | ---: | " + "---: | " * len(models)
+              + "--- | ---: | --- |")
         for r in results:
             b, m = r["baselines"], r["models"]
             name = r["game"] + (f" ({r['setting']})" if r["setting"] else "")
             print(f"| {name} | {r['figures']} ({r['uncensored']}) | {r['gpus']} | "
                   f"{b['constant']:.1f} | {b['nearest_ratio']:.1f} | {b['mean_ratio']:.1f} | "  # type: ignore[index]
-                  + " | ".join(f"{m[k]:.1f}" for k in ("benchmark", "level", "level+cpu", "full"))  # type: ignore[index]
+                  + " | ".join(f"{m[k]:.1f}" for k in models)  # type: ignore[index]
                   + f" | {r['chosen']} | {r['chosen_median_abs_pct']:.1f} / "
                   f"{r['chosen_max_abs_pct']:.1f} | {'OK' if r['ok'] else 'FAIL'} |")
         for r in results:

@@ -5,9 +5,12 @@ looking at that error is fitted to those points too (the trend's log-sigma 0.2 w
 the leave-one-out max breaks its 40 % target). So the prior is chosen by a rule, and the rule is
 judged by nested cross-validation:
 
-- the rule (`choose_trend_sigma`): among TREND_SIGMAS, the log-sigma with the lowest median |error|
-  of an INNER_FOLDS-fold cross-validation on the points it is given (folds by point order, every
-  INNER_FOLDS-th point; ties go to the tighter prior);
+- the rule (`choose_trend_sigma`): an INNER_FOLDS-fold cross-validation on the points it is given
+  (folds by point order, every INNER_FOLDS-th point) gives each of TREND_SIGMAS a median |error|;
+  the tightest prior whose median is within the standard error of its difference from the best
+  (points resampled, SE_SAMPLES times) is chosen: the one-standard-error rule, the parsimony rule
+  `workload fit` chooses its models by (a tighter prior is the simpler model, and the medians of
+  the looser ones differ by less than their noise);
 - its honest error (`nested_loo`): each point held out, the rule applied to the other points only,
   the calibration refitted on them with the sigma it chose, the held-out point predicted.
 
@@ -27,6 +30,7 @@ from simulator.calibration import _Design, _families, _Layout, _solve, dataset
 
 TREND_SIGMAS = (1e-6, 0.1, 0.2, 0.5, 1.0)
 INNER_FOLDS = 5
+SE_SAMPLES = 500
 
 
 @dataclass(frozen=True)
@@ -49,28 +53,41 @@ def _problem(profiles: list[GpuProfile]) -> _Problem:
                     np.array([pt.fps for pt in points]))
 
 
-def _cv_scores(pb: _Problem, idx: np.ndarray) -> dict[float, float]:
-    """Median |error| % of the INNER_FOLDS-fold cross-validation on the points `idx`, per sigma."""
+def _cv_errors(pb: _Problem, idx: np.ndarray) -> dict[float, np.ndarray]:
+    """|error| % of each point of `idx` in the INNER_FOLDS-fold cross-validation on `idx`, per
+    sigma (in the order of `idx`'s folds)."""
     folds = [idx[k::INNER_FOLDS] for k in range(INNER_FOLDS)]
     out = {}
     for s in TREND_SIGMAS:
         errs = []
         for f in folds:
             train = np.setdiff1d(idx, f)
-            errs.append(np.abs(pb.predict(s, train, f) / pb.fps[f] - 1.0))
-        out[s] = float(np.median(np.concatenate(errs))) * 100.0
+            errs.append(np.abs(pb.predict(s, train, f) / pb.fps[f] - 1.0) * 100.0)
+        out[s] = np.concatenate(errs)
     return out
 
 
-def _pick(scores: dict[float, float]) -> float:
-    return min(TREND_SIGMAS, key=lambda s: (round(scores[s], 6), s))
+def _pick(errs: dict[float, np.ndarray], seed: int = 0) -> float:
+    """The one-standard-error rule (module doc) on paired CV errors."""
+    med = {s: float(np.median(e)) for s, e in errs.items()}
+    best = min(TREND_SIGMAS, key=lambda s: (med[s], s))
+    rng = np.random.default_rng(seed)
+    n = len(errs[best])
+    draws = rng.integers(0, n, (SE_SAMPLES, n))
+    for s in TREND_SIGMAS:  # tightest first
+        if s == best:
+            return s
+        diff = np.median(errs[s][draws], axis=1) - np.median(errs[best][draws], axis=1)
+        if med[s] - med[best] <= float(np.std(diff, ddof=1)):
+            return s
+    return best
 
 
 def choose_trend_sigma(profiles: list[GpuProfile]) -> tuple[float, dict[float, float]]:
     """The rule on every fitting point: the sigma it chooses and each sigma's CV median |error| %."""
     pb = _problem(profiles)
-    scores = _cv_scores(pb, np.arange(len(pb.fps)))
-    return _pick(scores), scores
+    errs = _cv_errors(pb, np.arange(len(pb.fps)))
+    return _pick(errs), {s: float(np.median(e)) for s, e in errs.items()}
 
 
 @dataclass(frozen=True)
@@ -99,7 +116,7 @@ def nested_loo(profiles: list[GpuProfile]) -> NestedResult:
     pred, chosen = np.empty(len(every)), np.empty(len(every))
     for i in every:
         rest = np.delete(every, i)
-        s = _pick(_cv_scores(pb, rest))
+        s = _pick(_cv_errors(pb, rest))
         chosen[i] = s
         pred[i] = pb.predict(s, rest, np.array([i]))[0]
     return NestedResult(pred, chosen, pb.fps)

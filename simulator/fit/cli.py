@@ -50,7 +50,12 @@ def cmd_fit(args: argparse.Namespace) -> int:
         f"({fit.model.description}), the {ladder.name} tier ladder with its "
         f"limits scaled by alu x{f.alu:.3g}, tex x{f.tex:.3g}, mem x{f.mem:.3g}, cpu x{f.cpu:.3g}; "
         f"leave-one-GPU-out median |error| {loo['median_abs_pct']} % (max {loo['max_abs_pct']} %) "
-        f"over {loo['rows']} uncensored rows. Base: {ladder.provenance}"
+        f"over {loo['rows']} uncensored rows."
+        + ("" if fit.limit_fps is None else
+           f" The fit capped the rows that state no cap at a frame limit of {fit.limit_fps:g} FPS "
+           "(the game's own limiter); a workload file holds no limit, so the simulator plays "
+           "this file uncapped unless a target caps it.")
+        + f" Base: {ladder.provenance}"
     )
     workload = scaled_workload(ladder, f, name, f"{what}, costed as {ladder.description}",
                                provenance)

@@ -42,6 +42,8 @@ class FitResult:
     boot: solve.Bootstrap  # refits on resampled GPUs
     baseline_loo_fps: np.ndarray  # (R,) the constant predictor, left one GPU out (`constant_loo`)
     model: Model = FULL
+    limit_fps: float | None = None  # the fitted frame limit of rows without a cap (`Model.limit`)
+    loo_limits: dict[str, float] = dataclasses.field(default_factory=dict)
 
     @property
     def factors(self) -> Factors:
@@ -71,6 +73,19 @@ def constant_loo(rows: list[Measurement]) -> np.ndarray:
     return baselines.constant(rows)
 
 
+def limit_candidates(rows: list[Measurement]) -> list[float]:
+    """The frame limits a `limit` model profiles over: none, and every figure of a row that states
+    no cap (the limit a game's own frame limiter would put its figures at)."""
+    free = sorted({round(m.fps, 1) for m in rows if m.cap is None})
+    return [np.inf, *free]
+
+
+def with_limit(d: Design, rows: list[Measurement], limit: float) -> Design:
+    """The design with `limit` as the cap of every row that states none."""
+    cap = np.array([limit if m.cap is None else m.cap for m in rows], dtype=float)
+    return dataclasses.replace(d, cap=cap)
+
+
 def steps(rows: list[Measurement], bootstrap: int) -> int:
     """Units of work `fit_rows` reports to `progress`."""
     return 1 + THERMAL_PASSES + len({m.profile.id for m in rows}) + bootstrap
@@ -81,6 +96,23 @@ def fit_rows(rows: list[Measurement], base: Workload, params: CostParams, *, see
              model: Model = FULL) -> FitResult:
     d = design(rows, base, params)
     fps, cens = _arrays(rows)
+    limits = limit_candidates(rows) if model.limit else [np.inf]
+
+    def at_limit(w: np.ndarray, counts: np.ndarray | None = None, x0: np.ndarray | None = None,
+                 ) -> tuple[float, Design, solve.Solution]:
+        """The frame limit (of the rows that state no cap) that fits best, profiled over
+        `limits`, with its design and solution."""
+        found = []
+        for lim in limits:
+            dl = with_limit(d, rows, lim)
+            found.append((solve.solve(dl, w, fps, cens, counts, x0=x0, model=model), lim, dl))
+        sol, lim, dl = min(found, key=lambda t: t[0].cost)
+        return lim, dl, sol
+
+    if model.limit:
+        limit, d, _ = at_limit(peak_weights(d))
+    else:
+        limit = np.inf
 
     def weights_at(gpu: np.ndarray, cpu: np.ndarray) -> np.ndarray:
         return trajectory.step_weights(rows, d, gpu, cpu, base, params, seed)
@@ -107,24 +139,32 @@ def fit_rows(rows: list[Measurement], base: Workload, params: CostParams, *, see
             best = (sol, w)
     assert best is not None
     sol, w = best
+    if model.limit:  # the limit again, on the simulated sessions
+        limit, d, sol = at_limit(w, x0=sol.x)
 
     # leave one GPU out: refit without its rows, then simulate its sessions with that fit
     groups = sorted({m.profile.id for m in rows})
     loo_x: dict[str, np.ndarray] = {}
+    loo_d: dict[str, Design] = {}
+    loo_limit: dict[str, float] = {}
     gpu_loo = np.zeros_like(d.cfrac)
     cpu_loo = np.zeros(len(rows))
     for g in groups:
         held = np.array([m.profile.id == g for m in rows])
         if held.all():
-            x = np.zeros(len(FACTORS))  # nothing left to fit on: the base itself
+            x, dg, lim = np.zeros(len(FACTORS)), d, limit  # nothing left to fit on: the base
+        elif model.limit:
+            lim, dg, s_g = at_limit(w, counts=(~held).astype(float))
+            x = s_g.x
         else:
+            dg, lim = d, limit
             x = solve.solve(d, w, fps, cens, counts=(~held).astype(float), model=model).x
-        loo_x[g] = x
+        loo_x[g], loo_d[g], loo_limit[g] = x, dg, lim
         gpu_loo[held] = d.gpu_ms(x)[held]
         cpu_loo[held] = d.frame_cpu_ms(x)[held]
         tick(1)
     w_loo = weights_at(gpu_loo, cpu_loo)
-    by_gpu = {g: d.predict(x, w_loo) for g, x in loo_x.items()}
+    by_gpu = {g: loo_d[g].predict(x, w_loo) for g, x in loo_x.items()}
     loo = np.array([by_gpu[m.profile.id][i] for i, m in enumerate(rows)])
 
     res = FitResult(rows=rows, design=d, weights=w, solution=sol,
@@ -132,7 +172,9 @@ def fit_rows(rows: list[Measurement], base: Workload, params: CostParams, *, see
                     loo_factors={g: Factors.from_log(x) for g, x in loo_x.items()},
                     boot=solve.bootstrap(d, w, fps, cens, np.zeros(0, dtype=int), sol.x, 0, seed,
                                          model=model),
-                    baseline_loo_fps=constant_loo(rows), model=model)
+                    baseline_loo_fps=constant_loo(rows), model=model,
+                    limit_fps=None if not np.isfinite(limit) else float(limit),
+                    loo_limits={g: float(v) for g, v in loo_limit.items()})
     return with_bootstrap(res, bootstrap, seed, tick) if bootstrap else res
 
 

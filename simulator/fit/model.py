@@ -65,10 +65,13 @@ class Model:
     description: str
     expand: np.ndarray  # (4, k)
     ladder: str = "base"  # "base": the base workload's tiers; "benchmark": `benchmark_ladder`
+    # rows that state no cap are capped at a fitted frame limit (the game's own limiter, which a
+    # published figure often does not state): profiled over `job.limit_candidates`
+    limit: bool = False
 
     @property
     def parameters(self) -> int:
-        return int(self.expand.shape[1])
+        return int(self.expand.shape[1]) + int(self.limit)
 
     @property
     def free(self) -> np.ndarray:
@@ -84,6 +87,9 @@ MODELS = (
           "at each tier's cost relative to the top tier on the reference GPU, x one factor: the "
           "benchmark-ratio guess in workload form", np.array([[1.0], [1.0], [1.0], [0.0]]),
           "benchmark"),
+    Model("benchmark+limit", "the benchmark model, and a frame limit fitted for the rows that "
+          "state no cap (the game's own limiter)", np.array([[1.0], [1.0], [1.0], [0.0]]),
+          "benchmark", limit=True),
     Model("level", "the base's tier ladder x one factor on every GPU limit (ALU, texture, DRAM); "
           "CPU as the base", np.array([[1.0], [1.0], [1.0], [0.0]])),
     Model("level+cpu", "one factor on every GPU limit and one on the CPU-side frame time",

@@ -239,6 +239,7 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
                            "leave_one_gpu_out": summary(f.loo_fps, res.rows),
                            "fitted": summary(f.fitted_fps, res.rows),
                            "factors": {n: _r(v, 4) for n, v in f.factors.as_dict().items()},
+                           "frame_limit_fps": f.limit_fps,
                            "standard_error_vs_previous": None if k not in selection.se
                            else _r(selection.se[k], 2)}
                        for k, f in selection.fits.items()}},
