@@ -200,8 +200,8 @@ def test_example_file_fits_as_the_readme_says(tmp_path: Path,
     assert rc == 0, err
     rep = json.loads(out)
     names = {e["name"] for e in rep["ranking"]}
-    assert names == {"benchmark", "level", "level+cpu", "full", "constant", "nearest_ratio",
-                     "mean_ratio"}
+    assert names == {"benchmark", "benchmark+limit", "level", "level+cpu", "full", "constant",
+                     "nearest_ratio", "mean_ratio"}
     meds = [e["median_abs_pct"] for e in rep["ranking"]]
     assert meds == sorted(meds)
     assert sum(e["chosen"] for e in rep["ranking"]) == 1

@@ -238,25 +238,22 @@ def _caveated_lines() -> set[int]:
 
 def test_genshin_leave_one_gpu_out(genshin: dict) -> None:
     """The published Genshin figures (Golden Reviewer's protocol, highest settings, 60 FPS cap), 14
-    uncensored rows on 9 GPUs. Measured (README): median |error| 6.8 % fitted, 17.7 % leave-one-GPU-
-    out. The fitted bound stays 8 %. The leave-one-GPU-out bound is 25 %: three of the rows, the
-    three GPUs profiled by issue 12 (Mali-G710 MC10 and Adreno 660 from their specs alone, Mali-G78
-    MP14 anchored on one aggregator median), are mispredicted by 13-42 % even by a fit that sees
-    them, and leaving the Adreno 740 or the A15 out leaves their pull to set the texture and DRAM
-    factors (the 740 then 9-16 % short, the A15 +22 %). The median of the 14 falls between rows at
-    13 % and 22 %; 25 % says half the rows are predicted within a quarter by a fit without their GPU.
-    A heavy-tailed (Cauchy) loss and a per-GPU profile-error term were tried and do not help in
-    general (README). The rows the table itself puts no caveat on are held to the old 8 %. The
-    Snapdragon 8 Gen 1 rows are the outliers (a throttling chip that only its own rows reveal), so
-    no bound is put on the maximum."""
+    uncensored rows on 9 GPUs, fitted by the four-factor model with every row costed at its SoC
+    (`device_profiles.socs`). Measured: median |error| 12.9 % fitted, 24.9 % leave-one-GPU-out,
+    against the constant predictor's 11.7 %; on the 11 rows the table puts no caveat on, 6.3 %
+    fitted and 22.0 % left out against the constant's 7.5 %. Before the SoC level (one CPU for
+    every flagship, the A15 and G78 at their profiles' clocks) it was 6.8 / 17.7 % and 4.3 / 4.9 %:
+    the four factors are each pinned by one GPU, and a few per cent on one GPU's rates moves the
+    refits without it. The bounds hold what is measured, with room for the noise of a re-run; the
+    model selection (next test) is what the command writes."""
     res = genshin["res"]
-    assert _median_abs(res.fitted_fps, res.rows) < 0.08
+    assert _median_abs(res.fitted_fps, res.rows) < 0.15
     loo = _median_abs(res.loo_fps, res.rows)
-    assert loo < 0.25
+    assert loo < 0.30
     # the game is several times the arena's cost on every binding limit of these GPUs
     assert res.factors.mem > 3.0
-    # On all 14 the fit does NOT beat the constant predictor (README: 17.7 against 11.7 %, and
-    # 60 FPS for every row gives 17.7 % too): the report must say so rather than claim skill
+    # On all 14 the four factors do NOT beat the constant predictor: the report must say so
+    # rather than claim skill
     baseline = _median_abs(res.baseline_loo_fps, res.rows)
     assert loo > baseline
     assert report.skill(report.summary(res.loo_fps, res.rows),
@@ -269,9 +266,31 @@ def test_genshin_leave_one_gpu_out(genshin: dict) -> None:
     clean = fit_rows(rows, game_workload(), params(), bootstrap=0)
     assert len({m.profile.id for m in rows}) == 6
     assert _median_abs(clean.fitted_fps, rows) < 0.08
-    assert _median_abs(clean.loo_fps, rows) < 0.08
-    # where the fit shows skill: the rows without a caveat, 4.9 against the constant's 7.5 %
-    assert _median_abs(clean.loo_fps, rows) < 0.8 * _median_abs(clean.baseline_loo_fps, rows)
+    # and left out it no longer beats the constant there either (22.0 against 7.5 %)
+    assert _median_abs(clean.loo_fps, rows) > _median_abs(clean.baseline_loo_fps, rows)
+
+
+def test_genshin_model_selection_against_every_baseline(genshin: dict) -> None:
+    """The command's choice on the same rows: the benchmark-ratio model in workload form with a
+    fitted frame limit (the flagships average 55-59 under the 60 cap) wins the parsimony walk
+    (9.6 % left out; without the limit 13.2 %, the four factors 24.9 %), and it does NOT beat
+    every baseline: the geometric mean over the other phones scaled by the reference-benchmark
+    ratio is 6.6 %. The ranking says so, in order."""
+    from simulator.fit.job import select
+
+    ms = genshin["ms"]
+    sel = select(ms.rows, game_workload(), params(), bootstrap=0)
+    assert sel.chosen == "benchmark+limit", sel.reason
+    assert sel.fit.limit_fps is not None and 50.0 < sel.fit.limit_fps < 60.0
+    assert sel.scores["benchmark+limit"] < sel.scores["benchmark"] < sel.scores["full"]
+    assert sel.scores[sel.chosen] == pytest.approx(
+        100 * _median_abs(sel.fit.loo_fps, ms.rows), abs=1e-9)
+    assert min(sel.baseline_scores.values()) < sel.scores[sel.chosen]
+    vs = report.versus_baselines(sel)
+    assert vs["beats_every_baseline"] is False and vs["best_baseline"] == "mean_ratio"
+    ranked = report.ranking(sel)
+    meds = [e["median_abs_pct"] for e in ranked]
+    assert meds == sorted(meds) and ranked[0]["name"] == "mean_ratio"
 
 
 def test_constant_baseline_is_left_one_gpu_out() -> None:

@@ -74,15 +74,18 @@ def constant_loo(rows: list[Measurement]) -> np.ndarray:
 
 
 def limit_candidates(rows: list[Measurement]) -> list[float]:
-    """The frame limits a `limit` model profiles over: none, and every figure of a row that states
-    no cap (the limit a game's own frame limiter would put its figures at)."""
-    free = sorted({round(m.fps, 1) for m in rows if m.cap is None})
+    """The frame limits a `limit` model profiles over: none, and every uncensored figure (the
+    level a game's frame limiter puts its figures at: a limiter the source did not state, or a
+    stated cap that phones able to hold it still average under, by frame pacing and spikes)."""
+    free = sorted({round(m.fps, 1) for m in rows if not m.censored})
     return [np.inf, *free]
 
 
 def with_limit(d: Design, rows: list[Measurement], limit: float) -> Design:
-    """The design with `limit` as the cap of every row that states none."""
-    cap = np.array([limit if m.cap is None else m.cap for m in rows], dtype=float)
+    """The design with every uncensored row's cap at most `limit` (a row at its stated cap is a
+    bound at that cap, whatever the limit)."""
+    cap = np.array([m.cap if m.censored and m.cap is not None else
+                    (limit if m.cap is None else min(m.cap, limit)) for m in rows], dtype=float)
     return dataclasses.replace(d, cap=cap)
 
 
