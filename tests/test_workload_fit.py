@@ -273,7 +273,7 @@ def test_genshin_leave_one_gpu_out(genshin: dict) -> None:
 def test_genshin_model_selection_against_every_baseline(genshin: dict) -> None:
     """The command's choice on the same rows: the benchmark-ratio model in workload form with a
     fitted frame limit (the flagships average 55-59 under the 60 cap) wins the parsimony walk
-    (9.6 % left out; without the limit 13.2 %, the four factors 24.9 %), and it does NOT beat
+    (12.5 % left out; without the limit 13.2 %, the four factors 24.9 %), and it does NOT beat
     every baseline: the geometric mean over the other phones scaled by the reference-benchmark
     ratio is 6.6 %. The ranking says so, in order."""
     from simulator.fit.job import select
