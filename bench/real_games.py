@@ -6,20 +6,20 @@ over the phones, both scaled by the predicted reference-benchmark ratio). Prints
 1 unless, for every game, the chosen model's leave-one-GPU-out median |error| is within
 TOLERANCE_POINTS of the best baseline's or better.
 
-    python bench/real_games.py [--json] [--games "Genshin Impact,PUBG Mobile"]
+    python bench/real_games.py [--games "Genshin Impact,PUBG Mobile"] [--json PATH]
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.results import figure
 from contracts.cli import UsageError
 from simulator.fit.job import select
 from simulator.fit.measurements import read_measurements
@@ -70,7 +70,6 @@ def run_one(table: Path, game: str, setting: str | None) -> dict[str, object] | 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true")
     ap.add_argument("--games", help="comma-separated game names (default: every game that qualifies)")
     ap.add_argument("--table", type=Path, default=TABLE)
     args = ap.parse_args(argv)
@@ -78,29 +77,30 @@ def main(argv: list[str] | None = None) -> int:
     if args.games:
         want = {g.strip() for g in args.games.split(",")}
         todo = [(g, s) for g, s in todo if g in want]
-    results = [r for g, s in todo if (r := run_one(args.table, g, s)) is not None]
-    if args.json:
-        print(json.dumps(results, indent=2))
-    else:
-        print(f"leave-one-GPU-out median |error| %, every game of {args.table.name} with uncensored "
-              f"rows on >= {MIN_GPUS} profiled GPUs (OK: the chosen model within "
-              f"{TOLERANCE_POINTS:g} point of the best baseline, or better)")
-        models = [m.name for m in MODELS]
-        print("| game | figures (uncensored) | GPUs | constant | nearest x ratio | mean x ratio | "
-              + " | ".join(models) + " | chosen | chosen, median / max | verdict |")
-        print("| --- | ---: | ---: | ---: | ---: | ---: | " + "---: | " * len(models)
-              + "--- | ---: | --- |")
-        for r in results:
-            b, m = r["baselines"], r["models"]
-            name = r["game"] + (f" ({r['setting']})" if r["setting"] else "")
-            print(f"| {name} | {r['figures']} ({r['uncensored']}) | {r['gpus']} | "
-                  f"{b['constant']:.1f} | {b['nearest_ratio']:.1f} | {b['mean_ratio']:.1f} | "  # type: ignore[index]
-                  + " | ".join(f"{m[k]:.1f}" for k in models)  # type: ignore[index]
-                  + f" | {r['chosen']} | {r['chosen_median_abs_pct']:.1f} / "
-                  f"{r['chosen_max_abs_pct']:.1f} | {'OK' if r['ok'] else 'FAIL'} |")
-        for r in results:
-            print(f"{r['game']}: {r['reason']}")
-    bad = [r["game"] for r in results if not r["ok"]]
+    found = [r for g, s in todo if (r := run_one(args.table, g, s)) is not None]
+    print(f"leave-one-GPU-out median |error| %, every game of {args.table.name} with uncensored "
+          f"rows on >= {MIN_GPUS} profiled GPUs (OK: the chosen model within "
+          f"{TOLERANCE_POINTS:g} point of the best baseline, or better)")
+    models = [m.name for m in MODELS]
+    print("| game | figures (uncensored) | GPUs | constant | nearest x ratio | mean x ratio | "
+          + " | ".join(models) + " | chosen | chosen, median / max | verdict |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | " + "---: | " * len(models)
+          + "--- | ---: | --- |")
+    for r in found:
+        b, m = r["baselines"], r["models"]
+        name = r["game"] + (f" ({r['setting']})" if r["setting"] else "")
+        print(f"| {name} | {r['figures']} ({r['uncensored']}) | {r['gpus']} | "
+              f"{b['constant']:.1f} | {b['nearest_ratio']:.1f} | {b['mean_ratio']:.1f} | "  # type: ignore[index]
+              + " | ".join(f"{m[k]:.1f}" for k in models)  # type: ignore[index]
+              + f" | {r['chosen']} | {r['chosen_median_abs_pct']:.1f} / "
+              f"{r['chosen_max_abs_pct']:.1f} | {'OK' if r['ok'] else 'FAIL'} |")
+    for r in found:
+        name = r["game"] + (f" ({r['setting']})" if r["setting"] else "")
+        print(f"{name}: {r['reason']}")
+        figure(f"{name}: chosen model, leave-one-GPU-out median |error|",
+               r["chosen_median_abs_pct"], "%", f"{r['chosen']}; best baseline "  # type: ignore[arg-type]
+               f"{r['best_baseline']} {r['baselines'][r['best_baseline']]:.1f} %")  # type: ignore[index]
+    bad = [r["game"] for r in found if not r["ok"]]
     if bad:
         print(f"FAIL: the chosen model is more than {TOLERANCE_POINTS:g} point worse than the best "
               f"baseline on {', '.join(map(str, bad))}", file=sys.stderr)
@@ -109,4 +109,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from bench import results  # the same run, and its figures as JSON with --json PATH
+
+    sys.exit(results.run(main, __file__, takes_argv=True))

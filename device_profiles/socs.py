@@ -21,10 +21,10 @@ The SoC level of a profile (`soc_level`):
   figures (4 ms of game work, 4-6 us a draw) are read as that SoC's. Geekbench 5 and 6 scores are
   never mixed: a SoC with only a GB6 score has no CPU figure.
 
-A profile's default is its reference device's SoC (`costed(profile)`): the fit, `predict
---workload` and the fleet cost every profile there, so the figures of different GPUs are on one
-CPU scale. Where the table has no figure for a SoC, the reference device's SoC's stays (else the
-profile's own default), and `SocLevel.notes` says so.
+Where the table has no figure for a SoC, the profile's reference device's SoC's stays (else the
+profile's own default), and `SocLevel.notes` says so. The tier rule costs the fleet on the profiles
+as they are (their family-default CPU); `costed(profile)` is a profile at its reference device's
+SoC, and the fit lists every profile at each of its SoCs beside the fleet.
 """
 
 from __future__ import annotations

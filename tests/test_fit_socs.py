@@ -24,11 +24,12 @@ from device_profiles.socs import (
 from governors import REGISTRY, GovernorContext
 from simulator import device_model
 from simulator.engine import run_batch
-from simulator.fit.fleet import predict_fleet, predict_socs
+from simulator.fit.fleet import predict_socs
 from simulator.fit.job import fit_rows
 from simulator.fit.measurements import read_measurements
 from simulator.fit.model import Factors, scaled_workload
 from simulator.run import params
+from simulator.tier_rule import choose_tiers
 from simulator.workload import game_workload
 
 REPO = Path(__file__).resolve().parents[1]
@@ -102,25 +103,21 @@ def test_cpu_bound_game_follows_the_socs_cpu(tmp_path: Path) -> None:
     loo = np.median(np.abs(res.loo_fps / np.array([m.fps for m in ms.rows]) - 1))
     base_loo = np.median(np.abs(res.baseline_loo_fps / np.array([m.fps for m in ms.rows]) - 1))
     assert loo < 0.10 and loo < base_loo
-    # the fleet at the SoC level: the CPU-bound flagships are not one wall of identical FPS
+    # the fleet at the SoC level: every SoC of these GPUs with a score of its own gets its own
+    # FPS, faster with a faster CPU (a SoC without one, the 8+ Gen 1, takes its reference
+    # device's and is predicted as it): no wall of identical FPS
     w = scaled_workload(base, res.factors, "fitted", "", "")
     flagships = [get_profile(p) for p in ("adreno-650", "adreno-730", "adreno-740", "apple-a16",
                                            "mali-g710-mc10")]
-    preds = predict_fleet(w, flagships, params())
-    per_soc = predict_socs(w, preds, params())
-    # (each profile at its reference device's SoC, then at its other SoCs): a SoC without a score
-    # of its own (the 8+ Gen 1) takes its reference device's and is predicted as it; every other
-    # CPU its own FPS, faster with a faster CPU
-    cpu = [costed(p)[1].cpu_time_ratio for p in flagships] + \
-        [p.level.cpu_time_ratio for p in per_soc]  # type: ignore[union-attr]
-    tops = [float(p.peak_fps[-1]) for p in preds] + [float(p.prediction.peak_fps[-1])
-                                                       for p in per_soc]
+    per_soc = predict_socs(w, choose_tiers(w, flagships, params()), params())
+    cpu = [p.level.cpu_time_ratio for p in per_soc]
+    tops = [float(p.prediction.peak_fps[-1]) for p in per_soc]
     assert len({round(c, 4) for c in cpu}) >= 6
     for i in range(len(cpu)):
         for j in range(len(cpu)):
             if cpu[i] < cpu[j] - 1e-3:
                 assert tops[i] > tops[j] * 1.01, (cpu[i], cpu[j], tops[i], tops[j])
-    assert all(p.bound_by == "cpu" for p in preds)
+    assert all(p.prediction.bound_by == "cpu" for p in per_soc)
 
 
 def test_two_socs_of_one_gpu_at_different_clocks_are_predicted_apart() -> None:
@@ -131,12 +128,13 @@ def test_two_socs_of_one_gpu_at_different_clocks_are_predicted_apart() -> None:
     # on it at 1440p, where a clock changes nothing)
     base = scaled_workload(game_workload(), Factors(20.0, 1.0, 1.0, 1.0), "alu-heavy", "", "")
     raw = get_profile("adreno-650")
-    (pred,) = predict_fleet(base, [raw], params())
+    (pred,) = choose_tiers(base, [raw], params())
     by = {p.soc: p for p in predict_socs(base, [pred], params())}
-    assert set(by) == {"Snapdragon 865+", "Snapdragon 870"}  # the 865 is the profile's own
-    ratio = float(by["Snapdragon 870"].prediction.peak_fps[-1] / pred.peak_fps[-1])
+    assert set(by) == {"Snapdragon 865", "Snapdragon 865+", "Snapdragon 870"}
+    ratio = float(by["Snapdragon 870"].prediction.peak_fps[-1]
+                  / by["Snapdragon 865"].prediction.peak_fps[-1])
     assert 1.05 < ratio <= 670 / 587 + 1e-6, ratio
-    assert pred.bound_by == "alu"
+    assert pred.bound_by == "alu" and by["Snapdragon 865"].prediction.bound_by == "alu"
 
 
 # -- the measurements file as studios write it --------------------------------------------------

@@ -12,7 +12,6 @@ import pytest
 
 from contracts.workload import load_workload, write_workload
 from device_profiles import get_profile
-from device_profiles.socs import costed
 from governors import REGISTRY, GovernorContext
 from simulator import device_model
 from simulator.engine import run_batch
@@ -57,8 +56,7 @@ CAP = 60.0
 def _sessions(workload, pids: tuple[str, ...], tiers: tuple[int, ...], minutes: float,
               seed: int) -> list[tuple[float, float, float]]:
     """(cold, session average, second-half average) FPS of each GPU's tier played uncapped."""
-    # each GPU at its reference device's SoC, as the fit costs a row that names no phone
-    devices = [device_model.build(costed(get_profile(p))[0], workload, params()) for p in pids]
+    devices = [device_model.build(get_profile(p), workload, params()) for p in pids]
     govs = [REGISTRY["fixed"](GovernorContext(
         tier_names=tuple(t.name for t in workload.tiers),
         quality=tuple(t.quality for t in workload.tiers),

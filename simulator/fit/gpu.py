@@ -64,7 +64,8 @@ def resolve_gpu(text: str) -> Resolved:
 
 def at_soc(profile: GpuProfile, soc_name: str | None) -> tuple[GpuProfile, SocLevel | None]:
     """The profile as it ships in the named SoC (`device_profiles.socs`: GPU clock and CPU single-
-    core score); without one (or one the table lacks), at its reference device's SoC, as the
-    fleet predictions cost it."""
+    core score); without one the profile itself, as the tier rule costs the fleet."""
     soc = find_soc(soc_name) if soc_name else None
+    if soc is None:
+        return profile, None
     return costed(profile, soc)

@@ -35,8 +35,9 @@ the set lists it in its warnings. The refresh check does not apply to the table:
 run at 90-144 Hz where the profiles' devices list 60, and its figures carry their sources.
 
 A row whose phone or SoC is known is costed on its SoC (`gpu.at_soc`: the SoC's GPU clock and CPU
-single-core score); a row naming none, or a SoC the table lacks a figure for, keeps the profile's
-default (each row's `soc_level` says which). Columns the reader does not know are named in a
+single-core score; a figure the table lacks is the profile's reference device's SoC's); a row
+naming none keeps the profile's own figures, as the tier rule costs the fleet (each row's
+`soc_level` says which). Columns the reader does not know are named in a
 warning (they are ignored, so a typo of `sustained_fps` would otherwise vanish), and a file with
 neither FPS column is refused naming the columns it has.
 

@@ -209,8 +209,8 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
                         "GPUs' median figure, capped)")
     no_soc = sorted({m.gpu for m in res.rows if m.soc is None})
     if no_soc:
-        warnings.append("no SoC the SoC table knows, for the row or its profile's reference "
-                        "device, so costed on the profile's own CPU and clock: " + ", ".join(no_soc))
+        warnings.append("no SoC the SoC table knows, so costed on the profile's own CPU and "
+                        "clock (as the fleet is): " + ", ".join(no_soc))
     return {
         "game": ms.game,
         "measurements": ms.source,
