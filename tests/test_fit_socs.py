@@ -5,6 +5,7 @@ at different clocks are predicted apart, and the measurements file as studios wr
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -209,7 +210,9 @@ def test_example_file_fits_as_the_readme_says(tmp_path: Path,
     assert vs["beats_every_baseline"] == all(
         chosen["median_abs_pct"] < e["median_abs_pct"] for e in rep["ranking"]
         if e["kind"] == "baseline")
-    assert all(r["soc"] is not None for r in rep["rows"])
+    # every row that names a phone or SoC is costed on its SoC (the resolution row names none)
+    assert all((r["soc"] is not None) == (re.fullmatch(r"\d+x\d+", r["device"]) is None)
+               for r in rep["rows"])
     # the fitted file is the chosen model's
     assert rep["model_selection"]["chosen"] in (tmp_path / "my_game.toml").read_text()
 
