@@ -237,7 +237,7 @@ def _caveated_lines() -> set[int]:
 def test_genshin_leave_one_gpu_out(genshin: dict) -> None:
     """The published Genshin figures (Golden Reviewer's protocol, highest settings, 60 FPS cap), 14
     uncensored rows on 9 GPUs, fitted by the four-factor model with every row costed at its SoC
-    (`device_profiles.socs`). Measured: median |error| 12.9 % fitted, 24.9 % leave-one-GPU-out,
+    (`device_profiles.socs`). Measured: median |error| 12.9 % fitted, 25.0 % leave-one-GPU-out,
     against the constant predictor's 11.7 %; on the 11 rows the table puts no caveat on, 6.3 %
     fitted and 22.0 % left out against the constant's 7.5 %. Before the SoC level (one CPU for
     every flagship, the A15 and G78 at their profiles' clocks) it was 6.8 / 17.7 % and 4.3 / 4.9 %:
@@ -271,7 +271,7 @@ def test_genshin_leave_one_gpu_out(genshin: dict) -> None:
 def test_genshin_model_selection_against_every_baseline(genshin: dict) -> None:
     """The command's choice on the same rows: the benchmark-ratio model in workload form with a
     fitted frame limit (the flagships average 55-59 under the 60 cap) wins the parsimony walk
-    (12.5 % left out; without the limit 13.2 %, the four factors 24.9 %), and it does NOT beat
+    (12.5 % left out; without the limit 13.2 %, the four factors 25.0 %), and it does NOT beat
     every baseline: the geometric mean over the other phones scaled by the reference-benchmark
     ratio is 6.6 %. The ranking says so, in order."""
     from simulator.fit.job import select
