@@ -191,6 +191,7 @@ class Serve(Server):
         super().__init__(url, {"FIDELITY_API_KEYS": API_KEY, "FIDELITY_ADMIN_TOKEN": ADMIN,
                                "FIDELITY_RECOMPUTE_INTERVAL_S": "0", "FIDELITY_MAINTENANCE_INTERVAL_S": "0",
                                "FIDELITY_POLICY_COOLDOWN_S": "0",
+                               "FIDELITY_RATE_SOURCE_PER_S": "0",  # one address plays every client
                                "FIDELITY_RAW_RETENTION_DAYS": str(DAYS + 5), **env},
                          workers=2, log_path=log)
         self.start()

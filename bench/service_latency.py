@@ -211,6 +211,7 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
                    stdout=subprocess.DEVNULL)
     # the dashboard needs a read token: the bench reads it as an operator would
     env = {"FIDELITY_API_KEYS": API_KEY, "FIDELITY_RECOMPUTE_INTERVAL_S": "0",
+           "FIDELITY_RATE_SOURCE_PER_S": "0",  # one address plays every client
            "FIDELITY_DASHBOARD_TOKEN": DASHBOARD_TOKEN}
     with Server(url, env, workers=args.workers, log_path=tmp / f"serve-{backend}.log") as svc:
         print(f"[{backend}] fidelity serve --workers {args.workers} on {HOST}:{svc.port}", flush=True)

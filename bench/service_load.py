@@ -268,7 +268,8 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
     print(f"[{backend}] seeding: fidelity settings seed", flush=True)
     subprocess.run([FIDELITY, "settings", "seed", "--database-url", url], check=True,
                    stdout=subprocess.DEVNULL)
-    svc = Server(url, {"FIDELITY_API_KEYS": API_KEY, "FIDELITY_RECOMPUTE_INTERVAL_S": "0"},
+    svc = Server(url, {"FIDELITY_API_KEYS": API_KEY, "FIDELITY_RECOMPUTE_INTERVAL_S": "0",
+                       "FIDELITY_RATE_SOURCE_PER_S": "0"},  # one address plays every client
                  workers=args.workers, log_path=tmp / f"serve-{backend}.log")
     try:
         svc.start()

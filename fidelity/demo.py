@@ -117,7 +117,8 @@ def _run_demo(args: argparse.Namespace) -> dict[str, Any]:
     # this story shows the policy correcting at once: no staged rollouts (the other story's subject)
     cfg = ServiceSettings(database_url=url, api_keys=[key], admin_token=token,
                           policy_min_installs=args.installs, policy_cooldown_s=0,
-                          recompute_interval_s=0, rollouts=False)
+                          recompute_interval_s=0, rollouts=False,
+                          rate_source_per_s=0)  # one address plays the whole simulated fleet
     # every GPU that can run the game, and the installs whose GPU no profile knows: they get the
     # conservative default (seeded very-low) and show what the policy makes of it
     profiles = [p for p in load_profiles() if p.id != DEFAULT_ID and p.supported]

@@ -127,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
         database_url=url, api_keys=[key], admin_token=token, recompute_interval_s=0, workload=workload,
         policy_min_installs=min(10, args.installs), policy_cooldown_s=0,
         policy_up_min_session_s=args.minutes * 60.0, rollout_plan=DEMO_PLAN.model_dump_json(),
-        rate_install_per_h=1e9, rate_install_burst=1e9)
+        rate_install_per_h=1e9, rate_install_burst=1e9,
+        rate_source_per_s=0)  # one address plays the whole simulated fleet
     profiles = [get_profile(sd.profile_id) for sd in (room, weak, steady)]
     admin = {"Authorization": f"Bearer {token}"}
     with BackgroundServer(create_app(cfg), free_port()) as srv:

@@ -43,6 +43,15 @@ class ServiceSettings(BaseSettings):
     rate_install_burst: float = Field(120.0, description="reports one install may post at once")
     rate_key_per_s: float = Field(2000.0, description="reports per second under one ingest key")
     rate_key_burst: float = Field(50000.0, description="reports one ingest key may post at once")
+    rate_source_per_s: float = Field(
+        20.0, ge=0.0, description="settings requests per second one source address may make; 0 = off "
+        "(a game start asks once; a carrier NAT puts many players behind one address: the burst covers them)")
+    rate_source_burst: float = Field(200.0, gt=0.0, description="settings requests one source may make at once")
+    trusted_proxies: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="comma-separated addresses or CIDR ranges of reverse proxies "
+        "whose forwarding header names the source (none: the peer address is the source)")
+    trusted_proxy_header: str = Field("X-Forwarded-For", description="the header trusted proxies name the "
+                                      "client in (X-Forwarded-For layout: the proxy appends the peer)")
     require_started_at: bool = Field(
         False, description="refuse reports without started_at (422); off (deprecated): accepted, but a "
         "replay after the raw retention is then stored as new")
@@ -61,6 +70,11 @@ class ServiceSettings(BaseSettings):
                                  "(the admin token may too); empty = admin token only")
     max_header_bytes: int = Field(16384, description="request line and headers; more = 431")
     header_timeout_s: float = Field(10.0, description="time to send the request line and headers")
+    body_timeout_s: float = Field(60.0, description="time to send a request's whole body after its "
+                                  "headers (a 2 MB batch on a slow 3G link: about 30 s); more = 408")
+    max_connections: int = Field(0, ge=0, description="open connections per worker process; at the "
+                                 "bound the oldest one still sending its request makes room (503); "
+                                 "0 = the descriptor limit less 100")
 
     # policy thresholds (after changing those marked *, run `fidelity analytics rebuild`)
     policy_min_installs: int = Field(20, description="distinct installs before a GPU is judged")
@@ -72,6 +86,7 @@ class ServiceSettings(BaseSettings):
     policy_up_slack: float = 1.12  # * extra margin a step up needs (as the fidelity governor's)
     policy_up_min_session_s: float = 900.0  # * only sessions this long prove sustained headroom
     policy_up_min_sessions_factor: float = 2.0  # a step up needs this x min_installs long sessions
+    policy_up_min_long_share: float = 0.5  # ... and installs with long sessions this share of all
     policy_cooldown_s: float = 3600.0  # minimum time between two changes of one GPU and release
     policy_hysteresis_s: float = Field(
         7 * 86400.0, description="after a step down, stepping back up needs stronger evidence "
@@ -109,7 +124,18 @@ class ServiceSettings(BaseSettings):
                     f"{'.'.join(map(str, e['loc'])) or 'plan'}: {e['msg']}" for e in exc.errors())) from None
         return v
 
-    @field_validator("api_keys", "cors_origins", mode="before")
+    @field_validator("trusted_proxies")
+    @classmethod
+    def _networks(cls, v: list[str]) -> list[str]:
+        from service.ratelimit import networks
+
+        try:
+            networks(v)
+        except ValueError as exc:
+            raise ValueError(f"FIDELITY_TRUSTED_PROXIES: {exc}") from None
+        return v
+
+    @field_validator("api_keys", "cors_origins", "trusted_proxies", mode="before")
     @classmethod
     def _split(cls, v: object) -> object:
         if isinstance(v, str):

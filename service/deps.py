@@ -21,7 +21,7 @@ from service.config import ServiceSettings
 from service.db import make_engine, read_only, session_factory
 from service.ingest import UNKNOWN_DISPLAY_HZ
 from service.ladder import TierLadder
-from service.ratelimit import RateLimiter
+from service.ratelimit import IPNetwork, RateLimiter, SourceLimiter, networks
 from service.rollouts.lifecycle import RolloutCache
 from service.web.auth import COOKIE, PageAuth
 from simulator.workload import game_workload
@@ -41,6 +41,8 @@ class ServiceState:
     render_cache: Any = None  # the settings router's rendered bodies (routers/settings.py)
     rollouts: RolloutCache = field(default_factory=RolloutCache)  # running rollouts, with `cache`
     reader: sessionmaker[Session] | None = None  # read-only sessions (SQLite: never wait for a writer)
+    sources: SourceLimiter | None = None  # the settings answer's per-source limit
+    proxies: list[IPNetwork] = field(default_factory=list)  # trusted reverse proxies
 
     @classmethod
     def build(cls, cfg: ServiceSettings) -> ServiceState:
@@ -52,7 +54,9 @@ class ServiceState:
                     TierLadder.from_workload(game_workload(cfg.workload)), frozenset(p.id for p in profiles),
                     {p.id: max((d.refresh_hz for d in p.devices), default=60) for p in profiles},
                     RateLimiter(cfg.rate_install_per_h, cfg.rate_install_burst, cfg.rate_key_per_s,
-                                cfg.rate_key_burst), reader=reader)
+                                cfg.rate_key_burst), reader=reader,
+                    sources=SourceLimiter(cfg.rate_source_per_s, cfg.rate_source_burst),
+                    proxies=networks(cfg.trusted_proxies))
         state.cache.also.append(state.rollouts.load)
         return state
 

@@ -10,8 +10,9 @@ With at least `min_installs` distinct installs:
   install drains over `max_drain_pct_per_h` (battery alone: once in a row, since drain that a lower
   tier did not cure is the display's and the CPU's, not the GPU's);
 - step UP one tier, slowly: at least `min_installs` installs with long sessions
-  (`up_min_session_s`, shorter ones end before the device is hot) and `up_min_sessions_factor` x
-  `min_installs` long sessions in all, a share >= `up_fraction` of them with room for the next tier,
+  (`up_min_session_s`, shorter ones end before the device is hot), at least `up_min_long_share` of
+  all counted installs, and `up_min_sessions_factor` x `min_installs` long sessions in all, a share
+  >= `up_fraction` of *all* counted installs with room for the next tier,
   and the median install's drain well under the limit (0.8 x). Into a tier this GPU and release
   was stepped down from within `hysteresis_s`, the step needs stronger evidence
   (`hysteresis_up_fraction`, `hysteresis_installs_factor` x the installs); after that, the ordinary
@@ -97,14 +98,17 @@ def decide(cur: store.Current, app_version: str, ev: Evidence, cfg: ServiceSetti
     need_installs = cfg.policy_min_installs * (cfg.policy_hysteresis_installs_factor if recent_down else 1)
     need_share = cfg.policy_hysteresis_up_fraction if recent_down else cfg.policy_up_fraction
     if (ev.long_installs < need_installs
-            or ev.long_sessions < cfg.policy_min_installs * cfg.policy_up_min_sessions_factor):
+            or ev.long_sessions < cfg.policy_min_installs * cfg.policy_up_min_sessions_factor
+            or ev.long_installs < cfg.policy_up_min_long_share * ev.installs):
         return None
-    up = ev.room / ev.long_installs
+    # every counted install is in the denominator: 20 installs with long sessions cannot speak for
+    # 300 whose sessions were too short to show room (they stepped such a GPU up)
+    up = ev.room / ev.installs
     drain_ok = ev.drain_installs == 0 or 2 * ev.drain_high < ev.drain_installs
     if up >= need_share and drain_ok:
         after = f", stronger evidence: stepped down from {up_to} within the hysteresis" if recent_down else ""
         return PolicyDecision(cur.profile_id, app_version, up_to,
-                              f"step up: {up:.0%} of {ev.long_installs} installs had room for {up_to}{after}")
+                              f"step up: {up:.0%} of {ev.installs} installs had room for {up_to}{after}")
     return None
 
 

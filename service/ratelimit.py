@@ -1,4 +1,5 @@
-"""Per-install and per-key rate limits on ingest (token buckets, counted in reports, not requests).
+"""Per-install and per-key rate limits on ingest (token buckets, counted in reports, not requests);
+per-source limits on the settings answer (`SourceLimiter`, behind trusted proxies by their header).
 
 The per-install limit bounds what one install can post (an honest game posts a report per
 session, a few an hour, a queue of them after a time offline); the per-key limit bounds the whole
@@ -20,6 +21,7 @@ burst), beyond `max_installs`.
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import threading
 import time
@@ -102,3 +104,68 @@ class RateLimiter:
             if new:
                 self._forget(now, 8 * new)
             return worst
+
+
+class SourceLimiter:
+    """Requests per source address (token buckets, one per address; `/v1/settings`): whoever asks
+    for settings at game-start rates is served, whoever sweeps install ids is slowed. Per worker
+    process, as `RateLimiter`. Memory: at most `max_sources` buckets; beyond, the least recently
+    seen goes (a forgotten source starts again with a full bucket: a sweep from more addresses
+    than that gets through at the burst rate of each, which the limit cannot stop anyway)."""
+
+    def __init__(self, per_s: float, burst: float, max_sources: int = 100_000,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.rate = per_s
+        self.burst = burst
+        self.max_sources = max_sources
+        self.clock = clock
+        self._sources: OrderedDict[str, _Bucket] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def take(self, source: str) -> float | None:
+        """None when allowed (one token taken), else the seconds until a token is back."""
+        if self.rate <= 0:
+            return None
+        now = self.clock()
+        with self._lock:
+            b = self._sources.get(source)
+            if b is None:
+                b = self._sources[source] = _Bucket(self.burst, now)
+                while len(self._sources) > self.max_sources:
+                    self._sources.popitem(last=False)
+            else:
+                self._sources.move_to_end(source)
+            RateLimiter._fill(b, self.rate, self.burst, now)
+            if b.tokens >= 1.0:
+                b.tokens -= 1.0
+                return None
+            return (1.0 - b.tokens) / self.rate
+
+
+def source_address(peer: str | None, forwarded: str | None, trusted: list[IPNetwork]) -> str:
+    """The address a request came from: the peer's, or, when the peer is a trusted proxy, the
+    right-most address of its forwarding header (`forwarded`, X-Forwarded-For's layout) that is
+    not itself a trusted proxy (the entries left of it are the client's to write)."""
+    addr = peer or ""
+    if not forwarded or not _trusted(addr, trusted):
+        return addr
+    for hop in reversed([h.strip() for h in forwarded.split(",") if h.strip()]):
+        if not _trusted(hop, trusted):
+            return hop
+    return addr
+
+
+IPNetwork = ipaddress.IPv4Network | ipaddress.IPv6Network
+
+
+def networks(specs: list[str]) -> list[IPNetwork]:
+    """Addresses or CIDR ranges (FIDELITY_TRUSTED_PROXIES); a bad one raises ValueError."""
+    return [ipaddress.ip_network(x, strict=False) for x in specs]
+
+
+def _trusted(addr: str, trusted: list[IPNetwork]) -> bool:
+    try:
+        ip = ipaddress.ip_address(addr)
+    except ValueError:
+        return False
+    return any(ip in n for n in trusted)

@@ -44,6 +44,8 @@ def base_env(**extra: str) -> dict[str, str]:
         # the tests post many reports from few installs; tests/test_service_ingest.py sets real limits
         "FIDELITY_RATE_INSTALL_PER_H": "1e9",
         "FIDELITY_RATE_INSTALL_BURST": "1e9",
+        # every test client is 127.0.0.1; tests/test_rollouts_attacks.py sets a real per-source limit
+        "FIDELITY_RATE_SOURCE_PER_S": "0",
     }
     env.update(extra)
     return env
@@ -169,3 +171,19 @@ def reset_database(url: str) -> None:
             s.execute(delete(t))
         write_seeds(s, list(simulated_seeds()), force=True)
     engine.dispose()
+
+
+def warm(url: str, gpu: str, installs: list[str] | tuple[str, ...], key: str = API_KEY) -> None:
+    """Make `installs` known to the service on `gpu` (one short report each on the settings in
+    force: too short for the policy's or a rollout's evidence): a rollout started afterwards may
+    serve them its canary and count them; installs first seen during a rollout play control."""
+    import uuid
+
+    sv = served(url, gpu)
+    tag = uuid.uuid4().hex[:8]  # a session of its own each time (the same install warms several GPUs)
+    reports = [session_report(f"warm-{tag}-{k}", sv, install_id=i, duration_s=30.0, battery_end_pct=90.0)
+               for k, i in enumerate(installs)]
+    for k in range(0, len(reports), 500):
+        r = httpx.post(f"{url}/v1/analytics/sessions", json={"sessions": reports[k:k + 500]},
+                       headers={"X-Api-Key": key}, timeout=60)
+        r.raise_for_status()

@@ -332,6 +332,11 @@ def test_a_step_down_must_show_an_improvement() -> None:
     assert tiny.action == "revert" and "no improvement" in tiny.reason
     real = evaluate(plan, "down", 0.1, tight(300, 20.0), tight(300, 17.0), [], days=2)
     assert real.action == "promote" and "drain_pct_per_h" in real.reason
+    # ... but only a saving the GPU's power model allows: 3 %/h where the model says 1 %/h at most
+    # (x 1.5 slack) promotes nothing, and says why
+    claim = evaluate(plan, "down", 0.1, tight(300, 20.0), tight(300, 17.0), [], days=2, drain_gain_max=1.0)
+    assert claim.action != "promote" and "beyond what the GPU's power model allows" in claim.reason
+    assert math.isnan({m.name: m for m in claim.metrics}["drain_pct_per_h"].z_promote)
 
 
 def test_too_few_installs_collect_then_give_up_at_the_deadline() -> None:
@@ -440,3 +445,80 @@ def test_an_installs_held_tier_and_slow_sessions_come_from_its_sessions() -> Non
     a = ArmSample.of([inst])
     assert a.held_tier is not None and a.slow_session is not None
     assert not a.held_tier[0] and a.slow_session[0] == 1.0
+
+
+def test_equal_tenure_weights_give_the_unweighted_statistics_exactly() -> None:
+    from service.rollouts.stats import kish, weighted_proportions, weighted_trimmed
+
+    rng = np.random.default_rng(11)
+    x0, x1 = rng.random(200) < 0.8, rng.random(60) < 0.6
+    w0, w1 = np.full(200, 1 / 49), np.full(60, 1 / 49)
+    assert weighted_proportions(x0, w0, x1, w1) == proportions(int(x0.sum()), 200, int(x1.sum()), 60)
+    y0, y1 = rng.normal(20, 2, 200), rng.normal(21, 2, 60)
+    assert weighted_trimmed(y0, y1, 0.2, w0, w1) == trimmed(y0, y1, 0.2)
+    assert kish(w0) == 200.0
+    # unequal weights: the share is the weighted one, over Kish's effective number
+    d = weighted_proportions(np.array([True, False]), np.array([3.0, 1.0]), np.array([True]), np.array([1.0]))
+    assert d.control == pytest.approx(0.75) and kish(np.array([3.0, 1.0])) == pytest.approx(1.6)
+    # a weighted trimmed mean with integer weights is the trimmed mean of the values repeated
+    vals, reps = np.array([1.0, 2.0, 3.0, 10.0, 4.0]), np.array([2, 1, 3, 1, 3])
+    wt = weighted_trimmed(vals, vals, 0.2, reps.astype(float), reps.astype(float))
+    assert wt.control == pytest.approx(trimmed(np.repeat(vals, reps), np.repeat(vals, reps), 0.2).control)
+
+
+def _installs(n: int, on: bool, tenure: tuple[int, int]) -> list[tuple[InstallEvidence, float]]:
+    from service.rollouts.evidence import tenure_weight
+
+    plan = RolloutPlan()
+    w = tenure_weight(*tenure, plan.tenure_days, plan.tenure_sessions)
+    hist = [0] * BUCKETS
+    hist[10] = 1000
+    return [(InstallEvidence(2, 2 if on else 0, 3, 1000, (20.0, 20.0), tuple(hist)), w)] * n
+
+
+def test_invented_installs_of_one_day_cannot_outvote_installs_of_weeks() -> None:
+    """A bad step up: every honest canary install misses. 1,000 installs invented a day before the
+    rollout (known to it, so served their arm: the attacker sees which are canary) report on target
+    from the canary and misses from the control's evidence. Counted as one each, they promote it;
+    weighed by tenure (1 day and 1 session of 7 and 7: 1/49 each) the 300 honest installs decide."""
+    plan = RolloutPlan(horizon_installs=100, min_installs_per_arm=10, looks=(1.0,), min_days=0.0)
+
+    def arms(weigh: bool) -> tuple[ArmSample, ArmSample]:
+        canary = _installs(30, False, (30, 60)) + _installs(100, True, (1, 1))
+        control = _installs(150, True, (30, 60)) + _installs(500, False, (1, 1))
+        return tuple(ArmSample.of([e for e, _ in a], [w if weigh else 1.0 for _, w in a])  # type: ignore[return-value]
+                     for a in (control, canary))
+
+    naive = evaluate(plan, "up", 0.1, *arms(False), [], days=1.0)
+    assert naive.action != "revert"  # the attack, counted by heads
+    d = evaluate(plan, "up", 0.1, *arms(True), [], days=1.0)
+    assert d.action == "revert" and d.look is not None
+    on = {m.name: m for m in d.metrics}["on_target_share"]
+    assert on.canary < 0.25 < 0.75 < on.control
+    assert d.look.tenure < 0.5  # mostly installs without tenure: the revert doubles no retry wait
+
+
+def test_a_revert_by_installs_without_tenure_does_not_double_the_retry_wait(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from datetime import UTC, datetime, timedelta
+
+    from service.db import make_engine, session_factory, upgrade
+    from service.rollouts.lifecycle import retry_after
+    from service.rollouts.tables import Rollout
+
+    url = f"sqlite:///{tmp_path}/t.sqlite3"
+    upgrade(url)
+    factory = session_factory(make_engine(url))
+    t0 = datetime(2025, 3, 1, tzinfo=UTC)
+    week = 7 * 86400.0
+    with factory() as s, s.begin():
+        for i, tenure in enumerate((1.0, 0.05, 0.05, 0.05)):
+            s.add(Rollout(profile_id="adreno-305", app_version="*", direction="up", status="reverted",
+                          share=0.0, control_tier="medium", control_target_fps=30, control_version=1,
+                          canary_tier="high", canary_target_fps=30, canary_version=2 + i,
+                          plan=RolloutPlan().model_dump(mode="json"), looks=[], source="policy",
+                          reason="step up", started_at=t0 + timedelta(days=10 * i),
+                          ended_at=t0 + timedelta(days=10 * i + 1),
+                          last={"action": "revert", "look": {"tenure": tenure}}))
+        s.flush()
+        # four reverts, one decided by installs with tenure: the base wait, not 8x
+        assert retry_after(s, "adreno-305", "*", "high", week) == t0 + timedelta(days=31 + 7)

@@ -18,6 +18,7 @@ from .servers import (
     seed_database,
     session_report,
     set_settings,
+    warm,
 )
 
 # small enough for a test to reach a decision with a few hundred installs
@@ -42,7 +43,10 @@ def _settings(srv: Server, gpu: str, install: str | None = None, **headers: str)
     return _HTTP.get(f"{srv.url}/v1/settings", params=params, headers=headers)
 
 
-def _start(srv: Server, gpu: str, tier: str, **extra: object) -> dict:
+def _start(srv: Server, gpu: str, tier: str, known: list[str] | None = None, **extra: object) -> dict:
+    """A rollout of `tier` on `gpu`, the test's installs (`known`, default INSTALLS) known to the
+    service before it starts (only those are served the canary and counted)."""
+    warm(srv.url, gpu, INSTALLS if known is None else known)
     r = httpx.post(f"{srv.url}/v1/admin/gpus/{gpu}/rollouts", headers=ADMIN, timeout=30,
                    json={"tier": tier, "reason": "test", **extra})
     assert r.status_code == 201, r.text
@@ -204,18 +208,19 @@ def test_invented_installs_buy_no_place_in_an_arms_evidence(srv: Server, databas
     target and the control's missing, to push a tier two steps too high to everyone. Before keyed
     points and lowest-point samples, 200 invented installs posted at the rollout's start filled
     both arms' samples first and promoted it; ids ground offline for low points would own a
-    lowest-point sample outright. Now the 200 (ground against the unkeyed hash, all an attacker
-    can compute) get about their share of the installs, a quarter, and 600 honest installs, whose
-    canary misses, decide."""
+    lowest-point sample outright; later, keyed points gave them about their share of the sample
+    (a quarter). Now installs first seen during the rollout play control and count for nothing:
+    the 600 honest installs, known before it started and whose canary misses, decide alone."""
     from sqlalchemy import create_engine, text
 
     from service.rollouts import assign
 
     gpu, cap = "adreno-612", 20
     set_settings(srv.database_url, gpu, "medium", 30)
-    ro = _start(srv, gpu, "ultra", plan={"horizon_installs": cap, "min_installs_per_arm": 5,
-                                         "looks": [1.0], "max_installs_per_arm": cap})
-    honest = {f"player-{k:04d}": _settings(srv, gpu, f"player-{k:04d}").json() for k in range(600)}
+    players = [f"player-{k:04d}" for k in range(600)]
+    ro = _start(srv, gpu, "ultra", known=players, plan={"horizon_installs": cap, "min_installs_per_arm": 5,
+                                                        "looks": [1.0], "max_installs_per_arm": cap})
+    honest = {i: _settings(srv, gpu, i).json() for i in players}
     served = {sv["rollout"]["arm"]: sv for sv in honest.values()}
     evil = sorted((f"evil-{k}" for k in range(20_000)), key=lambda i: assign.position(i, gpu, ro["id"]))[:200]
     attack = [r for i in evil for r in (
@@ -232,8 +237,8 @@ def test_invented_installs_buy_no_place_in_an_arms_evidence(srv: Server, databas
                 "SELECT install_id FROM rollout_installs WHERE rollout_id = :r AND arm = :a "
                 "ORDER BY position LIMIT :n"), {"r": ro["id"], "a": arm, "n": cap}).scalars().all()
             assert len(sample) == cap
-            # a quarter expected: 12 or more of the 20 has odds of about 1e-4 (hypergeometric)
-            assert sum(i.startswith("evil-") for i in sample) <= 11, (arm, sample)
+            # installs first seen during the rollout are not counted at all (they play control)
+            assert not any(i.startswith("evil-") for i in sample), (arm, sample)
     engine.dispose()
     r = httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
     mine = next(x for x in r["rollouts"] if x["rollout"] == ro["id"])
@@ -246,6 +251,7 @@ def test_the_policy_stages_its_step_and_an_admin_promotes_it(srv: Server) -> Non
     in force stay); an admin promotes it by hand, to 50 % and then to everyone."""
     v0 = set_settings(srv.database_url, "adreno-630", "ultra", 60)
     cur = _settings(srv, "adreno-630").json()
+    warm(srv.url, "adreno-630", INSTALLS)  # known before the policy's rollout starts
     misses = [session_report(f"m{i}", cur, install_id=f"pol-{i}", avg_fps=40.0) for i in range(6)]
     _post(srv, misses)
     r = httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()

@@ -31,7 +31,7 @@ CODES = {"POST /v1/analytics/sessions": {"200", "401", "403", "409", "413", "422
          "GET /v1/admin/releases": {"200", "401", "403"},
          "PUT /v1/admin/releases/{app_version}": {"200", "401", "403", "413", "422"},
          "DELETE /v1/admin/releases/{app_version}": {"200", "401", "403", "404", "409", "422"},
-         "GET /v1/settings": {"200", "304", "422"}, "GET /readyz": {"200", "503"},
+         "GET /v1/settings": {"200", "304", "422", "429"}, "GET /readyz": {"200", "503"},
          "HEAD /readyz": {"200", "503"}, "GET /healthz": {"200"}, "HEAD /healthz": {"200"},
          # staged rollouts (issue 15)
          "POST /v1/admin/gpus/{gpu}/rollouts": {"201", "401", "403", "404", "409", "413", "422"},

@@ -85,6 +85,20 @@ def test_a_step_up_needs_long_sessions_from_enough_installs() -> None:
     assert decide(_cur("high"), "1.0", hot, CFG, LADDER, [], NOW) is None
 
 
+def test_a_few_long_sessions_cannot_step_up_a_gpu_whose_installs_play_short_ones() -> None:
+    """300 honest installs play 10-minute sessions on target without room (too short to count as
+    long); 20 invented installs report 30-minute sessions with room. Every counted install is in
+    the step-up share's denominator, and long-session installs must be a minimum share of all."""
+    invented = Evidence(installs=320, long_installs=20, room=20, long_sessions=40)
+    assert decide(_cur("high"), "1.0", invented, CFG, LADDER, [], NOW) is None
+    # long sessions from half of the installs, all with room: short of the 80 % share of all installs
+    half = Evidence(installs=40, long_installs=20, room=20, long_sessions=40)
+    assert decide(_cur("high"), "1.0", half, CFG, LADDER, [], NOW) is None
+    most = Evidence(installs=22, long_installs=20, room=20, long_sessions=40)
+    d = decide(_cur("high"), "1.0", most, CFG, LADDER, [], NOW)
+    assert d is not None and d.to_tier == "ultra" and "of 22 installs" in d.reason
+
+
 def test_hysteresis_is_stronger_evidence_for_a_while_not_a_ban() -> None:
     down = [_change("ultra", "high", "step down: 60% of 10 installs missed", days_ago=2)]
     ordinary = Evidence(installs=10, long_installs=10, room=9, long_sessions=20)

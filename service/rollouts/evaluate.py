@@ -37,7 +37,7 @@ import numpy as np
 from service.rollouts.evidence import ArmSample
 from service.rollouts.plan import Direction, RolloutPlan
 from service.rollouts.sequential import boundaries, nominal_p
-from service.rollouts.stats import Difference, proportions, trimmed
+from service.rollouts.stats import Difference, kish, weighted_proportions, weighted_trimmed
 
 Action = Literal["promote", "revert", "collect"]
 
@@ -107,6 +107,7 @@ class Look:
     installs_control: int
     installs_canary: int
     stage: int = 1  # the ramp stage it judged (1-based)
+    tenure: float = 1.0  # the mean tenure weight of the installs it judged (both arms)
 
 
 @dataclass(frozen=True)
@@ -129,7 +130,7 @@ class RolloutDecision:
         return d
 
 
-def information(n_control: int, n_canary: int, horizon: int) -> float:
+def information(n_control: float, n_canary: float, horizon: int) -> float:
     """Information fraction: balanced-equivalent installs per arm over the horizon, capped at 1 and
     recorded to 0.01 (install counts only approximate the information, and the boundaries of nearby
     fractions agree to the third decimal; rounding lets one computation serve many rollouts)."""
@@ -167,12 +168,19 @@ def _with_values(x: np.ndarray) -> int:
     return int(np.count_nonzero(~np.isnan(x)))
 
 
+DRAIN_MODEL_SLACK = 1.5  # a drain saving up to this x the power model's counts (model error, gauges)
+
+
 def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: ArmSample,
              canary: ArmSample, looks_taken: Sequence[float], days: float,
-             stage_days: float | None = None) -> RolloutDecision:
+             stage_days: float | None = None, drain_gain_max: float = math.inf) -> RolloutDecision:
     """The decision now. `looks_taken`: information fractions of the looks already taken (the
     caller appends `decision.look.info_fraction` whenever a look is returned); `days` since the
-    start; `stage_days` since the canary got `share` (default `days`: the first stage)."""
+    start; `stage_days` since the canary got `share` (default `days`: the first stage).
+    `drain_gain_max`: the most battery (%/h) the step down can save by the GPU's power model; a
+    step down promoted for its drain alone must show a saving consistent with it (at most
+    `DRAIN_MODEL_SLACK` x): a larger one is a claim no GPU makes good (invented installs claiming
+    8 %/h promoted a step down that saves nothing)."""
     n0, n1 = control.n, canary.n
     stage_days = days if stage_days is None else stage_days
     deadline = days >= plan.max_days
@@ -190,7 +198,8 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
         return RolloutDecision("collect", share, share,
                                f"collecting: {n0} control and {n1} canary installs, the first look "
                                f"needs {need} per arm")
-    t_obs = information(n0, n1, plan.horizon_installs)
+    # installs weighed by tenure: the information is that of Kish's effective numbers
+    t_obs = information(kish(control.weights), kish(canary.weights), plan.horizon_installs)
     last = looks_taken[-1] if looks_taken else 0.0
     # guardrails need installs with a value: drain needs sessions long enough for a battery gauge,
     # off the charger, and may be missing
@@ -234,9 +243,8 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
         return boundaries(fr, level, plan.spending, final=final)[-1]
 
     up = direction == "up"
-    assert control.held_tier is not None and canary.held_tier is not None
-    held = proportions(int(control.held_tier.sum()), n0, int(canary.held_tier.sum()), n1)
-    on = proportions(int(control.on_target.sum()), n0, int(canary.on_target.sum()), n1)
+    held = weighted_proportions(control.held_tier, control.weight, canary.held_tier, canary.weight)
+    on = weighted_proportions(control.on_target, control.weight, canary.on_target, canary.weight)
     b_p = b(a)
     b_guard = b(a / (2 * GUARDRAILS))
     b_better = b(a / IMPROVEMENTS)
@@ -254,26 +262,34 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
     metrics = [of_installs("held_tier_share", "primary", held, b(a / 2)),
                of_installs("on_target_share", "guardrail", on, b_guard)]
     if "slow_frame_share" not in missing:
-        slow = trimmed(control.slow_share, canary.slow_share, plan.trim)
+        slow = weighted_trimmed(control.slow_share, canary.slow_share, plan.trim, control.weight, canary.weight)
+        # a step down may promote for fewer slow frames (by at least the tolerance), as for on target
         metrics.append(_metric("slow_frame_share", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", slow,
                                plan.slow_frames_tolerance, +1, b_guard,
                                -slow.z(shift=plan.slow_frames_tolerance) if up else math.nan, b_p,
                                null_se=False, promote_label=label))
     if "slow_session_share" not in missing and not unreported:
         assert control.slow_session is not None and canary.slow_session is not None
-        vit = trimmed(control.slow_session, canary.slow_session, plan.trim)
+        vit = weighted_trimmed(control.slow_session, canary.slow_session, plan.trim, control.weight,
+                               canary.weight)
         metrics.append(_metric("slow_session_share", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", vit,
                                plan.slow_sessions_tolerance, +1, b_guard,
                                -vit.z(shift=plan.slow_sessions_tolerance) if up else math.nan, b_p,
                                null_se=False, promote_label=label))
+    notes = ""
     if "drain_pct_per_h" not in missing:
-        drain = trimmed(control.drain, canary.drain, plan.trim)
+        drain = weighted_trimmed(control.drain, canary.drain, plan.trim, control.weight, canary.weight)
+        credible = up or -drain.effect <= DRAIN_MODEL_SLACK * drain_gain_max
+        if not credible:
+            notes = (f"; drain saving {-drain.effect:.3g} %/h is beyond what the GPU's power model allows "
+                     f"this step ({drain_gain_max:.3g} %/h): it promotes nothing")
         metrics.append(_metric("drain_pct_per_h", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", drain,
                                plan.drain_tolerance_pct_per_h, +1, b_guard,
                                -drain.z(shift=plan.drain_tolerance_pct_per_h) if up
-                               else -drain.z(shift=-plan.drain_gain_pct_per_h),
+                               else -drain.z(shift=-plan.drain_gain_pct_per_h) if credible else math.nan,
                                b_p if up else b_better, null_se=False, promote_label=label))
-    look = Look(len(fr), t, final, n0, n1, stage)
+    tenure = float(np.concatenate([control.weights, canary.weights]).mean())
+    look = Look(len(fr), t, final, n0, n1, stage, round(tenure, 3))
     p90 = (control.p90_ms(), canary.p90_ms())
     where = {"deadline": "the deadline", "end": f"the end of stage {stage}", "inside": f"stage {stage}"}[kind]
     at = (f"look {look.index} ({where}, information {t:.2f}{', final' if final else ''}, "
@@ -284,7 +300,7 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
         no_ev += "; slow sessions: not reported (no install's client carries its first minute apart)"
 
     def decision(action: Action, to: float, reason: str) -> RolloutDecision:
-        return RolloutDecision(action, share, to, reason + no_ev, look, tuple(metrics), p90, missing)
+        return RolloutDecision(action, share, to, reason + no_ev + notes, look, tuple(metrics), p90, missing)
 
     harm = [m for m in metrics if m.harmful]
     if harm:

@@ -97,10 +97,20 @@ class InstallEvidence:
         return float(np.median(self.drains)) if self.drains else math.nan
 
 
+def tenure_weight(days: int, sessions: int, full_days: float, full_sessions: int) -> float:
+    """What one install counts for in a rollout's evidence: its days seen before the start over
+    `full_days`, times its sessions over `full_sessions`, each capped at 1 (an install of a
+    rollout from before tenure was recorded, days < 0: 1)."""
+    if days < 0:
+        return 1.0
+    return min(1.0, days / full_days) * min(1.0, sessions / full_sessions)
+
+
 @dataclass(frozen=True)
 class ArmSample:
-    """One arm: one entry per install. `histogram` sums each install's frame-time *shares*, so the
-    arm's merged histogram weighs installs equally (a heavy player is still one install)."""
+    """One arm: one entry per install, with its tenure weight (`tenure_weight`; every statistic
+    is weighted by it). `histogram` sums each install's frame-time *shares*, weighted, so the arm's
+    merged histogram weighs installs by tenure, never by play (a heavy player is still one install)."""
 
     on_target: np.ndarray
     slow_share: np.ndarray
@@ -114,23 +124,44 @@ class ArmSample:
             object.__setattr__(self, "held_tier", np.asarray(self.on_target, dtype=bool).copy())
         if self.slow_session is None:
             object.__setattr__(self, "slow_session", np.full(len(self.on_target), np.nan))
+    weight: np.ndarray | None = None  # None: every install counts 1
 
     @property
     def n(self) -> int:
         return len(self.on_target)
 
+    @property
+    def weights(self) -> np.ndarray:
+        return np.ones(self.n) if self.weight is None else self.weight
+
+    @property
+    def n_eff(self) -> float:
+        """Kish's effective number of installs, (sum w)^2 / sum w^2: n when the weights are equal."""
+        w = self.weights
+        sq = float(np.square(w).sum())
+        return float(w.sum()) ** 2 / sq if sq > 0 else 0.0
+
+    @property
+    def tenure(self) -> float:
+        """The mean weight of its installs (1: every one seen long enough before the start)."""
+        return float(self.weights.mean()) if self.n else 0.0
+
     @classmethod
-    def of(cls, installs: Iterable[InstallEvidence]) -> ArmSample:
-        rows = [i for i in installs if i.sessions > 0]
+    def of(cls, installs: Iterable[InstallEvidence], weights: Iterable[float] | None = None) -> ArmSample:
+        pairs = (list(zip(installs, weights, strict=True)) if weights is not None
+                 else [(i, 1.0) for i in installs])
+        pairs = [(i, w) for i, w in pairs if i.sessions > 0 and w > 0]
         hist = np.zeros(BUCKETS)
-        for i in rows:
+        for i, w in pairs:
             if i.frames:
-                hist += np.asarray(i.histogram, dtype=float) / i.frames
+                hist += w * np.asarray(i.histogram, dtype=float) / i.frames
+        rows = [i for i, _ in pairs]
         return cls(np.array([i.on_target for i in rows], dtype=bool),
                    np.array([i.slow_share for i in rows], dtype=float),
                    np.array([i.drain for i in rows], dtype=float), hist,
                    np.array([i.held_tier for i in rows], dtype=bool),
-                   np.array([i.slow_session_share for i in rows], dtype=float))
+                   np.array([i.slow_session_share for i in rows], dtype=float),
+                   None if weights is None else np.array([w for _, w in pairs], dtype=float))
 
     def p90_ms(self) -> float | None:
         return quantile(FRAME_TIME_EDGES_MS, [float(x) for x in self.histogram], 0.9)  # type: ignore[list-item]

@@ -21,18 +21,20 @@ to know of the running ones (`RolloutCache`). All reads and writes go through `s
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from device_profiles import get_profile
 from service import store
 from service.config import ServiceSettings
 from service.ladder import TierLadder
 from service.rollouts import assign
 from service.rollouts.evaluate import RolloutDecision, evaluate
-from service.rollouts.evidence import ArmSample, session_outcome
+from service.rollouts.evidence import ArmSample, session_outcome, tenure_weight
 from service.rollouts.plan import RolloutPlan
 from service.rollouts.schemas import ArmOut, DecisionOut, RolloutOut
 from service.rollouts.tables import RUNNING, Rollout
@@ -69,11 +71,28 @@ class RolloutCache:
 
     def __init__(self) -> None:
         self._by_gpu: dict[str, Running] = {}
+        # per running rollout, the installs it may serve its canary to: fixed at its start, so read
+        # once per rollout (bounded by one GPU's installs within the raw retention); None: a
+        # rollout from before 0010, every install as before
+        self._known: dict[int, frozenset[str] | None] = {}
 
     def load(self, s: Session) -> None:
+        rows = rstore.running(s)
         self._by_gpu = {r.profile_id: Running(
             r.id, r.profile_id, r.app_version, r.control_version, r.canary_tier, r.canary_target_fps,
-            r.canary_version, r.share, r.arm_key) for r in rstore.running(s)}
+            r.canary_version, r.share, r.arm_key) for r in rows}
+        ids = {r.id for r in rows}
+        legacy = rstore.without_tenure(s, ids - set(self._known))
+        known = {i: (None if i in legacy else rstore.known_installs(s, i)) for i in ids - set(self._known)}
+        self._known = {i: v for i, v in {**self._known, **known}.items() if i in ids}
+
+    def known(self, ro: Running, install_id: str | None) -> bool:
+        """Whether `install_id` was known to the service when `ro` started (only those are served
+        its canary; an install first seen during the rollout plays control and is not counted)."""
+        if not install_id:
+            return False
+        ids = self._known.get(ro.id, frozenset())
+        return ids is None or install_id in ids
 
     def lookup(self, cur: store.Current | None, app_version: str) -> Running | None:
         """The rollout that release `app_version` takes part in when it is served `cur` (None when
@@ -154,7 +173,17 @@ def retry_after(s: Session, profile_id: str, release: str, to_tier: str, retry_s
     if not reverted:
         return None
     latest = max(rstore.aware(r.ended_at) for r in reverted)  # type: ignore[type-var]
-    return latest + timedelta(seconds=retry_s * 2 ** min(len(reverted) - 1, RETRY_DOUBLINGS))  # type: ignore[operator]
+    # a revert decided by installs without tenure (new, perhaps invented) does not double the wait
+    doubling = sum(1 for r in reverted if _tenured(r)) - 1
+    return latest + timedelta(seconds=retry_s * 2 ** min(max(doubling, 0), RETRY_DOUBLINGS))  # type: ignore[operator]
+
+
+def _tenured(ro: Rollout) -> bool:
+    """Whether the look that reverted `ro` judged installs of the plan's tenure (a revert without a
+    look, or from before tenure weights: yes)."""
+    look = (ro.last or {}).get("look") or {}
+    need = RolloutPlan.model_validate(ro.plan).retry_tenure if ro.plan else 0.0
+    return float(look.get("tenure", 1.0)) >= need
 
 
 def propose(s: Session, cur: store.Current, release: str, to_tier: str, reason: str,
@@ -195,19 +224,31 @@ def record_sessions(s: Session, rows: list[dict], ladder: TierLadder, cfg: Servi
         by_version[(ro.profile_id, ro.canary_version)] = (ro, "canary", plan)
     sessions: rstore.Sessions = {}
     caps: dict[int, tuple[int, int]] = {}
+    hits = []
     for r in rows:
         hit = by_version.get((r["profile_id"], r["settings_version"]))
         if hit is None or r["duration_s"] < cfg.policy_min_session_s:
             continue
-        ro, arm, plan = hit
-        if ro.app_version not in ("*", r["app_version"]):
+        if hit[0].app_version not in ("*", r["app_version"]):
             continue  # another release on the same settings: not this rollout's evidence
+        hits.append((r, hit))
+    # only installs the service knew before the rollout started count (a rollout from before 0010
+    # recorded none: every install counts, as it did)
+    known = rstore.tenure(s, {(hit[0].id, r["install_id"]) for r, hit in hits})
+    legacy = rstore.without_tenure(s, {hit[0].id for _, hit in hits})
+    for r, (ro, arm, plan) in hits:
+        if (ro.id, r["install_id"]) not in known and ro.id not in legacy:
+            continue
         u = assign.position(r["install_id"], ro.profile_id, ro.id, ro.arm_key)
         if assign.evidence_arm_at(u, ro.share, plan.control_evidence_share) != arm:
             continue
         o = session_outcome(r["avg_fps"], r["target_fps"], r["tier"], r.get("final_tier"), ladder.names,
                             r["frame_counts"], r.get("drain_pct_per_h"), r.get("first_minute_counts"))
-        sessions.setdefault((ro.id, r["install_id"]), (arm, u, []))[2].append(o)
+        # the sample's order: a second keyed point, independent of the arm's, so that installs that
+        # join the canary at a later stage (points above the first share) are sampled as those of
+        # the first stage were (`rstore.add_sessions` keeps the lowest)
+        rank = assign.position(r["install_id"], ro.profile_id, f"{ro.id}/sample", ro.arm_key)
+        sessions.setdefault((ro.id, r["install_id"]), (arm, rank, []))[2].append(o)
         caps[ro.id] = (plan.max_sessions_per_install, plan.evidence_cap)
     counted = rstore.add_sessions(s, sessions, caps)
     return sum(len(sessions[k][2]) for k in counted)
@@ -257,9 +298,13 @@ def evaluate_running(s: Session, cfg: ServiceSettings, ladder: TierLadder,
         plan = RolloutPlan.model_validate(ro.plan)
         ev = rstore.arm_evidence(s, ro.id, plan.evidence_cap)
         started = rstore.aware(ro.started_at) or now
-        d = evaluate(plan, ro.direction, ro.share, ArmSample.of(ev["control"]),  # type: ignore[arg-type]
-                     ArmSample.of(ev["canary"]), ro.looks, (now - started).total_seconds() / 86400.0,
-                     (now - _stage_started(s, ro)).total_seconds() / 86400.0)
+        arms = {arm: ArmSample.of([e for e, _, _ in rows], [
+            tenure_weight(d, n, plan.tenure_days, plan.tenure_sessions) for _, d, n in rows])
+            for arm, rows in ev.items()}
+        d = evaluate(plan, ro.direction, ro.share, arms["control"],  # type: ignore[arg-type]
+                     arms["canary"], ro.looks, (now - started).total_seconds() / 86400.0,
+                     (now - _stage_started(s, ro)).total_seconds() / 86400.0,
+                     drain_gain_max=drain_gain_bound(ladder, ro.profile_id, ro.control_tier, ro.canary_tier))
         stats = d.to_json()
         ro.last = {**stats, "at": now.isoformat()}
         if d.look is not None:
@@ -274,6 +319,27 @@ def evaluate_running(s: Session, cfg: ServiceSettings, ladder: TierLadder,
         if ro.status == RUNNING:
             out.busy.add(ro.profile_id)
     return out
+
+
+def drain_gain_bound(ladder: TierLadder, profile_id: str, from_tier: str, to_tier: str) -> float:
+    """The most battery (%/h) stepping `profile_id` from `from_tier` down to `to_tier` can save by
+    its power model: the GPU's peak power times the share of GPU time the lower tier saves (its own
+    tier costs), over the smallest battery among its devices. A GPU without a profile: 0 (a drain
+    saving alone cannot promote its step down). Not a step down: unbounded."""
+    if to_tier not in ladder.names or from_tier not in ladder.names:
+        return 0.0
+    i, j = ladder.index(from_tier), ladder.index(to_tier)
+    if j >= i:
+        return math.inf
+    try:
+        prof = get_profile(profile_id)
+    except KeyError:
+        return 0.0
+    costs = ladder.gpu_costs(profile_id)
+    battery = min((d.battery_wh.value for d in prof.devices), default=0.0)
+    if battery <= 0 or costs[i] <= 0:
+        return 0.0
+    return 100.0 * prof.power.gpu_peak_w.value * max(0.0, 1.0 - costs[j] / costs[i]) / battery
 
 
 def _stage_started(s: Session, ro: Rollout) -> datetime:

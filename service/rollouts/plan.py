@@ -7,8 +7,8 @@ Errors it bounds (one-sided, each at most `alpha`):
   (on-target share of installs, slow-frame share, slow-session share, battery drain) alpha/8, every
   one a group-sequential test with the plan's alpha spending over the looks;
 - a false promotion of a step *down* (quality given up for nothing): it needs an improvement in
-  held-the-tier or on-target share, or a drain saving of more than `drain_gain_pct_per_h`,
-  alpha/3 each;
+  held-the-tier or on-target share, or a drain saving of more than `drain_gain_pct_per_h` that
+  the GPU's power model allows, alpha/3 each;
 - an early promotion of a step *up* that is worse than the margins: every metric must be shown
   within its margin (an intersection-union test: each at alpha).
 A step up that shows no harm by the end of its stage is ramped to the next one, and to everyone
@@ -91,10 +91,22 @@ class RolloutPlan(BaseModel):
     trim: float = Field(0.2, ge=0.0, lt=0.5, description="trimmed share at each end (Yuen's test)")
     max_sessions_per_install: int = Field(
         16, ge=1, le=1000, description="sessions of one install that count (each install is one unit)")
+    tenure_days: float = Field(
+        7.0, gt=0.0, le=365.0,
+        description="days an install must have been seen before the start to count in full: one seen for "
+                    "fewer counts that share of an install (times the sessions' share), so invented "
+                    "installs cost their inventor the days")
+    tenure_sessions: int = Field(
+        7, ge=1, le=10**4, description="sessions seen before the start to count in full (as tenure_days)")
+    retry_tenure: float = Field(
+        0.5, ge=0.0, le=1.0,
+        description="a revert doubles the wait before its change is proposed again only when its look's "
+                    "installs had at least this mean tenure weight (else a few new installs could block "
+                    "a GPU's step for months)")
     max_installs_per_arm: int | None = Field(
         None, ge=2, le=10**7,
         description="installs whose evidence counts per arm, those with the lowest points of the keyed "
-                    "arm hash (default 5 x horizon_installs): the decision needs no more than the horizon, "
+                    "sample hash (default 5 x horizon_installs): the decision needs no more than the horizon, "
                     "and every policy run reads them")
 
     @model_validator(mode="after")

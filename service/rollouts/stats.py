@@ -11,6 +11,10 @@
   statistic is t-distributed with Welch-Satterthwaite degrees of freedom; `Difference.z` maps it to
   the normal scale (the z with the same tail probability), so that a sequential boundary, which is a
   normal quantile, is not crossed more often than planned by small arms.
+
+Both take per-install weights (a rollout's tenure weights): a share is then the weighted share
+over Kish's effective number of installs, (sum w)^2 / sum w^2, and a trimmed mean trims `trim`
+of each arm's weight at each end. Equal weights give the unweighted statistics exactly.
 """
 
 from __future__ import annotations
@@ -98,4 +102,68 @@ def trimmed(control: np.ndarray, canary: np.ndarray, trim: float = 0.2) -> Diffe
     se = math.sqrt(v0 + v1)
     den = v0 * v0 / (h0 - 1) + v1 * v1 / (h1 - 1)
     df = (v0 + v1) ** 2 / den if den > 0 else math.inf
+    return Difference(m0, m1, m1 - m0, se, se, df)
+
+
+def _equal(w: np.ndarray | None) -> bool:
+    return w is None or len(w) == 0 or bool(np.all(w == w[0]))
+
+
+def kish(w: np.ndarray) -> float:
+    """Effective number of units of weights `w` (n when they are equal)."""
+    if _equal(w):
+        return float(len(w))
+    return float(w.sum()) ** 2 / float(np.square(w).sum())
+
+
+def weighted_proportions(x0: np.ndarray, w0: np.ndarray | None, x1: np.ndarray, w1: np.ndarray | None
+                         ) -> Difference:
+    """`proportions` of boolean per-install values with per-install weights (None: 1 each)."""
+    if _equal(w0) and _equal(w1):
+        return proportions(int(np.sum(x0)), len(x0), int(np.sum(x1)), len(x1))
+    parts = []
+    for x, w in ((x0, w0), (x1, w1)):
+        ww = np.ones(len(x)) if w is None else np.asarray(w, dtype=float)
+        n = kish(ww)
+        parts += [float((ww * np.asarray(x, dtype=float)).sum() / ww.sum()) * n, n]
+    return proportions(*parts)  # type: ignore[arg-type]
+
+
+def _weighted_yuen_part(x: np.ndarray, w: np.ndarray, trim: float) -> tuple[float, float, float]:
+    """`_yuen_part` with weights: `trim` of the arm's weight cut at each end, winsorized at the cut
+    values, Kish's effective n in place of n."""
+    order = np.argsort(x, kind="stable")
+    xs, ws = x[order], w[order]
+    total = float(ws.sum())
+    n = kish(ws)
+    h = n * (1.0 - 2.0 * trim)
+    if h < 2:
+        raise ValueError(f"{n:.1f} effective values leave fewer than 2 after trimming {trim:.0%} at each end")
+    cum = np.cumsum(ws)
+    lo, hi = trim * total, (1.0 - trim) * total
+    mass = np.clip(np.minimum(cum, hi) - np.maximum(cum - ws, lo), 0.0, None)
+    tm = float((mass * xs).sum() / mass.sum())
+    lv = xs[int(np.searchsorted(cum, lo, side="right"))] if lo > 0 else xs[0]
+    uv = xs[min(int(np.searchsorted(cum, hi, side="left")), len(xs) - 1)]
+    win = np.clip(xs, lv, uv)
+    mean = float((ws * win).sum() / total)
+    var = float((ws * (win - mean) ** 2).sum() / total) * n / (n - 1)
+    return tm, var * (n - 1) / (h * (h - 1)), h
+
+
+def weighted_trimmed(control: np.ndarray, canary: np.ndarray, trim: float = 0.2,
+                     w0: np.ndarray | None = None, w1: np.ndarray | None = None) -> Difference:
+    """`trimmed` with per-install weights (None: 1 each); NaNs (no value) are left out."""
+    c0, c1 = np.asarray(control, dtype=float), np.asarray(canary, dtype=float)
+    v0 = np.ones(len(c0)) if w0 is None else np.asarray(w0, dtype=float)
+    v1 = np.ones(len(c1)) if w1 is None else np.asarray(w1, dtype=float)
+    k0, k1 = ~np.isnan(c0), ~np.isnan(c1)
+    c0, v0, c1, v1 = c0[k0], v0[k0], c1[k1], v1[k1]
+    if _equal(v0) and _equal(v1):
+        return trimmed(c0, c1, trim)
+    m0, s0, h0 = _weighted_yuen_part(c0, v0, trim)
+    m1, s1, h1 = _weighted_yuen_part(c1, v1, trim)
+    se = math.sqrt(s0 + s1)
+    den = s0 * s0 / (h0 - 1) + s1 * s1 / (h1 - 1)
+    df = (s0 + s1) ** 2 / den if den > 0 else math.inf
     return Difference(m0, m1, m1 - m0, se, se, df)

@@ -1,11 +1,15 @@
-"""The rollouts' tables (on the service's one metadata, `service.tables.Base`; migrations 0003, 0006, 0008).
+"""The rollouts' tables (on the service's one metadata, `service.tables.Base`; migrations 0003, 0006,
+0008, 0009, 0010).
 
 - `rollouts`: one row per rollout: the (GPU, release) pair, both arms' settings and settings
   versions, the canary share in force, the pre-registered plan (frozen at the start), the looks
   taken, the status and the latest decision with its statistics;
 - `rollout_decisions`: every look and every action (the policy's or an admin's), with statistics;
 - `rollout_installs`: per rollout and install, the evidence of its arm (`service.rollouts.evidence`):
-  bounded by the installs of one GPU that played during the rollout, canary and control sample only.
+  bounded by the installs of one GPU that played during the rollout, canary and control sample only;
+- `rollout_tenure`: the installs the service knew when the rollout started (reports of the GPU kept
+  in the raw retention), with the days and sessions it had seen of each: only these are served the
+  canary and counted, each weighed by its tenure (migration 0010).
 """
 
 from __future__ import annotations
@@ -94,3 +98,12 @@ class RolloutInstall(Base):
 # the arm's evidence sample by point (the highest is the one a lower newcomer displaces)
 Index("ix_rollout_installs_arm_position", RolloutInstall.__table__.c.rollout_id,
       RolloutInstall.__table__.c.arm, RolloutInstall.__table__.c.position)
+
+
+class RolloutTenure(Base):
+    __tablename__ = "rollout_tenure"
+
+    rollout_id: Mapped[int] = mapped_column(Integer, ForeignKey("rollouts.id"), primary_key=True)
+    install_id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    days: Mapped[int] = mapped_column(Integer)  # distinct UTC days with a report before the start
+    sessions: Mapped[int] = mapped_column(Integer)  # reports before the start

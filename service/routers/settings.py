@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import math
 
 from fastapi import APIRouter, Request, Response
 from fastapi.responses import JSONResponse
@@ -13,10 +14,11 @@ from service import store
 from service.api_docs import SETTINGS_EXAMPLES, ok
 from service.deps import ServiceState
 from service.ladder import TierLadder
+from service.ratelimit import source_address
 from service.rollouts import assign
 from service.rollouts.lifecycle import canary_settings
 from service.rollouts.schemas import RolloutRef
-from service.schemas import SettingsOut
+from service.schemas import ErrorOut, SettingsOut
 
 router = APIRouter(tags=["settings"])
 
@@ -29,8 +31,9 @@ PARAMS = [
     ("os", False, 64, "OS version", "Android 13"),
     ("app_version", False, 64, "the game's release: settings pinned or learned for it, else the "
      "GPU's settings for every release", "1.4.2"),
-    ("install_id", False, 64, "the installation's stable id: its arm of a staged rollout (without "
-     "it: the settings in force)", "install-7f3a"),
+    ("install_id", False, 64, "the installation's stable id: its arm of a staged rollout, for an "
+     "install known before the rollout started (without it, or new: the settings in force)",
+     "install-7f3a"),
 ]
 
 
@@ -80,6 +83,12 @@ def _not_modified(inm: str, etag: str) -> bool:
             responses={**ok(SETTINGS_EXAMPLES, "the settings (ETag, Cache-Control), or that the GPU "
                                          "cannot run the game", named=True),
                        304: {"description": "not modified (If-None-Match matched, or was `*`)"},
+                       429: {"description": "rate limit of the source address (FIDELITY_RATE_SOURCE_PER_S): "
+                             "retry after `Retry-After` seconds", "model": ErrorOut,
+                             "headers": {"Retry-After": {"description": "seconds to wait",
+                                                         "schema": {"type": "integer"}}},
+                             "content": {"application/json": {"example": {
+                                 "detail": "rate limit: too many settings requests from this address"}}}},
                        422: {"description": "missing or over-long parameter", "content": {
                            "application/json": {"example": {"detail": [
                                {"loc": ["query", "gpu"], "msg": "Field required", "type": "missing"}]}}}}},
@@ -99,6 +108,13 @@ async def get_settings_for_gpu(request: Request) -> Response:
             return JSONResponse({"detail": [{"loc": ["query", name], "msg": msg,
                                              "type": "missing" if v is None else "string_too_long"}]},
                                 status_code=422)
+    if state.sources is not None:
+        src = source_address(request.client.host if request.client else None,
+                             request.headers.get(state.cfg.trusted_proxy_header), state.proxies)
+        wait = state.sources.take(src)
+        if wait is not None:
+            return JSONResponse({"detail": "rate limit: too many settings requests from this address"},
+                                status_code=429, headers={"Retry-After": str(max(1, math.ceil(wait)))})
     gpu = q["gpu"]
     # async: the hot path is CPU only and skips the thread-pool hop; the cache reload (a query,
     # at most every settings_cache_s) still runs in the thread pool, off the event loop
@@ -118,7 +134,12 @@ async def get_settings_for_gpu(request: Request) -> Response:
         ro = state.rollouts.lookup(cur, release)
         arm = None
         if ro is not None and cur is not None:
-            arm = assign.arm(q.get("install_id"), settings_id, ro.id, ro.share, ro.arm_key)
+            install = q.get("install_id")
+            arm = assign.arm(install, settings_id, ro.id, ro.share, ro.arm_key)
+            # the canary only to installs known before the rollout started: an id invented now
+            # plays control, so asking tells nobody which invented ids would land in the canary
+            if arm == "canary" and not state.rollouts.known(ro, install):
+                arm = "control"
             if arm == "canary":
                 cur = canary_settings(cur, ro)
         raw, etag = _renderer(state)(gpu, profile_id, m.kind, m.via, m.configuration, None, cur,

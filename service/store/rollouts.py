@@ -8,17 +8,17 @@ import secrets
 from collections.abc import Iterable
 from datetime import UTC, datetime
 
-from sqlalchemy import func, select, tuple_
+from sqlalchemy import func, insert, literal, select, tuple_
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
 from contracts.frame_histogram import BUCKETS
 from service.rollouts.evidence import InstallEvidence, SessionOutcome
-from service.rollouts.tables import RUNNING, Rollout, RolloutDecisionRow, RolloutInstall
+from service.rollouts.tables import RUNNING, Rollout, RolloutDecisionRow, RolloutInstall, RolloutTenure
 from service.store.batch import chunks
 from service.store.settings import _next_version
-from service.tables import SettingsChange
+from service.tables import SessionReport, SettingsChange
 
 
 def _dialect_insert(s: Session):  # type: ignore[no-untyped-def]
@@ -88,7 +88,52 @@ def create(s: Session, *, profile_id: str, app_version: str, direction: str, sha
                          reason=f"rollout {ro.id}: canary at {share:.0%} of installs: {reason}", at=now)
     s.add(rec)
     s.flush()
+    snapshot_tenure(s, ro, now)
     return ro, rec
+
+
+def snapshot_tenure(s: Session, ro: Rollout, now: datetime) -> int:
+    """The installs known when `ro` starts: every install with a report of the GPU received before
+    `now` (within the raw retention: what is kept), with its distinct days and reports. One
+    statement, at the start only; returns how many."""
+    t = SessionReport
+    sel = (select(literal(ro.id), t.install_id, func.count(func.distinct(func.date(t.received_at))),
+                  func.count())
+           .where(t.profile_id == ro.profile_id, t.received_at < now).group_by(t.install_id))
+    res = s.execute(insert(RolloutTenure).from_select(["rollout_id", "install_id", "days", "sessions"], sel))
+    # a marker (no install has an empty id: the schema refuses it) says the snapshot was taken,
+    # even of no installs: the rollout then counts nobody, unlike one from before 0010
+    s.add(RolloutTenure(rollout_id=ro.id, install_id="", days=0, sessions=0))
+    s.flush()
+    return res.rowcount or 0
+
+
+def known_installs(s: Session, rollout_id: int) -> frozenset[str]:
+    """The installs `rollout_id` may serve its canary to (fixed at its start)."""
+    return frozenset(s.scalars(select(RolloutTenure.install_id).where(RolloutTenure.rollout_id == rollout_id)))
+
+
+def without_tenure(s: Session, rollout_ids: Iterable[int]) -> set[int]:
+    """Of `rollout_ids`, those started before tenure was recorded (0010): no tenure rows, and
+    started before the migration; a rollout started since with no known install has a marker row."""
+    ids = sorted(set(rollout_ids))
+    if not ids:
+        return set()
+    have = set(s.scalars(select(RolloutTenure.rollout_id).where(RolloutTenure.rollout_id.in_(ids)).distinct()))
+    return set(ids) - have
+
+
+def tenure(s: Session, pairs: Iterable[tuple[int, str]]) -> dict[tuple[int, str], tuple[int, int]]:
+    """(days, sessions) before the start of each known (rollout, install) of `pairs`."""
+    keys = sorted(set(pairs))
+    out: dict[tuple[int, str], tuple[int, int]] = {}
+    pair = tuple_(RolloutTenure.rollout_id, RolloutTenure.install_id)
+    for part in chunks(keys, 500):
+        for rid, iid, d, n in s.execute(select(RolloutTenure.rollout_id, RolloutTenure.install_id,
+                                               RolloutTenure.days, RolloutTenure.sessions)
+                                        .where(pair.in_(part))):
+            out[(rid, iid)] = (int(d), int(n))
+    return out
 
 
 def add_decision(s: Session, ro: Rollout, *, by: str, action: str, share_from: float, share_to: float,
@@ -111,19 +156,23 @@ def decisions(s: Session, rollout_ids: Iterable[int], actions: Iterable[str] | N
     return list(s.scalars(q))
 
 
-def arm_evidence(s: Session, rollout_id: int, cap: int) -> dict[str, list[InstallEvidence]]:
-    """Each arm's evidence sample: the `cap` installs with the lowest points of the keyed arm hash
-    (one statement per arm, bounded by the cap, never by the rollout's traffic)."""
-    out: dict[str, list[InstallEvidence]] = {"control": [], "canary": []}
+def arm_evidence(s: Session, rollout_id: int, cap: int) -> dict[str, list[tuple[InstallEvidence, int, int]]]:
+    """Each arm's evidence sample: the `cap` installs with the lowest points of the keyed sample
+    hash (one statement per arm, bounded by the cap, never by the rollout's traffic), each with
+    its tenure (days, sessions before the start; (-1, -1): a rollout from before 0010)."""
+    out: dict[str, list[tuple[InstallEvidence, int, int]]] = {"control": [], "canary": []}
     for arm in out:
-        rows = s.scalars(select(RolloutInstall)
+        rows = s.execute(select(RolloutInstall, RolloutTenure.days, RolloutTenure.sessions)
+                         .outerjoin(RolloutTenure, (RolloutTenure.rollout_id == RolloutInstall.rollout_id)
+                                    & (RolloutTenure.install_id == RolloutInstall.install_id))
                          .where(RolloutInstall.rollout_id == rollout_id, RolloutInstall.arm == arm)
                          .order_by(RolloutInstall.position.asc().nulls_first(), RolloutInstall.install_id)
-                         .limit(cap))
-        out[arm] = [InstallEvidence(r.sessions, r.on_target_sessions, int(r.slow_frames), int(r.frames),
-                                    tuple(float(x) for x in r.drains), tuple(int(x) for x in r.histogram),
-                                    r.held_sessions, r.slow_sessions, r.judged_sessions)
-                    for r in rows]
+                         .limit(cap)).all()
+        out[arm] = [(InstallEvidence(r.sessions, r.on_target_sessions, int(r.slow_frames), int(r.frames),
+                                     tuple(float(x) for x in r.drains), tuple(int(x) for x in r.histogram),
+                                     r.held_sessions, r.slow_sessions, r.judged_sessions),
+                     -1 if d is None else int(d), -1 if n is None else int(n))
+                    for r, d, n in rows]
     return out
 
 
