@@ -60,6 +60,7 @@ class Server:
     proc: subprocess.Popen[bytes] | None = None
     workers: int = 1
     log_path: Path | None = None  # server output to this file (long runs) instead of a pipe
+    nofile: int | None = None  # the server's descriptor limit (RLIMIT_NOFILE), else this process's
 
     @property
     def url(self) -> str:
@@ -72,6 +73,7 @@ class Server:
             [FIDELITY, "serve", "--host", LOOPBACK, "--port", str(self.port), "--workers", str(self.workers),
              "--log-level", "warning"],
             env=env, stdout=subprocess.DEVNULL, stderr=err_to, start_new_session=True,
+            preexec_fn=None if self.nofile is None else self._limit_descriptors,
         )
         if self.log_path:
             err_to.close()  # type: ignore[union-attr]  # the child holds its own descriptor
@@ -89,6 +91,12 @@ class Server:
             time.sleep(0.1)
         self.stop()
         raise RuntimeError("server did not become ready in 60 s")
+
+    def _limit_descriptors(self) -> None:  # in the child, before exec
+        import resource
+
+        assert self.nofile is not None
+        resource.setrlimit(resource.RLIMIT_NOFILE, (self.nofile, self.nofile))
 
     def kill(self) -> None:
         """SIGKILL: no shutdown hooks, no flushing; what was committed must survive."""
