@@ -120,12 +120,13 @@ def install_id(profile_id: str, k: int) -> str:
 def run_loop(server: str, profiles: list[GpuProfile], rounds: int, installs: int, minutes: float,
              seed: int, api_key: str, admin_token: str | None,
              log: object = print, workload: str = DEFAULT_GAME,
-             rollouts: bool = False) -> dict[str, list[RoundRow]]:
-    """`rollouts`: each round line counts the rollouts started (as it does anyway when one starts)."""
+             rollouts: bool = False, first_round: int = 0) -> dict[str, list[RoundRow]]:
+    """`rollouts`: each round line counts the rollouts started (as it does anyway when one starts).
+    `first_round`: play rounds `first_round`..`rounds` - 1 only (the rest of a loop paused between)."""
     table: dict[str, list[RoundRow]] = {p.id: [] for p in profiles}
     w = game_workload(workload)
     with httpx.Client(base_url=server.rstrip("/"), timeout=30.0) as client:
-        for rnd in range(rounds):
+        for rnd in range(first_round, rounds):
             served: dict[tuple[str, int], dict] = {}  # per install: its arm of a rollout, if any
             for p in profiles:
                 for k in range(installs):

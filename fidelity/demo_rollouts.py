@@ -138,16 +138,22 @@ def run(args: argparse.Namespace) -> int:
         # release counts toward every release's settings, and a rollout of this one would see none)
         httpx.put(f"{srv.url}/v1/admin/releases/{APP_VERSION}", headers=admin, timeout=30,
                   json={"note": "the demo's game"}).raise_for_status()
+        # a rollout's canary goes only to installs the service knew when it started: the fleet
+        # plays its first round before the admin's rollout
+        print(f"4. {len(profiles)} GPUs x {args.installs} installs play round 1 of {args.rounds} "
+              f"({args.minutes:g} simulated min): the service now knows them")
+        first = run_loop(srv.url, profiles, 1, args.installs, args.minutes, args.seed,
+                         key, token, workload=workload, rollouts=True)
         r = httpx.post(f"{srv.url}/v1/admin/gpus/{weak.profile_id}/rollouts", headers=admin, timeout=30,
                        json={"tier": high, "app_version": APP_VERSION,
                              "reason": f"demo: two tiers above what {weak.profile_id} holds"})
         r.raise_for_status()
-        print(f"4. admin: rollout {r.json()['id']} of {high} on {weak.profile_id} (it holds {weak.tier}) "
-              f"to {r.json()['share']:.0%} of its installs")
-        print(f"5. {len(profiles)} GPUs x {args.installs} installs x {args.rounds} rounds of "
-              f"{args.minutes:g} simulated min, each install asking for its own settings")
-        table = run_loop(srv.url, profiles, args.rounds, args.installs, args.minutes, args.seed,
-                         key, token, workload=workload, rollouts=True)
+        print(f"5. admin: rollout {r.json()['id']} of {high} on {weak.profile_id} (it holds {weak.tier}) "
+              f"to {r.json()['share']:.0%} of its installs; rounds 2-{args.rounds}, each install "
+              "asking for its own settings")
+        rest = run_loop(srv.url, profiles, args.rounds, args.installs, args.minutes, args.seed,
+                        key, token, workload=workload, rollouts=True, first_round=1)
+        table = {pid: first[pid] + rest[pid] for pid in first}
         rollouts = httpx.get(f"{srv.url}/v1/admin/rollouts", headers=admin, timeout=30).json()
         dash = httpx.get(f"{srv.url}/v1/dashboard", params={"app_version": APP_VERSION},
                          headers=admin, timeout=30).json()

@@ -55,6 +55,13 @@ def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
     return out
 
 
+# a source whose failed tokens or logins are used up (FIDELITY_AUTH_FAILURES_*)
+THROTTLED: dict[int | str, dict[str, Any]] = {429: {
+    "description": "too many failed tokens or logins from this address: retry after `Retry-After` seconds",
+    "content": {"application/json": {"example": {
+        "detail": "too many failed tokens or logins from this address"}}},
+    "headers": {"Retry-After": {"description": "seconds to wait", "schema": {"type": "integer"}}}}}
+
 # a write whose lock was not had in time (FIDELITY_DB_LOCK_TIMEOUT_S): nothing was stored
 BUSY: dict[int | str, dict[str, Any]] = {503: {
     "description": "the database is busy (a rebuild or another writer holds a lock): nothing was "

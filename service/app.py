@@ -22,7 +22,7 @@ from service import store
 from service.api_docs import document_body_limit, mount_offline_docs
 from service.config import ServiceSettings, get_settings
 from service.deps import ServiceState
-from service.middleware import BodyLimit
+from service.middleware import BodyLimit, RelativeRedirects
 from service.policy import run_recompute
 from service.retention import maintain
 from service.routers import admin, analytics, dashboard, health, rollouts, settings
@@ -83,6 +83,7 @@ def create_app(cfg: ServiceSettings | None = None) -> FastAPI:
         app.add_middleware(CORSMiddleware, allow_origins=cfg.cors_origins, allow_methods=["*"],
                            allow_headers=["*"])
     app.add_middleware(BodyLimit, limit=cfg.max_body_bytes)  # type: ignore[arg-type]
+    app.add_middleware(RelativeRedirects)  # type: ignore[arg-type]
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(_: Request, exc: RequestValidationError) -> JSONResponse:

@@ -36,6 +36,7 @@ class ServiceSettings(BaseSettings):
 
     # ingest: plausibility and rate limits (service.ingest, service.ratelimit)
     min_report_s: float = Field(1.0, description="shortest session a report may describe, s")
+    max_session_s: float = Field(4 * 3600.0, gt=0, description="longest session a report may describe, s")
     max_drain_pct_per_h: float = Field(150.0, description="fastest plausible battery drain, %/h")
     drain_min_session_s: float = Field(
         300.0, description="shortest session whose battery drain is used (whole-percent gauges)")
@@ -52,6 +53,10 @@ class ServiceSettings(BaseSettings):
         "whose forwarding header names the source (none: the peer address is the source)")
     trusted_proxy_header: str = Field("X-Forwarded-For", description="the header trusted proxies name the "
                                       "client in (X-Forwarded-For layout: the proxy appends the peer)")
+    auth_failures_burst: float = Field(10.0, gt=0, description="failed tokens or logins one source "
+                                       "address may make at once; then 429 until one more is allowed")
+    auth_failures_per_min: float = Field(2.0, ge=0, description="failed tokens or logins allowed per "
+                                         "minute and source after the burst; 0 = no throttle")
     require_started_at: bool = Field(
         False, description="refuse reports without started_at (422); off (deprecated): accepted, but a "
         "replay after the raw retention is then stored as new")

@@ -21,7 +21,15 @@ from service.config import ServiceSettings
 from service.db import make_engine, read_only, session_factory
 from service.ingest import UNKNOWN_DISPLAY_HZ
 from service.ladder import TierLadder
-from service.ratelimit import IPNetwork, RateLimiter, SourceLimiter, networks
+from service.ratelimit import (
+    FailureLimiter,
+    IPNetwork,
+    RateLimiter,
+    SourceLimiter,
+    failed,
+    networks,
+    throttle_failures,
+)
 from service.rollouts.lifecycle import RolloutCache
 from service.web.auth import COOKIE, PageAuth
 from simulator.workload import game_workload
@@ -43,6 +51,7 @@ class ServiceState:
     reader: sessionmaker[Session] | None = None  # read-only sessions (SQLite: never wait for a writer)
     sources: SourceLimiter | None = None  # the settings answer's per-source limit
     proxies: list[IPNetwork] = field(default_factory=list)  # trusted reverse proxies
+    auth_failures: FailureLimiter | None = None  # failed tokens and logins per source
 
     @classmethod
     def build(cls, cfg: ServiceSettings) -> ServiceState:
@@ -56,7 +65,8 @@ class ServiceState:
                     RateLimiter(cfg.rate_install_per_h, cfg.rate_install_burst, cfg.rate_key_per_s,
                                 cfg.rate_key_burst), reader=reader,
                     sources=SourceLimiter(cfg.rate_source_per_s, cfg.rate_source_burst),
-                    proxies=networks(cfg.trusted_proxies))
+                    proxies=networks(cfg.trusted_proxies),
+                    auth_failures=FailureLimiter(cfg.auth_failures_per_min / 60.0, cfg.auth_failures_burst))
         state.cache.also.append(state.rollouts.load)
         return state
 
@@ -145,11 +155,13 @@ def _bearer(creds: HTTPAuthorizationCredentials | None) -> str:
     return creds.credentials
 
 
-def require_admin(state: State,
+def require_admin(state: State, request: Request,
                   creds: Annotated[HTTPAuthorizationCredentials | None, Security(admin_bearer)]) -> None:
     if not state.cfg.admin_token:
         raise HTTPException(403, "admin is disabled: set FIDELITY_ADMIN_TOKEN")
+    src = throttle_failures(request)
     if not _const_eq(_bearer(creds), state.cfg.admin_token):
+        failed(request, src)
         raise HTTPException(403, "invalid admin token")
 
 
@@ -164,6 +176,8 @@ def require_reader(state: State, request: Request,
                                  "(or FIDELITY_ADMIN_TOKEN)")
     if creds is None and PageAuth(tuple(tokens)).cookie_ok(request.cookies.get(COOKIE)):
         return
+    src = throttle_failures(request)
     given = _bearer(creds)
     if not any(_const_eq(given, t) for t in tokens):
+        failed(request, src)
         raise HTTPException(403, "invalid dashboard token")

@@ -16,13 +16,17 @@ from contracts.on_target import session_on_target
 from service.config import ServiceSettings
 from service.ladder import TierLadder
 from service.schemas import SessionReportIn
-from service.store import FALLBACK_TARGET, FALLBACK_TIER, Served
+from service.store import FALLBACK_TARGET, FALLBACK_TIER, Current, Served
 from service.store.partitions import KEYS_EXTRA_DAYS
 
 UNKNOWN_DISPLAY_HZ = 165  # a GPU matched only by family or not at all: the fastest phone displays
 FPS_SLACK = 1.05  # frame pacing and timer error over the refresh rate
 FRAMES_SLACK = 0.10  # histogram frames vs avg_fps x duration_s
 BATTERY_STEP_PCT = 1.0  # battery gauges report whole percent: one step of noise either way
+PROBE_HEADROOM = 3.0  # an uncapped probe may run this far past the display's refresh rate, no further
+THERMAL_EVERY_S = 5.0  # thermal samples: at most one per this many seconds of the session (plus a few)
+CLOCK_AHEAD_S = 3600.0  # a session may end at most this far past the server's clock (client clocks)
+OFFLINE_DEFAULT_DAYS = 7  # a game offline since before its GPU's settings changed: at most this long
 
 
 @dataclass(frozen=True)
@@ -54,6 +58,10 @@ def _started(r: SessionReportIn, received_at: datetime, cfg: ServiceSettings) ->
     at = r.started_at if r.started_at.tzinfo else r.started_at.replace(tzinfo=UTC)
     if at > received_at + timedelta(days=KEYS_EXTRA_DAYS):
         return f"started_at {at.isoformat()} is more than {KEYS_EXTRA_DAYS} day ahead of the server's clock"
+    end = at + timedelta(seconds=r.duration_s)
+    if end > received_at + timedelta(seconds=CLOCK_AHEAD_S):
+        return (f"the session ends at {end.isoformat()}, more than {CLOCK_AHEAD_S / 3600:g} h after the "
+                "server received it")
     first = received_at.astimezone(UTC).date() - timedelta(days=cfg.raw_retention_days)
     if at.astimezone(UTC).date() < first:
         return (f"started_at {at.isoformat()} is before the raw retention ({cfg.raw_retention_days} days, "
@@ -84,13 +92,20 @@ def first_minute(r: SessionReportIn, counts: list[int] | str) -> list[int] | str
 
 
 def _problems(r: SessionReportIn, profile_id: str, display_hz: float, served: Served | None,
-              ladder: TierLadder, cfg: ServiceSettings, counts: list[int] | str) -> str | None:
+              ladder: TierLadder, cfg: ServiceSettings, counts: list[int] | str,
+              cur: Current | None = None, received_at: datetime | None = None) -> str | None:
     if r.tier not in ladder.names:
         return f"unknown tier {r.tier!r}"
     if r.final_tier is not None and r.final_tier not in ladder.names:
         return f"unknown final_tier {r.final_tier!r}"
     if r.duration_s < cfg.min_report_s:
         return f"duration_s {r.duration_s:g} under the minimum of {cfg.min_report_s:g} s"
+    if r.duration_s > cfg.max_session_s:
+        return (f"duration_s {r.duration_s:g} over the longest plausible session of {cfg.max_session_s:g} s "
+                "(FIDELITY_MAX_SESSION_S)")
+    if len(r.thermal) > r.duration_s / THERMAL_EVERY_S + 10:
+        return (f"{len(r.thermal)} thermal samples in {r.duration_s:g} s: at most one per "
+                f"{THERMAL_EVERY_S:g} s (plus 10)")
     if not r.charging and r.battery_start_pct is not None and r.battery_end_pct is not None:
         if r.battery_end_pct > r.battery_start_pct + BATTERY_STEP_PCT:
             return (f"battery rose from {r.battery_start_pct:g} to {r.battery_end_pct:g} % "
@@ -115,6 +130,9 @@ def _problems(r: SessionReportIn, profile_id: str, display_hz: float, served: Se
                 f"({lo:.2f}-{hi:.2f} ms)")
     if r.avg_fps > display_hz * FPS_SLACK:
         return f"avg_fps {r.avg_fps:g} over the display's {display_hz:g} Hz"
+    if r.probe_fps is not None and r.probe_fps > PROBE_HEADROOM * display_hz:
+        return (f"probe_fps {r.probe_fps:g} over {PROBE_HEADROOM:g} x the display's {display_hz:g} Hz "
+                "(an uncapped probe of a phone GPU at a tier it plays)")
     if any(t.t_s > r.duration_s + 60.0 for t in r.thermal):
         return "thermal samples after the end of the session"
     if r.settings_version == 0:
@@ -122,6 +140,11 @@ def _problems(r: SessionReportIn, profile_id: str, display_hz: float, served: Se
         # offline default (client/data/default_settings.json: the lowest tier) -- never above the fallback
         low = r.tier in ladder.names and ladder.names.index(r.tier) <= ladder.names.index(FALLBACK_TIER)
         want = Served(r.tier if low else FALLBACK_TIER, FALLBACK_TARGET, "*")
+        if cur is not None and cur.tier != r.tier and cur.changed_at is not None and (
+                received_at - cur.changed_at > timedelta(days=OFFLINE_DEFAULT_DAYS)):
+            return (f"settings_version 0 (no settings from the server) on {profile_id}, which every game "
+                    f"start has been served {cur.tier!r} (version {cur.version}) since "
+                    f"{cur.changed_at.date()}: more than {OFFLINE_DEFAULT_DAYS} days")
     elif served is None:
         return f"settings_version {r.settings_version} was never served to {profile_id}"
     else:
@@ -145,8 +168,10 @@ def check(
     ladder: TierLadder,
     cfg: ServiceSettings,
     received_at: datetime,
+    current: Callable[[str, str], Current | None] | None = None,
 ) -> list[dict]:
-    """The rows to store for `reports`, or `Implausible` with every refusal."""
+    """The rows to store for `reports`, or `Implausible` with every refusal. `current`: the
+    settings a GPU and release are served now (a version-0 report is checked against them)."""
     rows: list[dict] = []
     refusals: list[Refusal] = []
     for r in reports:
@@ -158,8 +183,9 @@ def check(
         fm = first_minute(r, counts)
         why = _started(r, received_at, cfg) or _problems(
             r, profile_id, display_hz(profile_id, kind),
-            served(profile_id, r.settings_version) if r.settings_version else None, ladder, cfg, counts) or (
-            fm if isinstance(fm, str) else None)
+            served(profile_id, r.settings_version) if r.settings_version else None, ladder, cfg, counts,
+            current(profile_id, r.app_version or "") if current and not r.settings_version else None,
+            received_at) or (fm if isinstance(fm, str) else None)
         if why is not None:
             refusals.append(Refusal(r.session_id, why))
             continue

@@ -1,4 +1,5 @@
-"""ASGI middleware of the service: the request-body limit (413), whether announced or streamed."""
+"""ASGI middleware of the service: the request-body limit (413), whether announced or streamed;
+redirects that never repeat the request's Host header."""
 
 from __future__ import annotations
 
@@ -55,3 +56,41 @@ async def _too_large(send: Send, limit: int) -> None:
                 "headers": [(b"content-type", b"application/json"),
                             (b"content-length", str(len(body)).encode())]})
     await send({"type": "http.response.body", "body": body})
+
+
+class RelativeRedirects:
+    """A redirect's Location without the request's Host: the trailing-slash redirect (Starlette's)
+    wrote `Location: http://<whatever the Host header said>/path/`, so a forged Host was reflected
+    (cache poisoning, links to another site). Only a location on the request's own host is made
+    relative; the service redirects nowhere else."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        host = next((v for k, v in scope.get("headers", []) if k == b"host"), None)
+
+        async def rewrite(msg: Message) -> None:
+            if msg["type"] == "http.response.start" and 300 <= msg["status"] < 400:
+                headers = []
+                for k, v in msg.get("headers", []):
+                    if k.lower() == b"location":
+                        v = _relative(v, host)
+                    headers.append((k, v))
+                msg = {**msg, "headers": headers}
+            await send(msg)
+
+        await self.app(scope, receive, rewrite)
+
+
+def _relative(location: bytes, host: bytes | None) -> bytes:
+    for scheme in (b"http://", b"https://"):
+        if location.startswith(scheme):
+            rest = location[len(scheme):]
+            netloc, _, path = rest.partition(b"/")
+            if host is None or netloc == host or netloc.split(b":")[0] == host.split(b":")[0]:
+                return b"/" + path
+    return location

@@ -46,6 +46,8 @@ def base_env(**extra: str) -> dict[str, str]:
         "FIDELITY_RATE_INSTALL_BURST": "1e9",
         # every test client is 127.0.0.1; tests/test_rollouts_attacks.py sets a real per-source limit
         "FIDELITY_RATE_SOURCE_PER_S": "0",
+        # the access tests try many wrong tokens; tests/test_rollouts_attacks.py throttles them
+        "FIDELITY_AUTH_FAILURES_PER_MIN": "0",
     }
     env.update(extra)
     return env

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import httpx
@@ -72,6 +73,12 @@ IMPLAUSIBLE = [
     ("a first minute of more frames than the session", {"first_minute_histogram": {
         "edges_ms": list(FRAME_TIME_EDGES_MS), "counts": [0] * 23 + [30000] + [0] * 12}},
      "first_minute_histogram holds more frames"),
+    ("a 24-hour session", {"duration_s": 86400.0}, "longest plausible session"),
+    ("10,000 thermal samples", {"thermal": [{"t_s": k * 0.09, "headroom": 0.5, "status": 0}
+                                            for k in range(10000)]}, "10000 thermal samples in 900 s"),
+    ("a probe of 1,000 FPS", {"probe_fps": 1000.0}, "probe_fps 1000 over 3 x the display"),
+    ("an end a day ahead", {"started_at": (datetime.now(UTC) + timedelta(hours=23)).isoformat()},
+     "after the server received it"),
 ]
 
 
@@ -83,6 +90,26 @@ def test_implausible_reports_are_422_with_the_reason(server: Server, sv: dict, n
     body = r.json()
     assert body["refusals"][0]["session_id"] == "bad-1" and reason in body["refusals"][0]["reason"], body
     assert _rows(server.database_url) == []
+
+
+def test_version_0_is_refused_for_a_gpu_served_other_settings_for_weeks(server: Server, sv: dict) -> None:
+    """Version 0 is the game's offline default (the lowest tiers): a report of it is plausible while
+    the GPU's settings are new, not from a GPU every game start has been served something else for
+    weeks (an attacker's way to report a low tier without having been served it)."""
+    from sqlalchemy import text
+
+    low = {"tier": "very-low", "settings_version": 0, "target_fps": 30}
+    assert httpx.post(f"{server.url}{INGEST}", headers=KEY,
+                      json=session_report("v0-new", sv, **low)).status_code == 200
+    engine = create_engine(server.database_url)
+    with engine.begin() as c:
+        c.execute(text("UPDATE gpu_settings SET changed_at = :t WHERE profile_id = 'adreno-530'"),
+                  {"t": datetime.now(UTC) - timedelta(days=30)})
+    engine.dispose()
+    time.sleep(0.1)  # FIDELITY_SETTINGS_CACHE_S=0: the next request reloads
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=session_report("v0-old", sv, **low))
+    assert r.status_code == 422 and "settings_version 0" in r.json()["refusals"][0]["reason"], r.text
+    assert "more than 7 days" in r.json()["refusals"][0]["reason"]
 
 
 def test_a_probe_under_the_capped_average_is_honest(server: Server, sv: dict) -> None:

@@ -39,6 +39,8 @@ CODES = {"POST /v1/analytics/sessions": {"200", "401", "403", "409", "413", "422
          "GET /v1/admin/rollouts/{rollout_id}": {"200", "401", "403", "404", "422"},
          "POST /v1/admin/rollouts/{rollout_id}/promote": {"200", "401", "403", "404", "409", "413", "422"},
          "POST /v1/admin/rollouts/{rollout_id}/abort": {"200", "401", "403", "404", "409", "413", "422"}}
+# a route behind a token may answer 429 (failed tokens of one source used up)
+CODES = {k: v | {"429"} if "401" in v else v for k, v in CODES.items()}
 UNITS = {"duration_s": "seconds", "avg_fps": "FPS", "target_fps": "FPS", "probe_fps": "FPS",
          "battery_start_pct": "percent", "battery_end_pct": "percent", "t_s": "seconds",
          "edges_ms": "milliseconds"}

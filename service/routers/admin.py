@@ -8,7 +8,14 @@ from typing import Annotated
 from fastapi import APIRouter, Body, Depends, HTTPException, Path, Query
 
 from service import store
-from service.api_docs import GPU_SETTINGS_EXAMPLE, OVERRIDE_EXAMPLES, RECOMPUTE_EXAMPLE, errors, ok
+from service.api_docs import (
+    GPU_SETTINGS_EXAMPLE,
+    OVERRIDE_EXAMPLES,
+    RECOMPUTE_EXAMPLE,
+    THROTTLED,
+    errors,
+    ok,
+)
 from service.deps import DbSession, ServiceState, State, require_admin
 from service.policy import run_recompute
 from service.rollouts import lifecycle
@@ -23,7 +30,8 @@ from service.schemas import (
 )
 from service.tables import ALL_RELEASES
 
-router = APIRouter(tags=["admin"], dependencies=[Depends(require_admin)], responses=errors(401, 403))
+router = APIRouter(tags=["admin"], dependencies=[Depends(require_admin)],
+                   responses={**errors(401, 403), **THROTTLED})
 
 GpuPath = Annotated[str, Path(max_length=512, description="a GPU profile id, or a GL_RENDERER string "
                                                           "that names exactly one profile",

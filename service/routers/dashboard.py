@@ -8,7 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, HTTPException, Query, Response
 
 from service import dashboard
-from service.api_docs import DASHBOARD_EXAMPLE, errors, ok
+from service.api_docs import DASHBOARD_EXAMPLE, THROTTLED, errors, ok
 from service.deps import DbSession, State, require_reader
 from service.schemas import APP_VERSION_PATTERN, DashboardOut
 
@@ -22,7 +22,7 @@ router = APIRouter(tags=["dashboard"], dependencies=[Depends(require_reader)])
             "window is a 422). `profile` names one GPU exactly, as on the admin paths (else a 404). "
             "Example request: "
             "`GET /v1/dashboard?days=14&app_version=1.4.2` with `Authorization: Bearer <token>`.",
-            responses={**ok(DASHBOARD_EXAMPLE), **errors(401, 403, 404, 422)})
+            responses={**ok(DASHBOARD_EXAMPLE), **errors(401, 403, 404, 422), **THROTTLED})
 def get_dashboard(
     s: DbSession,
     state: State,

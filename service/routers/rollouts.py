@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Body, Depends, HTTPException, Path, Query
 
 from service import store
-from service.api_docs import errors, ok
+from service.api_docs import THROTTLED, errors, ok
 from service.deps import DbSession, State, require_admin
 from service.rollouts import lifecycle
 from service.rollouts.schemas import AbortIn, PromoteIn, RolloutIn, RolloutOut
@@ -16,7 +16,8 @@ from service.routers.admin import GpuPath, _profile
 from service.schemas import ErrorOut
 from service.store import rollouts as rstore
 
-router = APIRouter(tags=["rollouts"], dependencies=[Depends(require_admin)], responses=errors(401, 403))
+router = APIRouter(tags=["rollouts"], dependencies=[Depends(require_admin)],
+                   responses={**errors(401, 403), **THROTTLED})
 RolloutId = Annotated[int, Path(ge=1, le=2**31 - 1, description="the rollout's id",
                                 openapi_examples={"a rollout": {"value": 3}})]
 

@@ -26,6 +26,7 @@ from urllib.parse import quote
 from fastapi import HTTPException, Request
 
 from service.config import ServiceSettings
+from service.ratelimit import failed, throttle_failures
 
 PREFIX = "/dashboard"
 JSON_PATH = "/v1/dashboard"  # the JSON the pages link to: the cookie opens it too
@@ -72,7 +73,10 @@ class PageAuth:
         if not value or "." not in value:
             return False
         exp, sig = value.split(".", 1)
-        if not exp.isdigit() or int(exp) < (now if now is not None else time.time()):
+        t = now if now is not None else time.time()
+        # the server's own maximum age too: a cookie that says it lasts longer than a session (one
+        # minted by whoever holds a token, say until 2100) is refused, signed or not
+        if not exp.isdigit() or int(exp) < t or int(exp) > t + SESSION_S + 60:
             return False
         return _eq(sig, self._sign(int(exp)))
 
@@ -88,7 +92,9 @@ class PageAuth:
                 raise HTTPException(403, DISABLED)
             if not header.startswith("Bearer "):
                 raise HTTPException(401, "expected a bearer token", headers={"WWW-Authenticate": "Bearer"})
+            src = throttle_failures(request)
             if not self.token_ok(header[7:]):
+                failed(request, src)
                 raise HTTPException(403, "invalid dashboard token")
             return
         if self.enabled and self.cookie_ok(request.cookies.get(COOKIE)):

@@ -21,6 +21,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from service import dashboard, store
 from service.config import ServiceSettings
+from service.ratelimit import failed, throttle_failures
 from service.schemas import DashboardOut
 from service.tables import ALL_RELEASES
 from service.web import view
@@ -201,7 +202,9 @@ def router(cfg: ServiceSettings, factory: sessionmaker[Session]) -> APIRouter:
         form = parse_qs((await request.body()).decode("utf-8", "replace"))
         token = (form.get("token") or [""])[0]
         target = safe_next((form.get("next") or [None])[0])
+        src = throttle_failures(request)  # 429 while this address's failures are used up
         if not auth.token_ok(token):
+            failed(request, src)
             return page("login.html", 403 if not auth.enabled else 401, title="Log in", next=target,
                         error="That token is not the dashboard token." if auth.enabled else None,
                         enabled=auth.enabled, logged_in=False)
