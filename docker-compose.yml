@@ -1,4 +1,5 @@
-# Production-shaped deployment: PostgreSQL, a one-shot migration + seeding step, the API.
+# Production-shaped deployment: PostgreSQL, a one-shot migration + seeding step, two API replicas
+# behind a reverse proxy (nginx, deploy/nginx.conf).
 # (Docker cannot run on the development machines; tests/test_deployment.py checks this file.)
 #
 # Secrets are not written here: compose reads them from the environment or from `.env` beside this
@@ -35,7 +36,8 @@ services:
         condition: service_healthy
     restart: "no"  # one-shot: the api starts only after it exited 0
 
-  api:
+  # two API replicas behind the proxy (not published: only the proxy is); the same settings each
+  api-1: &api
     build: .
     image: fidelity-service:0.1.0
     command: ["fidelity", "serve", "--host", "0.0.0.0", "--port", "8000", "--workers", "4"]
@@ -45,8 +47,10 @@ services:
       FIDELITY_ADMIN_TOKEN: ${FIDELITY_ADMIN_TOKEN:?set FIDELITY_ADMIN_TOKEN in .env}
       FIDELITY_RECOMPUTE_INTERVAL_S: "600"
       FIDELITY_POLICY_MIN_INSTALLS: "20"
-    ports:
-      - "8000:8000"
+      # the proxy is the only peer (the replicas are not published); it names the client in
+      # X-Forwarded-For (set, not appended: nothing a client writes there gets through)
+      FIDELITY_TRUSTED_PROXIES: "10.0.0.0/8,172.16.0.0/12,192.168.0.0/16"
+      FIDELITY_TRUSTED_PROXY_HEADER: "X-Forwarded-For"
     depends_on:
       migrate:
         condition: service_completed_successfully
@@ -58,5 +62,26 @@ services:
       start_period: 20s
     restart: unless-stopped
 
+  api-2: *api
+
+  # the reverse proxy in front (deploy/nginx.conf): reads each request whole (buffered, timed,
+  # bounded) before a replica sees it, and spreads requests over both replicas
+  proxy:
+    image: nginx:1.27.5-bookworm
+    volumes:
+      - ./deploy/nginx.conf:/etc/nginx/nginx.conf:ro
+    ports:
+      - "8000:8000"
+    depends_on:
+      api-1:
+        condition: service_healthy
+      api-2:
+        condition: service_healthy
+    healthcheck:
+      test: ["CMD-SHELL", "kill -0 $$(cat /var/run/nginx.pid)"]
+      interval: 10s
+      timeout: 3s
+      retries: 5
+    restart: unless-stopped
 volumes:
   pgdata:

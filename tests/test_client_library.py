@@ -38,6 +38,7 @@ from .servers import (
     served,
     session_report,
     set_settings,
+    warm,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -271,15 +272,17 @@ def test_settings_client_sends_its_install_id_and_gets_its_arm(rollout_server: S
     so some installs play the canary; a later start revalidates the arm's own ETag (304)."""
     srv = rollout_server
     set_settings(srv.database_url, "adreno-530", "high", 30)
+    clock = FakeClock()
+    # a rollout's canary goes to installs the service knew when it started: these have played
+    clients = [_client(srv.url, tmp_path / f"i{i}", clock) for i in range(24)]
+    warm(srv.url, GPU, [sc.install_id for sc in clients])
     r = httpx.post(f"{srv.url}/v1/admin/gpus/adreno-530/rollouts", headers=ADMIN, timeout=30,
                    json={"tier": "ultra", "reason": "test: client arms",
                          "plan": {"ramp": [0.5, 1.0], "control_evidence_share": 0.5}})
     assert r.status_code == 201, r.text
     ro = r.json()
-    clock = FakeClock()
     got: dict[str, Settings] = {}
-    for i in range(24):
-        sc = _client(srv.url, tmp_path / f"i{i}", clock)
+    for sc in clients:
         s = sc.fetch()
         assert s.source == "server" and s.rollout is not None and s.rollout.id == ro["id"]
         direct = httpx.get(f"{srv.url}/v1/settings", params={"gpu": GPU, "install_id": sc.install_id}).json()

@@ -48,25 +48,64 @@ def _env(service: str, env: dict[str, str]) -> dict[str, str]:
 SECRETS = {"POSTGRES_PASSWORD": "pw-0123", "FIDELITY_API_KEYS": "a,b", "FIDELITY_ADMIN_TOKEN": "tok"}
 
 
+APIS = ("api-1", "api-2")
+
+
 def test_compose_has_database_migration_and_api() -> None:
     c = _compose()
-    assert set(c["services"]) == {"db", "migrate", "api"}
-    assert c["services"]["api"]["depends_on"]["migrate"]["condition"] == "service_completed_successfully"
+    assert set(c["services"]) == {"db", "migrate", *APIS, "proxy"}
+    for api in APIS:
+        assert c["services"][api]["depends_on"]["migrate"]["condition"] == "service_completed_successfully"
+        assert "--workers" in c["services"][api]["command"]
     assert c["services"]["migrate"]["depends_on"]["db"]["condition"] == "service_healthy"
     assert "fidelity db upgrade" in " ".join(c["services"]["migrate"]["command"])
-    assert "--workers" in c["services"]["api"]["command"]
+
+
+def _nginx() -> str:
+    return (ROOT / "deploy" / "nginx.conf").read_text()
+
+
+def _directive(conf: str, name: str) -> list[str]:
+    return re.findall(rf"^\s*{name}\s+([^;]+);", conf, re.M)
+
+
+def test_compose_puts_a_pinned_reverse_proxy_in_front_of_two_replicas() -> None:
+    """Only the proxy is published; it reads requests whole (buffered, timed, bounded) before a
+    replica sees them, spreads them over both replicas, and names the client in the header the
+    replicas trust from it (set, not appended). Its limits are the service's own."""
+    c = _compose()
+    proxy = c["services"]["proxy"]
+    assert proxy["image"].startswith("nginx:") and PINNED.match(proxy["image"])
+    assert [v.split(":")[1] for v in proxy["volumes"]] == ["/etc/nginx/nginx.conf"]
+    assert proxy["ports"] and all("ports" not in c["services"][a] for a in APIS)
+    assert {d for d, cond in proxy["depends_on"].items() if cond["condition"] == "service_healthy"} == set(APIS)
+    assert c["services"]["api-1"] == c["services"]["api-2"]  # replicas: the same service twice
+    conf = _nginx()
+    assert conf.count("{") == conf.count("}")
+    upstream = re.search(r"upstream fidelity_api \{([^}]*)\}", conf)
+    assert upstream and {f"{a}:8000" for a in APIS} <= set(re.findall(r"server\s+(\S+)", upstream.group(1)))
+    cfg = ServiceSettings()
+    assert _directive(conf, "proxy_request_buffering") == ["on"]
+    assert int(_directive(conf, "client_max_body_size")[0]) == cfg.max_body_bytes
+    assert float(_directive(conf, "client_header_timeout")[0].rstrip("s")) <= cfg.header_timeout_s
+    assert float(_directive(conf, "client_body_timeout")[0].rstrip("s")) <= cfg.body_timeout_s
+    assert _directive(conf, "limit_conn") and _directive(conf, "limit_req")
+    env = _env("api-1", SECRETS)
+    header = env["FIDELITY_TRUSTED_PROXY_HEADER"]
+    assert f"proxy_set_header {header} $remote_addr" in conf  # set: a client's own entries are dropped
+    assert ServiceSettings(trusted_proxies=env["FIDELITY_TRUSTED_PROXIES"].split(",")).trusted_proxies
 
 
 def test_compose_environment_is_what_the_app_reads() -> None:
     fields = {f"FIDELITY_{name.upper()}" for name in ServiceSettings.model_fields}
-    for name in ("migrate", "api"):
+    for name in ("migrate", *APIS):
         env = _env(name, SECRETS)
         unknown = set(env) - fields
         assert not unknown, (name, unknown)
         assert env["FIDELITY_DATABASE_URL"].startswith("postgresql+psycopg://")
     db = _env("db", SECRETS)
     assert db["POSTGRES_PASSWORD"] == SECRETS["POSTGRES_PASSWORD"]
-    for name in ("migrate", "api"):  # the one password, from the one variable, on both sides
+    for name in ("migrate", *APIS):  # the one password, from the one variable, on both sides
         url = _env(name, SECRETS)["FIDELITY_DATABASE_URL"]
         assert f"{db['POSTGRES_USER']}:{db['POSTGRES_PASSWORD']}@db:5432/{db['POSTGRES_DB']}" in url
 
@@ -94,7 +133,7 @@ def test_compose_writes_no_secret_and_requires_each() -> None:
 
 
 def test_compose_values_parse_as_settings(monkeypatch: pytest.MonkeyPatch) -> None:
-    for k, v in _env("api", SECRETS).items():
+    for k, v in _env("api-1", SECRETS).items():
         monkeypatch.setenv(k, v)
     s = ServiceSettings()
     assert s.api_keys == ["a", "b"] and s.recompute_interval_s == 600 and s.admin_token == "tok"
