@@ -290,4 +290,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    import results  # bench/results.py: the same run, and its figures as JSON with --json PATH
+
+    sys.exit(results.run(main, __file__))
