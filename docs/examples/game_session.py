@@ -26,7 +26,8 @@ def main(argv: list[str]) -> int:
     if not settings.supported:
         print(f"this GPU cannot run the game: {settings.reason}")
         return 1
-    print(f"settings: {settings.tier} at {settings.target_fps} FPS ({settings.source}), knobs {settings.knobs}")
+    print(f"settings: {settings.tier} at {settings.target_fps} FPS ({settings.source}), "
+          f"{len(settings.knobs)} knobs")
 
     recorder = SessionRecorder.start(settings_client, settings)
     frame_ms = 1000.0 / settings.target_fps
