@@ -37,6 +37,7 @@ from .servers import (
     session_report,
     set_settings,
     vitals_fields,
+    warm,
 )
 
 DASH_TOKEN = "dash-token-0123456789"
@@ -93,6 +94,8 @@ def site(database_url: str) -> Iterator[tuple[Server, dict]]:
                         for i, share in enumerate(SLOW_SHARES)]
             reports.append(session_report("slow-old", s, gpu=SLOW_GPU, install_id="slow-old"))
             plan = {"ramp": [0.5, 1.0], "horizon_installs": 10, "min_installs_per_arm": 3}  # ~20 per arm
+            # the canary goes to installs known before the rollout starts: these have played
+            warm(str(c.base_url).rstrip("/"), ROLLOUT_GPU, [f"ro-{i}" for i in range(ROLLOUT_INSTALLS)])
             assert c.post(f"/v1/admin/gpus/{ROLLOUT_GPU}/rollouts", headers=admin,
                           json={"tier": "ultra", "reason": "two tiers up", "plan": plan}).status_code == 201
             for i in range(ROLLOUT_INSTALLS):
