@@ -76,6 +76,8 @@ bench: $(STAMP)
 	$(PY) bench/rollouts.py
 	$(PY) bench/calibration.py
 	$(PY) bench/tier_rule.py
+	$(PY) bench/real_games.py
+	$(PY) bench/rollouts_attack.py
 
 clean:
 	rm -rf $(VENV) $(LOCK_TOOL) out .pytest_cache .ruff_cache
