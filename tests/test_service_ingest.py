@@ -190,12 +190,13 @@ def test_session_ids_are_the_installs_own(server: Server, sv: dict) -> None:
 @pytest.fixture(scope="module")
 def limited_server(database_url: str) -> Iterator[Server]:
     """A server with small rate limits: 5 reports at once per install (1 a minute after),
-    12 at once under a key (one every 2 s after)."""
+    12 at once under a key (one every 10 s after: slow enough that a loaded machine does not
+    refill the bucket while the test empties it)."""
     from .servers import seed_database
 
     seed_database(database_url)
     srv = Server(database_url, base_env(FIDELITY_RATE_INSTALL_BURST="5", FIDELITY_RATE_INSTALL_PER_H="60",
-                                        FIDELITY_RATE_KEY_BURST="12", FIDELITY_RATE_KEY_PER_S="0.5"))
+                                        FIDELITY_RATE_KEY_BURST="12", FIDELITY_RATE_KEY_PER_S="0.1"))
     srv.start()
     try:
         yield srv
@@ -223,7 +224,7 @@ def test_rate_limits_per_install_and_per_key(limited_server: Server) -> None:
     others = [session_report(f"o-{i}", sv, install_id=f"other-{i}") for i in range(8)]
     codes = [httpx.post(f"{url}{INGEST}", headers=KEY, json=o).status_code for o in others]
     assert codes == [200] * 7 + [429], codes
-    time.sleep(2.1)  # the key refills at one report every 2 s
+    time.sleep(10.1)  # the key refills at one report every 10 s
     r = httpx.post(f"{url}{INGEST}", headers=KEY, json=session_report("late", sv, install_id="late"))
     assert r.status_code == 200, r.text
     engine = create_engine(limited_server.database_url)

@@ -163,10 +163,21 @@ def test_rebuild_under_ingest_succeeds_and_ingest_past_the_lock_timeout_is_503(s
 
         t = threading.Thread(target=rebuilds)
         t.start()
+        batches = [base[100 + 10 * k:110 + 10 * k] for k in range(10)]
         with ThreadPoolExecutor(4) as ex:
-            codes = list(ex.map(lambda k: _post(srv, base[100 + 10 * k:110 + 10 * k]).status_code, range(10)))
+            codes = list(ex.map(lambda b: _post(srv, b).status_code, batches))
         t.join(120)
-        assert len(done) == 3 and codes == [200] * 10, codes
+        assert len(done) == 3, done
+        # PostgreSQL: ingest and the rebuild take their locks in one order, so both go through.
+        # SQLite has one writer: a batch that waited past the lock timeout behind a rebuild (a
+        # loaded machine makes one slow) is a 503, never a 500, and its retry is stored
+        if "postgresql" in srv.database_url:
+            assert codes == [200] * 10, codes
+        assert set(codes) <= {200, 503}, codes
+        for b, c in zip(batches, codes, strict=True):
+            if c == 503:
+                r = _post(srv, b)
+                assert r.status_code == 200 and r.json()["accepted"] == len(b), r.text
         # a rebuild that holds its locks past ingest's lock timeout: 503 with Retry-After, stored nothing
         held = threading.Event()
 
