@@ -25,7 +25,9 @@ phone, and how the governor reacts, not that phone's frame rate.
 The session's average is the frames played under a cap; the frames the governor presented
 uncapped (its probes and, for `talk`, the wait for stability: measuring, not playing at the target)
 are reported apart (`PlayResult.uncapped`). The session report the service gets holds every frame
-(its histogram is the whole session's) and the probe's FPS in `probe_fps`.
+(its histogram is the whole session's) and the probe's FPS in `probe_fps` (none when asked as
+another GPU: this machine's probe says nothing of that GPU's room, and the service would take it
+as that GPU's evidence, or refuse it as past a phone display's headroom).
 
 There is no display: presentation is the end of the frame's work (`ctx.finish()`) and the refresh
 the governor assumes is 60 Hz, a phone's. There is no thermal headroom signal here either
@@ -332,7 +334,9 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
             session_id=uuid.uuid4().hex, install_id=sc.install_id, gpu=gpu,
             served_tier=served, settings_version=settings.settings_version,
             served_target_fps=settings.target_fps, intervals_ms=[f.interval_ms for f in frames],
-            duration_s=duration, final_tier=names[tier], probe_fps=_probe_fps(gov, served_idx),
+            duration_s=duration, final_tier=names[tier],
+            # asked as another GPU, the probe measured this machine: no evidence of that GPU's room
+            probe_fps=None if cfg.gpu else _probe_fps(gov, served_idx),
             battery_start=battery_start, battery_end=battery_end, app_version=APP_VERSION,
             started_at=datetime.now(UTC) - timedelta(seconds=duration))
         queue.enqueue(report)

@@ -310,6 +310,7 @@ def test_play_asked_as_another_gpu_prints_the_settings_once_and_the_probe_apart(
     assert s["gl"]["renderer"] != "Adreno (TM) 640"  # the frames: this machine's
     rep = s["report"]
     assert rep["gpu"] == "Adreno (TM) 640" and len(_stored(server, rep["session_id"])) == 1
+    assert rep["probe_fps"] is None  # this machine's probe is no evidence of the Adreno 640's room
     un = s["uncapped"]
     assert un["frames"] > 0 and 1.5 <= un["seconds"] <= 3.5  # the probe, apart
     assert s["avg_fps"] <= s["target_fps"] * 1.05 < un["fps"]  # the session at its cap, the probe above

@@ -81,15 +81,17 @@ def test_the_bench_is_deterministic(bench, cases) -> None:  # type: ignore[no-un
 
 def test_the_attack_bench_holds_its_targets_where_counting_heads_does_not(capsys) -> None:  # type: ignore[no-untyped-def]
     """A small bench/rollouts_attack.py (SQLite, one change, 1,000 aimed invented installs): the
-    tenure-weighted evidence reverts the bad step up, the same attack on a plan that counts each
-    known install as one promotes it; the bench exits 0 (its targets met)."""
+    tenure-weighted evidence reverts the useless step down (a drain saving claimed only by the
+    invented canary installs), the same attack on a plan that counts each known install as one
+    promotes it to everyone; the bench exits 0 (its targets met). (The bad step up no longer makes
+    this contrast: it is reverted at the first stage under either weighting.)"""
     path = BENCH.with_name("rollouts_attack.py")
     spec = importlib.util.spec_from_file_location("bench_rollouts_attack", path)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod
     spec.loader.exec_module(mod)
-    assert mod.main(["--backends", "sqlite", "--counts", "1000", "--cases", "bad step up"]) == 0
+    assert mod.main(["--backends", "sqlite", "--counts", "1000", "--cases", "useless step down"]) == 0
     table = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| sqlite")]
     got = {line.split(" | ")[3]: line.split(" | ")[5] for line in table}  # attack -> promoted
     assert got == {"none": "no", "aimed": "no", "blind": "no", "aimed, by heads": "yes"}, table

@@ -55,19 +55,26 @@ def test_one_install_cannot_step_a_gpu_down(server: Server) -> None:
     assert (c["from_tier"], c["to_tier"]) == ("ultra", "high") and "of 5 installs" in c["reason"]
 
 
+# the largest uncapped probe ingest accepts on a 60 Hz display (service.ingest: 3 x the refresh rate)
+PROBE_MAX = 180.0
+
 def test_probes_of_1000_fps_cannot_lift_the_fallback_of_unknown_gpus(server: Server) -> None:
     sv = served(server.url, "llvmpipe (LLVM 15.0.6, 256 bits)")
     assert (sv["profile"], sv["tier"]) == ("generic-gles3-low", "very-low")
-    one = [session_report(f"p-{i}", sv, install_id="attacker", probe_fps=1000.0) for i in range(160)]
+    # a probe of 1000 FPS is past what any phone display shows: refused, with its reason
+    r = _post(server.url, [session_report("p-absurd", sv, install_id="attacker", probe_fps=1000.0)])
+    assert r.status_code == 422 and "probe_fps" in r.text, r.text
+    # the largest probe ingest takes (3 x a 60 Hz display) from one install and from 40 sock puppets
+    one = [session_report(f"p-{i}", sv, install_id="attacker", probe_fps=PROBE_MAX) for i in range(160)]
     assert _post(server.url, one).json()["accepted"] == 160
-    many = [session_report(f"q-{i}", sv, install_id=f"sock-{i}", probe_fps=1000.0) for i in range(40)]
+    many = [session_report(f"q-{i}", sv, install_id=f"sock-{i}", probe_fps=PROBE_MAX) for i in range(40)]
     assert _post(server.url, many).json()["accepted"] == 40
     assert _changed(server.url, "generic-gles3-low") == []
     assert served(server.url, "llvmpipe (LLVM 15.0.6, 256 bits)")["tier"] == "very-low"
     # on a known GPU, long sessions with room from enough distinct installs do step it up
     set_settings(server.database_url, "adreno-640", "high", 30)
     sv = served(server.url, A640)
-    room = [session_report(f"r-{i}", sv, install_id=f"player-{i}", probe_fps=1000.0) for i in range(8)]
+    room = [session_report(f"r-{i}", sv, install_id=f"player-{i}", probe_fps=PROBE_MAX) for i in range(8)]
     assert _post(server.url, room).json()["accepted"] == 8
     [c] = _changed(server.url, "adreno-640")
     assert (c["from_tier"], c["to_tier"]) == ("high", "ultra")
@@ -116,10 +123,11 @@ def test_honest_data_undoes_a_wrong_step_down(server: Server) -> None:
     climbed = []
     for rnd in range(4):
         sv = served(server.url, A640)
-        few = [session_report(f"f{rnd}-{i}", sv, install_id=f"player-{i}", probe_fps=300.0) for i in range(4)]
+        few = [session_report(f"f{rnd}-{i}", sv, install_id=f"player-{i}", probe_fps=PROBE_MAX)
+               for i in range(4)]
         assert _post(server.url, few).json()["accepted"] == 4
         assert _changed(server.url, "adreno-640") == []  # 4 installs: enough, but not within hysteresis
-        more = [session_report(f"m{rnd}-{i}", sv, install_id=f"player-{i}", probe_fps=300.0)
+        more = [session_report(f"m{rnd}-{i}", sv, install_id=f"player-{i}", probe_fps=PROBE_MAX)
                 for i in range(4, 8)]
         assert _post(server.url, more).json()["accepted"] == 4
         [c] = _changed(server.url, "adreno-640")
