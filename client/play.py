@@ -25,9 +25,10 @@ phone, and how the governor reacts, not that phone's frame rate.
 The session's average is the frames played under a cap; the frames the governor presented
 uncapped (its probes and, for `talk`, the wait for stability: measuring, not playing at the target)
 are reported apart (`PlayResult.uncapped`). The session report the service gets holds every frame
-(its histogram is the whole session's) and the probe's FPS in `probe_fps` (none when asked as
-another GPU: this machine's probe says nothing of that GPU's room, and the service would take it
-as that GPU's evidence, or refuse it as past a phone display's headroom).
+(its histogram is the whole session's) and the probe's FPS in `probe_fps`. Asked as another GPU,
+the report holds the frames played under the cap only and no `probe_fps`: the uncapped frames are
+this machine's (hundreds of FPS on a desktop), which no phone display presents; the service would
+take them as that GPU's evidence, or refuse the report as past the phone's display.
 
 There is no display: presentation is the end of the frame's work (`ctx.finish()`) and the refresh
 the governor assumes is 60 Hz, a phone's. There is no thermal headroom signal here either
@@ -330,11 +331,15 @@ def play(cfg: PlayConfig, progress: Callable[[float, str], None] | None = None,
         duration = frames[-1].t_s
         live.finish(duration)
         battery_end = read_battery()
+        reported = [f.interval_ms for f, c in zip(frames, capped, strict=True) if c or not cfg.gpu]
+        if not reported:  # asked as another GPU and nothing played under a cap: every frame
+            reported = [f.interval_ms for f in frames]
         report = build_report(
             session_id=uuid.uuid4().hex, install_id=sc.install_id, gpu=gpu,
             served_tier=served, settings_version=settings.settings_version,
-            served_target_fps=settings.target_fps, intervals_ms=[f.interval_ms for f in frames],
-            duration_s=duration, final_tier=names[tier],
+            served_target_fps=settings.target_fps, intervals_ms=reported,
+            duration_s=duration if len(reported) == len(frames) else sum(reported) / 1e3,
+            final_tier=names[tier],
             # asked as another GPU, the probe measured this machine: no evidence of that GPU's room
             probe_fps=None if cfg.gpu else _probe_fps(gov, served_idx),
             battery_start=battery_start, battery_end=battery_end, app_version=APP_VERSION,

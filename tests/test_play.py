@@ -315,8 +315,10 @@ def test_play_asked_as_another_gpu_prints_the_settings_once_and_the_probe_apart(
     assert un["frames"] > 0 and 1.5 <= un["seconds"] <= 3.5  # the probe, apart
     assert s["avg_fps"] <= s["target_fps"] * 1.05 < un["fps"]  # the session at its cap, the probe above
     assert f"frames uncapped while the governor measured, {un['seconds']:.1f} s" in out
-    # the report keeps every frame (its histogram is the whole session's)
-    assert sum(rep["frame_time_histogram"]["counts"]) == s["frames"]
+    # asked as a phone, the report holds the frames played under the cap: the probe's ran at this
+    # machine's uncapped rate (hundreds of FPS), past any phone display, and the service refuses that
+    assert sum(rep["frame_time_histogram"]["counts"]) == s["frames"] - un["frames"]
+    assert rep["avg_fps"] == pytest.approx(s["avg_fps"], rel=0.01) and rep["avg_fps"] <= 60
 
 
 def test_play_help_reads_as_written(capsys: pytest.CaptureFixture[str]) -> None:
