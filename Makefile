@@ -78,6 +78,7 @@ bench: $(STAMP)
 	$(PY) bench/tier_rule.py
 	$(PY) bench/real_games.py
 	$(PY) bench/rollouts_attack.py
+	$(PY) bench/cli_startup.py
 
 clean:
 	rm -rf $(VENV) $(LOCK_TOOL) out .pytest_cache .ruff_cache

@@ -27,6 +27,12 @@ class UsageError(Exception):
     """Bad input from the user: reported as one line and exit status 2."""
 
 
+class Unavailable(RuntimeError):
+    """A capability this machine lacks (a GL context, the shader tools, a browser): reported as one
+    line and exit status `EXIT_UNAVAILABLE`. Each room raises its own subclass; the dispatcher
+    catches this base, so it need not import the room that raised it."""
+
+
 def print_json(doc: object) -> None:
     """A command's `--json` answer: one indented document on stdout, nothing else."""
     import json

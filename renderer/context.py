@@ -6,12 +6,14 @@ import threading
 
 import moderngl
 
+from contracts.cli import Unavailable
+
 # What a Debian machine needs for a headless EGL context; named in the error so it is actionable.
 EGL_PACKAGES = ("libegl1", "libegl-mesa0", "libgl1-mesa-dri")
 ES3_EXTENSION = "GL_ARB_ES3_compatibility"
 
 
-class RendererUnavailable(RuntimeError):
+class RendererUnavailable(Unavailable):
     """No usable OpenGL context: the message says what is missing."""
 
 

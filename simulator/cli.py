@@ -12,12 +12,12 @@ from contracts.cli import UsageError, check_output, fraction_progress, parse_siz
 from device_profiles import get_profile, load_profiles, match
 from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID, profiles_dir
-from governors import Prior
-from simulator.run import RunConfig
 from simulator.workload import DEFAULT_GAME
 
-if TYPE_CHECKING:  # scipy's import costs half a second of every command's start
+if TYPE_CHECKING:  # scipy's and numpy's imports cost half a second of every command's start
+    from governors import Prior
     from simulator.calibration import FitReport
+    from simulator.run import RunConfig
 
 BENCHMARK_NAMES = ("manhattan30", "manhattan31", "trex")
 # the OpenGL ES version each GFXBench test needs (T-Rex is an ES 2.0 test, Manhattan 3.1 an ES 3.1 one)
@@ -190,6 +190,8 @@ def assumed_figures(p: GpuProfile) -> list[str]:
 def _config(args: argparse.Namespace) -> RunConfig:
     if args.minutes <= 0 or args.minutes > 24 * 60:
         raise UsageError("--minutes must be in (0, 1440]")
+    from simulator.run import RunConfig
+
     workload = check_workload(args.workload)
     return RunConfig(
         workload=workload,
@@ -241,6 +243,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def _prior(text: str, workload: str = DEFAULT_GAME) -> Prior:
     """`TIER:TARGET`, e.g. `high:30`: the settings a server handed out for this GPU."""
+    from governors import Prior
     from simulator.workload import game_workload
 
     tier, _, target = text.partition(":")

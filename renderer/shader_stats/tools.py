@@ -14,6 +14,8 @@ import subprocess
 from dataclasses import dataclass
 from functools import lru_cache
 
+from contracts.cli import Unavailable
+
 # tool -> Debian package that ships it
 TOOL_PACKAGES: dict[str, str] = {
     "glslangValidator": "glslang-tools",
@@ -24,7 +26,7 @@ TOOL_PACKAGES: dict[str, str] = {
 TIMEOUT_S = 60.0
 
 
-class ShaderToolsMissing(RuntimeError):
+class ShaderToolsMissing(Unavailable):
     """glslangValidator / spirv-dis / spirv-opt not on PATH (the dispatcher exits 1 on it)."""
 
 

@@ -8,12 +8,13 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from contracts.cli import Unavailable
 from service.web.auth import PREFIX
 
 VIEWPORT = {"width": 1440, "height": 900}
 
 
-class BrowserUnavailable(RuntimeError):
+class BrowserUnavailable(Unavailable):
     """No Chromium or no Playwright on this machine."""
 
 
