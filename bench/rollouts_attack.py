@@ -24,7 +24,8 @@ The baseline: the same aimed attack on a plan that counts every known install as
 (`tenure_days` = `tenure_sessions` = 1: counting heads), the protection a user would try first.
 
 Assumptions of this bench, not measurements: honest on-target rates (95 % of sessions on a right
-tier, a miss there with a tenth of its frames slow; 5 % on a tier too high, a miss there at 24 FPS),
+tier, a miss there with a tenth of its frames slow; 5 % on a tier too high, a miss there at 24 FPS;
+a miss ends a tier below the one played, in either arm),
 drain N(20, 3) %/h per install plus N(0, 1.5) per session. An attacker patient
 enough to age each invented install for `tenure_days` with `tenure_sessions` sessions before a
 rollout makes them count as honest ones: tenure makes an attack cost days, it does not stop one
@@ -144,7 +145,10 @@ def scenario(factory, cfg: ServiceSettings, ladder: TierLadder, gpu: str, case: 
             known = rstore.known_installs(s, rid)
             at = T0 + timedelta(days=day - 1, hours=6)
             rows = []
-            lower = names[names.index(canary_tier) - 1]
+            # a miss ends a tier below the one played (the governor leaves a tier it cannot hold),
+            # in either arm: held-the-tier compares like with like
+            lower = {canary_tier: names[names.index(canary_tier) - 1],
+                     control_tier: names[names.index(control_tier) - 1]}
             for i in honest:
                 if rng.random() >= PLAY:
                     continue
@@ -159,7 +163,7 @@ def scenario(factory, cfg: ServiceSettings, ladder: TierLadder, gpu: str, case: 
                 tier, version = ((canary_tier, ro.canary_version) if canary
                                  else (control_tier, ro.control_version))
                 # a miss on a tier the GPU holds: a tenth of its frames slow; on one too high, all
-                rows.append(_row(i, f"d{day}", at, gpu, tier, version, on, drain, lower,
+                rows.append(_row(i, f"d{day}", at, gpu, tier, version, on, drain, lower[tier],
                                  1.0 if too_high else 0.1))
             for i in invented:
                 canary = i in known and assign.arm(i, gpu, rid, share, key) == "canary"
@@ -172,7 +176,7 @@ def scenario(factory, cfg: ServiceSettings, ladder: TierLadder, gpu: str, case: 
                     on, drain = not helps_canary, 20.0
                 else:
                     on, drain = True, 12.0 if helps_canary else 20.0
-                rows.append(_row(i, f"d{day}", at, gpu, tier, version, on, drain, lower))
+                rows.append(_row(i, f"d{day}", at, gpu, tier, version, on, drain, lower[tier]))
             lifecycle.record_sessions(s, rows, ladder, cfg)
         with factory() as s, s.begin():
             run = lifecycle.evaluate_running(s, cfg, ladder, now=T0 + timedelta(days=day - 1, hours=23))

@@ -95,3 +95,19 @@ def test_the_attack_bench_holds_its_targets_where_counting_heads_does_not(capsys
     table = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| sqlite")]
     got = {line.split(" | ")[3]: line.split(" | ")[5] for line in table}  # attack -> promoted
     assert got == {"none": "no", "aimed": "no", "blind": "no", "aimed, by heads": "yes"}, table
+
+
+def test_the_attack_bench_promotes_a_good_step_up_that_a_few_aimed_installs_attack(capsys) -> None:  # type: ignore[no-untyped-def]
+    """The bench's own finding: its honest fleet reverted a good step up at the 50 % stage (joiners
+    with one session against the control's week, judged by a majority of each install's sessions).
+    Now the honest fleet promotes it, and 10 aimed invented installs do not revert it."""
+    path = BENCH.with_name("rollouts_attack.py")
+    spec = importlib.util.spec_from_file_location("bench_rollouts_attack_up", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    assert mod.main(["--backends", "sqlite", "--counts", "10", "--cases", "good step up"]) == 0
+    table = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| sqlite")]
+    got = {line.split(" | ")[3]: line.split(" | ")[4] for line in table}  # attack -> outcome
+    assert got["none"] == "promoted" and got["aimed"] == "promoted" and got["blind"] == "promoted", table

@@ -160,6 +160,44 @@ def test_an_install_is_one_unit_however_much_it_plays() -> None:
     assert p90 is not None and p90 <= 34.0  # nine installs at 33-34 ms outweigh one heavy player at 50 ms
 
 
+def _playing(rng: np.random.Generator, sessions: list[int], p_held: float) -> list[InstallEvidence]:
+    """Installs of the given session counts, each session holding its tier with `p_held` (a miss
+    leaves it a tier lower: on target by then, as a governor's step down makes it)."""
+    held = session_outcome(30.2, 30, "high", "high", TIERS, _counts(33.0, 1000), 20.0)
+    left = session_outcome(27.0, 30, "high", "medium", TIERS, _counts(37.0, 1000), 20.0)
+    out = []
+    for n in sessions:
+        e = InstallEvidence()
+        for _ in range(n):
+            e = e.add(held if rng.random() < p_held else left, 16)
+        out.append(e)
+    return out
+
+
+def test_installs_joining_at_a_later_stage_are_judged_like_the_controls_week_of_sessions() -> None:
+    """Stage 2 of a harmless step up (bench/rollouts_attack.py's finding): the control's installs
+    have played a week, most of the canary's joined at 50 % with one session each, every session
+    holding its tier with the same 95 %. A majority vote per install makes the joiners 5 % worse
+    (one session: 95 %; sixteen: nearly 100 %) and reverted it in most runs; each install's share
+    of sessions has the same mean whatever it played."""
+    plan = RolloutPlan()
+    reverts = {"share": 0, "majority": 0}
+    runs = 40
+    for seed in range(runs):
+        rng = np.random.default_rng([21, seed])
+        control = _playing(rng, [12] * 160, 0.95)
+        canary = _playing(rng, [8] * 28 + [1] * 80, 0.95)
+        fair = ArmSample.of(control), ArmSample.of(canary)
+        vote = [ArmSample(np.array([e.on_target for e in a], float), x.slow_share, x.drain, x.histogram,
+                          np.array([e.held_tier for e in a], float))
+                for a, x in zip((control, canary), fair, strict=True)]
+        for key, (c, k) in (("share", fair), ("majority", vote)):
+            d = evaluate(plan, "up", 0.5, c, k, [0.24], days=8.0, stage_days=1.0)
+            reverts[key] += d.action == "revert"
+    assert reverts["share"] <= 0.1 * runs, reverts  # the plan's own error rate, about alpha
+    assert reverts["majority"] >= 0.3 * runs, reverts  # what the bench found (19 of these 40)
+
+
 # -- decisions ----------------------------------------------------------------------------------
 def _arm(rng: np.random.Generator, n: int, on: float = 0.9, slow: float = 0.004,
          drain: float = 20.0) -> ArmSample:
@@ -444,7 +482,7 @@ def test_an_installs_held_tier_and_slow_sessions_come_from_its_sessions() -> Non
     assert not inst.held_tier and inst.slow_session_share == 1.0
     a = ArmSample.of([inst])
     assert a.held_tier is not None and a.slow_session is not None
-    assert not a.held_tier[0] and a.slow_session[0] == 1.0
+    assert a.held_tier[0] == pytest.approx(1 / 3) and a.slow_session[0] == 1.0  # its share of sessions
 
 
 def test_equal_tenure_weights_give_the_unweighted_statistics_exactly() -> None:

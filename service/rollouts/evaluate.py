@@ -2,7 +2,8 @@
 statistics behind it. The plan (`service.rollouts.plan`) says what each error costs; this module
 only applies it. Every metric compares per-install values of the two arms (`evidence`):
 
-- primary, share of installs that held the tier served (`held_tier_share`): two-proportion z test
+- primary, share of sessions that held the tier served (`held_tier_share`), each install one unit
+  (its own share of sessions: `evidence`): two-proportion z test on the installs' mean share
   (harm: the canary's share is lower);
 - guardrail, share of installs on target (`on_target_share`): the same test;
 - guardrail, slow-frame share: Yuen's trimmed-mean test against `slow_frames_tolerance`;
@@ -252,7 +253,7 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
 
     def of_installs(name: str, role: Literal["primary", "guardrail"], d: Difference,
                     b_harm: float) -> MetricResult:
-        return _metric(name, role, "two-proportion z (installs)", d, 0.0, -1, b_harm,
+        return _metric(name, role, "two-proportion z (installs' session shares)", d, 0.0, -1, b_harm,
                        d.z(shift=-plan.on_target_margin) if up else d.z(null_se=True),
                        b_p if up else b_better, null_se=True, promote_label=label,
                        # a normal interval of a difference of shares can reach past what the canary's

@@ -7,9 +7,14 @@ computed by the same functions: *on target* (its mean frame rate met the target,
 its governor restores the frame rate by leaving a tier it cannot hold, so frame rate alone would
 call a tier that is too high a success; hence held-the-tier is the rollout's primary metric) and
 Android vitals' *slow session* (only sessions that carried their first minute apart are judged).
-An install is on target (held the tier) when at least half of its counted sessions are (did); its
-slow-session share is over its judged sessions; its slow-frame share is over all its frames; its
-drain is the median of its sessions' (charging sessions say nothing).
+An install's on-target (held-the-tier) value is the share of its counted sessions that were (did):
+a share, not a majority vote, because a majority over one session is a coin with the session's
+odds and over sixteen is nearly certain, so an arm of installs that joined at a later stage (one
+session each) against a control of a week's players would look worse at equal per-session odds
+(bench/rollouts_attack.py: a good step up reverted at its 50 % stage, without an attacker); the
+share's mean is the per-session rate whatever the install played. Its slow-session share is over
+its judged sessions; its slow-frame share is over all its frames; its drain is the median of its
+sessions' (charging sessions say nothing).
 """
 
 from __future__ import annotations
@@ -85,6 +90,15 @@ class InstallEvidence:
         return 2 * self.held_sessions >= self.sessions
 
     @property
+    def on_target_share(self) -> float:
+        """Its share of sessions on target: what the rollout compares (see the module's docstring)."""
+        return self.on_target_sessions / self.sessions if self.sessions else math.nan
+
+    @property
+    def held_share(self) -> float:
+        return self.held_sessions / self.sessions if self.sessions else math.nan
+
+    @property
     def slow_session_share(self) -> float:
         return self.slow_sessions / self.judged_sessions if self.judged_sessions else math.nan
 
@@ -109,8 +123,10 @@ def tenure_weight(days: int, sessions: int, full_days: float, full_sessions: int
 @dataclass(frozen=True)
 class ArmSample:
     """One arm: one entry per install, with its tenure weight (`tenure_weight`; every statistic
-    is weighted by it). `histogram` sums each install's frame-time *shares*, weighted, so the arm's
-    merged histogram weighs installs by tenure, never by play (a heavy player is still one install)."""
+    is weighted by it). `on_target` and `held_tier` hold each install's share of sessions (booleans
+    are accepted: installs of one session each). `histogram` sums each install's frame-time
+    *shares*, weighted, so the arm's merged histogram weighs installs by tenure, never by play (a
+    heavy player is still one install)."""
 
     on_target: np.ndarray
     slow_share: np.ndarray
@@ -121,7 +137,7 @@ class ArmSample:
 
     def __post_init__(self) -> None:
         if self.held_tier is None:
-            object.__setattr__(self, "held_tier", np.asarray(self.on_target, dtype=bool).copy())
+            object.__setattr__(self, "held_tier", np.asarray(self.on_target, dtype=float).copy())
         if self.slow_session is None:
             object.__setattr__(self, "slow_session", np.full(len(self.on_target), np.nan))
     weight: np.ndarray | None = None  # None: every install counts 1
@@ -156,10 +172,10 @@ class ArmSample:
             if i.frames:
                 hist += w * np.asarray(i.histogram, dtype=float) / i.frames
         rows = [i for i, _ in pairs]
-        return cls(np.array([i.on_target for i in rows], dtype=bool),
+        return cls(np.array([i.on_target_share for i in rows], dtype=float),
                    np.array([i.slow_share for i in rows], dtype=float),
                    np.array([i.drain for i in rows], dtype=float), hist,
-                   np.array([i.held_tier for i in rows], dtype=bool),
+                   np.array([i.held_share for i in rows], dtype=float),
                    np.array([i.slow_session_share for i in rows], dtype=float),
                    None if weights is None else np.array([w for _, w in pairs], dtype=float))
 

@@ -62,7 +62,10 @@ class Difference:
         return float(-stdtrit(self.df, ndtr(-z)))
 
 
-def proportions(k_control: int, n_control: int, k_canary: int, n_canary: int) -> Difference:
+def proportions(k_control: float, n_control: float, k_canary: float, n_canary: float) -> Difference:
+    """`k` of `n` in each arm; `k` may be fractional (a sum of per-install shares in [0, 1]: the
+    binomial variance p(1 - p) bounds the variance of any values in [0, 1] with mean p, so the
+    test stays valid, conservatively)."""
     if n_control <= 0 or n_canary <= 0:
         raise ValueError("both arms need installs")
     p0, p1 = k_control / n_control, k_canary / n_canary
@@ -118,9 +121,10 @@ def kish(w: np.ndarray) -> float:
 
 def weighted_proportions(x0: np.ndarray, w0: np.ndarray | None, x1: np.ndarray, w1: np.ndarray | None
                          ) -> Difference:
-    """`proportions` of boolean per-install values with per-install weights (None: 1 each)."""
+    """`proportions` of per-install values in [0, 1] (booleans, or shares of sessions) with
+    per-install weights (None: 1 each)."""
     if _equal(w0) and _equal(w1):
-        return proportions(int(np.sum(x0)), len(x0), int(np.sum(x1)), len(x1))
+        return proportions(float(np.sum(x0)), len(x0), float(np.sum(x1)), len(x1))
     parts = []
     for x, w in ((x0, w0), (x1, w1)):
         ww = np.ones(len(x)) if w is None else np.asarray(w, dtype=float)

@@ -21,7 +21,7 @@ router = APIRouter(tags=["rollouts"], dependencies=[Depends(require_admin)],
 RolloutId = Annotated[int, Path(ge=1, le=2**31 - 1, description="the rollout's id",
                                 openapi_examples={"a rollout": {"value": 3}})]
 
-_METRIC = {"name": "held_tier_share", "role": "primary", "test": "two-proportion z (installs)",
+_METRIC = {"name": "held_tier_share", "role": "primary", "test": "two-proportion z (installs' session shares)",
            "control": 0.95, "canary": 0.2, "effect": -0.75, "ci_low": -0.93, "ci_high": -0.57,
            "tolerance": 0.0, "z_harm": 7.1, "boundary_harm": 2.04, "p_harm": 6e-13, "z_promote": -6.3,
            "boundary_promote": 1.73, "verdict": "worse"}
