@@ -63,22 +63,10 @@ test: $(STAMP)
 docs: $(STAMP)
 	$(VENV)/bin/mkdocs build --strict
 
+# every bench (bench/run_all.py: each runs to its end whatever the others did), then the table of every
+# target's verdict; exits 1 when a target was missed. JSON of each run in out/bench
 bench: $(STAMP)
-	$(PY) bench/render_tiers.py
-	$(PY) bench/light_culling.py
-	$(PY) bench/skinning.py
-	$(PY) bench/fleet_throughput.py
-	$(PY) bench/governors.py
-	$(PY) bench/service_load.py
-	$(PY) bench/service_latency.py
-	$(PY) bench/play_ladder.py
-	$(PY) bench/analytics_scale.py
-	$(PY) bench/rollouts.py
-	$(PY) bench/calibration.py
-	$(PY) bench/tier_rule.py
-	$(PY) bench/real_games.py
-	$(PY) bench/rollouts_attack.py
-	$(PY) bench/cli_startup.py
+	$(PY) bench/run_all.py
 
 clean:
 	rm -rf $(VENV) $(LOCK_TOOL) out .pytest_cache .ruff_cache

@@ -53,6 +53,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.results import verdict  # noqa: E402
 from service.testing import FIDELITY, Server, create_pg_database, drop_pg_database  # noqa: E402
 
 API_KEY, ADMIN = "bench-key-0123456789", "bench-admin-0123456789"
@@ -667,8 +668,7 @@ def report(small: Figures, big: Figures, on: float, off: float, window: Window, 
     ]
     print("verdicts")
     for text, passed in checks:
-        print(f"  {'PASS' if passed else 'MISS'}  {text}")
-        ok = ok and passed
+        ok = verdict(text, passed) and ok
     if big.reports < 10_000_000:
         print(f"  (the targets are stated at 10,000,000 reports; this run: {big.reports:,})")
     return 0 if ok else 1

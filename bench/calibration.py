@@ -1,7 +1,7 @@
 """Calibration of the cost model against both sources of GFXBench results (review measurements and
 aggregator medians of user submissions): fitted and leave-one-out error over the fitting points,
 per vendor family and per source, and held-out error over every published row (anchored rows from
-their anchor shape), against the targets (median |error| <= 15 %, max <= 40 %), OK or FAIL; the
+their anchor shape), against the targets (median |error| <= 15 %, max <= 40 %), PASS or MISS; the
 two naive baselines on the same points (FPS proportional to GFLOPS, log-linear on the three peak
 rates), and the per-year trend's prior as a rule chooses it without the judging points, with the
 nested leave-one-out error of that rule (`--quick` skips it); every
@@ -21,7 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.results import figure
+from bench.results import figure, verdict
 from device_profiles import load_profiles, match
 from device_profiles.model import GpuProfile
 from device_profiles.store import DEFAULT_ID
@@ -29,11 +29,11 @@ from simulator import calibration_baselines as naive
 from simulator.calibration import (
     MIN_SAMPLES,
     TARGET_MAX_PCT,
+    TARGET_MEDIAN_PCT,
     TREND_PRIOR_SIGMA,
     FitReport,
     calibrate,
     dataset,
-    target_lines,
 )
 from simulator.calibration_prior import INNER_FOLDS, choose_trend_sigma, nested_loo
 from simulator.resolved_rows import (
@@ -92,8 +92,18 @@ def main() -> None:
     print(f"every published row ({e['rows']}: {e['kinds']}; {len(report.mixes)} medians that name no "
           "core count are cross-checks of the fleet mix, below): each held out, see "
           "simulator/calibration.py")
-    for line in target_lines(report):
-        print(line)
+    judged = [("fitting points, leave-one-out", int(s["points"]),  # type: ignore[call-overload]
+               float(s["median_abs_err_loo_pct"]), float(s["max_abs_err_loo_pct"]))]  # type: ignore[arg-type]
+    for label, excl in (("every published row, held out", False), ("every row but the anchored ones", True)):
+        er = report.every_row_summary(exclude_anchored=excl)
+        if er["rows"]:
+            judged.append((label, int(er["rows"]), float(er["median_abs_err_pct"]),  # type: ignore[arg-type]
+                           float(er["max_abs_err_pct"])))  # type: ignore[arg-type]
+    for label, n, med, mx in judged:
+        verdict(f"median |error| <= {TARGET_MEDIAN_PCT:.0f} % over {label} ({n})", med <= TARGET_MEDIAN_PCT,
+                f"{med:.1f} %")
+        verdict(f"max |error| <= {TARGET_MAX_PCT:.0f} % over {label} ({n})", mx <= TARGET_MAX_PCT,
+                f"{mx:.1f} %")
     over = [r for r in report.every_row if abs(float(r["held_out_error_pct"])) > TARGET_MAX]  # type: ignore[arg-type]
     if over:
         print(f"rows over {TARGET_MAX:.0f} % held out: " + ", ".join(

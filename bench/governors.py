@@ -7,8 +7,8 @@ each GPU settles on.
 
 `fidelity` runs twice: as a first session (no prior) and as a returning session that starts from
 the per-GPU prior a server would hand out, learned here from a first session on another seed.
-The last lines check the fidelity governor's claims against the others on both tables, and print
-FAIL where they do not hold. `--what-if X` adds the same tables for a game with X times the pixel
+The last lines judge the fidelity governor's claims against the others on both tables, one verdict
+each (PASS or MISS; exit 1 on a miss). `--what-if X` adds the same tables for a game with X times the pixel
 work (simulator.workload.with_pixel_work).
 
 `choice_of_game` (the default game): on the measured arena and on the default game, the
@@ -30,6 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.results import verdict
 from governors import Prior
 from simulator.fleet import load_fleet, tier_spread
 from simulator.run import RunConfig, simulate_many, summarize
@@ -101,31 +102,35 @@ def run_bench(workload: str) -> None:
         print(f"{gov:16} " + "  ".join(f"{t} {v['models']:3d} / {v['players_pct']:5.1f} %"
                                        for t, v in spread.items()))
     print()
+    game = Path(workload).stem if workload.endswith(".toml") else workload
     for label, table in tables.items():
-        check(label, table)
+        check(f"{game}, {label}", table)
 
 
 def check(label: str, table: dict[str, dict[str, float]]) -> None:
+    """The fidelity governor's claims against the others, one verdict each (bench/results.py)."""
     talk = table["talk"]
     for fid in ("fidelity", "fidelity+prior"):
         f = table[fid]
         others = [g for g in GOVERNORS if not g.startswith("fidelity")]
         best_other = max(others, key=lambda g: table[g]["on_target_pct"])
         checks = {
-            f"on-target >= every other governor (best other: {best_other} "
-            f"{table[best_other]['on_target_pct']:.2f}, fidelity {f['on_target_pct']:.2f})":
+            "on-target >= every other governor": (
                 f["on_target_pct"] >= table[best_other]["on_target_pct"],
-            f"battery <= talk ({f['battery_drain_pct_per_h']:.2f} vs {talk['battery_drain_pct_per_h']:.2f})":
+                f"best other: {best_other} {table[best_other]['on_target_pct']:.2f}, "
+                f"{fid} {f['on_target_pct']:.2f}"),
+            "battery <= talk": (
                 f["battery_drain_pct_per_h"] <= talk["battery_drain_pct_per_h"],
-            f"quality changes <= talk ({f['quality_changes']:.2f} vs {talk['quality_changes']:.2f})":
-                f["quality_changes"] <= talk["quality_changes"],
+                f"{f['battery_drain_pct_per_h']:.2f} vs {talk['battery_drain_pct_per_h']:.2f} %/h"),
+            "quality changes <= talk": (f["quality_changes"] <= talk["quality_changes"],
+                                        f"{f['quality_changes']:.2f} vs {talk['quality_changes']:.2f}"),
             "better than talk on at least one": (
                 f["on_target_pct"] > talk["on_target_pct"]
                 or f["battery_drain_pct_per_h"] < talk["battery_drain_pct_per_h"]
-                or f["quality_changes"] < talk["quality_changes"]),
+                or f["quality_changes"] < talk["quality_changes"], ""),
         }
-        for text, ok in checks.items():
-            print(f"{label:20} {fid:16} {'OK  ' if ok else 'FAIL'} {text}")
+        for text, (ok, detail) in checks.items():
+            verdict(f"{label}, {fid}: {text}", ok, detail)
 
 
 def main() -> None:

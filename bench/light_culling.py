@@ -3,8 +3,8 @@
 Times `cull_tiles(method="auto")` and the per-tile, per-light Python loop `loop_cull_tiles` in the
 same run for 4, 64 and 1024 lights (median of many calls), then counts, on the arena camera, the
 tile-light pairs each method adds to the exact per-pixel reference (false positives) or loses
-(missed). The last lines check the targets; a noisy machine may FAIL a timing, the script still
-exits 0.
+(missed). The last lines judge the targets (bench/results.py `verdict`), exit 1 when one is missed;
+the two absolute timings may miss on a loaded machine.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.light_culling_loop import loop_cull_tiles
 from bench.light_culling_reference import false_positives, missed, reference_tiles
+from bench.results import verdict
 from renderer.light_culling import DEFAULT_CIRCLE_SAFETY, cull_tiles
 
 VIEWPORT = (1920, 1080)
@@ -130,18 +131,18 @@ def main() -> None:
             cells.append(f"{k}: {false_positives(result, truth)} ({result.methods.count('circle')})")
         print(f"  {name:7} " + ", ".join(cells))
 
-    checks = {
-        f"4 lights < 50 us ({timing[4][0] * 1e6:.1f} us)": timing[4][0] < 50e-6,
-        f"1024 lights < 2 ms ({timing[1024][0] * 1e3:.2f} ms)": timing[1024][0] < 2e-3,
-        **{f">= 50x the loop at {n} lights ({slow / fast:.0f}x)": slow >= 50 * fast
-           for n, (fast, slow) in timing.items()},
-        "auto and aabb miss no tile-light pair": missed(rows["auto"], ref) == missed(rows["aabb"], ref) == 0,
-        "auto has no more false positives than aabb": (false_positives(rows["auto"], ref)
-                                                       <= false_positives(rows["aabb"], ref)),
-    }
     print()
-    for label, ok in checks.items():
-        print(f"{'PASS' if ok else 'FAIL'} {label}")
+    verdict("4 lights < 50 us", timing[4][0] < 50e-6,
+            f"{timing[4][0] * 1e6:.1f} us, absolute, a shared machine")
+    verdict("1024 lights < 2 ms", timing[1024][0] < 2e-3,
+            f"{timing[1024][0] * 1e3:.2f} ms, absolute, a shared machine")
+    for n, (fast, slow) in timing.items():
+        verdict(f">= 50x the loop at {n} lights", slow >= 50 * fast, f"{slow / fast:.0f}x")
+    lost_auto, lost_aabb = missed(rows["auto"], ref), missed(rows["aabb"], ref)
+    verdict("auto and aabb miss no tile-light pair", lost_auto == lost_aabb == 0,
+            f"auto {lost_auto}, aabb {lost_aabb}")
+    fp_auto, fp_aabb = false_positives(rows["auto"], ref), false_positives(rows["aabb"], ref)
+    verdict("auto has no more false positives than aabb", fp_auto <= fp_aabb, f"{fp_auto} vs {fp_aabb}")
 
 
 if __name__ == "__main__":

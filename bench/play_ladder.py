@@ -5,8 +5,10 @@ For each candidate output size and unit model, every tier is built as `fidelity 
 times (a noisy neighbour slows every tier alike); each figure is the median work per frame
 (render to finish, no read-back), as FPS. The ladder "spans" the target when the bottom tier
 clears 1.3 x 30 = 39 FPS (the talk's headroom) and the top tier does not reach 30: then the
-governor has a real choice to make. Also: one frame that llvmpipe's anisotropic filtering turns
-into seconds, with it on and off (why play turns it off on llvmpipe), as a ratio.
+governor has a real choice to make (the target, a verdict: at `fidelity play`'s default size and
+model, judged on llvmpipe, the renderer the default is chosen for). Also: one frame that
+llvmpipe's anisotropic filtering turns into seconds, with it on and off (why play turns it off on
+llvmpipe), as a ratio.
 
     python bench/play_ladder.py [--quick]
 """
@@ -21,6 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.results import verdict
 from client.cli import PLAY_MODEL, PLAY_SIZE
 from client.play import anisotropy_for
 from renderer.arena_renderer import ArenaRenderer
@@ -62,12 +65,17 @@ def main(argv: list[str]) -> int:
           f"{MARGIN * TARGET:.0f} FPS and top < {TARGET:.0f} FPS")
     print(f"{'size':>9} {'model':10} " + " ".join(f"{n:>9}" for n in names) + "  spans")
     sizes = ((320, 180),) if quick else SIZES
+    default_spans: bool | None = None
+    default_fps: list[float] = []
     for model in MODELS:
         for size in sizes:
             ms = ladder(ctx, size, model, aniso, 3 if quick else ROUNDS)
             fps = [1000.0 / ms[n] for n in names]
             spans = fps[0] >= MARGIN * TARGET and fps[-1] < TARGET
             tag = " (default)" if f"{size[0]}x{size[1]}" == PLAY_SIZE and model == PLAY_MODEL else ""
+            if tag:
+                default_spans = spans
+                default_fps = fps
             print(f"{size[0]:>4}x{size[1]:<4} {model or 'arena':10} " + " ".join(f"{f:9.1f}" for f in fps)
                   + f"  {'yes' if spans else 'no'}{tag}", flush=True)
     if not quick:
@@ -82,6 +90,14 @@ def main(argv: list[str]) -> int:
             r.release()
         print(f"anisotropy on {tier} {size[0]}x{size[1]} at t={t:g} s: 4x {out[4.0]:.0f} ms, off "
               f"{out[1.0]:.0f} ms ({out[4.0] / out[1.0]:.0f}x)")
+    if default_spans is not None:
+        # fidelity play's default size is chosen for llvmpipe (client/cli.py); a GPU clears 30 FPS on
+        # every tier at it, which says nothing about the choice
+        on_llvmpipe = "llvmpipe" in gl.lower()
+        verdict(f"the ladder spans {TARGET:.0f} FPS at fidelity play's default ({PLAY_SIZE}, {PLAY_MODEL})",
+                default_spans if on_llvmpipe else None,
+                f"bottom {default_fps[0]:.1f} FPS, top {default_fps[-1]:.1f} FPS",
+                cannot_judge="" if on_llvmpipe else f"the default is chosen for llvmpipe; GL_RENDERER is {gl}")
     return 0
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.results import verdict
 from renderer.arena_renderer import ArenaRenderer
 from renderer.context import describe, shared_context
 from renderer.tiers import get_tier, tier_names
@@ -58,9 +59,9 @@ def main() -> int:
     print(f"4x MSAA on ultra: {top / med[NO_MSAA]:.2f}x the frame time of ultra at 1x "
           f"({gmed['ultra'] / gmed[NO_MSAA]:.2f}x its GPU time)")
     down = all(med[a] < med[b] for a, b in itertools.pairwise(names))
-    ok_low = top / med["low"] >= 3.0
-    print(f"{'PASS' if down else 'FAIL'} every tier strictly cheaper going down")
-    print(f"{'PASS' if ok_low else 'FAIL'} low at least 3x cheaper than ultra ({top / med['low']:.2f}x)")
+    verdict("every tier strictly cheaper going down", down,
+            " > ".join(f"{n} {med[n]:.1f}" for n in reversed(names)) + " ms")
+    verdict("low at least 3x cheaper than ultra", top / med["low"] >= 3.0, f"{top / med['low']:.2f}x")
     return 0
 
 

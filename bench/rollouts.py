@@ -53,6 +53,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.results import verdict
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS, rebin
 from device_profiles import get_profile
 from governors import Prior
@@ -317,25 +318,41 @@ def report(res: dict[str, Tally], plan: RolloutPlan) -> list[str]:
     if "aa_up" in res:
         aa_up = res["aa_up"]
         lines.append(f"A/A as a step up   ({len(aa_up.outcomes)}): false revert  {pct(aa_up, 'revert')}"
-                     f"   [target <= {a:.0%}: {'OK' if aa_up.rate('revert') <= a else 'FAIL'}]")
+                     f"   [target <= {a:.0%}]")
         inconclusive = sum("inconclusive" in o.decision.reason for o in aa_up.outcomes)
         lines.append(f"    of which inconclusive at the deadline: {inconclusive}; "
                      f"promoted {pct(aa_up, 'promote')}")
     if "aa_down" in res:
         aa_down = res["aa_down"]
         lines.append(f"A/A as a step down ({len(aa_down.outcomes)}): false promote {pct(aa_down, 'promote')}"
-                     f"   [target <= {a:.0%}: {'OK' if aa_down.rate('promote') <= a else 'FAIL'}]")
+                     f"   [target <= {a:.0%}]")
     for key in ("bad", "drain", "slow"):
         if key in res:
             t = res[key]
             lines.append(f"{LABELS[key]:18} ({len(t.outcomes)}): detected      {pct(t, 'revert')}"
-                         f"   [target >= 90%: {'OK' if t.rate('revert') >= 0.9 else 'FAIL'}]"
-                         f"; promoted {pct(t, 'promote')}")
+                         f"   [target >= 90%]; promoted {pct(t, 'promote')}")
     for key, t in res.items():
         lines.append(f"to a decision, {LABELS[key]:15}: median {t.median('day'):4.1f} days, "
                      f"{t.median('installs_canary'):6.0f} canary + {t.median('installs_control'):6.0f} "
                      "control installs")
     return lines
+
+
+def judge(res: dict[str, Tally], plan: RolloutPlan) -> None:
+    """The targets, one verdict each (bench/results.py): the A/A error rates at most alpha, every
+    bad kind detected (reverted) in at least 90 % of its rollouts."""
+    if "aa_up" in res:
+        verdict(f"A/A as a step up: false reverts <= {plan.alpha:.0%}",
+                res["aa_up"].rate("revert") <= plan.alpha,
+                f"{100 * res['aa_up'].rate('revert'):.1f} % of {len(res['aa_up'].outcomes)}")
+    if "aa_down" in res:
+        verdict(f"A/A as a step down: false promotions <= {plan.alpha:.0%}",
+                res["aa_down"].rate("promote") <= plan.alpha,
+                f"{100 * res['aa_down'].rate('promote'):.1f} % of {len(res['aa_down'].outcomes)}")
+    for key in ("bad", "drain", "slow"):
+        if key in res:
+            verdict(f"{LABELS[key]}: detected >= 90 %", res[key].rate("revert") >= 0.9,
+                    f"{100 * res[key].rate('revert'):.1f} % of {len(res[key].outcomes)}")
 
 
 def sweep_report(name: str, unit: str, res: dict[float, Tally], tolerance: float) -> list[str]:
@@ -376,6 +393,7 @@ def main() -> None:
           f"{t2 - t1:.0f} s")
     for line in report(res, plan):
         print(line)
+    judge(res, plan)
     print("per scenario (A/A up revert, A/A down promote, too-high / drain / slow revert; "
           "median days too-high):")
     scen = [(c.gpu, n) for c in cases for n in FLEETS]

@@ -5,10 +5,11 @@ buffer upload, then the GPU paths (matrix palette with 6 fetches and with 3 filt
 quaternions with 2 filtered reads, and DQ blending two animations), each one instanced draw call of
 the 40 units. A frame = per-frame upload + draw into a 1280x720 depth target, timed to ctx.finish();
 "CPU ms" is the time until the draw call returned. Medians of FRAMES frames after WARMUP. Prints ms
-per frame, FPS, ratios and the bytes uploaded per frame; checks the targets and exits 0.
+per frame, FPS, ratios and the bytes uploaded per frame, and judges the targets (exit 1 on a miss).
 
 On llvmpipe the "GPU" is these same CPU cores (its vertex stage runs inside the draw call), so the
-ratios here understate what a phone's GPU gives.
+ratios here understate what a phone's GPU gives: there the GPU-over-CPU target is NO VERDICT, naming
+the renderer (GL_RENDERER); on a GPU it is PASS or MISS.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.results import verdict
 from renderer.context import describe, shared_context
 from renderer.skinning import bake, models
 from renderer.skinning.cpu_skinning import CpuSkinnedCrowd
@@ -34,6 +36,14 @@ UNITS = 40
 RATE = 15
 WARMUP, FRAMES = 3, 15
 SEED = 0
+# GL_RENDERER of rasterizers that run on the CPU: a "GPU" path there shares the cores the CPU path
+# uses, so a GPU-over-CPU target cannot be judged on them (Mesa's llvmpipe, softpipe, swrast;
+# Google's SwiftShader; Windows' WARP)
+CPU_RASTERIZERS = ("llvmpipe", "softpipe", "swrast", "swiftshader", "microsoft basic render")
+
+
+def cpu_rasterizer(gl_renderer: str) -> bool:
+    return any(name in gl_renderer.lower() for name in CPU_RASTERIZERS)
 
 
 def view_proj() -> np.ndarray:
@@ -141,14 +151,15 @@ def main() -> int:
           f"({dq.width}x{dq.height} x{len(dq.textures)}), {mp.format}")
     dq32r = results["gpu dq, f32"]
     print(f"filtered reads from RGBA16F cost {dq32r['fps'] / dqr['fps']:.2f}x those from RGBA32F here (dq)")
-    checks = [
-        ("GPU DQ >= 5x the CPU path's frame rate", dqr["fps"] >= 5 * cpu["fps"]),
-        ("GPU DQ at least as fast as the matrix palette", dqr["fps"] >= mpr["fps"]),
-        ("GPU bytes uploaded per frame < 1 KiB", all(r["bytes"] < 1024 for k, r in results.items()
-                                                     if k.startswith("gpu"))),
-    ]
-    for label, ok in checks:
-        print(f"{'PASS' if ok else 'FAIL'}  {label}")
+    speedup = dqr["fps"] / cpu["fps"]
+    on_cpu = cpu_rasterizer(info["renderer"])
+    verdict("GPU DQ >= 5x the CPU path's frame rate", None if on_cpu else speedup >= 5, f"{speedup:.2f}x",
+            cannot_judge=f"GL_RENDERER {info['renderer']} is a CPU rasterizer: its vertex stage runs on the "
+                         "cores the CPU path uses" if on_cpu else "")
+    verdict("GPU DQ at least as fast as the matrix palette", dqr["fps"] >= mpr["fps"],
+            f"{dqr['fps'] / mpr['fps']:.2f}x")
+    most = max(int(r["bytes"]) for k, r in results.items() if k.startswith("gpu"))
+    verdict("GPU bytes uploaded per frame < 1 KiB", most < 1024, f"at most {most} bytes")
     if "llvmpipe" in info["renderer"]:
         print("note: llvmpipe runs the vertex stage on the same CPU cores as numpy: GPU ratios are a floor;\n"
               "      and it filters half floats in software, where a phone GPU filters RGBA16F at full rate\n"

@@ -10,6 +10,8 @@ governor). On the default game and every GPU that can run it, measured the same 
   had to step below the served tier (served too high) and those it stepped above (too low);
 - *time*: the wall time of answering for the whole fleet, as a ratio to the rule's.
 
+One target (a verdict, exit 1 on a miss): the rule's answers do not change between the seeds.
+
 `--seeds N` (default 3).
 """
 
@@ -22,6 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.results import verdict
 from governors import Prior
 from simulator.fit.gpu import fleet_profiles
 from simulator.run import RunConfig, params, simulate_many, summarize
@@ -76,14 +79,19 @@ def main() -> None:
         secs[way] = (time.perf_counter() - t0) / args.seeds
     rule = runs["tier rule"][0]
     print(f"{'way':28} {'agree':>6} {'flips':>6} {'served: down':>12} {'up':>5} {'time x rule':>11}")
+    flipped: dict[str, int] = {}
     for way in ways:
         agree = sum(runs[way][0][p] == rule[p] for p in rule)
-        flips = sum(len({r[p] for r in runs[way]}) > 1 for p in rule)
+        flips = flipped[way] = sum(len({r[p] for r in runs[way]}) > 1 for p in rule)
         down, up = served(runs[way][0], seed=args.seeds)  # a seed none of the answers used
         print(f"{way:28} {agree:6} {flips:6} {down:12} {up:5} {secs[way] / secs['tier rule']:11.2f}")
     print(f"(agree: of {n}, with the rule at seed 0; flips: answers that change over the seeds; served: "
           f"GPUs whose {SERVED_MINUTES:g}-min fidelity session from that answer ended below / above it; "
           f"the rule took {secs['tier rule']:.2f} s per fleet here)")
+    # the rule's one claim over a played session: a seed does not decide a GPU's tier (the served
+    # counts and the agreement are figures to read, not targets)
+    verdict("the tier rule's answer does not depend on the seed", flipped["tier rule"] == 0,
+            f"{flipped['tier rule']} of {n} GPUs change over seeds 0..{args.seeds - 1}")
 
 
 if __name__ == "__main__":

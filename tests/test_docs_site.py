@@ -85,9 +85,9 @@ def test_the_protocol_page_s_generated_parts(doc: dict) -> None:
 
 
 def _make_bench_names() -> list[str]:
-    text = (ROOT / "Makefile").read_text()
-    block = text.split("\nbench:", 1)[1].split("\n\n", 1)[0]
-    return re.findall(r"bench/(\w+)\.py", block)
+    """The benches `make bench` runs (bench/run_all.py: every script of bench/ that is a bench)."""
+    assert "bench/run_all.py" in (ROOT / "Makefile").read_text().split("\nbench:", 1)[1].split("\n\n", 1)[0]
+    return _bench_module("run_all").benches()  # type: ignore[attr-defined,no-any-return]
 
 
 def test_every_bench_has_its_latest_run_as_json_and_the_measured_page_shows_it() -> None:
@@ -108,9 +108,10 @@ def test_every_bench_has_its_latest_run_as_json_and_the_measured_page_shows_it()
 
 def test_every_bench_script_takes_json() -> None:
     """A bench added later writes JSON too: every script of bench/ runs its main through
-    `results.run` (bench/measured.py, which reads them, is the one script that is no bench)."""
+    `results.run` (bench/measured.py, which reads them, and bench/run_all.py, which runs them, are
+    the scripts that are no bench)."""
     scripts = [p for p in sorted((ROOT / "bench").glob("*.py"))
-               if 'if __name__ == "__main__":' in p.read_text() and p.name != "measured.py"]
+               if 'if __name__ == "__main__":' in p.read_text() and p.name not in ("measured.py", "run_all.py")]
     assert len(scripts) >= 10
     assert [p.name for p in scripts if "results.run(main, __file__" not in p.read_text()] == []
 

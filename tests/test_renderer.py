@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import re
 import subprocess
 import sys
 import tomllib
@@ -107,14 +108,40 @@ def test_checked_in_workload_export_is_fresh(gl: moderngl.Context, tmp_path: Pat
         stored = tomllib.load(fh)
     hint = "contracts/data/arena_workload.toml is stale: run `fidelity workload export`"
     assert [t["name"] for t in stored["tiers"]] == [t["name"] for t in fresh["tiers"]], hint  # type: ignore[index]
-    for s, f in zip(stored["tiers"], fresh["tiers"], strict=True):  # type: ignore[arg-type]
-        assert s["knobs"] == f["knobs"] and s["render_scale"] == f["render_scale"], (hint, s["name"])
-        assert abs(s["quality"] - f["quality"]) < 2e-3, (hint, s["name"])
-        assert [p["name"] for p in s["passes"]] == [p["name"] for p in f["passes"]], hint
-        for ps, pf in zip(s["passes"], f["passes"], strict=True):
-            for key in ("alu_flops", "tex_fetches", "vertices", "draw_calls", "vertex_flops"):
-                assert ps[key] == pytest.approx(pf[key], rel=1e-3, abs=0.05), (hint, s["name"], ps["name"], key)
-            assert ps["coverage"] == pytest.approx(pf["coverage"], rel=0.01, abs=1e-4), (hint, ps["name"])
+    with (tmp_path / "w.toml").open("rb") as fh:
+        written = tomllib.load(fh)  # the file as the simulator reads it, beside the stored one
+    assert written["tiers"] == json.loads(json.dumps(fresh["tiers"]))
+    # the Mesa build that measured it may differ from this one (a patch release) without the figures
+    # moving: the provenance is compared but for the renderer's own version string
+    for doc in (stored, written):
+        doc["provenance"] = re.sub(r"on .* at (\d+x\d+) output", r"on <GL_RENDERER> at \1 output",
+                                   doc["provenance"], count=1)
+    _same_export(stored, written, hint)
+
+
+# how far a re-measured figure may move and still be the stored one: the file rounds to 4-5 digits,
+# and occlusion-query coverage and SSIM move a little with the rasterizer's threads
+_EXPORT_TOLERANCE = {"coverage": {"rel": 0.01, "abs": 1e-4}, "quality": {"rel": 0, "abs": 2e-3},
+                     "fp16_fraction": {"rel": 0, "abs": 1e-3}}
+
+
+def _same_export(stored: object, fresh: object, hint: str, where: str = "") -> None:
+    """Every field of the export, at every level: the same keys, the same strings, numbers within
+    their tolerance (the DRAM `bytes` term and `fp16_fraction` included)."""
+    if isinstance(stored, dict) and isinstance(fresh, dict):
+        assert sorted(stored) == sorted(fresh), (hint, where, sorted(set(stored) ^ set(fresh)))
+        for key in stored:
+            _same_export(stored[key], fresh[key], hint, f"{where}.{key}")
+    elif isinstance(stored, list) and isinstance(fresh, list):
+        assert len(stored) == len(fresh), (hint, where)
+        for i, (s, f) in enumerate(zip(stored, fresh, strict=True)):
+            name = f"[{s['name']}]" if isinstance(s, dict) and "name" in s else f"[{i}]"
+            _same_export(s, f, hint, where + name)
+    elif isinstance(stored, int | float) and not isinstance(stored, bool) and isinstance(fresh, int | float):
+        tol = _EXPORT_TOLERANCE.get(where.rsplit(".", 1)[-1], {"rel": 1e-3, "abs": 0.05})
+        assert stored == pytest.approx(fresh, **tol), (hint, where, stored, fresh)
+    else:
+        assert stored == fresh, (hint, where, stored, fresh)
 
 
 def test_simulator_reads_the_export() -> None:
