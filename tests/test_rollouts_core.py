@@ -356,11 +356,16 @@ def test_a_step_down_must_show_an_improvement() -> None:
     same = evaluate(plan, "down", 0.5, _arm(rng, 400), _arm(rng, 200), [0.5], days=15, stage_days=5)
     assert same.action == "revert" and same.look is not None and same.look.final
     assert "no improvement" in same.reason
-    # slow frames are a step down's guardrail, never its gain: no promote test, said so (not -inf)
+    # fewer slow frames are a step down's gain only beyond their tolerance (1 % of frames): the
+    # same share, or 0.5 % fewer, promotes nothing; 3 % fewer does, and the reason says so
     slow = {m.name: m for m in same.metrics}["slow_frame_share"]
-    assert math.isnan(slow.z_promote) and not slow.promotes
-    assert "no promote test" in slow.summary("both") and "z -inf" not in same.reason
-    assert {m["name"]: m for m in same.to_json()["metrics"]}["slow_frame_share"]["z_promote"] is None
+    assert not slow.promotes and slow.p_promote > 0.5
+    fewer = lambda n, s: ArmSample(np.full(n, 0.95), np.clip(rng.normal(s, 0.002, n), 0, 1),  # noqa: E731
+                                   rng.normal(20.0, 2.0, n), np.ones(BUCKETS))
+    small = evaluate(plan, "down", 0.1, fewer(300, 0.04), fewer(300, 0.035), [], days=2)
+    assert small.action != "promote" and {m.name: m for m in small.metrics}["slow_frame_share"].effect < 0
+    cut = evaluate(plan, "down", 0.1, fewer(300, 0.04), fewer(300, 0.01), [], days=2)
+    assert cut.action == "promote" and "slow_frame_share" in cut.reason and "on_target" not in cut.reason
     # a drain saving counts from `drain_gain_pct_per_h` on: 0.2 %/h, however certain, is not worth a tier
     tight = lambda n, d: ArmSample(np.ones(n, bool), np.full(n, 0.003), rng.normal(d, 0.05, n),  # noqa: E731
                                    np.ones(BUCKETS))

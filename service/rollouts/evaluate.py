@@ -6,7 +6,8 @@ only applies it. Every metric compares per-install values of the two arms (`evid
   (its own share of sessions: `evidence`): two-proportion z test on the installs' mean share
   (harm: the canary's share is lower);
 - guardrail, share of installs on target (`on_target_share`): the same test;
-- guardrail, slow-frame share: Yuen's trimmed-mean test against `slow_frames_tolerance`;
+- guardrail, slow-frame share: Yuen's trimmed-mean test against `slow_frames_tolerance` (and
+  against a saving of as much for the improvement a step down may show);
 - guardrail, Android vitals' slow sessions (each install's share of slow sessions): Yuen's test
   against `slow_sessions_tolerance`; clients that do not report their first minute apart give it
   no value in either arm, and it is then left out (said in the reason) rather than missing;
@@ -62,7 +63,8 @@ class MetricResult:
     boundary_harm: float
     p_harm: float
     # the statistic that promotes: non-inferiority (step up), improvement (down); NaN where the
-    # metric promotes nothing (slow frames of a step down: a guardrail, never the gain it is for)
+    # metric promotes nothing (slow sessions of a step down: a guardrail, never the gain it is for;
+    # a drain saving beyond the GPU's power model)
     z_promote: float
     boundary_promote: float
     p_promote: float
@@ -162,7 +164,7 @@ def _metric(name: str, role: Literal["primary", "guardrail"], test: str, d: Diff
 
 
 GUARDRAILS = 4  # on target, slow frames, slow sessions, drain: they share half the harm budget evenly
-IMPROVEMENTS = 3  # a step down's improvement: held the tier, on target, or a drain saving
+IMPROVEMENTS = 4  # a step down's improvement: held the tier, on target, fewer slow frames, or a drain saving
 
 
 def _with_values(x: np.ndarray) -> int:
@@ -264,11 +266,13 @@ def evaluate(plan: RolloutPlan, direction: Direction, share: float, control: Arm
                of_installs("on_target_share", "guardrail", on, b_guard)]
     if "slow_frame_share" not in missing:
         slow = weighted_trimmed(control.slow_share, canary.slow_share, plan.trim, control.weight, canary.weight)
-        # a step down may promote for fewer slow frames (by at least the tolerance), as for on target
+        # a step down may promote for fewer slow frames, by more than the tolerance (a saving of
+        # a few frames in a thousand is not worth the quality given up), as for on target
         metrics.append(_metric("slow_frame_share", "guardrail", f"Yuen {plan.trim:.0%} trimmed means", slow,
                                plan.slow_frames_tolerance, +1, b_guard,
-                               -slow.z(shift=plan.slow_frames_tolerance) if up else math.nan, b_p,
-                               null_se=False, promote_label=label))
+                               -slow.z(shift=plan.slow_frames_tolerance) if up
+                               else -slow.z(shift=-plan.slow_frames_tolerance),
+                               b_p if up else b_better, null_se=False, promote_label=label))
     if "slow_session_share" not in missing and not unreported:
         assert control.slow_session is not None and canary.slow_session is not None
         vit = weighted_trimmed(control.slow_session, canary.slow_session, plan.trim, control.weight,

@@ -7,8 +7,10 @@ Errors it bounds (one-sided, each at most `alpha`):
   (on-target share of installs, slow-frame share, slow-session share, battery drain) alpha/8, every
   one a group-sequential test with the plan's alpha spending over the looks;
 - a false promotion of a step *down* (quality given up for nothing): it needs an improvement in
-  held-the-tier or on-target share, or a drain saving of more than `drain_gain_pct_per_h` that
-  the GPU's power model allows, alpha/3 each;
+  held-the-tier or on-target share, fewer slow frames by more than `slow_frames_tolerance`, or a
+  drain saving of more than `drain_gain_pct_per_h` that the GPU's power model allows (the drain
+  is the server's, from the session's battery levels and duration, never a client's figure),
+  alpha/4 each;
 - an early promotion of a step *up* that is worse than the margins: every metric must be shown
   within its margin (an intersection-union test: each at alpha).
 A step up that shows no harm by the end of its stage is ramped to the next one, and to everyone
