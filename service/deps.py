@@ -19,6 +19,7 @@ from device_profiles import Match, get_profile, load_profiles, match
 from service import store
 from service.config import ServiceSettings
 from service.db import make_engine, read_only, session_factory
+from service.gpu_bounds import ReportGpu, report_gpu
 from service.ingest import UNKNOWN_DISPLAY_HZ
 from service.ladder import TierLadder
 from service.ratelimit import (
@@ -33,6 +34,8 @@ from service.ratelimit import (
 from service.rollouts.lifecycle import RolloutCache
 from service.web.auth import COOKIE, PageAuth
 from simulator.workload import game_workload
+
+REPORT_GPU_CACHE = 4096
 
 
 @dataclass
@@ -52,6 +55,7 @@ class ServiceState:
     sources: SourceLimiter | None = None  # the settings answer's per-source limit
     proxies: list[IPNetwork] = field(default_factory=list)  # trusted reverse proxies
     auth_failures: FailureLimiter | None = None  # failed tokens and logins per source
+    report_gpus: dict[tuple[str, str], ReportGpu] = field(default_factory=dict)  # per GPU string, bounded
 
     @classmethod
     def build(cls, cfg: ServiceSettings) -> ServiceState:
@@ -104,6 +108,22 @@ class ServiceState:
             return gpu, "exact"
         m = self.match_gpu(gpu, device_model)
         return (m.settings_profile or m.profile_id), m.kind
+
+    def report_gpu(self, gpu: str, device_model: str | None = None) -> ReportGpu:
+        """What ingest may believe of a report's GPU string (`service.gpu_bounds`): whose evidence
+        it is, how fast it can run, or why no phone has it. Cached per string: a fleet has a few
+        thousand, and an attacker's invented ones only evict each other (the cache is cleared
+        when full)."""
+        key = (gpu, device_model or "")
+        got = self.report_gpus.get(key)
+        if got is None:
+            settings_id, kind = self.resolve_gpu(gpu, device_model)
+            m = None if gpu in self.profile_ids else self.match_gpu(gpu, device_model)
+            got = report_gpu(m, gpu if m is None else m.profile_id, settings_id, kind, self.ladder.workload)
+            if len(self.report_gpus) >= REPORT_GPU_CACHE:
+                self.report_gpus.clear()
+            self.report_gpus[key] = got
+        return got
 
 
 def get_state(request: Request) -> ServiceState:

@@ -14,6 +14,7 @@ from datetime import UTC, datetime, timedelta
 from contracts.frame_histogram import mean_bounds_ms, rebin
 from contracts.on_target import session_on_target
 from service.config import ServiceSettings
+from service.gpu_bounds import MODEL_SLACK, ReportGpu
 from service.ladder import TierLadder
 from service.schemas import SessionReportIn
 from service.store import FALLBACK_TARGET, FALLBACK_TIER, Current, Served
@@ -91,9 +92,25 @@ def first_minute(r: SessionReportIn, counts: list[int] | str) -> list[int] | str
     return fm
 
 
+def _gpu_problems(r: SessionReportIn, g: ReportGpu, ladder: TierLadder) -> str | None:
+    """The report's frame rates against what its GPU can do (`service.gpu_bounds`)."""
+    if g.refusal is not None:
+        return g.refusal
+    bound = g.fps_bound(ladder.index(r.tier))
+    if bound is None:
+        return None
+    model = f"{MODEL_SLACK:g} x the cost model's {bound / MODEL_SLACK:.3g} FPS of {g.profile_id} at {r.tier!r}"
+    if r.probe_fps is not None and r.probe_fps > bound:
+        return f"probe_fps {r.probe_fps:g} over what this GPU can run ({model})"
+    if g.kind == "scaled" and r.avg_fps > bound:
+        return f"avg_fps {r.avg_fps:g} over what this scaled GPU can run ({model})"
+    return None
+
+
 def _problems(r: SessionReportIn, profile_id: str, display_hz: float, served: Served | None,
               ladder: TierLadder, cfg: ServiceSettings, counts: list[int] | str,
-              cur: Current | None = None, received_at: datetime | None = None) -> str | None:
+              cur: Current | None = None, received_at: datetime | None = None,
+              gpu: ReportGpu | None = None) -> str | None:
     if r.tier not in ladder.names:
         return f"unknown tier {r.tier!r}"
     if r.final_tier is not None and r.final_tier not in ladder.names:
@@ -133,6 +150,8 @@ def _problems(r: SessionReportIn, profile_id: str, display_hz: float, served: Se
     if r.probe_fps is not None and r.probe_fps > PROBE_HEADROOM * display_hz:
         return (f"probe_fps {r.probe_fps:g} over {PROBE_HEADROOM:g} x the display's {display_hz:g} Hz "
                 "(an uncapped probe of a phone GPU at a tier it plays)")
+    if gpu is not None and (why := _gpu_problems(r, gpu, ladder)):
+        return why
     if any(t.t_s > r.duration_s + 60.0 for t in r.thermal):
         return "thermal samples after the end of the session"
     if r.settings_version == 0:
@@ -169,13 +188,17 @@ def check(
     cfg: ServiceSettings,
     received_at: datetime,
     current: Callable[[str, str], Current | None] | None = None,
+    gpus: Callable[[str, str | None], ReportGpu] | None = None,
 ) -> list[dict]:
     """The rows to store for `reports`, or `Implausible` with every refusal. `current`: the
-    settings a GPU and release are served now (a version-0 report is checked against them)."""
+    settings a GPU and release are served now (a version-0 report is checked against them).
+    `gpus`: what each GPU string lets ingest believe (`service.gpu_bounds`): its bounds, and whose
+    evidence the row is (stored as its `profile_id`)."""
     rows: list[dict] = []
     refusals: list[Refusal] = []
     for r in reports:
         profile_id, kind = resolve(r.gpu, r.device_model)
+        g = gpus(r.gpu, r.device_model) if gpus is not None else None
         try:
             counts: list[int] | str = rebin(r.frame_time_histogram.edges_ms, r.frame_time_histogram.counts)
         except ValueError as exc:
@@ -185,14 +208,16 @@ def check(
             r, profile_id, display_hz(profile_id, kind),
             served(profile_id, r.settings_version) if r.settings_version else None, ladder, cfg, counts,
             current(profile_id, r.app_version or "") if current and not r.settings_version else None,
-            received_at) or (fm if isinstance(fm, str) else None)
+            received_at, g) or (fm if isinstance(fm, str) else None)
         if why is not None:
             refusals.append(Refusal(r.session_id, why))
             continue
         assert isinstance(counts, list)
         rows.append({
             "install_id": r.install_id, "session_id": r.session_id, "received_at": received_at,
-            "profile_id": profile_id, "gpu": r.gpu, "device_model": r.device_model, "os": r.os or "",
+            # a scaled GPU's sessions are its own evidence, not the profiled GPU's it is served
+            "profile_id": g.evidence_id if g is not None else profile_id,
+            "gpu": r.gpu, "device_model": r.device_model, "os": r.os or "",
             "app_version": r.app_version or "", "tier": r.tier, "settings_version": r.settings_version,
             "target_fps": r.target_fps, "duration_s": r.duration_s, "avg_fps": r.avg_fps,
             "frames": sum(counts), "frame_counts": counts, "first_minute_counts": fm,

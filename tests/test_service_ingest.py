@@ -77,6 +77,8 @@ IMPLAUSIBLE = [
     ("10,000 thermal samples", {"thermal": [{"t_s": k * 0.09, "headroom": 0.5, "status": 0}
                                             for k in range(10000)]}, "10000 thermal samples in 900 s"),
     ("a probe of 1,000 FPS", {"probe_fps": 1000.0}, "probe_fps 1000 over 3 x the display"),
+    # under 3 x the 60 Hz display, past 4 x what the cost model runs adreno-530 at high (40 FPS)
+    ("a probe past what the GPU runs", {"probe_fps": 170.0}, "probe_fps 170 over what this GPU can run"),
     ("an end a day ahead", {"started_at": (datetime.now(UTC) + timedelta(hours=23)).isoformat()},
      "after the server received it"),
 ]
@@ -110,6 +112,37 @@ def test_version_0_is_refused_for_a_gpu_served_other_settings_for_weeks(server: 
     r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=session_report("v0-old", sv, **low))
     assert r.status_code == 422 and "settings_version 0" in r.json()["refusals"][0]["reason"], r.text
     assert "more than 7 days" in r.json()["refusals"][0]["reason"]
+
+
+def test_a_scaled_gpu_is_bounded_by_itself_and_is_its_own_evidence(server: Server) -> None:
+    """A Mali string of a core count no profile has is served the settings of the profile it was
+    scaled from, but its sessions are its own GPU's evidence (stored under the derived id), never
+    the profiled one's; a core count no Mali-G76 ships with is refused; and the scaled GPU's frame
+    rate is bounded by what its own cost model runs, not only by any phone's display."""
+    set_settings(server.database_url, "mali-g76mp12", "ultra", 30)
+    mc16 = served(server.url, "Mali-G76 MC16")
+    # the answer names the derived GPU; its tier is the one stored for mali-g76mp12
+    assert (mc16["profile"], mc16["match"], mc16["tier"]) == ("mali-g76-mc16-scaled", "scaled", "ultra"), mc16
+    ok = session_report("mc16-ok", mc16, install_id="g76-a")
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=ok)
+    assert r.status_code == 200 and r.json()["accepted"] == 1, r.text
+    engine = create_engine(server.database_url)
+    with engine.connect() as c:
+        stored = c.execute(select(SessionReport.profile_id)
+                           .where(SessionReport.session_id == "mc16-ok")).scalar()
+    engine.dispose()
+    assert stored == "mali-g76-mc16-scaled"
+    # 150 FPS on ultra: under any phone's display (165 Hz), past 4 x the scaled GPU's model (about 30)
+    fast = session_report("mc16-fast", mc16, install_id="g76-b", avg_fps=150.0)
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=fast)
+    assert r.status_code == 422, r.text
+    why = r.json()["refusals"][0]["reason"]
+    assert "avg_fps 150 over what this scaled GPU can run" in why and "mali-g76-mc16-scaled" in why, why
+    mc99 = served(server.url, "Mali-G76 MC99")
+    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=session_report("mc99", mc99, install_id="g76-c"))
+    assert r.status_code == 422, r.text
+    why = r.json()["refusals"][0]["reason"]
+    assert "no Mali-G76 ships with 99 cores" in why and "MC16" in why, why
 
 
 def test_a_probe_under_the_capped_average_is_honest(server: Server, sv: dict) -> None:

@@ -69,7 +69,7 @@ def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
                           for r in reports if r.settings_version})
     try:
         rows = check(reports, state.resolve_gpu, state.display_hz, state.cache.served, state.ladder,
-                     cfg, now, state.cache.peek)
+                     cfg, now, state.cache.peek, state.report_gpu)
     except Implausible as exc:
         return JSONResponse({"detail": f"{len(exc.refusals)} of {len(reports)} reports are implausible; "
                                        "nothing was stored",
