@@ -194,7 +194,7 @@ def require_reader(state: State, request: Request,
     if not tokens:
         raise HTTPException(403, "the dashboard is disabled: set FIDELITY_DASHBOARD_TOKEN "
                                  "(or FIDELITY_ADMIN_TOKEN)")
-    if creds is None and PageAuth(tuple(tokens)).cookie_ok(request.cookies.get(COOKIE)):
+    if creds is None and PageAuth(tuple(tokens), state.factory).cookie_ok(request.cookies.get(COOKIE)):
         return
     src = throttle_failures(request)
     given = _bearer(creds)

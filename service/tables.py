@@ -224,3 +224,12 @@ class PolicyLock(Base):
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class AuthEpoch(Base):
+    """A principal's login epoch (`service.web.auth`): cookies carry it; a logout raises it."""
+
+    __tablename__ = "auth_epochs"
+
+    principal: Mapped[str] = mapped_column(String(16), primary_key=True)  # dashboard | admin
+    epoch: Mapped[int] = mapped_column(Integer)

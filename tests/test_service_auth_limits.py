@@ -1,7 +1,7 @@
 """Credentials an attacker cannot grind and cookies it cannot stretch, in the real server: failed
 tokens and logins throttled per source address (429 with Retry-After, even for the right token,
-until the source may try again), a login cookie that claims to outlive a session refused, and no
-Host header reflected in a redirect."""
+until the source may try again), a login cookie that claims to outlive a session refused, a logout
+that revokes (every copy of the cookie, server-side), and no Host header reflected in a redirect."""
 
 from __future__ import annotations
 
@@ -48,9 +48,9 @@ def test_failed_tokens_are_throttled_per_source(srv: Server) -> None:
 
 
 def test_a_cookie_that_claims_to_outlive_a_session_is_refused(srv: Server) -> None:
-    auth = PageAuth((DASHBOARD_TOKEN, ADMIN_TOKEN))
-    good = auth.cookie_value()
-    far = auth.cookie_value(now=4102444800 - SESSION_S)  # signed with the tokens, expiring in 2100
+    auth = PageAuth((DASHBOARD_TOKEN, ADMIN_TOKEN))  # the server's epochs are 0 until a logout
+    good = auth.cookie_value(DASHBOARD_TOKEN)
+    far = auth.cookie_value(DASHBOARD_TOKEN, now=4102444800 - SESSION_S)  # signed, expiring in 2100
     page = f"{srv.url}/dashboard"
     assert httpx.get(page, cookies={COOKIE: good}).status_code == 200
     r = httpx.get(page, cookies={COOKIE: far})
@@ -61,3 +61,26 @@ def test_redirects_never_repeat_the_host_header(srv: Server) -> None:
     r = httpx.get(f"{srv.url}/v1/settings/", params={"gpu": "adreno-530"}, headers={"Host": "evil.example"})
     assert r.status_code == 307, r.text
     assert r.headers["location"].startswith("/v1/settings") and "evil" not in r.headers["location"]
+
+
+def test_a_logout_revokes_every_copy_of_the_cookie(srv: Server) -> None:
+    """A cookie copied before the logout (another browser, a stolen one) stops opening the pages
+    and the JSON; a login after it works; the admin token's logins are another principal's."""
+    me = {"X-Forwarded-For": "203.0.113.60"}
+
+    def login(token: str) -> str:
+        r = httpx.post(f"{srv.url}/dashboard/login", data={"token": token, "next": "/dashboard"}, headers=me)
+        assert r.status_code == 303, r.text
+        return r.cookies.get(COOKIE, path="/dashboard")  # set for the pages' path and the JSON's
+
+    copy, admin = login(DASHBOARD_TOKEN), login(ADMIN_TOKEN)
+    page, data = f"{srv.url}/dashboard", f"{srv.url}/v1/dashboard"
+    assert httpx.get(page, cookies={COOKIE: copy}).status_code == 200
+    assert httpx.get(data, cookies={COOKIE: copy}).status_code == 200
+    r = httpx.post(f"{srv.url}/dashboard/logout", cookies={COOKIE: copy})
+    assert r.status_code == 303 and COOKIE in r.headers.get("set-cookie", "")
+    assert httpx.get(page, cookies={COOKIE: copy}).status_code == 303  # to the login form
+    assert httpx.get(data, cookies={COOKIE: copy}).status_code in (401, 403)
+    assert httpx.get(page, cookies={COOKIE: admin}).status_code == 200  # another principal
+    again = login(DASHBOARD_TOKEN)
+    assert httpx.get(page, cookies={COOKIE: again}).status_code == 200

@@ -136,12 +136,14 @@ def test_fields_the_json_will_gain_are_rendered_when_present() -> None:
 
 def test_login_cookie_is_signed_expires_and_dies_with_the_token() -> None:
     auth = PageAuth("s3cret-token")
-    value = auth.cookie_value(now=1000.0)
+    value = auth.cookie_value("s3cret-token", now=1000.0)
     assert "s3cret" not in value
     assert auth.cookie_ok(value, now=1001.0)
     assert not auth.cookie_ok(value, now=1000.0 + 13 * 3600)  # expired
-    exp, sig = value.split(".")
-    assert not auth.cookie_ok(f"{int(exp) + 86400}.{sig}", now=1001.0)  # extended by hand
+    who, epoch, exp, sig = value.split(".")
+    assert not auth.cookie_ok(f"{who}.{epoch}.{int(exp) + 86400}.{sig}", now=1001.0)  # extended by hand
+    assert not auth.cookie_ok(f"{who}.{int(epoch) + 1}.{exp}.{sig}", now=1001.0)  # another epoch
+    assert not auth.cookie_ok(f"{exp}.{sig}", now=1001.0)  # the format before epochs
     assert not auth.cookie_ok(value[:-1] + ("0" if value[-1] != "0" else "1"), now=1001.0)
     assert not PageAuth("rotated-token").cookie_ok(value, now=1001.0)
     assert not PageAuth("").token_ok("")
@@ -234,8 +236,10 @@ def test_the_gpu_page_link_keeps_the_window_and_release() -> None:
 def test_the_pages_take_both_reader_tokens() -> None:
     auth = PageAuth(reader_tokens(ServiceSettings(admin_token="adm", dashboard_token="dash")))
     assert auth.token_ok("adm") and auth.token_ok("dash") and not auth.token_ok("other")
-    value = auth.cookie_value(now=1000.0)
+    value = auth.cookie_value("dash", now=1000.0)
     assert auth.cookie_ok(value, now=1001.0)
+    assert auth.cookie_principal(value, now=1001.0) != auth.cookie_principal(
+        auth.cookie_value("adm", now=1000.0), now=1001.0)  # each token's holders revoke apart
     # rotating either token logs everyone out
     assert not PageAuth(("dash", "adm2")).cookie_ok(value, now=1001.0)
     assert not PageAuth(("dash2", "adm")).cookie_ok(value, now=1001.0)

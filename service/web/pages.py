@@ -105,7 +105,7 @@ def gpu_html(g: view.GpuView, f: view.Filters | None = None) -> str:
 
 
 def router(cfg: ServiceSettings, factory: sessionmaker[Session]) -> APIRouter:
-    auth = PageAuth(reader_tokens(cfg))
+    auth = PageAuth(reader_tokens(cfg), factory)
     static = STATIC
     tiers = tier_table(cfg.workload)
     r = APIRouter(prefix=PREFIX, include_in_schema=False)
@@ -209,14 +209,17 @@ def router(cfg: ServiceSettings, factory: sessionmaker[Session]) -> APIRouter:
                         error="That token is not the dashboard token." if auth.enabled else None,
                         enabled=auth.enabled, logged_in=False)
         resp = RedirectResponse(target, status_code=303, headers=SECURITY_HEADERS)
-        value = auth.cookie_value()
+        value = auth.cookie_value(token)
         for path in COOKIE_PATHS:  # the pages, and the JSON their nav links to
             resp.set_cookie(COOKIE, value, max_age=SESSION_S, path=path, httponly=True,
                             samesite="strict", secure=request.url.scheme == "https")
         return resp
 
     @r.post("/logout")
-    def logout() -> Response:
+    def logout(request: Request) -> Response:
+        # revoked server-side: a copy of the cookie (another browser, a stolen one) stops working too
+        if who := auth.cookie_principal(request.cookies.get(COOKIE)):
+            auth.revoke(who)
         resp = RedirectResponse(f"{PREFIX}/login", status_code=303, headers=SECURITY_HEADERS)
         for path in COOKIE_PATHS:
             resp.delete_cookie(COOKIE, path=path, httponly=True, samesite="strict")
