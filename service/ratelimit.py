@@ -125,12 +125,22 @@ class SourceLimiter:
 
     def take(self, source: str) -> float | None:
         """None when allowed (one token taken), else the seconds until a token is back."""
+        return self._bucket_wait(source, take=True)
+
+    def peek(self, source: str) -> float | None:
+        """As `take`, taking nothing (and remembering no new source)."""
+        return self._bucket_wait(source, take=False)
+
+    def _bucket_wait(self, source: str, take: bool) -> float | None:
+        """The one bucket lookup of `take` and `peek`: refilled to now; a token taken when `take`."""
         if self.rate <= 0:
             return None
         now = self.clock()
         with self._lock:
             b = self._sources.get(source)
             if b is None:
+                if not take:
+                    return None  # never seen: a full bucket
                 b = self._sources[source] = _Bucket(self.burst, now)
                 while len(self._sources) > self.max_sources:
                     self._sources.popitem(last=False)
@@ -138,7 +148,8 @@ class SourceLimiter:
                 self._sources.move_to_end(source)
             RateLimiter._fill(b, self.rate, self.burst, now)
             if b.tokens >= 1.0:
-                b.tokens -= 1.0
+                if take:
+                    b.tokens -= 1.0
                 return None
             return (1.0 - b.tokens) / self.rate
 
@@ -182,16 +193,7 @@ class FailureLimiter:
 
     def blocked(self, source: str) -> float | None:
         """Seconds until `source` may try again (None: it may now)."""
-        b = self._b
-        if b.rate <= 0:
-            return None
-        now = b.clock()
-        with b._lock:
-            bucket = b._sources.get(source)
-            if bucket is None:
-                return None
-            RateLimiter._fill(bucket, b.rate, b.burst, now)
-            return None if bucket.tokens >= 1.0 else (1.0 - bucket.tokens) / b.rate
+        return self._b.peek(source)
 
     def failed(self, source: str) -> None:
         self._b.take(source)
