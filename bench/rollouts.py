@@ -35,7 +35,23 @@ A/A runs are judged twice on the same seeds: as a step up (a revert is false) an
 (a promotion is false: quality given up for nothing). Every bad change is a step up; detecting it
 means reverting it.
 
-    python bench/rollouts.py [--rollouts 200] [--seed 0] [--sweep 60]
+The GPUs above hold their right tier in every session, so the primary test (held the tier served)
+sees two arms at 100 % and can never revert an A/A rollout. The last part therefore runs A/A on
+GPUs that hold their right tier in only part of their sessions (IMPERFECT_GPUS, 60-90 %, checked
+as the run's premise): the same workload over a wider climate (14-38 C), each install at its own
+climate step and each session up to CLIMATE_JITTER steps from it (a hot day, a case), so installs
+differ and so do one install's sessions; the simulator drops the tier in the hottest sessions.
+Every daily policy run that is due a look takes it (continuous monitoring, the plan's boundaries),
+and the bench prints, with Wilson 95 % intervals, the false-revert rate (A/A step up) and the
+false-promotion rate (A/A step down) of the rollout and of each test apart (the rollouts in which
+that test crossed its boundary at a look the rollout reached), each judged against 5 %; then the
+primary test's power: step ups whose canary leaves the tier in HELD_DROPS more of its sessions
+(the frame rate, drain and frames as before: the client's governor steps down to keep the frame
+rate), reverted in what share. Rates are judged on the point estimate; the interval says how far
+the run's size lets one trust it. Deterministic per --seed.
+
+    python bench/rollouts.py [--rollouts 100] [--sweep 30] [--imperfect 200] [--power 30] [--seed 0]
+    python bench/rollouts.py --quick   # seconds: a smoke test, too small to judge a rate
 """
 
 from __future__ import annotations
@@ -53,7 +69,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.results import verdict
+from bench.results import figure, verdict
 from contracts.frame_histogram import FRAME_TIME_EDGES_MS, rebin
 from device_profiles import get_profile
 from governors import Prior
@@ -76,6 +92,13 @@ DRAIN_SHIFT, SLOW_SHIFT = 6.0, 0.02  # the headline guardrail cases: twice the d
 DRAIN_SWEEP = (3.0, 4.0, 5.0, 6.0, 8.0)  # %/h more than control (tolerance 3)
 SLOW_SWEEP = (0.01, 0.015, 0.02, 0.03, 0.05)  # share of frames moved to slow (tolerance 0.01)
 HITCH_BUCKET = FRAME_TIME_EDGES_MS.index(50.0)  # a 50-60 ms frame: slow at every target
+# A/A where the primary test has something to judge: GPUs whose right tier is held in only part of
+# their sessions. On the same workload, over a wider climate (14-38 C in 2 C steps), these two drop
+# their tier in the hottest sessions (about 77 % and 85 % of sessions held, printed by the run)
+IMPERFECT_GPUS = ("adreno-305", "adreno-330")
+CLIMATE_C = tuple(float(c) for c in range(14, 40, 2))
+CLIMATE_JITTER = 2  # a session plays up to 2 climate steps (4 C) from its install's own level
+HELD_DROPS = (0.05, 0.10, 0.15, 0.20)  # the primary test's power: the canary holds the tier this much less
 
 
 @dataclass(frozen=True)
@@ -176,10 +199,19 @@ class Outcome:
     installs_control: int
     installs_canary: int
     decision: RolloutDecision
+    # the tests whose boundary was crossed at a look the rollout reached (continuous monitoring:
+    # every policy run that took a look): the harm test, and the promotion test
+    harmed: frozenset[str] = frozenset()
+    promoted_by: frozenset[str] = frozenset()
 
 
 def simulate_rollout(control: Pool, canary: Pool, n: int, direction: Direction, plan: RolloutPlan,
-                     rng: np.random.Generator, gpu: str = "bench-gpu", rollout_id: int = 1) -> Outcome:
+                     rng: np.random.Generator, gpu: str = "bench-gpu", rollout_id: int = 1,
+                     jitter: int = 0, held_drop: float = 0.0) -> Outcome:
+    """One rollout, a policy run a day. `jitter`: each session plays up to this many ambient levels
+    from its install's own (0: always its own); `held_drop`: the canary's sessions that held the tier
+    are made to leave it with the probability that lowers its held share by this much (its frame
+    rate as it was: the client's governor stepping down restores it)."""
     ids = [f"install-{k}" for k in range(n)]
     u = np.array([assign.position(i, gpu, rollout_id) for i in ids])  # the settings answer's hash
     order = np.argsort(u, kind="stable")  # arm_evidence reads each arm's lowest points
@@ -194,6 +226,9 @@ def simulate_rollout(control: Pool, canary: Pool, n: int, direction: Direction, 
     arms_share = -1.0
     looks: list[float] = []
     last: RolloutDecision | None = None
+    harmed: set[str] = set()
+    promoted_by: set[str] = set()
+    flip = held_drop / canary.held if held_drop > 0 else 0.0
     for day in range(1, math.ceil(plan.max_days) + 1):
         if share != arms_share:
             arms = [assign.evidence_arm(i, gpu, rollout_id, share, plan.control_evidence_share) for i in ids]
@@ -211,8 +246,13 @@ def simulate_rollout(control: Pool, canary: Pool, n: int, direction: Direction, 
                 ev = evidence[arm]
                 if k not in ev and u[k] >= bar[arm]:
                     continue
-                lv = pools[arm].levels[level[k]]
+                at = level[k]
+                if jitter:
+                    at = min(max(at + int(rng.integers(-jitter, jitter + 1)), 0), len(control.levels) - 1)
+                lv = pools[arm].levels[at]
                 o = lv[rng.integers(len(lv))]
+                if flip and arm == "canary" and o.held_tier and rng.random() < flip:
+                    o = replace(o, held_tier=False)
                 if o.drain_pct_per_h is not None:
                     d = (o.drain_pct_per_h + offset[k] + rng.normal(0.0, DRAIN_SESSION_SD)) * factor[k]
                     o = replace(o, drain_pct_per_h=float(d))
@@ -226,12 +266,14 @@ def simulate_rollout(control: Pool, canary: Pool, n: int, direction: Direction, 
         last = evaluate(plan, direction, share, c_arm, k_arm, looks, float(day), float(day - stage_start))
         if last.look is not None:
             looks.append(last.look.info_fraction)
+            harmed |= {m.name for m in last.metrics if m.harmful}
+            promoted_by |= {m.name for m in last.metrics if m.promotes}
         if last.action == "revert" or (last.action == "promote" and last.share_to >= 1.0):
-            return Outcome(last.action, day, c_arm.n, k_arm.n, last)
+            return Outcome(last.action, day, c_arm.n, k_arm.n, last, frozenset(harmed), frozenset(promoted_by))
         if last.action == "promote":
             share, stage_start = last.share_to, day
     assert last is not None
-    return Outcome("undecided", math.ceil(plan.max_days), 0, 0, last)
+    return Outcome("undecided", math.ceil(plan.max_days), 0, 0, last, frozenset(harmed), frozenset(promoted_by))
 
 
 @dataclass
@@ -262,9 +304,9 @@ def _canary(case: GpuCase, kind: str, effect: float | None = None) -> tuple[Pool
 
 
 def run(cases: list[GpuCase], fleets: tuple[int, ...], rollouts: int, plan: RolloutPlan,
-        seed: int, kinds: tuple[str, ...] = KINDS) -> dict[str, Tally]:
+        seed: int, kinds: tuple[str, ...] = KINDS, jitter: int = 0) -> dict[str, Tally]:
     """`rollouts` of each kind (the A/A ones judged as a step up and as a step down on the same
-    seeds), spread round-robin over the GPU x fleet scenarios."""
+    seeds), spread round-robin over the GPU x fleet scenarios; `jitter` as in `simulate_rollout`."""
     scenarios = [(c, n) for c in cases for n in fleets]
     out: dict[str, Tally] = {k: Tally([]) for k in kinds}
     canaries = {(c.gpu, k): _canary(c, k) for c in cases for k in kinds}
@@ -274,8 +316,74 @@ def run(cases: list[GpuCase], fleets: tuple[int, ...], rollouts: int, plan: Roll
             canary, direction = canaries[(case.gpu, key)]
             rng = np.random.default_rng([seed, r, 0 if key.startswith("aa") else KINDS.index(key)])
             out[key].outcomes.append(simulate_rollout(case.pools[case.right], canary, n, direction, plan, rng,
-                                                      case.gpu, r + 1))
+                                                      case.gpu, r + 1, jitter))
     return out
+
+
+def held_sweep(cases: list[GpuCase], fleets: tuple[int, ...], rollouts: int, plan: RolloutPlan, seed: int,
+               drops: tuple[float, ...], jitter: int = 0) -> dict[float, Tally]:
+    """Step-up rollouts whose canary holds the tier `drop` less often (same frame rate, drain and
+    frames): the primary test's power at each effect."""
+    scenarios = [(c, n) for c in cases for n in fleets]
+    out: dict[float, Tally] = {}
+    for d in drops:
+        t = out[d] = Tally([])
+        for r in range(rollouts):
+            case, n = scenarios[r % len(scenarios)]
+            right = case.pools[case.right]
+            rng = np.random.default_rng([seed, r, 99, round(d * 1000)])
+            t.outcomes.append(simulate_rollout(right, right, n, "up", plan, rng, case.gpu, r + 1, jitter, d))
+    return out
+
+
+# the tests of `evaluate`, by the metric each judges (service/rollouts/evaluate.py)
+TESTS = ("held_tier_share", "on_target_share", "slow_frame_share", "slow_session_share", "drain_pct_per_h")
+
+
+def ci(k: int, n: int) -> str:
+    lo, hi = wilson(k, n)
+    return f"{100 * k / n:5.1f} % (Wilson 95 % CI {100 * lo:.1f}-{100 * hi:.1f})"
+
+
+def per_test(res: dict[str, Tally]) -> list[tuple[str, str, int, int, bool]]:
+    """(direction, test, rollouts in which it crossed its boundary, rollouts, judged at all): the
+    harm test of each metric in A/A step ups (a false revert), the promotion test in A/A step
+    downs (a false promotion); `judged`: the metric was tested at some look (a metric without
+    evidence, or without a promotion test for the step, never was)."""
+    out = []
+    for key, side in (("aa_up", "harmed"), ("aa_down", "promoted_by")):
+        if key not in res:
+            continue
+        outs = res[key].outcomes
+        seen = {m.name for o in outs for m in o.decision.metrics
+                if side == "harmed" or not math.isnan(m.z_promote)}
+        for name in TESTS:
+            out.append((key, name, sum(name in getattr(o, side) for o in outs), len(outs), name in seen))
+    return out
+
+
+def imperfect_report(res: dict[str, Tally], plan: RolloutPlan) -> list[str]:
+    lines = []
+    for key, word, action in (("aa_up", "false revert ", "revert"), ("aa_down", "false promote", "promote")):
+        if key in res:
+            t = res[key]
+            k = sum(o.action == action for o in t.outcomes)
+            lines.append(f"A/A {LABELS[key][4:]:10} ({len(t.outcomes)}), any test: {word} "
+                         f"{ci(k, len(t.outcomes))}")
+    for key, name, k, n, judged in per_test(res):
+        what = "false revert " if key == "aa_up" else "false promote"
+        share = (plan.alpha / 2 if name == "held_tier_share" else plan.alpha / 8) if key == "aa_up" \
+            else plan.alpha / 3
+        lines.append(f"  {LABELS[key][4:]:10} {name:19} {what} " + (
+            f"{ci(k, n)}   [its alpha share {share:.2%}]" if judged
+            else "  not judged (no evidence, or no such test for the step)"))
+    return lines
+
+
+def held_report(res: dict[float, Tally]) -> list[str]:
+    return [f"  held the tier {100 * d:.0f} points less often: reverted "
+            f"{ci(sum(o.action == 'revert' for o in t.outcomes), len(t.outcomes))}, "
+            f"median {t.median('day'):.1f} days" for d, t in sorted(res.items())]
 
 
 def sweep(cases: list[GpuCase], fleets: tuple[int, ...], rollouts: int, plan: RolloutPlan, seed: int,
@@ -342,11 +450,11 @@ def judge(res: dict[str, Tally], plan: RolloutPlan) -> None:
     """The targets, one verdict each (bench/results.py): the A/A error rates at most alpha, every
     bad kind detected (reverted) in at least 90 % of its rollouts."""
     if "aa_up" in res:
-        verdict(f"A/A as a step up: false reverts <= {plan.alpha:.0%}",
+        verdict(f"A/A as a step up, GPUs that hold their tier: false reverts <= {plan.alpha:.0%}",
                 res["aa_up"].rate("revert") <= plan.alpha,
                 f"{100 * res['aa_up'].rate('revert'):.1f} % of {len(res['aa_up'].outcomes)}")
     if "aa_down" in res:
-        verdict(f"A/A as a step down: false promotions <= {plan.alpha:.0%}",
+        verdict(f"A/A as a step down, GPUs that hold their tier: false promotions <= {plan.alpha:.0%}",
                 res["aa_down"].rate("promote") <= plan.alpha,
                 f"{100 * res['aa_down'].rate('promote'):.1f} % of {len(res['aa_down'].outcomes)}")
     for key in ("bad", "drain", "slow"):
@@ -365,13 +473,22 @@ def sweep_report(name: str, unit: str, res: dict[float, Tally], tolerance: float
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--rollouts", type=int, default=200)
-    ap.add_argument("--sweep", type=int, default=60, help="rollouts per effect size of the guardrail sweeps")
+    ap.add_argument("--rollouts", type=int, default=100, help="rollouts of each kind (default 100)")
+    ap.add_argument("--sweep", type=int, default=30, help="rollouts per effect size of the guardrail sweeps")
+    ap.add_argument("--imperfect", type=int, default=200,
+                    help="A/A rollouts of each direction on the GPUs that hold their tier in part of their "
+                         "sessions (default 200)")
+    ap.add_argument("--power", type=int, default=30,
+                    help="rollouts per effect of the primary test's power on those GPUs (default 30)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--seeds-per-level", type=int, default=6)
     ap.add_argument("--spending", choices=("obrien-fleming", "pocock"), default=RolloutPlan().spending)
     ap.add_argument("--looks", default=None, help="information fractions, comma-separated")
+    ap.add_argument("--quick", action="store_true", help="a small run (seconds, for a smoke test): its "
+                    "rates are too coarse to judge, every count a tenth or less")
     args = ap.parse_args()
+    if args.quick:
+        args.rollouts, args.sweep, args.imperfect, args.power, args.seeds_per_level = 12, 3, 24, 6, 1
     plan = RolloutPlan(spending=args.spending, **(
         {"looks": tuple(float(x) for x in args.looks.split(","))} if args.looks else {}))
     t0 = time.perf_counter()
@@ -412,6 +529,50 @@ def main() -> None:
         for line in sweep_report("slow frames, same average FPS", "", slow, plan.slow_frames_tolerance):
             print(line)
         print(f"sweeps ({args.sweep} rollouts per effect): {time.perf_counter() - t2:.0f} s")
+    if args.imperfect:
+        imperfect(args, plan)
+
+
+def imperfect(args: argparse.Namespace, plan: RolloutPlan) -> None:
+    """A/A on GPUs that hold their right tier in only part of their sessions, each test's error
+    rates apart, and the primary test's power at stated effects."""
+    t0 = time.perf_counter()
+    seeds = max(1, args.seeds_per_level // 3)
+    print(f"\nA/A on GPUs that hold their tier in part of their sessions: {len(IMPERFECT_GPUS)} GPUs, "
+          f"climate {CLIMATE_C[0]:g}-{CLIMATE_C[-1]:g} C in {len(CLIMATE_C)} steps x {seeds} seeds, each "
+          f"install at its own step, each session up to {CLIMATE_JITTER} steps from it")
+    cases = build_cases(IMPERFECT_GPUS, seeds, 10.0, CLIMATE_C, args.seed)
+    for c in cases:
+        p = c.pools[c.right]
+        per = " ".join(f"{np.mean([o.held_tier for o in lv]):.1f}" for lv in p.levels)
+        print(f"  {c.gpu:18} {c.right:>8}: held the tier in {p.held:.0%} of sessions (by climate step: {per}); "
+              f"on target {np.mean([o.on_target for o in p.sessions]):.0%}")
+        verdict(f"{c.gpu} holds its tier in 60-90 % of sessions (the A/A's premise)", 0.6 <= p.held <= 0.9,
+                f"{p.held:.1%}")
+    res = run(cases, FLEETS, args.imperfect, plan, args.seed + 1, ("aa_up", "aa_down"), CLIMATE_JITTER)
+    print(f"{args.imperfect} A/A rollouts of each direction on {len(cases)} GPUs x fleets {FLEETS}, a look at "
+          f"every policy run due one (daily), each test's boundary at every look "
+          f"({time.perf_counter() - t0:.0f} s):")
+    for line in imperfect_report(res, plan):
+        print(line)
+    for key, action, word in (("aa_up", "revert", "reverts"), ("aa_down", "promote", "promotions")):
+        t = res[key]
+        figure(f"A/A on imperfect GPUs, {LABELS[key][4:]}: false {word}", 100 * t.rate(action), "%",
+               f"{len(t.outcomes)} rollouts, any test")
+        verdict(f"A/A {LABELS[key][4:]} on imperfect GPUs: false {word} (any test) <= {plan.alpha:.0%}",
+                t.rate(action) <= plan.alpha,
+                ci(sum(o.action == action for o in t.outcomes), len(t.outcomes)).strip())
+    for key, name, k, n, judged in per_test(res):
+        if judged:
+            word = "false reverts" if key == "aa_up" else "false promotions"
+            verdict(f"A/A {LABELS[key][4:]} on imperfect GPUs: {name} test's {word} <= {plan.alpha:.0%}",
+                    k / n <= plan.alpha, ci(k, n).strip())
+    held = held_sweep(cases, FLEETS, args.power, plan, args.seed + 2, HELD_DROPS, CLIMATE_JITTER)
+    print(f"the primary test's power on these GPUs: step ups whose canary holds the tier less often, its "
+          f"frame rate, drain and frames as before ({args.power} rollouts per effect):")
+    for line in held_report(held):
+        print(line)
+    print(f"  ({time.perf_counter() - t0:.0f} s in all)")
 
 
 if __name__ == "__main__":

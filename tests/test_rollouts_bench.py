@@ -111,3 +111,33 @@ def test_the_attack_bench_promotes_a_good_step_up_that_a_few_aimed_installs_atta
     table = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| sqlite")]
     got = {line.split(" | ")[3]: line.split(" | ")[4] for line in table}  # attack -> outcome
     assert got["none"] == "promoted" and got["aimed"] == "promoted" and got["blind"] == "promoted", table
+
+
+def test_aa_on_gpus_that_hold_their_tier_in_part_of_their_sessions(bench) -> None:  # type: ignore[no-untyped-def]
+    """The A/A premise that exercises the primary test: the right tier held in 60-90 % of sessions
+    (not 100 %, where the test cannot revert); each test's error rates are counted apart and stay
+    small; the primary test's power grows with the effect; same seed, same outcomes."""
+    cases = bench.build_cases(bench.IMPERFECT_GPUS, seeds=1, minutes=10.0, levels=bench.CLIMATE_C, seed=0,
+                              log=lambda *_: None)
+    assert [c.gpu for c in cases] == list(bench.IMPERFECT_GPUS)
+    for c in cases:
+        assert 0.6 <= c.pools[c.right].held <= 0.9, (c.gpu, c.pools[c.right].held)
+    plan = RolloutPlan()
+    res = bench.run(cases, (400, 1500), 16, plan, 1, ("aa_up", "aa_down"), bench.CLIMATE_JITTER)
+    rows = bench.per_test(res)
+    by = {(key, name): (k, n, judged) for key, name, k, n, judged in rows}
+    assert by[("aa_up", "held_tier_share")][2] and by[("aa_down", "held_tier_share")][2]  # exercised
+    assert not by[("aa_down", "slow_frame_share")][2]  # a step down has no slow-frame promotion test
+    for (key, name), (k, n, _) in by.items():
+        assert n == 16 and k <= 2, (key, name, k)  # 16 rollouts: 2 crossings of one test would be far out
+    # a rollout's false revert is a crossing of some test at some look
+    for o in res["aa_up"].outcomes:
+        if o.action == "revert" and "inconclusive" not in o.decision.reason:
+            assert o.harmed
+    lines = bench.imperfect_report(res, plan)
+    assert any(ln.startswith("A/A step up") and "Wilson 95 % CI" in ln for ln in lines)
+    assert sum("held_tier_share" in ln for ln in lines) == 2
+    power = bench.held_sweep(cases, (1500,), 8, plan, 2, (0.0, 0.2), bench.CLIMATE_JITTER)
+    assert power[0.0].rate("revert") <= 0.25 and power[0.2].rate("revert") >= 0.85
+    again = bench.held_sweep(cases, (1500,), 8, plan, 2, (0.2,), bench.CLIMATE_JITTER)
+    assert [(o.action, o.day) for o in again[0.2].outcomes] == [(o.action, o.day) for o in power[0.2].outcomes]
