@@ -74,7 +74,7 @@ from contracts.frame_histogram import FRAME_TIME_EDGES_MS, rebin
 from device_profiles import get_profile
 from governors import Prior
 from service.rollouts import assign
-from service.rollouts.evaluate import RolloutDecision, evaluate
+from service.rollouts.evaluate import GUARDRAILS, IMPROVEMENTS, RolloutDecision, evaluate
 from service.rollouts.evidence import ArmSample, InstallEvidence, SessionOutcome, session_outcome
 from service.rollouts.plan import Direction, RolloutPlan
 from simulator.engine import HIST_BIN_MS
@@ -372,8 +372,8 @@ def imperfect_report(res: dict[str, Tally], plan: RolloutPlan) -> list[str]:
                          f"{ci(k, len(t.outcomes))}")
     for key, name, k, n, judged in per_test(res):
         what = "false revert " if key == "aa_up" else "false promote"
-        share = (plan.alpha / 2 if name == "held_tier_share" else plan.alpha / 8) if key == "aa_up" \
-            else plan.alpha / 3
+        share = (plan.alpha / 2 if name == "held_tier_share" else plan.alpha / (2 * GUARDRAILS)) \
+            if key == "aa_up" else plan.alpha / IMPROVEMENTS
         lines.append(f"  {LABELS[key][4:]:10} {name:19} {what} " + (
             f"{ci(k, n)}   [its alpha share {share:.2%}]" if judged
             else "  not judged (no evidence, or no such test for the step)"))

@@ -127,7 +127,7 @@ def test_aa_on_gpus_that_hold_their_tier_in_part_of_their_sessions(bench) -> Non
     rows = bench.per_test(res)
     by = {(key, name): (k, n, judged) for key, name, k, n, judged in rows}
     assert by[("aa_up", "held_tier_share")][2] and by[("aa_down", "held_tier_share")][2]  # exercised
-    assert not by[("aa_down", "slow_frame_share")][2]  # a step down has no slow-frame promotion test
+    assert not by[("aa_up", "slow_session_share")][2]  # the simulated clients report no first minute apart
     for (key, name), (k, n, _) in by.items():
         assert n == 16 and k <= 2, (key, name, k)  # 16 rollouts: 2 crossings of one test would be far out
     # a rollout's false revert is a crossing of some test at some look
