@@ -3,6 +3,7 @@ loopback, on a fresh SQLite file or PostgreSQL database): keys, seeded databases
 
 from __future__ import annotations
 
+import http.cookiejar
 import math
 from functools import lru_cache
 
@@ -17,6 +18,15 @@ from service.testing import (  # noqa: F401
     drop_pg_database,
     free_port,
 )
+
+# The tests' one HTTP client. httpx's module functions (`httpx.get`) build a client per call and
+# each client loads the CA bundle: about 60 ms here, paid by hundreds of calls in loops (480 in one
+# race test: 30 s). One client, then: no keep-alive (each request a fresh loopback connection, as
+# `httpx.get` made, so a server restarted or killed under a test leaves no stale connection) and no
+# cookie kept (a login in one test must not carry into another's requests; a test that needs a
+# session's cookies makes its own client or passes them per request with `httpx`).
+HTTP = httpx.Client(limits=httpx.Limits(max_keepalive_connections=0),
+                    cookies=http.cookiejar.CookieJar(http.cookiejar.DefaultCookiePolicy(allowed_domains=[])))
 
 API_KEY = "test-key-0123456789"
 ADMIN_TOKEN = "test-admin-token-0123456789"
@@ -111,7 +121,7 @@ def vitals_fields(target_fps: int, duration_s: float, slow_share: float) -> dict
 def served(url: str, gpu: str = "Adreno (TM) 530", app_version: str | None = None) -> dict:
     """What the server serves this GPU now (a report must say so)."""
     params = {"gpu": gpu, **({"app_version": app_version} if app_version else {})}
-    r = httpx.get(f"{url}/v1/settings", params=params, timeout=10)
+    r = HTTP.get(f"{url}/v1/settings", params=params, timeout=10)
     r.raise_for_status()
     return dict(r.json())
 
@@ -186,6 +196,6 @@ def warm(url: str, gpu: str, installs: list[str] | tuple[str, ...], key: str = A
     reports = [session_report(f"warm-{tag}-{k}", sv, install_id=i, duration_s=30.0, battery_end_pct=90.0)
                for k, i in enumerate(installs)]
     for k in range(0, len(reports), 500):
-        r = httpx.post(f"{url}/v1/analytics/sessions", json={"sessions": reports[k:k + 500]},
+        r = HTTP.post(f"{url}/v1/analytics/sessions", json={"sessions": reports[k:k + 500]},
                        headers={"X-Api-Key": key}, timeout=60)
         r.raise_for_status()

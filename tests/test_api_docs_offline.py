@@ -8,13 +8,12 @@ from __future__ import annotations
 from collections.abc import Iterator
 from urllib.parse import urlparse
 
-import httpx
 import pytest
 from playwright.sync_api import sync_playwright
 
 from service.web.browser import launch
 
-from .servers import Server
+from .servers import HTTP, Server
 
 pytestmark = pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
 
@@ -76,10 +75,10 @@ def test_redoc_lists_the_operations_with_external_requests_blocked(server: Serve
 
 
 def test_the_docs_assets_are_served_by_the_service(server: Server) -> None:
-    html = httpx.get(f"{server.url}/docs").text
+    html = HTTP.get(f"{server.url}/docs").text
     assert "cdn." not in html and "/docs-assets/swagger-ui-bundle.js" in html
-    js = httpx.get(f"{server.url}/docs-assets/swagger-ui-bundle.js")
+    js = HTTP.get(f"{server.url}/docs-assets/swagger-ui-bundle.js")
     assert js.status_code == 200 and len(js.content) > 100_000
-    assert "/redoc/redoc.standalone.js" in httpx.get(f"{server.url}/redoc").text
-    redoc = httpx.get(f"{server.url}/redoc/redoc.standalone.js")
+    assert "/redoc/redoc.standalone.js" in HTTP.get(f"{server.url}/redoc").text
+    redoc = HTTP.get(f"{server.url}/redoc/redoc.standalone.js")
     assert redoc.status_code == 200 and b"cdn.redoc.ly" not in redoc.content and len(redoc.content) > 100_000

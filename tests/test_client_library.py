@@ -31,6 +31,7 @@ from .servers import (
     ADMIN,
     ADMIN_TOKEN,
     API_KEY,
+    HTTP,
     Server,
     base_env,
     free_port,
@@ -98,7 +99,7 @@ def test_settings_etag_304_cache_interval_and_change(server: Server, tmp_path: P
 
     # the service changes this GPU's settings: the old ETag no longer matches, a 200 brings them
     new_tier = "very-low" if first.tier != "very-low" else "low"
-    r = httpx.put(f"{server.url}/v1/admin/gpus/adreno-530/settings",
+    r = HTTP.put(f"{server.url}/v1/admin/gpus/adreno-530/settings",
                   json={"tier": new_tier, "target_fps": 30, "reason": "test"},
                   headers={"Authorization": f"Bearer {ADMIN_TOKEN}"})
     assert r.status_code == 200, r.text
@@ -276,7 +277,7 @@ def test_settings_client_sends_its_install_id_and_gets_its_arm(rollout_server: S
     # a rollout's canary goes to installs the service knew when it started: these have played
     clients = [_client(srv.url, tmp_path / f"i{i}", clock) for i in range(24)]
     warm(srv.url, GPU, [sc.install_id for sc in clients])
-    r = httpx.post(f"{srv.url}/v1/admin/gpus/adreno-530/rollouts", headers=ADMIN, timeout=30,
+    r = HTTP.post(f"{srv.url}/v1/admin/gpus/adreno-530/rollouts", headers=ADMIN, timeout=30,
                    json={"tier": "ultra", "reason": "test: client arms",
                          "plan": {"ramp": [0.5, 1.0], "control_evidence_share": 0.5}})
     assert r.status_code == 201, r.text
@@ -285,7 +286,7 @@ def test_settings_client_sends_its_install_id_and_gets_its_arm(rollout_server: S
     for sc in clients:
         s = sc.fetch()
         assert s.source == "server" and s.rollout is not None and s.rollout.id == ro["id"]
-        direct = httpx.get(f"{srv.url}/v1/settings", params={"gpu": GPU, "install_id": sc.install_id}).json()
+        direct = HTTP.get(f"{srv.url}/v1/settings", params={"gpu": GPU, "install_id": sc.install_id}).json()
         assert s.rollout.arm == direct["rollout"]["arm"]
         assert (s.tier, s.settings_version) == (direct["tier"], direct["settings_version"])
         assert s.tier == ("ultra" if s.rollout.arm == "canary" else "high")
@@ -306,7 +307,7 @@ def test_settings_client_sends_its_install_id_and_gets_its_arm(rollout_server: S
     # a control install keeps its cached answer for the interval, as before
     for i in range(4, 24):  # every install fetched at this time: all within the interval below
         _client(srv.url, tmp_path / f"i{i}", clock).fetch()
-    r = httpx.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/abort", headers=ADMIN, timeout=30,
+    r = HTTP.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/abort", headers=ADMIN, timeout=30,
                    json={"reason": "test: back to control"})
     assert r.status_code == 200, r.text
     clock.t += 10.0
@@ -509,13 +510,13 @@ def test_unknown_battery_is_accepted_and_never_counts_as_drain(server: Server) -
     sid = f"nobat-{uuid.uuid4().hex[:12]}"
     rep = _unknown_battery_report(server.url, sid, GPU)
     assert rep["battery_start_pct"] is None and rep["charging"] is False
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", json=rep, headers={"X-Api-Key": API_KEY})
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", json=rep, headers={"X-Api-Key": API_KEY})
     assert r.status_code == 200 and r.json()["accepted"] == 1, r.text
     row = _stored(server, sid)[0]
     assert row.battery_start_pct is None and row.drain_pct_per_h is None
     # one level known and the other not is not a report
     half = {**rep, "session_id": f"half-{uuid.uuid4().hex[:12]}", "battery_end_pct": 50.0}
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", json=half, headers={"X-Api-Key": API_KEY})
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", json=half, headers={"X-Api-Key": API_KEY})
     assert r.status_code == 422 and "both" in r.text
 
 
@@ -524,7 +525,7 @@ def test_policy_ignores_unknown_drain(server: Server, known: bool) -> None:
     """Sessions on target draining 80 %/h step a GPU down; the same sessions with the battery
     unknown leave it alone (the control shows the test can fail)."""
     gpu = "Adreno (TM) 540"
-    before = httpx.get(f"{server.url}/v1/settings", params={"gpu": gpu}).json()
+    before = HTTP.get(f"{server.url}/v1/settings", params={"gpu": gpu}).json()
     reports = []
     for i in range(8):
         rep = _unknown_battery_report(server.url, f"drain-{known}-{i}-{uuid.uuid4().hex[:8]}", gpu)
@@ -533,10 +534,10 @@ def test_policy_ignores_unknown_drain(server: Server, known: bool) -> None:
         if known:
             rep.update(battery_start_pct=90.0, battery_end_pct=70.0)  # 80 %/h over 15 min
         reports.append(rep)
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", json={"sessions": reports},
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", json={"sessions": reports},
                    headers={"X-Api-Key": API_KEY})
     assert r.status_code == 200 and r.json()["accepted"] == 8, r.text
-    r = httpx.post(f"{server.url}/v1/admin/recompute", headers={"Authorization": f"Bearer {ADMIN_TOKEN}"})
+    r = HTTP.post(f"{server.url}/v1/admin/recompute", headers={"Authorization": f"Bearer {ADMIN_TOKEN}"})
     changed = [c for c in r.json()["changed"] if c["profile"] == "adreno-540"]
     if known:
         assert changed and "drain" in changed[0]["reason"]

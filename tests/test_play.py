@@ -23,7 +23,6 @@ from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
-import httpx
 import numpy as np
 import pytest
 from sqlalchemy import create_engine, select
@@ -41,7 +40,7 @@ from governors import Prior, stability
 from governors.stability import StabilityRule
 from service.tables import SessionReport
 
-from .servers import ADMIN_TOKEN, API_KEY, FIDELITY, Server, session_report
+from .servers import ADMIN_TOKEN, API_KEY, FIDELITY, HTTP, Server, session_report
 
 PLAY_ARGS = ("--json", "--size", "160x90", "--stable-window", "3", "--stable-max", "4")
 
@@ -115,7 +114,7 @@ def test_play_fidelity_starts_from_the_served_tier_and_steps_down(server: Server
                                                                   capsys: pytest.CaptureFixture[str]) -> None:
     """The server pins llvmpipe's profile to medium; medium is made slow; the fidelity governor
     starts there capped (the prior) and its fast step-down leaves it within a few seconds."""
-    r = httpx.put(f"{server.url}/v1/admin/gpus/generic-gles3-low/settings",
+    r = HTTP.put(f"{server.url}/v1/admin/gpus/generic-gles3-low/settings",
                   json={"tier": "medium", "target_fps": 30, "reason": "test"},
                   headers={"Authorization": f"Bearer {ADMIN_TOKEN}"})
     assert r.status_code == 200, r.text
@@ -293,7 +292,7 @@ def test_play_asked_as_another_gpu_prints_the_settings_once_and_the_probe_apart(
     is printed once; the fidelity governor's 2 s uncapped probe (at 5 s) is kept out of the
     session's average and reported apart. The Adreno 640 is pinned to the lowest tier, which
     llvmpipe holds at 30 FPS here, so the governor keeps it and probes at 5 s."""
-    r = httpx.put(f"{server.url}/v1/admin/gpus/adreno-640/settings",
+    r = HTTP.put(f"{server.url}/v1/admin/gpus/adreno-640/settings",
                   json={"tier": "very-low", "target_fps": 30, "reason": "test"},
                   headers={"Authorization": f"Bearer {ADMIN_TOKEN}"})
     assert r.status_code == 200, r.text

@@ -12,6 +12,7 @@ import pytest
 from .servers import (
     ADMIN,
     DASHBOARD_TOKEN,
+    HTTP,
     KEY,
     Server,
     base_env,
@@ -47,7 +48,7 @@ def _start(srv: Server, gpu: str, tier: str, known: list[str] | None = None, **e
     """A rollout of `tier` on `gpu`, the test's installs (`known`, default INSTALLS) known to the
     service before it starts (only those are served the canary and counted)."""
     warm(srv.url, gpu, INSTALLS if known is None else known)
-    r = httpx.post(f"{srv.url}/v1/admin/gpus/{gpu}/rollouts", headers=ADMIN, timeout=30,
+    r = HTTP.post(f"{srv.url}/v1/admin/gpus/{gpu}/rollouts", headers=ADMIN, timeout=30,
                    json={"tier": tier, "reason": "test", **extra})
     assert r.status_code == 201, r.text
     return dict(r.json())
@@ -59,7 +60,7 @@ def _arms(srv: Server, gpu: str) -> dict[str, dict]:
 
 def _post(srv: Server, reports: list[dict]) -> None:
     for i in range(0, len(reports), 200):
-        r = httpx.post(f"{srv.url}/v1/analytics/sessions", json={"sessions": reports[i:i + 200]},
+        r = HTTP.post(f"{srv.url}/v1/analytics/sessions", json={"sessions": reports[i:i + 200]},
                        headers=KEY, timeout=60)
         assert r.status_code == 200, r.text
 
@@ -91,18 +92,18 @@ def test_an_install_keeps_its_arm_and_each_arm_has_its_own_version_and_etag(srv:
     anon = _settings(srv, "adreno-530").json()
     assert anon["tier"] == "high" and anon["rollout"] == {"id": ro["id"], "arm": "control"}
     # one rollout per GPU at a time; bad tiers and unknown GPUs are refused with a reason
-    r = httpx.post(f"{srv.url}/v1/admin/gpus/adreno-530/rollouts", headers=ADMIN,
+    r = HTTP.post(f"{srv.url}/v1/admin/gpus/adreno-530/rollouts", headers=ADMIN,
                    json={"tier": "medium", "reason": "second"})
     assert r.status_code == 409 and "already running" in r.json()["detail"]
-    r = httpx.post(f"{srv.url}/v1/admin/gpus/adreno-540/rollouts", headers=ADMIN,
+    r = HTTP.post(f"{srv.url}/v1/admin/gpus/adreno-540/rollouts", headers=ADMIN,
                    json={"tier": "epic", "reason": "x"})
     assert r.status_code == 422 and "unknown tier" in r.json()["detail"]
-    r = httpx.post(f"{srv.url}/v1/admin/gpus/Mali/rollouts", headers=ADMIN,
+    r = HTTP.post(f"{srv.url}/v1/admin/gpus/Mali/rollouts", headers=ADMIN,
                    json={"tier": "high", "reason": "x"})
     assert r.status_code == 404
-    assert httpx.post(f"{srv.url}/v1/admin/gpus/adreno-540/rollouts",
+    assert HTTP.post(f"{srv.url}/v1/admin/gpus/adreno-540/rollouts",
                       json={"tier": "high", "reason": "x"}).status_code == 401
-    assert httpx.get(f"{srv.url}/v1/admin/rollouts/999999", headers=ADMIN).status_code == 404
+    assert HTTP.get(f"{srv.url}/v1/admin/rollouts/999999", headers=ADMIN).status_code == 404
 
 
 def test_a_harmful_canary_is_reverted_and_its_installs_are_back_on_control(srv: Server) -> None:
@@ -124,7 +125,7 @@ def test_a_harmful_canary_is_reverted_and_its_installs_are_back_on_control(srv: 
     ctrl = [i for i, sv in arms.items() if sv["rollout"]["arm"] == "control"][:10]
     reports += [session_report(f"{i}-forged", forged, install_id=i, avg_fps=21.0) for i in ctrl]
     _post(srv, reports)
-    r = httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
+    r = HTTP.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
     mine = next(x for x in r["rollouts"] if x["rollout"] == ro["id"])
     assert mine["action"] == "revert" and mine["status"] == "reverted"
     primary = next(m for m in mine["metrics"] if m["name"] == "on_target_share")
@@ -132,11 +133,11 @@ def test_a_harmful_canary_is_reverted_and_its_installs_are_back_on_control(srv: 
     assert primary["z_harm"] >= primary["boundary_harm"] and primary["p_harm"] < 1e-3
     assert primary["ci_high"] is not None and primary["ci_high"] < 0
     assert mine["look"]["installs_canary"] == len(canary)
-    got = httpx.get(f"{srv.url}/v1/admin/rollouts/{ro['id']}", headers=ADMIN).json()
+    got = HTTP.get(f"{srv.url}/v1/admin/rollouts/{ro['id']}", headers=ADMIN).json()
     assert got["status"] == "reverted" and [d["action"] for d in got["decisions"]] == ["start", "revert"]
     # the share is the canary's now (nobody); the one it had is in the decisions
     assert got["share"] == 0.0 and got["decisions"][-1]["share_from"] == pytest.approx(0.1)
-    listed = httpx.get(f"{srv.url}/v1/admin/rollouts", params={"gpu": "adreno-540"}, headers=ADMIN).json()
+    listed = HTTP.get(f"{srv.url}/v1/admin/rollouts", params={"gpu": "adreno-540"}, headers=ADMIN).json()
     assert [x["share"] for x in listed if x["id"] == ro["id"]] == [0.0]
     # the primary is held the tier served (the canary held it, at 21 FPS): on target is the
     # guardrail that reverted it, by the dashboard's name
@@ -145,14 +146,14 @@ def test_a_harmful_canary_is_reverted_and_its_installs_are_back_on_control(srv: 
         back = _settings(srv, "adreno-540", i).json()
         assert back["tier"] == "medium" and back["settings_version"] == ro["control"]["settings_version"]
         assert back["rollout"] is None
-    dash = httpx.get(f"{srv.url}/v1/dashboard", params={"profile": "adreno-540"},
+    dash = HTTP.get(f"{srv.url}/v1/dashboard", params={"profile": "adreno-540"},
                      headers={"Authorization": f"Bearer {DASHBOARD_TOKEN}"}).json()
     g = dash["gpus"][0]
     assert [x["id"] for x in g["rollouts"]] == [ro["id"]] and g["rollouts"][0]["latest"]["action"] == "revert"
     reasons = [c["reason"] for c in g["changes"]]
     assert any(x.startswith(f"rollout {ro['id']}: canary") for x in reasons)
     assert any(x.startswith(f"rollout {ro['id']} reverted") for x in reasons)
-    assert httpx.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/promote", headers=ADMIN,
+    assert HTTP.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/promote", headers=ADMIN,
                       json={"reason": "too late"}).status_code == 409
 
 
@@ -169,10 +170,10 @@ def test_an_arm_keeps_the_evidence_of_at_most_its_cap_of_installs(srv: Server) -
     arms = _arms(srv, "adreno-650")
     assert sum(sv["rollout"]["arm"] == "canary" for sv in arms.values()) > 10
     _post(srv, [session_report(f"{i}-cap", sv, install_id=i) for i, sv in arms.items()])
-    r = httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
+    r = HTTP.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
     mine = next(x for x in r["rollouts"] if x["rollout"] == ro["id"])
     assert mine["look"]["installs_control"] == 10 and mine["look"]["installs_canary"] == 10, mine["look"]
-    too_small = httpx.post(f"{srv.url}/v1/admin/gpus/adreno-660/rollouts", headers=ADMIN, timeout=30,
+    too_small = HTTP.post(f"{srv.url}/v1/admin/gpus/adreno-660/rollouts", headers=ADMIN, timeout=30,
                            json={"tier": "ultra", "reason": "x",
                                  "plan": {"horizon_installs": 50, "max_installs_per_arm": 20}})
     assert too_small.status_code == 422 and "max_installs_per_arm" in too_small.text
@@ -196,7 +197,7 @@ def test_one_batch_feeds_the_rollouts_of_several_gpus_each_within_its_own_cap(sr
              for i in INSTALLS for gpu, sv in ((g, arms[g][i]) for g in plans)]  # the GPUs interleaved
     _post(srv, batch)
     _post(srv, batch)  # duplicates: nothing more
-    r = httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
+    r = HTTP.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
     for gpu, cap in plans.items():
         look = next(x for x in r["rollouts"] if x["rollout"] == ros[gpu]["id"])["look"]
         assert look["installs_control"] == cap and look["installs_canary"] == cap, (gpu, look)
@@ -240,7 +241,7 @@ def test_invented_installs_buy_no_place_in_an_arms_evidence(srv: Server, databas
             # installs first seen during the rollout are not counted at all (they play control)
             assert not any(i.startswith("evil-") for i in sample), (arm, sample)
     engine.dispose()
-    r = httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
+    r = HTTP.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
     mine = next(x for x in r["rollouts"] if x["rollout"] == ro["id"])
     assert mine["action"] != "promote" and mine["status"] != "promoted", mine
     assert _settings(srv, gpu).json()["tier"] == "medium"
@@ -254,25 +255,25 @@ def test_the_policy_stages_its_step_and_an_admin_promotes_it(srv: Server) -> Non
     warm(srv.url, "adreno-630", INSTALLS)  # known before the policy's rollout starts
     misses = [session_report(f"m{i}", cur, install_id=f"pol-{i}", avg_fps=40.0) for i in range(6)]
     _post(srv, misses)
-    r = httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
+    r = HTTP.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=60).json()
     started = next(c for c in r["changed"] if c["profile"] == "adreno-630")
     assert started["reason"].startswith("rollout ") and "step down" in started["reason"]
     assert started["to_tier"] == "high"
     assert _settings(srv, "adreno-630").json()["settings_version"] == v0  # nothing applied yet
-    ro = next(x for x in httpx.get(f"{srv.url}/v1/admin/rollouts", params={"gpu": "adreno-630"},
+    ro = next(x for x in HTTP.get(f"{srv.url}/v1/admin/rollouts", params={"gpu": "adreno-630"},
                                    headers=ADMIN).json())
     assert ro["source"] == "policy" and ro["direction"] == "down" and ro["status"] == "running"
     # the recompute answer says which change started which rollout (its canary's version)
     assert started["rollout"] == ro["id"] and started["version"] == ro["canary"]["settings_version"]
-    r = httpx.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/promote", headers=ADMIN, json={"reason": "ok"})
+    r = HTTP.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/promote", headers=ADMIN, json={"reason": "ok"})
     assert r.status_code == 200 and r.json()["share"] == pytest.approx(0.5)
     arms = [_settings(srv, "adreno-630", i).json()["rollout"]["arm"] for i in INSTALLS]
     assert 0.35 < arms.count("canary") / len(arms) < 0.65
-    r = httpx.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/promote", headers=ADMIN, json={"reason": "all"})
+    r = HTTP.post(f"{srv.url}/v1/admin/rollouts/{ro['id']}/promote", headers=ADMIN, json={"reason": "all"})
     assert r.json()["status"] == "promoted" and r.json()["share"] == 1.0
     after = _settings(srv, "adreno-630", "pol-0").json()
     assert after["tier"] == "high" and after["rollout"] is None and after["settings_version"] > v0
-    hist = httpx.get(f"{srv.url}/v1/dashboard", params={"profile": "adreno-630"},
+    hist = HTTP.get(f"{srv.url}/v1/dashboard", params={"profile": "adreno-630"},
                      headers={"Authorization": f"Bearer {DASHBOARD_TOKEN}"}).json()["gpus"][0]["changes"]
     assert hist[-1]["reason"].startswith("step down") and f"rollout {ro['id']} promoted" in hist[-1]["reason"]
 
@@ -280,15 +281,15 @@ def test_the_policy_stages_its_step_and_an_admin_promotes_it(srv: Server) -> Non
 def test_a_pin_is_forced_past_the_rollout(srv: Server) -> None:
     set_settings(srv.database_url, "adreno-640", "high", 60)
     ro = _start(srv, "adreno-640", "ultra")
-    r = httpx.put(f"{srv.url}/v1/admin/gpus/adreno-640/settings", headers=ADMIN,
+    r = HTTP.put(f"{srv.url}/v1/admin/gpus/adreno-640/settings", headers=ADMIN,
                   json={"tier": "low", "target_fps": 30, "reason": "hotfix"})
     assert r.status_code == 200
-    got = httpx.get(f"{srv.url}/v1/admin/rollouts/{ro['id']}", headers=ADMIN).json()
+    got = HTTP.get(f"{srv.url}/v1/admin/rollouts/{ro['id']}", headers=ADMIN).json()
     assert got["status"] == "aborted" and "pinned" in got["decisions"][-1]["reason"]
     assert got["share"] == 0.0 and got["decisions"][-1]["share_from"] == pytest.approx(0.1)
     for i in INSTALLS[:30]:
         sv = _settings(srv, "adreno-640", i).json()
         assert sv["tier"] == "low" and sv["rollout"] is None
-    hist = httpx.get(f"{srv.url}/v1/dashboard", params={"profile": "adreno-640"},
+    hist = HTTP.get(f"{srv.url}/v1/dashboard", params={"profile": "adreno-640"},
                      headers={"Authorization": f"Bearer {DASHBOARD_TOKEN}"}).json()["gpus"][0]["changes"]
     assert any("forced: no rollout" in c["reason"] for c in hist)

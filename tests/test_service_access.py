@@ -8,12 +8,12 @@ import time
 from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta, timezone
 
-import httpx
 import pytest
 
 from .servers import (
     ADMIN,
     DASH,
+    HTTP,
     KEY,
     Server,
     base_env,
@@ -25,13 +25,13 @@ from .servers import (
 
 def test_the_dashboard_needs_a_read_token(server: Server) -> None:
     url = f"{server.url}/v1/dashboard"
-    r = httpx.get(url)
+    r = HTTP.get(url)
     assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"
-    assert httpx.get(url, headers={"Authorization": "Bearer guess"}).status_code == 403
-    assert httpx.get(url, headers=DASH).status_code == 200
-    assert httpx.get(url, headers=ADMIN).status_code == 200  # the admin token reads it too
+    assert HTTP.get(url, headers={"Authorization": "Bearer guess"}).status_code == 403
+    assert HTTP.get(url, headers=DASH).status_code == 200
+    assert HTTP.get(url, headers=ADMIN).status_code == 200  # the admin token reads it too
     # ... but the read token is no admin token
-    assert httpx.post(f"{server.url}/v1/admin/recompute", headers=DASH).status_code == 403
+    assert HTTP.post(f"{server.url}/v1/admin/recompute", headers=DASH).status_code == 403
 
 
 @pytest.mark.parametrize(("gpu", "status"), [
@@ -42,7 +42,7 @@ def test_the_dashboard_needs_a_read_token(server: Server) -> None:
     ("mali-g52mp1", 200),  # a profile id
 ])
 def test_admin_paths_match_a_gpu_exactly(server: Server, gpu: str, status: int) -> None:
-    r = httpx.put(f"{server.url}/v1/admin/gpus/{gpu}/settings", headers=ADMIN,
+    r = HTTP.put(f"{server.url}/v1/admin/gpus/{gpu}/settings", headers=ADMIN,
                   json={"tier": "low", "target_fps": 30})
     assert r.status_code == status, r.text
     if status == 404:
@@ -53,7 +53,7 @@ def test_settings_pinned_per_release(server: Server) -> None:
     gpu = "Adreno (TM) 530"
     base = served(server.url, gpu)
     pin = f"{server.url}/v1/admin/gpus/adreno-530/settings"
-    r = httpx.put(pin, params={"app_version": "1.4.2"}, headers=ADMIN,
+    r = HTTP.put(pin, params={"app_version": "1.4.2"}, headers=ADMIN,
                   json={"tier": "very-low", "target_fps": 30, "reason": "1.4.2 hitches"})
     assert r.status_code == 200 and r.json()["app_version"] == "1.4.2" and r.json()["override"]
     pinned = served(server.url, gpu, "1.4.2")
@@ -62,37 +62,37 @@ def test_settings_pinned_per_release(server: Server) -> None:
     assert (other["tier"], other["settings_version"]) == (base["tier"], base["settings_version"])
     assert served(server.url, gpu)["tier"] == base["tier"]
     # a report of 1.4.1 cannot claim the version pinned for 1.4.2
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
                    json=session_report("x-1", pinned, app_version="1.4.1"))
     assert r.status_code == 422 and "served to release '1.4.2'" in r.text
-    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+    assert HTTP.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
                       json=session_report("x-2", pinned, app_version="1.4.2")).status_code == 200
-    listed = httpx.get(f"{server.url}/v1/admin/gpus", headers=ADMIN).json()
+    listed = HTTP.get(f"{server.url}/v1/admin/gpus", headers=ADMIN).json()
     assert {(g["profile"], g["app_version"]) for g in listed} >= {("adreno-530", "*"), ("adreno-530", "1.4.2")}
-    r = httpx.delete(pin, params={"app_version": "1.4.2"}, headers=ADMIN)
+    r = HTTP.delete(pin, params={"app_version": "1.4.2"}, headers=ADMIN)
     assert r.status_code == 200 and r.json()["tier"] == base["tier"]
     assert served(server.url, gpu, "1.4.2")["tier"] == base["tier"]
-    assert httpx.delete(pin, params={"app_version": "1.4.2"}, headers=ADMIN).status_code == 404
+    assert HTTP.delete(pin, params={"app_version": "1.4.2"}, headers=ADMIN).status_code == 404
 
 
 def test_evidence_of_one_release_never_decides_for_another(server: Server) -> None:
-    assert httpx.put(f"{server.url}/v1/admin/releases/1.0", headers=ADMIN).status_code == 200
+    assert HTTP.put(f"{server.url}/v1/admin/releases/1.0", headers=ADMIN).status_code == 200
     set_settings(server.database_url, "adreno-640", "ultra", 30)
     gpu = "Adreno (TM) 640"
     sv = served(server.url, gpu, "1.0")
     misses = [session_report(f"m-{i}", sv, install_id=f"p-{i}", app_version="1.0", avg_fps=20.0)
               for i in range(6)]
-    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+    assert HTTP.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
                       json={"sessions": misses}).json()["accepted"] == 6
-    changed = httpx.post(f"{server.url}/v1/admin/recompute", headers=ADMIN).json()["changed"]
+    changed = HTTP.post(f"{server.url}/v1/admin/recompute", headers=ADMIN).json()["changed"]
     assert [(c["profile"], c["app_version"], c["to_tier"]) for c in changed] == [("adreno-640", "1.0", "high")]
     assert served(server.url, gpu, "1.0")["tier"] == "high"
     assert served(server.url, gpu, "1.1")["tier"] == "ultra"
     assert served(server.url, gpu)["tier"] == "ultra"
-    d = httpx.get(f"{server.url}/v1/dashboard", params={"app_version": "1.1"}, headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", params={"app_version": "1.1"}, headers=DASH).json()
     g = next(x for x in d["gpus"] if x["profile"] == "adreno-640")
     assert g["sessions"] == 0 and g["tier"] == "ultra"
-    d = httpx.get(f"{server.url}/v1/dashboard", params={"app_version": "1.0"}, headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", params={"app_version": "1.0"}, headers=DASH).json()
     g = next(x for x in d["gpus"] if x["profile"] == "adreno-640")
     assert g["sessions"] == 6 and g["tier"] == "high"
     assert {(r["app_version"], r["tier"]) for r in g["releases"]} == {("*", "ultra"), ("1.0", "high")}
@@ -117,17 +117,17 @@ def test_invented_releases_make_no_settings_versions_and_no_dashboard_rows(serve
     assert sv["app_version"] == "*"
     fakes = [session_report(f"e-{r}-{i}", sv, install_id=f"e-{r}-{i}", app_version=f"evil-{r}", avg_fps=20.0)
              for r in range(3) for i in range(4)]  # 4 installs each: the policy's minimum here
-    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+    assert HTTP.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
                       json={"sessions": fakes}).json()["accepted"] == 12
-    d = httpx.get(f"{server.url}/v1/dashboard", headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", headers=DASH).json()
     g = next(x for x in d["gpus"] if x["profile"] == "adreno-640")
     assert g["sessions"] == 12 and {e["app_version"] for e in g["evidence"]} == {"*"}
-    changed = httpx.post(f"{server.url}/v1/admin/recompute", headers=ADMIN).json()["changed"]
+    changed = HTTP.post(f"{server.url}/v1/admin/recompute", headers=ADMIN).json()["changed"]
     assert all(not c["app_version"].startswith("evil") for c in changed), changed
     url = server.database_url
     for table in ("gpu_settings", "settings_changes", "rollup_daily", "version_evidence", "session_reports"):
         assert _rows_of(url, f"SELECT app_version FROM {table} WHERE app_version LIKE 'evil%'") == [], table
-    assert "evil" not in httpx.get(f"{server.url}/v1/dashboard", headers=DASH).text
+    assert "evil" not in HTTP.get(f"{server.url}/v1/dashboard", headers=DASH).text
     # counted toward '*' they are ordinary evidence: 12 installs that missed step '*' down
     mine = [(c["app_version"], c["to_tier"]) for c in changed if c["profile"] == "adreno-640"]
     assert mine == [("*", "high")]
@@ -135,31 +135,31 @@ def test_invented_releases_make_no_settings_versions_and_no_dashboard_rows(serve
 
 def test_releases_are_registered_by_an_admin(server: Server) -> None:
     rel = f"{server.url}/v1/admin/releases"
-    assert httpx.put(f"{rel}/3.1.0", headers=DASH).status_code == 403
-    r = httpx.put(f"{rel}/3.1.0", headers=ADMIN, json={"note": "store build 7"})
+    assert HTTP.put(f"{rel}/3.1.0", headers=DASH).status_code == 403
+    r = HTTP.put(f"{rel}/3.1.0", headers=ADMIN, json={"note": "store build 7"})
     assert r.status_code == 200 and r.json()["note"] == "store build 7"
-    assert httpx.put(f"{rel}/3.1.0", headers=ADMIN).json()["note"] == "store build 7"  # idempotent
-    assert httpx.put(f"{rel}/bad*name", headers=ADMIN).status_code == 422
-    assert "3.1.0" in [x["app_version"] for x in httpx.get(rel, headers=ADMIN).json()]
+    assert HTTP.put(f"{rel}/3.1.0", headers=ADMIN).json()["note"] == "store build 7"  # idempotent
+    assert HTTP.put(f"{rel}/bad*name", headers=ADMIN).status_code == 422
+    assert "3.1.0" in [x["app_version"] for x in HTTP.get(rel, headers=ADMIN).json()]
     # a registered release has evidence of its own
     sv = served(server.url, "Adreno (TM) 530", "3.1.0")
-    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+    assert HTTP.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
                       json=session_report("r-1", sv, app_version="3.1.0")).status_code == 200
     assert _rows_of(server.database_url, "SELECT app_version FROM version_evidence WHERE profile_id = "
                                          "'adreno-530'") == [("3.1.0",)]
     # a pin registers its release; a release with settings of its own cannot be forgotten
     pin = f"{server.url}/v1/admin/gpus/adreno-530/settings"
-    assert httpx.put(pin, params={"app_version": "3.2.0"}, headers=ADMIN,
+    assert HTTP.put(pin, params={"app_version": "3.2.0"}, headers=ADMIN,
                      json={"tier": "low", "target_fps": 30}).status_code == 200
-    assert "3.2.0" in [x["app_version"] for x in httpx.get(rel, headers=ADMIN).json()]
-    r = httpx.delete(f"{rel}/3.2.0", headers=ADMIN)
+    assert "3.2.0" in [x["app_version"] for x in HTTP.get(rel, headers=ADMIN).json()]
+    r = HTTP.delete(f"{rel}/3.2.0", headers=ADMIN)
     assert r.status_code == 409 and "unpin" in r.json()["detail"]
-    assert httpx.delete(pin, params={"app_version": "3.2.0"}, headers=ADMIN).status_code == 200
-    assert httpx.delete(f"{rel}/3.2.0", headers=ADMIN).status_code == 200
-    assert httpx.delete(f"{rel}/3.2.0", headers=ADMIN).status_code == 404
-    assert httpx.delete(f"{rel}/3.1.0", headers=ADMIN).status_code == 200
+    assert HTTP.delete(pin, params={"app_version": "3.2.0"}, headers=ADMIN).status_code == 200
+    assert HTTP.delete(f"{rel}/3.2.0", headers=ADMIN).status_code == 200
+    assert HTTP.delete(f"{rel}/3.2.0", headers=ADMIN).status_code == 404
+    assert HTTP.delete(f"{rel}/3.1.0", headers=ADMIN).status_code == 200
     # forgotten: its reports count toward '*' again
-    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+    assert HTTP.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
                       json=session_report("r-2", sv, app_version="3.1.0")).status_code == 200
     assert sorted(_rows_of(server.database_url, "SELECT app_version FROM version_evidence WHERE "
                                                 "profile_id = 'adreno-530'")) == [("*",), ("3.1.0",)]
@@ -167,17 +167,17 @@ def test_releases_are_registered_by_an_admin(server: Server) -> None:
 
 def test_since_is_taken_in_utc_on_every_backend(server: Server) -> None:
     sv = served(server.url)
-    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+    assert HTTP.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
                       json=session_report("u-1", sv)).status_code == 200
     today = datetime.now(UTC).date()
     # 11:00 UTC today is 01:00 tomorrow at +14:00: read without its offset it would say tomorrow
     at = datetime(today.year, today.month, today.day, 11, tzinfo=UTC).astimezone(timezone(timedelta(hours=14)))
-    d = httpx.get(f"{server.url}/v1/dashboard", params={"since": at.isoformat()}, headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", params={"since": at.isoformat()}, headers=DASH).json()
     assert d["since"] == today.isoformat() and d["totals"]["sessions"] == 1
     tomorrow = (at + timedelta(days=1)).isoformat()
-    d = httpx.get(f"{server.url}/v1/dashboard", params={"since": tomorrow}, headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", params={"since": tomorrow}, headers=DASH).json()
     assert d["totals"]["sessions"] == 0
-    d = httpx.get(f"{server.url}/v1/dashboard", params={"days": 1}, headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", params={"days": 1}, headers=DASH).json()
     assert d["totals"]["sessions"] == 1
 
 
@@ -192,13 +192,13 @@ def guarded(database_url: str) -> Iterator[Server]:
 
 
 def test_request_headers_over_16_kib_are_431(guarded: Server) -> None:
-    ok = httpx.get(f"{guarded.url}/healthz", headers={"X-Pad": "a" * 12000})
+    ok = HTTP.get(f"{guarded.url}/healthz", headers={"X-Pad": "a" * 12000})
     assert ok.status_code == 200
-    r = httpx.get(f"{guarded.url}/healthz", headers={"X-Pad": "a" * 20000})
+    r = HTTP.get(f"{guarded.url}/healthz", headers={"X-Pad": "a" * 20000})
     assert r.status_code == 431
-    r = httpx.get(f"{guarded.url}/healthz", params={"q": "b" * 20000})
+    r = HTTP.get(f"{guarded.url}/healthz", params={"q": "b" * 20000})
     assert r.status_code == 431
-    assert httpx.get(f"{guarded.url}/healthz").status_code == 200  # the server is fine
+    assert HTTP.get(f"{guarded.url}/healthz").status_code == 200  # the server is fine
 
 
 def test_a_slow_header_sender_is_cut_off(guarded: Server) -> None:

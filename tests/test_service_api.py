@@ -13,6 +13,7 @@ from service.tables import SessionReport
 from .servers import (
     ADMIN,
     DASH,
+    HTTP,
     KEY,
     Server,
     base_env,
@@ -31,13 +32,13 @@ def _count(url: str) -> int:
 
 
 def test_health_and_openapi(server: Server) -> None:
-    assert httpx.get(f"{server.url}/healthz").json() == {"status": "ok"}
-    assert httpx.get(f"{server.url}/readyz").status_code == 200
-    spec = httpx.get(f"{server.url}/openapi.json").json()
+    assert HTTP.get(f"{server.url}/healthz").json() == {"status": "ok"}
+    assert HTTP.get(f"{server.url}/readyz").status_code == 200
+    spec = HTTP.get(f"{server.url}/openapi.json").json()
     paths = set(spec["paths"])
     assert {"/v1/settings", "/v1/analytics/sessions", "/v1/dashboard", "/v1/admin/recompute",
             "/v1/admin/gpus/{gpu}/settings"} <= paths
-    assert httpx.get(f"{server.url}/docs").status_code == 200
+    assert HTTP.get(f"{server.url}/docs").status_code == 200
 
 
 @pytest.mark.parametrize(
@@ -57,7 +58,7 @@ def test_health_and_openapi(server: Server) -> None:
 )
 def test_settings_for_known_unknown_and_junk_gpus(server: Server, gpu: str, profile: str,
                                                    kind: str) -> None:
-    r = httpx.get(f"{server.url}/v1/settings", params={"gpu": gpu, "device_model": "x"})
+    r = HTTP.get(f"{server.url}/v1/settings", params={"gpu": gpu, "device_model": "x"})
     assert r.status_code == 200
     body = r.json()
     assert (body["profile"], body["match"]) == (profile, kind)
@@ -69,21 +70,21 @@ def test_settings_for_known_unknown_and_junk_gpus(server: Server, gpu: str, prof
 def test_gles2_gpus_are_answered_unsupported_with_a_reason(server: Server) -> None:
     for gpu, profile in (("Mali-400 MP", "mali-utgard"), ("PowerVR SGX 544MP", "powervr-sgx544mp3"),
                          ("NVIDIA Tegra 4", "tegra-4"), ("Adreno (TM) 205", "adreno-2xx")):
-        r = httpx.get(f"{server.url}/v1/settings", params={"gpu": gpu})
+        r = HTTP.get(f"{server.url}/v1/settings", params={"gpu": gpu})
         assert r.status_code == 200
         body = r.json()
         assert body["supported"] is False and body["profile"] == profile
         assert "OpenGL ES 2.0" in body["reason"]
         assert body["tier"] is None and body["knobs"] == {} and body["target_fps"] is None
         assert body["source"] == "unsupported"
-    ok = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 306"}).json()
+    ok = HTTP.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 306"}).json()
     assert ok["supported"] is True and ok["reason"] is None and ok["tier"]
     # the field is part of the documented contract
-    spec = httpx.get(f"{server.url}/openapi.json").json()
+    spec = HTTP.get(f"{server.url}/openapi.json").json()
     props = spec["components"]["schemas"]["SettingsOut"]["properties"]
     assert "OpenGL ES 2.0" in props["supported"]["description"] and "reason" in props
     # an admin cannot pin settings on a GPU that cannot run the game
-    r = httpx.put(f"{server.url}/v1/admin/gpus/tegra-4/settings", headers=ADMIN,
+    r = HTTP.put(f"{server.url}/v1/admin/gpus/tegra-4/settings", headers=ADMIN,
                   json={"tier": "low", "target_fps": 30})
     assert r.status_code == 422 and "unsupported" in r.json()["detail"]
 
@@ -93,10 +94,10 @@ def test_a_scaled_gpu_gets_settings_of_a_gpu_no_stronger(server: Server) -> None
     from device_profiles.matching import strength
 
     for gpu in ("Mali-G76 MC6", "Mali-G615 MC2", "Mali-G52 MP6"):
-        body = httpx.get(f"{server.url}/v1/settings", params={"gpu": gpu}).json()
+        body = HTTP.get(f"{server.url}/v1/settings", params={"gpu": gpu}).json()
         m = match(gpu)
         assert (body["profile"], body["match"]) == (m.profile_id, "scaled")
-        proxy = httpx.get(f"{server.url}/v1/settings", params={"gpu": m.settings_profile}).json()
+        proxy = HTTP.get(f"{server.url}/v1/settings", params={"gpu": m.settings_profile}).json()
         assert body["tier"] == proxy["tier"] and body["settings_version"] == proxy["settings_version"]
         assert strength(get_profile(m.settings_profile)) <= strength(m.profile)  # type: ignore[arg-type]
 
@@ -124,11 +125,11 @@ def test_settings_endpoint_agrees_with_the_resolver_on_the_corpus(server: Server
 
 
 def test_device_model_picks_the_configuration(server: Server) -> None:
-    s8 = httpx.get(f"{server.url}/v1/settings", params={
+    s8 = HTTP.get(f"{server.url}/v1/settings", params={
         "gpu": "Mali-G71", "device_model": "Samsung Galaxy S8 (Exynos 8895)"}).json()
-    mate9 = httpx.get(f"{server.url}/v1/settings", params={
+    mate9 = HTTP.get(f"{server.url}/v1/settings", params={
         "gpu": "Mali-G71", "device_model": "Huawei Mate 9"}).json()
-    unknown = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Mali-G71"}).json()
+    unknown = HTTP.get(f"{server.url}/v1/settings", params={"gpu": "Mali-G71"}).json()
     assert (s8["profile"], s8["match"]) == ("mali-g71mp20", "exact")
     assert (mate9["profile"], mate9["match"]) == ("mali-g71mp8", "exact")
     # no core count and no device model: the smallest G71 that ships (the Exynos 7872's MP1)
@@ -136,28 +137,28 @@ def test_device_model_picks_the_configuration(server: Server) -> None:
 
 
 def test_etag_and_304(server: Server) -> None:
-    r = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 630"})
+    r = HTTP.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 630"})
     etag = r.headers["etag"]
     assert "max-age" in r.headers["cache-control"]
-    again = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 630"},
+    again = HTTP.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 630"},
                       headers={"If-None-Match": etag})
     assert again.status_code == 304 and again.content == b""
-    other = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 640"},
+    other = HTTP.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 640"},
                       headers={"If-None-Match": etag})
     assert other.status_code == 200
     for gpu in ("Adreno (TM) 640", "llvmpipe"):  # any representation exists: even the fallback
-        star = httpx.get(f"{server.url}/v1/settings", params={"gpu": gpu}, headers={"If-None-Match": "*"})
+        star = HTTP.get(f"{server.url}/v1/settings", params={"gpu": gpu}, headers={"If-None-Match": "*"})
         assert star.status_code == 304 and star.headers["etag"]
 
 
 def test_ingest_is_idempotent_and_durable(server: Server) -> None:
     sv = served(server.url)
-    one = httpx.post(f"{server.url}/v1/analytics/sessions", json=session_report("s-1", sv), headers=KEY)
+    one = HTTP.post(f"{server.url}/v1/analytics/sessions", json=session_report("s-1", sv), headers=KEY)
     assert one.status_code == 200 and one.json() == {"accepted": 1, "duplicates": []}
     batch = {"sessions": [session_report("s-1", sv), session_report("s-2", sv), session_report("s-3", sv)]}
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", json=batch, headers=KEY)
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", json=batch, headers=KEY)
     assert r.json() == {"accepted": 2, "duplicates": ["s-1"]}
-    retry = httpx.post(f"{server.url}/v1/analytics/sessions", json=batch, headers=KEY)
+    retry = HTTP.post(f"{server.url}/v1/analytics/sessions", json=batch, headers=KEY)
     assert retry.json() == {"accepted": 0, "duplicates": ["s-1", "s-2", "s-3"]}
     assert _count(server.database_url) == 3
 
@@ -168,14 +169,14 @@ def test_ingest_is_idempotent_and_durable(server: Server) -> None:
 )
 def test_ingest_needs_a_valid_key_and_writes_nothing_without(server: Server, headers: dict,
                                                              status: int) -> None:
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", json=session_report("auth-1"),
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", json=session_report("auth-1"),
                    headers=headers)
     assert r.status_code == status
     assert _count(server.database_url) == 0
 
 
 def test_second_key_is_accepted(server: Server) -> None:
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", json=session_report("k2", served(server.url)),
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", json=session_report("k2", served(server.url)),
                    headers={"X-Api-Key": "second-key"})
     assert r.status_code == 200
 
@@ -199,7 +200,7 @@ BAD = [
 @pytest.mark.parametrize(("name", "body", "status"), BAD, ids=[b[0] for b in BAD])
 def test_bad_reports_get_4xx_with_a_message(server: Server, name: str, body: bytes,
                                             status: int) -> None:
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", content=body,
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", content=body,
                    headers={**KEY, "Content-Type": "application/json"})
     assert r.status_code == status, (name, r.text)
     assert r.json()["detail"]
@@ -209,7 +210,7 @@ def test_bad_reports_get_4xx_with_a_message(server: Server, name: str, body: byt
 
 def test_ten_megabyte_body_is_413(server: Server) -> None:
     huge = json.dumps(session_report("big", device_model="x" * 10_000_000)).encode()
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", content=huge,
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", content=huge,
                    headers={**KEY, "Content-Type": "application/json"}, timeout=60)
     assert r.status_code == 413
     assert _count(server.database_url) == 0
@@ -217,7 +218,7 @@ def test_ten_megabyte_body_is_413(server: Server) -> None:
 
 def test_sql_looking_gpu_strings_are_just_strings(server: Server) -> None:
     nasty = "Adreno'); DELETE FROM gpu_settings; --"
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
                    json=session_report("sqli-1", served(server.url, nasty),
                                        device_model="Robert'); DROP TABLE x;--"))
     assert r.status_code == 200, r.text
@@ -232,23 +233,23 @@ def test_sql_looking_gpu_strings_are_just_strings(server: Server) -> None:
 
 def test_overrides_pin_and_unpin(server: Server) -> None:
     url = f"{server.url}/v1/admin/gpus/adreno-530/settings"
-    assert httpx.put(url, json={"tier": "ultra", "target_fps": 60}).status_code == 401
-    assert httpx.put(url, json={"tier": "ultra", "target_fps": 60},
+    assert HTTP.put(url, json={"tier": "ultra", "target_fps": 60}).status_code == 401
+    assert HTTP.put(url, json={"tier": "ultra", "target_fps": 60},
                      headers={"Authorization": "Bearer nope"}).status_code == 403
-    before = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
-    r = httpx.put(url, json={"tier": "ultra", "target_fps": 60, "reason": "launch event"},
+    before = HTTP.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
+    r = HTTP.put(url, json={"tier": "ultra", "target_fps": 60, "reason": "launch event"},
                   headers=ADMIN)
     assert r.status_code == 200 and r.json()["override"] is True
-    pinned = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
+    pinned = HTTP.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
     assert (pinned["tier"], pinned["target_fps"], pinned["match"]) == ("ultra", 60, "override")
     assert pinned["settings_version"] > before["settings_version"]
-    assert httpx.put(url, json={"tier": "bogus", "target_fps": 60}, headers=ADMIN).status_code == 422
-    assert httpx.delete(url, headers=ADMIN).status_code == 200
-    back = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
+    assert HTTP.put(url, json={"tier": "bogus", "target_fps": 60}, headers=ADMIN).status_code == 422
+    assert HTTP.delete(url, headers=ADMIN).status_code == 200
+    back = HTTP.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
     assert (back["tier"], back["match"]) == (before["tier"], "exact")
-    assert httpx.delete(url, headers=ADMIN).status_code == 404
+    assert HTTP.delete(url, headers=ADMIN).status_code == 404
     unknown = f"{server.url}/v1/admin/gpus/llvmpipe/settings"
-    assert httpx.put(unknown, json={"tier": "low", "target_fps": 30}, headers=ADMIN).status_code == 404
+    assert HTTP.put(unknown, json={"tier": "low", "target_fps": 30}, headers=ADMIN).status_code == 404
 
 
 def test_dashboard_after_ingest(server: Server) -> None:
@@ -256,11 +257,11 @@ def test_dashboard_after_ingest(server: Server) -> None:
     sv = served(server.url)
     sessions = [session_report(f"d-{i}", sv, install_id=f"inst-{i % 3}", avg_fps=25.0 + i)
                 for i in range(10)]
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", json={"sessions": sessions}, headers=KEY)
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", json={"sessions": sessions}, headers=KEY)
     assert r.status_code == 200, r.text
-    assert httpx.get(f"{server.url}/v1/dashboard").status_code == 401
-    assert httpx.get(f"{server.url}/v1/dashboard", headers={"Authorization": "Bearer no"}).status_code == 403
-    d = httpx.get(f"{server.url}/v1/dashboard", headers=DASH).json()
+    assert HTTP.get(f"{server.url}/v1/dashboard").status_code == 401
+    assert HTTP.get(f"{server.url}/v1/dashboard", headers={"Authorization": "Bearer no"}).status_code == 403
+    d = HTTP.get(f"{server.url}/v1/dashboard", headers=DASH).json()
     assert d["totals"]["sessions"] == 10 and d["totals"]["install_days"] == 3
     g = next(x for x in d["gpus"] if x["profile"] == "adreno-530")
     # FPS statistics come from 2-FPS bins (interpolated): the median of 25..34 is 29.5, within a bin
@@ -276,10 +277,10 @@ def test_dashboard_after_ingest(server: Server) -> None:
     assert g["tier"] == "high" and g["changes"] and g["changes"][0]["reason"].startswith("seed")
     assert [t["tier"] for t in d["tiers"]] == ["high"] and [t["tier"] for t in g["tiers"]] == ["high"]
     assert len(g["trend"]) == 1 and g["trend"][0]["sessions"] == 10 and g["trend"][0]["installs"] == 3
-    future = httpx.get(f"{server.url}/v1/dashboard", params={"since": "2999-01-01T00:00:00Z"},
+    future = HTTP.get(f"{server.url}/v1/dashboard", params={"since": "2999-01-01T00:00:00Z"},
                        headers=DASH).json()
     assert future["totals"]["sessions"] == 0
-    assert httpx.get(f"{server.url}/v1/dashboard", params={"since": "yesterday"},
+    assert HTTP.get(f"{server.url}/v1/dashboard", params={"since": "yesterday"},
                      headers=DASH).status_code == 422
 
 
@@ -287,16 +288,16 @@ def test_policy_steps_down_a_gpu_that_misses_and_records_why(server: Server) -> 
     set_settings(server.database_url, "adreno-530", "high", 30)
     cur = served(server.url)
     misses = [session_report(f"m-{i}", cur, install_id=f"i{i}", avg_fps=24.0) for i in range(5)]
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", json={"sessions": misses}, headers=KEY)
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", json={"sessions": misses}, headers=KEY)
     assert r.status_code == 200, r.text
-    assert httpx.post(f"{server.url}/v1/admin/recompute").status_code == 401
-    r = httpx.post(f"{server.url}/v1/admin/recompute", headers=ADMIN).json()
+    assert HTTP.post(f"{server.url}/v1/admin/recompute").status_code == 401
+    r = HTTP.post(f"{server.url}/v1/admin/recompute", headers=ADMIN).json()
     change = next(c for c in r["changed"] if c["profile"] == "adreno-530")
     assert change["from_tier"] == cur["tier"] and "missed" in change["reason"]
-    after = httpx.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
+    after = HTTP.get(f"{server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"}).json()
     assert after["settings_version"] == cur["settings_version"] + 1
     assert after["tier"] != cur["tier"]
-    again = httpx.post(f"{server.url}/v1/admin/recompute", headers=ADMIN).json()
+    again = HTTP.post(f"{server.url}/v1/admin/recompute", headers=ADMIN).json()
     assert all(c["profile"] != "adreno-530" for c in again["changed"])  # new version: no data yet
 
 
@@ -307,10 +308,10 @@ def test_no_keys_means_ingest_refused_and_admin_off(database_url: str) -> None:
     srv = Server(database_url, base_env(FIDELITY_API_KEYS="", FIDELITY_ADMIN_TOKEN=""))
     srv.start()
     try:
-        r = httpx.post(f"{srv.url}/v1/analytics/sessions", json=session_report("n-1", served(srv.url)),
+        r = HTTP.post(f"{srv.url}/v1/analytics/sessions", json=session_report("n-1", served(srv.url)),
                        headers={"X-Api-Key": "anything"})
         assert r.status_code == 403 and "FIDELITY_API_KEYS" in r.json()["detail"]
-        assert httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN).status_code == 403
+        assert HTTP.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN).status_code == 403
         assert _count(database_url) == 0
     finally:
         srv.stop()

@@ -13,6 +13,7 @@ import pytest
 from .servers import (
     ADMIN,
     DASHBOARD_TOKEN,
+    HTTP,
     KEY,
     Server,
     base_env,
@@ -26,11 +27,11 @@ A640 = "Adreno (TM) 640"
 
 
 def _post(url: str, reports: list[dict]) -> httpx.Response:
-    return httpx.post(f"{url}{INGEST}", headers=KEY, json={"sessions": reports}, timeout=60)
+    return HTTP.post(f"{url}{INGEST}", headers=KEY, json={"sessions": reports}, timeout=60)
 
 
 def _recompute(url: str) -> list[dict]:
-    r = httpx.post(f"{url}/v1/admin/recompute", headers=ADMIN, timeout=60)
+    r = HTTP.post(f"{url}/v1/admin/recompute", headers=ADMIN, timeout=60)
     assert r.status_code == 200, r.text
     return list(r.json()["changed"])
 
@@ -89,7 +90,7 @@ def test_a_denormal_session_is_refused_and_the_statistics_stay_finite(server: Se
     honest = [session_report(f"h-{i}", sv, install_id=f"player-{i}") for i in range(10)]
     assert _post(server.url, honest).json()["accepted"] == 10
     assert _changed(server.url, "apple-a12") == []
-    d = httpx.get(f"{server.url}/v1/dashboard", params={"profile": "apple-a12"},
+    d = HTTP.get(f"{server.url}/v1/dashboard", params={"profile": "apple-a12"},
                   headers={"Authorization": f"Bearer {DASHBOARD_TOKEN}"}).json()
     [g] = d["gpus"]
     assert g["battery_drain_pct_per_h"]["mean"] == pytest.approx(24.0)  # 6 % in 15 min

@@ -12,7 +12,7 @@ import pytest
 
 from service.web.auth import COOKIE, SESSION_S, PageAuth
 
-from .servers import ADMIN_TOKEN, DASHBOARD_TOKEN, Server, base_env, seed_database
+from .servers import ADMIN_TOKEN, DASHBOARD_TOKEN, HTTP, Server, base_env, seed_database
 
 BURST = 5
 
@@ -33,18 +33,18 @@ def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
 def test_failed_tokens_are_throttled_per_source(srv: Server) -> None:
     me = {"X-Forwarded-For": "203.0.113.50"}
     wrong = {**me, "Authorization": "Bearer guess"}
-    codes = [httpx.get(f"{srv.url}/v1/admin/gpus", headers=wrong).status_code for _ in range(BURST + 3)]
+    codes = [HTTP.get(f"{srv.url}/v1/admin/gpus", headers=wrong).status_code for _ in range(BURST + 3)]
     assert codes == [403] * BURST + [429] * 3, codes
     right = {**me, "Authorization": f"Bearer {ADMIN_TOKEN}"}
-    r = httpx.get(f"{srv.url}/v1/admin/gpus", headers=right)
+    r = HTTP.get(f"{srv.url}/v1/admin/gpus", headers=right)
     assert r.status_code == 429 and int(r.headers["retry-after"]) >= 1  # no more guesses, right or wrong
     # the dashboard's token and the login form share the address's allowance
-    assert httpx.get(f"{srv.url}/v1/dashboard", headers={**me, "Authorization": "Bearer x"}).status_code == 429
-    form = httpx.post(f"{srv.url}/dashboard/login", data={"token": "guess"}, headers=me)
+    assert HTTP.get(f"{srv.url}/v1/dashboard", headers={**me, "Authorization": "Bearer x"}).status_code == 429
+    form = HTTP.post(f"{srv.url}/dashboard/login", data={"token": "guess"}, headers=me)
     assert form.status_code == 429
     # another address is not held back by this one's failures
     other = {"X-Forwarded-For": "203.0.113.51", "Authorization": f"Bearer {ADMIN_TOKEN}"}
-    assert httpx.get(f"{srv.url}/v1/admin/gpus", headers=other).status_code == 200
+    assert HTTP.get(f"{srv.url}/v1/admin/gpus", headers=other).status_code == 200
 
 
 def test_a_cookie_that_claims_to_outlive_a_session_is_refused(srv: Server) -> None:
@@ -58,7 +58,7 @@ def test_a_cookie_that_claims_to_outlive_a_session_is_refused(srv: Server) -> No
 
 
 def test_redirects_never_repeat_the_host_header(srv: Server) -> None:
-    r = httpx.get(f"{srv.url}/v1/settings/", params={"gpu": "adreno-530"}, headers={"Host": "evil.example"})
+    r = HTTP.get(f"{srv.url}/v1/settings/", params={"gpu": "adreno-530"}, headers={"Host": "evil.example"})
     assert r.status_code == 307, r.text
     assert r.headers["location"].startswith("/v1/settings") and "evil" not in r.headers["location"]
 
@@ -69,7 +69,7 @@ def test_a_logout_revokes_every_copy_of_the_cookie(srv: Server) -> None:
     me = {"X-Forwarded-For": "203.0.113.60"}
 
     def login(token: str) -> str:
-        r = httpx.post(f"{srv.url}/dashboard/login", data={"token": token, "next": "/dashboard"}, headers=me)
+        r = HTTP.post(f"{srv.url}/dashboard/login", data={"token": token, "next": "/dashboard"}, headers=me)
         assert r.status_code == 303, r.text
         return r.cookies.get(COOKIE, path="/dashboard")  # set for the pages' path and the JSON's
 

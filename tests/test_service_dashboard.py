@@ -6,10 +6,9 @@ from __future__ import annotations
 
 from datetime import UTC, datetime, timedelta
 
-import httpx
 import pytest
 
-from .servers import DASH, KEY, Server, served, session_report, set_settings
+from .servers import DASH, HTTP, KEY, Server, served, session_report, set_settings
 from .test_service_rollups import ingest_at
 
 
@@ -18,9 +17,9 @@ def test_profile_is_resolved_to_the_gpu_that_has_the_data(server: Server, profil
     set_settings(server.database_url, "adreno-640", "high", 30)
     sv = served(server.url, "Adreno (TM) 640")
     reports = [session_report(f"p-{i}", sv, install_id=f"p-{i}") for i in range(3)]
-    r = httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY, json={"sessions": reports})
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", headers=KEY, json={"sessions": reports})
     assert r.status_code == 200, r.text
-    d = httpx.get(f"{server.url}/v1/dashboard", params={"profile": profile}, headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", params={"profile": profile}, headers=DASH).json()
     [g] = d["gpus"]
     assert g["profile"] == "adreno-640" and g["sessions"] == 3 and g["tier"] == "high"
     assert d["totals"]["sessions"] == 3
@@ -28,7 +27,7 @@ def test_profile_is_resolved_to_the_gpu_that_has_the_data(server: Server, profil
 
 @pytest.mark.parametrize("profile", ["nope", "Mali", "Adreno (TM) 950"])
 def test_a_profile_that_names_no_gpu_exactly_is_404(server: Server, profile: str) -> None:
-    r = httpx.get(f"{server.url}/v1/dashboard", params={"profile": profile}, headers=DASH)
+    r = HTTP.get(f"{server.url}/v1/dashboard", params={"profile": profile}, headers=DASH)
     assert r.status_code == 404, r.text
     assert "names no GPU profile exactly" in r.json()["detail"] and profile in r.json()["detail"]
 
@@ -40,10 +39,10 @@ def test_since_and_days_together_are_the_later_start(server: Server) -> None:
         assert ingest_at(server.database_url, [session_report(f"w-{ago}-{i}", sv, install_id=f"w-{ago}-{i}")
                                                for i in range(ago)], today - timedelta(days=ago)) == ago
     since = (today - timedelta(days=2)).isoformat()  # inside the 7 days: since decides
-    d = httpx.get(f"{server.url}/v1/dashboard", params={"since": since, "days": 7}, headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", params={"since": since, "days": 7}, headers=DASH).json()
     assert d["since"] == (today - timedelta(days=2)).date().isoformat() and d["totals"]["sessions"] == 1
     since = (today - timedelta(days=30)).isoformat()  # before the 3 days: days decides
-    d = httpx.get(f"{server.url}/v1/dashboard", params={"since": since, "days": 3}, headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", params={"since": since, "days": 3}, headers=DASH).json()
     assert d["since"] == (today - timedelta(days=2)).date().isoformat() and d["totals"]["sessions"] == 1
-    d = httpx.get(f"{server.url}/v1/dashboard", params={"since": since, "days": 7}, headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", params={"since": since, "days": 7}, headers=DASH).json()
     assert d["totals"]["sessions"] == 6

@@ -16,7 +16,6 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any
 
-import httpx
 import pytest
 import requests
 import schemathesis
@@ -25,7 +24,7 @@ from hypothesis import strategies as st
 from schemathesis import GenerationMode
 from schemathesis.checks import not_a_server_error
 
-from .servers import ADMIN_TOKEN, API_KEY, Server, histogram_for, served, session_report
+from .servers import ADMIN_TOKEN, API_KEY, HTTP, Server, histogram_for, served, session_report
 
 MAX_EXAMPLES = 40
 AUTH = {"x-api-key": API_KEY, "authorization": f"Bearer {ADMIN_TOKEN}"}
@@ -186,11 +185,11 @@ def test_no_server_errors_with_generated_auth_headers(api_schema: Any, running_s
 def test_nul_characters_are_a_422_not_a_500(running_server: Server, field: str) -> None:
     """Found by the fuzzing above: PostgreSQL text cannot hold NUL, so a report with one in a
     string was a 500 there (and stored as is into SQLite); now both refuse it up front."""
-    r = httpx.post(f"{running_server.url}/v1/analytics/sessions", headers={"X-Api-Key": API_KEY},
+    r = HTTP.post(f"{running_server.url}/v1/analytics/sessions", headers={"X-Api-Key": API_KEY},
                    json=session_report(f"nul-{field}", served(running_server.url), **{field: "Adreno\x00 530"}))
     assert r.status_code == 422, r.text
     assert "NUL" in r.text
-    pin = httpx.put(f"{running_server.url}/v1/admin/gpus/adreno-530/settings",
+    pin = HTTP.put(f"{running_server.url}/v1/admin/gpus/adreno-530/settings",
                     headers={"Authorization": f"Bearer {ADMIN_TOKEN}"},
                     json={"tier": "low", "target_fps": 30, "reason": "launch\x00"})
     assert pin.status_code == 422, pin.text

@@ -10,7 +10,6 @@ from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
-import httpx
 import pytest
 from sqlalchemy import create_engine, func, select
 
@@ -19,6 +18,7 @@ from service.tables import SessionReport
 
 from .servers import (
     ADMIN_TOKEN,
+    HTTP,
     KEY,
     Server,
     base_env,
@@ -87,7 +87,7 @@ IMPLAUSIBLE = [
 @pytest.mark.parametrize(("name", "over", "reason"), IMPLAUSIBLE, ids=[c[0] for c in IMPLAUSIBLE])
 def test_implausible_reports_are_422_with_the_reason(server: Server, sv: dict, name: str, over: dict,
                                                      reason: str) -> None:
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=session_report("bad-1", sv, **over))
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=session_report("bad-1", sv, **over))
     assert r.status_code == 422, (name, r.text)
     body = r.json()
     assert body["refusals"][0]["session_id"] == "bad-1" and reason in body["refusals"][0]["reason"], body
@@ -101,7 +101,7 @@ def test_version_0_is_refused_for_a_gpu_served_other_settings_for_weeks(server: 
     from sqlalchemy import text
 
     low = {"tier": "very-low", "settings_version": 0, "target_fps": 30}
-    assert httpx.post(f"{server.url}{INGEST}", headers=KEY,
+    assert HTTP.post(f"{server.url}{INGEST}", headers=KEY,
                       json=session_report("v0-new", sv, **low)).status_code == 200
     engine = create_engine(server.database_url)
     with engine.begin() as c:
@@ -109,7 +109,7 @@ def test_version_0_is_refused_for_a_gpu_served_other_settings_for_weeks(server: 
                   {"t": datetime.now(UTC) - timedelta(days=30)})
     engine.dispose()
     time.sleep(0.1)  # FIDELITY_SETTINGS_CACHE_S=0: the next request reloads
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=session_report("v0-old", sv, **low))
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=session_report("v0-old", sv, **low))
     assert r.status_code == 422 and "settings_version 0" in r.json()["refusals"][0]["reason"], r.text
     assert "more than 7 days" in r.json()["refusals"][0]["reason"]
 
@@ -124,7 +124,7 @@ def test_a_scaled_gpu_is_bounded_by_itself_and_is_its_own_evidence(server: Serve
     # the answer names the derived GPU; its tier is the one stored for mali-g76mp12
     assert (mc16["profile"], mc16["match"], mc16["tier"]) == ("mali-g76-mc16-scaled", "scaled", "ultra"), mc16
     ok = session_report("mc16-ok", mc16, install_id="g76-a")
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=ok)
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=ok)
     assert r.status_code == 200 and r.json()["accepted"] == 1, r.text
     engine = create_engine(server.database_url)
     with engine.connect() as c:
@@ -134,12 +134,12 @@ def test_a_scaled_gpu_is_bounded_by_itself_and_is_its_own_evidence(server: Serve
     assert stored == "mali-g76-mc16-scaled"
     # 150 FPS on ultra: under any phone's display (165 Hz), past 4 x the scaled GPU's model (about 30)
     fast = session_report("mc16-fast", mc16, install_id="g76-b", avg_fps=150.0)
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=fast)
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=fast)
     assert r.status_code == 422, r.text
     why = r.json()["refusals"][0]["reason"]
     assert "avg_fps 150 over what this scaled GPU can run" in why and "mali-g76-mc16-scaled" in why, why
     mc99 = served(server.url, "Mali-G76 MC99")
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=session_report("mc99", mc99, install_id="g76-c"))
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=session_report("mc99", mc99, install_id="g76-c"))
     assert r.status_code == 422, r.text
     why = r.json()["refusals"][0]["reason"]
     assert "no Mali-G76 ships with 99 cores" in why and "MC16" in why, why
@@ -153,20 +153,20 @@ def test_a_probe_under_the_capped_average_is_honest(server: Server, sv: dict) ->
     hot = session_report("hot-1", sv, install_id="a", probe_fps=round(sv["target_fps"] * 0.997 * 0.9, 2),
                          final_tier=sv["tier"])
     moved = session_report("moved-1", sv, install_id="b", probe_fps=20.0, final_tier="medium")
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": [hot, moved]})
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": [hot, moved]})
     assert r.status_code == 200 and r.json()["accepted"] == 2, r.text
     too_fast = session_report("fast-1", sv, install_id="c", probe_fps=1000.5)  # the client's clamp
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=too_fast)
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=too_fast)
     assert r.status_code == 422 and "probe_fps" in r.text, r.text
 
 
 def test_a_batch_is_stored_whole_or_not_at_all(server: Server, sv: dict) -> None:
     batch = [session_report("ok-1", sv, install_id="a"), session_report("ok-2", sv, install_id="b"),
              session_report("bad", sv, install_id="c", settings_version=999)]
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": batch})
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": batch})
     assert r.status_code == 422 and [x["session_id"] for x in r.json()["refusals"]] == ["bad"]
     assert _rows(server.database_url) == []
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": batch[:2]})
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": batch[:2]})
     assert r.json() == {"accepted": 2, "duplicates": []}
 
 
@@ -175,11 +175,11 @@ def test_a_malformed_report_names_only_its_own_shape(server: Server, sv: dict) -
     report missing every field."""
     batch = [session_report("ok-1", sv, install_id="a"),
              session_report("bad", sv, install_id="b", avg_fps="fast")]
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": batch})
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": batch})
     assert r.status_code == 422, r.text
     [err] = r.json()["detail"]
     assert err["loc"][:4] == ["body", "batch", "sessions", 1] and err["loc"][-1] == "avg_fps", err
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json={**batch[0], "duration_s": "long"})
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY, json={**batch[0], "duration_s": "long"})
     assert r.status_code == 422, r.text
     [err] = r.json()["detail"]
     assert err["loc"] == ["body", "report", "duration_s"], err
@@ -192,7 +192,7 @@ def test_a_refined_layout_is_rebinned_exactly(server: Server, sv: dict) -> None:
     counts = [0] * len(edges)
     counts[edges.index(33.0)], counts[edges.index(33.5)], counts[edges.index(34.0)] = 20000, 6810, 100
     rep = session_report("fine-1", sv, avg_fps=29.9, frame_time_histogram={"edges_ms": edges, "counts": counts})
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=rep)
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=rep)
     assert r.status_code == 200, r.text
     [(_, _, frames, stored)] = _rows(server.database_url)
     assert frames == 26910 and len(stored) == len(FRAME_TIME_EDGES_MS)
@@ -201,21 +201,21 @@ def test_a_refined_layout_is_rebinned_exactly(server: Server, sv: dict) -> None:
 
 def test_session_ids_are_the_installs_own(server: Server, sv: dict) -> None:
     mine = session_report("s-1", sv, install_id="install-a")
-    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json=mine).json()["accepted"] == 1
+    assert HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=mine).json()["accepted"] == 1
     # a retry is a duplicate; the same id with other content is a conflict and stores nothing
-    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json=mine).json() == {
+    assert HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=mine).json() == {
         "accepted": 0, "duplicates": ["s-1"]}
     forged = session_report("s-1", sv, install_id="install-a", avg_fps=20.0)
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY,
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY,
                    json={"sessions": [session_report("s-2", sv, install_id="install-a"), forged]})
     assert r.status_code == 409 and r.json()["conflicts"] == ["s-1"]
     # another install cannot pre-empt (or be refused for) install-a's ids: ids are per install
     theirs = session_report("s-1", sv, install_id="install-b", avg_fps=29.0)
-    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json=theirs).json()["accepted"] == 1
+    assert HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=theirs).json()["accepted"] == 1
     # two different reports under one id in one batch: a conflict too
     twice = [session_report("s-9", sv, install_id="install-c"),
              session_report("s-9", sv, install_id="install-c", avg_fps=29.5)]
-    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": twice}).status_code == 409
+    assert HTTP.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": twice}).status_code == 409
     assert sorted((i, s) for i, s, _, _ in _rows(server.database_url)) == [
         ("install-a", "s-1"), ("install-b", "s-1")]
 
@@ -244,21 +244,21 @@ def test_rate_limits_per_install_and_per_key(limited_server: Server) -> None:
     url = limited_server.url
     sv = served(url)
     one = [session_report(f"r-{i}", sv, install_id="greedy") for i in range(6)]
-    assert httpx.post(f"{url}{INGEST}", headers=KEY, json={"sessions": one[:5]}).json()["accepted"] == 5
-    r = httpx.post(f"{url}{INGEST}", headers=KEY, json=one[5])
+    assert HTTP.post(f"{url}{INGEST}", headers=KEY, json={"sessions": one[:5]}).json()["accepted"] == 5
+    r = HTTP.post(f"{url}{INGEST}", headers=KEY, json=one[5])
     assert r.status_code == 429 and int(r.headers["retry-after"]) >= 1 and "rate limit" in r.json()["detail"]
     # a request for more than an install may ever post at once says so: a 413, as waiting never
     # helps (it was a 429 with Retry-After: 7200)
     many = [session_report(f"m-{i}", sv, install_id="bulk") for i in range(6)]
-    r = httpx.post(f"{url}{INGEST}", headers=KEY, json={"sessions": many})
+    r = HTTP.post(f"{url}{INGEST}", headers=KEY, json={"sessions": many})
     assert r.status_code == 413 and "smaller batches" in r.json()["detail"] and "retry-after" not in r.headers
     # other installs go on until the key's bucket (12 at once) is empty: the greedy install's 5
     # were taken from it, so 7 more pass, and the 8th is refused
     others = [session_report(f"o-{i}", sv, install_id=f"other-{i}") for i in range(8)]
-    codes = [httpx.post(f"{url}{INGEST}", headers=KEY, json=o).status_code for o in others]
+    codes = [HTTP.post(f"{url}{INGEST}", headers=KEY, json=o).status_code for o in others]
     assert codes == [200] * 7 + [429], codes
     time.sleep(10.1)  # the key refills at one report every 10 s
-    r = httpx.post(f"{url}{INGEST}", headers=KEY, json=session_report("late", sv, install_id="late"))
+    r = HTTP.post(f"{url}{INGEST}", headers=KEY, json=session_report("late", sv, install_id="late"))
     assert r.status_code == 200, r.text
     engine = create_engine(limited_server.database_url)
     with engine.connect() as c:
@@ -291,14 +291,14 @@ def test_a_report_says_when_it_started(server: Server, sv: dict) -> None:
 
     now = datetime.now(UTC)
     old = session_report("old-1", sv, started_at=(now - timedelta(days=40)).isoformat())
-    r = httpx.post(f"{server.url}{INGEST}", headers=KEY, json=old)
+    r = HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=old)
     assert r.status_code == 422 and "before the raw retention" in r.json()["refusals"][0]["reason"]
     fresh = session_report("new-1", sv, started_at=(now - timedelta(minutes=16)).isoformat())
-    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json=fresh).json()["accepted"] == 1
-    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json=fresh).json()["duplicates"] == ["new-1"]
+    assert HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=fresh).json()["accepted"] == 1
+    assert HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=fresh).json()["duplicates"] == ["new-1"]
     # started_at is part of what a retry must repeat
     moved = {**fresh, "started_at": (now - timedelta(minutes=17)).isoformat()}
-    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json=moved).status_code == 409
+    assert HTTP.post(f"{server.url}{INGEST}", headers=KEY, json=moved).status_code == 409
 
 
 def test_a_report_without_started_at_hashes_as_before_the_field() -> None:
@@ -319,13 +319,13 @@ def test_slow_sessions_are_counted_at_ingest_and_shown_per_gpu(server: Server, s
     reports = [session_report(f"v-{i}", sv, install_id=f"v-{i}", **vitals_fields(30, 600.0, share))
                for i, share in enumerate((0.4, 0.4, 0.1, 0.2))]
     reports.append(session_report("v-old", sv, install_id="v-old"))  # an older client's report
-    assert httpx.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": reports}).status_code == 200
+    assert HTTP.post(f"{server.url}{INGEST}", headers=KEY, json={"sessions": reports}).status_code == 200
     engine = create_engine(server.database_url)
     with engine.connect() as c:
         stored = dict(c.execute(select(SessionReport.session_id, SessionReport.first_minute_counts)).all())
     engine.dispose()
     assert stored["v-old"] is None and sum(stored["v-0"]) == 1800
-    g = httpx.get(f"{server.url}/v1/dashboard", params={"profile": "adreno-530"},
+    g = HTTP.get(f"{server.url}/v1/dashboard", params={"profile": "adreno-530"},
                   headers={"Authorization": f"Bearer {ADMIN_TOKEN}"}).json()["gpus"][0]
     assert g["vitals_sessions"] == 4 and g["sessions"] >= 5  # (other tests' reports are not judged)
     assert g["slow_session_pct"] == 50.0  # 2 of the 4 judged

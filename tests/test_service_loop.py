@@ -7,8 +7,6 @@ import re
 import subprocess
 from pathlib import Path
 
-import httpx
-
 from client.fleet import run_loop
 from device_profiles import get_profile
 from service import store
@@ -21,6 +19,7 @@ from .servers import (
     DASH,
     DASHBOARD_TOKEN,
     FIDELITY,
+    HTTP,
     Server,
     base_env,
     simulated_seeds,
@@ -55,7 +54,7 @@ def test_a_mis_seeded_gpu_converges_and_a_right_one_stays(server: Server) -> Non
         assert ranks == sorted(ranks) and served[-1] == true_tier and max(ranks) == i, served
     assert {r.tier for r in table[right]} == {seeds[right].tier}
     assert len({r.version for r in table[right]}) == 1
-    hist = httpx.get(f"{server.url}/v1/dashboard",
+    hist = HTTP.get(f"{server.url}/v1/dashboard",
                      headers={"Authorization": f"Bearer {DASHBOARD_TOKEN}"}).json()
     g = next(x for x in hist["gpus"] if x["profile"] == wrong)
     assert [c["reason"].split(":")[0] for c in g["changes"][-2:]] == [direction, direction]
@@ -138,17 +137,17 @@ def _final_state_agrees(stdout: str, out: Path, release: str) -> int:
     srv = Server(f"sqlite:///{out / 'demo.sqlite3'}", base_env(FIDELITY_ROLLOUTS="true"))
     srv.start()
     try:
-        doc = httpx.get(f"{srv.url}/v1/dashboard", headers=DASH, timeout=60).json()
+        doc = HTTP.get(f"{srv.url}/v1/dashboard", headers=DASH, timeout=60).json()
         fresh = {g["profile"]: g for g in doc["gpus"]}
         for pid, want in printed.items():
             assert _served(next(e for e in fresh[pid]["served"] if e["app_version"] == release)) == want, pid
-            html = httpx.get(f"{srv.url}/dashboard/gpus/{pid}", headers=DASH, timeout=60).text
+            html = HTTP.get(f"{srv.url}/dashboard/gpus/{pid}", headers=DASH, timeout=60).text
             rows = {rel: (tier, int(v), canary) for rel, tier, v, canary in _SERVED_ROW.findall(html)}
             tier, v, canary = rows[release]
             assert (tier, v) == want[:2], (pid, rows[release], want)
             assert canary == "none" if want[2] is None else canary.startswith(f"{want[2]} at "), (pid, canary)
             p = get_profile(pid)  # asked as the demo's installs ask (the device picks the configuration)
-            answer = httpx.get(f"{srv.url}/v1/settings", timeout=60, params={
+            answer = HTTP.get(f"{srv.url}/v1/settings", timeout=60, params={
                 "gpu": renderer_string(p), "device_model": p.device.name, "app_version": release}).json()
             assert (answer["tier"], answer["settings_version"]) == want[:2], (pid, answer)
     finally:
@@ -229,7 +228,7 @@ def test_serve_says_how_to_enable_ingest(tmp_path: Path) -> None:
                                                          "FIDELITY_ADMIN_TOKEN": ""})
     srv.start()
     try:
-        assert httpx.get(f"{srv.url}/healthz").status_code == 200
+        assert HTTP.get(f"{srv.url}/healthz").status_code == 200
     finally:
         srv.stop()
     assert srv.proc is not None and srv.proc.stderr is not None

@@ -9,7 +9,7 @@ from typing import Any
 import httpx
 import pytest
 
-from .servers import Server
+from .servers import HTTP, Server
 
 SCHEMES = {"ApiKey": ("apiKey", "X-Api-Key"), "AdminToken": ("http", "bearer"),
            "DashboardToken": ("http", "bearer")}
@@ -48,7 +48,7 @@ UNITS = {"duration_s": "seconds", "avg_fps": "FPS", "target_fps": "FPS", "probe_
 
 @pytest.fixture(scope="module")
 def spec(running_server: Server) -> dict[str, Any]:
-    return dict(httpx.get(f"{running_server.url}/openapi.json").json())
+    return dict(HTTP.get(f"{running_server.url}/openapi.json").json())
 
 
 def _operations(spec: dict[str, Any]) -> dict[str, dict[str, Any]]:
@@ -106,7 +106,7 @@ def test_head_on_the_probes_and_if_none_match_star(running_server: Server) -> No
     for path in ("/healthz", "/readyz"):
         r = httpx.head(f"{running_server.url}{path}")
         assert r.status_code == 200 and r.content == b"", path
-    r = httpx.get(f"{running_server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"},
+    r = HTTP.get(f"{running_server.url}/v1/settings", params={"gpu": "Adreno (TM) 530"},
                   headers={"If-None-Match": "*"})
     assert r.status_code == 304 and r.headers["etag"]
 
@@ -119,7 +119,7 @@ def test_every_body_route_answers_413_as_documented_and_settings_declare_if_none
 
     bodies = [label for label, op in _operations(spec).items() if "requestBody" in op]
     assert len(bodies) >= 5 and all("413" in _operations(spec)[b]["responses"] for b in bodies)
-    r = httpx.put(f"{running_server.url}/v1/admin/gpus/adreno-530/settings", headers=ADMIN,
+    r = HTTP.put(f"{running_server.url}/v1/admin/gpus/adreno-530/settings", headers=ADMIN,
                   content=b'{"tier": "' + b"x" * 3_000_000 + b'"}')
     assert r.status_code == 413 and "request body over" in r.json()["detail"]
     headers = [p for p in _operations(spec)["GET /v1/settings"]["parameters"] if p["in"] == "header"]
@@ -137,7 +137,7 @@ def test_settings_examples_show_a_supported_and_an_unsupported_answer(spec: dict
     for name, gpu in (("supported", "Adreno (TM) 530"), ("unsupported", "Mali-400 MP")):
         example = examples[name]["value"]
         assert SettingsOut.model_validate(example).model_dump(mode="json") == example, name
-        real = httpx.get(f"{running_server.url}/v1/settings", params={"gpu": gpu}).json()
+        real = HTTP.get(f"{running_server.url}/v1/settings", params={"gpu": gpu}).json()
         assert set(example) == set(real) and example["supported"] is real["supported"], (name, real)
         assert (example["profile"], example["match"], example["via"], example["configuration"]) == (
             real["profile"], real["match"], real["via"], real["configuration"]), (name, real)

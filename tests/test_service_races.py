@@ -18,7 +18,7 @@ import pytest
 from service.config import ServiceSettings
 from service.db import make_engine, session_factory
 
-from .servers import ADMIN, KEY, Server, base_env, seed_database, session_report, set_settings
+from .servers import ADMIN, HTTP, KEY, Server, base_env, seed_database, session_report, set_settings
 
 LOCK_TIMEOUT_S = 2.0
 # a step up that shows no harm is promoted to everyone at its one look (no minimum days)
@@ -44,12 +44,12 @@ def _cfg(url: str) -> ServiceSettings:
 
 
 def _running(srv: Server, gpu: str) -> list[dict]:
-    return [r for r in httpx.get(f"{srv.url}/v1/admin/rollouts", params={"gpu": gpu, "status": "running"},
+    return [r for r in HTTP.get(f"{srv.url}/v1/admin/rollouts", params={"gpu": gpu, "status": "running"},
                                  headers=ADMIN, timeout=30).json()]
 
 
 def _post(srv: Server, reports: list[dict], timeout: float = 60) -> httpx.Response:
-    return httpx.post(f"{srv.url}/v1/analytics/sessions", json={"sessions": reports}, headers=KEY,
+    return HTTP.post(f"{srv.url}/v1/analytics/sessions", json={"sessions": reports}, headers=KEY,
                       timeout=timeout)
 
 
@@ -59,7 +59,7 @@ def test_concurrent_admin_starts_leave_one_running_rollout_per_gpu_and_no_5xx(sr
         set_settings(srv.database_url, g, "medium", 30)
 
     def start(g: str) -> int:
-        return httpx.post(f"{srv.url}/v1/admin/gpus/{g}/rollouts", headers=ADMIN, timeout=60,
+        return HTTP.post(f"{srv.url}/v1/admin/gpus/{g}/rollouts", headers=ADMIN, timeout=60,
                           json={"tier": "high", "reason": "race"}).status_code
 
     with ThreadPoolExecutor(30) as ex:
@@ -76,13 +76,13 @@ def test_a_promote_racing_an_abort_ends_in_one_consistent_state(srv: Server) -> 
     outcomes = []
     for k in range(10):
         set_settings(srv.database_url, "adreno-512", "medium", 30, reason=f"race {k}")
-        ro = httpx.post(f"{srv.url}/v1/admin/gpus/adreno-512/rollouts", headers=ADMIN, timeout=30,
+        ro = HTTP.post(f"{srv.url}/v1/admin/gpus/adreno-512/rollouts", headers=ADMIN, timeout=30,
                         json={"tier": "high", "reason": "race"}).json()
         go = threading.Barrier(2)
 
         def act(action: str, body: dict, rid: int = ro["id"], go: threading.Barrier = go) -> int:
             go.wait()
-            return httpx.post(f"{srv.url}/v1/admin/rollouts/{rid}/{action}", headers=ADMIN, json=body,
+            return HTTP.post(f"{srv.url}/v1/admin/rollouts/{rid}/{action}", headers=ADMIN, json=body,
                               timeout=60).status_code
 
         with ThreadPoolExecutor(2) as ex:
@@ -90,8 +90,8 @@ def test_a_promote_racing_an_abort_ends_in_one_consistent_state(srv: Server) -> 
             a = ex.submit(act, "abort", {"reason": "race"})
             codes = sorted([p.result(), a.result()])
         assert codes == [200, 409], codes
-        got = httpx.get(f"{srv.url}/v1/admin/rollouts/{ro['id']}", headers=ADMIN, timeout=30).json()
-        served = httpx.get(f"{srv.url}/v1/settings", params={"gpu": "adreno-512", "install_id": "x"},
+        got = HTTP.get(f"{srv.url}/v1/admin/rollouts/{ro['id']}", headers=ADMIN, timeout=30).json()
+        served = HTTP.get(f"{srv.url}/v1/settings", params={"gpu": "adreno-512", "install_id": "x"},
                            timeout=30).json()
         assert got["status"] in ("promoted", "aborted")
         assert served["tier"] == ("high" if got["status"] == "promoted" else "medium"), (got["status"], served)
@@ -102,7 +102,7 @@ def test_a_promote_racing_an_abort_ends_in_one_consistent_state(srv: Server) -> 
 def _on_target_everywhere(srv: Server, gpu: str, installs: int = 120) -> list[dict]:
     reports = []
     for i in range(installs):
-        sv = httpx.get(f"{srv.url}/v1/settings", params={"gpu": gpu, "install_id": f"{gpu}-{i}"},
+        sv = HTTP.get(f"{srv.url}/v1/settings", params={"gpu": gpu, "install_id": f"{gpu}-{i}"},
                        timeout=30).json()
         reports.append(session_report(f"{gpu}-{i}-s", sv, install_id=f"{gpu}-{i}"))
     return reports
@@ -116,7 +116,7 @@ def test_a_pin_racing_a_policy_run_neither_deadlocks_nor_answers_500(srv: Server
     gpus = ["adreno-610", "adreno-612", "adreno-616", "adreno-618"]
     for g in gpus:
         set_settings(srv.database_url, g, "medium", 30)
-        assert httpx.post(f"{srv.url}/v1/admin/gpus/{g}/rollouts", headers=ADMIN, timeout=30,
+        assert HTTP.post(f"{srv.url}/v1/admin/gpus/{g}/rollouts", headers=ADMIN, timeout=30,
                           json={"tier": "high", "reason": "race"}).status_code == 201
     reports = [r for g in gpus for r in _on_target_everywhere(srv, g)]
     assert _post(srv, reports).status_code == 200
@@ -124,11 +124,11 @@ def test_a_pin_racing_a_policy_run_neither_deadlocks_nor_answers_500(srv: Server
 
     def recompute() -> int:
         go.wait()
-        return httpx.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=120).status_code
+        return HTTP.post(f"{srv.url}/v1/admin/recompute", headers=ADMIN, timeout=120).status_code
 
     def pin(g: str) -> int:
         go.wait()
-        return httpx.put(f"{srv.url}/v1/admin/gpus/{g}/settings", headers=ADMIN, timeout=120,
+        return HTTP.put(f"{srv.url}/v1/admin/gpus/{g}/settings", headers=ADMIN, timeout=120,
                          json={"tier": "low", "target_fps": 30, "reason": "race"}).status_code
 
     with ThreadPoolExecutor(len(gpus) + 2) as ex:
@@ -136,7 +136,7 @@ def test_a_pin_racing_a_policy_run_neither_deadlocks_nor_answers_500(srv: Server
         codes = [f.result() for f in futs]
     assert codes == [200] * len(codes), codes
     for g in gpus:
-        assert httpx.get(f"{srv.url}/v1/settings", params={"gpu": g}, timeout=30).json()["tier"] == "low"
+        assert HTTP.get(f"{srv.url}/v1/settings", params={"gpu": g}, timeout=30).json()["tier"] == "low"
         assert _running(srv, g) == []
 
 
@@ -214,7 +214,7 @@ def test_a_policy_run_that_loses_one_gpu_to_an_admin_start_keeps_the_others(srv:
     mine, other = "adreno-650", "adreno-660"
     for g in (mine, other):
         set_settings(srv.database_url, g, "ultra", 60)
-        sv = httpx.get(f"{srv.url}/v1/settings", params={"gpu": g}, timeout=30).json()
+        sv = HTTP.get(f"{srv.url}/v1/settings", params={"gpu": g}, timeout=30).json()
         assert _post(srv, [session_report(f"{g}-m{i}", sv, install_id=f"{g}-pol-{i}", avg_fps=40.0)
                            for i in range(6)]).status_code == 200
     cfg = _cfg(srv.database_url)

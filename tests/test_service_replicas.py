@@ -11,10 +11,18 @@ import threading
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 
-import httpx
 import pytest
 
-from .servers import ADMIN, Server, base_env, create_pg_database, drop_pg_database, seed_database, set_settings
+from .servers import (
+    ADMIN,
+    HTTP,
+    Server,
+    base_env,
+    create_pg_database,
+    drop_pg_database,
+    seed_database,
+    set_settings,
+)
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +60,7 @@ def test_admin_starts_over_two_replicas_leave_one_running_rollout_per_gpu(
         set_settings(replicas[0].database_url, g, "medium", 30)
 
     def start(k: int, g: str) -> int:
-        return httpx.post(f"{replicas[k % 2].url}/v1/admin/gpus/{g}/rollouts", headers=ADMIN, timeout=60,
+        return HTTP.post(f"{replicas[k % 2].url}/v1/admin/gpus/{g}/rollouts", headers=ADMIN, timeout=60,
                           json={"tier": "high", "reason": "replicas"}).status_code
 
     with ThreadPoolExecutor(20) as ex:
@@ -60,14 +68,14 @@ def test_admin_starts_over_two_replicas_leave_one_running_rollout_per_gpu(
     assert sorted(set(codes)) == [201, 409], codes
     for i, g in enumerate(gpus):
         assert codes[i * 10:(i + 1) * 10].count(201) == 1, (g, codes)
-        running = httpx.get(f"{replicas[1].url}/v1/admin/rollouts", params={"gpu": g, "status": "running"},
+        running = HTTP.get(f"{replicas[1].url}/v1/admin/rollouts", params={"gpu": g, "status": "running"},
                             headers=ADMIN, timeout=30).json()
         assert len(running) == 1, g
 
 
 def test_policy_runs_on_both_replicas_take_turns(replicas: tuple[Server, Server]) -> None:
     def run(k: int) -> dict:
-        r = httpx.post(f"{replicas[k % 2].url}/v1/admin/recompute", headers=ADMIN, timeout=120)
+        r = HTTP.post(f"{replicas[k % 2].url}/v1/admin/recompute", headers=ADMIN, timeout=120)
         assert r.status_code == 200, r.text
         return dict(r.json())
 

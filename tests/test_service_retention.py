@@ -19,6 +19,7 @@ from .servers import (
     ADMIN_TOKEN,
     API_KEY,
     FIDELITY,
+    HTTP,
     Server,
     base_env,
     reset_database,
@@ -58,7 +59,7 @@ def test_raw_reports_past_the_retention_go_and_rollups_stay(database_url: str) -
     srv.start()
     try:
         sv = served(srv.url)
-        assert httpx.post(f"{srv.url}/v1/analytics/sessions", headers={"X-Api-Key": API_KEY},
+        assert HTTP.post(f"{srv.url}/v1/analytics/sessions", headers={"X-Api-Key": API_KEY},
                           json={"sessions": [session_report(f"new-{i}", sv, install_id=f"n-{i}")
                                              for i in range(4)]}).json()["accepted"] == 4
     finally:
@@ -118,7 +119,7 @@ def test_one_recompute_at_a_time_across_workers(two_workers: Server) -> None:
         set_settings(two_workers.database_url, "adreno-530", "ultra", 30)
         sv = served(url)
         misses = [session_report(f"m-{i}", sv, install_id=f"p-{i}", avg_fps=20.0) for i in range(6)]
-        assert httpx.post(f"{url}/v1/analytics/sessions", headers={"X-Api-Key": API_KEY},
+        assert HTTP.post(f"{url}/v1/analytics/sessions", headers={"X-Api-Key": API_KEY},
                           json={"sessions": misses}).status_code == 200
         results: list[httpx.Response] = []
         barrier = threading.Barrier(8)

@@ -7,7 +7,6 @@ import subprocess
 from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta
 
-import httpx
 import pytest
 from sqlalchemy import create_engine, text
 
@@ -18,6 +17,7 @@ from service.bins import FPS_EDGES, quantile
 from .servers import (
     DASH,
     FIDELITY,
+    HTTP,
     KEY,
     Server,
     base_env,
@@ -167,21 +167,21 @@ def test_rollups_at_ingest_agree_with_a_rebuild(server: Server) -> None:
     assert ingest_at(server.database_url, [session_report(f"old-{i}", sv, install_id=f"inst-{i}")
                                            for i in range(3)], past) == 3
     for i in range(0, len(reports), 7):  # several batches: the rollups add up across them
-        r = httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY, json={"sessions": reports[i:i + 7]})
+        r = HTTP.post(f"{server.url}/v1/analytics/sessions", headers=KEY, json={"sessions": reports[i:i + 7]})
         assert r.status_code == 200, r.text
     before = _snapshot(server.database_url)
-    dash = httpx.get(f"{server.url}/v1/dashboard", headers=DASH).json()
+    dash = HTTP.get(f"{server.url}/v1/dashboard", headers=DASH).json()
     assert dash["totals"]["sessions"] == len(reports) + 3
     assert before["version_evidence"] and before["install_evidence"] and before["rollup_daily"]
     _rebuild(server.database_url)
     after = _snapshot(server.database_url)
     for t in DERIVED:
         assert after[t] == before[t], t
-    assert httpx.get(f"{server.url}/v1/dashboard", headers=DASH).json() == dash
+    assert HTTP.get(f"{server.url}/v1/dashboard", headers=DASH).json() == dash
     # the day filters: the last day only, or from the past day on
-    d = httpx.get(f"{server.url}/v1/dashboard", params={"days": 1}, headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", params={"days": 1}, headers=DASH).json()
     assert d["totals"]["sessions"] == len(reports)
-    d = httpx.get(f"{server.url}/v1/dashboard", params={"days": 4}, headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", params={"days": 4}, headers=DASH).json()
     assert d["totals"]["sessions"] == len(reports) + 3 and len(d["days"]) == 2
     g = next(x for x in d["gpus"] if x["profile"] == "adreno-530")
     assert [p["day"] for p in g["trend"]] == [past.date().isoformat(), datetime.now(UTC).date().isoformat()]
@@ -204,11 +204,11 @@ def test_rollups_off_at_ingest_then_rebuilt(raw_only: Server) -> None:
     sv = served(raw_only.url)
     reports = [session_report(f"r-{i}", sv, install_id=f"i-{i % 4}", avg_fps=sv["target_fps"] - i % 3)
                for i in range(12)]
-    assert httpx.post(f"{raw_only.url}/v1/analytics/sessions", headers=KEY,
+    assert HTTP.post(f"{raw_only.url}/v1/analytics/sessions", headers=KEY,
                       json={"sessions": reports}).json()["accepted"] == 12
-    assert httpx.get(f"{raw_only.url}/v1/dashboard", headers=DASH).json()["totals"]["sessions"] == 0
+    assert HTTP.get(f"{raw_only.url}/v1/dashboard", headers=DASH).json()["totals"]["sessions"] == 0
     _rebuild(raw_only.database_url)
-    d = httpx.get(f"{raw_only.url}/v1/dashboard", headers=DASH).json()
+    d = HTTP.get(f"{raw_only.url}/v1/dashboard", headers=DASH).json()
     assert d["totals"]["sessions"] == 12 and d["totals"]["install_days"] == 4
     g = next(x for x in d["gpus"] if x["profile"] == sv["profile"])
     frames = sum(sum(histogram_for(float(r["avg_fps"]), 900.0)["counts"]) for r in reports)
@@ -222,18 +222,18 @@ def test_the_dashboard_reads_a_bounded_window(server: Server) -> None:
     old = datetime.now(UTC) - timedelta(days=45)
     assert ingest_at(server.database_url, [session_report(f"w-{i}", sv, install_id=f"w-{i}")
                                            for i in range(3)], old) == 3
-    assert httpx.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
+    assert HTTP.post(f"{server.url}/v1/analytics/sessions", headers=KEY,
                       json=session_report("w-new", sv, install_id="w-new")).status_code == 200
-    d = httpx.get(f"{server.url}/v1/dashboard", headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", headers=DASH).json()
     today = datetime.now(UTC).date()
     assert d["since"] == (today - timedelta(days=29)).isoformat() and d["totals"]["sessions"] == 1
-    d = httpx.get(f"{server.url}/v1/dashboard", params={"days": 90}, headers=DASH).json()
+    d = HTTP.get(f"{server.url}/v1/dashboard", params={"days": 90}, headers=DASH).json()
     assert d["totals"]["sessions"] == 4 and len(d["days"]) == 2
-    assert httpx.get(f"{server.url}/v1/dashboard", params={"days": 91}, headers=DASH).status_code == 422
-    r = httpx.get(f"{server.url}/v1/dashboard", headers=DASH,
+    assert HTTP.get(f"{server.url}/v1/dashboard", params={"days": 91}, headers=DASH).status_code == 422
+    r = HTTP.get(f"{server.url}/v1/dashboard", headers=DASH,
                   params={"since": (datetime.now(UTC) - timedelta(days=120)).isoformat()})
     assert r.status_code == 422 and "at most 90 days" in r.json()["detail"]
     # a long since= with a short days= is the short window
-    r = httpx.get(f"{server.url}/v1/dashboard", headers=DASH,
+    r = HTTP.get(f"{server.url}/v1/dashboard", headers=DASH,
                   params={"since": (datetime.now(UTC) - timedelta(days=120)).isoformat(), "days": 7})
     assert r.status_code == 200 and r.json()["totals"]["sessions"] == 1

@@ -13,7 +13,7 @@ from collections.abc import Iterator
 import httpx
 import pytest
 
-from .servers import KEY, Server, base_env, seed_database, session_report
+from .servers import HTTP, KEY, Server, base_env, seed_database, session_report
 
 SLOW_HEAD = (b"POST /v1/analytics/sessions HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
              b"X-Api-Key: test-key-0123456789\r\nContent-Length: 100000\r\n\r\n")
@@ -87,7 +87,7 @@ def test_1100_slow_bodies_against_1024_descriptors_leave_healthz_answering(db: s
         took = []
         for _ in range(20):  # 10 s of the attack, every 0.5 s
             t0 = time.monotonic()
-            r = httpx.get(f"{srv.url}/healthz", timeout=5)
+            r = HTTP.get(f"{srv.url}/healthz", timeout=5)
             took.append(time.monotonic() - t0)
             assert r.status_code == 200
             time.sleep(0.5)
@@ -118,10 +118,10 @@ def test_a_streamed_body_over_the_limit_is_413_like_an_announced_one(strict: Ser
         for k in range(0, len(big), 4096):
             yield big[k:k + 4096]
 
-    streamed = httpx.post(f"{strict.url}/v1/analytics/sessions", content=chunks(),
+    streamed = HTTP.post(f"{strict.url}/v1/analytics/sessions", content=chunks(),
                           headers={**KEY, "Content-Type": "application/json"}, timeout=30)
     assert streamed.status_code == 413, streamed.text
     assert "request body over 20000 bytes" in streamed.json()["detail"]
-    announced = httpx.post(f"{strict.url}/v1/analytics/sessions", content=big,
+    announced = HTTP.post(f"{strict.url}/v1/analytics/sessions", content=big,
                            headers={**KEY, "Content-Type": "application/json"}, timeout=30)
     assert announced.status_code == 413 and announced.json() == streamed.json()

@@ -9,7 +9,6 @@ import json
 import subprocess
 from pathlib import Path
 
-import httpx
 import pytest
 
 from device_profiles import get_profile
@@ -18,7 +17,7 @@ from simulator.fit.gpu import fleet_profiles
 from simulator.tier_rule import game_tiers
 from simulator.workload import DEFAULT_GAME, game_workload, save_workload, with_pixel_work, workload_label
 
-from .servers import ADMIN, DASH, FIDELITY, Server, base_env
+from .servers import ADMIN, DASH, FIDELITY, HTTP, Server, base_env
 
 # measured on five phones (as tests/test_workload_fit.py's): enough for a fit with a fleet table
 MEASURED = ("gpu,device,tier,avg_fps,sustained_fps,minutes,fps_cap\n"
@@ -59,14 +58,14 @@ def test_predict_fit_report_seed_and_server_agree_on_every_gpu(tmp_path: Path) -
         served = {}
         for pid in ids:
             p = get_profile(pid)
-            r = httpx.get(f"{srv.url}/v1/settings", timeout=10, params={
+            r = HTTP.get(f"{srv.url}/v1/settings", timeout=10, params={
                 "gpu": p.renderer_strings[0] if p.renderer_strings else p.id, "device_model": p.device.name})
             r.raise_for_status()
             served[pid] = r.json()
-        unknown = httpx.get(f"{srv.url}/v1/settings", params={"gpu": "Acme Quantum GPU 9000"},
+        unknown = HTTP.get(f"{srv.url}/v1/settings", params={"gpu": "Acme Quantum GPU 9000"},
                             timeout=10).json()
-        dash = httpx.get(f"{srv.url}/v1/dashboard", headers=ADMIN, timeout=60).json()
-        page = httpx.get(f"{srv.url}/dashboard/gpus/adreno-530", headers=DASH, timeout=60)
+        dash = HTTP.get(f"{srv.url}/v1/dashboard", headers=ADMIN, timeout=60).json()
+        page = HTTP.get(f"{srv.url}/dashboard/gpus/adreno-530", headers=DASH, timeout=60)
         page.raise_for_status()
 
     disagree = []

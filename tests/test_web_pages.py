@@ -31,6 +31,7 @@ from .servers import (
     ADMIN_TOKEN,
     API_KEY,
     FIDELITY,
+    HTTP,
     Server,
     base_env,
     seed_database,
@@ -341,7 +342,7 @@ def test_fleet_without_javascript(site: tuple[Server, dict], open_page: Callable
 def test_fleet_filtered_on_a_release_is_the_json_of_that_release(site: tuple[Server, dict],
                                                                   open_page: Callable[..., Any]) -> None:
     srv, doc = site
-    rel = httpx.get(f"{srv.url}/v1/dashboard", params={"app_version": RELEASE}, timeout=30,
+    rel = HTTP.get(f"{srv.url}/v1/dashboard", params={"app_version": RELEASE}, timeout=30,
                     headers={"Authorization": f"Bearer {DASH_TOKEN}"}).json()
     assert rel["totals"]["sessions"] == sum(n for _, n in RELEASE_PLAYED) < doc["totals"]["sessions"]
     page = open_page()
@@ -488,7 +489,7 @@ def test_gpu_page_keeps_the_window_and_release(site: tuple[Server, dict],
         page.locator('#fleet a[href="/dashboard/gpus/tegra-k1?window=7"]').click()
     facts = dict(page.eval_on_selector_all(".facts dd", FIELDS))
     since = (datetime.now(UTC) - timedelta(days=7)).isoformat()
-    week = httpx.get(f"{srv.url}/v1/dashboard", params={"since": since, "profile": "tegra-k1"}, timeout=30,
+    week = HTTP.get(f"{srv.url}/v1/dashboard", params={"since": since, "profile": "tegra-k1"}, timeout=30,
                      headers={"Authorization": f"Bearer {DASH_TOKEN}"}).json()["gpus"][0]
     every = next(x for x in doc["gpus"] if x["profile"] == "tegra-k1")
     assert _num(facts["sessions"]) == week["sessions"] == 0 < every["sessions"]  # aged 10 days
@@ -496,7 +497,7 @@ def test_gpu_page_keeps_the_window_and_release(site: tuple[Server, dict],
     assert page.locator(".crumbs a").get_attribute("href") == "/dashboard?window=7"
     page.goto(f"{srv.url}/dashboard/gpus/tegra-k1")
     assert _num(dict(page.eval_on_selector_all(".facts dd", FIELDS))["sessions"]) == every["sessions"]
-    bad = httpx.get(f"{srv.url}/dashboard/gpus/tegra-k1", params={"window": "bogus"}, timeout=30,
+    bad = HTTP.get(f"{srv.url}/dashboard/gpus/tegra-k1", params={"window": "bogus"}, timeout=30,
                     headers={"Authorization": f"Bearer {DASH_TOKEN}"})
     assert bad.status_code == 400 and "window must be one of" in bad.text
 
