@@ -279,6 +279,8 @@ def sustained(curve: list[OpenLoopResult]) -> float:
 
 
 def print_report(figs: list[BackendCurves], args: argparse.Namespace) -> bool:
+    from results import figure  # bench/results.py, on the path as this script's folder
+
     print()
     print(f"machine: {os.cpu_count()} CPUs, {platform.python_implementation()} {platform.python_version()}; "
           f"server: fidelity serve --workers {args.workers}; load generator: 1 process, open loop, "
@@ -321,6 +323,8 @@ def print_report(figs: list[BackendCurves], args: argparse.Namespace) -> bool:
         print(f"  {'GET /healthz':<22} {base:>9,.0f} req/s  (the baseline"
               + (": it held the highest rate offered, so it was never saturated; no verdict below)"
                  if unpushed else ")"))
+        figure(f"{f.backend}: GET /healthz sustained", base, "req/s",
+               f"highest offered rate with p99 < {TARGET_P99_MS:g} ms")
         for name in ("GET /v1/settings", "GET /v1/settings 304"):
             rate = sustained(f.curves[name])
             ratio = rate / base if base else 0.0
@@ -328,6 +332,8 @@ def print_report(figs: list[BackendCurves], args: argparse.Namespace) -> bool:
                     else "PASS" if ratio >= TARGET_RATIO else "MISS")
             print(f"  {name:<22} {rate:>9,.0f} req/s  {ratio:5.2f} of the baseline "
                   f"(target >= {TARGET_RATIO:.2f})  {mark}")
+            figure(f"{f.backend}: {name} sustained", rate, "req/s",
+                   f"{ratio:.2f} of /healthz's (target >= {TARGET_RATIO:.2f}): {mark}")
             # a missed target is a failed run (exit 1), as in service_load
             ok = ok and (unpushed or ratio >= TARGET_RATIO)
         for name in ("GET /readyz", "GET /v1/dashboard"):

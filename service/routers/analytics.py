@@ -62,8 +62,7 @@ def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
         raise HTTPException(429, "rate limit: too many reports from this install or under this key",
                             headers={"Retry-After": str(max(1, math.ceil(wait)))})
     now = datetime.now(UTC)
-    if state.cache.stale():
-        state.cache.refresh()
+    state.cache.ensure()  # stale: reloaded in the background, this batch checked against the snapshot
     # what the batch's settings versions served: one indexed query for those not cached
     state.cache.prefetch({(state.resolve_gpu(r.gpu, r.device_model)[0], r.settings_version)
                           for r in reports if r.settings_version})

@@ -116,10 +116,15 @@ async def get_settings_for_gpu(request: Request) -> Response:
             return JSONResponse({"detail": "rate limit: too many settings requests from this address"},
                                 status_code=429, headers={"Retry-After": str(max(1, math.ceil(wait)))})
     gpu = q["gpu"]
-    # async: the hot path is CPU only and skips the thread-pool hop; the cache reload (a query,
-    # at most every settings_cache_s) still runs in the thread pool, off the event loop
+    # async: the hot path is CPU only and skips the thread-pool hop. A stale cache is reloaded in
+    # the background, one reload at a time, and this request is answered from the snapshot; only
+    # with none yet (the first request) or none allowed (settings_cache_s 0) does it wait, in the
+    # thread pool, off the event loop
     if state.cache.stale():
-        await run_in_threadpool(state.cache.refresh)
+        if state.cache.serves_stale():
+            state.cache.revalidate()
+        else:
+            await run_in_threadpool(state.cache.refresh_if_stale)
     m = state.match_gpu(gpu, q.get("device_model"))
     profile_id = m.profile_id
     if not m.supported:  # OpenGL ES 2.0 only: 200 with "supported": false and the reason, no tier

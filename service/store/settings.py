@@ -18,6 +18,7 @@ history by GPU and time window (both indexed).
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections import OrderedDict
@@ -30,6 +31,8 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from service.store.batch import chunks
 from service.tables import ALL_RELEASES, GpuSettings, Release, SettingsChange
+
+log = logging.getLogger("fidelity.service")
 
 # what a GPU nobody has seeded yet is served, as settings_version 0: conservative until it is
 FALLBACK_TIER = "low"
@@ -184,7 +187,17 @@ class SettingsCache:
     served, by primary key on demand. A version is looked up once per reload period at most,
     found or not (a bounded LRU, negative entries included), so reports naming versions that were
     never served cost one indexed lookup each and never a reload; one created by another worker a
-    moment ago is found by its first lookup (a miss is kept for `miss_reload_s` only)."""
+    moment ago is found by its first lookup (a miss is kept for `miss_reload_s` only).
+
+    Requests never wait for a reload but the first (stale-while-revalidate): one that finds the
+    snapshot older than `ttl_s` starts a reload in a thread of its own, unless one is running, and
+    is answered from the snapshot loaded; the reload swaps the new one in when done. One reload
+    runs at a time (`refresh` waits for a running one, then reads anew). At thousands of requests a
+    second, every request that found the cache stale had run its own reload: each expiry started
+    dozens at once and the requests queued behind them (p99 200-300 ms at 2,400-4,700 req/s).
+    A write through this worker (`invalidate`) reloads before its answer goes out, so what it
+    changed is served from the next request on; `ttl_s` 0 (the tests: every request sees the
+    database as it is) makes each request wait for a reload that began after it came."""
 
     def __init__(self, factory: sessionmaker[Session], ttl_s: float, miss_reload_s: float = 1.0,
                  max_versions: int = 65536) -> None:
@@ -193,22 +206,80 @@ class SettingsCache:
         self.miss_reload_s = miss_reload_s
         self.max_versions = max_versions
         self._loaded = -1e18
+        self._ever_loaded = False
         self._rows: dict[tuple[str, str], Current] = {}
         self._releases: frozenset[str] = frozenset()
         # (GPU, version) -> (what it served or None, monotonic time looked up)
         self._versions: OrderedDict[tuple[str, int], tuple[Served | None, float]] = OrderedDict()
         self._lock = threading.Lock()
+        self._reloading = threading.Lock()  # held by the one reload running (single flight)
         self.also: list[Callable[[Session], None]] = []  # loaded with the rows (running rollouts)
         self.lookups = 0  # versions looked up by primary key (the bench and the tests read it)
         self.reloads = 0
+        self.background_reloads = 0  # of those, started by a request that was not kept waiting
 
     def invalidate(self) -> None:
-        self._loaded = -1e18
+        """After a write through this worker: reload now, in the writer's thread (waiting for a
+        reload already running, which may have read before the write), so that every request after
+        the write's answer sees it. The requests meanwhile are served the snapshot."""
+        self.refresh()
 
     def stale(self) -> bool:
         return time.monotonic() - self._loaded > self.ttl_s
 
+    def serves_stale(self) -> bool:
+        """Whether a request that finds the cache stale is answered from the snapshot (and
+        `revalidate`s): there is one, and a stale one is allowed (`ttl_s` > 0)."""
+        return self._ever_loaded and self.ttl_s > 0
+
+    def ensure(self) -> None:
+        """The request path's one call, for a caller in a worker thread: nothing when fresh; when
+        stale, a background reload (`revalidate`) or, with nothing to serve meanwhile, the wait for
+        one (`refresh_if_stale`). The event loop uses `serves_stale` and `revalidate` itself, and
+        waits in the thread pool."""
+        if not self.stale():
+            return
+        if self.serves_stale():
+            self.revalidate()
+        else:
+            self.refresh_if_stale()
+
+    def revalidate(self) -> bool:
+        """Start a reload in a thread of its own unless one is running (never waits); True if it
+        started one."""
+        if not self._reloading.acquire(blocking=False):
+            return False
+        try:
+            threading.Thread(target=self._reload_in_background, name="settings-reload", daemon=True).start()
+        except BaseException:
+            self._reloading.release()
+            raise
+        return True
+
+    def _reload_in_background(self) -> None:
+        try:
+            if self.stale():  # an `invalidate` may have reloaded since the request looked
+                self._load()
+                self.background_reloads += 1
+        except Exception:  # the snapshot stays; the next request that finds it stale tries again
+            log.exception("settings reload failed; serving the settings loaded before")
+        finally:
+            self._reloading.release()
+
     def refresh(self) -> None:
+        """Reload now, in this thread: after any reload running, so what was committed before
+        the call is in what it loads."""
+        with self._reloading:
+            self._load()
+
+    def refresh_if_stale(self) -> None:
+        """Wait for a reload, and run one unless another made the cache fresh meanwhile (the first
+        load: the requests that came before it share one)."""
+        with self._reloading:
+            if self.stale():
+                self._load()
+
+    def _load(self) -> None:
         now = time.monotonic()
         with self.factory() as s:
             rows, rels = all_rows(s), frozenset(r.app_version for r in releases(s))
@@ -218,6 +289,7 @@ class SettingsCache:
         with self._lock:
             self._rows, self._releases = rows, rels
             self._loaded = now  # what was looked up before counts as stale (a test resets the database)
+            self._ever_loaded = True
             for key, got in in_force.items():  # the versions most reports name: no lookup at all
                 self._remember(key, got, now)
             self.reloads += 1
