@@ -29,9 +29,26 @@ def profiles_copy(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[P
     run.clear_caches()
 
 
-@pytest.fixture(params=["sqlite", "postgresql"], scope="module")
+BACKENDS = ("sqlite", "postgresql")
+
+
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    """Which backends a service test runs on: SQLite, the embedded default, always; PostgreSQL too
+    where the backend matters (`@pytest.mark.both_backends` on the test or its module: locks,
+    races, durability, partitions, dialect SQL, what the database refuses). A test whose every
+    step is the same Python over either store runs once. A test's own
+    `parametrize("database_url", ...)` wins."""
+    if "database_url" not in metafunc.fixturenames:
+        return
+    if any("database_url" in str(m.args[0]) for m in metafunc.definition.iter_markers("parametrize")):
+        return
+    both = metafunc.definition.get_closest_marker("both_backends") is not None
+    metafunc.parametrize("database_url", BACKENDS if both else BACKENDS[:1], indirect=True, scope="module")
+
+
+@pytest.fixture(scope="module")
 def database_url(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    """A fresh database of each backend; PostgreSQL must be reachable (no silent skip)."""
+    """A fresh database of the backend asked for; PostgreSQL must be reachable (no silent skip)."""
     from .servers import create_pg_database, drop_pg_database
 
     if request.param == "sqlite":

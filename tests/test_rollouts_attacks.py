@@ -121,6 +121,7 @@ def test_the_source_address_is_the_peer_unless_the_peer_is_a_trusted_proxy() -> 
         networks(["not-an-address"])
 
 
+@pytest.mark.both_backends
 def test_each_stage_samples_the_installs_that_joined_at_it(srv: Server) -> None:
     """The canary arm's sample is full (10) at stage 1; at 50 %, installs that join the canary
     then are sampled as those of stage 1 were: they are about four fifths of the canary's installs,

@@ -22,6 +22,9 @@ from .servers import (
     warm,
 )
 
+# the backend matters to every test here (conftest.py: both_backends)
+pytestmark = pytest.mark.both_backends
+
 # small enough for a test to reach a decision with a few hundred installs
 PLAN = {"horizon_installs": 20, "min_installs_per_arm": 5, "looks": [1.0]}
 INSTALLS = [f"inst-{i:04d}" for i in range(160)]

@@ -165,6 +165,7 @@ def test_releases_are_registered_by_an_admin(server: Server) -> None:
                                                 "profile_id = 'adreno-530'")) == [("*",), ("3.1.0",)]
 
 
+@pytest.mark.both_backends
 def test_since_is_taken_in_utc_on_every_backend(server: Server) -> None:
     sv = served(server.url)
     assert HTTP.post(f"{server.url}/v1/analytics/sessions", headers=KEY,

@@ -151,6 +151,7 @@ def test_etag_and_304(server: Server) -> None:
         assert star.status_code == 304 and star.headers["etag"]
 
 
+@pytest.mark.both_backends
 def test_ingest_is_idempotent_and_durable(server: Server) -> None:
     sv = served(server.url)
     one = HTTP.post(f"{server.url}/v1/analytics/sessions", json=session_report("s-1", sv), headers=KEY)
@@ -216,6 +217,7 @@ def test_ten_megabyte_body_is_413(server: Server) -> None:
     assert _count(server.database_url) == 0
 
 
+@pytest.mark.both_backends
 def test_sql_looking_gpu_strings_are_just_strings(server: Server) -> None:
     nasty = "Adreno'); DELETE FROM gpu_settings; --"
     r = HTTP.post(f"{server.url}/v1/analytics/sessions", headers=KEY,

@@ -81,6 +81,7 @@ def test_probes_of_1000_fps_cannot_lift_the_fallback_of_unknown_gpus(server: Ser
     assert (c["from_tier"], c["to_tier"]) == ("high", "ultra")
 
 
+@pytest.mark.both_backends
 def test_a_denormal_session_is_refused_and_the_statistics_stay_finite(server: Server) -> None:
     set_settings(server.database_url, "apple-a12", "ultra", 60)
     sv = served(server.url, "Apple A12 GPU")

@@ -32,6 +32,7 @@ def test_a_profile_that_names_no_gpu_exactly_is_404(server: Server, profile: str
     assert "names no GPU profile exactly" in r.json()["detail"] and profile in r.json()["detail"]
 
 
+@pytest.mark.both_backends
 def test_since_and_days_together_are_the_later_start(server: Server) -> None:
     sv = served(server.url)
     today = datetime.now(UTC)

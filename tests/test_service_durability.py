@@ -22,6 +22,9 @@ from service.tables import SessionReport
 
 from .servers import API_KEY, Server, base_env, seed_database, served, session_report
 
+# the backend matters to every test here (conftest.py: both_backends)
+pytestmark = pytest.mark.both_backends
+
 THREADS = 4
 BATCH = 20
 KILLS = 2

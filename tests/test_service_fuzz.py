@@ -154,6 +154,7 @@ def test_the_schema_lists_every_endpoint(api_schema: Any) -> None:
     assert {op.label for op in _operations(api_schema)} == EVERY_OPERATION
 
 
+@pytest.mark.both_backends
 def test_no_server_errors_authenticated(api_schema: Any, running_server: Server) -> None:
     seen, failures = _fuzz(api_schema, AUTH, running_server.url)
     assert not failures, "\n\n".join(failures)
@@ -181,6 +182,7 @@ def test_no_server_errors_with_generated_auth_headers(api_schema: Any, running_s
         assert seen[label][401] + seen[label][403] > 0, (label, seen[label])
 
 
+@pytest.mark.both_backends
 @pytest.mark.parametrize("field", ["gpu", "device_model", "os"])
 def test_nul_characters_are_a_422_not_a_500(running_server: Server, field: str) -> None:
     """Found by the fuzzing above: PostgreSQL text cannot hold NUL, so a report with one in a

@@ -29,6 +29,9 @@ from .servers import (
     vitals_fields,
 )
 
+# the backend matters to every test here (conftest.py: both_backends)
+pytestmark = pytest.mark.both_backends
+
 INGEST = "/v1/analytics/sessions"
 
 

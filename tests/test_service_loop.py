@@ -7,6 +7,8 @@ import re
 import subprocess
 from pathlib import Path
 
+import pytest
+
 from client.fleet import run_loop
 from device_profiles import get_profile
 from service import store
@@ -60,6 +62,7 @@ def test_a_mis_seeded_gpu_converges_and_a_right_one_stays(server: Server) -> Non
     assert [c["reason"].split(":")[0] for c in g["changes"][-2:]] == [direction, direction]
 
 
+@pytest.mark.both_backends
 def test_fleet_server_cli(server: Server) -> None:
     r = subprocess.run(
         [FIDELITY, "fleet", "--server", server.url, "--devices", "adreno-330,apple-a13",
@@ -85,6 +88,7 @@ def test_fleet_server_cli(server: Server) -> None:
     assert down.returncode == 2 and "Traceback" not in down.stderr
 
 
+@pytest.mark.both_backends
 def test_settings_seed_cli_keeps_learned_settings(database_url: str) -> None:
     from .servers import reset_database
 

@@ -16,6 +16,9 @@ from service.rollups import vote_changes, votes
 from service.tables import SettingsChange
 from simulator.workload import game_workload
 
+# the backend matters to every test here (conftest.py: both_backends)
+pytestmark = pytest.mark.both_backends
+
 CFG = ServiceSettings(policy_min_installs=10)
 LADDER = TierLadder.from_workload(game_workload())
 NOW = datetime(2025, 6, 1, tzinfo=UTC)

@@ -20,6 +20,9 @@ from service.db import make_engine, session_factory
 
 from .servers import ADMIN, HTTP, KEY, Server, base_env, seed_database, session_report, set_settings
 
+# the backend matters to every test here (conftest.py: both_backends)
+pytestmark = pytest.mark.both_backends
+
 LOCK_TIMEOUT_S = 2.0
 # a step up that shows no harm is promoted to everyone at its one look (no minimum days)
 PLAN = {"horizon_installs": 20, "min_installs_per_arm": 5, "looks": [1.0], "ramp": [0.1, 1.0],

@@ -30,6 +30,9 @@ from .servers import (
 )
 from .test_service_rollups import ingest_at
 
+# the backend matters to every test here (conftest.py: both_backends)
+pytestmark = pytest.mark.both_backends
+
 
 def _count(url: str, table: type, day_before: datetime | None = None) -> int:
     engine = create_engine(url)

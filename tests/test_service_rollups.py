@@ -27,6 +27,9 @@ from .servers import (
     set_settings,
 )
 
+# the backend matters to every test here (conftest.py: both_backends)
+pytestmark = pytest.mark.both_backends
+
 DERIVED = ("rollup_daily", "install_evidence", "version_evidence")
 
 
