@@ -50,16 +50,8 @@ def _ratio_bench(a: GpuProfile, b: GpuProfile) -> str:
     return "manhattan31" if _runs_31(a) and _runs_31(b) else "manhattan30"
 
 
-def constant(rows: list[Measurement]) -> np.ndarray:
-    fps = np.array([m.fps for m in rows])
-    gpu = np.array([m.profile.id for m in rows])
-    cap = np.array([np.inf if m.cap is None else m.cap for m in rows])
-    out = np.empty(len(rows))
-    for g in set(gpu):
-        held = gpu == g
-        level = float(np.median(fps[~held])) if (~held).any() else float(np.median(fps))
-        out[held] = np.minimum(cap[held], level)
-    return out
+def _constant(m: Measurement, pool: list[Measurement], params: CostParams) -> float:
+    return float(np.median([o.fps for o in pool]))
 
 
 def _scaled(m: Measurement, o: Measurement, params: CostParams) -> float:
@@ -67,38 +59,54 @@ def _scaled(m: Measurement, o: Measurement, params: CostParams) -> float:
     return o.fps * reference_fps(m.profile, params, b) / reference_fps(o.profile, params, b)
 
 
-def nearest_ratio(rows: list[Measurement], params: CostParams) -> np.ndarray:
+def _geomean_scaled(m: Measurement, pick: list[Measurement], params: CostParams) -> float:
+    return float(np.exp(np.mean([np.log(_scaled(m, o, params)) for o in pick])))
+
+
+def _nearest_ratio(m: Measurement, pool: list[Measurement], params: CostParams) -> float:
+    ref = np.log(reference_fps(m.profile, params, "manhattan30"))
+    near = min({o.profile.id: o for o in pool}.values(), key=lambda o: (
+        abs(np.log(reference_fps(o.profile, params, "manhattan30")) - ref), o.profile.id))
+    same = [o for o in pool if o.profile.id == near.profile.id]
+    pick = ([o for o in same if o.tier == m.tier and o.kind == m.kind]
+            or [o for o in same if o.tier == m.tier] or same)
+    return _geomean_scaled(m, pick, params)
+
+
+def _mean_ratio(m: Measurement, pool: list[Measurement], params: CostParams) -> float:
+    return _geomean_scaled(m, [o for o in pool if o.tier == m.tier] or pool, params)
+
+
+_GUESS = {"constant": _constant, "nearest_ratio": _nearest_ratio, "mean_ratio": _mean_ratio}
+
+
+def predict(name: str, rows: list[Measurement], params: CostParams,
+            leave_out: bool = True) -> np.ndarray:
+    """The baseline `name`'s prediction of every row, capped at the row's cap: from the other
+    GPUs' rows (`leave_out`, the leave-one-GPU-out shape every baseline shares; a GPU alone in
+    the data is guessed from its own rows), or from every row (the guess a studio would make for
+    a phone not in its data, on all it measured)."""
+    guess = _GUESS[name]
     out = np.empty(len(rows))
     for i, m in enumerate(rows):
-        others = [o for o in rows if o.profile.id != m.profile.id]
-        if not others:
-            out[i] = m.fps
-            continue
-        ref = np.log(reference_fps(m.profile, params, "manhattan30"))
-        near = min({o.profile.id: o for o in others}.values(), key=lambda o: (
-            abs(np.log(reference_fps(o.profile, params, "manhattan30")) - ref), o.profile.id))
-        same = [o for o in others if o.profile.id == near.profile.id]
-        pick = ([o for o in same if o.tier == m.tier and o.kind == m.kind]
-                or [o for o in same if o.tier == m.tier] or same)
-        v = float(np.exp(np.mean([np.log(_scaled(m, o, params)) for o in pick])))
+        pool = [o for o in rows if o.profile.id != m.profile.id] if leave_out else rows
+        v = guess(m, pool or rows, params)
         out[i] = min(v, m.cap) if m.cap is not None else v
     return out
+
+
+def constant(rows: list[Measurement]) -> np.ndarray:
+    return predict("constant", rows, CostParams())
+
+
+def nearest_ratio(rows: list[Measurement], params: CostParams) -> np.ndarray:
+    return predict("nearest_ratio", rows, params)
 
 
 def mean_ratio(rows: list[Measurement], params: CostParams) -> np.ndarray:
-    out = np.empty(len(rows))
-    for i, m in enumerate(rows):
-        others = [o for o in rows if o.profile.id != m.profile.id]
-        if not others:
-            out[i] = m.fps
-            continue
-        pick = [o for o in others if o.tier == m.tier] or others
-        v = float(np.exp(np.mean([np.log(_scaled(m, o, params)) for o in pick])))
-        out[i] = min(v, m.cap) if m.cap is not None else v
-    return out
+    return predict("mean_ratio", rows, params)
 
 
 def all_baselines(rows: list[Measurement], params: CostParams) -> dict[str, np.ndarray]:
     """Every baseline's leave-one-GPU-out prediction of every row, by name (NAMES order)."""
-    return {"constant": constant(rows), "nearest_ratio": nearest_ratio(rows, params),
-            "mean_ratio": mean_ratio(rows, params)}
+    return {k: predict(k, rows, params) for k in NAMES}
