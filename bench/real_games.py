@@ -1,10 +1,13 @@
 """The fit on real games: every game of the shared table of published frame rates
 (`../shared/data/game_fps.csv`) with uncensored rows on at least 4 profiled GPUs, fitted as
-`fidelity workload fit --game NAME` does (every nested model, leave one GPU out), beside the naive
-baselines left out the same way (the constant, the nearest measured phone and the geometric mean
-over the phones, both scaled by the predicted reference-benchmark ratio). Prints one table; exits
-1 unless, for every game, the chosen model's leave-one-GPU-out median |error| is within
-TOLERANCE_POINTS of the best baseline's or better.
+`fidelity workload fit --game NAME --nested` does (every candidate: the nested models and the naive
+guesses, each left one GPU out), beside the naive baselines left out the same way (the constant,
+the nearest measured phone and the geometric mean over the phones, both scaled by the predicted
+reference-benchmark ratio). The guesses being candidates, the chosen model's own leave-one-GPU-out
+error is the criterion it was chosen on; the verdict is on the selection itself left one GPU out
+(`job.nested_loo`: each GPU predicted by the candidate a selection without it chose), so the
+figure that judges never helped choose. Prints one table; exits 1 unless, for every game, that
+median |error| is within TOLERANCE_POINTS of the best baseline's or better.
 
     python bench/real_games.py [--games "Genshin Impact,PUBG Mobile"] [--json PATH]
 """
@@ -15,6 +18,7 @@ import argparse
 import csv
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -51,10 +55,12 @@ def run_one(table: Path, game: str, setting: str | None) -> dict[str, object] | 
     if len(gpus) < MIN_GPUS:
         return None
     t0 = time.perf_counter()
-    sel = select(ms.rows, base, params(), bootstrap=0)
+    sel = select(ms.rows, base, params(), bootstrap=0, nested=True)
     rows = sel.fit.rows
     base_med = {k: summary(v, rows)["median_abs_pct"] for k, v in sel.baselines.items()}
-    chosen = summary(sel.fit.loo_fps, rows)
+    own = summary(sel.fit.loo_fps, rows)
+    assert sel.nested_fps is not None and sel.nested_chosen is not None
+    chosen = summary(sel.nested_fps, rows)
     best = min(base_med, key=lambda k: float(base_med[k]))  # type: ignore[arg-type]
     ok = float(chosen["median_abs_pct"]) <= float(base_med[best]) + TOLERANCE_POINTS  # type: ignore[arg-type]
     return {
@@ -62,8 +68,11 @@ def run_one(table: Path, game: str, setting: str | None) -> dict[str, object] | 
         "uncensored": int(chosen["rows"]), "gpus": len(ms.gpus), "skipped": len(ms.skipped),  # type: ignore[call-overload]
         "baselines": base_med, "best_baseline": best,
         "models": {k: summary(f.loo_fps, rows)["median_abs_pct"] for k, f in sel.fits.items()},
-        "chosen": sel.chosen, "chosen_median_abs_pct": chosen["median_abs_pct"],
-        "chosen_max_abs_pct": chosen["max_abs_pct"], "reason": sel.reason, "ok": ok,
+        "chosen": sel.chosen, "chosen_own_median_abs_pct": own["median_abs_pct"],
+        "selection_median_abs_pct": chosen["median_abs_pct"],
+        "selection_max_abs_pct": chosen["max_abs_pct"],
+        "chosen_without": dict(sorted(Counter(sel.nested_chosen.values()).items())),
+        "reason": sel.reason, "ok": ok,
         "seconds": round(time.perf_counter() - t0, 1),
     }
 
@@ -79,30 +88,36 @@ def main(argv: list[str] | None = None) -> int:
         todo = [(g, s) for g, s in todo if g in want]
     found = [r for g, s in todo if (r := run_one(args.table, g, s)) is not None]
     print(f"leave-one-GPU-out median |error| %, every game of {args.table.name} with uncensored "
-          f"rows on >= {MIN_GPUS} profiled GPUs (OK: the chosen model within "
+          f"rows on >= {MIN_GPUS} profiled GPUs (the guesses are candidates too, each with its "
+          "baseline's figure; chosen: on every GPU; selection: the whole selection rerun without "
+          "each GPU, predicting it. OK: the selection within "
           f"{TOLERANCE_POINTS:g} point of the best baseline, or better)")
     models = [m.name for m in MODELS]
     print("| game | figures (uncensored) | GPUs | constant | nearest x ratio | mean x ratio | "
-          + " | ".join(models) + " | chosen | chosen, median / max | verdict |")
+          + " | ".join(models) + " | chosen | chosen | selection, median / max | chosen without "
+          "each GPU | verdict |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | " + "---: | " * len(models)
-          + "--- | ---: | --- |")
+          + "--- | ---: | ---: | --- | --- |")
     for r in found:
         b, m = r["baselines"], r["models"]
         name = r["game"] + (f" ({r['setting']})" if r["setting"] else "")
         print(f"| {name} | {r['figures']} ({r['uncensored']}) | {r['gpus']} | "
               f"{b['constant']:.1f} | {b['nearest_ratio']:.1f} | {b['mean_ratio']:.1f} | "  # type: ignore[index]
               + " | ".join(f"{m[k]:.1f}" for k in models)  # type: ignore[index]
-              + f" | {r['chosen']} | {r['chosen_median_abs_pct']:.1f} / "
-              f"{r['chosen_max_abs_pct']:.1f} | {'OK' if r['ok'] else 'FAIL'} |")
+              + f" | {r['chosen']} | {r['chosen_own_median_abs_pct']:.1f} | "
+              f"{r['selection_median_abs_pct']:.1f} / {r['selection_max_abs_pct']:.1f} | "
+              + ", ".join(f"{k} {n}" for k, n in r["chosen_without"].items())  # type: ignore[attr-defined]
+              + f" | {'OK' if r['ok'] else 'FAIL'} |")
     for r in found:
         name = r["game"] + (f" ({r['setting']})" if r["setting"] else "")
         print(f"{name}: {r['reason']}")
-        figure(f"{name}: chosen model, leave-one-GPU-out median |error|",
-               r["chosen_median_abs_pct"], "%", f"{r['chosen']}; best baseline "  # type: ignore[arg-type]
+        figure(f"{name}: the selection, leave-one-GPU-out median |error|",
+               r["selection_median_abs_pct"], "%", f"chosen on every GPU: {r['chosen']} "  # type: ignore[arg-type]
+               f"({r['chosen_own_median_abs_pct']:.1f} %); best baseline "
                f"{r['best_baseline']} {r['baselines'][r['best_baseline']]:.1f} %")  # type: ignore[index]
     bad = [r["game"] for r in found if not r["ok"]]
     if bad:
-        print(f"FAIL: the chosen model is more than {TOLERANCE_POINTS:g} point worse than the best "
+        print(f"FAIL: the selection is more than {TOLERANCE_POINTS:g} point worse than the best "
               f"baseline on {', '.join(map(str, bad))}", file=sys.stderr)
         return 1
     return 0

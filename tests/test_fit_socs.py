@@ -200,7 +200,8 @@ def test_example_file_fits_as_the_readme_says(tmp_path: Path,
     rep = json.loads(out)
     names = {e["name"] for e in rep["ranking"]}
     assert names == {"benchmark", "benchmark+limit", "level", "level+cpu", "full", "constant",
-                     "nearest_ratio", "mean_ratio"}
+                     "nearest_ratio", "mean_ratio", "guess-constant", "guess-mean-ratio",
+                     "guess-nearest-ratio"}
     meds = [e["median_abs_pct"] for e in rep["ranking"]]
     assert meds == sorted(meds)
     assert sum(e["chosen"] for e in rep["ranking"]) == 1
@@ -215,6 +216,36 @@ def test_example_file_fits_as_the_readme_says(tmp_path: Path,
                for r in rep["rows"])
     # the fitted file is the chosen model's
     assert rep["model_selection"]["chosen"] in (tmp_path / "my_game.toml").read_text()
+    # the chosen one's own error is its selection criterion: never above the best baseline's
+    assert chosen["median_abs_pct"] <= min(e["median_abs_pct"] for e in rep["ranking"]
+                                           if e["kind"] == "baseline")
+
+
+def test_nested_selection_never_sees_the_held_out_gpu() -> None:
+    """`--nested`: each GPU's rows are predicted by the candidate that the whole selection, run
+    without that GPU, chose, fitted without it; rerunning the selection on the other GPUs by hand
+    gives the same choice and prediction."""
+    from simulator.fit.job import select
+
+    base = game_workload()
+    ms = read_measurements(REPO / "examples" / "my_phones.csv", base)
+    keep = sorted({m.profile.id for m in ms.rows})[:5]
+    rows = [m for m in ms.rows if m.profile.id in keep]
+    sel = select(rows, base, params(), bootstrap=0, nested=True)
+    assert sel.nested_fps is not None and sel.nested_chosen is not None
+    assert set(sel.nested_chosen) == set(keep)
+    gpus = np.array([m.profile.id for m in rows])
+    for g in keep:
+        held = gpus == g
+        np.testing.assert_array_equal(sel.nested_fps[held],
+                                      sel.fits[sel.nested_chosen[g]].loo_fps[held])
+    g = keep[0]
+    alone = select([m for m in rows if m.profile.id != g], base, params(), bootstrap=0)
+    assert alone.chosen == sel.nested_chosen[g]
+    from simulator.fit import report
+
+    ranked = report.ranking(sel)
+    assert [e["kind"] for e in ranked].count("selection") == 1
 
 
 def _rows(n_gpus: int, per: int = 2) -> list:

@@ -269,26 +269,41 @@ def test_genshin_leave_one_gpu_out(genshin: dict) -> None:
 
 
 def test_genshin_model_selection_against_every_baseline(genshin: dict) -> None:
-    """The command's choice on the same rows: the benchmark-ratio model in workload form with a
-    fitted frame limit (the flagships average 55-59 under the 60 cap) wins the parsimony walk
-    (12.5 % left out; without the limit 13.2 %, the four factors 25.0 %), and it does NOT beat
-    every baseline: the geometric mean over the other phones scaled by the reference-benchmark
-    ratio is 6.6 %. The ranking says so, in order."""
+    """The command's choice on the same rows. Of the fitted models the benchmark-ratio model in
+    workload form with a fitted frame limit (the flagships average 55-59 under the 60 cap) is the
+    best (12.5 % left out; without the limit 13.2 %, the four factors 25.0 %); the geometric mean
+    over the other phones scaled by the reference-benchmark ratio is 6.6 %. The guesses being
+    candidates, that guess is chosen: the chosen model is never worse than the best baseline on
+    the rows it is chosen on, and it beats no baseline (it ties its own). The ranking says so, in
+    order; the written form is the benchmark ladder at one level, near the guess on the rows."""
     from simulator.fit.job import select
 
     ms = genshin["ms"]
     sel = select(ms.rows, game_workload(), params(), bootstrap=0)
-    assert sel.chosen == "benchmark+limit", sel.reason
-    assert sel.fit.limit_fps is not None and 50.0 < sel.fit.limit_fps < 60.0
+    assert sel.chosen == "guess-mean-ratio", sel.reason
+    fitted = {k: v for k, v in sel.scores.items() if not k.startswith("guess-")}
+    assert min(fitted, key=lambda k: fitted[k]) == "benchmark+limit"
+    assert sel.fits["benchmark+limit"].limit_fps is not None
+    assert 50.0 < float(sel.fits["benchmark+limit"].limit_fps) < 60.0
     assert sel.scores["benchmark+limit"] < sel.scores["benchmark"] < sel.scores["full"]
     assert sel.scores[sel.chosen] == pytest.approx(
         100 * _median_abs(sel.fit.loo_fps, ms.rows), abs=1e-9)
-    assert min(sel.baseline_scores.values()) < sel.scores[sel.chosen]
+    assert sel.scores[sel.chosen] <= min(sel.baseline_scores.values())
+    # each guess as a candidate predicts, left one GPU out, exactly as its baseline
+    for k, b in (("guess-constant", "constant"), ("guess-mean-ratio", "mean_ratio"),
+                 ("guess-nearest-ratio", "nearest_ratio")):
+        np.testing.assert_array_equal(sel.fits[k].loo_fps, sel.baselines[b])
     vs = report.versus_baselines(sel)
     assert vs["beats_every_baseline"] is False and vs["best_baseline"] == "mean_ratio"
+    assert vs["chosen_is_guess"] == "mean_ratio"
     ranked = report.ranking(sel)
     meds = [e["median_abs_pct"] for e in ranked]
-    assert meds == sorted(meds) and ranked[0]["name"] == "mean_ratio"
+    assert meds == sorted(meds) and ranked[0]["name"] == "guess-mean-ratio"
+    assert ranked[0]["chosen"] and ranked[1]["name"] == "mean_ratio"
+    # the written form plays the guess's own predictions of the rows: within 15 % on every row
+    f = sel.fit
+    assert f.guess_fps is not None and not f.solution.identified.any()
+    assert np.max(np.abs(f.fitted_fps / f.guess_fps - 1.0)) < 0.15
 
 
 def test_constant_baseline_is_left_one_gpu_out() -> None:

@@ -37,7 +37,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     check_informative(ms, len(FACTORS))
     with progress("fitting", steps(ms.rows, args.bootstrap), "fit", enabled=not args.json) as bar:
         sel = select(ms.rows, base, params(), seed=args.seed, bootstrap=args.bootstrap,
-                     progress=bar)
+                     progress=bar, nested=args.nested)
     fit = sel.fit
     ladder = sel.base  # the base's ladder, or the benchmark's costed as it
     f = fit.factors
@@ -87,9 +87,10 @@ def register(workload_sub: argparse._SubParsersAction) -> None:  # type: ignore[
         "fit", help="fit a game's cost to FPS measured on a few phones; predict every profile",
         description="Fit a game as the base workload's tier ladder x factors to measured FPS: "
         "nested models (one level on every GPU limit; that and the CPU; ALU, texture, DRAM and "
-        "CPU apart), chosen by leave-one-GPU-out error with a parsimony rule and ranked beside "
-        "the naive baselines (the constant, the nearest measured phone and the mean over the "
-        "phones scaled by the reference benchmark); report the factors with a bootstrap interval "
+        "CPU apart) and the naive guesses a studio would try first (the constant, the nearest "
+        "measured phone and the mean over the phones scaled by the reference benchmark), chosen "
+        "among by leave-one-GPU-out error with a parsimony rule and ranked beside the guesses as "
+        "baselines; report the factors with a bootstrap interval "
         "(over GPUs) and every profile's (and SoC's) predicted FPS and tier; write the chosen "
         "model as a workload file.")
     p.add_argument("--measurements", required=True, metavar="CSV",
@@ -111,6 +112,9 @@ def register(workload_sub: argparse._SubParsersAction) -> None:  # type: ignore[
                    "is compared with the cold start)")
     p.add_argument("--bootstrap", type=int, default=100, help="bootstrap resamples (default 100)")
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap and the simulations (default 0)")
+    p.add_argument("--nested", action="store_true",
+                   help="also judge the selection itself left one GPU out (the whole selection "
+                   "rerun without each GPU: about as many times slower as there are GPUs)")
     p.add_argument("--plot", metavar="PNG", help="predicted vs measured, per GPU")
     p.add_argument("--json", action="store_true", help="print the whole report as JSON")
     p.set_defaults(func=cmd_fit)

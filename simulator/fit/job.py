@@ -15,9 +15,9 @@ from simulator.cost_model import CostParams
 from simulator.fit import baselines, solve, trajectory
 from simulator.fit.measurements import Measurement
 from simulator.fit.model import (
+    CHOICES,
     FACTORS,
     FULL,
-    MODELS,
     Design,
     Factors,
     Model,
@@ -44,6 +44,9 @@ class FitResult:
     model: Model = FULL
     limit_fps: float | None = None  # the fitted frame limit of rows without a cap (`Model.limit`)
     loo_limits: dict[str, float] = dataclasses.field(default_factory=dict)
+    # a guess's own predictions of the rows from every row, which its written form was fitted to
+    # (`guess_fit`); None for a fitted model
+    guess_fps: np.ndarray | None = None
 
     @property
     def factors(self) -> Factors:
@@ -181,9 +184,43 @@ def fit_rows(rows: list[Measurement], base: Workload, params: CostParams, *, see
     return with_bootstrap(res, bootstrap, seed, tick) if bootstrap else res
 
 
+def guess_fit(rows: list[Measurement], base: Workload, params: CostParams, model: Model, *,
+              seed: int = 0) -> FitResult:
+    """A naive guess (`model.guess`, one of `baselines.NAMES`) as a candidate model. Left one GPU
+    out it predicts exactly as the baseline does. Its workload form is `base` (the benchmark's
+    ladder) at the one level (`model.expand`) that plays the guess's predictions of the measured
+    rows from every row (`baselines.predict(..., leave_out=False)`) best, on the rows' own
+    simulated sessions, as a fit plays measured figures: the file a studio gets when it takes the
+    guess. Nothing in it is fitted to the figures themselves, so no factor is identified and it
+    has no bootstrap; `fitted_fps` are what the file plays on the rows (beside `guess_fps`, what
+    the guess says), so the report shows how far the file is from the guess and from the data."""
+    assert model.guess is not None
+    d = design(rows, base, params)
+    target = baselines.predict(model.guess, rows, params, leave_out=False)
+    free = np.zeros(len(rows), dtype=bool)  # the guess's figures are targets, not bounds
+    sol = solve.solve(d, peak_weights(d), target, free, model=model)
+    w = peak_weights(d)
+    for _ in range(THERMAL_PASSES):
+        w = trajectory.step_weights(rows, d, d.gpu_ms(sol.x), d.frame_cpu_ms(sol.x), base, params,
+                                    seed)
+        sol = solve.solve(d, w, target, free, x0=sol.x, model=model)
+    sol = dataclasses.replace(sol, free=np.zeros(len(FACTORS), dtype=bool))
+    fps, cens = _arrays(rows)
+    return FitResult(rows=rows, design=d, weights=w, solution=sol, fitted_fps=d.predict(sol.x, w),
+                     loo_fps=baselines.predict(model.guess, rows, params), loo_factors={},
+                     boot=solve.bootstrap(d, w, fps, cens, np.zeros(0, dtype=int), sol.x, 0, seed,
+                                          model=model),
+                     baseline_loo_fps=constant_loo(rows), model=model, guess_fps=target)
+
+
 def with_bootstrap(res: FitResult, samples: int, seed: int,
                    progress: Callable[[int], None] | None = None) -> FitResult:
-    """The fit with `samples` bootstrap refits of its model (over GPUs) at its thermal weights."""
+    """The fit with `samples` bootstrap refits of its model (over GPUs) at its thermal weights (a
+    guess has none: nothing in it is fitted to the figures)."""
+    if res.model.guess is not None:
+        if progress is not None:
+            progress(samples)
+        return res
     fps, cens = _arrays(res.rows)
     groups = sorted({m.profile.id for m in res.rows})
     group_of = np.array([groups.index(m.profile.id) for m in res.rows])
@@ -208,6 +245,20 @@ def _median(e: np.ndarray) -> float:
     return float(np.median(v)) if len(v) else float("nan")
 
 
+def _resampled_medians(e: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """The median of `e` (R,) repeated `counts` (B, R) times, per resample (B,), NaN rows left
+    out; NaN where a resample holds none: `np.median` of each multiset, without building it."""
+    ok = ~np.isnan(e)
+    order = np.argsort(np.where(ok, e, np.inf), kind="stable")
+    v = np.where(ok, e, 0.0)[order]
+    w = np.where(ok, counts, 0)[:, order]
+    cw = np.cumsum(w, axis=1)
+    n = cw[:, -1]
+    lo = (cw > ((n - 1) // 2)[:, None]).argmax(axis=1)
+    hi = (cw > (n // 2)[:, None]).argmax(axis=1)
+    return np.where(n > 0, 0.5 * (v[lo] + v[hi]), np.nan)
+
+
 def median_difference_se(a: np.ndarray, b: np.ndarray, rows: list[Measurement],
                          seed: int = 0, samples: int = SELECTION_BOOTSTRAP) -> float:
     """Standard error of median(a) - median(b) (paired |errors| of two predictors of the same
@@ -216,19 +267,18 @@ def median_difference_se(a: np.ndarray, b: np.ndarray, rows: list[Measurement],
     gpus = sorted({m.profile.id for m in rows})
     of = np.array([gpus.index(m.profile.id) for m in rows])
     rng = np.random.default_rng(seed)
-    diffs = []
-    for _ in range(samples):
-        drawn = rng.integers(0, len(gpus), len(gpus))
-        idx = np.concatenate([np.nonzero(of == g)[0] for g in drawn])
-        d = _median(a[idx]) - _median(b[idx])
-        if np.isfinite(d):
-            diffs.append(d)
+    drawn = np.array([np.bincount(rng.integers(0, len(gpus), len(gpus)), minlength=len(gpus))
+                      for _ in range(samples)])
+    counts = drawn[:, of]  # (B, R): how many times each row is in each resample
+    d = _resampled_medians(np.asarray(a, dtype=float), counts) - \
+        _resampled_medians(np.asarray(b, dtype=float), counts)
+    diffs = d[np.isfinite(d)]
     return float(np.std(diffs, ddof=1)) if len(diffs) > 1 else float("inf")
 
 
 @dataclass(frozen=True)
 class Selection:
-    fits: dict[str, FitResult]  # every model's fit, by name (MODELS order)
+    fits: dict[str, FitResult]  # every candidate's fit, by name (CHOICES order)
     chosen: str
     reason: str
     scores: dict[str, float]  # leave-one-GPU-out median |error| %, per model
@@ -236,6 +286,10 @@ class Selection:
     baselines: dict[str, np.ndarray]  # every baseline's leave-one-GPU-out prediction, by name
     baseline_scores: dict[str, float]
     bases: dict[str, Workload]  # the ladder each model scales, by name
+    # the selection itself left one GPU out (`nested_loo`): each GPU's rows predicted by the
+    # candidate a selection without that GPU chose; None when not computed
+    nested_fps: np.ndarray | None = None
+    nested_chosen: dict[str, str] | None = None
 
     @property
     def fit(self) -> FitResult:
@@ -271,26 +325,33 @@ def choose(errs: dict[str, np.ndarray], rows: list[Measurement], base_scores: di
     best_model = min(names, key=lambda k: (scores[k], names.index(k)))
     if scores[chosen] > best_base and scores[best_model] < scores[chosen]:
         reason += (f"; but {chosen} is worse than the best baseline ({best_base:.1f} %), so the "
-                   f"model with the lowest error, {best_model}, is taken")
+                   f"candidate with the lowest error, {best_model}, is taken")
         chosen = best_model
     return chosen, reason, se
 
 
 def select(rows: list[Measurement], base: Workload, params: CostParams, *, seed: int = 0,
            bootstrap: int = 100, progress: Callable[[int], None] | None = None,
-           models: tuple[Model, ...] = MODELS) -> Selection:
-    """Fit every nested model, judge each by its leave-one-GPU-out median |error|, and choose by
-    parsimony: walking from the simplest, a richer model replaces the current choice only when it
-    wins by more than the standard error of the difference (`median_difference_se`). The choice
-    is never worse than the best baseline on these rows when some model is not: if the parsimony
-    choice is, the model with the lowest error is taken instead (the reason says so). The chosen
-    model alone gets the bootstrap."""
+           models: tuple[Model, ...] = CHOICES, nested: bool = False) -> Selection:
+    """Fit every candidate (the naive guesses and the nested models, `model.CHOICES`), judge each
+    by its leave-one-GPU-out median |error|, and choose by parsimony: walking from the simplest, a
+    richer model replaces the current choice only when it wins by more than the standard error of
+    the difference (`median_difference_se`). If the parsimony choice is worse than the best
+    baseline on these rows, the candidate with the lowest error is taken instead (the reason says
+    so); the guesses being candidates, the choice is never worse than the best of them on the data
+    it is chosen on. That is the selection's own criterion, so the chosen model's error is
+    optimistic by the choice: `nested` also judges the selection itself left one GPU out
+    (`nested_loo`). The chosen model alone gets the bootstrap."""
     from simulator.run import REFERENCE_GPU
 
     bases = {m.name: benchmark_ladder(base, params, REFERENCE_GPU) if m.ladder == "benchmark"
              else base for m in models}
-    fits = {m.name: fit_rows(rows, bases[m.name], params, seed=seed, bootstrap=0, model=m,
-                             progress=progress if m is models[0] else None) for m in models}
+    ticking = next((m for m in models if m.guess is None), None)
+    fits = {m.name: guess_fit(rows, bases[m.name], params, m, seed=seed) if m.guess is not None
+            else fit_rows(rows, bases[m.name], params, seed=seed, bootstrap=0, model=m,
+                          progress=progress if m is ticking else None) for m in models}
+    if ticking is None and progress is not None:
+        progress(steps(rows, 0))
     errs = {k: loo_abs_errors(f.loo_fps, rows) for k, f in fits.items()}
     scores = {k: _median(e) for k, e in errs.items()}
     base_preds = baselines.all_baselines(rows, params)
@@ -298,7 +359,34 @@ def select(rows: list[Measurement], base: Workload, params: CostParams, *, seed:
     chosen, reason, se = choose(errs, rows, base_scores, seed)
     fits[chosen] = with_bootstrap(fits[chosen], bootstrap, seed, progress) if bootstrap \
         else fits[chosen]
-    return Selection(fits, chosen, reason, scores, se, base_preds, base_scores, bases)
+    sel = Selection(fits, chosen, reason, scores, se, base_preds, base_scores, bases)
+    if nested:
+        preds, picked = nested_loo(sel, base, params, seed=seed, models=models)
+        sel = dataclasses.replace(sel, nested_fps=preds, nested_chosen=picked)
+    return sel
+
+
+def nested_loo(sel: Selection, base: Workload, params: CostParams, *, seed: int = 0,
+               models: tuple[Model, ...] = CHOICES) -> tuple[np.ndarray, dict[str, str]]:
+    """The selection judged as the fit's models are, left one GPU out: for each GPU, the whole
+    selection (every candidate, its own leave-one-GPU-out errors, the parsimony rule) is run on the
+    other GPUs' rows, and the candidate it chooses, fitted without that GPU (its leave-one-GPU-out
+    prediction in `sel`), predicts that GPU's rows. So the held-out GPU never helps choose the
+    model that predicts it. With two GPUs or fewer left there is nothing to choose on: `sel`'s
+    choice. Returns the predictions (R,) and the candidate chosen without each GPU."""
+    rows = sel.fit.rows
+    gpus = np.array([m.profile.id for m in rows])
+    out = np.empty(len(rows))
+    picked: dict[str, str] = {}
+    for g in sorted(set(gpus.tolist())):
+        held = gpus == g
+        rest = [m for m, h in zip(rows, held, strict=True) if not h]
+        name = sel.chosen
+        if len({m.profile.id for m in rest}) > 2:
+            name = select(rest, base, params, seed=seed, bootstrap=0, models=models).chosen
+        picked[g] = name
+        out[held] = sel.fits[name].loo_fps[held]
+    return out, picked
 
 
 def select_steps(rows: list[Measurement], bootstrap: int) -> int:

@@ -68,6 +68,11 @@ class Model:
     # rows that state no cap are capped at a fitted frame limit (the game's own limiter, which a
     # published figure often does not state): profiled over `job.limit_candidates`
     limit: bool = False
+    # a naive guess as a candidate (`baselines.NAMES`): its leave-one-GPU-out predictions are the
+    # guess's own, and its workload is the ladder at the one level that plays the guess's
+    # predictions of the measured rows (`job.guess_fit`)
+    guess: str | None = None
+    per_gpu: bool = False  # one level per measured GPU (the nearest phone's): `parameters` is 1
 
     @property
     def parameters(self) -> int:
@@ -97,10 +102,29 @@ MODELS = (
     Model("full", "four factors: ALU, texture, DRAM and CPU-side frame time", np.eye(4)),
 )
 FULL = MODELS[-1]
+_LEVEL = np.array([[1.0], [1.0], [1.0], [0.0]])
+_FORM = ("; written as the reference benchmark's ladder (as the benchmark model's) at the one "
+         "level that plays this guess's predictions of the measured phones")
+# the naive guesses as candidates of the selection, so that the chosen model is never worse than
+# the best of them on the data it is chosen on: each predicts a phone from the other phones'
+# figures as `baselines` does, and is written as a workload whose level follows the benchmark ratio
+GUESSES = (
+    Model("guess-constant", "guess: every phone at the other phones' median figure, capped"
+          + _FORM, _LEVEL, "benchmark", guess="constant"),
+    Model("guess-mean-ratio", "guess: the geometric mean over the other phones of their figure x "
+          "the predicted reference-benchmark ratio, capped" + _FORM, _LEVEL, "benchmark",
+          guess="mean_ratio"),
+)
+# ... and the nearest phone's ratio: one level per measured phone, so the least parsimonious
+GUESS_NEAREST = Model("guess-nearest-ratio", "guess: the nearest measured phone's figure x the "
+                      "predicted reference-benchmark ratio, capped" + _FORM, _LEVEL, "benchmark",
+                      guess="nearest_ratio", per_gpu=True)
+# every candidate of the selection, simplest first (`job.choose` walks them in this order)
+CHOICES = (*GUESSES, *MODELS, GUESS_NEAREST)
 
 
 def model_named(name: str) -> Model:
-    for m in MODELS:
+    for m in CHOICES:
         if m.name == name:
             return m
     raise KeyError(name)

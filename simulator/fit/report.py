@@ -20,6 +20,7 @@ tier, and the fleet's tier shares an interval.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -99,16 +100,24 @@ def skill(fit: dict[str, float | int | None],
 
 
 def ranking(selection: Selection) -> list[dict[str, object]]:
-    """Every nested model and every baseline by leave-one-GPU-out median |error| (ties: simpler
-    first), with the chosen model marked."""
+    """Every candidate (the nested models and the naive guesses as candidates, kind "model" and
+    "guess") and every baseline by leave-one-GPU-out median |error| (ties: the candidates in their
+    order, then the baselines), with the chosen candidate marked; and, when computed, the
+    selection itself left one GPU out (kind "selection", `job.nested_loo`): the chosen
+    candidate's own error is the criterion it was chosen on, so it is optimistic by the choice."""
     rows = selection.fits[selection.chosen].rows
     entries = []
     for i, (name, f) in enumerate(selection.fits.items()):
-        entries.append(({"name": name, "kind": "model", "chosen": name == selection.chosen,
-                         **summary(f.loo_fps, rows)}, i))
+        entries.append(({"name": name, "kind": "model" if f.model.guess is None else "guess",
+                         "chosen": name == selection.chosen, **summary(f.loo_fps, rows)}, i))
+    n = len(entries)
     for j, (name, v) in enumerate(selection.baselines.items()):
         entries.append(({"name": name, "kind": "baseline", "chosen": False,
-                         "description": baselines.LABELS[name], **summary(v, rows)}, 10 + j))
+                         "description": baselines.LABELS[name], **summary(v, rows)}, n + j))
+    if selection.nested_fps is not None:
+        entries.append(({"name": "selection", "kind": "selection", "chosen": False,
+                         "description": NESTED_LABEL, **summary(selection.nested_fps, rows)},
+                        n + len(selection.baselines)))
 
     def key(e: tuple[dict[str, object], int]) -> tuple[float, int]:
         m = e[0]["median_abs_pct"]
@@ -117,18 +126,29 @@ def ranking(selection: Selection) -> list[dict[str, object]]:
     return [e for e, _ in sorted(entries, key=key)]
 
 
+NESTED_LABEL = ("the selection itself, left one GPU out: each GPU predicted by the candidate "
+                "chosen without it")
+
+
 def versus_baselines(selection: Selection) -> dict[str, object]:
-    """The chosen model against every baseline: it beats them only when it beats every one."""
+    """The chosen candidate against every baseline: it beats them only when it beats every one
+    (a guess chosen ties its own baseline, so it does not); and the selection itself, left one GPU
+    out, when computed."""
     rows = selection.fit.rows
     fit = summary(selection.fit.loo_fps, rows)["median_abs_pct"]
     per = {k: summary(v, rows)["median_abs_pct"] for k, v in selection.baselines.items()}
     known = {k: v for k, v in per.items() if v is not None}
     best = min(known, key=lambda k: known[k]) if known else None
     beats = None if fit is None or not known else all(float(fit) < float(v) for v in known.values())
+    nested = None if selection.nested_fps is None else \
+        summary(selection.nested_fps, rows)["median_abs_pct"]
     return {"beats_every_baseline": beats, "median_abs_pct_fit": fit,
             "best_baseline": best, "median_abs_pct_best_baseline": None if best is None else known[best],
             "beaten": sorted(k for k, v in known.items() if fit is not None and float(fit) < float(v)),
-            "not_beaten": sorted(k for k, v in known.items() if fit is None or float(fit) >= float(v))}
+            "not_beaten": sorted(k for k, v in known.items() if fit is None or float(fit) >= float(v)),
+            "chosen_is_guess": selection.fit.model.guess,
+            "median_abs_pct_selection_nested": nested,
+            "selection_nested_chose": selection.nested_chosen}
 
 
 def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload,
@@ -196,7 +216,18 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
     if selection is not None:
         every = versus_baselines(selection)
         vs.update(every)
-        if every["beats_every_baseline"] is False:
+        if every["chosen_is_guess"] is not None:
+            f = selection.fit
+            form = summary(f.fitted_fps, res.rows if f.guess_fps is None else
+                           [dataclasses.replace(m, fps=float(g), censored=False)
+                            for m, g in zip(res.rows, f.guess_fps, strict=True)])
+            warnings.append(
+                f"the chosen model is the naive guess {selection.chosen!r}: no fitted model beats "
+                "it by more than the standard error of the difference on these figures. The file "
+                "written is its workload form (the benchmark's ladder at one level), which plays "
+                f"the guess's own predictions of the measured rows within "
+                f"{form['median_abs_pct']} % on median (max {form['max_abs_pct']} %)")
+        elif every["beats_every_baseline"] is False:
             warnings.append(
                 f"leave one GPU out, the fit ({every['median_abs_pct_fit']} %) does not beat every "
                 f"baseline: not {', '.join(every['not_beaten'])} (best: {every['best_baseline']}, "
@@ -232,10 +263,18 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
         "model_selection": None if selection is None else {
             "chosen": selection.chosen, "description": res.model.description,
             "reason": selection.reason,
-            "rule": "the simpler model unless the richer one's leave-one-GPU-out median |error| "
-                    "is lower by more than the standard error of the difference (GPUs resampled); "
-                    "never worse than the best baseline when some model is not",
-            "models": {k: {"description": f.model.description, "parameters": f.model.parameters,
+            "rule": "walking the candidates simplest first (the naive guesses among them), the "
+                    "simpler unless the richer one's leave-one-GPU-out median |error| is lower by "
+                    "more than the standard error of the difference (GPUs resampled); if that "
+                    "choice is worse than the best baseline, the candidate with the lowest error "
+                    "(the guesses are candidates: never worse than the best of them on these rows)",
+            "selection_nested": None if selection.nested_fps is None else {
+                "description": NESTED_LABEL,
+                "leave_one_gpu_out": summary(selection.nested_fps, res.rows),
+                "chosen_without": selection.nested_chosen},
+            "models": {k: {"description": f.model.description,
+                           "parameters": len(ms.gpus) if f.model.per_gpu else f.model.parameters,
+                           "guess": f.model.guess,
                            "leave_one_gpu_out": summary(f.loo_fps, res.rows),
                            "fitted": summary(f.fitted_fps, res.rows),
                            "factors": {n: _r(v, 4) for n, v in f.factors.as_dict().items()},
@@ -322,13 +361,18 @@ def text(rep: dict[str, object]) -> str:
         for e in ranked:
             med = "-" if e["median_abs_pct"] is None else f"{e['median_abs_pct']:5.1f} %"
             mx = "-" if e["max_abs_pct"] is None else f"{e['max_abs_pct']:.1f} %"
-            what = e.get("description") or f"model, {sel['models'][e['name']]['parameters']} " \
-                "parameter(s)"
+            what = e.get("description") or (
+                f"model, {sel['models'][e['name']]['parameters']} parameter(s)"
+                if e["kind"] == "model" else "the baseline's guess as a candidate, written as the "
+                "benchmark's ladder at one level")
             mark = "  <- chosen" if e["chosen"] else ""
             out.append(f"  {e['name']:14} {med} (max {mx:>8})  {what}{mark}")
         if vs["beats_every_baseline"] is not None:
             out.append("the fit beats every baseline" if vs["beats_every_baseline"] else
                        f"the fit does NOT beat every baseline (not {', '.join(vs['not_beaten'])})")
+        if vs.get("median_abs_pct_selection_nested") is None:
+            out.append("(the chosen model's error is the one it was chosen on, optimistic by the "
+                       "choice: --nested judges the selection itself, left one GPU out)")
     elif b["median_abs_pct"] is not None:
         vs = err["skill"]
         verdict = "the fit beats it" if vs["beats_constant_baseline"] else \
