@@ -23,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.results import figure
+from bench.results import figure, verdict
 from contracts.cli import UsageError
 from simulator.fit.job import select
 from simulator.fit.measurements import read_measurements
@@ -115,6 +115,12 @@ def main(argv: list[str] | None = None) -> int:
                r["selection_median_abs_pct"], "%", f"chosen on every GPU: {r['chosen']} "  # type: ignore[arg-type]
                f"({r['chosen_own_median_abs_pct']:.1f} %); best baseline "
                f"{r['best_baseline']} {r['baselines'][r['best_baseline']]:.1f} %")  # type: ignore[index]
+    for r in found:
+        name = r["game"] + (f" ({r['setting']})" if r["setting"] else "")
+        verdict(f"{name}: the selection, left one GPU out, within {TOLERANCE_POINTS:g} point of the "
+                "best baseline or better", bool(r["ok"]),
+                f"{r['selection_median_abs_pct']:.1f} % against {r['best_baseline']} "
+                f"{r['baselines'][r['best_baseline']]:.1f} %")  # type: ignore[index]
     bad = [r["game"] for r in found if not r["ok"]]
     if bad:
         print(f"FAIL: the selection is more than {TOLERANCE_POINTS:g} point worse than the best "

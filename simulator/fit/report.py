@@ -227,7 +227,7 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
                 "written is its workload form (the benchmark's ladder at one level), which plays "
                 f"the guess's own predictions of the measured rows within "
                 f"{form['median_abs_pct']} % on median (max {form['max_abs_pct']} %)")
-        elif every["beats_every_baseline"] is False:
+        if every["beats_every_baseline"] is False:
             warnings.append(
                 f"leave one GPU out, the fit ({every['median_abs_pct_fit']} %) does not beat every "
                 f"baseline: not {', '.join(every['not_beaten'])} (best: {every['best_baseline']}, "
