@@ -16,6 +16,12 @@ LEAK_REF_C = 60.0
 LEAK_DOUBLING_C = 20.0
 V_MIN = 0.6
 CPU_BASE_W = 0.25
+# The leakage law is a fit over the operating range (up to the throttle points, 80-100 C). A real die
+# shuts down long before 150 C (junction limits are 105-125 C), so past it the law is held at its
+# 150 C value (2^4.5 x the reference leakage): a thermal runaway (a fitted profile whose network
+# cannot shed its own leakage) then heats without bound but stays finite, where the unclamped law
+# overflowed exp2 to inf and the thermal step turned inf - inf into NaN temperatures.
+LEAK_MAX_C = 150.0
 
 
 def voltage(clock_fraction: np.ndarray) -> np.ndarray:
@@ -29,7 +35,7 @@ def gpu_power(
     peak_w: np.ndarray, util: np.ndarray, c: np.ndarray, v: np.ndarray, temp_c: np.ndarray
 ) -> np.ndarray:
     dyn = (1.0 - LEAK_SHARE) * peak_w * util * c * v * v
-    leak = LEAK_SHARE * peak_w * v * np.exp2((temp_c - LEAK_REF_C) / LEAK_DOUBLING_C)
+    leak = LEAK_SHARE * peak_w * v * np.exp2((np.minimum(temp_c, LEAK_MAX_C) - LEAK_REF_C) / LEAK_DOUBLING_C)
     return dyn + leak
 
 

@@ -93,3 +93,32 @@ def test_throttle_holds_the_die_near_its_threshold(top_tier_runs: dict) -> None:
     thr = r.device.thermal.throttle_c
     assert r.timeline.soc_c[-600:].max() < thr + 2.0
     assert r.timeline.soc_c[-600:].mean() > thr - r.device.thermal.hysteresis_c - 2.0
+
+
+def test_leakage_is_held_past_a_dead_die_and_a_runaway_stays_finite() -> None:
+    """A thermal runaway (leakage the network cannot shed) once overflowed exp2 and gave NaN."""
+    import dataclasses
+    import warnings
+
+    from governors import REGISTRY
+    from simulator import power
+    from simulator.engine import run_batch
+    from simulator.run import context, device_for
+    from simulator.workload import game_workload
+
+    with np.errstate(over="raise", invalid="raise"):
+        hot = power.gpu_power(np.array([3.0]), np.array([1.0]), np.array([1.0]), np.array([1.0]),
+                              np.array([1e6]))
+    at_limit = power.gpu_power(np.array([3.0]), np.array([1.0]), np.array([1.0]), np.array([1.0]),
+                               np.array([power.LEAK_MAX_C]))
+    assert np.isfinite(hot[0]) and hot[0] == at_limit[0]
+    d = device_for("adreno-530", "arena")
+    # a network 200x as resistive, that never throttles: the die runs away
+    th = dataclasses.replace(d.thermal, r_sk=d.thermal.r_sk * 200, c_s=d.thermal.c_s / 200, throttle_c=1e9)
+    runaway = dataclasses.replace(d, thermal=th)
+    gov = REGISTRY["fixed"](context(game_workload("arena"), RunConfig(governor="fixed"), None, d.refresh_hz))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        (run,) = run_batch([runaway], [gov], 3.0, 0)
+    assert run.max_soc_c > 25_000.0  # far past where the unclamped law overflowed (about 20,540 C)
+    assert np.isfinite(run.timeline.soc_c).all() and np.isfinite(run.energy_j)
