@@ -1,104 +1,121 @@
-"""Simulated device-frames per second: the vectorised engine against a pure-Python per-frame
-loop of the same model, measured in the same run (the ratio is what matters on a shared machine).
+"""Simulated device-frames per second of the fleet engine, against two baselines in the same run.
 
-The engine is vectorised across devices (numpy arrays of devices x frames per 0.5 s tick), every
-frame sampled; the loop below steps one frame at a time in plain Python with the same cost table,
-noise, vsync pacing, DVFS, power and thermal equations.
+The fleet: every profile but the conservative fallback (113 devices), 20 simulated minutes, the
+`fidelity` governor, seed 0: what `fidelity fleet` and the tier rule simulate. Every frame is sampled,
+every device runs its own governor each control tick.
+
+- The engine (`simulator.engine.run_batch`): the tick of every device compiled (numba), governors
+  in Python.
+- Baseline 1, a straightforward per-device loop: the numpy engine (`simulator.engine_numpy`, the
+  reference) run on one device at a time, a sample of the fleet: the same model, the same
+  governor per device, every frame, vectorised over one device's frames of a tick. Its frame counts
+  must equal the engine's for the same devices (a device's numbers do not depend on its batch), so
+  the two did the same work: the bench checks it.
+- Baseline 2, the previous engine: the same numpy engine on the whole fleet at once (vectorised
+  across devices; the engine before it was compiled).
+
+Targets: >= 20 M device-frames/s (absolute, so it depends on the machine's load, printed beside
+it) and >= 3x the previous engine in the same run (load-independent).
 """
 
 from __future__ import annotations
 
-import math
-import random
+import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.results import figure
 from device_profiles import load_profiles
 from device_profiles.store import DEFAULT_ID
-from simulator import power
-from simulator.engine import DVFS_UTIL, NOISE_SIGMA, SPIKE_MAX, SPIKE_MIN, SPIKE_P
-from simulator.run import RunConfig, device_for, simulate_many
+from simulator import engine_numpy
+from simulator.run import RunConfig, simulate_many
 
-TARGET_FRAMES_PER_S = 2_000_000
-
-
-def python_loop(profile_id: str, seconds: float, seed: int) -> int:
-    """The same device model, one frame at a time, fixed tier capped at 30."""
-    d = device_for(profile_id, "arena")
-    r = random.Random(seed)
-    tier = d.gpu_ms.shape[0] - 1
-    budget = 1000.0 / 30.0
-    vs = 1000.0 / d.refresh_hz
-    th = d.thermal
-    pw = d.profile.power
-    soc = skin = 25.0
-    cap = len(d.clocks_mhz) - 1
-    last = -1e9
-    t_ms = 0.0
-    frames = 0
-    while t_ms < seconds * 1000.0:
-        need = next((s for s in range(len(d.clocks_mhz))
-                     if d.gpu_ms[tier, s] <= DVFS_UTIL * budget), len(d.clocks_mhz) - 1)
-        step = min(need, cap)
-        gpu = d.gpu_ms[tier, step]
-        cpu = d.cpu_ms[tier]
-        mult = math.exp(NOISE_SIGMA * r.gauss(0.0, 1.0))
-        if r.random() < SPIKE_P:
-            mult *= SPIKE_MIN + (SPIKE_MAX - SPIKE_MIN) * r.random()
-        work = max(gpu, cpu) * mult
-        interval = max(math.ceil(work / vs - 1e-9) * vs, budget)
-        dt = interval / 1000.0
-        c = float(d.clock_fraction[step])
-        v = float(d.volt[step])
-        p_gpu = float(power.gpu_power(pw.gpu_peak_w.value, min(gpu * mult / interval, 1.0), c, v, soc))
-        p_soc = p_gpu + float(power.cpu_power(pw.cpu_game_w, cpu / interval)) + pw.soc_idle_w
-        q = (soc - skin) / th.r_sk
-        soc += dt * (p_soc - q) / th.c_s
-        skin += dt * (q + pw.display_w - (skin - 25.0) / th.r_ka) / th.c_k
-        t_ms += interval
-        if soc > th.throttle_c and t_ms - last >= 1000.0 and cap > 0:
-            cap, last = cap - 1, t_ms
-        elif soc < th.throttle_c - th.hysteresis_c and t_ms - last >= 2000.0 and cap < len(d.clocks_mhz) - 1:
-            cap, last = cap + 1, t_ms
-        frames += 1
-    return frames
+TARGET_FRAMES_PER_S = 20e6
+TARGET_OVER_PREVIOUS = 3.0
+T = TypeVar("T")
+BASELINE_SAMPLE = 6  # devices of the per-device loop (it runs at a small fraction of the engine's rate)
 
 
-def main() -> None:
+def _timed(fn: Callable[[], T]) -> tuple[T, float]:
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def _numpy_engine(profiles: list, cfg: RunConfig) -> list:
+    import simulator.run as run
+
+    compiled = run.run_batch
+    run.run_batch = engine_numpy.run_batch  # type: ignore[assignment]
+    try:
+        return simulate_many(profiles, cfg)
+    finally:
+        run.run_batch = compiled  # type: ignore[assignment]
+
+
+def main() -> int:
     profiles = [p for p in load_profiles() if p.id != DEFAULT_ID]
     cfg = RunConfig(governor="fidelity", minutes=20.0, seed=0)
-    simulate_many(profiles[:2], RunConfig(minutes=0.5))  # warm caches and imports
-    t0 = time.perf_counter()
-    runs = simulate_many(profiles, cfg)
-    vec_s = time.perf_counter() - t0
-    vec_frames = sum(r.frames for r in runs)
-    vec_rate = vec_frames / vec_s
+    simulate_many(profiles[:2], RunConfig(minutes=0.5))  # warm caches, imports and the compiled tick
+    _numpy_engine(profiles[:2], RunConfig(minutes=0.5))
 
-    t0 = time.perf_counter()
-    py_frames = python_loop("adreno-530", 120.0, 0)
-    py_s = time.perf_counter() - t0
-    py_rate = py_frames / py_s
+    runs, eng_s = _timed(lambda: simulate_many(profiles, cfg))
+    eng_frames = sum(r.frames for r in runs)
+    eng_rate = eng_frames / eng_s
 
-    print(f"fleet: {len(profiles)} devices x {cfg.minutes:.0f} simulated minutes, governor {cfg.governor}")
-    print(f"vectorised engine : {vec_frames:>10,} frames in {vec_s:6.2f} s = {vec_rate / 1e6:6.2f} M frames/s")
-    print(f"pure-Python loop  : {py_frames:>10,} frames in {py_s:6.2f} s = {py_rate / 1e6:6.3f} M frames/s"
-          " (one device, fixed tier, no governor)")
-    print(f"speed-up          : {vec_rate / py_rate:6.1f} x")
-    figure("simulator speed-up over a per-frame Python loop", vec_rate / py_rate, "x", "same model, same run")
-    figure("simulated device-frames per second", vec_rate / 1e6, "M/s", f"{len(profiles)} devices, vectorised")
-    verdict = "meets" if vec_rate >= TARGET_FRAMES_PER_S else "MISSES"
-    print(f"target {TARGET_FRAMES_PER_S / 1e6:.0f} M frames/s: {verdict} ({vec_rate / 1e6:.2f} M)")
+    prev, prev_s = _timed(lambda: _numpy_engine(profiles, cfg))
+    prev_rate = sum(r.frames for r in prev) / prev_s
+    same_prev = [r.frames for r in prev] == [r.frames for r in runs]
+
+    sample = profiles[:: max(len(profiles) // BASELINE_SAMPLE, 1)][:BASELINE_SAMPLE]
+    by_id = {r.device.id: r for r in runs}
+    loop_frames, loop_s, same_loop = 0, 0.0, True
+    for p in sample:
+        (one,), s = _timed(lambda p=p: _numpy_engine([p], cfg))
+        loop_frames += one.frames
+        loop_s += s
+        same_loop &= one.frames == by_id[p.id].frames and bool((one.hist == by_id[p.id].hist).all())
+    loop_rate = loop_frames / loop_s
+
+    load = os.getloadavg()[0]
+    print(f"fleet: {len(profiles)} devices x {cfg.minutes:.0f} simulated minutes, governor {cfg.governor}, "
+          f"seed {cfg.seed}; load average {load:.1f} on {os.cpu_count()} cores")
+    print(f"engine (compiled tick)         : {eng_frames:>10,} frames in {eng_s:6.2f} s = "
+          f"{eng_rate / 1e6:6.2f} M frames/s")
+    print(f"previous engine (numpy, fleet) : {sum(r.frames for r in prev):>10,} frames in {prev_s:6.2f} s = "
+          f"{prev_rate / 1e6:6.2f} M frames/s (same frames per device: {same_prev})")
+    print(f"per-device loop (numpy, {len(sample):>2} dev): {loop_frames:>10,} frames in {loop_s:6.2f} s = "
+          f"{loop_rate / 1e6:6.2f} M frames/s (same frames and frame times as the engine's: {same_loop})")
+    over_prev = eng_rate / prev_rate
+    over_loop = eng_rate / loop_rate
+    print(f"engine / previous engine       : {over_prev:6.2f} x")
+    print(f"engine / per-device loop       : {over_loop:6.2f} x"
+          " (the same model and governor, one device at a time)")
+    figure("simulated device-frames per second", eng_rate / 1e6, "M/s",
+           f"{len(profiles)} devices x 20 min, fidelity governor; load {load:.1f} on {os.cpu_count()} cores")
+    figure("engine over the previous (numpy) engine", over_prev, "x", "whole fleet, same run")
+    figure("engine over a per-device numpy loop", over_loop, "x",
+           f"same model and governor, {len(sample)} devices one at a time, same run")
+
+    missed = 0
+    for ok, what in (
+        (eng_rate >= TARGET_FRAMES_PER_S,
+         f">= {TARGET_FRAMES_PER_S / 1e6:.0f} M device-frames/s: {eng_rate / 1e6:.2f} M (load {load:.1f})"),
+        (over_prev >= TARGET_OVER_PREVIOUS,
+         f">= {TARGET_OVER_PREVIOUS:g}x the previous engine in the same run: {over_prev:.2f}x"),
+        (same_prev and same_loop, "the baselines did the engine's work (same frames per device)"),
+    ):
+        print(f"{'PASS' if ok else 'MISS'}: {what}")
+        missed += not ok
+    return 1 if missed else 0
 
 
 if __name__ == "__main__":
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from bench import results  # the same run, and its figures as JSON with --json PATH
 
     sys.exit(results.run(main, __file__))

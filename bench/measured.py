@@ -23,7 +23,8 @@ RESULTS = ROOT / "bench" / "latest"
 README_FIGURES: list[tuple[str, str]] = [
     ("calibration", "cost model, leave-one-out median |error|"),
     ("calibration", "cost model, leave-one-out max |error|"),
-    ("fleet_throughput", "simulator speed-up over a per-frame Python loop"),
+    ("fleet_throughput", "simulated device-frames per second"),
+    ("fleet_throughput", "engine over the previous (numpy) engine"),
 ]
 BEGIN, END = "<!-- measured:begin -->", "<!-- measured:end -->"
 

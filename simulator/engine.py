@@ -1,76 +1,50 @@
-"""The simulation loop, vectorised across devices.
+"""The simulation loop, compiled, across devices.
 
-Time advances in control ticks of 1 s. Within a tick every frame of every device is sampled
-(one flat numpy array of every device's frames): GPU work from the cost table at the DVFS step in force,
-CPU work, sub-frame log-normal noise and rare spikes, then presentation on vsync intervals when a
-cap is set, or for every frame onscreen (a `simulator.present.Presentation`: buffering and
-composition). Per tick the thermal network, the OS thermal governor, DVFS, power and battery
-advance, and each device's governor sees what a real game would (frame intervals, GPU/CPU work
-time, thermal headroom) and decides the tier and cap for the next tick.
+Time advances in control ticks of 1 s. Within a tick every frame of every device is sampled: GPU
+work from the cost table at the DVFS step in force, CPU work, sub-frame log-normal noise and rare
+spikes, then presentation on vsync intervals when a cap is set, or for every frame onscreen (a
+`simulator.present.Presentation`: buffering and composition). Per tick the thermal network, the OS
+thermal governor, DVFS, power and battery advance, and each device's governor sees what a real game
+would (frame intervals, GPU/CPU work time, thermal headroom) and decides the tier and cap for the
+next tick.
+
+A tick of every device is one compiled call (`simulator.engine_tick`, numba); the governors stay
+Python objects, called once per device per tick, except `fidelity`, whose step is compiled too
+(`simulator.fidelity_step`). `simulator.engine_numpy` is the same model in numpy, the reference:
+`engine_tick.tick` adds in the order its arrays do (one running sum over every device's sampled
+frames, the way its flat cumsum does), so the two agree to the last bit
+(tests/test_engine_golden.py). Frames presented to a display (`presentation`) are run by the
+reference, whose presentation model (`simulator.present.intervals`) is a fixed-point iteration over
+whole arrays.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
-from contracts.on_target import ON_TARGET_SLACK  # one definition of "on target" (frame rule)
 from contracts.session_metrics import FIRST_MINUTE_S
-from governors.base import CONTROL_TICK_S, Decision, Governor, Observation
-from simulator import power, present, rng
+from governors.base import Decision, Governor, Observation
+from simulator import rng
 from simulator.device_model import DeviceModel
+from simulator.engine_model import (  # noqa: F401  (the model's constants, where callers have found them)
+    DT_THERMAL,
+    DVFS_UTIL,
+    HEADROOM_BASE_C,
+    HEADROOM_SIGMA,
+    HIST_BIN_MS,
+    HIST_BINS,
+    NOISE_SIGMA,
+    SPIKE_MAX,
+    SPIKE_MIN,
+    SPIKE_P,
+    THERMAL_SUBSTEPS,
+    TICK_S,
+    DeviceRun,
+    Timeline,
+)
 from simulator.present import Presentation
-from simulator.thermal import THROTTLE_DOWN_S, THROTTLE_UP_S
-
-TICK_S = CONTROL_TICK_S
-THERMAL_SUBSTEPS = 2  # explicit Euler, dt = 0.5 s against a 12 s die time constant
-DT_THERMAL = TICK_S / THERMAL_SUBSTEPS
-NOISE_SIGMA = 0.04
-SPIKE_P = 0.003
-SPIKE_MIN, SPIKE_MAX = 1.6, 3.0
-DVFS_UTIL = 0.85  # capped: the lowest step that keeps the GPU under 85 % busy
-HEADROOM_SIGMA = 0.02
-HEADROOM_BASE_C = 25.0
-HIST_BIN_MS = 0.25
-HIST_BINS = 1600  # 0 .. 400 ms, the last bin collects the rest
-
-
-@dataclass
-class Timeline:
-    """Per-second series of one device (for plots and tests)."""
-
-    t_s: np.ndarray
-    fps: np.ndarray
-    gpu_ms: np.ndarray
-    clock_mhz: np.ndarray
-    soc_c: np.ndarray
-    skin_c: np.ndarray
-    battery_pct: np.ndarray
-    power_w: np.ndarray
-    tier: np.ndarray
-    headroom: np.ndarray
-
-
-@dataclass
-class DeviceRun:
-    device: DeviceModel
-    governor: Governor
-    frames: int
-    total_ms: float
-    on_target_ms: float
-    jank_frames: int
-    hist: np.ndarray
-    energy_j: float
-    max_soc_c: float
-    max_skin_c: float
-    battery_end_pct: float
-    timeline: Timeline
-    minutes: float
-    # the frames presented in the session's first minute, in `hist`'s bins (Android vitals judges
-    # the frames after it: `contracts.session_metrics`); None where a run was made without it
-    hist_first_minute: np.ndarray | None = None
 
 
 def _p99(hist: np.ndarray) -> float:
@@ -94,235 +68,134 @@ def run_batch(
 ) -> list[DeviceRun]:
     """Without a `presentation`, capped frames wait for a vsync at or after their budget (double
     buffered) and uncapped ones are presented when done, as offscreen; with one, every frame is
-    presented to the device's display (simulator.present: vsync, buffering, composition)."""
+    presented to the device's display (simulator.present: vsync, buffering, composition), by the
+    reference engine (`simulator.engine_numpy`)."""
+    if presentation is not None:
+        from simulator import engine_numpy
+
+        return engine_numpy.run_batch(devices, governors, minutes, seed, ambient_c, start_c,
+                                      battery_start_pct, progress, presentation)
     n = len(devices)
     assert n == len(governors) and n > 0
-    assert presentation is None or len(presentation.compose_ms) == n
     n_ticks = round(minutes * 60.0 / TICK_S)
-    tick_ms = TICK_S * 1000.0
-    rows = np.arange(n)
 
     # static tables, DVFS padded at the low end so that the top step has one index for everyone
     s_max = max(len(d.clocks_mhz) for d in devices)
-    t_max = max(d.gpu_ms.shape[0] for d in devices)
 
     def pad(a: np.ndarray) -> np.ndarray:
         extra = s_max - a.shape[-1]
         return np.concatenate([np.repeat(a[..., :1], extra, axis=-1), a], axis=-1) if extra else a
 
-    gpu_tab = np.stack([pad(d.gpu_ms) for d in devices])  # (N, T, S)
-    assert gpu_tab.shape[1] == t_max
-    cpu_tab = np.stack([d.cpu_ms for d in devices])  # (N, T)
-    clocks = np.stack([pad(d.clocks_mhz) for d in devices])
-    cfrac = np.stack([pad(d.clock_fraction) for d in devices])
-    volt = np.stack([pad(d.volt) for d in devices])
+    gpu_tab = np.ascontiguousarray(np.stack([pad(d.gpu_ms) for d in devices]), dtype=float)  # (N, T, S)
+    cpu_tab = np.ascontiguousarray(np.stack([d.cpu_ms for d in devices]), dtype=float)  # (N, T)
+    clocks = np.ascontiguousarray(np.stack([pad(d.clocks_mhz) for d in devices]), dtype=float)
+    cfrac = np.ascontiguousarray(np.stack([pad(d.clock_fraction) for d in devices]), dtype=float)
+    volt = np.ascontiguousarray(np.stack([pad(d.volt) for d in devices]), dtype=float)
     th = [d.thermal for d in devices]
-    r_sk = np.array([t.r_sk for t in th])
-    r_ka = np.array([t.r_ka for t in th])
-    c_s = np.array([t.c_s for t in th])
-    c_k = np.array([t.c_k for t in th])
-    thr = np.array([t.throttle_c for t in th])
-    hyst = np.array([t.hysteresis_c for t in th])
-    peak_w = np.array([d.profile.power.gpu_peak_w.value for d in devices])
-    cpu_w = np.array([d.profile.power.cpu_game_w for d in devices])
-    idle_w = np.array([d.profile.power.soc_idle_w for d in devices])
-    disp_w = np.array([d.profile.power.display_w for d in devices])
-    batt_j = np.array([d.battery_wh * 3600.0 for d in devices])
-    vsync_ms = np.array([1000.0 / d.refresh_hz for d in devices])
-    compose = np.zeros(n) if presentation is None else np.array(presentation.compose_ms)
-    onscreen = presentation is not None
+    pw = [d.profile.power for d in devices]
+    # per-device constants, one row each (the order `_tick` reads them in)
+    dev_f = np.array([
+        [t.r_sk for t in th], [t.r_ka for t in th], [t.c_s for t in th], [t.c_k for t in th],
+        [t.throttle_c for t in th], [1000.0 / d.refresh_hz for d in devices], [0.0] * n,
+        [p.gpu_peak_w.value for p in pw], [p.cpu_game_w for p in pw], [p.soc_idle_w for p in pw],
+        [p.display_w for p in pw],
+    ], dtype=float)
+    dev_i = np.array([[t.hysteresis_c for t in th], [d.battery_wh * 3600.0 for d in devices]], dtype=float)
 
     names = [d.id for d in devices]
-    k_frame = np.array([rng.stream_key(seed, nm, "frames") for nm in names])
+    k_frame = np.array([rng.stream_key(seed, nm, "frames") for nm in names], dtype=np.uint64)
     k_head = np.array([rng.stream_key(seed, nm, "headroom") for nm in names])
     head_bits = rng.hash64(k_head[:, None], np.arange(max(n_ticks, 1), dtype=np.uint64)[None, :])
     head_noise = rng.NORMAL_TABLE[(head_bits >> np.uint64(52)).astype(np.intp)] * HEADROOM_SIGMA
     noise_table = np.exp(NOISE_SIGMA * rng.NORMAL_TABLE)
-    spike_cut = np.uint64(int(SPIKE_P * (1 << 20)))
-    low20 = np.uint64((1 << 20) - 1)
 
-    # state
-    t0 = ambient_c if start_c is None else start_c
-    soc_c = np.full(n, float(t0))
-    skin_c = np.full(n, float(t0))
-    cap_step = np.full(n, s_max - 1)
-    last_throttle = np.full(n, -1e9)
-    carry = np.zeros(n)
-    frame_ctr = np.zeros(n, dtype=np.uint64)
-    energy = np.zeros(n)
-    headroom = np.clip((soc_c - HEADROOM_BASE_C) / (thr - HEADROOM_BASE_C), 0.0, None)
+    # state: SoC and skin temperature, carry, energy, last throttle change, cap step, frame counter
+    t0 = float(ambient_c if start_c is None else start_c)
+    st = np.zeros((7, n))
+    st[0], st[1], st[4], st[5] = t0, t0, -1e9, s_max - 1
+    # accumulators: frames, ms, ms on target, janky frames, hottest SoC and skin
+    acc = np.zeros((6, n))
+    acc[4], acc[5] = t0, t0
+    hist = np.zeros((n, HIST_BINS), dtype=np.int64)
+    hist_first = np.zeros((n, HIST_BINS), dtype=np.int64)
+    tl = np.zeros((9, n, n_ticks))
+    obs = np.zeros((5, n))
 
     decisions: list[Decision] = [g.begin() for g in governors]
-    tier = np.array([d.tier for d in decisions])
+    tier = np.array([d.tier for d in decisions], dtype=np.int64)
     cap_fps = np.array([d.cap_fps or 0 for d in decisions], dtype=float)
     tgt_ms = np.array([1000.0 / g.target_fps for g in governors])
 
-    # accumulators
-    frames_tot = np.zeros(n, dtype=np.int64)
-    ms_tot = np.zeros(n)
-    on_ms = np.zeros(n)
-    jank = np.zeros(n)
-    hist_parts: list[np.ndarray] = []  # histogram bin of every frame, counted once at the end
-    first_minute_parts = 0  # hist_parts[:first_minute_parts]: the ticks that ended by the first minute
-    max_soc = soc_c.copy()
-    max_skin = skin_c.copy()
-    tl = {k: np.zeros((n, n_ticks)) for k in
-          ("fps", "gpu_ms", "clock", "soc", "skin", "batt", "power", "tier", "headroom")}
+    from simulator import engine_tick, fidelity_step  # numba: imported when a run starts
 
-    layout_sig = b""
-    for tick in range(n_ticks):
-        t_end = (tick + 1) * TICK_S
-        capped = cap_fps > 0
-        budget = np.where(capped, 1000.0 / np.where(capped, cap_fps, 1.0), np.inf)
-        w_tier = gpu_tab[rows, tier] + compose[:, None]  # (N, S); composition runs on the GPU too
-        ok = w_tier <= DVFS_UTIL * budget[:, None]
-        need = np.where(ok.any(axis=1), ok.argmax(axis=1), s_max - 1)
-        step = np.where(capped, np.minimum(need, cap_step), cap_step)
-        gpu = w_tier[rows, step]
-        cpu = cpu_tab[rows, tier]
-        base = np.maximum(gpu, cpu)
+    state = (tier, cap_fps, tgt_ms, st, gpu_tab, cpu_tab, clocks, cfrac, volt, dev_f, dev_i, k_frame,
+             head_noise, noise_table, float(ambient_c), float(battery_start_pct), acc, hist, hist_first,
+             tl, obs)
+    if fidelity_step.supported(governors):
+        # the governors' step compiled too: the whole loop runs compiled, in chunks for `progress`
+        p = fidelity_step.pack(governors, n_ticks)
+        chunk = n_ticks if progress is None else max(1, n_ticks // 100)
+        for tick0 in range(0, n_ticks, chunk):
+            tick1 = min(tick0 + chunk, n_ticks)
+            engine_tick.run_fidelity(tick0, tick1, *state, p.i, p.f, p.cost, p.measured, p.measured_order,
+                                     p.probes, p.probe_tier, p.head, p.search, p.phases, p.scratch)
+            if progress is not None:
+                progress(tick1 / n_ticks)
+        fidelity_step.unpack(p, governors)
+    else:
+        for tick in range(n_ticks):
+            t_end = (tick + 1) * TICK_S
+            engine_tick.tick(tick, t_end, t_end <= FIRST_MINUTE_S + 1e-9, *state)
+            # governors (plain Python values: one conversion per array, not per element)
+            obs_lists = zip(obs[0].astype(np.int64).tolist(), obs[1].tolist(), obs[2].tolist(),
+                            obs[3].tolist(), obs[4].tolist(), cap_fps.tolist(), strict=True)
+            decided = [g.decide(Observation(t_end, f, ms, g_ms, c_ms, head, int(cap) or None))
+                       for g, (f, ms, g_ms, c_ms, head, cap) in zip(governors, obs_lists, strict=True)]
+            tier[:] = np.fromiter((d.tier for d in decided), dtype=np.int64, count=n)
+            cap_fps[:] = np.fromiter((d.cap_fps or 0 for d in decided), dtype=float, count=n)
+            tgt_ms[:] = 1000.0 / np.fromiter((g.target_fps for g in governors), dtype=float, count=n)
+            if progress is not None:
+                progress((tick + 1) / n_ticks)
+    return _runs(devices, governors, minutes, battery_start_pct, n_ticks, dev_i[1], st, acc, hist,
+                 hist_first, tl)
 
-        # the frames of this tick, all devices in one flat (ragged) array
-        avail = tick_ms + carry
-        pace_vs = vsync_ms if onscreen else np.where(capped, vsync_ms, 1e-6)
-        pace_budget = np.where(capped, budget, 0.0)
-        shortest = np.where(capped, budget, base * 0.8)  # noise rarely shortens a frame by 20 %
-        # carry is under one frame, so this count is stable from tick to tick and the index
-        # arrays below are reused while no device changes its pace
-        n_est = (tick_ms // shortest).astype(np.int64) + 3
-        while True:
-            sig = n_est.tobytes()
-            if sig != layout_sig:
-                layout_sig = sig
-                ends = np.cumsum(n_est)
-                starts = ends - n_est
-                dev = np.repeat(rows, n_est)
-                pos = (np.arange(int(ends[-1])) - np.repeat(starts, n_est)).astype(np.uint64)
-                keys_dev = k_frame[dev]
-            h = rng.hash64(keys_dev, frame_ctr[dev] + pos)
-            mult = noise_table[(h >> np.uint64(52)).astype(np.intp)]
-            spike = ((h >> np.uint64(20)) & low20) < spike_cut
-            if spike.any():
-                frac = (h[spike] & low20).astype(np.float64) / float(1 << 20)
-                mult[spike] *= SPIKE_MIN + (SPIKE_MAX - SPIKE_MIN) * frac
-            work = base[dev] * mult
-            # capped frames wait for the next vsync at or after the budget; uncapped ones are
-            # presented when done (a 1 ns "vsync" and no budget)
-            vs = pace_vs[dev]
-            if presentation is not None:
-                interval = present.intervals(work, vs, pace_budget[dev], presentation.buffering, dev)
-            else:
-                interval = np.maximum(np.ceil(work / vs - 1e-9) * vs, pace_budget[dev])
-            cum = np.cumsum(interval)
-            before = cum[starts] - interval[starts]
-            local = cum - np.repeat(before, n_est)
-            mask = local <= avail[dev]
-            short = mask[ends - 1]  # a device that used every sampled frame needs more
-            if not short.any():
-                break
-            n_est = np.where(short, n_est * 2, n_est)
-        used = np.where(mask, interval, 0.0)
-        nf = np.bincount(dev, weights=mask, minlength=n).astype(np.int64)
-        consumed = np.bincount(dev, weights=used, minlength=n)
-        gpu_sum = gpu * np.bincount(dev, weights=np.where(mask, mult, 0.0), minlength=n)
-        carry = avail - consumed
-        frame_ctr = frame_ctr + nf.astype(np.uint64)
 
-        # the governor's own target decides what "on target" and "jank" mean
-        t_dev = tgt_ms[dev]
-        on_ms += np.bincount(dev, weights=np.where(interval <= t_dev * ON_TARGET_SLACK, used, 0.0),
-                             minlength=n)
-        jank += np.bincount(dev, weights=mask & (interval > 2.0 * t_dev), minlength=n)
-        bins = np.minimum((interval[mask] / HIST_BIN_MS).astype(np.int32), HIST_BINS - 1)
-        hist_parts.append(dev[mask].astype(np.int32) * HIST_BINS + bins)
-        if t_end <= FIRST_MINUTE_S + 1e-9:
-            first_minute_parts = len(hist_parts)
-        frames_tot += nf
-        ms_tot += consumed
-
-        # power and heat
-        util = np.minimum(gpu_sum / tick_ms, 1.0)
-        c = cfrac[rows, step]
-        v = volt[rows, step]
-        p_gpu = power.gpu_power(peak_w, util, c, v, soc_c)
-        p_cpu = power.cpu_power(cpu_w, np.minimum(cpu * nf / tick_ms, 1.0))
-        p_soc = p_gpu + p_cpu + idle_w
-        p_tot = p_soc + disp_w
-        for _ in range(THERMAL_SUBSTEPS):
-            q_sk = (soc_c - skin_c) / r_sk
-            soc_c = soc_c + DT_THERMAL * (p_soc - q_sk) / c_s
-            skin_c = skin_c + DT_THERMAL * (q_sk + disp_w - (skin_c - ambient_c) / r_ka) / c_k
-        energy += p_tot * TICK_S
-        np.maximum(max_soc, soc_c, out=max_soc)
-        np.maximum(max_skin, skin_c, out=max_skin)
-
-        # OS thermal governor
-        hot = (soc_c > thr) & (t_end - last_throttle >= THROTTLE_DOWN_S) & (cap_step > 0)
-        cool = (soc_c < thr - hyst) & (t_end - last_throttle >= THROTTLE_UP_S) & (cap_step < s_max - 1)
-        cap_step = cap_step - hot + cool
-        last_throttle = np.where(hot | cool, t_end, last_throttle)
-
-        # thermal headroom, once per tick (= once a second), noisy like the real signal
-        headroom = np.maximum((soc_c - HEADROOM_BASE_C) / (thr - HEADROOM_BASE_C)
-                              + head_noise[:, tick], 0.0)
-
-        tl["fps"][:, tick] = np.where(consumed > 0, nf * 1000.0 / np.maximum(consumed, 1e-9), 0.0)
-        tl["gpu_ms"][:, tick] = np.where(nf > 0, gpu_sum / np.maximum(nf, 1), gpu)
-        tl["clock"][:, tick] = clocks[rows, step]
-        tl["soc"][:, tick] = soc_c
-        tl["skin"][:, tick] = skin_c
-        tl["batt"][:, tick] = battery_start_pct - 100.0 * energy / batt_j
-        tl["power"][:, tick] = p_tot
-        tl["tier"][:, tick] = tier
-        tl["headroom"][:, tick] = headroom
-
-        # governors (plain Python values: one conversion per array, not per element)
-        obs_lists = zip(nf.tolist(), consumed.tolist(), tl["gpu_ms"][:, tick].tolist(),
-                        cpu.tolist(), headroom.tolist(), cap_fps.tolist(), strict=True)
-        decided = [g.decide(Observation(t_end, f, ms, g_ms, c_ms, head, int(cap) or None))
-                   for g, (f, ms, g_ms, c_ms, head, cap) in zip(governors, obs_lists, strict=True)]
-        tier = np.fromiter((d.tier for d in decided), dtype=np.int64, count=n)
-        cap_fps = np.fromiter((d.cap_fps or 0 for d in decided), dtype=float, count=n)
-        tgt_ms = 1000.0 / np.fromiter((g.target_fps for g in governors), dtype=float, count=n)
-        if progress is not None:
-            progress((tick + 1) / n_ticks)
-
-    hist = np.bincount(np.concatenate(hist_parts), minlength=n * HIST_BINS) if hist_parts \
-        else np.zeros(n * HIST_BINS, dtype=np.int64)
-    first = np.bincount(np.concatenate(hist_parts[:first_minute_parts]), minlength=n * HIST_BINS) \
-        if first_minute_parts else np.zeros(n * HIST_BINS, dtype=np.int64)
+def _runs(devices: list[DeviceModel], governors: list[Governor], minutes: float, battery_start_pct: float,
+          n_ticks: int, batt_j: np.ndarray, st: np.ndarray, acc: np.ndarray, hist: np.ndarray,
+          hist_first: np.ndarray, tl: np.ndarray) -> list[DeviceRun]:
     t_final = n_ticks * TICK_S
-    out = []
     secs = np.arange(1, n_ticks + 1, dtype=float) * TICK_S
+    out = []
     for i, (d, g) in enumerate(zip(devices, governors, strict=True)):
         g.finish(t_final)
+        energy = float(st[3, i])
         out.append(
             DeviceRun(
                 device=d,
                 governor=g,
-                frames=int(frames_tot[i]),
-                total_ms=float(ms_tot[i]),
-                on_target_ms=float(on_ms[i]),
-                jank_frames=round(float(jank[i])),
-                hist=hist[i * HIST_BINS : (i + 1) * HIST_BINS].copy(),
-                energy_j=float(energy[i]),
-                max_soc_c=float(max_soc[i]),
-                max_skin_c=float(max_skin[i]),
-                battery_end_pct=float(battery_start_pct - 100.0 * energy[i] / batt_j[i]),
+                frames=int(acc[0, i]),
+                total_ms=float(acc[1, i]),
+                on_target_ms=float(acc[2, i]),
+                jank_frames=round(float(acc[3, i])),
+                hist=hist[i].copy(),
+                energy_j=energy,
+                max_soc_c=float(acc[4, i]),
+                max_skin_c=float(acc[5, i]),
+                battery_end_pct=float(battery_start_pct - 100.0 * energy / batt_j[i]),
                 timeline=Timeline(
                     t_s=secs,
-                    fps=tl["fps"][i],
-                    gpu_ms=tl["gpu_ms"][i],
-                    clock_mhz=tl["clock"][i],
-                    soc_c=tl["soc"][i],
-                    skin_c=tl["skin"][i],
-                    battery_pct=tl["batt"][i],
-                    power_w=tl["power"][i],
-                    tier=tl["tier"][i],
-                    headroom=tl["headroom"][i],
+                    fps=tl[0, i].copy(),
+                    gpu_ms=tl[1, i].copy(),
+                    clock_mhz=tl[2, i].copy(),
+                    soc_c=tl[3, i].copy(),
+                    skin_c=tl[4, i].copy(),
+                    battery_pct=tl[5, i].copy(),
+                    power_w=tl[6, i].copy(),
+                    tier=tl[7, i].copy(),
+                    headroom=tl[8, i].copy(),
                 ),
                 minutes=minutes,
-                hist_first_minute=first[i * HIST_BINS : (i + 1) * HIST_BINS].copy(),
+                hist_first_minute=hist_first[i].copy(),
             )
         )
     return out

@@ -190,7 +190,8 @@ def game_tiers(w: Workload, seed: int = 0) -> dict[str, TierChoice]:
 def cache_file(w: Workload, seed: int, profiles: list[GpuProfile]) -> Path | None:
     """$XDG_CACHE_HOME/fidelity/tier-rule/<hash>.json, the hash of everything the answer depends
     on: the workload's content, the seed, every profile's figures, the calibrated cost model and
-    the simulator's own source; FIDELITY_TIER_RULE_CACHE=off disables it, or names another folder."""
+    the simulator's and the governors' source; FIDELITY_TIER_RULE_CACHE=off disables it, or names
+    another folder."""
     setting = os.environ.get("FIDELITY_TIER_RULE_CACHE", "")
     if setting == "off":
         return None
@@ -199,7 +200,9 @@ def cache_file(w: Workload, seed: int, profiles: list[GpuProfile]) -> Path | Non
     h = hashlib.sha256(f"{content_hash(w)}:{seed}:".encode())
     h.update(json.dumps([p.model_dump(mode="json") for p in profiles], sort_keys=True).encode())
     h.update(json.dumps(params().to_dict(), sort_keys=True, default=str).encode())
-    for src in sorted(Path(__file__).resolve().parent.rglob("*.py")):
+    # the simulator's and the governors' source (a governor decides what a session settles at)
+    here = Path(__file__).resolve().parent
+    for src in sorted([*here.rglob("*.py"), *(here.parent / "governors").rglob("*.py")]):
         h.update(src.read_bytes())
     base = Path(setting) if setting else user_cache_dir("tier-rule")
     return base / f"{h.hexdigest()[:32]}.json"

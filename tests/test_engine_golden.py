@@ -2,9 +2,11 @@
 engine before the engine was compiled), every case, every figure, governor decision and timeline.
 
 Integers (frames, jank, histograms, tiers, the governors' choices) and the governors' phase and
-search records must be identical; floats within a relative 1e-9 (`RTOL`): the compiled engine adds in
-the same order as the numpy one, so they agree to the last bit or nearly, and a decision flipped by
-a rounding difference would show as a difference many orders larger than that."""
+search records must be identical; floats within a relative 1e-12 (`RTOL`). The compiled engine does
+the numpy engine's arithmetic in the same order; the one difference is exp2 (the leakage law), where
+numpy's and the compiled code's differ in the last bit: measured, the power, temperatures and
+headroom of the recorded cases differ by at most 7e-16 relative, and the rest is bit-identical. A
+decision flipped by such a difference would show many orders above the tolerance."""
 
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ import pytest
 
 from tests.golden.engine_runs import GOLDEN, cases, digest
 
-RTOL = 1e-9
+RTOL = 1e-12
 CASES = cases()
 
 
@@ -32,6 +34,6 @@ def test_the_engine_reproduces_its_golden_outputs(name: str, golden: dict[str, n
         g = got[k]
         assert g.shape == w.shape, (k, g.shape, w.shape)
         if w.dtype.kind == "f":
-            np.testing.assert_allclose(g, w, rtol=RTOL, atol=1e-12, equal_nan=True, err_msg=f"{name}: {k}")
+            np.testing.assert_allclose(g, w, rtol=RTOL, atol=0.0, equal_nan=True, err_msg=f"{name}: {k}")
         else:
             assert np.array_equal(g, w), f"{name}: {k}"

@@ -1,0 +1,56 @@
+"""`njit`: numba's compiler for the engine's compiled tick, with its on-disk cache keyed by our source.
+
+numba's own cache checks only the source file of the function it loads: a compiled tick that calls
+`fidelity_step.step`, or reads a constant of `governors.fidelity`, would load from the cache as it
+was before either changed (stale numbers, or a crash where an array's layout changed). So every
+function compiled here caches in a folder named for the hash of every module the compiled code can
+read (`SOURCES`: the simulator's, the governors' and the contracts' top-level modules) and of numba's
+and numpy's versions: `$NUMBA_CACHE_DIR` or `$XDG_CACHE_HOME/fidelity/numba`, then `<hash>/`. A
+change to any of them compiles afresh (seconds, once); old folders are only files a cleaner may
+delete. Nothing is written beside the source (an installed package may be read-only).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numba
+import numba.core.config
+import numpy as np
+
+from contracts.cache import user_cache_dir
+
+ROOT = Path(__file__).resolve().parent.parent
+SOURCES = ("simulator", "governors", "contracts")
+
+
+def fingerprint() -> str:
+    h = hashlib.sha256(f"numba {numba.__version__} numpy {np.__version__}".encode())
+    for pkg in SOURCES:
+        for src in sorted((ROOT / pkg).glob("*.py")):
+            h.update(src.name.encode())
+            h.update(src.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("NUMBA_CACHE_DIR", "")
+    return (Path(base) if base else user_cache_dir("numba")) / fingerprint()
+
+
+_CACHE_DIR = str(cache_dir())
+
+
+def njit(fn: Callable[..., Any]) -> Any:
+    """`numba.njit(cache=True)`, its cache in `cache_dir()`: numba picks the cache's place when a
+    function is decorated, from `numba.core.config.CACHE_DIR`, set here for that moment only."""
+    before = numba.core.config.CACHE_DIR
+    numba.core.config.CACHE_DIR = _CACHE_DIR
+    try:
+        return numba.njit(cache=True)(fn)
+    finally:
+        numba.core.config.CACHE_DIR = before
