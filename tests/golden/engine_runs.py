@@ -101,7 +101,6 @@ def record(path: Path = GOLDEN) -> None:
 if __name__ == "__main__":
     if "--reference" in sys.argv:
         import simulator.engine_numpy as ref
-
         import simulator.run
 
         simulator.run.run_batch = ref.run_batch  # type: ignore[assignment]
