@@ -27,7 +27,9 @@ class ServiceSettings(BaseSettings):
     db_lock_timeout_s: float = Field(
         30.0, gt=0, description="longest a write waits for a lock (SQLite: the database's write lock; "
         "PostgreSQL: ingest's row and table locks); then 503 with Retry-After")
-    settings_cache_s: float = Field(2.0, description="how stale a worker's settings may be")
+    settings_cache_s: float = Field(2.0, description="how stale a worker's settings may be before a request "
+                                    "starts their reload (in the background: requests are answered from the "
+                                    "settings loaded meanwhile); 0: every request waits for a reload")
     recompute_interval_s: float = Field(600.0, description="periodic policy run; 0 = off")
     workload: str = Field(DEFAULT_GAME, description="the game's tier table (FIDELITY_WORKLOAD): a game "
                           "name (`arena-anchored`, the simulator's default game; `arena`, the "

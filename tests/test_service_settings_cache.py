@@ -21,7 +21,16 @@ import pytest
 from service import store
 from service.db import make_engine, read_only, session_factory
 
-from .servers import ADMIN, PG_ADMIN, Server, base_env, create_pg_database, drop_pg_database, seed_database
+from .servers import (
+    ADMIN,
+    HTTP,
+    PG_ADMIN,
+    Server,
+    base_env,
+    create_pg_database,
+    drop_pg_database,
+    seed_database,
+)
 
 GPU = "Adreno (TM) 530"
 
@@ -150,7 +159,7 @@ def pg_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Server
 def test_a_real_server_answers_from_the_snapshot_while_its_one_reload_waits_on_a_lock(
         pg_server: tuple[Server, str]) -> None:
     srv, dbname = pg_server
-    first = httpx.get(f"{srv.url}/v1/settings", params={"gpu": GPU}, timeout=30)
+    first = HTTP.get(f"{srv.url}/v1/settings", params={"gpu": GPU}, timeout=30)
     assert first.status_code == 200
     params = dict(p.split("=", 1) for p in PG_ADMIN.split())
     with psycopg.connect(**{**params, "dbname": dbname}) as locker:
@@ -159,7 +168,7 @@ def test_a_real_server_answers_from_the_snapshot_while_its_one_reload_waits_on_a
         time.sleep(0.3)  # past settings_cache_s: the next requests find the cache stale
 
         def get(_: int) -> httpx.Response:
-            return httpx.get(f"{srv.url}/v1/settings", params={"gpu": GPU}, timeout=30)
+            return HTTP.get(f"{srv.url}/v1/settings", params={"gpu": GPU}, timeout=30)
 
         with ThreadPoolExecutor(16) as pool:
             got = list(pool.map(get, range(160)))
@@ -174,7 +183,7 @@ def test_a_real_server_answers_from_the_snapshot_while_its_one_reload_waits_on_a
             wait_for(lambda: len(waiting()) >= 1, "the reload waits on the lock")
             assert len(waiting()) == 1 and "gpu_settings" in waiting()[0]  # one reload, not one each
         locker.rollback()  # the lock goes; the reload finishes
-    again = httpx.get(f"{srv.url}/v1/settings", params={"gpu": GPU}, timeout=30)
+    again = HTTP.get(f"{srv.url}/v1/settings", params={"gpu": GPU}, timeout=30)
     assert again.status_code == 200 and again.json()["tier"] == first.json()["tier"]
 
 
@@ -189,17 +198,17 @@ def test_an_admin_pin_is_served_by_the_next_request_with_a_long_cache(
     try:
         seed_database(url)
         with Server(url, base_env(FIDELITY_SETTINGS_CACHE_S="3600"), log_path=tmp_path / "serve.log") as srv:
-            before = httpx.get(f"{srv.url}/v1/settings", params={"gpu": GPU}, timeout=30).json()
+            before = HTTP.get(f"{srv.url}/v1/settings", params={"gpu": GPU}, timeout=30).json()
             tier = "low" if before["tier"] != "low" else "medium"
-            r = httpx.put(f"{srv.url}/v1/admin/gpus/adreno-530/settings", headers=ADMIN, timeout=30,
+            r = HTTP.put(f"{srv.url}/v1/admin/gpus/adreno-530/settings", headers=ADMIN, timeout=30,
                           json={"tier": tier, "target_fps": 30, "reason": "test"})
             assert r.status_code == 200, r.text
-            after = httpx.get(f"{srv.url}/v1/settings", params={"gpu": GPU}, timeout=30).json()
+            after = HTTP.get(f"{srv.url}/v1/settings", params={"gpu": GPU}, timeout=30).json()
             assert (after["tier"], after["match"], after["target_fps"]) == (tier, "override", 30)
             assert after["settings_version"] > before["settings_version"]
-            r = httpx.delete(f"{srv.url}/v1/admin/gpus/adreno-530/settings", headers=ADMIN, timeout=30)
+            r = HTTP.delete(f"{srv.url}/v1/admin/gpus/adreno-530/settings", headers=ADMIN, timeout=30)
             assert r.status_code == 200, r.text
-            back = httpx.get(f"{srv.url}/v1/settings", params={"gpu": GPU}, timeout=30).json()
+            back = HTTP.get(f"{srv.url}/v1/settings", params={"gpu": GPU}, timeout=30).json()
             assert back["tier"] == before["tier"] and back["match"] == before["match"]
     finally:
         if name:
