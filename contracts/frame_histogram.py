@@ -41,6 +41,8 @@ def rebin(edges_ms: Sequence[float], counts: Sequence[int]) -> list[int]:
     ValueError (with the reason) when the layout does not refine ours."""
     if len(edges_ms) != len(counts):
         raise ValueError("counts must have one entry per edge (bucket lower bounds)")
+    if tuple(edges_ms) == FRAME_TIME_EDGES_MS:  # our own layout (nearly every report): as it is
+        return [int(n) for n in counts]
     out = [0] * BUCKETS
     for i, (lo, n) in enumerate(zip(edges_ms, counts, strict=True)):
         b = _index(lo)

@@ -36,6 +36,7 @@ from service.web.auth import COOKIE, PageAuth
 from simulator.workload import game_workload
 
 REPORT_GPU_CACHE = 4096
+RESOLVED_MAX = 4096  # GPU strings and device models remembered by a worker
 
 
 @dataclass
@@ -56,6 +57,9 @@ class ServiceState:
     proxies: list[IPNetwork] = field(default_factory=list)  # trusted reverse proxies
     auth_failures: FailureLimiter | None = None  # failed tokens and logins per source
     report_gpus: dict[tuple[str, str], ReportGpu] = field(default_factory=dict)  # per GPU string, bounded
+    # resolve_gpu's answers: ingest resolves every report's GPU twice, and the resolver's own cache
+    # sits behind a look-up of the profiles' folder (a Path per call: 50 us, 10 % of a batch)
+    resolved: dict[tuple[str, str | None], tuple[str, str]] = field(default_factory=dict)
 
     @classmethod
     def build(cls, cfg: ServiceSettings) -> ServiceState:
@@ -106,8 +110,16 @@ class ServiceState:
         is checked against, and counts as evidence for, the settings it was actually served."""
         if gpu in self.profile_ids:
             return gpu, "exact"
+        key = (gpu, device_model)
+        hit = self.resolved.get(key)
+        if hit is not None:
+            return hit
         m = self.match_gpu(gpu, device_model)
-        return (m.settings_profile or m.profile_id), m.kind
+        out = (m.settings_profile or m.profile_id), m.kind
+        if len(self.resolved) >= RESOLVED_MAX:  # client strings: bounded (a flood of made-up ones)
+            self.resolved.clear()
+        self.resolved[key] = out
+        return out
 
     def report_gpu(self, gpu: str, device_model: str | None = None) -> ReportGpu:
         """What ingest may believe of a report's GPU string (`service.gpu_bounds`): whose evidence

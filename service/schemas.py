@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import operator
 from datetime import date, datetime
 from typing import Annotated, Any, Literal
 
@@ -61,13 +62,15 @@ class Histogram(BaseModel):
 
     @model_validator(mode="after")
     def _shape(self) -> Histogram:
-        if len(self.counts) != len(self.edges_ms):
+        # by C-level passes (map, min, max): per-element generators were a third of a batch's parse
+        edges, counts = self.edges_ms, self.counts
+        if len(counts) != len(edges):
             raise ValueError("counts must have one entry per edge (bucket lower bounds)")
-        if any(not math.isfinite(e) or e < 0 for e in self.edges_ms):
+        if not all(map(math.isfinite, edges)) or min(edges) < 0:
             raise ValueError("edges_ms must be finite and >= 0")
-        if any(b <= a for a, b in zip(self.edges_ms, self.edges_ms[1:], strict=False)):
+        if not all(map(operator.lt, edges, edges[1:])):
             raise ValueError("edges_ms must be strictly increasing")
-        if any(c < 0 or c > 10**9 for c in self.counts):
+        if min(counts) < 0 or max(counts) > 10**9:
             raise ValueError("counts must be in [0, 1e9]")
         return self
 

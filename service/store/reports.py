@@ -3,12 +3,13 @@ conflicts told apart by a content hash), the streaming read of `analytics rebuil
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from datetime import date, datetime, timedelta
 from typing import Any
 
+from sqlalchemy import JSON, select, tuple_
 from sqlalchemy import insert as sql_insert
-from sqlalchemy import select, tuple_
 from sqlalchemy.orm import Session
 
 from service.store.batch import many
@@ -68,12 +69,29 @@ def insert(s: Session, rows: list[dict]) -> tuple[list[dict], list[str]]:
         dups += [sid for (_, sid) in old]
     stored = [first[k] for k in first if k in new]
     if stored:
-        # one statement executed over the rows: the driver batches them (executemany)
-        s.execute(sql_insert(SessionReport.__table__), [{c: r[c] for c in _RAW if c in r} for r in stored])
+        if s.get_bind().dialect.name == "postgresql":
+            _copy(s, stored)
+        else:  # one statement executed over the rows: the driver batches them (executemany)
+            s.execute(sql_insert(SessionReport.__table__), [{c: r[c] for c in _RAW if c in r} for r in stored])
     return stored, dups
 
 
 _RAW = tuple(c.name for c in SessionReport.__table__.columns)
+_JSON = frozenset(c.name for c in SessionReport.__table__.columns if isinstance(c.type, JSON))
+_COPY = f"COPY {SessionReport.__tablename__} ({', '.join(_RAW)}) FROM STDIN"
+
+
+def _copy(s: Session, rows: list[dict]) -> None:
+    """PostgreSQL: the raw rows by COPY, on the session's connection (its transaction). An
+    executemany of the INSERT cost the server a statement per row (each routed to its day's
+    partition) and the driver a parameter set per row: about a third of a batch's ingest. The JSON
+    columns go as the text SQLAlchemy's JSON type writes (json.dumps), so a row reads back as it did."""
+    cols = [(c, c in _JSON) for c in _RAW]
+    raw = s.connection().connection.driver_connection
+    with raw.cursor() as cur, cur.copy(_COPY) as copy:  # type: ignore[union-attr]
+        for r in rows:
+            copy.write_row([(None if r.get(c) is None else json.dumps(r[c])) if j else r.get(c)
+                            for c, j in cols])
 
 
 def days_with_reports(s: Session) -> list[date]:
