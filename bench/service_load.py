@@ -8,8 +8,13 @@ Per backend:
       each for a fixed duration at a fixed concurrency (closed loop, keep-alive connections);
   (d) ingest: a fixed number of reports in batches of 100 unique session ids, then the rows in
       the database are counted and must equal the reports acknowledged.
-Targets: settings >= 70 % of the trivial endpoint's requests/s and >= 1,000 reports/s into
-PostgreSQL. Its p99 latencies are printed for information only, with no verdict: a closed loop
+Targets: settings >= 70 % of the trivial endpoint's requests/s and >= 15,000 reports/s into
+PostgreSQL (plausibility checks, rollups and rollout evidence on: the server's defaults; the run
+exits 1 on a miss). Beside the ingest figure, the same run measures a floor on the same database
+with the same concurrency: the same rows (as the service stores them) COPYed straight into a copy
+of the raw table, a transaction per 100 rows (`raw COPY`), and prints the service's rate as a share
+of it, with the machine's load average: other work on a shared 2-core machine moves both.
+Its p99 latencies are printed for information only, with no verdict: a closed loop
 measures throughput and counts ingest exactly, but its latencies hide queueing (a slow reply delays
 the next request instead of queueing it). The p99 target (< 20 ms) is judged by
 bench/service_latency.py, which measures the GETs' latency under a fixed offered rate (open loop),
@@ -41,6 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import results  # bench/results.py: figures for --json
 from raw_http import HOST, Conn, get_request, post_request
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,7 +54,7 @@ API_KEY = "bench-key-0123456789"
 SETTINGS_PATH = "/v1/settings?gpu=Adreno%20(TM)%20530&device_model=x"
 
 TARGET_RATIO = 0.70
-TARGET_PG_INGEST = 1000.0
+TARGET_PG_INGEST = 15_000.0
 
 
 # -- the load generator (runs in its own process) ----------------------------------------------
@@ -194,6 +200,56 @@ async def _ingest_raw(port: int, reports: int, batch: int, concurrency: int, res
     res.requests = sum(res.statuses.values())
 
 
+def stored_row(body: dict[str, Any], served: dict[str, Any], received_at: Any) -> tuple:
+    """A report as the service stores it (its raw columns, in `BASELINE_COLUMNS` order)."""
+    counts = body["frame_time_histogram"]["counts"]
+    drain = (body["battery_start_pct"] - body["battery_end_pct"]) * 3600.0 / body["duration_s"]
+    return (body["install_id"], body["session_id"], received_at, served["profile"], body["gpu"],
+            body["device_model"], "", "", body["tier"], body["settings_version"], body["target_fps"],
+            body["duration_s"], body["avg_fps"], sum(counts), json.dumps(counts), None,
+            body["battery_start_pct"], body["battery_end_pct"], body["charging"], drain, True, None, None,
+            json.dumps(body["thermal"]))
+
+
+BASELINE_COLUMNS = ("install_id, session_id, received_at, profile_id, gpu, device_model, os, app_version, "
+                    "tier, settings_version, target_fps, duration_s, avg_fps, frames, frame_counts, "
+                    "first_minute_counts, battery_start_pct, battery_end_pct, charging, drain_pct_per_h, "
+                    "on_target, final_tier, probe_fps, thermal")
+
+
+async def _baseline_copy(dsn: str, reports: int, batch: int, concurrency: int, res: LoadResult,
+                         served: dict[str, Any]) -> None:
+    """The floor: the rows alone, by COPY into a table like the raw one (its keys and index, not
+    partitioned), one transaction per batch, `concurrency` connections, from this process."""
+    from datetime import UTC, datetime
+
+    import psycopg
+
+    run = uuid.uuid4().hex[:10]
+    now = datetime.now(UTC)
+    batches = [[stored_row(report_body(f"c-{run}-{n}-{i}", n * batch + i, served), served, now)
+                for i in range(min(batch, reports - n * batch))]
+               for n in range((reports + batch - 1) // batch)]
+    async with await psycopg.AsyncConnection.connect(dsn, autocommit=True) as c:
+        await c.execute("CREATE TABLE IF NOT EXISTS bench_baseline "
+                        "(LIKE session_reports INCLUDING DEFAULTS INCLUDING INDEXES)")
+    next_batch = iter(range(len(batches)))
+
+    async def one() -> None:
+        async with await psycopg.AsyncConnection.connect(dsn) as c:
+            for n in next_batch:
+                async with c.transaction(), c.cursor() as cur, cur.copy(
+                        f"COPY bench_baseline ({BASELINE_COLUMNS}) FROM STDIN") as copy:
+                    for row in batches[n]:
+                        await copy.write_row(row)
+                res.accepted += len(batches[n])
+
+    t0 = time.perf_counter()
+    await asyncio.gather(*(one() for _ in range(concurrency)))
+    res.seconds = time.perf_counter() - t0
+    res.requests = len(batches)
+
+
 def load_process(job: dict[str, Any]) -> LoadResult:
     """Entry point of the load-generator process."""
     try:
@@ -204,7 +260,9 @@ def load_process(job: dict[str, Any]) -> LoadResult:
         pass
     res = LoadResult(job["name"])
     cpu0 = time.process_time()
-    if job["kind"] == "ingest":
+    if job["kind"] == "baseline":
+        coro = _baseline_copy(job["dsn"], job["reports"], job["batch"], job["concurrency"], res, job["served"])
+    elif job["kind"] == "ingest":
         coro = _ingest_raw(job["port"], job["reports"], job["batch"], job["concurrency"], res, job["served"])
     elif job["client"] == "httpx":
         coro = _timed_httpx(job["port"], job["path"], job["headers"], job["expect"], job["concurrency"],
@@ -260,6 +318,8 @@ class BackendFigures:
     not_modified: LoadResult
     ingest: LoadResult
     stored: int
+    baseline: LoadResult | None = None  # PostgreSQL: the raw COPY of the same rows
+    load: tuple[float, float] = (0.0, 0.0)  # 1-minute load average before and after the ingest
 
 
 def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp: Path) -> BackendFigures:
@@ -278,23 +338,35 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
         timed = {"kind": "timed", "port": svc.port, "client": args.client, "concurrency": args.concurrency,
                  "per_conn": args.requests_per_connection, "warmup_s": args.warmup,
                  "duration_s": args.duration}
-        jobs = [
+        gets = [
             {**timed, "name": "GET /healthz", "path": "/healthz", "headers": {}, "expect": 200},
             {**timed, "name": "GET /v1/settings", "path": SETTINGS_PATH, "headers": {}, "expect": 200},
             {**timed, "name": "GET /v1/settings 304", "path": SETTINGS_PATH,
              "headers": {"If-None-Match": etag}, "expect": 304},
-            {"kind": "ingest", "name": f"POST ingest x{args.ingest_batch}", "port": svc.port,
-             "client": "raw", "reports": args.ingest_reports, "batch": args.ingest_batch,
-             "concurrency": args.ingest_concurrency, "served": served_settings(svc.port)},
         ]
+        served = served_settings(svc.port)
+        ingest = {"kind": "ingest", "name": f"POST ingest x{args.ingest_batch}", "port": svc.port,
+                  "client": "raw", "reports": args.ingest_reports, "batch": args.ingest_batch,
+                  "concurrency": args.ingest_concurrency, "served": served}
         results = []
-        for job in jobs:
+        for job in ([] if args.ingest_only else gets):
             print(f"[{backend}] {job['name']} ...", flush=True)
             results.append(pool.apply(load_process, (job,)))  # in the load-generator process
+        if args.ingest_only:
+            results = [LoadResult(j["name"]) for j in gets]
+        print(f"[{backend}] {ingest['name']} ...", flush=True)
+        load0 = os.getloadavg()[0]
+        results.append(pool.apply(load_process, (ingest,)))
+        load1 = os.getloadavg()[0]
         stored = count_reports(url)
     finally:
         svc.stop()
-    return BackendFigures(backend, *results, stored=stored)
+    baseline = None
+    if backend == "postgresql":  # the floor, on the same database once the server is gone
+        print(f"[{backend}] raw COPY of the same rows ...", flush=True)
+        baseline = pool.apply(load_process, ({**ingest, "kind": "baseline", "name": "raw COPY x100",
+                                              "dsn": url.replace("postgresql+psycopg", "postgresql")},))
+    return BackendFigures(backend, *results, stored=stored, baseline=baseline, load=(load0, load1))
 
 
 def verdict(ok: bool) -> str:
@@ -318,9 +390,10 @@ def print_report(figs: list[BackendFigures], args: argparse.Namespace) -> bool:
     print(head)
     print("-" * len(head))
     for f in figs:
-        for r in (f.healthz, f.settings, f.not_modified, f.ingest):
-            reports = f"{r.accepted / r.seconds:,.0f}" if r is f.ingest and r.seconds else ""
-            wall = r.seconds + (args.warmup if r is not f.ingest else 0.0)
+        rows = [r for r in (f.healthz, f.settings, f.not_modified) if r.requests] + [f.ingest]
+        for r in rows + ([f.baseline] if f.baseline else []):
+            reports = f"{r.accepted / r.seconds:,.0f}" if r in (f.ingest, f.baseline) and r.seconds else ""
+            wall = r.seconds + (args.warmup if r not in (f.ingest, f.baseline) else 0.0)
             cpu = f"{100 * r.client_cpu_s / max(wall, 1e-9):.0f} %"
             print(f"{f.backend:<11} {r.name:<24} {r.rps:>9,.0f} {reports:>10} {r.pct_ms(0.50):>8.2f} "
                   f"{r.pct_ms(0.99):>8.2f} {len(r.errors):>7} {cpu:>10}")
@@ -330,24 +403,37 @@ def print_report(figs: list[BackendFigures], args: argparse.Namespace) -> bool:
     for f in figs:
         ratio = f.settings.rps / f.healthz.rps if f.healthz.rps else 0.0
         ratio304 = f.not_modified.rps / f.healthz.rps if f.healthz.rps else 0.0
-        print(f"  {f.backend:<11} settings / trivial req/s  {ratio:6.2f}  (target >= {TARGET_RATIO:.2f})  "
-              f"{verdict(ratio >= TARGET_RATIO)}")
-        print(f"  {f.backend:<11} 304 / trivial req/s       {ratio304:6.2f}  (target >= {TARGET_RATIO:.2f})  "
-              f"{verdict(ratio304 >= TARGET_RATIO)}")
-        for r in (f.settings, f.not_modified):
-            print(f"  {f.backend:<11} {r.name + ' p99':<24} {r.pct_ms(0.99):6.2f} ms (closed loop, for "
-                  "information: the p99 target is judged open loop by bench/service_latency.py)")
+        if not args.ingest_only:
+            print(f"  {f.backend:<11} settings / trivial req/s  {ratio:6.2f}  (target >= {TARGET_RATIO:.2f})  "
+                  f"{verdict(ratio >= TARGET_RATIO)}")
+            print(f"  {f.backend:<11} 304 / trivial req/s       {ratio304:6.2f}  "
+                  f"(target >= {TARGET_RATIO:.2f})  {verdict(ratio304 >= TARGET_RATIO)}")
+            for r in (f.settings, f.not_modified):
+                print(f"  {f.backend:<11} {r.name + ' p99':<24} {r.pct_ms(0.99):6.2f} ms (closed loop, for "
+                      "information: the p99 target is judged open loop by bench/service_latency.py)")
         rate = f.ingest.accepted / f.ingest.seconds if f.ingest.seconds else 0.0
         if f.backend == "postgresql":
+            met = rate >= TARGET_PG_INGEST
             print(f"  {f.backend:<11} ingest reports/s        {rate:8,.0f}  "
-                  f"(target >= {TARGET_PG_INGEST:,.0f})  {verdict(rate >= TARGET_PG_INGEST)}")
+                  f"(target >= {TARGET_PG_INGEST:,.0f}; load average {f.load[0]:.1f} before, "
+                  f"{f.load[1]:.1f} after, {os.cpu_count()} CPUs)  {verdict(met)}")
+            results.figure("postgresql ingest", rate, "reports/s",
+                           f"batches of {args.ingest_batch}, load average {f.load[1]:.1f}")
+            if f.baseline is not None and f.baseline.seconds:
+                floor = f.baseline.accepted / f.baseline.seconds
+                print(f"  {f.backend:<11} ingest / raw COPY        {rate / floor:6.2f}  (raw COPY of the same "
+                      f"rows, a transaction per {args.ingest_batch}, {args.ingest_concurrency} connections: "
+                      f"{floor:,.0f} rows/s in this run; for judging the figure on a loaded machine)")
+                results.figure("postgresql ingest / raw COPY", rate / floor, "",
+                               f"raw COPY {floor:,.0f} rows/s in the same run")
+            ok = ok and met
         else:
             print(f"  {f.backend:<11} ingest reports/s        {rate:8,.0f}  (no target)")
         same = f.stored == f.ingest.accepted == args.ingest_reports
         print(f"  {f.backend:<11} rows in database {f.stored:,} = acknowledged {f.ingest.accepted:,} "
               f"= sent {args.ingest_reports:,}  {'PASS' if same else 'FAIL'}")
         ok = ok and same
-        for r in (f.healthz, f.settings, f.not_modified, f.ingest):
+        for r in (f.healthz, f.settings, f.not_modified, f.ingest, *([f.baseline] if f.baseline else [])):
             if r.errors:
                 print(f"  {f.backend:<11} {r.name}: {len(r.errors)} errors, e.g. {r.errors[:3]}; "
                       f"statuses {r.statuses}")
@@ -371,6 +457,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ingest-batch", type=int, default=100)
     p.add_argument("--ingest-concurrency", type=int, default=8)
     p.add_argument("--backends", default="sqlite,postgresql")
+    p.add_argument("--ingest-only", action="store_true", help="skip the GETs (their verdicts too)")
     args = p.parse_args(argv)
     backends = [b.strip() for b in args.backends.split(",") if b.strip()]
     if not set(backends) <= {"sqlite", "postgresql"}:
@@ -408,6 +495,4 @@ if __name__ == "__main__":
     import sys
 
     sys.path.insert(0, str(ROOT))
-    import results  # bench/results.py: the same run, and its figures as JSON with --json PATH
-
-    sys.exit(results.run(main, __file__))
+    sys.exit(results.run(main, __file__))  # the same run, and its figures as JSON with --json PATH

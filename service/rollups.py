@@ -228,8 +228,9 @@ def record(s: Session, rows: list[dict], ladder: TierLadder, cfg: ServiceSetting
     after, before = store.add_install_sums(s, d.installs, d.last_day)
     added: Counter[Key5] = Counter(
         k5 for k4, k5 in d.members.items() if before[k4] is None or before[k4] < k5[0])
-    _daily(s, d, added)
-    store.add_votes(s, vote_changes(d.installs, after, cfg))
+    with store.pipeline(s):  # PostgreSQL: both upserts in one round trip (neither returns rows)
+        _daily(s, d, added)
+        store.add_votes(s, vote_changes(d.installs, after, cfg))
 
 
 def expire_evidence(s: Session, before: date, cfg: ServiceSettings, limit: int) -> int:

@@ -22,6 +22,7 @@ to know of the running ones (`RolloutCache`). All reads and writes go through `s
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 
@@ -208,11 +209,14 @@ def propose(s: Session, cur: store.Current, release: str, to_tier: str, reason: 
     return rec
 
 
-def record_sessions(s: Session, rows: list[dict], ladder: TierLadder, cfg: ServiceSettings) -> int:
+def record_sessions(s: Session, rows: list[dict], ladder: TierLadder, cfg: ServiceSettings,
+                    any_running: Callable[[], bool] | None = None) -> int:
     """Ingest: add stored reports to the evidence of the running rollouts they belong to (same
     transaction). A report counts for an arm when it played that arm's settings version, the
-    install's hash puts it in that arm's evidence, and it is long enough for the policy."""
-    if not rows:
+    install's hash puts it in that arm's evidence, and it is long enough for the policy.
+    `any_running` (`rstore.running_later`, asked beside the insert): False, none runs on the GPUs
+    of the batch, and nothing is asked again."""
+    if not rows or (any_running is not None and not any_running()):
         return 0
     ros = rstore.running(s, {r["profile_id"] for r in rows})
     if not ros:

@@ -16,6 +16,7 @@ from service.deps import ServiceState, State, require_api_key
 from service.ingest import Implausible, check
 from service.rollouts import lifecycle
 from service.schemas import IngestBody, IngestOut, SessionBatchIn
+from service.store import rollouts as rstore
 from service.tables import ALL_RELEASES
 
 router = APIRouter(tags=["analytics"])
@@ -80,9 +81,13 @@ def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
     _partition_ready(state, now)
     try:
         with state.factory() as s, s.begin():  # committed before the 2xx goes out
-            store.bound_waits(s, cfg.db_lock_timeout_s)  # a lock not had in time: 503, Retry-After
-            stored, dups = store.insert(s, rows)
-            lifecycle.record_sessions(s, stored, state.ladder, cfg)  # evidence of running rollouts
+            # PostgreSQL: BEGIN, the lock bound, whether a rollout runs on the batch's GPUs and the
+            # insert in one round trip (module docstring)
+            with store.pipeline(s):
+                store.bound_waits(s, cfg.db_lock_timeout_s)  # a lock not had in time: 503, Retry-After
+                running = rstore.running_later(s, {r["profile_id"] for r in rows})
+                stored, dups = store.insert(s, rows)
+            lifecycle.record_sessions(s, stored, state.ladder, cfg, running)  # evidence of running rollouts
             # last: the rollups' rows every batch adds to (a GPU's day, its votes) stay locked
             # from their upsert to the commit, which must follow at once
             if cfg.rollups_at_ingest:

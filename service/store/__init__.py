@@ -10,6 +10,7 @@ SQL (routers, policy, rollups, dashboard, seeding and the CLI call these functio
   of every writer, lock failures (503); `health`: the readiness ping.
 """
 
+from service.store.batch import pipeline
 from service.store.health import ping
 from service.store.locks import (
     bound_waits,
@@ -71,7 +72,8 @@ __all__ = [
     "current", "daily_sums", "days_with_reports", "delete_keys_before", "delete_reports_before",
     "delete_row", "drop_partition", "effective", "ensure_partitions", "ensure_today", "expire_installs",
     "history", "insert", "learned", "lock_failure", "lock_rollups", "maintenance_lock", "partition_days",
-    "partitioned", "partitions_before", "pick", "ping", "register_release", "release_rows", "releases", "row",
+    "partitioned", "partitions_before", "pick", "ping", "pipeline", "register_release", "release_rows",
+    "releases", "row",
     "rows_of_day", "served_at", "set_override", "take_policy_lock", "unregister_release",
     "version_evidence", "write_lock",
 ]

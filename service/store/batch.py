@@ -18,6 +18,7 @@ from __future__ import annotations
 import re
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from datetime import date
 from typing import Any
 
@@ -44,6 +45,24 @@ def _cached(cache: OrderedDict, key: Any, make: Callable[[], Any]) -> Any:
     return got
 
 
+def driver(s: Session) -> Any:
+    """The session's psycopg connection, in the session's transaction (PostgreSQL only)."""
+    return s.connection().connection.driver_connection
+
+
+@contextmanager
+def pipeline(s: Session) -> Iterator[None]:
+    """PostgreSQL: the statements sent on `driver(s)` inside go to the server without waiting for
+    each other's answers (psycopg's pipeline mode): one round trip up to the first result read (a
+    fetch) and one at the end, instead of one each. Statements of the session itself (SQLAlchemy's)
+    must not run inside. SQLite (in process, no round trips): nothing."""
+    if s.get_bind().dialect.name != "postgresql":
+        yield
+        return
+    with driver(s).pipeline():
+        yield
+
+
 def chunks(xs: Sequence, n: int) -> Iterator[Sequence]:
     """`xs` in consecutive slices of at most `n` (statements and parameter lists stay bounded)."""
     for i in range(0, len(xs), n):
@@ -63,9 +82,8 @@ def many(s: Session, name: str, build: Builder, rows: list[dict], returning: boo
         return [tuple(r) for r in result] if returning else []
     cols = tuple(rows[0])
     sql = _cached(_SQL, (name, cols), lambda: _unnest(stmt, cols, dialect))
-    raw = s.connection().connection.driver_connection
-    with raw.cursor() as cur:  # type: ignore[union-attr]
-        cur.execute(sql, {c: _literal([r[c] for r in rows]) for c in cols})
+    with driver(s).cursor() as cur:
+        cur.execute(sql, {c: array_literal([r[c] for r in rows]) for c in cols})
         return [tuple(r) for r in cur.fetchall()] if returning else []
 
 
@@ -83,9 +101,8 @@ def many_columns(s: Session, name: str, build: Builder, columns: dict[str, Seque
     stmt = _cached(_STATEMENTS, (name, dialect.name), lambda: build(pg_insert))
     cols = tuple(columns)
     sql = _cached(_SQL, (name, cols), lambda: _unnest(stmt, cols, dialect))
-    raw = s.connection().connection.driver_connection
-    with raw.cursor() as cur:  # type: ignore[union-attr]
-        cur.execute(sql, {c: _literal(v) for c, v in columns.items()})
+    with driver(s).cursor() as cur:
+        cur.execute(sql, {c: array_literal(v) for c, v in columns.items()})
 
 
 def _unnest(stmt: Any, cols: tuple[str, ...], dialect: Any) -> str:
@@ -127,7 +144,7 @@ def _element(v: object) -> str:
 _NUMBERS = frozenset((int, float))  # by type(), so never bool
 
 
-def _literal(values: Sequence) -> str:
+def array_literal(values: Sequence) -> str:
     """A PostgreSQL array literal of `values` (the common cases by C-level passes: a per-element
     Python check was a fifth of the rollups' ingest cost)."""
     types = set(map(type, values))

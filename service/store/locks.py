@@ -30,6 +30,7 @@ from sqlalchemy import text, update
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Session
 
+from service.store.batch import driver
 from service.tables import PolicyLock
 
 _LOCK_KEY = 0x66696465  # advisory lock id of the policy run ("fide")
@@ -90,7 +91,8 @@ def bound_waits(s: Session, seconds: float) -> None:
     503) instead of holding the request for as long as another writer (a rebuild) holds it.
     SQLite: the connection's busy timeout does the same."""
     if s.get_bind().dialect.name == "postgresql":
-        s.execute(text(f"SET LOCAL lock_timeout = '{max(1, int(seconds * 1000))}ms'"))
+        # on the driver's connection: inside `batch.pipeline` it goes with the statements after it
+        driver(s).execute(f"SET LOCAL lock_timeout = '{max(1, int(seconds * 1000))}ms'")
 
 
 # PostgreSQL SQLSTATEs of a lock that could not be had: deadlock, lock timeout, serialisation

@@ -12,7 +12,7 @@ from sqlalchemy import JSON, select, tuple_
 from sqlalchemy import insert as sql_insert
 from sqlalchemy.orm import Session
 
-from service.store.batch import many
+from service.store.batch import array_literal, driver, many
 from service.tables import SessionKey, SessionReport
 
 # the raw columns the rollups are derived from (the rebuild reads only these)
@@ -55,11 +55,16 @@ def insert(s: Session, rows: list[dict]) -> tuple[list[dict], list[str]]:
         raise Conflict(conflicts)
     if not first:
         return [], dups
-    keys = [{"install_id": i, "session_id": sid, "content_hash": r["content_hash"],
-             "day": r["received_at"].date()} for (i, sid), r in sorted(first.items())]  # lock order
-    new = {tuple(k) for k in many(s, "keys", _keys_stmt, keys, returning=True)}
+    pg = s.get_bind().dialect.name == "postgresql"
+    ordered = [first[k] for k in sorted(first)]  # lock order
+    if pg:
+        new = _insert_pg(s, ordered)
+    else:
+        keys = [{"install_id": r["install_id"], "session_id": r["session_id"],
+                 "content_hash": r["content_hash"], "day": r["received_at"].date()} for r in ordered]
+        new = {tuple(k) for k in many(s, "keys", _keys_stmt, keys, returning=True)}
     old = [k for k in first if k not in new]
-    if old:
+    if old:  # (PostgreSQL has stored the new ones already: a conflict rolls them back with the rest)
         held = dict(((i, sid), h) for i, sid, h in s.execute(
             select(SessionKey.install_id, SessionKey.session_id, SessionKey.content_hash)
             .where(tuple_(SessionKey.install_id, SessionKey.session_id).in_(old))))
@@ -68,30 +73,57 @@ def insert(s: Session, rows: list[dict]) -> tuple[list[dict], list[str]]:
             raise Conflict(conflicts)
         dups += [sid for (_, sid) in old]
     stored = [first[k] for k in first if k in new]
-    if stored:
-        if s.get_bind().dialect.name == "postgresql":
-            _copy(s, stored)
-        else:  # one statement executed over the rows: the driver batches them (executemany)
-            s.execute(sql_insert(SessionReport.__table__), [{c: r[c] for c in _RAW if c in r} for r in stored])
+    if stored and not pg:  # one statement executed over the rows: the driver batches them (executemany)
+        s.execute(sql_insert(SessionReport.__table__), [{c: r[c] for c in _RAW if c in r} for r in stored])
     return stored, dups
 
 
 _RAW = tuple(c.name for c in SessionReport.__table__.columns)
 _JSON = frozenset(c.name for c in SessionReport.__table__.columns if isinstance(c.type, JSON))
-_COPY = f"COPY {SessionReport.__tablename__} ({', '.join(_RAW)}) FROM STDIN"
+_PER_ROW = tuple(c for c in _RAW if c != "received_at")  # received_at: one value for the batch
+_INSERT_PG: list[str] = []  # built once
 
 
-def _copy(s: Session, rows: list[dict]) -> None:
-    """PostgreSQL: the raw rows by COPY, on the session's connection (its transaction). An
-    executemany of the INSERT cost the server a statement per row (each routed to its day's
-    partition) and the driver a parameter set per row: about a third of a batch's ingest. The JSON
-    columns go as the text SQLAlchemy's JSON type writes (json.dumps), so a row reads back as it did."""
-    cols = [(c, c in _JSON) for c in _RAW]
-    raw = s.connection().connection.driver_connection
-    with raw.cursor() as cur, cur.copy(_COPY) as copy:  # type: ignore[union-attr]
-        for r in rows:
-            copy.write_row([(None if r.get(c) is None else json.dumps(r[c])) if j else r.get(c)
-                            for c, j in cols])
+def _insert_sql() -> str:
+    if not _INSERT_PG:
+        from sqlalchemy.dialects import postgresql
+
+        dialect = postgresql.dialect()
+        t = SessionReport.__table__
+        cols = (*_PER_ROW, "content_hash")
+        types = {**{c: t.c[c].type.compile(dialect) for c in _PER_ROW}, "content_hash": "VARCHAR(64)"}
+        arrays = ", ".join(f"%({c})s::{types[c]}[]" for c in cols)
+        _INSERT_PG.append(
+            f"WITH src AS (SELECT * FROM unnest({arrays}) AS u({', '.join(cols)})), "
+            "k AS (INSERT INTO session_keys (install_id, session_id, content_hash, day) "
+            "SELECT install_id, session_id, content_hash, %(day)s::DATE FROM src "
+            "ON CONFLICT (install_id, session_id) DO NOTHING RETURNING install_id, session_id), "
+            f"r AS (INSERT INTO session_reports (received_at, {', '.join(_PER_ROW)}) "
+            f"SELECT %(received_at)s::TIMESTAMP WITH TIME ZONE, {', '.join('src.' + c for c in _PER_ROW)} "
+            "FROM src JOIN k USING (install_id, session_id)) "
+            "SELECT install_id, session_id FROM k")
+    return _INSERT_PG[0]
+
+
+def _insert_pg(s: Session, rows: list[dict]) -> set[tuple[str, str]]:
+    """PostgreSQL: the keys and the raw rows of the keys that were new, in one statement (keys
+    first: the lock order), the rows as one array per column (`batch`); returns the new keys.
+    Profiled per batch of 100: an executemany of the raw INSERT cost the server a statement per
+    row (each routed to its day's partition) and the driver a parameter set per row, a third of
+    the batch's CPU; COPY halved that but cannot share a round trip (`batch.pipeline`) with
+    anything, and a round trip costs a busy worker up to a GIL switch interval. The JSON columns
+    hold the text SQLAlchemy's JSON type writes (json.dumps): a row reads back as it did."""
+    params: dict[str, Any] = {
+        c: array_literal([None if r.get(c) is None else json.dumps(r[c]) for r in rows] if c in _JSON
+                    else [r.get(c) for r in rows])
+        for c in (*_PER_ROW, "content_hash")}
+    params["received_at"] = rows[0]["received_at"]
+    params["day"] = rows[0]["received_at"].date()
+    if any(r["received_at"] != params["received_at"] for r in rows):
+        raise ValueError("one batch, one received_at")
+    with driver(s).cursor() as cur:
+        cur.execute(_insert_sql(), params)
+        return {(i, sid) for i, sid in cur.fetchall()}
 
 
 def days_with_reports(s: Session) -> list[date]:

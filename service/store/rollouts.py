@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from datetime import UTC, datetime
 
 from sqlalchemy import func, insert, literal, select, tuple_
@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 from contracts.frame_histogram import BUCKETS
 from service.rollouts.evidence import InstallEvidence, SessionOutcome
 from service.rollouts.tables import RUNNING, Rollout, RolloutDecisionRow, RolloutInstall, RolloutTenure
-from service.store.batch import chunks
+from service.store.batch import chunks, driver
 from service.store.settings import _next_version
 from service.tables import SessionReport, SettingsChange
 
@@ -38,6 +38,24 @@ def running(s: Session, profile_ids: Iterable[str] | None = None, lock: bool = F
     if lock:
         q = q.with_for_update()
     return list(s.scalars(q))
+
+
+def running_later(s: Session, profile_ids: Iterable[str]) -> Callable[[], bool]:
+    """Whether a rollout runs on any of `profile_ids`, asked now and read when called: inside
+    `batch.pipeline` PostgreSQL answers it in the round trip of the statements after it (ingest asks
+    it beside its insert, and spares most batches `running`'s round trip). SQLite: always True (the
+    caller asks `running`, in process)."""
+    if s.get_bind().dialect.name != "postgresql":
+        return lambda: True
+    cur = driver(s).cursor()
+    cur.execute("SELECT EXISTS (SELECT 1 FROM rollouts WHERE status = %s AND profile_id = ANY(%s))",
+                (RUNNING, sorted(set(profile_ids))))
+
+    def read() -> bool:
+        with cur:
+            return bool(cur.fetchone()[0])  # type: ignore[index]
+
+    return read
 
 
 def get(s: Session, rollout_id: int, lock: bool = False) -> Rollout | None:
