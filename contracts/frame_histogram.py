@@ -18,6 +18,7 @@ All edges are multiples of 0.25 ms, so the simulator's 0.25 ms bins re-bin exact
 from __future__ import annotations
 
 import bisect
+import operator
 from collections.abc import Sequence
 
 from contracts.on_target import slow_frame_ms
@@ -77,6 +78,8 @@ def mean_bounds_ms(counts: Sequence[int]) -> tuple[float, float]:
     n = sum(counts)
     if n == 0:
         return 0.0, float("inf")
-    lo = sum(c * FRAME_TIME_EDGES_MS[i] for i, c in enumerate(counts))
-    hi = sum(c * bucket_bounds(i)[1] for i, c in enumerate(counts) if c)
+    # by map (C): a generator per bucket was most of ingest's plausibility check (the same sums:
+    # the finite buckets' zero terms add nothing, and only a count in the open one makes hi infinite)
+    lo = sum(map(operator.mul, counts, FRAME_TIME_EDGES_MS))
+    hi = sum(map(operator.mul, counts[:-1], FRAME_TIME_EDGES_MS[1:])) + (float("inf") if counts[-1] else 0.0)
     return lo / n, hi / n

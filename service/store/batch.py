@@ -151,6 +151,8 @@ def array_literal(values: Sequence) -> str:
     if types == {str}:
         if all(map(_PLAIN.match, values)):
             return "{" + ",".join(values) + "}"  # ids, profile ids, tiers
+        # GPU strings, device models, JSON: every one quoted (a quoted NULL is the text NULL)
+        return '{"' + '","'.join(v.replace("\\", "\\\\").replace('"', '\\"') for v in values) + '"}'
     elif types <= _NUMBERS:
         return "{" + ",".join(map(repr, values)) + "}"  # counts and sums (repr: what _element writes)
     return "{" + ",".join(map(_element, values)) + "}"
