@@ -48,6 +48,14 @@ def _row(i: int, text: str, at: datetime, **more: object) -> dict:
     return row
 
 
+def _insert(f: object, rows: list[dict]) -> tuple[list[dict], list[str]]:
+    """As ingest calls it: in a pipeline, after the lock bound."""
+    with f() as s, s.begin():  # type: ignore[operator]
+        with store.pipeline(s):
+            store.bound_waits(s, 5.0)
+            return store.insert(s, rows)
+
+
 def _stored(f: object, ids: list[str]) -> dict[str, dict]:
     with f() as s:  # type: ignore[operator]
         rows = s.execute(select(SessionReport).where(SessionReport.session_id.in_(ids))).scalars().all()
@@ -58,8 +66,7 @@ def _stored(f: object, ids: list[str]) -> dict[str, dict]:
 def test_every_column_reads_back_as_stored(factory: object) -> None:
     at = datetime.now(UTC).replace(microsecond=123456)
     rows = [_row(i, t, at) for i, t in enumerate(AWKWARD)]
-    with factory() as s, s.begin():  # type: ignore[operator]
-        stored, dups = store.insert(s, rows)
+    stored, dups = _insert(factory, rows)
     assert len(stored) == len(rows) and dups == []
     back = _stored(factory, [r["session_id"] for r in rows])
     for r in rows:
@@ -74,27 +81,24 @@ def test_every_column_reads_back_as_stored(factory: object) -> None:
 def test_retry_is_a_duplicate_and_a_changed_report_a_conflict_that_stores_nothing(factory: object) -> None:
     at = datetime.now(UTC)
     first = [_row(100 + i, "retry", at) for i in range(4)]
-    with factory() as s, s.begin():  # type: ignore[operator]
-        store.insert(s, first)
+    _insert(factory, first)
     # a retry of two of them beside two new ones: the new ones stored, the old ones duplicates
     again = [first[0], first[1], _row(200, "retry", at), _row(201, "retry", at)]
-    with factory() as s, s.begin():  # type: ignore[operator]
-        stored, dups = store.insert(s, again)
+    stored, dups = _insert(factory, again)
     assert sorted(r["session_id"] for r in stored) == ["s-200", "s-201"]
     assert sorted(dups) == ["s-100", "s-101"]
     # a different report under a used id: a conflict, and the new report beside it is not stored
     changed = [_row(102, "retry", at, content_hash="f" * 64), _row(300, "retry", at)]
-    with pytest.raises(store.Conflict) as exc, factory() as s, s.begin():  # type: ignore[operator]
-        store.insert(s, changed)
+    with pytest.raises(store.Conflict) as exc:
+        _insert(factory, changed)
     assert exc.value.session_ids == ["s-102"]
     assert _stored(factory, ["s-300"]) == {}
     # one batch repeating an id: same content once stored, the repeat a duplicate; other content a conflict
     twice = [_row(400, "x", at), _row(400, "x", at)]
-    with factory() as s, s.begin():  # type: ignore[operator]
-        stored, dups = store.insert(s, twice)
+    stored, dups = _insert(factory, twice)
     assert [r["session_id"] for r in stored] == ["s-400"] and dups == ["s-400"]
-    with pytest.raises(store.Conflict), factory() as s, s.begin():  # type: ignore[operator]
-        store.insert(s, [_row(500, "x", at), _row(500, "x", at, content_hash="e" * 64)])
+    with pytest.raises(store.Conflict):
+        _insert(factory, [_row(500, "x", at), _row(500, "x", at, content_hash="e" * 64)])
     with factory() as s:  # type: ignore[operator]
         keys = s.scalar(select(func.count()).select_from(SessionKey).where(SessionKey.session_id.in_(
             ["s-300", "s-500"])))

@@ -65,7 +65,8 @@ def insert(s: Session, rows: list[dict]) -> tuple[list[dict], list[str]]:
         new = {tuple(k) for k in many(s, "keys", _keys_stmt, keys, returning=True)}
     old = [k for k in first if k not in new]
     if old:  # (PostgreSQL has stored the new ones already: a conflict rolls them back with the rest)
-        held = dict(((i, sid), h) for i, sid, h in s.execute(
+        # a statement of its own, after the insert: it sees a key another batch committed meanwhile
+        held = _held_pg(s, old) if pg else dict(((i, sid), h) for i, sid, h in s.execute(
             select(SessionKey.install_id, SessionKey.session_id, SessionKey.content_hash)
             .where(tuple_(SessionKey.install_id, SessionKey.session_id).in_(old))))
         conflicts = [sid for (i, sid) in old if held.get((i, sid)) != first[(i, sid)]["content_hash"]]
@@ -124,6 +125,16 @@ def _insert_pg(s: Session, rows: list[dict]) -> set[tuple[str, str]]:
     with driver(s).cursor() as cur:
         cur.execute(_insert_sql(), params)
         return {(i, sid) for i, sid in cur.fetchall()}
+
+
+def _held_pg(s: Session, keys: list[tuple[str, str]]) -> dict[tuple[str, str], str]:
+    """The hashes stored under `keys`, on the driver's connection (the caller may be inside
+    `batch.pipeline`, where the session's own statements must not run)."""
+    with driver(s).cursor() as cur:
+        cur.execute("SELECT k.install_id, k.session_id, k.content_hash FROM session_keys k JOIN "
+                    "unnest(%s::VARCHAR(64)[], %s::VARCHAR(64)[]) AS u(install_id, session_id) "
+                    "USING (install_id, session_id)", ([i for i, _ in keys], [sid for _, sid in keys]))
+        return {(i, sid): h for i, sid, h in cur.fetchall()}
 
 
 def days_with_reports(s: Session) -> list[date]:
