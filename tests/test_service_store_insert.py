@@ -16,6 +16,9 @@ from service import store
 from service.db import make_engine, session_factory, upgrade
 from service.tables import SessionKey, SessionReport
 
+# the PostgreSQL path is its own SQL (conftest.py: both_backends)
+pytestmark = pytest.mark.both_backends
+
 # text a client may send (the schema bounds lengths and refuses NUL, nothing else)
 AWKWARD = ['Adreno (TM) 530', 'say "hi"', "back\\slash", "{braces},commas", "NULL", "null", "",
            "tab\there", "new\nline", "ünïcødé ✓", "'single'", "\\\"both\\\""]

@@ -1,4 +1,16 @@
-"""`POST /v1/analytics/sessions`: session reports in. Untrusted: the key ships with the game."""
+"""`POST /v1/analytics/sessions`: session reports in. Untrusted: the key ships with the game.
+
+Where a batch's time went (PostgreSQL, 100 reports, CPU per batch measured in process by phase, and
+a cProfile of the endpoint's thread; bench/service_load.py at 3,600-4,700 reports/s): the raw
+INSERT run as an executemany, 3.2 ms (a statement per row on the server, a parameter set per row
+in the driver); the plausibility check 3.5 ms, most of it resolving each report's GPU twice (a Path
+of the profiles' folder per call) and the histograms' per-bucket generators; the rollups 1.8 ms;
+parsing the body ~2 ms (a third of it the Histogram validator's generators); and ten round trips to
+the server, each of which a busy worker pays for with a wait for the GIL besides the server's own
+work. Now: the keys and rows in one statement (`store.insert`), sent in one pipeline with BEGIN, the
+lock bound and the rollout check; the daily and votes upserts in another; the check's hot paths by
+C-level passes; five round trips in all (the pool's ping, the two pipelines, the install sums'
+RETURNING, COMMIT)."""
 
 from __future__ import annotations
 
@@ -82,7 +94,7 @@ def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
     try:
         with state.factory() as s, s.begin():  # committed before the 2xx goes out
             # PostgreSQL: BEGIN, the lock bound, whether a rollout runs on the batch's GPUs and the
-            # insert in one round trip (module docstring)
+            # insert in one round trip (the module docstring says why)
             with store.pipeline(s):
                 store.bound_waits(s, cfg.db_lock_timeout_s)  # a lock not had in time: 503, Retry-After
                 running = rstore.running_later(s, {r["profile_id"] for r in rows})
