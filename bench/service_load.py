@@ -348,15 +348,15 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
         ingest = {"kind": "ingest", "name": f"POST ingest x{args.ingest_batch}", "port": svc.port,
                   "client": "raw", "reports": args.ingest_reports, "batch": args.ingest_batch,
                   "concurrency": args.ingest_concurrency, "served": served}
-        results = []
+        done = []
         for job in ([] if args.ingest_only else gets):
             print(f"[{backend}] {job['name']} ...", flush=True)
-            results.append(pool.apply(load_process, (job,)))  # in the load-generator process
+            done.append(pool.apply(load_process, (job,)))  # in the load-generator process
         if args.ingest_only:
-            results = [LoadResult(j["name"]) for j in gets]
+            done = [LoadResult(j["name"]) for j in gets]
         print(f"[{backend}] {ingest['name']} ...", flush=True)
         load0 = os.getloadavg()[0]
-        results.append(pool.apply(load_process, (ingest,)))
+        done.append(pool.apply(load_process, (ingest,)))
         load1 = os.getloadavg()[0]
         stored = count_reports(url)
     finally:
@@ -366,11 +366,7 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
         print(f"[{backend}] raw COPY of the same rows ...", flush=True)
         baseline = pool.apply(load_process, ({**ingest, "kind": "baseline", "name": "raw COPY x100",
                                               "dsn": url.replace("postgresql+psycopg", "postgresql")},))
-    return BackendFigures(backend, *results, stored=stored, baseline=baseline, load=(load0, load1))
-
-
-def verdict(ok: bool) -> str:
-    return "PASS" if ok else "MISS"
+    return BackendFigures(backend, *done, stored=stored, baseline=baseline, load=(load0, load1))
 
 
 def print_report(figs: list[BackendFigures], args: argparse.Namespace) -> bool:
@@ -404,34 +400,34 @@ def print_report(figs: list[BackendFigures], args: argparse.Namespace) -> bool:
         ratio = f.settings.rps / f.healthz.rps if f.healthz.rps else 0.0
         ratio304 = f.not_modified.rps / f.healthz.rps if f.healthz.rps else 0.0
         if not args.ingest_only:
-            print(f"  {f.backend:<11} settings / trivial req/s  {ratio:6.2f}  (target >= {TARGET_RATIO:.2f})  "
-                  f"{verdict(ratio >= TARGET_RATIO)}")
-            print(f"  {f.backend:<11} 304 / trivial req/s       {ratio304:6.2f}  "
-                  f"(target >= {TARGET_RATIO:.2f})  {verdict(ratio304 >= TARGET_RATIO)}")
+            results.verdict(f"{f.backend}: settings >= {TARGET_RATIO:.2f} x the trivial endpoint's req/s",
+                            ratio >= TARGET_RATIO, f"{ratio:.2f}")
+            results.verdict(f"{f.backend}: 304 >= {TARGET_RATIO:.2f} x the trivial endpoint's req/s",
+                            ratio304 >= TARGET_RATIO, f"{ratio304:.2f}")
             for r in (f.settings, f.not_modified):
                 print(f"  {f.backend:<11} {r.name + ' p99':<24} {r.pct_ms(0.99):6.2f} ms (closed loop, for "
                       "information: the p99 target is judged open loop by bench/service_latency.py)")
         rate = f.ingest.accepted / f.ingest.seconds if f.ingest.seconds else 0.0
         if f.backend == "postgresql":
-            met = rate >= TARGET_PG_INGEST
-            print(f"  {f.backend:<11} ingest reports/s        {rate:8,.0f}  "
-                  f"(target >= {TARGET_PG_INGEST:,.0f}; load average {f.load[0]:.1f} before, "
-                  f"{f.load[1]:.1f} after, {os.cpu_count()} CPUs)  {verdict(met)}")
+            floor = f.baseline.accepted / f.baseline.seconds if f.baseline and f.baseline.seconds else 0.0
+            versus = (f"; {rate / floor:.2f} x a raw COPY of the same rows in this run ({floor:,.0f} rows/s, "
+                      f"a transaction per {args.ingest_batch}, {args.ingest_concurrency} connections)"
+                      if floor else "")
+            results.verdict(f"postgresql: ingest >= {TARGET_PG_INGEST:,.0f} reports/s",
+                            rate >= TARGET_PG_INGEST,
+                            f"{rate:,.0f} reports/s, load average {f.load[0]:.1f} before and {f.load[1]:.1f} "
+                            f"after on {os.cpu_count()} CPUs{versus}")
             results.figure("postgresql ingest", rate, "reports/s",
                            f"batches of {args.ingest_batch}, load average {f.load[1]:.1f}")
-            if f.baseline is not None and f.baseline.seconds:
-                floor = f.baseline.accepted / f.baseline.seconds
-                print(f"  {f.backend:<11} ingest / raw COPY        {rate / floor:6.2f}  (raw COPY of the same "
-                      f"rows, a transaction per {args.ingest_batch}, {args.ingest_concurrency} connections: "
-                      f"{floor:,.0f} rows/s in this run; for judging the figure on a loaded machine)")
+            if floor:
                 results.figure("postgresql ingest / raw COPY", rate / floor, "",
                                f"raw COPY {floor:,.0f} rows/s in the same run")
-            ok = ok and met
         else:
             print(f"  {f.backend:<11} ingest reports/s        {rate:8,.0f}  (no target)")
         same = f.stored == f.ingest.accepted == args.ingest_reports
-        print(f"  {f.backend:<11} rows in database {f.stored:,} = acknowledged {f.ingest.accepted:,} "
-              f"= sent {args.ingest_reports:,}  {'PASS' if same else 'FAIL'}")
+        results.verdict(f"{f.backend}: every acknowledged report stored, exactly once", same,
+                        f"rows in the database {f.stored:,} = acknowledged {f.ingest.accepted:,} "
+                        f"= sent {args.ingest_reports:,}")
         ok = ok and same
         for r in (f.healthz, f.settings, f.not_modified, f.ingest, *([f.baseline] if f.baseline else [])):
             if r.errors:
