@@ -20,7 +20,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.results import figure
+from bench.results import figure, verdict
 
 FIDELITY = str(Path(sys.executable).with_name("fidelity"))
 COMMANDS: dict[str, list[str]] = {
@@ -73,15 +73,13 @@ def main() -> int:
     missed = 0
     for name, target in TARGETS_S.items():
         w = statistics.median(wall[name])
-        ok = w <= target
-        missed += not ok
-        print(f"verdict: {name} median wall {w:.3f} s <= {target} s: {'PASS' if ok else 'MISS'} "
-              f"({w - base:+.3f} s over python -c pass)")
+        missed += not verdict(f"{name}: median wall <= {target} s", w <= target,
+                              f"{w:.3f} s, {w - base:+.3f} s over python -c pass; CPU "
+                              f"{statistics.median(cpu[name]):.3f} s; load average {load:.2f}")
     if missed and load > (os.cpu_count() or 1):
         print(f"(the machine was loaded: load average {load:.2f} on {os.cpu_count()} cores; the CPU "
               "column is the commands' own cost)")
     return 1 if missed else 0
-
 
 if __name__ == "__main__":
     from bench import results  # the same run, and its figures as JSON with --json PATH

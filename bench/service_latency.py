@@ -279,7 +279,7 @@ def sustained(curve: list[OpenLoopResult]) -> float:
 
 
 def print_report(figs: list[BackendCurves], args: argparse.Namespace) -> bool:
-    from results import figure  # bench/results.py, on the path as this script's folder
+    from results import figure, verdict  # bench/results.py, on the path as this script's folder
 
     print()
     print(f"machine: {os.cpu_count()} CPUs, {platform.python_implementation()} {platform.python_version()}; "
@@ -328,14 +328,17 @@ def print_report(figs: list[BackendCurves], args: argparse.Namespace) -> bool:
         for name in ("GET /v1/settings", "GET /v1/settings 304"):
             rate = sustained(f.curves[name])
             ratio = rate / base if base else 0.0
-            mark = ("NO VERDICT (baseline not saturated)" if unpushed
-                    else "PASS" if ratio >= TARGET_RATIO else "MISS")
             print(f"  {name:<22} {rate:>9,.0f} req/s  {ratio:5.2f} of the baseline "
-                  f"(target >= {TARGET_RATIO:.2f})  {mark}")
+                  f"(target >= {TARGET_RATIO:.2f})")
             figure(f"{f.backend}: {name} sustained", rate, "req/s",
-                   f"{ratio:.2f} of /healthz's (target >= {TARGET_RATIO:.2f}): {mark}")
+                   f"{ratio:.2f} of /healthz's (target >= {TARGET_RATIO:.2f})")
             # a missed target is a failed run (exit 1), as in service_load
-            ok = ok and (unpushed or ratio >= TARGET_RATIO)
+            met = verdict(f"{f.backend}: {name} p99 < {TARGET_P99_MS:g} ms at >= {TARGET_RATIO:.2f} of "
+                          "/healthz's rate", None if unpushed else ratio >= TARGET_RATIO,
+                          f"{rate:,.0f} of {base:,.0f} req/s: {ratio:.2f}",
+                          cannot_judge="/healthz held the highest rate offered (never saturated): the "
+                          "ratio is a lower bound only")
+            ok = ok and (unpushed or met)
         for name in ("GET /readyz", "GET /v1/dashboard"):
             curve = f.curves[name]
             kept = max((r.rate for r in curve if not r.saturated), default=0.0)

@@ -22,7 +22,7 @@ FIDELITY = str(Path(sys.executable).with_name("fidelity"))
 NAMES = [name for _, commands in COMMANDS for name, _ in commands]
 # what no light path may import: the renderer's GL, the service's web stack and database, the
 # simulator's numerics, the client's HTTP library
-HEAVY = ("numpy", "scipy", "fastapi", "starlette", "sqlalchemy", "moderngl", "httpx", "simulator.run")
+HEAVY = ("numpy", "scipy", "numba", "fastapi", "starlette", "sqlalchemy", "moderngl", "httpx", "simulator.run")
 
 
 def helps(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()) -> Iterator[tuple[tuple[str, ...], str]]:
