@@ -10,12 +10,12 @@ next tick.
 
 A tick of every device is one compiled call (`simulator.engine_tick`, numba); the governors stay
 Python objects, called once per device per tick, except `fidelity`, whose step is compiled too
-(`simulator.fidelity_step`). `simulator.engine_numpy` is the same model in numpy, the reference:
-`engine_tick.tick` adds in the order its arrays do (one running sum over every device's sampled
-frames, the way its flat cumsum does), so the two agree to the last bit
-(tests/test_engine_golden.py). Frames presented to a display (`presentation`) are run by the
-reference, whose presentation model (`simulator.present.intervals`) is a fixed-point iteration over
-whole arrays.
+(`simulator.fidelity_step`), and `fixed` and `fixed-capped`, whose decision never changes (no step
+to call). `simulator.engine_numpy` is the same model in numpy, the reference: `engine_tick.tick`
+adds in the order its arrays do (one running sum over every device's sampled frames, the way its
+flat cumsum does), so the two agree to the last bit (tests/test_engine_golden.py). Frames presented
+to a display (`presentation`) are run by the reference, whose presentation model
+(`simulator.present.intervals`) is a fixed-point iteration over whole arrays.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ import numpy as np
 
 from contracts.session_metrics import FIRST_MINUTE_S
 from governors.base import Decision, Governor, Observation
+from governors.fixed import Fixed
+from governors.fixed_capped import FixedCapped
 from simulator import rng
 from simulator.device_model import DeviceModel
 from simulator.engine_model import (  # noqa: F401  (the model's constants, where callers have found them)
@@ -131,7 +133,19 @@ def run_batch(
     state = (tier, cap_fps, tgt_ms, st, gpu_tab, cpu_tab, clocks, cfrac, volt, dev_f, dev_i, k_frame,
              head_noise, noise_table, float(ambient_c), float(battery_start_pct), acc, hist, hist_first,
              tl, obs)
-    if fidelity_step.supported(governors):
+    if all(type(g) in (Fixed, FixedCapped) for g in governors):
+        # a fixed governor's step returns the same decision every tick and changes nothing: the
+        # loop runs compiled with no governor in it
+        chunk = n_ticks if progress is None else max(1, n_ticks // 100)
+        for tick0 in range(0, n_ticks, chunk):
+            tick1 = min(tick0 + chunk, n_ticks)
+            engine_tick.run_constant(tick0, tick1, *state)
+            if progress is not None:
+                progress(tick1 / n_ticks)
+        if n_ticks:
+            for g in governors:  # the decision it made every tick (it reads nothing of the observation)
+                g.decide(Observation(n_ticks * TICK_S, 0, 0.0, 0.0, 0.0, 0.0, None))
+    elif fidelity_step.supported(governors):
         # the governors' step compiled too: the whole loop runs compiled, in chunks for `progress`
         p = fidelity_step.pack(governors, n_ticks)
         chunk = n_ticks if progress is None else max(1, n_ticks // 100)

@@ -3,7 +3,8 @@
 
 `_tick` is one control tick of every device: the numpy reference (`simulator.engine_numpy`) line for
 line, its arrays' sums added in the same order. `run_fidelity` runs ticks with the `fidelity`
-governor's compiled step (`simulator.fidelity_step`) in between, so that the whole loop stays
+governor's compiled step (`simulator.fidelity_step`) in between, and `run_constant` ticks under
+governors whose decision never changes (`fixed`, `fixed-capped`), so that the whole loop stays
 compiled.
 """
 
@@ -110,7 +111,8 @@ def tick(tick, t_end, first_minute, tier, cap_fps, tgt_ms, st, gpu_tab, cpu_tab,
             total += need_n[i]
         interval = np.empty(total)
         mult = np.empty(total)
-        local = np.empty(total)
+        local = np.empty(total)  # the running sum over every device's frames
+        before = np.empty(n)  # each device's start in it, as the reference computes it
         j = 0
         cum = 0.0
         short = False
@@ -132,11 +134,8 @@ def tick(tick, t_end, first_minute, tier, cap_fps, tgt_ms, st, gpu_tab, cpu_tab,
                 cum += interval[j]
                 local[j] = cum
                 j += 1
-            before = local[start] - interval[start]
-            avail = tick_ms + st[2, i]
-            for q in range(start, j):
-                local[q] = local[q] - before
-            if local[j - 1] <= avail:
+            before[i] = local[start] - interval[start]
+            if local[j - 1] - before[i] <= tick_ms + st[2, i]:
                 short = True  # a device that used every sampled frame needs more
                 need_n[i] *= 2
         if not short:
@@ -152,17 +151,18 @@ def tick(tick, t_end, first_minute, tier, cap_fps, tgt_ms, st, gpu_tab, cpu_tab,
         on = 0.0
         janky = 0.0
         for q in range(j, j + need_n[i]):
-            if local[q] <= avail:
-                iv = interval[q]
-                nf += 1
-                consumed += iv
-                m_sum += mult[q]
-                if iv <= t_dev * slack:
-                    on += iv
-                if iv > 2.0 * t_dev:
-                    janky += 1.0
-                b = np.int64(np.int32(iv / HIST_BIN_MS))
-                hist[i, min(b, HIST_BINS - 1)] += 1
+            if local[q] - before[i] > avail:
+                break  # the running sum only grows: the tick's frames are a prefix
+            iv = interval[q]
+            nf += 1
+            consumed += iv
+            m_sum += mult[q]
+            if iv <= t_dev * slack:
+                on += iv
+            if iv > 2.0 * t_dev:
+                janky += 1.0
+            b = np.int64(np.int32(iv / HIST_BIN_MS))
+            hist[i, min(b, HIST_BINS - 1)] += 1
         j += need_n[i]
         gpu_sum = gpu[i] * m_sum
         st[2, i] = avail - consumed
@@ -249,3 +249,16 @@ def run_fidelity(tick0, tick1, tier, cap_fps, tgt_ms, st, gpu_tab, cpu_tab, cloc
             target = si[fs.I_TARGET, k]
             cap_fps[k] = 0.0 if si[fs.I_PROBING, k] else float(target)
             tgt_ms[k] = 1000.0 / float(target)
+
+
+@njit
+def run_constant(tick0, tick1, tier, cap_fps, tgt_ms, st, gpu_tab, cpu_tab, clocks, cfrac, volt, dev_f, dev_i,
+                 k_frame, head_noise, noise_table, ambient_c, battery_start_pct, acc, hist, hist_first, tl,
+                 obs):
+    """Ticks tick0 .. tick1 - 1 of every device under governors that decide the same every tick
+    (`fixed`, `fixed-capped`): the tier, cap and target stay as they are."""
+    for t in range(tick0, tick1):
+        t_end = (t + 1) * TICK_S
+        tick(t, t_end, t_end <= FIRST_MINUTE_S + 1e-9, tier, cap_fps, tgt_ms, st, gpu_tab, cpu_tab, clocks,
+             cfrac, volt, dev_f, dev_i, k_frame, head_noise, noise_table, ambient_c, battery_start_pct, acc,
+             hist, hist_first, tl, obs)

@@ -12,6 +12,8 @@ import pytest
 from device_profiles import load_profiles
 from governors import Prior
 from governors.fidelity import Fidelity
+from governors.fixed import Fixed
+from governors.fixed_capped import FixedCapped
 from governors.stability import StabilityRule
 from simulator.engine import run_batch
 from simulator.run import RunConfig, context, device_for
@@ -60,6 +62,34 @@ def test_compiled_fidelity_ends_holding_what_the_python_governor_holds(
         np.testing.assert_array_equal(rc.timeline.soc_c, rp.timeline.soc_c)
         changed += gc.quality_changes
     assert changed > 0  # the runs did exercise the governor's moves
+
+
+class PythonFixed(Fixed):
+    """`fixed`, but not `Fixed` itself: the engine calls its Python step every tick."""
+
+
+class PythonFixedCapped(FixedCapped):
+    """`fixed-capped`, but not `FixedCapped` itself."""
+
+
+@pytest.mark.parametrize(("compiled", "python", "tier"), [
+    (Fixed, PythonFixed, None), (FixedCapped, PythonFixedCapped, None), (FixedCapped, PythonFixedCapped, 1)])
+def test_fixed_governors_run_compiled_as_they_run_stepped(compiled: type, python: type,
+                                                          tier: int | None) -> None:
+    devices = [device_for(p.id, DEFAULT_GAME) for p in _fleet(10)]
+    w = game_workload(DEFAULT_GAME)
+
+    def govs(cls: type) -> list:
+        return [cls(dataclasses.replace(context(w, RunConfig(), None, d.refresh_hz), tier=tier))
+                for d in devices]
+
+    gc, gp = govs(compiled), govs(python)
+    runs_c, runs_p = run_batch(devices, gc, 4.0, 5), run_batch(devices, gp, 4.0, 5)
+    for a, b, rc, rp in zip(gc, gp, runs_c, runs_p, strict=True):
+        assert vars(a) == vars(b)
+        assert rc.frames == rp.frames and np.array_equal(rc.hist, rp.hist)
+        np.testing.assert_array_equal(rc.timeline.power_w, rp.timeline.power_w)
+        np.testing.assert_array_equal(rc.timeline.fps, rp.timeline.fps)
 
 
 def test_the_compiled_sums_add_as_numpy_does() -> None:
