@@ -7,13 +7,16 @@ function compiled here caches in a folder named for the hash of every module the
 read (`SOURCES`: the simulator's, the governors' and the contracts' top-level modules) and of numba's
 and numpy's versions: `$NUMBA_CACHE_DIR` or `$XDG_CACHE_HOME/fidelity/numba`, then `<hash>/`. A
 change to any of them compiles afresh (seconds, once); old folders are only files a cleaner may
-delete. Nothing is written beside the source (an installed package may be read-only).
+delete. Nothing is written beside the source (an installed package may be read-only). Where that
+folder cannot be written (the Docker image's `nobody` has no home), the system's temporary folder
+takes its place, and where neither can, the code compiles in every process without a cache.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -42,12 +45,33 @@ def cache_dir() -> Path:
     return (Path(base) if base else user_cache_dir("numba")) / fingerprint()
 
 
-_CACHE_DIR = str(cache_dir())
+def _writable(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+        return True
+    except OSError:
+        return False
+
+
+def _chosen_dir() -> str | None:
+    user = os.getuid() if hasattr(os, "getuid") else 0
+    for path in (cache_dir(), Path(tempfile.gettempdir()) / f"fidelity-numba-{user}" / fingerprint()):
+        if _writable(path):
+            return str(path)
+    return None
+
+
+_CACHE_DIR = _chosen_dir()
 
 
 def njit(fn: Callable[..., Any]) -> Any:
     """`numba.njit(cache=True)`, its cache in `cache_dir()`: numba picks the cache's place when a
     function is decorated, from `numba.core.config.CACHE_DIR`, set here for that moment only."""
+    if _CACHE_DIR is None:
+        return numba.njit(cache=False)(fn)
     before = numba.core.config.CACHE_DIR
     numba.core.config.CACHE_DIR = _CACHE_DIR
     try:

@@ -124,3 +124,23 @@ def test_the_compiled_code_is_cached_by_the_source_it_reads(tmp_path, monkeypatc
     assert jit.fingerprint() != before
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "nb"))
     assert jit.cache_dir() == tmp_path / "nb" / jit.fingerprint()
+
+
+def test_the_compiled_code_caches_where_it_can_write_or_not_at_all(tmp_path, monkeypatch) -> None:
+    """The Docker image's user has no home: the cache goes to the temporary folder, or nowhere."""
+    import tempfile
+
+    from simulator import jit
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "home-cache"))
+    assert jit._chosen_dir() == str(tmp_path / "home-cache" / "fidelity" / "numba" / jit.fingerprint())
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker / "cache"))  # cannot be created, even by root
+    monkeypatch.setattr(tempfile, "gettempdir", lambda: str(tmp_path / "tmp"))
+    chosen = jit._chosen_dir()
+    assert chosen is not None and chosen.startswith(str(tmp_path / "tmp"))
+    assert chosen.endswith(jit.fingerprint())
+    monkeypatch.setattr(tempfile, "gettempdir", lambda: str(blocker / "tmp"))
+    assert jit._chosen_dir() is None
