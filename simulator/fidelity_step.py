@@ -51,10 +51,11 @@ class Packed:
 
 
 def supported(governors: list) -> bool:
-    """Whether every governor is a plain `Fidelity` (not a subclass), with at most 63 tiers and a
-    stability window of at most PAIRWISE_MAX seconds."""
-    return all(type(g) is F.Fidelity and g.ctx.top < 63 and g.ctx.stability.window_s <= PAIRWISE_MAX
-               for g in governors)
+    """Whether every governor is a plain `Fidelity` (not a subclass) that has just begun its first
+    session (a reused one carries its last session's phases and search, which only its own step
+    appends to), with at most 63 tiers and a stability window of at most PAIRWISE_MAX seconds."""
+    return all(type(g) is F.Fidelity and len(g.phases) == 1 and not g.search and not g.probes
+               and g.ctx.top < 63 and g.ctx.stability.window_s <= PAIRWISE_MAX for g in governors)
 
 
 def pack(governors: list[F.Fidelity], n_ticks: int) -> Packed:
@@ -62,7 +63,7 @@ def pack(governors: list[F.Fidelity], n_ticks: int) -> Packed:
     n_tiers = max(g.ctx.top for g in governors) + 1
     p = Packed(len(governors), n_tiers, n_ticks + 2)
     for k, g in enumerate(governors):
-        assert g.phases and g.phases[-1].end_s is None and not g.search and not g.probes
+        assert len(g.phases) == 1 and g.phases[-1].end_s is None and not g.search and not g.probes
         rule: StabilityRule = g.ctx.stability
         p.i[:, k] = (g.tier, g.target_fps, PHASES.index(g.phase), g.probe_from is not None, g.p_frames,
                      g.bad_ticks, sum(1 << t for t in g.failed_up),

@@ -64,6 +64,18 @@ def test_compiled_fidelity_ends_holding_what_the_python_governor_holds(
     assert changed > 0  # the runs did exercise the governor's moves
 
 
+def test_a_fidelity_run_twice_keeps_its_history_as_the_python_step_does() -> None:
+    devices = [device_for(p.id, DEFAULT_GAME) for p in _fleet(4)]
+    compiled = _governors(Fidelity, devices, None, None)
+    python = _governors(PythonFidelity, devices, None, None)
+    for govs in (compiled, python):
+        run_batch(devices, govs, 3.0, 1)
+        run_batch(devices, govs, 2.0, 2)  # the second session: the engine's Python path
+    for a, b in zip(compiled, python, strict=True):
+        assert vars(a) == vars(b)
+        assert [p.name for p in a.phases].count("probe") == 2
+
+
 class PythonFixed(Fixed):
     """`fixed`, but not `Fixed` itself: the engine calls its Python step every tick."""
 
