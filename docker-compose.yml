@@ -51,6 +51,10 @@ services:
       # X-Forwarded-For (set, not appended: nothing a client writes there gets through)
       FIDELITY_TRUSTED_PROXIES: "10.0.0.0/8,172.16.0.0/12,192.168.0.0/16"
       FIDELITY_TRUSTED_PROXY_HEADER: "X-Forwarded-For"
+      # the replicas below (api-1, api-2): each process (replica x its --workers) keeps this share
+      # of the per-source settings and per-key limits; per-install and failed-credential limits
+      # are shared in PostgreSQL (service/fleet_limits.py). Change it with the replicas.
+      FIDELITY_REPLICAS: "2"
     depends_on:
       migrate:
         condition: service_completed_successfully

@@ -5,9 +5,10 @@ per release from distinct installs, the dashboard JSON; SQLite embedded, Postgre
 - `app` builds the FastAPI application from `routers/` (settings, analytics, admin, dashboard,
   health), with their dependencies in `deps` and the request guards in `middleware` and
   `http_protocol` (body size; header size and read timeout);
-- `ingest` (plausibility), `ratelimit`, `rollups` (reports -> rollups and evidence, the rebuild),
-  `policy`, `dashboard`, `retention`, `seed`: the logic, each calling `store` for every read and
-  write (the only package that speaks SQL), over the tables of `tables` (migrations: `migrations/`);
+- `ingest` (plausibility), `ratelimit` (in memory), `fleet_limits` (across replicas), `rollups`
+  (reports -> rollups and evidence, the rebuild), `policy`, `dashboard`, `retention`, `seed`: the
+  logic, each calling `store` for every read and write (the only package that speaks SQL), over
+  the tables of `tables` (migrations: `migrations/`);
 - `ladder` (the game's tiers and their costs), `bins` (fixed histogram bins), `schemas` and
   `api_docs` (the HTTP contract), `config` (FIDELITY_* settings), `cli` (serve, db, analytics,
   settings seed, demo); `rollouts/` (staged rollouts: arms, the pre-registered plan, the

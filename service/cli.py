@@ -61,6 +61,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"--workers {args.workers}: expected at least 1")
     if args.database_url:
         os.environ["FIDELITY_DATABASE_URL"] = args.database_url
+    # each worker keeps its share of the in-memory limits (ServiceSettings.limit_shares)
+    os.environ["FIDELITY_WORKERS"] = str(args.workers)
     cfg = service_settings()
     upgrade(cfg.database_url)
     if not cfg.api_keys:

@@ -50,6 +50,11 @@ class ServiceSettings(BaseSettings):
         20.0, ge=0.0, description="settings requests per second one source address may make; 0 = off "
         "(a game start asks once; a carrier NAT puts many players behind one address: the burst covers them)")
     rate_source_burst: float = Field(200.0, gt=0.0, description="settings requests one source may make at once")
+    replicas: int = Field(1, ge=1, description="replicas (groups of server processes) sharing one database "
+                          "behind one proxy: the per-source settings limit and the per-key limit are "
+                          "each process's share of the fleet's (service.fleet_limits)")
+    workers: int = Field(1, ge=1, description="worker processes per replica (`fidelity serve --workers` "
+                         "sets it)")
     trusted_proxies: Annotated[list[str], NoDecode] = Field(
         default_factory=list, description="comma-separated addresses or CIDR ranges of reverse proxies "
         "whose forwarding header names the source (none: the peer address is the source)")
@@ -113,6 +118,11 @@ class ServiceSettings(BaseSettings):
     rollout_retry_s: float = Field(
         7 * 86400.0, description="a reverted change is not proposed again for this long after its "
         "revert, doubled for each earlier revert of the same change (GPU, release, tier), up to 64x")
+
+    @property
+    def limit_shares(self) -> int:
+        """Processes that share the fleet's in-memory limits: each keeps 1 / this of each."""
+        return self.replicas * self.workers
 
     @field_validator("rollout_plan")
     @classmethod

@@ -19,6 +19,7 @@ from device_profiles import Match, get_profile, load_profiles, match
 from service import store
 from service.config import ServiceSettings
 from service.db import make_engine, read_only, session_factory
+from service.fleet_limits import SharedFailures, SharedInstalls
 from service.gpu_bounds import ReportGpu, report_gpu
 from service.ingest import UNKNOWN_DISPLAY_HZ
 from service.ladder import TierLadder
@@ -55,7 +56,8 @@ class ServiceState:
     reader: sessionmaker[Session] | None = None  # read-only sessions (SQLite: never wait for a writer)
     sources: SourceLimiter | None = None  # the settings answer's per-source limit
     proxies: list[IPNetwork] = field(default_factory=list)  # trusted reverse proxies
-    auth_failures: FailureLimiter | None = None  # failed tokens and logins per source
+    auth_failures: FailureLimiter | SharedFailures | None = None  # failed tokens and logins per source
+    installs: SharedInstalls | None = None  # PostgreSQL: reports per install, across every process
     report_gpus: dict[tuple[str, str], ReportGpu] = field(default_factory=dict)  # per GPU string, bounded
     # resolve_gpu's answers: ingest resolves every report's GPU twice, and the resolver's own cache
     # sits behind a look-up of the profiles' folder (a Path per call: 50 us, 10 % of a batch)
@@ -67,14 +69,21 @@ class ServiceState:
         factory = session_factory(engine)
         reader = session_factory(read_only(engine))
         profiles = load_profiles()
+        # limits in memory are this process's share of the fleet's; on PostgreSQL the per-install
+        # and failed-credential buckets are shared by every process (service.fleet_limits)
+        share = cfg.limit_shares
+        shared = engine.dialect.name == "postgresql"
+        fail_rate = cfg.auth_failures_per_min / 60.0
         state = cls(cfg, engine, factory, store.SettingsCache(reader, cfg.settings_cache_s),
                     TierLadder.from_workload(game_workload(cfg.workload)), frozenset(p.id for p in profiles),
                     {p.id: max((d.refresh_hz for d in p.devices), default=60) for p in profiles},
-                    RateLimiter(cfg.rate_install_per_h, cfg.rate_install_burst, cfg.rate_key_per_s,
-                                cfg.rate_key_burst), reader=reader,
-                    sources=SourceLimiter(cfg.rate_source_per_s, cfg.rate_source_burst),
+                    RateLimiter(cfg.rate_install_per_h, cfg.rate_install_burst, cfg.rate_key_per_s / share,
+                                cfg.rate_key_burst / share), reader=reader,
+                    sources=SourceLimiter(cfg.rate_source_per_s / share, cfg.rate_source_burst / share),
                     proxies=networks(cfg.trusted_proxies),
-                    auth_failures=FailureLimiter(cfg.auth_failures_per_min / 60.0, cfg.auth_failures_burst))
+                    auth_failures=(SharedFailures(engine, fail_rate, cfg.auth_failures_burst) if shared
+                                   else FailureLimiter(fail_rate, cfg.auth_failures_burst)),
+                    installs=SharedInstalls(cfg.rate_install_per_h, cfg.rate_install_burst) if shared else None)
         state.cache.also.append(state.rollouts.load)
         return state
 

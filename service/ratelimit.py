@@ -6,10 +6,14 @@ session, a few an hour, a queue of them after a time offline); the per-key limit
 game's traffic (the key ships with every copy). A request over either is refused whole, with 429
 and `Retry-After`, and takes no tokens.
 
-The buckets live in each worker process: with N workers (or replicas) behind a balancer an
-install can post up to N times its limit, and the key N times its own. That is a bound on cost,
-not on influence: the policy counts each install once per settings version whatever it posts. An
-exact fleet-wide limit needs a shared counter (PostgreSQL or Redis) and a round trip per request.
+The buckets live in each worker process. SQLite is one process: they are the limits. On
+PostgreSQL, with several processes (workers, replicas) behind a balancer, the per-install limit
+and the failed-credential throttle are held across all of them by buckets in the database
+(`service.fleet_limits`; this per-install bucket still runs first, a free pre-filter at the same
+limit), and the per-key and per-source limits here are this process's share of the fleet's
+(`ServiceSettings.limit_shares`: the configured limit / (FIDELITY_REPLICAS x workers); with the
+proxy spreading requests evenly the fleet allows about the configured limit).
+
 Memory: beyond `max_installs` buckets, the least recently seen *full* ones are forgotten (a
 forgotten install starts again with a full bucket: forgetting a full one changes nothing). A bucket
 still refilling is kept, so cycling through made-up install ids cannot flush a limited install
@@ -110,7 +114,8 @@ class RateLimiter:
 class SourceLimiter:
     """Requests per source address (token buckets, one per address; `/v1/settings`): whoever asks
     for settings at game-start rates is served, whoever sweeps install ids is slowed. Per worker
-    process, as `RateLimiter`. Memory: at most `max_sources` buckets; beyond, the least recently
+    process, at its share of the fleet's limit (the proxy in front holds the exact fleet limit:
+    deploy/nginx.conf). Memory: at most `max_sources` buckets; beyond, the least recently
     seen goes (a forgotten source starts again with a full bucket: a sweep from more addresses
     than that gets through at the burst rate of each, which the limit cannot stop anyway)."""
 
@@ -186,7 +191,8 @@ def _trusted(addr: str, trusted: list[IPNetwork]) -> bool:
 class FailureLimiter:
     """Failed credentials per source address (bearer tokens, the login form): `burst` failures at
     once, then one per 1 / `per_s` seconds; while a source has none left, every attempt of it is
-    refused (429) before its credential is looked at, right or wrong. 1,000 guesses took 1.7 s."""
+    refused (429) before its credential is looked at, right or wrong. 1,000 guesses took 1.7 s.
+    In memory: SQLite's one process; on PostgreSQL `service.fleet_limits.SharedFailures`."""
 
     def __init__(self, per_s: float, burst: float) -> None:
         self._b = SourceLimiter(per_s, burst)

@@ -1,7 +1,8 @@
 """Maintenance: partitions made ahead, raw reports past the retention dropped, installs no longer
-active withdrawn from the evidence. Run by each worker at start and every
-`maintenance_interval_s`, and by `fidelity db maintain`; one run at a time (PostgreSQL: an advisory
-lock; SQLite: each step takes the write lock), and every step is idempotent.
+active withdrawn from the evidence, shared rate buckets full again deleted (PostgreSQL). Run by
+each worker at start and every `maintenance_interval_s`, and by `fidelity db maintain`; one run at
+a time (PostgreSQL: an advisory lock; SQLite: each step takes the write lock), and every step is
+idempotent.
 
 Ingest never waits for a whole run: each step is a short transaction of its own (a partition
 detached, then dropped; at most `maintenance_batch` idempotency keys, raw rows or expired installs)
@@ -17,10 +18,10 @@ from datetime import UTC, date, datetime, timedelta
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-from service import rollups, store
+from service import fleet_limits, rollups, store
 from service.config import ServiceSettings
 
-Step = Callable[[str, int], None]  # (what: "partition" | "reports" | "keys" | "installs", how many)
+Step = Callable[[str, int], None]  # (what: "partition" | "reports" | "keys" | "installs" | "buckets", how many)
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,7 @@ class MaintenanceResult:
     expired_installs: int
     cutoff: date
     deleted_keys: int = 0
+    deleted_buckets: int = 0  # shared rate buckets full again (PostgreSQL: service.fleet_limits)
     skipped: bool = False  # another worker held the maintenance lock (PostgreSQL)
 
 
@@ -73,4 +75,7 @@ def maintain(engine: Engine, factory: sessionmaker[Session], cfg: ServiceSetting
         keys = _batches(factory, lambda s: store.delete_keys_before(s, cutoff, n), n, "keys", on_step)
         expired = _batches(factory, lambda s: rollups.expire_evidence(s, cutoff, cfg, n), n, "installs",
                            on_step)
-    return MaintenanceResult(created, dropped, rows, expired, cutoff, keys)
+        buckets = 0
+        if engine.dialect.name == "postgresql":
+            buckets = _batches(factory, lambda s: fleet_limits.prune(s, cfg, n), n, "buckets", on_step)
+    return MaintenanceResult(created, dropped, rows, expired, cutoff, keys, buckets)

@@ -233,3 +233,15 @@ class AuthEpoch(Base):
 
     principal: Mapped[str] = mapped_column(String(16), primary_key=True)  # dashboard | admin
     epoch: Mapped[int] = mapped_column(Integer)
+
+
+class RateBucket(Base):
+    """A token bucket every replica shares (`service.fleet_limits`, PostgreSQL only): an install's
+    reports (`install`), a source address's failed credentials (`auth`)."""
+
+    __tablename__ = "rate_buckets"
+
+    scope: Mapped[str] = mapped_column(String(8), primary_key=True)  # install | auth
+    name: Mapped[str] = mapped_column(String(128), primary_key=True)  # the install id, the address
+    tokens: Mapped[float] = mapped_column(Float)
+    at: Mapped[datetime] = mapped_column(DateTime(timezone=True))  # when `tokens` was true

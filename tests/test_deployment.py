@@ -90,6 +90,11 @@ def test_compose_puts_a_pinned_reverse_proxy_in_front_of_two_replicas() -> None:
     assert float(_directive(conf, "client_header_timeout")[0].rstrip("s")) <= cfg.header_timeout_s
     assert float(_directive(conf, "client_body_timeout")[0].rstrip("s")) <= cfg.body_timeout_s
     assert _directive(conf, "limit_conn") and _directive(conf, "limit_req")
+    # the proxy's settings limit is the service's fleet limit, which the replicas share out
+    zone = re.search(r"limit_req_zone \S+ zone=settings:\S+ rate=(\d+)r/s;", conf)
+    assert zone and float(zone.group(1)) == cfg.rate_source_per_s
+    assert re.search(rf"limit_req zone=settings burst={cfg.rate_source_burst:g} nodelay;", conf)
+    assert int(_env("api-1", SECRETS)["FIDELITY_REPLICAS"]) == len(APIS)
     env = _env("api-1", SECRETS)
     header = env["FIDELITY_TRUSTED_PROXY_HEADER"]
     assert f"proxy_set_header {header} $remote_addr" in conf  # set: a client's own entries are dropped

@@ -49,6 +49,12 @@ def _partition_ready(state: ServiceState, now: datetime) -> None:
     state.partition_days.update(today + timedelta(days=i) for i in range(state.cfg.partitions_ahead_days))
 
 
+def _limited(wait: float | None) -> None:
+    if wait is not None:
+        raise HTTPException(429, "rate limit: too many reports from this install",
+                            headers={"Retry-After": str(max(1, math.ceil(min(wait, 86400.0))))})
+
+
 @router.post("/v1/analytics/sessions", response_model=IngestOut, summary="Post session reports",
              description="One report or a batch, stored whole or not at all, committed before the 2xx. "
              "Idempotent per install and session id: a retry answers its ids as duplicates; another "
@@ -66,7 +72,8 @@ def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
     reports = payload.sessions if isinstance(payload, SessionBatchIn) else [payload]
     if len(reports) > cfg.max_batch:
         raise HTTPException(413, f"at most {cfg.max_batch} sessions per request")
-    wait = state.limiter.take(key, Counter(r.install_id for r in reports))
+    per_install = Counter(r.install_id for r in reports)
+    wait = state.limiter.take(key, per_install)
     if wait is not None:
         if math.isinf(wait):  # waiting never helps: no Retry-After, a 413 that says what to do
             raise HTTPException(413, f"more reports for one install than it may post at once "
@@ -93,12 +100,16 @@ def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
     _partition_ready(state, now)
     try:
         with state.factory() as s, s.begin():  # committed before the 2xx goes out
-            # PostgreSQL: BEGIN, the lock bound, whether a rollout runs on the batch's GPUs and the
-            # insert in one round trip (the module docstring says why)
+            # PostgreSQL: BEGIN, the lock bound, the installs' shared limit, whether a rollout runs
+            # on the batch's GPUs and the insert in one round trip (the module docstring says why)
             with store.pipeline(s):
                 store.bound_waits(s, cfg.db_lock_timeout_s)  # a lock not had in time: 503, Retry-After
+                # PostgreSQL: the installs' limit across every process (service.fleet_limits)
+                over = None if state.installs is None else state.installs.take_later(s, per_install)
                 running = rstore.running_later(s, {r["profile_id"] for r in rows})
                 stored, dups = store.insert(s, rows)
+            if over is not None:
+                _limited(over())  # over it: 429, the whole transaction (tokens, insert) rolled back
             lifecycle.record_sessions(s, stored, state.ladder, cfg, running)  # evidence of running rollouts
             # last: the rollups' rows every batch adds to (a GPU's day, its votes) stay locked
             # from their upsert to the commit, which must follow at once

@@ -7,7 +7,8 @@ SQL (routers, policy, rollups, dashboard, seeding and the CLI call these functio
 - `rollups`: additive upserts of the rollups and evidence, the dashboard's and the policy's reads;
 - `partitions`: PostgreSQL daily partitions, retention of raw reports on both backends;
 - `locks`: one policy run and one maintenance run at a time, the rebuild's hold, the one lock order
-  of every writer, lock failures (503); `health`: the readiness ping.
+  of every writer, lock failures (503); `health`: the readiness ping;
+- `rate_buckets`: the token buckets every replica shares (PostgreSQL; `service.fleet_limits`).
 """
 
 from service.store.batch import pipeline

@@ -10,7 +10,8 @@ writers can wait for each other but never both at once; PostgreSQL would kill on
    start, promote, abort or pin locks the GPU's);
 3. `gpu_settings` rows: the GPU's row for every release first (`_next_version`), then a release's;
 4. rows inserted under a unique key: `rollouts` (one running per GPU), `settings_changes`;
-5. ingest's tables, in ingest's order: `session_keys`, `session_reports`, `rollout_installs`,
+5. ingest's tables, in ingest's order: `rate_buckets` (the batch's installs, in install order:
+   `service.fleet_limits`), `session_keys`, `session_reports`, `rollout_installs`,
    `install_evidence`, `rollup_daily`, `version_evidence` (`analytics rebuild` locks the rollups'
    tables in this order too).
 
