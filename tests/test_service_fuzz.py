@@ -168,12 +168,9 @@ def test_no_server_errors_authenticated(api_schema: Any, running_server: Server)
         assert seen[label][200] > 0 and seen[label][422] > 0, (label, seen[label])
 
 
+# SQLite only (conftest.py): every generated key and token is refused by the auth dependencies
+# before any query, so the backend is never reached
 def test_no_server_errors_with_generated_auth_headers(api_schema: Any, running_server: Server) -> None:
-    if running_server.database_url.startswith("postgresql"):
-        # every generated key and token is refused by the auth dependencies, before any query: the
-        # backend is never reached, and the SQLite run covers this (the authenticated fuzz above,
-        # whose requests do reach the database, runs on both)
-        pytest.skip("auth is refused before the database: the SQLite run covers it")
     seen, failures = _fuzz(api_schema, None, running_server.url)
     assert not failures, "\n\n".join(failures)
     for label in PROTECTED:  # generated keys and tokens never get in
