@@ -41,9 +41,10 @@ def test_on_target_is_one_rule_for_frames_and_sessions() -> None:
     assert frame_on_target(33.9, 30) and not frame_on_target(34.1, 30)
     # a session passes when its mean frame time does: 1000 / 29.45 = 33.96 ms, 1000 / 29.35 = 34.07
     assert session_on_target(29.45, 30) and not session_on_target(29.35, 30)
-    from simulator import engine
+    from simulator import engine_numpy, engine_tick
 
-    assert engine.ON_TARGET_SLACK is ON_TARGET_SLACK  # the simulator's per-frame rule is this one
+    # the simulator's per-frame rule is this one, in the compiled tick and in the reference engine
+    assert engine_tick.ON_TARGET_SLACK is ON_TARGET_SLACK and engine_numpy.ON_TARGET_SLACK is ON_TARGET_SLACK
 
 
 def test_the_layout_has_an_edge_at_every_on_target_boundary() -> None:
