@@ -6,8 +6,11 @@ the nearest measured phone and the geometric mean over the phones, both scaled b
 reference-benchmark ratio). The guesses being candidates, the chosen model's own leave-one-GPU-out
 error is the criterion it was chosen on; the verdict is on the selection itself left one GPU out
 (`job.nested_loo`: each GPU predicted by the candidate a selection without it chose), so the
-figure that judges never helped choose. Prints one table; exits 1 unless, for every game, that
-median |error| is within TOLERANCE_POINTS of the best baseline's or better.
+figure that judges never helped choose. The selection is the one-standard-error rule
+(`job.choose`), fixed a priori. Prints one table; exits 1 unless, for every game, that median
+|error| is within TOLERANCE_POINTS of the best baseline's or better. A game that misses says
+plainly, in the text and the JSON, that no model could be chosen reliably from so few GPUs and that
+the best baseline's error is the one to trust.
 
     python bench/real_games.py [--games "Genshin Impact,PUBG Mobile"] [--json PATH]
 """
@@ -25,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.results import figure, verdict
 from contracts.cli import UsageError
-from simulator.fit.job import select
+from simulator.fit.job import RELIABLE_WITHIN_POINTS, select
 from simulator.fit.measurements import read_measurements
 from simulator.fit.model import MODELS
 from simulator.fit.report import summary
@@ -34,7 +37,7 @@ from simulator.workload import game_workload
 
 TABLE = Path(__file__).resolve().parents[2] / "shared" / "data" / "game_fps.csv"
 MIN_GPUS = 4
-TOLERANCE_POINTS = 1.0
+TOLERANCE_POINTS = RELIABLE_WITHIN_POINTS
 # the table's most consistent set, fitted on its own as the README's first real example is
 SETS = (("Genshin Impact", "Highest graphics settings"),)
 
@@ -62,7 +65,9 @@ def run_one(table: Path, game: str, setting: str | None) -> dict[str, object] | 
     assert sel.nested_fps is not None and sel.nested_chosen is not None
     chosen = summary(sel.nested_fps, rows)
     best = min(base_med, key=lambda k: float(base_med[k]))  # type: ignore[arg-type]
-    ok = float(chosen["median_abs_pct"]) <= float(base_med[best]) + TOLERANCE_POINTS  # type: ignore[arg-type]
+    ok = sel.reliable
+    assert ok == (float(chosen["median_abs_pct"]) <=  # type: ignore[arg-type]
+                  float(base_med[best]) + TOLERANCE_POINTS)  # type: ignore[arg-type]
     return {
         "game": game, "setting": setting, "figures": len(rows),
         "uncensored": int(chosen["rows"]), "gpus": len(ms.gpus), "skipped": len(ms.skipped),  # type: ignore[call-overload]
@@ -72,7 +77,8 @@ def run_one(table: Path, game: str, setting: str | None) -> dict[str, object] | 
         "selection_median_abs_pct": chosen["median_abs_pct"],
         "selection_max_abs_pct": chosen["max_abs_pct"],
         "chosen_without": dict(sorted(Counter(sel.nested_chosen.values()).items())),
-        "reason": sel.reason, "ok": ok,
+        "chosen_standard_error": sel.se[sel.chosen], "reason": sel.reason, "ok": ok,
+        "trust": "selection" if ok else "best_baseline",
         "seconds": round(time.perf_counter() - t0, 1),
     }
 
@@ -107,10 +113,21 @@ def main(argv: list[str] | None = None) -> int:
               + f" | {r['chosen']} | {r['chosen_own_median_abs_pct']:.1f} | "
               f"{r['selection_median_abs_pct']:.1f} / {r['selection_max_abs_pct']:.1f} | "
               + ", ".join(f"{k} {n}" for k, n in r["chosen_without"].items())  # type: ignore[attr-defined]
-              + f" | {'OK' if r['ok'] else 'FAIL'} |")
+              + f" | {'OK' if r['ok'] else 'FAIL: trust the baseline'} |")
     for r in found:
         name = r["game"] + (f" ({r['setting']})" if r["setting"] else "")
         print(f"{name}: {r['reason']}")
+        if not r["ok"]:
+            r["plainly"] = (f"no model could be chosen reliably from {r['gpus']} GPUs: the "
+                            f"selection, left one GPU out, is {r['selection_median_abs_pct']:.1f} %; "
+                            f"the printed baseline error, {r['best_baseline']} "
+                            f"{r['baselines'][r['best_baseline']]:.1f} %, is the one to trust")  # type: ignore[index]
+            print(f"{name}: UNRELIABLE: {r['plainly']}")
+        trusted = r["selection_median_abs_pct"] if r["ok"] else \
+            r["baselines"][r["best_baseline"]]  # type: ignore[index]
+        figure(f"{name}: the error to trust, leave-one-GPU-out median |error|", trusted, "%",  # type: ignore[arg-type]
+               f"the selection ({r['chosen']} on every GPU)" if r["ok"] else
+               f"the best baseline, {r['best_baseline']}: {r['plainly']}")
         figure(f"{name}: the selection, leave-one-GPU-out median |error|",
                r["selection_median_abs_pct"], "%", f"chosen on every GPU: {r['chosen']} "  # type: ignore[arg-type]
                f"({r['chosen_own_median_abs_pct']:.1f} %); best baseline "

@@ -257,26 +257,43 @@ def _rows(n_gpus: int, per: int = 2) -> list:
                         None, False) for i in range(n_gpus * per)]
 
 
-def test_parsimony_rule() -> None:
-    """The simpler model stays unless the richer wins by more than the standard error of the
-    difference (GPUs resampled); a clear win is taken; and a simpler model worse than the best
-    baseline gives way to a model that is not."""
-    from simulator.fit.job import choose
+def test_one_standard_error_rule() -> None:
+    """The simplest candidate within one standard error (of the lowest error, GPUs resampled) of
+    the lowest error is chosen: a richer candidate better on median by less than that noise does
+    not win, one better on every row by far does; and nothing overrides the rule (the lowest is not
+    taken for being lowest)."""
+    from simulator.fit.job import choose, gpu_resample_counts, median_se
 
     rows = _rows(8)
     rng = np.random.default_rng(0)
     simple = np.abs(rng.normal(10.0, 3.0, len(rows)))
-    # better on median (9.0 against 9.5 %), but by 4.5 points on half the GPUs and 4 worse on the
-    # others: which half a resample draws decides it
+    # better on median, but by 4.5 points on half the GPUs and 4 worse on the others: which half a
+    # resample draws decides it
     noisy = np.abs(simple + np.where(np.arange(len(rows)) // 2 < 4, 4.0, -4.5))
     clear = simple * 0.4  # better on every row
     assert np.median(noisy) < np.median(simple)
-    chosen, why, se = choose({"a": simple, "b": noisy}, rows, {"constant": 50.0})
-    assert chosen == "a" and "does not win" in why and se["b"] > 0
-    chosen, why, _ = choose({"a": simple, "b": clear}, rows, {"constant": 50.0})
-    assert chosen == "b" and "wins by" in why
-    # the noisy model's gain is inside its error, but the simpler is worse than a baseline that the
-    # noisy one beats
-    between = float(np.median(noisy) + np.median(simple)) / 2
-    chosen, why, _ = choose({"a": simple, "b": noisy}, rows, {"constant": between})
-    assert chosen == "b" and "worse than the best baseline" in why
+    chosen, why, se = choose({"a": simple, "b": noisy}, rows)
+    assert np.median(simple) <= np.median(noisy) + se["b"]  # within the lowest's one SE
+    assert chosen == "a" and "one-standard-error rule" in why and "within" in why
+    assert se["b"] == median_se(noisy, gpu_resample_counts(rows)) > 0
+    chosen, why, se = choose({"a": simple, "b": clear}, rows)
+    assert np.median(simple) > np.median(clear) + se["b"]
+    assert chosen == "b"
+    # the order decides among candidates within the bound: the first one, not the lowest
+    chosen, _, _ = choose({"b": noisy, "a": simple}, rows)
+    assert chosen == "b"
+    chosen, _, _ = choose({"c": clear, "a": simple, "b": noisy}, rows)
+    assert chosen == "c"
+    # a candidate with no uncensored error (all NaN) is never chosen, nor the lowest
+    chosen, _, _ = choose({"n": np.full(len(rows), np.nan), "a": simple}, rows)
+    assert chosen == "a"
+
+
+def test_choices_order() -> None:
+    """The candidates are ordered by complexity, as `choose` needs: the constant, the mean ratio,
+    the fitted models by free parameters, and the one-level-per-GPU nearest phone last."""
+    from simulator.fit.model import CHOICES
+
+    assert CHOICES[0].guess == "constant" and CHOICES[-1].per_gpu
+    fitted = [m.parameters for m in CHOICES if m.guess is None]
+    assert fitted == sorted(fitted)

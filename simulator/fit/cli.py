@@ -89,7 +89,8 @@ def register(workload_sub: argparse._SubParsersAction) -> None:  # type: ignore[
         "nested models (one level on every GPU limit; that and the CPU; ALU, texture, DRAM and "
         "CPU apart) and the naive guesses a studio would try first (the constant, the nearest "
         "measured phone and the mean over the phones scaled by the reference benchmark), chosen "
-        "among by leave-one-GPU-out error with a parsimony rule and ranked beside the guesses as "
+        "among by leave-one-GPU-out error with the one-standard-error rule (the simplest within "
+        "one standard error of the lowest) and ranked beside the guesses as "
         "baselines; report the factors with a bootstrap interval "
         "(over GPUs) and every profile's (and SoC's) predicted FPS and tier; write the chosen "
         "model as a workload file.")

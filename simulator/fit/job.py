@@ -230,7 +230,11 @@ def with_bootstrap(res: FitResult, samples: int, seed: int,
 
 
 # -- choosing among the nested models --------------------------------------------------------
-SELECTION_BOOTSTRAP = 1000  # GPU resamples of the LOO errors for the standard error of a difference
+SELECTION_BOOTSTRAP = 1000  # GPU resamples of the LOO errors for each candidate's standard error
+# the selection, left one GPU out, further than this above the best baseline's median |error|
+# (points): no model could be chosen reliably from so few GPUs, and the baseline is the figure to
+# trust (the bench's tolerance, issue 27's done-when)
+RELIABLE_WITHIN_POINTS = 1.0
 
 
 def loo_abs_errors(preds: np.ndarray, rows: list[Measurement]) -> np.ndarray:
@@ -259,21 +263,28 @@ def _resampled_medians(e: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.where(n > 0, 0.5 * (v[lo] + v[hi]), np.nan)
 
 
-def median_difference_se(a: np.ndarray, b: np.ndarray, rows: list[Measurement],
-                         seed: int = 0, samples: int = SELECTION_BOOTSTRAP) -> float:
-    """Standard error of median(a) - median(b) (paired |errors| of two predictors of the same
-    rows) under resampling the GPUs with replacement, each bringing all its rows, as the fit's own
-    bootstrap draws them: a GPU's rows share its profile's error."""
+def gpu_resample_counts(rows: list[Measurement], seed: int = 0,
+                        samples: int = SELECTION_BOOTSTRAP) -> np.ndarray:
+    """(B, R): how many times each row is in each of `samples` resamples of the GPUs with
+    replacement, each drawn GPU bringing all its rows, as the fit's own bootstrap draws them (a
+    GPU's rows share its profile's error)."""
     gpus = sorted({m.profile.id for m in rows})
     of = np.array([gpus.index(m.profile.id) for m in rows])
     rng = np.random.default_rng(seed)
     drawn = np.array([np.bincount(rng.integers(0, len(gpus), len(gpus)), minlength=len(gpus))
                       for _ in range(samples)])
-    counts = drawn[:, of]  # (B, R): how many times each row is in each resample
-    d = _resampled_medians(np.asarray(a, dtype=float), counts) - \
-        _resampled_medians(np.asarray(b, dtype=float), counts)
-    diffs = d[np.isfinite(d)]
-    return float(np.std(diffs, ddof=1)) if len(diffs) > 1 else float("inf")
+    return drawn[:, of]
+
+
+def median_se(e: np.ndarray, counts: np.ndarray) -> float:
+    """Standard error of the median of the |errors| `e` (R,) over the left-out GPUs: the standard
+    deviation of the median over the GPU resamples `counts` (`gpu_resample_counts`). A median is
+    no mean of per-GPU errors, so it has no closed-form standard error; the bootstrap over the
+    folds is the textbook estimate of one (Efron and Tibshirani, An Introduction to the Bootstrap,
+    1993; ESL section 7.11)."""
+    meds = _resampled_medians(np.asarray(e, dtype=float), counts)
+    meds = meds[np.isfinite(meds)]
+    return float(np.std(meds, ddof=1)) if len(meds) > 1 else float("inf")
 
 
 @dataclass(frozen=True)
@@ -282,7 +293,7 @@ class Selection:
     chosen: str
     reason: str
     scores: dict[str, float]  # leave-one-GPU-out median |error| %, per model
-    se: dict[str, float]  # each richer model's SE of its difference with the one it challenged
+    se: dict[str, float]  # each candidate's standard error of its score, over the left-out GPUs
     baselines: dict[str, np.ndarray]  # every baseline's leave-one-GPU-out prediction, by name
     baseline_scores: dict[str, float]
     bases: dict[str, Workload]  # the ladder each model scales, by name
@@ -299,34 +310,58 @@ class Selection:
     def base(self) -> Workload:
         return self.bases[self.chosen]
 
+    @property
+    def nested_score(self) -> float | None:
+        """The selection's own leave-one-GPU-out median |error| (`nested_loo`), when computed."""
+        if self.nested_fps is None:
+            return None
+        return _median(loo_abs_errors(self.nested_fps, self.fit.rows))
 
-def choose(errs: dict[str, np.ndarray], rows: list[Measurement], base_scores: dict[str, float],
-           seed: int = 0) -> tuple[str, str, dict[str, float]]:
-    """The parsimony rule on each model's leave-one-GPU-out |errors| (`errs`, simplest first):
-    (chosen, why, each challenger's standard error). See `select`."""
+    @property
+    def reliable(self) -> bool | None:
+        """Whether the selection, judged left one GPU out, comes within RELIABLE_WITHIN_POINTS of
+        the best baseline or better (None when not judged, `nested`). False: on these GPUs no
+        model could be chosen reliably, and the best baseline's error is the figure to trust."""
+        nested = self.nested_score
+        known = [v for v in self.baseline_scores.values() if np.isfinite(v)]
+        if nested is None or not np.isfinite(nested) or not known:
+            return None
+        return bool(nested <= min(known) + RELIABLE_WITHIN_POINTS)
+
+
+def choose(errs: dict[str, np.ndarray], rows: list[Measurement], seed: int = 0,
+           ) -> tuple[str, str, dict[str, float]]:
+    """The one-standard-error rule on each candidate's leave-one-GPU-out |errors| (`errs`, in
+    `model.CHOICES` order: simplest first): (chosen, why, each candidate's standard error).
+
+    Each candidate's error is its median |error| % over the uncensored rows, each GPU predicted
+    without its own rows; its standard error is over the left-out GPUs (`median_se`, every
+    candidate on the same resamples). The chosen candidate is the simplest whose error is within
+    one standard error of the lowest error (the lowest's own standard error): the
+    "one-standard-error rule" of Breiman, Friedman, Olshen and Stone, Classification and
+    Regression Trees (1984), section 3.4.3, and Hastie, Tibshirani and Friedman, The Elements of
+    Statistical Learning, 2nd ed. (2009), section 7.10. Why: on a few GPUs the differences
+    between candidates' errors are mostly noise of which GPUs were measured, the lowest of eight
+    noisy errors is optimistic, and a simpler candidate within that noise predicts a new phone no
+    worse on average while being less able to follow the noise. Fixed a priori (the rule, the
+    order of `model.CHOICES`, one standard error), with nothing after it: no candidate is taken
+    for scoring lowest, and the baselines play no part beyond being candidates."""
     names = list(errs)
     scores = {k: _median(e) for k, e in errs.items()}
-    chosen = names[0]
-    se: dict[str, float] = {}
-    steps = [f"{chosen} {scores[chosen]:.1f} %"]
-    for name in names[1:]:
-        s = median_difference_se(errs[chosen], errs[name], rows, seed)
-        se[name] = s
-        gain = scores[chosen] - scores[name]
-        if gain > s:
-            steps.append(f"{name} {scores[name]:.1f} % wins by {gain:.1f} points, over its "
-                         f"standard error {s:.1f}")
-            chosen = name
-        else:
-            steps.append(f"{name} {scores[name]:.1f} % does not win by more than its "
-                         f"standard error ({gain:+.1f} against {s:.1f} points)")
-    reason = "parsimony: " + "; ".join(steps)
-    best_base = min(base_scores.values()) if base_scores else float("inf")
-    best_model = min(names, key=lambda k: (scores[k], names.index(k)))
-    if scores[chosen] > best_base and scores[best_model] < scores[chosen]:
-        reason += (f"; but {chosen} is worse than the best baseline ({best_base:.1f} %), so the "
-                   f"candidate with the lowest error, {best_model}, is taken")
-        chosen = best_model
+    counts = gpu_resample_counts(rows, seed)
+    se = {k: median_se(e, counts) for k, e in errs.items()}
+
+    def score(k: str) -> float:
+        return scores[k] if np.isfinite(scores[k]) else float("inf")
+
+    best = min(names, key=lambda k: (score(k), names.index(k)))
+    bound = score(best) + se[best]
+    chosen = next(k for k in names if score(k) <= bound)
+    within = [k for k in names if score(k) <= bound]
+    reason = (f"one-standard-error rule: lowest error {best} {scores[best]:.1f} % (standard error "
+              f"{se[best]:.1f} points over the left-out GPUs), so candidates at or under "
+              f"{bound:.1f} % are within one standard error: {', '.join(within)}; the simplest of "
+              f"them is {chosen} ({scores[chosen]:.1f} %)")
     return chosen, reason, se
 
 
@@ -334,14 +369,13 @@ def select(rows: list[Measurement], base: Workload, params: CostParams, *, seed:
            bootstrap: int = 100, progress: Callable[[int], None] | None = None,
            models: tuple[Model, ...] = CHOICES, nested: bool = False) -> Selection:
     """Fit every candidate (the naive guesses and the nested models, `model.CHOICES`), judge each
-    by its leave-one-GPU-out median |error|, and choose by parsimony: walking from the simplest, a
-    richer model replaces the current choice only when it wins by more than the standard error of
-    the difference (`median_difference_se`). If the parsimony choice is worse than the best
-    baseline on these rows, the candidate with the lowest error is taken instead (the reason says
-    so); the guesses being candidates, the choice is never worse than the best of them on the data
-    it is chosen on. That is the selection's own criterion, so the chosen model's error is
-    optimistic by the choice: `nested` also judges the selection itself left one GPU out
-    (`nested_loo`). The chosen model alone gets the bootstrap."""
+    by its leave-one-GPU-out median |error| and its standard error over the left-out GPUs, and
+    choose by the one-standard-error rule (`choose`): the simplest candidate within one standard
+    error of the lowest error. The choice is made on the rows' own errors, so the chosen model's
+    error is optimistic by the choice: `nested` also judges the selection itself left one GPU out
+    (`nested_loo`); where that misses the best baseline by more than RELIABLE_WITHIN_POINTS, no
+    model can be chosen reliably from these GPUs (`reliable`). The chosen model alone gets the
+    bootstrap."""
     from simulator.run import REFERENCE_GPU
 
     bases = {m.name: benchmark_ladder(base, params, REFERENCE_GPU) if m.ladder == "benchmark"
@@ -356,7 +390,7 @@ def select(rows: list[Measurement], base: Workload, params: CostParams, *, seed:
     scores = {k: _median(e) for k, e in errs.items()}
     base_preds = baselines.all_baselines(rows, params)
     base_scores = {k: _median(loo_abs_errors(v, rows)) for k, v in base_preds.items()}
-    chosen, reason, se = choose(errs, rows, base_scores, seed)
+    chosen, reason, se = choose(errs, rows, seed)
     fits[chosen] = with_bootstrap(fits[chosen], bootstrap, seed, progress) if bootstrap \
         else fits[chosen]
     sel = Selection(fits, chosen, reason, scores, se, base_preds, base_scores, bases)
@@ -369,7 +403,8 @@ def select(rows: list[Measurement], base: Workload, params: CostParams, *, seed:
 def nested_loo(sel: Selection, base: Workload, params: CostParams, *, seed: int = 0,
                models: tuple[Model, ...] = CHOICES) -> tuple[np.ndarray, dict[str, str]]:
     """The selection judged as the fit's models are, left one GPU out: for each GPU, the whole
-    selection (every candidate, its own leave-one-GPU-out errors, the parsimony rule) is run on the
+    selection (every candidate, its own leave-one-GPU-out errors, the one-standard-error rule) is
+    run on the
     other GPUs' rows, and the candidate it chooses, fitted without that GPU (its leave-one-GPU-out
     prediction in `sel`), predicts that GPU's rows. So the held-out GPU never helps choose the
     model that predicts it. With two GPUs or fewer left there is nothing to choose on: `sel`'s

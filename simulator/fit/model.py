@@ -119,8 +119,23 @@ GUESSES = (
 GUESS_NEAREST = Model("guess-nearest-ratio", "guess: the nearest measured phone's figure x the "
                       "predicted reference-benchmark ratio, capped" + _FORM, _LEVEL, "benchmark",
                       guess="nearest_ratio", per_gpu=True)
-# every candidate of the selection, simplest first (`job.choose` walks them in this order)
-CHOICES = (*GUESSES, *MODELS, GUESS_NEAREST)
+# Every candidate of the selection, simplest first: the one-standard-error rule (`job.choose`)
+# takes the first in this order within one standard error of the lowest error, so the order is
+# the rule's whole notion of complexity, fixed here before any figure is looked at:
+# 1. guess-constant: one number (the median figure), the same for every phone.
+# 2. guess-mean-ratio: one number (the geometric-mean level) spread over the phones by a ratio the
+#    cost model fixes; nothing fitted to the figures beyond that level, no simulated physics.
+# 3. the fitted models by their number of free parameters, ties broken by nesting (each model
+#    after the ones it contains, the benchmark ladder first: it is the ratio guess in workload
+#    form): benchmark (1), level (1), benchmark+limit (2), level+cpu (2), full (4).
+# 4. guess-nearest-ratio last: it copies one measured phone per prediction, a 1-nearest-neighbour
+#    rule, whose effective number of parameters is N/k = one per measured GPU (Hastie, Tibshirani,
+#    Friedman, The Elements of Statistical Learning, 2nd ed., sections 2.3.2 and 7.6): at least
+#    four on any set the bench fits, so after the four-parameter full model.
+CHOICES = (*GUESSES, MODELS[0], MODELS[2], MODELS[1], MODELS[3], MODELS[4], GUESS_NEAREST)
+assert [m.name for m in CHOICES] == [
+    "guess-constant", "guess-mean-ratio", "benchmark", "level", "benchmark+limit", "level+cpu",
+    "full", "guess-nearest-ratio"]
 
 
 def model_named(name: str) -> Model:

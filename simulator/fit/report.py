@@ -28,7 +28,7 @@ import numpy as np
 from contracts.workload import Workload
 from simulator.fit import baselines, solve
 from simulator.fit.fleet import SocPrediction, tier_share, tier_share_interval, tier_stability
-from simulator.fit.job import THERMAL_PASSES, FitResult, Selection
+from simulator.fit.job import RELIABLE_WITHIN_POINTS, THERMAL_PASSES, FitResult, Selection
 from simulator.fit.measurements import CENSOR_FPS, Measurement, MeasurementSet
 from simulator.fit.model import FACTORS
 from simulator.tier_rule import RULE, ProfilePrediction
@@ -126,6 +126,9 @@ def ranking(selection: Selection) -> list[dict[str, object]]:
     return [e for e, _ in sorted(entries, key=key)]
 
 
+UNRELIABLE = ("NO MODEL COULD BE CHOSEN RELIABLY from so few GPUs: the selection, left one GPU "
+              "out, is {nested:.1f} %, more than {points:g} point(s) worse than the best baseline ({best} "
+              "{base:.1f} %); that baseline's error is the one to trust, not the chosen model's")
 NESTED_LABEL = ("the selection itself, left one GPU out: each GPU predicted by the candidate "
                 "chosen without it")
 
@@ -148,7 +151,10 @@ def versus_baselines(selection: Selection) -> dict[str, object]:
             "not_beaten": sorted(k for k, v in known.items() if fit is None or float(fit) >= float(v)),
             "chosen_is_guess": selection.fit.model.guess,
             "median_abs_pct_selection_nested": nested,
-            "selection_nested_chose": selection.nested_chosen}
+            "selection_nested_chose": selection.nested_chosen,
+            "selection_reliable": selection.reliable,
+            "trust": None if selection.reliable is None else
+            "fit" if selection.reliable else "best_baseline"}
 
 
 def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload,
@@ -263,11 +269,13 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
         "model_selection": None if selection is None else {
             "chosen": selection.chosen, "description": res.model.description,
             "reason": selection.reason,
-            "rule": "walking the candidates simplest first (the naive guesses among them), the "
-                    "simpler unless the richer one's leave-one-GPU-out median |error| is lower by "
-                    "more than the standard error of the difference (GPUs resampled); if that "
-                    "choice is worse than the best baseline, the candidate with the lowest error "
-                    "(the guesses are candidates: never worse than the best of them on these rows)",
+            "rule": "the one-standard-error rule (Breiman et al. 1984, section 3.4.3; Hastie, "
+                    "Tibshirani and Friedman, The Elements of Statistical Learning, 2nd ed., "
+                    "section 7.10), fixed a priori: of the candidates ordered simplest first (the "
+                    "constant, the mean ratio guess, the fitted models by parameters, the nearest "
+                    "phone's ratio: one level per GPU), the first whose leave-one-GPU-out median "
+                    "|error| is within one standard error (GPUs resampled) of the lowest",
+            "reliable": selection.reliable,
             "selection_nested": None if selection.nested_fps is None else {
                 "description": NESTED_LABEL,
                 "leave_one_gpu_out": summary(selection.nested_fps, res.rows),
@@ -279,7 +287,7 @@ def build(ms: MeasurementSet, base: Workload, res: FitResult, workload: Workload
                            "fitted": summary(f.fitted_fps, res.rows),
                            "factors": {n: _r(v, 4) for n, v in f.factors.as_dict().items()},
                            "frame_limit_fps": f.limit_fps,
-                           "standard_error_vs_previous": None if k not in selection.se
+                           "standard_error": None if k not in selection.se
                            else _r(selection.se[k], 2)}
                        for k, f in selection.fits.items()}},
         "fleet_socs": [p.as_dict(workload) for p in (soc_preds or [])],
@@ -373,6 +381,11 @@ def text(rep: dict[str, object]) -> str:
         if vs.get("median_abs_pct_selection_nested") is None:
             out.append("(the chosen model's error is the one it was chosen on, optimistic by the "
                        "choice: --nested judges the selection itself, left one GPU out)")
+        elif vs.get("selection_reliable") is False:
+            out.append(UNRELIABLE.format(
+                nested=vs["median_abs_pct_selection_nested"], points=RELIABLE_WITHIN_POINTS,
+                best=vs["best_baseline"],
+                base=vs["median_abs_pct_best_baseline"]))
     elif b["median_abs_pct"] is not None:
         vs = err["skill"]
         verdict = "the fit beats it" if vs["beats_constant_baseline"] else \
