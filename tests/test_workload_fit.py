@@ -562,8 +562,13 @@ def test_fitted_file_is_an_ordinary_workload(tmp_path: Path) -> None:
         assert (f["interval_68"] is None) is (not f["identified"])
         assert f["interval_68"] is None or f["interval_68"][0] <= f["interval_68"][1]
     assert rep["error"]["skill"]["beats_constant_baseline"] in (True, False)
-    assert all(0.0 <= x["tier_stability"] <= 1.0 for x in rep["fleet"])
-    assert set(rep["tier_share_interval_68"]) == set(rep["tier_share"])
+    chosen = rep["model_selection"]["chosen"]
+    if rep["model_selection"]["models"][chosen]["guess"] is None:
+        assert all(0.0 <= x["tier_stability"] <= 1.0 for x in rep["fleet"])
+        assert set(rep["tier_share_interval_68"]) == set(rep["tier_share"])
+    else:  # a guess chosen: nothing in it is fitted to the figures, so it has no bootstrap
+        assert all(x["tier_stability"] is None for x in rep["fleet"])
+        assert rep["tier_share_interval_68"] is None
     assert abs(sum(rep["tier_share"].values()) - 1.0) <= 5 * 0.5e-4  # 5 shares rounded to 1e-4
     # by players: the default fleet's weights over the profiles' tiers
     from simulator.fleet import load_fleet
