@@ -1,0 +1,128 @@
+"""The on-disk cache of the parsed profile files (device_profiles/parsed_cache.py): the profiles it
+gives are the files' own, a changed file is never served from it, and a cache that cannot be
+written or read is no cache, never an error. What it saves is timed by bench/cli_startup.py."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tomllib
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from device_profiles import parsed_cache, store
+from device_profiles.store import DATA_DIR, clear_cache, load_profiles
+
+FIDELITY = str(Path(sys.executable).with_name("fidelity"))
+
+
+@pytest.fixture
+def cache_home(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
+    home = tmp_path / "xdg"
+    monkeypatch.setenv("XDG_CACHE_HOME", str(home))
+    clear_cache()
+    yield home / "fidelity" / "profiles"
+    clear_cache()
+
+
+def _no_toml(monkeypatch: pytest.MonkeyPatch) -> None:
+    def refuse(*_: Any, **__: Any) -> Any:
+        raise AssertionError("parsed a TOML file although the cache holds it")
+
+    monkeypatch.setattr(store.tomllib, "loads", refuse)
+
+
+def test_a_second_load_is_the_cache_and_gives_the_same_profiles(
+        cache_home: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    first = load_profiles()
+    (written,) = cache_home.glob("*.json")
+    clear_cache()
+    _no_toml(monkeypatch)
+    second = load_profiles()
+    assert second == first and second is not first
+    assert [p.model_dump() for p in second] == [p.model_dump() for p in first]
+    assert list(cache_home.glob("*.json")) == [written]
+
+
+def test_the_cache_holds_what_the_parser_gives(cache_home: Path) -> None:
+    load_profiles()
+    (written,) = cache_home.glob("*.json")
+    payload = json.loads(written.read_text())
+    paths = sorted(DATA_DIR.glob("*.toml"))
+    assert payload["names"] == [p.name for p in paths]
+    assert payload["data"] == [tomllib.loads(p.read_text()) for p in paths]
+
+
+def test_a_changed_copy_is_never_served_from_the_cache(
+        cache_home: Path, profiles_copy: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    before = {p.id: p for p in load_profiles()}
+    path = profiles_copy / "adreno-330.toml"
+    text = path.read_text()
+    old = f'name = "{before["adreno-330"].name}"'
+    assert old in text
+    path.write_text(text.replace(old, 'name = "Renamed Adreno 330"'))
+    clear_cache()
+    after = {p.id: p for p in load_profiles()}
+    assert after["adreno-330"].name == "Renamed Adreno 330"
+    assert len(list(cache_home.glob("*.json"))) == 2
+    # a file removed is a new key too
+    (profiles_copy / "adreno-302.toml").unlink()
+    clear_cache()
+    assert "adreno-302" not in {p.id for p in load_profiles()}
+    # and the copy as it was comes back from its own entry, the file's bytes the key
+    path.write_text(text)
+    (profiles_copy / "adreno-302.toml").write_bytes((DATA_DIR / "adreno-302.toml").read_bytes())
+    clear_cache()
+    _no_toml(monkeypatch)
+    assert {p.id: p for p in load_profiles()} == before
+
+
+def test_an_altered_cache_file_is_not_believed(cache_home: Path) -> None:
+    first = load_profiles()
+    (written,) = cache_home.glob("*.json")
+    payload = json.loads(written.read_text())
+    payload["data"][0]["fp32_gflops"] = "fast"  # fails validation: the files are parsed instead
+    written.write_text(json.dumps(payload))
+    clear_cache()
+    assert load_profiles() == first
+    assert json.loads(written.read_text())["data"][0] != payload["data"][0]  # rewritten from the files
+    written.write_text("{not json")
+    clear_cache()
+    assert load_profiles() == first
+
+
+def test_no_writable_cache_folder_is_no_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))  # fidelity/profiles cannot be made under it
+    clear_cache()
+    try:
+        assert len(load_profiles()) == len(list(DATA_DIR.glob("*.toml")))
+    finally:
+        clear_cache()
+    assert blocker.read_text() == ""
+
+
+def test_old_entries_are_pruned(cache_home: Path) -> None:
+    cache_home.mkdir(parents=True)
+    for i in range(parsed_cache.KEEP + 5):
+        (cache_home / f"old{i:02d}.json").write_text("{}")
+    load_profiles()
+    assert len(list(cache_home.glob("*.json"))) == parsed_cache.KEEP
+
+
+def test_the_cli_answers_alike_with_and_without_a_cache(tmp_path: Path) -> None:
+    strings = ["Adreno (TM) 330", "Mali-G76", "Mali-G76 MC10", "PowerVR Rogue GE8320", "Apple A15 GPU",
+               "junk", "ANGLE (Qualcomm, Adreno (TM) 640, OpenGL ES 3.2)"]
+    args = [FIDELITY, "devices", "--json"] + [a for s in strings for a in ("--match", s)]
+    outs = []
+    for _ in range(2):  # the first run parses the files and writes the cache, the second reads it
+        env = {"PATH": "/usr/bin:/bin", "XDG_CACHE_HOME": str(tmp_path / "xdg"), "HOME": str(tmp_path)}
+        proc = subprocess.run(args, capture_output=True, text=True, env=env, check=True)
+        outs.append(proc.stdout)
+    assert len(list((tmp_path / "xdg" / "fidelity" / "profiles").glob("*.json"))) == 1
+    assert outs[0] == outs[1] and len(json.loads(outs[0])) == len(strings)
