@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import select
+import time
 from pathlib import Path
+from typing import Any
 
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import create_engine, event
+from sqlalchemy import create_engine, event, exc
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -14,6 +17,8 @@ MIGRATIONS = Path(__file__).with_name("migrations")
 
 
 READ_ONLY = "fidelity_read_only"  # execution option of the sessions that only read (`read_only`)
+PING_AFTER_IDLE_S = 10.0  # a pooled PostgreSQL connection idle longer is pinged before it is used
+RECYCLE_S = 1800  # and one older is replaced
 
 
 def make_engine(url: str, lock_timeout_s: float = 30.0) -> Engine:
@@ -41,7 +46,36 @@ def make_engine(url: str, lock_timeout_s: float = 30.0) -> Engine:
             conn.exec_driver_sql("BEGIN" if conn.get_execution_options().get(READ_ONLY) else "BEGIN IMMEDIATE")
 
         return engine
-    return create_engine(url, pool_size=10, max_overflow=20, pool_pre_ping=True)
+    engine = create_engine(url, pool_size=10, max_overflow=20, pool_recycle=RECYCLE_S)
+    _check_on_checkout(engine)
+    return engine
+
+
+def _check_on_checkout(engine: Engine) -> None:
+    """A pooled PostgreSQL connection is checked when it is taken from the pool, without the round
+    trip of SQLAlchemy's pre-ping (a `SELECT 1` per request: one of ingest's five round trips, and
+    its CPU on both ends). A connection the server closed (a restart, pg_terminate_backend, an
+    idle timeout) has something to read: its termination notice, or the end of the stream; a live
+    idle one has nothing (the service LISTENs to nothing), so a readable socket, or one idle for
+    `PING_AFTER_IDLE_S` (a peer gone without a word), is pinged first, and one that fails is
+    replaced (the pool tries again with a fresh connection)."""
+
+    @event.listens_for(engine, "checkin")
+    def _idle_from(_dbapi_conn: Any, record: Any) -> None:
+        record.info["idle_from"] = time.monotonic()
+
+    @event.listens_for(engine, "checkout")
+    def _alive(dbapi_conn: Any, record: Any, _proxy: Any) -> None:
+        since = record.info.pop("idle_from", None)
+        if dbapi_conn.closed or dbapi_conn.broken:
+            raise exc.DisconnectionError("connection closed")
+        readable = bool(select.select([dbapi_conn.fileno()], [], [], 0)[0])
+        if readable or (since is not None and time.monotonic() - since > PING_AFTER_IDLE_S):
+            try:
+                dbapi_conn.execute("SELECT 1")
+                dbapi_conn.rollback()
+            except Exception as e:  # the driver's error: this connection is gone, not the database
+                raise exc.DisconnectionError(f"connection failed its ping: {e}") from e
 
 
 def read_only(engine: Engine) -> Engine:

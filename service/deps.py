@@ -147,7 +147,9 @@ class ServiceState:
         return got
 
 
-def get_state(request: Request) -> ServiceState:
+async def get_state(request: Request) -> ServiceState:
+    # async (as `require_api_key`): FastAPI runs a sync dependency in the thread pool, a hand-off
+    # to another thread and back for a dictionary read
     return request.app.state.service  # type: ignore[no-any-return]
 
 
@@ -178,7 +180,7 @@ def _const_eq(given: str, expected: str) -> bool:
     return hmac.compare_digest(given.encode(), expected.encode())
 
 
-def require_api_key(state: State, key: Annotated[str | None, Security(api_key_header)]) -> str:
+async def require_api_key(state: State, key: Annotated[str | None, Security(api_key_header)]) -> str:
     """The key the request was made with (rate limits are kept per key)."""
     if not state.cfg.api_keys:
         raise HTTPException(403, "ingest is disabled: no API keys are configured (set FIDELITY_API_KEYS)")

@@ -21,13 +21,14 @@ from typing import Annotated
 
 from fastapi import APIRouter, Body, Depends, HTTPException
 from fastapi.responses import JSONResponse
+from starlette.concurrency import run_in_threadpool
 
 from service import rollups, store
 from service.api_docs import BUSY, INGEST_BODY_EXAMPLES, errors, ok
 from service.deps import ServiceState, State, require_api_key
 from service.ingest import Implausible, check
 from service.rollouts import lifecycle
-from service.schemas import IngestBody, IngestOut, SessionBatchIn
+from service.schemas import IngestBody, IngestOut, SessionBatchIn, SessionReportIn
 from service.store import rollouts as rstore
 from service.tables import ALL_RELEASES
 
@@ -65,9 +66,17 @@ def _limited(wait: float | None) -> None:
              "Example request: `POST /v1/analytics/sessions` with `X-Api-Key` and one of the bodies below.",
              responses={**ok({"accepted": 1, "duplicates": []}), **errors(401, 403, 409, 413, 422, 429),
                         **BUSY})
-def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
-           payload: Annotated[IngestBody, Body(openapi_examples=INGEST_BODY_EXAMPLES)],
-           ) -> IngestOut | JSONResponse:
+async def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
+                 payload: Annotated[IngestBody, Body(openapi_examples=INGEST_BODY_EXAMPLES)],
+                 ) -> IngestOut | JSONResponse:
+    # async, the work in the thread pool once: a sync endpoint is one hand-off to a thread and
+    # back, and FastAPI validates its answer in another
+    return await run_in_threadpool(ingest_batch, state, key, payload)
+
+
+def ingest_batch(state: ServiceState, key: str, payload: SessionReportIn | SessionBatchIn,
+                 ) -> IngestOut | JSONResponse:
+    """The endpoint's work (blocking: the database)."""
     cfg = state.cfg
     reports = payload.sessions if isinstance(payload, SessionBatchIn) else [payload]
     if len(reports) > cfg.max_batch:

@@ -1,0 +1,183 @@
+"""CPU per batch of the ingest path, in process (no HTTP server, no client): where a batch's time
+goes, phase by phase, on a fresh PostgreSQL database (or SQLite with `--backend sqlite`).
+
+Wall figures of a loaded 2-core machine are noise; the process's own CPU time (time.process_time)
+is not moved by other work, so each phase is timed by it over the same prepared batches:
+
+  request   the whole ASGI app on one POST (middleware, body parse, endpoint, response), called
+            directly with the body bytes: what a worker spends besides uvicorn's HTTP parsing
+  parse     the body's bytes to the endpoint's payload, as the route does it
+  endpoint  `routers.analytics.ingest_batch` on an already parsed payload (checks, rollups, SQL)
+  hash      `ingest.content_hash` of every report of a batch
+
+Each figure is the least of a few rounds' means. The database server's own CPU is not in
+these figures (another process). `--profile N` prints the top N functions of a cProfile of the endpoint phase.
+
+    .venv/bin/python bench/ingest_cpu.py [--batches 60] [--backend postgresql] [--profile 25]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import cProfile
+import json
+import math
+import pstats
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.append(str(ROOT / "bench"))  # after the packages: bench/governors.py is not governors
+
+from service_load import API_KEY, report_body  # noqa: E402  (the bench's own reports)
+
+PATH = "/v1/analytics/sessions"
+
+
+def _asgi_post(app: Any, body: bytes) -> tuple[int, bytes]:
+    """One POST through the whole ASGI app, in this thread's event loop."""
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "POST",
+             "scheme": "http", "path": PATH, "raw_path": PATH.encode(), "query_string": b"",
+             "root_path": "", "client": ("127.0.0.1", 5000), "server": ("127.0.0.1", 8000),
+             "headers": [(b"host", b"127.0.0.1"), (b"content-type", b"application/json"),
+                         (b"content-length", str(len(body)).encode()), (b"x-api-key", API_KEY.encode())]}
+    sent = False
+    out: dict[str, Any] = {"body": b""}
+
+    async def receive() -> dict[str, Any]:
+        nonlocal sent
+        if not sent:
+            sent = True
+            return {"type": "http.request", "body": body, "more_body": False}
+        await asyncio.sleep(3600)
+        return {"type": "http.disconnect"}
+
+    async def send(msg: dict[str, Any]) -> None:
+        if msg["type"] == "http.response.start":
+            out["status"] = msg["status"]
+        elif msg["type"] == "http.response.body":
+            out["body"] += msg.get("body", b"")
+
+    _LOOP.run_until_complete(app(scope, receive, send))
+    return int(out["status"]), out["body"]
+
+
+_LOOP = asyncio.new_event_loop()
+
+
+def _bodies(served: dict[str, Any], batches: int, size: int, tag: str) -> list[bytes]:
+    run = uuid.uuid4().hex[:8]
+    return [json.dumps({"sessions": [report_body(f"c-{tag}-{run}-{n}-{i}", n * size + i, served)
+                                     for i in range(size)]}).encode() for n in range(batches)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
+    p.add_argument("--batches", type=int, default=103, help="batches per phase")
+    p.add_argument("--rounds", type=int, default=5, help="the figure is the least of this many rounds")
+    p.add_argument("--batch", type=int, default=100)
+    p.add_argument("--backend", choices=("postgresql", "sqlite"), default="postgresql")
+    p.add_argument("--profile", type=int, default=0, help="print the top N of a cProfile of the endpoint")
+    args = p.parse_args(argv)
+
+    import os
+
+    from service.testing import create_pg_database, drop_pg_database
+
+    tmp = Path(tempfile.mkdtemp(prefix="ingest-cpu-"))
+    if args.backend == "postgresql":
+        name, url = create_pg_database("fidelity_ingest_cpu")
+    else:
+        name, url = "", f"sqlite:///{tmp / 'svc.db'}"
+    os.environ.update({"FIDELITY_DATABASE_URL": url, "FIDELITY_API_KEYS": API_KEY,
+                       "FIDELITY_RECOMPUTE_INTERVAL_S": "0", "FIDELITY_MAINTENANCE_INTERVAL_S": "0",
+                       "FIDELITY_RATE_SOURCE_PER_S": "0", "FIDELITY_RATE_INSTALL_BURST": "1000000",
+                       "FIDELITY_RATE_KEY_BURST": "100000000", "FIDELITY_RATE_KEY_PER_S": "100000000",
+                       "FIDELITY_RATE_INSTALL_PER_H": "100000000"})
+    try:
+        from fastapi.testclient import TestClient
+
+        from service.app import create_app
+        from service.config import ServiceSettings
+        from service.db import upgrade
+        from service.ingest import content_hash
+        from service.routers import analytics
+        from service.schemas import IngestBody
+
+        upgrade(url)
+        import subprocess
+
+        from service.testing import FIDELITY
+
+        subprocess.run([FIDELITY, "settings", "seed", "--database-url", url], check=True,
+                       stdout=subprocess.DEVNULL)
+        app = create_app(ServiceSettings())
+        state = app.state.service
+        with TestClient(app) as client:  # runs the lifespan (partitions), then stays out of the way
+            served = client.get("/v1/settings", params={"gpu": "Adreno (TM) 530", "device_model": "x"}).json()
+            from pydantic import TypeAdapter
+
+            adapter: TypeAdapter[Any] = TypeAdapter(IngestBody)
+            figs: dict[str, float] = {}
+
+            def per_batch(name: str, fn: Any, items: list[Any]) -> None:
+                """The least CPU per batch of `args.rounds` rounds (a collection, another
+                thread's work land in some of them), after 3 batches to warm caches."""
+                for it in items[:3]:
+                    fn(it)
+                rest = items[3:]
+                n = max(1, len(rest) // args.rounds)
+                best = math.inf
+                for r in range(0, len(rest) - n + 1, n):
+                    t0 = time.process_time()
+                    for it in rest[r:r + n]:
+                        fn(it)
+                    best = min(best, (time.process_time() - t0) / n * 1000.0)
+                figs[name] = best
+
+            def post(body: bytes) -> None:
+                status, out = _asgi_post(app, body)
+                if status != 200 or json.loads(out)["accepted"] != args.batch:
+                    raise SystemExit(f"request: {status} {out[:300]!r}")
+
+            per_batch("request", post, _bodies(served, args.batches, args.batch, "r"))
+            parse_in = _bodies(served, args.batches, args.batch, "p")
+            per_batch("parse", lambda b: adapter.validate_python(json.loads(b)), parse_in)
+            payloads = [adapter.validate_python(json.loads(b))
+                        for b in _bodies(served, args.batches, args.batch, "e")]
+            per_batch("hash", lambda pl: [content_hash(r) for r in pl.sessions], payloads)
+
+            def endpoint(pl: Any) -> None:
+                out = analytics.ingest_batch(state, API_KEY, pl)
+                if getattr(out, "accepted", None) != args.batch:
+                    raise SystemExit(f"endpoint: {out!r}")
+
+            per_batch("endpoint", endpoint, payloads)
+            if args.profile:
+                prof = cProfile.Profile()
+                more = [adapter.validate_python(json.loads(b))
+                        for b in _bodies(served, args.batches, args.batch, "f")]
+                prof.enable()
+                for pl in more:
+                    endpoint(pl)
+                prof.disable()
+                pstats.Stats(prof).sort_stats("tottime").print_stats(args.profile)
+        print(f"ingest CPU per batch of {args.batch} ({args.backend}, the least of {args.rounds} rounds of "
+              f"{(args.batches - 3) // args.rounds} batches, this process's CPU, database server excluded):")
+        for k, v in figs.items():
+            print(f"  {k:9s} {v:7.2f} ms")
+        state.engine.dispose()
+    finally:
+        if name:
+            drop_pg_database(name)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
