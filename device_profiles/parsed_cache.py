@@ -18,7 +18,6 @@ import hashlib
 import json
 import os
 import sys
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -29,8 +28,13 @@ FORMAT = "fidelity parsed profiles 1"
 KEEP = 16
 
 
-def cache_dir() -> Path:
-    return user_cache_dir("profiles")
+def cache_dir() -> Path | None:
+    """The cache's folder; None where there is none (no XDG_CACHE_HOME and no home directory: a
+    user without a passwd entry)."""
+    try:
+        return user_cache_dir("profiles")
+    except RuntimeError:  # pathlib: "Could not determine home directory"
+        return None
 
 
 def key(names: Sequence[str], blobs: Sequence[bytes]) -> str:
@@ -43,8 +47,11 @@ def key(names: Sequence[str], blobs: Sequence[bytes]) -> str:
 
 def read(k: str, names: Sequence[str]) -> list[dict[str, Any]] | None:
     """The parsed files of key `k`, or None (no cache, unreadable, or not what was stored)."""
+    folder = cache_dir()
+    if folder is None:
+        return None
     try:
-        payload = json.loads((cache_dir() / f"{k}.json").read_bytes())
+        payload = json.loads((folder / f"{k}.json").read_bytes())
     except (OSError, ValueError):
         return None
     if (not isinstance(payload, dict) or payload.get("names") != list(names)
@@ -64,9 +71,13 @@ def write(k: str, names: Sequence[str], data: Sequence[dict[str, Any]]) -> None:
     if json.loads(text)["data"] != list(data):  # what comes back must be what the parser gave
         return
     folder = cache_dir()
+    if folder is None:
+        return
     try:
+        import tempfile  # here: its imports (shutil, random) would cost every load
+
         folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".json")
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".", suffix=".part")  # no *.json till done
         try:
             with os.fdopen(fd, "w", encoding="utf-8") as fh:
                 fh.write(text)

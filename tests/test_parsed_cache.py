@@ -126,3 +126,19 @@ def test_the_cli_answers_alike_with_and_without_a_cache(tmp_path: Path) -> None:
         outs.append(proc.stdout)
     assert len(list((tmp_path / "xdg" / "fidelity" / "profiles").glob("*.json"))) == 1
     assert outs[0] == outs[1] and len(json.loads(outs[0])) == len(strings)
+
+
+def test_no_home_is_no_cache(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The Docker image's `nobody`: no XDG_CACHE_HOME and no home directory to put a cache in."""
+
+    def no_home() -> Path:
+        raise RuntimeError("Could not determine home directory.")
+
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.setattr(Path, "home", staticmethod(no_home))
+    assert parsed_cache.cache_dir() is None
+    clear_cache()
+    try:
+        assert len(load_profiles()) == len(list(DATA_DIR.glob("*.toml")))
+    finally:
+        clear_cache()
