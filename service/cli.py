@@ -106,41 +106,55 @@ def cmd_db_upgrade(args: argparse.Namespace) -> int:
 
 
 def cmd_settings_seed(args: argparse.Namespace) -> int:
+    from service import store
     from service.db import make_engine, session_factory, upgrade
-    from service.seed import simulate_seeds, write_seeds
+    from service.seed import SeedReport, simulate_seeds, simulate_soc_seeds, write_seeds
+    from service.soc_settings import SEP
     from simulator.workload import game_workload, workload_label
 
     workload = _seed_workload(args.workload)
     url = _database_url(args)
     upgrade(url)
     seeds = simulate_seeds(args.seed, workload)
-    by_id = {sd.profile_id: sd for sd in seeds}
     label = workload_label(game_workload(workload))
     factory = session_factory(make_engine(url))
     with factory() as s, s.begin():
+        stored = [pid for pid in store.all_current(s) if SEP in pid]
+        soc_seeds = simulate_soc_seeds(seeds, args.seed, workload, stored)
+        # the GPUs' rows first: a SoC's row takes its version numbers from its GPU's sequence
         rep = write_seeds(s, seeds, force=args.force)
+        soc_rep = write_seeds(s, soc_seeds, force=args.force)
+    by_id = {sd.profile_id: sd for sd in seeds + soc_seeds}
+
+    def as_json(rep: SeedReport, seeds: list) -> dict[str, object]:  # type: ignore[type-arg]
+        return {"written": rep.written, "kept": len(seeds) - rep.written, "new": rep.new,
+                "replaced": [{"profile": r.profile_id, "from": {"tier": r.from_tier,
+                              "target_fps": r.from_target_fps, "workload": r.from_workload},
+                              "to": {"tier": r.to_tier, "target_fps": r.to_target_fps}}
+                             for r in rep.replaced],
+                "unchanged": rep.unchanged,
+                "kept_learned": [{"profile": p, "why": why} for p, why in rep.kept],
+                "seeds": [{"profile": sd.profile_id, "tier": sd.tier, "target_fps": sd.target_fps}
+                          for sd in seeds]}
+
     if args.json:
-        print_json({"database": shown_url(url), "workload": label, "written": rep.written,
-                    "kept": len(seeds) - rep.written, "force": args.force, "seed": args.seed,
-                    "new": rep.new,
-                    "replaced": [{"profile": r.profile_id, "from": {"tier": r.from_tier,
-                                  "target_fps": r.from_target_fps, "workload": r.from_workload},
-                                  "to": {"tier": r.to_tier, "target_fps": r.to_target_fps}}
-                                 for r in rep.replaced],
-                    "unchanged": rep.unchanged,
-                    "kept_learned": [{"profile": p, "why": why} for p, why in rep.kept],
-                    "seeds": [{"profile": sd.profile_id, "tier": sd.tier, "target_fps": sd.target_fps}
-                              for sd in seeds]})
+        print_json({"database": shown_url(url), "workload": label, "force": args.force,
+                    "seed": args.seed, **as_json(rep, seeds),
+                    "socs": as_json(soc_rep, soc_seeds)})
         return 0
     print(f"seeded {rep.written} of {len(seeds)} GPUs from {label} ({len(rep.new)} new, "
           f"{len(rep.replaced)} replaced; {len(rep.unchanged)} already on these settings, "
           f"{len(rep.kept)} kept what the policy learned or an admin pinned"
           + (": --force replaces them" if rep.kept else "") + ")")
-    for r in rep.replaced:
+    print(f"per SoC: {len(soc_seeds)} rows <gpu>@<soc>, where the tier rule answers otherwise for the "
+          f"GPU in that SoC (its GPU clock, its CPU) than for the GPU's profile; {soc_rep.written} "
+          f"written ({len(soc_rep.new)} new, {len(soc_rep.replaced)} replaced), "
+          f"{len(soc_rep.unchanged)} already on these settings, {len(soc_rep.kept)} kept")
+    for r in rep.replaced + soc_rep.replaced:
         was = f"seeded from {r.from_workload}" if r.from_workload else "no workload named"
         print(f"  replaced {r.profile_id}: {r.from_tier} at {r.from_target_fps} FPS ({was}) -> "
               f"{r.to_tier} at {r.to_target_fps} FPS")
-    for pid, why in rep.kept:
+    for pid, why in rep.kept + soc_rep.kept:
         sd = by_id[pid]
         print(f"  kept {pid}: {why} (the seed would be {sd.tier} at {sd.target_fps} FPS)")
     return 0

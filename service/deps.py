@@ -16,7 +16,7 @@ from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from device_profiles import Match, get_profile, load_profiles, match
-from service import store
+from service import soc_settings, store
 from service.config import ServiceSettings
 from service.db import make_engine, read_only, session_factory
 from service.fleet_limits import SharedFailures, SharedInstalls
@@ -129,6 +129,14 @@ class ServiceState:
             self.resolved.clear()
         self.resolved[key] = out
         return out
+
+    def soc_row(self, settings_id: str, kind: str, device_model: str | None) -> tuple[str, str] | None:
+        """(row id, SoC name) of the per-SoC settings row a device of this GPU could be served
+        (`service.soc_settings`): its device model names a SoC shipping the GPU it matched as a
+        profile; else None."""
+        if kind not in soc_settings.SOC_KINDS or not device_model:
+            return None
+        return soc_settings.soc_key(settings_id, device_model)
 
     def report_gpu(self, gpu: str, device_model: str | None = None) -> ReportGpu:
         """What ingest may believe of a report's GPU string (`service.gpu_bounds`): whose evidence

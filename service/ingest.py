@@ -17,6 +17,7 @@ from service.config import ServiceSettings
 from service.gpu_bounds import MODEL_SLACK, ReportGpu
 from service.ladder import TierLadder
 from service.schemas import SessionReportIn
+from service.soc_settings import row_to_serve
 from service.store import FALLBACK_TARGET, FALLBACK_TIER, Current, Served
 from service.store.partitions import KEYS_EXTRA_DAYS
 
@@ -179,6 +180,22 @@ def _problems(r: SessionReportIn, profile_id: str, display_hz: float, served: Se
     return None
 
 
+def _served_row(r: SessionReportIn, gpu_id: str, kind: str, served: Callable[[str, int], Served | None],
+                current: Callable[[str, str], Current | None] | None,
+                soc_row: Callable[[str, str, str | None], tuple[str, str] | None] | None) -> str:
+    """The settings row the report was served (`service.soc_settings`): its SoC's where the SoC has
+    one and it served the report's version (version 0: where a game start is served the SoC's row
+    now), else its GPU's."""
+    soc = soc_row(gpu_id, kind, r.device_model) if soc_row is not None else None
+    if soc is None:
+        return gpu_id
+    if r.settings_version:
+        return soc[0] if served(soc[0], r.settings_version) is not None else gpu_id
+    if current is None:
+        return gpu_id
+    return row_to_serve(gpu_id, soc[0], current, r.app_version or "")
+
+
 def check(
     reports: list[SessionReportIn],
     resolve: Callable[[str, str | None], tuple[str, str]],
@@ -189,23 +206,29 @@ def check(
     received_at: datetime,
     current: Callable[[str, str], Current | None] | None = None,
     gpus: Callable[[str, str | None], ReportGpu] | None = None,
+    soc_row: Callable[[str, str, str | None], tuple[str, str] | None] | None = None,
 ) -> list[dict]:
     """The rows to store for `reports`, or `Implausible` with every refusal. `current`: the
     settings a GPU and release are served now (a version-0 report is checked against them).
     `gpus`: what each GPU string lets ingest believe (`service.gpu_bounds`): its bounds, and whose
-    evidence the row is (stored as its `profile_id`)."""
+    evidence the row is (stored as its `profile_id`). `soc_row`: the per-SoC settings row a device
+    of the GPU could have been served (`ServiceState.soc_row`): a report naming a version checks
+    it against what that version served under the SoC's row, else under the GPU's (versions are
+    the GPU's one sequence, so only one can have served it), and is evidence of the row that
+    served it."""
     rows: list[dict] = []
     refusals: list[Refusal] = []
     for r in reports:
-        profile_id, kind = resolve(r.gpu, r.device_model)
+        gpu_id, kind = resolve(r.gpu, r.device_model)
         g = gpus(r.gpu, r.device_model) if gpus is not None else None
+        profile_id = _served_row(r, gpu_id, kind, served, current, soc_row)
         try:
             counts: list[int] | str = rebin(r.frame_time_histogram.edges_ms, r.frame_time_histogram.counts)
         except ValueError as exc:
             counts = str(exc)
         fm = first_minute(r, counts)
         why = _started(r, received_at, cfg) or _problems(
-            r, profile_id, display_hz(profile_id, kind),
+            r, profile_id, display_hz(gpu_id, kind),
             served(profile_id, r.settings_version) if r.settings_version else None, ladder, cfg, counts,
             current(profile_id, r.app_version or "") if current and not r.settings_version else None,
             received_at, g) or (fm if isinstance(fm, str) else None)
@@ -215,8 +238,9 @@ def check(
         assert isinstance(counts, list)
         rows.append({
             "install_id": r.install_id, "session_id": r.session_id, "received_at": received_at,
-            # a scaled GPU's sessions are its own evidence, not the profiled GPU's it is served
-            "profile_id": g.evidence_id if g is not None else profile_id,
+            # a scaled GPU's sessions are its own evidence, not the profiled GPU's it is served;
+            # a SoC's row's sessions are that row's
+            "profile_id": profile_id if profile_id != gpu_id or g is None else g.evidence_id,
             "gpu": r.gpu, "device_model": r.device_model, "os": r.os or "",
             "app_version": r.app_version or "", "tier": r.tier, "settings_version": r.settings_version,
             "target_fps": r.target_fps, "duration_s": r.duration_s, "avg_fps": r.avg_fps,

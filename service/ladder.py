@@ -39,8 +39,8 @@ class TierLadder:
         if profile_id is None or self.workload is None:
             return self.costs
         if profile_id not in self._per_gpu:
-            try:
-                profile = get_profile(profile_id)
+            try:  # a SoC's settings row (`service.soc_settings`) plays its GPU's table
+                profile = get_profile(profile_id.split("@", 1)[0])
             except KeyError:
                 own = None
             else:

@@ -49,6 +49,9 @@ class SettingsOut(BaseModel):
                              "('*': every release without its own settings)")
     rollout: RolloutRef | None = Field(None, description="the staged rollout this GPU is in, and the "
                                        "install's arm (by its install_id; without one: control)")
+    soc: str = Field("", description="the SoC whose own settings these are (its GPU's tier rule answer "
+                     "differs there: the device model named a phone or SoC with this GPU at another "
+                     "clock or CPU); empty: the GPU's settings")
 
 
 class Histogram(BaseModel):

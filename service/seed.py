@@ -7,22 +7,27 @@ starts where `fidelity predict --workload` and the fit report say it should.
 A seed's reason names the game by name and content hash (`simulator.workload.workload_label`),
 never by the path of the file it was read from. Seeding again replaces the seeds already stored
 where the rule now says otherwise (seeds of another game, or of an older model), and never what
-the policy learned, a rollout is testing or an admin pinned, unless forced."""
+the policy learned, a rollout is testing or an admin pinned, unless forced.
+
+Per-SoC seeds (`simulate_soc_seeds`, `service.soc_settings`): a GPU in a SoC where the tier rule
+answers otherwise than for the GPU's profile gets a row of its own, `<gpu>@<soc>`, served to phones
+whose device model names that SoC."""
 
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
 from sqlalchemy.orm import Session
 
 from contracts.workload import Workload
-from service import store
+from service import soc_settings, store
 from service.rollouts import lifecycle
 from service.store import rollouts as rollout_store
 from service.tables import ALL_RELEASES, SettingsChange
-from simulator.tier_rule import RULE, game_tiers
+from simulator.tier_rule import RULE, game_tiers, soc_tiers
 from simulator.workload import DEFAULT_GAME, game_workload, workload_label
 
 SEED_SOURCE = "seed"
@@ -58,6 +63,36 @@ def simulate_seeds(seed: int = 0, workload: str | Workload = DEFAULT_GAME) -> li
     # the profiles' order, the fallback last (`game_tiers` keeps it)
     return [Seed(pid, a.tier, a.target_fps, _reason(a.tier, a.target_fps, label, seed, a.settled_fps),
                  a.settled_fps) for pid, a in answers.items()]
+
+
+def simulate_soc_seeds(gpu_seeds: list[Seed], seed: int = 0, workload: str | Workload = DEFAULT_GAME,
+                       stored: Iterable[str] = ()) -> list[Seed]:
+    """Per-SoC seeds (`service.soc_settings`): for every GPU of `gpu_seeds`, a row for each SoC it
+    ships in where the tier rule's answer at that SoC (`simulator.tier_rule.soc_tiers`: the SoC's
+    GPU clock and CPU single-core score) differs from the GPU's seed; none where it agrees. A SoC
+    row already `stored` that the rule no longer sets apart gets its GPU's seed (kept as a row, so
+    its history and evidence stay; `write_seeds` keeps it if learned or pinned)."""
+    w = game_workload(workload) if isinstance(workload, str) else workload
+    label = workload_label(w)
+    by_gpu = {sd.profile_id: sd for sd in gpu_seeds}
+    out: dict[str, Seed] = {}
+    for (pid, soc), a in soc_tiers(w, seed).items():
+        g = by_gpu.get(pid)
+        if g is None or (a.tier, a.target_fps) == (g.tier, g.target_fps):
+            continue
+        basis = f"{soc}: its GPU clock and CPU"
+        out[soc_settings.key(pid, soc)] = Seed(
+            soc_settings.key(pid, soc), a.tier, a.target_fps,
+            _reason(a.tier, a.target_fps, label, seed, a.settled_fps) + f", at the {basis}",
+            a.settled_fps)
+    for row_id in sorted(set(stored)):
+        g = by_gpu.get(soc_settings.gpu_of(row_id))
+        if row_id in out or g is None or row_id == g.profile_id:
+            continue
+        out[row_id] = Seed(row_id, g.tier, g.target_fps,
+                           g.reason + "; the tier rule no longer sets this SoC apart from its GPU",
+                           g.settled_fps)
+    return list(out.values())
 
 
 @dataclass(frozen=True)

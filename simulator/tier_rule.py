@@ -187,6 +187,53 @@ def game_tiers(w: Workload, seed: int = 0) -> dict[str, TierChoice]:
         return hit
 
 
+_SOC_CACHE: dict[tuple[str, int], dict[tuple[str, str], TierChoice]] = {}
+
+
+def soc_tiers(w: Workload, seed: int = 0) -> dict[tuple[str, str], TierChoice]:
+    """The rule's answer for every (profile id, SoC name) where the profile ships in a SoC the
+    SoC table gives a figure for (`device_profiles.socs`: its GPU clock, its CPU's single-core
+    score), costed at that SoC (`socs.with_soc`; the id stays the GPU's); SoCs that change nothing
+    of the profile are left out, and so is the SoC of the profile's own reference device
+    (`socs.reference_device_soc`): the profile is that phone, so its answer is the profile's, the
+    one `predict`, the fit report and the seed agree on. One batch of simulations, kept per
+    workload content and seed like `game_tiers` (the cache file's hash covers the SoC-costed
+    profiles' figures)."""
+    from device_profiles.socs import reference_device_soc, soc_level, socs_of, with_soc
+
+    key = (content_hash(w), seed)
+    with _LOCK:
+        hit = _SOC_CACHE.get(key)
+        if hit is not None:
+            return hit
+        todo: list[tuple[str, str, GpuProfile]] = []
+        for p in fleet_profiles():
+            home = reference_device_soc(p)
+            for soc in socs_of(p.id):
+                if home is not None and soc.soc == home.soc:
+                    continue
+                level = soc_level(p, soc)
+                costed = p if level is None else with_soc(p, level)
+                if costed is not p:
+                    todo.append((p.id, soc.soc, costed))
+        path = cache_file(w, seed, [c for *_, c in todo])
+        path = None if path is None else path.with_name(f"socs-{path.name}")
+        flat = _read_cache(path)
+        if flat is None:
+            runs = choose_tiers(w, [c for *_, c in todo], seed=seed) if todo else []
+            flat = {f"{pid}|{soc}": r.choice(w)
+                    for (pid, soc, _), r in zip(todo, runs, strict=True)}
+            _write_cache(path, flat)
+        hit = {}
+        for k, a in flat.items():
+            pid, soc = k.split("|", 1)
+            hit[(pid, soc)] = TierChoice(pid, a.tier, a.target_fps, a.holds, a.settled_fps)
+        if len(_SOC_CACHE) >= 8:
+            _SOC_CACHE.pop(next(iter(_SOC_CACHE)))
+        _SOC_CACHE[key] = hit
+        return hit
+
+
 def cache_file(w: Workload, seed: int, profiles: list[GpuProfile]) -> Path | None:
     """$XDG_CACHE_HOME/fidelity/tier-rule/<hash>.json, the hash of everything the answer depends
     on: the workload's content, the seed, every profile's figures, the calibrated cost model and

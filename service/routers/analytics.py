@@ -93,11 +93,18 @@ def ingest_batch(state: ServiceState, key: str, payload: SessionReportIn | Sessi
     now = datetime.now(UTC)
     state.cache.ensure()  # stale: reloaded in the background, this batch checked against the snapshot
     # what the batch's settings versions served: one indexed query for those not cached
-    state.cache.prefetch({(state.resolve_gpu(r.gpu, r.device_model)[0], r.settings_version)
-                          for r in reports if r.settings_version})
+    # (under the GPU's row and, for a phone whose SoC may have its own, the SoC's row)
+    keys = set()
+    for r in reports:
+        if r.settings_version:
+            gpu_id, kind = state.resolve_gpu(r.gpu, r.device_model)
+            keys.add((gpu_id, r.settings_version))
+            if (soc := state.soc_row(gpu_id, kind, r.device_model)) is not None:
+                keys.add((soc[0], r.settings_version))
+    state.cache.prefetch(keys)
     try:
         rows = check(reports, state.resolve_gpu, state.display_hz, state.cache.served, state.ladder,
-                     cfg, now, state.cache.peek, state.report_gpu)
+                     cfg, now, state.cache.peek, state.report_gpu, state.soc_row)
     except Implausible as exc:
         return JSONResponse({"detail": f"{len(exc.refusals)} of {len(reports)} reports are implausible; "
                                        "nothing was stored",

@@ -19,6 +19,7 @@ from service.rollouts import assign
 from service.rollouts.lifecycle import canary_settings
 from service.rollouts.schemas import RolloutRef
 from service.schemas import ErrorOut, SettingsOut
+from service.soc_settings import row_to_serve
 
 router = APIRouter(tags=["settings"])
 
@@ -39,7 +40,7 @@ PARAMS = [
 
 def _render(ladder: TierLadder, gpu: str, profile_id: str, kind: str, via: str, configuration: str,
             reason: str | None, cur: store.Current | None,
-            rollout: tuple[int, str] | None = None) -> tuple[bytes, str]:
+            rollout: tuple[int, str] | None = None, soc: str = "") -> tuple[bytes, str]:
     if reason is not None:  # cannot run the game: no tier, a reason (documented in the schema)
         body = SettingsOut(gpu=gpu, profile=profile_id, match=kind, via=via,  # type: ignore[arg-type]
                            configuration=configuration, supported=False, reason=reason, tier=None,
@@ -55,7 +56,7 @@ def _render(ladder: TierLadder, gpu: str, profile_id: str, kind: str, via: str, 
     body = SettingsOut(gpu=gpu, profile=profile_id, match=kind, via=via, tier=tier,  # type: ignore[arg-type]
                        configuration=configuration,
                        knobs=ladder.knobs.get(tier, {}), target_fps=target,
-                       settings_version=version, source=source, app_version=rel,  # type: ignore[arg-type]
+                       settings_version=version, source=source, app_version=rel, soc=soc,  # type: ignore[arg-type]
                        rollout=None if rollout is None else RolloutRef(id=rollout[0], arm=rollout[1]))  # type: ignore[arg-type]
     raw = body.model_dump_json().encode()
     return raw, '"' + hashlib.sha256(raw).hexdigest()[:32] + '"'
@@ -131,9 +132,13 @@ async def get_settings_for_gpu(request: Request) -> Response:
         raw, etag = _renderer(state)(gpu, profile_id, m.kind, m.via, m.configuration,
                                      m.reason or "unsupported GPU", None)
     else:
-        # a profile derived at match time is served the stored settings of the one it came from
-        settings_id = m.settings_profile or profile_id
+        # a profile derived at match time is served the stored settings of the one it came from;
+        # a device whose SoC has its own row, that row (`service.soc_settings`)
         release = q.get("app_version") or ""
+        settings_id = m.settings_profile or profile_id
+        soc = state.soc_row(settings_id, m.kind, q.get("device_model"))
+        settings_id = row_to_serve(settings_id, soc and soc[0], state.cache.peek, release)
+        soc_name = soc[1] if soc is not None and settings_id == soc[0] else ""
         cur = state.cache.peek(settings_id, release)
         # a staged rollout: the install's arm by a stable hash; each arm its own version, body and ETag
         ro = state.rollouts.lookup(cur, release)
@@ -148,7 +153,7 @@ async def get_settings_for_gpu(request: Request) -> Response:
             if arm == "canary":
                 cur = canary_settings(cur, ro)
         raw, etag = _renderer(state)(gpu, profile_id, m.kind, m.via, m.configuration, None, cur,
-                                     None if ro is None else (ro.id, arm))
+                                     None if ro is None else (ro.id, arm), soc_name)
     headers = {"ETag": etag, "Cache-Control": "private, max-age=60, must-revalidate"}
     inm = request.headers.get("if-none-match")
     if inm and _not_modified(inm, etag):

@@ -3,8 +3,9 @@ served, the change history, and the cache every worker serves and checks reports
 
 What a release R of the game gets on GPU P, first match wins: an admin pin for (P, R); an admin
 pin for P and every release; what the policy learned for (P, R) from R's own evidence; P's settings
-for every release (the seed). Versions are numbered per GPU across releases, so a report's
-(GPU, settings_version) names exactly what it was served.
+for every release (the seed). Versions are numbered per GPU across releases (and across the GPU's
+per-SoC rows, `service.soc_settings`), so a report's (GPU, settings_version) names exactly what it
+was served.
 
 Releases are registered by an admin (`PUT /v1/admin/releases/{app_version}`, or by pinning settings
 for one): a release name is any string a client sends, and 20 invented installs per invented
@@ -26,9 +27,10 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
-from sqlalchemy import func, select, tuple_
+from sqlalchemy import func, or_, select, tuple_
 from sqlalchemy.orm import Session, sessionmaker
 
+from service.soc_settings import SEP, gpu_of
 from service.store.batch import chunks
 from service.tables import ALL_RELEASES, GpuSettings, Release, SettingsChange
 
@@ -343,10 +345,15 @@ class SettingsCache:
 
 
 def _next_version(s: Session, profile_id: str) -> int:
-    # the row for every release is locked first (FOR UPDATE): version numbers of one GPU are
-    # handed out one at a time, whichever release they are for
-    s.get(GpuSettings, (profile_id, ALL_RELEASES), with_for_update=True)
-    top = s.scalar(select(func.max(SettingsChange.version)).where(SettingsChange.profile_id == profile_id))
+    # the GPU's row for every release is locked first (FOR UPDATE): version numbers of one GPU are
+    # handed out one at a time, whichever release, and whichever of its SoCs' rows
+    # (`service.soc_settings`: `<gpu>@<soc>`), they are for, so that a (GPU, version) names one
+    # thing served to any phone with that GPU
+    gpu = gpu_of(profile_id)
+    s.get(GpuSettings, (gpu, ALL_RELEASES), with_for_update=True)
+    t = SettingsChange
+    top = s.scalar(select(func.max(t.version)).where(
+        or_(t.profile_id == gpu, t.profile_id.startswith(gpu + SEP, autoescape=True))))
     return int(top or 0) + 1
 
 
