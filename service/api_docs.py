@@ -81,7 +81,7 @@ SETTINGS_EXAMPLE = {
     "gpu": "Adreno (TM) 530", "profile": "adreno-530", "match": "exact", "via": "renderer string",
     "configuration": "the model names its configuration", "supported": True, "reason": None, "tier": "high",
     "knobs": {"render_scale": 0.85, "shadow_map": 1024, "point_lights": 4}, "target_fps": 30,
-    "settings_version": 3, "source": "policy", "app_version": "*", "rollout": None,
+    "settings_version": 3, "source": "policy", "app_version": "*", "rollout": None, "soc": "",
 }
 _UTGARD = "Arm Mali Utgard GPUs (Mali-200/300/400/450) support OpenGL ES 2.0 only; the game needs OpenGL ES 3.0"
 # both answers a client must handle: a game that reads only `tier` breaks on the unsupported one
@@ -93,7 +93,7 @@ SETTINGS_EXAMPLES = {
                                      "the shared data lists Mali-400 MP1/MP4 with ES 2.0 tests only",
                               "configuration": "", "supported": False, "reason": _UTGARD, "tier": None,
                               "knobs": {}, "target_fps": None, "settings_version": 0, "source": "unsupported",
-                              "app_version": "", "rollout": None}},
+                              "app_version": "", "rollout": None, "soc": ""}},
 }
 GPU_SETTINGS_EXAMPLE = {"profile": "adreno-530", "app_version": "*", "tier": "high", "target_fps": 30,
                         "settings_version": 4, "source": "override", "override": True}

@@ -216,9 +216,16 @@ def test_example_file_fits_as_the_readme_says(tmp_path: Path,
                for r in rep["rows"])
     # the fitted file is the chosen model's
     assert rep["model_selection"]["chosen"] in (tmp_path / "my_game.toml").read_text()
-    # the chosen one's own error is its selection criterion: never above the best baseline's
-    assert chosen["median_abs_pct"] <= min(e["median_abs_pct"] for e in rep["ranking"]
-                                           if e["kind"] == "baseline")
+    # the one-standard-error rule: the chosen one's error within one standard error of the lowest
+    # candidate's, and no simpler candidate (`model.CHOICES` order) is
+    models = rep["model_selection"]["models"]
+    lowest = min(models, key=lambda k: models[k]["leave_one_gpu_out"]["median_abs_pct"])
+    bound = models[lowest]["leave_one_gpu_out"]["median_abs_pct"] + models[lowest]["standard_error"]
+    order = list(models)
+    assert chosen["median_abs_pct"] <= bound + 0.11  # the JSON's figures are rounded to 0.1
+    assert all(models[k]["leave_one_gpu_out"]["median_abs_pct"] > bound - 0.11
+               for k in order[:order.index(chosen["name"])])
+    assert rep["model_selection"]["reliable"] is None  # judged only with --nested
 
 
 def test_nested_selection_never_sees_the_held_out_gpu() -> None:
@@ -246,6 +253,11 @@ def test_nested_selection_never_sees_the_held_out_gpu() -> None:
 
     ranked = report.ranking(sel)
     assert [e["kind"] for e in ranked].count("selection") == 1
+    # reliable: the selection left one GPU out within a point of the best baseline, or better
+    assert sel.nested_score is not None
+    assert sel.reliable == (sel.nested_score <= min(sel.baseline_scores.values()) + 1.0)
+    vs = report.versus_baselines(sel)
+    assert vs["trust"] == ("fit" if sel.reliable else "best_baseline")
 
 
 def _rows(n_gpus: int, per: int = 2) -> list:
