@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from sqlalchemy import create_engine, select
 
 from service.tables import SessionReport
@@ -52,23 +53,26 @@ def test_row_to_serve() -> None:
     assert row_to_serve("adreno-650", ROW, peek, "") == "adreno-650"
 
 
-def test_versions_are_one_sequence_per_gpu(tmp_path: Path) -> None:
-    """A SoC's row draws its versions from its GPU's sequence, so (GPU, version) names one thing."""
+@pytest.mark.both_backends
+def test_versions_are_one_sequence_per_gpu(database_url: str) -> None:
+    """A SoC's row draws its versions from its GPU's sequence, so (GPU, version) names one thing
+    (the prefix match is SQL: LIKE with its escape, on either backend)."""
     from service import store
     from service.db import make_engine, session_factory, upgrade
 
-    url = f"sqlite:///{tmp_path / 'v.sqlite3'}"
-    upgrade(url)
-    engine = make_engine(url)
+    upgrade(database_url)
+    engine = make_engine(database_url)
     with session_factory(engine)() as s, s.begin():
+        other = store.change(s, "adreno-640", "high", 30, "seed", "t").version
         a = store.change(s, "adreno-650", "high", 60, "seed", "t").version
         b = store.change(s, ROW, "ultra", 60, "seed", "t").version
         c = store.change(s, "adreno-650", "medium", 60, "seed", "t").version
         d = store.change(s, "adreno-640", "low", 30, "seed", "t").version  # another GPU: its own
         e = store.change(s, "adreno-650@snapdragon-865", "low", 30, "seed", "t").version
         got = store.served_at(s, [("adreno-650", b), (ROW, b), (ROW, c)])
+        s.rollback()
     engine.dispose()
-    assert (a, b, c, d, e) == (1, 2, 3, 1, 4)
+    assert (b, c, e) == (a + 1, a + 2, a + 3) and d == other + 1
     assert set(got) == {(ROW, b)} and got[(ROW, b)].tier == "ultra"
 
 
