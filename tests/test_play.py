@@ -312,7 +312,10 @@ def test_play_asked_as_another_gpu_prints_the_settings_once_and_the_probe_apart(
     assert rep["probe_fps"] is None  # this machine's probe is no evidence of the Adreno 640's room
     un = s["uncapped"]
     assert un["frames"] > 0 and 1.5 <= un["seconds"] <= 3.5  # the probe, apart
-    assert s["avg_fps"] <= s["target_fps"] * 1.05 < un["fps"]  # the session at its cap, the probe above
+    assert s["avg_fps"] <= s["target_fps"] * 1.05  # the session at its cap
+    # the probe ran without one (how much faster than the cap depends on this machine's load: 31.5
+    # FPS against 30 with the suite's other workers rendering beside it)
+    assert any(sp["cap_fps"] is None and sp["frames"] > 0 for sp in s["timeline"]), s["timeline"]
     assert f"frames uncapped while the governor measured, {un['seconds']:.1f} s" in out
     # asked as a phone, the report holds the frames played under the cap: the probe's ran at this
     # machine's uncapped rate (hundreds of FPS), past any phone display, and the service refuses that
