@@ -26,7 +26,9 @@ ASSUMPTION: SourceType = "assumption (not in the figures tables)"
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # schemas built at the first validation, not at import: a load from the store's cache
+    # (device_profiles.profile_cache) validates nothing and builds none
+    model_config = ConfigDict(extra="forbid", frozen=True, defer_build=True)
 
 
 class Figure(_Strict):

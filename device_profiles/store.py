@@ -10,7 +10,7 @@ from typing import Any
 
 import tomli_w
 
-from device_profiles import parsed_cache
+from device_profiles import profile_cache
 from device_profiles.model import GpuProfile
 
 DATA_DIR = Path(__file__).with_name("data")
@@ -38,30 +38,22 @@ def _validate(path: Path, data: dict[str, Any]) -> GpuProfile:
 @lru_cache(maxsize=4)
 def _load_all(directory: str) -> tuple[GpuProfile, ...]:
     paths = sorted(Path(directory).glob("*.toml"))
-    # the files as parsed come from the on-disk cache when their bytes are the cached ones (the
-    # parse is most of a `fidelity devices --match`); validated here either way
+    # the validated profiles come from the on-disk cache when the files' bytes (and the model) are
+    # the cached ones: parsing and validating is most of a `fidelity devices --match`
     names = [p.name for p in paths]
     blobs = [p.read_bytes() for p in paths]
-    key = parsed_cache.key(names, blobs)
-    cached = parsed_cache.read(key, names)
-    profiles = None
-    parsed: list[dict[str, Any]] | None = None
+    key = profile_cache.key(names, blobs)
+    cached = profile_cache.read(key, names)
     if cached is not None:
-        try:
-            profiles = tuple(_validate(p, d) for p, d in zip(paths, cached, strict=True))
-        except ValueError:  # a cache file altered since: the files say what is true
-            profiles = None
-    if profiles is None:
-        parsed = [tomllib.loads(b.decode()) for b in blobs]
-        profiles = tuple(_validate(p, d) for p, d in zip(paths, parsed, strict=True))
+        return cached  # the checks below passed before it was written
+    profiles = tuple(_validate(p, tomllib.loads(b.decode())) for p, b in zip(paths, blobs, strict=True))
     ids = [p.id for p in profiles]
     for path, profile in zip(paths, profiles, strict=True):
         if path.stem != profile.id:
             raise ValueError(f"{path.name}: id {profile.id!r} must match the file name")
     if len(set(ids)) != len(ids):
         raise ValueError("duplicate profile ids")
-    if parsed is not None:  # parsed from the files: cached for the next process
-        parsed_cache.write(key, names, parsed)
+    profile_cache.write(key, profiles)
     return profiles
 
 

@@ -1,20 +1,20 @@
-"""The on-disk cache of the parsed profile files (device_profiles/parsed_cache.py): the profiles it
-gives are the files' own, a changed file is never served from it, and a cache that cannot be
-written or read is no cache, never an error. What it saves is timed by bench/cli_startup.py."""
+"""The on-disk cache of the validated profiles (device_profiles/profile_cache.py): the profiles it
+gives are the files' own, a changed file or model is never served from it, and a cache that cannot
+be written or read is no cache, never an error. What it saves is timed by bench/cli_startup.py."""
 
 from __future__ import annotations
 
 import json
+import pickle
 import subprocess
 import sys
-import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from device_profiles import parsed_cache, store
+from device_profiles import profile_cache, store
 from device_profiles.store import DATA_DIR, clear_cache, load_profiles
 
 FIDELITY = str(Path(sys.executable).with_name("fidelity"))
@@ -39,22 +39,32 @@ def _no_toml(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_a_second_load_is_the_cache_and_gives_the_same_profiles(
         cache_home: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     first = load_profiles()
-    (written,) = cache_home.glob("*.json")
+    (written,) = cache_home.glob("*.pickle")
     clear_cache()
     _no_toml(monkeypatch)
     second = load_profiles()
     assert second == first and second is not first
     assert [p.model_dump() for p in second] == [p.model_dump() for p in first]
-    assert list(cache_home.glob("*.json")) == [written]
+    assert list(cache_home.glob("*.pickle")) == [written]
 
 
-def test_the_cache_holds_what_the_parser_gives(cache_home: Path) -> None:
+def test_the_cache_holds_what_the_files_validate_to(cache_home: Path) -> None:
     load_profiles()
-    (written,) = cache_home.glob("*.json")
-    payload = json.loads(written.read_text())
+    (written,) = cache_home.glob("*.pickle")
+    cached = pickle.loads(written.read_bytes())
     paths = sorted(DATA_DIR.glob("*.toml"))
-    assert payload["names"] == [p.name for p in paths]
-    assert payload["data"] == [tomllib.loads(p.read_text()) for p in paths]
+    assert cached == tuple(store.load_file(p) for p in paths)
+
+
+def test_a_changed_model_is_a_new_key(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    names, blobs = ["a.toml"], [b"x = 1"]
+    before = profile_cache.key(names, blobs)
+    fake = tmp_path / "model.py"
+    fake.write_bytes(Path(profile_cache.model.__file__).read_bytes() + b"\n# changed\n")
+    monkeypatch.setattr(profile_cache.model, "__file__", str(fake))
+    assert profile_cache.key(names, blobs) != before
+    monkeypatch.setattr(profile_cache.pydantic, "VERSION", "0.0")
+    assert len({before, profile_cache.key(names, blobs)}) == 2
 
 
 def test_a_changed_copy_is_never_served_from_the_cache(
@@ -68,7 +78,7 @@ def test_a_changed_copy_is_never_served_from_the_cache(
     clear_cache()
     after = {p.id: p for p in load_profiles()}
     assert after["adreno-330"].name == "Renamed Adreno 330"
-    assert len(list(cache_home.glob("*.json"))) == 2
+    assert len(list(cache_home.glob("*.pickle"))) == 2
     # a file removed is a new key too
     (profiles_copy / "adreno-302.toml").unlink()
     clear_cache()
@@ -81,18 +91,15 @@ def test_a_changed_copy_is_never_served_from_the_cache(
     assert {p.id: p for p in load_profiles()} == before
 
 
-def test_an_altered_cache_file_is_not_believed(cache_home: Path) -> None:
+def test_a_broken_or_foreign_cache_file_is_not_believed(cache_home: Path) -> None:
     first = load_profiles()
-    (written,) = cache_home.glob("*.json")
-    payload = json.loads(written.read_text())
-    payload["data"][0]["fp32_gflops"] = "fast"  # fails validation: the files are parsed instead
-    written.write_text(json.dumps(payload))
-    clear_cache()
-    assert load_profiles() == first
-    assert json.loads(written.read_text())["data"][0] != payload["data"][0]  # rewritten from the files
-    written.write_text("{not json")
-    clear_cache()
-    assert load_profiles() == first
+    (written,) = cache_home.glob("*.pickle")
+    for foreign in (b"not a pickle", written.read_bytes()[:1000], pickle.dumps(first[:-1]),
+                    pickle.dumps([p.model_dump() for p in first]), pickle.dumps(tuple(reversed(first)))):
+        written.write_bytes(foreign)
+        clear_cache()
+        assert load_profiles() == first
+        assert pickle.loads(written.read_bytes()) == first  # rewritten from the files
 
 
 def test_no_writable_cache_folder_is_no_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -109,10 +116,10 @@ def test_no_writable_cache_folder_is_no_cache(tmp_path: Path, monkeypatch: pytes
 
 def test_old_entries_are_pruned(cache_home: Path) -> None:
     cache_home.mkdir(parents=True)
-    for i in range(parsed_cache.KEEP + 5):
-        (cache_home / f"old{i:02d}.json").write_text("{}")
+    for i in range(profile_cache.KEEP + 5):
+        (cache_home / f"old{i:02d}.pickle").write_text("{}")
     load_profiles()
-    assert len(list(cache_home.glob("*.json"))) == parsed_cache.KEEP
+    assert len(list(cache_home.glob("*.pickle"))) == profile_cache.KEEP
 
 
 def test_the_cli_answers_alike_with_and_without_a_cache(tmp_path: Path) -> None:
@@ -124,7 +131,7 @@ def test_the_cli_answers_alike_with_and_without_a_cache(tmp_path: Path) -> None:
         env = {"PATH": "/usr/bin:/bin", "XDG_CACHE_HOME": str(tmp_path / "xdg"), "HOME": str(tmp_path)}
         proc = subprocess.run(args, capture_output=True, text=True, env=env, check=True)
         outs.append(proc.stdout)
-    assert len(list((tmp_path / "xdg" / "fidelity" / "profiles").glob("*.json"))) == 1
+    assert len(list((tmp_path / "xdg" / "fidelity" / "profiles").glob("*.pickle"))) == 1
     assert outs[0] == outs[1] and len(json.loads(outs[0])) == len(strings)
 
 
@@ -136,7 +143,7 @@ def test_no_home_is_no_cache(monkeypatch: pytest.MonkeyPatch) -> None:
 
     monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
     monkeypatch.setattr(Path, "home", staticmethod(no_home))
-    assert parsed_cache.cache_dir() is None
+    assert profile_cache.cache_dir() is None
     clear_cache()
     try:
         assert len(load_profiles()) == len(list(DATA_DIR.glob("*.toml")))
