@@ -6,7 +6,8 @@ is not moved by other work, so each phase is timed by it over the same prepared 
 
   request   the whole ASGI app on one POST (middleware, body parse, endpoint, response), called
             directly with the body bytes: what a worker spends besides uvicorn's HTTP parsing
-  parse     the body's bytes to the endpoint's payload, as the route does it
+  parse     the body's bytes to the endpoint's payload as FastAPI does it (json.loads, validate)
+  parse 1   the same in one pass, as the route does it (TypeAdapter.validate_json: service.json_body)
   endpoint  `routers.analytics.ingest_batch` on an already parsed payload (checks, rollups, SQL)
   hash      `ingest.content_hash` of every report of a batch
 
@@ -40,8 +41,8 @@ from service_load import API_KEY, report_body  # noqa: E402  (the bench's own re
 PATH = "/v1/analytics/sessions"
 
 
-def _asgi_post(app: Any, body: bytes) -> tuple[int, bytes]:
-    """One POST through the whole ASGI app, in this thread's event loop."""
+async def _asgi_post(app: Any, body: bytes) -> tuple[int, bytes]:
+    """One POST through the whole ASGI app."""
     scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "POST",
              "scheme": "http", "path": PATH, "raw_path": PATH.encode(), "query_string": b"",
              "root_path": "", "client": ("127.0.0.1", 5000), "server": ("127.0.0.1", 8000),
@@ -64,11 +65,8 @@ def _asgi_post(app: Any, body: bytes) -> tuple[int, bytes]:
         elif msg["type"] == "http.response.body":
             out["body"] += msg.get("body", b"")
 
-    _LOOP.run_until_complete(app(scope, receive, send))
+    await app(scope, receive, send)
     return int(out["status"]), out["body"]
-
-
-_LOOP = asyncio.new_event_loop()
 
 
 def _bodies(served: dict[str, Any], batches: int, size: int, tag: str) -> list[bytes]:
@@ -84,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batch", type=int, default=100)
     p.add_argument("--backend", choices=("postgresql", "sqlite"), default="postgresql")
     p.add_argument("--profile", type=int, default=0, help="print the top N of a cProfile of the endpoint")
+    p.add_argument("--profile-request", type=int, default=0,
+                   help="print the top N of a cProfile of the request phase's event loop thread")
     args = p.parse_args(argv)
 
     import os
@@ -126,41 +126,70 @@ def main(argv: list[str] | None = None) -> int:
             adapter: TypeAdapter[Any] = TypeAdapter(IngestBody)
             figs: dict[str, float] = {}
 
-            def per_batch(name: str, fn: Any, items: list[Any]) -> None:
-                """The least CPU per batch of `args.rounds` rounds (a collection, another
-                thread's work land in some of them), after 3 batches to warm caches."""
-                for it in items[:3]:
-                    fn(it)
+            def rounds(items: list[Any]) -> list[list[Any]]:
+                """`args.rounds` slices of `items` after the first 3 (they warm caches)."""
                 rest = items[3:]
                 n = max(1, len(rest) // args.rounds)
+                return [rest[r:r + n] for r in range(0, len(rest) - n + 1, n)]
+
+            def per_batch(name: str, fn: Any, items: list[Any]) -> None:
+                """The least CPU per batch of `args.rounds` rounds (a collection, another
+                thread's work land in some of them)."""
+                for it in items[:3]:
+                    fn(it)
                 best = math.inf
-                for r in range(0, len(rest) - n + 1, n):
+                for part in rounds(items):
                     t0 = time.process_time()
-                    for it in rest[r:r + n]:
+                    for it in part:
                         fn(it)
-                    best = min(best, (time.process_time() - t0) / n * 1000.0)
+                    best = min(best, (time.process_time() - t0) / len(part) * 1000.0)
                 figs[name] = best
 
-            def post(body: bytes) -> None:
-                status, out = _asgi_post(app, body)
+            async def post(body: bytes) -> None:
+                status, out = await _asgi_post(app, body)
                 if status != 200 or json.loads(out)["accepted"] != args.batch:
                     raise SystemExit(f"request: {status} {out[:300]!r}")
 
-            per_batch("request", post, _bodies(served, args.batches, args.batch, "r"))
+            async def requests(bodies: list[bytes], prof: cProfile.Profile | None) -> None:
+                # one task of one loop throughout, as under uvicorn: anyio's thread pool belongs
+                # to the loop's first task (a loop per request started a thread per request)
+                for b in bodies[:3]:
+                    await post(b)
+                best = math.inf
+                if prof is not None:
+                    prof.enable()
+                for part in rounds(bodies):
+                    t0 = time.process_time()
+                    for b in part:
+                        await post(b)
+                    best = min(best, (time.process_time() - t0) / len(part) * 1000.0)
+                if prof is None:
+                    figs["request"] = best
+                else:
+                    prof.disable()
+
+            asyncio.run(requests(_bodies(served, args.batches, args.batch, "r"), None))
+            if args.profile_request:  # the event loop's thread only (the endpoint runs in another)
+                prof = cProfile.Profile(time.process_time)  # CPU, not the waits on the server
+                asyncio.run(requests(_bodies(served, 43, args.batch, "q"), prof))
+                pstats.Stats(prof).sort_stats("tottime").print_stats(args.profile_request)
             parse_in = _bodies(served, args.batches, args.batch, "p")
             per_batch("parse", lambda b: adapter.validate_python(json.loads(b)), parse_in)
+            per_batch("parse 1", adapter.validate_json, parse_in)
             payloads = [adapter.validate_python(json.loads(b))
                         for b in _bodies(served, args.batches, args.batch, "e")]
             per_batch("hash", lambda pl: [content_hash(r) for r in pl.sessions], payloads)
 
+            work = getattr(analytics, "ingest_batch", None) or analytics.ingest  # (before: sync `ingest`)
+
             def endpoint(pl: Any) -> None:
-                out = analytics.ingest_batch(state, API_KEY, pl)
+                out = work(state, API_KEY, pl)
                 if getattr(out, "accepted", None) != args.batch:
                     raise SystemExit(f"endpoint: {out!r}")
 
             per_batch("endpoint", endpoint, payloads)
             if args.profile:
-                prof = cProfile.Profile()
+                prof = cProfile.Profile(time.process_time)  # CPU, not the waits on the server
                 more = [adapter.validate_python(json.loads(b))
                         for b in _bodies(served, args.batches, args.batch, "f")]
                 prof.enable()

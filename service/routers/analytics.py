@@ -27,12 +27,14 @@ from service import rollups, store
 from service.api_docs import BUSY, INGEST_BODY_EXAMPLES, errors, ok
 from service.deps import ServiceState, State, require_api_key
 from service.ingest import Implausible, check
+from service.json_body import parsed_body_route
 from service.rollouts import lifecycle
 from service.schemas import IngestBody, IngestOut, SessionBatchIn, SessionReportIn
 from service.store import rollouts as rstore
 from service.tables import ALL_RELEASES
 
-router = APIRouter(tags=["analytics"])
+# the body parsed and validated from its bytes in one pass (service.json_body)
+router = APIRouter(tags=["analytics"], route_class=parsed_body_route(IngestBody))
 
 
 def _partition_ready(state: ServiceState, now: datetime) -> None:
