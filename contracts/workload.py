@@ -20,7 +20,9 @@ ARENA_WORKLOAD_FILE = DATA_DIR / "arena_workload.toml"
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # schemas built at the first validation, not at import: every `fidelity` subcommand of the
+    # simulator imports this module, few of them read a workload (`fidelity devices`)
+    model_config = ConfigDict(extra="forbid", frozen=True, defer_build=True)
 
 
 class RenderPass(_Strict):

@@ -12,6 +12,8 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from device_profiles import profile_cache
+
 SHIPPING_FILE = Path(__file__).with_name("shipping.toml")
 # "<file>.csv line <n>" of ../shared/data, a renderer-name list line, or "profile <id>"
 _SOURCE = re.compile(r"^(?:(?:soc_table|gpu_figures|gpu_figures_fleet|gpu_clock_variants)\.csv line "
@@ -19,7 +21,9 @@ _SOURCE = re.compile(r"^(?:(?:soc_table|gpu_figures|gpu_figures_fleet|gpu_clock_
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # schemas built at the first validation, not at import: a load from the cache of validated data
+    # (device_profiles.profile_cache) validates nothing and builds none
+    model_config = ConfigDict(extra="forbid", frozen=True, defer_build=True)
 
 
 class Configuration(_Strict):
@@ -117,8 +121,11 @@ class ShippingTable(_Strict):
 
 
 def load_file(path: Path) -> ShippingTable:
-    with path.open("rb") as fh:
-        data = tomllib.load(fh)
+    return _validate(path, path.read_bytes())
+
+
+def _validate(path: Path, blob: bytes) -> ShippingTable:
+    data = tomllib.loads(blob.decode())
     try:
         return ShippingTable.model_validate(data)
     except ValueError as exc:
@@ -127,7 +134,11 @@ def load_file(path: Path) -> ShippingTable:
 
 @lru_cache(maxsize=1)
 def shipping() -> ShippingTable:
-    return load_file(SHIPPING_FILE)
+    # from the on-disk cache of validated data when the file and this module are the cached ones
+    # (validating it built every schema of this module: a part of each `fidelity devices --match`)
+    return profile_cache.cached("shipping", [SHIPPING_FILE], [Path(__file__)],
+                                lambda blobs: _validate(SHIPPING_FILE, blobs[0]),
+                                lambda value: isinstance(value, ShippingTable))
 
 
 @lru_cache(maxsize=1)

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import os
 import tomllib
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import tomli_w
 
-from device_profiles import profile_cache
+from device_profiles import model, profile_cache
 from device_profiles.model import GpuProfile
 
 DATA_DIR = Path(__file__).with_name("data")
@@ -35,17 +36,7 @@ def _validate(path: Path, data: dict[str, Any]) -> GpuProfile:
         raise ValueError(f"{path.name}: {exc}") from exc
 
 
-@lru_cache(maxsize=4)
-def _load_all(directory: str) -> tuple[GpuProfile, ...]:
-    paths = sorted(Path(directory).glob("*.toml"))
-    # the validated profiles come from the on-disk cache when the files' bytes (and the model) are
-    # the cached ones: parsing and validating is most of a `fidelity devices --match`
-    names = [p.name for p in paths]
-    blobs = [p.read_bytes() for p in paths]
-    key = profile_cache.key(names, blobs)
-    cached = profile_cache.read(key, names)
-    if cached is not None:
-        return cached  # the checks below passed before it was written
+def _build(paths: list[Path], blobs: list[bytes]) -> tuple[GpuProfile, ...]:
     profiles = tuple(_validate(p, tomllib.loads(b.decode())) for p, b in zip(paths, blobs, strict=True))
     ids = [p.id for p in profiles]
     for path, profile in zip(paths, profiles, strict=True):
@@ -53,8 +44,25 @@ def _load_all(directory: str) -> tuple[GpuProfile, ...]:
             raise ValueError(f"{path.name}: id {profile.id!r} must match the file name")
     if len(set(ids)) != len(ids):
         raise ValueError("duplicate profile ids")
-    profile_cache.write(key, profiles)
     return profiles
+
+
+def _named_as(paths: list[Path]) -> Callable[[object], bool]:
+    """Whether a cached value is profiles, one per file and named as the files."""
+    def valid(value: object) -> bool:
+        return (isinstance(value, tuple) and len(value) == len(paths)
+                and all(isinstance(p, GpuProfile) and p.id == path.stem
+                        for p, path in zip(value, paths, strict=True)))
+    return valid
+
+
+@lru_cache(maxsize=4)
+def _load_all(directory: str) -> tuple[GpuProfile, ...]:
+    paths = sorted(Path(directory).glob("*.toml"))
+    # the validated profiles come from the on-disk cache when the files' bytes and the model are the
+    # cached ones: parsing and validating them is most of a `fidelity devices --match`
+    return profile_cache.cached("profiles", paths, [Path(model.__file__)],
+                                lambda blobs: _build(paths, blobs), _named_as(paths))
 
 
 def load_profiles() -> tuple[GpuProfile, ...]:

@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from device_profiles import profile_cache, store
+from device_profiles import model, profile_cache, shipping, store
 from device_profiles.store import DATA_DIR, clear_cache, load_profiles
 
 FIDELITY = str(Path(sys.executable).with_name("fidelity"))
@@ -39,32 +39,54 @@ def _no_toml(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_a_second_load_is_the_cache_and_gives_the_same_profiles(
         cache_home: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     first = load_profiles()
-    (written,) = cache_home.glob("*.pickle")
+    (written,) = cache_home.glob("profiles-*.pickle")
     clear_cache()
     _no_toml(monkeypatch)
     second = load_profiles()
     assert second == first and second is not first
     assert [p.model_dump() for p in second] == [p.model_dump() for p in first]
-    assert list(cache_home.glob("*.pickle")) == [written]
+    assert list(cache_home.glob("profiles-*.pickle")) == [written]
 
 
 def test_the_cache_holds_what_the_files_validate_to(cache_home: Path) -> None:
     load_profiles()
-    (written,) = cache_home.glob("*.pickle")
+    (written,) = cache_home.glob("profiles-*.pickle")
     cached = pickle.loads(written.read_bytes())
     paths = sorted(DATA_DIR.glob("*.toml"))
     assert cached == tuple(store.load_file(p) for p in paths)
 
 
-def test_a_changed_model_is_a_new_key(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+def test_changed_code_or_versions_are_a_new_key(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    code = tmp_path / "model.py"
+    code.write_bytes(Path(model.__file__).read_bytes())
     names, blobs = ["a.toml"], [b"x = 1"]
-    before = profile_cache.key(names, blobs)
-    fake = tmp_path / "model.py"
-    fake.write_bytes(Path(profile_cache.model.__file__).read_bytes() + b"\n# changed\n")
-    monkeypatch.setattr(profile_cache.model, "__file__", str(fake))
-    assert profile_cache.key(names, blobs) != before
+    keys = {profile_cache.key("profiles", names, blobs, [code])}
+    code.write_bytes(code.read_bytes() + b"\n# changed\n")
+    keys.add(profile_cache.key("profiles", names, blobs, [code]))
+    keys.add(profile_cache.key("shipping", names, blobs, [code]))
+    keys.add(profile_cache.key("profiles", ["b.toml"], blobs, [code]))
+    keys.add(profile_cache.key("profiles", names, [b"x = 2"], [code]))
     monkeypatch.setattr(profile_cache.pydantic, "VERSION", "0.0")
-    assert len({before, profile_cache.key(names, blobs)}) == 2
+    keys.add(profile_cache.key("profiles", names, [b"x = 2"], [code]))
+    assert len(keys) == 6
+
+
+def test_the_shipping_table_is_cached_alike(cache_home: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    shipping.shipping.cache_clear()
+    try:
+        first = shipping.shipping()
+        (written,) = cache_home.glob("shipping-*.pickle")
+        assert pickle.loads(written.read_bytes()) == first == shipping.load_file(shipping.SHIPPING_FILE)
+        shipping.shipping.cache_clear()
+        with monkeypatch.context() as m:
+            m.setattr(shipping.tomllib, "loads", lambda *_: pytest.fail("parsed although cached"))
+            assert shipping.shipping() == first
+        written.write_bytes(pickle.dumps(first.mali))  # not a table: not believed
+        shipping.shipping.cache_clear()
+        assert shipping.shipping() == first
+        assert pickle.loads(written.read_bytes()) == first
+    finally:
+        shipping.shipping.cache_clear()
 
 
 def test_a_changed_copy_is_never_served_from_the_cache(
@@ -78,7 +100,7 @@ def test_a_changed_copy_is_never_served_from_the_cache(
     clear_cache()
     after = {p.id: p for p in load_profiles()}
     assert after["adreno-330"].name == "Renamed Adreno 330"
-    assert len(list(cache_home.glob("*.pickle"))) == 2
+    assert len(list(cache_home.glob("profiles-*.pickle"))) == 2
     # a file removed is a new key too
     (profiles_copy / "adreno-302.toml").unlink()
     clear_cache()
@@ -93,7 +115,7 @@ def test_a_changed_copy_is_never_served_from_the_cache(
 
 def test_a_broken_or_foreign_cache_file_is_not_believed(cache_home: Path) -> None:
     first = load_profiles()
-    (written,) = cache_home.glob("*.pickle")
+    (written,) = cache_home.glob("profiles-*.pickle")
     for foreign in (b"not a pickle", written.read_bytes()[:1000], pickle.dumps(first[:-1]),
                     pickle.dumps([p.model_dump() for p in first]), pickle.dumps(tuple(reversed(first)))):
         written.write_bytes(foreign)
@@ -117,9 +139,9 @@ def test_no_writable_cache_folder_is_no_cache(tmp_path: Path, monkeypatch: pytes
 def test_old_entries_are_pruned(cache_home: Path) -> None:
     cache_home.mkdir(parents=True)
     for i in range(profile_cache.KEEP + 5):
-        (cache_home / f"old{i:02d}.pickle").write_text("{}")
+        (cache_home / f"profiles-old{i:02d}.pickle").write_text("{}")
     load_profiles()
-    assert len(list(cache_home.glob("*.pickle"))) == profile_cache.KEEP
+    assert len(list(cache_home.glob("profiles-*.pickle"))) == profile_cache.KEEP
 
 
 def test_the_cli_answers_alike_with_and_without_a_cache(tmp_path: Path) -> None:
@@ -131,7 +153,7 @@ def test_the_cli_answers_alike_with_and_without_a_cache(tmp_path: Path) -> None:
         env = {"PATH": "/usr/bin:/bin", "XDG_CACHE_HOME": str(tmp_path / "xdg"), "HOME": str(tmp_path)}
         proc = subprocess.run(args, capture_output=True, text=True, env=env, check=True)
         outs.append(proc.stdout)
-    assert len(list((tmp_path / "xdg" / "fidelity" / "profiles").glob("*.pickle"))) == 1
+    assert len(list((tmp_path / "xdg" / "fidelity" / "profiles").glob("profiles-*.pickle"))) == 1
     assert outs[0] == outs[1] and len(json.loads(outs[0])) == len(strings)
 
 
