@@ -28,14 +28,19 @@ from __future__ import annotations
 import re
 from collections.abc import Callable
 from functools import lru_cache
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from device_profiles.socs import soc_of_device
 
-if TYPE_CHECKING:
-    from service.store.settings import Current
-
 SEP = "@"
+
+
+class _InForce(Protocol):
+    """What `row_to_serve` reads of the settings in force (`store.settings.Current`, which imports
+    this module: a protocol keeps the two out of an import cycle)."""
+
+    override: bool
+
 # match kinds whose GPU is known as a profile: a family or default match is not that GPU, and a
 # scaled one is served its sibling's settings
 SOC_KINDS = frozenset({"exact", "rule"})
@@ -69,7 +74,7 @@ def soc_key(profile_id: str, device_model: str) -> tuple[str, str] | None:
     return key(profile_id, soc.soc), soc.soc
 
 
-def row_to_serve(settings_id: str, soc_row: str | None, peek: Callable[[str, str], Current | None],
+def row_to_serve(settings_id: str, soc_row: str | None, peek: Callable[[str, str], _InForce | None],
                  release: str) -> str:
     """The settings row a device is served: its SoC's row (`soc_key`) where one is stored, unless
     the GPU's settings for the release are an admin pin; else the GPU's (`settings_id`). `peek`:
