@@ -142,17 +142,42 @@ def _element(v: object) -> str:
 
 
 _NUMBERS = frozenset((int, float))  # by type(), so never bool
+_NUMBERS_OR_NULL = frozenset((int, float, type(None)))
+_BOOLS_OR_NULL = frozenset((bool, type(None)))
+_BOOL_TEXT = {True: "t", False: "f", None: "NULL"}
+_TEXT_OR_NULL = frozenset((str, type(None)))
+_SEP, _NULL_MARK = "\x00", "\x01"  # never in a stored text (the schema refuses NUL; checked anyway)
+
+
+def _quoted(values: Sequence) -> str | None:
+    """Every value quoted, None as NULL (a quoted NULL is the text NULL), escaped in one pass
+    over the joined text instead of two replaces per value; None when a value holds one of the
+    markers the pass relies on (then `_element`, value by value)."""
+    nulls = values.count(None) if isinstance(values, list) else sum(v is None for v in values)
+    joined = _SEP.join([_NULL_MARK if v is None else v for v in values] if nulls else values)
+    if joined.count(_SEP) != len(values) - 1 or joined.count(_NULL_MARK) != nulls:
+        return None
+    text = '{"' + joined.replace("\\", "\\\\").replace('"', '\\"').replace(_SEP, '","') + '"}'
+    return text.replace(f'"{_NULL_MARK}"', "NULL") if nulls else text
 
 
 def array_literal(values: Sequence) -> str:
     """A PostgreSQL array literal of `values` (the common cases by C-level passes: a per-element
-    Python check was a fifth of the rollups' ingest cost)."""
+    Python check was a fifth of the rollups' ingest cost, and `_element` per value of the raw
+    rows' nullable columns a tenth of the insert's)."""
     types = set(map(type, values))
     if types == {str}:
         if all(map(_PLAIN.match, values)):
             return "{" + ",".join(values) + "}"  # ids, profile ids, tiers
-        # GPU strings, device models, JSON: every one quoted (a quoted NULL is the text NULL)
-        return '{"' + '","'.join(v.replace("\\", "\\\\").replace('"', '\\"') for v in values) + '"}'
+    if types <= _TEXT_OR_NULL and types != {type(None)}:
+        # GPU strings, device models, JSON: every one quoted
+        got = _quoted(values)
+        if got is not None:
+            return got
     elif types <= _NUMBERS:
         return "{" + ",".join(map(repr, values)) + "}"  # counts and sums (repr: what _element writes)
+    elif types <= _NUMBERS_OR_NULL:  # a number's repr never holds "None"
+        return "{" + ",".join(map(repr, values)).replace("None", "NULL") + "}"
+    elif types <= _BOOLS_OR_NULL:
+        return "{" + ",".join(map(_BOOL_TEXT.__getitem__, values)) + "}"
     return "{" + ",".join(map(_element, values)) + "}"

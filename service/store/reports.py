@@ -115,8 +115,7 @@ def _insert_pg(s: Session, rows: list[dict]) -> set[tuple[str, str]]:
     anything, and a round trip costs a busy worker up to a GIL switch interval. The JSON columns
     hold the text SQLAlchemy's JSON type writes (json.dumps): a row reads back as it did."""
     params: dict[str, Any] = {
-        c: array_literal([None if r.get(c) is None else json.dumps(r[c]) for r in rows] if c in _JSON
-                    else [r.get(c) for r in rows])
+        c: array_literal(json_texts([r.get(c) for r in rows]) if c in _JSON else [r.get(c) for r in rows])
         for c in (*_PER_ROW, "content_hash")}
     params["received_at"] = rows[0]["received_at"]
     params["day"] = rows[0]["received_at"].date()
@@ -125,6 +124,24 @@ def _insert_pg(s: Session, rows: list[dict]) -> set[tuple[str, str]]:
     with driver(s).cursor() as cur:
         cur.execute(_insert_sql(), params)
         return {(i, sid) for i, sid in cur.fetchall()}
+
+
+def json_texts(values: list[Any]) -> list[str | None]:
+    """json.dumps of each value (None stays None), for lists (the JSON columns hold lists): one
+    json.dumps of them all cut at each "], [" between two of them, instead of a call per value (a
+    fifth of the insert's CPU). Exact whenever every cut is one between values: a value's own text
+    holding "], [" makes one cut more than there are values, and then each is dumped alone."""
+    there = [v for v in values if v is not None]
+    if not there or not all(isinstance(v, list) for v in there):
+        return [None if v is None else json.dumps(v) for v in values]
+    text = json.dumps(there)
+    parts = text[1:-1].split("], [")
+    if len(parts) != len(there):
+        return [None if v is None else json.dumps(v) for v in values]
+    if len(parts) > 1:
+        parts = [parts[0] + "]", *("[" + p + "]" for p in parts[1:-1]), "[" + parts[-1]]
+    it = iter(parts)
+    return [None if v is None else next(it) for v in values]
 
 
 def _held_pg(s: Session, keys: list[tuple[str, str]]) -> dict[tuple[str, str], str]:
