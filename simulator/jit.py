@@ -58,7 +58,11 @@ def _writable(path: Path) -> bool:
 
 def _chosen_dir() -> str | None:
     user = os.getuid() if hasattr(os, "getuid") else 0
-    for path in (cache_dir(), Path(tempfile.gettempdir()) / f"fidelity-numba-{user}" / fingerprint()):
+    try:
+        first: list[Path] = [cache_dir()]
+    except RuntimeError:  # no $HOME and no passwd entry (a bare container user): no home to cache in
+        first = []
+    for path in (*first, Path(tempfile.gettempdir()) / f"fidelity-numba-{user}" / fingerprint()):
         if _writable(path):
             return str(path)
     return None
