@@ -320,6 +320,52 @@ class BackendFigures:
     stored: int
     baseline: LoadResult | None = None  # PostgreSQL: the raw COPY of the same rows
     load: tuple[float, float] = (0.0, 0.0)  # 1-minute load average before and after the ingest
+    cpu_s: dict[str, float] = field(default_factory=dict)  # the ingest's CPU: server, database
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (0 when it is gone or unreadable)."""
+    try:
+        rest = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return 0.0
+    return (int(rest[11]) + int(rest[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _tree(root: int) -> list[int]:
+    """`root` and every process below it (the server's uvicorn workers)."""
+    parent: dict[int, int] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                parent[int(d.name)] = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+    out, todo = [], [root]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo += [c for c, pp in parent.items() if pp == p]
+    return out
+
+
+def cpu_snapshot(server_pid: int, url: str) -> dict[str, dict[int, float]]:
+    """CPU seconds so far of the server's processes and of the PostgreSQL backends connected to
+    its database (the same machine: /proc): the ingest's CPU per batch is the difference of two,
+    a figure the machine's other load moves far less than a rate."""
+    snap: dict[str, dict[int, float]] = {"server": {p: _cpu_s(p) for p in _tree(server_pid)}, "database": {}}
+    if url.startswith("postgresql"):
+        import psycopg
+
+        with psycopg.connect(url.replace("postgresql+psycopg", "postgresql"), autocommit=True) as c:
+            pids = [r[0] for r in c.execute("SELECT pid FROM pg_stat_activity WHERE datname = "
+                                            "current_database() AND pid <> pg_backend_pid()")]
+        snap["database"] = {p: _cpu_s(p) for p in pids}
+    return snap
+
+
+def cpu_used(before: dict[str, dict[int, float]], after: dict[str, dict[int, float]]) -> dict[str, float]:
+    return {k: sum(v - before[k].get(p, 0.0) for p, v in after[k].items()) for k in after}
 
 
 def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp: Path) -> BackendFigures:
@@ -356,7 +402,10 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
             done = [LoadResult(j["name"]) for j in gets]
         print(f"[{backend}] {ingest['name']} ...", flush=True)
         load0 = os.getloadavg()[0]
+        assert svc.proc is not None
+        cpu0 = cpu_snapshot(svc.proc.pid, url)
         done.append(pool.apply(load_process, (ingest,)))
+        cpu = cpu_used(cpu0, cpu_snapshot(svc.proc.pid, url))
         load1 = os.getloadavg()[0]
         stored = count_reports(url)
     finally:
@@ -366,7 +415,7 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
         print(f"[{backend}] raw COPY of the same rows ...", flush=True)
         baseline = pool.apply(load_process, ({**ingest, "kind": "baseline", "name": "raw COPY x100",
                                               "dsn": url.replace("postgresql+psycopg", "postgresql")},))
-    return BackendFigures(backend, *done, stored=stored, baseline=baseline, load=(load0, load1))
+    return BackendFigures(backend, *done, stored=stored, baseline=baseline, load=(load0, load1), cpu_s=cpu)
 
 
 def print_report(figs: list[BackendFigures], args: argparse.Namespace) -> bool:
@@ -424,6 +473,16 @@ def print_report(figs: list[BackendFigures], args: argparse.Namespace) -> bool:
                                f"raw COPY {floor:,.0f} rows/s in the same run")
         else:
             print(f"  {f.backend:<11} ingest reports/s        {rate:8,.0f}  (no target)")
+        batches = f.ingest.requests
+        if batches and f.cpu_s:
+            per = {k: 1000.0 * v / batches for k, v in f.cpu_s.items()}
+            print(f"  {f.backend:<11} ingest CPU per batch    server {per['server']:.1f} ms"
+                  + (f", PostgreSQL backends {per['database']:.1f} ms" if f.backend == "postgresql" else "")
+                  + f", client {1000.0 * f.ingest.client_cpu_s / batches:.1f} ms (for information: "
+                  "/proc's counters, which other work moves less than a rate)")
+            results.figure(f"{f.backend} ingest server CPU per batch", per["server"], "ms", "")
+            if f.backend == "postgresql":
+                results.figure("postgresql ingest database CPU per batch", per["database"], "ms", "")
         same = f.stored == f.ingest.accepted == args.ingest_reports
         results.verdict(f"{f.backend}: every acknowledged report stored, exactly once", same,
                         f"rows in the database {f.stored:,} = acknowledged {f.ingest.accepted:,} "
