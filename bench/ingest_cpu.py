@@ -69,6 +69,38 @@ async def _asgi_post(app: Any, body: bytes) -> tuple[int, bytes]:
     return int(out["status"]), out["body"]
 
 
+def phases(analytics: Any) -> dict[str, float]:
+    """Wrap what the endpoint calls (as `analytics` names it) in CPU timers: seconds each, in total."""
+    from service import rollups, store
+    from service.rollouts import lifecycle
+    from service.store import rollouts as rstore
+
+    spent: dict[str, float] = {}
+
+    def timed(owner: Any, name: str, label: str) -> None:
+        fn = getattr(owner, name)
+
+        def wrapper(*a: Any, **k: Any) -> Any:
+            t0 = time.thread_time()  # this thread's: not a background reload's
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[label] = spent.get(label, 0.0) + time.thread_time() - t0
+
+        setattr(owner, name, wrapper)
+
+    timed(analytics, "check", "check (plausibility, rows, content_hash)")
+    timed(store, "insert", "store.insert (keys + rows statement)")
+    timed(store, "add_install_sums", "rollups: install sums upsert")
+    timed(rollups, "_daily", "rollups: daily upsert")
+    timed(store, "add_votes", "rollups: votes upsert")
+    timed(rollups, "accumulate", "rollups: accumulate")
+    timed(lifecycle, "record_sessions", "rollout evidence")
+    timed(rstore, "running_later", "rollout check")
+    timed(store, "bound_waits", "lock bound")
+    return spent
+
+
 def _bodies(served: dict[str, Any], batches: int, size: int, tag: str) -> list[bytes]:
     run = uuid.uuid4().hex[:8]
     return [json.dumps({"sessions": [report_body(f"c-{tag}-{run}-{n}-{i}", n * size + i, served)
@@ -82,6 +114,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batch", type=int, default=100)
     p.add_argument("--backend", choices=("postgresql", "sqlite"), default="postgresql")
     p.add_argument("--profile", type=int, default=0, help="print the top N of a cProfile of the endpoint")
+    p.add_argument("--phases", action="store_true", help="the endpoint's CPU by callee")
+    p.add_argument("--sort", default="tottime", help="the profile.s order (pstats: tottime, cumulative)")
+    p.add_argument("--callees", default="", help="with --profile: what the functions matching this call")
     p.add_argument("--profile-request", type=int, default=0,
                    help="print the top N of a cProfile of the request phase's event loop thread")
     args = p.parse_args(argv)
@@ -188,6 +223,13 @@ def main(argv: list[str] | None = None) -> int:
                     raise SystemExit(f"endpoint: {out!r}")
 
             per_batch("endpoint", endpoint, payloads)
+            if args.phases:  # the endpoint's callees, each wrapped in a CPU timer
+                spent = phases(analytics)
+                for pl in [adapter.validate_python(json.loads(b))
+                           for b in _bodies(served, args.batches, args.batch, "g")]:
+                    endpoint(pl)
+                for k, v in spent.items():
+                    figs[f"  {k}"] = v / args.batches * 1000.0
             if args.profile:
                 prof = cProfile.Profile(time.process_time)  # CPU, not the waits on the server
                 more = [adapter.validate_python(json.loads(b))
@@ -196,11 +238,14 @@ def main(argv: list[str] | None = None) -> int:
                 for pl in more:
                     endpoint(pl)
                 prof.disable()
-                pstats.Stats(prof).sort_stats("tottime").print_stats(args.profile)
+                st = pstats.Stats(prof).sort_stats(args.sort)
+                st.print_stats(args.profile)
+                if args.callees:
+                    st.print_callees(args.callees)
         print(f"ingest CPU per batch of {args.batch} ({args.backend}, the least of {args.rounds} rounds of "
               f"{(args.batches - 3) // args.rounds} batches, this process's CPU, database server excluded):")
         for k, v in figs.items():
-            print(f"  {k:9s} {v:7.2f} ms")
+            print(f"  {k:44s} {v:7.2f} ms")
         state.engine.dispose()
     finally:
         if name:

@@ -43,12 +43,18 @@ class Implausible(Exception):
         self.refusals = refusals
 
 
+# a report without started_at hashes as it did before the field existed (a retry across the
+# upgrade stays a duplicate, not a conflict), and so does one without first_minute_histogram
+_ABSENT: dict[tuple[bool, bool], set[str] | None] = {
+    (False, False): None, (True, False): {"started_at"}, (False, True): {"first_minute_histogram"},
+    (True, True): {"started_at", "first_minute_histogram"}}
+
+
 def content_hash(r: SessionReportIn) -> str:
-    # a report without started_at hashes as it did before the field existed (a retry across the
-    # upgrade stays a duplicate, not a conflict)
-    # (and so does one without first_minute_histogram)
-    absent = {f for f in ("started_at", "first_minute_histogram") if getattr(r, f) is None}
-    return hashlib.sha256(r.model_dump_json(exclude=absent or None).encode()).hexdigest()
+    """SHA-256 of the report's JSON (`model_dump_json`'s bytes, written by its serializer
+    directly: the same bytes without the text decoded and encoded again)."""
+    absent = _ABSENT[(r.started_at is None, r.first_minute_histogram is None)]
+    return hashlib.sha256(r.__pydantic_serializer__.to_json(r, exclude=absent)).hexdigest()
 
 
 def _started(r: SessionReportIn, received_at: datetime, cfg: ServiceSettings) -> str | None:
@@ -100,11 +106,14 @@ def _gpu_problems(r: SessionReportIn, g: ReportGpu, ladder: TierLadder) -> str |
     bound = g.fps_bound(ladder.index(r.tier))
     if bound is None:
         return None
-    model = f"{MODEL_SLACK:g} x the cost model's {bound / MODEL_SLACK:.3g} FPS of {g.profile_id} at {r.tier!r}"
+    def model() -> str:  # only for a refusal (formatted for every report: 0.3 us each)
+        return (f"{MODEL_SLACK:g} x the cost model's {bound / MODEL_SLACK:.3g} FPS of {g.profile_id} "
+                f"at {r.tier!r}")
+
     if r.probe_fps is not None and r.probe_fps > bound:
-        return f"probe_fps {r.probe_fps:g} over what this GPU can run ({model})"
+        return f"probe_fps {r.probe_fps:g} over what this GPU can run ({model()})"
     if g.kind == "scaled" and r.avg_fps > bound:
-        return f"avg_fps {r.avg_fps:g} over what this scaled GPU can run ({model})"
+        return f"avg_fps {r.avg_fps:g} over what this scaled GPU can run ({model()})"
     return None
 
 

@@ -346,6 +346,25 @@ def test_a_report_without_a_first_minute_hashes_as_before_the_field() -> None:
     assert content_hash(r) == hashlib.sha256(old_dump.encode()).hexdigest()
 
 
+def test_content_hash_is_the_hash_of_model_dump_json_whichever_fields_are_there() -> None:
+    """The hash is written from the serializer's bytes directly: the same as the text dump's in
+    each of the four shapes a report may have, non-ASCII text and awkward numbers included."""
+    import hashlib
+
+    from service.ingest import content_hash
+    from service.schemas import SessionReportIn
+
+    fm = {"first_minute_histogram": session_report("x")["frame_time_histogram"]}
+    odd = {"device_model": "Galaxy \u00e9\u4e2d \\\"x\"", "os": "Android 14 \u2028",
+           "avg_fps": 29.999999999999996, "duration_s": 1e-300}
+    at = "2026-01-01T00:00:00"
+    for extra in ({}, {"started_at": at + "+02:00"}, fm, {**fm, "started_at": at}):
+        r = SessionReportIn.model_validate({**session_report("h-3"), **odd, **extra})
+        absent = {f for f in ("started_at", "first_minute_histogram") if getattr(r, f) is None}
+        want = hashlib.sha256(r.model_dump_json(exclude=absent or None).encode()).hexdigest()
+        assert content_hash(r) == want
+
+
 def test_versions_never_served_cost_a_lookup_each_and_no_reload(database_url: str) -> None:
     """The cache read every settings version ever served, every `settings_cache_s` and on any miss
     (once a second): junk versions forced reloads of a history anyone can make grow. Now a version

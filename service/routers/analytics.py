@@ -10,7 +10,22 @@ the server, each of which a busy worker pays for with a wait for the GIL besides
 work. Now: the keys and rows in one statement (`store.insert`), sent in one pipeline with BEGIN, the
 lock bound and the rollout check; the daily and votes upserts in another; the check's hot paths by
 C-level passes; five round trips in all (the pool's ping, the two pipelines, the install sums'
-RETURNING, COMMIT)."""
+RETURNING, COMMIT).
+
+Then (bench/ingest_cpu.py: CPU per batch of 100 in process, the least of 5 rounds; d2c752a ->
+this, two runs each, alternating, load 3.4-5.3 on 2 cores): the whole request through the ASGI app
+6.60/6.31 -> 5.86/5.80 ms; parsing 1.16 -> 0.95 ms (`service.json_body`: pydantic from the bytes in
+one pass); FastAPI's thread-pool hand-offs four -> one (this endpoint async, its work in the pool
+once; `get_state` and `require_api_key` async); the insert 0.91/0.87 -> 0.73/0.74 ms (the JSON
+columns dumped once per column, the nullable columns' arrays by C-level passes); `content_hash`
+0.46 -> 0.40 ms (the serializer's bytes); no pool ping (`service.db`: a connection is checked by
+its socket at checkout, pinged only when the server may have closed it or after 10 s idle): four
+round trips. What is left, per batch: the plausibility check 1.15 ms and its rows' hashes 0.40,
+the insert 0.74, the install sums' upsert 0.52, the rollups' accumulation 0.39, parsing 0.95, the
+rest of the endpoint (session, commit, limits) about 0.7. Under bench/service_load.py (its /proc
+counters; three alternating runs each, load 6.0-6.5): the server 8.2/8.0/8.8 -> 7.1/7.5/7.3 ms
+per batch, PostgreSQL's backends 3.5/3.4/3.6 -> 3.5/3.7/3.5 ms, the client 1.2 ms: about 12 ms in
+all, a ceiling of about 16,500 reports/s on 2 idle cores."""
 
 from __future__ import annotations
 
