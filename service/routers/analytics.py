@@ -21,11 +21,14 @@ columns dumped once per column, the nullable columns' arrays by C-level passes);
 0.46 -> 0.40 ms (the serializer's bytes); no pool ping (`service.db`: a connection is checked by
 its socket at checkout, pinged only when the server may have closed it or after 10 s idle): four
 round trips. What is left, per batch: the plausibility check 1.15 ms and its rows' hashes 0.40,
-the insert 0.74, the install sums' upsert 0.52, the rollups' accumulation 0.39, parsing 0.95, the
-rest of the endpoint (session, commit, limits) about 0.7. Under bench/service_load.py (its /proc
-counters; three alternating runs each, load 6.0-6.5): the server 8.2/8.0/8.8 -> 7.1/7.5/7.3 ms
-per batch, PostgreSQL's backends 3.5/3.4/3.6 -> 3.5/3.7/3.5 ms, the client 1.2 ms: about 12 ms in
-all, a ceiling of about 16,500 reports/s on 2 idle cores."""
+the insert 0.74, the install sums' upsert 0.37 (0.52 before its rows went as columns), the
+rollups' accumulation 0.39, parsing 0.95, the rest of the endpoint (session, commit, limits)
+about 0.7; the cyclic GC about 0.1. Under bench/service_load.py (its /proc counters, alternating
+runs of d2c752a and fdca817): at load 6.0-6.5 the server 8.2/8.0/8.8 -> 7.1/7.5/7.3 ms per batch;
+at load 1.7-2.9 7.9/8.0/7.8/7.8/7.2/7.5/7.5 -> 8.3/7.7/7.4/7.2/7.2/7.2/7.0 ms (both at
+15,400-17,100 reports/s there); PostgreSQL's backends 3.0-3.6 ms for both (its ping was cheap
+for the server, a round trip for the worker), the client 1.2 ms: about 11.7 ms in all, a
+ceiling of about 17,000 reports/s on 2 otherwise idle cores."""
 
 from __future__ import annotations
 

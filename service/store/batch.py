@@ -87,22 +87,24 @@ def many(s: Session, name: str, build: Builder, rows: list[dict], returning: boo
         return [tuple(r) for r in cur.fetchall()] if returning else []
 
 
-def many_columns(s: Session, name: str, build: Builder, columns: dict[str, Sequence]) -> None:
+def many_columns(s: Session, name: str, build: Builder, columns: dict[str, Sequence],
+                 returning: bool = False) -> list[tuple]:
     """`many` for rows given as columns (name -> one value per row, all of one length): the
     rollups' daily rows have about 150 columns, and a dict per row only to be taken apart again
-    per column was a third of their ingest cost."""
+    per column was a third of their ingest cost (and a sixth of the install sums')."""
     if not columns:
-        return
+        return []
     dialect = s.get_bind().dialect
     if dialect.name != "postgresql":
         names = list(columns)
-        many(s, name, build, [dict(zip(names, r, strict=True)) for r in zip(*columns.values(), strict=True)])
-        return
+        return many(s, name, build, [dict(zip(names, r, strict=True))
+                                     for r in zip(*columns.values(), strict=True)], returning=returning)
     stmt = _cached(_STATEMENTS, (name, dialect.name), lambda: build(pg_insert))
     cols = tuple(columns)
     sql = _cached(_SQL, (name, cols), lambda: _unnest(stmt, cols, dialect))
     with driver(s).cursor() as cur:
         cur.execute(sql, {c: array_literal(v) for c, v in columns.items()})
+        return [tuple(r) for r in cur.fetchall()] if returning else []
 
 
 def _unnest(stmt: Any, cols: tuple[str, ...], dialect: Any) -> str:

@@ -97,12 +97,16 @@ def add_install_sums(s: Session, sums: dict[Key4, dict[str, float]], day: dict[K
     if not sums:
         return {}, {}
     key = (*EVIDENCE_KEY, "install_id")
-    rows = [{**dict(zip(key, k, strict=True)), **v, "last_day": day[k]} for k, v in sorted(sums.items())]
+    ordered = sorted(sums)  # the lock order
     out: dict[Key4, dict[str, float]] = {}
     before: dict[Key4, date | None] = {}
     n, m = len(key), len(key) + len(INSTALL_SUMS)
-    for part in chunks(rows, _CHUNK):
-        for r in many(s, "installs", _installs_stmt, list(part), returning=True):
+    for part in chunks(ordered, _CHUNK):
+        # by columns: a dict per install, only to be taken apart per column, was a sixth of this
+        columns: dict[str, Sequence] = dict(zip(key, zip(*part, strict=True), strict=True))
+        columns.update({c: [sums[k][c] for k in part] for c in INSTALL_SUMS})
+        columns["last_day"] = [day[k] for k in part]
+        for r in many_columns(s, "installs", _installs_stmt, columns, returning=True):
             k = tuple(r[:n])
             out[k] = dict(zip(INSTALL_SUMS, r[n:m], strict=True))  # type: ignore[index]
             before[k] = r[m]  # type: ignore[index]
