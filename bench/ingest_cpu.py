@@ -38,6 +38,8 @@ sys.path.append(str(ROOT / "bench"))  # after the packages: bench/governors.py i
 
 from service_load import API_KEY, report_body  # noqa: E402  (the bench's own reports)
 
+from bench.results import figure  # noqa: E402
+
 PATH = "/v1/analytics/sessions"
 
 
@@ -246,6 +248,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{(args.batches - 3) // args.rounds} batches, this process's CPU, database server excluded):")
         for k, v in figs.items():
             print(f"  {k:44s} {v:7.2f} ms")
+            figure(f"{args.backend}: {k}, CPU per batch of {args.batch}", v, "ms")
         state.engine.dispose()
     finally:
         if name:
@@ -254,4 +257,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from bench import results  # the same run, and its figures as JSON with --json PATH
+
+    sys.exit(results.run(main, __file__, takes_argv=True))
