@@ -69,7 +69,10 @@ def _check_on_checkout(engine: Engine) -> None:
         since = record.info.pop("idle_from", None)
         if dbapi_conn.closed or dbapi_conn.broken:
             raise exc.DisconnectionError("connection closed")
-        readable = bool(select.select([dbapi_conn.fileno()], [], [], 0)[0])
+        # poll, not select: a busy server's descriptors pass select's FD_SETSIZE (1024)
+        poller = select.poll()
+        poller.register(dbapi_conn.fileno(), select.POLLIN)
+        readable = bool(poller.poll(0))
         if readable or (since is not None and time.monotonic() - since > PING_AFTER_IDLE_S):
             try:
                 dbapi_conn.execute("SELECT 1")

@@ -78,3 +78,27 @@ def test_idle_connection_is_pinged(pg_url: tuple[str, str], monkeypatch: pytest.
         assert pings == [pid]
     finally:
         engine.dispose()
+
+
+def test_a_connection_past_select_s_descriptor_limit_is_checked(pg_url: tuple[str, str]) -> None:
+    """A busy server holds thousands of sockets: a database connection whose descriptor is past
+    1024 (select's FD_SETSIZE) is checked at checkout like any other (select() raised ValueError)."""
+    import os
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if hard != resource.RLIM_INFINITY and hard < 1200:
+        pytest.fail(f"this machine allows {hard} descriptors: the test needs 1200")  # no silent skip
+    resource.setrlimit(resource.RLIMIT_NOFILE, (max(soft, 1200), hard))
+    fillers = [os.open(os.devnull, os.O_RDONLY) for _ in range(1100)]
+    _, url = pg_url
+    engine = db.make_engine(url)
+    try:
+        with engine.connect() as c:
+            assert c.connection.driver_connection.fileno() > 1024
+        assert _pid(engine) > 0  # the pooled connection's second checkout: checked, no ValueError
+    finally:
+        engine.dispose()
+        for fd in fillers:
+            os.close(fd)
+        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
