@@ -3,7 +3,10 @@ bench's `--json PATH`, see bench/results.py): per bench, the date, the machine, 
 command of its run, its headline figures and everything it printed. `mkdocs build` calls
 `measured_markdown()` (fidelity/docs_hooks.py); run as a script it prints the page, or with
 `--readme` rewrites README.md's headline block (between `<!-- measured:begin -->` and
-`<!-- measured:end -->`) from the same files. Nothing here is a figure of its own.
+`<!-- measured:end -->`) from the same files. A hand-written docs page quotes a bench's latest
+output where it discusses it (`expand_quotes`: `<!-- bench table NAME -->`, its first table;
+`<!-- bench lines NAME REGEX -->`, the lines matching REGEX), so no figure there is typed. Nothing
+here is a figure of its own.
 
     python bench/measured.py [--results DIR] [--readme]
 """
@@ -73,6 +76,43 @@ def measured_markdown(results: Path = RESULTS) -> str:
         out += [f"    {line}" for line in r["output"]]
         out.append("    ```\n")
     return "\n".join(out)
+
+
+QUOTE = re.compile(r"<!-- bench (table|lines) (\w+)(?: (.+?))? -->")
+
+
+def _latest(bench: str, results: Path) -> dict[str, Any]:
+    path = results / f"{bench}.json"
+    if not path.exists():
+        raise SystemExit(f"bench/latest has no run of {bench}")
+    return dict(json.loads(path.read_text()))
+
+
+def _source(r: dict[str, Any]) -> str:
+    opts = " ".join(r["argv"][1:])
+    return (f"*`{r['argv'][0]}{' ' + opts if opts else ''}`, its latest run (`bench/latest/{r['bench']}.json`: "
+            f"commit `{r['commit']}`, {r['date'][:10]}, exit status {r['exit_status']}).*")
+
+
+def quote(kind: str, bench: str, pattern: str | None = None, results: Path = RESULTS) -> str:
+    """What a docs page shows of a bench's latest output: its first markdown table (`table`), or
+    the lines matching `pattern` (`lines`, as printed), with the run they come from."""
+    r = _latest(bench, results)
+    lines: list[str] = r["output"]
+    if kind == "table":
+        start = next((i for i, x in enumerate(lines) if x.startswith("|")), None)
+        if start is None:
+            raise SystemExit(f"{bench}'s latest output has no table")
+        end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+        return "\n".join([*lines[start:end], "", _source(r)])
+    got = [x for x in lines if pattern and re.search(pattern, x)]
+    if not got:
+        raise SystemExit(f"no line of {bench}'s latest output matches {pattern!r}")
+    return "\n".join(["```text", *got, "```", "", _source(r)])
+
+
+def expand_quotes(markdown: str, results: Path = RESULTS) -> str:
+    return QUOTE.sub(lambda m: quote(m.group(1), m.group(2), m.group(3), results), markdown)
 
 
 def readme_block(results: Path = RESULTS) -> str:

@@ -11,7 +11,9 @@ _DOC: dict[str, Any] = {}
 
 
 def _measured(config: Any) -> Any:
-    """bench/measured.py (a script in a folder that is not a package) loaded by its path."""
+    """bench/measured.py (a script in a folder that is not a package) loaded by its path, once."""
+    if "measured" in _DOC:
+        return _DOC["measured"]
     import importlib.util
     from pathlib import Path
 
@@ -20,6 +22,7 @@ def _measured(config: Any) -> Any:
     assert spec and spec.loader
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    _DOC["measured"] = mod
     return mod
 
 
@@ -41,4 +44,4 @@ def on_files(files: Files, config: Any) -> Files:
 def on_page_markdown(markdown: str, page: Any, config: Any, files: Files) -> str:
     from fidelity.docs_site import expand_markers
 
-    return expand_markers(markdown, _DOC["openapi"])
+    return _measured(config).expand_quotes(expand_markers(markdown, _DOC["openapi"]))

@@ -106,6 +106,25 @@ def test_every_bench_has_its_latest_run_as_json_and_the_measured_page_shows_it()
     assert block in (ROOT / "README.md").read_text() and block.count("\n- ") >= 2
 
 
+def test_pages_quote_bench_output_from_the_latest_runs(tmp_path: Path) -> None:
+    """A page that discusses a bench's figures quotes its latest output (`<!-- bench table|lines
+    NAME ... -->`, expanded as the site is built): the real-games table and the calibration's
+    baselines are the JSON's lines, and a quote of a run that is not there stops the build."""
+    measured = _bench_module("measured")
+    runs = {n: json.loads((ROOT / "bench" / "latest" / f"{n}.json").read_text())
+            for n in ("real_games", "calibration")}
+    game = measured.expand_quotes((ROOT / "docs" / "your-game.md").read_text())  # type: ignore[attr-defined]
+    model = measured.expand_quotes((ROOT / "docs" / "model.md").read_text())  # type: ignore[attr-defined]
+    assert "<!-- bench" not in game + model
+    table = [x for x in runs["real_games"]["output"] if x.startswith("|")]
+    assert len(table) >= 5 and all(x in game for x in table)
+    assert all(x in game for x in runs["real_games"]["output"] if x.startswith(("PASS", "MISS")))
+    assert f"`{runs['real_games']['commit']}`" in game
+    assert all(x in model for x in runs["calibration"]["output"] if x.startswith("  gflops"))
+    with pytest.raises(SystemExit, match="no run of nonesuch"):
+        measured.expand_quotes("<!-- bench table nonesuch -->", tmp_path)  # type: ignore[attr-defined]
+
+
 def test_every_bench_script_takes_json() -> None:
     """A bench added later writes JSON too: every script of bench/ runs its main through
     `results.run` (bench/measured.py, which reads them, and bench/run_all.py, which runs them, are
