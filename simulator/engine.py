@@ -136,25 +136,16 @@ def run_batch(
     if all(type(g) in (Fixed, FixedCapped) for g in governors):
         # a fixed governor's step returns the same decision every tick and changes nothing: the
         # loop runs compiled with no governor in it
-        chunk = n_ticks if progress is None else max(1, n_ticks // 100)
-        for tick0 in range(0, n_ticks, chunk):
-            tick1 = min(tick0 + chunk, n_ticks)
-            engine_tick.run_constant(tick0, tick1, *state)
-            if progress is not None:
-                progress(tick1 / n_ticks)
+        _in_chunks(n_ticks, progress, lambda t0, t1: engine_tick.run_constant(t0, t1, *state))
         if n_ticks:
             for g in governors:  # the decision it made every tick (it reads nothing of the observation)
                 g.decide(Observation(n_ticks * TICK_S, 0, 0.0, 0.0, 0.0, 0.0, None))
     elif fidelity_step.supported(governors):
         # the governors' step compiled too: the whole loop runs compiled, in chunks for `progress`
         p = fidelity_step.pack(governors, n_ticks)
-        chunk = n_ticks if progress is None else max(1, n_ticks // 100)
-        for tick0 in range(0, n_ticks, chunk):
-            tick1 = min(tick0 + chunk, n_ticks)
-            engine_tick.run_fidelity(tick0, tick1, *state, p.i, p.f, p.cost, p.measured, p.measured_order,
-                                     p.probes, p.probe_tier, p.head, p.search, p.phases, p.scratch)
-            if progress is not None:
-                progress(tick1 / n_ticks)
+        _in_chunks(n_ticks, progress, lambda t0, t1: engine_tick.run_fidelity(
+            t0, t1, *state, p.i, p.f, p.cost, p.measured, p.measured_order, p.probes, p.probe_tier,
+            p.head, p.search, p.phases, p.scratch))
         fidelity_step.unpack(p, governors)
     else:
         for tick in range(n_ticks):
@@ -172,6 +163,18 @@ def run_batch(
                 progress((tick + 1) / n_ticks)
     return _runs(devices, governors, minutes, battery_start_pct, n_ticks, dev_i[1], st, acc, hist,
                  hist_first, tl)
+
+
+def _in_chunks(n_ticks: int, progress: Callable[[float], None] | None,
+               run: Callable[[int, int], None]) -> None:
+    """A compiled loop over ticks [0, n_ticks): one call, or a hundredth at a time to report
+    `progress` between them."""
+    chunk = n_ticks if progress is None else max(1, n_ticks // 100)
+    for tick0 in range(0, n_ticks, chunk):
+        tick1 = min(tick0 + chunk, n_ticks)
+        run(tick0, tick1)
+        if progress is not None:
+            progress(tick1 / n_ticks)
 
 
 def _runs(devices: list[DeviceModel], governors: list[Governor], minutes: float, battery_start_pct: float,
