@@ -27,6 +27,7 @@ from client.session_report import HIST_EDGES_MS, build_report, histogram
 from client.settings_client import Settings, SettingsClient, backoff_s, bundled_defaults
 from service.tables import SessionReport
 
+from .fake_clock import FakeClock
 from .servers import (
     ADMIN,
     ADMIN_TOKEN,
@@ -45,21 +46,6 @@ from .servers import (
 REPO = Path(__file__).resolve().parents[1]
 GPU = "Adreno (TM) 530"
 MODEL = "Samsung Galaxy S7 (Snapdragon 820)"
-
-
-class FakeClock:
-    """Wall clock and sleep under the test's control (the HTTP calls stay real)."""
-
-    def __init__(self, t: float = 1_000_000.0) -> None:
-        self.t = t
-        self.sleeps: list[float] = []
-
-    def __call__(self) -> float:
-        return self.t
-
-    def sleep(self, s: float) -> None:
-        self.sleeps.append(s)
-        self.t += s
 
 
 def _client(url: str | None, state: Path, clock: FakeClock, **kw: object) -> SettingsClient:

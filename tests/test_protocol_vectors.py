@@ -20,24 +20,12 @@ from client.session_report import HIST_EDGES_MS, histogram
 from client.settings_client import SettingsClient, backoff_s, bundled_defaults
 from client.state_dir import atomic_write_json
 
+from .fake_clock import START, FakeClock
+
 VECTORS = json.loads((Path(__file__).resolve().parents[1] / "docs" / "protocol" / "vectors.json").read_text())
-NOW = 1_000_000.0
 
 
-class Clock:
-    def __init__(self) -> None:
-        self.t = NOW
-        self.sleeps: list[float] = []
-
-    def __call__(self) -> float:
-        return self.t
-
-    def sleep(self, s: float) -> None:
-        self.sleeps.append(s)
-        self.t += s
-
-
-def _scripted(answers: list[dict[str, Any]], clock: Clock | None,
+def _scripted(answers: list[dict[str, Any]], clock: FakeClock | None,
               seen: list[httpx.Request]) -> httpx.MockTransport:
     queue = list(answers)
 
@@ -75,7 +63,7 @@ def test_settings_vectors(case: dict[str, Any], tmp_path: Path) -> None:
     cfg = {**d["config"], **case.get("config", {})}
     params = d["request"]["params"]
     (tmp_path / "install_id").write_text(params["install_id"])
-    clock, seen = Clock(), []
+    clock, seen = FakeClock(), []
     base_url = cfg.pop("base_url", "http://fidelity.test")
     sc = SettingsClient(base_url, str(tmp_path), params["gpu"], params["device_model"], clock=clock,
                         sleep=clock.sleep, rng=random.Random(0),
@@ -85,8 +73,8 @@ def test_settings_vectors(case: dict[str, Any], tmp_path: Path) -> None:
         c = case["cache"]
         atomic_write_json(sc.cache_path, {
             "key": {**params, **c.get("key", {})}, "body": c["body"], "etag": c["etag"],
-            "fetched_at": NOW - c["fetched_ago_s"], "failures": c.get("failures", 0),
-            "retry_at": NOW + c["retry_in_s"] if "retry_in_s" in c else 0.0})
+            "fetched_at": START - c["fetched_ago_s"], "failures": c.get("failures", 0),
+            "retry_at": START + c["retry_in_s"] if "retry_in_s" in c else 0.0})
     s = sc.fetch()
     e = case["expect"]
     assert s.source == e["source"]
@@ -105,7 +93,7 @@ def test_settings_vectors(case: dict[str, Any], tmp_path: Path) -> None:
     if "sleeps_s" in e:
         assert len(clock.sleeps) == len(e["sleeps_s"]) and all(map(_in, clock.sleeps, e["sleeps_s"]))
     if "elapsed_max_s" in e:
-        assert clock.t - NOW <= e["elapsed_max_s"] + 1e-9
+        assert clock.t - START <= e["elapsed_max_s"] + 1e-9
     if "error_contains" in e:
         assert e["error_contains"] in (s.error or "")
     cached = json.loads(sc.cache_path.read_text()) if sc.cache_path.exists() else {}

@@ -14,14 +14,18 @@ from service.rollouts.plan import RolloutPlan
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "rollouts.py"
 
 
-@pytest.fixture(scope="module")
-def bench():  # type: ignore[no-untyped-def]
-    spec = importlib.util.spec_from_file_location("bench_rollouts", BENCH)
+def _load(name: str, path: Path):  # type: ignore[no-untyped-def]
+    spec = importlib.util.spec_from_file_location(name, path)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod  # its dataclasses look their module up
     spec.loader.exec_module(mod)
     return mod
+
+
+@pytest.fixture(scope="module")
+def bench():  # type: ignore[no-untyped-def]
+    return _load("bench_rollouts", BENCH)
 
 
 @pytest.fixture(scope="module")
@@ -85,12 +89,7 @@ def test_the_attack_bench_holds_its_targets_where_counting_heads_does_not(capsys
     invented canary installs), the same attack on a plan that counts each known install as one
     promotes it to everyone; the bench exits 0 (its targets met). (The bad step up no longer makes
     this contrast: it is reverted at the first stage under either weighting.)"""
-    path = BENCH.with_name("rollouts_attack.py")
-    spec = importlib.util.spec_from_file_location("bench_rollouts_attack", path)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
+    mod = _load("bench_rollouts_attack", BENCH.with_name("rollouts_attack.py"))
     assert mod.main(["--backends", "sqlite", "--counts", "1000", "--cases", "useless step down"]) == 0
     table = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| sqlite")]
     got = {line.split(" | ")[3]: line.split(" | ")[5] for line in table}  # attack -> promoted
@@ -101,12 +100,7 @@ def test_the_attack_bench_promotes_a_good_step_up_that_a_few_aimed_installs_atta
     """The bench's own finding: its honest fleet reverted a good step up at the 50 % stage (joiners
     with one session against the control's week, judged by a majority of each install's sessions).
     Now the honest fleet promotes it, and 10 aimed invented installs do not revert it."""
-    path = BENCH.with_name("rollouts_attack.py")
-    spec = importlib.util.spec_from_file_location("bench_rollouts_attack_up", path)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
+    mod = _load("bench_rollouts_attack_up", BENCH.with_name("rollouts_attack.py"))
     assert mod.main(["--backends", "sqlite", "--counts", "10", "--cases", "good step up"]) == 0
     table = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| sqlite")]
     got = {line.split(" | ")[3]: line.split(" | ")[4] for line in table}  # attack -> outcome
