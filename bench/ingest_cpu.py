@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.append(str(ROOT / "bench"))  # after the packages: bench/governors.py is not governors
 
-from service_load import API_KEY, report_body  # noqa: E402  (the bench's own reports)
+from service_load import API_KEY, _cpu_s, report_body  # noqa: E402  (the bench's own reports)
 
 from bench.results import figure  # noqa: E402
 
@@ -101,6 +101,19 @@ def phases(analytics: Any) -> dict[str, float]:
     timed(rstore, "running_later", "rollout check")
     timed(store, "bound_waits", "lock bound")
     return spent
+
+
+def _database_cpu(url: str) -> dict[int, float]:
+    """CPU seconds so far of each PostgreSQL backend connected to `url`'s database (this machine's
+    /proc); {} on SQLite."""
+    if not url.startswith("postgresql"):
+        return {}
+    import psycopg
+
+    with psycopg.connect(url.replace("postgresql+psycopg", "postgresql"), autocommit=True) as c:
+        pids = [r[0] for r in c.execute("SELECT pid FROM pg_stat_activity WHERE datname = "
+                                        "current_database() AND pid <> pg_backend_pid()")]
+    return {p: _cpu_s(p) for p in pids}
 
 
 def _bodies(served: dict[str, Any], batches: int, size: int, tag: str) -> list[bytes]:
@@ -224,7 +237,12 @@ def main(argv: list[str] | None = None) -> int:
                 if getattr(out, "accepted", None) != args.batch:
                     raise SystemExit(f"endpoint: {out!r}")
 
+            db0 = _database_cpu(url)
             per_batch("endpoint", endpoint, payloads)
+            if db0:  # PostgreSQL: its backends' CPU over the same batches (their mean, not a least)
+                db1 = _database_cpu(url)
+                figs["endpoint: database backends (mean)"] = 1000.0 * sum(
+                    v - db0.get(pid, 0.0) for pid, v in db1.items()) / len(payloads)
             if args.phases:  # the endpoint's callees, each wrapped in a CPU timer
                 spent = phases(analytics)
                 for pl in [adapter.validate_python(json.loads(b))
@@ -245,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
                 if args.callees:
                     st.print_callees(args.callees)
         print(f"ingest CPU per batch of {args.batch} ({args.backend}, the least of {args.rounds} rounds of "
-              f"{(args.batches - 3) // args.rounds} batches, this process's CPU, database server excluded):")
+              f"{(args.batches - 3) // args.rounds} batches, this process's CPU; the database's apart):")
         for k, v in figs.items():
             print(f"  {k:44s} {v:7.2f} ms")
             figure(f"{args.backend}: {k}, CPU per batch of {args.batch}", v, "ms")

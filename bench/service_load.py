@@ -163,8 +163,8 @@ def report_body(session_id: str, i: int, served: dict[str, Any]) -> dict[str, An
     }
 
 
-async def _ingest_raw(port: int, reports: int, batch: int, concurrency: int, res: LoadResult,
-                      served: dict[str, Any]) -> None:
+async def _ingest_raw(port: int, reports: int, batch: int, concurrency: int, per_conn: int,
+                      res: LoadResult, served: dict[str, Any]) -> None:
     run = uuid.uuid4().hex[:10]
     bodies = [json.dumps({"sessions": [report_body(f"b-{run}-{n}-{i}", n * batch + i, served)
                                        for i in range(min(batch, reports - n * batch))]}).encode()
@@ -174,8 +174,12 @@ async def _ingest_raw(port: int, reports: int, batch: int, concurrency: int, res
 
     async def one() -> None:
         conn = Conn(port)
+        done = 0
         try:
             for n in next_batch:  # shared iterator: each batch is posted by exactly one task
+                if done and done % per_conn == 0:  # see --ingest-batches-per-connection
+                    await conn.close()
+                done += 1
                 t0 = time.perf_counter()
                 try:
                     status, body = await conn.request(raws[n])
@@ -263,7 +267,8 @@ def load_process(job: dict[str, Any]) -> LoadResult:
     if job["kind"] == "baseline":
         coro = _baseline_copy(job["dsn"], job["reports"], job["batch"], job["concurrency"], res, job["served"])
     elif job["kind"] == "ingest":
-        coro = _ingest_raw(job["port"], job["reports"], job["batch"], job["concurrency"], res, job["served"])
+        coro = _ingest_raw(job["port"], job["reports"], job["batch"], job["concurrency"], job["per_conn"], res,
+                           job["served"])
     elif job["client"] == "httpx":
         coro = _timed_httpx(job["port"], job["path"], job["headers"], job["expect"], job["concurrency"],
                             job["warmup_s"], job["duration_s"], res)
@@ -321,6 +326,7 @@ class BackendFigures:
     baseline: LoadResult | None = None  # PostgreSQL: the raw COPY of the same rows
     load: tuple[float, float] = (0.0, 0.0)  # 1-minute load average before and after the ingest
     cpu_s: dict[str, float] = field(default_factory=dict)  # the ingest's CPU: server, database
+    shares: list[float] = field(default_factory=list)  # the server processes' shares of its CPU
 
 
 def _cpu_s(pid: int) -> float:
@@ -368,6 +374,14 @@ def cpu_used(before: dict[str, dict[int, float]], after: dict[str, dict[int, flo
     return {k: sum(v - before[k].get(p, 0.0) for p, v in after[k].items()) for k in after}
 
 
+def worker_shares(before: dict[str, dict[int, float]], after: dict[str, dict[int, float]]) -> list[float]:
+    """Each server process's share of the server's CPU, largest first: a 0.95/0.05 split says one
+    worker did the work on one core (connections stay with the worker that accepted them)."""
+    used = sorted((v - before["server"].get(p, 0.0) for p, v in after["server"].items()), reverse=True)
+    total = sum(used)
+    return [u / total for u in used if u / total >= 0.01] if total > 0 else []
+
+
 def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp: Path) -> BackendFigures:
     from service.testing import FIDELITY, Server  # the `fidelity serve` runner the tests use
 
@@ -393,7 +407,8 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
         served = served_settings(svc.port)
         ingest = {"kind": "ingest", "name": f"POST ingest x{args.ingest_batch}", "port": svc.port,
                   "client": "raw", "reports": args.ingest_reports, "batch": args.ingest_batch,
-                  "concurrency": args.ingest_concurrency, "served": served}
+                  "concurrency": args.ingest_concurrency, "per_conn": args.ingest_batches_per_connection,
+                  "served": served}
         done = []
         for job in ([] if args.ingest_only else gets):
             print(f"[{backend}] {job['name']} ...", flush=True)
@@ -405,7 +420,8 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
         assert svc.proc is not None
         cpu0 = cpu_snapshot(svc.proc.pid, url)
         done.append(pool.apply(load_process, (ingest,)))
-        cpu = cpu_used(cpu0, cpu_snapshot(svc.proc.pid, url))
+        cpu1 = cpu_snapshot(svc.proc.pid, url)
+        cpu, shares = cpu_used(cpu0, cpu1), worker_shares(cpu0, cpu1)
         load1 = os.getloadavg()[0]
         stored = count_reports(url)
     finally:
@@ -415,7 +431,8 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
         print(f"[{backend}] raw COPY of the same rows ...", flush=True)
         baseline = pool.apply(load_process, ({**ingest, "kind": "baseline", "name": "raw COPY x100",
                                               "dsn": url.replace("postgresql+psycopg", "postgresql")},))
-    return BackendFigures(backend, *done, stored=stored, baseline=baseline, load=(load0, load1), cpu_s=cpu)
+    return BackendFigures(backend, *done, stored=stored, baseline=baseline, load=(load0, load1), cpu_s=cpu,
+                         shares=shares)
 
 
 def print_report(figs: list[BackendFigures], args: argparse.Namespace) -> bool:
@@ -425,7 +442,8 @@ def print_report(figs: list[BackendFigures], args: argparse.Namespace) -> bool:
           f"({args.client} HTTP/1.1, keep-alive)")
     print(f"GETs: {args.concurrency} connections, {args.warmup:g} s warm-up + {args.duration:g} s measured; "
           f"ingest: {args.ingest_reports} reports in batches of {args.ingest_batch}, "
-          f"{args.ingest_concurrency} connections")
+          f"{args.ingest_concurrency} connections, each reopened after "
+          f"{args.ingest_batches_per_connection} batches")
     if args.client == "raw":
         print(f"each GET connection is reopened after {args.requests_per_connection} requests "
               "(spreads connections over the server's workers; the connect is in that request's latency)")
@@ -480,6 +498,10 @@ def print_report(figs: list[BackendFigures], args: argparse.Namespace) -> bool:
                   + (f", PostgreSQL backends {per['database']:.1f} ms" if f.backend == "postgresql" else "")
                   + f", client {1000.0 * f.ingest.client_cpu_s / batches:.1f} ms (for information: "
                   "/proc's counters, which other work moves less than a rate)")
+            print(f"  {f.backend:<11} ingest server CPU by process  "
+                  + " / ".join(f"{100 * x:.0f} %" for x in f.shares)
+                  + f" (the {args.workers} workers and uvicorn's supervisor: connections stay with the "
+                  "worker that accepted them)")
             results.figure(f"{f.backend} ingest server CPU per batch", per["server"], "ms", "")
             if f.backend == "postgresql":
                 results.figure("postgresql ingest database CPU per batch", per["database"], "ms", "")
@@ -511,6 +533,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ingest-reports", type=int, default=20_000)
     p.add_argument("--ingest-batch", type=int, default=100)
     p.add_argument("--ingest-concurrency", type=int, default=8)
+    p.add_argument("--ingest-batches-per-connection", type=int, default=1,
+                   help="ingest: reconnect after this many batches (default 1: a game posts its "
+                   "session's report at the end of a session, over a connection of its own). Eight "
+                   "keep-alive connections held for the whole run land where uvicorn's workers "
+                   "happened to accept them: seen 8 of 8 on one worker, which then did all the work "
+                   "on one core, 10-11k reports/s against 15-16k for a 4/4 split in the same server")
     p.add_argument("--backends", default="sqlite,postgresql")
     p.add_argument("--ingest-only", action="store_true", help="skip the GETs (their verdicts too)")
     args = p.parse_args(argv)

@@ -67,6 +67,11 @@ class ServiceSettings(BaseSettings):
     require_started_at: bool = Field(
         False, description="refuse reports without started_at (422); off (deprecated): accepted, but a "
         "replay after the raw retention is then stored as new")
+    ingest_concurrency: int = Field(
+        2, ge=1, description="ingest batches one worker process works on at once (each in a thread, "
+        "holding a database connection); more wait their turn. A batch is mostly Python (the GIL): "
+        "two overlap one's database round trips with the other's checks, and more only switch "
+        "between threads and queue on the rows every batch adds to")
     rollups_at_ingest: bool = Field(
         True, description="maintain rollups at ingest; off: raw rows only, then `analytics rebuild`")
 

@@ -62,6 +62,7 @@ class ServiceState:
     # resolve_gpu's answers: ingest resolves every report's GPU twice, and the resolver's own cache
     # sits behind a look-up of the profiles' folder (a Path per call: 50 us, 10 % of a batch)
     resolved: dict[tuple[str, str | None], tuple[str, str]] = field(default_factory=dict)
+    ingest_slots: Any = None  # anyio.CapacityLimiter of cfg.ingest_concurrency (made in the event loop)
 
     @classmethod
     def build(cls, cfg: ServiceSettings) -> ServiceState:

@@ -217,11 +217,14 @@ def _daily(s: Session, d: Deltas, added: Counter[Key5]) -> None:
     store.add_daily(s, d.daily, added, DAILY_COLUMNS)
 
 
-def record(s: Session, rows: list[dict], ladder: TierLadder, cfg: ServiceSettings) -> None:
+def record(s: Session, rows: list[dict], ladder: TierLadder, cfg: ServiceSettings,
+           commit: bool = False) -> None:
     """Add stored reports to the rollups and evidence (same transaction as their insert). An
     install is new to its daily row when the day it played before is older (or it had not played
     this settings version). The rows every batch adds to (a GPU's daily row, its version's votes)
-    come last, just before the commit, so that concurrent batches hold their locks briefly."""
+    come last, just before the commit, so that concurrent batches hold their locks briefly;
+    `commit`: the transaction is committed with them, in their round trip
+    (`store.commit_in_pipeline`: nothing may follow in the transaction)."""
     if not rows:
         return
     d = accumulate(rows, ladder, cfg)
@@ -231,6 +234,8 @@ def record(s: Session, rows: list[dict], ladder: TierLadder, cfg: ServiceSetting
     with store.pipeline(s):  # PostgreSQL: both upserts in one round trip (neither returns rows)
         _daily(s, d, added)
         store.add_votes(s, vote_changes(d.installs, after, cfg))
+        if commit:
+            store.commit_in_pipeline(s)
 
 
 def expire_evidence(s: Session, before: date, cfg: ServiceSettings, limit: int) -> int:

@@ -54,6 +54,9 @@ class SettingsOut(BaseModel):
                      "clock or CPU); empty: the GPU's settings")
 
 
+_FIXED_EDGES = list(FRAME_TIME_EDGES_MS)  # a list: compared with the parsed list in one C-level pass
+
+
 class Histogram(BaseModel):
     model_config = ConfigDict(extra="forbid")
     edges_ms: list[float] = Field(
@@ -69,10 +72,11 @@ class Histogram(BaseModel):
         edges, counts = self.edges_ms, self.counts
         if len(counts) != len(edges):
             raise ValueError("counts must have one entry per edge (bucket lower bounds)")
-        if not all(map(math.isfinite, edges)) or min(edges) < 0:
-            raise ValueError("edges_ms must be finite and >= 0")
-        if not all(map(operator.lt, edges, edges[1:])):
-            raise ValueError("edges_ms must be strictly increasing")
+        if edges != _FIXED_EDGES:  # the service's own layout (nearly every report) is valid as it is
+            if not all(map(math.isfinite, edges)) or min(edges) < 0:
+                raise ValueError("edges_ms must be finite and >= 0")
+            if not all(map(operator.lt, edges, edges[1:])):
+                raise ValueError("edges_ms must be strictly increasing")
         if min(counts) < 0 or max(counts) > 10**9:
             raise ValueError("counts must be in [0, 1e9]")
         return self

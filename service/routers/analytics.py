@@ -28,7 +28,20 @@ runs of d2c752a and fdca817): at load 6.0-6.5 the server 8.2/8.0/8.8 -> 7.1/7.5/
 at load 1.7-2.9 7.9/8.0/7.8/7.8/7.2/7.5/7.5 -> 8.3/7.7/7.4/7.2/7.2/7.2/7.0 ms (both at
 15,400-17,100 reports/s there); PostgreSQL's backends 3.0-3.6 ms for both (its ping was cheap
 for the server, a round trip for the worker), the client 1.2 ms: about 11.7 ms in all, a
-ceiling of about 17,000 reports/s on 2 otherwise idle cores."""
+ceiling of about 17,000 reports/s on 2 otherwise idle cores.
+
+Then the bench itself: its eight keep-alive connections, held for the whole run, stayed with the
+worker that accepted them, and a run that found 8 of 8 on one worker measured that worker alone
+on one core (10-11k reports/s against 15-16k for a 4/4 split of the same server); it now reconnects
+per batch, as a game posting its session's report does, and prints each process's share of the
+server's CPU. With the split even: at most `ingest_concurrency` (2) batches per worker at once,
+instead of a thread each for as many as arrive: more only switched between threads for the GIL and
+queued on the rows every batch adds to (four alternating runs each, load 1.2-2.1 on 2 cores:
+18,474/18,195/18,775/17,973 reports/s against 15,967/16,101/15,852/14,121 unbounded; server CPU
+6.7-7.1 ms per batch against 7.4-8.5, PostgreSQL 2.9-3.0 against 3.3-3.7); the COMMIT in the round
+trip of the last upserts (`store.commit_in_pipeline`): three round trips, and the rows every batch
+adds to locked only while the server writes them; the fixed histogram layout validated by one
+comparison (parse 0.94 -> 0.83 ms per batch)."""
 
 from __future__ import annotations
 
@@ -37,9 +50,10 @@ from collections import Counter
 from datetime import UTC, datetime, timedelta
 from typing import Annotated
 
+import anyio
+import anyio.to_thread
 from fastapi import APIRouter, Body, Depends, HTTPException
 from fastapi.responses import JSONResponse
-from starlette.concurrency import run_in_threadpool
 
 from service import rollups, store
 from service.api_docs import BUSY, INGEST_BODY_EXAMPLES, errors, ok
@@ -90,8 +104,10 @@ async def ingest(state: State, key: Annotated[str, Depends(require_api_key)],
                  payload: Annotated[IngestBody, Body(openapi_examples=INGEST_BODY_EXAMPLES)],
                  ) -> IngestOut | JSONResponse:
     # async, the work in the thread pool once: a sync endpoint is one hand-off to a thread and
-    # back, and FastAPI validates its answer in another
-    return await run_in_threadpool(ingest_batch, state, key, payload)
+    # back, and FastAPI validates its answer in another; at most cfg.ingest_concurrency at once
+    if state.ingest_slots is None:
+        state.ingest_slots = anyio.CapacityLimiter(state.cfg.ingest_concurrency)
+    return await anyio.to_thread.run_sync(ingest_batch, state, key, payload, limiter=state.ingest_slots)
 
 
 def ingest_batch(state: ServiceState, key: str, payload: SessionReportIn | SessionBatchIn,
@@ -148,9 +164,9 @@ def ingest_batch(state: ServiceState, key: str, payload: SessionReportIn | Sessi
                 _limited(over())  # over it: 429, the whole transaction (tokens, insert) rolled back
             lifecycle.record_sessions(s, stored, state.ladder, cfg, running)  # evidence of running rollouts
             # last: the rollups' rows every batch adds to (a GPU's day, its votes) stay locked
-            # from their upsert to the commit, which must follow at once
+            # from their upsert to the commit, which goes in the same round trip (PostgreSQL)
             if cfg.rollups_at_ingest:
-                rollups.record(s, stored, state.ladder, cfg)
+                rollups.record(s, stored, state.ladder, cfg, commit=True)
     except store.Conflict as exc:
         return JSONResponse({"detail": "a different report is already stored under these session ids "
                                        "of this install; nothing was stored",

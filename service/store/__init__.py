@@ -11,7 +11,7 @@ SQL (routers, policy, rollups, dashboard, seeding and the CLI call these functio
 - `rate_buckets`: the token buckets every replica shares (PostgreSQL; `service.fleet_limits`).
 """
 
-from service.store.batch import pipeline
+from service.store.batch import commit_in_pipeline, pipeline
 from service.store.health import ping
 from service.store.locks import (
     bound_waits,
@@ -69,8 +69,8 @@ from service.store.settings import (
 __all__ = [
     "FALLBACK_TARGET", "FALLBACK_TIER", "Conflict", "Current", "Served", "SettingsCache", "add_daily",
     "add_install_sums", "add_votes", "all_current", "all_rows", "bound_waits", "change", "changes_of",
-    "clear_from",
-    "current", "daily_sums", "days_with_reports", "delete_keys_before", "delete_reports_before",
+    "clear_from", "commit_in_pipeline", "current", "daily_sums", "days_with_reports", "delete_keys_before",
+    "delete_reports_before",
     "delete_row", "drop_partition", "effective", "ensure_partitions", "ensure_today", "expire_installs",
     "history", "insert", "learned", "lock_failure", "lock_rollups", "maintenance_lock", "partition_days",
     "partitioned", "partitions_before", "pick", "ping", "pipeline", "register_release", "release_rows",

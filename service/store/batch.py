@@ -63,6 +63,18 @@ def pipeline(s: Session) -> Iterator[None]:
         yield
 
 
+def commit_in_pipeline(s: Session) -> None:
+    """Inside `pipeline(s)`, PostgreSQL: COMMIT the session's transaction in the same round trip as
+    the statements queued before it, instead of one more after the pipeline's. Ingest's last
+    upserts lock the rows every batch adds to (a GPU's day, its votes); committed here, the server
+    releases them as soon as they are written, not after their answer has come back and the
+    session has sent COMMIT. The session's own commit then finds no transaction open (psycopg
+    sends nothing), so this must be the transaction's last statement. SQLite: nothing (the session
+    commits)."""
+    if s.get_bind().dialect.name == "postgresql":
+        driver(s).execute("COMMIT")
+
+
 def chunks(xs: Sequence, n: int) -> Iterator[Sequence]:
     """`xs` in consecutive slices of at most `n` (statements and parameter lists stay bounded)."""
     for i in range(0, len(xs), n):
