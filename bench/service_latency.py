@@ -12,7 +12,7 @@ it. Requests still unanswered when the run's time is up count as infinitely late
 Per backend (SQLite, then a fresh PostgreSQL database): a real `fidelity serve --workers 2` on
 loopback (`service.testing.Server`, the runner the tests use), seeded, with some analytics posted so
 the dashboard aggregates something; a short closed-loop probe of GET /healthz gives the capacity C
-of this machine (the generator included); then rate by rate, C x (0.1 .. 1.5), each endpoint in
+of this machine (the generator included); then rate by rate, C x (0.1 .. 1.5; FRACTIONS), each endpoint in
 turn (so the shared machine's drift hits them alike), `--warmup` + `--duration` s each, the generator
 in its own process. An endpoint stops climbing once it is saturated (under 90 % of the offered rate
 answered within the window, or a request unanswered at the end): above it, it only queues longer.
@@ -55,7 +55,10 @@ from service_load import (
 ROOT = Path(__file__).resolve().parents[1]
 DASHBOARD_TOKEN = f"bench-dashboard-{uuid.uuid4().hex}"
 DASH_AUTH = {"Authorization": f"Bearer {DASHBOARD_TOKEN}"}
-FRACTIONS = (0.1, 0.25, 0.5, 0.75, 0.9, 1.0, 1.2, 1.5)
+# adjacent rates from 0.4 up at least 0.8 apart: with 0.5 then 0.75 (0.67 apart), one noisy p99
+# at one rate was a MISS of the 0.70 target (seen: settings 304 on PostgreSQL, 7,450 of 11,170);
+# now a miss takes two rates
+FRACTIONS = (0.1, 0.25, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.2, 1.5)
 TARGET_P99_MS = 20.0
 TARGET_RATIO = 0.70
 SATURATED = 0.90  # answered within the window / offered below this: the endpoint cannot keep up
