@@ -26,10 +26,7 @@ from datetime import UTC, datetime, timedelta
 from client.battery import BatteryReading, read_battery
 from client.session_report import build_report
 from client.settings_client import Settings, SettingsClient
-
-# thermal samples kept per session: one a second for a 15-minute session is 900; past this the
-# recorder keeps every other one (the service refuses more than 10,000)
-MAX_THERMAL = 2000
+from contracts.thermal import THERMAL_EVERY_S
 
 
 class SessionRecorder:
@@ -68,11 +65,18 @@ class SessionRecorder:
         self.elapsed_s += interval_ms / 1000.0
 
     def thermal(self, headroom: float, status: int = 0) -> None:
-        """A thermal reading now (headroom: 1.0 is throttling; status: the OS's 0-6 scale)."""
-        self.thermal_samples.append({"t_s": round(self.elapsed_s, 3), "headroom": float(headroom),
-                                     "status": int(status)})
-        if len(self.thermal_samples) > MAX_THERMAL:
-            self.thermal_samples = self.thermal_samples[::2]
+        """A thermal reading now (headroom: 1.0 is throttling; status: the OS's 0-6 scale). The
+        report keeps at most one per `THERMAL_EVERY_S` of session time, which is what the service
+        takes (`contracts.thermal`; a game reading once a second had every report refused): a
+        reading sooner after the last one kept replaces it where it is hotter (status, then
+        headroom), so a spike is not lost, and is dropped otherwise."""
+        sample: dict[str, float | int] = {"t_s": round(self.elapsed_s, 3), "headroom": float(headroom),
+                                          "status": int(status)}
+        last = self.thermal_samples[-1] if self.thermal_samples else None
+        if last is None or sample["t_s"] - last["t_s"] >= THERMAL_EVERY_S:
+            self.thermal_samples.append(sample)
+        elif (sample["status"], sample["headroom"]) > (last["status"], last["headroom"]):
+            self.thermal_samples[-1] = sample
 
     def finish(self, *, final_tier: str | None = None, probe_fps: float | None = None) -> dict[str, object]:
         """The session's report (a dict, as the queue stores and the service takes it)."""

@@ -13,6 +13,7 @@ from datetime import UTC, datetime, timedelta
 
 from contracts.frame_histogram import mean_bounds_ms, rebin
 from contracts.on_target import session_on_target
+from contracts.thermal import THERMAL_EVERY_S, THERMAL_EXTRA, max_thermal_samples
 from service.config import ServiceSettings
 from service.gpu_bounds import MODEL_SLACK, ReportGpu
 from service.ladder import TierLadder
@@ -26,7 +27,6 @@ FPS_SLACK = 1.05  # frame pacing and timer error over the refresh rate
 FRAMES_SLACK = 0.10  # histogram frames vs avg_fps x duration_s
 BATTERY_STEP_PCT = 1.0  # battery gauges report whole percent: one step of noise either way
 PROBE_HEADROOM = 3.0  # an uncapped probe may run this far past the display's refresh rate, no further
-THERMAL_EVERY_S = 5.0  # thermal samples: at most one per this many seconds of the session (plus a few)
 CLOCK_AHEAD_S = 3600.0  # a session may end at most this far past the server's clock (client clocks)
 OFFLINE_DEFAULT_DAYS = 7  # a game offline since before its GPU's settings changed: at most this long
 
@@ -130,9 +130,9 @@ def _problems(r: SessionReportIn, profile_id: str, display_hz: float, served: Se
     if r.duration_s > cfg.max_session_s:
         return (f"duration_s {r.duration_s:g} over the longest plausible session of {cfg.max_session_s:g} s "
                 "(FIDELITY_MAX_SESSION_S)")
-    if len(r.thermal) > r.duration_s / THERMAL_EVERY_S + 10:
+    if len(r.thermal) > max_thermal_samples(r.duration_s):
         return (f"{len(r.thermal)} thermal samples in {r.duration_s:g} s: at most one per "
-                f"{THERMAL_EVERY_S:g} s (plus 10)")
+                f"{THERMAL_EVERY_S:g} s (plus {THERMAL_EXTRA})")
     if not r.charging and r.battery_start_pct is not None and r.battery_end_pct is not None:
         if r.battery_end_pct > r.battery_start_pct + BATTERY_STEP_PCT:
             return (f"battery rose from {r.battery_start_pct:g} to {r.battery_end_pct:g} % "

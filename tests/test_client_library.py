@@ -23,8 +23,10 @@ from sqlalchemy import create_engine, select
 
 from client.analytics_queue import AnalyticsQueue
 from client.battery import read_battery
+from client.session_recorder import SessionRecorder
 from client.session_report import HIST_EDGES_MS, build_report, histogram
 from client.settings_client import Settings, SettingsClient, backoff_s, bundled_defaults
+from contracts.thermal import max_thermal_samples
 from service.tables import SessionReport
 
 from .fake_clock import FakeClock
@@ -529,3 +531,26 @@ def test_policy_ignores_unknown_drain(server: Server, known: bool) -> None:
         assert changed and "drain" in changed[0]["reason"]
     else:
         assert changed == []
+
+
+def test_a_recorder_read_every_second_reports_what_the_service_takes(server: Server, tmp_path: Path) -> None:
+    """A game that reads the thermal headroom once a second for 15 minutes: the report keeps at
+    most what the service takes (it refused all 900 readings before), a spike between two kept
+    readings is not lost, and the service stores the report."""
+    client = _client(server.url, tmp_path, FakeClock())
+    settings = client.fetch()
+    assert settings.target_fps, settings
+    rec = SessionRecorder.start(client, settings, battery=lambda: None)
+    fps = settings.target_fps
+    for i in range(fps * 900):
+        rec.frame(1000.0 / fps)
+        if i % fps == 0:
+            hot = i == fps * 601  # a second after a kept reading
+            rec.thermal(headroom=0.95 if hot else 0.4, status=3 if hot else 0)
+    report = rec.finish()
+    thermal = report["thermal"]
+    assert isinstance(thermal, list) and 170 <= len(thermal) <= max_thermal_samples(900.0)
+    assert [(round(t["t_s"]), t["headroom"]) for t in thermal if t["status"] == 3] == [(601, 0.95)]
+    r = HTTP.post(f"{server.url}/v1/analytics/sessions", headers={"X-Api-Key": API_KEY}, json=report)
+    assert r.status_code == 200, r.text
+    assert len(_stored(server, str(report["session_id"]))) == 1
