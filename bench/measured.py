@@ -28,6 +28,7 @@ README_FIGURES: list[tuple[str, str]] = [
     ("calibration", "cost model, leave-one-out max |error|"),
     ("fleet_throughput", "simulated device-frames per second"),
     ("fleet_throughput", "engine over the previous (numpy) engine"),
+    ("service_load", "postgresql ingest"),
 ]
 BEGIN, END = "<!-- measured:begin -->", "<!-- measured:end -->"
 
@@ -38,6 +39,8 @@ def load(results: Path = RESULTS) -> list[dict[str, Any]]:
 
 def _value(f: dict[str, Any]) -> str:
     v = f["value"]
+    if isinstance(v, float) and v.is_integer() and abs(v) >= 1000:
+        v = int(v)  # a rate counted in whole reports: 16,270, not 16270.0
     return f"{v:,}" if isinstance(v, int) and not isinstance(v, bool) else str(v)
 
 
