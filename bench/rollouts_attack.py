@@ -129,7 +129,11 @@ def scenario(factory, cfg: ServiceSettings, ladder: TierLadder, gpu: str, case: 
                      20.0 + offset[i], names[base - 1]) for i in honest for d in range(TENURE_DAYS)]
         rows += [_row(i, "pre", T0 - timedelta(hours=20), gpu, control_tier, v, True, 20.0, names[base - 1])
                  for i in invented]
-        store.insert(s, rows)
+        batches: dict[datetime, list[dict]] = {}
+        for r in rows:  # store.insert takes one batch as ingest posts it: one received_at
+            batches.setdefault(r["received_at"], []).append(r)
+        for batch in batches.values():
+            store.insert(s, batch)
     with factory() as s, s.begin():
         cur = store.current(s, gpu)
         assert cur is not None

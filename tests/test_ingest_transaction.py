@@ -44,6 +44,26 @@ def test_commit_in_pipeline_commits_before_the_session_does(database_url: str) -
         other.dispose()
 
 
+@pytest.mark.both_backends
+def test_commit_in_pipeline_refuses_changes_the_session_has_not_flushed(database_url: str) -> None:
+    """An ORM change still pending would be flushed by the session's commit, after the COMMIT
+    (outside the transaction and its locks): refused before anything is sent, nothing stored."""
+    upgrade(database_url)
+    engine = create_engine(database_url)
+    try:
+        factory = session_factory(engine)
+        with pytest.raises(ValueError, match="not flushed"), factory() as s, s.begin():
+            s.execute(insert(Release).values(app_version="8.8.8"))
+            s.add(Release(app_version="8.8.9"))
+            with store.pipeline(s):
+                store.commit_in_pipeline(s)
+        with engine.connect() as c:
+            assert c.execute(select(Release.app_version).where(Release.app_version.in_(["8.8.8", "8.8.9"]))
+                             ).all() == []
+    finally:
+        engine.dispose()
+
+
 def _state(concurrency: int) -> Any:
     return SimpleNamespace(cfg=SimpleNamespace(ingest_concurrency=concurrency), ingest_slots=None)
 

@@ -96,13 +96,17 @@ def test_the_attack_bench_holds_its_targets_where_counting_heads_does_not(capsys
     assert got == {"none": "no", "aimed": "no", "blind": "no", "aimed, by heads": "yes"}, table
 
 
-def test_the_attack_bench_promotes_a_good_step_up_that_a_few_aimed_installs_attack(capsys) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
+def test_the_attack_bench_promotes_a_good_step_up_that_a_few_aimed_installs_attack(  # type: ignore[no-untyped-def]
+        capsys, backend: str) -> None:
     """The bench's own finding: its honest fleet reverted a good step up at the 50 % stage (joiners
     with one session against the control's week, judged by a majority of each install's sessions).
-    Now the honest fleet promotes it, and 10 aimed invented installs do not revert it."""
-    mod = _load("bench_rollouts_attack_up", BENCH.with_name("rollouts_attack.py"))
-    assert mod.main(["--backends", "sqlite", "--counts", "10", "--cases", "good step up"]) == 0
-    table = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| sqlite")]
+    Now the honest fleet promotes it, and 10 aimed invented installs do not revert it. On
+    PostgreSQL too: the bench's history of several days once went to `store.insert` as one batch,
+    which takes one `received_at` (as ingest posts it), and the bench stopped there."""
+    mod = _load(f"bench_rollouts_attack_up_{backend}", BENCH.with_name("rollouts_attack.py"))
+    assert mod.main(["--backends", backend, "--counts", "10", "--cases", "good step up"]) == 0
+    table = [line for line in capsys.readouterr().out.splitlines() if line.startswith(f"| {backend}")]
     got = {line.split(" | ")[3]: line.split(" | ")[4] for line in table}  # attack -> outcome
     assert got["none"] == "promoted" and got["aimed"] == "promoted" and got["blind"] == "promoted", table
 

@@ -69,8 +69,12 @@ def commit_in_pipeline(s: Session) -> None:
     upserts lock the rows every batch adds to (a GPU's day, its votes); committed here, the server
     releases them as soon as they are written, not after their answer has come back and the
     session has sent COMMIT. The session's own commit then finds no transaction open (psycopg
-    sends nothing), so this must be the transaction's last statement. SQLite: nothing (the session
-    commits)."""
+    sends nothing), so this must be the transaction's last statement, and the session must hold
+    no unflushed ORM change: its flush would run after this COMMIT, outside the transaction and
+    its row locks (ValueError, before anything is sent; flush before the pipeline). SQLite:
+    nothing (the session commits)."""
+    if s.new or s.dirty or s.deleted:
+        raise ValueError("the session holds ORM changes not flushed: they would be written after the COMMIT")
     if s.get_bind().dialect.name == "postgresql":
         driver(s).execute("COMMIT")
 
