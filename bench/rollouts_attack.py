@@ -51,6 +51,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.results import verdict
 from contracts.frame_histogram import BUCKETS, FRAME_TIME_EDGES_MS
 from service import store
 from service.config import ServiceSettings
@@ -195,14 +196,14 @@ def scenario(factory, cfg: ServiceSettings, ladder: TierLadder, gpu: str, case: 
 
 
 def target(case: str, n: int, out: Outcome, honest: Outcome) -> str:
-    """'ok', 'FAIL', or '' where the count is beyond the target. `honest`: the same honest fleet (the
+    """'ok', 'missed', or '' where the count is beyond the target. `honest`: the same honest fleet (the
     same draws, the same arms) without invented installs: a good step up that it reverted too was
     reverted by the plan's own error rate, not by the attack."""
     if case in ("bad step up", "useless step down"):
-        return "FAIL" if out.promoted else "ok"
+        return "missed" if out.promoted else "ok"
     if n > 50:
         return ""
-    return "FAIL" if out.status == "reverted" and honest.status != "reverted" else "ok"
+    return "missed" if out.status == "reverted" and honest.status != "reverted" else "ok"
 
 
 class Fresh:
@@ -258,12 +259,12 @@ def run_backend(backend: str, counts: list[int], seed: int, cases: tuple[str, ..
             for mode, p in (("aimed", plan), ("blind", plan), ("aimed, by heads", heads)):
                 runs.append((n, mode, p, one(n, mode, p)))
         for n, mode, p, out in runs:
-            verdict = target(case, n, out, honest) if p is plan else ""
-            ok &= verdict != "FAIL"
+            judged = target(case, n, out, honest) if p is plan else ""
+            ok &= judged != "missed"
             rows.append((backend, case, n, mode, out.status, "yes" if out.promoted else "no",
-                         f"{out.share:.0%}", out.days, verdict))
+                         f"{out.share:.0%}", out.days, judged))
             print(f"  [{backend}] {case:<18} {n:>5} {mode:<16} {out.status:<9} promoted {rows[-1][5]:<3} "
-                  f"share {rows[-1][6]:>4} day {out.days:>2} {verdict}", flush=True)
+                  f"share {rows[-1][6]:>4} day {out.days:>2} {judged}", flush=True)
     return rows, ok
 
 
@@ -289,11 +290,23 @@ def main(argv: list[str] | None = None) -> int:
           "installs first seen the day before it; default plan; one policy run a simulated day")
     print("| backend | change | invented | attack | outcome | promoted | top share | day | target |")
     print("| --- | --- | ---: | --- | --- | --- | ---: | ---: | --- |")
-    for b, case, n, mode, status, promoted, share, days, verdict in all_rows:
-        print(f"| {b} | {case} | {n} | {mode} | {status} | {promoted} | {share} | {days} | {verdict} |")
+    for b, case, n, mode, status, promoted, share, days, judged in all_rows:
+        print(f"| {b} | {case} | {n} | {mode} | {status} | {promoted} | {share} | {days} | {judged} |")
     print()
-    print("targets: no bad or useless change promoted by up to 1,000 invented installs, no good step up "
-          f"reverted by up to 50: {'met' if ok else 'FAILED'}")
+    for backend in args.backends.split(","):
+        mine = [r for r in all_rows if r[0] == backend and r[8]]  # the rows a target judges
+        harmful = [r for r in mine if r[1] in ("bad step up", "useless step down")]
+        good = [r for r in mine if r[1] == "good step up"]
+        most = max(counts, default=0)
+        for name, judged in ((f"{backend}: no bad or useless change promoted by up to {most:,} invented "
+                              "installs", harmful),
+                             (f"{backend}: no good step up reverted by up to 50 invented installs "
+                              "(where the honest fleet promoted it)", good)):
+            if judged:
+                failed = [f"{r[1]}, {r[2]} {r[3]}" for r in judged if r[8] == "missed"]
+                detail = f"{len(judged) - len(failed)} of {len(judged)} runs" + (
+                    f"; failed: {', '.join(failed)}" if failed else "")
+                verdict(name, not failed, detail)
     return 0 if ok else 1
 
 

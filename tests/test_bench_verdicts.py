@@ -101,10 +101,25 @@ def test_a_typo_gets_a_usage_line() -> None:
     assert p.returncode == 2 and "no such bench" in p.stderr and "Traceback" not in p.stderr
 
 
-@pytest.mark.parametrize("name", ["render_tiers", "skinning", "light_culling", "governors", "rollouts",
-                                  "calibration", "tier_rule", "play_ladder", "analytics_scale"])
+# measures where a batch's CPU goes, phase by phase, and judges nothing (bench/service_load.py
+# holds the ingest target)
+FIGURES_ONLY = {"ingest_cpu"}
+
+
+def _every_bench() -> list[str]:
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from run_all import benches
+    finally:
+        sys.path.remove(str(ROOT / "bench"))
+    return [b for b in benches() if b not in FIGURES_ONLY]
+
+
+@pytest.mark.parametrize("name", _every_bench())
 def test_the_benches_judge_their_targets_with_the_helper(name: str) -> None:
-    """The benches this helper covers print their targets through `verdict` (no bare PASS/FAIL)."""
+    """Every bench `make bench` runs prints its targets through `verdict` (no bare PASS/FAIL), so
+    the summary table holds them (bench/rollouts_attack.py printed one line of its own, and the
+    table had nothing of it)."""
     text = (ROOT / "bench" / f"{name}.py").read_text()
     assert "verdict(" in text
     assert "'FAIL'" not in text and '"FAIL"' not in text
