@@ -10,7 +10,8 @@ per frame, FPS, ratios and the bytes uploaded per frame, and judges the targets 
 On llvmpipe the "GPU" is these same CPU cores (its vertex stage runs inside the draw call), so the
 ratios here understate what a phone's GPU gives, and it filters half floats in software: there the
 GPU-over-CPU and DQ-against-palette targets are NO VERDICT, naming the renderer (GL_RENDERER); on
-a GPU they are PASS or MISS.
+a GPU they are PASS or MISS: `bench/gpu_device.sh` runs this bench on a GPU machine of the device
+tool, where a task is lent one.
 """
 
 from __future__ import annotations
