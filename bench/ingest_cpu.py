@@ -116,9 +116,9 @@ def _database_cpu(url: str) -> dict[int, float]:
     return {p: _cpu_s(p) for p in pids}
 
 
-def _bodies(served: dict[str, Any], batches: int, size: int, tag: str) -> list[bytes]:
+def _bodies(served: dict[str, Any], batches: int, size: int, tag: str, thermal: int = 1) -> list[bytes]:
     run = uuid.uuid4().hex[:8]
-    return [json.dumps({"sessions": [report_body(f"c-{tag}-{run}-{n}-{i}", n * size + i, served)
+    return [json.dumps({"sessions": [report_body(f"c-{tag}-{run}-{n}-{i}", n * size + i, served, thermal)
                                      for i in range(size)]}).encode() for n in range(batches)]
 
 
@@ -127,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batches", type=int, default=103, help="batches per phase")
     p.add_argument("--rounds", type=int, default=5, help="the figure is the least of this many rounds")
     p.add_argument("--batch", type=int, default=100)
+    p.add_argument("--thermal", type=int, default=1, help="thermal samples per report (bench/service_load.py's "
+                   "--ingest-thermal)")
     p.add_argument("--backend", choices=("postgresql", "sqlite"), default="postgresql")
     p.add_argument("--profile", type=int, default=0, help="print the top N of a cProfile of the endpoint")
     p.add_argument("--phases", action="store_true", help="the endpoint's CPU by callee")
@@ -218,16 +220,16 @@ def main(argv: list[str] | None = None) -> int:
                 else:
                     prof.disable()
 
-            asyncio.run(requests(_bodies(served, args.batches, args.batch, "r"), None))
+            asyncio.run(requests(_bodies(served, args.batches, args.batch, "r", args.thermal), None))
             if args.profile_request:  # the event loop's thread only (the endpoint runs in another)
                 prof = cProfile.Profile(time.process_time)  # CPU, not the waits on the server
-                asyncio.run(requests(_bodies(served, 43, args.batch, "q"), prof))
+                asyncio.run(requests(_bodies(served, 43, args.batch, "q", args.thermal), prof))
                 pstats.Stats(prof).sort_stats("tottime").print_stats(args.profile_request)
-            parse_in = _bodies(served, args.batches, args.batch, "p")
+            parse_in = _bodies(served, args.batches, args.batch, "p", args.thermal)
             per_batch("parse", lambda b: adapter.validate_python(json.loads(b)), parse_in)
             per_batch("parse 1", adapter.validate_json, parse_in)
             payloads = [adapter.validate_python(json.loads(b))
-                        for b in _bodies(served, args.batches, args.batch, "e")]
+                        for b in _bodies(served, args.batches, args.batch, "e", args.thermal)]
             per_batch("hash", lambda pl: [content_hash(r) for r in pl.sessions], payloads)
 
             work = getattr(analytics, "ingest_batch", None) or analytics.ingest  # (before: sync `ingest`)
@@ -246,14 +248,14 @@ def main(argv: list[str] | None = None) -> int:
             if args.phases:  # the endpoint's callees, each wrapped in a CPU timer
                 spent = phases(analytics)
                 for pl in [adapter.validate_python(json.loads(b))
-                           for b in _bodies(served, args.batches, args.batch, "g")]:
+                           for b in _bodies(served, args.batches, args.batch, "g", args.thermal)]:
                     endpoint(pl)
                 for k, v in spent.items():
                     figs[f"  {k}"] = v / args.batches * 1000.0
             if args.profile:
                 prof = cProfile.Profile(time.process_time)  # CPU, not the waits on the server
                 more = [adapter.validate_python(json.loads(b))
-                        for b in _bodies(served, args.batches, args.batch, "f")]
+                        for b in _bodies(served, args.batches, args.batch, "f", args.thermal)]
                 prof.enable()
                 for pl in more:
                     endpoint(pl)
@@ -262,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
                 st.print_stats(args.profile)
                 if args.callees:
                     st.print_callees(args.callees)
-        print(f"ingest CPU per batch of {args.batch} ({args.backend}, the least of {args.rounds} rounds of "
+        print(f"ingest CPU per batch of {args.batch} ({args.thermal} thermal samples a report; {args.backend}, "
+              f"the least of {args.rounds} rounds of "
               f"{(args.batches - 3) // args.rounds} batches, this process's CPU; the database's apart):")
         for k, v in figs.items():
             print(f"  {k:44s} {v:7.2f} ms")

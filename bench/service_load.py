@@ -143,9 +143,11 @@ async def _timed_httpx(port: int, path: str, headers: dict[str, str], expect: in
     res.seconds = duration_s
 
 
-def report_body(session_id: str, i: int, served: dict[str, Any]) -> dict[str, Any]:
+def report_body(session_id: str, i: int, served: dict[str, Any], thermal: int = 1) -> dict[str, Any]:
     """A report the server's plausibility checks accept: the settings it served (`served`, its
-    GET /v1/settings answer), a frame-time histogram in its fixed layout that agrees with avg_fps."""
+    GET /v1/settings answer), a frame-time histogram in its fixed layout that agrees with avg_fps,
+    and `thermal` thermal samples over its 15 minutes (a game reading the headroom every 30 s sends
+    30, client/fleet.py's default; one that reads it as often as the service takes, 180)."""
     from contracts.frame_histogram import BUCKETS, FRAME_TIME_EDGES_MS
 
     target = int(served["target_fps"])
@@ -159,14 +161,15 @@ def report_body(session_id: str, i: int, served: dict[str, Any]) -> dict[str, An
         "target_fps": target,
         "frame_time_histogram": {"edges_ms": list(FRAME_TIME_EDGES_MS), "counts": counts},
         "battery_start_pct": 90.0, "battery_end_pct": 84.0, "charging": False,
-        "thermal": [{"t_s": 60.0, "headroom": 0.6, "status": 0}],
+        "thermal": [{"t_s": 60.0 + k * 840.0 / max(thermal - 1, 1), "headroom": 0.6, "status": 0}
+                    for k in range(thermal)],
     }
 
 
 async def _ingest_raw(port: int, reports: int, batch: int, concurrency: int, per_conn: int,
-                      res: LoadResult, served: dict[str, Any]) -> None:
+                      res: LoadResult, served: dict[str, Any], thermal: int = 1) -> None:
     run = uuid.uuid4().hex[:10]
-    bodies = [json.dumps({"sessions": [report_body(f"b-{run}-{n}-{i}", n * batch + i, served)
+    bodies = [json.dumps({"sessions": [report_body(f"b-{run}-{n}-{i}", n * batch + i, served, thermal)
                                        for i in range(min(batch, reports - n * batch))]}).encode()
               for n in range((reports + batch - 1) // batch)]
     raws = [post_request("/v1/analytics/sessions", b, {"X-Api-Key": API_KEY}) for b in bodies]
@@ -222,7 +225,7 @@ BASELINE_COLUMNS = ("install_id, session_id, received_at, profile_id, gpu, devic
 
 
 async def _baseline_copy(dsn: str, reports: int, batch: int, concurrency: int, res: LoadResult,
-                         served: dict[str, Any]) -> None:
+                         served: dict[str, Any], thermal: int = 1) -> None:
     """The floor: the rows alone, by COPY into a table like the raw one (its keys and index, not
     partitioned), one transaction per batch, `concurrency` connections, from this process."""
     from datetime import UTC, datetime
@@ -231,7 +234,7 @@ async def _baseline_copy(dsn: str, reports: int, batch: int, concurrency: int, r
 
     run = uuid.uuid4().hex[:10]
     now = datetime.now(UTC)
-    batches = [[stored_row(report_body(f"c-{run}-{n}-{i}", n * batch + i, served), served, now)
+    batches = [[stored_row(report_body(f"c-{run}-{n}-{i}", n * batch + i, served, thermal), served, now)
                 for i in range(min(batch, reports - n * batch))]
                for n in range((reports + batch - 1) // batch)]
     async with await psycopg.AsyncConnection.connect(dsn, autocommit=True) as c:
@@ -265,10 +268,11 @@ def load_process(job: dict[str, Any]) -> LoadResult:
     res = LoadResult(job["name"])
     cpu0 = time.process_time()
     if job["kind"] == "baseline":
-        coro = _baseline_copy(job["dsn"], job["reports"], job["batch"], job["concurrency"], res, job["served"])
+        coro = _baseline_copy(job["dsn"], job["reports"], job["batch"], job["concurrency"], res, job["served"],
+                              job["thermal"])
     elif job["kind"] == "ingest":
         coro = _ingest_raw(job["port"], job["reports"], job["batch"], job["concurrency"], job["per_conn"], res,
-                           job["served"])
+                           job["served"], job["thermal"])
     elif job["client"] == "httpx":
         coro = _timed_httpx(job["port"], job["path"], job["headers"], job["expect"], job["concurrency"],
                             job["warmup_s"], job["duration_s"], res)
@@ -408,7 +412,7 @@ def run_backend(backend: str, url: str, args: argparse.Namespace, pool: Any, tmp
         ingest = {"kind": "ingest", "name": f"POST ingest x{args.ingest_batch}", "port": svc.port,
                   "client": "raw", "reports": args.ingest_reports, "batch": args.ingest_batch,
                   "concurrency": args.ingest_concurrency, "per_conn": args.ingest_batches_per_connection,
-                  "served": served}
+                  "served": served, "thermal": args.ingest_thermal}
         done = []
         for job in ([] if args.ingest_only else gets):
             print(f"[{backend}] {job['name']} ...", flush=True)
@@ -441,7 +445,8 @@ def print_report(figs: list[BackendFigures], args: argparse.Namespace) -> bool:
           f"server: fidelity serve --workers {args.workers} (uvicorn), load generator: 1 process "
           f"({args.client} HTTP/1.1, keep-alive)")
     print(f"GETs: {args.concurrency} connections, {args.warmup:g} s warm-up + {args.duration:g} s measured; "
-          f"ingest: {args.ingest_reports} reports in batches of {args.ingest_batch}, "
+          f"ingest: {args.ingest_reports} reports ({args.ingest_thermal} thermal samples each) in batches of "
+          f"{args.ingest_batch}, "
           f"{args.ingest_concurrency} connections, each reopened after "
           f"{args.ingest_batches_per_connection} batches")
     if args.client == "raw":
@@ -533,6 +538,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ingest-reports", type=int, default=20_000)
     p.add_argument("--ingest-batch", type=int, default=100)
     p.add_argument("--ingest-concurrency", type=int, default=8)
+    p.add_argument("--ingest-thermal", type=int, default=1,
+                   help="thermal samples per report (default 1; 30: a reading every 30 s of the 15-minute "
+                   "session, as client/fleet.py sends; 180: one every 5 s, the most the service takes)")
     p.add_argument("--ingest-batches-per-connection", type=int, default=1,
                    help="ingest: reconnect after this many batches (default 1: a game posts its "
                    "session's report at the end of a session, over a connection of its own). Eight "

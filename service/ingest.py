@@ -7,6 +7,7 @@ each other and to what the server actually served. Each refusal names the sessio
 from __future__ import annotations
 
 import hashlib
+import operator
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
@@ -28,6 +29,7 @@ FRAMES_SLACK = 0.10  # histogram frames vs avg_fps x duration_s
 BATTERY_STEP_PCT = 1.0  # battery gauges report whole percent: one step of noise either way
 PROBE_HEADROOM = 3.0  # an uncapped probe may run this far past the display's refresh rate, no further
 CLOCK_AHEAD_S = 3600.0  # a session may end at most this far past the server's clock (client clocks)
+_T_S = operator.itemgetter("t_s")
 OFFLINE_DEFAULT_DAYS = 7  # a game offline since before its GPU's settings changed: at most this long
 
 
@@ -162,7 +164,7 @@ def _problems(r: SessionReportIn, profile_id: str, display_hz: float, served: Se
                 "(an uncapped probe of a phone GPU at a tier it plays)")
     if gpu is not None and (why := _gpu_problems(r, gpu, ladder)):
         return why
-    if any(t.t_s > r.duration_s + 60.0 for t in r.thermal):
+    if r.thermal and max(map(_T_S, r.thermal)) > r.duration_s + 60.0:
         return "thermal samples after the end of the session"
     if r.settings_version == 0:
         # version 0: no settings from the server; the server's fallback, or the game's bundled
@@ -257,7 +259,7 @@ def check(
             "battery_start_pct": r.battery_start_pct, "battery_end_pct": r.battery_end_pct,
             "charging": r.charging, "drain_pct_per_h": drain_pct_per_h(r, cfg),
             "on_target": session_on_target(r.avg_fps, r.target_fps), "final_tier": r.final_tier,
-            "probe_fps": r.probe_fps, "thermal": [t.model_dump() for t in r.thermal],
+            "probe_fps": r.probe_fps, "thermal": r.thermal,  # typed dicts: stored as they are
             "content_hash": content_hash(r),
         })
     if refusals:

@@ -365,6 +365,24 @@ def test_content_hash_is_the_hash_of_model_dump_json_whichever_fields_are_there(
         assert content_hash(r) == want
 
 
+def test_a_report_hashes_as_it_did_when_thermal_samples_were_models() -> None:
+    """Thermal samples became typed dicts (cheaper to parse and store); a report's bytes in the
+    content hash did not change, so a retry across the upgrade is still a duplicate, not a 409.
+    The hashes were computed by the model-based schema (commit d95081e), keys out of order and
+    integers where floats are meant included."""
+    import json
+
+    from service.ingest import content_hash
+    from service.schemas import REPORT_EXAMPLE, SessionReportIn
+
+    r = {**REPORT_EXAMPLE, "thermal": [{"status": 2, "headroom": 1, "t_s": 3},
+                                       {"t_s": 4.5, "headroom": 0.25, "status": 0}]}
+    bare = {k: v for k, v in r.items() if k not in ("started_at", "first_minute_histogram")} | {"thermal": []}
+    hashes = [content_hash(SessionReportIn.model_validate_json(json.dumps(x))) for x in (r, bare)]
+    assert hashes == ["bc626d6ba7a5af58c6237236beccf306b3d2e44f7cabbab06441ea29c8897093",
+                      "1883be32fc2cb3ab4da01934369bb1602f0a392bdbb2677cb3d6a226e4d11dd7"]
+
+
 def test_versions_never_served_cost_a_lookup_each_and_no_reload(database_url: str) -> None:
     """The cache read every settings version ever served, every `settings_cache_s` and on any miss
     (once a second): junk versions forced reloads of a history anyone can make grow. Now a version

@@ -45,7 +45,9 @@ def _row(i: int, text: str, at: datetime, **more: object) -> dict:
            "battery_start_pct": None if i % 3 == 0 else 90.0, "battery_end_pct": None if i % 3 == 0 else 84.5,
            "charging": bool(i % 2), "drain_pct_per_h": None if i % 3 == 0 else 0.1 * i,
            "on_target": i % 4 == 0, "final_tier": None if i % 2 else "medium",
-           "probe_fps": None if i % 2 else 44.25, "thermal": [{"t_s": 60.0, "headroom": 0.6, "status": i % 7}],
+           "probe_fps": None if i % 2 else 44.25,
+           # no thermal sample, one, or several (PostgreSQL: the column goes as one JSON array)
+           "thermal": [{"t_s": 60.0 * k, "headroom": 0.6 + k / 8, "status": (i + k) % 7} for k in range(i % 4)],
            "content_hash": f"{i:064x}"}
     row.update(more)
     return row

@@ -35,13 +35,21 @@ worker that accepted them, and a run that found 8 of 8 on one worker measured th
 on one core (10-11k reports/s against 15-16k for a 4/4 split of the same server); it now reconnects
 per batch, as a game posting its session's report does, and prints each process's share of the
 server's CPU. With the split even: at most `ingest_concurrency` (2) batches per worker at once,
-instead of a thread each for as many as arrive: more only switched between threads for the GIL and
-queued on the rows every batch adds to (four alternating runs each, load 1.2-2.1 on 2 cores:
-18,474/18,195/18,775/17,973 reports/s against 15,967/16,101/15,852/14,121 unbounded; server CPU
-6.7-7.1 ms per batch against 7.4-8.5, PostgreSQL 2.9-3.0 against 3.3-3.7); the COMMIT in the round
-trip of the last upserts (`store.commit_in_pipeline`): three round trips, and the rows every batch
-adds to locked only while the server writes them; the fixed histogram layout validated by one
-comparison (parse 0.94 -> 0.83 ms per batch)."""
+instead of anyio's default of 40 threads: more only switched between threads for the GIL and
+queued on the rows every batch adds to (four alternating runs each, load 1.2-2.1 on 2 cores, this
+code with 2 against 40: 18,474/18,195/18,775/17,973 reports/s against 15,967/16,101/15,852/14,121;
+server CPU 6.7-7.1 ms per batch against 7.4-8.5, PostgreSQL 2.9-3.0 against 3.3-3.7); the COMMIT
+in the round trip of the last upserts (`store.commit_in_pipeline`): three round trips, and the
+rows every batch adds to locked only while the server writes them; the fixed histogram layout
+validated by one comparison (parse 0.94 -> 0.83 ms per batch).
+
+A report as a game sends it carries thermal samples (30 for a reading every 30 s, client/fleet.py's;
+up to 180 in 15 minutes): at 180 a batch cost 61 ms of CPU here against 5.5 ms with one sample,
+a model object per sample parsed, dumped back to a dict and quoted into an array literal. Now a
+typed dict (`schemas.ThermalSample`), stored as parsed, and the column sent as one JSON text
+(`store.reports`): 24 ms at 180 samples. bench/service_load.py --ingest-thermal 30, the old server
+against this one alternating (load 1.8-2.4): 7,223/7,097 -> 11,132/11,027 reports/s; one sample
+(the default, load 0.7-1.6): 15,687/14,225/16,904 -> 18,184/18,012/16,559."""
 
 from __future__ import annotations
 

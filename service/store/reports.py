@@ -8,6 +8,7 @@ from collections.abc import Iterator
 from datetime import date, datetime, timedelta
 from typing import Any
 
+from pydantic_core import to_json
 from sqlalchemy import JSON, select, tuple_
 from sqlalchemy import insert as sql_insert
 from sqlalchemy.orm import Session
@@ -83,6 +84,13 @@ _RAW = tuple(c.name for c in SessionReport.__table__.columns)
 _JSON = frozenset(c.name for c in SessionReport.__table__.columns if isinstance(c.type, JSON))
 _PER_ROW = tuple(c for c in _RAW if c != "received_at")  # received_at: one value for the batch
 _INSERT_PG: list[str] = []  # built once
+# JSON columns sent as one JSON array of the batch's values (json_array_elements, zipped with the
+# other columns' unnest by ROWS FROM), not as an array of JSON texts: thermal samples are objects,
+# and in an array literal every quote of every sample was escaped here and unescaped there (180
+# samples a report: about 700 KB a batch). Never null (frame_counts may not be; first_minute_counts
+# may be, and would come back from the array as JSON null rather than SQL NULL). Written by
+# pydantic-core's to_json (compact, the same values: 2.9 ms for 18,000 samples, json.dumps 11.6)
+_WHOLE_JSON = frozenset({"thermal"})
 
 
 def _insert_sql() -> str:
@@ -93,9 +101,10 @@ def _insert_sql() -> str:
         t = SessionReport.__table__
         cols = (*_PER_ROW, "content_hash")
         types = {**{c: t.c[c].type.compile(dialect) for c in _PER_ROW}, "content_hash": "VARCHAR(64)"}
-        arrays = ", ".join(f"%({c})s::{types[c]}[]" for c in cols)
+        columns = ", ".join(f"json_array_elements(%({c})s::JSON)" if c in _WHOLE_JSON
+                            else f"unnest(%({c})s::{types[c]}[])" for c in cols)
         _INSERT_PG.append(
-            f"WITH src AS (SELECT * FROM unnest({arrays}) AS u({', '.join(cols)})), "
+            f"WITH src AS (SELECT * FROM ROWS FROM ({columns}) AS u({', '.join(cols)})), "
             "k AS (INSERT INTO session_keys (install_id, session_id, content_hash, day) "
             "SELECT install_id, session_id, content_hash, %(day)s::DATE FROM src "
             "ON CONFLICT (install_id, session_id) DO NOTHING RETURNING install_id, session_id), "
@@ -115,7 +124,8 @@ def _insert_pg(s: Session, rows: list[dict]) -> set[tuple[str, str]]:
     anything, and a round trip costs a busy worker up to a GIL switch interval. The JSON columns
     hold the text SQLAlchemy's JSON type writes (json.dumps): a row reads back as it did."""
     params: dict[str, Any] = {
-        c: array_literal(json_texts([r.get(c) for r in rows]) if c in _JSON else [r.get(c) for r in rows])
+        c: to_json([r[c] for r in rows]).decode() if c in _WHOLE_JSON else array_literal(
+            json_texts([r.get(c) for r in rows]) if c in _JSON else [r.get(c) for r in rows])
         for c in (*_PER_ROW, "content_hash")}
     params["received_at"] = rows[0]["received_at"]
     params["day"] = rows[0]["received_at"].date()
