@@ -7,7 +7,7 @@ is not moved by other work, so each phase is timed by it over the same prepared 
   request   the whole ASGI app on one POST (middleware, body parse, endpoint, response), called
             directly with the body bytes: what a worker spends besides uvicorn's HTTP parsing
   parse     the body's bytes to the endpoint's payload as FastAPI does it (json.loads, validate)
-  parse 1   the same in one pass, as the route does it (TypeAdapter.validate_json: service.json_body)
+  parse 1   the same in one pass, as the route does it (service.json_body: a batch validated as one)
   endpoint  `routers.analytics.ingest_batch` on an already parsed payload (checks, rollups, SQL)
   hash      `ingest.content_hash` of every report of a batch
 
@@ -227,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
                 pstats.Stats(prof).sort_stats("tottime").print_stats(args.profile_request)
             parse_in = _bodies(served, args.batches, args.batch, "p", args.thermal)
             per_batch("parse", lambda b: adapter.validate_python(json.loads(b)), parse_in)
-            per_batch("parse 1", adapter.validate_json, parse_in)
+            per_batch("parse 1", analytics.router.route_class.parse, parse_in)
             payloads = [adapter.validate_python(json.loads(b))
                         for b in _bodies(served, args.batches, args.batch, "e", args.thermal)]
             per_batch("hash", lambda pl: [content_hash(r) for r in pl.sessions], payloads)

@@ -73,8 +73,9 @@ from service.schemas import IngestBody, IngestOut, SessionBatchIn, SessionReport
 from service.store import rollouts as rstore
 from service.tables import ALL_RELEASES
 
-# the body parsed and validated from its bytes in one pass (service.json_body)
-router = APIRouter(tags=["analytics"], route_class=parsed_body_route(IngestBody))
+# the body parsed and validated from its bytes in one pass (service.json_body); a body that opens
+# with "sessions" is a batch (what schemas._ingest_shape says), validated as one at once
+router = APIRouter(tags=["analytics"], route_class=parsed_body_route(IngestBody, {"sessions": SessionBatchIn}))
 
 
 def _partition_ready(state: ServiceState, now: datetime) -> None:
