@@ -128,7 +128,10 @@ def run(args: argparse.Namespace) -> int:
         policy_min_installs=min(10, args.installs), policy_cooldown_s=0,
         policy_up_min_session_s=args.minutes * 60.0, rollout_plan=DEMO_PLAN.model_dump_json(),
         rate_install_per_h=1e9, rate_install_burst=1e9,
-        rate_source_per_s=0)  # one address plays the whole simulated fleet
+        rate_source_per_s=0,  # one address plays the whole simulated fleet
+        # the rollouts' arms from the seed, not drawn at random: the same seed, the same canary
+        # installs and the same numbers (at random, the arms, and so every figure, moved run to run)
+        arm_secret=f"fidelity demo, seed {args.seed}")
     profiles = [get_profile(sd.profile_id) for sd in (room, weak, steady)]
     admin = {"Authorization": f"Bearer {token}"}
     with BackgroundServer(create_app(cfg), free_port()) as srv:

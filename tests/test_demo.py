@@ -113,6 +113,24 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
                if c["to_tier"] == admin[0]["canary"]["tier"])
 
 
+def _steps(stdout: str) -> list[str]:
+    """The demo's story as printed, less what names this run (paths, port, wall time)."""
+    return [line for line in stdout.splitlines()
+            if not line.startswith(("1. database", "3. server on", "done in")) and "written to" not in line]
+
+
+def test_the_same_seed_tells_the_same_rollouts_story(tmp_path: Path) -> None:
+    """Every figure the rollouts story prints follows from --seed: the rollouts' arms come from it
+    too (they were drawn at random: the canary installs, the looks' statistics and once the admin
+    rollout's fate moved from run to run), so two runs print the same story."""
+    runs = [subprocess.run([FIDELITY, "demo", "--seed", "3", "--out", str(tmp_path / str(k))],
+                           capture_output=True, text=True, timeout=300) for k in range(2)]
+    assert all(r.returncode == 0 for r in runs), [r.stderr for r in runs]
+    first, second = (_steps(r.stdout) for r in runs)
+    assert any("revert at look" in line for line in first)
+    assert first == second
+
+
 def test_demo_fleet_story_runs_end_to_end(tmp_path: Path) -> None:
     """The fleet story (issue 12 on main): every GPU that can run the game through the loop, two of
     them seeded two tiers off on purpose; the fleet spreads over the whole ladder."""
