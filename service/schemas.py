@@ -92,12 +92,13 @@ class Histogram(BaseModel):
         return self
 
 
+# A typed dict, not a model: a session carries up to one a 5 s (180 in 15 minutes), and as a
+# model each was an object built at parse and taken apart again into a dict to store (a batch of
+# 100 such reports: 61 ms of CPU, against 5.5 ms with one sample each). Validated the same (bounds,
+# no other keys), the same JSON, and the same bytes in the content hash.
 @with_config(ConfigDict(extra="forbid"))
 class ThermalSample(TypedDict):
-    """A typed dict, not a model: a session carries up to one a 5 s (180 in 15 minutes), and as a
-    model each was an object built at parse and taken apart again into a dict to store (a batch
-    of 100 such reports: 61 ms of CPU, against 5.5 ms with one sample each). Validated the same
-    (bounds, no other keys), the same JSON, and the same bytes in the content hash."""
+    """One thermal reading of the session (at most one per 5 s of it, plus 10)."""
 
     t_s: Annotated[float, Field(ge=0, le=86400, description="seconds since the session started")]
     headroom: Annotated[float, Field(ge=0, le=100, description="Android getThermalHeadroom "
