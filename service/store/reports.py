@@ -87,9 +87,9 @@ _INSERT_PG: list[str] = []  # built once
 # JSON columns sent as one JSON array of the batch's values (json_array_elements, zipped with the
 # other columns' unnest by ROWS FROM), not as an array of JSON texts: thermal samples are objects,
 # and in an array literal every quote of every sample was escaped here and unescaped there (180
-# samples a report: about 700 KB a batch). Never null (frame_counts may not be; first_minute_counts
-# may be, and would come back from the array as JSON null rather than SQL NULL). Written by
-# pydantic-core's to_json (compact, the same values: 2.9 ms for 18,000 samples, json.dumps 11.6)
+# samples a report: about 700 KB a batch). Only columns never null (first_minute_counts may be, and
+# would come back from the array as JSON null rather than SQL NULL). Written by pydantic-core's
+# to_json (compact, the same values: 2.9 ms for 18,000 samples, json.dumps 11.6)
 _WHOLE_JSON = frozenset({"thermal"})
 
 
@@ -122,7 +122,8 @@ def _insert_pg(s: Session, rows: list[dict]) -> set[tuple[str, str]]:
     row (each routed to its day's partition) and the driver a parameter set per row, a third of
     the batch's CPU; COPY halved that but cannot share a round trip (`batch.pipeline`) with
     anything, and a round trip costs a busy worker up to a GIL switch interval. The JSON columns
-    hold the text SQLAlchemy's JSON type writes (json.dumps): a row reads back as it did."""
+    hold the text SQLAlchemy's JSON type writes (json.dumps; thermal compact, `_WHOLE_JSON`): a row
+    reads back as it did."""
     params: dict[str, Any] = {
         c: to_json([r[c] for r in rows]).decode() if c in _WHOLE_JSON else array_literal(
             json_texts([r.get(c) for r in rows]) if c in _JSON else [r.get(c) for r in rows])
