@@ -47,6 +47,29 @@ BODIES = {
 }
 
 
+class _Direct(SessionBatchIn):
+    """A batch as the fast path validates it, told apart by its type (the whole way gives the
+    union's member, SessionBatchIn)."""
+
+
+def test_a_batch_takes_the_fast_path_and_anything_else_the_whole_way() -> None:
+    """Equal answers alone would pass with a fast path that never ran (a first-key pattern that
+    matches nothing): the payload's type says which way it went."""
+    router = APIRouter(route_class=parsed_body_route(IngestBody, {"sessions": _Direct}))
+
+    @router.post("/in")
+    async def take(payload: Annotated[IngestBody, Body()]) -> dict[str, Any]:
+        return {"kind": type(payload).__name__}
+
+    app = FastAPI()
+    app.include_router(router)
+    client = TestClient(app)
+    ways = {name: _post(client, BODIES[name])[1].get("kind") for name in
+            ("a batch", "a batch, spaced", "one report", "a batch with an extra key")}
+    assert ways == {"a batch": "_Direct", "a batch, spaced": "_Direct", "one report": "SessionReportIn",
+                    "a batch with an extra key": None}  # refused (422) the whole way
+
+
 def test_the_fast_path_gives_what_the_whole_way_gives() -> None:
     fast, whole = _client(True), _client(False)
     for name, body in BODIES.items():
